@@ -1,0 +1,62 @@
+"""The one filter interface shared by the grid filter and the particle bank (STYLE lesson 2).
+
+Action selection (:mod:`mechppl.actions`), the studies, the demo and the actuation metric
+work with any object satisfying :class:`BeliefFilter`. A filter object is an immutable,
+hashable description (so it can be a static ``jit`` argument); its *state* is a small
+NamedTuple pytree. Every method below is a pure JAX function of the state, so it can be
+``jit``-ted, ``vmap``-ped over actions and sampled observations, and ``scan``-ned over time.
+
+A *hypothesis* is what the filter reports a posterior over: a model-parameter pair for the
+grid filter (thesis §3), a model type for the particle bank (thesis §5).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import jax
+import jax.numpy as jnp
+
+State = Any  # a NamedTuple pytree
+
+
+@runtime_checkable
+class BeliefFilter(Protocol):
+    #: one label per hypothesis, e.g. "table-3.3/revolute-1" or "revolute"; length H
+    hypothesis_names: tuple[str, ...]
+    #: the mechanism type name of each hypothesis; length H
+    hypothesis_types: tuple[str, ...]
+
+    def init(self, key: jax.Array) -> State:
+        """Prior belief; every hypothesis starts with its handle at the origin."""
+        ...
+
+    def update(self, state: State, key: jax.Array, target: jax.Array, obs: jax.Array) -> State:
+        """Belief after commanding absolute ``target`` (2,) and observing ``obs`` (2,).
+
+        Updates the running log evidence of every hypothesis in log space.
+        """
+        ...
+
+    def log_evidence(self, state: State) -> jax.Array:
+        """Running log p(o_1:t | hypothesis, a_0:t-1), shape (H,)."""
+        ...
+
+    def posterior(self, state: State) -> jax.Array:
+        """Posterior probability of each hypothesis (H,), summing to one."""
+        ...
+
+    def sample_observation(self, state: State, key: jax.Array, target: jax.Array) -> jax.Array:
+        """One draw (2,) from the belief's predictive: s ~ b, x' ~ transition, o ~ obs."""
+        ...
+
+    def nominal_observations(self, state: State, target: jax.Array) -> jax.Array:
+        """Noise-free handle (H, 2) of each hypothesis's most probable state moved toward
+        ``target`` — what statistical racing compares (SELECTACTIONRACING)."""
+        ...
+
+
+def entropy(p, axis=-1):
+    """Shannon entropy in nats of probabilities ``p`` along ``axis`` (0 log 0 = 0)."""
+    p = jnp.asarray(p)
+    return -jnp.sum(jnp.where(p > 0, p * jnp.log(jnp.where(p > 0, p, 1.0)), 0.0), axis=axis)

@@ -1,0 +1,45 @@
+"""Mechanisms as generative models: kinematics, controller, noise, priors, programs."""
+
+from mechppl.models.base import (
+    DEFAULT_CONTROLLER,
+    Controller,
+    Mechanism,
+    MechanismType,
+    controller_flow,
+    wrap_angle,
+)
+from mechppl.models.instances import (
+    INSTANCES,
+    TABLE_3_2,
+    TABLE_3_3,
+    get_instance,
+    instance_names,
+)
+from mechppl.models.latch import Latch1, Latch2
+from mechppl.models.noise import NOISE_PRESETS, Noise, NoiseSetting, get_noise, perturb
+from mechppl.models.program import mechanism_program, simulate_dataset
+from mechppl.models.registry import (
+    FIXED,
+    FREE,
+    LATCH1,
+    LATCH2,
+    PRISMATIC,
+    REVOLUTE,
+    THESIS_TYPES,
+    get_type,
+    register_type,
+    type_names,
+)
+from mechppl.models.simple import Fixed, Free, Prismatic, Revolute
+from mechppl.models.simulate import batch_step, handles, nominal_step
+from mechppl.models.world import World, WorldRun
+
+__all__ = [
+    "DEFAULT_CONTROLLER", "Controller", "Mechanism", "MechanismType", "controller_flow",
+    "wrap_angle", "INSTANCES", "TABLE_3_2", "TABLE_3_3", "get_instance", "instance_names",
+    "Latch1", "Latch2", "NOISE_PRESETS", "Noise", "NoiseSetting", "get_noise", "perturb",
+    "mechanism_program", "simulate_dataset", "FIXED", "FREE", "LATCH1", "LATCH2",
+    "PRISMATIC", "REVOLUTE", "THESIS_TYPES", "get_type", "register_type", "type_names",
+    "Fixed", "Free", "Prismatic", "Revolute", "batch_step", "handles", "nominal_step",
+    "World", "WorldRun",
+]

@@ -1,0 +1,238 @@
+"""The interface every mechanism type implements, and the compliant-controller settings.
+
+A *mechanism type* (free, fixed, revolute, ...) is a stateless, hashable object that
+knows its kinematics; a *mechanism* (:class:`Mechanism`) is a type together with one
+parameter vector θ. All hot-path methods take **single** states and are pure JAX, so a
+batch is a ``jax.vmap`` away (:func:`mechppl.models.simulate.batch_step`).
+
+Shapes: θ is ``(n_params,)``, a configuration x is ``(n_config,)``, a handle position or
+a target is ``(2,)``. Units: metres and radians (SPEC §1).
+
+To add a type, subclass :class:`MechanismType` and implement ``start``, ``handle``,
+``step`` (and optionally ``substep`` to get the generic sub-stepped controller), plus
+``default_prior`` and ``validate`` — see ``docs/custom_mechanisms.md`` and
+``examples/drawer.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Controller(NamedTuple):
+    """The compliant controller of SPEC §2, quasi-statically.
+
+    In each of ``substeps`` sub-steps the handle moves toward the target by at most
+    ``delta`` metres along the motions the mechanism allows (see ``docs/decisions.md``).
+    ``delta * substeps`` (0.5 m by default) exceeds the workspace diagonal, so an
+    unobstructed handle always reaches any workspace target.
+    """
+
+    delta: float = 0.005
+    substeps: int = 100
+
+    @property
+    def reach(self) -> float:
+        """Total handle travel available in one action [m]."""
+        return self.delta * self.substeps
+
+
+DEFAULT_CONTROLLER = Controller()
+
+
+def wrap_angle(a):
+    """Wrap angles to [-π, π)."""
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def clip_norm(v, max_norm):
+    """Scale vector ``v`` (..., 2) so its length is at most ``max_norm``."""
+    n = jnp.linalg.norm(v, axis=-1, keepdims=True)
+    return v * jnp.minimum(1.0, max_norm / jnp.maximum(n, 1e-300))
+
+
+def toward(current, goal, max_step):
+    """Move scalar ``current`` toward ``goal`` by at most ``max_step``."""
+    return current + jnp.clip(goal - current, -max_step, max_step)
+
+
+@dataclass(frozen=True)
+class MechanismType:
+    """Base class of a mechanism type (hashable, so usable as a static jit argument).
+
+    Subclasses set the class attributes below and implement the kinematics.
+
+    Attributes:
+        name: registry name, e.g. ``"revolute"``.
+        param_names / param_units: names and units of the free parameters θ.
+        config_names / config_units: names and units of the configuration x.
+        angular: for each configuration variable, whether it is an angle (wrapped, and
+            its noise is scaled by a radius: σ_angle = σ_trans / radius, SPEC §4).
+    """
+
+    name: str = field(default="", init=False)
+    param_names: tuple[str, ...] = field(default=(), init=False)
+    param_units: tuple[str, ...] = field(default=(), init=False)
+    config_names: tuple[str, ...] = field(default=(), init=False)
+    config_units: tuple[str, ...] = field(default=(), init=False)
+    angular: tuple[bool, ...] = field(default=(), init=False)
+    #: whether ``step`` is a closed form of the sub-stepped flow (else it *is* the flow)
+    closed_form: bool = field(default=False, init=False)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_params(self) -> int:
+        return len(self.param_names)
+
+    @property
+    def n_config(self) -> int:
+        return len(self.config_names)
+
+    # -------------------------------------------------------- to implement
+    def start(self, theta):
+        """Anchored start configuration x₀(θ), (n_config,): puts the handle at the origin."""
+        raise NotImplementedError
+
+    def handle(self, theta, x):
+        """Forward kinematics: handle position (2,) [m] for configuration ``x``."""
+        raise NotImplementedError
+
+    def step(self, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
+        """Nominal next configuration after one compliant move toward ``target`` (2,)."""
+        return controller_flow(self, theta, x, target, controller)
+
+    def substep(self, theta, x, target, delta):
+        """One sub-step of the controller: move at most ``delta`` metres toward target."""
+        raise NotImplementedError(f"{self.name} defines no sub-step")
+
+    def project(self, theta, x):
+        """Map any configuration into the mechanism's joint box (wrap angles, clamp limits).
+
+        Configuration noise may carry x past a joint stop; the stop holds the handle, so
+        the kinematics and the controller see ``project(x)``.
+        """
+        if not any(self.angular):
+            return x
+        return jnp.where(jnp.asarray(self.angular, dtype=bool), wrap_angle(x), x)
+
+    def config_scale(self, theta, x):
+        """Metres of handle travel per unit of each configuration variable, (n_config,).
+
+        Transition noise on variable i has standard deviation σ_trans / scale_i.
+        """
+        return jnp.ones((self.n_config,))
+
+    def default_prior(self):
+        """The broad prior over θ (SPEC §3) as a NumPyro distribution, event shape (n_params,)."""
+        return None
+
+    def validate(self, theta) -> np.ndarray:
+        """Check a parameter vector; return it as a float array or raise ``ValueError``."""
+        arr = np.asarray(theta, dtype=float)
+        if arr.shape != (self.n_params,):
+            raise ValueError(
+                f"{self.name} takes {self.n_params} parameters {self.param_names}; "
+                f"got shape {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{self.name} parameters contain NaN or infinite values: {arr}")
+        return arr
+
+    def from_explicit(self, **kwargs) -> np.ndarray:
+        """θ from the thesis's explicit parameters (pivot, axis point, ...); see subclasses."""
+        if kwargs:
+            raise TypeError(f"{self.name} takes no explicit parameters; got {sorted(kwargs)}")
+        return np.zeros((0,))
+
+    def explicit(self, theta) -> dict[str, object]:
+        """The thesis-style explicit parameters of θ (inverse of :meth:`from_explicit`)."""
+        return {}
+
+    def locus(self, theta, n: int = 200) -> np.ndarray:
+        """Sample of reachable handle positions (M, 2) for plotting."""
+        return np.zeros((1, 2))
+
+
+def controller_flow(kind: MechanismType, theta, x, target, controller: Controller):
+    """The sub-stepped compliant-controller flow: ``controller.substeps`` calls of
+    ``kind.substep``. Pure JAX; single state."""
+    x = kind.project(theta, x)
+
+    def body(_, xc):
+        return kind.substep(theta, xc, target, controller.delta)
+
+    return jax.lax.fori_loop(0, controller.substeps, body, x)
+
+
+_REACH_TOL = 1e-6
+
+
+def check_anchored(kind: MechanismType, theta, tol: float = _REACH_TOL) -> None:
+    """Raise ``ValueError`` unless the start configuration puts the handle at the origin."""
+    h = np.asarray(kind.handle(jnp.asarray(theta), kind.start(jnp.asarray(theta))))
+    if not np.all(np.isfinite(h)) or np.hypot(*h) > tol:
+        raise ValueError(
+            f"{kind.name}: the origin is not reachable — the handle starts at "
+            f"({h[0]:.4g}, {h[1]:.4g}), not (0, 0)"
+        )
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """A mechanism instance: a type with one parameter vector.
+
+    Args:
+        kind: the mechanism type.
+        theta: parameter vector (n_params,), validated.
+        label: optional display name (e.g. ``"table-3.3/revolute-1"``).
+    """
+
+    kind: MechanismType
+    theta: tuple[float, ...]
+    label: str = ""
+
+    def __post_init__(self):
+        arr = self.kind.validate(self.theta)
+        object.__setattr__(self, "theta", tuple(float(v) for v in arr))
+
+    @property
+    def theta_array(self) -> jnp.ndarray:
+        return jnp.asarray(self.theta, dtype=jnp.result_type(float))
+
+    @property
+    def name(self) -> str:
+        return self.label or self.kind.name
+
+    @property
+    def params(self) -> dict[str, float]:
+        """Free parameters θ by name."""
+        return dict(zip(self.kind.param_names, self.theta, strict=True))
+
+    def start(self):
+        return self.kind.start(self.theta_array)
+
+    def handle(self, x):
+        return self.kind.handle(self.theta_array, jnp.asarray(x))
+
+    def step(self, x, target, controller: Controller = DEFAULT_CONTROLLER):
+        return self.kind.step(self.theta_array, jnp.asarray(x), jnp.asarray(target), controller)
+
+    def describe(self) -> str:
+        """One line: type, θ and the explicit (thesis) parameters."""
+        p = ", ".join(
+            f"{k}={v:.4g} {u}"
+            for (k, v), u in zip(self.params.items(), self.kind.param_units, strict=True)
+        )
+        e = ", ".join(f"{k}={_fmt(v)}" for k, v in self.kind.explicit(self.theta).items())
+        return f"{self.name} ({self.kind.name}{': ' + p if p else ''}{'; ' + e if e else ''})"
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (tuple, list, np.ndarray)):
+        return "(" + ", ".join(f"{float(u):.4g}" for u in v) + ")"
+    return f"{float(v):.4g}"

@@ -1,0 +1,82 @@
+"""The thesis's mechanism instances (Tables 3.2 and 3.3), addressable by name.
+
+Names: ``table-3.2/{free,fixed,revolute,prismatic,latch-1,latch-2}`` and
+``table-3.3/{free,fixed,revolute-1,revolute-2,prismatic-1,prismatic-2,latch-1-1,latch-1-2,
+latch-2-1,latch-2-2}``. Each is built from the thesis's explicit parameters through the
+type's ``from_explicit`` constructor, which checks the handle starts at the origin.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+
+from mechppl.models.base import Mechanism
+from mechppl.models.registry import FIXED, FREE, LATCH1, LATCH2, PRISMATIC, REVOLUTE
+
+_S = 0.44 / math.sqrt(2)
+_PI = math.pi
+
+# name -> (type, explicit parameters) exactly as printed in the thesis
+_TABLE_3_2 = {
+    "free": (FREE, {}),
+    "fixed": (FIXED, {"position": (0.0, 0.0)}),
+    "revolute": (REVOLUTE, {"pivot": (0.3, 0.3), "radius": 0.3 * math.sqrt(2)}),
+    "prismatic": (PRISMATIC, {"point": (-0.16, -0.16), "angle": _PI / 4}),
+    "latch-1": (LATCH1, {"pivot": (-0.2, 0.0), "radius": 0.1, "alpha_latch": 0.0,
+                         "beta_latch": 0.1}),
+    "latch-2": (LATCH2, {"axis_point": (-0.1, -0.1), "axis_angle": 0.0, "beta1_latch": 0.1,
+                         "beta2_latch": 0.1}),
+}
+_TABLE_3_3 = {
+    "free": (FREE, {}),
+    "fixed": (FIXED, {"position": (0.0, 0.0)}),
+    "revolute-1": (REVOLUTE, {"pivot": (_S, _S), "radius": 0.44}),
+    "revolute-2": (REVOLUTE, {"pivot": (-_S, -_S), "radius": 0.44}),
+    "prismatic-1": (PRISMATIC, {"point": (0.16, 0.16), "angle": -3 * _PI / 4}),
+    "prismatic-2": (PRISMATIC, {"point": (0.23, 0.0), "angle": 0.0}),
+    "latch-1-1": (LATCH1, {"pivot": (0.27, 0.0), "radius": 0.17, "alpha_latch": -_PI,
+                           "beta_latch": 0.1}),
+    "latch-1-2": (LATCH1, {"pivot": (-0.27, 0.0), "radius": 0.17, "alpha_latch": 0.0,
+                           "beta_latch": 0.1}),
+    "latch-2-1": (LATCH2, {"axis_point": (-0.1, -0.1), "axis_angle": 0.0, "beta1_latch": 0.1,
+                           "beta2_latch": 0.1}),
+    "latch-2-2": (LATCH2, {"axis_point": (0.1, 0.1), "axis_angle": -_PI, "beta1_latch": 0.1,
+                           "beta2_latch": 0.1}),
+}
+
+
+def _build(table: str, rows) -> dict[str, Mechanism]:
+    out = {}
+    for key, (kind, explicit) in rows.items():
+        name = f"{table}/{key}"
+        out[name] = Mechanism(kind, tuple(kind.from_explicit(**explicit)), label=name)
+    return out
+
+
+INSTANCES: dict[str, Mechanism] = {
+    **_build("table-3.2", _TABLE_3_2),
+    **_build("table-3.3", _TABLE_3_3),
+}
+
+#: Table 3.2's six instances (one per type), in the thesis's order.
+TABLE_3_2: tuple[Mechanism, ...] = tuple(v for k, v in INSTANCES.items() if k.startswith("table-3.2/"))
+#: Table 3.3's ten model-parameter pairs, in the thesis's order (Free, Fixed, Rev 1, ...).
+TABLE_3_3: tuple[Mechanism, ...] = tuple(v for k, v in INSTANCES.items() if k.startswith("table-3.3/"))
+
+
+def get_instance(name: str) -> Mechanism:
+    """A thesis instance by name, e.g. ``"table-3.3/latch-1-2"``.
+
+    Raises:
+        ValueError: unknown name, with the closest known names.
+    """
+    if name in INSTANCES:
+        return INSTANCES[name]
+    close = difflib.get_close_matches(str(name), list(INSTANCES), n=3, cutoff=0.5)
+    hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+    raise ValueError(f"unknown instance {name!r}{hint} (see `mechppl instances`)")
+
+
+def instance_names() -> tuple[str, ...]:
+    return tuple(INSTANCES)

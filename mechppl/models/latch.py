@@ -1,0 +1,392 @@
+"""The two latches of the thesis (Table 3.1, Fig. 3-1; SPEC §3 "Latch geometry").
+
+A latch is a 2-DOF serial chain in chain coordinates (c1, c2) with a U-shaped catch fixed
+in the world around the latched handle position:
+
+* Latch 1 (RevPrisL): c1 = α (revolute, wrapped), c2 = β (prismatic along the arm);
+  θ = (r, α_L, β_L); pivot p = −(r+β_L)(cos α_L, sin α_L); h = p + (r+β)(cos α, sin α).
+* Latch 2 (PrisPrisL): c1 = β1, c2 = β2 along u = (cos α_axis, sin α_axis) and v = u
+  rotated +90°; θ = (α_axis, β1_L, β2_L); axis point a = −(β1_L u + β2_L v);
+  h = a + β1 u + β2 v; β1 ∈ [β1_L − 0.3, β1_L + 0.3].
+
+Both start latched at (c1_L, c2_L). The second joint ranges over [0, c2_L]; its closed
+end c2 = c2_L is the catch's closed end. The catch has two walls at c1 = c1_L ± w
+spanning c2 ∈ [c2_L − d, c2_L] (w = 0.02 m of handle travel, an angle w/(r+β_L) for
+Latch 1; d = 0.04 m). Inside the catch only c2 moves (and only below c2_L); from
+outside, the walls block c1 while c2 > c2_L − d.
+
+The nominal step is the sub-stepped controller flow (``controller_flow``); one sub-step
+moves the handle at most Δ metres: straight toward the target when both joints are free,
+along the one free joint (toward the point of that joint's curve nearest the target)
+when the other is at a stop or held by the catch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax.numpy as jnp
+import numpy as np
+import numpyro.distributions as dist
+
+from mechppl.models.base import (
+    MechanismType,
+    check_anchored,
+    clip_norm,
+    toward,
+    wrap_angle,
+)
+
+_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class _Latch(MechanismType):
+    """Shared catch logic; subclasses give the chain's kinematics in chain coordinates."""
+
+    #: catch half-width [m of handle travel]
+    catch_width: float = 0.02
+    #: catch depth along c2 [m]
+    catch_depth: float = 0.04
+    #: wall-crossing guard: a blocked handle is parked this far outside the wall [c1 units]
+    _eps: float = 1e-7
+
+    # chain-specific pieces ------------------------------------------------
+    def c1_latch(self, theta):
+        raise NotImplementedError
+
+    def c2_latch(self, theta):
+        raise NotImplementedError
+
+    def half_width(self, theta):
+        """Catch half-width in c1 units."""
+        raise NotImplementedError
+
+    def d1(self, theta, c1):
+        """c1 − c1_L (wrapped for angles)."""
+        return c1 - self.c1_latch(theta)
+
+    def ik(self, theta, h):
+        """Unconstrained chain coordinates (c1, c2) of a handle position."""
+        raise NotImplementedError
+
+    def slide_c1(self, theta, c1, c2, target, delta):
+        """Move c1 (c2 held) toward the point of its curve nearest the target, ≤ delta m."""
+        raise NotImplementedError
+
+    def slide_c2(self, theta, c1, c2, target, delta):
+        """Move c2 (c1 held) toward the point of its line nearest the target, ≤ delta m."""
+        raise NotImplementedError
+
+    def clamp_c1(self, theta, c1):
+        return c1
+
+    # shared -----------------------------------------------------------------
+    def start(self, theta):
+        return jnp.stack([self.c1_latch(theta), self.c2_latch(theta)])
+
+    def project(self, theta, x):
+        c1 = self.clamp_c1(theta, x[0])
+        if self.angular[0]:
+            c1 = wrap_angle(c1)
+        c2 = jnp.clip(x[1], 0.0, self.c2_latch(theta))
+        return jnp.stack([c1, c2])
+
+    def in_catch(self, theta, x):
+        """Whether configuration x is inside the catch (between the walls, above the mouth)."""
+        return (jnp.abs(self.d1(theta, x[0])) < self.half_width(theta)) & (
+            x[1] > self.c2_latch(theta) - self.catch_depth
+        )
+
+    def substep(self, theta, x, target, delta):
+        c1, c2 = x[0], x[1]
+        c2_max = self.c2_latch(theta)
+        mouth = c2_max - self.catch_depth
+        w1 = self.half_width(theta)
+
+        # 1. both joints free: straight toward the target.
+        h = self.handle(theta, x)
+        c1f, c2f = self.ik(theta, h + clip_norm(target - h, delta))
+        # 2. second joint at a stop: slide along the first.
+        at_stop = (c2f < 0.0) | (c2f > c2_max)
+        c2s = jnp.clip(c2f, 0.0, c2_max)
+        c1n = jnp.where(at_stop, self.slide_c1(theta, c1, c2s, target, delta), c1f)
+        c2n = c2s
+        # 3. first joint at a stop (Latch 2's travel limits): slide along the second.
+        c1c = self.clamp_c1(theta, c1n)
+        c1_stop = c1c != c1n
+        c2n = jnp.where(
+            c1_stop,
+            jnp.clip(self.slide_c2(theta, c1c, c2, target, delta), 0.0, c2_max),
+            c2n,
+        )
+        c1n = c1c
+        # 4. the walls, seen from outside: c1 may not cross c1_L ± w while c2 > mouth.
+        d_old = self.d1(theta, c1)
+        step1 = c1n - c1
+        if self.angular[0]:
+            step1 = wrap_angle(step1)
+        d_new = d_old + step1
+        outside = jnp.abs(d_old) >= w1
+        crosses = outside & ((jnp.abs(d_new) < w1) | (d_old * d_new < 0)) & (c2n > mouth)
+        side = jnp.sign(d_old)
+        c1n = jnp.where(crosses, self.c1_latch(theta) + side * (w1 + self._eps), c1n)
+        # a handle in the slot below the mouth that rises past it stays between the walls
+        in_slot = (~outside) & (c2n > mouth) & (jnp.abs(d_new) >= w1)
+        c1n = jnp.where(
+            in_slot, self.c1_latch(theta) + jnp.sign(d_new) * (w1 - self._eps), c1n
+        )
+        # 5. inside the catch only c2 moves, and only below the closed end.
+        inside = self.in_catch(theta, x)
+        c2_in = jnp.clip(self.slide_c2(theta, c1, c2, target, delta), 0.0, c2_max)
+        c1n = jnp.where(inside, c1, c1n)
+        c2n = jnp.where(inside, c2_in, c2n)
+        if self.angular[0]:
+            c1n = wrap_angle(c1n)
+        return jnp.stack([c1n, c2n])
+
+    def _check_catch(self, c2_latch: float, label: str):
+        if c2_latch <= 0:
+            raise ValueError(f"{self.name}: {label} must be positive; got {c2_latch:.4g} m")
+        if c2_latch <= self.catch_depth:
+            raise ValueError(
+                f"{self.name}: the catch does not fit — {label} = {c2_latch:.4g} m must exceed "
+                f"the catch depth d = {self.catch_depth:.4g} m, or the handle can never leave it"
+            )
+
+
+@dataclass(frozen=True)
+class Latch1(_Latch):
+    """Latch 1 (RevPrisL): a revolute joint followed by a prismatic arm, with a catch.
+
+    θ = (r [m], α_L [rad], β_L [m]); configuration (α [rad], β [m]), β ∈ [0, β_L].
+    """
+
+    name: str = field(default="latch-1", init=False)
+    param_names: tuple[str, ...] = field(default=("r", "alpha_L", "beta_L"), init=False)
+    param_units: tuple[str, ...] = field(default=("m", "rad", "m"), init=False)
+    config_names: tuple[str, ...] = field(default=("alpha", "beta"), init=False)
+    config_units: tuple[str, ...] = field(default=("rad", "m"), init=False)
+    angular: tuple[bool, ...] = field(default=(True, False), init=False)
+    r_min: float = 0.05
+    r_max: float = 0.8
+    beta_min: float = 0.05
+    beta_max: float = 0.15
+
+    @staticmethod
+    def pivot(theta):
+        r, aL, bL = theta[0], theta[1], theta[2]
+        return -(r + bL) * jnp.stack([jnp.cos(aL), jnp.sin(aL)])
+
+    def c1_latch(self, theta):
+        return theta[1]
+
+    def c2_latch(self, theta):
+        return theta[2]
+
+    def half_width(self, theta):
+        return self.catch_width / (theta[0] + theta[2])
+
+    def d1(self, theta, c1):
+        return wrap_angle(c1 - theta[1])
+
+    def handle(self, theta, x):
+        x = self.project(theta, x)
+        rho = theta[0] + x[1]
+        return self.pivot(theta) + rho * jnp.stack([jnp.cos(x[0]), jnp.sin(x[0])])
+
+    def ik(self, theta, h):
+        d = h - self.pivot(theta)
+        return jnp.arctan2(d[1], d[0]), jnp.linalg.norm(d) - theta[0]
+
+    def slide_c1(self, theta, c1, c2, target, delta):
+        d = target - self.pivot(theta)
+        goal = jnp.arctan2(d[1], d[0])
+        lim = delta / (theta[0] + c2)
+        return c1 + jnp.clip(wrap_angle(goal - c1), -lim, lim)
+
+    def slide_c2(self, theta, c1, c2, target, delta):
+        e = jnp.stack([jnp.cos(c1), jnp.sin(c1)])
+        goal = jnp.dot(e, target - self.pivot(theta)) - theta[0]
+        return toward(c2, goal, delta)
+
+    def config_scale(self, theta, x):
+        return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones(())])
+
+    def default_prior(self):
+        return dist.Uniform(
+            jnp.array([self.r_min, -jnp.pi, self.beta_min]),
+            jnp.array([self.r_max, jnp.pi, self.beta_max]),
+        ).to_event(1)
+
+    def validate(self, theta):
+        arr = super().validate(theta)
+        if arr[0] <= 0:
+            raise ValueError(f"latch-1: radius r must be positive; got r = {arr[0]:.4g} m")
+        self._check_catch(arr[2], "beta_L")
+        if self.catch_width / (arr[0] + arr[2]) >= np.pi / 2:
+            raise ValueError("latch-1: the catch does not fit — its width exceeds the arm's circle")
+        return arr
+
+    def from_explicit(self, pivot, radius, alpha_latch, beta_latch) -> np.ndarray:
+        """θ from the thesis's (pivot, r, α_latch, β_latch); the origin must be the latched
+        handle position."""
+        p = np.asarray(pivot, dtype=float)
+        theta = self.validate([radius, alpha_latch, beta_latch])
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"latch-1: pivot must be two finite numbers; got {pivot!r}")
+        h = p + (theta[0] + theta[2]) * np.array([np.cos(theta[1]), np.sin(theta[1])])
+        if np.hypot(*h) > _TOL:
+            raise ValueError(
+                f"latch-1: the origin is not reachable — the latched handle sits at "
+                f"({h[0]:.4g}, {h[1]:.4g}), not (0, 0)"
+            )
+        theta[1] = float(np.asarray(wrap_angle(theta[1])))
+        check_anchored(self, theta)
+        return theta
+
+    def explicit(self, theta):
+        p = np.asarray(self.pivot(jnp.asarray(theta)))
+        return {
+            "pivot": tuple(p),
+            "radius": float(theta[0]),
+            "alpha_latch": float(theta[1]),
+            "beta_latch": float(theta[2]),
+        }
+
+    def locus(self, theta, n: int = 200) -> np.ndarray:
+        a = np.linspace(-np.pi, np.pi, n)
+        p = np.asarray(self.pivot(jnp.asarray(theta)))
+        rings = [p + rho * np.stack([np.cos(a), np.sin(a)], 1) for rho in (theta[0], theta[0] + theta[2])]
+        return np.concatenate(rings)
+
+    def catch_polyline(self, theta) -> np.ndarray:
+        """The U-shaped catch as a polyline (M, 2) in the world [m]."""
+        r, aL, bL = theta
+        w1 = self.catch_width / (r + bL)
+        p = np.asarray(self.pivot(jnp.asarray(theta)))
+        rr = [r + bL - self.catch_depth, r + bL]
+        pts = [(rr[0], aL - w1), (rr[1], aL - w1)]
+        pts += [(rr[1], a) for a in np.linspace(aL - w1, aL + w1, 9)]
+        pts += [(rr[1], aL + w1), (rr[0], aL + w1)]
+        return np.array([p + rho * np.array([np.cos(a), np.sin(a)]) for rho, a in pts])
+
+
+@dataclass(frozen=True)
+class Latch2(_Latch):
+    """Latch 2 (PrisPrisL): two perpendicular prismatic joints, with a catch.
+
+    θ = (α_axis [rad], β1_L [m], β2_L [m]); configuration (β1, β2) [m];
+    β1 ∈ [β1_L − travel, β1_L + travel], β2 ∈ [0, β2_L].
+    """
+
+    name: str = field(default="latch-2", init=False)
+    param_names: tuple[str, ...] = field(
+        default=("alpha_axis", "beta1_L", "beta2_L"), init=False
+    )
+    param_units: tuple[str, ...] = field(default=("rad", "m", "m"), init=False)
+    config_names: tuple[str, ...] = field(default=("beta1", "beta2"), init=False)
+    config_units: tuple[str, ...] = field(default=("m", "m"), init=False)
+    angular: tuple[bool, ...] = field(default=(False, False), init=False)
+    #: half-range of the first joint about β1_L [m]
+    travel: float = 0.3
+    beta1_min: float = 0.03
+    beta1_max: float = 0.15
+    beta2_min: float = 0.05
+    beta2_max: float = 0.15
+
+    @staticmethod
+    def frame(theta):
+        a = theta[0]
+        u = jnp.stack([jnp.cos(a), jnp.sin(a)])
+        v = jnp.stack([-jnp.sin(a), jnp.cos(a)])
+        return u, v
+
+    def axis_point(self, theta):
+        u, v = self.frame(theta)
+        return -(theta[1] * u + theta[2] * v)
+
+    def c1_latch(self, theta):
+        return theta[1]
+
+    def c2_latch(self, theta):
+        return theta[2]
+
+    def half_width(self, theta):
+        return jnp.asarray(self.catch_width)
+
+    def clamp_c1(self, theta, c1):
+        return jnp.clip(c1, theta[1] - self.travel, theta[1] + self.travel)
+
+    def handle(self, theta, x):
+        x = self.project(theta, x)
+        u, v = self.frame(theta)
+        return self.axis_point(theta) + x[0] * u + x[1] * v
+
+    def ik(self, theta, h):
+        u, v = self.frame(theta)
+        d = h - self.axis_point(theta)
+        return jnp.dot(u, d), jnp.dot(v, d)
+
+    def slide_c1(self, theta, c1, c2, target, delta):
+        u, _ = self.frame(theta)
+        return toward(c1, jnp.dot(u, target - self.axis_point(theta)), delta)
+
+    def slide_c2(self, theta, c1, c2, target, delta):
+        _, v = self.frame(theta)
+        return toward(c2, jnp.dot(v, target - self.axis_point(theta)), delta)
+
+    def default_prior(self):
+        return dist.Uniform(
+            jnp.array([-jnp.pi, self.beta1_min, self.beta2_min]),
+            jnp.array([jnp.pi, self.beta1_max, self.beta2_max]),
+        ).to_event(1)
+
+    def validate(self, theta):
+        arr = super().validate(theta)
+        self._check_catch(arr[2], "beta2_L")
+        if self.catch_width >= self.travel:
+            raise ValueError("latch-2: the catch does not fit — wider than the first joint's travel")
+        return arr
+
+    def from_explicit(self, axis_point, axis_angle, beta1_latch, beta2_latch) -> np.ndarray:
+        """θ from the thesis's (axis point, α_axis, β1_latch, β2_latch); the origin must be
+        the latched handle position."""
+        q = np.asarray(axis_point, dtype=float)
+        theta = self.validate([axis_angle, beta1_latch, beta2_latch])
+        if q.shape != (2,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"latch-2: axis point must be two finite numbers; got {axis_point!r}")
+        a = theta[0]
+        u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+        h = q + theta[1] * u + theta[2] * v
+        if np.hypot(*h) > _TOL:
+            raise ValueError(
+                f"latch-2: the origin is not reachable — the latched handle sits at "
+                f"({h[0]:.4g}, {h[1]:.4g}), not (0, 0)"
+            )
+        check_anchored(self, theta)
+        return theta
+
+    def explicit(self, theta):
+        q = np.asarray(self.axis_point(jnp.asarray(theta)))
+        return {
+            "axis_point": tuple(q),
+            "axis_angle": float(theta[0]),
+            "beta1_latch": float(theta[1]),
+            "beta2_latch": float(theta[2]),
+        }
+
+    def locus(self, theta, n: int = 200) -> np.ndarray:
+        a, b1, b2 = theta
+        corners = [(b1 - self.travel, 0), (b1 + self.travel, 0), (b1 + self.travel, b2),
+                   (b1 - self.travel, b2), (b1 - self.travel, 0)]
+        return np.array([np.asarray(self.handle(jnp.asarray(theta), jnp.array(c, float)))
+                         for c in corners])
+
+    def catch_polyline(self, theta) -> np.ndarray:
+        a, b1, b2 = theta
+        w, d = self.catch_width, self.catch_depth
+        pts = [(b1 - w, b2 - d), (b1 - w, b2), (b1 + w, b2), (b1 + w, b2 - d)]
+        u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+        q = np.asarray(self.axis_point(jnp.asarray(theta)))
+        return np.array([q + c1 * u + c2 * v for c1, c2 in pts])

@@ -1,0 +1,59 @@
+"""Registry of mechanism types by name (``"free"``, ``"revolute"``, ``"latch-1"``, ...)."""
+
+from __future__ import annotations
+
+import difflib
+
+from mechppl.models.base import MechanismType
+from mechppl.models.latch import Latch1, Latch2
+from mechppl.models.simple import Fixed, Free, Prismatic, Revolute
+
+_TYPES: dict[str, MechanismType] = {}
+_ALIASES = {"revprisl": "latch-1", "prisprisl": "latch-2", "latch1": "latch-1",
+            "latch2": "latch-2", "door": "revolute", "drawer": "prismatic"}
+
+
+def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismType:
+    """Add a (user-defined) mechanism type to the registry under ``kind.name``."""
+    if not isinstance(kind, MechanismType):
+        raise TypeError(f"expected a MechanismType instance; got {type(kind).__name__}")
+    if not kind.name:
+        raise ValueError("a mechanism type needs a non-empty name")
+    if kind.name in _TYPES and not overwrite:
+        raise ValueError(f"a mechanism type named {kind.name!r} is already registered")
+    _TYPES[kind.name] = kind
+    return kind
+
+
+def get_type(name: str | MechanismType) -> MechanismType:
+    """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted).
+
+    Raises:
+        ValueError: unknown name, with the closest known names.
+    """
+    if isinstance(name, MechanismType):
+        return name
+    key = str(name).strip().lower()
+    key = _ALIASES.get(key, key)
+    if key not in _TYPES:
+        close = difflib.get_close_matches(key, list(_TYPES), n=3)
+        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+        raise ValueError(
+            f"unknown mechanism type {name!r}{hint} (known: {', '.join(_TYPES)})"
+        )
+    return _TYPES[key]
+
+
+def type_names() -> tuple[str, ...]:
+    return tuple(_TYPES)
+
+
+FREE = register_type(Free())
+FIXED = register_type(Fixed())
+REVOLUTE = register_type(Revolute())
+PRISMATIC = register_type(Prismatic())
+LATCH1 = register_type(Latch1())
+LATCH2 = register_type(Latch2())
+
+#: The six types of the thesis, in Table 3.1's order.
+THESIS_TYPES: tuple[MechanismType, ...] = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1, LATCH2)

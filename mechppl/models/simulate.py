@@ -1,0 +1,72 @@
+"""Batched nominal transitions: the controller over any batch of states under ``jit``/``vmap``.
+
+``batch_step(kind)(theta, x, target)`` takes θ (N, n_params), x (N, n_config) and targets
+(N, 2) — or broadcastable leading shapes via :func:`nominal_step` — and returns the
+nominal next configurations (N, n_config). Compiled functions are cached per
+(type, controller), so repeated calls do not recompile.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
+
+
+@functools.lru_cache(maxsize=None)
+def batch_step(kind: MechanismType, controller: Controller = DEFAULT_CONTROLLER):
+    """Jitted ``(theta[N,p], x[N,c], target[N,2]) -> x_next[N,c]``."""
+
+    def one(theta, x, target):
+        return kind.step(theta, x, target, controller)
+
+    return jax.jit(jax.vmap(one))
+
+
+@functools.lru_cache(maxsize=None)
+def batch_handle(kind: MechanismType):
+    """Jitted ``(theta[N,p], x[N,c]) -> handle[N,2]``."""
+    return jax.jit(jax.vmap(kind.handle))
+
+
+def _broadcast(kind, theta, x, *others):
+    theta = jnp.asarray(theta, dtype=jnp.result_type(float))
+    x = jnp.asarray(x, dtype=jnp.result_type(float))
+    if theta.shape[-1:] != (kind.n_params,) and not (kind.n_params == 0 and theta.size == 0):
+        raise ValueError(f"{kind.name}: theta must end in ({kind.n_params},); got {theta.shape}")
+    if x.shape[-1:] != (kind.n_config,) and not (kind.n_config == 0 and x.size == 0):
+        raise ValueError(f"{kind.name}: x must end in ({kind.n_config},); got {x.shape}")
+    shapes = [theta.shape[:-1], x.shape[:-1]] + [o.shape[:-1] for o in others]
+    lead = jnp.broadcast_shapes(*shapes)
+    n = 1
+    for s in lead:
+        n *= s
+    theta = jnp.broadcast_to(theta, lead + (kind.n_params,)).reshape(n, kind.n_params)
+    x = jnp.broadcast_to(x, lead + (kind.n_config,)).reshape(n, kind.n_config)
+    others = [jnp.broadcast_to(o, lead + o.shape[-1:]).reshape(n, o.shape[-1]) for o in others]
+    return lead, theta, x, others
+
+
+def nominal_step(kind: MechanismType, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
+    """Nominal next configuration with NumPy-style broadcasting over leading axes.
+
+    Args:
+        theta: (..., n_params); x: (..., n_config); target: (..., 2) [m].
+
+    Returns:
+        (..., n_config).
+    """
+    target = jnp.asarray(target, dtype=jnp.result_type(float))
+    if target.shape[-1:] != (2,):
+        raise ValueError(f"target must end in (2,); got {target.shape}")
+    lead, th, xx, (tt,) = _broadcast(kind, theta, x, target)
+    return batch_step(kind, controller)(th, xx, tt).reshape(lead + (kind.n_config,))
+
+
+def handles(kind: MechanismType, theta, x):
+    """Handle positions (..., 2) of configurations x (..., n_config)."""
+    lead, th, xx, _ = _broadcast(kind, theta, x)
+    return batch_handle(kind)(th, xx).reshape(lead + (2,))

@@ -1,0 +1,117 @@
+"""A simulated "true" world: a mechanism with its own noise and an optional bias (SPEC §4).
+
+The world runs the same mechanism code as the filters (thesis §3.2.5). Each action:
+
+1. nominal next configuration from the controller;
+2. optional transition bias — the world moves only a fraction ``bias`` of the way from
+   the current configuration to the nominal one (§5.3.1; ``bias=1`` is unbiased);
+3. transition noise (σ_trans in metres of handle travel, angles scaled and wrapped);
+4. observation: the handle position plus isotropic Gaussian noise σ_obs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mechppl.domain import check_targets
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
+from mechppl.models.noise import Noise, check_noise, config_difference, perturb
+
+
+class WorldRun(NamedTuple):
+    """What one run of the world produced.
+
+    Attributes:
+        targets: (T, 2) commanded targets [m].
+        observations: (T, 2) noisy handle positions [m].
+        configs: (T+1, n_config) hidden configurations, starting at x₀.
+        handles: (T+1, 2) noiseless handle positions [m], starting at the origin.
+    """
+
+    targets: np.ndarray
+    observations: np.ndarray
+    configs: np.ndarray
+    handles: np.ndarray
+
+
+@dataclass(frozen=True)
+class World:
+    """The true mechanism the robot pushes.
+
+    Args:
+        mechanism: the true mechanism.
+        noise: the world's own noise (default: thesis ch. 3, observation noise 0.01 m).
+        bias: fraction of the nominal move actually made, in [0, 1].
+        controller: the compliant controller.
+    """
+
+    mechanism: Mechanism
+    noise: Noise = Noise(0.0, 0.01)
+    bias: float = 1.0
+    controller: Controller = DEFAULT_CONTROLLER
+
+    def __post_init__(self):
+        object.__setattr__(self, "noise", check_noise(Noise(*self.noise)))
+        b = float(self.bias)
+        if not np.isfinite(b) or not 0.0 <= b <= 1.0:
+            raise ValueError(f"bias must be a fraction in [0, 1]; got {self.bias!r}")
+        object.__setattr__(self, "bias", b)
+
+    def start(self):
+        """x₀, (n_config,)."""
+        return self.mechanism.start()
+
+    def step(self, key, x, target):
+        """One action from configuration ``x``: returns ``(x_next, observation)``."""
+        return _world_step(self.mechanism.kind, self.controller, key, self.mechanism.theta_array,
+                           jnp.asarray(x), jnp.asarray(target, dtype=float),
+                           self.noise.sigma_trans, self.noise.sigma_obs, self.bias)
+
+    def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
+        """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``."""
+        tg = check_targets(targets, workspace=check_workspace)
+        xs, obs = _world_run(self.mechanism.kind, self.controller, key,
+                             self.mechanism.theta_array, jnp.asarray(tg),
+                             self.noise.sigma_trans, self.noise.sigma_obs, self.bias)
+        x0 = self.start()
+        configs = np.concatenate([np.asarray(x0)[None], np.asarray(xs)], axis=0)
+        from mechppl.models.simulate import handles
+
+        h = np.asarray(handles(self.mechanism.kind, self.mechanism.theta_array, configs))
+        return WorldRun(tg, np.asarray(obs), configs, h)
+
+
+def _step_impl(kind, controller, key, theta, x, target, s_trans, s_obs, bias):
+    k1, k2 = jax.random.split(key)
+    nominal = kind.step(theta, x, target, controller)
+    if kind.n_config:
+        moved = kind.project(theta, x + bias * config_difference(kind, nominal, x))
+    else:
+        moved = nominal
+    x_next = perturb(kind, k1, theta, moved, s_trans)
+    h = kind.handle(theta, x_next)
+    obs = h + s_obs * jax.random.normal(k2, (2,), dtype=h.dtype)
+    return x_next, obs
+
+
+_world_step = jax.jit(_step_impl, static_argnums=(0, 1))
+
+
+def _run_impl(kind, controller, key, theta, targets, s_trans, s_obs, bias):
+    keys = jax.random.split(key, targets.shape[0])
+
+    def body(x, inp):
+        k, t = inp
+        x_next, o = _step_impl(kind, controller, k, theta, x, t, s_trans, s_obs, bias)
+        return x_next, (x_next, o)
+
+    _, (xs, obs) = jax.lax.scan(body, kind.start(theta), (keys, targets))
+    return xs, obs
+
+
+_world_run = jax.jit(_run_impl, static_argnums=(0, 1))
