@@ -60,9 +60,13 @@ INSTANCES: dict[str, Mechanism] = {
 }
 
 #: Table 3.2's six instances (one per type), in the thesis's order.
-TABLE_3_2: tuple[Mechanism, ...] = tuple(v for k, v in INSTANCES.items() if k.startswith("table-3.2/"))
+TABLE_3_2: tuple[Mechanism, ...] = tuple(
+    v for k, v in INSTANCES.items() if k.startswith("table-3.2/")
+)
 #: Table 3.3's ten model-parameter pairs, in the thesis's order (Free, Fixed, Rev 1, ...).
-TABLE_3_3: tuple[Mechanism, ...] = tuple(v for k, v in INSTANCES.items() if k.startswith("table-3.3/"))
+TABLE_3_3: tuple[Mechanism, ...] = tuple(
+    v for k, v in INSTANCES.items() if k.startswith("table-3.3/")
+)
 
 
 def get_instance(name: str) -> Mechanism:

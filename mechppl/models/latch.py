@@ -257,7 +257,8 @@ class Latch1(_Latch):
     def locus(self, theta, n: int = 200) -> np.ndarray:
         a = np.linspace(-np.pi, np.pi, n)
         p = np.asarray(self.pivot(jnp.asarray(theta)))
-        rings = [p + rho * np.stack([np.cos(a), np.sin(a)], 1) for rho in (theta[0], theta[0] + theta[2])]
+        radii = (theta[0], theta[0] + theta[2])
+        rings = [p + rho * np.stack([np.cos(a), np.sin(a)], 1) for rho in radii]
         return np.concatenate(rings)
 
     def catch_polyline(self, theta) -> np.ndarray:
@@ -355,7 +356,9 @@ class Latch2(_Latch):
         q = np.asarray(axis_point, dtype=float)
         theta = self.validate([axis_angle, beta1_latch, beta2_latch])
         if q.shape != (2,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"latch-2: axis point must be two finite numbers; got {axis_point!r}")
+            raise ValueError(
+                f"latch-2: axis point must be two finite numbers; got {axis_point!r}"
+            )
         a = theta[0]
         u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
         h = q + theta[1] * u + theta[2] * v

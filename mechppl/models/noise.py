@@ -8,6 +8,7 @@ Observation noise is isotropic Gaussian on the handle position.
 from __future__ import annotations
 
 import difflib
+import math
 from typing import NamedTuple
 
 import jax
@@ -52,7 +53,7 @@ def check_noise(noise: Noise, *, positive: bool = False) -> Noise:
     """Validate a :class:`Noise` (finite, non-negative; strictly positive if asked)."""
     for field, v in zip(noise._fields, noise, strict=True):
         v = float(v)
-        if not jnp.isfinite(v) or v < 0 or (positive and v == 0):
+        if not math.isfinite(v) or v < 0 or (positive and v == 0):
             need = "positive" if positive else "non-negative"
             raise ValueError(f"{field} must be finite and {need}; got {v!r}")
     return Noise(float(noise[0]), float(noise[1]))

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def batch_step(kind: MechanismType, controller: Controller = DEFAULT_CONTROLLER):
     """Jitted ``(theta[N,p], x[N,c], target[N,2]) -> x_next[N,c]``."""
 
@@ -26,7 +26,7 @@ def batch_step(kind: MechanismType, controller: Controller = DEFAULT_CONTROLLER)
     return jax.jit(jax.vmap(one))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def batch_handle(kind: MechanismType):
     """Jitted ``(theta[N,p], x[N,c]) -> handle[N,2]``."""
     return jax.jit(jax.vmap(kind.handle))
@@ -50,7 +50,9 @@ def _broadcast(kind, theta, x, *others):
     return lead, theta, x, others
 
 
-def nominal_step(kind: MechanismType, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
+def nominal_step(
+    kind: MechanismType, theta, x, target, controller: Controller = DEFAULT_CONTROLLER
+):
     """Nominal next configuration with NumPy-style broadcasting over leading axes.
 
     Args:
