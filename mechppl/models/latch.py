@@ -347,7 +347,9 @@ class Latch2(_Latch):
         arr = super().validate(theta)
         self._check_catch(arr[2], "beta2_L")
         if self.catch_width >= self.travel:
-            raise ValueError("latch-2: the catch does not fit — wider than the first joint's travel")
+            raise ValueError(
+                "latch-2: the catch does not fit — wider than the first joint's travel"
+            )
         return arr
 
     def from_explicit(self, axis_point, axis_angle, beta1_latch, beta2_latch) -> np.ndarray:
