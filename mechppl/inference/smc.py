@@ -1,0 +1,566 @@
+"""A bank of bootstrap particle filters, one per mechanism type (SPEC §5; thesis §5.1–5.2).
+
+Each type m keeps n particles (θ_i, x_i) drawn from its prior, every one anchored (its
+handle starts at the origin, x_i = x₀(θ_i)), with normalised log weights log W_i and a
+running log evidence
+
+    log Ẑ_m = Σ_t log Σ_i W_{t-1,i} p(o_t | θ_i, x_{t,i}),
+
+the evidence of exactly the NumPyro program :func:`mechppl.models.program.mechanism_program`.
+The proposal is the transition model: x_t,i = perturb(step(θ_i, x_{t-1,i}, a_{t-1})).
+The model posterior is p(m | o) ∝ p(m) Ẑ_m.
+
+**Resampling** is ESS-triggered and *lazy*: an update first resamples a type's particles
+if the ESS of its current weights is below ``ess_threshold * n`` (thesis: 0.5), then
+moves and reweights them. Because the evidence increment always uses the current
+normalised weights (uniform right after resampling), it stays correct when a step does
+not resample. ``state.ess`` is the ESS after the latest reweighting; ``state.resampled``
+says whether the latest update began by resampling. Particles also carry their *Eve*
+index (the prior draw they descend from) for the single-run variance estimator in
+:mod:`mechppl.inference.evidence`.
+
+**Zero likelihood.** If every particle of a type gets zero likelihood (possible with the
+bounded ``observation="disc"`` model; the Gaussian one is never exactly zero in log
+space), the increment is −∞: its log evidence becomes −∞ and stays so, its weights are
+left unchanged (no 0/0), and the posterior gives it probability zero. If every type is
+dead, :meth:`ParticleBank.posterior` falls back to the prior over types (nothing is NaN).
+
+Shapes: H types; per type θ (n, n_params), x (n, n_config). Units: metres and radians.
+One update is a pure jitted function, a run is a ``lax.scan``, replicates a ``vmap``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import logsumexp
+
+from mechppl.domain import check_targets
+from mechppl.inference.resampling import RESAMPLERS, get_resampler
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
+from mechppl.models.noise import Noise, check_noise, get_noise, perturb
+from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE, get_type
+
+#: The five-type bank of thesis §5.4.2.
+DEFAULT_TYPES: tuple[MechanismType, ...] = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1)
+
+_OBSERVATION_MODELS = ("gaussian", "disc")
+
+
+class TypeParticles(NamedTuple):
+    """The particles of one type.
+
+    Attributes:
+        theta: (n, n_params) parameters.
+        x: (n, n_config) configurations.
+        log_w: (n,) normalised log weights (logsumexp = 0 unless the type is dead).
+        log_z: () running log evidence log Ẑ_m (−∞ once every particle had zero likelihood).
+        eve: (n,) int32 index of each particle's initial ancestor.
+        n_resampled: () int32 number of resampling events so far.
+        ess: () effective sample size 1 / Σ W² of the current weights.
+        resampled: () bool, whether the latest update began by resampling.
+    """
+
+    theta: jax.Array
+    x: jax.Array
+    log_w: jax.Array
+    log_z: jax.Array
+    eve: jax.Array
+    n_resampled: jax.Array
+    ess: jax.Array
+    resampled: jax.Array
+
+
+class BankState(NamedTuple):
+    """State of the bank: one :class:`TypeParticles` per type, and the step count ``t``."""
+
+    types: tuple[TypeParticles, ...]
+    t: jax.Array
+
+
+class BankTrace(NamedTuple):
+    """Per-step record of a run (T steps, H types).
+
+    Attributes:
+        log_evidence: (T, H) running log evidence after each step.
+        ess: (T, H) ESS after each step's reweighting.
+        resampled: (T, H) whether each step began by resampling.
+    """
+
+    log_evidence: jax.Array
+    ess: jax.Array
+    resampled: jax.Array
+
+
+def _check_x64(dtype: str) -> None:
+    if dtype == "float64" and not jax.config.jax_enable_x64:
+        raise ValueError(
+            "dtype='float64' needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) "
+            "first (or use jax.enable_x64())"
+        )
+
+
+@dataclass(frozen=True)
+class ParticleBank:
+    """The bank of bootstrap particle filters (a :class:`~mechppl.inference.base.BeliefFilter`).
+
+    Hashable (a static ``jit`` argument); its state is a :class:`BankState` pytree.
+
+    Args:
+        types: mechanism types (or names), one filter each; default free, fixed,
+            revolute, prismatic, latch-1 (thesis §5.4.2).
+        n_particles: particles per type (thesis: 10,000).
+        noise: the filter's noise (default: thesis ch. 5, σ_trans 0.10 m, σ_obs 0.01 m).
+        resampling: ``"systematic"`` (default), ``"stratified"``, ``"multinomial"``,
+            ``"residual"``.
+        ess_threshold: resample when ESS < ess_threshold · n; 0 never resamples, 1 always.
+        priors: optional tuple, one NumPyro distribution (event shape (n_params,)) or
+            ``None`` per type, replacing the type's default prior.
+        type_prior: optional prior probabilities over the types (H,), default uniform.
+        observation: ``"gaussian"`` (N(h, σ_obs² I), the program's model) or ``"disc"``
+            (uniform within radius ``disc_radius`` of the handle, thesis Eq. 4.7).
+        disc_radius: radius of the disc model [m].
+        dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
+        controller: the compliant controller.
+    """
+
+    types: tuple[MechanismType, ...] = DEFAULT_TYPES
+    n_particles: int = 10_000
+    noise: Noise = get_noise("thesis-ch5").filter
+    resampling: str = "systematic"
+    ess_threshold: float = 0.5
+    priors: tuple | None = None
+    type_prior: tuple[float, ...] | None = None
+    observation: str = "gaussian"
+    disc_radius: float = 0.03
+    dtype: str = "float32"
+    controller: Controller = DEFAULT_CONTROLLER
+
+    def __post_init__(self):
+        types = self.types
+        if isinstance(types, (str, MechanismType)):
+            types = (types,)
+        types = tuple(get_type(k) for k in types)
+        if not types:
+            raise ValueError("a particle bank needs at least one mechanism type")
+        names = [k.name for k in types]
+        if len(set(names)) != len(names):
+            raise ValueError(f"mechanism types must be distinct; got {names}")
+        object.__setattr__(self, "types", types)
+        n = self.n_particles
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
+            raise ValueError(f"n_particles must be a positive integer; got {n!r}")
+        object.__setattr__(self, "n_particles", int(n))
+        object.__setattr__(self, "noise", check_noise(Noise(*self.noise), positive=True))
+        if self.resampling not in RESAMPLERS:
+            get_resampler(self.resampling)  # raises with a hint
+        thr = float(self.ess_threshold)
+        if not math.isfinite(thr) or not 0.0 <= thr <= 1.0:
+            raise ValueError(f"ess_threshold must be in [0, 1]; got {self.ess_threshold!r}")
+        object.__setattr__(self, "ess_threshold", thr)
+        if self.priors is not None:
+            pri = tuple(self.priors)
+            if len(pri) != len(types):
+                raise ValueError(f"priors needs one entry per type ({len(types)}); got {len(pri)}")
+            object.__setattr__(self, "priors", pri)
+        if self.type_prior is not None:
+            tp = np.asarray(self.type_prior, dtype=float)
+            if tp.shape != (len(types),) or not np.all(np.isfinite(tp)) or np.any(tp < 0) \
+                    or tp.sum() <= 0:
+                raise ValueError(
+                    f"type_prior must be {len(types)} non-negative numbers with a positive sum; "
+                    f"got {self.type_prior!r}"
+                )
+            object.__setattr__(self, "type_prior", tuple(float(v) for v in tp / tp.sum()))
+        if self.observation not in _OBSERVATION_MODELS:
+            raise ValueError(
+                f"unknown observation model {self.observation!r} (known: gaussian, disc)"
+            )
+        if not (math.isfinite(self.disc_radius) and self.disc_radius > 0):
+            raise ValueError(f"disc_radius must be positive; got {self.disc_radius!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"dtype must be 'float32' or 'float64'; got {self.dtype!r}")
+
+    # ----------------------------------------------------------- protocol attrs
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        return tuple(k.name for k in self.types)
+
+    @property
+    def hypothesis_types(self) -> tuple[str, ...]:
+        return tuple(k.name for k in self.types)
+
+    @property
+    def n_types(self) -> int:
+        return len(self.types)
+
+    def prior_of(self, i: int):
+        """The prior over θ of type ``i`` (a NumPyro distribution, or None if n_params = 0)."""
+        if self.priors is not None and self.priors[i] is not None:
+            return self.priors[i]
+        return self.types[i].default_prior()
+
+    def log_type_prior(self) -> jax.Array:
+        """log p(m), (H,)."""
+        if self.type_prior is None:
+            return jnp.full((self.n_types,), -math.log(self.n_types), dtype=self.dtype)
+        with np.errstate(divide="ignore"):
+            return jnp.asarray(np.log(np.asarray(self.type_prior)), dtype=self.dtype)
+
+    # ------------------------------------------------------------------ protocol
+    def init(self, key) -> BankState:
+        """Prior belief: n anchored particles per type drawn from its prior, uniform weights."""
+        _check_x64(self.dtype)
+        return _init(self, key)
+
+    def update(self, state: BankState, key, target, obs) -> BankState:
+        """Belief after commanding ``target`` (2,) [m] and observing ``obs`` (2,) [m]."""
+        _check_point(target, "target")
+        _check_point(obs, "obs")
+        return _update(self, state, key, jnp.asarray(target, self.dtype),
+                       jnp.asarray(obs, self.dtype))
+
+    def log_evidence(self, state: BankState) -> jax.Array:
+        """Running log Ẑ_m, (H,)."""
+        return jnp.stack([tp.log_z for tp in state.types])
+
+    def posterior(self, state: BankState) -> jax.Array:
+        """p(m | o_1:t) ∝ p(m) Ẑ_m, (H,); the prior if every type is dead."""
+        return _posterior_from_log_z(self.log_type_prior(), self.log_evidence(state))
+
+    def sample_observation(self, state: BankState, key, target) -> jax.Array:
+        """One draw (2,): m ~ posterior, particle ~ W_m, x' ~ transition, o ~ observation."""
+        return _sample_observation(self, state, key, jnp.asarray(target, self.dtype))
+
+    def nominal_observations(self, state: BankState, target) -> jax.Array:
+        """Noise-free handle (H, 2) of each type's highest-weight particle moved to ``target``."""
+        return _nominal_observations(self, state, jnp.asarray(target, self.dtype))
+
+    # ------------------------------------------------------------------ extras
+    def ess(self, state: BankState) -> jax.Array:
+        """ESS of each type's current weights, (H,)."""
+        return jnp.stack([tp.ess for tp in state.types])
+
+    def dead(self, state: BankState) -> np.ndarray:
+        """Which types have had every particle at zero likelihood (log Ẑ = −∞), (H,) bool."""
+        return np.asarray(jnp.isneginf(self.log_evidence(state)))
+
+    def run(self, key, targets, observations) -> tuple[BankState, BankTrace]:
+        """Filter a whole action/observation sequence from the prior with one ``lax.scan``.
+
+        Args:
+            key: PRNG key (the init and every step's key derive from it).
+            targets: (T, 2) absolute targets [m]; observations: (T, 2) [m].
+
+        Returns:
+            (final state, :class:`BankTrace` with (T, H) arrays).
+        """
+        _check_x64(self.dtype)
+        tg, ob = check_sequence(targets, observations)
+        return _run(self, key, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
+
+    def run_replicates(self, key, targets, observations, n_replicates: int):
+        """``n_replicates`` independent runs (vmapped); a batched state and trace (R, ...)."""
+        _check_x64(self.dtype)
+        r = _check_count(n_replicates, "n_replicates")
+        tg, ob = check_sequence(targets, observations)
+        keys = jax.random.split(key, r)
+        return _run_many(self, keys, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
+
+    def weights(self, state: BankState) -> tuple[jax.Array, ...]:
+        """Normalised within-type weights W (n,) of every type."""
+        return tuple(jnp.exp(tp.log_w) for tp in state.types)
+
+    def map_particle(self, state: BankState):
+        """The thesis's estimate: the particle with the largest bank-wide weight p(m|o) W_i.
+
+        Returns:
+            (Mechanism, x (n_config,) its current configuration, bank-wide weight).
+        """
+        post = np.asarray(self.posterior(state))
+        best = (-1.0, 0, 0)
+        for h, tp in enumerate(state.types):
+            w = np.exp(np.asarray(tp.log_w, dtype=float))
+            i = int(np.argmax(w))
+            if post[h] * w[i] > best[0]:
+                best = (post[h] * w[i], h, i)
+        wmax, h, i = best
+        tp = state.types[h]
+        mech = Mechanism(self.types[h], tuple(np.asarray(tp.theta[i], dtype=float)),
+                         label=f"MAP particle ({self.types[h].name})")
+        return mech, np.asarray(tp.x[i]), float(wmax)
+
+    def posterior_mean(self, state: BankState, type_name: str | None = None) -> Mechanism:
+        """Weighted posterior mean of θ within a type (default: the MAP type).
+
+        Angular parameters (unit ``rad``) are averaged on the circle, with the period of
+        their prior's support (π for the prismatic axis, 2π otherwise).
+        """
+        if type_name is None:
+            h = int(np.argmax(np.asarray(self.posterior(state))))
+        else:
+            names = self.hypothesis_names
+            kname = get_type(type_name).name
+            if kname not in names:
+                raise ValueError(f"type {type_name!r} is not in this bank ({', '.join(names)})")
+            h = names.index(kname)
+        kind = self.types[h]
+        tp = state.types[h]
+        w = np.exp(np.asarray(tp.log_w, dtype=float))
+        w = w / w.sum() if w.sum() > 0 else np.full_like(w, 1.0 / w.size)
+        th = np.asarray(tp.theta, dtype=float)
+        periods = _param_periods(kind, self.prior_of(h))
+        mean = np.empty(kind.n_params)
+        for j in range(kind.n_params):
+            if periods[j] is None:
+                mean[j] = np.sum(w * th[:, j])
+            else:
+                p = periods[j]
+                z = np.sum(w * np.exp(2j * np.pi * th[:, j] / p))
+                ang = np.angle(z) * p / (2 * np.pi)
+                lo = _support_low(self.prior_of(h), j)
+                mean[j] = lo + (ang - lo) % p if lo is not None else ang
+        return Mechanism(kind, tuple(mean), label=f"posterior mean ({kind.name})")
+
+
+# ---------------------------------------------------------------- validation
+def _is_concrete(a) -> bool:
+    return not isinstance(a, jax.core.Tracer)
+
+
+def _check_point(a, name: str) -> None:
+    if not _is_concrete(a):
+        return
+    arr = np.asarray(a, dtype=float)
+    if arr.shape != (2,):
+        raise ValueError(f"{name} must have shape (2,); got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values: {arr}")
+
+
+def _check_count(n, name: str) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
+        raise ValueError(f"{name} must be a positive integer; got {n!r}")
+    return int(n)
+
+
+def check_sequence(targets, observations) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a (T, 2) target sequence and matching (T, 2) observations.
+
+    Raises:
+        ValueError: wrong shape, NaN/inf, or lengths that differ.
+    """
+    tg = check_targets(targets, workspace=False)
+    ob = np.asarray(observations, dtype=float)
+    if ob.ndim == 1:
+        ob = ob[None, :]
+    if ob.ndim != 2 or ob.shape[-1] != 2:
+        raise ValueError(f"observations must have shape (T, 2); got {np.shape(observations)}")
+    if ob.shape[0] != tg.shape[0]:
+        raise ValueError(
+            f"got {tg.shape[0]} actions but {ob.shape[0]} observations; they must match"
+        )
+    if not np.all(np.isfinite(ob)):
+        i = int(np.argmax(~np.all(np.isfinite(ob), axis=1)))
+        raise ValueError(f"observations[{i}] contains NaN or infinite values")
+    return tg, ob
+
+
+def _param_periods(kind: MechanismType, prior):
+    out = []
+    for j, unit in enumerate(kind.param_units):
+        if unit != "rad":
+            out.append(None)
+            continue
+        lo, hi = _support_low(prior, j), _support_high(prior, j)
+        if lo is not None and hi is not None and abs((hi - lo) - np.pi) < 1e-6:
+            out.append(np.pi)
+        else:
+            out.append(2 * np.pi)
+    return out
+
+
+def _support_low(prior, j):
+    try:
+        return float(np.asarray(prior.support.lower_bound)[j])
+    except (AttributeError, IndexError, TypeError, NotImplementedError):
+        return None
+
+
+def _support_high(prior, j):
+    try:
+        return float(np.asarray(prior.support.upper_bound)[j])
+    except (AttributeError, IndexError, TypeError, NotImplementedError):
+        return None
+
+
+# ---------------------------------------------------------------- pure core
+def _posterior_from_log_z(log_prior, log_z):
+    lp = log_prior + log_z
+    m = jnp.max(lp)
+    alive = jnp.isfinite(m)
+    p = jnp.exp(lp - jnp.where(alive, m, 0.0))
+    p = p / jnp.where(alive, jnp.sum(p), 1.0)
+    return jnp.where(alive, p, jnp.exp(log_prior))
+
+
+def _ess(log_w):
+    w = jnp.exp(log_w)
+    return 1.0 / jnp.sum(w * w)
+
+
+def _init_type(bank: ParticleBank, h: int, key) -> TypeParticles:
+    kind = bank.types[h]
+    n = bank.n_particles
+    dt = jnp.dtype(bank.dtype)
+    if kind.n_params:
+        theta = jnp.asarray(bank.prior_of(h).sample(key, (n,)), dt).reshape(n, kind.n_params)
+    else:
+        theta = jnp.zeros((n, 0), dt)
+    x = jax.vmap(kind.start)(theta).astype(dt).reshape(n, kind.n_config)
+    log_w = jnp.full((n,), -math.log(n), dt)
+    return TypeParticles(theta, x, log_w, jnp.zeros((), dt), jnp.arange(n, dtype=jnp.int32),
+                         jnp.zeros((), jnp.int32), jnp.asarray(float(n), dt),
+                         jnp.zeros((), bool))
+
+
+def _init_impl(bank: ParticleBank, key) -> BankState:
+    keys = jax.random.split(key, bank.n_types)
+    return BankState(tuple(_init_type(bank, h, keys[h]) for h in range(bank.n_types)),
+                     jnp.zeros((), jnp.int32))
+
+
+_init = jax.jit(_init_impl, static_argnums=0)
+
+
+def _log_lik(bank: ParticleBank, handles, obs):
+    d2 = jnp.sum((handles - obs) ** 2, axis=-1)
+    if bank.observation == "gaussian":
+        s2 = bank.noise.sigma_obs ** 2
+        return -0.5 * d2 / s2 - math.log(2 * math.pi * s2)
+    rho = bank.disc_radius
+    return jnp.where(d2 <= rho * rho, -math.log(math.pi * rho * rho), -jnp.inf).astype(d2.dtype)
+
+
+def _move(bank: ParticleBank, kind: MechanismType, key, theta, x, target):
+    """Transition proposal for all particles of one type: (n, c) -> (n, c)."""
+    n = theta.shape[0]
+    if kind.n_config == 0:
+        return x
+    nominal = jax.vmap(lambda th, xx: kind.step(th, xx, target, bank.controller))(theta, x)
+    keys = jax.random.split(key, n)
+    return jax.vmap(lambda k, th, xx: perturb(kind, k, th, xx, bank.noise.sigma_trans))(
+        keys, theta, nominal)
+
+
+def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs):
+    kind = bank.types[h]
+    n = bank.n_particles
+    k_res, k_mv = jax.random.split(key)
+    resampler = get_resampler(bank.resampling)
+    do_res = tp.ess < bank.ess_threshold * n
+
+    def res(tp):
+        anc = resampler(k_res, jnp.exp(tp.log_w), n)
+        return tp._replace(theta=tp.theta[anc], x=tp.x[anc], eve=tp.eve[anc],
+                           log_w=jnp.full_like(tp.log_w, -math.log(n)),
+                           n_resampled=tp.n_resampled + 1)
+
+    if kind.n_params == 0 and kind.n_config == 0:
+        tp = jax.lax.cond(do_res, lambda t: t._replace(
+            log_w=jnp.full_like(t.log_w, -math.log(n)), n_resampled=t.n_resampled + 1,
+            eve=jnp.zeros_like(t.eve)), lambda t: t, tp)
+    else:
+        tp = jax.lax.cond(do_res, res, lambda t: t, tp)
+    x = _move(bank, kind, k_mv, tp.theta, tp.x, target)
+    hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2)
+    ll = _log_lik(bank, hs, obs)
+    a = tp.log_w + ll
+    incr = logsumexp(a)
+    ok = jnp.isfinite(incr)
+    log_w = jnp.where(ok, a - jnp.where(ok, incr, 0.0), tp.log_w)
+    log_z = jnp.where(ok, tp.log_z + incr, -jnp.inf).astype(tp.log_z.dtype)
+    return tp._replace(x=x, log_w=log_w, log_z=log_z, ess=_ess(log_w).astype(tp.ess.dtype),
+                       resampled=do_res)
+
+
+def _update_impl(bank: ParticleBank, state: BankState, key, target, obs) -> BankState:
+    keys = jax.random.split(key, bank.n_types)
+    types = tuple(_update_type(bank, h, tp, keys[h], target, obs)
+                  for h, tp in enumerate(state.types))
+    return BankState(types, state.t + 1)
+
+
+_update = jax.jit(_update_impl, static_argnums=0)
+
+
+def _run_impl(bank: ParticleBank, key, targets, observations):
+    k0, ks = jax.random.split(key)
+    state = _init_impl(bank, k0)
+    keys = jax.random.split(ks, targets.shape[0])
+
+    def body(s, inp):
+        k, tg, ob = inp
+        s = _update_impl(bank, s, k, tg, ob)
+        rec = BankTrace(jnp.stack([tp.log_z for tp in s.types]),
+                        jnp.stack([tp.ess for tp in s.types]),
+                        jnp.stack([tp.resampled for tp in s.types]))
+        return s, rec
+
+    return jax.lax.scan(body, state, (keys, targets, observations))
+
+
+_run = jax.jit(_run_impl, static_argnums=0)
+_run_many = jax.jit(jax.vmap(_run_impl, in_axes=(None, 0, None, None)), static_argnums=0)
+
+
+def _pick(key, log_w):
+    return jax.random.categorical(key, log_w)
+
+
+def _sample_observation(bank: ParticleBank, state: BankState, key, target):
+    keys = jax.random.split(key, 2 * bank.n_types + 2)
+    cands = []
+    for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
+        i = _pick(keys[2 * h], jnp.where(jnp.isfinite(tp.log_w), tp.log_w, -jnp.inf))
+        th, xx = tp.theta[i], tp.x[i]
+        if kind.n_config:
+            nom = kind.step(th, xx, target, bank.controller)
+            xx = perturb(kind, keys[2 * h + 1], th, nom, bank.noise.sigma_trans)
+        cands.append(kind.handle(th, xx))
+    cands = jnp.stack(cands)
+    post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
+    m = jax.random.categorical(keys[-2], jnp.log(post))
+    h = cands[m]
+    if bank.observation == "gaussian":
+        return h + bank.noise.sigma_obs * jax.random.normal(keys[-1], (2,), h.dtype)
+    ku, kr = jax.random.split(keys[-1])
+    ang = jax.random.uniform(ku, (), h.dtype, 0.0, 2 * jnp.pi)
+    rad = bank.disc_radius * jnp.sqrt(jax.random.uniform(kr, (), h.dtype))
+    return h + rad * jnp.stack([jnp.cos(ang), jnp.sin(ang)])
+
+
+_sample_observation = jax.jit(_sample_observation, static_argnums=0)
+
+
+def _nominal_observations(bank: ParticleBank, state: BankState, target):
+    out = []
+    for kind, tp in zip(bank.types, state.types, strict=True):
+        i = jnp.argmax(tp.log_w)
+        th, xx = tp.theta[i], tp.x[i]
+        out.append(kind.handle(th, kind.step(th, xx, target, bank.controller)))
+    return jnp.stack(out)
+
+
+_nominal_observations = jax.jit(_nominal_observations, static_argnums=0)
+
+
+__all__ = [
+    "DEFAULT_TYPES", "BankState", "BankTrace", "ParticleBank", "TypeParticles",
+    "check_sequence",
+]
