@@ -1,0 +1,218 @@
+"""Action selection (thesis §3.3, §3.4, §3.6.2; SPEC §6): random, entropy, racing.
+
+Written only against the :class:`mechppl.inference.base.BeliefFilter` protocol, so the grid
+filter and the particle bank share it. Every selector is a pure JAX function
+``(filt, state, key, targets (A, 2), valid (A,)) -> (index (), scores (A,))`` with the
+filter, the strategy and k static; scores are vectorised over actions (and over the k
+sampled observations) with ``vmap`` — no Python loop over either.
+
+* **random**: uniform over the valid actions.
+* **entropy** (SELECTACTION): for each action draw k observations from the belief's
+  predictive (``filt.sample_observation``), update, and score the action by minus the mean
+  entropy of the posterior over hypotheses (``over="hypothesis"``, the default: the
+  model-parameter marginal) or of the full state (``over="state"``, the thesis's H(s); the
+  filter must provide ``state_entropy(state)``). The same k keys are used for every action
+  (common random numbers), which lowers the variance of the comparison.
+* **racing** (SELECTACTIONRACING): the two most probable hypotheses, each at its most
+  probable state; score each action by the distance between their nominal observations
+  (``filt.nominal_observations``) and take the farthest.
+
+Ties (e.g. racing between two hypotheses that predict the same for every action) are
+broken uniformly at random among the actions within ``1e-6`` of the best score.
+
+Action sets: absolute targets (Fig. 3-2a) or relative displacements from the gripper's
+current position (Fig. 3-2b). An action whose target leaves the workspace is never chosen
+(``valid`` is False for it). For relative actions the robot knows its gripper only through
+its observations: the position used is the **last observation** (the origin before the
+first action), clipped to the workspace square (see ``docs/grid.md``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mechppl.domain import (
+    ABSOLUTE_TARGETS,
+    RELATIVE_DISPLACEMENTS,
+    WORKSPACE_HALF_WIDTH,
+    in_workspace,
+)
+from mechppl.inference.base import entropy
+
+STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing")
+ENTROPY_OVER: tuple[str, ...] = ("hypothesis", "state")
+_TIE_TOL = 1e-6
+
+
+class ActionSet(NamedTuple):
+    """A discrete action set.
+
+    Attributes:
+        mode: ``"absolute"`` (vectors are targets) or ``"relative"`` (vectors are
+            displacements from the gripper's position).
+        vectors: (A, 2) [m].
+    """
+
+    mode: str
+    vectors: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(np.shape(self.vectors)[0])
+
+
+ABSOLUTE = ActionSet("absolute", np.asarray(ABSOLUTE_TARGETS))
+RELATIVE = ActionSet("relative", np.asarray(RELATIVE_DISPLACEMENTS))
+ACTION_SETS: dict[str, ActionSet] = {"absolute": ABSOLUTE, "relative": RELATIVE}
+
+
+def get_action_set(name) -> ActionSet:
+    """``"absolute"`` / ``"relative"`` or an ``ActionSet``; ValueError otherwise."""
+    if isinstance(name, ActionSet):
+        if name.mode not in ACTION_SETS:
+            raise ValueError(f"action-set mode must be 'absolute' or 'relative'; got {name.mode!r}")
+        v = np.asarray(name.vectors, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] == 0 or not np.all(np.isfinite(v)):
+            raise ValueError(f"action vectors must be a finite (A, 2) array; got shape {v.shape}")
+        if name.mode == "absolute" and not np.all(in_workspace(v)):
+            raise ValueError("absolute action targets must lie in the workspace")
+        return ActionSet(name.mode, v)
+    if name not in ACTION_SETS:
+        raise ValueError(f"unknown action set {name!r}; choose 'absolute' or 'relative'")
+    return ACTION_SETS[name]
+
+
+def check_strategy(strategy: str) -> str:
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
+    return strategy
+
+
+def candidate_targets(action_set: ActionSet, position):
+    """Absolute targets of every action and which are allowed.
+
+    Args:
+        action_set: the action set.
+        position: the robot's estimate of its gripper position (2,) [m] (relative actions
+            only; clipped to the workspace square).
+
+    Returns:
+        ``(targets (A, 2), valid (A,) bool)``; targets outside the workspace are invalid.
+    """
+    vec = jnp.asarray(action_set.vectors, dtype=jnp.result_type(float))
+    if action_set.mode == "absolute":
+        targets = vec
+    else:
+        p = jnp.clip(jnp.asarray(position, dtype=vec.dtype), -WORKSPACE_HALF_WIDTH,
+                     WORKSPACE_HALF_WIDTH)
+        targets = p[None, :] + vec
+    return targets, in_workspace(targets)
+
+
+def choose(key, scores, valid):
+    """Index of the best valid score, ties (within 1e-6) broken uniformly at random.
+
+    Returns -1 never: if no action is valid, index 0's validity is ignored and the best
+    of all actions is taken (callers guarantee at least one valid action).
+    """
+    valid = jnp.where(jnp.any(valid), valid, jnp.ones_like(valid))
+    s = jnp.where(valid, scores, -jnp.inf)
+    best = jnp.max(s)
+    cand = valid & (s >= best - _TIE_TOL * jnp.maximum(1.0, jnp.abs(best)))
+    return jax.random.categorical(key, jnp.where(cand, 0.0, -jnp.inf))
+
+
+# ----------------------------------------------------------------------- scores
+def random_scores(filt, state, key, targets):
+    """All-equal scores: ``choose`` then picks uniformly among valid actions. (A,)."""
+    return jnp.zeros(targets.shape[:1])
+
+
+def entropy_scores(filt, state, key, targets, k: int = 10, over: str = "hypothesis"):
+    """Minus the expected posterior entropy per action, (A,), from k sampled observations.
+
+    Vectorised: ``vmap`` over actions of a ``vmap`` over the k samples. Because the
+    prediction does not depend on the sampled observation, it is computed once per action.
+    """
+    if over not in ENTROPY_OVER:
+        raise ValueError(f"entropy over must be one of {ENTROPY_OVER}; got {over!r}")
+    if int(k) < 1:
+        raise ValueError(f"k (samples per action) must be a positive integer; got {k!r}")
+    if over == "state":
+        if not hasattr(filt, "state_entropy"):
+            raise ValueError(f"{type(filt).__name__} has no state_entropy(); use over='hypothesis'")
+
+        def ent(s):
+            return filt.state_entropy(s)
+    else:
+
+        def ent(s):
+            return entropy(filt.posterior(s))
+
+    keys = jax.random.split(key, int(k))
+
+    def one_sample(target, kk):
+        k1, k2 = jax.random.split(kk)
+        o = filt.sample_observation(state, k1, target)
+        return ent(filt.update(state, k2, target, o))
+
+    def one_action(target):
+        return jnp.mean(jax.vmap(lambda kk: one_sample(target, kk))(keys))
+
+    return -jax.vmap(one_action)(targets)
+
+
+def racing_scores(filt, state, key, targets):
+    """Distance [m] between the nominal observations of the two most probable hypotheses
+    (each at its most probable state) for every action, (A,)."""
+    p = filt.posterior(state)
+    _, top = jax.lax.top_k(p, 2) if p.shape[0] >= 2 else (None, jnp.zeros((2,), jnp.int32))
+
+    def one(target):
+        nom = filt.nominal_observations(state, target)
+        return jnp.linalg.norm(nom[top[0]] - nom[top[1]])
+
+    return jax.vmap(one)(targets)
+
+
+def select_action(filt, state, key, targets, valid, strategy: str = "racing", k: int = 10,
+                  over: str = "hypothesis"):
+    """Choose an action. Pure; ``filt``, ``strategy``, ``k``, ``over`` are static.
+
+    Args:
+        filt: any ``BeliefFilter``; state: its state.
+        key: PRNG key.
+        targets: (A, 2) absolute targets [m]; valid: (A,) bool (workspace rule).
+        strategy: ``"random"``, ``"entropy"`` or ``"racing"``.
+        k: sampled observations per action (entropy).
+        over: ``"hypothesis"`` or ``"state"`` (entropy).
+
+    Returns:
+        ``(index () int, scores (A,))`` — higher score is better.
+    """
+    check_strategy(strategy)
+    k_score, k_choose = jax.random.split(key)
+    if strategy == "random":
+        scores = random_scores(filt, state, k_score, targets)
+    elif strategy == "entropy":
+        scores = entropy_scores(filt, state, k_score, targets, k=k, over=over)
+    else:
+        scores = racing_scores(filt, state, k_score, targets)
+    return choose(k_choose, scores, valid), scores
+
+
+def make_selector(filt, strategy: str = "racing", k: int = 10, over: str = "hypothesis"):
+    """A jitted ``(state, key, targets, valid) -> (index, scores)`` for one filter."""
+    check_strategy(strategy)
+    if over not in ENTROPY_OVER:
+        raise ValueError(f"entropy over must be one of {ENTROPY_OVER}; got {over!r}")
+
+    @jax.jit
+    def selector(state, key, targets, valid):
+        return select_action(filt, state, key, targets, valid, strategy, k, over)
+
+    return selector

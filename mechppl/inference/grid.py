@@ -1,0 +1,557 @@
+"""Exact grid inference: the discrete Bayes filter of thesis §3.1/§3.4 (SPEC §5).
+
+A *hypothesis space* is a list of model-parameter pairs (:class:`~mechppl.models.Mechanism`),
+several per type allowed. Each pair carries a grid of configuration cells (a canonical
+configuration per cell) whose handle lies in the workspace plus a margin. The belief is
+kept **per pair**: a normalised log-belief over the pair's cells plus the pair's running
+log evidence ``log p(o_1:t | pair, a_0:t-1)``. The joint belief over (pair, cell) is
+``prior(pair) · exp(log_evidence(pair)) · belief(cell | pair)``, normalised.
+
+Prediction (SPEC §5.2): from each source cell's canonical configuration take the nominal
+next configuration (the compliant controller), map it to its handle ĥ_i, and spread the
+cell's mass over the cells *of the same pair* with weights ``N(h_j; ĥ_i, σ_trans² I)``
+evaluated between handles (observation space), **normalised per source cell**, so mass is
+conserved inside each pair. Because types and parameters never change, the transition
+is block-diagonal by pair: the cost is Σ_b n_b², computed per type group as a batched
+``(G, n, n)`` log-sum-exp (pairs of a type are padded to the group's largest grid).
+
+Update: add ``log N(o; h_j, σ_obs² I)``; the log-sum-exp over a pair's cells is that
+step's log normaliser, accumulated into the pair's log evidence. Everything stays in log
+space. An observation whose likelihood would underflow in linear float arithmetic under
+every cell of every pair is counted in ``GridState.n_underflow`` (the log-space update is
+still exact); one that gives a non-finite log-likelihood under a pair (|o| ~ 1e19 m in
+float32) leaves that pair's belief at its prediction and its evidence unchanged, and is
+counted in ``GridState.n_impossible``, so the posterior always stays a valid distribution.
+
+Functional core: :class:`GridState` is an immutable NamedTuple; :meth:`GridFilter.update`
+is a pure function (jitted as :meth:`GridFilter.step`); :func:`run_filter` is a
+``lax.scan`` over a run; :func:`batch_run_filter` a ``vmap`` over runs. ``GridFilter``
+implements :class:`mechppl.inference.base.BeliefFilter` with hypotheses = pairs.
+
+Default resolution: ``resolution = 0.03`` m of handle travel between neighbouring cells
+and ``margin = 0.03`` m around the workspace, which gives 311 cells for Table 3.2 and 448
+for Table 3.3 (the thesis had 292 and 456); see ``docs/grid.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import logsumexp
+
+from mechppl.domain import WORKSPACE_HALF_WIDTH
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
+from mechppl.models.noise import Noise
+
+#: Default spacing of the configuration grid [m of handle travel].
+DEFAULT_RESOLUTION: float = 0.03
+#: Default margin around the workspace inside which cells are kept [m].
+DEFAULT_MARGIN: float = 0.03
+#: Default filter noise (thesis §3.2.4): σ_trans = 0.01 m, σ_obs = 0.10 m.
+DEFAULT_NOISE: Noise = Noise(0.01, 0.10)
+
+# log of the smallest normal float32: below this a linear-space likelihood underflows
+_LOG_TINY = float(np.log(np.finfo(np.float32).tiny))
+_NEG_INF = -jnp.inf
+
+
+class GridState(NamedTuple):
+    """The grid filter's belief (a pytree; every field is an array).
+
+    Attributes:
+        log_belief: tuple over type groups of ``(G_g, n_g)`` arrays: normalised
+            log p(x = cell | pair, o_1:t); padding cells hold −inf.
+        log_evidence: (H,) running log p(o_1:t | pair, a_0:t-1) per pair [nats].
+        t: () int32, number of updates so far.
+        n_underflow: () int32, updates whose observation would underflow in linear
+            arithmetic under every cell (handled exactly in log space).
+        n_impossible: () int32, updates with a non-finite log-likelihood under some pair
+            (those pairs kept their prediction).
+    """
+
+    log_belief: tuple
+    log_evidence: jax.Array
+    t: jax.Array
+    n_underflow: jax.Array
+    n_impossible: jax.Array
+
+
+# --------------------------------------------------------------------------- cell grids
+def _steps(lo: float, hi: float, h: float) -> np.ndarray:
+    """Integers k with lo <= k*h <= hi (inclusive, with slack)."""
+    k0 = math.ceil(lo / h - 1e-9)
+    k1 = math.floor(hi / h + 1e-9)
+    return np.arange(k0, k1 + 1)
+
+
+def _angle_offsets(radius: float, h: float) -> np.ndarray:
+    """Angle offsets k·h/radius covering the circle once (no duplicate at ±π)."""
+    n = max(int(math.floor(2 * math.pi * radius / h)), 1)
+    k = np.arange(n) - n // 2
+    return k * (2 * math.pi / n)
+
+
+def candidate_configs(mech: Mechanism, resolution: float) -> np.ndarray:
+    """Canonical configurations (N, n_config) of a regular grid through the start x₀.
+
+    Spacing: ``resolution`` metres of handle travel per axis (angles: resolution/radius,
+    rounded so the circle closes). Cells are not yet restricted to the workspace.
+
+    Raises:
+        ValueError: a mechanism type without a grid rule (pass ``cells=`` instead).
+    """
+    h = float(resolution)
+    kind = mech.kind
+    th = np.asarray(mech.theta, dtype=float)
+    name = kind.name
+    reach = WORKSPACE_HALF_WIDTH * 4  # generous: the workspace filter trims later
+    if name == "free":
+        k = _steps(-reach, reach, h) * h
+        X, Y = np.meshgrid(k, k, indexing="ij")
+        return np.stack([X.ravel(), Y.ravel()], axis=1)
+    if name == "fixed":
+        return np.zeros((1, 0))
+    if name == "revolute":
+        r, a0 = th
+        return (a0 + _angle_offsets(r, h))[:, None]
+    if name == "prismatic":
+        return (_steps(-reach, reach, h) * h)[:, None]
+    if name == "latch-1":
+        r, aL, bL = th
+        betas = bL - np.arange(0, int(math.floor(bL / h + 1e-9)) + 1) * h
+        rows = []
+        for b in betas:
+            for a in aL + _angle_offsets(r + b, h):
+                rows.append((a, b))
+        return np.array(rows)
+    if name == "latch-2":
+        _, b1L, b2L = th
+        travel = getattr(kind, "travel", 0.3)
+        b1 = b1L + _steps(-travel, travel, h) * h
+        b2 = b2L - np.arange(0, int(math.floor(b2L / h + 1e-9)) + 1) * h
+        B1, B2 = np.meshgrid(b1, b2, indexing="ij")
+        return np.stack([B1.ravel(), B2.ravel()], axis=1)
+    raise ValueError(
+        f"no grid rule for mechanism type {name!r}; pass its cells explicitly (cells=...)"
+    )
+
+
+def build_cells(mech: Mechanism, resolution: float = DEFAULT_RESOLUTION,
+                margin: float = DEFAULT_MARGIN) -> np.ndarray:
+    """The grid cells (n, n_config) of one pair: candidate configurations whose handle lies
+    in the workspace square widened by ``margin``; the start x₀ is always cell 0.
+
+    Raises:
+        ValueError: a non-positive resolution or negative margin.
+    """
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"resolution must be a positive number of metres; got {resolution!r}")
+    if not (np.isfinite(margin) and margin >= 0):
+        raise ValueError(f"margin must be a non-negative number of metres; got {margin!r}")
+    cand = candidate_configs(mech, resolution)
+    kind, th = mech.kind, mech.theta_array
+    x0 = np.asarray(mech.start(), dtype=float)[None, :]
+    if cand.shape[0] == 0:
+        return x0
+    hs = np.asarray(jax.vmap(lambda x: kind.handle(th, x))(jnp.asarray(cand)))
+    keep = np.all(np.abs(hs) <= WORKSPACE_HALF_WIDTH + margin + 1e-9, axis=1)
+    cand = cand[keep]
+    # put x0 first (it is on the grid by construction; drop its duplicate)
+    if cand.shape[1]:
+        d = np.max(np.abs(cand - x0), axis=1)
+        cand = cand[d > 1e-9]
+    else:
+        cand = cand[:0]
+    return np.concatenate([x0, cand], axis=0)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _check_point(v, name: str) -> jax.Array:
+    """Shape (2,) always; finiteness when the value is concrete."""
+    shape = jnp.shape(v)
+    if tuple(shape) != (2,):
+        raise ValueError(f"{name} must have shape (2,); got {tuple(shape)}")
+    if not isinstance(v, jax.core.Tracer):
+        arr = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} contains NaN or infinite values: {arr}")
+    return jnp.asarray(v, dtype=jnp.result_type(float))
+
+
+class _Group(NamedTuple):
+    kind: MechanismType
+    pairs: tuple[int, ...]     # indices into the hypothesis list
+    theta: np.ndarray          # (G, p)
+    configs: np.ndarray        # (G, n, c); padding = x0
+    handles: np.ndarray        # (G, n, 2)
+    mask: np.ndarray           # (G, n) bool
+
+
+class GridFilter:
+    """The discrete Bayes filter over model-parameter pairs (implements ``BeliefFilter``).
+
+    Args:
+        hypotheses: the model-parameter pairs (non-empty sequence of ``Mechanism``).
+        noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m] (thesis ch. 3 default).
+        resolution: grid spacing [m of handle travel].
+        margin: keep cells whose handle is within the workspace widened by this [m].
+        prior: prior probability per pair (H,), default uniform (thesis).
+        cells: optional ``{index or name: configs (n, n_config)}`` overriding grids; the
+            first row must be the start configuration.
+        controller: the compliant controller used for nominal transitions.
+
+    Attributes:
+        hypothesis_names / hypothesis_types: per pair, length H.
+        sizes: number of cells of each pair (H,).
+    """
+
+    def __init__(self, hypotheses: Sequence[Mechanism], *, noise: Noise = DEFAULT_NOISE,
+                 resolution: float = DEFAULT_RESOLUTION, margin: float = DEFAULT_MARGIN,
+                 prior=None, cells: dict | None = None,
+                 controller: Controller = DEFAULT_CONTROLLER):
+        hyps = tuple(hypotheses)
+        if not hyps:
+            raise ValueError("the hypothesis space is empty; give at least one mechanism")
+        for i, m in enumerate(hyps):
+            if not isinstance(m, Mechanism):
+                raise ValueError(f"hypothesis {i} is not a Mechanism: {m!r}")
+        st, so = float(noise[0]), float(noise[1])
+        if not (np.isfinite(st) and st > 0 and np.isfinite(so) and so > 0):
+            raise ValueError(f"grid filter noise must be positive and finite; got {tuple(noise)}")
+        self.hypotheses = hyps
+        self.noise = Noise(st, so)
+        self.resolution = float(resolution)
+        self.margin = float(margin)
+        self.controller = controller
+        self.hypothesis_names = tuple(m.name for m in hyps)
+        self.hypothesis_types = tuple(m.kind.name for m in hyps)
+        if len(set(self.hypothesis_names)) != len(hyps):
+            # make names unique so results can be indexed by them
+            self.hypothesis_names = tuple(f"{n}#{i}" for i, n in enumerate(self.hypothesis_names))
+        H = len(hyps)
+        if prior is None:
+            p = np.full(H, 1.0 / H)
+        else:
+            p = np.asarray(prior, dtype=float)
+            if p.shape != (H,) or not np.all(np.isfinite(p)) or np.any(p < 0) or p.sum() <= 0:
+                raise ValueError(f"prior must be {H} non-negative finite numbers; got {prior!r}")
+            p = p / p.sum()
+        with np.errstate(divide="ignore"):
+            self.log_prior = jnp.asarray(np.log(p))
+        cells = dict(cells or {})
+        per = []
+        for i, m in enumerate(hyps):
+            c = cells.get(i, cells.get(m.name))
+            if c is None:
+                c = build_cells(m, self.resolution, self.margin)
+            else:
+                c = np.asarray(c, dtype=float).reshape(-1, m.kind.n_config)
+                if c.shape[0] == 0:
+                    raise ValueError(f"cells for {m.name} are empty")
+            per.append(c)
+        self.sizes = np.array([c.shape[0] for c in per])
+        # group by type (static python loop over types, never over cells)
+        kinds: list[MechanismType] = []
+        for m in hyps:
+            if m.kind not in kinds:
+                kinds.append(m.kind)
+        groups = []
+        for kind in kinds:
+            idx = tuple(i for i, m in enumerate(hyps) if m.kind == kind)
+            n = max(per[i].shape[0] for i in idx)
+            G, c = len(idx), kind.n_config
+            theta = np.stack([np.asarray(hyps[i].theta, dtype=float).reshape(kind.n_params)
+                              for i in idx])
+            conf = np.zeros((G, n, c))
+            mask = np.zeros((G, n), dtype=bool)
+            for g, i in enumerate(idx):
+                ci = per[i]
+                conf[g] = ci[0]
+                conf[g, : ci.shape[0]] = ci
+                mask[g, : ci.shape[0]] = True
+            hand = np.asarray(
+                jax.vmap(jax.vmap(kind.handle, in_axes=(None, 0)))(jnp.asarray(theta),
+                                                                  jnp.asarray(conf))
+            ).reshape(G, n, 2)
+            groups.append(_Group(kind, idx, theta, conf, hand, mask))
+        self.groups = tuple(groups)
+        order = np.concatenate([np.array(g.pairs) for g in groups])
+        self._inv = np.argsort(order)  # concat(group values)[_inv] -> hypothesis order
+        self.type_names = tuple(dict.fromkeys(self.hypothesis_types))
+        self._type_index = np.array([self.type_names.index(t) for t in self.hypothesis_types])
+        self.step = jax.jit(self.update)
+        self.run = jax.jit(self._run)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_hypotheses(self) -> int:
+        return len(self.hypotheses)
+
+    @property
+    def n_cells(self) -> int:
+        """Total number of grid cells Σ_b n_b."""
+        return int(self.sizes.sum())
+
+    @property
+    def transition_cost(self) -> int:
+        """Σ_b n_b² (the block-diagonal prediction's work; the thesis's was (Σ n_b)²)."""
+        return int(np.sum(self.sizes.astype(np.int64) ** 2))
+
+    def cells(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Canonical configurations (n, c) and handles (n, 2) of pair ``i``."""
+        for g in self.groups:
+            if i in g.pairs:
+                r = g.pairs.index(i)
+                n = int(self.sizes[i])
+                return g.configs[r, :n], g.handles[r, :n]
+        raise ValueError(f"no hypothesis {i}")
+
+    def __repr__(self):
+        return (f"GridFilter({self.n_hypotheses} pairs, {self.n_cells} cells, "
+                f"resolution={self.resolution} m, margin={self.margin} m, noise={self.noise})")
+
+    # ------------------------------------------------------------------ core
+    def init(self, key=None) -> GridState:
+        """Prior belief: each pair's mass on its start cell (handle at the origin)."""
+        lb = tuple(
+            jnp.asarray(np.where(np.arange(g.mask.shape[1])[None, :] == 0, 0.0, -np.inf)
+                        * np.ones(g.mask.shape))
+            for g in self.groups
+        )
+        z = jnp.zeros((), jnp.int32)
+        return GridState(lb, jnp.zeros((self.n_hypotheses,)), z, z, z)
+
+    def _nominal_handles(self, g: _Group, target):
+        """Handles (G, n, 2) of every cell's nominal next configuration toward ``target``."""
+        kind, ctrl = g.kind, self.controller
+
+        def one(theta, x):
+            return kind.handle(theta, kind.step(theta, x, target, ctrl))
+
+        return jax.vmap(jax.vmap(one, in_axes=(None, 0)))(jnp.asarray(g.theta),
+                                                          jnp.asarray(g.configs))
+
+    def _predict_group(self, g: _Group, lb, target):
+        """Block-diagonal prediction of one type group: (G, n) -> (G, n), Σ_b n_b² work."""
+        nh = self._nominal_handles(g, target)                        # (G, n, 2)
+        hc = jnp.asarray(g.handles)                                   # (G, n, 2)
+        d2 = jnp.sum((nh[:, :, None, :] - hc[:, None, :, :]) ** 2, axis=-1)  # (G, src, dst)
+        logw = -0.5 * d2 / self.noise.sigma_trans**2
+        logw = jnp.where(jnp.asarray(g.mask)[:, None, :], logw, _NEG_INF)
+        logw = logw - logsumexp(logw, axis=-1, keepdims=True)        # normalised per source
+        return logsumexp(lb[:, :, None] + logw, axis=1)              # (G, dst)
+
+    def predict(self, state: GridState, target) -> tuple:
+        """Predicted per-pair log beliefs after commanding ``target`` (2,) (no observation)."""
+        target = _check_point(target, "target")
+        return tuple(self._predict_group(g, lb, target)
+                     for g, lb in zip(self.groups, state.log_belief, strict=True))
+
+    def _loglik(self, g: _Group, obs):
+        s = self.noise.sigma_obs
+        d2 = jnp.sum((jnp.asarray(g.handles) - obs) ** 2, axis=-1)
+        ll = -0.5 * d2 / s**2 - jnp.log(2 * jnp.pi * s**2)
+        return jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)
+
+    def update(self, state: GridState, key, target, obs) -> GridState:
+        """One filter step: predict with ``target`` (2,) [m], update with ``obs`` (2,) [m].
+
+        Pure and traceable (``key`` is unused: the grid filter is exact). Raises
+        ``ValueError`` for wrong shapes and, on concrete inputs, NaN/inf values.
+        """
+        target = _check_point(target, "target")
+        obs = _check_point(obs, "observation")
+        pred = self.predict(state, target)
+        new_lb, incs, max_ll, bad = [], [], [], []
+        for g, lp in zip(self.groups, pred, strict=True):
+            ll = self._loglik(g, obs)
+            post = lp + ll
+            inc = logsumexp(post, axis=-1)                            # (G,)
+            ok = jnp.isfinite(inc)
+            norm = jnp.where(ok[:, None], post - jnp.where(ok, inc, 0.0)[:, None], lp)
+            norm = jnp.where(jnp.asarray(g.mask), norm, _NEG_INF)
+            new_lb.append(norm)
+            incs.append(jnp.where(ok, inc, 0.0))
+            max_ll.append(jnp.max(jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)))
+            bad.append(jnp.any(~ok))
+        inc = jnp.concatenate(incs)[self._inv]
+        underflow = jnp.max(jnp.stack(max_ll)) < _LOG_TINY
+        impossible = jnp.any(jnp.stack(bad))
+        return GridState(
+            tuple(new_lb),
+            state.log_evidence + inc,
+            state.t + 1,
+            state.n_underflow + underflow.astype(jnp.int32),
+            state.n_impossible + impossible.astype(jnp.int32),
+        )
+
+    # --------------------------------------------------------- read-outs
+    def log_evidence(self, state: GridState) -> jax.Array:
+        """Running log p(o_1:t | pair, a_0:t-1), (H,) [nats]."""
+        return state.log_evidence
+
+    def log_posterior(self, state: GridState) -> jax.Array:
+        """log P(pair | o_1:t), (H,)."""
+        lj = self.log_prior + state.log_evidence
+        return lj - logsumexp(lj)
+
+    def posterior(self, state: GridState) -> jax.Array:
+        """P(pair | o_1:t), (H,), sums to one."""
+        return jnp.exp(self.log_posterior(state))
+
+    def type_log_evidence(self, state: GridState) -> jax.Array:
+        """log p(o_1:t | type) with the prior over a type's pairs, (n_types,) in
+        ``type_names`` order."""
+        out = []
+        for ti in range(len(self.type_names)):
+            sel = self._type_index == ti
+            lp = self.log_prior[sel] - logsumexp(self.log_prior[sel])
+            out.append(logsumexp(lp + state.log_evidence[sel]))
+        return jnp.stack(out)
+
+    def type_posterior(self, state: GridState) -> jax.Array:
+        """P(type | o_1:t), (n_types,) in ``type_names`` order."""
+        p = self.posterior(state)
+        return jax.ops.segment_sum(p, jnp.asarray(self._type_index),
+                                   num_segments=len(self.type_names))
+
+    def log_marginal_likelihood(self, state: GridState) -> jax.Array:
+        """log p(o_1:t | a_0:t-1) of the whole hypothesis space, ()."""
+        return logsumexp(self.log_prior + state.log_evidence)
+
+    def state_entropy(self, state: GridState) -> jax.Array:
+        """Entropy [nats] of the full joint belief over (pair, cell) (thesis's H(s))."""
+        lpp = self.log_posterior(state)
+        lpair = jnp.concatenate([lpp[jnp.asarray(g.pairs)] for g in self.groups])
+        h = 0.0
+        off = 0
+        for g, lb in zip(self.groups, state.log_belief, strict=True):
+            G = len(g.pairs)
+            lj = lpair[off:off + G][:, None] + lb
+            pj = jnp.exp(lj)
+            h = h - jnp.sum(jnp.where(pj > 0, pj * lj, 0.0))
+            off += G
+        return h
+
+    def map_cells(self, state: GridState):
+        """Per pair, the most probable cell's configuration (padded to 2 dims) and handle.
+
+        Returns:
+            configs (H, 2) (unused dims 0) and handles (H, 2) [m].
+        """
+        cs, hs = [], []
+        for g, lb in zip(self.groups, state.log_belief, strict=True):
+            j = jnp.argmax(lb, axis=-1)                                  # (G,)
+            c = jnp.take_along_axis(jnp.asarray(g.configs), j[:, None, None], axis=1)[:, 0]
+            c = jnp.pad(c, ((0, 0), (0, 2 - c.shape[1])))
+            h = jnp.take_along_axis(jnp.asarray(g.handles), j[:, None, None], axis=1)[:, 0]
+            cs.append(c)
+            hs.append(h)
+        return jnp.concatenate(cs)[self._inv], jnp.concatenate(hs)[self._inv]
+
+    def expected_handle(self, state: GridState) -> jax.Array:
+        """Posterior mean handle position (2,) [m] over pairs and cells."""
+        lpp = self.log_posterior(state)
+        tot = jnp.zeros((2,))
+        for g, lb in zip(self.groups, state.log_belief, strict=True):
+            w = jnp.exp(lpp[jnp.asarray(g.pairs)][:, None] + lb)
+            tot = tot + jnp.sum(w[..., None] * jnp.asarray(g.handles), axis=(0, 1))
+        return tot
+
+    def nominal_observations(self, state: GridState, target) -> jax.Array:
+        """Noise-free next handle (H, 2) of each pair's most probable cell moved toward
+        ``target`` (2,) — what SELECTACTIONRACING compares."""
+        target = _check_point(target, "target")
+        out = []
+        for g, lb in zip(self.groups, state.log_belief, strict=True):
+            j = jnp.argmax(lb, axis=-1)
+            c = jnp.take_along_axis(jnp.asarray(g.configs), j[:, None, None], axis=1)[:, 0]
+            kind, ctrl = g.kind, self.controller
+            h = jax.vmap(lambda th, x, kind=kind, ctrl=ctrl:
+                         kind.handle(th, kind.step(th, x, target, ctrl)))(
+                jnp.asarray(g.theta), c)
+            out.append(h)
+        return jnp.concatenate(out)[self._inv]
+
+    def sample_observation(self, state: GridState, key, target) -> jax.Array:
+        """One draw (2,) from the discretised model's predictive: pair ~ posterior,
+        cell ~ predicted belief of that pair (which includes the transition spread),
+        o ~ N(handle(cell), σ_obs² I)."""
+        target = _check_point(target, "target")
+        k1, k2 = jax.random.split(key)
+        pred = self.predict(state, target)
+        lpp = self.log_posterior(state)
+        logits = jnp.concatenate([
+            (lpp[jnp.asarray(g.pairs)][:, None] + lp).ravel()
+            for g, lp in zip(self.groups, pred, strict=True)
+        ])
+        handles = jnp.concatenate([jnp.asarray(g.handles).reshape(-1, 2) for g in self.groups])
+        j = jax.random.categorical(k1, logits)
+        return handles[j] + self.noise.sigma_obs * jax.random.normal(k2, (2,))
+
+    # --------------------------------------------------------- runs
+    def _run(self, targets, observations, state=None):
+        if state is None:
+            state = self.init()
+        return run_filter(self, targets, observations, state)
+
+
+def run_filter(filt: GridFilter, targets, observations, state: GridState | None = None):
+    """A whole run as one ``lax.scan``.
+
+    Args:
+        filt: the filter.
+        targets: (T, 2) absolute targets [m]; observations: (T, 2) [m].
+        state: start state (default ``filt.init()``).
+
+    Returns:
+        ``(final_state, (log_evidence (T, H), posterior (T, H)))``.
+    """
+    targets = jnp.asarray(targets, dtype=jnp.result_type(float))
+    observations = jnp.asarray(observations, dtype=jnp.result_type(float))
+    if targets.ndim != 2 or targets.shape[-1] != 2 or observations.shape != targets.shape:
+        raise ValueError(
+            f"targets and observations must both have shape (T, 2); got {targets.shape} "
+            f"and {observations.shape}"
+        )
+    for name, arr in (("targets", targets), ("observations", observations)):
+        if not isinstance(arr, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(arr))):
+            raise ValueError(f"{name} contain NaN or infinite values")
+    if state is None:
+        state = filt.init()
+    key = jax.random.PRNGKey(0)
+
+    def body(s, inp):
+        t, o = inp
+        s = filt.update(s, key, t, o)
+        return s, (s.log_evidence, filt.posterior(s))
+
+    return jax.lax.scan(body, state, (targets, observations))
+
+
+def batch_run_filter(filt: GridFilter, targets, observations):
+    """Many runs at once: ``vmap`` of :func:`run_filter` over (R, T, 2) inputs."""
+    return jax.vmap(lambda t, o: run_filter(filt, t, o))(targets, observations)
+
+
+def dense_transition(filt: GridFilter, target) -> np.ndarray:
+    """The block-diagonal transition as a dense (n, n) row-stochastic NumPy matrix over all
+    cells in hypothesis order (for tests/benchmarks only: O(n²) memory)."""
+    n = filt.n_cells
+    offs = np.concatenate([[0], np.cumsum(filt.sizes)])
+    T = np.zeros((n, n))
+    for g in filt.groups:
+        nh = np.asarray(filt._nominal_handles(g, jnp.asarray(target, dtype=float)))
+        for r, i in enumerate(g.pairs):
+            m = int(filt.sizes[i])
+            d2 = np.sum((nh[r, :m, None, :] - g.handles[r, None, :m, :]) ** 2, axis=-1)
+            lw = -0.5 * d2 / filt.noise.sigma_trans**2
+            lw -= lw.max(axis=1, keepdims=True)
+            w = np.exp(lw)
+            T[offs[i]:offs[i] + m, offs[i]:offs[i] + m] = w / w.sum(axis=1, keepdims=True)
+    return T
