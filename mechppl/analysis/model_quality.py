@@ -1,0 +1,267 @@
+"""Transition-model quality (thesis §4.2.1, §5.3.1; SPEC §8).
+
+(a) :func:`tangent_study` — a true revolute and a prismatic tangent to it at the origin act
+    alike near the origin. The log-likelihood ratio log p(o | revolute) − log p(o | prismatic)
+    of one step's observation is computed for actions near and far along the shared tangent,
+    once with a perfect revolute model and once with a biased one (it predicts only a fraction
+    ``model_bias`` of the move). Perfect: the revolute wins; biased: the prismatic wins.
+(b) :func:`bias_sweep` — the world moves a fraction f of the way (``World(bias=f)``); for each
+    true type, misclassification rate and evidence ratio versus f, for several filter σ_trans
+    (larger σ_trans buys robustness back).
+(c) :func:`predictive_check` — one-step-ahead predictive residuals per model on recorded data:
+    PIT values, standardised-residual χ² against χ²(2T) with a p-value, predictive log score.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy import stats
+from scipy.special import logsumexp
+
+from mechppl.analysis.reference import (
+    ReferenceFilter,
+    log_lik_observations,
+    run_filter,
+    sequence_terms,
+    theta_grid,
+)
+from mechppl.domain import ABSOLUTE_TARGETS
+from mechppl.models import INSTANCES, PRISMATIC, REVOLUTE, Mechanism, Noise, World, get_type
+
+#: the §4.2.1 pair: Table 3.2's revolute and the prismatic tangent to it at the origin
+TANGENT_REVOLUTE = INSTANCES["table-3.2/revolute"]
+TANGENT_PRISMATIC = Mechanism(PRISMATIC, (3 * np.pi / 4,), label="tangent prismatic")
+TANGENT_DIRECTION = np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4)])
+
+
+class TangentStudy(NamedTuple):
+    """Per action (A,) and model bias (B,): expected and sampled log-likelihood ratios.
+
+    Attributes:
+        distances: (A,) action distances along the tangent [m].
+        model_bias: (B,) revolute-model biases (1 = perfect).
+        expected_llr: (B, A) E_o[log p(o|rev) − log p(o|pris)] over the world's observation
+            noise (Gauss–Hermite, exact to quadrature).
+        sampled_llr: (B, A, N) the ratio for N sampled world observations.
+        revolute_wins: (B, A) fraction of sampled observations with a positive ratio.
+    """
+
+    distances: np.ndarray
+    model_bias: np.ndarray
+    expected_llr: np.ndarray
+    sampled_llr: np.ndarray
+    revolute_wins: np.ndarray
+
+
+def tangent_study(key, distances=(0.03, 0.06, 0.09, 0.12), model_bias=(1.0, 0.5), *,
+                  filter_noise=Noise(0.01, 0.01), world_sigma_obs: float = 0.01,
+                  num_obs: int = 500) -> TangentStudy:
+    """The §4.2.1 likelihood-ratio study (one step from the origin, known parameters)."""
+    d = np.asarray(distances, float)
+    b = np.asarray(model_bias, float)
+    if d.ndim != 1 or np.any(d <= 0) or np.any(d > 0.15 * np.sqrt(2)):
+        raise ValueError("distances must be positive and reach at most the workspace corner")
+    if np.any((b < 0) | (b > 1)):
+        raise ValueError("model_bias must be fractions in [0, 1]")
+    if not world_sigma_obs > 0:
+        raise ValueError("world_sigma_obs must be positive")
+    rev, pri = TANGENT_REVOLUTE, TANGENT_PRISMATIC
+    gh_z, gh_w = np.polynomial.hermite_e.hermegauss(24)
+    gz = np.stack(np.meshgrid(gh_z, gh_z, indexing="ij"), -1).reshape(-1, 2)
+    gw = np.outer(gh_w, gh_w).reshape(-1) / (2 * np.pi)
+    exp_llr = np.zeros((b.size, d.size))
+    samp = np.zeros((b.size, d.size, int(num_obs)))
+    for j, dist_j in enumerate(d):
+        target = dist_j * TANGENT_DIRECTION
+        truth = np.asarray(rev.handle(rev.step(rev.start(), target)))
+        key, sub = jax.random.split(key)
+        obs_s = truth + world_sigma_obs * np.asarray(jax.random.normal(sub, (int(num_obs), 2)))
+        obs_q = truth + world_sigma_obs * gz
+        lp_q = np.asarray(log_lik_observations(PRISMATIC, pri.theta, target, obs_q, filter_noise))
+        lp_s = np.asarray(log_lik_observations(PRISMATIC, pri.theta, target, obs_s, filter_noise))
+        for i, bi in enumerate(b):
+            lr_q = np.asarray(log_lik_observations(REVOLUTE, rev.theta, target, obs_q,
+                                                   filter_noise, model_bias=bi))
+            lr_s = np.asarray(log_lik_observations(REVOLUTE, rev.theta, target, obs_s,
+                                                   filter_noise, model_bias=bi))
+            exp_llr[i, j] = float(gw @ (lr_q - lp_q))
+            samp[i, j] = lr_s - lp_s
+    return TangentStudy(d, b, exp_llr, samp, (samp > 0).mean(-1))
+
+
+# --------------------------------------------------------------------------- bias sweep
+def bias_sweep(key, fractions=(1.0, 0.75, 0.5, 0.25), sigma_trans=(0.01, 0.05, 0.10), *,
+               types=("free", "fixed", "revolute", "prismatic"), n_trials: int = 5,
+               n_actions: int = 10, sigma_obs: float = 0.01, world_noise=Noise(0.0, 0.01),
+               make_filter=None, true_instances=None):
+    """Misclassification rate and evidence ratio versus world bias f (§5.3.1).
+
+    Args:
+        key: PRNG key (same key, same result).
+        fractions: world biases f ∈ [0, 1] (1 = unbiased).
+        sigma_trans: filter transition noises to compare [m].
+        types: hypothesis types, also the true types (Table 3.2 instances by default).
+        n_trials, n_actions: runs per cell and random absolute actions per run.
+        make_filter: callable (types, Noise) -> BeliefFilter; default
+            :class:`~mechppl.analysis.reference.ReferenceFilter` (swap in the grid filter or
+            the particle bank here).
+        true_instances: optional dict type -> Mechanism.
+
+    Returns:
+        ``xarray.Dataset`` with dims (fraction, sigma_trans, true_type, trial) holding
+        ``misclassified`` (bool), ``log_evidence_ratio`` (true type minus the best other
+        [nats]) and ``p_true``; plus ``misclassification_rate`` averaged over trials.
+    """
+    import xarray as xr
+
+    f = np.asarray(fractions, float)
+    s = np.asarray(sigma_trans, float)
+    if np.any((f < 0) | (f > 1)):
+        raise ValueError("fractions must be in [0, 1]")
+    if np.any(s <= 0):
+        raise ValueError("sigma_trans must be positive")
+    names = tuple(get_type(t).name for t in types)
+    inst = true_instances or {n: INSTANCES[f"table-3.2/{n}"] for n in names}
+    if make_filter is None:
+        coarse = {"revolute": theta_grid("revolute", (48, 96)),
+                  "prismatic": theta_grid("prismatic", (360,))}
+
+        def make_filter(ts, nz):
+            return ReferenceFilter(ts, nz, nodes=64, grids=coarse)
+
+    filters = {float(si): make_filter(names, Noise(float(si), sigma_obs)) for si in s}
+    shape = (f.size, s.size, len(names), int(n_trials))
+    mis = np.zeros(shape, bool)
+    ratio = np.zeros(shape)
+    ptrue = np.zeros(shape)
+    for it in range(int(n_trials)):
+        for h, name in enumerate(names):
+            key, ka, kw, kf = jax.random.split(key, 4)
+            idx = np.asarray(jax.random.randint(ka, (int(n_actions),), 0, len(ABSOLUTE_TARGETS)))
+            targets = np.asarray(ABSOLUTE_TARGETS)[idx]
+            for i, fi in enumerate(f):
+                run = World(inst[name], world_noise, bias=float(fi)).run(kw, targets)
+                for j, si in enumerate(s):
+                    filt = filters[float(si)]
+                    state, _ = run_filter(filt, kf, targets, run.observations)
+                    le = np.asarray(filt.log_evidence(state), float)
+                    post = np.asarray(filt.posterior(state), float)
+                    mis[i, j, h, it] = int(np.argmax(post)) != h
+                    ratio[i, j, h, it] = le[h] - np.max(np.delete(le, h))
+                    ptrue[i, j, h, it] = post[h]
+    coords = {"fraction": f, "sigma_trans": s, "true_type": list(names),
+              "trial": np.arange(int(n_trials))}
+    dims = ("fraction", "sigma_trans", "true_type", "trial")
+    ds = xr.Dataset({"misclassified": (dims, mis), "log_evidence_ratio": (dims, ratio),
+                     "p_true": (dims, ptrue)}, coords=coords)
+    ds["misclassification_rate"] = ds["misclassified"].mean("trial")
+    ds.attrs["sigma_obs"] = sigma_obs
+    ds.attrs["n_actions"] = int(n_actions)
+    return ds
+
+
+# --------------------------------------------------------------------- predictive check
+class ModelCheck(NamedTuple):
+    """One model's one-step-ahead predictive check on a recorded run.
+
+    Attributes:
+        residuals: (T, 2) standardised residuals Σ_t^{-1/2}(o_t − μ_t).
+        pit: (T, 2) probability integral transforms F_t(o_t) per coordinate.
+        chi2: Σ_t ‖residual_t‖²; under a calibrated model ≈ χ²(dof).
+        dof: 2T.
+        p_value: P(χ²(dof) ≥ chi2).
+        pit_p_value: Kolmogorov–Smirnov p-value of the PIT values against U(0, 1).
+        log_score: Σ_t log p(o_t | o_<t, M) (= the log evidence).
+        log_score_steps: (T,) the per-step terms.
+        flagged: whether either p-value is below ``alpha``.
+    """
+
+    residuals: np.ndarray
+    pit: np.ndarray
+    chi2: float
+    dof: int
+    p_value: float
+    pit_p_value: float
+    log_score: float
+    log_score_steps: np.ndarray
+    flagged: bool
+
+
+def predictive_check(types, targets, observations, noise: Noise, *, grids=None,
+                     nodes: int = 256, alpha: float = 0.01) -> dict:
+    """:class:`ModelCheck` per type from the exact reference's one-step predictives.
+
+    The predictive of step t mixes each θ cell's predictive with the posterior after
+    o_<t; its mean and covariance standardise the residual and its marginal CDFs give PIT.
+    """
+    grids = grids or {}
+    tg = np.asarray(targets, float)
+    ob = np.asarray(observations, float)
+    out = {}
+    for t in types:
+        kind = get_type(t)
+        g = grids.get(kind.name) or theta_grid(kind)
+        st = sequence_terms(kind, g, tg, ob, noise, nodes=nodes)
+        ll = np.asarray(st.log_lik, float)  # (T, G)
+        T = ll.shape[0]
+        logw = np.asarray(g.log_prior, float) + np.concatenate(
+            [np.zeros((1, ll.shape[1])), np.cumsum(ll, 0)[:-1]], 0)
+        logw = logw - logsumexp(logw, axis=1, keepdims=True)  # (T, G) prior of step t
+        w = np.exp(logw)
+        mean_c = np.asarray(st.mean, float)
+        cov_c = np.asarray(st.cov, float)
+        mu = np.einsum("tg,tgi->ti", w, mean_c)
+        second = np.einsum("tg,tgij->tij", w, cov_c + np.einsum("tgi,tgj->tgij", mean_c, mean_c))
+        cov = second - np.einsum("ti,tj->tij", mu, mu)
+        chol = np.linalg.cholesky(cov)
+        res = np.linalg.solve(chol, (ob - mu)[..., None])[..., 0]
+        pit = np.einsum("tg,tgi->ti", w, np.asarray(st.cdf, float))
+        steps = logsumexp(logw + ll, axis=1)
+        chi2 = float(np.sum(res**2))
+        p = float(stats.chi2.sf(chi2, 2 * T))
+        pk = float(stats.kstest(np.clip(pit.reshape(-1), 0, 1), "uniform").pvalue)
+        out[kind.name] = ModelCheck(res, pit, chi2, 2 * T, p, pk, float(steps.sum()), steps,
+                                    bool(p < alpha or pk < alpha))
+    return out
+
+
+def filter_predictive_check(make_filter, types, key, targets, observations, *,
+                            num_samples: int = 256, alpha: float = 0.01) -> dict:
+    """The same check through any :class:`~mechppl.inference.base.BeliefFilter`.
+
+    ``make_filter(type_name)`` builds a single-hypothesis filter; at each step the
+    predictive is estimated from ``num_samples`` draws of ``sample_observation`` (moments
+    and empirical-CDF PIT) and the log score from the filter's log-evidence increments.
+    """
+    tg = np.asarray(targets, float)
+    ob = np.asarray(observations, float)
+    out = {}
+    for t in types:
+        filt = make_filter(t)
+        key, k0 = jax.random.split(key)
+        state = filt.init(k0)
+        res, pit, steps = [], [], []
+        prev = float(np.asarray(filt.log_evidence(state))[0])
+        for i in range(tg.shape[0]):
+            key, ks, ku = jax.random.split(key, 3)
+            ks = jax.random.split(ks, int(num_samples))
+            draws = np.asarray(jax.vmap(lambda k, f=filt, s=state, a=tg[i]: f.sample_observation(
+                s, k, jnp.asarray(a)))(ks), float)
+            mu, cov = draws.mean(0), np.cov(draws.T)
+            res.append(np.linalg.solve(np.linalg.cholesky(cov), ob[i] - mu))
+            pit.append((draws < ob[i]).mean(0))
+            state = filt.update(state, ku, jnp.asarray(tg[i]), jnp.asarray(ob[i]))
+            now = float(np.asarray(filt.log_evidence(state))[0])
+            steps.append(now - prev)
+            prev = now
+        res, pit, steps = np.array(res), np.array(pit), np.array(steps)
+        chi2 = float(np.sum(res**2))
+        p = float(stats.chi2.sf(chi2, res.size))
+        pk = float(stats.kstest(pit.reshape(-1), "uniform").pvalue)
+        out[get_type(t).name] = ModelCheck(res, pit, chi2, res.size, p, pk, float(steps.sum()),
+                                           steps, bool(p < alpha or pk < alpha))
+    return out

@@ -1,0 +1,311 @@
+"""A small exact sequential reference for the simple types (free, fixed, revolute, prismatic).
+
+Used by the diagnostics, the model-quality studies and the hinge example, and usable as a
+:class:`~mechppl.inference.base.BeliefFilter` (:class:`ReferenceFilter`) wherever the grid
+filter or the particle bank is not needed.
+
+**Why it is exact.** The controller's reach (0.5 m by default) exceeds every move inside
+the workspace, so the nominal next configuration step(θ, x_{t−1}, a) does not depend on
+x_{t−1} (free: the target; prismatic: the target's projection on the axis; revolute: the
+angle of the target about the pivot, whenever the arc is < 0.5 m). Given θ the observations
+are then independent across steps:
+
+    p(o_1:T | θ, M) = Π_t ∫ N(x; step(θ, x₀, a_t), σ_trans²/scale²) N(o_t; h(θ, x), σ_obs² I) dx,
+
+and p(o_1:T | M) = Σ_cells p(θ_cell | M) p(o_1:T | θ_cell, M) on a midpoint grid over the
+prior box. The x-integral is closed form for free (Gaussian convolution) and fixed, and a
+K-node quadrature in the standardised configuration noise for one-configuration types.
+Latches (two configuration variables with contacts) are out of scope here.
+
+Everything is pure JAX: ``vmap`` over grid cells, jitted per (type, K).
+
+A model *bias* b (the filter's model moves only a fraction b of the way, §4.2.1) is
+supported for one-step studies from x₀ (where x_{t−1} = x₀ is exact).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import logsumexp, ndtr
+
+from mechppl.domain import check_targets
+from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type
+from mechppl.models.noise import check_noise, config_difference
+
+_LOG2PI = float(np.log(2 * np.pi))
+
+
+class ThetaGrid(NamedTuple):
+    """A midpoint grid over a type's prior box.
+
+    Attributes:
+        theta: (G, n_params) cell centres (G = 1 with shape (1, 0) for free/fixed).
+        log_prior: (G,) log prior mass of each cell (logsumexp = 0).
+        lower, upper: (n_params,) the box.
+        shape: cells per parameter.
+    """
+
+    theta: jnp.ndarray
+    log_prior: jnp.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    shape: tuple
+
+
+_DEFAULT_CELLS = {"revolute": (96, 192), "prismatic": (720,)}
+
+
+def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
+    """Midpoint grid over ``kind``'s prior box.
+
+    Args:
+        kind: a type or its name.
+        cells: cells per parameter (default revolute 96 × 192, prismatic 720).
+        bounds: ``(lower, upper)`` box, default the type's uniform default prior.
+        log_density: optional vectorised callable θ (G, p) -> (G,), an unnormalised log
+            prior density on the box (default uniform).
+    """
+    kind = get_type(kind)
+    p = kind.n_params
+    if p == 0:
+        return ThetaGrid(jnp.zeros((1, 0)), jnp.zeros((1,)), np.zeros(0), np.zeros(0), ())
+    if bounds is None:
+        prior = kind.default_prior()
+        base = getattr(prior, "base_dist", prior)
+        if not hasattr(base, "low"):
+            raise ValueError(f"{kind.name}: default prior is not a uniform box; give bounds")
+        bounds = (np.asarray(base.low), np.asarray(base.high))
+    lo = np.asarray(bounds[0], float).reshape(-1)
+    hi = np.asarray(bounds[1], float).reshape(-1)
+    if lo.shape != (p,) or hi.shape != (p,) or np.any(~np.isfinite(lo)) or np.any(hi <= lo):
+        raise ValueError(f"{kind.name}: bounds must be two finite ({p},) arrays with a positive "
+                         f"volume (a prior with no mass); got {lo}..{hi}")
+    cells = tuple(_DEFAULT_CELLS.get(kind.name, (64,) * p) if cells is None else cells)
+    if len(cells) != p or min(cells) < 1:
+        raise ValueError(f"{kind.name}: cells must be {p} positive integers; got {cells}")
+    axes = [lo[i] + (np.arange(n) + 0.5) * (hi[i] - lo[i]) / n for i, n in enumerate(cells)]
+    th = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, p)
+    lw = np.zeros(th.shape[0]) if log_density is None else np.asarray(log_density(th), float)
+    if lw.shape != (th.shape[0],) or not np.any(np.isfinite(lw)):
+        raise ValueError(f"{kind.name}: the prior has no mass on the grid")
+    lw = lw - np.logaddexp.reduce(lw)
+    return ThetaGrid(jnp.asarray(th), jnp.asarray(lw), lo, hi, cells)
+
+
+class StepTerms(NamedTuple):
+    """Per-cell terms of one step, each with a leading (G,) axis.
+
+    Attributes:
+        log_lik: log p(o_t | θ, a_t).
+        fit: E_{x | θ, o_t}[log p(o_t | θ, x)] (the fit term).
+        kl: KL(p(x | θ, o_t) ‖ p(x | θ, a_t)) ≥ 0 (configuration Occam term);
+            log_lik = fit − kl exactly.
+        mean: (G, 2) predictive mean of o_t.
+        cov: (G, 2, 2) predictive covariance of o_t.
+        cdf: (G, 2) predictive marginal CDF of each coordinate at o_t (for PIT).
+    """
+
+    log_lik: jnp.ndarray
+    fit: jnp.ndarray
+    kl: jnp.ndarray
+    mean: jnp.ndarray
+    cov: jnp.ndarray
+    cdf: jnp.ndarray
+
+
+def _nodes(k: int):
+    z = jnp.linspace(-7.0, 7.0, k)
+    lw = -0.5 * z**2
+    return z, lw - logsumexp(lw)
+
+
+def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
+    x0 = kind.start(theta)
+    nominal = kind.step(theta, x0, target, controller)
+    if kind.n_config:
+        nominal = kind.project(theta, x0 + bias * config_difference(kind, nominal, x0))
+    var_o = s_obs**2
+    if kind.n_config == 0:
+        h = kind.handle(theta, x0)
+        d = obs - h
+        ll = -0.5 * jnp.sum(d**2) / var_o - _LOG2PI - jnp.log(var_o)
+        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2),
+                         ndtr(d / s_obs))
+    if kind.name == "free":
+        var_t = s_trans**2
+        v = var_t + var_o
+        d = obs - nominal
+        ll = -0.5 * jnp.sum(d**2) / v - _LOG2PI - jnp.log(v)
+        vp = var_t * var_o / v  # posterior variance per axis
+        mp = nominal + var_t / v * d
+        kl = jnp.sum(0.5 * jnp.log(var_t / vp) + (vp + (mp - nominal) ** 2) / (2 * var_t) - 0.5)
+        return StepTerms(ll, ll + kl, kl, nominal, v * jnp.eye(2), ndtr(d / jnp.sqrt(v)))
+    if kind.n_config != 1:
+        raise ValueError(f"the reference handles free, fixed and one-configuration types; "
+                         f"{kind.name} has {kind.n_config} configuration variables")
+    z, lw = _nodes(k)
+    sd = s_trans / kind.config_scale(theta, nominal)[0]
+    xs = nominal[0] + sd * z
+    hs = jax.vmap(lambda xi: kind.handle(theta, kind.project(theta, jnp.reshape(xi, (1,)))))(xs)
+    d = obs - hs
+    lk = -0.5 * jnp.sum(d**2, -1) / var_o - _LOG2PI - jnp.log(var_o)
+    ll = logsumexp(lw + lk)
+    wpost = jnp.exp(lw + lk - ll)
+    fit = jnp.sum(wpost * lk)
+    w = jnp.exp(lw)
+    mean = w @ hs
+    dh = hs - mean
+    cov = (w[:, None] * dh).T @ dh + var_o * jnp.eye(2)
+    cdf = w @ ndtr(d / s_obs)
+    return StepTerms(ll, fit, fit - ll, mean, cov, cdf)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _step_cells(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
+    return jax.vmap(_one_cell, in_axes=(None, None, None, 0, None, None, None, None, None))(
+        kind, controller, k, theta, target, obs, s_trans, s_obs, bias)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _seq_cells(kind, controller, k, theta, targets, obs, s_trans, s_obs, bias):
+    f = jax.vmap(_one_cell, in_axes=(None, None, None, 0, None, None, None, None, None))
+    return jax.vmap(f, in_axes=(None, None, None, None, 0, 0, None, None, None))(
+        kind, controller, k, theta, targets, obs, s_trans, s_obs, bias)
+
+
+def step_terms(kind, grid: ThetaGrid, target, obs, noise: Noise, *, model_bias: float = 1.0,
+               nodes: int = 256, controller=DEFAULT_CONTROLLER) -> StepTerms:
+    """One step's :class:`StepTerms` for every cell of ``grid`` (from x₀)."""
+    kind = get_type(kind)
+    noise = check_noise(Noise(*noise), positive=True)
+    return _step_cells(kind, controller, int(nodes), grid.theta, jnp.asarray(target, float),
+                       jnp.asarray(obs, float), noise.sigma_trans, noise.sigma_obs,
+                       float(model_bias))
+
+
+def sequence_terms(kind, grid: ThetaGrid, targets, observations, noise: Noise, *,
+                   nodes: int = 256, controller=DEFAULT_CONTROLLER) -> StepTerms:
+    """:class:`StepTerms` with leading (T, G) axes for a recorded sequence."""
+    kind = get_type(kind)
+    noise = check_noise(Noise(*noise), positive=True)
+    tg = check_targets(targets, workspace=False)
+    ob = np.asarray(observations, float)
+    if ob.shape != tg.shape or not np.all(np.isfinite(ob)):
+        raise ValueError(f"observations must be finite with the targets' shape {tg.shape}; "
+                         f"got {ob.shape}")
+    return _seq_cells(kind, controller, int(nodes), grid.theta, jnp.asarray(tg),
+                      jnp.asarray(ob), noise.sigma_trans, noise.sigma_obs, 1.0)
+
+
+# ------------------------------------------------------------------- as a BeliefFilter
+class ReferenceState(NamedTuple):
+    """Per-type unnormalised log posterior over grid cells (tuple of (G_h,) arrays)."""
+
+    log_w: tuple
+
+
+class ReferenceFilter:
+    """The exact reference as a :class:`~mechppl.inference.base.BeliefFilter` over types.
+
+    Args:
+        types: type names (free, fixed, revolute, prismatic).
+        noise: the filter's noise.
+        grids: optional dict name -> :class:`ThetaGrid` (default :func:`theta_grid`).
+        nodes: configuration quadrature nodes.
+    """
+
+    def __init__(self, types=("free", "fixed", "revolute", "prismatic"), noise=Noise(0.01, 0.01),
+                 grids=None, nodes: int = 128, controller=DEFAULT_CONTROLLER):
+        self.kinds = tuple(get_type(t) for t in types)
+        self.hypothesis_names = tuple(k.name for k in self.kinds)
+        self.hypothesis_types = self.hypothesis_names
+        self.noise = check_noise(Noise(*noise), positive=True)
+        grids = grids or {}
+        self.grids = tuple(grids.get(k.name) or theta_grid(k) for k in self.kinds)
+        self.nodes = int(nodes)
+        self.controller = controller
+
+    def init(self, key=None) -> ReferenceState:
+        return ReferenceState(tuple(g.log_prior for g in self.grids))
+
+    def _terms(self, i, target, obs):
+        return _step_cells(self.kinds[i], self.controller, self.nodes, self.grids[i].theta,
+                           jnp.asarray(target, float), jnp.asarray(obs, float),
+                           self.noise.sigma_trans, self.noise.sigma_obs, 1.0)
+
+    def update(self, state, key, target, obs) -> ReferenceState:
+        return ReferenceState(tuple(lw + self._terms(i, target, obs).log_lik
+                                    for i, lw in enumerate(state.log_w)))
+
+    def log_evidence(self, state) -> jnp.ndarray:
+        return jnp.stack([logsumexp(lw) for lw in state.log_w])
+
+    def posterior(self, state) -> jnp.ndarray:
+        le = self.log_evidence(state)
+        return jnp.exp(le - logsumexp(le))
+
+    def sample_observation(self, state, key, target) -> jnp.ndarray:
+        """One predictive draw (2,); pure JAX (vmappable over keys)."""
+        from mechppl.models.noise import perturb
+
+        keys = jax.random.split(key, 2 + 2 * len(self.kinds))
+        target = jnp.asarray(target, float)
+        h = jax.random.categorical(keys[0], self.log_evidence(state))
+        outs = []
+        for i, (kind, g, lw) in enumerate(zip(self.kinds, self.grids, state.log_w, strict=True)):
+            theta = g.theta[jax.random.categorical(keys[2 + 2 * i], lw)]
+            x = kind.step(theta, kind.start(theta), target, self.controller)
+            if kind.n_config:
+                x = perturb(kind, keys[3 + 2 * i], theta, x, self.noise.sigma_trans)
+            outs.append(kind.handle(theta, x))
+        return jnp.stack(outs)[h] + self.noise.sigma_obs * jax.random.normal(keys[1], (2,))
+
+    def nominal_observations(self, state, target) -> jnp.ndarray:
+        out = []
+        for kind, g, lw in zip(self.kinds, self.grids, state.log_w, strict=True):
+            theta = g.theta[jnp.argmax(lw)]
+            x0 = kind.start(theta)
+            out.append(kind.handle(theta, kind.step(theta, x0, jnp.asarray(target, float),
+                                                    self.controller)))
+        return jnp.stack(out)
+
+
+def run_filter(filt, key, targets, observations):
+    """Run any :class:`~mechppl.inference.base.BeliefFilter` over a recorded sequence.
+
+    Returns ``(final_state, log_evidence_history (T+1, H))`` (row 0 = the prior's, zeros).
+    """
+    tg = check_targets(targets, workspace=False)
+    ob = np.asarray(observations, float)
+    if ob.shape != tg.shape:
+        raise ValueError(f"observations must have the targets' shape {tg.shape}; got {ob.shape}")
+    keys = jax.random.split(key, tg.shape[0] + 1)
+    state = filt.init(keys[0])
+    hist = [np.asarray(filt.log_evidence(state))]
+    for t in range(tg.shape[0]):
+        state = filt.update(state, keys[t + 1], jnp.asarray(tg[t]), jnp.asarray(ob[t]))
+        hist.append(np.asarray(filt.log_evidence(state)))
+    return state, np.stack(hist)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _obs_batch(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
+    return jax.vmap(_one_cell, in_axes=(None, None, None, None, None, 0, None, None, None))(
+        kind, controller, k, theta, target, obs, s_trans, s_obs, bias).log_lik
+
+
+def log_lik_observations(kind, theta, target, observations, noise: Noise, *,
+                         model_bias: float = 1.0, nodes: int = 256,
+                         controller=DEFAULT_CONTROLLER) -> jnp.ndarray:
+    """log p(o | θ, a) of one hypothesis θ (n_params,) for many observations (N, 2) -> (N,)."""
+    kind = get_type(kind)
+    noise = check_noise(Noise(*noise), positive=True)
+    th = jnp.asarray(kind.validate(theta))
+    return _obs_batch(kind, controller, int(nodes), th, jnp.asarray(target, float),
+                      jnp.asarray(observations, float), noise.sigma_trans, noise.sigma_obs,
+                      float(model_bias))
