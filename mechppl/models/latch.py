@@ -25,11 +25,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
 
 from mechppl.models.base import (
+    DEFAULT_CONTROLLER,
     MechanismType,
     check_anchored,
     clip_norm,
@@ -52,6 +54,10 @@ class _Latch(MechanismType):
     _eps: float = 1e-7
 
     # chain-specific pieces ------------------------------------------------
+    # The flow runs in chain-local coordinates with its loop invariants hoisted out of the
+    # 100 sub-steps (see benchmarks/bench_simulator.py): ``_setup`` computes the constants
+    # of one push, ``_to_local``/``_from_local`` convert configurations, and
+    # ``_local_substep`` is one trig-free sub-step.
     def c1_latch(self, theta):
         raise NotImplementedError
 
@@ -66,20 +72,20 @@ class _Latch(MechanismType):
         """c1 − c1_L (wrapped for angles)."""
         return c1 - self.c1_latch(theta)
 
-    def ik(self, theta, h):
-        """Unconstrained chain coordinates (c1, c2) of a handle position."""
-        raise NotImplementedError
-
-    def slide_c1(self, theta, c1, c2, target, delta):
-        """Move c1 (c2 held) toward the point of its curve nearest the target, ≤ delta m."""
-        raise NotImplementedError
-
-    def slide_c2(self, theta, c1, c2, target, delta):
-        """Move c2 (c1 held) toward the point of its line nearest the target, ≤ delta m."""
-        raise NotImplementedError
-
     def clamp_c1(self, theta, c1):
         return c1
+
+    def _setup(self, theta, target):
+        raise NotImplementedError
+
+    def _to_local(self, theta, x, k):
+        raise NotImplementedError
+
+    def _from_local(self, theta, s, k):
+        raise NotImplementedError
+
+    def _local_substep(self, k, s, delta):
+        raise NotImplementedError
 
     # shared -----------------------------------------------------------------
     def start(self, theta):
@@ -99,51 +105,18 @@ class _Latch(MechanismType):
         )
 
     def substep(self, theta, x, target, delta):
-        c1, c2 = x[0], x[1]
-        c2_max = self.c2_latch(theta)
-        mouth = c2_max - self.catch_depth
-        w1 = self.half_width(theta)
+        k = self._setup(theta, target)
+        s = self._to_local(theta, self.project(theta, x), k)
+        return self._from_local(theta, self._local_substep(k, s, delta), k)
 
-        # 1. both joints free: straight toward the target.
-        h = self.handle(theta, x)
-        c1f, c2f = self.ik(theta, h + clip_norm(target - h, delta))
-        # 2. second joint at a stop: slide along the first.
-        at_stop = (c2f < 0.0) | (c2f > c2_max)
-        c2s = jnp.clip(c2f, 0.0, c2_max)
-        c1n = jnp.where(at_stop, self.slide_c1(theta, c1, c2s, target, delta), c1f)
-        c2n = c2s
-        # 3. first joint at a stop (Latch 2's travel limits): slide along the second.
-        c1c = self.clamp_c1(theta, c1n)
-        c1_stop = c1c != c1n
-        c2n = jnp.where(
-            c1_stop,
-            jnp.clip(self.slide_c2(theta, c1c, c2, target, delta), 0.0, c2_max),
-            c2n,
+    def step(self, theta, x, target, controller=None):
+        controller = controller or DEFAULT_CONTROLLER
+        k = self._setup(theta, target)
+        s = self._to_local(theta, self.project(theta, x), k)
+        s = jax.lax.fori_loop(
+            0, controller.substeps, lambda _, s: self._local_substep(k, s, controller.delta), s
         )
-        c1n = c1c
-        # 4. the walls, seen from outside: c1 may not cross c1_L ± w while c2 > mouth.
-        d_old = self.d1(theta, c1)
-        step1 = c1n - c1
-        if self.angular[0]:
-            step1 = wrap_angle(step1)
-        d_new = d_old + step1
-        outside = jnp.abs(d_old) >= w1
-        crosses = outside & ((jnp.abs(d_new) < w1) | (d_old * d_new < 0)) & (c2n > mouth)
-        side = jnp.sign(d_old)
-        c1n = jnp.where(crosses, self.c1_latch(theta) + side * (w1 + self._eps), c1n)
-        # a handle in the slot below the mouth that rises past it stays between the walls
-        in_slot = (~outside) & (c2n > mouth) & (jnp.abs(d_new) >= w1)
-        c1n = jnp.where(
-            in_slot, self.c1_latch(theta) + jnp.sign(d_new) * (w1 - self._eps), c1n
-        )
-        # 5. inside the catch only c2 moves, and only below the closed end.
-        inside = self.in_catch(theta, x)
-        c2_in = jnp.clip(self.slide_c2(theta, c1, c2, target, delta), 0.0, c2_max)
-        c1n = jnp.where(inside, c1, c1n)
-        c2n = jnp.where(inside, c2_in, c2n)
-        if self.angular[0]:
-            c1n = wrap_angle(c1n)
-        return jnp.stack([c1n, c2n])
+        return self._from_local(theta, s, k)
 
     def _check_catch(self, c2_latch: float, label: str):
         if c2_latch <= 0:
@@ -195,20 +168,60 @@ class Latch1(_Latch):
         rho = theta[0] + x[1]
         return self.pivot(theta) + rho * jnp.stack([jnp.cos(x[0]), jnp.sin(x[0])])
 
-    def ik(self, theta, h):
-        d = h - self.pivot(theta)
-        return jnp.arctan2(d[1], d[0]), jnp.linalg.norm(d) - theta[0]
+    def _setup(self, theta, target):
+        r, aL, bL = theta[0], theta[1], theta[2]
+        e = jnp.stack([jnp.cos(aL), jnp.sin(aL)])
+        g = target - self.pivot(theta)
+        gn = jnp.linalg.norm(g)
+        w1 = self.half_width(theta)
+        return {
+            "r": r, "rmax": r + bL, "mouth": r + bL - self.catch_depth, "e": e,
+            "n": jnp.stack([-e[1], e[0]]), "g": g, "gn": gn,
+            "ghat": jnp.where(gn > 0, g / jnp.where(gn > 0, gn, 1.0), e),
+            "cw": jnp.cos(w1), "out": (jnp.cos(w1 + self._eps), jnp.sin(w1 + self._eps)),
+            "in": (jnp.cos(w1 - self._eps), jnp.sin(w1 - self._eps)),
+        }
 
-    def slide_c1(self, theta, c1, c2, target, delta):
-        d = target - self.pivot(theta)
-        goal = jnp.arctan2(d[1], d[0])
-        lim = delta / (theta[0] + c2)
-        return c1 + jnp.clip(wrap_angle(goal - c1), -lim, lim)
+    def _to_local(self, theta, x, k):
+        return (theta[0] + x[1]) * jnp.stack([jnp.cos(x[0]), jnp.sin(x[0])])
 
-    def slide_c2(self, theta, c1, c2, target, delta):
-        e = jnp.stack([jnp.cos(c1), jnp.sin(c1)])
-        goal = jnp.dot(e, target - self.pivot(theta)) - theta[0]
-        return toward(c2, goal, delta)
+    def _from_local(self, theta, z, k):
+        c2 = jnp.clip(jnp.linalg.norm(z) - theta[0], 0.0, theta[2])
+        return jnp.stack([jnp.arctan2(z[1], z[0]), c2])
+
+    def _local_substep(self, k, z, delta):
+        """One sub-step on z = handle − pivot (2,), without trigonometric functions."""
+        e, n, r, rmax, mouth = k["e"], k["n"], k["r"], k["rmax"], k["mouth"]
+
+        def band(z, rho):  # |angle(z) − α_L| < w1
+            return jnp.dot(z, e) > rho * k["cw"]
+
+        def side(z):
+            return jnp.where(e[0] * z[1] - e[1] * z[0] >= 0, 1.0, -1.0)
+
+        rho = jnp.linalg.norm(z)
+        zh = z / rho
+        # 1. both joints free: straight toward the target
+        zf = z + clip_norm(k["g"] - z, delta)
+        rf = jnp.linalg.norm(zf)
+        # 2. arm at a stop: rotate on the circle toward the target's direction, ≤ delta
+        at_stop = (rf < r) | (rf > rmax)
+        rs = jnp.clip(rf, r, rmax)
+        zn = jnp.where(at_stop, rs * _rotate_toward(zh, k["ghat"], delta / rs), zf)
+        # 3. walls seen from outside, and the slot's walls seen from inside below the mouth
+        rn = jnp.linalg.norm(zn)
+        band_old, band_new = band(z, rho), band(zn, rn)
+        flipped = (side(zn) != side(z)) & (jnp.dot(zn, e) > 0)
+        crosses = (~band_old) & (band_new | flipped) & (rn > mouth)
+        co, so = k["out"]
+        zn = jnp.where(crosses, rn * (co * e + side(z) * so * n), zn)
+        in_slot = band_old & (rn > mouth) & ~band_new
+        ci, si = k["in"]
+        zn = jnp.where(in_slot, rn * (ci * e + side(zn) * si * n), zn)
+        # 4. inside the catch only the arm moves, and only below the closed end
+        inside = band_old & (rho > mouth)
+        r_in = jnp.clip(toward(rho, jnp.dot(zh, k["g"]), delta), r, rmax)
+        return jnp.where(inside, r_in * zh, zn)
 
     def config_scale(self, theta, x):
         return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones(())])
@@ -324,18 +337,48 @@ class Latch2(_Latch):
         u, v = self.frame(theta)
         return self.axis_point(theta) + x[0] * u + x[1] * v
 
-    def ik(self, theta, h):
+    def _setup(self, theta, target):
         u, v = self.frame(theta)
-        d = h - self.axis_point(theta)
-        return jnp.dot(u, d), jnp.dot(v, d)
+        d = target - self.axis_point(theta)
+        return {
+            "t": jnp.stack([jnp.dot(u, d), jnp.dot(v, d)]), "c1L": theta[1], "c2L": theta[2],
+            "lo": theta[1] - self.travel, "hi": theta[1] + self.travel,
+            "mouth": theta[2] - self.catch_depth,
+        }
 
-    def slide_c1(self, theta, c1, c2, target, delta):
-        u, _ = self.frame(theta)
-        return toward(c1, jnp.dot(u, target - self.axis_point(theta)), delta)
+    def _to_local(self, theta, x, k):
+        return x
 
-    def slide_c2(self, theta, c1, c2, target, delta):
-        _, v = self.frame(theta)
-        return toward(c2, jnp.dot(v, target - self.axis_point(theta)), delta)
+    def _from_local(self, theta, s, k):
+        return s
+
+    def _local_substep(self, k, s, delta):
+        """One sub-step in the chain's own (orthonormal) coordinates (β1, β2)."""
+        c1, c2 = s[0], s[1]
+        t1, t2, c1L, c2L, mouth = k["t"][0], k["t"][1], k["c1L"], k["c2L"], k["mouth"]
+        w = self.catch_width
+        # 1. both joints free: straight toward the target
+        d = clip_norm(k["t"] - s, delta)
+        c1f, c2f = c1 + d[0], c2 + d[1]
+        # 2. second joint at a stop: slide along the first
+        at_stop = (c2f < 0.0) | (c2f > c2L)
+        c2n = jnp.clip(c2f, 0.0, c2L)
+        c1n = jnp.where(at_stop, toward(c1, t1, delta), c1f)
+        # 3. first joint at a stop: slide along the second
+        c1c = jnp.clip(c1n, k["lo"], k["hi"])
+        c2n = jnp.where(c1c != c1n, jnp.clip(toward(c2, t2, delta), 0.0, c2L), c2n)
+        c1n = c1c
+        # 4. walls seen from outside, and the slot's walls seen from inside below the mouth
+        d_old, d_new = c1 - c1L, c1n - c1L
+        outside = jnp.abs(d_old) >= w
+        crosses = outside & ((jnp.abs(d_new) < w) | (d_old * d_new < 0)) & (c2n > mouth)
+        c1n = jnp.where(crosses, c1L + jnp.sign(d_old) * (w + self._eps), c1n)
+        in_slot = (~outside) & (c2n > mouth) & (jnp.abs(d_new) >= w)
+        c1n = jnp.where(in_slot, c1L + jnp.sign(d_new) * (w - self._eps), c1n)
+        # 5. inside the catch only the second joint moves, and only below the closed end
+        inside = (~outside) & (c2 > mouth)
+        c2_in = jnp.clip(toward(c2, t2, delta), 0.0, c2L)
+        return jnp.stack([jnp.where(inside, c1, c1n), jnp.where(inside, c2_in, c2n)])
 
     def default_prior(self):
         return dist.Uniform(
@@ -395,3 +438,15 @@ class Latch2(_Latch):
         u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
         q = np.asarray(self.axis_point(jnp.asarray(theta)))
         return np.array([q + c1 * u + c2 * v for c1, c2 in pts])
+
+
+def _rotate_toward(zh, ghat, phi):
+    """Unit vector ``zh`` (2,) turned toward unit ``ghat`` by angle ``phi`` (≤ 1 rad), or
+    ``ghat`` itself if it is nearer than that. Polynomial cos/sin (error < phi⁶/720)."""
+    phi = jnp.minimum(phi, 1.0)  # arms shorter than 5 mm turn at most 1 rad a sub-step
+    p2 = phi * phi
+    c = 1.0 - p2 / 2 + p2 * p2 / 24 - p2 * p2 * p2 / 720
+    s = phi * (1.0 - p2 / 6 + p2 * p2 / 120)
+    sgn = jnp.where(zh[0] * ghat[1] - zh[1] * ghat[0] >= 0, 1.0, -1.0)
+    rot = jnp.stack([c * zh[0] - sgn * s * zh[1], sgn * s * zh[0] + c * zh[1]])
+    return jnp.where(jnp.dot(zh, ghat) >= c, ghat, rot)

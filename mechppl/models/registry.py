@@ -10,7 +10,7 @@ from mechppl.models.simple import Fixed, Free, Prismatic, Revolute
 
 _TYPES: dict[str, MechanismType] = {}
 _ALIASES = {"revprisl": "latch-1", "prisprisl": "latch-2", "latch1": "latch-1",
-            "latch2": "latch-2", "door": "revolute", "drawer": "prismatic"}
+            "latch2": "latch-2", "door": "revolute"}
 
 
 def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismType:
@@ -34,7 +34,8 @@ def get_type(name: str | MechanismType) -> MechanismType:
     if isinstance(name, MechanismType):
         return name
     key = str(name).strip().lower()
-    key = _ALIASES.get(key, key)
+    if key not in _TYPES:
+        key = _ALIASES.get(key, key)
     if key not in _TYPES:
         close = difflib.get_close_matches(key, list(_TYPES), n=3)
         hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
