@@ -154,11 +154,11 @@ def build_cells(mech: Mechanism, resolution: float = DEFAULT_RESOLUTION,
     if not (np.isfinite(margin) and margin >= 0):
         raise ValueError(f"margin must be a non-negative number of metres; got {margin!r}")
     cand = candidate_configs(mech, resolution)
-    kind, th = mech.kind, mech.theta_array
+    kind = mech.kind
     x0 = np.asarray(mech.start(), dtype=float)[None, :]
     if cand.shape[0] == 0:
         return x0
-    hs = np.asarray(jax.vmap(lambda x: kind.handle(th, x))(jnp.asarray(cand)))
+    hs = _handles(kind, np.asarray(mech.theta, dtype=float), cand)
     keep = np.all(np.abs(hs) <= WORKSPACE_HALF_WIDTH + margin + 1e-9, axis=1)
     cand = cand[keep]
     # put x0 first (it is on the grid by construction; drop its duplicate)
@@ -171,6 +171,21 @@ def build_cells(mech: Mechanism, resolution: float = DEFAULT_RESOLUTION,
 
 
 # ----------------------------------------------------------------------------- helpers
+def _handles(kind: MechanismType, theta: np.ndarray, configs: np.ndarray) -> np.ndarray:
+    """Handles (N, 2) of configurations (N, c) through the cached jitted ``batch_handle``;
+    rows are padded to a power of two so few shapes are ever compiled."""
+    from mechppl.models.simulate import batch_handle
+
+    n = configs.shape[0]
+    m = 1 << max(int(n - 1).bit_length(), 4)
+    cp = np.zeros((m, configs.shape[1]))
+    cp[:n] = configs
+    if n:
+        cp[n:] = configs[0]
+    th = np.broadcast_to(np.asarray(theta, dtype=float), (m, kind.n_params))
+    return np.asarray(batch_handle(kind)(jnp.asarray(th), jnp.asarray(cp)))[:n]
+
+
 def _check_point(v, name: str) -> jax.Array:
     """Shape (2,) always; finiteness when the value is concrete."""
     shape = jnp.shape(v)
@@ -274,17 +289,17 @@ class GridFilter:
                 conf[g] = ci[0]
                 conf[g, : ci.shape[0]] = ci
                 mask[g, : ci.shape[0]] = True
-            hand = np.asarray(
-                jax.vmap(jax.vmap(kind.handle, in_axes=(None, 0)))(jnp.asarray(theta),
-                                                                  jnp.asarray(conf))
-            ).reshape(G, n, 2)
+            hand = np.stack([_handles(kind, theta[gi], conf[gi]) for gi in range(G)])
             groups.append(_Group(kind, idx, theta, conf, hand, mask))
         self.groups = tuple(groups)
         order = np.concatenate([np.array(g.pairs) for g in groups])
         self._inv = np.argsort(order)  # concat(group values)[_inv] -> hypothesis order
         self.type_names = tuple(dict.fromkeys(self.hypothesis_types))
         self._type_index = np.array([self.type_names.index(t) for t in self.hypothesis_types])
-        self.step = jax.jit(self.update)
+        self._jit = {name: jax.jit(getattr(self, "_" + name)) for name in
+                     ("update", "predict", "nominal_observations", "sample_observation",
+                      "map_cells", "expected_handle", "state_entropy")}
+        self.step = self.update
         self.run = jax.jit(self._run)
 
     # ------------------------------------------------------------------ sizes
@@ -347,8 +362,11 @@ class GridFilter:
         return logsumexp(lb[:, :, None] + logw, axis=1)              # (G, dst)
 
     def predict(self, state: GridState, target) -> tuple:
-        """Predicted per-pair log beliefs after commanding ``target`` (2,) (no observation)."""
-        target = _check_point(target, "target")
+        """Predicted per-pair log beliefs after commanding ``target`` (2,) (no observation):
+        a tuple over type groups of (G_g, n_g) arrays."""
+        return self._jit["predict"](state, _check_point(target, "target"))
+
+    def _predict(self, state: GridState, target) -> tuple:
         return tuple(self._predict_group(g, lb, target)
                      for g, lb in zip(self.groups, state.log_belief, strict=True))
 
@@ -361,12 +379,14 @@ class GridFilter:
     def update(self, state: GridState, key, target, obs) -> GridState:
         """One filter step: predict with ``target`` (2,) [m], update with ``obs`` (2,) [m].
 
-        Pure and traceable (``key`` is unused: the grid filter is exact). Raises
+        Pure, jitted and traceable (``key`` is unused: the grid filter is exact). Raises
         ``ValueError`` for wrong shapes and, on concrete inputs, NaN/inf values.
         """
-        target = _check_point(target, "target")
-        obs = _check_point(obs, "observation")
-        pred = self.predict(state, target)
+        return self._jit["update"](state, key, _check_point(target, "target"),
+                                   _check_point(obs, "observation"))
+
+    def _update(self, state: GridState, key, target, obs) -> GridState:
+        pred = self._predict(state, target)
         new_lb, incs, max_ll, bad = [], [], [], []
         for g, lp in zip(self.groups, pred, strict=True):
             ll = self._loglik(g, obs)
@@ -426,6 +446,9 @@ class GridFilter:
 
     def state_entropy(self, state: GridState) -> jax.Array:
         """Entropy [nats] of the full joint belief over (pair, cell) (thesis's H(s))."""
+        return self._jit["state_entropy"](state)
+
+    def _state_entropy(self, state: GridState) -> jax.Array:
         lpp = self.log_posterior(state)
         lpair = jnp.concatenate([lpp[jnp.asarray(g.pairs)] for g in self.groups])
         h = 0.0
@@ -444,6 +467,9 @@ class GridFilter:
         Returns:
             configs (H, 2) (unused dims 0) and handles (H, 2) [m].
         """
+        return self._jit["map_cells"](state)
+
+    def _map_cells(self, state: GridState):
         cs, hs = [], []
         for g, lb in zip(self.groups, state.log_belief, strict=True):
             j = jnp.argmax(lb, axis=-1)                                  # (G,)
@@ -456,6 +482,9 @@ class GridFilter:
 
     def expected_handle(self, state: GridState) -> jax.Array:
         """Posterior mean handle position (2,) [m] over pairs and cells."""
+        return self._jit["expected_handle"](state)
+
+    def _expected_handle(self, state: GridState) -> jax.Array:
         lpp = self.log_posterior(state)
         tot = jnp.zeros((2,))
         for g, lb in zip(self.groups, state.log_belief, strict=True):
@@ -466,7 +495,9 @@ class GridFilter:
     def nominal_observations(self, state: GridState, target) -> jax.Array:
         """Noise-free next handle (H, 2) of each pair's most probable cell moved toward
         ``target`` (2,) — what SELECTACTIONRACING compares."""
-        target = _check_point(target, "target")
+        return self._jit["nominal_observations"](state, _check_point(target, "target"))
+
+    def _nominal_observations(self, state: GridState, target) -> jax.Array:
         out = []
         for g, lb in zip(self.groups, state.log_belief, strict=True):
             j = jnp.argmax(lb, axis=-1)
@@ -482,9 +513,11 @@ class GridFilter:
         """One draw (2,) from the discretised model's predictive: pair ~ posterior,
         cell ~ predicted belief of that pair (which includes the transition spread),
         o ~ N(handle(cell), σ_obs² I)."""
-        target = _check_point(target, "target")
+        return self._jit["sample_observation"](state, key, _check_point(target, "target"))
+
+    def _sample_observation(self, state: GridState, key, target) -> jax.Array:
         k1, k2 = jax.random.split(key)
-        pred = self.predict(state, target)
+        pred = self._predict(state, target)
         lpp = self.log_posterior(state)
         logits = jnp.concatenate([
             (lpp[jnp.asarray(g.pairs)][:, None] + lp).ravel()

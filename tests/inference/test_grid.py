@@ -1,0 +1,268 @@
+"""The exact grid filter (SPEC §5 "Exact grid inference"; thesis §3.1, §3.4).
+
+Oracles: brute-force path enumeration on a tiny space, dynamax's ``hmm_filter`` on the
+same dense matrix, and an independent float64 NumPy/SciPy forward recursion.
+"""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import logsumexp as np_lse
+
+from mechppl.inference.base import BeliefFilter
+from mechppl.inference.grid import (
+    GridFilter,
+    batch_run_filter,
+    build_cells,
+    dense_transition,
+    run_filter,
+)
+from mechppl.models import FIXED, FREE, PRISMATIC, TABLE_3_2, TABLE_3_3, Mechanism, World
+from mechppl.models.noise import Noise
+from mechppl.models.simulate import handles, nominal_step
+
+KEY = jax.random.PRNGKey(0)
+
+
+@pytest.fixture(scope="module")
+def f33():
+    return GridFilter(TABLE_3_3)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """13 cells: free 3x3 (0.15 m spacing), fixed 1, prismatic at 45 degrees 3."""
+    hyps = [Mechanism(FREE, ()), Mechanism(FIXED, ()), Mechanism(PRISMATIC, (np.pi / 4,))]
+    return GridFilter(hyps, noise=Noise(0.08, 0.1), resolution=0.15, margin=0.0)
+
+
+def _reference_transitions(filt, i, targets):
+    """Independent float64 transition matrices (T, n, n) of pair i: nominal steps from the
+    model code, Gaussian between handles, normalised per source row."""
+    m = filt.hypotheses[i]
+    cfg, hc = filt.cells(i)
+    out = []
+    for tg in targets:
+        nxt = np.asarray(nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)),
+                         dtype=float)
+        nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), dtype=float)
+        d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
+        lw = -0.5 * d2 / filt.noise.sigma_trans**2
+        out.append(np.exp(lw - np_lse(lw, axis=1, keepdims=True)))
+    return np.array(out)
+
+
+def _loglik(filt, i, obs):
+    _, hc = filt.cells(i)
+    s = filt.noise.sigma_obs
+    return -0.5 * np.sum((hc - obs) ** 2, -1) / s**2 - np.log(2 * np.pi * s**2)
+
+
+def _numpy_evidence(filt, i, targets, obs):
+    """Forward recursion in float64 log space (SciPy logsumexp)."""
+    Ts = _reference_transitions(filt, i, targets)
+    n = Ts.shape[1]
+    la = np.full(n, -np.inf)
+    la[0] = 0.0
+    total = 0.0
+    for T, o in zip(Ts, obs, strict=True):
+        with np.errstate(divide="ignore"):
+            pred = np_lse(la[:, None] + np.log(T), axis=0)
+        post = pred + _loglik(filt, i, o)
+        z = np_lse(post)
+        total += z
+        la = post - z
+    return total
+
+
+def _run(filt, targets, obs):
+    s = filt.init(KEY)
+    for t, o in zip(targets, obs, strict=True):
+        s = filt.step(s, KEY, jnp.asarray(t), jnp.asarray(o))
+    return s
+
+
+def test_default_cell_counts_beside_thesis():
+    # SPEC §9: the thesis had 292 (Table 3.2) and 456 (Table 3.3) states; ours (docs/grid.md)
+    f32 = GridFilter(TABLE_3_2)
+    f = GridFilter(TABLE_3_3)
+    assert f32.n_cells == 311
+    assert f.n_cells == 448
+    assert list(f.sizes) == [169, 1, 16, 16, 17, 13, 55, 55, 53, 53]
+    # block-diagonal cost Σ n_b² is under a fifth of the dense n²
+    assert f.transition_cost == int(np.sum(f.sizes**2))
+    assert f.transition_cost < 0.21 * f.n_cells**2
+
+
+def test_start_cell_is_origin_for_every_pair(f33):
+    for i in range(f33.n_hypotheses):
+        cfg, hc = f33.cells(i)
+        np.testing.assert_allclose(hc[0], [0.0, 0.0], atol=1e-6)
+        assert np.all(np.abs(hc) <= 0.15 + 0.03 + 1e-6)
+
+
+def test_protocol(f33):
+    assert isinstance(f33, BeliefFilter)
+    assert f33.hypothesis_types[6] == "latch-1"
+    s = f33.init(KEY)
+    np.testing.assert_allclose(np.asarray(f33.posterior(s)), np.full(10, 0.1), atol=1e-7)
+
+
+def test_brute_force_path_enumeration(tiny):
+    """Evidence of every pair = sum over all cell paths of Π T · N(o | h) (T = 3 steps)."""
+    targets = np.array([[0.12, 0.12], [-0.12, 0.0], [0.0, -0.12]])
+    obs = np.array([[0.10, 0.13], [-0.05, 0.08], [0.02, -0.09]])
+    s = _run(tiny, targets, obs)
+    for i in range(tiny.n_hypotheses):
+        Ts = _reference_transitions(tiny, i, targets)
+        n = Ts.shape[1]
+        lls = [np.exp(_loglik(tiny, i, o)) for o in obs]
+        total = 0.0
+        for path in itertools.product(range(n), repeat=3):
+            prev, p = 0, 1.0
+            for t, x in enumerate(path):
+                p *= Ts[t, prev, x] * lls[t][x]
+                prev = x
+            total += p
+        assert float(s.log_evidence[i]) == pytest.approx(np.log(total), abs=2e-4)
+    assert tiny.sizes.tolist() == [9, 1, 3]
+
+
+def test_dynamax_marginal_loglik_on_dense_matrix():
+    """The whole space's log p(o_1:T) against dynamax hmm_filter on the dense (n, n)."""
+    dyn = pytest.importorskip("dynamax.hidden_markov_model")
+    filt = GridFilter(TABLE_3_3, resolution=0.06, noise=Noise(0.03, 0.1))
+    world = World(TABLE_3_3[8])  # latch-2-1
+    targets = np.array([[0.12, -0.12], [0.12, 0.12], [-0.12, 0.12], [0.0, -0.12], [0.12, 0.0]])
+    run = world.run(jax.random.PRNGKey(3), targets)
+    s = _run(filt, targets, run.observations)
+    n = filt.n_cells
+    offs = np.concatenate([[0], np.cumsum(filt.sizes)])
+    dense = []
+    for t in targets:
+        T = np.zeros((n, n))
+        for i in range(filt.n_hypotheses):
+            T[offs[i]:offs[i + 1], offs[i]:offs[i + 1]] = _reference_transitions(filt, i, [t])[0]
+        dense.append(T)
+    dense = np.array(dense)
+    # the filter's own dense export is the same matrix
+    np.testing.assert_allclose(dense_transition(filt, targets[0]), dense[0], atol=1e-5)
+    init = np.zeros(n)
+    init[offs[:-1]] = 1.0 / filt.n_hypotheses
+    lls = np.stack([np.concatenate([_loglik(filt, i, o) for i in range(filt.n_hypotheses)])
+                    for o in run.observations])
+    post = dyn.hmm_filter(jnp.asarray(init @ dense[0]), jnp.asarray(dense[1:]), jnp.asarray(lls))
+    ours = float(filt.log_marginal_likelihood(s))
+    assert ours == pytest.approx(float(post.marginal_loglik), abs=2e-3)
+
+
+def test_pair_evidence_against_numpy_scipy(f33):
+    world = World(TABLE_3_3[6])  # latch-1-1
+    targets = np.array([[-0.12, 0.0], [0.12, 0.12], [0.0, -0.12], [-0.12, -0.12]])
+    run = world.run(jax.random.PRNGKey(7), targets)
+    s = _run(f33, targets, run.observations)
+    for i in (0, 2, 4, 6, 8):
+        ref = _numpy_evidence(f33, i, targets, run.observations)
+        assert float(s.log_evidence[i]) == pytest.approx(ref, abs=2e-3, rel=1e-5)
+    # type evidence: one pair per type here is the pair itself; two pairs: log-mean-exp
+    te = np.asarray(f33.type_log_evidence(s))
+    le = np.asarray(s.log_evidence)
+    assert te[f33.type_names.index("free")] == pytest.approx(le[0], abs=1e-5)
+    assert te[f33.type_names.index("latch-1")] == pytest.approx(
+        np_lse(le[6:8]) - np.log(2), abs=1e-4)
+    np.testing.assert_allclose(np.asarray(f33.type_posterior(s)).sum(), 1.0, atol=1e-6)
+
+
+def test_prediction_conserves_mass_per_pair(f33):
+    s = f33.step(f33.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
+    pred = f33.predict(s, jnp.array([0.0, 0.12]))
+    for lp in pred:
+        np.testing.assert_allclose(np.exp(np.asarray(jax.scipy.special.logsumexp(lp, -1))),
+                                   1.0, atol=1e-5)
+
+
+def test_latch2_slides_out_of_catch_on_grid():
+    # SPEC §3: Latch 2 (Table 3.2) toward (0.12, -0.12) ends near (0.12, -0.10)
+    filt = GridFilter(TABLE_3_2)
+    s = filt.step(filt.init(KEY), KEY, jnp.array([0.12, -0.12]), jnp.array([0.12, -0.10]))
+    _, h = filt.map_cells(s)
+    np.testing.assert_allclose(np.asarray(h[5]), [0.12, -0.09], atol=0.016)
+    nom = filt.nominal_observations(filt.init(KEY), jnp.array([0.12, -0.12]))
+    np.testing.assert_allclose(np.asarray(nom[5]), [0.12, -0.10], atol=0.02)
+    np.testing.assert_allclose(np.asarray(nom[1]), [0.0, 0.0], atol=1e-6)  # fixed
+    np.testing.assert_allclose(np.asarray(nom[0]), [0.12, -0.12], atol=1e-6)  # free
+
+
+def test_scan_and_vmap_match_step_by_step(tiny):
+    targets = np.array([[0.12, 0.12], [-0.12, 0.0], [0.0, -0.12], [0.12, 0.0]])
+    obs = np.array([[0.1, 0.1], [-0.1, 0.0], [0.0, -0.1], [0.1, 0.0]])
+    s1 = _run(tiny, targets, obs)
+    s2, (le, post) = tiny.run(jnp.asarray(targets), jnp.asarray(obs))
+    np.testing.assert_allclose(np.asarray(s2.log_evidence), np.asarray(s1.log_evidence),
+                               atol=1e-5)
+    assert le.shape == (4, 3) and post.shape == (4, 3)
+    _, (leb, _) = batch_run_filter(tiny, jnp.stack([targets, targets[::-1]]),
+                                   jnp.stack([obs, obs[::-1]]))
+    np.testing.assert_allclose(np.asarray(leb[0]), np.asarray(le), atol=1e-5)
+    s3 = _run(tiny, targets[::-1], obs[::-1])
+    np.testing.assert_allclose(np.asarray(leb[1, -1]), np.asarray(s3.log_evidence), atol=1e-5)
+
+
+def test_sample_observation_matches_exact_predictive_mean(tiny):
+    s = tiny.step(tiny.init(KEY), KEY, jnp.array([0.12, 0.12]), jnp.array([0.1, 0.1]))
+    tg = jnp.array([-0.12, 0.0])
+    keys = jax.random.split(jax.random.PRNGKey(11), 4000)
+    draws = np.asarray(jax.vmap(lambda k: tiny.sample_observation(s, k, tg))(keys))
+    pred = tiny.predict(s, tg)
+    post = np.asarray(tiny.posterior(s))
+    mean = np.zeros(2)
+    for g, lp in zip(tiny.groups, pred, strict=True):
+        for r, i in enumerate(g.pairs):
+            mean += post[i] * np.exp(np.asarray(lp[r])) @ g.handles[r]
+    se = draws.std(0) / np.sqrt(len(draws))
+    assert np.all(np.abs(draws.mean(0) - mean) < 5 * se)
+
+
+def test_impossible_observation_keeps_valid_posterior(f33):
+    s0 = f33.step(f33.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.11, 0.0]))
+    p0 = np.asarray(f33.posterior(s0))
+    # far but finite: every linear likelihood underflows, log space stays exact
+    s1 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([3.0, 3.0]))
+    assert int(s1.n_underflow) == 1 and int(s1.n_impossible) == 0
+    p1 = np.asarray(f33.posterior(s1))
+    assert np.all(np.isfinite(p1)) and p1.sum() == pytest.approx(1.0, abs=1e-5)
+    # the fixed pair's increment is exactly log N((3, 3); 0, 0.1² I) = -900 - log(2π 0.01)
+    inc = float(s1.log_evidence[1] - s0.log_evidence[1])
+    assert inc == pytest.approx(-900.0 - np.log(2 * np.pi * 0.01), rel=1e-5)
+    # overflowing distance: the update is skipped, the event reported, no NaN
+    s2 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([1e30, 1e30]))
+    assert int(s2.n_impossible) == 1
+    np.testing.assert_allclose(np.asarray(f33.posterior(s2)), p0, atol=1e-6)
+    assert all(np.all(~np.isnan(np.asarray(lb))) for lb in s2.log_belief)
+
+
+def test_bad_input(f33):
+    s = f33.init(KEY)
+    with pytest.raises(ValueError, match="empty"):
+        GridFilter([])
+    with pytest.raises(ValueError, match="resolution"):
+        GridFilter(TABLE_3_2, resolution=0.0)
+    with pytest.raises(ValueError, match="resolution"):
+        build_cells(TABLE_3_2[0], resolution=float("nan"))
+    with pytest.raises(ValueError, match="margin"):
+        GridFilter(TABLE_3_2, margin=-1.0)
+    with pytest.raises(ValueError, match="prior"):
+        GridFilter(TABLE_3_2, prior=[1.0, 2.0])
+    with pytest.raises(ValueError, match="NaN"):
+        f33.step(s, KEY, jnp.array([0.12, 0.0]), jnp.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="shape"):
+        f33.step(s, KEY, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="shape"):
+        run_filter(f33, np.zeros((3, 2)), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="not a Mechanism"):
+        GridFilter(["free"])
+    with pytest.raises(ValueError, match="empty"):
+        GridFilter(TABLE_3_2[:1], cells={0: np.zeros((0, 2))})
