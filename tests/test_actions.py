@@ -1,0 +1,145 @@
+"""Action selection against the BeliefFilter protocol (SPEC §6; thesis §3.4, §3.6.2)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mechppl.actions import (
+    ABSOLUTE,
+    RELATIVE,
+    ActionSet,
+    candidate_targets,
+    choose,
+    entropy_scores,
+    get_action_set,
+    make_selector,
+    racing_scores,
+    select_action,
+)
+from mechppl.domain import ABSOLUTE_TARGETS, valid_relative_mask
+from mechppl.inference.base import entropy
+from mechppl.inference.grid import GridFilter
+from mechppl.models import FIXED, FREE, TABLE_3_3, Mechanism, World
+from mechppl.studies.loop import make_closed_loop, world_step_fn
+
+KEY = jax.random.PRNGKey(1)
+
+
+@pytest.fixture(scope="module")
+def ff():
+    """Free vs fixed: the simplest discrimination problem."""
+    return GridFilter([Mechanism(FREE, (), "free"), Mechanism(FIXED, (), "fixed")])
+
+
+def test_relative_targets_and_workspace_rule():
+    pos = jnp.array([0.10, 0.10])
+    targets, valid = candidate_targets(RELATIVE, pos)
+    np.testing.assert_allclose(np.asarray(targets), 0.1 + np.asarray(RELATIVE.vectors), atol=1e-7)
+    np.testing.assert_array_equal(np.asarray(valid), np.asarray(valid_relative_mask(pos)))
+    # from (0.1, 0.1) only the moves with no +x or +y component stay inside: k = 4, 5, 6
+    assert np.nonzero(np.asarray(valid))[0].tolist() == [4, 5, 6]
+    # an estimate outside the workspace is clipped onto it first
+    t2, v2 = candidate_targets(RELATIVE, jnp.array([0.2, 0.0]))
+    np.testing.assert_allclose(np.asarray(t2[4]), [0.03, 0.0], atol=1e-7)
+    assert bool(v2.any())
+    ta, va = candidate_targets(ABSOLUTE, pos)
+    np.testing.assert_allclose(np.asarray(ta), ABSOLUTE_TARGETS)
+    assert bool(va.all())
+
+
+def test_random_is_uniform_over_valid_and_never_invalid():
+    valid = jnp.array([False, True, True, False, True, False, False, False])
+    keys = jax.random.split(KEY, 3000)
+    picks = np.asarray(jax.vmap(lambda k: choose(k, jnp.zeros(8), valid))(keys))
+    counts = np.bincount(picks, minlength=8)
+    assert counts[~np.asarray(valid)].sum() == 0
+    # each of the 3 valid actions ~ 1000 ± 3 sd (sd = sqrt(3000 * 1/3 * 2/3) = 25.8)
+    assert np.all(np.abs(counts[[1, 2, 4]] - 1000) < 78)
+
+
+def test_racing_scores_are_nominal_distances(ff):
+    s = ff.init(KEY)
+    targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
+    sc = np.asarray(racing_scores(ff, s, KEY, targets))
+    # free goes to the target, fixed stays at the origin: distance = |target|
+    np.testing.assert_allclose(sc, np.linalg.norm(ABSOLUTE_TARGETS, axis=1), atol=1e-6)
+    picks = [int(select_action(ff, s, k, targets, valid, "racing")[0])
+             for k in jax.random.split(KEY, 40)]
+    corners = {0, 2, 6, 8}
+    assert set(picks) <= corners and len(set(picks)) >= 3  # ties broken at random
+
+
+def test_entropy_vectorised_equals_loop_reference(ff):
+    """vmap over actions and samples gives what the thesis's double loop gives."""
+    s = ff.update(ff.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.05, 0.0]))
+    targets, _ = candidate_targets(ABSOLUTE, jnp.zeros(2))
+    k = 6
+    sc = np.asarray(entropy_scores(ff, s, KEY, targets, k=k))
+    keys = jax.random.split(KEY, k)
+    ref = []
+    for a in range(targets.shape[0]):
+        tot = 0.0
+        for i in range(k):
+            k1, k2 = jax.random.split(keys[i])
+            o = ff.sample_observation(s, k1, targets[a])
+            tot += float(entropy(ff.posterior(ff.update(s, k2, targets[a], o))))
+        ref.append(-tot / k)
+    np.testing.assert_allclose(sc, ref, atol=1e-5)
+    # the centre target (0, 0) tells free from fixed least: its expected entropy is worst
+    assert int(np.argmin(sc)) == 4
+    st = np.asarray(entropy_scores(ff, s, KEY, targets, k=k, over="state"))
+    assert st.shape == (9,) and np.all(st <= sc + 1e-6)  # H(state) >= H(pair)
+
+
+def test_entropy_selector_picks_informative_action(ff):
+    sel = make_selector(ff, "entropy", k=8)
+    targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
+    a, scores = sel(ff.init(KEY), KEY, targets, valid)
+    assert int(a) != 4 and scores.shape == (9,)
+
+
+def test_bad_input(ff):
+    s = ff.init(KEY)
+    targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
+    with pytest.raises(ValueError, match="strategy"):
+        select_action(ff, s, KEY, targets, valid, "greedy")
+    with pytest.raises(ValueError, match="over"):
+        entropy_scores(ff, s, KEY, targets, over="types")
+    with pytest.raises(ValueError, match="k"):
+        entropy_scores(ff, s, KEY, targets, k=0)
+    with pytest.raises(ValueError, match="action set"):
+        get_action_set("polar")
+    with pytest.raises(ValueError, match="workspace"):
+        get_action_set(ActionSet("absolute", np.array([[0.3, 0.0]])))
+
+    class NoState:
+        pass
+
+    with pytest.raises(ValueError, match="state_entropy"):
+        entropy_scores(NoState(), s, KEY, targets, over="state")
+
+
+def test_world_step_matches_world_class():
+    m = TABLE_3_3[8]
+    f = world_step_fn(m)
+    x = m.start()
+    x2, o, _ = f(KEY, jnp.pad(x, (0, 0)), jnp.array([0.12, -0.12]))
+    xw, ow = World(m).step(KEY, x, jnp.array([0.12, -0.12]))
+    np.testing.assert_allclose(np.asarray(o), np.asarray(ow), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(x2), np.asarray(xw), atol=1e-6)
+
+
+def test_closed_loop_racing_free_vs_fixed(ff):
+    """True free body: racing always moves away, relative targets stay in the workspace,
+    and the free pair wins; same key, same record."""
+    worlds = [Mechanism(FREE, ()), Mechanism(FIXED, ())]
+    run = jax.jit(make_closed_loop(ff, worlds, strategy="racing", action_set=RELATIVE, steps=4))
+    rec = run(KEY, 0)
+    assert np.all(np.abs(np.asarray(rec.targets)) <= 0.15 + 1e-6)
+    assert float(rec.posterior[-1, 0]) > 0.95
+    np.testing.assert_allclose(np.asarray(rec.posterior).sum(-1), 1.0, atol=1e-5)
+    rec2 = run(KEY, 0)
+    np.testing.assert_array_equal(np.asarray(rec.action), np.asarray(rec2.action))
+    rec_fixed = run(KEY, 1)
+    assert float(rec_fixed.posterior[-1, 1]) > 0.95
