@@ -1,0 +1,163 @@
+"""``mechppl demo``: identify a simulated mechanism with the grid filter and racing.
+
+A true mechanism (a random Table 3.3 instance, or ``instance``) is pushed by the robot; the
+grid filter over Table 3.3's ten model-parameter pairs picks each action by statistical
+racing (relative actions, the workspace rule), and each step's action, observation and top
+hypotheses are printed. The run ends with the identified type and parameters and saves a
+figure (the mechanism with the trajectory, and the posterior over steps).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mechppl.actions import candidate_targets, get_action_set, make_selector
+from mechppl.models.base import Mechanism
+from mechppl.models.instances import TABLE_3_2, TABLE_3_3, get_instance
+from mechppl.models.world import World
+
+FILTERS = ("grid", "particle")
+
+
+def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid",
+             out: str | None = "demo.png", strategy: str = "racing",
+             actions: str = "relative", top: int = 3, verbose: bool = True,
+             hypotheses="table-3.3", k: int = 10, **kwargs) -> dict:
+    """Run the demo.
+
+    Args:
+        instance: a thesis instance name (e.g. ``"table-3.3/latch-2-1"``), a ``Mechanism``,
+            or ``None`` for a random Table 3.3 instance chosen by ``seed``.
+        seed: seed of everything (instance choice, world noise, action ties).
+        steps: number of actions.
+        filter: ``"grid"`` (this module) or ``"particle"`` (dispatches to
+            ``mechppl.inference.smc_demo.run_particle_demo(**kwargs)``).
+        out: figure path (``None``: no figure).
+        strategy: ``"racing"``, ``"entropy"`` or ``"random"``.
+        actions: ``"relative"`` or ``"absolute"``.
+        top: hypotheses printed per step.
+        hypotheses: the filter's pairs: ``"table-3.3"``, ``"table-3.2"`` or a sequence of
+            ``Mechanism``.
+        k: samples per action for entropy selection.
+
+    Returns:
+        dict with ``true``, ``identified``, ``correct``, ``posterior`` (H,),
+        ``hypotheses``, ``targets`` (T, 2), ``observations`` (T, 2), ``configs`` (T+1, c)
+        (true configurations), ``posteriors`` (T+1, H), ``figure``.
+    """
+    if filter not in FILTERS:
+        raise ValueError(f"unknown filter {filter!r}; choose 'grid' or 'particle'")
+    if filter == "particle":
+        from mechppl.inference.smc_demo import run_particle_demo
+
+        return run_particle_demo(instance=instance, seed=seed, steps=steps, out=out,
+                                 **kwargs)
+    if kwargs:
+        raise ValueError(f"unexpected options for the grid demo: {', '.join(sorted(kwargs))}")
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be a positive integer; got {steps}")
+    import jax
+    import jax.numpy as jnp
+
+    from mechppl.inference.grid import GridFilter
+
+    rng = np.random.default_rng(int(seed))
+    if instance is None:
+        true = TABLE_3_3[int(rng.integers(len(TABLE_3_3)))]
+    elif isinstance(instance, Mechanism):
+        true = instance
+    else:
+        true = get_instance(str(instance))
+    aset = get_action_set(actions)
+    if isinstance(hypotheses, str):
+        tables = {"table-3.3": TABLE_3_3, "table-3.2": TABLE_3_2}
+        if hypotheses not in tables:
+            raise ValueError(f"unknown hypothesis space {hypotheses!r}; "
+                             "choose 'table-3.3' or 'table-3.2' or give mechanisms")
+        hypotheses = tables[hypotheses]
+    filt = GridFilter(hypotheses)
+    select = make_selector(filt, strategy, k=int(k))
+    world = World(true)
+    key = jax.random.PRNGKey(int(seed))
+    state = filt.init(key)
+    x = world.start()
+    pos = jnp.zeros((2,))
+    names = [n.split("/")[-1] for n in filt.hypothesis_names]
+    say = print if verbose else (lambda *a, **k: None)
+    say(f"true mechanism (hidden from the filter): {true.describe()}")
+    say(f"grid filter: {filt.n_hypotheses} pairs, {filt.n_cells} cells; {strategy} selection, "
+        f"{aset.mode} actions")
+    targets, observations, handles = [], [], [np.zeros(2)]
+    posts, configs = [np.asarray(filt.posterior(state))], [np.asarray(x)]
+    for t in range(steps):
+        key, ka, kw, kf = jax.random.split(key, 4)
+        cand, valid = candidate_targets(aset, pos)
+        a, _ = select(state, ka, cand, valid)
+        target = cand[int(a)]
+        x, obs = world.step(kw, x, target)
+        state = filt.update(state, kf, target, obs)
+        pos = obs
+        p = np.asarray(filt.posterior(state))
+        order = np.argsort(-p)[:top]
+        tops = ", ".join(f"{names[i]} {p[i]:.2f}" for i in order)
+        say(f"step {t + 1:2d}: target ({float(target[0]):+.3f}, {float(target[1]):+.3f}) -> "
+            f"observed ({float(obs[0]):+.3f}, {float(obs[1]):+.3f}) | {tops}")
+        targets.append(np.asarray(target))
+        observations.append(np.asarray(obs))
+        handles.append(np.asarray(true.handle(x)))
+        configs.append(np.asarray(x))
+        posts.append(p)
+    post = posts[-1]
+    best = int(np.argmax(post))
+    ident = filt.hypotheses[best]
+    correct = ident.kind == true.kind and np.allclose(ident.theta, true.theta, atol=1e-9)
+    say(f"identified: {ident.describe()} with P = {post[best]:.3f} "
+        f"({'correct' if correct else 'WRONG'}; type {ident.kind.name})")
+    if int(state.n_underflow) or int(state.n_impossible):
+        say(f"note: {int(state.n_underflow)} observation(s) underflowed, "
+            f"{int(state.n_impossible)} impossible")
+    fig_path = None
+    if out is not None:
+        fig_path = _figure(true, filt, np.array(targets), np.array(observations),
+                           np.array(handles), np.array(posts), names, out)
+        say(f"figure: {fig_path}")
+    return {"true": true.name, "true_type": true.kind.name, "identified": ident.name,
+            "identified_type": ident.kind.name, "identified_params": ident.params,
+            "correct": bool(correct), "posterior": post, "hypotheses": filt.hypothesis_names,
+            "targets": np.array(targets), "observations": np.array(observations),
+            "configs": np.array(configs), "posteriors": np.array(posts), "figure": fig_path}
+
+
+def _figure(true, filt, targets, observations, handles, posts, names, out):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4.5))
+    try:
+        from mechppl.plotting import draw_mechanism
+
+        draw_mechanism(ax0, true, trajectory=handles, observations=observations, targets=targets)
+    except Exception:  # plotting helpers not available yet: plain drawing
+        w = 0.15
+        ax0.plot([-w, w, w, -w, -w], [-w, -w, w, w, -w], "k--", lw=1)
+        ax0.plot(handles[:, 0], handles[:, 1], "-o", ms=3, label="true handle")
+        ax0.plot(observations[:, 0], observations[:, 1], "x", label="observations")
+        ax0.plot(targets[:, 0], targets[:, 1], "r.", label="targets")
+        ax0.set_aspect("equal")
+        ax0.legend(fontsize=7)
+    ax0.set_title(f"true: {true.name}")
+    cmap = plt.get_cmap("tab10")
+    for h, n in enumerate(names):
+        ax1.plot(np.arange(len(posts)), posts[:, h], "-o", ms=3, color=cmap(h % 10), label=n)
+    ax1.set_xlabel("step")
+    ax1.set_ylabel("P(pair)")
+    ax1.set_ylim(-0.02, 1.02)
+    ax1.legend(fontsize=7, ncol=2)
+    ax1.set_title("posterior over model-parameter pairs")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return str(out)
