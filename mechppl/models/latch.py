@@ -114,7 +114,8 @@ class _Latch(MechanismType):
         k = self._setup(theta, target)
         s = self._to_local(theta, self.project(theta, x), k)
         s = jax.lax.fori_loop(
-            0, controller.substeps, lambda _, s: self._local_substep(k, s, controller.delta), s
+            0, controller.substeps, lambda _, s: self._local_substep(k, s, controller.delta), s,
+            unroll=10,  # fewer loop iterations per chunk; see benchmarks/RESULTS.md
         )
         return self._from_local(theta, s, k)
 
