@@ -266,3 +266,19 @@ def test_bad_input(f33):
         GridFilter(["free"])
     with pytest.raises(ValueError, match="empty"):
         GridFilter(TABLE_3_2[:1], cells={0: np.zeros((0, 2))})
+
+
+def test_batched_flow_matches_model_step(f33):
+    """The early-exit batched flow agrees with kind.step (all 100 sub-steps) to 1e-5."""
+    for g in f33.groups:
+        if g.kind.name not in ("latch-1", "latch-2"):
+            continue
+        for tg in ([0.12, -0.12], [-0.12, 0.12], [0.03, 0.15], [0.0, 0.0]):
+            tgt = jnp.asarray(tg)
+            fast = np.asarray(jax.jit(lambda t, g=g: f33._nominal_handles(g, t))(tgt))
+            for r, i in enumerate(g.pairs):
+                m = f33.hypotheses[i]
+                cfg, _ = f33.cells(i)
+                ref = handles(m.kind, np.asarray(m.theta),
+                              nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)))
+                np.testing.assert_allclose(fast[r, : len(cfg)], np.asarray(ref), atol=1e-5)

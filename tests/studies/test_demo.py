@@ -1,0 +1,55 @@
+"""``mechppl demo`` and the Latch 2 single trial (thesis §3.5.1, Fig. 3-3)."""
+
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from mechppl.demo import run_demo
+
+
+def test_demo_identifies_fixed(tmp_path, capsys):
+    out = tmp_path / "demo.png"
+    r = run_demo(instance="table-3.3/fixed", seed=1, steps=4, out=str(out))
+    assert out.exists()
+    assert r["identified"] == "table-3.3/fixed" and r["correct"]
+    assert r["targets"].shape == (4, 2) and np.all(np.abs(r["targets"]) <= 0.15 + 1e-6)
+    assert r["posterior"].sum() == pytest.approx(1.0, abs=1e-5)
+    text = capsys.readouterr().out
+    assert text.count("step ") == 4 and "identified: table-3.3/fixed" in text
+
+
+def test_demo_dispatches_particle_filter(monkeypatch):
+    calls = {}
+    mod = types.ModuleType("mechppl.inference.smc_demo")
+    mod.run_particle_demo = lambda **kw: calls.update(kw) or {"ok": True}
+    monkeypatch.setitem(sys.modules, "mechppl.inference.smc_demo", mod)
+    assert run_demo(instance="table-3.3/free", seed=4, steps=2, filter="particle",
+                    out=None, n_particles=10) == {"ok": True}
+    assert calls == {"instance": "table-3.3/free", "seed": 4, "steps": 2, "out": None,
+                     "n_particles": 10}
+
+
+def test_demo_bad_input():
+    with pytest.raises(ValueError, match="filter"):
+        run_demo(filter="kalman")
+    with pytest.raises(ValueError, match="unknown instance"):
+        run_demo(instance="table-3.3/door")
+    with pytest.raises(ValueError, match="steps"):
+        run_demo(steps=0)
+
+
+@pytest.mark.slow
+def test_latch2_single_trial_example(tmp_path):
+    """Entropy selection moves the handle out of the catch and identifies Latch 2."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "latch2_single_trial.py"
+    spec = importlib.util.spec_from_file_location("latch2_single_trial", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    r = ex.main(seed=0, out=str(tmp_path / "fig.png"))
+    assert r["identified"] == "table-3.2/latch-2" and r["posterior"].max() > 0.9
+    assert r["left_catch_at"] is not None and r["left_catch_at"] <= 3
