@@ -35,7 +35,7 @@ def _cdf(weights):
 
 
 def _sorted_search(weights, u):
-    """Indices of the bins of ``_cdf(weights)`` containing the sorted uniforms ``u``."""
+    """Indices of the bins of ``_cdf(weights)`` containing the uniforms ``u``."""
     idx = jnp.searchsorted(_cdf(weights), u, side="right")
     return jnp.clip(idx, 0, weights.shape[0] - 1).astype(jnp.int32)
 
@@ -83,7 +83,8 @@ def residual(key, weights, n: int):
     res = jnp.clip(nw - counts, 0.0, None)
     total = jnp.sum(res)
     res = jnp.where(total > 0, res / jnp.where(total > 0, total, 1.0), weights)
-    rnd = multinomial(key, res, n)
+    # iid (unsorted) draws, so that the slots from n_det on are an unbiased sample
+    rnd = _sorted_search(res, jax.random.uniform(key, (n,), dtype=weights.dtype))
     return jnp.where(slots < n_det, det, rnd)
 
 
