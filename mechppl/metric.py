@@ -178,8 +178,8 @@ def plot_actuation(estimate: Mechanism, truth: Mechanism, *, ax=None, targets=EV
     try:
         from mechppl.plotting import draw_mechanism
 
-        draw_mechanism(ax, truth)
-        draw_mechanism(ax, estimate)
+        draw_mechanism(ax, truth, color="tab:green")
+        draw_mechanism(ax, estimate, color="tab:red", workspace=False)
         drawn = True
     except Exception:  # plotting module absent or incompatible: plain matplotlib
         drawn = False

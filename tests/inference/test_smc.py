@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import pytest
+import smc_oracles as oracle  # noqa: E402  (tests/inference is on sys.path under pytest)
 
 from mechppl.inference import npref
 from mechppl.inference.base import BeliefFilter
@@ -34,8 +35,6 @@ from mechppl.models import (
     get_noise,
     mechanism_program,
 )
-
-from . import smc_oracles as oracle
 
 NOISE = get_noise("thesis-ch5")  # filter σ_trans 0.10, σ_obs 0.01; world 0.025 / 0.01
 ST, SO = NOISE.filter

@@ -1,0 +1,159 @@
+"""``mechppl demo --filter particle``: the particle bank with random actions (thesis §5.4.2).
+
+A true mechanism (a random Table 3.3 instance of a type in the bank, or ``instance``) is
+pushed with uniformly random valid actions in the thesis's chapter-5 noise setting (world
+σ_trans 0.025 m, σ_obs 0.01 m; filter 0.10 / 0.01). ``replicates`` independent banks run
+side by side (one ``vmap``); each step prints the pooled type posterior with its interval
+over the replicates. The run ends with the MAP particle, the posterior mean within the MAP
+type, their actuation errors (SPEC §7), the evidence table, and a figure.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mechppl.models.base import Mechanism
+from mechppl.models.instances import TABLE_3_3, get_instance
+from mechppl.models.noise import get_noise
+from mechppl.models.world import World
+
+
+def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | None = "demo.png",
+                      n_particles: int = 10_000, *, replicates: int = 4,
+                      actions: str = "relative", types=None, resampling: str = "systematic",
+                      verbose: bool = True) -> int:
+    """Run the particle-filter demo; returns the exit code 0.
+
+    Args:
+        instance: thesis instance name, a ``Mechanism``, or None (random by ``seed``).
+        seed: seed of everything (instance, world noise, actions, filter).
+        steps: number of actions.
+        out: figure path (None: no figure).
+        n_particles: particles per type per replicate.
+        replicates: independent banks for the error bars (≥ 2).
+        actions: ``"relative"`` (8 moves of 0.12 m, valid ones only) or ``"absolute"``
+            (the 3×3 grid).
+        types: mechanism types of the bank (default: free, fixed, revolute, prismatic,
+            latch-1).
+        resampling: resampling scheme.
+        verbose: print each step.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from mechppl.domain import ABSOLUTE_TARGETS, RELATIVE_DISPLACEMENTS, valid_relative_mask
+    from mechppl.inference.evidence import evidence_from_replicates, evidence_table
+    from mechppl.inference.smc import DEFAULT_TYPES, ParticleBank, _update_impl
+    from mechppl.metric import actuation_error
+
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be a positive integer; got {steps}")
+    r = int(replicates)
+    if r < 2:
+        raise ValueError(f"replicates must be at least 2 for error bars; got {replicates}")
+    if actions not in ("relative", "absolute"):
+        raise ValueError(f"unknown action set {actions!r}; choose 'relative' or 'absolute'")
+    noise = get_noise("thesis-ch5")
+    bank = ParticleBank(types=types if types is not None else DEFAULT_TYPES,
+                        n_particles=n_particles, noise=noise.filter, resampling=resampling)
+    rng = np.random.default_rng(int(seed))
+    if instance is None:
+        pool = [m for m in TABLE_3_3 if m.kind.name in bank.hypothesis_names]
+        if not pool:
+            raise ValueError("no Table 3.3 instance has a type in this bank; give instance=")
+        true = pool[int(rng.integers(len(pool)))]
+    elif isinstance(instance, Mechanism):
+        true = instance
+    else:
+        true = get_instance(str(instance))
+    world = World(true, noise=noise.world)
+
+    key = jax.random.key(int(seed))
+    k_init, k_world, k_filt = jax.random.split(key, 3)
+    init = jax.jit(jax.vmap(lambda k: bank.init(k)))
+    step = jax.jit(jax.vmap(lambda s, k, t, o: _update_impl(bank, s, k, t, o),
+                            in_axes=(0, 0, None, None)))
+    states = init(jax.random.split(k_init, r))
+    x = world.start()
+    pos = np.zeros(2)
+    names = bank.hypothesis_names
+    if verbose:
+        print(f"true mechanism: {true.describe()}")
+        print(f"particle bank: {', '.join(names)}; {n_particles} particles per type, "
+              f"{r} replicates; {actions} random actions")
+    tgs, obs_all, post_rows = [], [], []
+    for t in range(steps):
+        if actions == "relative":
+            ok = np.flatnonzero(np.asarray(valid_relative_mask(pos)))
+            target = pos + RELATIVE_DISPLACEMENTS[int(rng.choice(ok))]
+        else:
+            target = ABSOLUTE_TARGETS[int(rng.integers(len(ABSOLUTE_TARGETS)))]
+        x, o = world.step(jax.random.fold_in(k_world, t), x, target)
+        o = np.asarray(o, dtype=float)
+        keys = jax.random.split(jax.random.fold_in(k_filt, t), r)
+        states = step(states, keys, jnp.asarray(target, jnp.float32), jnp.asarray(o, jnp.float32))
+        lz = np.asarray(jnp.stack([tp.log_z for tp in states.types], axis=-1), dtype=float)
+        est = evidence_from_replicates(bank, lz)
+        post_rows.append((est.posterior, est.posterior_lo, est.posterior_hi))
+        tgs.append(target)
+        obs_all.append(o)
+        pos = o
+        if verbose:
+            top = np.argsort(-est.posterior)[:3]
+            cells = "  ".join(f"{names[h]} {est.posterior[h]:.3f} "
+                              f"[{est.posterior_lo[h]:.3f}, {est.posterior_hi[h]:.3f}]"
+                              for h in top)
+            print(f"step {t + 1:2d}: target ({target[0]:+.3f}, {target[1]:+.3f})  obs "
+                  f"({o[0]:+.3f}, {o[1]:+.3f})  p(type): {cells}")
+    # estimates from the first replicate's bank
+    first = jax.tree_util.tree_map(lambda a: a[0], states)
+    mech, _, w = bank.map_particle(first)
+    mean = bank.posterior_mean(first)
+    err_map = actuation_error(mech, true)
+    err_mean = actuation_error(mean, true)
+    if verbose:
+        print(evidence_table(est))
+        print(f"MAP particle: {mech.describe()}  (bank-wide weight {w:.3g}); "
+              f"actuation error {100 * err_map:.2f} cm")
+        print(f"posterior mean in MAP type: {mean.describe()}; actuation error "
+              f"{100 * err_mean:.2f} cm")
+        verdict = "correct" if mean.kind.name == true.kind.name else "WRONG"
+        print(f"identified type: {mean.kind.name} ({verdict}; true {true.kind.name})")
+    if out is not None:
+        _figure(out, true, mean, names, post_rows, np.asarray(tgs), np.asarray(obs_all))
+        if verbose:
+            print(f"figure saved to {out}")
+    return 0
+
+
+def _figure(path, true, estimate, names, post_rows, targets, observations):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mechppl.metric import plot_actuation
+
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 5))
+    t = np.arange(1, len(post_rows) + 1)
+    for h, name in enumerate(names):
+        p = np.array([row[0][h] for row in post_rows])
+        lo = np.array([row[1][h] for row in post_rows])
+        hi = np.array([row[2][h] for row in post_rows])
+        a0.errorbar(t + 0.05 * (h - len(names) / 2), p, yerr=[np.clip(p - lo, 0, None),
+                    np.clip(hi - p, 0, None)], marker="o", ms=3, capsize=2, label=name)
+    a0.set_xlabel("step")
+    a0.set_ylabel("p(type | observations)")
+    a0.set_ylim(-0.02, 1.02)
+    a0.set_title("type posterior (90% interval over replicates)")
+    a0.legend(fontsize=8)
+    plot_actuation(estimate, true, ax=a1)
+    a1.plot(observations[:, 0], observations[:, 1], "k.-", lw=0.6, ms=4, label="observations")
+    a1.legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return math.nan
