@@ -198,39 +198,6 @@ def _check_point(v, name: str) -> jax.Array:
     return jnp.asarray(v, dtype=jnp.result_type(float))
 
 
-#: a batched controller flow stops once no cell moves by more than this [m or rad]
-_FLOW_TOL = 1e-7
-
-
-def _uses_substep_flow(kind: MechanismType) -> bool:
-    """Whether ``kind.step`` is the generic sub-stepped ``controller_flow`` (latches)."""
-    return type(kind).step is MechanismType.step
-
-
-def _batched_flow(kind: MechanismType, theta, x, target, ctrl: Controller):
-    """The sub-stepped controller flow for a whole group of cells (G, n, c) at once, with an
-    early exit once every cell has stopped (moves < 1e-7 per sub-step). A stopped flow stays
-    stopped (the sub-step is a deterministic move toward a fixed target), so this agrees
-    with ``kind.step`` (all ``ctrl.substeps`` sub-steps) to ~1e-6 (tested) at a fraction
-    of the cost: a 12 cm move takes ~25 of the 100 sub-steps."""
-    def vv(f):
-        return jax.vmap(jax.vmap(f, in_axes=(None, 0)))
-
-    sub = vv(lambda th, xc: kind.substep(th, xc, target, ctrl.delta))
-    x = vv(kind.project)(theta, x)
-
-    def cond(c):
-        return (c[0] < ctrl.substeps) & c[2]
-
-    def body(c):
-        i, xc, _ = c
-        xn = sub(theta, xc)
-        return i + 1, xn, jnp.any(jnp.abs(xn - xc) > _FLOW_TOL)
-
-    _, x, _ = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), x, jnp.array(True)))
-    return x
-
-
 class _Group(NamedTuple):
     kind: MechanismType
     pairs: tuple[int, ...]     # indices into the hypothesis list
@@ -378,11 +345,8 @@ class GridFilter:
         """Handles (G, n, 2) of every cell's nominal next configuration toward ``target``."""
         kind, ctrl = g.kind, self.controller
         theta, x = jnp.asarray(g.theta), jnp.asarray(g.configs)
-        if _uses_substep_flow(kind):
-            x = _batched_flow(kind, theta, x, target, ctrl)
-        else:
-            x = jax.vmap(jax.vmap(lambda th, xc: kind.step(th, xc, target, ctrl),
-                                  in_axes=(None, 0)))(theta, x)
+        x = jax.vmap(jax.vmap(lambda th, xc: kind.step(th, xc, target, ctrl),
+                              in_axes=(None, 0)))(theta, x)
         return jax.vmap(jax.vmap(kind.handle, in_axes=(None, 0)))(theta, x)
 
     def _predict_group(self, g: _Group, lb, target):

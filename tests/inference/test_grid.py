@@ -268,8 +268,8 @@ def test_bad_input(f33):
         GridFilter(TABLE_3_2[:1], cells={0: np.zeros((0, 2))})
 
 
-def test_batched_flow_matches_model_step(f33):
-    """The early-exit batched flow agrees with kind.step (all 100 sub-steps) to 1e-5."""
+def test_grid_nominal_handles_match_model_step(f33):
+    """The grid's batched nominal handles agree with the models' own step to 1e-5."""
     for g in f33.groups:
         if g.kind.name not in ("latch-1", "latch-2"):
             continue
