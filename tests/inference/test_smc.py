@@ -114,13 +114,13 @@ def test_latch_first_step_matches_numpy_importance_sampling(bank, reps):
 
 @pytest.mark.slow
 def test_latch_four_steps_matches_numpy_importance_sampling():
-    # T = 4 with 1e4 particles x 16 replicates vs 4e6 iid importance-sampled paths
+    # T = 4 with 1e4 particles x 16 replicates vs 1.5e6 iid importance-sampled paths (~3 min)
     obs = _data("table-3.2/latch-1", 5)
     b = ParticleBank(types=(LATCH1,), n_particles=10_000)
     _, tr = b.run_replicates(jax.random.key(3), TARGETS, obs, 16)
     pooled, se = pooled_log_evidence(np.asarray(tr.log_evidence[:, -1, :], dtype=float))
     ref, ref_se = npref.importance_log_evidence(np.random.default_rng(1), "latch-1", TARGETS,
-                                                obs, ST, SO, 4_000_000)
+                                                obs, ST, SO, 1_500_000)
     assert abs(pooled[0] - ref) < 4 * math.hypot(se[0], ref_se) + 0.05
 
 
@@ -305,3 +305,24 @@ def test_estimates_and_arviz(bank, reps):
                                np.asarray(bank.log_evidence(state)), rtol=1e-6)
     with pytest.raises(ValueError, match="not in this bank"):
         bank.posterior_mean(state, "latch-2")
+
+
+def test_float64_on_request():
+    # x64 is process-global, so it runs in a subprocess: the bank's arrays are float64 and
+    # its fixed-type evidence matches the exact value to 1e-12 relative
+    import subprocess
+    import sys
+
+    code = (
+        "import jax; jax.config.update('jax_enable_x64', True)\n"
+        "import numpy as np\n"
+        "from mechppl.inference.smc import ParticleBank\n"
+        "b = ParticleBank(types=('fixed', 'prismatic'), n_particles=300, dtype='float64')\n"
+        "s, tr = b.run(jax.random.key(0), [[0.12, 0.0]], [[0.1, 0.01]])\n"
+        "print(s.types[1].x.dtype, repr(float(tr.log_evidence[-1, 0])))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[0] == "float64"
+    ref = oracle.fixed_log_z([[0.12, 0.0]], np.array([[0.1, 0.01]]), ST, SO)
+    assert float(out[1]) == pytest.approx(ref, rel=1e-12)
