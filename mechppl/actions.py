@@ -92,17 +92,18 @@ def check_strategy(strategy: str) -> str:
     return strategy
 
 
-def candidate_targets(action_set: ActionSet, position):
+def candidate_targets(action_set: ActionSet | str, position):
     """Absolute targets of every action and which are allowed.
 
     Args:
-        action_set: the action set.
+        action_set: the action set, or its name (``"absolute"`` / ``"relative"``).
         position: the robot's estimate of its gripper position (2,) [m] (relative actions
             only; clipped to the workspace square).
 
     Returns:
         ``(targets (A, 2), valid (A,) bool)``; targets outside the workspace are invalid.
     """
+    action_set = get_action_set(action_set)
     vec = jnp.asarray(action_set.vectors, dtype=jnp.result_type(float))
     if action_set.mode == "absolute":
         targets = vec
