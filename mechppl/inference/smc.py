@@ -45,6 +45,7 @@ from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
 from mechppl.models.noise import Noise, check_noise, get_noise, perturb
 from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE, get_type
+from mechppl.models.simulate import step_all
 
 #: The five-type bank of thesis §5.4.2.
 DEFAULT_TYPES: tuple[MechanismType, ...] = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1)
@@ -447,33 +448,12 @@ def _log_lik(bank: ParticleBank, handles, obs):
     return jnp.where(d2 <= rho * rho, -math.log(math.pi * rho * rho), -jnp.inf).astype(d2.dtype)
 
 
-#: particles per chunk of a sub-stepped (non-closed-form) controller flow
-STEP_CHUNK = 1024
-
-
-def _nominal_step(kind: MechanismType, controller: Controller, theta, x, target):
-    """``kind.step`` for all particles (n, c). A sub-stepped flow (latches) runs over
-    chunks of :data:`STEP_CHUNK` particles with ``lax.map``: each chunk's 100 sub-steps
-    then stay in cache, about 4x faster on CPU than one 100-step loop over all n."""
-    one = jax.vmap(lambda th, xx: kind.step(th, xx, target, controller))
-    n = theta.shape[0]
-    if kind.closed_form or n <= STEP_CHUNK:
-        return one(theta, x)
-    m = -(-n // STEP_CHUNK)
-    pad = m * STEP_CHUNK - n
-    th = jnp.concatenate([theta, jnp.broadcast_to(theta[:1], (pad,) + theta.shape[1:])])
-    xx = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])])
-    out = jax.lax.map(lambda a: one(*a), (th.reshape(m, STEP_CHUNK, -1),
-                                         xx.reshape(m, STEP_CHUNK, -1)))
-    return out.reshape(m * STEP_CHUNK, -1)[:n]
-
-
 def _move(bank: ParticleBank, kind: MechanismType, key, theta, x, target):
     """Transition proposal for all particles of one type: (n, c) -> (n, c)."""
     n = theta.shape[0]
     if kind.n_config == 0:
         return x
-    nominal = _nominal_step(kind, bank.controller, theta, x, target)
+    nominal = step_all(kind, bank.controller, theta, x, target)
     keys = jax.random.split(key, n)
     return jax.vmap(lambda k, th, xx: perturb(kind, k, th, xx, bank.noise.sigma_trans))(
         keys, theta, nominal)

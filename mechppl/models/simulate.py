@@ -15,15 +15,35 @@ import jax.numpy as jnp
 
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
 
+#: States per chunk for sub-stepped (looping) types: the loop's working set stays in cache.
+CHUNK = 256
+
+
+def step_all(kind: MechanismType, controller: Controller, theta, x, target):
+    """Nominal next configurations of many states; traceable (use inside ``jit``/``scan``).
+
+    Args:
+        theta: (N, n_params); x: (N, n_config); target: (2,) shared or (N, 2) [m].
+
+    Closed-form types are one ``vmap``. Sub-stepped types run ``lax.map`` over chunks of
+    :data:`CHUNK` vmapped states, so each chunk's 100 sub-steps stay in cache (several
+    times faster at 10^4–10^6 states than one loop over all, ``benchmarks/RESULTS.md``).
+    """
+    target = jnp.broadcast_to(target, (theta.shape[0], 2))
+
+    def one(args):
+        th, xx, tg = args
+        return kind.step(th, xx, tg, controller)
+
+    if kind.closed_form or theta.shape[0] <= CHUNK:
+        return jax.vmap(lambda *a: one(a))(theta, x, target)
+    return jax.lax.map(one, (theta, x, target), batch_size=CHUNK)
+
 
 @functools.cache
 def batch_step(kind: MechanismType, controller: Controller = DEFAULT_CONTROLLER):
-    """Jitted ``(theta[N,p], x[N,c], target[N,2]) -> x_next[N,c]``."""
-
-    def one(theta, x, target):
-        return kind.step(theta, x, target, controller)
-
-    return jax.jit(jax.vmap(one))
+    """Jitted ``(theta[N,p], x[N,c], target[N,2] or [2]) -> x_next[N,c]`` (:func:`step_all`)."""
+    return jax.jit(functools.partial(step_all, kind, controller))
 
 
 @functools.cache
