@@ -171,58 +171,72 @@ class Latch1(_Latch):
 
     def _setup(self, theta, target):
         r, aL, bL = theta[0], theta[1], theta[2]
-        e = jnp.stack([jnp.cos(aL), jnp.sin(aL)])
-        g = target - self.pivot(theta)
-        gn = jnp.linalg.norm(g)
+        ex, ey = jnp.cos(aL), jnp.sin(aL)
+        p = self.pivot(theta)
+        gx, gy = target[0] - p[0], target[1] - p[1]
+        gn = jnp.sqrt(gx * gx + gy * gy)
+        ok = gn > 0
+        gn1 = jnp.where(ok, gn, 1.0)
         w1 = self.half_width(theta)
         return {
-            "r": r, "rmax": r + bL, "mouth": r + bL - self.catch_depth, "e": e,
-            "n": jnp.stack([-e[1], e[0]]), "g": g, "gn": gn,
-            "ghat": jnp.where(gn > 0, g / jnp.where(gn > 0, gn, 1.0), e),
-            "cw": jnp.cos(w1), "out": (jnp.cos(w1 + self._eps), jnp.sin(w1 + self._eps)),
-            "in": (jnp.cos(w1 - self._eps), jnp.sin(w1 - self._eps)),
+            "r": r, "rmax": r + bL, "mouth": r + bL - self.catch_depth, "ex": ex, "ey": ey,
+            "gx": gx, "gy": gy,
+            "hx": jnp.where(ok, gx / gn1, ex), "hy": jnp.where(ok, gy / gn1, ey),
+            "cw": jnp.cos(w1), "co": jnp.cos(w1 + self._eps), "so": jnp.sin(w1 + self._eps),
+            "ci": jnp.cos(w1 - self._eps), "si": jnp.sin(w1 - self._eps),
         }
 
     def _to_local(self, theta, x, k):
-        return (theta[0] + x[1]) * jnp.stack([jnp.cos(x[0]), jnp.sin(x[0])])
+        rho = theta[0] + x[1]
+        return rho * jnp.cos(x[0]), rho * jnp.sin(x[0])
 
     def _from_local(self, theta, z, k):
-        c2 = jnp.clip(jnp.linalg.norm(z) - theta[0], 0.0, theta[2])
-        return jnp.stack([jnp.arctan2(z[1], z[0]), c2])
+        zx, zy = z
+        c2 = jnp.clip(jnp.sqrt(zx * zx + zy * zy) - theta[0], 0.0, theta[2])
+        return jnp.stack([jnp.arctan2(zy, zx), c2])
 
     def _local_substep(self, k, z, delta):
-        """One sub-step on z = handle − pivot (2,), without trigonometric functions."""
-        e, n, r, rmax, mouth = k["e"], k["n"], k["r"], k["rmax"], k["mouth"]
+        """One sub-step on z = handle − pivot, as two scalars (so a vmapped batch is two
+        contiguous arrays), without trigonometric functions."""
+        zx, zy = z
+        ex, ey, r, rmax, mouth = k["ex"], k["ey"], k["r"], k["rmax"], k["mouth"]
+        gx, gy = k["gx"], k["gy"]
 
-        def band(z, rho):  # |angle(z) − α_L| < w1
-            return jnp.dot(z, e) > rho * k["cw"]
+        def band(x, y, rho):  # |angle(z) − α_L| < w1
+            return x * ex + y * ey > rho * k["cw"]
 
-        def side(z):
-            return jnp.where(e[0] * z[1] - e[1] * z[0] >= 0, 1.0, -1.0)
+        def side(x, y):
+            return jnp.where(ex * y - ey * x >= 0, 1.0, -1.0)
 
-        rho = jnp.linalg.norm(z)
-        zh = z / rho
+        rho = jnp.sqrt(zx * zx + zy * zy)
+        ux, uy = zx / rho, zy / rho
         # 1. both joints free: straight toward the target
-        zf = z + clip_norm(k["g"] - z, delta)
-        rf = jnp.linalg.norm(zf)
+        dx, dy = gx - zx, gy - zy
+        sc = jnp.minimum(1.0, delta / jnp.maximum(jnp.sqrt(dx * dx + dy * dy), 1e-30))
+        fx, fy = zx + sc * dx, zy + sc * dy
+        rf = jnp.sqrt(fx * fx + fy * fy)
         # 2. arm at a stop: rotate on the circle toward the target's direction, ≤ delta
         at_stop = (rf < r) | (rf > rmax)
         rs = jnp.clip(rf, r, rmax)
-        zn = jnp.where(at_stop, rs * _rotate_toward(zh, k["ghat"], delta / rs), zf)
+        qx, qy = _rotate_toward(ux, uy, k["hx"], k["hy"], delta / rs)
+        nx, ny = jnp.where(at_stop, rs * qx, fx), jnp.where(at_stop, rs * qy, fy)
         # 3. walls seen from outside, and the slot's walls seen from inside below the mouth
-        rn = jnp.linalg.norm(zn)
-        band_old, band_new = band(z, rho), band(zn, rn)
-        flipped = (side(zn) != side(z)) & (jnp.dot(zn, e) > 0)
+        rn = jnp.sqrt(nx * nx + ny * ny)
+        band_old, band_new = band(zx, zy, rho), band(nx, ny, rn)
+        s_old, s_new = side(zx, zy), side(nx, ny)
+        flipped = (s_new != s_old) & (nx * ex + ny * ey > 0)
         crosses = (~band_old) & (band_new | flipped) & (rn > mouth)
-        co, so = k["out"]
-        zn = jnp.where(crosses, rn * (co * e + side(z) * so * n), zn)
         in_slot = band_old & (rn > mouth) & ~band_new
-        ci, si = k["in"]
-        zn = jnp.where(in_slot, rn * (ci * e + side(zn) * si * n), zn)
+        # parked at a wall: rn (cos w e + side sin w n), n = e rotated +90°
+        cw_ = jnp.where(crosses, k["co"], k["ci"])
+        sw_ = jnp.where(crosses, s_old * k["so"], s_new * k["si"])
+        park = crosses | in_slot
+        nx = jnp.where(park, rn * (cw_ * ex - sw_ * ey), nx)
+        ny = jnp.where(park, rn * (cw_ * ey + sw_ * ex), ny)
         # 4. inside the catch only the arm moves, and only below the closed end
         inside = band_old & (rho > mouth)
-        r_in = jnp.clip(toward(rho, jnp.dot(zh, k["g"]), delta), r, rmax)
-        return jnp.where(inside, r_in * zh, zn)
+        r_in = jnp.clip(toward(rho, ux * gx + uy * gy, delta), r, rmax)
+        return jnp.where(inside, r_in * ux, nx), jnp.where(inside, r_in * uy, ny)
 
     def config_scale(self, theta, x):
         return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones(())])
@@ -441,13 +455,13 @@ class Latch2(_Latch):
         return np.array([q + c1 * u + c2 * v for c1, c2 in pts])
 
 
-def _rotate_toward(zh, ghat, phi):
-    """Unit vector ``zh`` (2,) turned toward unit ``ghat`` by angle ``phi`` (≤ 1 rad), or
-    ``ghat`` itself if it is nearer than that. Polynomial cos/sin (error < phi⁶/720)."""
+def _rotate_toward(ux, uy, gx, gy, phi):
+    """Unit vector (ux, uy) turned toward unit (gx, gy) by angle ``phi`` (≤ 1 rad), or
+    (gx, gy) itself if it is nearer than that. Polynomial cos/sin (error < phi⁶/720)."""
     phi = jnp.minimum(phi, 1.0)  # arms shorter than 5 mm turn at most 1 rad a sub-step
     p2 = phi * phi
     c = 1.0 - p2 / 2 + p2 * p2 / 24 - p2 * p2 * p2 / 720
     s = phi * (1.0 - p2 / 6 + p2 * p2 / 120)
-    sgn = jnp.where(zh[0] * ghat[1] - zh[1] * ghat[0] >= 0, 1.0, -1.0)
-    rot = jnp.stack([c * zh[0] - sgn * s * zh[1], sgn * s * zh[0] + c * zh[1]])
-    return jnp.where(jnp.dot(zh, ghat) >= c, ghat, rot)
+    s = jnp.where(ux * gy - uy * gx >= 0, s, -s)
+    near = ux * gx + uy * gy >= c
+    return jnp.where(near, gx, c * ux - s * uy), jnp.where(near, gy, s * ux + c * uy)
