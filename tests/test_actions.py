@@ -143,3 +143,59 @@ def test_closed_loop_racing_free_vs_fixed(ff):
     np.testing.assert_array_equal(np.asarray(rec.action), np.asarray(rec2.action))
     rec_fixed = run(KEY, 1)
     assert float(rec_fixed.posterior[-1, 1]) > 0.95
+
+
+def test_racing_picks_the_two_most_probable_of_many_pairs():
+    """SELECTACTIONRACING (§3.6.2) over the ten pairs of Table 3.3: the score is the distance
+    between the nominal observations of the two *most probable* pairs (top-2 found here
+    with NumPy), not any other two."""
+    filt = GridFilter(TABLE_3_3)
+    world = World(TABLE_3_3[5])  # prismatic-2, axis along x
+    run = world.run(jax.random.PRNGKey(4), [[0.12, 0.0], [-0.12, 0.0]])
+    state = filt.init(KEY)
+    for t, o in zip(run.targets, run.observations, strict=True):
+        state = filt.update(state, KEY, jnp.asarray(t), jnp.asarray(o))
+    p = np.asarray(filt.posterior(state))
+    order = np.argsort(p)[::-1]
+    targets = jnp.asarray(ABSOLUTE_TARGETS)
+    got = np.asarray(racing_scores(filt, state, KEY, targets))
+    nom = np.stack([np.asarray(filt.nominal_observations(state, t)) for t in targets])  # (A,H,2)
+    expect = np.linalg.norm(nom[:, order[0]] - nom[:, order[1]], axis=-1)
+    np.testing.assert_allclose(got, expect, atol=1e-6)
+    wrong = np.linalg.norm(nom[:, order[-1]] - nom[:, order[-2]], axis=-1)
+    assert np.max(np.abs(wrong - expect)) > 1e-3  # the check can tell the pairs apart
+
+
+def test_entropy_score_equals_quadrature_expected_entropy(ff):
+    """SELECTACTION's score is −E_o[H(P(pair | o))]. For free vs fixed after one push the
+    expectation is a 2-D integral over o, computed here by quadrature from the SPEC §5
+    prediction rule (Gaussian spread over the free cells, normalised) — independent of the
+    filter code. k = 4000 samples: MC standard error ≤ 0.35/√4000 ≈ 0.006 nats."""
+    state = ff.init(KEY)
+    _, hf = ff.cells(0)  # the free pair's cell handles (n, 2)
+    so, st = ff.noise.sigma_obs, ff.noise.sigma_trans
+    g = np.linspace(-0.7, 0.7, 281)
+    ox, oy = np.meshgrid(g, g, indexing="ij")
+    o = np.stack([ox.ravel(), oy.ravel()], 1)  # (M, 2)
+    dA = (g[1] - g[0]) ** 2
+
+    def gauss(o, mu):
+        d2 = np.sum((o[:, None, :] - mu[None, :, :]) ** 2, -1)
+        return np.exp(-0.5 * d2 / so**2) / (2 * np.pi * so**2)
+
+    targets = np.array([[0.12, 0.0], [0.0, 0.0], [0.06, -0.06]])
+    expect = []
+    for t in targets:
+        w = np.exp(-0.5 * np.sum((hf - t) ** 2, 1) / st**2)
+        w /= w.sum()
+        pf = gauss(o, hf) @ w
+        px = gauss(o, np.zeros((1, 2)))[:, 0]
+        post = pf / (pf + px)
+        h = -(np.where(post > 0, post * np.log(np.where(post > 0, post, 1)), 0)
+              + np.where(post < 1, (1 - post) * np.log(np.where(post < 1, 1 - post, 1)), 0))
+        expect.append(np.sum(0.5 * (pf + px) * h) * dA)
+    expect = np.array(expect)
+    assert expect[1] == pytest.approx(np.log(2), abs=1e-3)  # a push to the origin tells nothing
+    got = -np.asarray(entropy_scores(ff, state, KEY, jnp.asarray(targets), k=4000))
+    np.testing.assert_allclose(got, expect, atol=0.025)
+    assert expect[0] < expect[2] < expect[1]  # farther push, more information

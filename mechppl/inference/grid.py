@@ -428,7 +428,10 @@ class GridFilter:
         out = []
         for ti in range(len(self.type_names)):
             sel = self._type_index == ti
-            lp = self.log_prior[sel] - logsumexp(self.log_prior[sel])
+            tot = logsumexp(self.log_prior[sel])
+            # a type whose pairs all have prior 0: weight its pairs uniformly (no -inf - -inf)
+            lp = jnp.where(jnp.isfinite(tot), self.log_prior[sel] - tot,
+                           -jnp.log(jnp.sum(sel)))
             out.append(logsumexp(lp + state.log_evidence[sel]))
         return jnp.stack(out)
 

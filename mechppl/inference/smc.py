@@ -473,9 +473,11 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
                            n_resampled=tp.n_resampled + 1)
 
     if kind.n_params == 0 and kind.n_config == 0:
+        # identical particles: resampling is the identity on them, so lineages (eve) are
+        # kept — the type's evidence is exact and its single-run error bar stays 0
         tp = jax.lax.cond(do_res, lambda t: t._replace(
-            log_w=jnp.full_like(t.log_w, -math.log(n)), n_resampled=t.n_resampled + 1,
-            eve=jnp.zeros_like(t.eve)), lambda t: t, tp)
+            log_w=jnp.full_like(t.log_w, -math.log(n)), n_resampled=t.n_resampled + 1),
+            lambda t: t, tp)
     else:
         tp = jax.lax.cond(do_res, res, lambda t: t, tp)
     x = _move(bank, kind, k_mv, tp.theta, tp.x, target)

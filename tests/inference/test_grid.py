@@ -282,3 +282,18 @@ def test_grid_nominal_handles_match_model_step(f33):
                 ref = handles(m.kind, np.asarray(m.theta),
                               nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)))
                 np.testing.assert_allclose(fast[r, : len(cfg)], np.asarray(ref), atol=1e-5)
+
+
+def test_type_evidence_with_a_zero_prior_type_is_finite():
+    """A type whose pairs all have prior 0 gets its within-type pairs weighted uniformly:
+    its type evidence is the plain pair evidence, never NaN (review finding)."""
+    filt = GridFilter(TABLE_3_2, prior=[1, 0, 1, 1, 1, 1])
+    ref = GridFilter(TABLE_3_2)
+    o = jnp.array([0.11, 0.01])
+    t = jnp.array([0.12, 0.0])
+    s = filt.update(filt.init(KEY), KEY, t, o)
+    s_ref = ref.update(ref.init(KEY), KEY, t, o)
+    got = np.asarray(filt.type_log_evidence(s))
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, np.asarray(ref.type_log_evidence(s_ref)), rtol=1e-6)
+    assert float(filt.posterior(s)[1]) == 0.0

@@ -195,11 +195,8 @@ def test_online_updates_equal_scan(bank):
 
 
 def test_no_resampling_increment_is_importance_sampling():
-    # ess_threshold = 0 never resamples: log Ẑ must equal plain importance sampling,
-    # log mean_i exp(Σ_t ℓ_t,i), recomputed here from the final weights' bookkeeping:
-    # log W_T,i = Σ_t ℓ_t,i − log Σ_j exp(Σ_t ℓ_t,j), so log Ẑ = log n·0 + ... is
-    # checked through prismatic, where the particle path is recoverable from θ only
-    # when σ_trans → small; instead we check Ẑ against the exact prismatic evidence.
+    # ess_threshold = 0 never resamples, so log Ẑ is plain sequential importance sampling,
+    # log mean_i exp(Σ_t ℓ_t,i); it is checked against the exact prismatic evidence.
     obs = _data("table-3.2/prismatic", 11)
     b = ParticleBank(types=(PRISMATIC,), n_particles=4000, ess_threshold=0.0,
                      noise=Noise(0.02, 0.02))
@@ -326,3 +323,20 @@ def test_float64_on_request():
     assert out[0] == "float64"
     ref = oracle.fixed_log_z([[0.12, 0.0]], np.array([[0.1, 0.01]]), ST, SO)
     assert float(out[1]) == pytest.approx(ref, rel=1e-12)
+
+
+def test_exact_type_keeps_zero_single_run_error_when_always_resampling():
+    """Fixed has no θ and no x: its evidence is exact, so its single-run error bar is 0
+    even when float32 uniform weights trip `ess_threshold=1` (review finding)."""
+    run = World(get_instance("table-3.2/fixed")).run(
+        jax.random.PRNGKey(0), [[0.12, 0.0], [0.0, 0.12], [-0.12, 0.0]])
+    bank = ParticleBank(types=("fixed", "free"), n_particles=2000, ess_threshold=1.0)
+    state, _ = bank.run(jax.random.PRNGKey(1), run.targets, run.observations)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        se = np.asarray(single_run_log_evidence_se(bank, state))
+    assert se[0] == 0.0 and 0.0 < se[1] < 2.0
+    # and the fixed evidence is the closed form: Σ_t log N(o_t; 0, σ_obs² I)
+    s = bank.noise.sigma_obs
+    exact = np.sum(-0.5 * np.sum(run.observations**2, 1) / s**2 - np.log(2 * np.pi * s**2))
+    np.testing.assert_allclose(float(bank.log_evidence(state)[0]), exact, rtol=1e-5)
