@@ -86,7 +86,12 @@ class World:
         return WorldRun(tg, np.asarray(obs), configs, h)
 
 
-def _step_impl(kind, controller, key, theta, x, target, s_trans, s_obs, bias):
+def world_transition(kind, controller, key, theta, x, target, s_trans, s_obs, bias=1.0):
+    """One action of the world, pure and traceable: ``(x_next (n_config,), obs (2,))``.
+
+    ``World.step``/``World.run`` are this function jitted; studies that pick the true
+    mechanism inside ``jit`` call it directly.
+    """
     k1, k2 = jax.random.split(key)
     nominal = kind.step(theta, x, target, controller)
     if kind.n_config:
@@ -99,7 +104,7 @@ def _step_impl(kind, controller, key, theta, x, target, s_trans, s_obs, bias):
     return x_next, obs
 
 
-_world_step = jax.jit(_step_impl, static_argnums=(0, 1))
+_world_step = jax.jit(world_transition, static_argnums=(0, 1))
 
 
 def _run_impl(kind, controller, key, theta, targets, s_trans, s_obs, bias):
@@ -107,7 +112,7 @@ def _run_impl(kind, controller, key, theta, targets, s_trans, s_obs, bias):
 
     def body(x, inp):
         k, t = inp
-        x_next, o = _step_impl(kind, controller, k, theta, x, t, s_trans, s_obs, bias)
+        x_next, o = world_transition(kind, controller, k, theta, x, t, s_trans, s_obs, bias)
         return x_next, (x_next, o)
 
     _, (xs, obs) = jax.lax.scan(body, kind.start(theta), (keys, targets))

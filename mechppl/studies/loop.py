@@ -18,7 +18,8 @@ import jax.numpy as jnp
 
 from mechppl.actions import ActionSet, candidate_targets, check_strategy, select_action
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
-from mechppl.models.noise import Noise, perturb
+from mechppl.models.noise import Noise
+from mechppl.models.world import world_transition
 
 #: the simulated world's noise in thesis ch. 3: observation noise 0.01 m, no transition noise
 WORLD_NOISE_CH3 = Noise(0.0, 0.01)
@@ -52,14 +53,9 @@ def world_step_fn(mech: Mechanism, noise: Noise = WORLD_NOISE_CH3,
     s_trans, s_obs = float(noise[0]), float(noise[1])
 
     def f(key, xpad, target):
-        k1, k2 = jax.random.split(key)
-        x = xpad[:c]
-        nominal = kind.step(theta, x, target, controller)
-        moved = kind.project(theta, nominal) if c else nominal
-        x_next = perturb(kind, k1, theta, moved, s_trans)
-        h = kind.handle(theta, x_next)
-        obs = h + s_obs * jax.random.normal(k2, (2,), dtype=h.dtype)
-        return jnp.pad(x_next, (0, 2 - c)), obs, h
+        x_next, obs = world_transition(kind, controller, key, theta, xpad[:c], target,
+                                       s_trans, s_obs)
+        return jnp.pad(x_next, (0, 2 - c)), obs, kind.handle(theta, x_next)
 
     return f
 
