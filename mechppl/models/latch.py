@@ -40,6 +40,8 @@ from mechppl.models.base import (
 )
 
 _TOL = 1e-6
+#: a latch-1 flow whose handle moved less than this in 10 sub-steps has stopped [m]
+_STILL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -237,6 +239,24 @@ class Latch1(_Latch):
         inside = band_old & (rho > mouth)
         r_in = jnp.clip(toward(rho, ux * gx + uy * gy, delta), r, rmax)
         return jnp.where(inside, r_in * ux, nx), jnp.where(inside, r_in * uy, ny)
+
+    def step(self, theta, x, target, controller=None):
+        controller = controller or DEFAULT_CONTROLLER
+        k = self._setup(theta, target)
+        z = self._to_local(theta, self.project(theta, x), k)
+        block = 10
+
+        def body(c):
+            i, z, _ = c
+            z0 = z
+            for _ in range(block):
+                z = self._local_substep(k, z, controller.delta)
+            moved = jnp.maximum(jnp.abs(z[0] - z0[0]), jnp.abs(z[1] - z0[1])) > _STILL
+            return i + block, z, moved
+
+        _, z, _ = jax.lax.while_loop(lambda c: (c[0] < controller.substeps) & c[2], body,
+                                     (0, z, jnp.array(True)))
+        return self._from_local(theta, z, k)
 
     def config_scale(self, theta, x):
         return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones(())])
