@@ -1,0 +1,46 @@
+"""The bias sweep (§5.3.1, issue #5 item 4b) run with the particle bank as the filter.
+
+A world that moves only a fraction f of the way to its nominal state (World(bias=f)) makes
+the true type lose to the others; a larger filter σ_trans buys some of it back. Fixed
+seed; 6 trials x 5 types x 8 random absolute actions; 2000 particles per type.
+"""
+
+import jax
+import numpy as np
+import pytest
+
+from mechppl.analysis import bias_sweep
+from mechppl.inference.smc import ParticleBank
+
+TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1")
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    return bias_sweep(
+        jax.random.PRNGKey(0), fractions=(1.0, 0.3), sigma_trans=(0.02, 0.1), types=TYPES,
+        n_trials=6, n_actions=8,
+        make_filter=lambda ts, nz: ParticleBank(types=ts, n_particles=2000, noise=nz),
+    )
+
+
+def test_unbiased_world_is_identified(sweep):
+    rate = sweep["misclassification_rate"].sel(fraction=1.0, sigma_trans=0.02)
+    # the four simple types are never confused when the world is unbiased
+    assert float(rate.sel(true_type=["free", "fixed", "revolute", "prismatic"]).max()) == 0.0
+    ratio = sweep["log_evidence_ratio"].sel(fraction=1.0, sigma_trans=0.02).mean("trial")
+    assert float(ratio.min()) > 0.0  # the true type wins on average, every type
+
+
+def test_bias_flips_the_winner_and_larger_sigma_trans_buys_some_back(sweep):
+    biased = sweep.sel(fraction=0.3)
+    moving = ["free", "revolute", "prismatic"]
+    # a tight transition model (σ_trans = 2 cm) against a world moving 30 % of the way:
+    # the moving types lose more often than not
+    assert float(biased["misclassification_rate"].sel(sigma_trans=0.02, true_type=moving)
+                 .min()) >= 0.5
+    # the fixed body does not move, so a bias cannot hurt it
+    assert float(biased["misclassification_rate"].sel(true_type="fixed").max()) == 0.0
+    # a 10 cm σ_trans tolerates the mismatch better: higher mean evidence ratio, each type
+    r = biased["log_evidence_ratio"].sel(true_type=moving).mean("trial")
+    assert np.all(r.sel(sigma_trans=0.1).values > r.sel(sigma_trans=0.02).values)
