@@ -79,7 +79,8 @@ def _instances(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mechppl", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="mechppl", description="mechppl: Bayesian identification and "
+                     "comparison of kinematic mechanisms (see README.md).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="run targets on a thesis instance and print positions")
