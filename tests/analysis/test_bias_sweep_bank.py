@@ -44,3 +44,28 @@ def test_bias_flips_the_winner_and_larger_sigma_trans_buys_some_back(sweep):
     # a 10 cm σ_trans tolerates the mismatch better: higher mean evidence ratio, each type
     r = biased["log_evidence_ratio"].sel(true_type=moving).mean("trial")
     assert np.all(r.sel(sigma_trans=0.1).values > r.sel(sigma_trans=0.02).values)
+
+
+def test_model_quality_check_through_the_bank_flags_a_biased_revolute():
+    """Issue #5 item 4c through the particle bank: on data from a true door, the revolute
+    model is calibrated when the world is unbiased and flagged (χ² or PIT p < 0.01) when the
+    world moves only 30 % of the way; the prismatic model is flagged either way."""
+    from mechppl.analysis import filter_predictive_check
+    from mechppl.domain import ABSOLUTE_TARGETS
+    from mechppl.models import Noise, World, get_instance
+
+    idx = np.asarray(jax.random.randint(jax.random.PRNGKey(3), (12,), 0, 9))
+    targets = ABSOLUTE_TARGETS[idx]
+    checks = {}
+    for bias in (1.0, 0.3):
+        run = World(get_instance("table-3.2/revolute"), Noise(0.0, 0.01), bias=bias).run(
+            jax.random.PRNGKey(7), targets)
+        checks[bias] = filter_predictive_check(
+            lambda t: ParticleBank(types=(t,), n_particles=4000, noise=Noise(0.02, 0.01)),
+            ["revolute", "prismatic"], jax.random.PRNGKey(5), targets, run.observations,
+            num_samples=256)
+    assert not checks[1.0]["revolute"].flagged and checks[1.0]["revolute"].p_value > 0.01
+    assert checks[1.0]["prismatic"].flagged
+    assert checks[0.3]["revolute"].flagged
+    # the log score (= log evidence) falls with the bias: the model got worse, not the data
+    assert checks[0.3]["revolute"].log_score < checks[1.0]["revolute"].log_score - 20
