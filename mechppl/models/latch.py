@@ -115,11 +115,14 @@ class _Latch(MechanismType):
         controller = controller or DEFAULT_CONTROLLER
         k = self._setup(theta, target)
         s = self._to_local(theta, self.project(theta, x), k)
-        s = jax.lax.fori_loop(
+        return self._from_local(theta, self._flow(k, s, controller), k)
+
+    def _flow(self, k, s, controller):
+        """All ``controller.substeps`` local sub-steps of one push."""
+        return jax.lax.fori_loop(
             0, controller.substeps, lambda _, s: self._local_substep(k, s, controller.delta), s,
             unroll=10,  # fewer loop iterations per chunk; see benchmarks/RESULTS.md
         )
-        return self._from_local(theta, s, k)
 
     def _check_catch(self, c2_latch: float, label: str):
         if c2_latch <= 0:
@@ -240,10 +243,9 @@ class Latch1(_Latch):
         r_in = jnp.clip(toward(rho, ux * gx + uy * gy, delta), r, rmax)
         return jnp.where(inside, r_in * ux, nx), jnp.where(inside, r_in * uy, ny)
 
-    def step(self, theta, x, target, controller=None):
-        controller = controller or DEFAULT_CONTROLLER
-        k = self._setup(theta, target)
-        z = self._to_local(theta, self.project(theta, x), k)
+    def _flow(self, k, z, controller):
+        """The sub-steps of one push, stopped early once no state of the batch has moved more
+        than ``_STILL`` in a block of 10 (a stopped flow stays stopped: fixed target)."""
         block = 10
 
         def body(c):
@@ -256,7 +258,7 @@ class Latch1(_Latch):
 
         _, z, _ = jax.lax.while_loop(lambda c: (c[0] < controller.substeps) & c[2], body,
                                      (0, z, jnp.array(True)))
-        return self._from_local(theta, z, k)
+        return z
 
     def config_scale(self, theta, x):
         return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones(())])
