@@ -60,3 +60,24 @@ def entropy(p, axis=-1):
     """Shannon entropy in nats of probabilities ``p`` along ``axis`` (0 log 0 = 0)."""
     p = jnp.asarray(p)
     return -jnp.sum(jnp.where(p > 0, p * jnp.log(jnp.where(p > 0, p, 1.0)), 0.0), axis=axis)
+
+
+#: Tail probability below which a step's observation counts as unexplained.
+UNEXPLAINED_TAIL = 1e-6
+
+
+def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
+    """Log-likelihood floor [nats] for one 2-D observation under N(h, σ_obs² I).
+
+    For o ~ N(h, σ² I), d²/σ² is χ²(2), so P(d²/σ² > q) = exp(−q/2). The log density at the
+    distance whose tail probability is ``tail`` is ``−log(2π σ²) + log(tail)``. A step whose
+    *best* log-likelihood over every hypothesis and every cell or particle falls below this
+    floor is one that no hypothesis explains (issue #8 item 6): the filters count such steps
+    in their state and report them (``n_unexplained``), and the user layers warn.
+    """
+    s2 = jnp.asarray(sigma_obs) ** 2
+    return -jnp.log(2.0 * jnp.pi * s2) + jnp.log(tail)
+
+
+class NoHypothesisExplainsData(UserWarning):
+    """Warned when an observation lies far outside what every hypothesis allows."""
