@@ -23,10 +23,14 @@ _TABLE_3_2 = {
     "fixed": (FIXED, {"position": (0.0, 0.0)}),
     "revolute": (REVOLUTE, {"pivot": (0.3, 0.3), "radius": 0.3 * math.sqrt(2)}),
     "prismatic": (PRISMATIC, {"point": (-0.16, -0.16), "angle": _PI / 4}),
-    "latch-1": (LATCH1, {"pivot": (-0.2, 0.0), "radius": 0.1, "alpha_latch": 0.0,
-                         "beta_latch": 0.1}),
-    "latch-2": (LATCH2, {"axis_point": (-0.1, -0.1), "axis_angle": 0.0, "beta1_latch": 0.1,
-                         "beta2_latch": 0.1}),
+    "latch-1": (
+        LATCH1,
+        {"pivot": (-0.2, 0.0), "radius": 0.1, "alpha_latch": 0.0, "beta_latch": 0.1},
+    ),
+    "latch-2": (
+        LATCH2,
+        {"axis_point": (-0.1, -0.1), "axis_angle": 0.0, "beta1_latch": 0.1, "beta2_latch": 0.1},
+    ),
 }
 _TABLE_3_3 = {
     "free": (FREE, {}),
@@ -35,15 +39,27 @@ _TABLE_3_3 = {
     "revolute-2": (REVOLUTE, {"pivot": (-_S, -_S), "radius": 0.44}),
     "prismatic-1": (PRISMATIC, {"point": (0.16, 0.16), "angle": -3 * _PI / 4}),
     "prismatic-2": (PRISMATIC, {"point": (0.23, 0.0), "angle": 0.0}),
-    "latch-1-1": (LATCH1, {"pivot": (0.27, 0.0), "radius": 0.17, "alpha_latch": -_PI,
-                           "beta_latch": 0.1}),
-    "latch-1-2": (LATCH1, {"pivot": (-0.27, 0.0), "radius": 0.17, "alpha_latch": 0.0,
-                           "beta_latch": 0.1}),
-    "latch-2-1": (LATCH2, {"axis_point": (-0.1, -0.1), "axis_angle": 0.0, "beta1_latch": 0.1,
-                           "beta2_latch": 0.1}),
-    "latch-2-2": (LATCH2, {"axis_point": (0.1, 0.1), "axis_angle": -_PI, "beta1_latch": 0.1,
-                           "beta2_latch": 0.1}),
+    "latch-1-1": (
+        LATCH1,
+        {"pivot": (0.27, 0.0), "radius": 0.17, "alpha_latch": -_PI, "beta_latch": 0.1},
+    ),
+    "latch-1-2": (
+        LATCH1,
+        {"pivot": (-0.27, 0.0), "radius": 0.17, "alpha_latch": 0.0, "beta_latch": 0.1},
+    ),
+    "latch-2-1": (
+        LATCH2,
+        {"axis_point": (-0.1, -0.1), "axis_angle": 0.0, "beta1_latch": 0.1, "beta2_latch": 0.1},
+    ),
+    "latch-2-2": (
+        LATCH2,
+        {"axis_point": (0.1, 0.1), "axis_angle": -_PI, "beta1_latch": 0.1, "beta2_latch": 0.1},
+    ),
 }
+
+
+#: name -> the thesis's explicit parameters of that instance (as printed in the tables)
+THESIS_EXPLICIT: dict[str, dict[str, object]] = {}
 
 
 def _build(table: str, rows) -> dict[str, Mechanism]:
@@ -51,6 +67,7 @@ def _build(table: str, rows) -> dict[str, Mechanism]:
     for key, (kind, explicit) in rows.items():
         name = f"{table}/{key}"
         out[name] = Mechanism(kind, tuple(kind.from_explicit(**explicit)), label=name)
+        THESIS_EXPLICIT[name] = dict(explicit)
     return out
 
 
@@ -84,3 +101,49 @@ def get_instance(name: str) -> Mechanism:
 
 def instance_names() -> tuple[str, ...]:
     return tuple(INSTANCES)
+
+
+#: Explicit parameters measured in radians (all others are in metres).
+_ANGLES = frozenset({"angle", "alpha_latch", "axis_angle"})
+
+
+def format_number(v, digits: int = 4, tiny: float = 1e-6) -> str:
+    """``v`` with ``digits`` significant digits; ``|v| < tiny`` (float32 round-off such as
+    -2.36e-08) prints as ``0``, and there is no negative zero."""
+    v = float(v)
+    if math.isfinite(v) and abs(v) < tiny:
+        return "0"
+    s = f"{v:.{digits}g}"
+    return "0" if s == "-0" else s
+
+
+def format_value(v, digits: int = 4) -> str:
+    """A number or a point ``(x, y)``, formatted by :func:`format_number`."""
+    if isinstance(v, (tuple, list)) or (hasattr(v, "shape") and getattr(v, "ndim", 0) > 0):
+        return "(" + ", ".join(format_number(u, digits) for u in v) + ")"
+    return format_number(v, digits)
+
+
+def describe_instance(name: str) -> str:
+    """One line for a thesis instance: its type, the anchored θ the filters use, and the
+    thesis's explicit parameters (pivot, axis point, ...) as printed in Table 3.2 / 3.3.
+
+    The two differ where the parametrisation does: Table 3.2's prismatic joint is given by
+    the axis point (-0.16, -0.16) and angle π/4; anchored, it is only the angle φ = π/4 of
+    an axis through the origin.
+
+    Raises:
+        ValueError: unknown name.
+    """
+    mech = get_instance(name)
+    kind = mech.kind
+    theta = ", ".join(
+        f"{k}={format_number(v)} {u}"
+        for (k, v), u in zip(mech.params.items(), kind.param_units, strict=True)
+    )
+    thesis = ", ".join(
+        f"{k}={format_value(v)} {'rad' if k in _ANGLES else 'm'}"
+        for k, v in THESIS_EXPLICIT[name].items()
+    )
+    line = f"{kind.name:<10} theta: {theta or '(none)'}"
+    return line + (f" | thesis: {thesis}" if thesis else "")
