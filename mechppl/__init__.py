@@ -17,9 +17,25 @@ from mechppl.models import (
     get_type,
 )
 
-__version__ = "0.1.0"
+try:  # the installed distribution's version (pyproject.toml), or a marker when not installed
+    from importlib.metadata import PackageNotFoundError as _NotFound
+    from importlib.metadata import version as _dist_version
+
+    __version__ = _dist_version("mechppl")
+except _NotFound:  # pragma: no cover - running from a source tree without installing
+    __version__ = "0+unknown"
 
 __all__ = [
-    "domain", "INSTANCES", "TABLE_3_2", "TABLE_3_3", "Controller", "Mechanism", "Noise",
-    "World", "get_instance", "get_noise", "get_type", "__version__",
+    "domain",
+    "INSTANCES",
+    "TABLE_3_2",
+    "TABLE_3_3",
+    "Controller",
+    "Mechanism",
+    "Noise",
+    "World",
+    "get_instance",
+    "get_noise",
+    "get_type",
+    "__version__",
 ]
