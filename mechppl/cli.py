@@ -1,124 +1,474 @@
-"""The ``mechppl`` command line.
+"""The ``mechppl`` command line: ``simulate``, ``instances``, ``demo``, ``study``.
 
-Subcommands: ``simulate`` and ``instances`` (here), plus those contributed by feature
-modules ``mechppl/cli_<name>.py`` exposing ``add_parser(subparsers)`` (``demo``, ``study``).
-A mistake in the input is a one-line ``mechppl: error: ...`` and exit code 2.
+Every command runs in two phases. *Prepare* parses and checks all of the input — names,
+targets, seeds, counts, option combinations and every output path (:mod:`mechppl.io`) —
+and does no computation; *work* then runs the simulation, demo or study and writes the
+files (atomically). So a mistake in the input costs no minutes of computation and leaves
+no file behind.
+
+Exit codes: 0 success; 2 a mistake in the input, reported as one line
+``mechppl: error: ...`` (never a traceback); 1 a failure while working — one line for an
+operating-system error (disk full, a folder removed meanwhile), a traceback only for a bug;
+130 interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-#: feature modules that add subcommands, imported if present
-_PLUGINS = ("mechppl.cli_demo", "mechppl.cli_study")
+#: Seeds: what ``jax.random.PRNGKey`` and ``numpy.random.default_rng`` both take losslessly.
+SEED_MAX = 2**32 - 1
+#: Bounds of the counts: actions per run, runs per true pair, samples per action, targets.
+STEPS = (1, 100)
+TRIALS = (1, 100)  # a study vmaps all runs at once: about 2 MB per run and strategy
+K = (1, 1000)
+TARGETS_MAX = 1000
+#: Figure formats accepted for --plot / --out (matplotlib picks the format by extension).
+FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
+#: The studies of ``mechppl.studies.thesis.STUDIES`` (static, so ``--help`` stays cheap;
+#: a test checks they agree).
+STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
+DEMO_STRATEGIES = ("racing", "entropy", "random")
+COMMANDS = ("simulate", "instances", "demo", "study")
+
+_TARGETS_HELP = (
+    f'"x,y;x,y;..." in metres (at most {TARGETS_MAX} targets, each in the '
+    "workspace [-0.15, 0.15]^2; write --targets=-0.1,0 when the first number is "
+    'negative), or "eval24" (the 24 actuation targets of thesis §5.4.1, Fig. 5-3)'
+)
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
-        self.exit(2, f"mechppl: error: {message}\n")
+        self.exit(2, f"mechppl: error: {_one_line(message)}\n")
 
 
-def _simulate(args) -> int:
-    import jax
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
 
+
+def _short(text, n: int = 60) -> str:
+    r = repr(text)
+    return r if len(r) <= n else r[: n - 4] + "...'"
+
+
+def _int_in(lo: int, hi: int, hint: str = "") -> Callable[[str], int]:
+    """An argparse type: an integer in ``lo..hi``; argparse names the option on error."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(str(text).strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer in {lo}..{hi}{hint}; got {_short(text)}"
+            ) from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer in {lo}..{hi}{hint}; got {_short(text)}"
+            )
+        return v
+
+    return parse
+
+
+_seed = _int_in(0, SEED_MAX, " (0 <= seed < 2**32)")
+
+
+def _add_seed(p) -> None:
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        metavar="N",
+        help=f"PRNG seed, an integer in 0..{SEED_MAX} (default 0); the same seed "
+        "gives the same run",
+    )
+
+
+# --- checks of the prepare phase (ValueError -> exit 2) -------------------------------
+
+
+def _reason(err: Exception) -> str:
+    if isinstance(err, RuntimeError):  # pathlib's "Symlink loop from ..."
+        return "a loop of symbolic links"
+    return getattr(err, "strerror", None) or str(err)
+
+
+def _not_empty(path: str, option: str) -> None:
+    if not str(path).strip():  # Path("") is Path("."): the current folder
+        raise ValueError(f"{option}: empty path")
+
+
+def _check_file(path: str, option: str) -> Path:
+    """``path`` can be written as a regular file (mechppl.io's rule), or ValueError."""
+    from mechppl.io import check_output_file
+
+    _not_empty(path, option)
+    try:
+        return check_output_file(path, what=option)
+    except (OSError, RuntimeError) as err:  # a name too long; a symlink loop (resolve())
+        raise ValueError(f"{option} {_short(path)}: {_reason(err)}") from None
+
+
+def _check_figure(path: str, option: str) -> Path:
+    p = _check_file(path, option)
+    ext = p.suffix[1:].lower()
+    if ext not in FIGURE_FORMATS:
+        raise ValueError(
+            f"{option} {_short(path)}: the figure's format comes from its "
+            f"extension; use one of .{', .'.join(FIGURE_FORMATS)}"
+        )
+    return p
+
+
+def _check_dir(path: str, option: str) -> Path:
+    from mechppl.io import check_output_dir
+
+    _not_empty(path, option)
+    try:
+        return check_output_dir(path, what=option)
+    except (OSError, RuntimeError) as err:
+        raise ValueError(f"{option} {_short(path)}: {_reason(err)}") from None
+
+
+def _distinct(paths: dict[str, Path]) -> None:
+    seen: dict[Path, str] = {}
+    for option, p in paths.items():
+        key = p.resolve()
+        if key in seen:
+            raise ValueError(f"{seen[key]} and {option} name the same file {str(p)!r}")
+        seen[key] = option
+
+
+# --- simulate ---------------------------------------------------------------------------
+
+
+def _prepare_simulate(args):
     from mechppl.domain import parse_targets
-    from mechppl.models import World, get_instance, get_noise
+    from mechppl.models import get_instance, get_noise
+    from mechppl.models.instances import describe_instance
 
     mech = get_instance(args.instance)
-    targets = parse_targets(args.targets)
     setting = get_noise(args.noise)
-    world = World(mech, noise=setting.world)
-    run = world.run(jax.random.PRNGKey(args.seed), targets)
-    rows = run.observations
-    print(f"{mech.describe()}")
-    print(f"noise: {setting.name} (world sigma_trans={setting.world.sigma_trans} m, "
-          f"sigma_obs={setting.world.sigma_obs} m), seed {args.seed}")
-    noisy = setting.world.sigma_obs > 0 or setting.world.sigma_trans > 0
-    head = f"{'step':>4}  {'target x':>9} {'target y':>9}  {'handle x':>9} {'handle y':>9}"
-    print(head + (f"  {'true x':>9} {'true y':>9}" if noisy else ""))
-    for t, (tg, h, hh) in enumerate(zip(targets, rows, run.handles[1:], strict=True), start=1):
-        line = f"{t:>4}  {tg[0]:>9.4f} {tg[1]:>9.4f}  {h[0]:>9.4f} {h[1]:>9.4f}"
-        print(line + (f"  {hh[0]:>9.4f} {hh[1]:>9.4f}" if noisy else ""))
-    if args.json:
-        payload = {
-            "instance": args.instance,
-            "type": mech.kind.name,
-            "theta": dict(mech.params),
-            "noise": setting.name,
-            "seed": args.seed,
-            "targets": np.asarray(targets).tolist(),
-            "positions": np.asarray(rows).tolist(),
-            "true_handles": np.asarray(run.handles[1:]).tolist(),
-            "configs": np.asarray(run.configs).tolist(),
-            "config_names": list(mech.kind.config_names),
-        }
-        with open(args.json, "w") as fh:
-            json.dump(payload, fh, indent=2)
-        print(f"wrote {args.json}")
-    if args.plot:
-        from mechppl.plotting import draw_mechanism, new_axes, outside_legend, save_figure
+    targets = parse_targets(args.targets)
+    if len(targets) > TARGETS_MAX:
+        raise ValueError(f"argument --targets: at most {TARGETS_MAX} targets; got {len(targets)}")
+    outs = {}
+    if args.json is not None:
+        outs["--json"] = _check_file(args.json, "--json")
+    if args.plot is not None:
+        outs["--plot"] = _check_figure(args.plot, "--plot")
+    _distinct(outs)
 
-        fig, ax = new_axes((7.0, 5.0))
-        draw_mechanism(ax, mech, trajectory=run.handles, observations=rows, targets=targets)
-        outside_legend(ax)
-        print(f"wrote {save_figure(fig, args.plot)}")
-    return 0
+    def work() -> int:
+        import jax
+
+        from mechppl.io import write_text
+        from mechppl.models import World
+
+        world = World(mech, noise=setting.world)
+        run = world.run(jax.random.PRNGKey(args.seed), targets)
+        rows = run.observations
+        print(f"{args.instance}: {describe_instance(args.instance)}")
+        print(
+            f"noise: {setting.name} (world sigma_trans={setting.world.sigma_trans} m, "
+            f"sigma_obs={setting.world.sigma_obs} m), seed {args.seed}"
+        )
+        noisy = setting.world.sigma_obs > 0 or setting.world.sigma_trans > 0
+        head = f"{'step':>4}  {'target x':>9} {'target y':>9}  {'handle x':>9} {'handle y':>9}"
+        print(head + (f"  {'true x':>9} {'true y':>9}" if noisy else ""))
+        for t, (tg, h, hh) in enumerate(zip(targets, rows, run.handles[1:], strict=True), start=1):
+            line = f"{t:>4}  {tg[0]:>9.4f} {tg[1]:>9.4f}  {h[0]:>9.4f} {h[1]:>9.4f}"
+            print(line + (f"  {hh[0]:>9.4f} {hh[1]:>9.4f}" if noisy else ""))
+        if "--json" in outs:
+            payload = {
+                "instance": args.instance,
+                "type": mech.kind.name,
+                "theta": dict(mech.params),
+                "noise": setting.name,
+                "seed": args.seed,
+                "targets": np.asarray(targets).tolist(),
+                "positions": np.asarray(rows).tolist(),
+                "true_handles": np.asarray(run.handles[1:]).tolist(),
+                "configs": np.asarray(run.configs).tolist(),
+                "config_names": list(mech.kind.config_names),
+            }
+            print(f"wrote {write_text(outs['--json'], json.dumps(payload, indent=2) + chr(10))}")
+        if "--plot" in outs:
+            from mechppl.plotting import draw_mechanism, new_axes, outside_legend, save_figure
+
+            fig, ax = new_axes((7.0, 5.0))
+            draw_mechanism(ax, mech, trajectory=run.handles, observations=rows, targets=targets)
+            outside_legend(ax)
+            print(f"wrote {save_figure(fig, outs['--plot'])}")
+        return 0
+
+    return work
 
 
-def _instances(args) -> int:
+# --- instances --------------------------------------------------------------------------
+
+
+def _prepare_instances(args):
     from mechppl.models import INSTANCES
+    from mechppl.models.instances import describe_instance
 
-    for name, m in INSTANCES.items():
-        print(f"{name:<24} {m.describe()}")
-    return 0
+    def work() -> int:
+        print(
+            "theta: the anchored parameters the filters use (the handle starts at the "
+            "origin);\nthesis: the explicit parameters as printed in Tables 3.2 and 3.3."
+        )
+        for name in INSTANCES:
+            print(f"{name:<22} {describe_instance(name)}")
+        return 0
+
+    return work
+
+
+# --- demo -------------------------------------------------------------------------------
+
+
+def _prepare_demo(args):
+    from mechppl.models import get_instance
+
+    if args.filter == "particle" and args.strategy not in (None, "random"):
+        raise ValueError(
+            f"--strategy {args.strategy} needs --filter grid: the particle demo "
+            "(thesis §5.4.2) chooses random actions"
+        )
+    if args.instance is not None:
+        get_instance(args.instance)
+    out = _check_figure(args.out, "--out")
+    strategy = args.strategy or "racing"
+
+    def work() -> int:
+        from mechppl.demo import run_demo
+
+        kw = {} if args.filter == "particle" else {"strategy": strategy}
+        run_demo(
+            instance=args.instance,
+            seed=args.seed,
+            steps=args.steps,
+            filter=args.filter,
+            out=str(out),
+            **kw,
+        )
+        return 0
+
+    return work
+
+
+# --- study ------------------------------------------------------------------------------
+
+
+def _prepare_study(args):
+    from mechppl.studies.thesis import get_study
+
+    spec = get_study(args.name)
+    out = _check_dir(args.out if args.out is not None else f"study-{args.name}", "--out")
+    files = [
+        "results.nc",
+        "summary.json",
+        "table.md",
+        *(f"posterior_{s}.png" for s in spec.strategies),
+        "strategies.png",
+    ]
+    for f in files:  # an old folder in the way of a file would fail only at the end
+        _check_file(str(out / f), "--out")
+
+    def work() -> int:
+        from mechppl.studies.thesis import run_study
+
+        summary = run_study(
+            args.name,
+            seed=args.seed,
+            trials=args.trials,
+            steps=args.steps,
+            k=args.k,
+            out=out,
+            progress=not args.no_progress,
+        )
+        names = summary.get("files") if isinstance(summary, dict) else None
+        print(f"wrote {out}/: {', '.join(names or files)}")
+        return 0
+
+    return work
+
+
+# --- the parser ---------------------------------------------------------------------------
+
+
+def _version() -> str:
+    from mechppl import __version__
+
+    return __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mechppl", description="mechppl: Bayesian identification and "
-                     "comparison of kinematic mechanisms (see README.md).")
+    parser = _Parser(
+        prog="mechppl",
+        description="mechppl: Bayesian identification and comparison of kinematic mechanisms "
+        "(see README.md). Errors in the input are one line and exit code 2; "
+        "nothing is computed or written until all of the input is checked.",
+    )
+    parser.add_argument("--version", action="version", version=f"mechppl {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    p = sub.add_parser("simulate", help="run targets on a thesis instance and print positions")
+    p = sub.add_parser(
+        "simulate",
+        help="run targets on a thesis instance and print positions",
+        description="Push a thesis instance toward each target with the compliant controller "
+        "and print the observed (and, with noise, true) handle positions.",
+    )
     p.add_argument("instance", help="e.g. table-3.2/latch-2 (see `mechppl instances`)")
-    p.add_argument("--targets", required=True,
-                   help='"x,y;x,y;..." in metres, or "eval24" (the 24 targets of SPEC §7)')
-    p.add_argument("--noise", default="none",
-                   help="the world's noise: none (default) | thesis-ch3 | thesis-ch5")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", metavar="FILE", help="write positions as JSON")
-    p.add_argument("--plot", metavar="FILE", help="draw the mechanism and trajectory")
-    p.set_defaults(func=_simulate)
+    p.add_argument("--targets", required=True, help=_TARGETS_HELP)
+    p.add_argument(
+        "--noise",
+        default="none",
+        help="the world's noise: none (default) | thesis-ch3 | thesis-ch5",
+    )
+    _add_seed(p)
+    p.add_argument(
+        "--json",
+        metavar="FILE",
+        help="write targets, positions and configurations as JSON (atomically)",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help=f"draw the mechanism and trajectory (.{', .'.join(FIGURE_FORMATS)})",
+    )
+    p.set_defaults(prepare=_prepare_simulate)
 
-    p = sub.add_parser("instances", help="list the thesis instances (Tables 3.2, 3.3)")
-    p.set_defaults(func=_instances)
+    p = sub.add_parser(
+        "instances",
+        help="list the thesis instances (Tables 3.2, 3.3)",
+        description="List the thesis's instances with their anchored "
+        "parameters and the thesis's explicit ones.",
+    )
+    p.set_defaults(prepare=_prepare_instances)
 
-    for mod in _PLUGINS:
-        try:
-            module = importlib.import_module(mod)
-        except ModuleNotFoundError as err:
-            if err.name != mod:
-                raise
-            continue
-        module.add_parser(sub)
+    p = sub.add_parser(
+        "demo",
+        help="identify a simulated mechanism step by step (grid filter + racing)",
+        description="Simulate a true mechanism (a random Table 3.3 instance unless "
+        "--instance), identify it step by step, print each step and save a "
+        "figure. --filter grid: the exact grid filter over Table 3.3's ten pairs "
+        "(thesis ch. 3) with --strategy action selection; --filter particle: "
+        "the particle bank with random actions (thesis §5.4.2; --strategy "
+        "other than random is refused).",
+    )
+    p.add_argument(
+        "--instance",
+        default=None,
+        help="true mechanism, e.g. table-3.3/latch-2-1 (default: random by seed)",
+    )
+    _add_seed(p)
+    p.add_argument(
+        "--steps",
+        type=_int_in(*STEPS),
+        default=10,
+        metavar="N",
+        help=f"number of actions, {STEPS[0]}..{STEPS[1]} (default 10)",
+    )
+    p.add_argument(
+        "--filter",
+        choices=("grid", "particle"),
+        default="grid",
+        help="belief filter (default grid)",
+    )
+    p.add_argument(
+        "--strategy",
+        choices=DEMO_STRATEGIES,
+        default=None,
+        help="action selection, grid filter only (default racing)",
+    )
+    p.add_argument(
+        "--out", default="demo.png", metavar="FILE", help="figure file (default demo.png)"
+    )
+    p.set_defaults(prepare=_prepare_demo)
+
+    p = sub.add_parser(
+        "study",
+        help="reproduce a chapter-3 study of the thesis (grid filter)",
+        description="Run the thesis's §3.5 (Table 3.2, absolute actions, random vs entropy) "
+        "or §3.6.3 (Table 3.3, relative actions, random/entropy/racing) study and "
+        "write results.nc, summary.json, table.md and figures to --out.",
+    )
+    p.add_argument("name", choices=STUDY_NAMES, help="which study")
+    _add_seed(p)
+    p.add_argument(
+        "--trials",
+        type=_int_in(*TRIALS),
+        default=10,
+        metavar="N",
+        help=f"runs per true pair per strategy, {TRIALS[0]}..{TRIALS[1]} "
+        "(default 10, as the thesis)",
+    )
+    p.add_argument(
+        "--steps",
+        type=_int_in(*STEPS),
+        default=10,
+        metavar="N",
+        help=f"actions per run, {STEPS[0]}..{STEPS[1]} (default 10)",
+    )
+    p.add_argument(
+        "--k",
+        type=_int_in(*K),
+        default=10,
+        metavar="N",
+        help=f"sampled observations per action for entropy, {K[0]}..{K[1]} (default 10)",
+    )
+    p.add_argument(
+        "--out", default=None, metavar="DIR", help="output folder (default study-<name>)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(prepare=_prepare_study)
     return parser
 
 
+def _exit_code(code) -> int:
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
+
+
 def main(argv=None) -> int:
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``); return the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version, or a usage error already printed
+        return _exit_code(e.code)
+    if args.command is None:
+        print(
+            f"mechppl: error: no command given; choose one of {', '.join(COMMANDS)} "
+            "(see mechppl --help)",
+            file=sys.stderr,
+        )
         return 2
     try:
-        return int(args.func(args) or 0)
-    except ValueError as err:
-        print(f"mechppl: error: {err}", file=sys.stderr)
+        work = args.prepare(args)
+    except (ValueError, OSError) as err:  # a mistake in the input (OutputPathError too)
+        print(f"mechppl: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    try:
+        return int(work() or 0)
+    except KeyboardInterrupt:
+        print("mechppl: interrupted", file=sys.stderr)
+        return 130
+    except OSError as err:  # the file system failed us after the checks
+        print(f"mechppl: error: {_one_line(err)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
