@@ -54,6 +54,10 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
                                  **kwargs)
     if kwargs:
         raise ValueError(f"unexpected options for the grid demo: {', '.join(sorted(kwargs))}")
+    if out is not None:
+        from mechppl.plotting import check_figure_path
+
+        check_figure_path(out)
     steps = int(steps)
     if steps < 1:
         raise ValueError(f"steps must be a positive integer; got {steps}")
@@ -119,7 +123,7 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
             f"{int(state.n_impossible)} impossible")
     fig_path = None
     if out is not None:
-        fig_path = _figure(true, filt, np.array(targets), np.array(observations),
+        fig_path = _figure(true, np.array(targets), np.array(observations),
                            np.array(handles), np.array(posts), names, out)
         say(f"figure: {fig_path}")
     return {"true": true.name, "true_type": true.kind.name, "identified": ident.name,
@@ -129,35 +133,37 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
             "configs": np.array(configs), "posteriors": np.array(posts), "figure": fig_path}
 
 
-def _figure(true, filt, targets, observations, handles, posts, names, out):
-    import matplotlib
+def demo_figure(true, targets, observations, handles, posteriors, names):
+    """The demo's figure: the true mechanism with the commanded targets, the true handle
+    path and the observations (left), and the posterior of every pair over the actions
+    (right); legends outside the axes. Returns a pyplot-free ``Figure``."""
+    from matplotlib.ticker import MaxNLocator
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from mechppl.plotting import draw_mechanism, new_figure, outside_legend
 
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4.5))
-    try:
-        from mechppl.plotting import draw_mechanism
-
-        draw_mechanism(ax0, true, trajectory=handles, observations=observations, targets=targets)
-    except Exception:  # plotting helpers not available yet: plain drawing
-        w = 0.15
-        ax0.plot([-w, w, w, -w, -w], [-w, -w, w, w, -w], "k--", lw=1)
-        ax0.plot(handles[:, 0], handles[:, 1], "-o", ms=3, label="true handle")
-        ax0.plot(observations[:, 0], observations[:, 1], "x", label="observations")
-        ax0.plot(targets[:, 0], targets[:, 1], "r.", label="targets")
-        ax0.set_aspect("equal")
-        ax0.legend(fontsize=7)
-    ax0.set_title(f"true: {true.name}")
-    cmap = plt.get_cmap("tab10")
+    fig = new_figure((12.5, 4.8))
+    ax0, ax1 = fig.subplots(1, 2)
+    draw_mechanism(ax0, true, trajectory=handles, observations=observations, targets=targets,
+                   label="true")
+    params = ", ".join(f"{k}={v:.3g}" for k, v in true.params.items())
+    ax0.set_title(f"true (hidden): {true.name}" + (f"\n{params}" if params else ""), fontsize=9)
+    outside_legend(ax0)
+    posteriors = np.asarray(posteriors)
+    steps = np.arange(len(posteriors))
     for h, n in enumerate(names):
-        ax1.plot(np.arange(len(posts)), posts[:, h], "-o", ms=3, color=cmap(h % 10), label=n)
-    ax1.set_xlabel("step")
-    ax1.set_ylabel("P(pair)")
+        ax1.plot(steps, posteriors[:, h], marker="o", ms=3, color=f"C{h % 10}",
+                 ls="-" if h < 10 else "--", label=n)
+    ax1.set_xlabel("actions taken (0 = prior)")
+    ax1.set_ylabel("P(pair | observations)")
     ax1.set_ylim(-0.02, 1.02)
-    ax1.legend(fontsize=7, ncol=2)
-    ax1.set_title("posterior over model-parameter pairs")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return str(out)
+    ax1.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax1.set_title("posterior over model-parameter pairs", fontsize=9)
+    outside_legend(ax1)
+    return fig
+
+
+def _figure(true, targets, observations, handles, posts, names, out):
+    from mechppl.plotting import save_figure
+
+    fig = demo_figure(true, targets, observations, handles, posts, names)
+    return str(save_figure(fig, out, dpi=110))

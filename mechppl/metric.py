@@ -158,41 +158,33 @@ def summarize_actuation(true_types: Sequence[str], estimated_types: Sequence[str
 def plot_actuation(estimate: Mechanism, truth: Mechanism, *, ax=None, targets=EVAL24,
                    controller: Controller = DEFAULT_CONTROLLER, path=None):
     """A figure like the thesis's Figs. 5-4 / 5-5: both mechanisms' loci, their handle
-    positions after each target (coloured by action index), and dashed links between them.
+    positions after each target (coloured by action index), and dashed links between them;
+    the legend outside the axes, each label once.
+
+    Args:
+        ax: axes to draw into (default: a new pyplot figure).
+        path: also save the figure there (atomically, :func:`mechppl.plotting.save_figure`).
 
     Returns:
-        the matplotlib Figure (saved to ``path`` if given).
+        the matplotlib Figure.
     """
-    import matplotlib
-
-    if ax is None:
-        matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    from mechppl.plotting import check_figure_path, draw_mechanism, outside_legend, save_figure
+
+    if path is not None:
+        check_figure_path(path)
     act = actuation(estimate, truth, targets, controller)
     if ax is None:
-        fig, ax = plt.subplots(figsize=(5.5, 5.5))
+        fig, ax = plt.subplots(figsize=(7.5, 5.5), layout="constrained")
     else:
         fig = ax.figure
-    drawn = False
-    try:
-        from mechppl.plotting import draw_mechanism
-
-        draw_mechanism(ax, truth, color="tab:green")
-        draw_mechanism(ax, estimate, color="tab:red", workspace=False)
-        drawn = True
-    except Exception:  # plotting module absent or incompatible: plain matplotlib
-        drawn = False
-    if not drawn:
-        for m, c in ((truth, "tab:green"), (estimate, "tab:red")):
-            loc = np.asarray(m.kind.locus(np.asarray(m.theta)))
-            ax.plot(loc[:, 0], loc[:, 1], color=c, alpha=0.35, lw=2)
-        w = 0.15
-        ax.plot([-w, w, w, -w, -w], [-w, -w, w, w, -w], "k--", lw=0.8)
-    colors = plt.cm.cool(np.linspace(0, 1, len(act.targets)))
+    draw_mechanism(ax, truth, color="tab:green", label="true")
+    draw_mechanism(ax, estimate, color="tab:red", workspace=False, label="estimate")
+    colors = plt.get_cmap("cool")(np.linspace(0, 1, len(act.targets)))
     for i in range(len(act.targets)):
         ax.plot([act.truth[i, 0], act.estimate[i, 0]], [act.truth[i, 1], act.estimate[i, 1]],
-                "--", color="tab:blue", lw=0.8)
+                "--", color="tab:blue", lw=0.8, label="after the same target" if i == 0 else None)
     ax.scatter(act.truth[:, 0], act.truth[:, 1], c=colors, marker="o", s=28,
                edgecolors="tab:green", label=f"true: {truth.name}")
     ax.scatter(act.estimate[:, 0], act.estimate[:, 1], c=colors, marker="s", s=28,
@@ -202,10 +194,10 @@ def plot_actuation(estimate: Mechanism, truth: Mechanism, *, ax=None, targets=EV
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"actuation error {100 * act.error:.2f} cm")
-    ax.legend(loc="lower left", fontsize=7)
+    ax.set_title(f"actuation error {100 * act.error:.2f} cm", fontsize=10)
+    outside_legend(ax)
     if path is not None:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        save_figure(fig, path, close=False)
     return fig
 
 

@@ -10,8 +10,6 @@ type, their actuation errors (SPEC §7), the evidence table, and a figure.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from mechppl.models.base import Mechanism
@@ -56,6 +54,10 @@ def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | 
         raise ValueError(f"replicates must be at least 2 for error bars; got {replicates}")
     if actions not in ("relative", "absolute"):
         raise ValueError(f"unknown action set {actions!r}; choose 'relative' or 'absolute'")
+    if out is not None:
+        from mechppl.plotting import check_figure_path
+
+        check_figure_path(out)
     noise = get_noise("thesis-ch5")
     bank = ParticleBank(types=types if types is not None else DEFAULT_TYPES,
                         n_particles=n_particles, noise=noise.filter, resampling=resampling)
@@ -129,15 +131,18 @@ def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | 
     return 0
 
 
-def _figure(path, true, estimate, names, post_rows, targets, observations):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def particle_demo_figure(true, estimate, names, post_rows, targets, observations):
+    """The particle demo's figure: the pooled type posterior with its interval over the
+    replicates (left), and the estimate's actuation against the truth with the
+    observations (right); legends outside the axes, each label once. Returns a
+    pyplot-free ``Figure``."""
+    from matplotlib.ticker import MaxNLocator
 
     from mechppl.metric import plot_actuation
+    from mechppl.plotting import new_figure, outside_legend
 
-    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 5))
+    fig = new_figure((13.0, 5.0))
+    a0, a1 = fig.subplots(1, 2, width_ratios=(1.0, 1.1))
     t = np.arange(1, len(post_rows) + 1)
     for h, name in enumerate(names):
         p = np.array([row[0][h] for row in post_rows])
@@ -145,15 +150,21 @@ def _figure(path, true, estimate, names, post_rows, targets, observations):
         hi = np.array([row[2][h] for row in post_rows])
         a0.errorbar(t + 0.05 * (h - len(names) / 2), p, yerr=[np.clip(p - lo, 0, None),
                     np.clip(hi - p, 0, None)], marker="o", ms=3, capsize=2, label=name)
-    a0.set_xlabel("step")
+    a0.set_xlabel("actions taken")
     a0.set_ylabel("p(type | observations)")
     a0.set_ylim(-0.02, 1.02)
-    a0.set_title("type posterior (90% interval over replicates)")
-    a0.legend(fontsize=8)
+    a0.xaxis.set_major_locator(MaxNLocator(integer=True))
+    a0.set_title("type posterior (90% interval over replicates)", fontsize=10)
+    outside_legend(a0, fontsize=8)
     plot_actuation(estimate, true, ax=a1)
+    observations = np.asarray(observations)
     a1.plot(observations[:, 0], observations[:, 1], "k.-", lw=0.6, ms=4, label="observations")
-    a1.legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return math.nan
+    outside_legend(a1)
+    return fig
+
+
+def _figure(path, true, estimate, names, post_rows, targets, observations):
+    from mechppl.plotting import save_figure
+
+    fig = particle_demo_figure(true, estimate, names, post_rows, targets, observations)
+    return save_figure(fig, path, dpi=110)

@@ -23,3 +23,11 @@ def test_particle_demo_bad_input():
         run_particle_demo(steps=0, out=None)
     with pytest.raises(ValueError, match="replicates"):
         run_particle_demo(steps=1, replicates=1, out=None)
+
+
+def test_particle_demo_checks_figure_path_before_work(tmp_path, capsys):
+    from mechppl.io import OutputPathError
+
+    with pytest.raises(OutputPathError, match="unknown image format"):
+        run_particle_demo(steps=1, out=str(tmp_path / "demo.txt"), n_particles=10)
+    assert capsys.readouterr().out == "" and list(tmp_path.iterdir()) == []

@@ -40,6 +40,16 @@ def test_demo_bad_input():
         run_demo(steps=0)
 
 
+def test_demo_checks_figure_path_before_work(tmp_path, capsys):
+    from mechppl.io import OutputPathError
+
+    with pytest.raises(OutputPathError, match="unknown image format"):
+        run_demo(instance="table-3.3/fixed", steps=1, out=str(tmp_path / "demo.docx"))
+    with pytest.raises(OutputPathError, match="folder"):
+        run_demo(instance="table-3.3/fixed", steps=1, out=str(tmp_path))
+    assert capsys.readouterr().out == "" and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.slow
 def test_latch2_single_trial_example(tmp_path):
     """Entropy selection moves the handle out of the catch and identifies Latch 2."""
