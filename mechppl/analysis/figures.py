@@ -5,7 +5,11 @@ model, (a, b) the prior over each configuration space with the pulled-back regio
 gives o non-zero likelihood, and (c, d) the prior's push-forward onto the observation
 plane with the observation and its disc. :func:`posterior_map` evaluates P(M | o) of one
 model over a grid of observations (closed forms, vectorised); :func:`posterior_map_figure`
-draws it.
+draws it and :func:`posterior_maps_figure` draws several side by side.
+:func:`hinge_figure` draws the bimodal door-hinge posterior of §4.1.
+
+Figures made here use matplotlib's constrained layout, so colourbars, their labels, titles
+and legends get room of their own instead of running into the next panel.
 """
 
 from __future__ import annotations
@@ -37,22 +41,48 @@ def posterior_map(models, observation, xs, ys, model: str) -> np.ndarray:
     return post.reshape(gx.shape)
 
 
+def _map_title(models, observation) -> str:
+    return f"{' vs '.join(m.name for m in models)}\n{observation.name} observation"
+
+
 def posterior_map_figure(models, observation, model: str, *, extent=1.5, n=151, ax=None,
                          title=None):
-    """Image of :func:`posterior_map` over [−extent, extent]² with the 0.5 contour."""
+    """Image of :func:`posterior_map` over [−extent, extent]² with the 0.5 contour.
+
+    The title names the models compared and the observation model (two maps of the same
+    model under different comparisons get different titles). With ``ax`` given, give its
+    figure ``layout="constrained"`` (as :func:`posterior_maps_figure` does) so the
+    colourbar label keeps clear of the next panel.
+    """
     import matplotlib.pyplot as plt
 
     xs = np.linspace(-extent, extent, n)
     p = posterior_map(models, observation, xs, xs, model)
     if ax is None:
-        _, ax = plt.subplots(figsize=(5, 4.2))
+        _, ax = plt.subplots(figsize=(5, 4.2), layout="constrained")
     im = ax.imshow(p, origin="lower", extent=(-extent, extent, -extent, extent), vmin=0, vmax=1,
                    cmap="coolwarm")
-    ax.contour(xs, xs, p, levels=[0.5], colors="k", linewidths=1)
+    if np.nanmin(p) < 0.5 < np.nanmax(p):
+        ax.contour(xs, xs, p, levels=[0.5], colors="k", linewidths=1)
     ax.figure.colorbar(im, ax=ax, label=f"P({model} | o)")
-    ax.set(xlabel="o_x [m]", ylabel="o_y [m]", title=title or f"P({model} | o), "
-           f"{observation.name} observation")
+    ax.set(xlabel="o_x [m]", ylabel="o_y [m]")
+    ax.set_title(title or _map_title(models, observation), fontsize=10)
     return ax.figure
+
+
+def posterior_maps_figure(cases, model: str = "free", *, extent=1.5, n=151, width=4.6):
+    """:func:`posterior_map_figure` panels side by side, one per ``(models, observation)``
+    in ``cases``, each with its colourbar, in a constrained-layout pyplot figure."""
+    import matplotlib.pyplot as plt
+
+    cases = list(cases)
+    if not cases:
+        raise ValueError("no (models, observation) cases to draw")
+    fig, axes = plt.subplots(1, len(cases), figsize=(width * len(cases), 4.0),
+                             layout="constrained", squeeze=False)
+    for ax, (models, observation) in zip(axes[0], cases, strict=True):
+        posterior_map_figure(models, observation, model, extent=extent, n=n, ax=ax)
+    return fig
 
 
 def _config_panel(ax, m: StaticModel, obs, rho):
@@ -125,13 +155,12 @@ def model_panels(models, obs, rho: float = 0.5, *, suptitle=None):
     rho = observation_model("disc", rho=rho).rho
     if len(models) != 2 or not all(m.affine for m in models):
         raise ValueError("model_panels draws exactly two affine static models")
-    fig, axes = plt.subplots(2, 2, figsize=(9, 8.5))
+    fig, axes = plt.subplots(2, 2, figsize=(9, 8.5), layout="constrained")
     for j, m in enumerate(models):
         _config_panel(axes[0, j], m, o, rho)
         _obs_panel(axes[1, j], m, o, rho)
     if suptitle:
         fig.suptitle(suptitle)
-    fig.tight_layout()
     return fig
 
 
@@ -149,5 +178,45 @@ def projection_figure(obs, rho: float = 0.5):
     return model_panels(projection_models(), obs, rho, suptitle=f"Projection, o = {tuple(obs)}")
 
 
-__all__ = ["Disc", "model_panels", "occam_figure", "posterior_map", "posterior_map_figure",
-           "projection_figure"]
+def hinge_figure(result):
+    """The door hinge of thesis §4.1 (:func:`mechppl.analysis.hinge_example`): the
+    posterior density over α₀ with each mode's mass labelled inside the axes (left), and
+    the hinge positions coloured by it with the two modes' door arcs, the action and the
+    observation (right; legend outside the axes)."""
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), layout="constrained")
+    ax1.plot(result.alpha0, result.density, color="C0")
+    top = float(np.max(result.density))
+    ax1.set_ylim(0, 1.18 * top)
+    lo, hi = float(result.alpha0.min()), float(result.alpha0.max())
+    ax1.set_xlim(lo, hi)
+    for i, (a0, _, m) in enumerate(result.modes):
+        ax1.axvline(a0, color="C3", ls="--", lw=1, label="modes" if i == 0 else None)
+        left = a0 < 0.5 * (lo + hi)  # label on the side with room, so it stays inside
+        ax1.annotate(f"mass {m:.2f}", (a0, 1.08 * top), xytext=(4 if left else -4, 0),
+                     textcoords="offset points", ha="left" if left else "right",
+                     va="center", fontsize=9, annotation_clip=True)
+    ax1.set(xlabel="hinge angle α₀ [rad]", ylabel="posterior density [1/rad]")
+    ax1.set_title("hinge posterior after one forward move", fontsize=10)
+    sc = ax2.scatter(result.pivots[:, 0], result.pivots[:, 1], c=result.density, s=6,
+                     cmap="viridis")
+    fig.colorbar(sc, ax=ax2, label="posterior density [1/rad]")
+    for i, (a0, piv, _) in enumerate(result.modes):
+        s = np.linspace(-0.6, 0.6, 100) / result.radius
+        ang = a0 + s
+        ax2.plot(piv[0] + result.radius * np.cos(ang), piv[1] + result.radius * np.sin(ang),
+                 color="C3", lw=1, label="door arc of a mode" if i == 0 else None)
+        ax2.plot(*piv, "x", color="C3", ms=9, label="hinge of a mode" if i == 0 else None)
+    ax2.annotate("", xy=result.target, xytext=(0, 0), arrowprops={"arrowstyle": "->"})
+    ax2.plot(0, 0, "o", mfc="none", mec="g", ms=8, ls="none", label="start")
+    ax2.plot(*result.obs, "o", mfc="none", mec="m", ms=8, ls="none", label="observation")
+    ax2.set(xlabel="x [m]", ylabel="y [m]", aspect="equal")
+    ax2.set_title("hinge positions", fontsize=10)
+    ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, -0.14), ncol=2,
+               borderaxespad=0.0)
+    return fig
+
+
+__all__ = ["Disc", "hinge_figure", "model_panels", "occam_figure", "posterior_map",
+           "posterior_map_figure", "posterior_maps_figure", "projection_figure"]
