@@ -6,16 +6,26 @@
   ``trials`` × 10 true pairs × 10 actions (300 runs by default).
 
 Per strategy the runs are one jitted ``vmap`` of the closed loop (:mod:`.loop`), compiled
-ahead of time so compile and run times are reported apart. Outputs in ``out``:
-``results.nc`` (xarray/netCDF: per run and step the action, target, observation, true
-handle, posterior over pairs, log evidence, P(true pair), MAP pair and its probability,
-step time), ``summary.json``, ``table.md`` (our numbers beside the thesis's) and one
-figure per strategy of the mean posterior of every pair over steps per true pair (the
-thesis's Figs. 3-4 to 3-10).
+ahead of time so compile and run times are reported apart. Outputs in ``out``, each
+written atomically (:mod:`mechppl.io`: a failure leaves no partial file):
+
+* ``results.nc``: netCDF (CF-1.10; every variable and coordinate has ``long_name``, the
+  numeric ones ``units``; the run's settings in the global attributes). Per run
+  (strategy × true_pair × trial) and push (1..T) the action, target, workspace mask,
+  observation and true handle; per step (0..T, the number of actions taken, 0 = the
+  prior) the posterior over pairs, log evidence, P(true pair), MAP pair and its
+  probability.
+* ``summary.json``, ``table.md`` (our numbers beside the thesis's).
+* ``posterior_<strategy>.png``: per strategy the mean posterior of every pair over steps
+  per true pair (the thesis's Figs. 3-4 to 3-10).
+* ``strategies.png``: the strategies side by side: P(true pair) and P(MAP pair), mean ±
+  standard error over runs per step, in one axes, and per strategy the mean posterior
+  mass on the true pair per true pair and step.
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import time
 from dataclasses import dataclass
@@ -27,6 +37,7 @@ import numpy as np
 
 from mechppl.actions import ABSOLUTE, RELATIVE, ActionSet
 from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
+from mechppl.io import atomic_write, check_output_dir, write_text
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3
 from mechppl.studies.loop import WORLD_NOISE_CH3, make_closed_loop
 
@@ -91,6 +102,9 @@ def run_study(name: str, *, seed: int = 0, trials: int = 10, steps: int = 10, k:
         raise ValueError(f"trials must be a positive integer; got {trials}")
     if steps < 1:
         raise ValueError(f"steps must be a positive integer; got {steps}")
+    if out is not None:
+        out = check_output_dir(out, "study output folder")
+    created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
     t_start = time.perf_counter()
     filt = GridFilter(spec.pairs, resolution=resolution, margin=margin)
     P = len(spec.pairs)
@@ -121,16 +135,12 @@ def run_study(name: str, *, seed: int = 0, trials: int = 10, steps: int = 10, k:
     total = time.perf_counter() - t_start
     summary = summarise(spec, filt, records, timing, trials=trials, steps=steps, k=k,
                         seed=seed, total_seconds=total)
+    summary["mechppl_version"] = package_version()
+    summary["created"] = created
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        ds = to_dataset(spec, filt, records, timing, trials=trials)
-        ds.to_netcdf(out / "results.nc", engine="h5netcdf")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-        (out / "table.md").write_text(format_table(summary) + "\n")
-        if figures:
-            plot_posteriors(ds, out)
-        summary["files"] = sorted(p.name for p in out.iterdir())
+        ds = to_dataset(spec, filt, records, timing, trials=trials, seed=seed, k=k,
+                        created=created)
+        summary["files"] = write_outputs(out, ds, summary, figures=figures)
     if verbose:
         print(format_table(summary))
     return summary
@@ -225,8 +235,60 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def to_dataset(spec, filt, records, timing, *, trials):
-    """All runs as an ``xarray.Dataset`` with dims (strategy, true_pair, trial, step, ...)."""
+def package_version() -> str:
+    """The installed mechppl version (``mechppl.__version__`` when not installed)."""
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("mechppl")
+    except importlib.metadata.PackageNotFoundError:
+        import mechppl
+
+        return str(getattr(mechppl, "__version__", "unknown"))
+
+
+_RUN = ("strategy", "true_pair", "trial")
+
+#: CF attributes of every variable and coordinate of ``results.nc``
+VARIABLE_ATTRS = {
+    "strategy": {"long_name": "action-selection strategy"},
+    "true_pair": {"long_name": "true model-parameter pair of the simulated world"},
+    "trial": {"long_name": "trial number per strategy and true pair", "units": "1"},
+    "push": {"long_name": "action number (push t takes the belief from step t-1 to step t)",
+             "units": "1"},
+    "step": {"long_name": "number of actions taken (0 = prior)", "units": "1"},
+    "hypothesis": {"long_name": "model-parameter pair of the filter"},
+    "xy": {"long_name": "workspace axis"},
+    "action_index": {"long_name": "index of a candidate action", "units": "1"},
+    "action": {"long_name": "index of the chosen candidate action", "units": "1"},
+    "target": {"long_name": "commanded target of the gripper", "units": "m"},
+    "valid": {"long_name": "candidate action keeps the target in the workspace (1) or not (0)",
+              "units": "1"},
+    "observation": {"long_name": "observed handle position", "units": "m"},
+    "true_handle": {"long_name": "noise-free handle position of the true mechanism",
+                    "units": "m"},
+    "posterior": {"long_name": "posterior probability of the pair", "units": "1"},
+    "log_evidence": {"long_name": "log evidence (natural log) of the pair: "
+                                  "log P(pair) p(observations | pair)", "units": "1"},
+    "p_true": {"long_name": "posterior probability of the true pair", "units": "1"},
+    "map_pair": {"long_name": "index (into hypothesis) of the maximum a posteriori pair",
+                 "units": "1"},
+    "p_map": {"long_name": "posterior probability of the maximum a posteriori pair",
+              "units": "1"},
+    "step_time": {"long_name": "wall time per action, amortised over the batched runs",
+                  "units": "s"},
+}
+
+
+def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, created=None):
+    """All runs as a CF-1.10 ``xarray.Dataset``: dims (strategy, true_pair, trial) and
+    ``push`` (1..T) or ``step`` (0..T, 0 = prior), plus hypothesis, xy, action_index.
+
+    Every variable and coordinate carries ``long_name`` (numeric ones ``units``); the
+    global attributes hold the run's settings (study, seed, trials, steps, k, noise, grid,
+    strategies), the mechppl version and the creation date (``created``, ISO 8601 UTC;
+    default now).
+    """
     import xarray as xr
 
     strategies = list(records)
@@ -245,66 +307,195 @@ def to_dataset(spec, filt, records, timing, *, trials):
     p_true = np.take_along_axis(post, np.broadcast_to(idx, post.shape[:4])[..., None],
                                 axis=-1)[..., 0]
     step_time = np.array([timing[s]["seconds_per_step"] for s in strategies])
+    push, step = (*_RUN, "push"), (*_RUN, "step")
     ds = xr.Dataset(
         {
-            "action": (("strategy", "true_pair", "trial", "step"), stack("action", (T,))),
-            "target": (("strategy", "true_pair", "trial", "step", "xy"), stack("targets", (T, 2))),
-            "valid": (("strategy", "true_pair", "trial", "step", "action_index"),
-                      stack("valid", (T, A))),
-            "observation": (("strategy", "true_pair", "trial", "step", "xy"),
-                            stack("observations", (T, 2))),
-            "true_handle": (("strategy", "true_pair", "trial", "step", "xy"),
-                            stack("true_handles", (T, 2))),
-            "posterior": (("strategy", "true_pair", "trial", "time", "hypothesis"), post),
-            "log_evidence": (("strategy", "true_pair", "trial", "time", "hypothesis"), le),
-            "p_true": (("strategy", "true_pair", "trial", "time"), p_true),
-            "map_pair": (("strategy", "true_pair", "trial", "time"), post.argmax(-1)),
-            "p_map": (("strategy", "true_pair", "trial", "time"), post.max(-1)),
-            "step_time": (("strategy", "true_pair", "trial", "step"),
-                          np.broadcast_to(step_time[:, None, None, None],
-                                          (len(strategies), P, trials, T)).copy()),
+            "action": (push, stack("action", (T,))),
+            "target": ((*push, "xy"), stack("targets", (T, 2))),
+            "valid": ((*push, "action_index"), stack("valid", (T, A))),
+            "observation": ((*push, "xy"), stack("observations", (T, 2))),
+            "true_handle": ((*push, "xy"), stack("true_handles", (T, 2))),
+            "posterior": ((*step, "hypothesis"), post),
+            "log_evidence": ((*step, "hypothesis"), le),
+            "p_true": (step, p_true),
+            "map_pair": (step, post.argmax(-1)),
+            "p_map": (step, post.max(-1)),
+            "step_time": (push, np.broadcast_to(step_time[:, None, None, None],
+                                                (len(strategies), P, trials, T)).copy()),
         },
         coords={"strategy": strategies, "true_pair": names, "trial": np.arange(trials),
-                "step": np.arange(1, T + 1), "time": np.arange(T + 1), "hypothesis": names,
+                "push": np.arange(1, T + 1), "step": np.arange(T + 1), "hypothesis": names,
                 "xy": ["x", "y"], "action_index": np.arange(A)},
-        attrs={"study": spec.name, "action_set": spec.action_set.mode,
-               "cells": int(filt.n_cells), "resolution_m": filt.resolution,
-               "margin_m": filt.margin,
-               "step_time_note": "amortised: batched run time / (runs * steps) [s]",
-               "time_note": "time 0 is the prior; time t is after t actions"},
     )
+    for name, attrs in VARIABLE_ATTRS.items():
+        ds[name].attrs.update(attrs)
+    version = package_version()
+    if created is None:
+        created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
+    from mechppl.studies.loop import WORLD_NOISE_CH3 as world
+
+    settings = {"study": spec.name, "seed": -1 if seed is None else int(seed),
+                "trials": int(trials), "steps": int(T), "k": -1 if k is None else int(k),
+                "strategies": ", ".join(strategies), "action_set": spec.action_set.mode,
+                "pairs": int(P), "cells": int(filt.n_cells), "resolution_m": filt.resolution,
+                "margin_m": filt.margin,
+                "world_sigma_trans_m": float(world.sigma_trans),
+                "world_sigma_obs_m": float(world.sigma_obs),
+                "filter_sigma_trans_m": float(filt.noise.sigma_trans),
+                "filter_sigma_obs_m": float(filt.noise.sigma_obs)}
+    ds.attrs.update({
+        "Conventions": "CF-1.10",
+        "title": f"mechppl study {spec.name}: grid-filter identification of the thesis's "
+                 "mechanisms",
+        "source": f"mechppl {version} (mechppl.studies.thesis.run_study)",
+        "references": "Interactive Bayesian Identification of Kinematic Mechanisms "
+                      "(MIT, 2015), " + ("section 3.6.3" if spec.name == "thesis-3.6"
+                                         else "section 3.5"),
+        "history": f"{created} mechppl {version}: run_study({spec.name!r}, seed={seed}, "
+                   f"trials={trials}, steps={T}, k={k})",
+        "date_created": created,
+        "mechppl_version": version,
+        **settings,
+        "noise": f"world sigma_trans {world.sigma_trans} m, sigma_obs {world.sigma_obs} m; "
+                 f"filter sigma_trans {filt.noise.sigma_trans} m, sigma_obs "
+                 f"{filt.noise.sigma_obs} m",
+        "step_time_note": "amortised: batched run time / (runs * steps) [s]",
+        "step_note": "step 0 is the prior; step t is after t actions (pushes 1..t)",
+    })
     return ds
 
 
-def plot_posteriors(ds, out: Path):
-    """One figure per strategy: mean posterior of every pair over steps, per true pair."""
-    import matplotlib
+def write_outputs(out, ds, summary: dict, *, figures: bool = True) -> list[str]:
+    """Write ``results.nc``, ``summary.json``, ``table.md`` and (``figures``) the figures
+    into ``out``, each atomically; returns the names written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_write(out / "results.nc") as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+    written = ["results.nc"]
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_text(out / "table.md", format_table(summary) + "\n")
+    written += ["summary.json", "table.md"]
+    if figures:
+        written += [p.name for p in plot_posteriors(ds, out)]
+        written.append(plot_strategies(ds, out).name)
+    return sorted(written)
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+
+def _short(name: str) -> str:
+    return str(name).split("/")[-1]
+
+
+def posterior_figure(ds, strategy: str):
+    """Mean posterior of every pair over steps, one panel per true pair (thesis Figs. 3-4
+    to 3-10), for one strategy; one legend outside the panels. A pyplot-free Figure."""
+    from matplotlib.ticker import MaxNLocator
+
+    from mechppl.plotting import new_figure
 
     names = list(ds.hypothesis.values)
     P = ds.sizes["true_pair"]
     ncol = 5 if P > 6 else 3
     nrow = int(np.ceil(P / ncol))
-    cmap = plt.get_cmap("tab10")
-    mean = ds.posterior.mean("trial").values                          # (S, P, T+1, H)
-    for si, s in enumerate(ds.strategy.values):
-        fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), sharey=True,
-                                 squeeze=False)
-        for p in range(P):
-            ax = axes.flat[p]
-            for h, n in enumerate(names):
-                ax.plot(ds.time.values, mean[si, p, :, h], marker="o", ms=2.5, color=cmap(h % 10),
-                        lw=2.0 if h == p else 1.0, label=n.split("/")[-1])
-            ax.set_title(f"{names[p].split('/')[-1]} - {s}", fontsize=9)
-            ax.set_ylim(-0.02, 1.02)
-            ax.set_xlabel("step")
-        for ax in axes.flat[P:]:
-            ax.axis("off")
-        axes.flat[0].set_ylabel("P(pair)")
-        axes.flat[0].legend(fontsize=6, loc="upper left")
-        fig.suptitle(f"{ds.attrs['study']}: mean posterior over pairs ({s})")
-        fig.tight_layout()
-        fig.savefig(out / f"posterior_{s}.png", dpi=110)
-        plt.close(fig)
+    si = list(ds.strategy.values).index(strategy)
+    mean = ds.posterior.mean("trial").values[si]                        # (P, T+1, H)
+    fig = new_figure((3.0 * ncol + 1.6, 2.5 * nrow + 0.6))
+    axes = fig.subplots(nrow, ncol, sharey=True, squeeze=False)
+    steps = ds.step.values
+    for p in range(P):
+        ax = axes.flat[p]
+        for h, n in enumerate(names):
+            ax.plot(steps, mean[p, :, h], marker="o", ms=2.5, color=f"C{h % 10}",
+                    lw=2.0 if h == p else 1.0, ls="-" if h < 10 else "--", label=_short(n))
+        ax.set_title(f"true: {_short(ds.true_pair.values[p])}", fontsize=9)
+        ax.set_ylim(-0.02, 1.02)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        if p // ncol == nrow - 1 or p + ncol >= P:
+            ax.set_xlabel("actions taken")
+        if p % ncol == 0:
+            ax.set_ylabel("mean P(pair)")
+    for ax in axes.flat[P:]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right upper", fontsize=7, title="pair",
+               title_fontsize=8)
+    fig.suptitle(f"{ds.attrs['study']}: mean posterior over pairs, {strategy} actions "
+                 f"({ds.sizes['trial']} trial(s) per true pair)", fontsize=10)
+    return fig
+
+
+def plot_posteriors(ds, out: Path) -> list[Path]:
+    """One figure per strategy, ``posterior_<strategy>.png`` in ``out``; returns paths."""
+    from mechppl.plotting import save_figure
+
+    return [save_figure(posterior_figure(ds, str(s)), Path(out) / f"posterior_{s}.png",
+                        dpi=110) for s in ds.strategy.values]
+
+
+def _mean_se(x):
+    """Mean and standard error over the leading axis."""
+    n = x.shape[0]
+    se = x.std(0, ddof=1) / np.sqrt(n) if n > 1 else np.zeros(x.shape[1:])
+    return x.mean(0), se
+
+
+def strategies_figure(ds):
+    """The strategies side by side: P(true pair) (solid) and P(MAP pair) (dashed), mean ±
+    standard error over all runs, per step in one axes (top), and per strategy the mean
+    posterior mass on the true pair per true pair and step (bottom, one shared colour
+    scale). A pyplot-free Figure."""
+    from matplotlib.ticker import MaxNLocator
+
+    from mechppl.plotting import new_figure, outside_legend
+
+    strategies = [str(s) for s in ds.strategy.values]
+    S, P = len(strategies), ds.sizes["true_pair"]
+    steps = ds.step.values
+    fig = new_figure((max(9.0, 3.3 * S + 2.5), 4.0 + 0.3 * P))
+    # two subfigures, each laid out on its own: the top legend and the bottom colourbar
+    # do not share a margin
+    top, bottom = fig.subfigures(2, 1, height_ratios=(1.0, max(1.0, 0.12 * P)))
+    ax = top.subplots()
+    axd = dict(zip(strategies, bottom.subplots(1, S, squeeze=False)[0], strict=True))
+    quantities = (("p_true", "-", "o", "P(true pair)"), ("p_map", "--", "s", "P(MAP pair)"))
+    for i, s in enumerate(strategies):
+        sel = ds.sel(strategy=s)
+        for var, ls, marker, _ in quantities:
+            x = sel[var].values.reshape(-1, len(steps))                     # (runs, T+1)
+            m, se = _mean_se(x)
+            ax.plot(steps, m, ls=ls, marker=marker, ms=3, color=f"C{i}")
+            ax.fill_between(steps, m - se, m + se, color=f"C{i}", alpha=0.15, lw=0)
+    # legend: colour = strategy, line style = quantity
+    for i, s in enumerate(strategies):
+        ax.plot([], [], color=f"C{i}", lw=4, label=s)
+    for _, ls, marker, what in quantities:
+        ax.plot([], [], color="k", ls=ls, marker=marker, ms=3, label=what)
+    ax.set(xlabel="actions taken (0 = prior)", ylabel="posterior probability",
+           ylim=(-0.02, 1.02))
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    runs = ds.sizes["true_pair"] * ds.sizes["trial"]
+    ax.set_title(f"{ds.attrs['study']}: mean ± s.e. over {runs} runs per strategy",
+                 fontsize=10)
+    outside_legend(ax, fontsize=8)
+    mean_pt = ds.p_true.mean("trial")
+    pairs = [_short(n) for n in ds.true_pair.values]
+    im = None
+    for i, s in enumerate(strategies):
+        a = axd[s]
+        im = a.imshow(mean_pt.sel(strategy=s).values, vmin=0, vmax=1, cmap="viridis",
+                      aspect="auto", interpolation="nearest",
+                      extent=(steps[0] - 0.5, steps[-1] + 0.5, P - 0.5, -0.5))
+        a.set_yticks(np.arange(P), pairs if i == 0 else [""] * P, fontsize=7)
+        a.xaxis.set_major_locator(MaxNLocator(integer=True))
+        a.set_xlabel("actions taken")
+        a.set_title(f"{s}: P(true pair) per true pair", fontsize=9)
+    axd[strategies[0]].set_ylabel("true pair")
+    bottom.colorbar(im, ax=[axd[s] for s in strategies], label="mean P(true pair)", shrink=0.9)
+    return fig
+
+
+def plot_strategies(ds, out: Path) -> Path:
+    """``strategies.png`` in ``out`` (:func:`strategies_figure`); returns the path."""
+    from mechppl.plotting import save_figure
+
+    return save_figure(strategies_figure(ds), Path(out) / "strategies.png", dpi=110)

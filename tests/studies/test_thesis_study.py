@@ -19,14 +19,15 @@ def small36(tmp_path_factory):
 def test_small_study_outputs_structure_and_numbers(small36):
     xr = pytest.importorskip("xarray")
     s, out = small36
-    for f in ("results.nc", "summary.json", "table.md", "posterior_random.png",
-              "posterior_entropy.png", "posterior_racing.png"):
-        assert (out / f).exists(), f
+    files = ["posterior_entropy.png", "posterior_racing.png", "posterior_random.png",
+             "results.nc", "strategies.png", "summary.json", "table.md"]
+    assert s["files"] == files
+    assert sorted(p.name for p in out.iterdir()) == files      # no temporary files left
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cells"] == 448 and summary["action_set"] == "relative"
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
-    assert dict(ds.sizes) == {"strategy": 3, "true_pair": 10, "trial": 1, "step": 10,
-                              "time": 11, "hypothesis": 10, "xy": 2, "action_index": 8}
+    assert dict(ds.sizes) == {"strategy": 3, "true_pair": 10, "trial": 1, "push": 10,
+                              "step": 11, "hypothesis": 10, "xy": 2, "action_index": 8}
     post = ds.posterior.values
     np.testing.assert_allclose(post.sum(-1), 1.0, atol=1e-5)
     np.testing.assert_allclose(post[:, :, :, 0], 0.1, atol=1e-6)  # uniform prior
@@ -39,7 +40,7 @@ def test_small_study_outputs_structure_and_numbers(small36):
         assert set(v) >= {"p_true_after_5", "p_true_after_10", "errors", "runs",
                           "seconds_per_step"}
         assert v["runs"] == 10
-        pt = ds.p_true.values[si]                                  # (pair, trial, time)
+        pt = ds.p_true.values[si]                                  # (pair, trial, step)
         assert v["p_true_after_5"] == pytest.approx(pt[:, :, 5].mean(), abs=1e-6)
         assert v["p_true_after_10"] == pytest.approx(pt[:, :, 10].mean(), abs=1e-6)
         wrong = ds.map_pair.values[si, :, :, -1] != np.arange(10)[:, None]
@@ -47,6 +48,83 @@ def test_small_study_outputs_structure_and_numbers(small36):
         assert 0 < v["seconds_per_step"] < 1.0
     table = (out / "table.md").read_text()
     assert "| racing |" in table and "(0.99)" in table
+
+
+def test_results_follow_cf_conventions(small36):
+    """Every variable and coordinate of results.nc has a long_name and (numeric ones) CF
+    units; the global attributes hold the run's settings."""
+    import datetime
+
+    xr = pytest.importorskip("xarray")
+    s, out = small36
+    ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
+    names = list(ds.data_vars) + list(ds.coords)
+    assert {"posterior", "p_true", "step", "push", "strategy"} <= set(names)
+    for name in names:
+        attrs = ds[name].attrs
+        assert attrs.get("long_name"), name
+        if ds[name].dtype.kind not in "USO":          # CF: no units on string labels
+            assert attrs.get("units"), name
+    assert ds.target.units == ds.observation.units == ds.true_handle.units == "m"
+    assert ds.step_time.units == "s" and ds.posterior.units == "1"
+    assert ds.step.long_name.startswith("number of actions taken")
+    assert list(ds.step.values) == list(range(11)) and list(ds.push.values) == list(range(1, 11))
+    a = ds.attrs
+    assert a["Conventions"] == "CF-1.10"
+    assert (a["study"], a["seed"], a["trials"], a["steps"], a["k"]) == ("thesis-3.6", 3, 1, 10, 4)
+    assert a["strategies"] == "random, entropy, racing" and a["action_set"] == "relative"
+    assert a["world_sigma_obs_m"] == 0.01 and a["filter_sigma_obs_m"] == 0.10
+    assert a["world_sigma_trans_m"] == 0.0 and a["filter_sigma_trans_m"] == 0.01
+    assert "sigma_obs" in a["noise"]
+    from mechppl.studies.thesis import package_version
+
+    assert a["mechppl_version"] == package_version() == s["mechppl_version"]
+    assert a["mechppl_version"] in a["source"]
+    created = datetime.datetime.fromisoformat(a["date_created"])
+    assert created.tzinfo is not None and a["date_created"] == s["created"]
+    assert "seed=3" in a["history"]
+
+
+def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
+    """A writer that fails half-way leaves neither a partial file nor a temporary one, and
+    an earlier complete file untouched."""
+    xr = pytest.importorskip("xarray")
+    from matplotlib.figure import Figure
+
+    from mechppl.studies.thesis import write_outputs
+
+    s, out = small36
+    ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
+    summary = json.loads((out / "summary.json").read_text())
+
+    def half_netcdf(self, path, *a, **k):
+        with open(path, "wb") as fh:
+            fh.write(b"\x89HDF\r\n partial")
+        raise OSError("disk full")
+
+    with monkeypatch.context() as m:
+        m.setattr(xr.Dataset, "to_netcdf", half_netcdf)
+        with pytest.raises(OSError, match="disk full"):
+            write_outputs(tmp_path / "a", ds, summary)
+    assert list((tmp_path / "a").iterdir()) == []
+
+    def half_png(self, fname, **k):
+        with open(fname, "wb") as fh:
+            fh.write(b"\x89PNG partial")
+        raise OSError("disk full")
+
+    done = tmp_path / "b"
+    write_outputs(done, ds, summary, figures=False)
+    before = {p.name: p.read_bytes() for p in done.iterdir()}
+    with monkeypatch.context() as m:
+        m.setattr(Figure, "savefig", half_png)
+        with pytest.raises(OSError, match="disk full"):
+            write_outputs(done, ds, summary)
+    # the data files were rewritten completely; no figure, partial or temporary, is left
+    after = {p.name: p.read_bytes() for p in done.iterdir()}
+    assert sorted(after) == sorted(before) == ["results.nc", "summary.json", "table.md"]
+    assert after["summary.json"] == before["summary.json"]
+    assert xr.load_dataset(done / "results.nc", engine="h5netcdf").identical(ds)
 
 
 def test_cli_parses():
