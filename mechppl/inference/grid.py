@@ -23,6 +23,28 @@ still exact); one that gives a non-finite log-likelihood under a pair (|o| ~ 1e1
 float32) leaves that pair's belief at its prediction and its evidence unchanged, and is
 counted in ``GridState.n_impossible``, so the posterior always stays a valid distribution.
 
+Normalisation (issue #8): every ``x − logsumexp(x)`` is computed as
+``(x − max x) − log Σ exp(x − max x)`` (:func:`log_normalise`). The textbook form adds
+log Σ exp(x − max) ≤ log n back onto ``max x`` first, and at |x| ~ 1e9 (an observation
+1e4 m away) log 2 is below float32 resolution, so tied entries each came out as log 1 and
+the posterior summed to 2, 3, ... . Subtracting the maximum first keeps the ties at 0 and
+the correction at small magnitude: the posterior and every per-pair cell belief sum to one
+to float precision whatever the observation.
+
+Unexplained observations (issue #8): a step whose best log-likelihood, over every pair and
+every cell the pair's *prediction* gives non-negligible mass (≥ ``UNEXPLAINED_TAIL / n``
+for a group of n cells per pair, so the neglected cells hold at most that tail in total),
+is below :func:`~mechppl.inference.base.unexplained_log_lik` is counted in
+``GridState.n_unexplained``. The predicted cells, not all cells, are the right set: the free
+type's grid tiles the whole workspace, so "some cell is near o" holds for almost every
+observation and would only catch data outside the grid; "some *predicted* cell is near o"
+asks whether any hypothesis, in a state it considers possible after this action, explains
+o, and under the filter's own model it fires with probability at most 2·tail per step.
+:meth:`GridFilter.explains_data` and :meth:`GridFilter.diagnosis` read the count out, and
+the user-facing concrete paths (:meth:`GridFilter.update` outside ``jit``,
+:meth:`GridFilter.run`, :func:`run_filter`, :func:`batch_run_filter`) warn with
+:class:`~mechppl.inference.base.NoHypothesisExplainsData`.
+
 Functional core: :class:`GridState` is an immutable NamedTuple; :meth:`GridFilter.update`
 is a pure function (jitted as :meth:`GridFilter.step`); :func:`run_filter` is a
 ``lax.scan`` over a run; :func:`batch_run_filter` a ``vmap`` over runs. ``GridFilter``
@@ -36,6 +58,7 @@ for Table 3.3 (the thesis had 292 and 456); see ``docs/grid.md``.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -45,6 +68,11 @@ import numpy as np
 from jax.scipy.special import logsumexp
 
 from mechppl.domain import WORKSPACE_HALF_WIDTH
+from mechppl.inference.base import (
+    UNEXPLAINED_TAIL,
+    NoHypothesisExplainsData,
+    unexplained_log_lik,
+)
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
 from mechppl.models.noise import Noise
 
@@ -54,6 +82,15 @@ DEFAULT_RESOLUTION: float = 0.03
 DEFAULT_MARGIN: float = 0.03
 #: Default filter noise (thesis §3.2.4): σ_trans = 0.01 m, σ_obs = 0.10 m.
 DEFAULT_NOISE: Noise = Noise(0.01, 0.10)
+#: Smallest filter noise accepted, σ_trans and σ_obs [m] (0.1 mm). Below it a float32
+#: log-likelihood of a workspace-sized distance (d²/2σ² ≳ 4e6 nats for d = 0.3 m) carries a
+#: rounding error of ≳ 0.25 nats, so the posterior would be decided by rounding; no sensor
+#: or controller in the thesis's setting is that precise (the world's noise is 1 cm).
+MIN_SIGMA: float = 1e-4
+#: Warn when σ_trans is below this fraction of the grid resolution: the transition then
+#: puts (nearly) all of a cell's mass on the cell nearest its nominal next handle, and any
+#: motion shorter than half a cell is rounded away.
+SIGMA_TRANS_MIN_FRACTION: float = 0.1
 
 # log of the smallest normal float32: below this a linear-space likelihood underflows
 _LOG_TINY = float(np.log(np.finfo(np.float32).tiny))
@@ -72,6 +109,9 @@ class GridState(NamedTuple):
             arithmetic under every cell (handled exactly in log space).
         n_impossible: () int32, updates with a non-finite log-likelihood under some pair
             (those pairs kept their prediction).
+        n_unexplained: () int32, updates whose observation no hypothesis explains: the
+            best log-likelihood over every pair's predicted cells (mass ≥ tail / n) is below
+            ``unexplained_log_lik(σ_obs)`` (see the module docstring).
     """
 
     log_belief: tuple
@@ -79,6 +119,31 @@ class GridState(NamedTuple):
     t: jax.Array
     n_underflow: jax.Array
     n_impossible: jax.Array
+    n_unexplained: jax.Array
+
+
+def log_normalise(x, axis: int = -1):
+    """``x − logsumexp(x)`` along ``axis`` without float32 ties at large |x|.
+
+    Computed as ``z − log Σ exp(z)`` with ``z = x − max(x)``: the maximum itself maps to
+    exactly ``−log Σ exp(z)`` (a small number), so ties at |x| ~ 1e9 no longer each round to
+    log 1 (issue #8). Entries of −inf stay −inf; a slice with no finite maximum gives NaN
+    (callers guard that case).
+
+    Args:
+        x: array of log weights (any shape).
+        axis: the axis to normalise over.
+
+    Returns:
+        ``(log_p, log_z)``: ``log_p`` of x's shape with ``logsumexp(log_p, axis) = 0``, and
+        ``log_z = logsumexp(x, axis)`` with ``axis`` removed (the same value as
+        ``jax.scipy.special.logsumexp``).
+    """
+    m = jax.lax.stop_gradient(jnp.max(x, axis=axis, keepdims=True))
+    m = jnp.where(jnp.isfinite(m), m, 0.0)
+    z = x - m
+    ls = jnp.log(jnp.sum(jnp.exp(z), axis=axis, keepdims=True))
+    return z - ls, jnp.squeeze(ls + m, axis=axis)
 
 
 # --------------------------------------------------------------------------- cell grids
@@ -186,6 +251,11 @@ def _handles(kind: MechanismType, theta: np.ndarray, configs: np.ndarray) -> np.
     return np.asarray(batch_handle(kind)(jnp.asarray(th), jnp.asarray(cp)))[:n]
 
 
+def _concrete(x) -> bool:
+    """Whether ``x`` holds a value (not a tracer inside ``jit``/``vmap``/``scan``)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
 def _check_point(v, name: str) -> jax.Array:
     """Shape (2,) always; finiteness when the value is concrete."""
     shape = jnp.shape(v)
@@ -196,6 +266,23 @@ def _check_point(v, name: str) -> jax.Array:
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} contains NaN or infinite values: {arr}")
     return jnp.asarray(v, dtype=jnp.result_type(float))
+
+
+def _check_sigma(v, name: str) -> float:
+    """A filter noise level [m]: finite and at least ``MIN_SIGMA``, else ``ValueError``."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number of metres; got {v!r}") from None
+    if not (np.isfinite(f) and f > 0):
+        raise ValueError(f"{name} must be finite and positive; got {v!r}")
+    if f < MIN_SIGMA:
+        raise ValueError(
+            f"{name} = {f:.3g} m is below the grid filter's floor of {MIN_SIGMA:g} m: float32 "
+            "log-likelihoods at that noise cannot resolve workspace-sized distances, so the "
+            "posterior would be decided by rounding"
+        )
+    return f
 
 
 class _Group(NamedTuple):
@@ -213,6 +300,11 @@ class GridFilter:
     Args:
         hypotheses: the model-parameter pairs (non-empty sequence of ``Mechanism``).
         noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m] (thesis ch. 3 default).
+            Each must be finite and at least :data:`MIN_SIGMA` (0.1 mm), else
+            ``ValueError`` naming the parameter; a ``sigma_trans`` below
+            :data:`SIGMA_TRANS_MIN_FRACTION` (0.1) x ``resolution`` is accepted with a
+            ``UserWarning`` (the transition degenerates to nearest-cell rounding — a coarse
+            but valid model, so it is not refused).
         resolution: grid spacing [m of handle travel].
         margin: keep cells whose handle is within the workspace widened by this [m].
         prior: prior probability per pair (H,), default uniform (thesis).
@@ -235,11 +327,10 @@ class GridFilter:
         for i, m in enumerate(hyps):
             if not isinstance(m, Mechanism):
                 raise ValueError(f"hypothesis {i} is not a Mechanism: {m!r}")
-        st, so = float(noise[0]), float(noise[1])
-        if not (np.isfinite(st) and st > 0 and np.isfinite(so) and so > 0):
-            raise ValueError(f"grid filter noise must be positive and finite; got {tuple(noise)}")
+        st, so = _check_sigma(noise[0], "sigma_trans"), _check_sigma(noise[1], "sigma_obs")
         self.hypotheses = hyps
         self.noise = Noise(st, so)
+        self._floor = float(unexplained_log_lik(so))   # a Python float: safe inside traces
         self.resolution = float(resolution)
         self.margin = float(margin)
         self.controller = controller
@@ -259,17 +350,27 @@ class GridFilter:
         with np.errstate(divide="ignore"):
             self.log_prior = jnp.asarray(np.log(p))
         cells = dict(cells or {})
-        per = []
+        per, built = [], False
         for i, m in enumerate(hyps):
             c = cells.get(i, cells.get(m.name))
             if c is None:
                 c = build_cells(m, self.resolution, self.margin)
+                built = True
             else:
                 c = np.asarray(c, dtype=float).reshape(-1, m.kind.n_config)
                 if c.shape[0] == 0:
                     raise ValueError(f"cells for {m.name} are empty")
             per.append(c)
         self.sizes = np.array([c.shape[0] for c in per])
+        if built and st < SIGMA_TRANS_MIN_FRACTION * self.resolution:
+            warnings.warn(
+                f"sigma_trans = {st:.3g} m is below {SIGMA_TRANS_MIN_FRACTION:g} x the grid "
+                f"resolution ({self.resolution:.3g} m): the transition sends each cell's mass "
+                "to the cell nearest its nominal next handle, and motion shorter than half a "
+                "cell is rounded away; use a finer resolution or a larger sigma_trans",
+                UserWarning,
+                stacklevel=2,
+            )
         # group by type (static python loop over types, never over cells)
         kinds: list[MechanismType] = []
         for m in hyps:
@@ -300,7 +401,7 @@ class GridFilter:
                      ("update", "predict", "nominal_observations", "sample_observation",
                       "map_cells", "expected_handle", "state_entropy")}
         self.step = self.update
-        self.run = jax.jit(self._run)
+        self._run_jit = jax.jit(self._run)
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -339,7 +440,7 @@ class GridFilter:
             for g in self.groups
         )
         z = jnp.zeros((), jnp.int32)
-        return GridState(lb, jnp.zeros((self.n_hypotheses,)), z, z, z)
+        return GridState(lb, jnp.zeros((self.n_hypotheses,)), z, z, z, z)
 
     def _nominal_handles(self, g: _Group, target):
         """Handles (G, n, 2) of every cell's nominal next configuration toward ``target``."""
@@ -356,7 +457,7 @@ class GridFilter:
         d2 = jnp.sum((nh[:, :, None, :] - hc[:, None, :, :]) ** 2, axis=-1)  # (G, src, dst)
         logw = -0.5 * d2 / self.noise.sigma_trans**2
         logw = jnp.where(jnp.asarray(g.mask)[:, None, :], logw, _NEG_INF)
-        logw = logw - logsumexp(logw, axis=-1, keepdims=True)        # normalised per source
+        logw, _ = log_normalise(logw, axis=-1)                       # normalised per source
         return logsumexp(lb[:, :, None] + logw, axis=1)              # (G, dst)
 
     def predict(self, state: GridState, target) -> tuple:
@@ -378,35 +479,97 @@ class GridFilter:
         """One filter step: predict with ``target`` (2,) [m], update with ``obs`` (2,) [m].
 
         Pure, jitted and traceable (``key`` is unused: the grid filter is exact). Raises
-        ``ValueError`` for wrong shapes and, on concrete inputs, NaN/inf values.
+        ``ValueError`` for wrong shapes and, on concrete inputs, NaN/inf values. Called on
+        concrete values (outside ``jit``/``vmap``), it warns
+        :class:`~mechppl.inference.base.NoHypothesisExplainsData` when this observation is
+        one no hypothesis explains (``n_unexplained`` went up).
         """
-        return self._jit["update"](state, key, _check_point(target, "target"),
-                                   _check_point(obs, "observation"))
+        new = self._jit["update"](state, key, _check_point(target, "target"),
+                                  _check_point(obs, "observation"))
+        if _concrete(new.n_unexplained) and _concrete(state.n_unexplained) \
+                and int(new.n_unexplained) > int(state.n_unexplained):
+            o = np.asarray(obs, dtype=float)
+            warnings.warn(
+                f"{self.diagnosis(new)}; the latest is observation {int(new.t)} at "
+                f"({o[0]:.4g}, {o[1]:.4g}) m",
+                NoHypothesisExplainsData,
+                stacklevel=2,
+            )
+        return new
 
     def _update(self, state: GridState, key, target, obs) -> GridState:
         pred = self._predict(state, target)
-        new_lb, incs, max_ll, bad = [], [], [], []
+        new_lb, incs, max_ll, best_ll, bad = [], [], [], [], []
         for g, lp in zip(self.groups, pred, strict=True):
+            mask = jnp.asarray(g.mask)
             ll = self._loglik(g, obs)
             post = lp + ll
-            inc = logsumexp(post, axis=-1)                            # (G,)
+            norm, inc = log_normalise(post, axis=-1)                  # (G, n), (G,)
             ok = jnp.isfinite(inc)
-            norm = jnp.where(ok[:, None], post - jnp.where(ok, inc, 0.0)[:, None], lp)
-            norm = jnp.where(jnp.asarray(g.mask), norm, _NEG_INF)
+            norm = jnp.where(ok[:, None], norm, lp)
+            norm = jnp.where(mask, norm, _NEG_INF)
             new_lb.append(norm)
             incs.append(jnp.where(ok, inc, 0.0))
-            max_ll.append(jnp.max(jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)))
+            max_ll.append(jnp.max(jnp.where(mask, ll, _NEG_INF)))
+            # cells the prediction gives non-negligible mass: ≥ tail / n each, so the cells
+            # left out hold at most `tail` of each pair's predicted mass
+            live = mask & (lp >= math.log(UNEXPLAINED_TAIL / mask.shape[1]))
+            best_ll.append(jnp.max(jnp.where(live, ll, _NEG_INF)))
             bad.append(jnp.any(~ok))
         inc = jnp.concatenate(incs)[self._inv]
         underflow = jnp.max(jnp.stack(max_ll)) < _LOG_TINY
         impossible = jnp.any(jnp.stack(bad))
+        unexplained = ~(jnp.max(jnp.stack(best_ll)) >= self.unexplained_floor)
         return GridState(
             tuple(new_lb),
             state.log_evidence + inc,
             state.t + 1,
             state.n_underflow + underflow.astype(jnp.int32),
             state.n_impossible + impossible.astype(jnp.int32),
+            state.n_unexplained + unexplained.astype(jnp.int32),
         )
+
+    @property
+    def unexplained_floor(self) -> float:
+        """Per-step log-likelihood floor [nats]: ``unexplained_log_lik(σ_obs)``; a step whose
+        best predicted-cell log-likelihood is below it counts as unexplained."""
+        return self._floor
+
+    # --------------------------------------------------------- diagnosis
+    def explains_data(self, state: GridState) -> bool:
+        """Whether every observation so far is explained by some hypothesis, i.e.
+        ``state.n_unexplained == 0`` (a concrete state; Python bool)."""
+        return int(state.n_unexplained) == 0
+
+    def diagnosis(self, state: GridState) -> str:
+        """A one-line human reading of ``n_unexplained`` (concrete state), e.g.
+        ``"no hypothesis explains the data: 2 of 7 observations lie beyond what the noise
+        model allows (sigma_obs = 0.1 m, tail 1e-06)"``."""
+        n, t = int(state.n_unexplained), int(state.t)
+        tail = f"(sigma_obs = {self.noise.sigma_obs:g} m, tail {UNEXPLAINED_TAIL:g})"
+        if n == 0:
+            return (f"every observation is explained: 0 of {t} observations lie beyond what "
+                    f"the noise model allows {tail}")
+        return (f"no hypothesis explains the data: {n} of {t} observations lie beyond what "
+                f"the noise model allows {tail}")
+
+    def warn_if_unexplained(self, state: GridState, *, stacklevel: int = 2) -> bool:
+        """Warn ``NoHypothesisExplainsData`` with :meth:`diagnosis` if a concrete ``state``
+        (or batch of states) has unexplained observations; return whether it warned.
+        Traced states are left alone (returns False)."""
+        n = state.n_unexplained
+        if not _concrete(n) or not np.any(np.asarray(n) > 0):
+            return False
+        if np.ndim(n) == 0:
+            msg = self.diagnosis(state)
+        else:
+            nn, tt = np.asarray(n), np.asarray(state.t)
+            msg = (f"no hypothesis explains the data in {int(np.sum(nn > 0))} of {nn.size} "
+                   f"runs: {int(nn.sum())} of {int(tt.sum())} observations lie beyond what "
+                   f"the noise model allows (sigma_obs = {self.noise.sigma_obs:g} m, tail "
+                   f"{UNEXPLAINED_TAIL:g})")
+        warnings.warn(msg, NoHypothesisExplainsData, stacklevel=stacklevel + 1)
+        return True
 
     # --------------------------------------------------------- read-outs
     def log_evidence(self, state: GridState) -> jax.Array:
@@ -414,12 +577,19 @@ class GridFilter:
         return state.log_evidence
 
     def log_posterior(self, state: GridState) -> jax.Array:
-        """log P(pair | o_1:t), (H,)."""
+        """log P(pair | o_1:t), (H,); ``logsumexp`` of it is 0 to float precision.
+
+        Normalised by :func:`log_normalise` (max first), so pairs whose float32 evidence ties
+        at |log evidence| ~ 1e9 share the mass instead of each getting probability 1
+        (issue #8). If no pair has a finite joint log probability (evidence overflowed to
+        −inf everywhere) the prior is returned: the data then decide nothing.
+        """
         lj = self.log_prior + state.log_evidence
-        return lj - logsumexp(lj)
+        lj = jnp.where(jnp.isfinite(jnp.max(lj)), lj, self.log_prior)
+        return log_normalise(lj)[0]
 
     def posterior(self, state: GridState) -> jax.Array:
-        """P(pair | o_1:t), (H,), sums to one."""
+        """P(pair | o_1:t), (H,), entries in [0, 1] summing to one (to float precision)."""
         return jnp.exp(self.log_posterior(state))
 
     def type_log_evidence(self, state: GridState) -> jax.Array:
@@ -529,6 +699,13 @@ class GridFilter:
         return handles[j] + self.noise.sigma_obs * jax.random.normal(k2, (2,))
 
     # --------------------------------------------------------- runs
+    def run(self, targets, observations, state: GridState | None = None):
+        """A whole run, jitted: see :func:`run_filter` (same returns). Warns
+        ``NoHypothesisExplainsData`` if an observation is one no hypothesis explains."""
+        out = self._run_jit(targets, observations, state)
+        self.warn_if_unexplained(out[0])
+        return out
+
     def _run(self, targets, observations, state=None):
         if state is None:
             state = self.init()
@@ -544,7 +721,9 @@ def run_filter(filt: GridFilter, targets, observations, state: GridState | None 
         state: start state (default ``filt.init()``).
 
     Returns:
-        ``(final_state, (log_evidence (T, H), posterior (T, H)))``.
+        ``(final_state, (log_evidence (T, H), posterior (T, H)))``. When the result is
+        concrete (not under ``jit``/``vmap``), warns ``NoHypothesisExplainsData`` if
+        ``final_state.n_unexplained > 0`` (see :meth:`GridFilter.diagnosis`).
     """
     targets = jnp.asarray(targets, dtype=jnp.result_type(float))
     observations = jnp.asarray(observations, dtype=jnp.result_type(float))
@@ -565,12 +744,18 @@ def run_filter(filt: GridFilter, targets, observations, state: GridState | None 
         s = filt.update(s, key, t, o)
         return s, (s.log_evidence, filt.posterior(s))
 
-    return jax.lax.scan(body, state, (targets, observations))
+    out = jax.lax.scan(body, state, (targets, observations))
+    filt.warn_if_unexplained(out[0])
+    return out
 
 
 def batch_run_filter(filt: GridFilter, targets, observations):
-    """Many runs at once: ``vmap`` of :func:`run_filter` over (R, T, 2) inputs."""
-    return jax.vmap(lambda t, o: run_filter(filt, t, o))(targets, observations)
+    """Many runs at once: ``vmap`` of :func:`run_filter` over (R, T, 2) inputs. Warns
+    ``NoHypothesisExplainsData`` once, with counts over runs, if any run has an observation
+    no hypothesis explains."""
+    out = jax.vmap(lambda t, o: run_filter(filt, t, o))(targets, observations)
+    filt.warn_if_unexplained(out[0])
+    return out
 
 
 def dense_transition(filt: GridFilter, target) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp as np_lse
 
-from mechppl.inference.base import BeliefFilter
+from mechppl.inference.base import BeliefFilter, NoHypothesisExplainsData
 from mechppl.inference.grid import (
     GridFilter,
     batch_run_filter,
@@ -229,17 +229,21 @@ def test_sample_observation_matches_exact_predictive_mean(tiny):
 def test_impossible_observation_keeps_valid_posterior(f33):
     s0 = f33.step(f33.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.11, 0.0]))
     p0 = np.asarray(f33.posterior(s0))
-    # far but finite: every linear likelihood underflows, log space stays exact
-    s1 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([3.0, 3.0]))
+    # far but finite: every linear likelihood underflows, log space stays exact; no pair
+    # explains it (issue #8): counted and warned
+    with pytest.warns(NoHypothesisExplainsData, match="1 of 2 observations"):
+        s1 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([3.0, 3.0]))
     assert int(s1.n_underflow) == 1 and int(s1.n_impossible) == 0
+    assert int(s0.n_unexplained) == 0 and int(s1.n_unexplained) == 1
     p1 = np.asarray(f33.posterior(s1))
     assert np.all(np.isfinite(p1)) and p1.sum() == pytest.approx(1.0, abs=1e-5)
     # the fixed pair's increment is exactly log N((3, 3); 0, 0.1² I) = -900 - log(2π 0.01)
     inc = float(s1.log_evidence[1] - s0.log_evidence[1])
     assert inc == pytest.approx(-900.0 - np.log(2 * np.pi * 0.01), rel=1e-5)
     # overflowing distance: the update is skipped, the event reported, no NaN
-    s2 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([1e30, 1e30]))
-    assert int(s2.n_impossible) == 1
+    with pytest.warns(NoHypothesisExplainsData):
+        s2 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([1e30, 1e30]))
+    assert int(s2.n_impossible) == 1 and int(s2.n_unexplained) == 1
     np.testing.assert_allclose(np.asarray(f33.posterior(s2)), p0, atol=1e-6)
     assert all(np.all(~np.isnan(np.asarray(lb))) for lb in s2.log_belief)
 
