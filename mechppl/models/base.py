@@ -173,13 +173,75 @@ _REACH_TOL = 1e-6
 
 
 def check_anchored(kind: MechanismType, theta, tol: float = _REACH_TOL) -> None:
-    """Raise ``ValueError`` unless the start configuration puts the handle at the origin."""
-    h = np.asarray(kind.handle(jnp.asarray(theta), kind.start(jnp.asarray(theta))))
+    """Raise ``ValueError`` unless the start configuration puts the handle at the origin.
+
+    SPEC §3 (anchoring): every mechanism starts with its handle at the gripper's start,
+    the origin. Also checks the shapes the interface promises: ``start(θ)`` is
+    (n_config,) and ``handle(θ, x₀)`` is (2,), both finite.
+
+    Args:
+        kind: the mechanism type.
+        theta: a concrete parameter vector (n_params,).
+        tol: allowed distance of the start handle from the origin [m] (1e-6).
+    """
+    th = jnp.asarray(theta, dtype=jnp.result_type(float))
+    x0 = kind.start(th)
+    if tuple(jnp.shape(x0)) != (kind.n_config,):
+        raise ValueError(
+            f"{kind.name}: start(theta) must return the configuration, shape "
+            f"({kind.n_config},) for {kind.config_names}; got shape {tuple(jnp.shape(x0))}"
+        )
+    h = np.asarray(kind.handle(th, x0), dtype=float)
+    if h.shape != (2,):
+        raise ValueError(
+            f"{kind.name}: handle(theta, x) must return a position of shape (2,); got shape "
+            f"{h.shape}"
+        )
     if not np.all(np.isfinite(h)) or np.hypot(*h) > tol:
         raise ValueError(
-            f"{kind.name}: the origin is not reachable — the handle starts at "
-            f"({h[0]:.4g}, {h[1]:.4g}), not (0, 0)"
+            f"{kind.name}: the origin is not reachable — at θ = "
+            f"{tuple(round(float(v), 6) for v in np.asarray(th))} the handle starts at "
+            f"({h[0]:.4g}, {h[1]:.4g}), not (0, 0) (SPEC §3: every mechanism is anchored; "
+            "start(theta) must put the handle at the origin)"
         )
+
+
+#: How many prior draws :func:`check_prior_anchored` checks, and with which seed.
+PRIOR_CHECK_SAMPLES: int = 8
+PRIOR_CHECK_SEED: int = 0
+
+
+def check_prior_anchored(kind: MechanismType, prior=None, *, n: int = PRIOR_CHECK_SAMPLES,
+                         seed: int = PRIOR_CHECK_SEED) -> None:
+    """Check anchoring (SPEC §3) for a type used at the level of its prior.
+
+    Filters that sample θ from a prior (the particle bank) never build a
+    :class:`Mechanism`, so the per-θ check of ``Mechanism`` does not run for them. This
+    draws ``n`` θ from ``prior`` (default: ``kind.default_prior()``) with a fixed seed and
+    runs :func:`check_anchored` on each. A type without parameters is checked at θ = ().
+    A type with parameters and no prior is left to the per-θ check (nothing to draw).
+
+    Raises:
+        ValueError: a drawn θ whose start handle is not the origin (message names θ), or
+        a prior whose draws do not have shape (n_params,).
+    """
+    if kind.n_params == 0:
+        check_anchored(kind, np.zeros((0,)))
+        return
+    prior = kind.default_prior() if prior is None else prior
+    if prior is None:
+        return
+    draws = np.asarray(prior.sample(jax.random.PRNGKey(int(seed)), (int(n),)), dtype=float)
+    if draws.shape != (int(n), kind.n_params):
+        raise ValueError(
+            f"{kind.name}: the prior's draws must have shape (n_params,) = ({kind.n_params},) "
+            f"for {kind.param_names}; got {draws.shape[1:]}"
+        )
+    for th in draws:
+        try:
+            check_anchored(kind, th)
+        except ValueError as e:
+            raise ValueError(f"{e} — θ drawn from the type's prior") from None
 
 
 @dataclass(frozen=True)
@@ -188,8 +250,12 @@ class Mechanism:
 
     Args:
         kind: the mechanism type.
-        theta: parameter vector (n_params,), validated.
+        theta: parameter vector (n_params,), validated by ``kind.validate`` and checked to
+            be anchored (:func:`check_anchored`: the handle at x₀ is the origin, SPEC §3).
         label: optional display name (e.g. ``"table-3.3/revolute-1"``).
+
+    Raises:
+        ValueError: invalid parameters, or a start handle away from the origin.
     """
 
     kind: MechanismType
@@ -197,7 +263,11 @@ class Mechanism:
     label: str = ""
 
     def __post_init__(self):
+        if not isinstance(self.kind, MechanismType):
+            raise ValueError(f"kind must be a MechanismType; got {self.kind!r}")
         arr = self.kind.validate(self.theta)
+        # SPEC §3: every mechanism, whatever its type, starts with its handle at the origin
+        check_anchored(self.kind, arr)
         object.__setattr__(self, "theta", tuple(float(v) for v in arr))
 
     @property

@@ -22,6 +22,7 @@ from mechppl.models.base import (
     Controller,
     MechanismType,
     check_anchored,
+    check_prior_anchored,
     controller_flow,
 )
 
@@ -115,7 +116,17 @@ def custom_type(
         prior: zero-argument callable returning a NumPyro distribution over θ.
         validate: ``theta -> None`` raising ``ValueError`` on bad parameters.
         angular: which configuration variables are angles.
-        example_theta: if given, checked to start at the origin.
+        example_theta: a parameter vector checked (validated, then anchored) here.
+
+    Anchoring (SPEC §3) is checked at creation whatever is given: a type without
+    parameters at θ = (); ``example_theta`` if given; and, if ``prior`` is given,
+    :data:`~mechppl.models.base.PRIOR_CHECK_SAMPLES` θ drawn from it with a fixed seed (the
+    particle bank samples θ from the prior and never builds a ``Mechanism``). Every
+    ``Mechanism`` of the type is checked again at its own θ.
+
+    Raises:
+        ValueError: neither or both of ``step``/``substep``; a start handle away from the
+        origin (or ``start``/``handle`` returning the wrong shapes) at any θ checked.
     """
     if (step is None) == (substep is None):
         raise ValueError("give exactly one of `step` (black box) or `substep` (controller flow)")
@@ -138,4 +149,5 @@ def custom_type(
     )
     if example_theta is not None:
         check_anchored(kind, kind.validate(example_theta))
+    check_prior_anchored(kind)
     return kind

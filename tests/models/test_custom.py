@@ -61,3 +61,83 @@ def test_custom_type_checks():
     out = batch_step(shift)(jnp.zeros((3, 0)), jnp.zeros((3, 2)), jnp.ones((3, 2)) * 0.1)
     np.testing.assert_allclose(np.asarray(out), 0.05, atol=1e-7)
     jax.clear_caches()
+
+
+def _offset_step(t, x, g):
+    return x
+
+
+def test_custom_type_without_example_theta_is_still_checked_for_anchoring():
+    """Issue #8 item 5: ``handle = x[0] + 0.1`` with no example_theta was accepted and
+    reached Mechanism, World, GridFilter and ParticleBank. The check now runs at creation
+    (θ = () for a type without parameters; θ drawn from the prior otherwise) and in every
+    Mechanism, whatever its type."""
+    # the issue's handle, literally: a scalar, not a position
+    with pytest.raises(ValueError, match=r"handle\(theta, x\) must return a position of shape"):
+        custom_type("offset-scalar", config_names=("s",), start=lambda t: jnp.zeros(1),
+                    handle=lambda t, x: x[0] + 0.1, step=_offset_step)
+    # ... and as a position: 0.1 m right of the origin at x0
+    with pytest.raises(ValueError, match=r"origin is not reachable .* \(0.1, 0\), not \(0, 0\)"):
+        custom_type("offset", config_names=("s",), start=lambda t: jnp.zeros(1),
+                    handle=lambda t, x: jnp.stack([x[0] + 0.1, 0.0]), step=_offset_step)
+    # start of the wrong shape
+    with pytest.raises(ValueError, match=r"start\(theta\) must return the configuration, shape"):
+        custom_type("short-start", config_names=("a", "b"), start=lambda t: jnp.zeros(1),
+                    handle=lambda t, x: jnp.zeros(2), step=_offset_step)
+
+
+def test_prior_level_custom_type_is_checked_on_prior_draws():
+    """The particle bank samples θ from the prior and never builds a Mechanism: a type whose
+    prior draws start off the origin is refused at creation, naming the drawn θ."""
+    import numpyro.distributions as dist
+
+    def handle(t, x):
+        return jnp.stack([x[0] + t[0], 0.0])
+
+    with pytest.raises(ValueError, match=r"origin is not reachable — at θ = .* drawn from"):
+        custom_type("shifted", param_names=("c",), config_names=("s",),
+                    start=lambda t: jnp.zeros(1), handle=handle, step=_offset_step,
+                    prior=lambda: dist.Uniform(jnp.array([0.05]), jnp.array([0.2])).to_event(1))
+    # anchored for every θ: accepted, and its Mechanisms and the bank work
+    ok = custom_type("anchored", param_names=("c",), config_names=("s",),
+                     start=lambda t: jnp.zeros(1),
+                     handle=lambda t, x: jnp.stack([x[0] * jnp.cos(t[0]), 0.0]),
+                     step=_offset_step,
+                     prior=lambda: dist.Uniform(jnp.array([0.0]), jnp.array([1.0])).to_event(1))
+    assert Mechanism(ok, (0.3,)).theta == pytest.approx((0.3,))
+    from mechppl.inference.smc import ParticleBank
+
+    bank = ParticleBank(types=(ok,), n_particles=16)
+    st = bank.init(jax.random.PRNGKey(0))
+    assert np.asarray(bank.posterior(st)).shape == (1,)
+
+
+def test_mechanism_checks_anchoring_at_its_theta():
+    """No prior and no example: the type is accepted (nothing to draw), but every concrete θ
+    is checked when a Mechanism is built, so World and GridFilter never see a bad one."""
+    from mechppl.inference.grid import GridFilter
+    from mechppl.models import World
+    from mechppl.models.base import MechanismType
+
+    kind = custom_type("offset-by-c", param_names=("c",), config_names=("s",),
+                       start=lambda t: jnp.zeros(1),
+                       handle=lambda t, x: jnp.stack([x[0] + t[0], 0.0]), step=_offset_step)
+    assert Mechanism(kind, (0.0,)).theta == (0.0,)  # anchored at c = 0
+    with pytest.raises(ValueError, match=r"offset-by-c: the origin is not reachable .* \(0.1, 0\)"):
+        Mechanism(kind, (0.1,))
+    with pytest.raises(ValueError, match="origin is not reachable"):
+        World(Mechanism(kind, (0.1,)))
+    with pytest.raises(ValueError, match="origin is not reachable"):
+        GridFilter([Mechanism(kind, (0.1,))], cells={0: np.zeros((1, 1))})
+
+    class Lifted(MechanismType):
+        """A hand-written subclass that is not anchored (handle 2 cm above the origin)."""
+
+        def start(self, theta):
+            return jnp.zeros((0,))
+
+        def handle(self, theta, x):
+            return jnp.array([0.0, 0.02])
+
+    with pytest.raises(ValueError, match=r"origin is not reachable .* \(0, 0.02\)"):
+        Mechanism(Lifted(), ())
