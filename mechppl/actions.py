@@ -117,14 +117,63 @@ def candidate_targets(action_set: ActionSet | str, position):
 def choose(key, scores, valid):
     """Index of the best valid score, ties (within 1e-6) broken uniformly at random.
 
-    Returns -1 never: if no action is valid, index 0's validity is ignored and the best
-    of all actions is taken (callers guarantee at least one valid action).
+    Only valid actions are ever chosen. A NaN score counts as the worst score (the action
+    stays a candidate only if every valid score is NaN or −inf; then the choice is uniform
+    over the valid actions). If **no** action is valid the result is ``-1`` — traceable, so
+    it cannot raise; :func:`select_action` raises on concrete inputs before getting here,
+    and a caller under ``jit`` should check ``index >= 0``.
+
+    Args:
+        key: PRNG key; scores: (A,) higher is better; valid: (A,) bool.
+
+    Returns:
+        () int32 index in [0, A), or -1.
     """
-    valid = jnp.where(jnp.any(valid), valid, jnp.ones_like(valid))
-    s = jnp.where(valid, scores, -jnp.inf)
+    valid = jnp.asarray(valid, dtype=bool)
+    s = jnp.where(valid & ~jnp.isnan(scores), scores, -jnp.inf)
     best = jnp.max(s)
-    cand = valid & (s >= best - _TIE_TOL * jnp.maximum(1.0, jnp.abs(best)))
-    return jax.random.categorical(key, jnp.where(cand, 0.0, -jnp.inf))
+    tol = jnp.where(jnp.isfinite(best), _TIE_TOL * jnp.maximum(1.0, jnp.abs(best)), 0.0)
+    cand = valid & (s >= best - tol)
+    idx = jax.random.categorical(key, jnp.where(cand, 0.0, -jnp.inf))
+    return jnp.where(jnp.any(cand), idx, -1).astype(jnp.int32)
+
+
+def check_action_inputs(targets, valid):
+    """Validate the candidate actions of one decision; return them as arrays.
+
+    Shapes are always checked; values only when concrete (not under ``jit``/``vmap``), so
+    tracing keeps working (as ``mechppl.inference.grid._check_point`` does). Under tracing,
+    rows of ``targets`` with NaN/inf are instead masked out of ``valid``.
+
+    Args:
+        targets: (A, 2) absolute targets [m]; valid: (A,) bool.
+
+    Returns:
+        ``(targets (A, 2) float, valid (A,) bool)`` with non-finite rows marked invalid.
+
+    Raises:
+        ValueError: wrong shapes; on concrete inputs, a NaN/inf target or no valid action.
+    """
+    t_shape, v_shape = tuple(jnp.shape(targets)), tuple(jnp.shape(valid))
+    if len(t_shape) != 2 or t_shape[1] != 2 or t_shape[0] == 0:
+        raise ValueError(f"targets must have shape (A, 2) with A >= 1; got {t_shape}")
+    if v_shape != t_shape[:1]:
+        raise ValueError(f"valid must have shape (A,) = ({t_shape[0]},) like targets; "
+                         f"got {v_shape}")
+    targets = jnp.asarray(targets, dtype=jnp.result_type(float))
+    valid = jnp.asarray(valid, dtype=bool)
+    finite = jnp.all(jnp.isfinite(targets), axis=-1)
+    if not isinstance(targets, jax.core.Tracer):
+        bad = np.flatnonzero(~np.asarray(finite))
+        if bad.size:
+            raise ValueError(f"targets contain NaN or infinite values in rows {bad.tolist()}")
+    valid = valid & finite
+    if not isinstance(valid, jax.core.Tracer) and not bool(np.any(np.asarray(valid))):
+        raise ValueError(
+            f"no valid action among the {t_shape[0]} candidates (every target leaves the "
+            "workspace or is masked out); nothing can be chosen"
+        )
+    return targets, valid
 
 
 # ----------------------------------------------------------------------- scores
@@ -193,9 +242,15 @@ def select_action(filt, state, key, targets, valid, strategy: str = "racing", k:
         over: ``"hypothesis"`` or ``"state"`` (entropy).
 
     Returns:
-        ``(index () int, scores (A,))`` — higher score is better.
+        ``(index () int, scores (A,))`` — higher score is better. A target row with
+        NaN/inf is never chosen; under ``jit`` the index is -1 if no action is valid.
+
+    Raises:
+        ValueError: an unknown strategy, wrong shapes, or — on concrete inputs — NaN/inf
+        targets or no valid action (:func:`check_action_inputs`).
     """
     check_strategy(strategy)
+    targets, valid = check_action_inputs(targets, valid)
     k_score, k_choose = jax.random.split(key)
     if strategy == "random":
         scores = random_scores(filt, state, k_score, targets)
@@ -207,13 +262,21 @@ def select_action(filt, state, key, targets, valid, strategy: str = "racing", k:
 
 
 def make_selector(filt, strategy: str = "racing", k: int = 10, over: str = "hypothesis"):
-    """A jitted ``(state, key, targets, valid) -> (index, scores)`` for one filter."""
+    """A jitted ``(state, key, targets, valid) -> (index, scores)`` for one filter.
+
+    The inputs are checked (:func:`check_action_inputs`) before the jitted call, so
+    concrete NaN targets or an all-invalid mask raise ``ValueError`` here too.
+    """
     check_strategy(strategy)
     if over not in ENTROPY_OVER:
         raise ValueError(f"entropy over must be one of {ENTROPY_OVER}; got {over!r}")
 
     @jax.jit
-    def selector(state, key, targets, valid):
+    def jitted(state, key, targets, valid):
         return select_action(filt, state, key, targets, valid, strategy, k, over)
+
+    def selector(state, key, targets, valid):
+        targets, valid = check_action_inputs(targets, valid)
+        return jitted(state, key, targets, valid)
 
     return selector

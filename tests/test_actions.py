@@ -199,3 +199,53 @@ def test_entropy_score_equals_quadrature_expected_entropy(ff):
     got = -np.asarray(entropy_scores(ff, state, KEY, jnp.asarray(targets), k=4000))
     np.testing.assert_allclose(got, expect, atol=0.025)
     assert expect[0] < expect[2] < expect[1]  # farther push, more information
+
+
+def test_select_action_refuses_nan_targets_and_no_valid_action(ff):
+    """Issue #8 item 7: NaN targets used to give index 0 and an all-invalid mask still
+    gave an index; on concrete inputs both are now ValueErrors naming the problem."""
+    s = ff.init(KEY)
+    targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
+    bad = targets.at[3, 1].set(jnp.nan)
+    for strategy in ("random", "racing", "entropy"):
+        with pytest.raises(ValueError, match=r"NaN or infinite values in rows \[3\]"):
+            select_action(ff, s, KEY, bad, valid, strategy, k=2)
+        with pytest.raises(ValueError, match="no valid action among the 9"):
+            select_action(ff, s, KEY, targets, jnp.zeros(9, bool), strategy, k=2)
+    with pytest.raises(ValueError, match="NaN"):
+        make_selector(ff, "racing")(s, KEY, bad, valid)
+    with pytest.raises(ValueError, match="no valid action"):
+        make_selector(ff, "racing")(s, KEY, targets, jnp.zeros(9, bool))
+    with pytest.raises(ValueError, match=r"targets must have shape \(A, 2\)"):
+        select_action(ff, s, KEY, targets[:, :1], valid)
+    with pytest.raises(ValueError, match=r"valid must have shape \(A,\) = \(9,\)"):
+        select_action(ff, s, KEY, targets, valid[:4])
+
+
+def test_nan_target_rows_are_never_chosen_under_jit(ff):
+    """Traced inputs cannot raise: NaN rows are masked out instead. Racing free vs fixed
+    scores |target|, so the best are the corners 0, 2, 6, 8; with corner 0 NaN (and
+    marked valid) the choice falls on 2, 6 and 8 only. Old code: NaN scores made every
+    comparison false and the pick was index 0."""
+    s = ff.init(KEY)
+    targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
+    bad = targets.at[0].set(jnp.nan)
+
+    @jax.jit
+    def pick(k, t, v):
+        return select_action(ff, s, k, t, v, "racing")[0]
+
+    picks = np.asarray(jax.vmap(lambda k: pick(k, bad, valid))(jax.random.split(KEY, 60)))
+    assert set(picks.tolist()) == {2, 6, 8}
+    # no valid action under jit: -1, never a plausible-looking index
+    assert int(pick(KEY, targets, jnp.zeros(9, bool))) == -1
+    # choose: a NaN score loses to any finite one; all-NaN scores: uniform over valid
+    sc = jnp.array([jnp.nan, 0.1, 0.3, jnp.nan])
+    v = jnp.array([True, True, True, True])
+    keys = jax.random.split(KEY, 200)
+    got = np.asarray(jax.vmap(lambda k: choose(k, sc, v))(keys))
+    assert set(got.tolist()) == {2}
+    got = np.asarray(jax.vmap(lambda k: choose(k, jnp.full(4, jnp.nan), v.at[1].set(False)))(
+        keys))
+    assert set(got.tolist()) == {0, 2, 3}
+    assert int(choose(KEY, jnp.zeros(4), jnp.zeros(4, bool))) == -1

@@ -67,9 +67,28 @@ class World:
         return self.mechanism.start()
 
     def step(self, key, x, target):
-        """One action from configuration ``x``: returns ``(x_next, observation)``."""
-        return _world_step(self.mechanism.kind, self.controller, key, self.mechanism.theta_array,
-                           jnp.asarray(x), jnp.asarray(target, dtype=float),
+        """One action from configuration ``x``: returns ``(x_next, observation)``.
+
+        Args:
+            key: PRNG key.
+            x: the current configuration, shape (n_config,) (e.g. ``start()``).
+            target: the absolute target (2,) [m] (not checked against the workspace:
+                ``run`` does that).
+
+        Returns:
+            ``(x_next (n_config,), observation (2,) [m])``.
+
+        Raises:
+            ValueError: ``x`` or ``target`` of the wrong shape (always) or, when concrete
+            (not under ``jit``/``vmap``), containing NaN/inf — naming the argument and the
+            expected shape.
+        """
+        kind = self.mechanism.kind
+        x = _check_array(x, (kind.n_config,), "x",
+                         f"the {kind.name} configuration {kind.config_names}")
+        target = _check_array(target, (2,), "target", "an absolute target (x, y) [m]",
+                              dtype=float)
+        return _world_step(kind, self.controller, key, self.mechanism.theta_array, x, target,
                            self.noise.sigma_trans, self.noise.sigma_obs, self.bias)
 
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
@@ -84,6 +103,19 @@ class World:
 
         h = np.asarray(handles(self.mechanism.kind, self.mechanism.theta_array, configs))
         return WorldRun(tg, np.asarray(obs), configs, h)
+
+
+def _check_array(v, shape: tuple, name: str, what: str, dtype=None) -> jax.Array:
+    """``v`` as a JAX array of ``shape`` (``dtype`` if given); finite when concrete (tracers
+    pass the value check unchecked, so ``jit``/``vmap`` keep working)."""
+    got = tuple(np.shape(v)) if not isinstance(v, jax.core.Tracer) else tuple(v.shape)
+    if got != shape:
+        raise ValueError(f"{name} must have shape {shape} ({what}); got {got}")
+    if not isinstance(v, jax.core.Tracer):
+        arr = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} contains NaN or infinite values: {arr}")
+    return jnp.asarray(v, dtype=dtype)
 
 
 def world_transition(kind, controller, key, theta, x, target, s_trans, s_obs, bias=1.0):
