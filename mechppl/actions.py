@@ -108,8 +108,9 @@ def candidate_targets(action_set: ActionSet | str, position):
     if action_set.mode == "absolute":
         targets = vec
     else:
-        p = jnp.clip(jnp.asarray(position, dtype=vec.dtype), -WORKSPACE_HALF_WIDTH,
-                     WORKSPACE_HALF_WIDTH)
+        p = jnp.clip(
+            jnp.asarray(position, dtype=vec.dtype), -WORKSPACE_HALF_WIDTH, WORKSPACE_HALF_WIDTH
+        )
         targets = p[None, :] + vec
     return targets, in_workspace(targets)
 
@@ -158,8 +159,9 @@ def check_action_inputs(targets, valid):
     if len(t_shape) != 2 or t_shape[1] != 2 or t_shape[0] == 0:
         raise ValueError(f"targets must have shape (A, 2) with A >= 1; got {t_shape}")
     if v_shape != t_shape[:1]:
-        raise ValueError(f"valid must have shape (A,) = ({t_shape[0]},) like targets; "
-                         f"got {v_shape}")
+        raise ValueError(
+            f"valid must have shape (A,) = ({t_shape[0]},) like targets; got {v_shape}"
+        )
     targets = jnp.asarray(targets, dtype=jnp.result_type(float))
     valid = jnp.asarray(valid, dtype=bool)
     finite = jnp.all(jnp.isfinite(targets), axis=-1)
@@ -229,8 +231,16 @@ def racing_scores(filt, state, key, targets):
     return jax.vmap(one)(targets)
 
 
-def select_action(filt, state, key, targets, valid, strategy: str = "racing", k: int = 10,
-                  over: str = "hypothesis"):
+def select_action(
+    filt,
+    state,
+    key,
+    targets,
+    valid,
+    strategy: str = "racing",
+    k: int = 10,
+    over: str = "hypothesis",
+):
     """Choose an action. Pure; ``filt``, ``strategy``, ``k``, ``over`` are static.
 
     Args:

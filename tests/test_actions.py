@@ -64,8 +64,9 @@ def test_racing_scores_are_nominal_distances(ff):
     sc = np.asarray(racing_scores(ff, s, KEY, targets))
     # free goes to the target, fixed stays at the origin: distance = |target|
     np.testing.assert_allclose(sc, np.linalg.norm(ABSOLUTE_TARGETS, axis=1), atol=1e-6)
-    picks = [int(select_action(ff, s, k, targets, valid, "racing")[0])
-             for k in jax.random.split(KEY, 40)]
+    picks = [
+        int(select_action(ff, s, k, targets, valid, "racing")[0]) for k in jax.random.split(KEY, 40)
+    ]
     corners = {0, 2, 6, 8}
     assert set(picks) <= corners and len(set(picks)) >= 3  # ties broken at random
 
@@ -191,8 +192,10 @@ def test_entropy_score_equals_quadrature_expected_entropy(ff):
         pf = gauss(o, hf) @ w
         px = gauss(o, np.zeros((1, 2)))[:, 0]
         post = pf / (pf + px)
-        h = -(np.where(post > 0, post * np.log(np.where(post > 0, post, 1)), 0)
-              + np.where(post < 1, (1 - post) * np.log(np.where(post < 1, 1 - post, 1)), 0))
+        h = -(
+            np.where(post > 0, post * np.log(np.where(post > 0, post, 1)), 0)
+            + np.where(post < 1, (1 - post) * np.log(np.where(post < 1, 1 - post, 1)), 0)
+        )
         expect.append(np.sum(0.5 * (pf + px) * h) * dA)
     expect = np.array(expect)
     assert expect[1] == pytest.approx(np.log(2), abs=1e-3)  # a push to the origin tells nothing
@@ -245,7 +248,6 @@ def test_nan_target_rows_are_never_chosen_under_jit(ff):
     keys = jax.random.split(KEY, 200)
     got = np.asarray(jax.vmap(lambda k: choose(k, sc, v))(keys))
     assert set(got.tolist()) == {2}
-    got = np.asarray(jax.vmap(lambda k: choose(k, jnp.full(4, jnp.nan), v.at[1].set(False)))(
-        keys))
+    got = np.asarray(jax.vmap(lambda k: choose(k, jnp.full(4, jnp.nan), v.at[1].set(False)))(keys))
     assert set(got.tolist()) == {0, 2, 3}
     assert int(choose(KEY, jnp.zeros(4), jnp.zeros(4, bool))) == -1

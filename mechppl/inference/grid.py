@@ -206,8 +206,9 @@ def candidate_configs(mech: Mechanism, resolution: float) -> np.ndarray:
     )
 
 
-def build_cells(mech: Mechanism, resolution: float = DEFAULT_RESOLUTION,
-                margin: float = DEFAULT_MARGIN) -> np.ndarray:
+def build_cells(
+    mech: Mechanism, resolution: float = DEFAULT_RESOLUTION, margin: float = DEFAULT_MARGIN
+) -> np.ndarray:
     """The grid cells (n, n_config) of one pair: candidate configurations whose handle lies
     in the workspace square widened by ``margin``; the start x₀ is always cell 0.
 
@@ -287,11 +288,11 @@ def _check_sigma(v, name: str) -> float:
 
 class _Group(NamedTuple):
     kind: MechanismType
-    pairs: tuple[int, ...]     # indices into the hypothesis list
-    theta: np.ndarray          # (G, p)
-    configs: np.ndarray        # (G, n, c); padding = x0
-    handles: np.ndarray        # (G, n, 2)
-    mask: np.ndarray           # (G, n) bool
+    pairs: tuple[int, ...]  # indices into the hypothesis list
+    theta: np.ndarray  # (G, p)
+    configs: np.ndarray  # (G, n, c); padding = x0
+    handles: np.ndarray  # (G, n, 2)
+    mask: np.ndarray  # (G, n) bool
 
 
 class GridFilter:
@@ -317,10 +318,17 @@ class GridFilter:
         sizes: number of cells of each pair (H,).
     """
 
-    def __init__(self, hypotheses: Sequence[Mechanism], *, noise: Noise = DEFAULT_NOISE,
-                 resolution: float = DEFAULT_RESOLUTION, margin: float = DEFAULT_MARGIN,
-                 prior=None, cells: dict | None = None,
-                 controller: Controller = DEFAULT_CONTROLLER):
+    def __init__(
+        self,
+        hypotheses: Sequence[Mechanism],
+        *,
+        noise: Noise = DEFAULT_NOISE,
+        resolution: float = DEFAULT_RESOLUTION,
+        margin: float = DEFAULT_MARGIN,
+        prior=None,
+        cells: dict | None = None,
+        controller: Controller = DEFAULT_CONTROLLER,
+    ):
         hyps = tuple(hypotheses)
         if not hyps:
             raise ValueError("the hypothesis space is empty; give at least one mechanism")
@@ -330,7 +338,7 @@ class GridFilter:
         st, so = _check_sigma(noise[0], "sigma_trans"), _check_sigma(noise[1], "sigma_obs")
         self.hypotheses = hyps
         self.noise = Noise(st, so)
-        self._floor = float(unexplained_log_lik(so))   # a Python float: safe inside traces
+        self._floor = float(unexplained_log_lik(so))  # a Python float: safe inside traces
         self.resolution = float(resolution)
         self.margin = float(margin)
         self.controller = controller
@@ -381,8 +389,9 @@ class GridFilter:
             idx = tuple(i for i, m in enumerate(hyps) if m.kind == kind)
             n = max(per[i].shape[0] for i in idx)
             G, c = len(idx), kind.n_config
-            theta = np.stack([np.asarray(hyps[i].theta, dtype=float).reshape(kind.n_params)
-                              for i in idx])
+            theta = np.stack(
+                [np.asarray(hyps[i].theta, dtype=float).reshape(kind.n_params) for i in idx]
+            )
             conf = np.zeros((G, n, c))
             mask = np.zeros((G, n), dtype=bool)
             for g, i in enumerate(idx):
@@ -397,9 +406,18 @@ class GridFilter:
         self._inv = np.argsort(order)  # concat(group values)[_inv] -> hypothesis order
         self.type_names = tuple(dict.fromkeys(self.hypothesis_types))
         self._type_index = np.array([self.type_names.index(t) for t in self.hypothesis_types])
-        self._jit = {name: jax.jit(getattr(self, "_" + name)) for name in
-                     ("update", "predict", "nominal_observations", "sample_observation",
-                      "map_cells", "expected_handle", "state_entropy")}
+        self._jit = {
+            name: jax.jit(getattr(self, "_" + name))
+            for name in (
+                "update",
+                "predict",
+                "nominal_observations",
+                "sample_observation",
+                "map_cells",
+                "expected_handle",
+                "state_entropy",
+            )
+        }
         self.step = self.update
         self._run_jit = jax.jit(self._run)
 
@@ -428,15 +446,19 @@ class GridFilter:
         raise ValueError(f"no hypothesis {i}")
 
     def __repr__(self):
-        return (f"GridFilter({self.n_hypotheses} pairs, {self.n_cells} cells, "
-                f"resolution={self.resolution} m, margin={self.margin} m, noise={self.noise})")
+        return (
+            f"GridFilter({self.n_hypotheses} pairs, {self.n_cells} cells, "
+            f"resolution={self.resolution} m, margin={self.margin} m, noise={self.noise})"
+        )
 
     # ------------------------------------------------------------------ core
     def init(self, key=None) -> GridState:
         """Prior belief: each pair's mass on its start cell (handle at the origin)."""
         lb = tuple(
-            jnp.asarray(np.where(np.arange(g.mask.shape[1])[None, :] == 0, 0.0, -np.inf)
-                        * np.ones(g.mask.shape))
+            jnp.asarray(
+                np.where(np.arange(g.mask.shape[1])[None, :] == 0, 0.0, -np.inf)
+                * np.ones(g.mask.shape)
+            )
             for g in self.groups
         )
         z = jnp.zeros((), jnp.int32)
@@ -446,19 +468,20 @@ class GridFilter:
         """Handles (G, n, 2) of every cell's nominal next configuration toward ``target``."""
         kind, ctrl = g.kind, self.controller
         theta, x = jnp.asarray(g.theta), jnp.asarray(g.configs)
-        x = jax.vmap(jax.vmap(lambda th, xc: kind.step(th, xc, target, ctrl),
-                              in_axes=(None, 0)))(theta, x)
+        x = jax.vmap(jax.vmap(lambda th, xc: kind.step(th, xc, target, ctrl), in_axes=(None, 0)))(
+            theta, x
+        )
         return jax.vmap(jax.vmap(kind.handle, in_axes=(None, 0)))(theta, x)
 
     def _predict_group(self, g: _Group, lb, target):
         """Block-diagonal prediction of one type group: (G, n) -> (G, n), Σ_b n_b² work."""
-        nh = self._nominal_handles(g, target)                        # (G, n, 2)
-        hc = jnp.asarray(g.handles)                                   # (G, n, 2)
+        nh = self._nominal_handles(g, target)  # (G, n, 2)
+        hc = jnp.asarray(g.handles)  # (G, n, 2)
         d2 = jnp.sum((nh[:, :, None, :] - hc[:, None, :, :]) ** 2, axis=-1)  # (G, src, dst)
         logw = -0.5 * d2 / self.noise.sigma_trans**2
         logw = jnp.where(jnp.asarray(g.mask)[:, None, :], logw, _NEG_INF)
-        logw, _ = log_normalise(logw, axis=-1)                       # normalised per source
-        return logsumexp(lb[:, :, None] + logw, axis=1)              # (G, dst)
+        logw, _ = log_normalise(logw, axis=-1)  # normalised per source
+        return logsumexp(lb[:, :, None] + logw, axis=1)  # (G, dst)
 
     def predict(self, state: GridState, target) -> tuple:
         """Predicted per-pair log beliefs after commanding ``target`` (2,) (no observation):
@@ -466,8 +489,10 @@ class GridFilter:
         return self._jit["predict"](state, _check_point(target, "target"))
 
     def _predict(self, state: GridState, target) -> tuple:
-        return tuple(self._predict_group(g, lb, target)
-                     for g, lb in zip(self.groups, state.log_belief, strict=True))
+        return tuple(
+            self._predict_group(g, lb, target)
+            for g, lb in zip(self.groups, state.log_belief, strict=True)
+        )
 
     def _loglik(self, g: _Group, obs):
         s = self.noise.sigma_obs
@@ -484,10 +509,14 @@ class GridFilter:
         :class:`~mechppl.inference.base.NoHypothesisExplainsData` when this observation is
         one no hypothesis explains (``n_unexplained`` went up).
         """
-        new = self._jit["update"](state, key, _check_point(target, "target"),
-                                  _check_point(obs, "observation"))
-        if _concrete(new.n_unexplained) and _concrete(state.n_unexplained) \
-                and int(new.n_unexplained) > int(state.n_unexplained):
+        new = self._jit["update"](
+            state, key, _check_point(target, "target"), _check_point(obs, "observation")
+        )
+        if (
+            _concrete(new.n_unexplained)
+            and _concrete(state.n_unexplained)
+            and int(new.n_unexplained) > int(state.n_unexplained)
+        ):
             o = np.asarray(obs, dtype=float)
             warnings.warn(
                 f"{self.diagnosis(new)}; the latest is observation {int(new.t)} at "
@@ -504,7 +533,7 @@ class GridFilter:
             mask = jnp.asarray(g.mask)
             ll = self._loglik(g, obs)
             post = lp + ll
-            norm, inc = log_normalise(post, axis=-1)                  # (G, n), (G,)
+            norm, inc = log_normalise(post, axis=-1)  # (G, n), (G,)
             ok = jnp.isfinite(inc)
             norm = jnp.where(ok[:, None], norm, lp)
             norm = jnp.where(mask, norm, _NEG_INF)
@@ -548,10 +577,14 @@ class GridFilter:
         n, t = int(state.n_unexplained), int(state.t)
         tail = f"(sigma_obs = {self.noise.sigma_obs:g} m, tail {UNEXPLAINED_TAIL:g})"
         if n == 0:
-            return (f"every observation is explained: 0 of {t} observations lie beyond what "
-                    f"the noise model allows {tail}")
-        return (f"no hypothesis explains the data: {n} of {t} observations lie beyond what "
-                f"the noise model allows {tail}")
+            return (
+                f"every observation is explained: 0 of {t} observations lie beyond what "
+                f"the noise model allows {tail}"
+            )
+        return (
+            f"no hypothesis explains the data: {n} of {t} observations lie beyond what "
+            f"the noise model allows {tail}"
+        )
 
     def warn_if_unexplained(self, state: GridState, *, stacklevel: int = 2) -> bool:
         """Warn ``NoHypothesisExplainsData`` with :meth:`diagnosis` if a concrete ``state``
@@ -564,10 +597,12 @@ class GridFilter:
             msg = self.diagnosis(state)
         else:
             nn, tt = np.asarray(n), np.asarray(state.t)
-            msg = (f"no hypothesis explains the data in {int(np.sum(nn > 0))} of {nn.size} "
-                   f"runs: {int(nn.sum())} of {int(tt.sum())} observations lie beyond what "
-                   f"the noise model allows (sigma_obs = {self.noise.sigma_obs:g} m, tail "
-                   f"{UNEXPLAINED_TAIL:g})")
+            msg = (
+                f"no hypothesis explains the data in {int(np.sum(nn > 0))} of {nn.size} "
+                f"runs: {int(nn.sum())} of {int(tt.sum())} observations lie beyond what "
+                f"the noise model allows (sigma_obs = {self.noise.sigma_obs:g} m, tail "
+                f"{UNEXPLAINED_TAIL:g})"
+            )
         warnings.warn(msg, NoHypothesisExplainsData, stacklevel=stacklevel + 1)
         return True
 
@@ -600,16 +635,16 @@ class GridFilter:
             sel = self._type_index == ti
             tot = logsumexp(self.log_prior[sel])
             # a type whose pairs all have prior 0: weight its pairs uniformly (no -inf - -inf)
-            lp = jnp.where(jnp.isfinite(tot), self.log_prior[sel] - tot,
-                           -jnp.log(jnp.sum(sel)))
+            lp = jnp.where(jnp.isfinite(tot), self.log_prior[sel] - tot, -jnp.log(jnp.sum(sel)))
             out.append(logsumexp(lp + state.log_evidence[sel]))
         return jnp.stack(out)
 
     def type_posterior(self, state: GridState) -> jax.Array:
         """P(type | o_1:t), (n_types,) in ``type_names`` order."""
         p = self.posterior(state)
-        return jax.ops.segment_sum(p, jnp.asarray(self._type_index),
-                                   num_segments=len(self.type_names))
+        return jax.ops.segment_sum(
+            p, jnp.asarray(self._type_index), num_segments=len(self.type_names)
+        )
 
     def log_marginal_likelihood(self, state: GridState) -> jax.Array:
         """log p(o_1:t | a_0:t-1) of the whole hypothesis space, ()."""
@@ -626,7 +661,7 @@ class GridFilter:
         off = 0
         for g, lb in zip(self.groups, state.log_belief, strict=True):
             G = len(g.pairs)
-            lj = lpair[off:off + G][:, None] + lb
+            lj = lpair[off : off + G][:, None] + lb
             pj = jnp.exp(lj)
             h = h - jnp.sum(jnp.where(pj > 0, pj * lj, 0.0))
             off += G
@@ -643,7 +678,7 @@ class GridFilter:
     def _map_cells(self, state: GridState):
         cs, hs = [], []
         for g, lb in zip(self.groups, state.log_belief, strict=True):
-            j = jnp.argmax(lb, axis=-1)                                  # (G,)
+            j = jnp.argmax(lb, axis=-1)  # (G,)
             c = jnp.take_along_axis(jnp.asarray(g.configs), j[:, None, None], axis=1)[:, 0]
             c = jnp.pad(c, ((0, 0), (0, 2 - c.shape[1])))
             h = jnp.take_along_axis(jnp.asarray(g.handles), j[:, None, None], axis=1)[:, 0]
@@ -674,9 +709,9 @@ class GridFilter:
             j = jnp.argmax(lb, axis=-1)
             c = jnp.take_along_axis(jnp.asarray(g.configs), j[:, None, None], axis=1)[:, 0]
             kind, ctrl = g.kind, self.controller
-            h = jax.vmap(lambda th, x, kind=kind, ctrl=ctrl:
-                         kind.handle(th, kind.step(th, x, target, ctrl)))(
-                jnp.asarray(g.theta), c)
+            h = jax.vmap(
+                lambda th, x, kind=kind, ctrl=ctrl: kind.handle(th, kind.step(th, x, target, ctrl))
+            )(jnp.asarray(g.theta), c)
             out.append(h)
         return jnp.concatenate(out)[self._inv]
 
@@ -690,10 +725,12 @@ class GridFilter:
         k1, k2 = jax.random.split(key)
         pred = self._predict(state, target)
         lpp = self.log_posterior(state)
-        logits = jnp.concatenate([
-            (lpp[jnp.asarray(g.pairs)][:, None] + lp).ravel()
-            for g, lp in zip(self.groups, pred, strict=True)
-        ])
+        logits = jnp.concatenate(
+            [
+                (lpp[jnp.asarray(g.pairs)][:, None] + lp).ravel()
+                for g, lp in zip(self.groups, pred, strict=True)
+            ]
+        )
         handles = jnp.concatenate([jnp.asarray(g.handles).reshape(-1, 2) for g in self.groups])
         j = jax.random.categorical(k1, logits)
         return handles[j] + self.noise.sigma_obs * jax.random.normal(k2, (2,))
@@ -772,5 +809,5 @@ def dense_transition(filt: GridFilter, target) -> np.ndarray:
             lw = -0.5 * d2 / filt.noise.sigma_trans**2
             lw -= lw.max(axis=1, keepdims=True)
             w = np.exp(lw)
-            T[offs[i]:offs[i] + m, offs[i]:offs[i] + m] = w / w.sum(axis=1, keepdims=True)
+            T[offs[i] : offs[i] + m, offs[i] : offs[i] + m] = w / w.sum(axis=1, keepdims=True)
     return T

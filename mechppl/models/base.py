@@ -211,8 +211,9 @@ PRIOR_CHECK_SAMPLES: int = 8
 PRIOR_CHECK_SEED: int = 0
 
 
-def check_prior_anchored(kind: MechanismType, prior=None, *, n: int = PRIOR_CHECK_SAMPLES,
-                         seed: int = PRIOR_CHECK_SEED) -> None:
+def check_prior_anchored(
+    kind: MechanismType, prior=None, *, n: int = PRIOR_CHECK_SAMPLES, seed: int = PRIOR_CHECK_SEED
+) -> None:
     """Check anchoring (SPEC §3) for a type used at the level of its prior.
 
     Filters that sample θ from a prior (the particle bank) never build a

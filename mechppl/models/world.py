@@ -84,19 +84,35 @@ class World:
             expected shape.
         """
         kind = self.mechanism.kind
-        x = _check_array(x, (kind.n_config,), "x",
-                         f"the {kind.name} configuration {kind.config_names}")
-        target = _check_array(target, (2,), "target", "an absolute target (x, y) [m]",
-                              dtype=float)
-        return _world_step(kind, self.controller, key, self.mechanism.theta_array, x, target,
-                           self.noise.sigma_trans, self.noise.sigma_obs, self.bias)
+        x = _check_array(
+            x, (kind.n_config,), "x", f"the {kind.name} configuration {kind.config_names}"
+        )
+        target = _check_array(target, (2,), "target", "an absolute target (x, y) [m]", dtype=float)
+        return _world_step(
+            kind,
+            self.controller,
+            key,
+            self.mechanism.theta_array,
+            x,
+            target,
+            self.noise.sigma_trans,
+            self.noise.sigma_obs,
+            self.bias,
+        )
 
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
         """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``."""
         tg = check_targets(targets, workspace=check_workspace)
-        xs, obs = _world_run(self.mechanism.kind, self.controller, key,
-                             self.mechanism.theta_array, jnp.asarray(tg),
-                             self.noise.sigma_trans, self.noise.sigma_obs, self.bias)
+        xs, obs = _world_run(
+            self.mechanism.kind,
+            self.controller,
+            key,
+            self.mechanism.theta_array,
+            jnp.asarray(tg),
+            self.noise.sigma_trans,
+            self.noise.sigma_obs,
+            self.bias,
+        )
         x0 = self.start()
         configs = np.concatenate([np.asarray(x0)[None], np.asarray(xs)], axis=0)
         from mechppl.models.simulate import handles

@@ -46,8 +46,9 @@ def _reference_transitions(filt, i, targets):
     cfg, hc = filt.cells(i)
     out = []
     for tg in targets:
-        nxt = np.asarray(nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)),
-                         dtype=float)
+        nxt = np.asarray(
+            nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)), dtype=float
+        )
         nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), dtype=float)
         d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
         lw = -0.5 * d2 / filt.noise.sigma_trans**2
@@ -145,15 +146,21 @@ def test_dynamax_marginal_loglik_on_dense_matrix():
     for t in targets:
         T = np.zeros((n, n))
         for i in range(filt.n_hypotheses):
-            T[offs[i]:offs[i + 1], offs[i]:offs[i + 1]] = _reference_transitions(filt, i, [t])[0]
+            T[offs[i] : offs[i + 1], offs[i] : offs[i + 1]] = _reference_transitions(filt, i, [t])[
+                0
+            ]
         dense.append(T)
     dense = np.array(dense)
     # the filter's own dense export is the same matrix
     np.testing.assert_allclose(dense_transition(filt, targets[0]), dense[0], atol=1e-5)
     init = np.zeros(n)
     init[offs[:-1]] = 1.0 / filt.n_hypotheses
-    lls = np.stack([np.concatenate([_loglik(filt, i, o) for i in range(filt.n_hypotheses)])
-                    for o in run.observations])
+    lls = np.stack(
+        [
+            np.concatenate([_loglik(filt, i, o) for i in range(filt.n_hypotheses)])
+            for o in run.observations
+        ]
+    )
     post = dyn.hmm_filter(jnp.asarray(init @ dense[0]), jnp.asarray(dense[1:]), jnp.asarray(lls))
     ours = float(filt.log_marginal_likelihood(s))
     assert ours == pytest.approx(float(post.marginal_loglik), abs=2e-3)
@@ -172,7 +179,8 @@ def test_pair_evidence_against_numpy_scipy(f33):
     le = np.asarray(s.log_evidence)
     assert te[f33.type_names.index("free")] == pytest.approx(le[0], abs=1e-5)
     assert te[f33.type_names.index("latch-1")] == pytest.approx(
-        np_lse(le[6:8]) - np.log(2), abs=1e-4)
+        np_lse(le[6:8]) - np.log(2), abs=1e-4
+    )
     np.testing.assert_allclose(np.asarray(f33.type_posterior(s)).sum(), 1.0, atol=1e-6)
 
 
@@ -180,8 +188,9 @@ def test_prediction_conserves_mass_per_pair(f33):
     s = f33.step(f33.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
     pred = f33.predict(s, jnp.array([0.0, 0.12]))
     for lp in pred:
-        np.testing.assert_allclose(np.exp(np.asarray(jax.scipy.special.logsumexp(lp, -1))),
-                                   1.0, atol=1e-5)
+        np.testing.assert_allclose(
+            np.exp(np.asarray(jax.scipy.special.logsumexp(lp, -1))), 1.0, atol=1e-5
+        )
 
 
 def test_latch2_slides_out_of_catch_on_grid():
@@ -201,11 +210,11 @@ def test_scan_and_vmap_match_step_by_step(tiny):
     obs = np.array([[0.1, 0.1], [-0.1, 0.0], [0.0, -0.1], [0.1, 0.0]])
     s1 = _run(tiny, targets, obs)
     s2, (le, post) = tiny.run(jnp.asarray(targets), jnp.asarray(obs))
-    np.testing.assert_allclose(np.asarray(s2.log_evidence), np.asarray(s1.log_evidence),
-                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(s2.log_evidence), np.asarray(s1.log_evidence), atol=1e-5)
     assert le.shape == (4, 3) and post.shape == (4, 3)
-    _, (leb, _) = batch_run_filter(tiny, jnp.stack([targets, targets[::-1]]),
-                                   jnp.stack([obs, obs[::-1]]))
+    _, (leb, _) = batch_run_filter(
+        tiny, jnp.stack([targets, targets[::-1]]), jnp.stack([obs, obs[::-1]])
+    )
     np.testing.assert_allclose(np.asarray(leb[0]), np.asarray(le), atol=1e-5)
     s3 = _run(tiny, targets[::-1], obs[::-1])
     np.testing.assert_allclose(np.asarray(leb[1, -1]), np.asarray(s3.log_evidence), atol=1e-5)
@@ -283,8 +292,11 @@ def test_grid_nominal_handles_match_model_step(f33):
             for r, i in enumerate(g.pairs):
                 m = f33.hypotheses[i]
                 cfg, _ = f33.cells(i)
-                ref = handles(m.kind, np.asarray(m.theta),
-                              nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)))
+                ref = handles(
+                    m.kind,
+                    np.asarray(m.theta),
+                    nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)),
+                )
                 np.testing.assert_allclose(fast[r, : len(cfg)], np.asarray(ref), atol=1e-5)
 
 

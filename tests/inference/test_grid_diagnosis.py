@@ -50,7 +50,8 @@ def test_observation_100_m_away_is_flagged_and_warned(f32):
     assert int(s.n_unexplained) == 1 and not f32.explains_data(s)
     assert f32.diagnosis(s) == (
         "no hypothesis explains the data: 1 of 1 observations lie beyond what the noise "
-        "model allows (sigma_obs = 0.1 m, tail 1e-06)")
+        "model allows (sigma_obs = 0.1 m, tail 1e-06)"
+    )
     # a sensible observation next does not add to the count, and is not warned about
     with warnings.catch_warnings():
         warnings.simplefilter("error", NoHypothesisExplainsData)
@@ -60,11 +61,11 @@ def test_observation_100_m_away_is_flagged_and_warned(f32):
 
 
 def test_world_data_under_the_thesis_noise_are_explained(f32):
-    targets = np.array([[0.12, -0.12], [0.12, 0.12], [-0.12, 0.12], [0.0, -0.12],
-                        [0.12, 0.0], [-0.12, -0.12]])
+    targets = np.array(
+        [[0.12, -0.12], [0.12, 0.12], [-0.12, 0.12], [0.0, -0.12], [0.12, 0.0], [-0.12, -0.12]]
+    )
     for i, mech in enumerate(TABLE_3_2):
-        run = World(mech, noise=get_noise("thesis-ch3").world).run(jax.random.PRNGKey(i),
-                                                                    targets)
+        run = World(mech, noise=get_noise("thesis-ch3").world).run(jax.random.PRNGKey(i), targets)
         with warnings.catch_warnings():
             warnings.simplefilter("error", NoHypothesisExplainsData)
             s = f32.init(KEY)
@@ -84,8 +85,9 @@ def test_floor_is_the_chi2_tail_distance(fixed_only):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NoHypothesisExplainsData)
         inside = _update(f, f.init(KEY), (0.12, 0.0), (0.0, d - 2e-3))
-        outside = _update(f, f.init(KEY), (0.12, 0.0), (-(d + 2e-3) / math.sqrt(2),
-                                                        (d + 2e-3) / math.sqrt(2)))
+        outside = _update(
+            f, f.init(KEY), (0.12, 0.0), (-(d + 2e-3) / math.sqrt(2), (d + 2e-3) / math.sqrt(2))
+        )
     assert int(inside.n_unexplained) == 0
     assert int(outside.n_unexplained) == 1
 
@@ -132,8 +134,9 @@ def test_runs_warn_when_concrete_and_stay_quiet_under_jit(fixed_only):
         s, _ = f.run(jnp.asarray(targets), jnp.asarray(obs))
     assert int(s.n_unexplained) == 1
     with pytest.warns(NoHypothesisExplainsData, match="in 1 of 2 runs: 1 of 6 observations"):
-        sb, _ = batch_run_filter(f, jnp.stack([targets, targets]),
-                                 jnp.stack([obs, np.zeros_like(obs)]))
+        sb, _ = batch_run_filter(
+            f, jnp.stack([targets, targets]), jnp.stack([obs, np.zeros_like(obs)])
+        )
     np.testing.assert_array_equal(np.asarray(sb.n_unexplained), [1, 0])
     with warnings.catch_warnings():
         warnings.simplefilter("error", NoHypothesisExplainsData)
@@ -143,10 +146,14 @@ def test_runs_warn_when_concrete_and_stay_quiet_under_jit(fixed_only):
 
 
 def test_absurd_noise_is_refused():
-    for noise, name in ((Noise(0.01, 1e-10), "sigma_obs"), (Noise(1e-10, 0.1), "sigma_trans"),
-                        (Noise(0.01, float("nan")), "sigma_obs"),
-                        (Noise(0.01, -0.1), "sigma_obs"), (Noise(float("inf"), 0.1), "sigma_trans"),
-                        (Noise(0.01, 0.0), "sigma_obs")):
+    for noise, name in (
+        (Noise(0.01, 1e-10), "sigma_obs"),
+        (Noise(1e-10, 0.1), "sigma_trans"),
+        (Noise(0.01, float("nan")), "sigma_obs"),
+        (Noise(0.01, -0.1), "sigma_obs"),
+        (Noise(float("inf"), 0.1), "sigma_trans"),
+        (Noise(0.01, 0.0), "sigma_obs"),
+    ):
         with pytest.raises(ValueError, match=name):
             GridFilter(TABLE_3_2, noise=noise)
     with pytest.raises(ValueError, match="below the grid filter's floor"):
@@ -161,5 +168,5 @@ def test_sigma_trans_far_below_resolution_warns():
         GridFilter([Mechanism(FIXED, ())], noise=Noise(0.002, 0.1))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        GridFilter([Mechanism(FIXED, ())], noise=Noise(0.003, 0.1))     # = 0.1 x 0.03: fine
+        GridFilter([Mechanism(FIXED, ())], noise=Noise(0.003, 0.1))  # = 0.1 x 0.03: fine
         GridFilter([Mechanism(FIXED, ())], noise=Noise(0.002, 0.1), resolution=0.02)

@@ -33,8 +33,7 @@ def filters():
 def _quiet_update(filt, s, target, obs):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NoHypothesisExplainsData)
-        return filt.update(s, KEY, jnp.asarray(target, jnp.float32),
-                           jnp.asarray(obs, jnp.float32))
+        return filt.update(s, KEY, jnp.asarray(target, jnp.float32), jnp.asarray(obs, jnp.float32))
 
 
 def _assert_distribution(filt, s):
@@ -66,7 +65,7 @@ def test_reported_case_ties_share_the_mass(filters):
     f = filters["3.2"]
     s = _quiet_update(f, f.init(KEY), (0.12, 0.0), (1e4, 0.0))
     le = np.asarray(s.log_evidence)
-    assert le[0] == le[5]                      # the float32 tie behind the bug
+    assert le[0] == le[5]  # the float32 tie behind the bug
     p = np.asarray(f.posterior(s))
     np.testing.assert_allclose(p, [0.5, 0, 0, 0, 0, 0.5], atol=1e-6)
     _assert_distribution(f, s)
@@ -74,7 +73,7 @@ def test_reported_case_ties_share_the_mass(filters):
     np.testing.assert_allclose(np.asarray(f.posterior(s7)), np.full(6, 1 / 6), atol=1e-6)
     f3 = filters["3.3"]
     s3 = _quiet_update(f3, f3.init(KEY), (0.12, 0.0), (1e4, 0.0))
-    _assert_distribution(f3, s3)                # old: sum 4
+    _assert_distribution(f3, s3)  # old: sum 4
 
 
 def test_log_normalise_ties_at_large_magnitude():
@@ -90,8 +89,9 @@ def test_log_normalise_ties_at_large_magnitude():
     lp2, lz2 = log_normalise(y, axis=-1)
     ref = np.asarray(y, np.float64) - np_lse(np.asarray(y, np.float64), axis=-1, keepdims=True)
     np.testing.assert_allclose(np.asarray(lp2), ref, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(lz2), np_lse(np.asarray(y, np.float64), axis=-1),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(lz2), np_lse(np.asarray(y, np.float64), axis=-1), atol=1e-5
+    )
 
 
 def test_tiny_sigma_trans_transition_rows_stay_normalised():
@@ -102,8 +102,9 @@ def test_tiny_sigma_trans_transition_rows_stay_normalised():
     s = f.init(KEY)
     for tg in ((0.015, 0.0), (0.12, -0.12), (0.045, 0.105)):
         for lp in f.predict(s, jnp.array(tg)):
-            np.testing.assert_allclose(np.exp(np_lse(np.asarray(lp, np.float64), axis=-1)),
-                                       1.0, atol=TOL)
+            np.testing.assert_allclose(
+                np.exp(np_lse(np.asarray(lp, np.float64), axis=-1)), 1.0, atol=TOL
+            )
 
 
 def _coordinate():
@@ -118,8 +119,10 @@ _obs = st.tuples(_coordinate(), _coordinate())
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(table=st.sampled_from(["3.2", "3.3"]),
-       steps=st.lists(st.tuples(_target, _obs), min_size=1, max_size=3))
+@given(
+    table=st.sampled_from(["3.2", "3.3"]),
+    steps=st.lists(st.tuples(_target, _obs), min_size=1, max_size=3),
+)
 def test_posterior_is_a_distribution_under_any_observation(filters, table, steps):
     f = filters[table]
     s = f.init(KEY)

@@ -47,15 +47,25 @@ def test_custom_type_checks():
     with pytest.raises(ValueError, match="exactly one"):
         custom_type("bad", start=lambda t: jnp.zeros(1), handle=lambda t, x: jnp.zeros(2))
     with pytest.raises(ValueError, match="origin is not reachable"):
-        custom_type("offset", config_names=("s",), start=lambda t: jnp.zeros(1),
-                    handle=lambda t, x: x + 0.1 * jnp.ones(2),
-                    step=lambda t, x, g: x, example_theta=())
+        custom_type(
+            "offset",
+            config_names=("s",),
+            start=lambda t: jnp.zeros(1),
+            handle=lambda t, x: x + 0.1 * jnp.ones(2),
+            step=lambda t, x, g: x,
+            example_theta=(),
+        )
     drawer = _load_drawer().DRAWER
     with pytest.raises(ValueError, match="non-negative"):
         Mechanism(drawer, (0.0, -0.1, 0.1))
     # a black-box step type also works with the batched simulator
-    shift = custom_type("shift", config_names=("x", "y"), start=lambda t: jnp.zeros(2),
-                        handle=lambda t, x: x, step=lambda t, x, g: 0.5 * (x + g))
+    shift = custom_type(
+        "shift",
+        config_names=("x", "y"),
+        start=lambda t: jnp.zeros(2),
+        handle=lambda t, x: x,
+        step=lambda t, x, g: 0.5 * (x + g),
+    )
     from mechppl.models import batch_step
 
     out = batch_step(shift)(jnp.zeros((3, 0)), jnp.zeros((3, 2)), jnp.ones((3, 2)) * 0.1)
@@ -74,16 +84,31 @@ def test_custom_type_without_example_theta_is_still_checked_for_anchoring():
     Mechanism, whatever its type."""
     # the issue's handle, literally: a scalar, not a position
     with pytest.raises(ValueError, match=r"handle\(theta, x\) must return a position of shape"):
-        custom_type("offset-scalar", config_names=("s",), start=lambda t: jnp.zeros(1),
-                    handle=lambda t, x: x[0] + 0.1, step=_offset_step)
+        custom_type(
+            "offset-scalar",
+            config_names=("s",),
+            start=lambda t: jnp.zeros(1),
+            handle=lambda t, x: x[0] + 0.1,
+            step=_offset_step,
+        )
     # ... and as a position: 0.1 m right of the origin at x0
     with pytest.raises(ValueError, match=r"origin is not reachable .* \(0.1, 0\), not \(0, 0\)"):
-        custom_type("offset", config_names=("s",), start=lambda t: jnp.zeros(1),
-                    handle=lambda t, x: jnp.stack([x[0] + 0.1, 0.0]), step=_offset_step)
+        custom_type(
+            "offset",
+            config_names=("s",),
+            start=lambda t: jnp.zeros(1),
+            handle=lambda t, x: jnp.stack([x[0] + 0.1, 0.0]),
+            step=_offset_step,
+        )
     # start of the wrong shape
     with pytest.raises(ValueError, match=r"start\(theta\) must return the configuration, shape"):
-        custom_type("short-start", config_names=("a", "b"), start=lambda t: jnp.zeros(1),
-                    handle=lambda t, x: jnp.zeros(2), step=_offset_step)
+        custom_type(
+            "short-start",
+            config_names=("a", "b"),
+            start=lambda t: jnp.zeros(1),
+            handle=lambda t, x: jnp.zeros(2),
+            step=_offset_step,
+        )
 
 
 def test_prior_level_custom_type_is_checked_on_prior_draws():
@@ -95,15 +120,25 @@ def test_prior_level_custom_type_is_checked_on_prior_draws():
         return jnp.stack([x[0] + t[0], 0.0])
 
     with pytest.raises(ValueError, match=r"origin is not reachable — at θ = .* drawn from"):
-        custom_type("shifted", param_names=("c",), config_names=("s",),
-                    start=lambda t: jnp.zeros(1), handle=handle, step=_offset_step,
-                    prior=lambda: dist.Uniform(jnp.array([0.05]), jnp.array([0.2])).to_event(1))
+        custom_type(
+            "shifted",
+            param_names=("c",),
+            config_names=("s",),
+            start=lambda t: jnp.zeros(1),
+            handle=handle,
+            step=_offset_step,
+            prior=lambda: dist.Uniform(jnp.array([0.05]), jnp.array([0.2])).to_event(1),
+        )
     # anchored for every θ: accepted, and its Mechanisms and the bank work
-    ok = custom_type("anchored", param_names=("c",), config_names=("s",),
-                     start=lambda t: jnp.zeros(1),
-                     handle=lambda t, x: jnp.stack([x[0] * jnp.cos(t[0]), 0.0]),
-                     step=_offset_step,
-                     prior=lambda: dist.Uniform(jnp.array([0.0]), jnp.array([1.0])).to_event(1))
+    ok = custom_type(
+        "anchored",
+        param_names=("c",),
+        config_names=("s",),
+        start=lambda t: jnp.zeros(1),
+        handle=lambda t, x: jnp.stack([x[0] * jnp.cos(t[0]), 0.0]),
+        step=_offset_step,
+        prior=lambda: dist.Uniform(jnp.array([0.0]), jnp.array([1.0])).to_event(1),
+    )
     assert Mechanism(ok, (0.3,)).theta == pytest.approx((0.3,))
     from mechppl.inference.smc import ParticleBank
 
@@ -119,9 +154,14 @@ def test_mechanism_checks_anchoring_at_its_theta():
     from mechppl.models import World
     from mechppl.models.base import MechanismType
 
-    kind = custom_type("offset-by-c", param_names=("c",), config_names=("s",),
-                       start=lambda t: jnp.zeros(1),
-                       handle=lambda t, x: jnp.stack([x[0] + t[0], 0.0]), step=_offset_step)
+    kind = custom_type(
+        "offset-by-c",
+        param_names=("c",),
+        config_names=("s",),
+        start=lambda t: jnp.zeros(1),
+        handle=lambda t, x: jnp.stack([x[0] + t[0], 0.0]),
+        step=_offset_step,
+    )
     assert Mechanism(kind, (0.0,)).theta == (0.0,)  # anchored at c = 0
     with pytest.raises(ValueError, match=r"offset-by-c: the origin is not reachable .* \(0.1, 0\)"):
         Mechanism(kind, (0.1,))

@@ -30,8 +30,11 @@ def test_world_step_names_bad_arguments(latch2):
         latch2.step(KEY, x0, [0.1, np.inf])
     with pytest.raises(ValueError, match=r"target must have shape \(2,\) .*; got \(3,\)"):
         latch2.step(KEY, x0, jnp.array([0.1, 0.0, 0.0]))
-    with pytest.raises(ValueError, match=r"x must have shape \(2,\) \(the latch-2 configuration "
-                                         r"\('beta1', 'beta2'\)\); got \(3,\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"x must have shape \(2,\) \(the latch-2 configuration "
+        r"\('beta1', 'beta2'\)\); got \(3,\)",
+    ):
         latch2.step(KEY, jnp.zeros(3), t)
     with pytest.raises(ValueError, match=r"x must have shape \(2,\).*got \(1, 2\)"):
         latch2.step(KEY, x0[None], t)
@@ -54,8 +57,16 @@ def test_world_step_values_and_tracing_unchanged():
     m = world.mechanism
     x0, t = world.start(), jnp.array([0.12, -0.12])
     x1, o1 = world.step(KEY, x0, t)
-    xr, orf = world_transition(m.kind, world.controller, KEY, m.theta_array, x0, t,
-                               world.noise.sigma_trans, world.noise.sigma_obs)
+    xr, orf = world_transition(
+        m.kind,
+        world.controller,
+        KEY,
+        m.theta_array,
+        x0,
+        t,
+        world.noise.sigma_trans,
+        world.noise.sigma_obs,
+    )
     np.testing.assert_allclose(np.asarray(x1), np.asarray(xr), atol=1e-7)
     np.testing.assert_allclose(np.asarray(o1), np.asarray(orf), atol=1e-7)
     xj, oj = jax.jit(lambda x, tt: world.step(KEY, x, tt))(x0, t)
@@ -63,8 +74,9 @@ def test_world_step_values_and_tracing_unchanged():
     keys = jax.random.split(KEY, 5)
     xs, os_ = jax.vmap(lambda k: world.step(k, x0, t))(keys)
     assert xs.shape == (5, 1) and os_.shape == (5, 2)
-    np.testing.assert_allclose(np.asarray(os_[0]),
-                               np.asarray(world.step(keys[0], x0, t)[1]), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(os_[0]), np.asarray(world.step(keys[0], x0, t)[1]), atol=1e-6
+    )
     with pytest.raises(ValueError, match=r"target must have shape \(2,\)"):
         jax.jit(lambda tt: world.step(KEY, x0, tt))(jnp.zeros(3))
     # a traced NaN cannot be refused: it flows through (documented), no exception
