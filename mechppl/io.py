@@ -40,7 +40,10 @@ def _check_parent(path: Path, what: str) -> None:
 
 def _writable_fs(path: Path) -> bool:
     """False for pseudo file systems (``/proc``, ``/sys``) where files cannot be created."""
-    p = path.resolve()
+    try:
+        p = path.resolve()
+    except (OSError, RuntimeError) as err:  # a symlink loop
+        raise OutputPathError(f"{str(path)!r}: {err}") from err
     return not any(str(p).startswith(root) for root in ("/proc/", "/sys/", "/dev/"))
 
 
@@ -51,9 +54,9 @@ def check_output_file(path, what: str = "output file") -> Path:
         OutputPathError: the path is a folder, its parent is a file or not writable, or
             it lies on a pseudo file system.
     """
-    path = Path(path)
-    if str(path) in ("", "."):
+    if str(path).strip() in ("", "."):
         raise OutputPathError(f"{what}: empty path")
+    path = Path(path)
     if path.is_dir():
         raise OutputPathError(f"{what} {str(path)!r} is a folder, not a file")
     if not _writable_fs(path):
@@ -70,9 +73,9 @@ def check_output_dir(path, what: str = "output folder") -> Path:
     Raises:
         OutputPathError: the path is a file, an ancestor is a file, or it is not writable.
     """
-    path = Path(path)
-    if str(path) == "":
+    if str(path).strip() == "":
         raise OutputPathError(f"{what}: empty path")
+    path = Path(path)
     if not _writable_fs(path):
         raise OutputPathError(f"{what} {str(path)!r}: cannot write files there")
     if path.exists():
@@ -101,6 +104,9 @@ def atomic_write(path, suffix: str | None = None) -> Iterator[Path]:
     )
     os.close(fd)
     tmp = Path(tmp)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a finished file follows the umask
     try:
         yield tmp
         os.replace(tmp, path)
