@@ -19,10 +19,20 @@ from mechppl.models.world import World
 FILTERS = ("grid", "particle")
 
 
-def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid",
-             out: str | None = "demo.png", strategy: str = "racing",
-             actions: str = "relative", top: int = 3, verbose: bool = True,
-             hypotheses="table-3.3", k: int = 10, **kwargs) -> dict:
+def run_demo(
+    instance=None,
+    seed: int = 0,
+    steps: int = 10,
+    filter: str = "grid",
+    out: str | None = "demo.png",
+    strategy: str = "racing",
+    actions: str = "relative",
+    top: int = 3,
+    verbose: bool = True,
+    hypotheses="table-3.3",
+    k: int = 10,
+    **kwargs,
+) -> dict:
     """Run the demo.
 
     Args:
@@ -50,8 +60,7 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
     if filter == "particle":
         from mechppl.inference.smc_demo import run_particle_demo
 
-        return run_particle_demo(instance=instance, seed=seed, steps=steps, out=out,
-                                 **kwargs)
+        return run_particle_demo(instance=instance, seed=seed, steps=steps, out=out, **kwargs)
     if kwargs:
         raise ValueError(f"unexpected options for the grid demo: {', '.join(sorted(kwargs))}")
     if out is not None:
@@ -77,8 +86,10 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
     if isinstance(hypotheses, str):
         tables = {"table-3.3": TABLE_3_3, "table-3.2": TABLE_3_2}
         if hypotheses not in tables:
-            raise ValueError(f"unknown hypothesis space {hypotheses!r}; "
-                             "choose 'table-3.3' or 'table-3.2' or give mechanisms")
+            raise ValueError(
+                f"unknown hypothesis space {hypotheses!r}; "
+                "choose 'table-3.3' or 'table-3.2' or give mechanisms"
+            )
         hypotheses = tables[hypotheses]
     filt = GridFilter(hypotheses)
     select = make_selector(filt, strategy, k=int(k))
@@ -90,8 +101,10 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
     names = [n.split("/")[-1] for n in filt.hypothesis_names]
     say = print if verbose else (lambda *a, **k: None)
     say(f"true mechanism (hidden from the filter): {true.describe()}")
-    say(f"grid filter: {filt.n_hypotheses} pairs, {filt.n_cells} cells; {strategy} selection, "
-        f"{aset.mode} actions")
+    say(
+        f"grid filter: {filt.n_hypotheses} pairs, {filt.n_cells} cells; {strategy} selection, "
+        f"{aset.mode} actions"
+    )
     targets, observations, handles = [], [], [np.zeros(2)]
     posts, configs = [np.asarray(filt.posterior(state))], [np.asarray(x)]
     for t in range(steps):
@@ -105,8 +118,10 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
         p = np.asarray(filt.posterior(state))
         order = np.argsort(-p)[:top]
         tops = ", ".join(f"{names[i]} {p[i]:.2f}" for i in order)
-        say(f"step {t + 1:2d}: target ({float(target[0]):+.3f}, {float(target[1]):+.3f}) -> "
-            f"observed ({float(obs[0]):+.3f}, {float(obs[1]):+.3f}) | {tops}")
+        say(
+            f"step {t + 1:2d}: target ({float(target[0]):+.3f}, {float(target[1]):+.3f}) -> "
+            f"observed ({float(obs[0]):+.3f}, {float(obs[1]):+.3f}) | {tops}"
+        )
         targets.append(np.asarray(target))
         observations.append(np.asarray(obs))
         handles.append(np.asarray(true.handle(x)))
@@ -116,21 +131,42 @@ def run_demo(instance=None, seed: int = 0, steps: int = 10, filter: str = "grid"
     best = int(np.argmax(post))
     ident = filt.hypotheses[best]
     correct = ident.kind == true.kind and np.allclose(ident.theta, true.theta, atol=1e-9)
-    say(f"identified: {ident.describe()} with P = {post[best]:.3f} "
-        f"({'correct' if correct else 'WRONG'}; type {ident.kind.name})")
+    say(
+        f"identified: {ident.describe()} with P = {post[best]:.3f} "
+        f"({'correct' if correct else 'WRONG'}; type {ident.kind.name})"
+    )
     if int(state.n_underflow) or int(state.n_impossible):
-        say(f"note: {int(state.n_underflow)} observation(s) underflowed, "
-            f"{int(state.n_impossible)} impossible")
+        say(
+            f"note: {int(state.n_underflow)} observation(s) underflowed, "
+            f"{int(state.n_impossible)} impossible"
+        )
     fig_path = None
     if out is not None:
-        fig_path = _figure(true, np.array(targets), np.array(observations),
-                           np.array(handles), np.array(posts), names, out)
+        fig_path = _figure(
+            true,
+            np.array(targets),
+            np.array(observations),
+            np.array(handles),
+            np.array(posts),
+            names,
+            out,
+        )
         say(f"figure: {fig_path}")
-    return {"true": true.name, "true_type": true.kind.name, "identified": ident.name,
-            "identified_type": ident.kind.name, "identified_params": ident.params,
-            "correct": bool(correct), "posterior": post, "hypotheses": filt.hypothesis_names,
-            "targets": np.array(targets), "observations": np.array(observations),
-            "configs": np.array(configs), "posteriors": np.array(posts), "figure": fig_path}
+    return {
+        "true": true.name,
+        "true_type": true.kind.name,
+        "identified": ident.name,
+        "identified_type": ident.kind.name,
+        "identified_params": ident.params,
+        "correct": bool(correct),
+        "posterior": post,
+        "hypotheses": filt.hypothesis_names,
+        "targets": np.array(targets),
+        "observations": np.array(observations),
+        "configs": np.array(configs),
+        "posteriors": np.array(posts),
+        "figure": fig_path,
+    }
 
 
 def demo_figure(true, targets, observations, handles, posteriors, names):
@@ -143,16 +179,24 @@ def demo_figure(true, targets, observations, handles, posteriors, names):
 
     fig = new_figure((12.5, 4.8))
     ax0, ax1 = fig.subplots(1, 2)
-    draw_mechanism(ax0, true, trajectory=handles, observations=observations, targets=targets,
-                   label="true")
+    draw_mechanism(
+        ax0, true, trajectory=handles, observations=observations, targets=targets, label="true"
+    )
     params = ", ".join(f"{k}={v:.3g}" for k, v in true.params.items())
     ax0.set_title(f"true (hidden): {true.name}" + (f"\n{params}" if params else ""), fontsize=9)
     outside_legend(ax0)
     posteriors = np.asarray(posteriors)
     steps = np.arange(len(posteriors))
     for h, n in enumerate(names):
-        ax1.plot(steps, posteriors[:, h], marker="o", ms=3, color=f"C{h % 10}",
-                 ls="-" if h < 10 else "--", label=n)
+        ax1.plot(
+            steps,
+            posteriors[:, h],
+            marker="o",
+            ms=3,
+            color=f"C{h % 10}",
+            ls="-" if h < 10 else "--",
+            label=n,
+        )
     ax1.set_xlabel("actions taken (0 = prior)")
     ax1.set_ylabel("P(pair | observations)")
     ax1.set_ylim(-0.02, 1.02)

@@ -155,8 +155,15 @@ def summarize_actuation(true_types: Sequence[str], estimated_types: Sequence[str
                                                                     "sa")))
 
 
-def plot_actuation(estimate: Mechanism, truth: Mechanism, *, ax=None, targets=EVAL24,
-                   controller: Controller = DEFAULT_CONTROLLER, path=None):
+def plot_actuation(
+    estimate: Mechanism,
+    truth: Mechanism,
+    *,
+    ax=None,
+    targets=EVAL24,
+    controller: Controller = DEFAULT_CONTROLLER,
+    path=None,
+):
     """A figure like the thesis's Figs. 5-4 / 5-5: both mechanisms' loci, their handle
     positions after each target (coloured by action index), and dashed links between them;
     the legend outside the axes, each label once.
@@ -183,12 +190,32 @@ def plot_actuation(estimate: Mechanism, truth: Mechanism, *, ax=None, targets=EV
     draw_mechanism(ax, estimate, color="tab:red", workspace=False, label="estimate")
     colors = plt.get_cmap("cool")(np.linspace(0, 1, len(act.targets)))
     for i in range(len(act.targets)):
-        ax.plot([act.truth[i, 0], act.estimate[i, 0]], [act.truth[i, 1], act.estimate[i, 1]],
-                "--", color="tab:blue", lw=0.8, label="after the same target" if i == 0 else None)
-    ax.scatter(act.truth[:, 0], act.truth[:, 1], c=colors, marker="o", s=28,
-               edgecolors="tab:green", label=f"true: {truth.name}")
-    ax.scatter(act.estimate[:, 0], act.estimate[:, 1], c=colors, marker="s", s=28,
-               edgecolors="tab:red", label=f"estimate: {estimate.name}")
+        ax.plot(
+            [act.truth[i, 0], act.estimate[i, 0]],
+            [act.truth[i, 1], act.estimate[i, 1]],
+            "--",
+            color="tab:blue",
+            lw=0.8,
+            label="after the same target" if i == 0 else None,
+        )
+    ax.scatter(
+        act.truth[:, 0],
+        act.truth[:, 1],
+        c=colors,
+        marker="o",
+        s=28,
+        edgecolors="tab:green",
+        label=f"true: {truth.name}",
+    )
+    ax.scatter(
+        act.estimate[:, 0],
+        act.estimate[:, 1],
+        c=colors,
+        marker="s",
+        s=28,
+        edgecolors="tab:red",
+        label=f"estimate: {estimate.name}",
+    )
     ax.set_xlim(-0.2, 0.2)
     ax.set_ylim(-0.2, 0.2)
     ax.set_aspect("equal")
@@ -202,6 +229,12 @@ def plot_actuation(estimate: Mechanism, truth: Mechanism, *, ax=None, targets=EV
 
 
 __all__ = [
-    "Actuation", "ActuationSummary", "actuation", "actuation_error", "confusion_matrix",
-    "noise_free_handles", "plot_actuation", "summarize_actuation",
+    "Actuation",
+    "ActuationSummary",
+    "actuation",
+    "actuation_error",
+    "confusion_matrix",
+    "noise_free_handles",
+    "plot_actuation",
+    "summarize_actuation",
 ]

@@ -97,8 +97,9 @@ def draw_mechanism(
         ax.plot(locus[:, 0], locus[:, 1], color=color, lw=1.2, alpha=0.7, label=f"{label}: locus")
     if hasattr(kind, "catch_polyline"):
         c = kind.catch_polyline(theta)
-        ax.plot(c[:, 0], c[:, 1], color=color, lw=3.0, solid_capstyle="round",
-                label=f"{label}: catch")
+        ax.plot(
+            c[:, 0], c[:, 1], color=color, lw=3.0, solid_capstyle="round", label=f"{label}: catch"
+        )
     ax.plot([0], [0], "o", mfc="k", mec="g", ms=8, mew=2, ls="none", label="start")
     if targets is not None:
         t = np.asarray(targets)
@@ -150,8 +151,10 @@ def _check_format(path) -> str:
     fmt = figure_format(path)
     supported = FigureCanvasBase.get_supported_filetypes()
     if fmt not in supported:
-        raise OutputPathError(f"cannot save a figure as {str(path)!r}: unknown image format "
-                              f"{fmt!r} (use one of {', '.join(sorted(supported))})")
+        raise OutputPathError(
+            f"cannot save a figure as {str(path)!r}: unknown image format "
+            f"{fmt!r} (use one of {', '.join(sorted(supported))})"
+        )
     return fmt
 
 

@@ -20,13 +20,16 @@ TOL = 1.0  # px
 
 
 def _overlap(a, b, tol=TOL):
-    return (a.x0 < b.x1 - tol and b.x0 < a.x1 - tol
-            and a.y0 < b.y1 - tol and b.y0 < a.y1 - tol)
+    return a.x0 < b.x1 - tol and b.x0 < a.x1 - tol and a.y0 < b.y1 - tol and b.y0 < a.y1 - tol
 
 
 def _inside(inner, outer, tol=TOL):
-    return (inner.x0 >= outer.x0 - tol and inner.x1 <= outer.x1 + tol
-            and inner.y0 >= outer.y0 - tol and inner.y1 <= outer.y1 + tol)
+    return (
+        inner.x0 >= outer.x0 - tol
+        and inner.x1 <= outer.x1 + tol
+        and inner.y0 >= outer.y0 - tol
+        and inner.y1 <= outer.y1 + tol
+    )
 
 
 def _axes(fig):
@@ -52,16 +55,18 @@ def check_layout(fig):
             assert not _overlap(lbox, ax.bbox), f"legend {labels} overlaps axes {ax.get_title()!r}"
         assert _inside(lbox, fbox), f"legend {labels} outside the figure"
     # titles distinct
-    titles = [t for ax in axes for t in (ax.get_title(loc=k) for k in ("left", "center", "right"))
-              if t]
+    titles = [
+        t for ax in axes for t in (ax.get_title(loc=k) for k in ("left", "center", "right")) if t
+    ]
     assert len(titles) == len(set(titles)), f"repeated titles {titles}"
     # no two axes (with their tick labels, labels and legends) overlap; all inside the figure
     tight = {ax: ax.get_tightbbox(r) for ax in axes}
     for i, a in enumerate(axes):
         assert _inside(tight[a], fbox), f"axes {a.get_title()!r} runs outside the figure"
-        for b in axes[i + 1:]:
+        for b in axes[i + 1 :]:
             assert not _overlap(tight[a], tight[b]), (
-                f"axes {a.get_title()!r} and {b.get_title()!r} overlap")
+                f"axes {a.get_title()!r} and {b.get_title()!r} overlap"
+            )
     # colourbar labels clear of every other axes
     for cax in axes:
         cb = getattr(cax, "_colorbar", None)
@@ -73,13 +78,15 @@ def check_layout(fig):
         for ax in axes:
             if ax is not cax:
                 assert not _overlap(lb, tight[ax]), (
-                    f"colourbar label {label.get_text()!r} runs into {ax.get_title()!r}")
+                    f"colourbar label {label.get_text()!r} runs into {ax.get_title()!r}"
+                )
     # text: annotations inside their axes, figure texts inside the figure
     for ax in axes:
         for t in ax.texts:
             if t.get_visible() and t.get_text().strip():
                 assert _inside(t.get_window_extent(r), ax.bbox), (
-                    f"text {t.get_text()!r} crosses the edge of {ax.get_title()!r}")
+                    f"text {t.get_text()!r} crosses the edge of {ax.get_title()!r}"
+                )
     for t in list(fig.texts) + [t for sf in fig.subfigs for t in sf.texts]:
         if t.get_visible() and t.get_text().strip():
             assert _inside(t.get_window_extent(r), fbox), f"text {t.get_text()!r} clipped"
@@ -114,8 +121,7 @@ def test_particle_demo_figure_one_catch_label_each():
     true = get_instance("table-3.3/latch-1-2")
     est = get_instance("table-3.3/latch-1-1")
     names = ("free", "fixed", "latch-1")
-    rows = [(np.array([0.2, 0.3, 0.5]), np.array([0.1, 0.2, 0.4]), np.array([0.3, 0.4, 0.6]))
-            ] * 3
+    rows = [(np.array([0.2, 0.3, 0.5]), np.array([0.1, 0.2, 0.4]), np.array([0.3, 0.4, 0.6]))] * 3
     targets = np.array([[0.0, 0.12], [0.12, 0.12], [0.12, 0.0]])
     fig = particle_demo_figure(true, est, names, rows, targets, targets * 0.9)
     a0, a1 = check_layout(fig)
@@ -128,8 +134,11 @@ def test_particle_demo_figure_one_catch_label_each():
 def test_plot_actuation_standalone(tmp_path):
     from mechppl.metric import plot_actuation
 
-    fig = plot_actuation(get_instance("table-3.3/latch-1-1"), get_instance("table-3.3/latch-1-2"),
-                         path=tmp_path / "act.png")
+    fig = plot_actuation(
+        get_instance("table-3.3/latch-1-1"),
+        get_instance("table-3.3/latch-1-2"),
+        path=tmp_path / "act.png",
+    )
     try:
         (ax,) = check_layout(fig)
         assert len(_labels(ax)) >= 6
@@ -152,8 +161,9 @@ def test_plotting_errors_are_not_swallowed(monkeypatch):
     with pytest.raises(RuntimeError, match="broken helper"):
         plot_actuation(m, m)
     with pytest.raises(RuntimeError, match="broken helper"):
-        demo_figure(m, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((2, 2)),
-                    np.full((2, 1), 1.0), ["fixed"])
+        demo_figure(
+            m, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((2, 2)), np.full((2, 1), 1.0), ["fixed"]
+        )
     plt.close("all")
 
 
@@ -162,9 +172,14 @@ def test_posterior_maps_titles_and_colourbars():
     from mechppl import analysis as A
     from mechppl.analysis import figures as F
 
-    fig = F.posterior_maps_figure([(A.occam_models(), A.Gaussian(np.eye(2))),
-                                   (A.occam_models(), A.Disc(0.5)),
-                                   (A.projection_models(), A.Disc(0.5))], n=21)
+    fig = F.posterior_maps_figure(
+        [
+            (A.occam_models(), A.Gaussian(np.eye(2))),
+            (A.occam_models(), A.Disc(0.5)),
+            (A.projection_models(), A.Disc(0.5)),
+        ],
+        n=21,
+    )
     try:
         axes = check_layout(fig)
         cbars = [a for a in axes if getattr(a, "_colorbar", None) is not None]
@@ -177,15 +192,18 @@ def test_model_panels_and_hinge_figure():
     from mechppl import analysis as A
     from mechppl.analysis import figures as F
 
-    figs = [F.occam_figure((0.1, 0.1)), F.projection_figure((0.75, 0.75)),
-            F.hinge_figure(A.hinge_example(cells=360))]
+    figs = [
+        F.occam_figure((0.1, 0.1)),
+        F.projection_figure((0.75, 0.75)),
+        F.hinge_figure(A.hinge_example(cells=360)),
+    ]
     try:
         for fig in figs:
             check_layout(fig)
         hinge = figs[2]
         ax1 = hinge.axes[0]
         masses = [t for t in ax1.texts if t.get_text().startswith("mass")]
-        assert len(masses) == 2          # one label per mode, each inside the axes
+        assert len(masses) == 2  # one label per mode, each inside the axes
         assert _labels(hinge.axes[1])
     finally:
         for fig in figs:
@@ -203,17 +221,28 @@ def synthetic_dataset(name="thesis-3.6", trials=2, steps=3, seed=0):
     P = H = len(spec.pairs)
     A, R, T = 8, len(spec.pairs) * trials, steps
     rng = np.random.default_rng(seed)
-    filt = types.SimpleNamespace(n_hypotheses=H, hypothesis_names=tuple(m.name for m in
-                                 spec.pairs), n_cells=100, resolution=0.01, margin=0.02,
-                                 noise=DEFAULT_NOISE)
+    filt = types.SimpleNamespace(
+        n_hypotheses=H,
+        hypothesis_names=tuple(m.name for m in spec.pairs),
+        n_cells=100,
+        resolution=0.01,
+        margin=0.02,
+        noise=DEFAULT_NOISE,
+    )
     records, timing = {}, {}
     for s in spec.strategies:
         logits = rng.normal(size=(R, T + 1, H))
         logits[:, 0] = 0.0
         post = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
-        records[s] = LoopRecord(rng.integers(0, A, (R, T)), rng.uniform(-0.15, 0.15, (R, T, 2)),
-                                rng.random((R, T, A)) > 0.2, rng.normal(size=(R, T, 2)),
-                                rng.normal(size=(R, T, 2)), post, np.log(post))
+        records[s] = LoopRecord(
+            rng.integers(0, A, (R, T)),
+            rng.uniform(-0.15, 0.15, (R, T, 2)),
+            rng.random((R, T, A)) > 0.2,
+            rng.normal(size=(R, T, 2)),
+            rng.normal(size=(R, T, 2)),
+            post,
+            np.log(post),
+        )
         timing[s] = {"seconds_per_step": 1e-3}
     assert P == H
     return to_dataset(spec, filt, records, timing, trials=trials, seed=seed, k=4)
@@ -227,15 +256,16 @@ def test_strategies_figure(name):
     fig = strategies_figure(ds)
     axes = check_layout(fig)
     S = ds.sizes["strategy"]
-    assert len(axes) == 1 + S + 1                     # curves, one panel per strategy, colourbar
+    assert len(axes) == 1 + S + 1  # curves, one panel per strategy, colourbar
     curves = next(a for a in axes if a.get_legend() is not None)
     labels = _labels(curves)
     assert [str(s) for s in ds.strategy.values] == labels[:S]
     assert {"P(true pair)", "P(MAP pair)"} <= set(labels)
     # the plotted means are the dataset's
     lines = [ln for ln in curves.get_lines() if len(ln.get_xdata())]
-    np.testing.assert_allclose(lines[0].get_ydata(),
-                               ds.p_true.isel(strategy=0).values.reshape(-1, 4).mean(0))
+    np.testing.assert_allclose(
+        lines[0].get_ydata(), ds.p_true.isel(strategy=0).values.reshape(-1, 4).mean(0)
+    )
 
 
 def test_posterior_figure():
@@ -262,8 +292,10 @@ def test_save_figure_format_from_suffix(tmp_path):
     from mechppl.plotting import save_figure
 
     assert save_figure(_figure(), tmp_path / "a.pdf").read_bytes()[:4] == b"%PDF"
-    assert save_figure(_figure(), tmp_path / "a.svg").read_bytes().lstrip()[:5] in (b"<?xml",
-                                                                                    b"<svg ")
+    assert save_figure(_figure(), tmp_path / "a.svg").read_bytes().lstrip()[:5] in (
+        b"<?xml",
+        b"<svg ",
+    )
     assert save_figure(_figure(), tmp_path / "noext").read_bytes()[:4] == b"\x89PNG"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.pdf", "a.svg", "noext"]
     with pytest.raises(OutputPathError, match="unknown image format"):

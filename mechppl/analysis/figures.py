@@ -34,8 +34,12 @@ def posterior_map(models, observation, xs, ys, model: str) -> np.ndarray:
         raise ValueError(f"unknown model {model!r} (known: {', '.join(names)})")
     gx, gy = np.meshgrid(np.asarray(xs, float), np.asarray(ys, float))
     obs = np.stack([gx.ravel(), gy.ravel()], 1)
-    lev = np.stack([log_marginal_likelihood_batch(m, observation, obs)
-                    + np.log(m.prior_probability) for m in models])
+    lev = np.stack(
+        [
+            log_marginal_likelihood_batch(m, observation, obs) + np.log(m.prior_probability)
+            for m in models
+        ]
+    )
     with np.errstate(invalid="ignore"):
         post = np.exp(lev[names.index(model)] - logsumexp(lev, axis=0))
     return post.reshape(gx.shape)
@@ -45,8 +49,9 @@ def _map_title(models, observation) -> str:
     return f"{' vs '.join(m.name for m in models)}\n{observation.name} observation"
 
 
-def posterior_map_figure(models, observation, model: str, *, extent=1.5, n=151, ax=None,
-                         title=None):
+def posterior_map_figure(
+    models, observation, model: str, *, extent=1.5, n=151, ax=None, title=None
+):
     """Image of :func:`posterior_map` over [−extent, extent]² with the 0.5 contour.
 
     The title names the models compared and the observation model (two maps of the same
@@ -60,8 +65,14 @@ def posterior_map_figure(models, observation, model: str, *, extent=1.5, n=151, 
     p = posterior_map(models, observation, xs, xs, model)
     if ax is None:
         _, ax = plt.subplots(figsize=(5, 4.2), layout="constrained")
-    im = ax.imshow(p, origin="lower", extent=(-extent, extent, -extent, extent), vmin=0, vmax=1,
-                   cmap="coolwarm")
+    im = ax.imshow(
+        p,
+        origin="lower",
+        extent=(-extent, extent, -extent, extent),
+        vmin=0,
+        vmax=1,
+        cmap="coolwarm",
+    )
     if np.nanmin(p) < 0.5 < np.nanmax(p):
         ax.contour(xs, xs, p, levels=[0.5], colors="k", linewidths=1)
     ax.figure.colorbar(im, ax=ax, label=f"P({model} | o)")
@@ -78,8 +89,9 @@ def posterior_maps_figure(cases, model: str = "free", *, extent=1.5, n=151, widt
     cases = list(cases)
     if not cases:
         raise ValueError("no (models, observation) cases to draw")
-    fig, axes = plt.subplots(1, len(cases), figsize=(width * len(cases), 4.0),
-                             layout="constrained", squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(cases), figsize=(width * len(cases), 4.0), layout="constrained", squeeze=False
+    )
     for ax, (models, observation) in zip(axes[0], cases, strict=True):
         posterior_map_figure(models, observation, model, extent=extent, n=n, ax=ax)
     return fig
@@ -96,8 +108,13 @@ def _config_panel(ax, m: StaticModel, obs, rho):
         circ = (obs - np.asarray(m.offset))[:, None] + rho * np.stack([np.cos(t), np.sin(t)])
         pull = ai @ circ  # the disc pulled back to configuration space (an ellipse)
         ax.plot(pull[0], pull[1], "k", lw=1.5)
-        ax.set(xlim=(lo[0] - 0.2, hi[0] + 0.2), ylim=(lo[1] - 0.2, hi[1] + 0.2), aspect="equal",
-               xlabel="θ₁ [m]", ylabel="θ₂ [m]")
+        ax.set(
+            xlim=(lo[0] - 0.2, hi[0] + 0.2),
+            ylim=(lo[1] - 0.2, hi[1] + 0.2),
+            aspect="equal",
+            xlabel="θ₁ [m]",
+            ylabel="θ₂ [m]",
+        )
     else:
         from mechppl.analysis.static import chord_length
 
@@ -110,8 +127,12 @@ def _config_panel(ax, m: StaticModel, obs, rho):
         length = chord_length(obs, rho, v, m.offset, lo[0], hi[0])[0]
         if length > 0:
             ax.plot([max(lo[0], t0 - h), min(hi[0], t0 + h)], [0, 0], "k", lw=5)
-        ax.set(xlim=(lo[0] - 0.2, hi[0] + 0.2), ylim=(-0.1, max(1.0, dens * 1.3)),
-               xlabel="θ [m]", ylabel="p(θ | M)")
+        ax.set(
+            xlim=(lo[0] - 0.2, hi[0] + 0.2),
+            ylim=(-0.1, max(1.0, dens * 1.3)),
+            xlabel="θ [m]",
+            ylabel="p(θ | M)",
+        )
     ax.set_title(f"{m.name} — C-space")
 
 
@@ -143,8 +164,14 @@ def _obs_panel(ax, m: StaticModel, obs, rho):
     t = np.linspace(0, 2 * np.pi, 200)
     ax.plot(obs[0] + rho * np.cos(t), obs[1] + rho * np.sin(t), "k", lw=1.5)
     ax.plot(*obs, "o", color="m", ms=6)
-    ax.set(xlim=(-1.2, 1.2), ylim=(-1.2, 1.2), aspect="equal", xlabel="x [m]", ylabel="y [m]",
-           title=f"{m.name} — O-space")
+    ax.set(
+        xlim=(-1.2, 1.2),
+        ylim=(-1.2, 1.2),
+        aspect="equal",
+        xlabel="x [m]",
+        ylabel="y [m]",
+        title=f"{m.name} — O-space",
+    )
 
 
 def model_panels(models, obs, rho: float = 0.5, *, suptitle=None):
@@ -194,29 +221,49 @@ def hinge_figure(result):
     for i, (a0, _, m) in enumerate(result.modes):
         ax1.axvline(a0, color="C3", ls="--", lw=1, label="modes" if i == 0 else None)
         left = a0 < 0.5 * (lo + hi)  # label on the side with room, so it stays inside
-        ax1.annotate(f"mass {m:.2f}", (a0, 1.08 * top), xytext=(4 if left else -4, 0),
-                     textcoords="offset points", ha="left" if left else "right",
-                     va="center", fontsize=9, annotation_clip=True)
+        ax1.annotate(
+            f"mass {m:.2f}",
+            (a0, 1.08 * top),
+            xytext=(4 if left else -4, 0),
+            textcoords="offset points",
+            ha="left" if left else "right",
+            va="center",
+            fontsize=9,
+            annotation_clip=True,
+        )
     ax1.set(xlabel="hinge angle α₀ [rad]", ylabel="posterior density [1/rad]")
     ax1.set_title("hinge posterior after one forward move", fontsize=10)
-    sc = ax2.scatter(result.pivots[:, 0], result.pivots[:, 1], c=result.density, s=6,
-                     cmap="viridis")
+    sc = ax2.scatter(
+        result.pivots[:, 0], result.pivots[:, 1], c=result.density, s=6, cmap="viridis"
+    )
     fig.colorbar(sc, ax=ax2, label="posterior density [1/rad]")
     for i, (a0, piv, _) in enumerate(result.modes):
         s = np.linspace(-0.6, 0.6, 100) / result.radius
         ang = a0 + s
-        ax2.plot(piv[0] + result.radius * np.cos(ang), piv[1] + result.radius * np.sin(ang),
-                 color="C3", lw=1, label="door arc of a mode" if i == 0 else None)
+        ax2.plot(
+            piv[0] + result.radius * np.cos(ang),
+            piv[1] + result.radius * np.sin(ang),
+            color="C3",
+            lw=1,
+            label="door arc of a mode" if i == 0 else None,
+        )
         ax2.plot(*piv, "x", color="C3", ms=9, label="hinge of a mode" if i == 0 else None)
     ax2.annotate("", xy=result.target, xytext=(0, 0), arrowprops={"arrowstyle": "->"})
     ax2.plot(0, 0, "o", mfc="none", mec="g", ms=8, ls="none", label="start")
     ax2.plot(*result.obs, "o", mfc="none", mec="m", ms=8, ls="none", label="observation")
     ax2.set(xlabel="x [m]", ylabel="y [m]", aspect="equal")
     ax2.set_title("hinge positions", fontsize=10)
-    ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, -0.14), ncol=2,
-               borderaxespad=0.0)
+    ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(0.0, -0.14), ncol=2, borderaxespad=0.0)
     return fig
 
 
-__all__ = ["Disc", "hinge_figure", "model_panels", "occam_figure", "posterior_map",
-           "posterior_map_figure", "posterior_maps_figure", "projection_figure"]
+__all__ = [
+    "Disc",
+    "hinge_figure",
+    "model_panels",
+    "occam_figure",
+    "posterior_map",
+    "posterior_map_figure",
+    "posterior_maps_figure",
+    "projection_figure",
+]

@@ -18,10 +18,19 @@ from mechppl.models.noise import get_noise
 from mechppl.models.world import World
 
 
-def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | None = "demo.png",
-                      n_particles: int = 10_000, *, replicates: int = 4,
-                      actions: str = "relative", types=None, resampling: str = "systematic",
-                      verbose: bool = True) -> int:
+def run_particle_demo(
+    instance=None,
+    seed: int = 0,
+    steps: int = 10,
+    out: str | None = "demo.png",
+    n_particles: int = 10_000,
+    *,
+    replicates: int = 4,
+    actions: str = "relative",
+    types=None,
+    resampling: str = "systematic",
+    verbose: bool = True,
+) -> int:
     """Run the particle-filter demo; returns the exit code 0.
 
     Args:
@@ -59,8 +68,12 @@ def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | 
 
         check_figure_path(out)
     noise = get_noise("thesis-ch5")
-    bank = ParticleBank(types=types if types is not None else DEFAULT_TYPES,
-                        n_particles=n_particles, noise=noise.filter, resampling=resampling)
+    bank = ParticleBank(
+        types=types if types is not None else DEFAULT_TYPES,
+        n_particles=n_particles,
+        noise=noise.filter,
+        resampling=resampling,
+    )
     rng = np.random.default_rng(int(seed))
     if instance is None:
         pool = [m for m in TABLE_3_3 if m.kind.name in bank.hypothesis_names]
@@ -76,16 +89,19 @@ def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | 
     key = jax.random.key(int(seed))
     k_init, k_world, k_filt = jax.random.split(key, 3)
     init = jax.jit(jax.vmap(lambda k: bank.init(k)))
-    step = jax.jit(jax.vmap(lambda s, k, t, o: _update_impl(bank, s, k, t, o),
-                            in_axes=(0, 0, None, None)))
+    step = jax.jit(
+        jax.vmap(lambda s, k, t, o: _update_impl(bank, s, k, t, o), in_axes=(0, 0, None, None))
+    )
     states = init(jax.random.split(k_init, r))
     x = world.start()
     pos = np.zeros(2)
     names = bank.hypothesis_names
     if verbose:
         print(f"true mechanism: {true.describe()}")
-        print(f"particle bank: {', '.join(names)}; {n_particles} particles per type, "
-              f"{r} replicates; {actions} random actions")
+        print(
+            f"particle bank: {', '.join(names)}; {n_particles} particles per type, "
+            f"{r} replicates; {actions} random actions"
+        )
     tgs, obs_all, post_rows = [], [], []
     for t in range(steps):
         if actions == "relative":
@@ -105,11 +121,15 @@ def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | 
         pos = o
         if verbose:
             top = np.argsort(-est.posterior)[:3]
-            cells = "  ".join(f"{names[h]} {est.posterior[h]:.3f} "
-                              f"[{est.posterior_lo[h]:.3f}, {est.posterior_hi[h]:.3f}]"
-                              for h in top)
-            print(f"step {t + 1:2d}: target ({target[0]:+.3f}, {target[1]:+.3f})  obs "
-                  f"({o[0]:+.3f}, {o[1]:+.3f})  p(type): {cells}")
+            cells = "  ".join(
+                f"{names[h]} {est.posterior[h]:.3f} "
+                f"[{est.posterior_lo[h]:.3f}, {est.posterior_hi[h]:.3f}]"
+                for h in top
+            )
+            print(
+                f"step {t + 1:2d}: target ({target[0]:+.3f}, {target[1]:+.3f})  obs "
+                f"({o[0]:+.3f}, {o[1]:+.3f})  p(type): {cells}"
+            )
     # estimates from the first replicate's bank
     first = jax.tree_util.tree_map(lambda a: a[0], states)
     mech, _, w = bank.map_particle(first)
@@ -118,10 +138,14 @@ def run_particle_demo(instance=None, seed: int = 0, steps: int = 10, out: str | 
     err_mean = actuation_error(mean, true)
     if verbose:
         print(evidence_table(est))
-        print(f"MAP particle: {mech.describe()}  (bank-wide weight {w:.3g}); "
-              f"actuation error {100 * err_map:.2f} cm")
-        print(f"posterior mean in MAP type: {mean.describe()}; actuation error "
-              f"{100 * err_mean:.2f} cm")
+        print(
+            f"MAP particle: {mech.describe()}  (bank-wide weight {w:.3g}); "
+            f"actuation error {100 * err_map:.2f} cm"
+        )
+        print(
+            f"posterior mean in MAP type: {mean.describe()}; actuation error "
+            f"{100 * err_mean:.2f} cm"
+        )
         verdict = "correct" if mean.kind.name == true.kind.name else "WRONG"
         print(f"identified type: {mean.kind.name} ({verdict}; true {true.kind.name})")
     if out is not None:
@@ -148,8 +172,15 @@ def particle_demo_figure(true, estimate, names, post_rows, targets, observations
         p = np.array([row[0][h] for row in post_rows])
         lo = np.array([row[1][h] for row in post_rows])
         hi = np.array([row[2][h] for row in post_rows])
-        a0.errorbar(t + 0.05 * (h - len(names) / 2), p, yerr=[np.clip(p - lo, 0, None),
-                    np.clip(hi - p, 0, None)], marker="o", ms=3, capsize=2, label=name)
+        a0.errorbar(
+            t + 0.05 * (h - len(names) / 2),
+            p,
+            yerr=[np.clip(p - lo, 0, None), np.clip(hi - p, 0, None)],
+            marker="o",
+            ms=3,
+            capsize=2,
+            label=name,
+        )
     a0.set_xlabel("actions taken")
     a0.set_ylabel("p(type | observations)")
     a0.set_ylim(-0.02, 1.02)

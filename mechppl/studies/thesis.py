@@ -43,12 +43,24 @@ from mechppl.studies.loop import WORLD_NOISE_CH3, make_closed_loop
 
 #: Thesis §3.6.3, Tables 3.4–3.6 (per 100 runs per strategy).
 THESIS_3_6 = {
-    "random": {"p_true_after_5": 0.70, "p_true_after_10": 0.89, "seconds_per_step": 0.27,
-               "errors": 4},
-    "entropy": {"p_true_after_5": 0.84, "p_true_after_10": 0.97, "seconds_per_step": 5.64,
-                "errors": 3},
-    "racing": {"p_true_after_5": 0.87, "p_true_after_10": 0.99, "seconds_per_step": 0.27,
-               "errors": 0},
+    "random": {
+        "p_true_after_5": 0.70,
+        "p_true_after_10": 0.89,
+        "seconds_per_step": 0.27,
+        "errors": 4,
+    },
+    "entropy": {
+        "p_true_after_5": 0.84,
+        "p_true_after_10": 0.97,
+        "seconds_per_step": 5.64,
+        "errors": 3,
+    },
+    "racing": {
+        "p_true_after_5": 0.87,
+        "p_true_after_10": 0.99,
+        "seconds_per_step": 0.27,
+        "errors": 0,
+    },
 }
 #: Thesis §3.5.2: 119 of 120 trials correct (the one error: random, Latch 1 as fixed);
 #: entropy needs between 1/2 and 2/3 of random's actions for the same confidence.
@@ -66,8 +78,9 @@ class StudySpec:
 
 STUDIES: dict[str, StudySpec] = {
     "thesis-3.5": StudySpec("thesis-3.5", TABLE_3_2, ABSOLUTE, ("random", "entropy"), THESIS_3_5),
-    "thesis-3.6": StudySpec("thesis-3.6", TABLE_3_3, RELATIVE, ("random", "entropy", "racing"),
-                            THESIS_3_6),
+    "thesis-3.6": StudySpec(
+        "thesis-3.6", TABLE_3_3, RELATIVE, ("random", "entropy", "racing"), THESIS_3_6
+    ),
 }
 
 
@@ -77,10 +90,20 @@ def get_study(name: str) -> StudySpec:
     return STUDIES[name]
 
 
-def run_study(name: str, *, seed: int = 0, trials: int = 10, steps: int = 10, k: int = 10,
-              out: str | Path | None = None, progress: bool = True,
-              resolution: float = DEFAULT_RESOLUTION, margin: float = DEFAULT_MARGIN,
-              figures: bool = True, verbose: bool = True) -> dict:
+def run_study(
+    name: str,
+    *,
+    seed: int = 0,
+    trials: int = 10,
+    steps: int = 10,
+    k: int = 10,
+    out: str | Path | None = None,
+    progress: bool = True,
+    resolution: float = DEFAULT_RESOLUTION,
+    margin: float = DEFAULT_MARGIN,
+    figures: bool = True,
+    verbose: bool = True,
+) -> dict:
     """Run a chapter-3 study and write its outputs.
 
     Args:
@@ -117,8 +140,15 @@ def run_study(name: str, *, seed: int = 0, trials: int = 10, steps: int = 10, k:
     bar = tqdm(total=runs * len(spec.strategies), unit="run", desc=name, disable=not progress)
     for si, strategy in enumerate(spec.strategies):
         bar.set_postfix_str(f"{strategy}: compiling")
-        loop = make_closed_loop(filt, spec.pairs, strategy=strategy, action_set=spec.action_set,
-                                steps=steps, k=k, world_noise=WORLD_NOISE_CH3)
+        loop = make_closed_loop(
+            filt,
+            spec.pairs,
+            strategy=strategy,
+            action_set=spec.action_set,
+            steps=steps,
+            k=k,
+            world_noise=WORLD_NOISE_CH3,
+        )
         keys = jax.random.split(jax.random.fold_in(base, si), runs)
         t0 = time.perf_counter()
         compiled = jax.jit(jax.vmap(loop)).lower(keys, world_index).compile()
@@ -128,18 +158,21 @@ def run_study(name: str, *, seed: int = 0, trials: int = 10, steps: int = 10, k:
         t2 = time.perf_counter()
         bar.update(runs)
         records[strategy] = jax.tree_util.tree_map(np.asarray, rec)
-        timing[strategy] = {"compile_seconds": t1 - t0, "run_seconds": t2 - t1,
-                            "seconds_per_step": (t2 - t1) / (runs * steps)}
+        timing[strategy] = {
+            "compile_seconds": t1 - t0,
+            "run_seconds": t2 - t1,
+            "seconds_per_step": (t2 - t1) / (runs * steps),
+        }
     bar.set_postfix_str("done")
     bar.close()
     total = time.perf_counter() - t_start
-    summary = summarise(spec, filt, records, timing, trials=trials, steps=steps, k=k,
-                        seed=seed, total_seconds=total)
+    summary = summarise(
+        spec, filt, records, timing, trials=trials, steps=steps, k=k, seed=seed, total_seconds=total
+    )
     summary["mechppl_version"] = package_version()
     summary["created"] = created
     if out is not None:
-        ds = to_dataset(spec, filt, records, timing, trials=trials, seed=seed, k=k,
-                        created=created)
+        ds = to_dataset(spec, filt, records, timing, trials=trials, seed=seed, k=k, created=created)
         summary["files"] = write_outputs(out, ds, summary, figures=figures)
     if verbose:
         print(format_table(summary))
@@ -148,19 +181,29 @@ def run_study(name: str, *, seed: int = 0, trials: int = 10, steps: int = 10, k:
 
 def _p_true(rec, P, trials):
     true = np.repeat(np.arange(P), trials)
-    post = rec.posterior                                   # (R, T+1, H)
+    post = rec.posterior  # (R, T+1, H)
     return post[np.arange(post.shape[0]), :, true], true
 
 
 def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seconds) -> dict:
     """Per-strategy numbers (JSON-ready)."""
     P = len(spec.pairs)
-    out = {"study": spec.name, "seed": int(seed), "trials": trials, "steps": steps, "k": k,
-           "pairs": list(filt.hypothesis_names), "cells": int(filt.n_cells),
-           "cells_per_pair": [int(v) for v in filt.sizes],
-           "resolution_m": filt.resolution, "margin_m": filt.margin,
-           "action_set": spec.action_set.mode, "total_seconds": total_seconds,
-           "device": str(jax.devices()[0]), "strategies": {}}
+    out = {
+        "study": spec.name,
+        "seed": int(seed),
+        "trials": trials,
+        "steps": steps,
+        "k": k,
+        "pairs": list(filt.hypothesis_names),
+        "cells": int(filt.n_cells),
+        "cells_per_pair": [int(v) for v in filt.sizes],
+        "resolution_m": filt.resolution,
+        "margin_m": filt.margin,
+        "action_set": spec.action_set.mode,
+        "total_seconds": total_seconds,
+        "device": str(jax.devices()[0]),
+        "strategies": {},
+    }
     curves = {}
     for strategy, rec in records.items():
         pt, true = _p_true(rec, P, trials)
@@ -177,8 +220,7 @@ def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seco
             "errors": int(wrong.sum()),
             "errors_per_100": float(100.0 * wrong.mean()),
             "misclassified": [
-                {"true": filt.hypothesis_names[int(t)],
-                 "chosen": filt.hypothesis_names[int(c)]}
+                {"true": filt.hypothesis_names[int(t)], "chosen": filt.hypothesis_names[int(c)]}
                 for t, c in zip(true[wrong], final.argmax(-1)[wrong], strict=True)
             ],
             "p_true_by_step": [float(v) for v in pt.mean(0)],
@@ -196,42 +238,55 @@ def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seco
             n = int(hit[0]) if hit.size else None
             out["strategies"][strategy]["steps_to_random_final_confidence"] = n
             out["strategies"][strategy]["action_ratio_vs_random"] = (
-                None if n is None else n / (len(c) - 1))
-    out["thesis"] = {k2: (list(v) if isinstance(v, tuple) else v)
-                     for k2, v in spec.thesis.items()}
+                None if n is None else n / (len(c) - 1)
+            )
+    out["thesis"] = {k2: (list(v) if isinstance(v, tuple) else v) for k2, v in spec.thesis.items()}
     return out
 
 
 def format_table(summary: dict) -> str:
     """Markdown table of our numbers beside the thesis's."""
     name = summary["study"]
-    lines = [f"{name}: {summary['trials']} trials x {len(summary['pairs'])} true pairs x "
-             f"{summary['steps']} actions, {summary['cells']} cells, seed {summary['seed']}, "
-             f"{summary['total_seconds']:.1f} s end to end", ""]
+    lines = [
+        f"{name}: {summary['trials']} trials x {len(summary['pairs'])} true pairs x "
+        f"{summary['steps']} actions, {summary['cells']} cells, seed {summary['seed']}, "
+        f"{summary['total_seconds']:.1f} s end to end",
+        "",
+    ]
     if name == "thesis-3.6":
         th = summary["thesis"]
-        lines += ["| strategy | P(true) after 5 (thesis) | after 10 (thesis) | "
-                  "s/step (thesis) | errors/100 (thesis) |",
-                  "|---|---|---|---|---|"]
+        lines += [
+            "| strategy | P(true) after 5 (thesis) | after 10 (thesis) | "
+            "s/step (thesis) | errors/100 (thesis) |",
+            "|---|---|---|---|---|",
+        ]
         for s, v in summary["strategies"].items():
             t = th[s]
             lines.append(
                 f"| {s} | {v['p_true_after_5']:.2f} ({t['p_true_after_5']:.2f}) | "
                 f"{v['p_true_after_10']:.2f} ({t['p_true_after_10']:.2f}) | "
                 f"{v['seconds_per_step']:.2g} ({t['seconds_per_step']}) | "
-                f"{v['errors_per_100']:.0f} ({t['errors']}) |")
+                f"{v['errors_per_100']:.0f} ({t['errors']}) |"
+            )
     else:
         th = summary["thesis"]
-        lines += ["| strategy | P(true) after 5 | after 10 | correct | s/step | "
-                  "actions to random's final confidence |", "|---|---|---|---|---|---|"]
+        lines += [
+            "| strategy | P(true) after 5 | after 10 | correct | s/step | "
+            "actions to random's final confidence |",
+            "|---|---|---|---|---|---|",
+        ]
         for s, v in summary["strategies"].items():
             lines.append(
                 f"| {s} | {v['p_true_after_5']:.2f} | {v['p_true_after_10']:.2f} | "
                 f"{v['runs'] - v['errors']}/{v['runs']} | {v['seconds_per_step']:.2g} | "
-                f"{v.get('steps_to_random_final_confidence')} |")
+                f"{v.get('steps_to_random_final_confidence')} |"
+            )
         lo, hi = th["entropy_action_ratio"]
-        lines += ["", f"thesis: {th['correct']}/{th['trials']} correct over both strategies; "
-                  f"entropy needs {lo:.2g}-{hi:.2g} of random's actions"]
+        lines += [
+            "",
+            f"thesis: {th['correct']}/{th['trials']} correct over both strategies; "
+            f"entropy needs {lo:.2g}-{hi:.2g} of random's actions",
+        ]
     return "\n".join(lines)
 
 
@@ -254,29 +309,37 @@ VARIABLE_ATTRS = {
     "strategy": {"long_name": "action-selection strategy"},
     "true_pair": {"long_name": "true model-parameter pair of the simulated world"},
     "trial": {"long_name": "trial number per strategy and true pair", "units": "1"},
-    "push": {"long_name": "action number (push t takes the belief from step t-1 to step t)",
-             "units": "1"},
+    "push": {
+        "long_name": "action number (push t takes the belief from step t-1 to step t)",
+        "units": "1",
+    },
     "step": {"long_name": "number of actions taken (0 = prior)", "units": "1"},
     "hypothesis": {"long_name": "model-parameter pair of the filter"},
     "xy": {"long_name": "workspace axis"},
     "action_index": {"long_name": "index of a candidate action", "units": "1"},
     "action": {"long_name": "index of the chosen candidate action", "units": "1"},
     "target": {"long_name": "commanded target of the gripper", "units": "m"},
-    "valid": {"long_name": "candidate action keeps the target in the workspace (1) or not (0)",
-              "units": "1"},
+    "valid": {
+        "long_name": "candidate action keeps the target in the workspace (1) or not (0)",
+        "units": "1",
+    },
     "observation": {"long_name": "observed handle position", "units": "m"},
-    "true_handle": {"long_name": "noise-free handle position of the true mechanism",
-                    "units": "m"},
+    "true_handle": {"long_name": "noise-free handle position of the true mechanism", "units": "m"},
     "posterior": {"long_name": "posterior probability of the pair", "units": "1"},
-    "log_evidence": {"long_name": "log evidence (natural log) of the pair: "
-                                  "log P(pair) p(observations | pair)", "units": "1"},
+    "log_evidence": {
+        "long_name": "log evidence (natural log) of the pair: log P(pair) p(observations | pair)",
+        "units": "1",
+    },
     "p_true": {"long_name": "posterior probability of the true pair", "units": "1"},
-    "map_pair": {"long_name": "index (into hypothesis) of the maximum a posteriori pair",
-                 "units": "1"},
-    "p_map": {"long_name": "posterior probability of the maximum a posteriori pair",
-              "units": "1"},
-    "step_time": {"long_name": "wall time per action, amortised over the batched runs",
-                  "units": "s"},
+    "map_pair": {
+        "long_name": "index (into hypothesis) of the maximum a posteriori pair",
+        "units": "1",
+    },
+    "p_map": {"long_name": "posterior probability of the maximum a posteriori pair", "units": "1"},
+    "step_time": {
+        "long_name": "wall time per action, amortised over the batched runs",
+        "units": "s",
+    },
 }
 
 
@@ -304,8 +367,9 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
     post = stack("posterior", (T + 1, H))
     le = stack("log_evidence", (T + 1, H))
     idx = np.arange(P)[None, :, None, None]
-    p_true = np.take_along_axis(post, np.broadcast_to(idx, post.shape[:4])[..., None],
-                                axis=-1)[..., 0]
+    p_true = np.take_along_axis(post, np.broadcast_to(idx, post.shape[:4])[..., None], axis=-1)[
+        ..., 0
+    ]
     step_time = np.array([timing[s]["seconds_per_step"] for s in strategies])
     push, step = (*_RUN, "push"), (*_RUN, "step")
     ds = xr.Dataset(
@@ -320,12 +384,23 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
             "p_true": (step, p_true),
             "map_pair": (step, post.argmax(-1)),
             "p_map": (step, post.max(-1)),
-            "step_time": (push, np.broadcast_to(step_time[:, None, None, None],
-                                                (len(strategies), P, trials, T)).copy()),
+            "step_time": (
+                push,
+                np.broadcast_to(
+                    step_time[:, None, None, None], (len(strategies), P, trials, T)
+                ).copy(),
+            ),
         },
-        coords={"strategy": strategies, "true_pair": names, "trial": np.arange(trials),
-                "push": np.arange(1, T + 1), "step": np.arange(T + 1), "hypothesis": names,
-                "xy": ["x", "y"], "action_index": np.arange(A)},
+        coords={
+            "strategy": strategies,
+            "true_pair": names,
+            "trial": np.arange(trials),
+            "push": np.arange(1, T + 1),
+            "step": np.arange(T + 1),
+            "hypothesis": names,
+            "xy": ["x", "y"],
+            "action_index": np.arange(A),
+        },
     )
     for name, attrs in VARIABLE_ATTRS.items():
         ds[name].attrs.update(attrs)
@@ -334,34 +409,43 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
         created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
     from mechppl.studies.loop import WORLD_NOISE_CH3 as world
 
-    settings = {"study": spec.name, "seed": -1 if seed is None else int(seed),
-                "trials": int(trials), "steps": int(T), "k": -1 if k is None else int(k),
-                "strategies": ", ".join(strategies), "action_set": spec.action_set.mode,
-                "pairs": int(P), "cells": int(filt.n_cells), "resolution_m": filt.resolution,
-                "margin_m": filt.margin,
-                "world_sigma_trans_m": float(world.sigma_trans),
-                "world_sigma_obs_m": float(world.sigma_obs),
-                "filter_sigma_trans_m": float(filt.noise.sigma_trans),
-                "filter_sigma_obs_m": float(filt.noise.sigma_obs)}
-    ds.attrs.update({
-        "Conventions": "CF-1.10",
-        "title": f"mechppl study {spec.name}: grid-filter identification of the thesis's "
-                 "mechanisms",
-        "source": f"mechppl {version} (mechppl.studies.thesis.run_study)",
-        "references": "Interactive Bayesian Identification of Kinematic Mechanisms "
-                      "(MIT, 2015), " + ("section 3.6.3" if spec.name == "thesis-3.6"
-                                         else "section 3.5"),
-        "history": f"{created} mechppl {version}: run_study({spec.name!r}, seed={seed}, "
-                   f"trials={trials}, steps={T}, k={k})",
-        "date_created": created,
-        "mechppl_version": version,
-        **settings,
-        "noise": f"world sigma_trans {world.sigma_trans} m, sigma_obs {world.sigma_obs} m; "
-                 f"filter sigma_trans {filt.noise.sigma_trans} m, sigma_obs "
-                 f"{filt.noise.sigma_obs} m",
-        "step_time_note": "amortised: batched run time / (runs * steps) [s]",
-        "step_note": "step 0 is the prior; step t is after t actions (pushes 1..t)",
-    })
+    settings = {
+        "study": spec.name,
+        "seed": -1 if seed is None else int(seed),
+        "trials": int(trials),
+        "steps": int(T),
+        "k": -1 if k is None else int(k),
+        "strategies": ", ".join(strategies),
+        "action_set": spec.action_set.mode,
+        "pairs": int(P),
+        "cells": int(filt.n_cells),
+        "resolution_m": filt.resolution,
+        "margin_m": filt.margin,
+        "world_sigma_trans_m": float(world.sigma_trans),
+        "world_sigma_obs_m": float(world.sigma_obs),
+        "filter_sigma_trans_m": float(filt.noise.sigma_trans),
+        "filter_sigma_obs_m": float(filt.noise.sigma_obs),
+    }
+    ds.attrs.update(
+        {
+            "Conventions": "CF-1.10",
+            "title": f"mechppl study {spec.name}: grid-filter identification of the thesis's "
+            "mechanisms",
+            "source": f"mechppl {version} (mechppl.studies.thesis.run_study)",
+            "references": "Interactive Bayesian Identification of Kinematic Mechanisms "
+            "(MIT, 2015), " + ("section 3.6.3" if spec.name == "thesis-3.6" else "section 3.5"),
+            "history": f"{created} mechppl {version}: run_study({spec.name!r}, seed={seed}, "
+            f"trials={trials}, steps={T}, k={k})",
+            "date_created": created,
+            "mechppl_version": version,
+            **settings,
+            "noise": f"world sigma_trans {world.sigma_trans} m, sigma_obs {world.sigma_obs} m; "
+            f"filter sigma_trans {filt.noise.sigma_trans} m, sigma_obs "
+            f"{filt.noise.sigma_obs} m",
+            "step_time_note": "amortised: batched run time / (runs * steps) [s]",
+            "step_note": "step 0 is the prior; step t is after t actions (pushes 1..t)",
+        }
+    )
     return ds
 
 
@@ -398,15 +482,23 @@ def posterior_figure(ds, strategy: str):
     ncol = 5 if P > 6 else 3
     nrow = int(np.ceil(P / ncol))
     si = list(ds.strategy.values).index(strategy)
-    mean = ds.posterior.mean("trial").values[si]                        # (P, T+1, H)
+    mean = ds.posterior.mean("trial").values[si]  # (P, T+1, H)
     fig = new_figure((3.0 * ncol + 1.6, 2.5 * nrow + 0.6))
     axes = fig.subplots(nrow, ncol, sharey=True, squeeze=False)
     steps = ds.step.values
     for p in range(P):
         ax = axes.flat[p]
         for h, n in enumerate(names):
-            ax.plot(steps, mean[p, :, h], marker="o", ms=2.5, color=f"C{h % 10}",
-                    lw=2.0 if h == p else 1.0, ls="-" if h < 10 else "--", label=_short(n))
+            ax.plot(
+                steps,
+                mean[p, :, h],
+                marker="o",
+                ms=2.5,
+                color=f"C{h % 10}",
+                lw=2.0 if h == p else 1.0,
+                ls="-" if h < 10 else "--",
+                label=_short(n),
+            )
         ax.set_title(f"true: {_short(ds.true_pair.values[p])}", fontsize=9)
         ax.set_ylim(-0.02, 1.02)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -417,10 +509,14 @@ def posterior_figure(ds, strategy: str):
     for ax in axes.flat[P:]:
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside right upper", fontsize=7, title="pair",
-               title_fontsize=8)
-    fig.suptitle(f"{ds.attrs['study']}: mean posterior over pairs, {strategy} actions "
-                 f"({ds.sizes['trial']} trial(s) per true pair)", fontsize=10)
+    fig.legend(
+        handles, labels, loc="outside right upper", fontsize=7, title="pair", title_fontsize=8
+    )
+    fig.suptitle(
+        f"{ds.attrs['study']}: mean posterior over pairs, {strategy} actions "
+        f"({ds.sizes['trial']} trial(s) per true pair)",
+        fontsize=10,
+    )
     return fig
 
 
@@ -428,8 +524,10 @@ def plot_posteriors(ds, out: Path) -> list[Path]:
     """One figure per strategy, ``posterior_<strategy>.png`` in ``out``; returns paths."""
     from mechppl.plotting import save_figure
 
-    return [save_figure(posterior_figure(ds, str(s)), Path(out) / f"posterior_{s}.png",
-                        dpi=110) for s in ds.strategy.values]
+    return [
+        save_figure(posterior_figure(ds, str(s)), Path(out) / f"posterior_{s}.png", dpi=110)
+        for s in ds.strategy.values
+    ]
 
 
 def _mean_se(x):
@@ -461,7 +559,7 @@ def strategies_figure(ds):
     for i, s in enumerate(strategies):
         sel = ds.sel(strategy=s)
         for var, ls, marker, _ in quantities:
-            x = sel[var].values.reshape(-1, len(steps))                     # (runs, T+1)
+            x = sel[var].values.reshape(-1, len(steps))  # (runs, T+1)
             m, se = _mean_se(x)
             ax.plot(steps, m, ls=ls, marker=marker, ms=3, color=f"C{i}")
             ax.fill_between(steps, m - se, m + se, color=f"C{i}", alpha=0.15, lw=0)
@@ -470,21 +568,25 @@ def strategies_figure(ds):
         ax.plot([], [], color=f"C{i}", lw=4, label=s)
     for _, ls, marker, what in quantities:
         ax.plot([], [], color="k", ls=ls, marker=marker, ms=3, label=what)
-    ax.set(xlabel="actions taken (0 = prior)", ylabel="posterior probability",
-           ylim=(-0.02, 1.02))
+    ax.set(xlabel="actions taken (0 = prior)", ylabel="posterior probability", ylim=(-0.02, 1.02))
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     runs = ds.sizes["true_pair"] * ds.sizes["trial"]
-    ax.set_title(f"{ds.attrs['study']}: mean ± s.e. over {runs} runs per strategy",
-                 fontsize=10)
+    ax.set_title(f"{ds.attrs['study']}: mean ± s.e. over {runs} runs per strategy", fontsize=10)
     outside_legend(ax, fontsize=8)
     mean_pt = ds.p_true.mean("trial")
     pairs = [_short(n) for n in ds.true_pair.values]
     im = None
     for i, s in enumerate(strategies):
         a = axd[s]
-        im = a.imshow(mean_pt.sel(strategy=s).values, vmin=0, vmax=1, cmap="viridis",
-                      aspect="auto", interpolation="nearest",
-                      extent=(steps[0] - 0.5, steps[-1] + 0.5, P - 0.5, -0.5))
+        im = a.imshow(
+            mean_pt.sel(strategy=s).values,
+            vmin=0,
+            vmax=1,
+            cmap="viridis",
+            aspect="auto",
+            interpolation="nearest",
+            extent=(steps[0] - 0.5, steps[-1] + 0.5, P - 0.5, -0.5),
+        )
         a.set_yticks(np.arange(P), pairs if i == 0 else [""] * P, fontsize=7)
         a.xaxis.set_major_locator(MaxNLocator(integer=True))
         a.set_xlabel("actions taken")

@@ -10,8 +10,7 @@ import pytest
 NOTEBOOK = Path(__file__).resolve().parents[2] / "examples" / "chapter4.ipynb"
 #: the calls that make a figure (each shown once: Occam and projection panels called twice,
 #: the posterior maps, the hinge)
-FIGURES = ("F.occam_figure(", "F.projection_figure(", "F.posterior_maps_figure(",
-           "F.hinge_figure(")
+FIGURES = ("F.occam_figure(", "F.projection_figure(", "F.posterior_maps_figure(", "F.hinge_figure(")
 
 
 def test_chapter4_notebook_runs_and_shows_figures(tmp_path, monkeypatch):
@@ -21,16 +20,26 @@ def test_chapter4_notebook_runs_and_shows_figures(tmp_path, monkeypatch):
     # a kernelspec for *this* interpreter, so a fresh CI venv works without registration
     spec = tmp_path / "kernels" / "mechppl-test"
     spec.mkdir(parents=True)
-    (spec / "kernel.json").write_text(json.dumps({
-        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
-        "display_name": "mechppl test", "language": "python"}))
+    (spec / "kernel.json").write_text(
+        json.dumps(
+            {
+                "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+                "display_name": "mechppl test",
+                "language": "python",
+            }
+        )
+    )
     monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
     # the kernel's own backend, as a user's: no Agg inherited from the test environment
     monkeypatch.delenv("MPLBACKEND", raising=False)
     nb = nbformat.read(NOTEBOOK, as_version=4)
     assert not any("matplotlib.use" in c.source for c in nb.cells if c.cell_type == "code")
-    client = nbclient.NotebookClient(nb, kernel_name="mechppl-test", timeout=300,
-                                     resources={"metadata": {"path": str(NOTEBOOK.parent)}})
+    client = nbclient.NotebookClient(
+        nb,
+        kernel_name="mechppl-test",
+        timeout=300,
+        resources={"metadata": {"path": str(NOTEBOOK.parent)}},
+    )
     client.execute()
     code = [c for c in nb.cells if c.cell_type == "code"]
     text = "".join(o.get("text", "") for c in code for o in c.get("outputs", []))
@@ -45,7 +54,7 @@ def test_chapter4_notebook_runs_and_shows_figures(tmp_path, monkeypatch):
         n = sum(c.source.count(call) for call in FIGURES)
         if n:
             expected[i] = n
-    assert len(expected) == 4                     # the figure cells are where we think
+    assert len(expected) == 4  # the figure cells are where we think
     shown = {i: images(code[i]) for i in expected}
     assert shown == expected
     assert sum(images(c) for c in code) == sum(expected.values()) == 6

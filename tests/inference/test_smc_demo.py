@@ -11,8 +11,15 @@ from mechppl.inference.smc_demo import run_particle_demo  # noqa: E402
 
 def test_particle_demo_runs(tmp_path, capsys):
     out = tmp_path / "demo.png"
-    rc = run_particle_demo(instance="table-3.3/prismatic-1", seed=0, steps=3, out=str(out),
-                           n_particles=300, replicates=2, types=("free", "fixed", "prismatic"))
+    rc = run_particle_demo(
+        instance="table-3.3/prismatic-1",
+        seed=0,
+        steps=3,
+        out=str(out),
+        n_particles=300,
+        replicates=2,
+        types=("free", "fixed", "prismatic"),
+    )
     assert rc == 0 and out.stat().st_size > 1000
     text = capsys.readouterr().out
     assert text.count("step ") >= 3 and "[" in text and "identified type" in text

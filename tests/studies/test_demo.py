@@ -25,10 +25,16 @@ def test_demo_dispatches_particle_filter(monkeypatch):
     mod = types.ModuleType("mechppl.inference.smc_demo")
     mod.run_particle_demo = lambda **kw: calls.update(kw) or {"ok": True}
     monkeypatch.setitem(sys.modules, "mechppl.inference.smc_demo", mod)
-    assert run_demo(instance="table-3.3/free", seed=4, steps=2, filter="particle",
-                    out=None, n_particles=10) == {"ok": True}
-    assert calls == {"instance": "table-3.3/free", "seed": 4, "steps": 2, "out": None,
-                     "n_particles": 10}
+    assert run_demo(
+        instance="table-3.3/free", seed=4, steps=2, filter="particle", out=None, n_particles=10
+    ) == {"ok": True}
+    assert calls == {
+        "instance": "table-3.3/free",
+        "seed": 4,
+        "steps": 2,
+        "out": None,
+        "n_particles": 10,
+    }
 
 
 def test_demo_bad_input():
