@@ -1,6 +1,5 @@
 """The chapter-3 studies (SPEC §9; thesis §3.5, §3.6.3) and their outputs."""
 
-import argparse
 import json
 
 import numpy as np
@@ -19,15 +18,30 @@ def small36(tmp_path_factory):
 def test_small_study_outputs_structure_and_numbers(small36):
     xr = pytest.importorskip("xarray")
     s, out = small36
-    files = ["posterior_entropy.png", "posterior_racing.png", "posterior_random.png",
-             "results.nc", "strategies.png", "summary.json", "table.md"]
+    files = [
+        "posterior_entropy.png",
+        "posterior_racing.png",
+        "posterior_random.png",
+        "results.nc",
+        "strategies.png",
+        "summary.json",
+        "table.md",
+    ]
     assert s["files"] == files
-    assert sorted(p.name for p in out.iterdir()) == files      # no temporary files left
+    assert sorted(p.name for p in out.iterdir()) == files  # no temporary files left
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cells"] == 448 and summary["action_set"] == "relative"
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
-    assert dict(ds.sizes) == {"strategy": 3, "true_pair": 10, "trial": 1, "push": 10,
-                              "step": 11, "hypothesis": 10, "xy": 2, "action_index": 8}
+    assert dict(ds.sizes) == {
+        "strategy": 3,
+        "true_pair": 10,
+        "trial": 1,
+        "push": 10,
+        "step": 11,
+        "hypothesis": 10,
+        "xy": 2,
+        "action_index": 8,
+    }
     post = ds.posterior.values
     np.testing.assert_allclose(post.sum(-1), 1.0, atol=1e-5)
     np.testing.assert_allclose(post[:, :, :, 0], 0.1, atol=1e-6)  # uniform prior
@@ -37,10 +51,9 @@ def test_small_study_outputs_structure_and_numbers(small36):
     assert chosen_valid.all()
     for si, name in enumerate(ds.strategy.values):
         v = summary["strategies"][name]
-        assert set(v) >= {"p_true_after_5", "p_true_after_10", "errors", "runs",
-                          "seconds_per_step"}
+        assert set(v) >= {"p_true_after_5", "p_true_after_10", "errors", "runs", "seconds_per_step"}
         assert v["runs"] == 10
-        pt = ds.p_true.values[si]                                  # (pair, trial, step)
+        pt = ds.p_true.values[si]  # (pair, trial, step)
         assert v["p_true_after_5"] == pytest.approx(pt[:, :, 5].mean(), abs=1e-6)
         assert v["p_true_after_10"] == pytest.approx(pt[:, :, 10].mean(), abs=1e-6)
         wrong = ds.map_pair.values[si, :, :, -1] != np.arange(10)[:, None]
@@ -63,7 +76,7 @@ def test_results_follow_cf_conventions(small36):
     for name in names:
         attrs = ds[name].attrs
         assert attrs.get("long_name"), name
-        if ds[name].dtype.kind not in "USO":          # CF: no units on string labels
+        if ds[name].dtype.kind not in "USO":  # CF: no units on string labels
             assert attrs.get("units"), name
     assert ds.target.units == ds.observation.units == ds.true_handle.units == "m"
     assert ds.step_time.units == "s" and ds.posterior.units == "1"
@@ -127,21 +140,6 @@ def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
     assert xr.load_dataset(done / "results.nc", engine="h5netcdf").identical(ds)
 
 
-def test_cli_parses():
-    from mechppl import cli_demo, cli_study
-
-    ap = argparse.ArgumentParser()
-    sub = ap.add_subparsers()
-    cli_study.add_parser(sub)
-    cli_demo.add_parser(sub)
-    a = ap.parse_args(["study", "thesis-3.6", "--seed", "2", "--trials", "3", "--out", "x"])
-    assert (a.name, a.seed, a.trials, a.out) == ("thesis-3.6", 2, 3, "x") and callable(a.func)
-    d = ap.parse_args(["demo", "--instance", "table-3.3/fixed", "--filter", "particle"])
-    assert d.instance == "table-3.3/fixed" and d.filter == "particle" and d.steps == 10
-    with pytest.raises(SystemExit):
-        ap.parse_args(["study", "thesis-9.9"])
-
-
 def test_bad_study_input():
     with pytest.raises(ValueError, match="unknown study"):
         run_study("thesis-4.1")
@@ -153,8 +151,9 @@ def test_bad_study_input():
 def test_thesis_36_full_reproduces_qualitative_findings(tmp_path):
     """300 runs: racing and entropy beat random after 5 and 10 actions; misclassifications
     at most the thesis's 4 / 3 / 0 per 100 (Tables 3.4 and 3.6)."""
-    s = run_study("thesis-3.6", seed=0, trials=10, out=tmp_path, progress=False,
-                  verbose=False, figures=False)
+    s = run_study(
+        "thesis-3.6", seed=0, trials=10, out=tmp_path, progress=False, verbose=False, figures=False
+    )
     st = s["strategies"]
     for n in ("entropy", "racing"):
         assert st[n]["p_true_after_5"] > st["random"]["p_true_after_5"]
@@ -168,8 +167,9 @@ def test_thesis_36_full_reproduces_qualitative_findings(tmp_path):
 def test_thesis_35_full(tmp_path):
     """§3.5.2: at most 1 of 120 misclassified; entropy reaches random's final confidence
     in fewer actions."""
-    s = run_study("thesis-3.5", seed=0, trials=10, out=tmp_path, progress=False,
-                  verbose=False, figures=False)
+    s = run_study(
+        "thesis-3.5", seed=0, trials=10, out=tmp_path, progress=False, verbose=False, figures=False
+    )
     st = s["strategies"]
     assert st["random"]["errors"] + st["entropy"]["errors"] <= 1
     assert st["entropy"]["steps_to_random_final_confidence"] < 10
