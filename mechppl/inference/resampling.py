@@ -10,10 +10,27 @@ unbiased: the expected number of copies of particle i is ``n * weights[i]``.
 * ``residual``: ``floor(n w_i)`` deterministic copies, the rest multinomial on the
   residual weights.
 
+**A zero-weight particle is never selected** (issue #8), whatever the dtype and size.
+``jnp.cumsum`` is a blocked parallel sum on CPU (and GPU): in float32 its partial sums are
+not monotone — over 1e6 weights with 99 % exact zeros it decreased at ~1,100 places, so
+particles of weight exactly zero got CDF steps of an ulp or so and came back (~45 dead
+ancestors per systematic call at 1e6). :func:`_cdf` therefore builds the CDF as
+
+    C_i = max_{j ≤ i, w_j > 0} S_j   (0 if no such j),   S = cumsum(w),
+
+i.e. the running maximum (``lax.cummax``) of the cumulative sum taken only at
+positive-weight particles. C is monotone non-decreasing and, by construction,
+C_i = C_{i-1} wherever w_i = 0. The search returns the index i with
+C_{i-1} ≤ u < C_i (``side="right"``), an empty interval when w_i = 0; with C normalised so
+that C_{M-1} = 1 exactly and every uniform clamped into [0, 1) (a float32 ``(k + u)/n`` can
+round up to 1), every returned index has C_i > C_{i-1} and so w_i > 0. The sum
+accumulates in float64 when ``jax_enable_x64`` is on (more accurate bins; the guarantee
+holds in either precision).
+
 Float32 guard: the cumulative sum of float32 weights can end slightly below one, so a
-uniform near one would fall past the last bin and index ``M``. Each scheme divides the
-cumulative sum by its last entry, pins the last entry to exactly one and clips the
-indices to ``M - 1`` (cf. blackjax's ``tests/smc/test_resampling.py``).
+uniform near one would fall past the last bin and index ``M``. The CDF is divided by its
+last entry and pinned to exactly one there, uniforms are clamped below one and the
+indices clipped to ``M - 1`` (cf. blackjax's ``tests/smc/test_resampling.py``).
 """
 
 from __future__ import annotations
@@ -28,15 +45,37 @@ Resampler = Callable[[jax.Array, jax.Array, int], jax.Array]
 
 
 def _cdf(weights):
-    """Cumulative sum of ``weights`` (M,) normalised to end at exactly 1."""
-    c = jnp.cumsum(weights)
-    c = c / c[-1]
+    """Monotone CDF (M,) of ``weights`` (M,), flat at every zero weight, ending at exactly 1.
+
+    ``C_i = max_{j ≤ i, w_j > 0} cumsum(w)_j`` divided by its last entry (module docstring).
+    Float64 when x64 is enabled, else the weights' dtype. If every weight is zero the
+    result is NaN-free but meaningless (callers pass weights with a positive sum).
+    """
+    acc = jnp.float64 if jax.config.jax_enable_x64 else weights.dtype
+    w = weights.astype(acc)
+    s = jnp.cumsum(w)
+    c = jax.lax.cummax(jnp.where(w > 0, s, jnp.zeros((), acc)))
+    total = c[-1]
+    c = c / jnp.where(total > 0, total, jnp.ones((), acc))
     return c.at[-1].set(1.0)
 
 
+def _below_one(u, dtype):
+    """``u`` cast to ``dtype`` and clamped into [0, 1): the largest value is 1 − ulp."""
+    u = jnp.asarray(u).astype(dtype)
+    return jnp.clip(
+        u, jnp.zeros((), dtype), jnp.nextafter(jnp.ones((), dtype), jnp.zeros((), dtype))
+    )
+
+
 def _sorted_search(weights, u):
-    """Indices of the bins of ``_cdf(weights)`` containing the uniforms ``u``."""
-    idx = jnp.searchsorted(_cdf(weights), u, side="right")
+    """Indices (n,) int32 of the bins of ``_cdf(weights)`` holding the uniforms ``u`` (n,).
+
+    Every index returned has positive weight (module docstring), provided the weights have
+    a positive sum.
+    """
+    c = _cdf(weights)
+    idx = jnp.searchsorted(c, _below_one(u, c.dtype), side="right")
     return jnp.clip(idx, 0, weights.shape[0] - 1).astype(jnp.int32)
 
 
@@ -70,7 +109,12 @@ def multinomial(key, weights, n: int):
 
 
 def residual(key, weights, n: int):
-    """Residual resampling: ``floor(n w)`` copies, the remainder multinomial on residuals."""
+    """Residual resampling: ``floor(n w)`` copies, the remainder multinomial on residuals.
+
+    The deterministic slots search the int32 cumulative counts, which are exact and
+    monotone, so a particle with count 0 gets no slot; a zero weight has count 0 and
+    residual 0, so the multinomial part (:func:`_sorted_search`) never takes it either.
+    """
     m = weights.shape[0]
     nw = n * weights
     counts = jnp.floor(nw).astype(jnp.int32)
@@ -110,6 +154,4 @@ def get_resampler(name: str | Resampler) -> Resampler:
         return RESAMPLERS[key]
     close = difflib.get_close_matches(key, list(RESAMPLERS), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ValueError(
-        f"unknown resampling scheme {name!r}{hint} (known: {', '.join(RESAMPLERS)})"
-    )
+    raise ValueError(f"unknown resampling scheme {name!r}{hint} (known: {', '.join(RESAMPLERS)})")
