@@ -38,12 +38,12 @@ def _check_parent(path: Path, what: str) -> None:
         raise OutputPathError(f"{what} {str(path)!r}: folder {str(parent)!r} is not writable")
 
 
-def _writable_fs(path: Path) -> bool:
+def _writable_fs(path: Path, what: str) -> bool:
     """False for pseudo file systems (``/proc``, ``/sys``) where files cannot be created."""
     try:
         p = path.resolve()
     except (OSError, RuntimeError) as err:  # a symlink loop
-        raise OutputPathError(f"{str(path)!r}: {err}") from err
+        raise OutputPathError(f"{what} {str(path)!r}: too many levels of symbolic links") from err
     return not any(str(p).startswith(root) for root in ("/proc/", "/sys/", "/dev/"))
 
 
@@ -59,7 +59,7 @@ def check_output_file(path, what: str = "output file") -> Path:
     path = Path(path)
     if path.is_dir():
         raise OutputPathError(f"{what} {str(path)!r} is a folder, not a file")
-    if not _writable_fs(path):
+    if not _writable_fs(path, what):
         raise OutputPathError(f"{what} {str(path)!r}: cannot write files there")
     _check_parent(path, what)
     if path.exists() and not os.access(path, os.W_OK):
@@ -76,7 +76,7 @@ def check_output_dir(path, what: str = "output folder") -> Path:
     if str(path).strip() == "":
         raise OutputPathError(f"{what}: empty path")
     path = Path(path)
-    if not _writable_fs(path):
+    if not _writable_fs(path, what):
         raise OutputPathError(f"{what} {str(path)!r}: cannot write files there")
     if path.exists():
         if not path.is_dir():
