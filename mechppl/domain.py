@@ -46,7 +46,7 @@ _B = np.array(
         (0.12, 0.12),
     ]
 )
-#: The 24 actuation targets of SPEC §7 (clockwise B1, B1/2, B1, B2, B2/2, B2, ...), (24, 2).
+#: The 24 actuation targets of thesis §5.4.1, Fig. 5-3 (clockwise B1, B1/2, B1, B2, ...), (24, 2).
 EVAL24: np.ndarray = np.concatenate([np.stack([b, b / 2, b]) for b in _B], axis=0)
 EVAL24.setflags(write=False)
 

@@ -1,4 +1,4 @@
-"""The actuation metric of SPEC §7 (thesis §5.4.1), the confusion matrix, and a figure like
+"""The actuation metric of thesis §5.4.1 (Fig. 5-3), the confusion matrix, and a figure like
 the thesis's Figs. 5-4 / 5-5.
 
 Actuation error: reset the estimate's configuration so its handle is at the origin
@@ -74,7 +74,7 @@ def actuation(estimate: Mechanism, truth: Mechanism, targets=EVAL24,
 
 def actuation_error(estimate: Mechanism, truth: Mechanism, targets=EVAL24,
                     controller: Controller = DEFAULT_CONTROLLER) -> float:
-    """Mean handle distance [m] between estimate and truth along ``targets`` (SPEC §7)."""
+    """Mean handle distance [m] between estimate and truth along ``targets`` (thesis §5.4.1)."""
     return actuation(estimate, truth, targets, controller).error
 
 

@@ -1,4 +1,4 @@
-"""The actuation metric of SPEC §7 (thesis §5.4.1) and the confusion matrix."""
+"""The actuation metric of thesis §5.4.1 (Fig. 5-3) and the confusion matrix."""
 
 import matplotlib
 
@@ -26,7 +26,7 @@ def test_identical_mechanisms_score_zero():
 
 def test_free_vs_fixed_is_mean_target_distance():
     # free reaches every EVAL24 target exactly (all within the 0.5 m reach of the
-    # controller); fixed stays at the origin: the error is the mean |target| (SPEC §7)
+    # controller); fixed stays at the origin: the error is the mean |target| (thesis §5.4.1)
     free, fixed = Mechanism(FREE, ()), Mechanism(FIXED, ())
     ref = np.mean(np.linalg.norm(EVAL24, axis=1))
     assert actuation_error(free, fixed) == pytest.approx(ref, abs=1e-6)

@@ -3,12 +3,13 @@
 See ``docs/analysis.md`` for the decisions and ``examples/chapter4.ipynb`` for a walk-through.
 """
 
-from mechppl.analysis.bimodality import HingePosterior, hinge_example, hinge_figure
+from mechppl.analysis.bimodality import HingePosterior, hinge_example
 from mechppl.analysis.diagnostics import (
     TypeDiagnostics,
     format_decomposition,
     occam_decomposition,
 )
+from mechppl.analysis.figures import hinge_figure
 from mechppl.analysis.model_quality import (
     ModelCheck,
     TangentStudy,

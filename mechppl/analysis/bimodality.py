@@ -77,33 +77,3 @@ def hinge_example(radius: float = 0.5, target=(0.0, 0.10), obs=(0.005, 0.10), *,
     modes.sort(key=lambda m: -m[2])
     pivots = -r * np.stack([np.cos(alpha), np.sin(alpha)], 1)
     return HingePosterior(alpha, pivots, density, modes, a, o, r)
-
-
-def hinge_figure(result: HingePosterior):
-    """Two panels: the posterior density over α₀, and the hinge positions in the plane
-    coloured by it, with the two modes' door arcs, the action and the observation."""
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4.2))
-    ax1.plot(result.alpha0, result.density, color="C0")
-    for a0, _, m in result.modes:
-        ax1.axvline(a0, color="C3", ls="--", lw=1)
-        ax1.annotate(f"mass {m:.2f}", (a0, result.density.max() * 0.9), ha="center")
-    ax1.set(xlabel="hinge angle α₀ [rad]", ylabel="posterior density [1/rad]",
-            title="Hinge posterior after one forward move")
-    sc = ax2.scatter(result.pivots[:, 0], result.pivots[:, 1], c=result.density, s=6,
-                     cmap="viridis")
-    fig.colorbar(sc, ax=ax2, label="density [1/rad]")
-    for a0, piv, _ in result.modes:
-        s = np.linspace(-0.6, 0.6, 100) / result.radius
-        ang = a0 + s
-        ax2.plot(piv[0] + result.radius * np.cos(ang), piv[1] + result.radius * np.sin(ang),
-                 color="C3", lw=1)
-        ax2.plot(*piv, "x", color="C3", ms=9)
-    ax2.annotate("", xy=result.target, xytext=(0, 0), arrowprops={"arrowstyle": "->"})
-    ax2.plot(0, 0, "o", mfc="none", mec="g", ms=8, label="start")
-    ax2.plot(*result.obs, "o", mfc="none", mec="m", ms=8, label="observation")
-    ax2.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title="Hinge positions")
-    ax2.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    return fig

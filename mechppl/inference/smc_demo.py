@@ -5,7 +5,7 @@ pushed with uniformly random valid actions in the thesis's chapter-5 noise setti
 σ_trans 0.025 m, σ_obs 0.01 m; filter 0.10 / 0.01). ``replicates`` independent banks run
 side by side (one ``vmap``); each step prints the pooled type posterior with its interval
 over the replicates. The run ends with the MAP particle, the posterior mean within the MAP
-type, their actuation errors (SPEC §7), the evidence table, and a figure.
+type, their actuation errors (thesis §5.4.1), the evidence table, and a figure.
 """
 
 from __future__ import annotations

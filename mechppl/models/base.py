@@ -16,6 +16,7 @@ To add a type, subclass :class:`MechanismType` and implement ``start``, ``handle
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -296,14 +297,26 @@ class Mechanism:
     def describe(self) -> str:
         """One line: type, θ and the explicit (thesis) parameters."""
         p = ", ".join(
-            f"{k}={v:.4g} {u}"
+            f"{k}={format_number(v)} {u}"
             for (k, v), u in zip(self.params.items(), self.kind.param_units, strict=True)
         )
-        e = ", ".join(f"{k}={_fmt(v)}" for k, v in self.kind.explicit(self.theta).items())
+        e = ", ".join(f"{k}={format_value(v)}" for k, v in self.kind.explicit(self.theta).items())
         return f"{self.name} ({self.kind.name}{': ' + p if p else ''}{'; ' + e if e else ''})"
 
 
-def _fmt(v) -> str:
-    if isinstance(v, (tuple, list, np.ndarray)):
-        return "(" + ", ".join(f"{float(u):.4g}" for u in v) + ")"
-    return f"{float(v):.4g}"
+def format_number(v, digits: int = 4, tiny: float = 1e-6) -> str:
+    """``v`` with ``digits`` significant digits; ``|v| < tiny`` (float32 round-off such as
+    -2.36e-08) prints as ``0``, and there is no negative zero."""
+    v = float(v)
+    if math.isfinite(v) and abs(v) < tiny:
+        return "0"
+    s = f"{v:.{digits}g}"
+    return "0" if s == "-0" else s
+
+
+def format_value(v, digits: int = 4) -> str:
+    """A number or a point ``(x, y)``, formatted by :func:`format_number`."""
+    if isinstance(v, (tuple, list)) or (hasattr(v, "shape") and getattr(v, "ndim", 0) > 0):
+        return "(" + ", ".join(format_number(u, digits) for u in v) + ")"
+    return format_number(v, digits)
+

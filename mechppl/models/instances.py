@@ -11,7 +11,7 @@ from __future__ import annotations
 import difflib
 import math
 
-from mechppl.models.base import Mechanism
+from mechppl.models.base import Mechanism, format_number, format_value
 from mechppl.models.registry import FIXED, FREE, LATCH1, LATCH2, PRISMATIC, REVOLUTE
 
 _S = 0.44 / math.sqrt(2)
@@ -105,23 +105,6 @@ def instance_names() -> tuple[str, ...]:
 
 #: Explicit parameters measured in radians (all others are in metres).
 _ANGLES = frozenset({"angle", "alpha_latch", "axis_angle"})
-
-
-def format_number(v, digits: int = 4, tiny: float = 1e-6) -> str:
-    """``v`` with ``digits`` significant digits; ``|v| < tiny`` (float32 round-off such as
-    -2.36e-08) prints as ``0``, and there is no negative zero."""
-    v = float(v)
-    if math.isfinite(v) and abs(v) < tiny:
-        return "0"
-    s = f"{v:.{digits}g}"
-    return "0" if s == "-0" else s
-
-
-def format_value(v, digits: int = 4) -> str:
-    """A number or a point ``(x, y)``, formatted by :func:`format_number`."""
-    if isinstance(v, (tuple, list)) or (hasattr(v, "shape") and getattr(v, "ndim", 0) > 0):
-        return "(" + ", ".join(format_number(u, digits) for u in v) + ")"
-    return format_number(v, digits)
 
 
 def describe_instance(name: str) -> str:
