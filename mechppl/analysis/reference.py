@@ -246,8 +246,8 @@ class ReferenceFilter:
         return jnp.stack([logsumexp(lw) for lw in state.log_w])
 
     def posterior(self, state) -> jnp.ndarray:
-        le = self.log_evidence(state)
-        return jnp.exp(le - logsumexp(le))
+        # softmax subtracts the maximum first: no float32 ties at |le| ~ 1e9 (issue #8)
+        return jax.nn.softmax(self.log_evidence(state))
 
     def sample_observation(self, state, key, target) -> jnp.ndarray:
         """One predictive draw (2,); pure JAX (vmappable over keys)."""

@@ -153,3 +153,14 @@ def test_reference_bad_input():
         hinge_example(radius=0.0)
     with pytest.raises(ValueError):
         tangent_study(jax.random.key(0), model_bias=(1.5,))
+
+
+@pytest.mark.parametrize("far", [1e4, 1e6, 1e7, -3e5])
+def test_reference_posterior_is_a_distribution_under_extreme_observations(far):
+    # issue #8 item 1's property for the quadrature filter: normalised max-first (softmax),
+    # so float32 ties at |log evidence| ~ 1e9 cannot make it sum to more than one
+    f = ReferenceFilter()
+    s = f.update(f.init(), None, np.array([0.12, 0.0]), np.array([far, far / 3]))
+    p = np.asarray(f.posterior(s))
+    assert np.all(np.isfinite(p)) and np.all((p >= 0) & (p <= 1))
+    assert p.sum() == pytest.approx(1.0, abs=1e-6)
