@@ -19,6 +19,22 @@ says whether the latest update began by resampling. Particles also carry their *
 index (the prior draw they descend from) for the single-run variance estimator in
 :mod:`mechppl.inference.evidence`.
 
+**Unexplained observations** (issue #8). A Gaussian likelihood is never zero, so an
+observation 100 m from every handle still gives a normalised posterior — one that is
+confident and meaningless. Each update therefore records the best per-particle
+log-likelihood max_{m,i} log p(o_t | x_t,i) over every type and particle
+(``BankTrace.best_log_lik``) and counts the steps where it falls below
+:func:`mechppl.inference.base.unexplained_log_lik` (``BankState.n_unexplained``);
+:meth:`ParticleBank.diagnosis` / :meth:`ParticleBank.explains_data` report it (as the
+grid filter's do) and the user-facing ``run``, ``run_replicates`` and ``update`` warn with
+:class:`~mechppl.inference.base.NoHypothesisExplainsData`. Noise below
+:data:`MIN_SIGMA` (1e-6 m) is refused: a float32 handle position is only resolved to
+~1e-8–1e-7 m, so a narrower likelihood measures rounding, not the mechanism.
+
+**Dtype.** Every array the bank carries is in its ``dtype``, whatever the model functions
+return (with ``jax_enable_x64`` on, e.g. ``jnp.ones`` in a type's ``config_scale`` is
+float64); the bank casts at the model boundary so a float32 bank runs under x64.
+
 **Zero likelihood.** If every particle of a type gets zero likelihood (possible with the
 bounded ``observation="disc"`` model; the Gaussian one is never exactly zero in log
 space), the increment is −∞: its log evidence becomes −∞ and stays so, its weights are
@@ -32,6 +48,7 @@ One update is a pure jitted function, a run is a ``lax.scan``, replicates a ``vm
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -41,6 +58,11 @@ import numpy as np
 from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
+from mechppl.inference.base import (
+    UNEXPLAINED_TAIL,
+    NoHypothesisExplainsData,
+    unexplained_log_lik,
+)
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
 from mechppl.models.noise import Noise, check_noise, get_noise, perturb
@@ -51,6 +73,12 @@ from mechppl.models.simulate import step_all
 DEFAULT_TYPES: tuple[MechanismType, ...] = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1)
 
 _OBSERVATION_MODELS = ("gaussian", "disc")
+
+#: Smallest noise standard deviation (σ_trans, σ_obs) and disc radius a bank accepts [m].
+#: A float32 handle near the workspace (|h| ≲ 1 m) is resolved to ~6e-8 m and the
+#: kinematics add a few ulps, so at σ = 1e-6 m rounding moves log p(o | x) by ≲ 0.01 nat;
+#: below it the likelihood measures rounding rather than the mechanism (issue #8).
+MIN_SIGMA = 1e-6
 
 
 class TypeParticles(NamedTuple):
@@ -78,10 +106,19 @@ class TypeParticles(NamedTuple):
 
 
 class BankState(NamedTuple):
-    """State of the bank: one :class:`TypeParticles` per type, and the step count ``t``."""
+    """State of the bank.
+
+    Attributes:
+        types: one :class:`TypeParticles` per type.
+        t: () int32 number of updates so far.
+        n_unexplained: () int32 number of updates whose best per-particle log-likelihood
+            over every type and particle fell below :meth:`ParticleBank.unexplained_floor`
+            (no hypothesis explains that observation).
+    """
 
     types: tuple[TypeParticles, ...]
     t: jax.Array
+    n_unexplained: jax.Array
 
 
 class BankTrace(NamedTuple):
@@ -91,11 +128,16 @@ class BankTrace(NamedTuple):
         log_evidence: (T, H) running log evidence after each step.
         ess: (T, H) ESS after each step's reweighting.
         resampled: (T, H) whether each step began by resampling.
+        best_log_lik: (T,) best per-particle log p(o_t | x_t,i) over every type and
+            particle [nats].
+        unexplained: (T,) bool, ``best_log_lik`` below the bank's unexplained floor.
     """
 
     log_evidence: jax.Array
     ess: jax.Array
     resampled: jax.Array
+    best_log_lik: jax.Array
+    unexplained: jax.Array
 
 
 def _check_x64(dtype: str) -> None:
@@ -116,7 +158,8 @@ class ParticleBank:
         types: mechanism types (or names), one filter each; default free, fixed,
             revolute, prismatic, latch-1 (thesis §5.4.2).
         n_particles: particles per type (thesis: 10,000).
-        noise: the filter's noise (default: thesis ch. 5, σ_trans 0.10 m, σ_obs 0.01 m).
+        noise: the filter's noise (default: thesis ch. 5, σ_trans 0.10 m, σ_obs 0.01 m);
+            both finite and at least :data:`MIN_SIGMA` (1e-6 m).
         resampling: ``"systematic"`` (default), ``"stratified"``, ``"multinomial"``,
             ``"residual"``.
         ess_threshold: resample when ESS < ess_threshold · n; 0 never resamples, 1 always.
@@ -125,7 +168,7 @@ class ParticleBank:
         type_prior: optional prior probabilities over the types (H,), default uniform.
         observation: ``"gaussian"`` (N(h, σ_obs² I), the program's model) or ``"disc"``
             (uniform within radius ``disc_radius`` of the handle, thesis Eq. 4.7).
-        disc_radius: radius of the disc model [m].
+        disc_radius: radius of the disc model [m], at least :data:`MIN_SIGMA`.
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
     """
@@ -157,7 +200,15 @@ class ParticleBank:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
             raise ValueError(f"n_particles must be a positive integer; got {n!r}")
         object.__setattr__(self, "n_particles", int(n))
-        object.__setattr__(self, "noise", check_noise(Noise(*self.noise), positive=True))
+        noise = check_noise(Noise(*self.noise), positive=True)
+        for field, v in zip(noise._fields, noise, strict=True):
+            if v < MIN_SIGMA:
+                raise ValueError(
+                    f"noise.{field} = {v!r} m is below the smallest accepted {MIN_SIGMA:g} m: "
+                    "a float32 handle is only resolved to ~1e-7 m, so the likelihood would "
+                    "measure rounding (give the noise in metres)"
+                )
+        object.__setattr__(self, "noise", noise)
         if self.resampling not in RESAMPLERS:
             get_resampler(self.resampling)  # raises with a hint
         thr = float(self.ess_threshold)
@@ -171,8 +222,12 @@ class ParticleBank:
             object.__setattr__(self, "priors", pri)
         if self.type_prior is not None:
             tp = np.asarray(self.type_prior, dtype=float)
-            if tp.shape != (len(types),) or not np.all(np.isfinite(tp)) or np.any(tp < 0) \
-                    or tp.sum() <= 0:
+            if (
+                tp.shape != (len(types),)
+                or not np.all(np.isfinite(tp))
+                or np.any(tp < 0)
+                or tp.sum() <= 0
+            ):
                 raise ValueError(
                     f"type_prior must be {len(types)} non-negative numbers with a positive sum; "
                     f"got {self.type_prior!r}"
@@ -182,8 +237,10 @@ class ParticleBank:
             raise ValueError(
                 f"unknown observation model {self.observation!r} (known: gaussian, disc)"
             )
-        if not (math.isfinite(self.disc_radius) and self.disc_radius > 0):
-            raise ValueError(f"disc_radius must be positive; got {self.disc_radius!r}")
+        if not (math.isfinite(self.disc_radius) and self.disc_radius >= MIN_SIGMA):
+            raise ValueError(
+                f"disc_radius must be finite and at least {MIN_SIGMA:g} m; got {self.disc_radius!r}"
+            )
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64'; got {self.dtype!r}")
 
@@ -220,11 +277,31 @@ class ParticleBank:
         return _init(self, key)
 
     def update(self, state: BankState, key, target, obs) -> BankState:
-        """Belief after commanding ``target`` (2,) [m] and observing ``obs`` (2,) [m]."""
+        """Belief after commanding ``target`` (2,) [m] and observing ``obs`` (2,) [m].
+
+        Called with concrete arrays (not under ``jit``/``vmap``), it warns with
+        :class:`~mechppl.inference.base.NoHypothesisExplainsData` when this observation is
+        one no hypothesis explains (``n_unexplained`` went up; see :meth:`diagnosis`).
+        """
         _check_point(target, "target")
         _check_point(obs, "obs")
-        return _update(self, state, key, jnp.asarray(target, self.dtype),
-                       jnp.asarray(obs, self.dtype))
+        new = _update(
+            self, state, key, jnp.asarray(target, self.dtype), jnp.asarray(obs, self.dtype)
+        )
+        if (
+            _is_concrete(state.n_unexplained)
+            and _is_concrete(new.n_unexplained)
+            and np.ndim(state.n_unexplained) == 0
+            and int(new.n_unexplained) > int(state.n_unexplained)
+        ):
+            o = np.asarray(obs, dtype=float)
+            warnings.warn(
+                f"{self.diagnosis(new)}; the latest is observation {int(new.t)} at "
+                f"({o[0]:.4g}, {o[1]:.4g}) m",
+                NoHypothesisExplainsData,
+                stacklevel=2,
+            )
+        return new
 
     def log_evidence(self, state: BankState) -> jax.Array:
         """Running log Ẑ_m, (H,)."""
@@ -263,15 +340,84 @@ class ParticleBank:
         """
         _check_x64(self.dtype)
         tg, ob = check_sequence(targets, observations)
-        return _run(self, key, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
+        out = _run(self, key, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
+        self.warn_if_unexplained(out[0], stacklevel=3)
+        return out
 
     def run_replicates(self, key, targets, observations, n_replicates: int):
-        """``n_replicates`` independent runs (vmapped); a batched state and trace (R, ...)."""
+        """``n_replicates`` independent runs (vmapped); a batched state and trace (R, ...).
+
+        Warns like :meth:`run` if any replicate met an observation no hypothesis explains.
+        """
         _check_x64(self.dtype)
         r = _check_count(n_replicates, "n_replicates")
         tg, ob = check_sequence(targets, observations)
         keys = jax.random.split(key, r)
-        return _run_many(self, keys, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
+        out = _run_many(self, keys, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
+        self.warn_if_unexplained(out[0], stacklevel=3)
+        return out
+
+    # ------------------------------------------------------------ diagnosis
+    @property
+    def unexplained_floor(self) -> float:
+        """Per-step log-likelihood floor [nats] below which no hypothesis explains o_t.
+
+        Gaussian model: :func:`~mechppl.inference.base.unexplained_log_lik` at σ_obs,
+        the log density at the distance whose χ²(2) tail is 1e-6 (5.26 σ_obs; −6.44 nats
+        at σ_obs = 0.01 m). Disc model: one nat below the in-disc density, so a
+        step is unexplained exactly when no particle's disc holds the observation.
+        """
+        return _unexplained_floor(self)
+
+    def explains_data(self, state: BankState) -> bool:
+        """Whether every observation so far is explained by some hypothesis:
+        ``state.n_unexplained == 0`` (concrete state; for replicates, in every one)."""
+        return not bool(np.any(np.asarray(state.n_unexplained) > 0))
+
+    def diagnosis(self, state: BankState) -> str:
+        """A one-line reading of ``n_unexplained`` (concrete state, or batched replicates).
+
+        A step is *unexplained* when the best per-particle log-likelihood over every type
+        and particle is below :attr:`unexplained_floor`; the type posterior is then still
+        normalised (the least bad type wins) but ranks models none of which fits. E.g.
+        ``"no hypothesis explains the data: 1 of 2 observations lie beyond what the noise
+        model allows (sigma_obs = 0.01 m, tail 1e-06)"`` (the grid filter's wording).
+        """
+        n, t = np.asarray(state.n_unexplained), np.asarray(state.t)
+        tail = f"(sigma_obs = {self.noise.sigma_obs:g} m, tail {UNEXPLAINED_TAIL:g})"
+        if n.ndim:
+            k = int(np.sum(n > 0))
+            if k == 0:
+                return (
+                    f"every observation is explained in all {n.size} runs: 0 of "
+                    f"{int(t.sum())} observations lie beyond what the noise model allows "
+                    f"{tail}"
+                )
+            return (
+                f"no hypothesis explains the data in {k} of {n.size} runs: {int(n.sum())} "
+                f"of {int(t.sum())} observations lie beyond what the noise model allows "
+                f"{tail}"
+            )
+        if int(n) == 0:
+            return (
+                f"every observation is explained: 0 of {int(t)} observations lie beyond "
+                f"what the noise model allows {tail}"
+            )
+        return (
+            f"no hypothesis explains the data: {int(n)} of {int(t)} observations lie "
+            f"beyond what the noise model allows {tail}; the type posterior only ranks "
+            "wrong models (check units, the noise setting, or add a mechanism type)"
+        )
+
+    def warn_if_unexplained(self, state: BankState, *, stacklevel: int = 2) -> bool:
+        """Warn :class:`~mechppl.inference.base.NoHypothesisExplainsData` with
+        :meth:`diagnosis` if a concrete ``state`` (or batch) has unexplained observations;
+        return whether it warned. Traced states are left alone (returns False)."""
+        n = state.n_unexplained
+        if not _is_concrete(n) or self.explains_data(state):
+            return False
+        warnings.warn(self.diagnosis(state), NoHypothesisExplainsData, stacklevel=stacklevel)
+        return True
 
     def weights(self, state: BankState) -> tuple[jax.Array, ...]:
         """Normalised within-type weights W (n,) of every type."""
@@ -292,8 +438,11 @@ class ParticleBank:
                 best = (post[h] * w[i], h, i)
         wmax, h, i = best
         tp = state.types[h]
-        mech = Mechanism(self.types[h], tuple(np.asarray(tp.theta[i], dtype=float)),
-                         label=f"MAP particle ({self.types[h].name})")
+        mech = Mechanism(
+            self.types[h],
+            tuple(np.asarray(tp.theta[i], dtype=float)),
+            label=f"MAP particle ({self.types[h].name})",
+        )
         return mech, np.asarray(tp.x[i]), float(wmax)
 
     def posterior_mean(self, state: BankState, type_name: str | None = None) -> Mechanism:
@@ -425,24 +574,41 @@ def _init_type(bank: ParticleBank, h: int, key) -> TypeParticles:
         theta = jnp.zeros((n, 0), dt)
     x = jax.vmap(kind.start)(theta).astype(dt).reshape(n, kind.n_config)
     log_w = jnp.full((n,), -math.log(n), dt)
-    return TypeParticles(theta, x, log_w, jnp.zeros((), dt), jnp.arange(n, dtype=jnp.int32),
-                         jnp.zeros((), jnp.int32), jnp.asarray(float(n), dt),
-                         jnp.zeros((), bool))
+    return TypeParticles(
+        theta,
+        x,
+        log_w,
+        jnp.zeros((), dt),
+        jnp.arange(n, dtype=jnp.int32),
+        jnp.zeros((), jnp.int32),
+        jnp.asarray(float(n), dt),
+        jnp.zeros((), bool),
+    )
 
 
 def _init_impl(bank: ParticleBank, key) -> BankState:
     keys = jax.random.split(key, bank.n_types)
-    return BankState(tuple(_init_type(bank, h, keys[h]) for h in range(bank.n_types)),
-                     jnp.zeros((), jnp.int32))
+    return BankState(
+        tuple(_init_type(bank, h, keys[h]) for h in range(bank.n_types)),
+        jnp.zeros((), jnp.int32),
+        jnp.zeros((), jnp.int32),
+    )
 
 
 _init = jax.jit(_init_impl, static_argnums=0)
 
 
+def _unexplained_floor(bank: ParticleBank) -> float:
+    if bank.observation == "gaussian":
+        with jax.ensure_compile_time_eval():
+            return float(unexplained_log_lik(bank.noise.sigma_obs))
+    return -math.log(math.pi * bank.disc_radius**2) - 1.0
+
+
 def _log_lik(bank: ParticleBank, handles, obs):
     d2 = jnp.sum((handles - obs) ** 2, axis=-1)
     if bank.observation == "gaussian":
-        s2 = bank.noise.sigma_obs ** 2
+        s2 = bank.noise.sigma_obs**2
         return -0.5 * d2 / s2 - math.log(2 * math.pi * s2)
     rho = bank.disc_radius
     return jnp.where(d2 <= rho * rho, -math.log(math.pi * rho * rho), -jnp.inf).astype(d2.dtype)
@@ -456,7 +622,8 @@ def _move(bank: ParticleBank, kind: MechanismType, key, theta, x, target):
     nominal = step_all(kind, bank.controller, theta, x, target)
     keys = jax.random.split(key, n)
     return jax.vmap(lambda k, th, xx: perturb(kind, k, th, xx, bank.noise.sigma_trans))(
-        keys, theta, nominal)
+        keys, theta, nominal
+    )
 
 
 def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs):
@@ -468,35 +635,57 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
 
     def res(tp):
         anc = resampler(k_res, jnp.exp(tp.log_w), n)
-        return tp._replace(theta=tp.theta[anc], x=tp.x[anc], eve=tp.eve[anc],
-                           log_w=jnp.full_like(tp.log_w, -math.log(n)),
-                           n_resampled=tp.n_resampled + 1)
+        return tp._replace(
+            theta=tp.theta[anc],
+            x=tp.x[anc],
+            eve=tp.eve[anc],
+            log_w=jnp.full_like(tp.log_w, -math.log(n)),
+            n_resampled=tp.n_resampled + 1,
+        )
 
     if kind.n_params == 0 and kind.n_config == 0:
         # identical particles: resampling is the identity on them, so lineages (eve) are
         # kept — the type's evidence is exact and its single-run error bar stays 0
-        tp = jax.lax.cond(do_res, lambda t: t._replace(
-            log_w=jnp.full_like(t.log_w, -math.log(n)), n_resampled=t.n_resampled + 1),
-            lambda t: t, tp)
+        tp = jax.lax.cond(
+            do_res,
+            lambda t: t._replace(
+                log_w=jnp.full_like(t.log_w, -math.log(n)), n_resampled=t.n_resampled + 1
+            ),
+            lambda t: t,
+            tp,
+        )
     else:
         tp = jax.lax.cond(do_res, res, lambda t: t, tp)
-    x = _move(bank, kind, k_mv, tp.theta, tp.x, target)
-    hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2)
-    ll = _log_lik(bank, hs, obs)
+    dt = tp.log_w.dtype
+    x = _move(bank, kind, k_mv, tp.theta, tp.x, target).astype(dt)
+    hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
+    ll = _log_lik(bank, hs, obs).astype(dt)
     a = tp.log_w + ll
     incr = logsumexp(a)
     ok = jnp.isfinite(incr)
     log_w = jnp.where(ok, a - jnp.where(ok, incr, 0.0), tp.log_w)
     log_z = jnp.where(ok, tp.log_z + incr, -jnp.inf).astype(tp.log_z.dtype)
-    return tp._replace(x=x, log_w=log_w, log_z=log_z, ess=_ess(log_w).astype(tp.ess.dtype),
-                       resampled=do_res)
+    tp = tp._replace(
+        x=x, log_w=log_w, log_z=log_z, ess=_ess(log_w).astype(tp.ess.dtype), resampled=do_res
+    )
+    return tp, jnp.max(ll)
+
+
+def _step(bank: ParticleBank, state: BankState, key, target, obs):
+    """One update; also the step's best per-particle log-likelihood () over all types."""
+    keys = jax.random.split(key, bank.n_types)
+    out = [_update_type(bank, h, tp, keys[h], target, obs) for h, tp in enumerate(state.types)]
+    best = jnp.max(jnp.stack([b for _, b in out]))
+    # NaN counts as unexplained too: only a finite best at or above the floor explains o_t
+    unexplained = ~(best >= _unexplained_floor(bank))
+    new = BankState(
+        tuple(tp for tp, _ in out), state.t + 1, state.n_unexplained + unexplained.astype(jnp.int32)
+    )
+    return new, best, unexplained
 
 
 def _update_impl(bank: ParticleBank, state: BankState, key, target, obs) -> BankState:
-    keys = jax.random.split(key, bank.n_types)
-    types = tuple(_update_type(bank, h, tp, keys[h], target, obs)
-                  for h, tp in enumerate(state.types))
-    return BankState(types, state.t + 1)
+    return _step(bank, state, key, target, obs)[0]
 
 
 _update = jax.jit(_update_impl, static_argnums=0)
@@ -509,10 +698,14 @@ def _run_impl(bank: ParticleBank, key, targets, observations):
 
     def body(s, inp):
         k, tg, ob = inp
-        s = _update_impl(bank, s, k, tg, ob)
-        rec = BankTrace(jnp.stack([tp.log_z for tp in s.types]),
-                        jnp.stack([tp.ess for tp in s.types]),
-                        jnp.stack([tp.resampled for tp in s.types]))
+        s, best, unexplained = _step(bank, s, k, tg, ob)
+        rec = BankTrace(
+            jnp.stack([tp.log_z for tp in s.types]),
+            jnp.stack([tp.ess for tp in s.types]),
+            jnp.stack([tp.resampled for tp in s.types]),
+            best,
+            unexplained,
+        )
         return s, rec
 
     return jax.lax.scan(body, state, (keys, targets, observations))
@@ -535,7 +728,7 @@ def _sample_observation(bank: ParticleBank, state: BankState, key, target):
         if kind.n_config:
             nom = kind.step(th, xx, target, bank.controller)
             xx = perturb(kind, keys[2 * h + 1], th, nom, bank.noise.sigma_trans)
-        cands.append(kind.handle(th, xx))
+        cands.append(kind.handle(th, xx).astype(tp.log_w.dtype))
     cands = jnp.stack(cands)
     post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
     m = jax.random.categorical(keys[-2], jnp.log(post))
@@ -556,7 +749,9 @@ def _nominal_observations(bank: ParticleBank, state: BankState, target):
     for kind, tp in zip(bank.types, state.types, strict=True):
         i = jnp.argmax(tp.log_w)
         th, xx = tp.theta[i], tp.x[i]
-        out.append(kind.handle(th, kind.step(th, xx, target, bank.controller)))
+        out.append(
+            kind.handle(th, kind.step(th, xx, target, bank.controller)).astype(tp.log_w.dtype)
+        )
     return jnp.stack(out)
 
 
@@ -564,6 +759,11 @@ _nominal_observations = jax.jit(_nominal_observations, static_argnums=0)
 
 
 __all__ = [
-    "DEFAULT_TYPES", "BankState", "BankTrace", "ParticleBank", "TypeParticles",
+    "DEFAULT_TYPES",
+    "MIN_SIGMA",
+    "BankState",
+    "BankTrace",
+    "ParticleBank",
+    "TypeParticles",
     "check_sequence",
 ]
