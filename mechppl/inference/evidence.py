@@ -46,6 +46,8 @@ class EvidenceEstimate(NamedTuple):
         level: interval probability (e.g. 0.9).
         method: ``"replicates"`` or ``"single-run"``.
         n_runs: number of runs behind the estimate.
+        n_unexplained: steps at which no hypothesis explained the observation (worst
+            run; see :meth:`~mechppl.inference.smc.ParticleBank.diagnosis`); 0 when unknown.
     """
 
     names: tuple[str, ...]
@@ -57,6 +59,7 @@ class EvidenceEstimate(NamedTuple):
     level: float
     method: str
     n_runs: int
+    n_unexplained: int = 0
 
 
 def pooled_log_evidence(log_z_reps) -> tuple[np.ndarray, np.ndarray]:
@@ -73,8 +76,11 @@ def pooled_log_evidence(log_z_reps) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         pooled = np_logsumexp(lz, axis=0) - math.log(r)
         rel = np.exp(lz - np.where(np.isfinite(pooled), pooled, 0.0))
-        se = np.where(np.isfinite(pooled),
-                      np.std(rel, axis=0, ddof=1) / math.sqrt(r) if r > 1 else np.inf, 0.0)
+        se = np.where(
+            np.isfinite(pooled),
+            np.std(rel, axis=0, ddof=1) / math.sqrt(r) if r > 1 else np.inf,
+            0.0,
+        )
     return pooled, se
 
 
@@ -88,35 +94,55 @@ def _interval_from_lognormal(log_prior, log_z, se, key, level, n_draws=4000):
     return np.quantile(np.asarray(post), [a, 1 - a], axis=0)
 
 
-def replicate_evidence(bank: ParticleBank, key, targets, observations, n_replicates: int = 8,
-                       level: float = 0.9) -> EvidenceEstimate:
+def replicate_evidence(
+    bank: ParticleBank, key, targets, observations, n_replicates: int = 8, level: float = 0.9
+) -> EvidenceEstimate:
     """Log evidence with error bars from ``n_replicates`` independent vmapped runs.
 
     The posterior interval is the ``level`` quantile range of the per-replicate posteriors.
     """
-    _, trace = bank.run_replicates(key, targets, observations, n_replicates)
+    states, trace = bank.run_replicates(key, targets, observations, n_replicates)
     lz = np.asarray(trace.log_evidence[:, -1, :], dtype=float)  # (R, H)
-    return evidence_from_replicates(bank, lz, level)
+    return evidence_from_replicates(
+        bank, lz, level, n_unexplained=int(np.max(np.asarray(states.n_unexplained)))
+    )
 
 
-def evidence_from_replicates(bank: ParticleBank, log_z_reps, level: float = 0.9
-                             ) -> EvidenceEstimate:
-    """An :class:`EvidenceEstimate` from replicate log evidences (R, H)."""
+def evidence_from_replicates(
+    bank: ParticleBank, log_z_reps, level: float = 0.9, *, n_unexplained: int = 0
+) -> EvidenceEstimate:
+    """An :class:`EvidenceEstimate` from replicate log evidences (R, H).
+
+    ``n_unexplained``: unexplained steps (the worst replicate's ``state.n_unexplained``),
+    shown by :func:`evidence_table`.
+    """
     _check_level(level)
     lz = np.asarray(log_z_reps, dtype=float)
     pooled, se = pooled_log_evidence(lz)
     log_prior = bank.log_type_prior().astype(jnp.float32)
-    per = np.asarray(jax.vmap(lambda z: _posterior_from_log_z(log_prior, z))(
-        jnp.asarray(lz, jnp.float32)))
+    per = np.asarray(
+        jax.vmap(lambda z: _posterior_from_log_z(log_prior, z))(jnp.asarray(lz, jnp.float32))
+    )
     a = (1 - level) / 2
     lo, hi = np.quantile(per, [a, 1 - a], axis=0)
     post = np.asarray(_posterior_from_log_z(log_prior, jnp.asarray(pooled, jnp.float32)))
-    return EvidenceEstimate(bank.hypothesis_names, pooled, se, post, lo, hi, float(level),
-                            "replicates", lz.shape[0])
+    return EvidenceEstimate(
+        bank.hypothesis_names,
+        pooled,
+        se,
+        post,
+        lo,
+        hi,
+        float(level),
+        "replicates",
+        lz.shape[0],
+        int(n_unexplained),
+    )
 
 
-def single_run_log_evidence_se(bank: ParticleBank, state: BankState, *, warn: bool = True
-                               ) -> np.ndarray:
+def single_run_log_evidence_se(
+    bank: ParticleBank, state: BankState, *, warn: bool = True
+) -> np.ndarray:
     """Lee–Whiteley single-run standard error of each type's log Ẑ, (H,).
 
     Warns (``RuntimeWarning``) for every type whose weighted lineages have collapsed to
@@ -137,7 +163,9 @@ def single_run_log_evidence_se(bank: ParticleBank, state: BankState, *, warn: bo
             warnings.warn(
                 f"{kind.name}: lineages have collapsed onto {distinct} initial particle(s); "
                 "the single-run error bar is unreliable — use replicates",
-                RuntimeWarning, stacklevel=2)
+                RuntimeWarning,
+                stacklevel=2,
+            )
         if n == 1:
             out.append(np.inf)
             continue
@@ -146,8 +174,9 @@ def single_run_log_evidence_se(bank: ParticleBank, state: BankState, *, warn: bo
     return np.asarray(out)
 
 
-def single_run_evidence(bank: ParticleBank, state: BankState, key=None, level: float = 0.9,
-                        *, warn: bool = True) -> EvidenceEstimate:
+def single_run_evidence(
+    bank: ParticleBank, state: BankState, key=None, level: float = 0.9, *, warn: bool = True
+) -> EvidenceEstimate:
     """An :class:`EvidenceEstimate` from one run (Lee–Whiteley error bars).
 
     The posterior interval propagates the error bars by drawing log Ẑ_m ~ N(log Ẑ_m, se²).
@@ -159,8 +188,18 @@ def single_run_evidence(bank: ParticleBank, state: BankState, key=None, level: f
     log_prior = bank.log_type_prior().astype(jnp.float32)
     lo, hi = _interval_from_lognormal(log_prior, lz, se, key, level)
     post = np.asarray(bank.posterior(state), dtype=float)
-    return EvidenceEstimate(bank.hypothesis_names, lz, se, post, lo, hi, float(level),
-                            "single-run", 1)
+    return EvidenceEstimate(
+        bank.hypothesis_names,
+        lz,
+        se,
+        post,
+        lo,
+        hi,
+        float(level),
+        "single-run",
+        1,
+        int(state.n_unexplained),
+    )
 
 
 def _check_level(level):
@@ -172,24 +211,44 @@ def evidence_table(est: EvidenceEstimate) -> str:
     """Plain-text evidence / Bayes-factor table, best type first.
 
     Columns: type, log Ẑ ± se, log Bayes factor against the best type, posterior with its
-    interval. (ArviZ's ``compare`` ranks by LOO predictive accuracy, not evidence.)
+    interval. (ArviZ's ``compare`` ranks by LOO predictive accuracy, not evidence.) When
+    some observation was explained by no hypothesis (``est.n_unexplained > 0``), the
+    header is flagged and a closing note says so: the ranking then compares wrong models.
     """
     order = np.argsort(-np.where(np.isfinite(est.log_z), est.log_z, -np.inf), kind="stable")
     best = est.log_z[order[0]]
     pct = int(round(100 * est.level))
-    lines = [f"{'type':<12} {'log Z':>10} {'± se':>7} {'log BF':>9} {'p(m|o)':>8} "
-             f"{pct}% interval   ({est.method}, {est.n_runs} run(s))"]
+    lines = [
+        f"{'type':<12} {'log Z':>10} {'± se':>7} {'log BF':>9} {'p(m|o)':>8} "
+        f"{pct}% interval   ({est.method}, {est.n_runs} run(s))"
+    ]
     for h in order:
         lz, se = est.log_z[h], est.se[h]
         bf = lz - best if np.isfinite(lz) and np.isfinite(best) else -np.inf
-        lines.append(f"{est.names[h]:<12} {lz:>10.3f} {se:>7.3f} {bf:>9.3f} "
-                     f"{est.posterior[h]:>8.4f} [{est.posterior_lo[h]:.4f}, "
-                     f"{est.posterior_hi[h]:.4f}]")
+        lines.append(
+            f"{est.names[h]:<12} {lz:>10.3f} {se:>7.3f} {bf:>9.3f} "
+            f"{est.posterior[h]:>8.4f} [{est.posterior_lo[h]:.4f}, "
+            f"{est.posterior_hi[h]:.4f}]"
+        )
+    k = int(est.n_unexplained)
+    if k:
+        lines[0] += "  [!] no hypothesis explains the data"
+        lines.append(
+            f"note: no hypothesis explains the data — at {k} step(s) every type's "
+            "best particle lay beyond the 1e-6 tail of the observation noise; the "
+            "posterior only ranks wrong models"
+        )
     return "\n".join(lines)
 
 
-def to_inference_data(bank: ParticleBank, state: BankState, *, key=None, resample: bool = True,
-                      evidence: EvidenceEstimate | None = None):
+def to_inference_data(
+    bank: ParticleBank,
+    state: BankState,
+    *,
+    key=None,
+    resample: bool = True,
+    evidence: EvidenceEstimate | None = None,
+):
     """The weighted sample as ArviZ ``InferenceData``.
 
     Groups:
@@ -240,7 +299,13 @@ def to_inference_data(bank: ParticleBank, state: BankState, *, key=None, resampl
 
 
 __all__ = [
-    "EvidenceEstimate", "MIN_LINEAGES", "evidence_from_replicates", "evidence_table",
-    "pooled_log_evidence", "replicate_evidence", "single_run_evidence",
-    "single_run_log_evidence_se", "to_inference_data",
+    "EvidenceEstimate",
+    "MIN_LINEAGES",
+    "evidence_from_replicates",
+    "evidence_table",
+    "pooled_log_evidence",
+    "replicate_evidence",
+    "single_run_evidence",
+    "single_run_log_evidence_se",
+    "to_inference_data",
 ]
