@@ -1,5 +1,6 @@
 """Error bars on the particle bank's log evidence, the model posterior with intervals, an
-evidence / Bayes-factor table, and ArviZ export (SPEC §5, "Estimates").
+evidence / Bayes-factor table, a weighted posterior summary and ArviZ export (SPEC §5,
+"Estimates").
 
 Two ways to put an error bar on log Ẑ_m:
 
@@ -15,6 +16,20 @@ Two ways to put an error bar on log Ẑ_m:
   With no resampling this is the importance-sampling estimate (N Σ W² − 1)/(N − 1). It is
   derived for multinomial resampling (approximate for the others) and degenerates once
   the lineages have collapsed onto few Eves — then it warns.
+
+Summaries of θ within a type (issue #8 item 9). The bank's sample is *weighted*; ArviZ's
+``summary`` assumes equally weighted MCMC draws. Resampled to equal weights, n copies of
+few particles look like n draws (``ess_bulk`` n while the bank's ESS = 1/Σ W² is far
+smaller; a collapsed sample has sd 0). So:
+
+* :func:`weighted_summary` is the summary of record: the weighted mean, sd and highest-
+  density interval of every parameter, ESS = 1/Σ W² per type and the ESS over distinct θ
+  (static parameters collapse onto few values under resampling), from the particles and
+  their weights (replicates pooled with weights ∝ Ẑ_r);
+* :func:`to_inference_data` exports independent replicates as *chains* (so ``az.summary``
+  has a real ``r_hat`` and no single-chain shape warning, and the spread between
+  replicates enters its ESS), and keeps the raw particles with their normalised log
+  weights in a ``particles`` group.
 """
 
 from __future__ import annotations
@@ -28,7 +43,13 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp as np_logsumexp
 
-from mechppl.inference.smc import BankState, ParticleBank, _posterior_from_log_z
+from mechppl.inference.smc import (
+    BankState,
+    ParticleBank,
+    _param_periods,
+    _posterior_from_log_z,
+    _support_low,
+)
 
 #: fewer distinct Eves than this (with non-zero weight) counts as collapsed lineages
 MIN_LINEAGES = 20
@@ -241,60 +262,260 @@ def evidence_table(est: EvidenceEstimate) -> str:
     return "\n".join(lines)
 
 
+def _replicate_states(state) -> list[BankState]:
+    """A list of single (unbatched) states from a state, a list of states, or a batched
+    replicate state (leading axis R, as :meth:`ParticleBank.run_replicates` returns)."""
+    if isinstance(state, BankState):
+        if np.ndim(state.t) == 0:
+            return [state]
+        r = int(np.shape(state.t)[0])
+        return [jax.tree_util.tree_map(lambda a, i=i: a[i], state) for i in range(r)]
+    states = list(state)
+    if not states or not all(isinstance(s, BankState) and np.ndim(s.t) == 0 for s in states):
+        raise ValueError(
+            "state must be a BankState, a batched replicate BankState, or a "
+            "non-empty list of single BankStates"
+        )
+    return states
+
+
+def _replicate_weights(bank: ParticleBank, states: list[BankState], h: int):
+    """Pooled normalised weights (R, n) of type ``h``: replicate r weighted by Ẑ_r / Σ Ẑ.
+
+    Within a replicate the weights are the particles' W; pooling by the replicates'
+    evidence estimates is the standard combination of independent SMC runs (its evidence
+    is the log-mean-exp of :func:`pooled_log_evidence`). A replicate whose type is dead
+    gets weight 0; if every one is, the replicates count equally.
+    """
+    lz = np.array([float(s.types[h].log_z) for s in states])
+    if np.any(np.isfinite(lz)):
+        lr = np.where(np.isfinite(lz), lz - np.max(lz[np.isfinite(lz)]), -np.inf)
+        wr = np.exp(lr) / np.sum(np.exp(lr))
+    else:
+        wr = np.full(len(states), 1.0 / len(states))
+    out = []
+    for s, w_r in zip(states, wr, strict=True):
+        lw = np.asarray(s.types[h].log_w, dtype=float)
+        w = np.exp(lw - np.max(lw)) if np.any(np.isfinite(lw)) else np.ones_like(lw)
+        out.append(w_r * w / w.sum())
+    return np.stack(out)
+
+
+def weighted_hdi(values, weights, prob: float = 0.94) -> tuple[float, float]:
+    """Shortest interval [lo, hi] holding at least ``prob`` of the weight (weighted HDI).
+
+    Args:
+        values: (M,) sample values; weights: (M,) non-negative, positive sum.
+        prob: the interval's probability, in (0, 1).
+
+    The interval's end points are sample values; atoms count whole (a particle holding
+    more than ``prob`` of the weight alone gives a zero-width interval).
+    """
+    _check_level(prob)
+    x = np.asarray(values, dtype=float).ravel()
+    w = np.asarray(weights, dtype=float).ravel()
+    keep = w > 0
+    x, w = x[keep], w[keep] / w[keep].sum()
+    o = np.argsort(x, kind="stable")
+    x, w = x[o], w[o]
+    cum = np.cumsum(w)
+    before = cum - w
+    # for each start i, the first end j whose mass from i reaches prob (float slack 1e-12)
+    j = np.searchsorted(cum, before + prob - 1e-12, side="left")
+    ok = j < x.size
+    i = np.nonzero(ok)[0]
+    if i.size == 0:  # rounding: the whole range
+        return float(x[0]), float(x[-1])
+    width = x[j[ok]] - x[i]
+    k = int(np.argmin(width))
+    return float(x[i[k]]), float(x[j[ok][k]])
+
+
+def weighted_summary(bank: ParticleBank, state, *, hdi_prob: float = 0.94):
+    """The weighted posterior summary of every parameter of every type (the summary of
+    record for the bank; ``az.summary`` ignores particle weights).
+
+    Args:
+        bank: the bank.
+        state: its state, or replicates (a batched state from
+            :meth:`ParticleBank.run_replicates`, or a list of states), pooled with
+            replicate weights ∝ Ẑ_r.
+        hdi_prob: probability of the highest-density interval (ArviZ's default 0.94).
+
+    Returns:
+        ``pandas.DataFrame`` indexed by ``"<type>.<param>"`` with columns ``type``,
+        ``p_type`` (the type's posterior p(m | o); pooled log evidence for replicates),
+        ``mean``, ``sd``, ``hdi_<a>%``, ``hdi_<b>%`` (the weighted HDI,
+        :func:`weighted_hdi`), ``ess`` = 1 / Σ W² of the (pooled) weights — for one
+        state exactly :meth:`ParticleBank.ess` — and ``ess_theta`` = 1 / Σ_k S_k², S_k
+        the weight of the k-th *distinct* θ. Units are the parameters' (m, rad).
+
+    θ is static and resampling copies it, so after a few resamplings many particles share
+    few θ (they differ in x): ``ess`` counts particles, ``ess_theta`` counts parameter
+    values, and the latter is what the θ columns rest on. With ``ess_theta`` near 1 one θ
+    holds nearly all the weight: the HDI shrinks to that value and the mean, pulled by
+    the rest, can lie outside it (an HDI of zero width implies ess_theta ≤ 1/hdi_prob²).
+    Angular parameters use the circular mean (as :meth:`ParticleBank.posterior_mean`), and
+    sd and HDI are taken on the values unwrapped to within half a period of it, so an HDI
+    bound may lie outside the prior's support by less than half a period.
+    """
+    import pandas as pd
+
+    _check_level(hdi_prob)
+    states = _replicate_states(state)
+    if len(states) == 1:
+        p_type = np.asarray(bank.posterior(states[0]), dtype=float)
+    else:
+        lz = np.stack([np.asarray(bank.log_evidence(s), dtype=float) for s in states])
+        pooled, _ = pooled_log_evidence(lz)
+        p_type = np.asarray(
+            _posterior_from_log_z(
+                bank.log_type_prior().astype(jnp.float32), jnp.asarray(pooled, jnp.float32)
+            )
+        )
+    a = (1 - hdi_prob) / 2
+    lo_name, hi_name = f"hdi_{100 * a:g}%", f"hdi_{100 * (1 - a):g}%"
+    rows, index = [], []
+    for h, kind in enumerate(bank.types):
+        if not kind.n_params:
+            continue
+        w = _replicate_weights(bank, states, h).ravel()
+        th = np.concatenate([np.asarray(s.types[h].theta, dtype=float) for s in states])
+        ess = 1.0 / float(np.sum(w * w))
+        # θ is static and inherited, so copies share it: the weight per distinct θ
+        _, inv = np.unique(th, axis=0, return_inverse=True)
+        s_theta = np.bincount(inv.ravel(), weights=w)
+        ess_theta = 1.0 / float(np.sum(s_theta * s_theta))
+        periods = _param_periods(kind, bank.prior_of(h))
+        for j, pname in enumerate(kind.param_names):
+            v = th[:, j]
+            if periods[j] is None:
+                mean = float(np.sum(w * v))
+                vv = v
+            else:
+                per = periods[j]
+                ang = np.angle(np.sum(w * np.exp(2j * np.pi * v / per))) * per / (2 * np.pi)
+                low = _support_low(bank.prior_of(h), j)
+                mean = float(low + (ang - low) % per) if low is not None else float(ang)
+                vv = mean + (v - mean + per / 2) % per - per / 2
+            sd = float(np.sqrt(max(np.sum(w * (vv - mean) ** 2), 0.0)))
+            lo, hi = weighted_hdi(vv, w, hdi_prob)
+            index.append(f"{kind.name}.{pname}")
+            rows.append(
+                {
+                    "type": kind.name,
+                    "p_type": float(p_type[h]),
+                    "mean": mean,
+                    "sd": sd,
+                    lo_name: lo,
+                    hi_name: hi,
+                    "ess": ess,
+                    "ess_theta": ess_theta,
+                }
+            )
+    cols = ["type", "p_type", "mean", "sd", lo_name, hi_name, "ess", "ess_theta"]
+    return pd.DataFrame(rows, index=index, columns=cols)
+
+
 def to_inference_data(
     bank: ParticleBank,
-    state: BankState,
+    state,
     *,
     key=None,
     resample: bool = True,
     evidence: EvidenceEstimate | None = None,
 ):
-    """The weighted sample as ArviZ ``InferenceData``.
+    """The weighted sample as ArviZ ``InferenceData``, one chain per replicate.
+
+    Args:
+        bank: the bank.
+        state: one state (one chain), or R independent replicates — the batched state of
+            :meth:`ParticleBank.run_replicates` or a list of states — as R chains. With
+            R ≥ 2, ``az.summary`` gives a real ``r_hat`` and no single-chain shape
+            warning, and the disagreement between replicates enters its ESS.
+        key: PRNG key of the resampling (default ``key(0)``).
+        resample: draws are an equally weighted systematic resample of each chain's
+            particles (what ArviZ's summaries assume); ``False``: the raw particles.
+        evidence: optional :class:`EvidenceEstimate` whose ``se`` is exported.
 
     Groups:
         ``posterior``: one variable ``"<type>.<param>"`` per parameter of every type with
-            parameters, dims (chain=1, draw=n). With ``resample=True`` (default) the
-            draws are an equally weighted systematic resample (what ArviZ's summaries
-            assume); otherwise the raw particles.
-        ``sample_stats``: ``"log_weight.<type>"`` (chain, draw) for the draws above
-            (uniform after resampling).
-        ``log_evidence``: variables ``log_evidence``, ``log_evidence_se`` (if ``evidence``
-            is given), ``posterior``, ``ess`` over dim ``type``.
+            parameters, dims (chain=R, draw=n).
+        ``sample_stats``: ``"log_weight.<type>"`` (chain, draw), the normalised log
+            weights of the draws above (uniform after resampling).
+        ``particles``: the raw particles ``"<type>.<param>"`` and their normalised
+            ``"log_weight.<type>"``, dims (chain, particle) — what :func:`weighted_summary`
+            summarises.
+        ``log_evidence``: ``log_evidence``, ``posterior``, ``ess`` (the bank's 1/Σ W²)
+            over dims (chain, type), ``log_evidence_se`` over ``type`` (if ``evidence``
+            is given); attribute ``n_unexplained`` (worst chain).
+
+    ArviZ's ``ess_bulk`` of resampled draws is not the particle ESS: copies of one
+    particle look like independent draws. Read ``log_evidence.ess`` or
+    :func:`weighted_summary` for what the bank knows.
     """
     import arviz as az
     import xarray as xr
 
     from mechppl.inference.resampling import systematic
 
+    states = _replicate_states(state)
+    r, n = len(states), bank.n_particles
     key = jax.random.key(0) if key is None else key
-    keys = jax.random.split(key, bank.n_types)
-    post_vars, stats_vars = {}, {}
-    n = bank.n_particles
-    for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
-        th = np.asarray(tp.theta, dtype=float)
-        lw = np.asarray(tp.log_w, dtype=float)
-        if resample and np.isfinite(float(tp.log_z)):
-            anc = np.asarray(systematic(keys[h], jnp.exp(tp.log_w), n))
-            th = th[anc]
-            lw = np.full(n, -math.log(n))
-        stats_vars[f"log_weight.{kind.name}"] = (("chain", "draw"), lw[None])
+    keys = jax.random.split(key, r * bank.n_types).reshape(r, bank.n_types)
+    draws, stats, raw = {}, {}, {}
+    for h, kind in enumerate(bank.types):
+        th_d, lw_d, th_r, lw_r = [], [], [], []
+        for c, s in enumerate(states):
+            tp = s.types[h]
+            th = np.asarray(tp.theta, dtype=float)
+            lw = np.asarray(tp.log_w, dtype=float)
+            lw = lw - np_logsumexp(lw) if np.any(np.isfinite(lw)) else np.full(n, -math.log(n))
+            th_r.append(th)
+            lw_r.append(lw)
+            if resample and np.isfinite(float(tp.log_z)):
+                anc = np.asarray(systematic(keys[c, h], jnp.exp(tp.log_w), n))
+                th_d.append(th[anc])
+                lw_d.append(np.full(n, -math.log(n)))
+            else:
+                th_d.append(th)
+                lw_d.append(lw)
+        stats[f"log_weight.{kind.name}"] = (("chain", "draw"), np.stack(lw_d))
+        raw[f"log_weight.{kind.name}"] = (("chain", "particle"), np.stack(lw_r))
         for j, p in enumerate(kind.param_names):
-            post_vars[f"{kind.name}.{p}"] = (("chain", "draw"), th[None, :, j])
-    coords = {"chain": [0], "draw": np.arange(n)}
+            draws[f"{kind.name}.{p}"] = (("chain", "draw"), np.stack([t[:, j] for t in th_d]))
+            raw[f"{kind.name}.{p}"] = (("chain", "particle"), np.stack([t[:, j] for t in th_r]))
+    coords = {"chain": np.arange(r), "draw": np.arange(n)}
     names = list(bank.hypothesis_names)
     ev = {
-        "log_evidence": (("type",), np.asarray(bank.log_evidence(state), dtype=float)),
-        "posterior": (("type",), np.asarray(bank.posterior(state), dtype=float)),
-        "ess": (("type",), np.asarray(bank.ess(state), dtype=float)),
+        "log_evidence": (
+            ("chain", "type"),
+            np.stack([np.asarray(bank.log_evidence(s), dtype=float) for s in states]),
+        ),
+        "posterior": (
+            ("chain", "type"),
+            np.stack([np.asarray(bank.posterior(s), dtype=float) for s in states]),
+        ),
+        "ess": (
+            ("chain", "type"),
+            np.stack([np.asarray(bank.ess(s), dtype=float) for s in states]),
+        ),
     }
     if evidence is not None:
         ev["log_evidence_se"] = (("type",), np.asarray(evidence.se, dtype=float))
+    n_unexpl = max(int(s.n_unexplained) for s in states)
     with warnings.catch_warnings():
+        # ArviZ warns that the extra groups are not in its schema
         warnings.simplefilter("ignore", UserWarning)
         return az.InferenceData(
-            posterior=xr.Dataset(post_vars, coords=coords),
-            sample_stats=xr.Dataset(stats_vars, coords=coords),
-            log_evidence=xr.Dataset(ev, coords={"type": names}),
+            posterior=xr.Dataset(draws, coords=coords),
+            sample_stats=xr.Dataset(stats, coords=coords),
+            particles=xr.Dataset(raw, coords={"chain": np.arange(r), "particle": np.arange(n)}),
+            log_evidence=xr.Dataset(
+                ev,
+                coords={"chain": np.arange(r), "type": names},
+                attrs={"n_unexplained": int(n_unexpl)},
+            ),
         )
 
 
@@ -308,4 +529,6 @@ __all__ = [
     "single_run_evidence",
     "single_run_log_evidence_se",
     "to_inference_data",
+    "weighted_hdi",
+    "weighted_summary",
 ]

@@ -27,9 +27,12 @@ log-likelihood max_{m,i} log p(o_t | x_t,i) over every type and particle
 :func:`mechppl.inference.base.unexplained_log_lik` (``BankState.n_unexplained``);
 :meth:`ParticleBank.diagnosis` / :meth:`ParticleBank.explains_data` report it (as the
 grid filter's do) and the user-facing ``run``, ``run_replicates`` and ``update`` warn with
-:class:`~mechppl.inference.base.NoHypothesisExplainsData`. Noise below
-:data:`MIN_SIGMA` (1e-6 m) is refused: a float32 handle position is only resolved to
-~1e-8–1e-7 m, so a narrower likelihood measures rounding, not the mechanism.
+:class:`~mechppl.inference.base.NoHypothesisExplainsData`. The check is on the particle
+approximation: a bank of very few particles can miss data a larger one would explain
+(with 500 per type, Table 3.2's six worlds under the ch. 5 noise are not flagged —
+tested). Noise below :data:`MIN_SIGMA` (1e-6 m) is refused: a float32 handle position is
+only resolved to ~1e-8–1e-7 m, so a narrower likelihood measures rounding, not the
+mechanism.
 
 **Dtype.** Every array the bank carries is in its ``dtype``, whatever the model functions
 return (with ``jax_enable_x64`` on, e.g. ``jnp.ones`` in a type's ``config_scale`` is

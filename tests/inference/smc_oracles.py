@@ -46,9 +46,12 @@ def prismatic_log_z(targets, obs, st, so, n=200_000):
     tot = np.zeros(n)
     for tg, ob in zip(targets, obs, strict=True):
         a, p, g = u @ ob, v @ ob, u @ tg
-        tot += (-0.5 * p**2 / so**2 - 0.5 * math.log(2 * math.pi * so**2)
-                - 0.5 * (a - g) ** 2 / (st**2 + so**2)
-                - 0.5 * math.log(2 * math.pi * (st**2 + so**2)))
+        tot += (
+            -0.5 * p**2 / so**2
+            - 0.5 * math.log(2 * math.pi * so**2)
+            - 0.5 * (a - g) ** 2 / (st**2 + so**2)
+            - 0.5 * math.log(2 * math.pi * (st**2 + so**2))
+        )
     return float(logsumexp(tot) - math.log(n))  # mean over the uniform prior
 
 
@@ -69,14 +72,18 @@ def _revolute_log_integrand(r, a0, targets, obs, st, so, n_terms=100):
         psi = np.arctan2(do[:, 1], do[:, 0])
         kappa = big_r * r / so**2
         series = ive(0, kappa) + 2 * np.sum(
-            ive(nn[None, :], kappa[:, None]) * damp * np.cos(np.outer(g - psi, nn)), axis=1)
-        tot += (-math.log(2 * math.pi * so**2) - (big_r**2 + r**2) / (2 * so**2) + kappa
-                + np.log(np.maximum(series, 1e-300)))
+            ive(nn[None, :], kappa[:, None]) * damp * np.cos(np.outer(g - psi, nn)), axis=1
+        )
+        tot += (
+            -math.log(2 * math.pi * so**2)
+            - (big_r**2 + r**2) / (2 * so**2)
+            + kappa
+            + np.log(np.maximum(series, 1e-300))
+        )
     return tot.reshape(shape)
 
 
-def revolute_log_z(targets, obs, st, so, r_lo=0.05, r_hi=0.8, coarse=(80, 160),
-                   fine=(200, 200)):
+def revolute_log_z(targets, obs, st, so, r_lo=0.05, r_hi=0.8, coarse=(80, 160), fine=(200, 200)):
     targets, obs = np.asarray(targets, float), np.asarray(obs, float)
     # level 1: coarse grid over the whole prior box, to find where the mass is
     rr = np.linspace(r_lo, r_hi, coarse[0])

@@ -13,7 +13,7 @@ import pytest
 import smc_oracles as oracle  # noqa: E402  (tests/inference is on sys.path under pytest)
 
 from mechppl.inference import npref
-from mechppl.inference.base import BeliefFilter
+from mechppl.inference.base import BeliefFilter, NoHypothesisExplainsData
 from mechppl.inference.evidence import (
     evidence_from_replicates,
     evidence_table,
@@ -107,8 +107,9 @@ def test_latch_first_step_matches_numpy_importance_sampling(bank, reps):
     obs, lz, _ = reps["table-3.2/revolute"]
     h = bank.hypothesis_names.index("latch-1")
     pooled, se = pooled_log_evidence(lz[:, 0, :])
-    ref, ref_se = npref.importance_log_evidence(np.random.default_rng(0), "latch-1",
-                                                TARGETS[:1], obs[:1], ST, SO, 200_000)
+    ref, ref_se = npref.importance_log_evidence(
+        np.random.default_rng(0), "latch-1", TARGETS[:1], obs[:1], ST, SO, 200_000
+    )
     assert abs(pooled[h] - ref) < 4 * math.hypot(se[h], ref_se) + 0.03
 
 
@@ -119,8 +120,9 @@ def test_latch_four_steps_matches_numpy_importance_sampling():
     b = ParticleBank(types=(LATCH1,), n_particles=10_000)
     _, tr = b.run_replicates(jax.random.key(3), TARGETS, obs, 16)
     pooled, se = pooled_log_evidence(np.asarray(tr.log_evidence[:, -1, :], dtype=float))
-    ref, ref_se = npref.importance_log_evidence(np.random.default_rng(1), "latch-1", TARGETS,
-                                                obs, ST, SO, 1_500_000)
+    ref, ref_se = npref.importance_log_evidence(
+        np.random.default_rng(1), "latch-1", TARGETS, obs, ST, SO, 1_500_000
+    )
     assert abs(pooled[0] - ref) < 4 * math.hypot(se[0], ref_se) + 0.05
 
 
@@ -141,9 +143,11 @@ def test_single_step_equals_numpyro_importance_sampling(bank):
             if kind.n_config:
                 data["x"] = x[None]
             model = numpyro.handlers.substitute(
-                numpyro.handlers.seed(mechanism_program, jax.random.key(0)), data=data)
+                numpyro.handlers.seed(mechanism_program, jax.random.key(0)), data=data
+            )
             tr = numpyro.handlers.trace(model).get_trace(
-                kind, jnp.asarray(TARGETS[:1]), Noise(ST, SO), obs=jnp.asarray(obs))
+                kind, jnp.asarray(TARGETS[:1]), Noise(ST, SO), obs=jnp.asarray(obs)
+            )
             site = tr["obs"]
             return site["fn"].log_prob(site["value"]).sum()
 
@@ -198,8 +202,9 @@ def test_no_resampling_increment_is_importance_sampling():
     # ess_threshold = 0 never resamples, so log Ẑ is plain sequential importance sampling,
     # log mean_i exp(Σ_t ℓ_t,i); it is checked against the exact prismatic evidence.
     obs = _data("table-3.2/prismatic", 11)
-    b = ParticleBank(types=(PRISMATIC,), n_particles=4000, ess_threshold=0.0,
-                     noise=Noise(0.02, 0.02))
+    b = ParticleBank(
+        types=(PRISMATIC,), n_particles=4000, ess_threshold=0.0, noise=Noise(0.02, 0.02)
+    )
     _, tr = b.run_replicates(jax.random.key(2), TARGETS[:2], obs[:2], REPS)
     assert not np.any(np.asarray(tr.resampled))
     pooled, se = pooled_log_evidence(np.asarray(tr.log_evidence[:, -1, :], dtype=float))
@@ -238,8 +243,13 @@ def test_collapsed_lineages_warn():
 def test_zero_likelihood_type_is_dead_not_nan():
     # bounded disc observation model: an observation 0.1 m from the origin is impossible
     # for fixed (handle always at the origin) — its evidence is −∞, posterior 0, no NaN
-    b = ParticleBank(types=(FREE, FIXED), n_particles=500, observation="disc",
-                     disc_radius=0.03, noise=Noise(0.05, 0.01))
+    b = ParticleBank(
+        types=(FREE, FIXED),
+        n_particles=500,
+        observation="disc",
+        disc_radius=0.03,
+        noise=Noise(0.05, 0.01),
+    )
     s = b.init(jax.random.key(0))
     s = b.update(s, jax.random.key(1), jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
     lz = np.asarray(b.log_evidence(s))
@@ -250,11 +260,13 @@ def test_zero_likelihood_type_is_dead_not_nan():
     for tp in s.types:
         assert not np.any(np.isnan(np.asarray(tp.log_w)))
     assert np.isneginf(float(b.log_evidence(s)[1]))
-    # both dead: the posterior falls back to the prior, still no NaN
-    s = b.update(s, jax.random.key(3), jnp.array([0.0, 0.0]), jnp.array([1.0, 1.0]))
+    # both dead: the posterior falls back to the prior, still no NaN; that step is one no
+    # hypothesis explains, and the bank says so
+    with pytest.warns(NoHypothesisExplainsData, match="1 of 3 observations"):
+        s = b.update(s, jax.random.key(3), jnp.array([0.0, 0.0]), jnp.array([1.0, 1.0]))
+    assert int(s.n_unexplained) == 1
     np.testing.assert_allclose(b.posterior(s), [0.5, 0.5])
-    assert np.all(np.isfinite(np.asarray(b.sample_observation(s, jax.random.key(4),
-                                                                jnp.zeros(2)))))
+    assert np.all(np.isfinite(np.asarray(b.sample_observation(s, jax.random.key(4), jnp.zeros(2)))))
 
 
 def test_bad_input():
@@ -298,8 +310,12 @@ def test_estimates_and_arviz(bank, reps):
     idata = to_inference_data(bank, state)
     assert idata.posterior["revolute.r"].shape == (1, N)
     assert set(idata.log_evidence["type"].values) == set(bank.hypothesis_names)
-    np.testing.assert_allclose(idata.log_evidence["log_evidence"].values,
-                               np.asarray(bank.log_evidence(state)), rtol=1e-6)
+    # one state is one chain: the log_evidence group's variables are (chain=1, type)
+    np.testing.assert_allclose(
+        idata.log_evidence["log_evidence"].values,
+        np.asarray(bank.log_evidence(state))[None],
+        rtol=1e-6,
+    )
     with pytest.raises(ValueError, match="not in this bank"):
         bank.posterior_mean(state, "latch-2")
 
@@ -318,8 +334,9 @@ def test_float64_on_request():
         "s, tr = b.run(jax.random.key(0), [[0.12, 0.0]], [[0.1, 0.01]])\n"
         "print(s.types[1].x.dtype, repr(float(tr.log_evidence[-1, 0])))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
     assert out[0] == "float64"
     ref = oracle.fixed_log_z([[0.12, 0.0]], np.array([[0.1, 0.01]]), ST, SO)
     assert float(out[1]) == pytest.approx(ref, rel=1e-12)
@@ -329,7 +346,8 @@ def test_exact_type_keeps_zero_single_run_error_when_always_resampling():
     """Fixed has no θ and no x: its evidence is exact, so its single-run error bar is 0
     even when float32 uniform weights trip `ess_threshold=1` (review finding)."""
     run = World(get_instance("table-3.2/fixed")).run(
-        jax.random.PRNGKey(0), [[0.12, 0.0], [0.0, 0.12], [-0.12, 0.0]])
+        jax.random.PRNGKey(0), [[0.12, 0.0], [0.0, 0.12], [-0.12, 0.0]]
+    )
     bank = ParticleBank(types=("fixed", "free"), n_particles=2000, ess_threshold=1.0)
     state, _ = bank.run(jax.random.PRNGKey(1), run.targets, run.observations)
     with warnings.catch_warnings():
