@@ -119,7 +119,7 @@ def test_evidence_at_3e5_particles_on_killing_data(revolute_obs):
 
 @pytest.mark.slow
 def test_evidence_at_1e6_particles_on_killing_data(revolute_obs):
-    # the size of the original report (1e6 × 12 replicates; ~1.5 min on 2 cores)
+    # the size of the original report (1e6 × 12 replicates; ~20 s on 2 cores)
     pooled, se, ref, lz, _ = _pooled_vs_oracle(revolute_obs, 1_000_000, 12, 2)
     assert abs(pooled - ref) < 4 * se + 0.05, (pooled, se, ref)
     assert np.all(lz - ref < 0.5), lz - ref
