@@ -679,7 +679,7 @@ def _step(bank: ParticleBank, state: BankState, key, target, obs):
     keys = jax.random.split(key, bank.n_types)
     out = [_update_type(bank, h, tp, keys[h], target, obs) for h, tp in enumerate(state.types)]
     best = jnp.max(jnp.stack([b for _, b in out]))
-    # NaN counts as unexplained too: only a finite best at or above the floor explains o_t
+    # NaN counts as unexplained too: only a best at or above the floor explains o_t
     unexplained = ~(best >= _unexplained_floor(bank))
     new = BankState(
         tuple(tp for tp, _ in out), state.t + 1, state.n_unexplained + unexplained.astype(jnp.int32)
