@@ -126,7 +126,7 @@ class MechanismType:
 
         Transition noise on variable i has standard deviation σ_trans / scale_i.
         """
-        return jnp.ones((self.n_config,))
+        return jnp.ones((self.n_config,), dtype=jnp.result_type(x))
 
     def default_prior(self):
         """The broad prior over θ (SPEC §3) as a NumPyro distribution, event shape (n_params,)."""

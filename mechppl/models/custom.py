@@ -72,7 +72,7 @@ class CustomType(MechanismType):
     def config_scale(self, theta, x):
         if self.scale_fn is not None:
             return self.scale_fn(theta, x)
-        return jnp.ones((self.n_config,))
+        return jnp.ones((self.n_config,), dtype=jnp.result_type(x))
 
     def default_prior(self):
         return self.prior_fn() if self.prior_fn is not None else None

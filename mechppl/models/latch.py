@@ -261,7 +261,7 @@ class Latch1(_Latch):
         return z
 
     def config_scale(self, theta, x):
-        return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones(())])
+        return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones((), x.dtype)])
 
     def default_prior(self):
         return dist.Uniform(

@@ -39,7 +39,7 @@ class Free(MechanismType):
     closed_form: bool = field(default=True, init=False)
 
     def start(self, theta):
-        return jnp.zeros((2,))
+        return jnp.zeros((2,), dtype=jnp.result_type(theta))
 
     def handle(self, theta, x):
         return x
@@ -63,10 +63,10 @@ class Fixed(MechanismType):
     closed_form: bool = field(default=True, init=False)
 
     def start(self, theta):
-        return jnp.zeros((0,))
+        return jnp.zeros((0,), dtype=jnp.result_type(theta))
 
     def handle(self, theta, x):
-        return jnp.zeros((2,))
+        return jnp.zeros((2,), dtype=jnp.result_type(x))
 
     def step(self, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
         return x
@@ -193,7 +193,7 @@ class Prismatic(MechanismType):
         return jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
 
     def start(self, theta):
-        return jnp.zeros((1,))
+        return jnp.zeros((1,), dtype=jnp.result_type(theta))
 
     def handle(self, theta, x):
         return x[0] * self.axis(theta)

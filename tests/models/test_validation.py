@@ -82,3 +82,27 @@ def test_world_step_values_and_tracing_unchanged():
     # a traced NaN cannot be refused: it flows through (documented), no exception
     x_nan, _ = jax.jit(lambda tt: world.step(KEY, x0, tt))(jnp.array([jnp.nan, 0.0]))
     assert x_nan.shape == (1,)
+
+
+def test_model_outputs_keep_the_input_dtype_under_x64():
+    # issue #8 item 0: with x64 on, start/handle/config_scale returned float64 for float32
+    # inputs (jnp.ones / jnp.zeros without a dtype), which broke a float32 bank's scan carry
+    import subprocess
+    import sys
+
+    code = """
+import jax, jax.numpy as jnp
+jax.config.update("jax_enable_x64", True)
+from mechppl.models import get_instance
+names = ["table-3.3/free", "table-3.2/fixed", "table-3.2/revolute", "table-3.2/prismatic",
+         "table-3.2/latch-1", "table-3.2/latch-2"]
+for n in names:
+    m = get_instance(n)
+    th = jnp.asarray(m.theta_array, jnp.float32)
+    x = m.kind.start(th)
+    outs = [x, m.kind.handle(th, x), m.kind.config_scale(th, x)]
+    assert all(o.dtype == jnp.float32 for o in outs), (n, [o.dtype for o in outs])
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
