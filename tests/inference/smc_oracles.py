@@ -114,3 +114,44 @@ def revolute_log_z(targets, obs, st, so, r_lo=0.05, r_hi=0.8, coarse=(80, 160), 
     logw = np.log(wr)[:, None] + np.log(wa)[None, :]
     prior = 1.0 / ((r_hi - r_lo) * 2 * np.pi)
     return float(logsumexp(lf + logw) + math.log(prior))
+
+
+# ----------------------------------------------------------------- cached oracle values
+# The revolute oracle costs ~6 s per data set; the default suite reads its values from
+# oracle_cache.json, written by `python tests/inference/make_oracle_cache.py` (issue #8
+# item 13). A lookup matches targets, observations and noise exactly (to 1e-9); anything
+# else — new data, a JAX version whose PRNG gives other observations — is computed afresh,
+# so the cache can make a test faster but never change what it compares against. The slow
+# test `test_oracle_cache_is_current_and_converged` recomputes every cached value and a
+# refined-grid value beside it.
+
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+CACHE_PATH = Path(__file__).with_name("oracle_cache.json")
+
+
+def _cache_entries():
+    if not CACHE_PATH.exists():
+        return []
+    return json.loads(CACHE_PATH.read_text())["revolute_log_z"]
+
+
+def _matches(e, targets, obs, st, so):
+    t, o = np.asarray(targets, float), np.asarray(obs, float)
+    return (
+        np.shape(e["targets"]) == t.shape
+        and np.shape(e["obs"]) == o.shape
+        and np.allclose(e["targets"], t, rtol=0, atol=1e-9)
+        and np.allclose(e["obs"], o, rtol=0, atol=1e-9)
+        and abs(e["st"] - st) < 1e-12
+        and abs(e["so"] - so) < 1e-12
+    )
+
+
+def cached_revolute_log_z(targets, obs, st, so):
+    """:func:`revolute_log_z` (default grids), read from the cache when it holds this case."""
+    for e in _cache_entries():
+        if _matches(e, targets, obs, st, so):
+            return float(e["value"])
+    return revolute_log_z(targets, obs, st, so)

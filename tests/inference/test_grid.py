@@ -286,9 +286,9 @@ def test_grid_nominal_handles_match_model_step(f33):
     for g in f33.groups:
         if g.kind.name not in ("latch-1", "latch-2"):
             continue
+        nominal = jax.jit(lambda t, g=g: f33._nominal_handles(g, t))  # one compile per group
         for tg in ([0.12, -0.12], [-0.12, 0.12], [0.03, 0.15], [0.0, 0.0]):
-            tgt = jnp.asarray(tg)
-            fast = np.asarray(jax.jit(lambda t, g=g: f33._nominal_handles(g, t))(tgt))
+            fast = np.asarray(nominal(jnp.asarray(tg)))
             for r, i in enumerate(g.pairs):
                 m = f33.hypotheses[i]
                 cfg, _ = f33.cells(i)

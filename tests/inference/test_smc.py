@@ -73,7 +73,7 @@ def exact(reps):
             "free": oracle.free_log_z(TARGETS, obs, ST, SO),
             "fixed": oracle.fixed_log_z(TARGETS, obs, ST, SO),
             "prismatic": oracle.prismatic_log_z(TARGETS, obs, ST, SO),
-            "revolute": oracle.revolute_log_z(TARGETS, obs, ST, SO),
+            "revolute": oracle.cached_revolute_log_z(TARGETS, obs, ST, SO),
         }
     return out
 
@@ -93,12 +93,29 @@ def test_evidence_matches_quadrature(bank, reps, exact, inst, type_name):
     assert abs(pooled[h] - ref) < 4 * se[h] + 0.05, (pooled[h], se[h], ref)
 
 
-def test_quadrature_oracle_converged():
-    # the revolute oracle does not move when its grids are refined (2e-3 nats)
-    obs = _data("table-3.2/revolute", 7)
-    a = oracle.revolute_log_z(TARGETS, obs, ST, SO)
-    b = oracle.revolute_log_z(TARGETS, obs, ST, SO, coarse=(120, 240), fine=(280, 280))
-    assert a == pytest.approx(b, abs=2e-3)
+@pytest.mark.slow
+def test_oracle_cache_is_current_and_converged():
+    # the cached revolute oracle values (tests/inference/make_oracle_cache.py) are what the
+    # oracle computes today, on the very data of this file, and a refined grid moves them by
+    # under 2e-3 nats
+    import make_oracle_cache as mk
+
+    cache = oracle._cache_entries()
+    assert [(e["instance"], e["seed"]) for e in cache] == mk.DATASETS
+    for e in cache:
+        obs = _data(e["instance"], e["seed"])
+        assert oracle._matches(e, TARGETS, obs, ST, SO)
+        a = oracle.revolute_log_z(TARGETS, obs, ST, SO)
+        b = oracle.revolute_log_z(TARGETS, obs, ST, SO, coarse=(120, 240), fine=(280, 280))
+        assert a == pytest.approx(e["value"], abs=1e-9)
+        assert a == pytest.approx(b, abs=2e-3)
+
+
+def test_oracle_cache_hits_on_this_files_data():
+    # the default suite must not silently recompute (or the cache is stale): every cached
+    # data set is regenerated bit-for-bit by this JAX version
+    for e in oracle._cache_entries():
+        assert oracle._matches(e, TARGETS, _data(e["instance"], e["seed"]), ST, SO), e["instance"]
 
 
 def test_latch_first_step_matches_numpy_importance_sampling(bank, reps):
