@@ -19,7 +19,8 @@ import particles
 
 HERE = Path(__file__).resolve().parent
 spec = importlib.util.spec_from_file_location(
-    "npref", HERE.parent / "mechppl" / "inference" / "npref.py")
+    "npref", HERE.parent / "mechppl" / "inference" / "npref.py"
+)
 npref = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(npref)
 
@@ -35,7 +36,7 @@ class BankMember(particles.FeynmanKac):
         self.rng = np.random.default_rng(seed)
 
     def _split(self, z):
-        return z[:, :self.p], z[:, self.p:]
+        return z[:, : self.p], z[:, self.p :]
 
     def _move(self, t, th, x):
         return npref.transition(self.rng, self.name, th, x, self.targets[t], self.st)
@@ -61,18 +62,32 @@ def main():
     names = [str(s) for s in data["types"]]
     np.random.seed(0)  # noqa: NPY002  (particles resamples with the global generator)
     for name in names:  # warm-up (imports, caches), not timed
-        particles.SMC(fk=BankMember(name, targets, obs, st, so, 0), N=100,
-                      resampling="systematic", ESSrmin=0.5, collect=None).run()
+        particles.SMC(
+            fk=BankMember(name, targets, obs, st, so, 0),
+            N=100,
+            resampling="systematic",
+            ESSrmin=0.5,
+            collect=None,
+        ).run()
     for n in map(int, sys.argv[2:]):
         for name in names:
             fk = BankMember(name, targets, obs, st, so, seed=n)
-            alg = particles.SMC(fk=fk, N=n, resampling="systematic", ESSrmin=0.5,
-                                collect=None, store_history=False, verbose=False)
+            alg = particles.SMC(
+                fk=fk,
+                N=n,
+                resampling="systematic",
+                ESSrmin=0.5,
+                collect=None,
+                store_history=False,
+                verbose=False,
+            )
             t0 = time.perf_counter()
             alg.run()
             dt = (time.perf_counter() - t0) / len(targets)
-            print(json.dumps({"type": name, "n": n, "s_per_step": dt,
-                              "log_z": float(alg.logLt)}), flush=True)
+            print(
+                json.dumps({"type": name, "n": n, "s_per_step": dt, "log_z": float(alg.logLt)}),
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ def timeit(fn, *args, repeat=20):
 
 def dense_numpy_update(b, nominal, handles, obs, s_trans, s_obs):
     """The thesis's BELIEFUPDATE, dense: b' = b @ N(h_j; ĥ_i, s_trans) then × N(o; h_j)."""
-    d2 = np.sum((nominal[:, None, :] - handles[None, :, :]) ** 2, axis=-1)   # (n, n)
+    d2 = np.sum((nominal[:, None, :] - handles[None, :, :]) ** 2, axis=-1)  # (n, n)
     bp = b @ np.exp(-0.5 * d2 / s_trans**2)
     bp *= np.exp(-0.5 * np.sum((handles - obs) ** 2, -1) / s_obs**2)
     return bp / bp.sum()
@@ -67,8 +67,9 @@ def bench_space(resolution, repeat):
     # dense NumPy baseline (nominal next handles precomputed, as SIMTRANS is shared)
     n = filt.n_cells
     handles = np.concatenate([filt.cells(i)[1] for i in range(filt.n_hypotheses)])
-    nominal = np.concatenate([np.asarray(h).reshape(-1, 2)[: filt.sizes[i]] for i, h in
-                              _nominal_per_pair(filt, tg)])
+    nominal = np.concatenate(
+        [np.asarray(h).reshape(-1, 2)[: filt.sizes[i]] for i, h in _nominal_per_pair(filt, tg)]
+    )
     b = np.full(n, 1.0 / n)
     reps = max(2, repeat // 4) if n > 2000 else repeat
     ts = []
@@ -92,29 +93,37 @@ def _nominal_per_pair(filt, target):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=20)
-    ap.add_argument("--append-results", action="store_true",
-                    help="append the table to benchmarks/RESULTS.md under '## bench_grid'")
+    ap.add_argument(
+        "--append-results",
+        action="store_true",
+        help="append the table to benchmarks/RESULTS.md under '## bench_grid'",
+    )
     a = ap.parse_args()
-    rows = [bench_space(DEFAULT_RESOLUTION, a.repeat),
-            bench_space(FINE_RESOLUTION, a.repeat)]
+    rows = [bench_space(DEFAULT_RESOLUTION, a.repeat), bench_space(FINE_RESOLUTION, a.repeat)]
     when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    lines = [f"machine: {platform.processor() or platform.machine()}, "
-             f"{len(jax.devices())} JAX device(s) {jax.devices()[0].platform}, "
-             f"jax {jax.__version__}; {when}", "",
-             "| space | cells (Σ n_b²) | filter step | dense NumPy BELIEFUPDATE | random select "
-             "| entropy select (k=10, 8 actions) | racing select |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"machine: {platform.processor() or platform.machine()}, "
+        f"{len(jax.devices())} JAX device(s) {jax.devices()[0].platform}, "
+        f"jax {jax.__version__}; {when}",
+        "",
+        "| space | cells (Σ n_b²) | filter step | dense NumPy BELIEFUPDATE | random select "
+        "| entropy select (k=10, 8 actions) | racing select |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for label, r in zip(("thesis-sized", "10x cells"), rows, strict=True):
         lines.append(
             f"| {label} (res {r['resolution']:.4f} m) | {r['cells']} ({r['cost']}) | "
             f"{r['filter_step'] * 1e3:.3f} ms | {r['dense_numpy_step'] * 1e3:.2f} ms | "
             f"{r['random'] * 1e3:.3f} ms | {r['entropy'] * 1e3:.2f} ms | "
-            f"{r['racing'] * 1e3:.3f} ms |")
-    lines += ["", "thesis Table 3.5 (whole step incl. selection, 456 states): random "
-              f"{THESIS_TABLE_3_5['random']} s, entropy {THESIS_TABLE_3_5['entropy']} s, racing "
-              f"{THESIS_TABLE_3_5['racing']} s.",
-              "targets: filter step <= 1 ms and entropy selection <= 20 ms on the thesis-sized "
-              "space."]
+            f"{r['racing'] * 1e3:.3f} ms |"
+        )
+    lines += [
+        "",
+        "thesis Table 3.5 (whole step incl. selection, 456 states): random "
+        f"{THESIS_TABLE_3_5['random']} s, entropy {THESIS_TABLE_3_5['entropy']} s, racing "
+        f"{THESIS_TABLE_3_5['racing']} s.",
+        "targets: filter step <= 1 ms and entropy selection <= 20 ms on the thesis-sized space.",
+    ]
     text = "\n".join(lines)
     print(text)
     if a.append_results:
@@ -128,8 +137,10 @@ def main():
             old = pre.rstrip() + "\n\n" + "@@BENCH@@" + post
         else:
             old = old.rstrip() + "\n\n@@BENCH@@\n"
-        body = (f"{head}\n\n`python benchmarks/bench_grid.py --append-results` (2-core shared "
-                f"CPU container).\n\n{text}\n")
+        body = (
+            f"{head}\n\n`python benchmarks/bench_grid.py --append-results` (2-core shared "
+            f"CPU container).\n\n{text}\n"
+        )
         path.write_text(old.replace("@@BENCH@@", body))
 
 

@@ -47,10 +47,14 @@ def main(argv=None):
     ap.add_argument("--baseline-states", type=int, default=200)
     args = ap.parse_args(argv)
     sizes = [int(float(s)) for s in args.sizes.split(",")]
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"jax {jax.__version__} on {jax.default_backend()}")
-    print(f"{'type':<10} {'N':>9} {'jax s':>9} {'jax steps/s':>12} {'numpy steps/s':>14} "
-          f"{'speed-up':>9}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"jax {jax.__version__} on {jax.default_backend()}"
+    )
+    print(
+        f"{'type':<10} {'N':>9} {'jax s':>9} {'jax steps/s':>12} {'numpy steps/s':>14} "
+        f"{'speed-up':>9}"
+    )
     key = jax.random.PRNGKey(0)
     rows = []
     for kind in THESIS_TYPES:
@@ -66,8 +70,11 @@ def main(argv=None):
             sec = _time_jax(fn, *args_)
             rate = n / sec
             rows.append((kind.name, n, sec, rate, np_rate))
-            print(f"{kind.name:<10} {n:>9d} {sec:>9.4f} {rate:>12.3e} {np_rate:>14.3e} "
-                  f"{rate / np_rate:>9.0f}x", flush=True)
+            print(
+                f"{kind.name:<10} {n:>9d} {sec:>9.4f} {rate:>12.3e} {np_rate:>14.3e} "
+                f"{rate / np_rate:>9.0f}x",
+                flush=True,
+            )
     return rows
 
 

@@ -36,8 +36,9 @@ from mechppl.models import World, get_instance, get_noise, get_type
 HERE = Path(__file__).resolve().parent
 VENV = HERE / ".venv-particles"
 TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1")
-TARGETS = np.array([[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.12], [0.0, 0.12],
-                    [-0.12, 0.0]])
+TARGETS = np.array(
+    [[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.12], [0.0, 0.12], [-0.12, 0.0]]
+)
 
 
 def _venv_python() -> Path:
@@ -72,42 +73,64 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="1000,10000,50000,200000")
     ap.add_argument("--steps", type=int, default=6)
-    ap.add_argument("--append-results", action="store_true",
-                    help="append a ## bench_smc section to benchmarks/RESULTS.md")
+    ap.add_argument(
+        "--append-results",
+        action="store_true",
+        help="append a ## bench_smc section to benchmarks/RESULTS.md",
+    )
     ap.add_argument("--no-particles", action="store_true", help="skip the particles baseline")
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     noise = get_noise("thesis-ch5")
     targets = TARGETS[: args.steps]
-    obs = World(get_instance("table-3.2/revolute"), noise=noise.world).run(
-        jax.random.key(7), targets).observations
+    obs = (
+        World(get_instance("table-3.2/revolute"), noise=noise.world)
+        .run(jax.random.key(7), targets)
+        .observations
+    )
     load = os.getloadavg()[0]
 
-    print(f"machine: {platform.machine()}, {os.cpu_count()} CPU(s), "
-          f"{jax.device_count()} JAX device(s) {jax.default_backend()}, jax {jax.__version__}; "
-          f"load average at start {load:.2f}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} CPU(s), "
+        f"{jax.device_count()} JAX device(s) {jax.default_backend()}, jax {jax.__version__}; "
+        f"load average at start {load:.2f}"
+    )
     rows = {}
     for n in sizes:
         sec, lz = _time_bank(n, targets, obs)
         rows[n] = {"jax": sec, "jax_log_z": lz}
-        print(f"mechppl bank  N={n:>7d}/type: {1e3 * sec:9.2f} ms/step  log Z "
-              f"{np.array2string(lz, precision=2)}", flush=True)
+        print(
+            f"mechppl bank  N={n:>7d}/type: {1e3 * sec:9.2f} ms/step  log Z "
+            f"{np.array2string(lz, precision=2)}",
+            flush=True,
+        )
     breakdown = {}
     if 10_000 in sizes:
         for t in TYPES:
             breakdown[t] = _time_bank(10_000, targets, obs, types=(t,))[0]
-        print("per type at 1e4 [ms/step]: " + ", ".join(
-            f"{t} {1e3 * s:.2f}" for t, s in breakdown.items()))
+        print(
+            "per type at 1e4 [ms/step]: "
+            + ", ".join(f"{t} {1e3 * s:.2f}" for t, s in breakdown.items())
+        )
     if not args.no_particles:
         py = _venv_python()
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "data.npz"
-            np.savez(path, targets=targets, observations=obs,
-                     sigma_trans=noise.filter.sigma_trans, sigma_obs=noise.filter.sigma_obs,
-                     types=np.array(TYPES))
-            res = subprocess.run([str(py), str(HERE / "_bench_smc_particles.py"), str(path)]
-                                 + [str(n) for n in sizes], check=True, capture_output=True,
-                                 text=True)
+            np.savez(
+                path,
+                targets=targets,
+                observations=obs,
+                sigma_trans=noise.filter.sigma_trans,
+                sigma_obs=noise.filter.sigma_obs,
+                types=np.array(TYPES),
+            )
+            res = subprocess.run(
+                [str(py), str(HERE / "_bench_smc_particles.py"), str(path)]
+                + [str(n) for n in sizes],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
         for line in res.stdout.splitlines():
             d = json.loads(line)
             r = rows[d["n"]]
@@ -116,11 +139,16 @@ def main(argv=None) -> int:
             r.setdefault("particles_log_z", {})[d["type"]] = d["log_z"]
         for n in sizes:
             r = rows[n]
-            print(f"particles     N={n:>7d}/type: {1e3 * r['particles']:9.2f} ms/step  "
-                  f"speed-up {r['particles'] / r['jax']:.2f}x  log Z "
-                  f"{[round(r['particles_log_z'][t], 2) for t in TYPES]}", flush=True)
-            print("   particles per type [ms/step]: " + ", ".join(
-                f"{t} {1e3 * r['particles_types'][t]:.2f}" for t in TYPES))
+            print(
+                f"particles     N={n:>7d}/type: {1e3 * r['particles']:9.2f} ms/step  "
+                f"speed-up {r['particles'] / r['jax']:.2f}x  log Z "
+                f"{[round(r['particles_log_z'][t], 2) for t in TYPES]}",
+                flush=True,
+            )
+            print(
+                "   particles per type [ms/step]: "
+                + ", ".join(f"{t} {1e3 * r['particles_types'][t]:.2f}" for t in TYPES)
+            )
     load_end = os.getloadavg()[0]
     print(f"load average at end {load_end:.2f}")
     if args.append_results:
@@ -130,26 +158,43 @@ def main(argv=None) -> int:
 
 def _append(rows, breakdown, sizes, load, load_end, args):
     now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    lines = ["", "## bench_smc", "",
-             f"`python benchmarks/bench_smc.py --append-results` ({args.steps} steps, data "
-             "from table-3.2/revolute, chapter-5 noise).", "",
-             f"machine: {platform.machine()}, {os.cpu_count()} CPU cores shared with other "
-             f"engineers (load average {load:.2f} at start, {load_end:.2f} at end), "
-             f"jax {jax.__version__} CPU, float32; {now}", "",
-             "| N per type (5 types) | mechppl bank [ms/step] | particles [ms/step] | speed-up |",
-             "|---|---|---|---|"]
+    lines = [
+        "",
+        "## bench_smc",
+        "",
+        f"`python benchmarks/bench_smc.py --append-results` ({args.steps} steps, data "
+        "from table-3.2/revolute, chapter-5 noise).",
+        "",
+        f"machine: {platform.machine()}, {os.cpu_count()} CPU cores shared with other "
+        f"engineers (load average {load:.2f} at start, {load_end:.2f} at end), "
+        f"jax {jax.__version__} CPU, float32; {now}",
+        "",
+        "| N per type (5 types) | mechppl bank [ms/step] | particles [ms/step] | speed-up |",
+        "|---|---|---|---|",
+    ]
     for n in sizes:
         r = rows[n]
         p = r.get("particles")
-        lines.append(f"| {n:,} | {1e3 * r['jax']:.2f} | "
-                     + (f"{1e3 * p:.2f} | {p / r['jax']:.2f}x |" if p else "— | — |"))
+        lines.append(
+            f"| {n:,} | {1e3 * r['jax']:.2f} | "
+            + (f"{1e3 * p:.2f} | {p / r['jax']:.2f}x |" if p else "— | — |")
+        )
     if breakdown:
-        lines += ["", "Per type at 1e4 particles [ms/step], mechppl / particles: " + ", ".join(
-            f"{t} {1e3 * breakdown[t]:.2f} / "
-            + (f"{1e3 * rows[10_000]['particles_types'][t]:.2f}"
-               if "particles_types" in rows[10_000] else "—") for t in TYPES) + "."]
-    lines += ["", "Targets: <= 10 ms/step at 1e4 per type; >= 10x faster than particles.",
-              ""]
+        lines += [
+            "",
+            "Per type at 1e4 particles [ms/step], mechppl / particles: "
+            + ", ".join(
+                f"{t} {1e3 * breakdown[t]:.2f} / "
+                + (
+                    f"{1e3 * rows[10_000]['particles_types'][t]:.2f}"
+                    if "particles_types" in rows[10_000]
+                    else "—"
+                )
+                for t in TYPES
+            )
+            + ".",
+        ]
+    lines += ["", "Targets: <= 10 ms/step at 1e4 per type; >= 10x faster than particles.", ""]
     path = HERE / "RESULTS.md"
     text = path.read_text() if path.exists() else "# Benchmark results\n"
     if "## bench_smc" in text:  # replace our own section only

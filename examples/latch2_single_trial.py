@@ -21,15 +21,24 @@ THESIS_FIRST_ACTIONS = [(0.12, -0.12), (0.12, 0.12), (-0.12, 0.12)]
 
 def main(seed: int = 0, out: str = "latch2_single_trial.png", steps: int = 10) -> dict:
     true = get_instance("table-3.2/latch-2")
-    r = run_demo(instance=true, seed=seed, steps=steps, out=out, strategy="entropy",
-                 actions="absolute", hypotheses="table-3.2", k=20)
+    r = run_demo(
+        instance=true,
+        seed=seed,
+        steps=steps,
+        out=out,
+        strategy="entropy",
+        actions="absolute",
+        hypotheses="table-3.2",
+        k=20,
+    )
     inside = [bool(true.kind.in_catch(true.theta_array, jnp.asarray(c))) for c in r["configs"]]
     left = next((t for t, v in enumerate(inside) if not v), None)
     first = [tuple(round(float(v), 2) for v in t) for t in r["targets"][:3]]
-    print(f"first three actions: {first} "
-          f"(thesis: {THESIS_FIRST_ACTIONS})")
-    print(f"handle left the catch after action {left}; identified {r['identified']} "
-          f"with P = {r['posterior'].max():.3f}")
+    print(f"first three actions: {first} (thesis: {THESIS_FIRST_ACTIONS})")
+    print(
+        f"handle left the catch after action {left}; identified {r['identified']} "
+        f"with P = {r['posterior'].max():.3f}"
+    )
     r["left_catch_at"] = left
     return r
 

@@ -99,7 +99,8 @@ def atomic_write(path, suffix: str | None = None) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=".tmp" + (path.suffix if suffix is None else suffix),
+        prefix=f".{path.name}.",
+        suffix=".tmp" + (path.suffix if suffix is None else suffix),
         dir=path.parent,
     )
     os.close(fd)

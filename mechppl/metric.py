@@ -51,16 +51,27 @@ def _noise_free_path(kind: MechanismType, controller: Controller, theta, targets
     return hs
 
 
-def noise_free_handles(mechanism: Mechanism, targets=EVAL24,
-                       controller: Controller = DEFAULT_CONTROLLER) -> np.ndarray:
+def noise_free_handles(
+    mechanism: Mechanism, targets=EVAL24, controller: Controller = DEFAULT_CONTROLLER
+) -> np.ndarray:
     """Handle positions (T, 2) [m] after each target, from the anchored start, no noise."""
     tg = check_targets(targets, workspace=False)
-    return np.asarray(_noise_free_path(mechanism.kind, controller, mechanism.theta_array,
-                                       jnp.asarray(tg, mechanism.theta_array.dtype)))
+    return np.asarray(
+        _noise_free_path(
+            mechanism.kind,
+            controller,
+            mechanism.theta_array,
+            jnp.asarray(tg, mechanism.theta_array.dtype),
+        )
+    )
 
 
-def actuation(estimate: Mechanism, truth: Mechanism, targets=EVAL24,
-              controller: Controller = DEFAULT_CONTROLLER) -> Actuation:
+def actuation(
+    estimate: Mechanism,
+    truth: Mechanism,
+    targets=EVAL24,
+    controller: Controller = DEFAULT_CONTROLLER,
+) -> Actuation:
     """Both handle paths and their distances along ``targets`` (default EVAL24)."""
     for name, m in (("estimate", estimate), ("truth", truth)):
         if not isinstance(m, Mechanism):
@@ -72,14 +83,19 @@ def actuation(estimate: Mechanism, truth: Mechanism, targets=EVAL24,
     return Actuation(tg, he, ht, d, float(d.mean()))
 
 
-def actuation_error(estimate: Mechanism, truth: Mechanism, targets=EVAL24,
-                    controller: Controller = DEFAULT_CONTROLLER) -> float:
+def actuation_error(
+    estimate: Mechanism,
+    truth: Mechanism,
+    targets=EVAL24,
+    controller: Controller = DEFAULT_CONTROLLER,
+) -> float:
     """Mean handle distance [m] between estimate and truth along ``targets`` (thesis §5.4.1)."""
     return actuation(estimate, truth, targets, controller).error
 
 
-def confusion_matrix(true_types: Sequence[str], estimated_types: Sequence[str],
-                     labels: Sequence[str] | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+def confusion_matrix(
+    true_types: Sequence[str], estimated_types: Sequence[str], labels: Sequence[str] | None = None
+) -> tuple[np.ndarray, tuple[str, ...]]:
     """Counts (K, K): row = true type, column = estimated type.
 
     Args:
@@ -125,17 +141,22 @@ class ActuationSummary(NamedTuple):
 
     def table(self, unit: str = "cm") -> str:
         f = {"cm": 100.0, "m": 1.0, "mm": 1000.0}[unit]
-        rows = [f"{'true type':<12} {'runs':>5} {'correct':>8} "
-                f"{'error correct [' + unit + ']':>22} {'error all [' + unit + ']':>18}"]
+        rows = [
+            f"{'true type':<12} {'runs':>5} {'correct':>8} "
+            f"{'error correct [' + unit + ']':>22} {'error all [' + unit + ']':>18}"
+        ]
         for i, k in enumerate(self.labels):
-            rows.append(f"{k:<12} {self.n_runs[i]:>5d} {self.n_correct[i]:>8d} "
-                        f"{f * self.mean_correct[i]:>13.2f} ({f * self.sd_correct[i]:.2f}) "
-                        f"{f * self.mean_all[i]:>11.2f} ({f * self.sd_all[i]:.2f})")
+            rows.append(
+                f"{k:<12} {self.n_runs[i]:>5d} {self.n_correct[i]:>8d} "
+                f"{f * self.mean_correct[i]:>13.2f} ({f * self.sd_correct[i]:.2f}) "
+                f"{f * self.mean_all[i]:>11.2f} ({f * self.sd_all[i]:.2f})"
+            )
         return "\n".join(rows)
 
 
-def summarize_actuation(true_types: Sequence[str], estimated_types: Sequence[str],
-                        errors: Sequence[float]) -> ActuationSummary:
+def summarize_actuation(
+    true_types: Sequence[str], estimated_types: Sequence[str], errors: Sequence[float]
+) -> ActuationSummary:
     """Mean (SD) actuation error per true type, correct runs only and all runs."""
     t, e, err = list(true_types), list(estimated_types), np.asarray(errors, dtype=float)
     if not (len(t) == len(e) == err.shape[0]):
@@ -151,8 +172,9 @@ def summarize_actuation(true_types: Sequence[str], estimated_types: Sequence[str
         out["sc"].append(err[ok].std() if ok.any() else np.nan)
         out["ma"].append(err[sel].mean())
         out["sa"].append(err[sel].std())
-    return ActuationSummary(labels, *(np.asarray(out[k]) for k in ("n", "c", "mc", "sc", "ma",
-                                                                    "sa")))
+    return ActuationSummary(
+        labels, *(np.asarray(out[k]) for k in ("n", "c", "mc", "sc", "ma", "sa"))
+    )
 
 
 def plot_actuation(

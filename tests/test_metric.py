@@ -40,8 +40,7 @@ def test_prismatic_axis_offset_closed_form():
     b = Mechanism(PRISMATIC, (1.1,))
     u1 = np.array([np.cos(0.3), np.sin(0.3)])
     u2 = np.array([np.cos(1.1), np.sin(1.1)])
-    ref = np.mean(np.linalg.norm((EVAL24 @ u1)[:, None] * u1 - (EVAL24 @ u2)[:, None] * u2,
-                                 axis=1))
+    ref = np.mean(np.linalg.norm((EVAL24 @ u1)[:, None] * u1 - (EVAL24 @ u2)[:, None] * u2, axis=1))
     act = actuation(a, b)
     assert act.error == pytest.approx(ref, abs=1e-6)
     assert act.estimate.shape == act.truth.shape == (24, 2)

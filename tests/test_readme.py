@@ -29,7 +29,10 @@ def test_readme_has_exactly_two_setup_commands_and_ci_runs_the_test_one():
     script = (ROOT / ".ci" / "run").read_text()
     assert "test-command" in script and "bash -euo pipefail -c" in script
     out = subprocess.run(
-        ["bash", "-c", script.split("work=")[0].split("cd \"$root\"")[1] + '\necho "$cmd"'],
-        cwd=ROOT, capture_output=True, text=True, check=True,
+        ["bash", "-c", script.split("work=")[0].split('cd "$root"')[1] + '\necho "$cmd"'],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout.strip()
     assert out == test

@@ -39,9 +39,15 @@ class HingePosterior(NamedTuple):
     radius: float
 
 
-def hinge_example(radius: float = 0.5, target=(0.0, 0.10), obs=(0.005, 0.10), *,
-                  noise=Noise(0.01, 0.01), cells: int = 1440,
-                  min_mass: float = 0.05) -> HingePosterior:
+def hinge_example(
+    radius: float = 0.5,
+    target=(0.0, 0.10),
+    obs=(0.005, 0.10),
+    *,
+    noise=Noise(0.01, 0.01),
+    cells: int = 1440,
+    min_mass: float = 0.05,
+) -> HingePosterior:
     """Posterior over the hinge angle after one forward move (thesis §4.1)."""
     r = float(radius)
     if not np.isfinite(r) or r <= 0:
@@ -52,8 +58,13 @@ def hinge_example(radius: float = 0.5, target=(0.0, 0.10), obs=(0.005, 0.10), *,
         raise ValueError("target and obs must be points (x, y) of shape (2,)")
     alpha = -np.pi + (np.arange(cells) + 0.5) * 2 * np.pi / cells
     theta = np.stack([np.full(cells, r), alpha], 1)
-    grid = ThetaGrid(jnp.asarray(theta), jnp.full((cells,), -np.log(cells)),
-                     np.array([r, -np.pi]), np.array([r, np.pi]), (1, cells))
+    grid = ThetaGrid(
+        jnp.asarray(theta),
+        jnp.full((cells,), -np.log(cells)),
+        np.array([r, -np.pi]),
+        np.array([r, np.pi]),
+        (1, cells),
+    )
     ll = np.asarray(step_terms(REVOLUTE, grid, a, o, noise).log_lik, float)
     w = np.exp(ll - ll.max())
     p = w / w.sum()

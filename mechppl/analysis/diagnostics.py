@@ -57,8 +57,16 @@ class TypeDiagnostics(NamedTuple):
     filter_log_evidence: float
 
 
-def occam_decomposition(types, targets, observations, noise: Noise, *, grids=None,
-                        nodes: int = 256, filter_log_evidence=None) -> dict:
+def occam_decomposition(
+    types,
+    targets,
+    observations,
+    noise: Noise,
+    *,
+    grids=None,
+    nodes: int = 256,
+    filter_log_evidence=None,
+) -> dict:
     """Per-type :class:`TypeDiagnostics` for a recorded run.
 
     Args:
@@ -90,19 +98,36 @@ def occam_decomposition(types, targets, observations, noise: Noise, *, grids=Non
         fit = float(np.sum(post * np.asarray(st.fit, float).sum(0)))
         kl_x = float(np.sum(post * np.asarray(st.kl, float).sum(0)))
         best = float(ll.max())
-        fle = float("nan") if filter_log_evidence is None else float(
-            filter_log_evidence.get(name, np.nan))
-        out[name] = TypeDiagnostics(lz, fit, kl_theta + kl_x, kl_theta, kl_x, best, lz - best,
-                                    kind.n_params, kind.n_config, fle)
+        fle = (
+            float("nan")
+            if filter_log_evidence is None
+            else float(filter_log_evidence.get(name, np.nan))
+        )
+        out[name] = TypeDiagnostics(
+            lz,
+            fit,
+            kl_theta + kl_x,
+            kl_theta,
+            kl_x,
+            best,
+            lz - best,
+            kind.n_params,
+            kind.n_config,
+            fle,
+        )
     return out
 
 
 def format_decomposition(diag: dict) -> str:
     """A plain-text table of :func:`occam_decomposition`'s result."""
-    rows = [f"{'type':10s} {'dims':>5s} {'log Z':>10s} {'fit':>10s} {'Occam':>9s} "
-            f"{'(θ':>8s} {'+ x)':>8s} {'best fit':>10s} {'log OF':>8s} {'filter':>9s}"]
+    rows = [
+        f"{'type':10s} {'dims':>5s} {'log Z':>10s} {'fit':>10s} {'Occam':>9s} "
+        f"{'(θ':>8s} {'+ x)':>8s} {'best fit':>10s} {'log OF':>8s} {'filter':>9s}"
+    ]
     for k, d in diag.items():
-        rows.append(f"{k:10s} {d.n_params}+{d.n_config:<3d} {d.log_evidence:10.3f} {d.fit:10.3f} "
-                    f"{d.occam:9.3f} {d.occam_parameter:8.3f} {d.occam_config:8.3f} "
-                    f"{d.best_fit:10.3f} {d.occam_factor:8.3f} {d.filter_log_evidence:9.3f}")
+        rows.append(
+            f"{k:10s} {d.n_params}+{d.n_config:<3d} {d.log_evidence:10.3f} {d.fit:10.3f} "
+            f"{d.occam:9.3f} {d.occam_parameter:8.3f} {d.occam_config:8.3f} "
+            f"{d.best_fit:10.3f} {d.occam_factor:8.3f} {d.filter_log_evidence:9.3f}"
+        )
     return "\n".join(rows)

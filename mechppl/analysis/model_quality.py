@@ -57,9 +57,15 @@ class TangentStudy(NamedTuple):
     revolute_wins: np.ndarray
 
 
-def tangent_study(key, distances=(0.03, 0.06, 0.09, 0.12), model_bias=(1.0, 0.5), *,
-                  filter_noise=Noise(0.01, 0.01), world_sigma_obs: float = 0.01,
-                  num_obs: int = 500) -> TangentStudy:
+def tangent_study(
+    key,
+    distances=(0.03, 0.06, 0.09, 0.12),
+    model_bias=(1.0, 0.5),
+    *,
+    filter_noise=Noise(0.01, 0.01),
+    world_sigma_obs: float = 0.01,
+    num_obs: int = 500,
+) -> TangentStudy:
     """The §4.2.1 likelihood-ratio study (one step from the origin, known parameters)."""
     d = np.asarray(distances, float)
     b = np.asarray(model_bias, float)
@@ -84,20 +90,35 @@ def tangent_study(key, distances=(0.03, 0.06, 0.09, 0.12), model_bias=(1.0, 0.5)
         lp_q = np.asarray(log_lik_observations(PRISMATIC, pri.theta, target, obs_q, filter_noise))
         lp_s = np.asarray(log_lik_observations(PRISMATIC, pri.theta, target, obs_s, filter_noise))
         for i, bi in enumerate(b):
-            lr_q = np.asarray(log_lik_observations(REVOLUTE, rev.theta, target, obs_q,
-                                                   filter_noise, model_bias=bi))
-            lr_s = np.asarray(log_lik_observations(REVOLUTE, rev.theta, target, obs_s,
-                                                   filter_noise, model_bias=bi))
+            lr_q = np.asarray(
+                log_lik_observations(
+                    REVOLUTE, rev.theta, target, obs_q, filter_noise, model_bias=bi
+                )
+            )
+            lr_s = np.asarray(
+                log_lik_observations(
+                    REVOLUTE, rev.theta, target, obs_s, filter_noise, model_bias=bi
+                )
+            )
             exp_llr[i, j] = float(gw @ (lr_q - lp_q))
             samp[i, j] = lr_s - lp_s
     return TangentStudy(d, b, exp_llr, samp, (samp > 0).mean(-1))
 
 
 # --------------------------------------------------------------------------- bias sweep
-def bias_sweep(key, fractions=(1.0, 0.75, 0.5, 0.25), sigma_trans=(0.01, 0.05, 0.10), *,
-               types=("free", "fixed", "revolute", "prismatic"), n_trials: int = 5,
-               n_actions: int = 10, sigma_obs: float = 0.01, world_noise=Noise(0.0, 0.01),
-               make_filter=None, true_instances=None):
+def bias_sweep(
+    key,
+    fractions=(1.0, 0.75, 0.5, 0.25),
+    sigma_trans=(0.01, 0.05, 0.10),
+    *,
+    types=("free", "fixed", "revolute", "prismatic"),
+    n_trials: int = 5,
+    n_actions: int = 10,
+    sigma_obs: float = 0.01,
+    world_noise=Noise(0.0, 0.01),
+    make_filter=None,
+    true_instances=None,
+):
     """Misclassification rate and evidence ratio versus world bias f (§5.3.1).
 
     Args:
@@ -127,8 +148,10 @@ def bias_sweep(key, fractions=(1.0, 0.75, 0.5, 0.25), sigma_trans=(0.01, 0.05, 0
     names = tuple(get_type(t).name for t in types)
     inst = true_instances or {n: INSTANCES[f"table-3.2/{n}"] for n in names}
     if make_filter is None:
-        coarse = {"revolute": theta_grid("revolute", (48, 96)),
-                  "prismatic": theta_grid("prismatic", (360,))}
+        coarse = {
+            "revolute": theta_grid("revolute", (48, 96)),
+            "prismatic": theta_grid("prismatic", (360,)),
+        }
 
         def make_filter(ts, nz):
             return ReferenceFilter(ts, nz, nodes=64, grids=coarse)
@@ -153,11 +176,21 @@ def bias_sweep(key, fractions=(1.0, 0.75, 0.5, 0.25), sigma_trans=(0.01, 0.05, 0
                     mis[i, j, h, it] = int(np.argmax(post)) != h
                     ratio[i, j, h, it] = le[h] - np.max(np.delete(le, h))
                     ptrue[i, j, h, it] = post[h]
-    coords = {"fraction": f, "sigma_trans": s, "true_type": list(names),
-              "trial": np.arange(int(n_trials))}
+    coords = {
+        "fraction": f,
+        "sigma_trans": s,
+        "true_type": list(names),
+        "trial": np.arange(int(n_trials)),
+    }
     dims = ("fraction", "sigma_trans", "true_type", "trial")
-    ds = xr.Dataset({"misclassified": (dims, mis), "log_evidence_ratio": (dims, ratio),
-                     "p_true": (dims, ptrue)}, coords=coords)
+    ds = xr.Dataset(
+        {
+            "misclassified": (dims, mis),
+            "log_evidence_ratio": (dims, ratio),
+            "p_true": (dims, ptrue),
+        },
+        coords=coords,
+    )
     ds["misclassification_rate"] = ds["misclassified"].mean("trial")
     ds.attrs["sigma_obs"] = sigma_obs
     ds.attrs["n_actions"] = int(n_actions)
@@ -191,8 +224,9 @@ class ModelCheck(NamedTuple):
     flagged: bool
 
 
-def predictive_check(types, targets, observations, noise: Noise, *, grids=None,
-                     nodes: int = 256, alpha: float = 0.01) -> dict:
+def predictive_check(
+    types, targets, observations, noise: Noise, *, grids=None, nodes: int = 256, alpha: float = 0.01
+) -> dict:
     """:class:`ModelCheck` per type from the exact reference's one-step predictives.
 
     The predictive of step t mixes each θ cell's predictive with the posterior after
@@ -209,7 +243,8 @@ def predictive_check(types, targets, observations, noise: Noise, *, grids=None,
         ll = np.asarray(st.log_lik, float)  # (T, G)
         T = ll.shape[0]
         logw = np.asarray(g.log_prior, float) + np.concatenate(
-            [np.zeros((1, ll.shape[1])), np.cumsum(ll, 0)[:-1]], 0)
+            [np.zeros((1, ll.shape[1])), np.cumsum(ll, 0)[:-1]], 0
+        )
         logw = logw - logsumexp(logw, axis=1, keepdims=True)  # (T, G) prior of step t
         w = np.exp(logw)
         mean_c = np.asarray(st.mean, float)
@@ -224,13 +259,15 @@ def predictive_check(types, targets, observations, noise: Noise, *, grids=None,
         chi2 = float(np.sum(res**2))
         p = float(stats.chi2.sf(chi2, 2 * T))
         pk = float(stats.kstest(np.clip(pit.reshape(-1), 0, 1), "uniform").pvalue)
-        out[kind.name] = ModelCheck(res, pit, chi2, 2 * T, p, pk, float(steps.sum()), steps,
-                                    bool(p < alpha or pk < alpha))
+        out[kind.name] = ModelCheck(
+            res, pit, chi2, 2 * T, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
+        )
     return out
 
 
-def filter_predictive_check(make_filter, types, key, targets, observations, *,
-                            num_samples: int = 256, alpha: float = 0.01) -> dict:
+def filter_predictive_check(
+    make_filter, types, key, targets, observations, *, num_samples: int = 256, alpha: float = 0.01
+) -> dict:
     """The same check through any :class:`~mechppl.inference.base.BeliefFilter`.
 
     ``make_filter(type_name)`` builds a single-hypothesis filter; at each step the
@@ -249,8 +286,12 @@ def filter_predictive_check(make_filter, types, key, targets, observations, *,
         for i in range(tg.shape[0]):
             key, ks, ku = jax.random.split(key, 3)
             ks = jax.random.split(ks, int(num_samples))
-            draws = np.asarray(jax.vmap(lambda k, f=filt, s=state, a=tg[i]: f.sample_observation(
-                s, k, jnp.asarray(a)))(ks), float)
+            draws = np.asarray(
+                jax.vmap(
+                    lambda k, f=filt, s=state, a=tg[i]: f.sample_observation(s, k, jnp.asarray(a))
+                )(ks),
+                float,
+            )
             mu, cov = draws.mean(0), np.cov(draws.T)
             res.append(np.linalg.solve(np.linalg.cholesky(cov), ob[i] - mu))
             pit.append((draws < ob[i]).mean(0))
@@ -262,6 +303,15 @@ def filter_predictive_check(make_filter, types, key, targets, observations, *,
         chi2 = float(np.sum(res**2))
         p = float(stats.chi2.sf(chi2, res.size))
         pk = float(stats.kstest(pit.reshape(-1), "uniform").pvalue)
-        out[get_type(t).name] = ModelCheck(res, pit, chi2, res.size, p, pk, float(steps.sum()),
-                                           steps, bool(p < alpha or pk < alpha))
+        out[get_type(t).name] = ModelCheck(
+            res,
+            pit,
+            chi2,
+            res.size,
+            p,
+            pk,
+            float(steps.sum()),
+            steps,
+            bool(p < alpha or pk < alpha),
+        )
     return out

@@ -36,14 +36,27 @@ def occam_models(prior_free: float = 0.5) -> tuple[StaticModel, StaticModel]:
     """(free, prismatic) with P(free) = ``prior_free``."""
     if not 0 < prior_free < 1:
         raise ValueError(f"prior_free must be in (0, 1); got {prior_free}")
-    return (StaticModel("free", FREE_MODEL.lower, FREE_MODEL.upper, matrix=FREE_MODEL.matrix,
-                        prior_probability=prior_free),
-            StaticModel("prismatic", PRISMATIC_MODEL.lower, PRISMATIC_MODEL.upper,
-                        matrix=PRISMATIC_MODEL.matrix, prior_probability=1 - prior_free))
+    return (
+        StaticModel(
+            "free",
+            FREE_MODEL.lower,
+            FREE_MODEL.upper,
+            matrix=FREE_MODEL.matrix,
+            prior_probability=prior_free,
+        ),
+        StaticModel(
+            "prismatic",
+            PRISMATIC_MODEL.lower,
+            PRISMATIC_MODEL.upper,
+            matrix=PRISMATIC_MODEL.matrix,
+            prior_probability=1 - prior_free,
+        ),
+    )
 
 
-def occam_example(obs, observation: str = "gaussian", *, rho: float | None = None,
-                  cov=None, method: str = "auto") -> Comparison:
+def occam_example(
+    obs, observation: str = "gaussian", *, rho: float | None = None, cov=None, method: str = "auto"
+) -> Comparison:
     """Free vs prismatic given one observation ``obs`` (2,) (thesis §4.2.2).
 
     Args:
@@ -57,8 +70,9 @@ def occam_example(obs, observation: str = "gaussian", *, rho: float | None = Non
         thesis prints), ``.marginal_likelihood`` = p(o|M), ``.posterior`` = P(M|o), keyed
         ``"free"`` and ``"prismatic"``.
     """
-    return compare(occam_models(), obs, observation_model(observation, rho=rho, cov=cov),
-                   method=method)
+    return compare(
+        occam_models(), obs, observation_model(observation, rho=rho, cov=cov), method=method
+    )
 
 
 def occam_ratios(obs, rho: float) -> dict:

@@ -25,8 +25,9 @@ from mechppl.analysis.static import (
 )
 
 #: the scaled free model M2 of §4.2.3
-SCALED_FREE_MODEL = StaticModel("scaled_free", (-1.0, -1.0), (1.0, 1.0),
-                                matrix=((0.5, 0.0), (0.0, 0.5)))
+SCALED_FREE_MODEL = StaticModel(
+    "scaled_free", (-1.0, -1.0), (1.0, 1.0), matrix=((0.5, 0.0), (0.0, 0.5))
+)
 
 
 def projection_models(scale: float = 0.5) -> tuple[StaticModel, StaticModel]:
@@ -34,20 +35,23 @@ def projection_models(scale: float = 0.5) -> tuple[StaticModel, StaticModel]:
     s = float(scale)
     if not np.isfinite(s) or s <= 0:
         raise ValueError(f"scale must be positive; got {scale!r}")
-    return FREE_MODEL, StaticModel("scaled_free", (-1.0, -1.0), (1.0, 1.0),
-                                   matrix=((s, 0.0), (0.0, s)))
+    return FREE_MODEL, StaticModel(
+        "scaled_free", (-1.0, -1.0), (1.0, 1.0), matrix=((s, 0.0), (0.0, s))
+    )
 
 
-def projection_example(obs, observation: str = "disc", *, rho: float | None = None,
-                       cov=None, method: str = "auto") -> Comparison:
+def projection_example(
+    obs, observation: str = "disc", *, rho: float | None = None, cov=None, method: str = "auto"
+) -> Comparison:
     """Free vs scaled free given one observation ``obs`` (2,) (thesis §4.2.3).
 
     ``observation``: ``"disc"`` (the thesis's choice here; radius ``rho``, default 0.5 m) or
     ``"gaussian"`` (covariance ``cov``, default I). Returns a
     :class:`~mechppl.analysis.static.Comparison` keyed ``"free"`` and ``"scaled_free"``.
     """
-    return compare(projection_models(), obs, observation_model(observation, rho=rho, cov=cov),
-                   method=method)
+    return compare(
+        projection_models(), obs, observation_model(observation, rho=rho, cov=cov), method=method
+    )
 
 
 def projection_ratios(obs, rho: float) -> dict:
@@ -57,5 +61,7 @@ def projection_ratios(obs, rho: float) -> dict:
     o = check_observation(obs)
     rho = observation_model("disc", rho=rho).rho
     sq = ((-1.0, -1.0), (1.0, 1.0))
-    return {"free": circle_rectangle_area(o, rho, *sq) / 4.0,
-            "scaled_free": circle_rectangle_area(2 * o, 2 * rho, *sq) / 4.0}
+    return {
+        "free": circle_rectangle_area(o, rho, *sq) / 4.0,
+        "scaled_free": circle_rectangle_area(2 * o, 2 * rho, *sq) / 4.0,
+    }

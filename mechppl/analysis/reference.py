@@ -83,8 +83,10 @@ def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
     lo = np.asarray(bounds[0], float).reshape(-1)
     hi = np.asarray(bounds[1], float).reshape(-1)
     if lo.shape != (p,) or hi.shape != (p,) or np.any(~np.isfinite(lo)) or np.any(hi <= lo):
-        raise ValueError(f"{kind.name}: bounds must be two finite ({p},) arrays with a positive "
-                         f"volume (a prior with no mass); got {lo}..{hi}")
+        raise ValueError(
+            f"{kind.name}: bounds must be two finite ({p},) arrays with a positive "
+            f"volume (a prior with no mass); got {lo}..{hi}"
+        )
     cells = tuple(_DEFAULT_CELLS.get(kind.name, (64,) * p) if cells is None else cells)
     if len(cells) != p or min(cells) < 1:
         raise ValueError(f"{kind.name}: cells must be {p} positive integers; got {cells}")
@@ -134,8 +136,7 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
         h = kind.handle(theta, x0)
         d = obs - h
         ll = -0.5 * jnp.sum(d**2) / var_o - _LOG2PI - jnp.log(var_o)
-        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2),
-                         ndtr(d / s_obs))
+        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2), ndtr(d / s_obs))
     if kind.name == "free":
         var_t = s_trans**2
         v = var_t + var_o
@@ -146,8 +147,10 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
         kl = jnp.sum(0.5 * jnp.log(var_t / vp) + (vp + (mp - nominal) ** 2) / (2 * var_t) - 0.5)
         return StepTerms(ll, ll + kl, kl, nominal, v * jnp.eye(2), ndtr(d / jnp.sqrt(v)))
     if kind.n_config != 1:
-        raise ValueError(f"the reference handles free, fixed and one-configuration types; "
-                         f"{kind.name} has {kind.n_config} configuration variables")
+        raise ValueError(
+            f"the reference handles free, fixed and one-configuration types; "
+            f"{kind.name} has {kind.n_config} configuration variables"
+        )
     z, lw = _nodes(k)
     sd = s_trans / kind.config_scale(theta, nominal)[0]
     xs = nominal[0] + sd * z
@@ -168,38 +171,75 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _step_cells(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
     return jax.vmap(_one_cell, in_axes=(None, None, None, 0, None, None, None, None, None))(
-        kind, controller, k, theta, target, obs, s_trans, s_obs, bias)
+        kind, controller, k, theta, target, obs, s_trans, s_obs, bias
+    )
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _seq_cells(kind, controller, k, theta, targets, obs, s_trans, s_obs, bias):
     f = jax.vmap(_one_cell, in_axes=(None, None, None, 0, None, None, None, None, None))
     return jax.vmap(f, in_axes=(None, None, None, None, 0, 0, None, None, None))(
-        kind, controller, k, theta, targets, obs, s_trans, s_obs, bias)
+        kind, controller, k, theta, targets, obs, s_trans, s_obs, bias
+    )
 
 
-def step_terms(kind, grid: ThetaGrid, target, obs, noise: Noise, *, model_bias: float = 1.0,
-               nodes: int = 256, controller=DEFAULT_CONTROLLER) -> StepTerms:
+def step_terms(
+    kind,
+    grid: ThetaGrid,
+    target,
+    obs,
+    noise: Noise,
+    *,
+    model_bias: float = 1.0,
+    nodes: int = 256,
+    controller=DEFAULT_CONTROLLER,
+) -> StepTerms:
     """One step's :class:`StepTerms` for every cell of ``grid`` (from x₀)."""
     kind = get_type(kind)
     noise = check_noise(Noise(*noise), positive=True)
-    return _step_cells(kind, controller, int(nodes), grid.theta, jnp.asarray(target, float),
-                       jnp.asarray(obs, float), noise.sigma_trans, noise.sigma_obs,
-                       float(model_bias))
+    return _step_cells(
+        kind,
+        controller,
+        int(nodes),
+        grid.theta,
+        jnp.asarray(target, float),
+        jnp.asarray(obs, float),
+        noise.sigma_trans,
+        noise.sigma_obs,
+        float(model_bias),
+    )
 
 
-def sequence_terms(kind, grid: ThetaGrid, targets, observations, noise: Noise, *,
-                   nodes: int = 256, controller=DEFAULT_CONTROLLER) -> StepTerms:
+def sequence_terms(
+    kind,
+    grid: ThetaGrid,
+    targets,
+    observations,
+    noise: Noise,
+    *,
+    nodes: int = 256,
+    controller=DEFAULT_CONTROLLER,
+) -> StepTerms:
     """:class:`StepTerms` with leading (T, G) axes for a recorded sequence."""
     kind = get_type(kind)
     noise = check_noise(Noise(*noise), positive=True)
     tg = check_targets(targets, workspace=False)
     ob = np.asarray(observations, float)
     if ob.shape != tg.shape or not np.all(np.isfinite(ob)):
-        raise ValueError(f"observations must be finite with the targets' shape {tg.shape}; "
-                         f"got {ob.shape}")
-    return _seq_cells(kind, controller, int(nodes), grid.theta, jnp.asarray(tg),
-                      jnp.asarray(ob), noise.sigma_trans, noise.sigma_obs, 1.0)
+        raise ValueError(
+            f"observations must be finite with the targets' shape {tg.shape}; got {ob.shape}"
+        )
+    return _seq_cells(
+        kind,
+        controller,
+        int(nodes),
+        grid.theta,
+        jnp.asarray(tg),
+        jnp.asarray(ob),
+        noise.sigma_trans,
+        noise.sigma_obs,
+        1.0,
+    )
 
 
 # ------------------------------------------------------------------- as a BeliefFilter
@@ -219,8 +259,14 @@ class ReferenceFilter:
         nodes: configuration quadrature nodes.
     """
 
-    def __init__(self, types=("free", "fixed", "revolute", "prismatic"), noise=Noise(0.01, 0.01),
-                 grids=None, nodes: int = 128, controller=DEFAULT_CONTROLLER):
+    def __init__(
+        self,
+        types=("free", "fixed", "revolute", "prismatic"),
+        noise=Noise(0.01, 0.01),
+        grids=None,
+        nodes: int = 128,
+        controller=DEFAULT_CONTROLLER,
+    ):
         self.kinds = tuple(get_type(t) for t in types)
         self.hypothesis_names = tuple(k.name for k in self.kinds)
         self.hypothesis_types = self.hypothesis_names
@@ -234,13 +280,22 @@ class ReferenceFilter:
         return ReferenceState(tuple(g.log_prior for g in self.grids))
 
     def _terms(self, i, target, obs):
-        return _step_cells(self.kinds[i], self.controller, self.nodes, self.grids[i].theta,
-                           jnp.asarray(target, float), jnp.asarray(obs, float),
-                           self.noise.sigma_trans, self.noise.sigma_obs, 1.0)
+        return _step_cells(
+            self.kinds[i],
+            self.controller,
+            self.nodes,
+            self.grids[i].theta,
+            jnp.asarray(target, float),
+            jnp.asarray(obs, float),
+            self.noise.sigma_trans,
+            self.noise.sigma_obs,
+            1.0,
+        )
 
     def update(self, state, key, target, obs) -> ReferenceState:
-        return ReferenceState(tuple(lw + self._terms(i, target, obs).log_lik
-                                    for i, lw in enumerate(state.log_w)))
+        return ReferenceState(
+            tuple(lw + self._terms(i, target, obs).log_lik for i, lw in enumerate(state.log_w))
+        )
 
     def log_evidence(self, state) -> jnp.ndarray:
         return jnp.stack([logsumexp(lw) for lw in state.log_w])
@@ -270,8 +325,11 @@ class ReferenceFilter:
         for kind, g, lw in zip(self.kinds, self.grids, state.log_w, strict=True):
             theta = g.theta[jnp.argmax(lw)]
             x0 = kind.start(theta)
-            out.append(kind.handle(theta, kind.step(theta, x0, jnp.asarray(target, float),
-                                                    self.controller)))
+            out.append(
+                kind.handle(
+                    theta, kind.step(theta, x0, jnp.asarray(target, float), self.controller)
+                )
+            )
         return jnp.stack(out)
 
 
@@ -296,16 +354,33 @@ def run_filter(filt, key, targets, observations):
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _obs_batch(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
     return jax.vmap(_one_cell, in_axes=(None, None, None, None, None, 0, None, None, None))(
-        kind, controller, k, theta, target, obs, s_trans, s_obs, bias).log_lik
+        kind, controller, k, theta, target, obs, s_trans, s_obs, bias
+    ).log_lik
 
 
-def log_lik_observations(kind, theta, target, observations, noise: Noise, *,
-                         model_bias: float = 1.0, nodes: int = 256,
-                         controller=DEFAULT_CONTROLLER) -> jnp.ndarray:
+def log_lik_observations(
+    kind,
+    theta,
+    target,
+    observations,
+    noise: Noise,
+    *,
+    model_bias: float = 1.0,
+    nodes: int = 256,
+    controller=DEFAULT_CONTROLLER,
+) -> jnp.ndarray:
     """log p(o | θ, a) of one hypothesis θ (n_params,) for many observations (N, 2) -> (N,)."""
     kind = get_type(kind)
     noise = check_noise(Noise(*noise), positive=True)
     th = jnp.asarray(kind.validate(theta))
-    return _obs_batch(kind, controller, int(nodes), th, jnp.asarray(target, float),
-                      jnp.asarray(observations, float), noise.sigma_trans, noise.sigma_obs,
-                      float(model_bias))
+    return _obs_batch(
+        kind,
+        controller,
+        int(nodes),
+        th,
+        jnp.asarray(target, float),
+        jnp.asarray(observations, float),
+        noise.sigma_trans,
+        noise.sigma_obs,
+        float(model_bias),
+    )

@@ -219,14 +219,16 @@ def _nquad(fun, model: StaticModel, points) -> float:
     ranges = list(zip(model.lower, model.upper, strict=True))
     opts = [{"limit": 200, "epsabs": 0.0, "epsrel": 1e-10}] * model.dim
     if points:
-        opts = [dict(o, points=p) if p is not None else o for o, p in zip(opts, points,
-                                                                           strict=True)]
+        opts = [
+            dict(o, points=p) if p is not None else o for o, p in zip(opts, points, strict=True)
+        ]
     return float(integrate.nquad(fun, ranges, opts=opts)[0])
 
 
 # ----------------------------------------------------------------------------- log p(o|M)
-def log_marginal_likelihood(model: StaticModel, observation: ObservationModel, obs, *,
-                            method: str = "auto") -> float:
+def log_marginal_likelihood(
+    model: StaticModel, observation: ObservationModel, obs, *, method: str = "auto"
+) -> float:
     """log p(o | M) for one observation (2,) [log of a density in m⁻²].
 
     ``method``: ``"closed"`` (affine mapping, uniform prior), ``"quad"`` (SciPy), or
@@ -254,8 +256,9 @@ def _closed_applies(model: StaticModel, observation) -> bool:
     return bool(np.allclose(a, a[0, 0] * np.eye(2)) and a[0, 0] != 0)  # disc: scaled identity
 
 
-def log_marginal_likelihood_batch(model: StaticModel, observation: ObservationModel,
-                                  obs) -> np.ndarray:
+def log_marginal_likelihood_batch(
+    model: StaticModel, observation: ObservationModel, obs
+) -> np.ndarray:
     """Closed-form log p(o | M) for observations (N, 2) -> (N,) (uniform box, affine map).
 
     Gaussian, d = 1: the integrand is Gaussian in θ — completing the square gives normal CDF
@@ -286,21 +289,27 @@ def log_marginal_likelihood_batch(model: StaticModel, observation: ObservationMo
             quad_min = np.einsum("ni,ij,nj->n", y, ci, y) - k * m**2
             s = 1 / math.sqrt(k)
             lcdf = _log_diff_ndtr((lo[0] - m) / s, (hi[0] - m) / s)
-            return (-0.5 * quad_min - 0.5 * math.log(np.linalg.det(2 * np.pi * c))
-                    + 0.5 * math.log(2 * np.pi / k) + lcdf - log_v)
+            return (
+                -0.5 * quad_min
+                - 0.5 * math.log(np.linalg.det(2 * np.pi * c))
+                + 0.5 * math.log(2 * np.pi / k)
+                + lcdf
+                - log_v
+            )
         ai = np.linalg.inv(a)
         m = y @ ai.T  # (N, 2)
         s = ai @ c @ ai.T
         log_det = -math.log(abs(np.linalg.det(a)))
         if abs(s[0, 1]) <= 1e-14 * math.sqrt(s[0, 0] * s[1, 1]):
             sd = np.sqrt(np.diag(s))
-            lp = sum(_log_diff_ndtr((lo[i] - m[:, i]) / sd[i], (hi[i] - m[:, i]) / sd[i])
-                     for i in range(2))
+            lp = sum(
+                _log_diff_ndtr((lo[i] - m[:, i]) / sd[i], (hi[i] - m[:, i]) / sd[i])
+                for i in range(2)
+            )
         else:
             from scipy.stats import multivariate_normal
 
-            p = np.array([multivariate_normal(mean=mi, cov=s).cdf(hi, lower_limit=lo)
-                          for mi in m])
+            p = np.array([multivariate_normal(mean=mi, cov=s).cdf(hi, lower_limit=lo) for mi in m])
             with np.errstate(divide="ignore"):
                 lp = np.log(np.clip(p, 0, None))
         return lp + log_det - log_v
@@ -407,8 +416,9 @@ def _quad_log_ml(model: StaticModel, observation, o) -> float:
 
     def f(*t):
         th = np.array(t)[None]
-        return float(np.exp(observation.logpdf(o, model.nominal(th))[0]
-                            + model.log_weight(th)[0] - shift))
+        return float(
+            np.exp(observation.logpdf(o, model.nominal(th))[0] + model.log_weight(th)[0] - shift)
+        )
 
     points = None
     if isinstance(observation, Disc) and model.affine and model.dim == 1:
@@ -451,8 +461,13 @@ def _quad_disc_affine2(model, observation, o) -> float:
             return 0.0
         if model.weight is None:
             return iv[1] - iv[0]
-        return integrate.quad(lambda t2: float(np.exp(model.log_weight(np.array([t1, t2]))[0])),
-                              iv[0], iv[1], limit=200, epsrel=1e-10)[0]
+        return integrate.quad(
+            lambda t2: float(np.exp(model.log_weight(np.array([t1, t2]))[0])),
+            iv[0],
+            iv[1],
+            limit=200,
+            epsrel=1e-10,
+        )[0]
 
     # breakpoints: where the disc's θ₁-extent begins/ends, and where it meets θ₂ = lo/hi
     pts = []
@@ -470,8 +485,9 @@ def _quad_disc_affine2(model, observation, o) -> float:
     half = math.sqrt(cov[0, 0])
     pts += [centre[0] - half, centre[0] + half]
     pts = sorted(p for p in pts if lo[0] < p < hi[0])
-    val = integrate.quad(inner, lo[0], hi[0], points=pts or None, limit=400,
-                         epsabs=0.0, epsrel=1e-11)[0]
+    val = integrate.quad(
+        inner, lo[0], hi[0], points=pts or None, limit=400, epsabs=0.0, epsrel=1e-11
+    )[0]
     with np.errstate(divide="ignore"):
         return (math.log(val) if val > 0 else -np.inf) - math.log(math.pi * rho**2)
 
@@ -519,14 +535,17 @@ class Comparison:
         rows = [f"observation {self.observation.name} at o = {self.obs}"]
         for k in self.log_evidence:
             flag = "  (underflows: log only)" if k in self.underflow else ""
-            rows.append(f"  {k:12s} P(M)p(o|M) = {self.evidence[k]:.4g}  "
-                        f"log = {self.log_evidence[k]:.4f}  P(M|o) = {self.posterior[k]:.4f}"
-                        f"{flag}")
+            rows.append(
+                f"  {k:12s} P(M)p(o|M) = {self.evidence[k]:.4g}  "
+                f"log = {self.log_evidence[k]:.4f}  P(M|o) = {self.posterior[k]:.4f}"
+                f"{flag}"
+            )
         return "\n".join(rows)
 
 
-def compare(models: Sequence[StaticModel], obs, observation: ObservationModel, *,
-            method: str = "auto") -> Comparison:
+def compare(
+    models: Sequence[StaticModel], obs, observation: ObservationModel, *, method: str = "auto"
+) -> Comparison:
     """Evidence and posterior of each model given one observation (2,)."""
     o = check_observation(obs)
     if not models:
@@ -544,8 +563,10 @@ def normalise_log(log_weights: Mapping[str, float]) -> dict:
     """Posterior from log weights via log-sum-exp; ``ValueError`` if all are −inf."""
     v = np.array(list(log_weights.values()), float)
     if not np.any(np.isfinite(v)):
-        raise ValueError("the observation has zero likelihood under every model "
-                         "(all log evidences are -inf); no posterior exists")
+        raise ValueError(
+            "the observation has zero likelihood under every model "
+            "(all log evidences are -inf); no posterior exists"
+        )
     p = np.exp(v - special.logsumexp(v))
     return {k: float(pi) for k, pi in zip(log_weights, p, strict=True)}
 
@@ -572,21 +593,27 @@ def static_program(model: StaticModel, observation: ObservationModel, obs=None):
 
     if not model.affine:
         raise ValueError(f"{model.name}: the NumPyro program needs an affine mapping")
-    theta = numpyro.sample("theta", dist.Uniform(jnp.asarray(model.lower),
-                                                 jnp.asarray(model.upper)).to_event(1))
+    theta = numpyro.sample(
+        "theta", dist.Uniform(jnp.asarray(model.lower), jnp.asarray(model.upper)).to_event(1)
+    )
     ostar = jnp.asarray(model.matrix) @ theta + jnp.asarray(model.offset)
     numpyro.deterministic("ostar", ostar)
     if isinstance(observation, Gaussian):
-        numpyro.sample("obs", dist.MultivariateNormal(ostar, jnp.asarray(observation.matrix)),
-                       obs=None if obs is None else jnp.asarray(obs))
+        numpyro.sample(
+            "obs",
+            dist.MultivariateNormal(ostar, jnp.asarray(observation.matrix)),
+            obs=None if obs is None else jnp.asarray(obs),
+        )
     elif obs is not None:
         inside = jnp.linalg.norm(jnp.asarray(obs) - ostar) < observation.rho
-        numpyro.factor("obs_disc", jnp.where(inside, -jnp.log(jnp.pi * observation.rho**2),
-                                             -jnp.inf))
+        numpyro.factor(
+            "obs_disc", jnp.where(inside, -jnp.log(jnp.pi * observation.rho**2), -jnp.inf)
+        )
 
 
-def monte_carlo_evidence(model: StaticModel, observation: ObservationModel, obs, key, *,
-                         num_samples: int = 200_000) -> MCEstimate:
+def monte_carlo_evidence(
+    model: StaticModel, observation: ObservationModel, obs, key, *, num_samples: int = 200_000
+) -> MCEstimate:
     """p(o | M) by simple Monte Carlo through :func:`static_program`.
 
     θ_i are drawn from the program's prior with ``numpyro.infer.Predictive``; each sample's

@@ -152,16 +152,56 @@ def l1_start(theta):
 # -------------------------------------------------------------- the models
 #: name -> (n_params, prior low, prior high, start, step, handle, scale, angular)
 MODELS = {
-    "free": (0, [], [], lambda th: np.zeros((len(th), 2)), free_step, free_handle,
-             lambda th, x: np.ones_like(x), (False, False)),
-    "fixed": (0, [], [], lambda th: np.zeros((len(th), 0)), lambda th, x, t: x,
-              lambda th, x: np.zeros((len(x), 2)), lambda th, x: np.ones_like(x), ()),
-    "revolute": (2, [0.05, -np.pi], [0.8, np.pi], lambda th: th[:, 1:2].copy(), rev_step,
-                 rev_handle, rev_scale, (True,)),
-    "prismatic": (1, [0.0], [np.pi], lambda th: np.zeros((len(th), 1)), pris_step, pris_handle,
-                  lambda th, x: np.ones_like(x), (False,)),
-    "latch-1": (3, [0.05, -np.pi, 0.05], [0.8, np.pi, 0.15], l1_start, l1_step, l1_handle,
-                l1_scale, (True, False)),
+    "free": (
+        0,
+        [],
+        [],
+        lambda th: np.zeros((len(th), 2)),
+        free_step,
+        free_handle,
+        lambda th, x: np.ones_like(x),
+        (False, False),
+    ),
+    "fixed": (
+        0,
+        [],
+        [],
+        lambda th: np.zeros((len(th), 0)),
+        lambda th, x, t: x,
+        lambda th, x: np.zeros((len(x), 2)),
+        lambda th, x: np.ones_like(x),
+        (),
+    ),
+    "revolute": (
+        2,
+        [0.05, -np.pi],
+        [0.8, np.pi],
+        lambda th: th[:, 1:2].copy(),
+        rev_step,
+        rev_handle,
+        rev_scale,
+        (True,),
+    ),
+    "prismatic": (
+        1,
+        [0.0],
+        [np.pi],
+        lambda th: np.zeros((len(th), 1)),
+        pris_step,
+        pris_handle,
+        lambda th, x: np.ones_like(x),
+        (False,),
+    ),
+    "latch-1": (
+        3,
+        [0.05, -np.pi, 0.05],
+        [0.8, np.pi, 0.15],
+        l1_start,
+        l1_step,
+        l1_handle,
+        l1_scale,
+        (True, False),
+    ),
 }
 
 
@@ -190,8 +230,9 @@ def log_lik(name, theta, x, obs, sigma_obs):
     return -0.5 * d2 / sigma_obs**2 - math.log(2 * math.pi * sigma_obs**2)
 
 
-def importance_log_evidence(rng, name, targets, observations, sigma_trans, sigma_obs, n,
-                            chunk=200_000):
+def importance_log_evidence(
+    rng, name, targets, observations, sigma_trans, sigma_obs, n, chunk=200_000
+):
     """Plain importance sampling from the prior (no resampling): log Ẑ and its standard
     error from n iid weighted paths (unbiased Ẑ, exact error bar). Returns (log_z, se)."""
     sums, done = [], 0

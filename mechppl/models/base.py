@@ -319,4 +319,3 @@ def format_value(v, digits: int = 4) -> str:
     if isinstance(v, (tuple, list)) or (hasattr(v, "shape") and getattr(v, "ndim", 0) > 0):
         return "(" + ", ".join(format_number(u, digits) for u in v) + ")"
     return format_number(v, digits)
-

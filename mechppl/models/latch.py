@@ -120,7 +120,10 @@ class _Latch(MechanismType):
     def _flow(self, k, s, controller):
         """All ``controller.substeps`` local sub-steps of one push."""
         return jax.lax.fori_loop(
-            0, controller.substeps, lambda _, s: self._local_substep(k, s, controller.delta), s,
+            0,
+            controller.substeps,
+            lambda _, s: self._local_substep(k, s, controller.delta),
+            s,
             unroll=10,  # fewer loop iterations per chunk; see benchmarks/RESULTS.md
         )
 
@@ -184,11 +187,20 @@ class Latch1(_Latch):
         gn1 = jnp.where(ok, gn, 1.0)
         w1 = self.half_width(theta)
         return {
-            "r": r, "rmax": r + bL, "mouth": r + bL - self.catch_depth, "ex": ex, "ey": ey,
-            "gx": gx, "gy": gy,
-            "hx": jnp.where(ok, gx / gn1, ex), "hy": jnp.where(ok, gy / gn1, ey),
-            "cw": jnp.cos(w1), "co": jnp.cos(w1 + self._eps), "so": jnp.sin(w1 + self._eps),
-            "ci": jnp.cos(w1 - self._eps), "si": jnp.sin(w1 - self._eps),
+            "r": r,
+            "rmax": r + bL,
+            "mouth": r + bL - self.catch_depth,
+            "ex": ex,
+            "ey": ey,
+            "gx": gx,
+            "gy": gy,
+            "hx": jnp.where(ok, gx / gn1, ex),
+            "hy": jnp.where(ok, gy / gn1, ey),
+            "cw": jnp.cos(w1),
+            "co": jnp.cos(w1 + self._eps),
+            "so": jnp.sin(w1 + self._eps),
+            "ci": jnp.cos(w1 - self._eps),
+            "si": jnp.sin(w1 - self._eps),
         }
 
     def _to_local(self, theta, x, k):
@@ -256,8 +268,9 @@ class Latch1(_Latch):
             moved = jnp.maximum(jnp.abs(z[0] - z0[0]), jnp.abs(z[1] - z0[1])) > _STILL
             return i + block, z, moved
 
-        _, z, _ = jax.lax.while_loop(lambda c: (c[0] < controller.substeps) & c[2], body,
-                                     (0, z, jnp.array(True)))
+        _, z, _ = jax.lax.while_loop(
+            lambda c: (c[0] < controller.substeps) & c[2], body, (0, z, jnp.array(True))
+        )
         return z
 
     def config_scale(self, theta, x):
@@ -332,9 +345,7 @@ class Latch2(_Latch):
     """
 
     name: str = field(default="latch-2", init=False)
-    param_names: tuple[str, ...] = field(
-        default=("alpha_axis", "beta1_L", "beta2_L"), init=False
-    )
+    param_names: tuple[str, ...] = field(default=("alpha_axis", "beta1_L", "beta2_L"), init=False)
     param_units: tuple[str, ...] = field(default=("rad", "m", "m"), init=False)
     config_names: tuple[str, ...] = field(default=("beta1", "beta2"), init=False)
     config_units: tuple[str, ...] = field(default=("m", "m"), init=False)
@@ -378,8 +389,11 @@ class Latch2(_Latch):
         u, v = self.frame(theta)
         d = target - self.axis_point(theta)
         return {
-            "t": jnp.stack([jnp.dot(u, d), jnp.dot(v, d)]), "c1L": theta[1], "c2L": theta[2],
-            "lo": theta[1] - self.travel, "hi": theta[1] + self.travel,
+            "t": jnp.stack([jnp.dot(u, d), jnp.dot(v, d)]),
+            "c1L": theta[1],
+            "c2L": theta[2],
+            "lo": theta[1] - self.travel,
+            "hi": theta[1] + self.travel,
             "mouth": theta[2] - self.catch_depth,
         }
 
@@ -438,9 +452,7 @@ class Latch2(_Latch):
         q = np.asarray(axis_point, dtype=float)
         theta = self.validate([axis_angle, beta1_latch, beta2_latch])
         if q.shape != (2,) or not np.all(np.isfinite(q)):
-            raise ValueError(
-                f"latch-2: axis point must be two finite numbers; got {axis_point!r}"
-            )
+            raise ValueError(f"latch-2: axis point must be two finite numbers; got {axis_point!r}")
         a = theta[0]
         u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
         h = q + theta[1] * u + theta[2] * v
@@ -463,10 +475,16 @@ class Latch2(_Latch):
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
         a, b1, b2 = theta
-        corners = [(b1 - self.travel, 0), (b1 + self.travel, 0), (b1 + self.travel, b2),
-                   (b1 - self.travel, b2), (b1 - self.travel, 0)]
-        return np.array([np.asarray(self.handle(jnp.asarray(theta), jnp.array(c, float)))
-                         for c in corners])
+        corners = [
+            (b1 - self.travel, 0),
+            (b1 + self.travel, 0),
+            (b1 + self.travel, b2),
+            (b1 - self.travel, b2),
+            (b1 - self.travel, 0),
+        ]
+        return np.array(
+            [np.asarray(self.handle(jnp.asarray(theta), jnp.array(c, float))) for c in corners]
+        )
 
     def catch_polyline(self, theta) -> np.ndarray:
         a, b1, b2 = theta

@@ -67,15 +67,24 @@ def mechanism_program(
             x = numpyro.sample("x", dist.Normal(nominal, scale).to_event(1))
         else:
             x = nominal
-        numpyro.sample("obs", dist.Normal(kind.handle(theta, x), noise.sigma_obs).to_event(1),
-                       obs=o)
+        numpyro.sample(
+            "obs", dist.Normal(kind.handle(theta, x), noise.sigma_obs).to_event(1), obs=o
+        )
         return x, None
 
     scan(transition, x0, (targets, obs) if obs is not None else targets)
 
 
-def simulate_dataset(key, kind, targets, noise: Noise, num_samples: int = 1, *, prior=None,
-                     controller: Controller = DEFAULT_CONTROLLER) -> dict[str, np.ndarray]:
+def simulate_dataset(
+    key,
+    kind,
+    targets,
+    noise: Noise,
+    num_samples: int = 1,
+    *,
+    prior=None,
+    controller: Controller = DEFAULT_CONTROLLER,
+) -> dict[str, np.ndarray]:
     """Draw ``num_samples`` datasets from the program with ``numpyro.infer.Predictive``.
 
     Returns:
@@ -85,6 +94,7 @@ def simulate_dataset(key, kind, targets, noise: Noise, num_samples: int = 1, *, 
 
     tg = check_targets(targets)
     pred = Predictive(mechanism_program, num_samples=int(num_samples))
-    out = pred(key, get_type(kind), jnp.asarray(tg), Noise(*noise), prior=prior,
-               controller=controller)
+    out = pred(
+        key, get_type(kind), jnp.asarray(tg), Noise(*noise), prior=prior, controller=controller
+    )
     return {k: np.asarray(v) for k, v in out.items()}

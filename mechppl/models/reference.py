@@ -86,8 +86,10 @@ class _L2:
         a, self.b1, self.b2 = theta
         self.u = (math.cos(a), math.sin(a))
         self.v = (-math.sin(a), math.cos(a))
-        self.q = (-(self.b1 * self.u[0] + self.b2 * self.v[0]),
-                  -(self.b1 * self.u[1] + self.b2 * self.v[1]))
+        self.q = (
+            -(self.b1 * self.u[0] + self.b2 * self.v[0]),
+            -(self.b1 * self.u[1] + self.b2 * self.v[1]),
+        )
         self.w1 = W
         self.c1L, self.c2L = self.b1, self.b2
 
@@ -95,8 +97,10 @@ class _L2:
         return c1 - self.b1
 
     def handle(self, c1, c2):
-        return (self.q[0] + c1 * self.u[0] + c2 * self.v[0],
-                self.q[1] + c1 * self.u[1] + c2 * self.v[1])
+        return (
+            self.q[0] + c1 * self.u[0] + c2 * self.v[0],
+            self.q[1] + c1 * self.u[1] + c2 * self.v[1],
+        )
 
     def ik(self, h):
         dx, dy = h[0] - self.q[0], h[1] - self.q[1]

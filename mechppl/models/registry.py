@@ -9,8 +9,13 @@ from mechppl.models.latch import Latch1, Latch2
 from mechppl.models.simple import Fixed, Free, Prismatic, Revolute
 
 _TYPES: dict[str, MechanismType] = {}
-_ALIASES = {"revprisl": "latch-1", "prisprisl": "latch-2", "latch1": "latch-1",
-            "latch2": "latch-2", "door": "revolute"}
+_ALIASES = {
+    "revprisl": "latch-1",
+    "prisprisl": "latch-2",
+    "latch1": "latch-1",
+    "latch2": "latch-2",
+    "door": "revolute",
+}
 
 
 def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismType:
@@ -39,9 +44,7 @@ def get_type(name: str | MechanismType) -> MechanismType:
     if key not in _TYPES:
         close = difflib.get_close_matches(key, list(_TYPES), n=3)
         hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-        raise ValueError(
-            f"unknown mechanism type {name!r}{hint} (known: {', '.join(_TYPES)})"
-        )
+        raise ValueError(f"unknown mechanism type {name!r}{hint} (known: {', '.join(_TYPES)})")
     return _TYPES[key]
 
 

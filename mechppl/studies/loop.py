@@ -45,25 +45,35 @@ class LoopRecord(NamedTuple):
     log_evidence: jax.Array
 
 
-def world_step_fn(mech: Mechanism, noise: Noise = WORLD_NOISE_CH3,
-                  controller: Controller = DEFAULT_CONTROLLER):
+def world_step_fn(
+    mech: Mechanism, noise: Noise = WORLD_NOISE_CH3, controller: Controller = DEFAULT_CONTROLLER
+):
     """``(key, x_pad (2,), target (2,)) -> (x_pad', obs (2,), handle (2,))`` of one true
     mechanism; configurations padded to 2 dims. Same draws as ``World.step`` (bias 1)."""
     kind, theta, c = mech.kind, mech.theta_array, mech.kind.n_config
     s_trans, s_obs = float(noise[0]), float(noise[1])
 
     def f(key, xpad, target):
-        x_next, obs = world_transition(kind, controller, key, theta, xpad[:c], target,
-                                       s_trans, s_obs)
+        x_next, obs = world_transition(
+            kind, controller, key, theta, xpad[:c], target, s_trans, s_obs
+        )
         return jnp.pad(x_next, (0, 2 - c)), obs, kind.handle(theta, x_next)
 
     return f
 
 
-def make_closed_loop(filt, worlds: Sequence[Mechanism], *, strategy: str,
-                     action_set: ActionSet, steps: int, k: int = 10,
-                     over: str = "hypothesis", world_noise: Noise = WORLD_NOISE_CH3,
-                     controller: Controller = DEFAULT_CONTROLLER):
+def make_closed_loop(
+    filt,
+    worlds: Sequence[Mechanism],
+    *,
+    strategy: str,
+    action_set: ActionSet,
+    steps: int,
+    k: int = 10,
+    over: str = "hypothesis",
+    world_noise: Noise = WORLD_NOISE_CH3,
+    controller: Controller = DEFAULT_CONTROLLER,
+):
     """Build ``run(key, world_index) -> LoopRecord`` (pure; jit/vmap it).
 
     Args:

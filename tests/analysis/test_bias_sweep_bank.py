@@ -18,8 +18,12 @@ TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1")
 @pytest.fixture(scope="module")
 def sweep():
     return bias_sweep(
-        jax.random.PRNGKey(0), fractions=(1.0, 0.3), sigma_trans=(0.02, 0.1), types=TYPES,
-        n_trials=6, n_actions=8,
+        jax.random.PRNGKey(0),
+        fractions=(1.0, 0.3),
+        sigma_trans=(0.02, 0.1),
+        types=TYPES,
+        n_trials=6,
+        n_actions=8,
         make_filter=lambda ts, nz: ParticleBank(types=ts, n_particles=2000, noise=nz),
     )
 
@@ -37,8 +41,9 @@ def test_bias_flips_the_winner_and_larger_sigma_trans_buys_some_back(sweep):
     moving = ["free", "revolute", "prismatic"]
     # a tight transition model (σ_trans = 2 cm) against a world moving 30 % of the way:
     # the moving types lose more often than not
-    assert float(biased["misclassification_rate"].sel(sigma_trans=0.02, true_type=moving)
-                 .min()) >= 0.5
+    assert (
+        float(biased["misclassification_rate"].sel(sigma_trans=0.02, true_type=moving).min()) >= 0.5
+    )
     # the fixed body does not move, so a bias cannot hurt it
     assert float(biased["misclassification_rate"].sel(true_type="fixed").max()) == 0.0
     # a 10 cm σ_trans tolerates the mismatch better: higher mean evidence ratio, each type
@@ -59,11 +64,16 @@ def test_model_quality_check_through_the_bank_flags_a_biased_revolute():
     checks = {}
     for bias in (1.0, 0.3):
         run = World(get_instance("table-3.2/revolute"), Noise(0.0, 0.01), bias=bias).run(
-            jax.random.PRNGKey(7), targets)
+            jax.random.PRNGKey(7), targets
+        )
         checks[bias] = filter_predictive_check(
             lambda t: ParticleBank(types=(t,), n_particles=4000, noise=Noise(0.02, 0.01)),
-            ["revolute", "prismatic"], jax.random.PRNGKey(5), targets, run.observations,
-            num_samples=256)
+            ["revolute", "prismatic"],
+            jax.random.PRNGKey(5),
+            targets,
+            run.observations,
+            num_samples=256,
+        )
     assert not checks[1.0]["revolute"].flagged and checks[1.0]["revolute"].p_value > 0.01
     assert checks[1.0]["prismatic"].flagged
     assert checks[0.3]["revolute"].flagged

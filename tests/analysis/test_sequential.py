@@ -37,8 +37,9 @@ def test_reference_matches_numpyro_importance_sampling(kind):
     tg = jnp.asarray(TARGETS[:1])
     o = jnp.asarray([[0.10, 0.02]])
     prior = Predictive(mechanism_program, num_samples=200_000)(jax.random.key(2), kind, tg, noise)
-    ll = log_likelihood(mechanism_program, {"theta": prior["theta"], "x": prior["x"]}, kind, tg,
-                        noise, obs=o)["obs"].sum(-1)
+    ll = log_likelihood(
+        mechanism_program, {"theta": prior["theta"], "x": prior["x"]}, kind, tg, noise, obs=o
+    )["obs"].sum(-1)
     ll = np.asarray(ll, float)
     w = np.exp(ll - ll.max())
     is_est, rel_se = ll.max() + np.log(w.mean()), w.std() / w.mean() / np.sqrt(w.size)
@@ -49,8 +50,9 @@ def test_reference_matches_numpyro_importance_sampling(kind):
 
 @pytest.fixture(scope="module")
 def prismatic_run():
-    run = World(get_instance("table-3.2/prismatic"), Noise(0.0, 0.01)).run(jax.random.key(0),
-                                                                         TARGETS)
+    run = World(get_instance("table-3.2/prismatic"), Noise(0.0, 0.01)).run(
+        jax.random.key(0), TARGETS
+    )
     return run
 
 
@@ -59,8 +61,15 @@ def test_decomposition_identity_and_dimension_story(prismatic_run):
     filt = ReferenceFilter(noise=noise, grids=GRIDS, nodes=64)
     assert isinstance(filt, BeliefFilter)
     state, hist = run_filter(filt, jax.random.key(1), TARGETS, prismatic_run.observations)
-    d = occam_decomposition(filt.hypothesis_names, TARGETS, prismatic_run.observations, noise,
-                            filter_log_evidence=hist[-1], grids=GRIDS, nodes=64)
+    d = occam_decomposition(
+        filt.hypothesis_names,
+        TARGETS,
+        prismatic_run.observations,
+        noise,
+        filter_log_evidence=hist[-1],
+        grids=GRIDS,
+        nodes=64,
+    )
     for v in d.values():
         assert v.log_evidence == pytest.approx(v.fit - v.occam, abs=2e-3)
         assert v.occam >= -1e-4 and v.occam_factor <= 1e-6
@@ -74,8 +83,7 @@ def test_decomposition_identity_and_dimension_story(prismatic_run):
 def test_tangent_study_flips_winner():
     """§4.2.1: perfect revolute model wins near the origin; a biased one loses to the
     tangent prismatic; far from the origin the perfect revolute wins clearly."""
-    r = tangent_study(jax.random.key(0), distances=(0.03, 0.12), model_bias=(1.0, 0.5),
-                      num_obs=400)
+    r = tangent_study(jax.random.key(0), distances=(0.03, 0.12), model_bias=(1.0, 0.5), num_obs=400)
     assert r.expected_llr[0, 0] > 0 and r.expected_llr[0, 1] > 1.0  # perfect: revolute
     assert r.expected_llr[1, 0] < 0 and r.expected_llr[1, 1] < 0  # biased: prismatic
     assert r.revolute_wins[0, 1] > 0.7 and r.revolute_wins[1, 1] < 0.1
@@ -85,12 +93,23 @@ def test_tangent_study_flips_winner():
 
 
 def test_predictive_check_flags_poor_model():
-    tg = np.array([[0.12, 0], [0.12, -0.12], [0, -0.12], [-0.12, 0.12], [0.12, 0.12],
-                   [0, 0.12], [-0.12, -0.12], [0.12, 0]])
+    tg = np.array(
+        [
+            [0.12, 0],
+            [0.12, -0.12],
+            [0, -0.12],
+            [-0.12, 0.12],
+            [0.12, 0.12],
+            [0, 0.12],
+            [-0.12, -0.12],
+            [0.12, 0],
+        ]
+    )
     mech = get_instance("table-3.2/revolute")
     good = World(mech, Noise(0.0, 0.01)).run(jax.random.key(0), tg)
-    c = predictive_check(["revolute", "free"], tg, good.observations, Noise(0.01, 0.01),
-                         grids=GRIDS, nodes=64)
+    c = predictive_check(
+        ["revolute", "free"], tg, good.observations, Noise(0.01, 0.01), grids=GRIDS, nodes=64
+    )
     assert not c["revolute"].flagged and c["free"].flagged
     assert c["revolute"].p_value > 0.05 and c["free"].p_value < 1e-6
     assert c["revolute"].residuals.shape == (8, 2) and c["revolute"].dof == 16
@@ -101,8 +120,9 @@ def test_predictive_check_flags_poor_model():
     lz = float(logsumexp(g.log_prior + st.log_lik.sum(0)))
     assert c["revolute"].log_score == pytest.approx(lz, abs=1e-2)
     biased = World(mech, Noise(0.0, 0.01), bias=0.5).run(jax.random.key(0), tg)
-    cb = predictive_check(["revolute"], tg, biased.observations, Noise(0.01, 0.01), grids=GRIDS,
-                          nodes=64)
+    cb = predictive_check(
+        ["revolute"], tg, biased.observations, Noise(0.01, 0.01), grids=GRIDS, nodes=64
+    )
     assert cb["revolute"].flagged
 
 
@@ -111,17 +131,28 @@ def test_filter_predictive_check_protocol_seam():
     run = World(get_instance("table-3.2/prismatic"), Noise(0.0, 0.01)).run(jax.random.key(4), tg)
     noise = Noise(0.02, 0.01)
     grids = {"prismatic": theta_grid("prismatic", (180,))}
-    c = filter_predictive_check(lambda t: ReferenceFilter((t,), noise, grids=grids, nodes=64),
-                                ["prismatic"], jax.random.key(5), tg, run.observations,
-                                num_samples=128)
+    c = filter_predictive_check(
+        lambda t: ReferenceFilter((t,), noise, grids=grids, nodes=64),
+        ["prismatic"],
+        jax.random.key(5),
+        tg,
+        run.observations,
+        num_samples=128,
+    )
     ref = predictive_check(["prismatic"], tg, run.observations, noise, grids=grids, nodes=64)
     assert c["prismatic"].log_score == pytest.approx(ref["prismatic"].log_score, abs=1e-2)
     assert c["prismatic"].residuals.shape == (3, 2)
 
 
 def test_bias_sweep_small():
-    ds = bias_sweep(jax.random.key(0), fractions=(1.0, 0.3), sigma_trans=(0.02,),
-                    types=("fixed", "revolute", "prismatic"), n_trials=1, n_actions=6)
+    ds = bias_sweep(
+        jax.random.key(0),
+        fractions=(1.0, 0.3),
+        sigma_trans=(0.02,),
+        types=("fixed", "revolute", "prismatic"),
+        n_trials=1,
+        n_actions=6,
+    )
     assert ds["misclassified"].dims == ("fraction", "sigma_trans", "true_type", "trial")
     unbiased = ds.sel(fraction=1.0)
     assert not bool(unbiased["misclassified"].any())
@@ -147,8 +178,13 @@ def test_reference_bad_input():
         theta_grid("prismatic", bounds=([1.0], [1.0]))
     with pytest.raises(ValueError, match="configuration variables"):
         ReferenceFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))}).update(
-            ReferenceFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))}
-                            ).init(None), None, jnp.zeros(2), jnp.zeros(2))
+            ReferenceFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))}).init(
+                None
+            ),
+            None,
+            jnp.zeros(2),
+            jnp.zeros(2),
+        )
     with pytest.raises(ValueError, match="radius"):
         hinge_example(radius=0.0)
     with pytest.raises(ValueError):

@@ -54,9 +54,9 @@ def mc():
     out = {}
     for i, (obs, *_rest) in enumerate(THESIS):
         for j, m in enumerate(occam_models()):
-            out[obs, m.name] = monte_carlo_evidence(m, Gaussian(np.eye(2)), obs,
-                                                    jax.random.key(10 * i + j),
-                                                    num_samples=400_000)
+            out[obs, m.name] = monte_carlo_evidence(
+                m, Gaussian(np.eye(2)), obs, jax.random.key(10 * i + j), num_samples=400_000
+            )
     return out
 
 
@@ -92,8 +92,9 @@ def test_circle_rectangle_area_closed_forms():
     # disc centred on the edge at distance d: segment area r² acos(d/r) − d√(r²−d²) outside
     r, d = 0.5, 0.3
     seg = r * r * math.acos(d / r) - d * math.sqrt(r * r - d * d)
-    assert circle_rectangle_area((1 - d, 0), r, *sq) == pytest.approx(math.pi * r * r - seg,
-                                                                      abs=1e-13)
+    assert circle_rectangle_area((1 - d, 0), r, *sq) == pytest.approx(
+        math.pi * r * r - seg, abs=1e-13
+    )
     # Monte Carlo cross-check on an awkward case
     rng = np.random.default_rng(0)
     p = rng.uniform(-1, 1, (2_000_000, 2))
@@ -104,7 +105,8 @@ def test_circle_rectangle_area_closed_forms():
 
 def test_chord_length_closed_form():
     assert chord_length((0.1, 0.1), 0.5, (1, 0), (0, 0), -1, 1)[0] == pytest.approx(
-        2 * math.sqrt(0.25 - 0.01))
+        2 * math.sqrt(0.25 - 0.01)
+    )
     assert chord_length((0.9, 0.0), 0.5, (1, 0), (0, 0), -1, 1)[0] == pytest.approx(0.6)
     assert chord_length((0.0, 0.6), 0.5, (1, 0), (0, 0), -1, 1)[0] == 0.0
 
@@ -118,8 +120,7 @@ def test_occam_disc_figs_4_3_4_4(obs, winner):
         r = occam_ratios(obs, rho)
         # p(o|M) = fraction of the configuration prior inside the pull-back / (πρ²)
         for k in ("free", "prismatic"):
-            assert c.marginal_likelihood[k] == pytest.approx(r[k] / (math.pi * rho**2),
-                                                             rel=1e-9)
+            assert c.marginal_likelihood[k] == pytest.approx(r[k] / (math.pi * rho**2), rel=1e-9)
         assert max(c.posterior, key=c.posterior.get) == winner
     # the fractions themselves: Fig. 4-3 disc wholly inside the square, chord 2√(ρ²−y²)
     r = occam_ratios(obs, rho)
@@ -134,8 +135,7 @@ def test_projection_disc_figs_4_5_4_6(obs, winner):
     for method in ("closed", "quad"):
         c = projection_example(obs, rho=rho, method=method)
         for k in ("free", "scaled_free"):
-            assert c.marginal_likelihood[k] == pytest.approx(r[k] / (math.pi * rho**2),
-                                                             rel=1e-9)
+            assert c.marginal_likelihood[k] == pytest.approx(r[k] / (math.pi * rho**2), rel=1e-9)
         assert max(c.posterior, key=c.posterior.get) == winner
     assert set(c.evidence) == {"free", "scaled_free"}
 
@@ -143,8 +143,7 @@ def test_projection_disc_figs_4_5_4_6(obs, winner):
 def test_projection_monte_carlo():
     m_free, m_scaled = projection_models()
     for m in (m_free, m_scaled):
-        e = monte_carlo_evidence(m, Disc(0.5), (0.75, 0.75), jax.random.key(3),
-                                 num_samples=200_000)
+        e = monte_carlo_evidence(m, Disc(0.5), (0.75, 0.75), jax.random.key(3), num_samples=200_000)
         q = math.exp(log_marginal_likelihood(m, Disc(0.5), (0.75, 0.75)))
         assert abs(e.mean - q) < 4 * e.se
 
@@ -191,11 +190,13 @@ def test_bad_input():
 
 def test_weighted_prior_quadrature():
     """A non-uniform prior weight is normalised numerically: w(x) = 1 + x on [−1, 1]."""
-    m = StaticModel("tilted", (-1.0,), (1.0,), matrix=((1.0,), (0.0,)),
-                    weight=lambda t: 1 + t[:, 0])
+    m = StaticModel(
+        "tilted", (-1.0,), (1.0,), matrix=((1.0,), (0.0,)), weight=lambda t: 1 + t[:, 0]
+    )
     from scipy import integrate
     from scipy.stats import norm
 
     ref = integrate.quad(lambda x: (1 + x) / 2 * norm.pdf(0.3 - x) * norm.pdf(0.2), -1, 1)[0]
-    assert math.exp(log_marginal_likelihood(m, Gaussian(np.eye(2)), (0.3, 0.2))) == \
-        pytest.approx(ref, rel=1e-8)
+    assert math.exp(log_marginal_likelihood(m, Gaussian(np.eye(2)), (0.3, 0.2))) == pytest.approx(
+        ref, rel=1e-8
+    )

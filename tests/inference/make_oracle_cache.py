@@ -35,9 +35,17 @@ def entries():
     out = []
     for inst, seed in DATASETS:
         obs = dataset(inst, seed)
-        out.append({"instance": inst, "seed": seed, "targets": TARGETS.tolist(),
-                    "obs": obs.tolist(), "st": st, "so": so,
-                    "value": oracle.revolute_log_z(TARGETS, obs, st, so)})
+        out.append(
+            {
+                "instance": inst,
+                "seed": seed,
+                "targets": TARGETS.tolist(),
+                "obs": obs.tolist(),
+                "st": st,
+                "so": so,
+                "value": oracle.revolute_log_z(TARGETS, obs, st, so),
+            }
+        )
     return out
 
 

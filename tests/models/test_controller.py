@@ -97,9 +97,7 @@ def test_latch1_blocked_until_retracted():
     p = np.array([-0.2, 0.0])
     np.testing.assert_allclose(np.linalg.norm(path[1] - p), 0.2, atol=1e-4)
     t = np.array([0.12, -0.12])
-    np.testing.assert_allclose(
-        (path[1] - p) / 0.2, (t - p) / np.linalg.norm(t - p), atol=1e-3
-    )
+    np.testing.assert_allclose((path[1] - p) / 0.2, (t - p) / np.linalg.norm(t - p), atol=1e-3)
 
 
 def test_latch1_shallow_retraction_stays_caught():

@@ -104,8 +104,10 @@ def test_invalid_parameters_raise(kind, theta, match):
         (PRISMATIC, {"point": (0.1, 0.0), "angle": np.pi / 2}),
         (FIXED, {"position": (0.05, 0.0)}),
         (LATCH1, {"pivot": (-0.2, 0.0), "radius": 0.1, "alpha_latch": 0.5, "beta_latch": 0.1}),
-        (LATCH2, {"axis_point": (0.0, 0.0), "axis_angle": 0.0, "beta1_latch": 0.1,
-                  "beta2_latch": 0.1}),
+        (
+            LATCH2,
+            {"axis_point": (0.0, 0.0), "axis_angle": 0.0, "beta1_latch": 0.1, "beta2_latch": 0.1},
+        ),
     ],
 )
 def test_unreachable_origin_raises(kind, kwargs):

@@ -29,7 +29,9 @@ def test_log_density_equals_hand_written_scipy_revolute(key):
     obs = np.array([[0.01, 0.02], [0.03, 0.05], [0.0, 0.1]])
     lp, _ = log_density(
         substitute(mechanism_program, data={"theta": jnp.asarray(theta), "x": jnp.asarray(xs)}),
-        (REVOLUTE, jnp.asarray(TARGETS), NOISE), {"obs": jnp.asarray(obs)}, {},
+        (REVOLUTE, jnp.asarray(TARGETS), NOISE),
+        {"obs": jnp.asarray(obs)},
+        {},
     )
     ref = stats.uniform(0.05, 0.75).logpdf(theta[0]) + stats.uniform(-np.pi, 2 * np.pi).logpdf(
         theta[1]
@@ -53,7 +55,9 @@ def test_log_density_latch_and_fixed(key):
     obs = np.zeros((3, 2))
     lp, _ = log_density(
         substitute(mechanism_program, data={"theta": jnp.asarray(th), "x": jnp.asarray(xs)}),
-        (LATCH1, jnp.asarray(TARGETS), NOISE), {"obs": jnp.asarray(obs)}, {},
+        (LATCH1, jnp.asarray(TARGETS), NOISE),
+        {"obs": jnp.asarray(obs)},
+        {},
     )
     ref = np.log(1 / 0.75) + np.log(1 / (2 * np.pi)) + np.log(1 / 0.10)
     x_prev = np.asarray(mech.start())
@@ -61,13 +65,20 @@ def test_log_density_latch_and_fixed(key):
         nom = np.asarray(LATCH1.step(jnp.asarray(th), jnp.asarray(x_prev), jnp.asarray(t)))
         scale = np.array([NOISE.sigma_trans / (th[0] + nom[1]), NOISE.sigma_trans])
         ref += stats.norm(nom, scale).logpdf(x).sum()
-        ref += stats.norm(np.asarray(LATCH1.handle(jnp.asarray(th), jnp.asarray(x))),
-                          NOISE.sigma_obs).logpdf(o).sum()
+        ref += (
+            stats.norm(np.asarray(LATCH1.handle(jnp.asarray(th), jnp.asarray(x))), NOISE.sigma_obs)
+            .logpdf(o)
+            .sum()
+        )
         x_prev = x
     assert float(lp) == pytest.approx(ref, abs=5e-3)
     # fixed: no latent at all, the evidence is the observation density at the origin
-    lpf, _ = log_density(mechanism_program, (FIXED, jnp.asarray(TARGETS), NOISE),
-                         {"obs": jnp.asarray(obs + 0.01)}, {})
+    lpf, _ = log_density(
+        mechanism_program,
+        (FIXED, jnp.asarray(TARGETS), NOISE),
+        {"obs": jnp.asarray(obs + 0.01)},
+        {},
+    )
     assert float(lpf) == pytest.approx(stats.norm(0, 0.03).logpdf(0.01) * 6, abs=1e-4)
 
 
@@ -94,5 +105,9 @@ def test_program_rejects_bad_input(key):
     with pytest.raises(ValueError, match="outside the workspace"):
         simulate_dataset(key, PRISMATIC, [[0.5, 0.0]], NOISE)
     with pytest.raises(ValueError, match="shape"):
-        log_density(mechanism_program, (PRISMATIC, jnp.asarray(TARGETS), NOISE),
-                    {"obs": jnp.zeros((2, 2))}, {})
+        log_density(
+            mechanism_program,
+            (PRISMATIC, jnp.asarray(TARGETS), NOISE),
+            {"obs": jnp.zeros((2, 2))},
+            {},
+        )
