@@ -57,6 +57,7 @@ for Table 3.3 (the thesis had 292 and 456); see ``docs/grid.md``.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import warnings
 from collections.abc import Sequence
@@ -406,20 +407,36 @@ class GridFilter:
         self._inv = np.argsort(order)  # concat(group values)[_inv] -> hypothesis order
         self.type_names = tuple(dict.fromkeys(self.hypothesis_types))
         self._type_index = np.array([self.type_names.index(t) for t in self.hypothesis_types])
-        self._jit = {
-            name: jax.jit(getattr(self, "_" + name))
-            for name in (
-                "update",
-                "predict",
-                "nominal_observations",
-                "sample_observation",
-                "map_cells",
-                "expected_handle",
-                "state_entropy",
-            )
-        }
+        self._key = self._content_key()
+        self._hash = hash(self._key)
         self.step = self.update
-        self._run_jit = jax.jit(self._run)
+
+    # ------------------------------------------------------------------ identity
+    def _content_key(self) -> tuple:
+        """What determines every computation: types, θ, cells, prior, noise, controller.
+
+        Two filters with equal keys compute the same thing, so they compare and hash equal
+        and share the module-level jitted functions (:data:`_JITTED`): building a second
+        ``GridFilter(TABLE_3_3)`` does not recompile (issue #9 item 1).
+        """
+
+        def digest(a):
+            a = np.ascontiguousarray(a)
+            return (a.dtype.str, a.shape, hashlib.sha1(a.tobytes()).hexdigest())
+
+        groups = tuple(
+            (g.kind, g.pairs, digest(g.theta), digest(g.configs), digest(g.mask))
+            for g in self.groups
+        )
+        return (groups, digest(np.asarray(self.log_prior)), tuple(self.noise), self.controller)
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, GridFilter) and (
+            other is self or (self._hash == other._hash and self._key == other._key)
+        )
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -486,7 +503,7 @@ class GridFilter:
     def predict(self, state: GridState, target) -> tuple:
         """Predicted per-pair log beliefs after commanding ``target`` (2,) (no observation):
         a tuple over type groups of (G_g, n_g) arrays."""
-        return self._jit["predict"](state, _check_point(target, "target"))
+        return _JITTED["predict"](self, state, _check_point(target, "target"))
 
     def _predict(self, state: GridState, target) -> tuple:
         return tuple(
@@ -509,8 +526,8 @@ class GridFilter:
         :class:`~mechppl.inference.base.NoHypothesisExplainsData` when this observation is
         one no hypothesis explains (``n_unexplained`` went up).
         """
-        new = self._jit["update"](
-            state, key, _check_point(target, "target"), _check_point(obs, "observation")
+        new = _JITTED["update"](
+            self, state, key, _check_point(target, "target"), _check_point(obs, "observation")
         )
         if (
             _concrete(new.n_unexplained)
@@ -652,7 +669,7 @@ class GridFilter:
 
     def state_entropy(self, state: GridState) -> jax.Array:
         """Entropy [nats] of the full joint belief over (pair, cell) (thesis's H(s))."""
-        return self._jit["state_entropy"](state)
+        return _JITTED["state_entropy"](self, state)
 
     def _state_entropy(self, state: GridState) -> jax.Array:
         lpp = self.log_posterior(state)
@@ -673,7 +690,7 @@ class GridFilter:
         Returns:
             configs (H, 2) (unused dims 0) and handles (H, 2) [m].
         """
-        return self._jit["map_cells"](state)
+        return _JITTED["map_cells"](self, state)
 
     def _map_cells(self, state: GridState):
         cs, hs = [], []
@@ -688,7 +705,7 @@ class GridFilter:
 
     def expected_handle(self, state: GridState) -> jax.Array:
         """Posterior mean handle position (2,) [m] over pairs and cells."""
-        return self._jit["expected_handle"](state)
+        return _JITTED["expected_handle"](self, state)
 
     def _expected_handle(self, state: GridState) -> jax.Array:
         lpp = self.log_posterior(state)
@@ -701,7 +718,7 @@ class GridFilter:
     def nominal_observations(self, state: GridState, target) -> jax.Array:
         """Noise-free next handle (H, 2) of each pair's most probable cell moved toward
         ``target`` (2,) — what SELECTACTIONRACING compares."""
-        return self._jit["nominal_observations"](state, _check_point(target, "target"))
+        return _JITTED["nominal_observations"](self, state, _check_point(target, "target"))
 
     def _nominal_observations(self, state: GridState, target) -> jax.Array:
         out = []
@@ -719,7 +736,7 @@ class GridFilter:
         """One draw (2,) from the discretised model's predictive: pair ~ posterior,
         cell ~ predicted belief of that pair (which includes the transition spread),
         o ~ N(handle(cell), σ_obs² I)."""
-        return self._jit["sample_observation"](state, key, _check_point(target, "target"))
+        return _JITTED["sample_observation"](self, state, key, _check_point(target, "target"))
 
     def _sample_observation(self, state: GridState, key, target) -> jax.Array:
         k1, k2 = jax.random.split(key)
@@ -739,7 +756,7 @@ class GridFilter:
     def run(self, targets, observations, state: GridState | None = None):
         """A whole run, jitted: see :func:`run_filter` (same returns). Warns
         ``NoHypothesisExplainsData`` if an observation is one no hypothesis explains."""
-        out = self._run_jit(targets, observations, state)
+        out = _JITTED["run"](self, targets, observations, state)
         self.warn_if_unexplained(out[0])
         return out
 
@@ -747,6 +764,32 @@ class GridFilter:
         if state is None:
             state = self.init()
         return run_filter(self, targets, observations, state)
+
+
+def _method(name: str):
+    def f(filt, *args):
+        return getattr(filt, "_" + name)(*args)
+
+    f.__name__ = f"grid_{name}"
+    return f
+
+
+#: One jitted function per read-out, with the filter as a static (hashable) argument: a
+#: filter equal to one already compiled for reuses its executables (see
+#: ``GridFilter._content_key``), the jit strategy of the particle bank.
+_JITTED = {
+    name: jax.jit(_method(name), static_argnums=0)
+    for name in (
+        "update",
+        "predict",
+        "nominal_observations",
+        "sample_observation",
+        "map_cells",
+        "expected_handle",
+        "state_entropy",
+        "run",
+    )
+}
 
 
 def run_filter(filt: GridFilter, targets, observations, state: GridState | None = None):
