@@ -45,10 +45,14 @@ def _reference_transitions(filt, i, targets):
     m = filt.hypotheses[i]
     cfg, hc = filt.cells(i)
     out = []
+    # rows padded (with the start cell, as the filter pads its groups) to a fixed 256, so
+    # the batched model step compiles once per type rather than once per cell count
+    n = cfg.shape[0]
+    pad = np.concatenate([cfg, np.repeat(cfg[:1], max(0, 256 - n), axis=0)])
     for tg in targets:
         nxt = np.asarray(
-            nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)), dtype=float
-        )
+            nominal_step(m.kind, np.asarray(m.theta), pad, np.asarray(tg)), dtype=float
+        )[:n]
         nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), dtype=float)
         d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
         lw = -0.5 * d2 / filt.noise.sigma_trans**2
