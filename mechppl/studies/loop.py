@@ -66,7 +66,7 @@ def make_closed_loop(
     filt,
     worlds: Sequence[Mechanism],
     *,
-    strategy: str,
+    strategy: str | Sequence[str],
     action_set: ActionSet,
     steps: int,
     k: int = 10,
@@ -76,6 +76,12 @@ def make_closed_loop(
 ):
     """Build ``run(key, world_index) -> LoopRecord`` (pure; jit/vmap it).
 
+    With several strategies (a tuple of names) it builds
+    ``run(key, world_index, strategy_index) -> LoopRecord`` instead: the selection is a
+    ``lax.switch`` over the strategies, so one compile serves all of them (vmap with
+    ``in_axes=(0, 0, None)`` keeps the switch a real branch); the rest of the loop — the
+    filter update and the true worlds, most of the compile — is traced once.
+
     Args:
         filt: a ``BeliefFilter``.
         worlds: candidate true mechanisms; ``world_index`` picks one per run.
@@ -84,7 +90,11 @@ def make_closed_loop(
         steps: actions per run T.
         world_noise: the true world's noise.
     """
-    check_strategy(strategy)
+    strategies = (strategy,) if isinstance(strategy, str) else tuple(strategy)
+    if not strategies:
+        raise ValueError("no strategy given")
+    for name in strategies:
+        check_strategy(name)
     if int(steps) < 1:
         raise ValueError(f"steps must be a positive integer; got {steps!r}")
     worlds = tuple(worlds)
@@ -93,14 +103,22 @@ def make_closed_loop(
     fns = [world_step_fn(m, world_noise, controller) for m in worlds]
     x0 = jnp.stack([jnp.pad(m.start(), (0, 2 - m.kind.n_config)) for m in worlds])
 
-    def run(key, world_index):
+    selectors = [
+        (lambda st, ka, tg, va, name=name: select_action(filt, st, ka, tg, va, name, k, over))
+        for name in strategies
+    ]
+
+    def run(key, world_index, strategy_index=0):
         state = filt.init(key)
 
         def body(carry, key_t):
             st, x, pos = carry
             ka, kw, kf = jax.random.split(key_t, 3)
             targets, valid = candidate_targets(action_set, pos)
-            a, _ = select_action(filt, st, ka, targets, valid, strategy, k, over)
+            if len(selectors) == 1:
+                a, _ = selectors[0](st, ka, targets, valid)
+            else:
+                a, _ = jax.lax.switch(strategy_index, selectors, st, ka, targets, valid)
             target = targets[a]
             if len(fns) == 1:
                 x2, obs, h = fns[0](kw, x, target)
@@ -117,4 +135,6 @@ def make_closed_loop(
         le = jnp.concatenate([filt.log_evidence(state)[None], le])
         return LoopRecord(a, tg, valid, obs, h, post, le)
 
+    if isinstance(strategy, str):
+        return lambda key, world_index: run(key, world_index)
     return run

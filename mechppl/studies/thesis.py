@@ -5,8 +5,9 @@
 * ``thesis-3.6``: Table 3.3 (ten pairs), relative actions, random / entropy / racing,
   ``trials`` × 10 true pairs × 10 actions (300 runs by default).
 
-Per strategy the runs are one jitted ``vmap`` of the closed loop (:mod:`.loop`), compiled
-ahead of time so compile and run times are reported apart. Outputs in ``out``, each
+All strategies share one jitted ``vmap`` of the closed loop (:mod:`.loop`; the strategy is
+a ``lax.switch`` branch), compiled once ahead of time so compile and run times are
+reported apart. Outputs in ``out``, each
 written atomically (:mod:`mechppl.io`: a failure leaves no partial file):
 
 * ``results.nc``: netCDF (CF-1.10; every variable and coordinate has ``long_name``, the
@@ -138,28 +139,37 @@ def run_study(
     from tqdm.auto import tqdm
 
     bar = tqdm(total=runs * len(spec.strategies), unit="run", desc=name, disable=not progress)
+    # one compile for every strategy: the selection is a lax.switch on an unbatched index
+    bar.set_postfix_str("compiling")
+    loop = make_closed_loop(
+        filt,
+        spec.pairs,
+        strategy=tuple(spec.strategies),
+        action_set=spec.action_set,
+        steps=steps,
+        k=k,
+        world_noise=WORLD_NOISE_CH3,
+    )
+    key_sets = [
+        jax.random.split(jax.random.fold_in(base, si), runs) for si in range(len(spec.strategies))
+    ]
+    t0 = time.perf_counter()
+    compiled = (
+        jax.jit(jax.vmap(loop, in_axes=(0, 0, None)))
+        .lower(key_sets[0], world_index, jnp.int32(0))
+        .compile()
+    )
+    compile_seconds = time.perf_counter() - t0
     for si, strategy in enumerate(spec.strategies):
-        bar.set_postfix_str(f"{strategy}: compiling")
-        loop = make_closed_loop(
-            filt,
-            spec.pairs,
-            strategy=strategy,
-            action_set=spec.action_set,
-            steps=steps,
-            k=k,
-            world_noise=WORLD_NOISE_CH3,
-        )
-        keys = jax.random.split(jax.random.fold_in(base, si), runs)
-        t0 = time.perf_counter()
-        compiled = jax.jit(jax.vmap(loop)).lower(keys, world_index).compile()
-        t1 = time.perf_counter()
         bar.set_postfix_str(f"{strategy}: running")
-        rec = jax.block_until_ready(compiled(keys, world_index))
+        t1 = time.perf_counter()
+        rec = jax.block_until_ready(compiled(key_sets[si], world_index, jnp.int32(si)))
         t2 = time.perf_counter()
         bar.update(runs)
         records[strategy] = jax.tree_util.tree_map(np.asarray, rec)
         timing[strategy] = {
-            "compile_seconds": t1 - t0,
+            # the one shared compile, reported beside every strategy
+            "compile_seconds": compile_seconds,
             "run_seconds": t2 - t1,
             "seconds_per_step": (t2 - t1) / (runs * steps),
         }
