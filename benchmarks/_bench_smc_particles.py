@@ -1,9 +1,10 @@
 """Companion of bench_smc.py, run inside benchmarks/.venv-particles (NumPy < 2, `particles`).
 
 The same bootstrap filter as mechppl's bank, written for Chopin's `particles` library with
-the independent NumPy model code of mechppl/inference/npref.py (loaded by path: this
-environment has no JAX). Reads the data from an .npz, prints one JSON line per (type, N):
-seconds per step and the library's log evidence.
+the independent NumPy model code of the test oracle tests/oracles/numpy_kinematics.py
+(loaded by path: this environment has no JAX, and the oracle is not part of the package).
+Reads the data from an .npz, prints one JSON line per (type, N): seconds per step and the
+library's log evidence.
 
 usage: python _bench_smc_particles.py DATA.npz N [N ...]
 """
@@ -19,10 +20,10 @@ import particles
 
 HERE = Path(__file__).resolve().parent
 spec = importlib.util.spec_from_file_location(
-    "npref", HERE.parent / "mechppl" / "inference" / "npref.py"
+    "numpy_kinematics", HERE.parent / "tests" / "oracles" / "numpy_kinematics.py"
 )
-npref = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(npref)
+nk = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(nk)
 
 
 class BankMember(particles.FeynmanKac):
@@ -32,18 +33,18 @@ class BankMember(particles.FeynmanKac):
         super().__init__(T=len(targets))
         self.name, self.targets, self.obs = name, targets, obs
         self.st, self.so = sigma_trans, sigma_obs
-        self.p = npref.MODELS[name][0]
+        self.p = nk.MODELS[name][0]
         self.rng = np.random.default_rng(seed)
 
     def _split(self, z):
         return z[:, : self.p], z[:, self.p :]
 
     def _move(self, t, th, x):
-        return npref.transition(self.rng, self.name, th, x, self.targets[t], self.st)
+        return nk.transition(self.rng, self.name, th, x, self.targets[t], self.st)
 
     def M0(self, N):
-        th = npref.prior_sample(self.rng, self.name, N)
-        x = self._move(0, th, npref.MODELS[self.name][3](th))
+        th = nk.prior_sample(self.rng, self.name, N)
+        x = self._move(0, th, nk.MODELS[self.name][3](th))
         return np.concatenate([th, x], axis=1)
 
     def M(self, t, xp):
@@ -52,7 +53,7 @@ class BankMember(particles.FeynmanKac):
 
     def logG(self, t, xp, x):
         th, xx = self._split(x)
-        return npref.log_lik(self.name, th, xx, self.obs[t], self.so)
+        return nk.log_lik(self.name, th, xx, self.obs[t], self.so)
 
 
 def main():

@@ -4,22 +4,31 @@ Run:  python benchmarks/bench_simulator.py [--sizes 1e4,1e5,1e6] [--baseline-sta
 
 For each mechanism type: the jitted, vmapped nominal step (after warm-up, best of 3) at
 10^4, 10^5 and 10^6 states, against the plain NumPy one-state-at-a-time sub-stepped
-controller (`mechppl.models.reference`) measured in the same run on a subset of states.
+controller (`reference_step` of the test oracle `tests/oracles/numpy_kinematics.py`, loaded
+by path) measured in the same run on a subset of states.
 Targets (issue #2): >= 1e7 state-steps/s for the closed-form types, >= 1e6 for latches.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import platform
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
 
 from mechppl.models import THESIS_TYPES, batch_step
-from mechppl.models.reference import reference_step
+
+# The NumPy oracle lives with the tests, not in the package: load it by file path.
+_ORACLE = Path(__file__).resolve().parent.parent / "tests" / "oracles" / "numpy_kinematics.py"
+_spec = importlib.util.spec_from_file_location("numpy_kinematics", _ORACLE)
+_nk = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_nk)
+reference_step = _nk.reference_step
 
 
 def _states(kind, n, key):

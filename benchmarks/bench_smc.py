@@ -8,7 +8,7 @@ The bank (free, fixed, revolute, prismatic, latch-1; thesis §5.4.2) filters the
 one jitted ``lax.scan`` over the steps, timed after compilation (best of 3), divided by
 the number of steps; plus a per-type breakdown at 1e4. The baseline, in the same run, is
 the same bootstrap filter (systematic resampling, ESS threshold 0.5) written for Chopin's
-``particles`` with the NumPy model code of ``mechppl/inference/npref.py``; ``particles``
+``particles`` with the NumPy model code of ``tests/oracles/numpy_kinematics.py``; ``particles``
 pins NumPy < 2, so it runs in ``benchmarks/.venv-particles``, created here on first use
 (git-ignored through .git/info/exclude). Targets: <= 10 ms per step at 1e4 per type and
 >= 10x faster than ``particles`` at equal N.

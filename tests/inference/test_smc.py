@@ -8,11 +8,11 @@ import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy_kinematics as npref  # tests/oracles, on sys.path via tests/conftest.py
 import numpyro
 import pytest
 import smc_oracles as oracle  # noqa: E402  (tests/inference is on sys.path under pytest)
 
-from mechppl.inference import npref
 from mechppl.inference.base import BeliefFilter, NoHypothesisExplainsData
 from mechppl.inference.evidence import (
     evidence_from_replicates,

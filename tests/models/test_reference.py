@@ -2,22 +2,23 @@
 
 import jax
 import numpy as np
+import numpy_kinematics as nk  # tests/oracles, on sys.path via tests/conftest.py
 import pytest
+from numpy_kinematics import reference_step
 
 from mechppl.models import LATCH1, LATCH2, PRISMATIC, REVOLUTE, batch_step
-from mechppl.models.reference import reference_step
 
 N = 60
 
 
-def _states(kind, key):
+def _states(kind, key, n=N):
     k1, k2, k3 = jax.random.split(key, 3)
-    theta = kind.default_prior().sample(k1, (N,))
+    theta = kind.default_prior().sample(k1, (n,))
     x0 = jax.vmap(kind.start)(theta)
-    targets = jax.random.uniform(k3, (N, 2), minval=-0.15, maxval=0.15)
+    targets = jax.random.uniform(k3, (n, 2), minval=-0.15, maxval=0.15)
     # first push from the start, then a second push from wherever that led
     x1 = batch_step(kind)(theta, x0, targets)
-    targets2 = jax.random.uniform(k2, (N, 2), minval=-0.15, maxval=0.15)
+    targets2 = jax.random.uniform(k2, (n, 2), minval=-0.15, maxval=0.15)
     return theta, x1, targets2
 
 
@@ -33,3 +34,18 @@ def test_jax_step_matches_numpy_reference(kind, key):
     # float32 (JAX) vs float64 (NumPy) over 100 sub-steps; contacts may flip at a wall
     assert np.median(err) < 1e-5
     assert np.mean(err < 1e-3) >= 0.95, err.max()
+
+
+def test_numpy_latch1_ports_agree(key):
+    """The oracle's two latch-1 forms (per-state scalar, vectorised) give the same step, on
+    states after a first push (some in the catch) and on perturbed start states."""
+    n = 400
+    theta, x, targets = (np.asarray(a, float) for a in _states(LATCH1, key, n))
+    rng = np.random.default_rng(0)
+    x = np.concatenate([x, nk.l1_start(theta) + rng.normal(0.0, [0.05, 0.03], (n, 2))])
+    theta, targets = np.concatenate([theta, theta]), np.concatenate([targets, targets[::-1]])
+    x = nk.l1_project(theta, x)
+    scalar = np.array([reference_step("latch-1", *a) for a in zip(theta, x, targets, strict=True)])
+    vec = nk.l1_step(theta, x, targets)  # per-row targets (2n, 2) broadcast like (2,)
+    err = np.linalg.norm(nk.l1_handle(theta, scalar) - nk.l1_handle(theta, vec), axis=1)
+    assert np.mean(err < 1e-9) >= 0.99, np.sort(err)[-5:]
