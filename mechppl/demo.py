@@ -31,6 +31,7 @@ def run_demo(
     verbose: bool = True,
     hypotheses="table-3.3",
     k: int = 10,
+    noise=None,
     **kwargs,
 ) -> dict:
     """Run the demo.
@@ -49,6 +50,8 @@ def run_demo(
         hypotheses: the filter's pairs: ``"table-3.3"``, ``"table-3.2"`` or a sequence of
             ``Mechanism``.
         k: samples per action for entropy selection.
+        noise: the grid filter's ``Noise(sigma_trans, sigma_obs)`` [m] (default: thesis
+            ch. 3, 0.01 / 0.10).
 
     Returns:
         dict with ``true``, ``identified``, ``correct``, ``posterior`` (H,),
@@ -91,7 +94,7 @@ def run_demo(
                 "choose 'table-3.3' or 'table-3.2' or give mechanisms"
             )
         hypotheses = tables[hypotheses]
-    filt = GridFilter(hypotheses)
+    filt = GridFilter(hypotheses) if noise is None else GridFilter(hypotheses, noise=noise)
     select = make_selector(filt, strategy, k=int(k))
     world = World(true)
     key = jax.random.PRNGKey(int(seed))
@@ -140,6 +143,9 @@ def run_demo(
             f"note: {int(state.n_underflow)} observation(s) underflowed, "
             f"{int(state.n_impossible)} impossible"
         )
+    explained = bool(filt.explains_data(state))
+    if not explained:  # the posterior above only ranks models that all fail (issue #8)
+        say(f"warning: {filt.diagnosis(state)}")
     fig_path = None
     if out is not None:
         fig_path = _figure(
@@ -166,6 +172,7 @@ def run_demo(
         "configs": np.array(configs),
         "posteriors": np.array(posts),
         "figure": fig_path,
+        "explained": explained,
     }
 
 

@@ -69,3 +69,29 @@ def test_latch2_single_trial_example(tmp_path):
     r = ex.main(seed=0, out=str(tmp_path / "fig.png"))
     assert r["identified"] == "table-3.2/latch-2" and r["posterior"].max() > 0.9
     assert r["left_catch_at"] is not None and r["left_catch_at"] <= 3
+
+
+def test_demo_says_when_no_hypothesis_explains_the_data(capsys):
+    # issue #8 item 6: a free object pushed 12 cm against a fixed-only hypothesis space with
+    # σ_obs = 5 mm (the floor is 5.26 σ_obs = 2.6 cm) — the filter is "certain" of the only
+    # pair it has, and the demo must say that nothing explains the data
+    import warnings
+
+    from mechppl.demo import run_demo
+    from mechppl.inference.base import NoHypothesisExplainsData
+    from mechppl.models import TABLE_3_2, Noise
+
+    fixed = [m for m in TABLE_3_2 if m.kind.name == "fixed"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NoHypothesisExplainsData)
+        res = run_demo(
+            instance="table-3.3/free",
+            hypotheses=fixed,
+            strategy="random",
+            steps=3,
+            out=None,
+            noise=Noise(0.01, 0.005),
+        )
+    assert res["explained"] is False
+    assert float(res["posterior"][0]) == 1.0
+    assert "no hypothesis explains the data" in capsys.readouterr().out
