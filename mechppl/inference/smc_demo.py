@@ -52,7 +52,7 @@ def run_particle_demo(
 
     from mechppl.domain import ABSOLUTE_TARGETS, RELATIVE_DISPLACEMENTS, valid_relative_mask
     from mechppl.inference.evidence import evidence_from_replicates, evidence_table
-    from mechppl.inference.smc import DEFAULT_TYPES, ParticleBank, _update_impl
+    from mechppl.inference.smc import DEFAULT_TYPES, ParticleBank
     from mechppl.metric import actuation_error
 
     steps = int(steps)
@@ -89,9 +89,7 @@ def run_particle_demo(
     key = jax.random.key(int(seed))
     k_init, k_world, k_filt = jax.random.split(key, 3)
     init = jax.jit(jax.vmap(lambda k: bank.init(k)))
-    step = jax.jit(
-        jax.vmap(lambda s, k, t, o: _update_impl(bank, s, k, t, o), in_axes=(0, 0, None, None))
-    )
+    step = jax.jit(jax.vmap(lambda s, k, t, o: bank.update(s, k, t, o), in_axes=(0, 0, None, None)))
     states = init(jax.random.split(k_init, r))
     x = world.start()
     pos = np.zeros(2)
@@ -114,7 +112,8 @@ def run_particle_demo(
         keys = jax.random.split(jax.random.fold_in(k_filt, t), r)
         states = step(states, keys, jnp.asarray(target, jnp.float32), jnp.asarray(o, jnp.float32))
         lz = np.asarray(jnp.stack([tp.log_z for tp in states.types], axis=-1), dtype=float)
-        est = evidence_from_replicates(bank, lz)
+        unexplained = int(np.max(np.asarray(states.n_unexplained)))
+        est = evidence_from_replicates(bank, lz, n_unexplained=unexplained)
         post_rows.append((est.posterior, est.posterior_lo, est.posterior_hi))
         tgs.append(target)
         obs_all.append(o)
@@ -148,6 +147,8 @@ def run_particle_demo(
         )
         verdict = "correct" if mean.kind.name == true.kind.name else "WRONG"
         print(f"identified type: {mean.kind.name} ({verdict}; true {true.kind.name})")
+        if not bank.explains_data(first):
+            print(f"warning: {bank.diagnosis(first)}")
     if out is not None:
         _figure(out, true, mean, names, post_rows, np.asarray(tgs), np.asarray(obs_all))
         if verbose:
