@@ -6,6 +6,21 @@ filter and the particle bank share it. Every selector is a pure JAX function
 filter, the strategy and k static; scores are vectorised over actions (and over the k
 sampled observations) with ``vmap`` — no Python loop over either.
 
+**Strategies are a registry**, :data:`STRATEGIES` (name -> score function). A score
+function is pure JAX::
+
+    score_fn(filt, state, key, targets (A, 2), **options) -> scores (A,)   # higher = better
+
+where ``options`` are the selector's static ``k`` (samples per action) and ``over``
+(``"hypothesis"`` / ``"state"``), passed by keyword only to a function whose signature
+names them (or takes ``**kwargs``). The selector turns scores into a choice with
+:func:`choose` (valid actions only, ties broken at random), so a score function never sees
+``valid``. Add one with :func:`register_strategy`; :func:`select_action`,
+:func:`make_selector`, the closed loop of :mod:`mechppl.studies.loop` and the CLI's
+``--strategy`` then accept its name. The name is a static argument, so a function already
+jitted with it (or a selector already made) keeps the score function it was traced with
+after ``register_strategy(..., overwrite=True)``.
+
 * **random**: uniform over the valid actions.
 * **entropy** (SELECTACTION): for each action draw k observations from the belief's
   predictive (``filt.sample_observation``), update, and score the action by minus the mean
@@ -29,6 +44,9 @@ first action), clipped to the workspace square (see ``docs/grid.md``).
 
 from __future__ import annotations
 
+import difflib
+import inspect
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -43,7 +61,11 @@ from mechppl.domain import (
 )
 from mechppl.inference.base import entropy
 
-STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing")
+#: The strategy registry: name -> score function (module docstring); the built-ins are
+#: ``"random"``, ``"entropy"`` and ``"racing"``. Add entries with :func:`register_strategy`.
+STRATEGIES: dict[str, Callable] = {}
+#: The options a selector passes to a score function that names them.
+STRATEGY_OPTIONS: tuple[str, ...] = ("k", "over")
 ENTROPY_OVER: tuple[str, ...] = ("hypothesis", "state")
 _TIE_TOL = 1e-6
 
@@ -87,9 +109,81 @@ def get_action_set(name) -> ActionSet:
 
 
 def check_strategy(strategy: str) -> str:
-    if strategy not in STRATEGIES:
-        raise ValueError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
+    """``strategy`` if it names a registered strategy.
+
+    Raises:
+        ValueError: an unknown name, listing the known ones (and the closest, if any).
+    """
+    if not isinstance(strategy, str) or strategy not in STRATEGIES:
+        close = (
+            difflib.get_close_matches(strategy, list(STRATEGIES), n=3)
+            if isinstance(strategy, str)
+            else []
+        )
+        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+        raise ValueError(f"unknown strategy {strategy!r}{hint} (known: {', '.join(STRATEGIES)})")
     return strategy
+
+
+def get_strategy(strategy: str) -> Callable:
+    """The score function registered under ``strategy`` (ValueError as :func:`check_strategy`)."""
+    return STRATEGIES[check_strategy(strategy)]
+
+
+def register_strategy(name: str, score_fn: Callable | None = None, *, overwrite: bool = False):
+    """Register an action-selection strategy: ``STRATEGIES[name] = score_fn``.
+
+    Args:
+        name: the strategy's name (what ``select_action(..., strategy=name)`` takes).
+        score_fn: ``score_fn(filt, state, key, targets (A, 2), **options) -> scores (A,)``,
+            pure JAX, higher is better (module docstring). Omitted: returns a decorator.
+        overwrite: replace an existing entry (the built-ins included).
+
+    Returns:
+        ``score_fn`` (or the decorator).
+
+    Raises:
+        ValueError: an empty name, a taken name without ``overwrite``, or a ``score_fn``
+        that cannot be called as ``(filt, state, key, targets)``.
+    """
+    if score_fn is None:
+        return lambda fn: register_strategy(name, fn, overwrite=overwrite)
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"a strategy needs a non-empty name; got {name!r}")
+    if not callable(score_fn):
+        raise ValueError(
+            f"strategy {name!r}: the score function must be callable; got {score_fn!r}"
+        )
+    try:
+        inspect.signature(score_fn).bind(None, None, None, None, **_options_for(score_fn, 1, ""))
+    except TypeError:
+        raise ValueError(
+            f"strategy {name!r}: the score function must accept (filt, state, key, targets) "
+            "and, as keywords, only the options it names (k, over)"
+        ) from None
+    except ValueError:  # no signature available: accept
+        pass
+    if name in STRATEGIES and not overwrite:
+        raise ValueError(
+            f"a strategy named {name!r} is already registered; pass overwrite=True to replace it"
+        )
+    STRATEGIES[name] = score_fn
+    return score_fn
+
+
+def _options_for(score_fn: Callable, k: int, over: str) -> dict:
+    """The selector options (``k``, ``over``) that ``score_fn``'s signature accepts."""
+    try:
+        params = inspect.signature(score_fn).parameters
+    except ValueError:
+        return {}
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return {"k": k, "over": over}
+    positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    first4 = [n for n, p in params.items() if p.kind in positional][
+        :4
+    ]  # (filt, state, key, targets)
+    return {n: v for n, v in (("k", k), ("over", over)) if n in params and n not in first4}
 
 
 def candidate_targets(action_set: ActionSet | str, position):
@@ -247,46 +341,61 @@ def select_action(
         filt: any ``BeliefFilter``; state: its state.
         key: PRNG key.
         targets: (A, 2) absolute targets [m]; valid: (A,) bool (workspace rule).
-        strategy: ``"random"``, ``"entropy"`` or ``"racing"``.
-        k: sampled observations per action (entropy).
-        over: ``"hypothesis"`` or ``"state"`` (entropy).
+        strategy: a name in :data:`STRATEGIES`: ``"random"``, ``"entropy"``, ``"racing"``
+            or one added with :func:`register_strategy`.
+        k: sampled observations per action (entropy; passed to any score function that
+            takes ``k``).
+        over: ``"hypothesis"`` or ``"state"`` (entropy; likewise).
 
     Returns:
         ``(index () int, scores (A,))`` — higher score is better. A target row with
         NaN/inf is never chosen; under ``jit`` the index is -1 if no action is valid.
 
     Raises:
-        ValueError: an unknown strategy, wrong shapes, or — on concrete inputs — NaN/inf
-        targets or no valid action (:func:`check_action_inputs`).
+        ValueError: an unknown strategy, wrong shapes (of the inputs or of the scores), or
+        — on concrete inputs — NaN/inf targets or no valid action
+        (:func:`check_action_inputs`).
     """
-    check_strategy(strategy)
+    return _select(filt, state, key, targets, valid, get_strategy(strategy), k, over)
+
+
+def _select(filt, state, key, targets, valid, score_fn, k, over):
     targets, valid = check_action_inputs(targets, valid)
     k_score, k_choose = jax.random.split(key)
-    if strategy == "random":
-        scores = random_scores(filt, state, k_score, targets)
-    elif strategy == "entropy":
-        scores = entropy_scores(filt, state, k_score, targets, k=k, over=over)
-    else:
-        scores = racing_scores(filt, state, k_score, targets)
+    scores = score_fn(filt, state, k_score, targets, **_options_for(score_fn, k, over))
+    scores = jnp.asarray(scores)
+    if scores.shape != targets.shape[:1]:
+        raise ValueError(
+            f"a strategy's score function must return one score per action, shape "
+            f"({targets.shape[0]},); got {scores.shape}"
+        )
     return choose(k_choose, scores, valid), scores
 
 
 def make_selector(filt, strategy: str = "racing", k: int = 10, over: str = "hypothesis"):
     """A jitted ``(state, key, targets, valid) -> (index, scores)`` for one filter.
 
+    The strategy's score function is looked up once, here: re-registering the name later
+    does not change this selector.
+
     The inputs are checked (:func:`check_action_inputs`) before the jitted call, so
     concrete NaN targets or an all-invalid mask raise ``ValueError`` here too.
     """
-    check_strategy(strategy)
+    score_fn = get_strategy(strategy)
     if over not in ENTROPY_OVER:
         raise ValueError(f"entropy over must be one of {ENTROPY_OVER}; got {over!r}")
 
     @jax.jit
     def jitted(state, key, targets, valid):
-        return select_action(filt, state, key, targets, valid, strategy, k, over)
+        return _select(filt, state, key, targets, valid, score_fn, k, over)
 
     def selector(state, key, targets, valid):
         targets, valid = check_action_inputs(targets, valid)
         return jitted(state, key, targets, valid)
 
     return selector
+
+
+register_strategy("random", random_scores)
+register_strategy("entropy", entropy_scores)
+register_strategy("racing", racing_scores)

@@ -34,7 +34,6 @@ FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
 #: The studies of ``mechppl.studies.thesis.STUDIES`` (static, so ``--help`` stays cheap;
 #: a test checks they agree).
 STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
-DEMO_STRATEGIES = ("racing", "entropy", "random")
 COMMANDS = ("simulate", "instances", "demo", "study")
 
 _TARGETS_HELP = (
@@ -383,9 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="grid",
         help="belief filter (default grid)",
     )
+    from mechppl.actions import STRATEGIES  # the registry: built-ins and registered ones
+
     p.add_argument(
         "--strategy",
-        choices=DEMO_STRATEGIES,
+        choices=tuple(STRATEGIES),
         default=None,
         help="action selection, grid filter only (default racing)",
     )

@@ -74,6 +74,7 @@ from mechppl.inference.base import (
     NoHypothesisExplainsData,
     unexplained_log_lik,
 )
+from mechppl.inference.grid_rules import get_grid_rule
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
 from mechppl.models.noise import Noise
 
@@ -148,63 +149,30 @@ def log_normalise(x, axis: int = -1):
 
 
 # --------------------------------------------------------------------------- cell grids
-def _steps(lo: float, hi: float, h: float) -> np.ndarray:
-    """Integers k with lo <= k*h <= hi (inclusive, with slack)."""
-    k0 = math.ceil(lo / h - 1e-9)
-    k1 = math.floor(hi / h + 1e-9)
-    return np.arange(k0, k1 + 1)
-
-
-def _angle_offsets(radius: float, h: float) -> np.ndarray:
-    """Angle offsets k·h/radius covering the circle once (no duplicate at ±π)."""
-    n = max(int(math.floor(2 * math.pi * radius / h)), 1)
-    k = np.arange(n) - n // 2
-    return k * (2 * math.pi / n)
-
-
 def candidate_configs(mech: Mechanism, resolution: float) -> np.ndarray:
     """Canonical configurations (N, n_config) of a regular grid through the start x₀.
 
-    Spacing: ``resolution`` metres of handle travel per axis (angles: resolution/radius,
-    rounded so the circle closes). Cells are not yet restricted to the workspace.
+    Built by the type's grid rule (:func:`mechppl.inference.grid_rules.get_grid_rule`):
+    the registered one — the six thesis types have theirs: spacing ``resolution`` metres
+    of handle travel per axis (angles: resolution/radius, rounded so the circle closes) —
+    else the default :func:`~mechppl.inference.grid_rules.regular_grid_rule`. Cells are not
+    yet restricted to the workspace.
 
     Raises:
-        ValueError: a mechanism type without a grid rule (pass ``cells=`` instead).
+        ValueError: a rule returning the wrong shape or non-finite values; the default rule
+        refusing a type it cannot grid (register a rule, or pass ``cells=`` instead).
     """
-    h = float(resolution)
     kind = mech.kind
-    th = np.asarray(mech.theta, dtype=float)
-    name = kind.name
-    reach = WORKSPACE_HALF_WIDTH * 4  # generous: the workspace filter trims later
-    if name == "free":
-        k = _steps(-reach, reach, h) * h
-        X, Y = np.meshgrid(k, k, indexing="ij")
-        return np.stack([X.ravel(), Y.ravel()], axis=1)
-    if name == "fixed":
-        return np.zeros((1, 0))
-    if name == "revolute":
-        r, a0 = th
-        return (a0 + _angle_offsets(r, h))[:, None]
-    if name == "prismatic":
-        return (_steps(-reach, reach, h) * h)[:, None]
-    if name == "latch-1":
-        r, aL, bL = th
-        betas = bL - np.arange(0, int(math.floor(bL / h + 1e-9)) + 1) * h
-        rows = []
-        for b in betas:
-            for a in aL + _angle_offsets(r + b, h):
-                rows.append((a, b))
-        return np.array(rows)
-    if name == "latch-2":
-        _, b1L, b2L = th
-        travel = getattr(kind, "travel", 0.3)
-        b1 = b1L + _steps(-travel, travel, h) * h
-        b2 = b2L - np.arange(0, int(math.floor(b2L / h + 1e-9)) + 1) * h
-        B1, B2 = np.meshgrid(b1, b2, indexing="ij")
-        return np.stack([B1.ravel(), B2.ravel()], axis=1)
-    raise ValueError(
-        f"no grid rule for mechanism type {name!r}; pass its cells explicitly (cells=...)"
-    )
+    rule = get_grid_rule(kind)
+    cand = np.asarray(rule(mech, float(resolution)), dtype=float)
+    if cand.ndim != 2 or cand.shape[1] != kind.n_config:
+        raise ValueError(
+            f"the grid rule of {kind.name!r} must return configurations of shape "
+            f"(n, {kind.n_config}); got {cand.shape}"
+        )
+    if not np.all(np.isfinite(cand)):
+        raise ValueError(f"the grid rule of {kind.name!r} returned NaN or infinite cells")
+    return cand
 
 
 def build_cells(
