@@ -20,7 +20,6 @@ from mechppl.analysis.model_quality import (
 )
 from mechppl.analysis.occam import occam_example, occam_models, occam_ratios
 from mechppl.analysis.projection import projection_example, projection_models, projection_ratios
-from mechppl.analysis.reference import ReferenceFilter, run_filter, theta_grid
 from mechppl.analysis.static import (
     Comparison,
     Disc,
@@ -53,9 +52,6 @@ __all__ = [
     "projection_example",
     "projection_models",
     "projection_ratios",
-    "ReferenceFilter",
-    "run_filter",
-    "theta_grid",
     "Comparison",
     "Disc",
     "Gaussian",

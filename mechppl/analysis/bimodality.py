@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.analysis.reference import ThetaGrid, step_terms
+from mechppl.inference.quadrature import ThetaGrid, step_terms
 from mechppl.models import REVOLUTE, Noise
 
 

@@ -13,10 +13,10 @@ dimensions: the free model pays about twice the prismatic model's configuration 
 We also report MacKay's classical form: best fit max_θ log p(o | θ) plus the log Occam
 factor log p(o | M) − max_θ log p(o | θ) ≤ 0.
 
-The terms are computed with the exact reference of :mod:`mechppl.analysis.reference`
+The terms are computed with the exact quadrature of :mod:`mechppl.inference.quadrature`
 (simple types). A filter's own log evidence (any :class:`~mechppl.inference.base.BeliefFilter`,
-e.g. ``filt.log_evidence(state)`` after :func:`~mechppl.analysis.reference.run_filter`) can be
-passed in and is shown next to the reference's for comparison.
+e.g. ``filt.log_evidence(state)`` after :func:`~mechppl.inference.run_filter`) can be
+passed in and is shown next to the quadrature's for comparison.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.special import logsumexp
 
-from mechppl.analysis.reference import ThetaGrid, sequence_terms, theta_grid
+from mechppl.inference.quadrature import ThetaGrid, sequence_terms, theta_grid
 from mechppl.models import Noise, get_type
 
 
@@ -73,7 +73,7 @@ def occam_decomposition(
         types: type names (free, fixed, revolute, prismatic).
         targets, observations: (T, 2) [m].
         noise: the filter's :class:`~mechppl.models.noise.Noise`.
-        grids: optional dict name -> :class:`~mechppl.analysis.reference.ThetaGrid`.
+        grids: optional dict name -> :class:`~mechppl.inference.quadrature.ThetaGrid`.
         filter_log_evidence: optional dict name -> float, or an (H,) array in ``types`` order
             (e.g. from a grid filter or particle bank) shown alongside.
     """

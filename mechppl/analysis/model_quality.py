@@ -22,14 +22,14 @@ import numpy as np
 from scipy import stats
 from scipy.special import logsumexp
 
-from mechppl.analysis.reference import (
-    ReferenceFilter,
+from mechppl.domain import ABSOLUTE_TARGETS
+from mechppl.inference.quadrature import (
+    QuadratureFilter,
     log_lik_observations,
-    run_filter,
     sequence_terms,
     theta_grid,
 )
-from mechppl.domain import ABSOLUTE_TARGETS
+from mechppl.inference.run import run_filter
 from mechppl.models import INSTANCES, PRISMATIC, REVOLUTE, Mechanism, Noise, World, get_type
 
 #: the §4.2.1 pair: Table 3.2's revolute and the prismatic tangent to it at the origin
@@ -128,7 +128,7 @@ def bias_sweep(
         types: hypothesis types, also the true types (Table 3.2 instances by default).
         n_trials, n_actions: runs per cell and random absolute actions per run.
         make_filter: callable (types, Noise) -> BeliefFilter; default
-            :class:`~mechppl.analysis.reference.ReferenceFilter` (swap in the grid filter or
+            :class:`~mechppl.inference.quadrature.QuadratureFilter` (swap in the grid filter or
             the particle bank here).
         true_instances: optional dict type -> Mechanism.
 
@@ -154,7 +154,7 @@ def bias_sweep(
         }
 
         def make_filter(ts, nz):
-            return ReferenceFilter(ts, nz, nodes=64, grids=coarse)
+            return QuadratureFilter(ts, nz, nodes=64, grids=coarse)
 
     filters = {float(si): make_filter(names, Noise(float(si), sigma_obs)) for si in s}
     shape = (f.size, s.size, len(names), int(n_trials))
@@ -227,7 +227,7 @@ class ModelCheck(NamedTuple):
 def predictive_check(
     types, targets, observations, noise: Noise, *, grids=None, nodes: int = 256, alpha: float = 0.01
 ) -> dict:
-    """:class:`ModelCheck` per type from the exact reference's one-step predictives.
+    """:class:`ModelCheck` per type from the exact quadrature filter's one-step predictives.
 
     The predictive of step t mixes each θ cell's predictive with the posterior after
     o_<t; its mean and covariance standardise the residual and its marginal CDFs give PIT.

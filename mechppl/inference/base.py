@@ -7,7 +7,14 @@ NamedTuple pytree. Every method below is a pure JAX function of the state, so it
 ``jit``-ted, ``vmap``-ped over actions and sampled observations, and ``scan``-ned over time.
 
 A *hypothesis* is what the filter reports a posterior over: a model-parameter pair for the
-grid filter (thesis §3), a model type for the particle bank (thesis §5).
+grid filter (thesis §3), a model type for the particle bank (thesis §5) and the quadrature
+filter (:mod:`mechppl.inference.quadrature`).
+
+A whole recorded run of any filter is the one run function
+:func:`mechppl.inference.run_filter` (one ``lax.scan`` of :meth:`BeliefFilter.update`,
+returning the final state and a :class:`~mechppl.inference.run.FilterTrace`); many runs
+are a ``jax.vmap`` of it. Filter-specific per-step extras (the particle bank's ESS and
+resampling flags) come from the filter's own trace producer (:meth:`ParticleBank.run`).
 """
 
 from __future__ import annotations

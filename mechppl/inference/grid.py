@@ -42,12 +42,13 @@ asks whether any hypothesis, in a state it considers possible after this action,
 o, and under the filter's own model it fires with probability at most 2·tail per step.
 :meth:`GridFilter.explains_data` and :meth:`GridFilter.diagnosis` read the count out, and
 the user-facing concrete paths (:meth:`GridFilter.update` outside ``jit``,
-:meth:`GridFilter.run`, :func:`run_filter`, :func:`batch_run_filter`) warn with
+:func:`mechppl.inference.run_filter`) warn with
 :class:`~mechppl.inference.base.NoHypothesisExplainsData`.
 
 Functional core: :class:`GridState` is an immutable NamedTuple; :meth:`GridFilter.update`
-is a pure function (jitted as :meth:`GridFilter.step`); :func:`run_filter` is a
-``lax.scan`` over a run; :func:`batch_run_filter` a ``vmap`` over runs. ``GridFilter``
+is a pure function (jitted as :meth:`GridFilter.step`); a run is the one run function
+:func:`mechppl.inference.run_filter` (a ``lax.scan``), many runs a ``jax.vmap`` of it
+(then :meth:`GridFilter.warn_if_unexplained` on the batched states). ``GridFilter``
 implements :class:`mechppl.inference.base.BeliefFilter` with hypotheses = pairs.
 
 Default resolution: ``resolution = 0.03`` m of handle travel between neighbouring cells
@@ -720,19 +721,6 @@ class GridFilter:
         j = jax.random.categorical(k1, logits)
         return handles[j] + self.noise.sigma_obs * jax.random.normal(k2, (2,))
 
-    # --------------------------------------------------------- runs
-    def run(self, targets, observations, state: GridState | None = None):
-        """A whole run, jitted: see :func:`run_filter` (same returns). Warns
-        ``NoHypothesisExplainsData`` if an observation is one no hypothesis explains."""
-        out = _JITTED["run"](self, targets, observations, state)
-        self.warn_if_unexplained(out[0])
-        return out
-
-    def _run(self, targets, observations, state=None):
-        if state is None:
-            state = self.init()
-        return run_filter(self, targets, observations, state)
-
 
 def _method(name: str):
     def f(filt, *args):
@@ -755,55 +743,8 @@ _JITTED = {
         "map_cells",
         "expected_handle",
         "state_entropy",
-        "run",
     )
 }
-
-
-def run_filter(filt: GridFilter, targets, observations, state: GridState | None = None):
-    """A whole run as one ``lax.scan``.
-
-    Args:
-        filt: the filter.
-        targets: (T, 2) absolute targets [m]; observations: (T, 2) [m].
-        state: start state (default ``filt.init()``).
-
-    Returns:
-        ``(final_state, (log_evidence (T, H), posterior (T, H)))``. When the result is
-        concrete (not under ``jit``/``vmap``), warns ``NoHypothesisExplainsData`` if
-        ``final_state.n_unexplained > 0`` (see :meth:`GridFilter.diagnosis`).
-    """
-    targets = jnp.asarray(targets, dtype=jnp.result_type(float))
-    observations = jnp.asarray(observations, dtype=jnp.result_type(float))
-    if targets.ndim != 2 or targets.shape[-1] != 2 or observations.shape != targets.shape:
-        raise ValueError(
-            f"targets and observations must both have shape (T, 2); got {targets.shape} "
-            f"and {observations.shape}"
-        )
-    for name, arr in (("targets", targets), ("observations", observations)):
-        if not isinstance(arr, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(arr))):
-            raise ValueError(f"{name} contain NaN or infinite values")
-    if state is None:
-        state = filt.init()
-    key = jax.random.PRNGKey(0)
-
-    def body(s, inp):
-        t, o = inp
-        s = filt.update(s, key, t, o)
-        return s, (s.log_evidence, filt.posterior(s))
-
-    out = jax.lax.scan(body, state, (targets, observations))
-    filt.warn_if_unexplained(out[0])
-    return out
-
-
-def batch_run_filter(filt: GridFilter, targets, observations):
-    """Many runs at once: ``vmap`` of :func:`run_filter` over (R, T, 2) inputs. Warns
-    ``NoHypothesisExplainsData`` once, with counts over runs, if any run has an observation
-    no hypothesis explains."""
-    out = jax.vmap(lambda t, o: run_filter(filt, t, o))(targets, observations)
-    filt.warn_if_unexplained(out[0])
-    return out
 
 
 def dense_transition(filt: GridFilter, target) -> np.ndarray:

@@ -1,8 +1,11 @@
-"""A small exact sequential reference for the simple types (free, fixed, revolute, prismatic).
+"""The exact quadrature filter over θ for the simple types (free, fixed, revolute, prismatic).
 
-Used by the diagnostics, the model-quality studies and the hinge example, and usable as a
-:class:`~mechppl.inference.base.BeliefFilter` (:class:`ReferenceFilter`) wherever the grid
-filter or the particle bank is not needed.
+:class:`QuadratureFilter` is a :class:`~mechppl.inference.base.BeliefFilter` over *types*
+with θ integrated exactly on a midpoint grid; it runs through the one run function
+:func:`mechppl.inference.run_filter` like the grid filter and the particle bank. The
+per-cell helpers here (:func:`theta_grid`, :func:`step_terms`, :func:`sequence_terms`,
+:func:`log_lik_observations`) serve the chapter-4 diagnostics, model-quality studies and
+the hinge example (:mod:`mechppl.analysis`).
 
 **Why it is exact.** The controller's reach (0.5 m by default) exceeds every move inside
 the workspace, so the nominal next configuration step(θ, x_{t−1}, a) does not depend on
@@ -25,6 +28,7 @@ supported for one-step studies from x₀ (where x_{t−1} = x₀ is exact).
 
 from __future__ import annotations
 
+import hashlib
 from functools import partial
 from typing import NamedTuple
 
@@ -148,7 +152,7 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
         return StepTerms(ll, ll + kl, kl, nominal, v * jnp.eye(2), ndtr(d / jnp.sqrt(v)))
     if kind.n_config != 1:
         raise ValueError(
-            f"the reference handles free, fixed and one-configuration types; "
+            f"the quadrature filter handles free, fixed and one-configuration types; "
             f"{kind.name} has {kind.n_config} configuration variables"
         )
     z, lw = _nodes(k)
@@ -242,15 +246,25 @@ def sequence_terms(
     )
 
 
+def _digest(a):
+    a = np.ascontiguousarray(np.asarray(a))
+    return (a.dtype.str, a.shape, hashlib.sha1(a.tobytes()).hexdigest())
+
+
 # ------------------------------------------------------------------- as a BeliefFilter
-class ReferenceState(NamedTuple):
+class QuadratureState(NamedTuple):
     """Per-type unnormalised log posterior over grid cells (tuple of (G_h,) arrays)."""
 
     log_w: tuple
 
 
-class ReferenceFilter:
-    """The exact reference as a :class:`~mechppl.inference.base.BeliefFilter` over types.
+class QuadratureFilter:
+    """The exact quadrature filter as a :class:`~mechppl.inference.base.BeliefFilter` over
+    types (one hypothesis per type; the posterior is over types).
+
+    Hashable and compared by content (types, grids, noise, nodes, controller), so it is a
+    static ``jit`` argument and two equal filters share compiled code (STYLE lesson 14).
+    The state has no ``n_unexplained`` count (:class:`FilterTrace`'s is ``None``).
 
     Args:
         types: type names (free, fixed, revolute, prismatic).
@@ -275,9 +289,31 @@ class ReferenceFilter:
         self.grids = tuple(grids.get(k.name) or theta_grid(k) for k in self.kinds)
         self.nodes = int(nodes)
         self.controller = controller
+        self._key = (
+            self.kinds,
+            tuple((_digest(g.theta), _digest(g.log_prior)) for g in self.grids),
+            tuple(float(v) for v in self.noise),
+            self.nodes,
+            self.controller,
+        )
+        self._hash = hash(self._key)
 
-    def init(self, key=None) -> ReferenceState:
-        return ReferenceState(tuple(g.log_prior for g in self.grids))
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, QuadratureFilter) and (
+            other is self or (self._hash == other._hash and self._key == other._key)
+        )
+
+    def __repr__(self):
+        return (
+            f"QuadratureFilter({self.hypothesis_names}, cells={[g.shape for g in self.grids]}, "
+            f"nodes={self.nodes}, noise={self.noise})"
+        )
+
+    def init(self, key=None) -> QuadratureState:
+        return QuadratureState(tuple(g.log_prior for g in self.grids))
 
     def _terms(self, i, target, obs):
         return _step_cells(
@@ -292,8 +328,12 @@ class ReferenceFilter:
             1.0,
         )
 
-    def update(self, state, key, target, obs) -> ReferenceState:
-        return ReferenceState(
+    def update(self, state, key, target, obs) -> QuadratureState:
+        """Add each cell's exact log p(o | θ, a) (pure; jitted with the filter static)."""
+        return _JITTED["update"](self, state, key, target, obs)
+
+    def _update(self, state, key, target, obs) -> QuadratureState:
+        return QuadratureState(
             tuple(lw + self._terms(i, target, obs).log_lik for i, lw in enumerate(state.log_w))
         )
 
@@ -306,6 +346,9 @@ class ReferenceFilter:
 
     def sample_observation(self, state, key, target) -> jnp.ndarray:
         """One predictive draw (2,); pure JAX (vmappable over keys)."""
+        return _JITTED["sample_observation"](self, state, key, target)
+
+    def _sample_observation(self, state, key, target) -> jnp.ndarray:
         from mechppl.models.noise import perturb
 
         keys = jax.random.split(key, 2 + 2 * len(self.kinds))
@@ -321,6 +364,10 @@ class ReferenceFilter:
         return jnp.stack(outs)[h] + self.noise.sigma_obs * jax.random.normal(keys[1], (2,))
 
     def nominal_observations(self, state, target) -> jnp.ndarray:
+        """Noise-free handle (H, 2) of each type's most probable cell moved to ``target``."""
+        return _JITTED["nominal_observations"](self, state, target)
+
+    def _nominal_observations(self, state, target) -> jnp.ndarray:
         out = []
         for kind, g, lw in zip(self.kinds, self.grids, state.log_w, strict=True):
             theta = g.theta[jnp.argmax(lw)]
@@ -333,22 +380,19 @@ class ReferenceFilter:
         return jnp.stack(out)
 
 
-def run_filter(filt, key, targets, observations):
-    """Run any :class:`~mechppl.inference.base.BeliefFilter` over a recorded sequence.
+def _method(name: str):
+    def f(filt, *args):
+        return getattr(filt, "_" + name)(*args)
 
-    Returns ``(final_state, log_evidence_history (T+1, H))`` (row 0 = the prior's, zeros).
-    """
-    tg = check_targets(targets, workspace=False)
-    ob = np.asarray(observations, float)
-    if ob.shape != tg.shape:
-        raise ValueError(f"observations must have the targets' shape {tg.shape}; got {ob.shape}")
-    keys = jax.random.split(key, tg.shape[0] + 1)
-    state = filt.init(keys[0])
-    hist = [np.asarray(filt.log_evidence(state))]
-    for t in range(tg.shape[0]):
-        state = filt.update(state, keys[t + 1], jnp.asarray(tg[t]), jnp.asarray(ob[t]))
-        hist.append(np.asarray(filt.log_evidence(state)))
-    return state, np.stack(hist)
+    f.__name__ = f"quadrature_{name}"
+    return f
+
+
+#: one jitted function per method, the filter a static (hashable by content) argument
+_JITTED = {
+    name: jax.jit(_method(name), static_argnums=0)
+    for name in ("update", "sample_observation", "nominal_observations")
+}
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))

@@ -334,6 +334,12 @@ class ParticleBank:
     def run(self, key, targets, observations) -> tuple[BankState, BankTrace]:
         """Filter a whole action/observation sequence from the prior with one ``lax.scan``.
 
+        The bank-specific trace producer: the generic
+        :func:`mechppl.inference.run_filter` (same key convention, so the same final
+        state) records what every filter has; this one records the bank's per-step extras
+        (:class:`BankTrace`: ESS, resampling flags, best per-particle log-likelihood) that
+        the evidence error bars of :mod:`mechppl.inference.evidence` use.
+
         Args:
             key: PRNG key (the init and every step's key derive from it).
             targets: (T, 2) absolute targets [m]; observations: (T, 2) [m].
@@ -349,6 +355,8 @@ class ParticleBank:
 
     def run_replicates(self, key, targets, observations, n_replicates: int):
         """``n_replicates`` independent runs (vmapped); a batched state and trace (R, ...).
+
+        Replicate r uses ``split(key, n_replicates)[r]`` as :meth:`run`'s key.
 
         Warns like :meth:`run` if any replicate met an observation no hypothesis explains.
         """

@@ -7,18 +7,16 @@ import pytest
 from jax.scipy.special import logsumexp
 
 from mechppl.analysis import (
-    ReferenceFilter,
     bias_sweep,
     filter_predictive_check,
     hinge_example,
     occam_decomposition,
     predictive_check,
-    run_filter,
     tangent_study,
-    theta_grid,
 )
-from mechppl.analysis.reference import sequence_terms
+from mechppl.inference import QuadratureFilter, run_filter
 from mechppl.inference.base import BeliefFilter
+from mechppl.inference.quadrature import sequence_terms, theta_grid
 from mechppl.models import PRISMATIC, REVOLUTE, Noise, World, get_instance, mechanism_program
 
 #: coarse grids keep the default suite fast; exactness does not depend on the resolution here
@@ -58,15 +56,15 @@ def prismatic_run():
 
 def test_decomposition_identity_and_dimension_story(prismatic_run):
     noise = Noise(0.05, 0.01)
-    filt = ReferenceFilter(noise=noise, grids=GRIDS, nodes=64)
+    filt = QuadratureFilter(noise=noise, grids=GRIDS, nodes=64)
     assert isinstance(filt, BeliefFilter)
-    state, hist = run_filter(filt, jax.random.key(1), TARGETS, prismatic_run.observations)
+    state, trace = run_filter(filt, jax.random.key(1), TARGETS, prismatic_run.observations)
     d = occam_decomposition(
         filt.hypothesis_names,
         TARGETS,
         prismatic_run.observations,
         noise,
-        filter_log_evidence=hist[-1],
+        filter_log_evidence=trace.log_evidence[-1],
         grids=GRIDS,
         nodes=64,
     )
@@ -132,7 +130,7 @@ def test_filter_predictive_check_protocol_seam():
     noise = Noise(0.02, 0.01)
     grids = {"prismatic": theta_grid("prismatic", (180,))}
     c = filter_predictive_check(
-        lambda t: ReferenceFilter((t,), noise, grids=grids, nodes=64),
+        lambda t: QuadratureFilter((t,), noise, grids=grids, nodes=64),
         ["prismatic"],
         jax.random.key(5),
         tg,
@@ -177,14 +175,8 @@ def test_reference_bad_input():
     with pytest.raises(ValueError, match="no mass"):
         theta_grid("prismatic", bounds=([1.0], [1.0]))
     with pytest.raises(ValueError, match="configuration variables"):
-        ReferenceFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))}).update(
-            ReferenceFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))}).init(
-                None
-            ),
-            None,
-            jnp.zeros(2),
-            jnp.zeros(2),
-        )
+        latch = QuadratureFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))})
+        latch.update(latch.init(None), None, jnp.zeros(2), jnp.zeros(2))
     with pytest.raises(ValueError, match="radius"):
         hinge_example(radius=0.0)
     with pytest.raises(ValueError):
@@ -195,7 +187,7 @@ def test_reference_bad_input():
 def test_reference_posterior_is_a_distribution_under_extreme_observations(far):
     # issue #8 item 1's property for the quadrature filter: normalised max-first (softmax),
     # so float32 ties at |log evidence| ~ 1e9 cannot make it sum to more than one
-    f = ReferenceFilter()
+    f = QuadratureFilter()
     s = f.update(f.init(), None, np.array([0.12, 0.0]), np.array([far, far / 3]))
     p = np.asarray(f.posterior(s))
     assert np.all(np.isfinite(p)) and np.all((p >= 0) & (p <= 1))

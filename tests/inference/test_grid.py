@@ -12,14 +12,9 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp as np_lse
 
+from mechppl.inference import run_filter
 from mechppl.inference.base import BeliefFilter, NoHypothesisExplainsData
-from mechppl.inference.grid import (
-    GridFilter,
-    batch_run_filter,
-    build_cells,
-    dense_transition,
-    run_filter,
-)
+from mechppl.inference.grid import GridFilter, build_cells, dense_transition
 from mechppl.models import FIXED, FREE, PRISMATIC, TABLE_3_2, TABLE_3_3, Mechanism, World
 from mechppl.models.noise import Noise
 from mechppl.models.simulate import handles, nominal_step
@@ -213,12 +208,16 @@ def test_scan_and_vmap_match_step_by_step(tiny):
     targets = np.array([[0.12, 0.12], [-0.12, 0.0], [0.0, -0.12], [0.12, 0.0]])
     obs = np.array([[0.1, 0.1], [-0.1, 0.0], [0.0, -0.1], [0.1, 0.0]])
     s1 = _run(tiny, targets, obs)
-    s2, (le, post) = tiny.run(jnp.asarray(targets), jnp.asarray(obs))
+    s2, tr = run_filter(tiny, KEY, jnp.asarray(targets), jnp.asarray(obs))
     np.testing.assert_allclose(np.asarray(s2.log_evidence), np.asarray(s1.log_evidence), atol=1e-5)
-    assert le.shape == (4, 3) and post.shape == (4, 3)
-    _, (leb, _) = batch_run_filter(
-        tiny, jnp.stack([targets, targets[::-1]]), jnp.stack([obs, obs[::-1]])
+    le = tr.log_evidence
+    assert le.shape == (5, 3) and tr.posterior.shape == (5, 3)
+    np.testing.assert_array_equal(np.asarray(le[0]), 0.0)  # row 0 = the prior
+    # many runs: jax.vmap of the one run function
+    _, trb = jax.vmap(run_filter, in_axes=(None, None, 0, 0))(
+        tiny, KEY, jnp.stack([targets, targets[::-1]]), jnp.stack([obs, obs[::-1]])
     )
+    leb = trb.log_evidence
     np.testing.assert_allclose(np.asarray(leb[0]), np.asarray(le), atol=1e-5)
     s3 = _run(tiny, targets[::-1], obs[::-1])
     np.testing.assert_allclose(np.asarray(leb[1, -1]), np.asarray(s3.log_evidence), atol=1e-5)
@@ -278,7 +277,7 @@ def test_bad_input(f33):
     with pytest.raises(ValueError, match="shape"):
         f33.step(s, KEY, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0, 0.0]))
     with pytest.raises(ValueError, match="shape"):
-        run_filter(f33, np.zeros((3, 2)), np.zeros((2, 2)))
+        run_filter(f33, KEY, np.zeros((3, 2)), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="not a Mechanism"):
         GridFilter(["free"])
     with pytest.raises(ValueError, match="empty"):

@@ -15,13 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mechppl.inference import run_filter
 from mechppl.inference.base import NoHypothesisExplainsData, unexplained_log_lik
-from mechppl.inference.grid import (
-    MIN_SIGMA,
-    GridFilter,
-    batch_run_filter,
-    run_filter,
-)
+from mechppl.inference.grid import MIN_SIGMA, GridFilter
 from mechppl.models import FIXED, FREE, TABLE_3_2, Mechanism, World, get_noise
 from mechppl.models.noise import Noise
 
@@ -128,20 +124,22 @@ def test_runs_warn_when_concrete_and_stay_quiet_under_jit(fixed_only):
     targets = np.array([[0.12, 0.0], [0.0, 0.12], [0.12, 0.12]])
     obs = np.array([[0.0, 0.01], [100.0, 0.0], [0.02, 0.0]])
     with pytest.warns(NoHypothesisExplainsData, match="1 of 3 observations"):
-        s, _ = run_filter(f, targets, obs)
+        s, tr = run_filter(f, KEY, targets, obs)
     assert int(s.n_unexplained) == 1
-    with pytest.warns(NoHypothesisExplainsData, match="1 of 3 observations"):
-        s, _ = f.run(jnp.asarray(targets), jnp.asarray(obs))
-    assert int(s.n_unexplained) == 1
-    with pytest.warns(NoHypothesisExplainsData, match="in 1 of 2 runs: 1 of 6 observations"):
-        sb, _ = batch_run_filter(
-            f, jnp.stack([targets, targets]), jnp.stack([obs, np.zeros_like(obs)])
+    np.testing.assert_array_equal(np.asarray(tr.n_unexplained), [0, 0, 1, 1])
+    # many runs: vmap the one run function, then warn once on the batched states
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NoHypothesisExplainsData)
+        sb, _ = jax.vmap(run_filter, in_axes=(None, None, 0, 0))(
+            f, KEY, jnp.stack([targets, targets]), jnp.stack([obs, np.zeros_like(obs)])
         )
+    with pytest.warns(NoHypothesisExplainsData, match="in 1 of 2 runs: 1 of 6 observations"):
+        assert f.warn_if_unexplained(sb)
     np.testing.assert_array_equal(np.asarray(sb.n_unexplained), [1, 0])
     with warnings.catch_warnings():
         warnings.simplefilter("error", NoHypothesisExplainsData)
-        n = jax.jit(lambda t, o: run_filter(f, t, o)[0].n_unexplained)(targets, obs)
-        ok, _ = run_filter(f, targets, np.zeros_like(obs))
+        n = jax.jit(lambda t, o: run_filter(f, KEY, t, o)[0].n_unexplained)(targets, obs)
+        ok, _ = run_filter(f, KEY, targets, np.zeros_like(obs))
     assert int(n) == 1 and int(ok.n_unexplained) == 0
 
 
