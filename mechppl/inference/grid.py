@@ -58,6 +58,7 @@ for Table 3.3 (the thesis had 292 and 456); see ``docs/grid.md``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import warnings
@@ -747,14 +748,19 @@ _JITTED = {
 }
 
 
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _nominal_handles_jit(filt: GridFilter, gi: int, target):
+    return filt._nominal_handles(filt.groups[gi], target)
+
+
 def dense_transition(filt: GridFilter, target) -> np.ndarray:
     """The block-diagonal transition as a dense (n, n) row-stochastic NumPy matrix over all
     cells in hypothesis order (for tests/benchmarks only: O(n²) memory)."""
     n = filt.n_cells
     offs = np.concatenate([[0], np.cumsum(filt.sizes)])
     T = np.zeros((n, n))
-    for g in filt.groups:
-        nh = np.asarray(filt._nominal_handles(g, jnp.asarray(target, dtype=float)))
+    for gi, g in enumerate(filt.groups):
+        nh = np.asarray(_nominal_handles_jit(filt, gi, jnp.asarray(target, dtype=float)))
         for r, i in enumerate(g.pairs):
             m = int(filt.sizes[i])
             d2 = np.sum((nh[r, :m, None, :] - g.handles[r, None, :m, :]) ** 2, axis=-1)

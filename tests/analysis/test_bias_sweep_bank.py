@@ -28,6 +28,7 @@ def sweep():
     )
 
 
+@pytest.mark.slow  # ~30 s; the default suite checks the sweep with the quadrature filter
 def test_unbiased_world_is_identified(sweep):
     rate = sweep["misclassification_rate"].sel(fraction=1.0, sigma_trans=0.02)
     # the four simple types are never confused when the world is unbiased
@@ -36,6 +37,7 @@ def test_unbiased_world_is_identified(sweep):
     assert float(ratio.min()) > 0.0  # the true type wins on average, every type
 
 
+@pytest.mark.slow
 def test_bias_flips_the_winner_and_larger_sigma_trans_buys_some_back(sweep):
     biased = sweep.sel(fraction=0.3)
     moving = ["free", "revolute", "prismatic"]

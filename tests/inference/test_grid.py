@@ -134,7 +134,10 @@ def test_brute_force_path_enumeration(tiny):
 def test_dynamax_marginal_loglik_on_dense_matrix():
     """The whole space's log p(o_1:T) against dynamax hmm_filter on the dense (n, n)."""
     dyn = pytest.importorskip("dynamax.hidden_markov_model")
-    filt = GridFilter(TABLE_3_3, resolution=0.06, noise=Noise(0.03, 0.1))
+    # one pair of each type (free, fixed, revolute-1, prismatic-1, latch-1-1, latch-2-1):
+    # the same exactness check as on all ten pairs, at half the compiles
+    pairs = [TABLE_3_3[i] for i in (0, 1, 2, 4, 6, 8)]
+    filt = GridFilter(pairs, resolution=0.06, noise=Noise(0.03, 0.1))
     world = World(TABLE_3_3[8])  # latch-2-1
     targets = np.array([[0.12, -0.12], [0.12, 0.12], [-0.12, 0.12], [0.0, -0.12], [0.12, 0.0]])
     run = world.run(jax.random.PRNGKey(3), targets)
