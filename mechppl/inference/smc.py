@@ -67,7 +67,13 @@ from mechppl.inference.base import (
     unexplained_log_lik,
 )
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
-from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
+from mechppl.models.base import (
+    DEFAULT_CONTROLLER,
+    Controller,
+    Mechanism,
+    MechanismType,
+    check_prior_anchored,
+)
 from mechppl.models.noise import Noise, check_noise, get_noise, perturb
 from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE, get_type
 from mechppl.models.simulate import step_all
@@ -223,6 +229,11 @@ class ParticleBank:
             if len(pri) != len(types):
                 raise ValueError(f"priors needs one entry per type ({len(types)}); got {len(pri)}")
             object.__setattr__(self, "priors", pri)
+            # a user prior must keep θ anchored (SPEC §3): the bank never builds a Mechanism,
+            # so check draws from it here, as custom_type does for its own prior (issue #8)
+            for kind, prior in zip(types, pri, strict=True):
+                if prior is not None and kind.n_params:
+                    check_prior_anchored(kind, prior)
         if self.type_prior is not None:
             tp = np.asarray(self.type_prior, dtype=float)
             if (

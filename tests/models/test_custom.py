@@ -181,3 +181,26 @@ def test_mechanism_checks_anchoring_at_its_theta():
 
     with pytest.raises(ValueError, match=r"origin is not reachable .* \(0, 0.02\)"):
         Mechanism(Lifted(), ())
+
+
+def test_particle_bank_checks_a_user_prior_for_anchoring():
+    # issue #8 item 5: a type anchored only at c = 0 passes its own check (example θ = 0),
+    # but a user prior handed to the bank puts every θ off the origin: refused at once
+    import numpyro.distributions as dist
+
+    from mechppl.inference.smc import ParticleBank
+
+    kind = custom_type(
+        "anchored-at-zero",
+        param_names=("c",),
+        config_names=("s",),
+        start=lambda t: jnp.zeros(1),
+        handle=lambda t, x: jnp.stack([x[0] + t[0], 0.0]),
+        step=_offset_step,
+        example_theta=(0.0,),
+    )
+    bad = dist.Uniform(jnp.array([0.05]), jnp.array([0.2])).to_event(1)
+    with pytest.raises(ValueError, match="origin is not reachable"):
+        ParticleBank(types=(kind,), n_particles=8, priors=(bad,))
+    good = dist.Uniform(jnp.array([0.0]), jnp.array([1e-12])).to_event(1)
+    ParticleBank(types=(kind,), n_particles=8, priors=(good,))
