@@ -90,6 +90,24 @@ def _nominal_per_pair(filt, target):
     return sorted(out, key=lambda p: p[0])
 
 
+def build_and_first_update():
+    """Seconds to build GridFilter(TABLE_3_3) and run its first update (to a result)."""
+    t0 = time.perf_counter()
+    f = GridFilter(TABLE_3_3)
+    s = f.update(f.init(), None, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01]))
+    jax.block_until_ready(s)
+    return time.perf_counter() - t0
+
+
+def bench_recompile():
+    """A second, equal GridFilter against the first (cold, compiling) in the same run: the
+    cold figure is what *every* new instance cost while filters hashed by identity."""
+    jax.clear_caches()
+    cold = build_and_first_update()
+    warm = build_and_first_update()
+    return cold, warm
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=20)
@@ -99,6 +117,7 @@ def main():
         help="append the table to benchmarks/RESULTS.md under '## bench_grid'",
     )
     a = ap.parse_args()
+    cold, warm = bench_recompile()
     rows = [bench_space(DEFAULT_RESOLUTION, a.repeat), bench_space(FINE_RESOLUTION, a.repeat)]
     when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
@@ -123,6 +142,10 @@ def main():
         f"{THESIS_TABLE_3_5['random']} s, entropy {THESIS_TABLE_3_5['entropy']} s, racing "
         f"{THESIS_TABLE_3_5['racing']} s.",
         "targets: filter step <= 1 ms and entropy selection <= 20 ms on the thesis-sized space.",
+        "",
+        f"build + first update of GridFilter(TABLE_3_3): first (compiles) {cold:.3f} s, a second "
+        f"equal filter {warm:.3f} s (filters compare by content and share compiled functions; "
+        "before, every new filter paid the first figure).",
     ]
     text = "\n".join(lines)
     print(text)
