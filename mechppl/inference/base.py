@@ -88,3 +88,79 @@ def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
 
 class NoHypothesisExplainsData(UserWarning):
     """Warned when an observation lies far outside what every hypothesis allows."""
+
+
+def diagnose_unexplained(n_unexplained, t, sigma_obs) -> str:
+    """The one-line reading of a filter's ``n_unexplained`` (concrete; scalar or batched).
+
+    Every filter's ``diagnosis(state)`` is this, so the grid filter and the particle bank
+    answer in the same words, e.g. ``"no hypothesis explains the data: 2 of 7 observations
+    lie beyond what the noise model allows (sigma_obs = 0.1 m, tail 1e-06); ..."``.
+    """
+    import numpy as np
+
+    n, t = np.asarray(n_unexplained), np.asarray(t)
+    tail = f"(sigma_obs = {float(sigma_obs):g} m, tail {UNEXPLAINED_TAIL:g})"
+    advice = (
+        "; the posterior only ranks wrong models (check units, the noise setting, or add a "
+        "mechanism type)"
+    )
+    if n.ndim:
+        k = int(np.sum(n > 0))
+        if k == 0:
+            return (
+                f"every observation is explained in all {n.size} runs: 0 of {int(t.sum())} "
+                f"observations lie beyond what the noise model allows {tail}"
+            )
+        return (
+            f"no hypothesis explains the data in {k} of {n.size} runs: {int(n.sum())} of "
+            f"{int(t.sum())} observations lie beyond what the noise model allows {tail}" + advice
+        )
+    if int(n) == 0:
+        return (
+            f"every observation is explained: 0 of {int(t)} observations lie beyond what "
+            f"the noise model allows {tail}"
+        )
+    return (
+        f"no hypothesis explains the data: {int(n)} of {int(t)} observations lie beyond what "
+        f"the noise model allows {tail}" + advice
+    )
+
+
+def _concrete(a) -> bool:
+    return not isinstance(a, jax.core.Tracer)
+
+
+def warn_if_unexplained(filt, state, *, stacklevel: int = 2) -> bool:
+    """Warn :class:`NoHypothesisExplainsData` with ``filt.diagnosis(state)`` when a concrete
+    ``state`` (or batch of states) has unexplained observations; return whether it warned.
+    Traced states are left alone (returns False): under ``jit`` the count stays in the
+    state."""
+    import warnings
+
+    import numpy as np
+
+    n = state.n_unexplained
+    if not _concrete(n) or not np.any(np.asarray(n) > 0):
+        return False
+    warnings.warn(filt.diagnosis(state), NoHypothesisExplainsData, stacklevel=stacklevel + 1)
+    return True
+
+
+def warn_if_newly_unexplained(filt, old, new, obs, *, stacklevel: int = 2) -> None:
+    """After one concrete ``update``: warn when this observation ``obs`` (2,) is one no
+    hypothesis explains (``n_unexplained`` went up from ``old`` to ``new``)."""
+    import warnings
+
+    import numpy as np
+
+    a, b = old.n_unexplained, new.n_unexplained
+    if not (_concrete(a) and _concrete(b)) or np.ndim(a) or int(b) <= int(a):
+        return
+    o = np.asarray(obs, dtype=float)
+    warnings.warn(
+        f"{filt.diagnosis(new)}; the latest is observation {int(new.t)} at "
+        f"({o[0]:.4g}, {o[1]:.4g}) m",
+        NoHypothesisExplainsData,
+        stacklevel=stacklevel + 1,
+    )

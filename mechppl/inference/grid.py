@@ -73,8 +73,10 @@ from jax.scipy.special import logsumexp
 from mechppl.domain import WORKSPACE_HALF_WIDTH
 from mechppl.inference.base import (
     UNEXPLAINED_TAIL,
-    NoHypothesisExplainsData,
+    diagnose_unexplained,
     unexplained_log_lik,
+    warn_if_newly_unexplained,
+    warn_if_unexplained,
 )
 from mechppl.inference.grid_rules import get_grid_rule
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
@@ -499,18 +501,7 @@ class GridFilter:
         new = _JITTED["update"](
             self, state, key, _check_point(target, "target"), _check_point(obs, "observation")
         )
-        if (
-            _concrete(new.n_unexplained)
-            and _concrete(state.n_unexplained)
-            and int(new.n_unexplained) > int(state.n_unexplained)
-        ):
-            o = np.asarray(obs, dtype=float)
-            warnings.warn(
-                f"{self.diagnosis(new)}; the latest is observation {int(new.t)} at "
-                f"({o[0]:.4g}, {o[1]:.4g}) m",
-                NoHypothesisExplainsData,
-                stacklevel=2,
-            )
+        warn_if_newly_unexplained(self, state, new, obs, stacklevel=2)
         return new
 
     def _update(self, state: GridState, key, target, obs) -> GridState:
@@ -558,40 +549,15 @@ class GridFilter:
         return int(state.n_unexplained) == 0
 
     def diagnosis(self, state: GridState) -> str:
-        """A one-line human reading of ``n_unexplained`` (concrete state), e.g.
-        ``"no hypothesis explains the data: 2 of 7 observations lie beyond what the noise
-        model allows (sigma_obs = 0.1 m, tail 1e-06)"``."""
-        n, t = int(state.n_unexplained), int(state.t)
-        tail = f"(sigma_obs = {self.noise.sigma_obs:g} m, tail {UNEXPLAINED_TAIL:g})"
-        if n == 0:
-            return (
-                f"every observation is explained: 0 of {t} observations lie beyond what "
-                f"the noise model allows {tail}"
-            )
-        return (
-            f"no hypothesis explains the data: {n} of {t} observations lie beyond what "
-            f"the noise model allows {tail}"
-        )
+        """A one-line human reading of ``n_unexplained`` (concrete state or batch; the
+        wording of :func:`mechppl.inference.base.diagnose_unexplained`)."""
+        return diagnose_unexplained(state.n_unexplained, state.t, self.noise.sigma_obs)
 
     def warn_if_unexplained(self, state: GridState, *, stacklevel: int = 2) -> bool:
         """Warn ``NoHypothesisExplainsData`` with :meth:`diagnosis` if a concrete ``state``
         (or batch of states) has unexplained observations; return whether it warned.
         Traced states are left alone (returns False)."""
-        n = state.n_unexplained
-        if not _concrete(n) or not np.any(np.asarray(n) > 0):
-            return False
-        if np.ndim(n) == 0:
-            msg = self.diagnosis(state)
-        else:
-            nn, tt = np.asarray(n), np.asarray(state.t)
-            msg = (
-                f"no hypothesis explains the data in {int(np.sum(nn > 0))} of {nn.size} "
-                f"runs: {int(nn.sum())} of {int(tt.sum())} observations lie beyond what "
-                f"the noise model allows (sigma_obs = {self.noise.sigma_obs:g} m, tail "
-                f"{UNEXPLAINED_TAIL:g})"
-            )
-        warnings.warn(msg, NoHypothesisExplainsData, stacklevel=stacklevel + 1)
-        return True
+        return warn_if_unexplained(self, state, stacklevel=stacklevel + 1)
 
     # --------------------------------------------------------- read-outs
     def log_evidence(self, state: GridState) -> jax.Array:

@@ -51,7 +51,6 @@ One update is a pure jitted function, a run is a ``lax.scan``, replicates a ``vm
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -62,9 +61,10 @@ from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
 from mechppl.inference.base import (
-    UNEXPLAINED_TAIL,
-    NoHypothesisExplainsData,
+    diagnose_unexplained,
     unexplained_log_lik,
+    warn_if_newly_unexplained,
+    warn_if_unexplained,
 )
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import (
@@ -302,19 +302,7 @@ class ParticleBank:
         new = _update(
             self, state, key, jnp.asarray(target, self.dtype), jnp.asarray(obs, self.dtype)
         )
-        if (
-            _is_concrete(state.n_unexplained)
-            and _is_concrete(new.n_unexplained)
-            and np.ndim(state.n_unexplained) == 0
-            and int(new.n_unexplained) > int(state.n_unexplained)
-        ):
-            o = np.asarray(obs, dtype=float)
-            warnings.warn(
-                f"{self.diagnosis(new)}; the latest is observation {int(new.t)} at "
-                f"({o[0]:.4g}, {o[1]:.4g}) m",
-                NoHypothesisExplainsData,
-                stacklevel=2,
-            )
+        warn_if_newly_unexplained(self, state, new, obs, stacklevel=2)
         return new
 
     def log_evidence(self, state: BankState) -> jax.Array:
@@ -401,45 +389,16 @@ class ParticleBank:
 
         A step is *unexplained* when the best per-particle log-likelihood over every type
         and particle is below :attr:`unexplained_floor`; the type posterior is then still
-        normalised (the least bad type wins) but ranks models none of which fits. E.g.
-        ``"no hypothesis explains the data: 1 of 2 observations lie beyond what the noise
-        model allows (sigma_obs = 0.01 m, tail 1e-06)"`` (the grid filter's wording).
+        normalised (the least bad type wins) but ranks models none of which fits. The
+        wording is :func:`mechppl.inference.base.diagnose_unexplained`'s, as the grid's.
         """
-        n, t = np.asarray(state.n_unexplained), np.asarray(state.t)
-        tail = f"(sigma_obs = {self.noise.sigma_obs:g} m, tail {UNEXPLAINED_TAIL:g})"
-        if n.ndim:
-            k = int(np.sum(n > 0))
-            if k == 0:
-                return (
-                    f"every observation is explained in all {n.size} runs: 0 of "
-                    f"{int(t.sum())} observations lie beyond what the noise model allows "
-                    f"{tail}"
-                )
-            return (
-                f"no hypothesis explains the data in {k} of {n.size} runs: {int(n.sum())} "
-                f"of {int(t.sum())} observations lie beyond what the noise model allows "
-                f"{tail}"
-            )
-        if int(n) == 0:
-            return (
-                f"every observation is explained: 0 of {int(t)} observations lie beyond "
-                f"what the noise model allows {tail}"
-            )
-        return (
-            f"no hypothesis explains the data: {int(n)} of {int(t)} observations lie "
-            f"beyond what the noise model allows {tail}; the type posterior only ranks "
-            "wrong models (check units, the noise setting, or add a mechanism type)"
-        )
+        return diagnose_unexplained(state.n_unexplained, state.t, self.noise.sigma_obs)
 
     def warn_if_unexplained(self, state: BankState, *, stacklevel: int = 2) -> bool:
         """Warn :class:`~mechppl.inference.base.NoHypothesisExplainsData` with
         :meth:`diagnosis` if a concrete ``state`` (or batch) has unexplained observations;
         return whether it warned. Traced states are left alone (returns False)."""
-        n = state.n_unexplained
-        if not _is_concrete(n) or self.explains_data(state):
-            return False
-        warnings.warn(self.diagnosis(state), NoHypothesisExplainsData, stacklevel=stacklevel)
-        return True
+        return warn_if_unexplained(self, state, stacklevel=stacklevel + 1)
 
     def weights(self, state: BankState) -> tuple[jax.Array, ...]:
         """Normalised within-type weights W (n,) of every type."""

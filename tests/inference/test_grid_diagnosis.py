@@ -46,7 +46,8 @@ def test_observation_100_m_away_is_flagged_and_warned(f32):
     assert int(s.n_unexplained) == 1 and not f32.explains_data(s)
     assert f32.diagnosis(s) == (
         "no hypothesis explains the data: 1 of 1 observations lie beyond what the noise "
-        "model allows (sigma_obs = 0.1 m, tail 1e-06)"
+        "model allows (sigma_obs = 0.1 m, tail 1e-06); the posterior only ranks wrong "
+        "models (check units, the noise setting, or add a mechanism type)"
     )
     # a sensible observation next does not add to the count, and is not warned about
     with warnings.catch_warnings():
