@@ -164,3 +164,22 @@ def warn_if_newly_unexplained(filt, old, new, obs, *, stacklevel: int = 2) -> No
         NoHypothesisExplainsData,
         stacklevel=stacklevel + 1,
     )
+
+
+def jitted_methods(prefix: str, names) -> dict:
+    """One module-level jitted function per method name, the filter a static argument.
+
+    ``jitted_methods("grid", ("update",))["update"](filt, *args)`` runs
+    ``filt._update(*args)`` under ``jax.jit`` with ``filt`` static, so a filter that
+    compares and hashes equal to one already compiled for reuses its executables: the one
+    jit strategy of every filter (STYLE lesson 14).
+    """
+
+    def method(name: str):
+        def f(filt, *args):
+            return getattr(filt, "_" + name)(*args)
+
+        f.__name__ = f"{prefix}_{name}"
+        return f
+
+    return {name: jax.jit(method(name), static_argnums=0) for name in names}

@@ -74,6 +74,7 @@ from mechppl.domain import WORKSPACE_HALF_WIDTH
 from mechppl.inference.base import (
     UNEXPLAINED_TAIL,
     diagnose_unexplained,
+    jitted_methods,
     unexplained_log_lik,
     warn_if_newly_unexplained,
     warn_if_unexplained,
@@ -689,20 +690,12 @@ class GridFilter:
         return handles[j] + self.noise.sigma_obs * jax.random.normal(k2, (2,))
 
 
-def _method(name: str):
-    def f(filt, *args):
-        return getattr(filt, "_" + name)(*args)
-
-    f.__name__ = f"grid_{name}"
-    return f
-
-
 #: One jitted function per read-out, with the filter as a static (hashable) argument: a
 #: filter equal to one already compiled for reuses its executables (see
 #: ``GridFilter._content_key``), the jit strategy of the particle bank.
-_JITTED = {
-    name: jax.jit(_method(name), static_argnums=0)
-    for name in (
+_JITTED = jitted_methods(
+    "grid",
+    (
         "update",
         "predict",
         "nominal_observations",
@@ -710,8 +703,8 @@ _JITTED = {
         "map_cells",
         "expected_handle",
         "state_entropy",
-    )
-}
+    ),
+)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))

@@ -38,6 +38,7 @@ import numpy as np
 from jax.scipy.special import logsumexp, ndtr
 
 from mechppl.domain import check_targets
+from mechppl.inference.base import jitted_methods
 from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type
 from mechppl.models.noise import check_noise, config_difference
 
@@ -380,19 +381,8 @@ class QuadratureFilter:
         return jnp.stack(out)
 
 
-def _method(name: str):
-    def f(filt, *args):
-        return getattr(filt, "_" + name)(*args)
-
-    f.__name__ = f"quadrature_{name}"
-    return f
-
-
 #: one jitted function per method, the filter a static (hashable by content) argument
-_JITTED = {
-    name: jax.jit(_method(name), static_argnums=0)
-    for name in ("update", "sample_observation", "nominal_observations")
-}
+_JITTED = jitted_methods("quadrature", ("update", "sample_observation", "nominal_observations"))
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
