@@ -13,8 +13,8 @@ import argparse
 
 import jax.numpy as jnp
 
-from mechppl.demo import run_demo
 from mechppl.models import get_instance
+from mechppl.studies.demo import run_demo
 
 THESIS_FIRST_ACTIONS = [(0.12, -0.12), (0.12, 0.12), (-0.12, 0.12)]
 

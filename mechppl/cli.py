@@ -247,7 +247,7 @@ def _prepare_demo(args):
     strategy = args.strategy or "racing"
 
     def work() -> int:
-        from mechppl.demo import run_demo
+        from mechppl.studies.demo import run_demo
 
         kw = {} if args.filter == "particle" else {"strategy": strategy}
         run_demo(

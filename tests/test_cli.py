@@ -39,26 +39,26 @@ def _assert_user_error(rc, err, *needles):
 @pytest.fixture
 def no_work(monkeypatch):
     """Fail the test if any command gets past its checks to the computation."""
-    import mechppl.demo
     import mechppl.models.world
+    import mechppl.studies.demo
     import mechppl.studies.thesis
 
     def boom(*a, **k):
         raise AssertionError("work started before the input was checked")
 
     monkeypatch.setattr(mechppl.models.world.World, "run", boom)
-    monkeypatch.setattr(mechppl.demo, "run_demo", boom)
+    monkeypatch.setattr(mechppl.studies.demo, "run_demo", boom)
     monkeypatch.setattr(mechppl.studies.thesis, "run_study", boom)
 
 
 @pytest.fixture
 def recorder(monkeypatch):
     """Replace run_demo / run_study by a recorder of their keyword arguments."""
-    import mechppl.demo
+    import mechppl.studies.demo
     import mechppl.studies.thesis
 
     calls = []
-    monkeypatch.setattr(mechppl.demo, "run_demo", lambda **kw: calls.append(("demo", kw)))
+    monkeypatch.setattr(mechppl.studies.demo, "run_demo", lambda **kw: calls.append(("demo", kw)))
     monkeypatch.setattr(
         mechppl.studies.thesis, "run_study", lambda name, **kw: calls.append((name, kw))
     )
@@ -292,34 +292,34 @@ def test_study_names_are_the_studies():
 
 
 def test_a_bug_while_working_is_a_traceback_not_a_user_error(monkeypatch, tmp_path):
-    import mechppl.demo
+    import mechppl.studies.demo
 
     def bug(**kw):
         raise ValueError("a bug deep in the computation")
 
-    monkeypatch.setattr(mechppl.demo, "run_demo", bug)
+    monkeypatch.setattr(mechppl.studies.demo, "run_demo", bug)
     with pytest.raises(ValueError, match="a bug"):
         main(["demo", "--out", str(tmp_path / "d.png")])
 
 
 def test_os_error_while_working_is_one_line_exit_1(monkeypatch, tmp_path, capsys):
-    import mechppl.demo
+    import mechppl.studies.demo
 
     def full(**kw):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(mechppl.demo, "run_demo", full)
+    monkeypatch.setattr(mechppl.studies.demo, "run_demo", full)
     rc, _, err = _run(["demo", "--out", str(tmp_path / "d.png")], capsys)
     assert rc == 1 and err == "mechppl: error: [Errno 28] No space left on device"
 
 
 def test_interrupt_is_exit_130(monkeypatch, tmp_path, capsys):
-    import mechppl.demo
+    import mechppl.studies.demo
 
     def stop(**kw):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(mechppl.demo, "run_demo", stop)
+    monkeypatch.setattr(mechppl.studies.demo, "run_demo", stop)
     rc, _, err = _run(["demo", "--out", str(tmp_path / "d.png")], capsys)
     assert rc == 130 and err == "mechppl: interrupted"
 

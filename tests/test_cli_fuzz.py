@@ -42,8 +42,8 @@ def sandbox(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def no_work():
-    import mechppl.demo
     import mechppl.models.world
+    import mechppl.studies.demo
     import mechppl.studies.thesis
 
     def boom(*a, **k):
@@ -51,7 +51,7 @@ def no_work():
 
     mp = pytest.MonkeyPatch()
     mp.setattr(mechppl.models.world.World, "run", boom)
-    mp.setattr(mechppl.demo, "run_demo", boom)
+    mp.setattr(mechppl.studies.demo, "run_demo", boom)
     mp.setattr(mechppl.studies.thesis, "run_study", boom)
     yield
     mp.undo()

@@ -101,7 +101,7 @@ def _labels(ax):
 
 # ------------------------------------------------------------------------ demos, metric
 def test_demo_figure_legends_outside():
-    from mechppl.demo import demo_figure
+    from mechppl.studies.demo import demo_figure
 
     true = get_instance("table-3.3/latch-2-1")
     names = ["free", "fixed", "latch-2-1"]
@@ -116,7 +116,7 @@ def test_demo_figure_legends_outside():
 
 
 def test_particle_demo_figure_one_catch_label_each():
-    from mechppl.inference.smc_demo import particle_demo_figure
+    from mechppl.studies.particle_demo import particle_demo_figure
 
     true = get_instance("table-3.3/latch-1-2")
     est = get_instance("table-3.3/latch-1-1")
@@ -150,8 +150,8 @@ def test_plot_actuation_standalone(tmp_path):
 def test_plotting_errors_are_not_swallowed(monkeypatch):
     """A failing drawing helper is an error, not a silent fallback drawing."""
     import mechppl.plotting
-    from mechppl.demo import demo_figure
     from mechppl.metric import plot_actuation
+    from mechppl.studies.demo import demo_figure
 
     def broken(*a, **k):
         raise RuntimeError("broken helper")

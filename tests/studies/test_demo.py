@@ -6,7 +6,7 @@ import types
 import numpy as np
 import pytest
 
-from mechppl.demo import run_demo
+from mechppl.studies.demo import run_demo
 
 
 def test_demo_identifies_fixed(tmp_path, capsys):
@@ -22,9 +22,9 @@ def test_demo_identifies_fixed(tmp_path, capsys):
 
 def test_demo_dispatches_particle_filter(monkeypatch):
     calls = {}
-    mod = types.ModuleType("mechppl.inference.smc_demo")
+    mod = types.ModuleType("mechppl.studies.particle_demo")
     mod.run_particle_demo = lambda **kw: calls.update(kw) or {"ok": True}
-    monkeypatch.setitem(sys.modules, "mechppl.inference.smc_demo", mod)
+    monkeypatch.setitem(sys.modules, "mechppl.studies.particle_demo", mod)
     assert run_demo(
         instance="table-3.3/free", seed=4, steps=2, filter="particle", out=None, n_particles=10
     ) == {"ok": True}
@@ -77,9 +77,9 @@ def test_demo_says_when_no_hypothesis_explains_the_data(capsys):
     # pair it has, and the demo must say that nothing explains the data
     import warnings
 
-    from mechppl.demo import run_demo
     from mechppl.inference.base import NoHypothesisExplainsData
     from mechppl.models import TABLE_3_2, Noise
+    from mechppl.studies.demo import run_demo
 
     fixed = [m for m in TABLE_3_2 if m.kind.name == "fixed"]
     with warnings.catch_warnings():

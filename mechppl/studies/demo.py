@@ -42,7 +42,7 @@ def run_demo(
         seed: seed of everything (instance choice, world noise, action ties).
         steps: number of actions.
         filter: ``"grid"`` (this module) or ``"particle"`` (dispatches to
-            ``mechppl.inference.smc_demo.run_particle_demo(**kwargs)``).
+            ``mechppl.studies.particle_demo.run_particle_demo(**kwargs)``).
         out: figure path (``None``: no figure).
         strategy: ``"racing"``, ``"entropy"`` or ``"random"``.
         actions: ``"relative"`` or ``"absolute"``.
@@ -61,7 +61,7 @@ def run_demo(
     if filter not in FILTERS:
         raise ValueError(f"unknown filter {filter!r}; choose 'grid' or 'particle'")
     if filter == "particle":
-        from mechppl.inference.smc_demo import run_particle_demo
+        from mechppl.studies.particle_demo import run_particle_demo
 
         return run_particle_demo(instance=instance, seed=seed, steps=steps, out=out, **kwargs)
     if kwargs:

@@ -6,7 +6,7 @@ matplotlib.use("Agg")
 
 import pytest  # noqa: E402
 
-from mechppl.inference.smc_demo import run_particle_demo  # noqa: E402
+from mechppl.studies.particle_demo import run_particle_demo  # noqa: E402
 
 
 def test_particle_demo_runs(tmp_path, capsys):
