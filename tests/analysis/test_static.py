@@ -60,6 +60,7 @@ def mc():
     return out
 
 
+@pytest.mark.slow  # a third route to numbers the closed form and quadrature check by default
 @pytest.mark.parametrize("obs,ef,ep,pf", THESIS)
 def test_occam_gaussian_monte_carlo_numpyro(mc, obs, ef, ep, pf):
     """SPEC §8: the same numbers by Monte Carlo through the NumPyro programs (4 s.e.)."""

@@ -131,6 +131,7 @@ def test_brute_force_path_enumeration(tiny):
     assert tiny.sizes.tolist() == [9, 1, 3]
 
 
+@pytest.mark.slow  # the per-pair float64 forward pass below checks the same evidence by default
 def test_dynamax_marginal_loglik_on_dense_matrix():
     """The whole space's log p(o_1:T) against dynamax hmm_filter on the dense (n, n)."""
     dyn = pytest.importorskip("dynamax.hidden_markov_model")
