@@ -127,7 +127,8 @@ def diagnose_unexplained(n_unexplained, t, sigma_obs) -> str:
     )
 
 
-def _concrete(a) -> bool:
+def is_concrete(a) -> bool:
+    """Whether ``a`` holds a value (not a tracer inside ``jit``/``vmap``/``scan``)."""
     return not isinstance(a, jax.core.Tracer)
 
 
@@ -141,7 +142,7 @@ def warn_if_unexplained(filt, state, *, stacklevel: int = 2) -> bool:
     import numpy as np
 
     n = state.n_unexplained
-    if not _concrete(n) or not np.any(np.asarray(n) > 0):
+    if not is_concrete(n) or not np.any(np.asarray(n) > 0):
         return False
     warnings.warn(filt.diagnosis(state), NoHypothesisExplainsData, stacklevel=stacklevel + 1)
     return True
@@ -155,7 +156,7 @@ def warn_if_newly_unexplained(filt, old, new, obs, *, stacklevel: int = 2) -> No
     import numpy as np
 
     a, b = old.n_unexplained, new.n_unexplained
-    if not (_concrete(a) and _concrete(b)) or np.ndim(a) or int(b) <= int(a):
+    if not (is_concrete(a) and is_concrete(b)) or np.ndim(a) or int(b) <= int(a):
         return
     o = np.asarray(obs, dtype=float)
     warnings.warn(

@@ -226,11 +226,6 @@ def _handles(kind: MechanismType, theta: np.ndarray, configs: np.ndarray) -> np.
     return np.asarray(batch_handle(kind)(jnp.asarray(th), jnp.asarray(cp)))[:n]
 
 
-def _concrete(x) -> bool:
-    """Whether ``x`` holds a value (not a tracer inside ``jit``/``vmap``/``scan``)."""
-    return not isinstance(x, jax.core.Tracer)
-
-
 def _check_point(v, name: str) -> jax.Array:
     """Shape (2,) always; finiteness when the value is concrete."""
     shape = jnp.shape(v)

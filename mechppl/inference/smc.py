@@ -62,6 +62,7 @@ from jax.scipy.special import logsumexp
 from mechppl.domain import check_targets
 from mechppl.inference.base import (
     diagnose_unexplained,
+    is_concrete,
     unexplained_log_lik,
     warn_if_newly_unexplained,
     warn_if_unexplained,
@@ -460,12 +461,8 @@ class ParticleBank:
 
 
 # ---------------------------------------------------------------- validation
-def _is_concrete(a) -> bool:
-    return not isinstance(a, jax.core.Tracer)
-
-
 def _check_point(a, name: str) -> None:
-    if not _is_concrete(a):
+    if not is_concrete(a):
         return
     arr = np.asarray(a, dtype=float)
     if arr.shape != (2,):
