@@ -56,7 +56,7 @@ def bench_space(resolution, repeat):
     key = jax.random.PRNGKey(0)
     s = filt.init(key)
     for t, o in [((0.12, 0.0), (0.10, 0.01)), ((0.0, 0.12), (0.09, 0.1))]:
-        s = filt.update(s, key, jnp.array(t), jnp.array(o))
+        s = filt.update(key, s, jnp.array(t), jnp.array(o))
     tg, ob = jnp.array([0.0, -0.02]), jnp.array([0.02, 0.0])
     row = {"cells": filt.n_cells, "cost": filt.transition_cost, "resolution": resolution}
     row["filter_step"] = timeit(filt.step, s, key, tg, ob, repeat=repeat)
@@ -94,7 +94,7 @@ def build_and_first_update():
     """Seconds to build GridFilter(TABLE_3_3) and run its first update (to a result)."""
     t0 = time.perf_counter()
     f = GridFilter(TABLE_3_3)
-    s = f.update(f.init(), None, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01]))
+    s = f.update(None, f.init(), jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01]))
     jax.block_until_ready(s)
     return time.perf_counter() - t0
 

@@ -2,14 +2,14 @@
 
 Written only against the :class:`mechppl.inference.base.BeliefFilter` protocol, so the grid
 filter and the particle bank share it. Every selector is a pure JAX function
-``(filt, state, key, targets (A, 2), valid (A,)) -> (index (), scores (A,))`` with the
+``(filt, key, state, targets (A, 2), valid (A,)) -> (index (), scores (A,))`` with the
 filter, the strategy and k static; scores are vectorised over actions (and over the k
 sampled observations) with ``vmap`` — no Python loop over either.
 
 **Strategies are a registry**, :data:`STRATEGIES` (name -> score function). A score
 function is pure JAX::
 
-    score_fn(filt, state, key, targets (A, 2), **options) -> scores (A,)   # higher = better
+    score_fn(filt, key, state, targets (A, 2), **options) -> scores (A,)   # higher = better
 
 where ``options`` are the selector's static ``k`` (samples per action) and ``over``
 (``"hypothesis"`` / ``"state"``), passed by keyword only to a function whose signature
@@ -135,7 +135,7 @@ def register_strategy(name: str, score_fn: Callable | None = None, *, overwrite:
 
     Args:
         name: the strategy's name (what ``select_action(..., strategy=name)`` takes).
-        score_fn: ``score_fn(filt, state, key, targets (A, 2), **options) -> scores (A,)``,
+        score_fn: ``score_fn(filt, key, state, targets (A, 2), **options) -> scores (A,)``,
             pure JAX, higher is better (module docstring). Omitted: returns a decorator.
         overwrite: replace an existing entry (the built-ins included).
 
@@ -144,7 +144,7 @@ def register_strategy(name: str, score_fn: Callable | None = None, *, overwrite:
 
     Raises:
         ValueError: an empty name, a taken name without ``overwrite``, or a ``score_fn``
-        that cannot be called as ``(filt, state, key, targets)``.
+        that cannot be called as ``(filt, key, state, targets)``.
     """
     if score_fn is None:
         return lambda fn: register_strategy(name, fn, overwrite=overwrite)
@@ -158,7 +158,7 @@ def register_strategy(name: str, score_fn: Callable | None = None, *, overwrite:
         inspect.signature(score_fn).bind(None, None, None, None, **_options_for(score_fn, 1, ""))
     except TypeError:
         raise ValueError(
-            f"strategy {name!r}: the score function must accept (filt, state, key, targets) "
+            f"strategy {name!r}: the score function must accept (filt, key, state, targets) "
             "and, as keywords, only the options it names (k, over)"
         ) from None
     except ValueError:  # no signature available: accept
@@ -182,7 +182,7 @@ def _options_for(score_fn: Callable, k: int, over: str) -> dict:
     positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
     first4 = [n for n, p in params.items() if p.kind in positional][
         :4
-    ]  # (filt, state, key, targets)
+    ]  # (filt, key, state, targets)
     return {n: v for n, v in (("k", k), ("over", over)) if n in params and n not in first4}
 
 
@@ -273,12 +273,12 @@ def check_action_inputs(targets, valid):
 
 
 # ----------------------------------------------------------------------- scores
-def random_scores(filt, state, key, targets):
+def random_scores(filt, key, state, targets):
     """All-equal scores: ``choose`` then picks uniformly among valid actions. (A,)."""
     return jnp.zeros(targets.shape[:1])
 
 
-def entropy_scores(filt, state, key, targets, k: int = 10, over: str = "hypothesis"):
+def entropy_scores(filt, key, state, targets, k: int = 10, over: str = "hypothesis"):
     """Minus the expected posterior entropy per action, (A,), from k sampled observations.
 
     Vectorised: ``vmap`` over actions of a ``vmap`` over the k samples. Because the
@@ -303,8 +303,8 @@ def entropy_scores(filt, state, key, targets, k: int = 10, over: str = "hypothes
 
     def one_sample(target, kk):
         k1, k2 = jax.random.split(kk)
-        o = filt.sample_observation(state, k1, target)
-        return ent(filt.update(state, k2, target, o))
+        o = filt.sample_observation(k1, state, target)
+        return ent(filt.update(k2, state, target, o))
 
     def one_action(target):
         return jnp.mean(jax.vmap(lambda kk: one_sample(target, kk))(keys))
@@ -312,7 +312,7 @@ def entropy_scores(filt, state, key, targets, k: int = 10, over: str = "hypothes
     return -jax.vmap(one_action)(targets)
 
 
-def racing_scores(filt, state, key, targets):
+def racing_scores(filt, key, state, targets):
     """Distance [m] between the nominal observations of the two most probable hypotheses
     (each at its most probable state) for every action, (A,)."""
     p = filt.posterior(state)
@@ -327,8 +327,8 @@ def racing_scores(filt, state, key, targets):
 
 def select_action(
     filt,
-    state,
     key,
+    state,
     targets,
     valid,
     strategy: str = "racing",
@@ -338,8 +338,9 @@ def select_action(
     """Choose an action. Pure; ``filt``, ``strategy``, ``k``, ``over`` are static.
 
     Args:
-        filt: any ``BeliefFilter``; state: its state.
+        filt: any ``BeliefFilter``.
         key: PRNG key.
+        state: the filter's state.
         targets: (A, 2) absolute targets [m]; valid: (A,) bool (workspace rule).
         strategy: a name in :data:`STRATEGIES`: ``"random"``, ``"entropy"``, ``"racing"``
             or one added with :func:`register_strategy`.
@@ -356,13 +357,13 @@ def select_action(
         — on concrete inputs — NaN/inf targets or no valid action
         (:func:`check_action_inputs`).
     """
-    return _select(filt, state, key, targets, valid, get_strategy(strategy), k, over)
+    return _select(filt, key, state, targets, valid, get_strategy(strategy), k, over)
 
 
-def _select(filt, state, key, targets, valid, score_fn, k, over):
+def _select(filt, key, state, targets, valid, score_fn, k, over):
     targets, valid = check_action_inputs(targets, valid)
     k_score, k_choose = jax.random.split(key)
-    scores = score_fn(filt, state, k_score, targets, **_options_for(score_fn, k, over))
+    scores = score_fn(filt, k_score, state, targets, **_options_for(score_fn, k, over))
     scores = jnp.asarray(scores)
     if scores.shape != targets.shape[:1]:
         raise ValueError(
@@ -373,7 +374,7 @@ def _select(filt, state, key, targets, valid, score_fn, k, over):
 
 
 def make_selector(filt, strategy: str = "racing", k: int = 10, over: str = "hypothesis"):
-    """A jitted ``(state, key, targets, valid) -> (index, scores)`` for one filter.
+    """A jitted ``(key, state, targets, valid) -> (index, scores)`` for one filter.
 
     The strategy's score function is looked up once, here: re-registering the name later
     does not change this selector.
@@ -386,12 +387,12 @@ def make_selector(filt, strategy: str = "racing", k: int = 10, over: str = "hypo
         raise ValueError(f"entropy over must be one of {ENTROPY_OVER}; got {over!r}")
 
     @jax.jit
-    def jitted(state, key, targets, valid):
-        return _select(filt, state, key, targets, valid, score_fn, k, over)
+    def jitted(key, state, targets, valid):
+        return _select(filt, key, state, targets, valid, score_fn, k, over)
 
-    def selector(state, key, targets, valid):
+    def selector(key, state, targets, valid):
         targets, valid = check_action_inputs(targets, valid)
-        return jitted(state, key, targets, valid)
+        return jitted(key, state, targets, valid)
 
     return selector
 

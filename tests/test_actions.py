@@ -61,11 +61,11 @@ def test_random_is_uniform_over_valid_and_never_invalid():
 def test_racing_scores_are_nominal_distances(ff):
     s = ff.init(KEY)
     targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
-    sc = np.asarray(racing_scores(ff, s, KEY, targets))
+    sc = np.asarray(racing_scores(ff, KEY, s, targets))
     # free goes to the target, fixed stays at the origin: distance = |target|
     np.testing.assert_allclose(sc, np.linalg.norm(ABSOLUTE_TARGETS, axis=1), atol=1e-6)
     picks = [
-        int(select_action(ff, s, k, targets, valid, "racing")[0]) for k in jax.random.split(KEY, 40)
+        int(select_action(ff, k, s, targets, valid, "racing")[0]) for k in jax.random.split(KEY, 40)
     ]
     corners = {0, 2, 6, 8}
     assert set(picks) <= corners and len(set(picks)) >= 3  # ties broken at random
@@ -73,30 +73,30 @@ def test_racing_scores_are_nominal_distances(ff):
 
 def test_entropy_vectorised_equals_loop_reference(ff):
     """vmap over actions and samples gives what the thesis's double loop gives."""
-    s = ff.update(ff.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.05, 0.0]))
+    s = ff.update(KEY, ff.init(KEY), jnp.array([0.12, 0.0]), jnp.array([0.05, 0.0]))
     targets, _ = candidate_targets(ABSOLUTE, jnp.zeros(2))
     k = 6
-    sc = np.asarray(entropy_scores(ff, s, KEY, targets, k=k))
+    sc = np.asarray(entropy_scores(ff, KEY, s, targets, k=k))
     keys = jax.random.split(KEY, k)
     ref = []
     for a in range(targets.shape[0]):
         tot = 0.0
         for i in range(k):
             k1, k2 = jax.random.split(keys[i])
-            o = ff.sample_observation(s, k1, targets[a])
-            tot += float(entropy(ff.posterior(ff.update(s, k2, targets[a], o))))
+            o = ff.sample_observation(k1, s, targets[a])
+            tot += float(entropy(ff.posterior(ff.update(k2, s, targets[a], o))))
         ref.append(-tot / k)
     np.testing.assert_allclose(sc, ref, atol=1e-5)
     # the centre target (0, 0) tells free from fixed least: its expected entropy is worst
     assert int(np.argmin(sc)) == 4
-    st = np.asarray(entropy_scores(ff, s, KEY, targets, k=k, over="state"))
+    st = np.asarray(entropy_scores(ff, KEY, s, targets, k=k, over="state"))
     assert st.shape == (9,) and np.all(st <= sc + 1e-6)  # H(state) >= H(pair)
 
 
 def test_entropy_selector_picks_informative_action(ff):
     sel = make_selector(ff, "entropy", k=8)
     targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
-    a, scores = sel(ff.init(KEY), KEY, targets, valid)
+    a, scores = sel(KEY, ff.init(KEY), targets, valid)
     assert int(a) != 4 and scores.shape == (9,)
 
 
@@ -104,11 +104,11 @@ def test_bad_input(ff):
     s = ff.init(KEY)
     targets, valid = candidate_targets(ABSOLUTE, jnp.zeros(2))
     with pytest.raises(ValueError, match="strategy"):
-        select_action(ff, s, KEY, targets, valid, "greedy")
+        select_action(ff, KEY, s, targets, valid, "greedy")
     with pytest.raises(ValueError, match="over"):
-        entropy_scores(ff, s, KEY, targets, over="types")
+        entropy_scores(ff, KEY, s, targets, over="types")
     with pytest.raises(ValueError, match="k"):
-        entropy_scores(ff, s, KEY, targets, k=0)
+        entropy_scores(ff, KEY, s, targets, k=0)
     with pytest.raises(ValueError, match="action set"):
         get_action_set("polar")
     with pytest.raises(ValueError, match="workspace"):
@@ -118,7 +118,7 @@ def test_bad_input(ff):
         pass
 
     with pytest.raises(ValueError, match="state_entropy"):
-        entropy_scores(NoState(), s, KEY, targets, over="state")
+        entropy_scores(NoState(), KEY, s, targets, over="state")
 
 
 def test_world_step_matches_world_class():
@@ -155,11 +155,11 @@ def test_racing_picks_the_two_most_probable_of_many_pairs():
     run = world.run(jax.random.PRNGKey(4), [[0.12, 0.0], [-0.12, 0.0]])
     state = filt.init(KEY)
     for t, o in zip(run.targets, run.observations, strict=True):
-        state = filt.update(state, KEY, jnp.asarray(t), jnp.asarray(o))
+        state = filt.update(KEY, state, jnp.asarray(t), jnp.asarray(o))
     p = np.asarray(filt.posterior(state))
     order = np.argsort(p)[::-1]
     targets = jnp.asarray(ABSOLUTE_TARGETS)
-    got = np.asarray(racing_scores(filt, state, KEY, targets))
+    got = np.asarray(racing_scores(filt, KEY, state, targets))
     nom = np.stack([np.asarray(filt.nominal_observations(state, t)) for t in targets])  # (A,H,2)
     expect = np.linalg.norm(nom[:, order[0]] - nom[:, order[1]], axis=-1)
     np.testing.assert_allclose(got, expect, atol=1e-6)
@@ -199,7 +199,7 @@ def test_entropy_score_equals_quadrature_expected_entropy(ff):
         expect.append(np.sum(0.5 * (pf + px) * h) * dA)
     expect = np.array(expect)
     assert expect[1] == pytest.approx(np.log(2), abs=1e-3)  # a push to the origin tells nothing
-    got = -np.asarray(entropy_scores(ff, state, KEY, jnp.asarray(targets), k=4000))
+    got = -np.asarray(entropy_scores(ff, KEY, state, jnp.asarray(targets), k=4000))
     np.testing.assert_allclose(got, expect, atol=0.025)
     assert expect[0] < expect[2] < expect[1]  # farther push, more information
 
@@ -212,17 +212,17 @@ def test_select_action_refuses_nan_targets_and_no_valid_action(ff):
     bad = targets.at[3, 1].set(jnp.nan)
     for strategy in ("random", "racing", "entropy"):
         with pytest.raises(ValueError, match=r"NaN or infinite values in rows \[3\]"):
-            select_action(ff, s, KEY, bad, valid, strategy, k=2)
+            select_action(ff, KEY, s, bad, valid, strategy, k=2)
         with pytest.raises(ValueError, match="no valid action among the 9"):
-            select_action(ff, s, KEY, targets, jnp.zeros(9, bool), strategy, k=2)
+            select_action(ff, KEY, s, targets, jnp.zeros(9, bool), strategy, k=2)
     with pytest.raises(ValueError, match="NaN"):
-        make_selector(ff, "racing")(s, KEY, bad, valid)
+        make_selector(ff, "racing")(KEY, s, bad, valid)
     with pytest.raises(ValueError, match="no valid action"):
-        make_selector(ff, "racing")(s, KEY, targets, jnp.zeros(9, bool))
+        make_selector(ff, "racing")(KEY, s, targets, jnp.zeros(9, bool))
     with pytest.raises(ValueError, match=r"targets must have shape \(A, 2\)"):
-        select_action(ff, s, KEY, targets[:, :1], valid)
+        select_action(ff, KEY, s, targets[:, :1], valid)
     with pytest.raises(ValueError, match=r"valid must have shape \(A,\) = \(9,\)"):
-        select_action(ff, s, KEY, targets, valid[:4])
+        select_action(ff, KEY, s, targets, valid[:4])
 
 
 def test_nan_target_rows_are_never_chosen_under_jit(ff):
@@ -236,7 +236,7 @@ def test_nan_target_rows_are_never_chosen_under_jit(ff):
 
     @jax.jit
     def pick(k, t, v):
-        return select_action(ff, s, k, t, v, "racing")[0]
+        return select_action(ff, k, s, t, v, "racing")[0]
 
     picks = np.asarray(jax.vmap(lambda k: pick(k, bad, valid))(jax.random.split(KEY, 60)))
     assert set(picks.tolist()) == {2, 6, 8}

@@ -67,7 +67,7 @@ def test_page_has_the_blocks_it_describes():
         "GridFilter(",
         "ParticleBank(",
         "register_strategy(",
-        'select_action(filt, state, k1, targets, valid, "spread")',
+        'select_action(filt, k1, state, targets, valid, "spread")',
     ):
         assert needle in text
 
@@ -99,16 +99,16 @@ def test_registered_strategy_is_called_and_picks_what_its_score_says(page):
     state = filt.init()
     targets, valid = candidate_targets("relative", jnp.array([0.0, 0.1]))
     key = jax.random.PRNGKey(3)
-    a, scores = select_action(filt, state, key, targets, valid, "spread")
+    a, scores = select_action(filt, key, state, targets, valid, "spread")
     # the scores are the function's own, and the choice is their best valid action
     np.testing.assert_allclose(
-        np.asarray(scores), np.asarray(spread(filt, state, key, targets)), rtol=1e-6
+        np.asarray(scores), np.asarray(spread(filt, key, state, targets)), rtol=1e-6
     )
     s = np.where(np.asarray(valid), np.asarray(scores), -np.inf)
     assert int(a) == int(np.argmax(s)) and bool(valid[a])
     assert np.sum(s >= s.max() - 1e-6 * max(1.0, abs(s.max()))) == 1  # no tie: a real pick
     # jitted selector: same pick
-    a2, _ = make_selector(filt, "spread")(state, key, targets, valid)
+    a2, _ = make_selector(filt, "spread")(key, state, targets, valid)
     assert int(a2) == int(a)
 
 
@@ -118,11 +118,11 @@ def test_strategy_options_are_passed_to_functions_that_take_them():
     seen = []
     goal = jnp.array([0.0, -0.12])
 
-    def nearest_goal(filt, state, key, targets, k, over):
+    def nearest_goal(filt, key, state, targets, k, over):
         seen.append((k, over))
         return -jnp.linalg.norm(targets - goal, axis=-1)
 
-    def no_options(filt, state, key, targets):
+    def no_options(filt, key, state, targets):
         seen.append("none")
         return jnp.arange(targets.shape[0], dtype=jnp.float32)  # the last valid action
 
@@ -130,16 +130,16 @@ def test_strategy_options_are_passed_to_functions_that_take_them():
     register_strategy("test-last", no_options)
     try:
         targets, valid = candidate_targets("absolute", jnp.zeros(2))
-        a, _ = select_action(filt, state, jax.random.PRNGKey(0), targets, valid,
+        a, _ = select_action(filt, jax.random.PRNGKey(0), state, targets, valid,
                              "test-nearest-goal", k=3, over="state")  # fmt: skip
         assert seen == [(3, "state")]
         np.testing.assert_allclose(np.asarray(targets[a]), goal, atol=1e-7)
-        a, _ = select_action(filt, state, jax.random.PRNGKey(0), targets, valid, "test-last")
+        a, _ = select_action(filt, jax.random.PRNGKey(0), state, targets, valid, "test-last")
         assert seen[-1] == "none" and int(a) == int(np.flatnonzero(np.asarray(valid))[-1])
         # a score of the wrong shape is refused
         register_strategy("test-last", lambda f, s, k, t: jnp.zeros(2), overwrite=True)
         with pytest.raises(ValueError, match="one score per action"):
-            select_action(filt, state, jax.random.PRNGKey(0), targets, valid, "test-last")
+            select_action(filt, jax.random.PRNGKey(0), state, targets, valid, "test-last")
     finally:
         STRATEGIES.pop("test-nearest-goal", None)
         STRATEGIES.pop("test-last", None)
@@ -154,7 +154,7 @@ def test_strategy_registry_contract():
     assert "racing" in STRATEGIES and "greedy" not in STRATEGIES
     with pytest.raises(ValueError, match="already registered"):
         register_strategy("racing", random_scores)
-    with pytest.raises(ValueError, match=r"\(filt, state, key, targets\)"):
+    with pytest.raises(ValueError, match=r"\(filt, key, state, targets\)"):
         register_strategy("test-bad", lambda filt: None)
     with pytest.raises(ValueError, match="non-empty name"):
         register_strategy("", random_scores)
@@ -162,14 +162,14 @@ def test_strategy_registry_contract():
     filt = GridFilter([Mechanism(FREE, (), "free"), Mechanism(FIXED, (), "fixed")])
     targets, valid = candidate_targets("absolute", jnp.zeros(2))
     with pytest.raises(ValueError, match=r"did you mean 'racing'\?.*known: random, entropy"):
-        select_action(filt, filt.init(), jax.random.PRNGKey(0), targets, valid, "racin")
+        select_action(filt, jax.random.PRNGKey(0), filt.init(), targets, valid, "racin")
     with pytest.raises(ValueError, match="unknown strategy 'zzz' \\(known: random"):
         make_selector(filt, "zzz")
     # decorator form
     try:
 
         @register_strategy("test-decorated")
-        def decorated(filt, state, key, targets):
+        def decorated(filt, key, state, targets):
             return jnp.zeros(targets.shape[:1])
 
         assert STRATEGIES["test-decorated"] is decorated

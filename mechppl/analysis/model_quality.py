@@ -288,14 +288,14 @@ def filter_predictive_check(
             ks = jax.random.split(ks, int(num_samples))
             draws = np.asarray(
                 jax.vmap(
-                    lambda k, f=filt, s=state, a=tg[i]: f.sample_observation(s, k, jnp.asarray(a))
+                    lambda k, f=filt, s=state, a=tg[i]: f.sample_observation(k, s, jnp.asarray(a))
                 )(ks),
                 float,
             )
             mu, cov = draws.mean(0), np.cov(draws.T)
             res.append(np.linalg.solve(np.linalg.cholesky(cov), ob[i] - mu))
             pit.append((draws < ob[i]).mean(0))
-            state = filt.update(state, ku, jnp.asarray(tg[i]), jnp.asarray(ob[i]))
+            state = filt.update(ku, state, jnp.asarray(tg[i]), jnp.asarray(ob[i]))
             now = float(np.asarray(filt.log_evidence(state))[0])
             steps.append(now - prev)
             prev = now

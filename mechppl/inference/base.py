@@ -38,7 +38,7 @@ class BeliefFilter(Protocol):
         """Prior belief; every hypothesis starts with its handle at the origin."""
         ...
 
-    def update(self, state: State, key: jax.Array, target: jax.Array, obs: jax.Array) -> State:
+    def update(self, key: jax.Array, state: State, target: jax.Array, obs: jax.Array) -> State:
         """Belief after commanding absolute ``target`` (2,) and observing ``obs`` (2,).
 
         Updates the running log evidence of every hypothesis in log space.
@@ -53,7 +53,7 @@ class BeliefFilter(Protocol):
         """Posterior probability of each hypothesis (H,), summing to one."""
         ...
 
-    def sample_observation(self, state: State, key: jax.Array, target: jax.Array) -> jax.Array:
+    def sample_observation(self, key: jax.Array, state: State, target: jax.Array) -> jax.Array:
         """One draw (2,) from the belief's predictive: s ~ b, x' ~ transition, o ~ obs."""
         ...
 

@@ -377,7 +377,6 @@ class GridFilter:
         self._type_index = np.array([self.type_names.index(t) for t in self.hypothesis_types])
         self._key = self._content_key()
         self._hash = hash(self._key)
-        self.step = self.update
 
     # ------------------------------------------------------------------ identity
     def _content_key(self) -> tuple:
@@ -485,7 +484,7 @@ class GridFilter:
         ll = -0.5 * d2 / s**2 - jnp.log(2 * jnp.pi * s**2)
         return jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)
 
-    def update(self, state: GridState, key, target, obs) -> GridState:
+    def update(self, key, state: GridState, target, obs) -> GridState:
         """One filter step: predict with ``target`` (2,) [m], update with ``obs`` (2,) [m].
 
         Pure, jitted and traceable (``key`` is unused: the grid filter is exact). Raises
@@ -495,12 +494,12 @@ class GridFilter:
         one no hypothesis explains (``n_unexplained`` went up).
         """
         new = _JITTED["update"](
-            self, state, key, _check_point(target, "target"), _check_point(obs, "observation")
+            self, key, state, _check_point(target, "target"), _check_point(obs, "observation")
         )
         warn_if_newly_unexplained(self, state, new, obs, stacklevel=2)
         return new
 
-    def _update(self, state: GridState, key, target, obs) -> GridState:
+    def _update(self, key, state: GridState, target, obs) -> GridState:
         pred = self._predict(state, target)
         new_lb, incs, max_ll, best_ll, bad = [], [], [], [], []
         for g, lp in zip(self.groups, pred, strict=True):
@@ -664,13 +663,13 @@ class GridFilter:
             out.append(h)
         return jnp.concatenate(out)[self._inv]
 
-    def sample_observation(self, state: GridState, key, target) -> jax.Array:
+    def sample_observation(self, key, state: GridState, target) -> jax.Array:
         """One draw (2,) from the discretised model's predictive: pair ~ posterior,
         cell ~ predicted belief of that pair (which includes the transition spread),
         o ~ N(handle(cell), σ_obs² I)."""
-        return _JITTED["sample_observation"](self, state, key, _check_point(target, "target"))
+        return _JITTED["sample_observation"](self, key, state, _check_point(target, "target"))
 
-    def _sample_observation(self, state: GridState, key, target) -> jax.Array:
+    def _sample_observation(self, key, state: GridState, target) -> jax.Array:
         k1, k2 = jax.random.split(key)
         pred = self._predict(state, target)
         lpp = self.log_posterior(state)

@@ -329,11 +329,11 @@ class QuadratureFilter:
             1.0,
         )
 
-    def update(self, state, key, target, obs) -> QuadratureState:
+    def update(self, key, state, target, obs) -> QuadratureState:
         """Add each cell's exact log p(o | θ, a) (pure; jitted with the filter static)."""
-        return _JITTED["update"](self, state, key, target, obs)
+        return _JITTED["update"](self, key, state, target, obs)
 
-    def _update(self, state, key, target, obs) -> QuadratureState:
+    def _update(self, key, state, target, obs) -> QuadratureState:
         return QuadratureState(
             tuple(lw + self._terms(i, target, obs).log_lik for i, lw in enumerate(state.log_w))
         )
@@ -345,11 +345,11 @@ class QuadratureFilter:
         # softmax subtracts the maximum first: no float32 ties at |le| ~ 1e9 (issue #8)
         return jax.nn.softmax(self.log_evidence(state))
 
-    def sample_observation(self, state, key, target) -> jnp.ndarray:
+    def sample_observation(self, key, state, target) -> jnp.ndarray:
         """One predictive draw (2,); pure JAX (vmappable over keys)."""
-        return _JITTED["sample_observation"](self, state, key, target)
+        return _JITTED["sample_observation"](self, key, state, target)
 
-    def _sample_observation(self, state, key, target) -> jnp.ndarray:
+    def _sample_observation(self, key, state, target) -> jnp.ndarray:
         from mechppl.models.noise import perturb
 
         keys = jax.random.split(key, 2 + 2 * len(self.kinds))

@@ -73,7 +73,7 @@ def _run_impl(filt, key, targets, observations):
 
     def body(s, inp):
         k, tg, ob = inp
-        s = filt.update(s, k, tg, ob)
+        s = filt.update(k, s, tg, ob)
         return s, _record(filt, s)
 
     final, rows = jax.lax.scan(body, state, (keys, targets, observations))

@@ -291,7 +291,7 @@ class ParticleBank:
         _check_x64(self.dtype)
         return _init(self, key)
 
-    def update(self, state: BankState, key, target, obs) -> BankState:
+    def update(self, key, state: BankState, target, obs) -> BankState:
         """Belief after commanding ``target`` (2,) [m] and observing ``obs`` (2,) [m].
 
         Called with concrete arrays (not under ``jit``/``vmap``), it warns with
@@ -301,7 +301,7 @@ class ParticleBank:
         _check_point(target, "target")
         _check_point(obs, "obs")
         new = _update(
-            self, state, key, jnp.asarray(target, self.dtype), jnp.asarray(obs, self.dtype)
+            self, key, state, jnp.asarray(target, self.dtype), jnp.asarray(obs, self.dtype)
         )
         warn_if_newly_unexplained(self, state, new, obs, stacklevel=2)
         return new
@@ -314,9 +314,9 @@ class ParticleBank:
         """p(m | o_1:t) ∝ p(m) Ẑ_m, (H,); the prior if every type is dead."""
         return _posterior_from_log_z(self.log_type_prior(), self.log_evidence(state))
 
-    def sample_observation(self, state: BankState, key, target) -> jax.Array:
+    def sample_observation(self, key, state: BankState, target) -> jax.Array:
         """One draw (2,): m ~ posterior, particle ~ W_m, x' ~ transition, o ~ observation."""
-        return _sample_observation(self, state, key, jnp.asarray(target, self.dtype))
+        return _sample_observation(self, key, state, jnp.asarray(target, self.dtype))
 
     def nominal_observations(self, state: BankState, target) -> jax.Array:
         """Noise-free handle (H, 2) of each type's highest-weight particle moved to ``target``."""
@@ -649,7 +649,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     return tp, jnp.max(ll)
 
 
-def _step(bank: ParticleBank, state: BankState, key, target, obs):
+def _step(bank: ParticleBank, key, state: BankState, target, obs):
     """One update; also the step's best per-particle log-likelihood () over all types."""
     keys = jax.random.split(key, bank.n_types)
     out = [_update_type(bank, h, tp, keys[h], target, obs) for h, tp in enumerate(state.types)]
@@ -662,8 +662,8 @@ def _step(bank: ParticleBank, state: BankState, key, target, obs):
     return new, best, unexplained
 
 
-def _update_impl(bank: ParticleBank, state: BankState, key, target, obs) -> BankState:
-    return _step(bank, state, key, target, obs)[0]
+def _update_impl(bank: ParticleBank, key, state: BankState, target, obs) -> BankState:
+    return _step(bank, key, state, target, obs)[0]
 
 
 _update = jax.jit(_update_impl, static_argnums=0)
@@ -676,7 +676,7 @@ def _run_impl(bank: ParticleBank, key, targets, observations):
 
     def body(s, inp):
         k, tg, ob = inp
-        s, best, unexplained = _step(bank, s, k, tg, ob)
+        s, best, unexplained = _step(bank, k, s, tg, ob)
         rec = BankTrace(
             jnp.stack([tp.log_z for tp in s.types]),
             jnp.stack([tp.ess for tp in s.types]),
@@ -697,7 +697,7 @@ def _pick(key, log_w):
     return jax.random.categorical(key, log_w)
 
 
-def _sample_observation(bank: ParticleBank, state: BankState, key, target):
+def _sample_observation(bank: ParticleBank, key, state: BankState, target):
     keys = jax.random.split(key, 2 * bank.n_types + 2)
     cands = []
     for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):

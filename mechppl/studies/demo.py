@@ -113,10 +113,10 @@ def run_demo(
     for t in range(steps):
         key, ka, kw, kf = jax.random.split(key, 4)
         cand, valid = candidate_targets(aset, pos)
-        a, _ = select(state, ka, cand, valid)
+        a, _ = select(ka, state, cand, valid)
         target = cand[int(a)]
         x, obs = world.step(kw, x, target)
-        state = filt.update(state, kf, target, obs)
+        state = filt.update(kf, state, target, obs)
         pos = obs
         p = np.asarray(filt.posterior(state))
         order = np.argsort(-p)[:top]

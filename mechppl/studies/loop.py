@@ -104,7 +104,7 @@ def make_closed_loop(
     x0 = jnp.stack([jnp.pad(m.start(), (0, 2 - m.kind.n_config)) for m in worlds])
 
     selectors = [
-        (lambda st, ka, tg, va, name=name: select_action(filt, st, ka, tg, va, name, k, over))
+        (lambda ka, st, tg, va, name=name: select_action(filt, ka, st, tg, va, name, k, over))
         for name in strategies
     ]
 
@@ -116,15 +116,15 @@ def make_closed_loop(
             ka, kw, kf = jax.random.split(key_t, 3)
             targets, valid = candidate_targets(action_set, pos)
             if len(selectors) == 1:
-                a, _ = selectors[0](st, ka, targets, valid)
+                a, _ = selectors[0](ka, st, targets, valid)
             else:
-                a, _ = jax.lax.switch(strategy_index, selectors, st, ka, targets, valid)
+                a, _ = jax.lax.switch(strategy_index, selectors, ka, st, targets, valid)
             target = targets[a]
             if len(fns) == 1:
                 x2, obs, h = fns[0](kw, x, target)
             else:
                 x2, obs, h = jax.lax.switch(world_index, fns, kw, x, target)
-            st2 = filt.update(st, kf, target, obs)
+            st2 = filt.update(kf, st, target, obs)
             out = (a, target, valid, obs, h, filt.posterior(st2), filt.log_evidence(st2))
             return (st2, x2, obs), out
 

@@ -176,7 +176,7 @@ def test_reference_bad_input():
         theta_grid("prismatic", bounds=([1.0], [1.0]))
     with pytest.raises(ValueError, match="configuration variables"):
         latch = QuadratureFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))})
-        latch.update(latch.init(None), None, jnp.zeros(2), jnp.zeros(2))
+        latch.update(None, latch.init(None), jnp.zeros(2), jnp.zeros(2))
     with pytest.raises(ValueError, match="radius"):
         hinge_example(radius=0.0)
     with pytest.raises(ValueError):
@@ -188,7 +188,7 @@ def test_reference_posterior_is_a_distribution_under_extreme_observations(far):
     # issue #8 item 1's property for the quadrature filter: normalised max-first (softmax),
     # so float32 ties at |log evidence| ~ 1e9 cannot make it sum to more than one
     f = QuadratureFilter()
-    s = f.update(f.init(), None, np.array([0.12, 0.0]), np.array([far, far / 3]))
+    s = f.update(None, f.init(), np.array([0.12, 0.0]), np.array([far, far / 3]))
     p = np.asarray(f.posterior(s))
     assert np.all(np.isfinite(p)) and np.all((p >= 0) & (p <= 1))
     assert p.sum() == pytest.approx(1.0, abs=1e-6)

@@ -55,7 +55,7 @@ def test_resampling_never_revives_a_dead_particle():
     tp = s.types[0]
     tp = tp._replace(log_w=jnp.asarray(lw), ess=jnp.float32(1.0 / np.sum(np.exp(2.0 * lw))))
     s = s._replace(types=(tp,))
-    s2 = bank.update(s, jax.random.key(2), jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01]))
+    s2 = bank.update(jax.random.key(2), s, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01]))
     assert bool(s2.types[0].resampled)
     eve = np.asarray(s2.types[0].eve)
     assert np.count_nonzero(np.isneginf(lw[eve])) == 0
@@ -78,8 +78,8 @@ def test_float32_bank_runs_under_x64():
         "tg = [[0.12, 0.0], [0.12, -0.12], [0.0, -0.12]]\n"
         "ob = [[0.1, 0.01], [0.11, -0.09], [0.02, -0.1]]\n"
         "s, tr = b.run(jax.random.key(0), tg, ob)\n"
-        "s2 = b.update(s, jax.random.key(1), [0.0, 0.0], [0.0, 0.01])\n"
-        "o = b.sample_observation(s2, jax.random.key(2), [0.12, 0.0])\n"
+        "s2 = b.update(jax.random.key(1), s, [0.0, 0.0], [0.0, 0.01])\n"
+        "o = b.sample_observation(jax.random.key(2), s2, [0.12, 0.0])\n"
         "nom = b.nominal_observations(s2, [0.12, 0.0])\n"
         "dts = {str(a.dtype) for tp in s2.types for a in (tp.theta, tp.x, tp.log_w, tp.log_z)}\n"
         "print(sorted(dts), tr.log_evidence.dtype, o.dtype, nom.dtype)\n"

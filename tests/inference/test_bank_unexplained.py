@@ -58,12 +58,12 @@ def test_online_update_warns_at_the_step_only(bank):
     assert bank.explains_data(s) and int(s.n_unexplained) == 0
     with warnings.catch_warnings():
         warnings.simplefilter("error", NoHypothesisExplainsData)
-        s = bank.update(s, jax.random.key(2), TARGETS[0], [0.1, 0.0])
+        s = bank.update(jax.random.key(2), s, TARGETS[0], [0.1, 0.0])
     with pytest.warns(NoHypothesisExplainsData, match=r"latest is observation 2 at \(100, 0\)"):
-        s = bank.update(s, jax.random.key(3), TARGETS[1], [100.0, 0.0])
+        s = bank.update(jax.random.key(3), s, TARGETS[1], [100.0, 0.0])
     with warnings.catch_warnings():  # a sensible observation next: no new warning
         warnings.simplefilter("error", NoHypothesisExplainsData)
-        s = bank.update(s, jax.random.key(4), TARGETS[2], [0.0, -0.1])
+        s = bank.update(jax.random.key(4), s, TARGETS[2], [0.0, -0.1])
     assert int(s.n_unexplained) == 1 and int(s.t) == 3
     assert bank.diagnosis(s).startswith("no hypothesis explains the data: 1 of 3 observations")
 

@@ -81,7 +81,7 @@ def _numpy_evidence(filt, i, targets, obs):
 def _run(filt, targets, obs):
     s = filt.init(KEY)
     for t, o in zip(targets, obs, strict=True):
-        s = filt.step(s, KEY, jnp.asarray(t), jnp.asarray(o))
+        s = filt.update(KEY, s, jnp.asarray(t), jnp.asarray(o))
     return s
 
 
@@ -188,7 +188,7 @@ def test_pair_evidence_against_numpy_scipy(f33):
 
 
 def test_prediction_conserves_mass_per_pair(f33):
-    s = f33.step(f33.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
+    s = f33.update(KEY, f33.init(KEY), jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
     pred = f33.predict(s, jnp.array([0.0, 0.12]))
     for lp in pred:
         np.testing.assert_allclose(
@@ -199,7 +199,7 @@ def test_prediction_conserves_mass_per_pair(f33):
 def test_latch2_slides_out_of_catch_on_grid():
     # SPEC §3: Latch 2 (Table 3.2) toward (0.12, -0.12) ends near (0.12, -0.10)
     filt = GridFilter(TABLE_3_2)
-    s = filt.step(filt.init(KEY), KEY, jnp.array([0.12, -0.12]), jnp.array([0.12, -0.10]))
+    s = filt.update(KEY, filt.init(KEY), jnp.array([0.12, -0.12]), jnp.array([0.12, -0.10]))
     _, h = filt.map_cells(s)
     np.testing.assert_allclose(np.asarray(h[5]), [0.12, -0.09], atol=0.016)
     nom = filt.nominal_observations(filt.init(KEY), jnp.array([0.12, -0.12]))
@@ -228,10 +228,10 @@ def test_scan_and_vmap_match_step_by_step(tiny):
 
 
 def test_sample_observation_matches_exact_predictive_mean(tiny):
-    s = tiny.step(tiny.init(KEY), KEY, jnp.array([0.12, 0.12]), jnp.array([0.1, 0.1]))
+    s = tiny.update(KEY, tiny.init(KEY), jnp.array([0.12, 0.12]), jnp.array([0.1, 0.1]))
     tg = jnp.array([-0.12, 0.0])
     keys = jax.random.split(jax.random.PRNGKey(11), 4000)
-    draws = np.asarray(jax.vmap(lambda k: tiny.sample_observation(s, k, tg))(keys))
+    draws = np.asarray(jax.vmap(lambda k: tiny.sample_observation(k, s, tg))(keys))
     pred = tiny.predict(s, tg)
     post = np.asarray(tiny.posterior(s))
     mean = np.zeros(2)
@@ -243,12 +243,12 @@ def test_sample_observation_matches_exact_predictive_mean(tiny):
 
 
 def test_impossible_observation_keeps_valid_posterior(f33):
-    s0 = f33.step(f33.init(KEY), KEY, jnp.array([0.12, 0.0]), jnp.array([0.11, 0.0]))
+    s0 = f33.update(KEY, f33.init(KEY), jnp.array([0.12, 0.0]), jnp.array([0.11, 0.0]))
     p0 = np.asarray(f33.posterior(s0))
     # far but finite: every linear likelihood underflows, log space stays exact; no pair
     # explains it (issue #8): counted and warned
     with pytest.warns(NoHypothesisExplainsData, match="1 of 2 observations"):
-        s1 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([3.0, 3.0]))
+        s1 = f33.update(KEY, s0, jnp.array([0.12, 0.12]), jnp.array([3.0, 3.0]))
     assert int(s1.n_underflow) == 1 and int(s1.n_impossible) == 0
     assert int(s0.n_unexplained) == 0 and int(s1.n_unexplained) == 1
     p1 = np.asarray(f33.posterior(s1))
@@ -258,7 +258,7 @@ def test_impossible_observation_keeps_valid_posterior(f33):
     assert inc == pytest.approx(-900.0 - np.log(2 * np.pi * 0.01), rel=1e-5)
     # overflowing distance: the update is skipped, the event reported, no NaN
     with pytest.warns(NoHypothesisExplainsData):
-        s2 = f33.step(s0, KEY, jnp.array([0.12, 0.12]), jnp.array([1e30, 1e30]))
+        s2 = f33.update(KEY, s0, jnp.array([0.12, 0.12]), jnp.array([1e30, 1e30]))
     assert int(s2.n_impossible) == 1 and int(s2.n_unexplained) == 1
     np.testing.assert_allclose(np.asarray(f33.posterior(s2)), p0, atol=1e-6)
     assert all(np.all(~np.isnan(np.asarray(lb))) for lb in s2.log_belief)
@@ -277,9 +277,9 @@ def test_bad_input(f33):
     with pytest.raises(ValueError, match="prior"):
         GridFilter(TABLE_3_2, prior=[1.0, 2.0])
     with pytest.raises(ValueError, match="NaN"):
-        f33.step(s, KEY, jnp.array([0.12, 0.0]), jnp.array([np.nan, 0.0]))
+        f33.update(KEY, s, jnp.array([0.12, 0.0]), jnp.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="shape"):
-        f33.step(s, KEY, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0, 0.0]))
+        f33.update(KEY, s, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0, 0.0]))
     with pytest.raises(ValueError, match="shape"):
         run_filter(f33, KEY, np.zeros((3, 2)), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="not a Mechanism"):
@@ -314,8 +314,8 @@ def test_type_evidence_with_a_zero_prior_type_is_finite():
     ref = GridFilter(TABLE_3_2)
     o = jnp.array([0.11, 0.01])
     t = jnp.array([0.12, 0.0])
-    s = filt.update(filt.init(KEY), KEY, t, o)
-    s_ref = ref.update(ref.init(KEY), KEY, t, o)
+    s = filt.update(KEY, filt.init(KEY), t, o)
+    s_ref = ref.update(KEY, ref.init(KEY), t, o)
     got = np.asarray(filt.type_log_evidence(s))
     assert np.all(np.isfinite(got))
     np.testing.assert_allclose(got, np.asarray(ref.type_log_evidence(s_ref)), rtol=1e-6)

@@ -35,7 +35,7 @@ def fixed_only():
 
 
 def _update(f, s, target, obs):
-    return f.update(s, KEY, jnp.asarray(target, jnp.float32), jnp.asarray(obs, jnp.float32))
+    return f.update(KEY, s, jnp.asarray(target, jnp.float32), jnp.asarray(obs, jnp.float32))
 
 
 def test_observation_100_m_away_is_flagged_and_warned(f32):
@@ -113,8 +113,8 @@ def test_draws_from_the_filters_own_predictive_are_explained(f32):
     keys = jax.random.split(jax.random.PRNGKey(5), 2000)
 
     def flagged(k):
-        o = f32.sample_observation(s, k, tg)
-        return f32.update(s, k, tg, o).n_unexplained - s.n_unexplained
+        o = f32.sample_observation(k, s, tg)
+        return f32.update(k, s, tg, o).n_unexplained - s.n_unexplained
 
     n = np.asarray(jax.jit(jax.vmap(flagged))(keys))
     assert n.shape == (2000,) and int(n.sum()) == 0

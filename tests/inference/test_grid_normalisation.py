@@ -33,7 +33,7 @@ def filters():
 def _quiet_update(filt, s, target, obs):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NoHypothesisExplainsData)
-        return filt.update(s, KEY, jnp.asarray(target, jnp.float32), jnp.asarray(obs, jnp.float32))
+        return filt.update(KEY, s, jnp.asarray(target, jnp.float32), jnp.asarray(obs, jnp.float32))
 
 
 def _assert_distribution(filt, s):

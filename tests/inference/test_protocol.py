@@ -92,7 +92,7 @@ def test_interface_shapes_and_dtypes(filters, name):
     assert len(f.hypothesis_types) == H and set(f.hypothesis_types) == set(TYPES)
     s0 = f.init(jax.random.key(0))
     tg, ob = jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01])
-    s1 = f.update(s0, jax.random.key(1), tg, ob)
+    s1 = f.update(jax.random.key(1), s0, tg, ob)
     assert jax.tree.structure(s1) == jax.tree.structure(s0)
     for a, b in zip(jax.tree.leaves(s0), jax.tree.leaves(s1), strict=True):
         assert a.shape == b.shape and a.dtype == b.dtype
@@ -101,7 +101,7 @@ def test_interface_shapes_and_dtypes(filters, name):
         assert le.shape == (H,) and jnp.issubdtype(le.dtype, jnp.floating)
         assert p.shape == (H,) and jnp.issubdtype(p.dtype, jnp.floating)
         assert float(jnp.sum(p)) == pytest.approx(1.0, abs=1e-5)
-        o = f.sample_observation(s, jax.random.key(2), tg)
+        o = f.sample_observation(jax.random.key(2), s, tg)
         assert o.shape == (2,) and jnp.issubdtype(o.dtype, jnp.floating)
         nom = f.nominal_observations(s, tg)
         assert nom.shape == (H, 2) and jnp.issubdtype(nom.dtype, jnp.floating)
@@ -122,7 +122,7 @@ def test_run_filter_is_step_by_step_update(filters, traces, observations, name):
     s = f.init(k0)
     rows = [f.log_evidence(s)]
     for k, t, o in zip(jax.random.split(ks, T), TARGETS, observations, strict=True):
-        s = f.update(s, k, jnp.asarray(t, jnp.float32), jnp.asarray(o, jnp.float32))
+        s = f.update(k, s, jnp.asarray(t, jnp.float32), jnp.asarray(o, jnp.float32))
         rows.append(f.log_evidence(s))
     np.testing.assert_allclose(np.asarray(tr.log_evidence), np.stack(rows), atol=1e-4)
     np.testing.assert_allclose(np.asarray(f.posterior(final)), np.asarray(tr.posterior[-1]))

@@ -148,7 +148,7 @@ def test_single_step_equals_numpyro_importance_sampling(bank):
     # observation log density of each particle from NumPyro's own trace of
     # mechanism_program (substituting the particle's θ and x) must give the same Ẑ
     obs = _data("table-3.2/revolute", 7)[:1]
-    state = bank.update(bank.init(jax.random.key(5)), jax.random.key(6), TARGETS[0], obs[0])
+    state = bank.update(jax.random.key(6), bank.init(jax.random.key(5)), TARGETS[0], obs[0])
     lz = np.asarray(bank.log_evidence(state))
     for h, kind in enumerate(bank.types):
         tp = state.types[h]
@@ -187,7 +187,7 @@ def test_protocol_and_shapes(bank, reps):
     np.testing.assert_allclose(bank.posterior(s), np.full(5, 0.2), rtol=1e-6)
     tg = jnp.array([0.12, 0.0])
     assert bank.nominal_observations(s, tg).shape == (5, 2)
-    assert bank.sample_observation(s, jax.random.key(1), tg).shape == (2,)
+    assert bank.sample_observation(jax.random.key(1), s, tg).shape == (2,)
     # free's most probable state moves straight to the target; fixed stays put
     nom = np.asarray(bank.nominal_observations(s, tg))
     np.testing.assert_allclose(nom[0], [0.12, 0.0], atol=1e-6)
@@ -211,7 +211,7 @@ def test_online_updates_equal_scan(bank):
     k0, ks = jax.random.split(jax.random.key(4))
     s = bank.init(k0)
     for k, t, o in zip(jax.random.split(ks, len(TARGETS)), TARGETS, obs, strict=True):
-        s = bank.update(s, k, t, o)
+        s = bank.update(k, s, t, o)
     np.testing.assert_allclose(bank.log_evidence(s), tr.log_evidence[-1], rtol=1e-5)
 
 
@@ -268,22 +268,22 @@ def test_zero_likelihood_type_is_dead_not_nan():
         noise=Noise(0.05, 0.01),
     )
     s = b.init(jax.random.key(0))
-    s = b.update(s, jax.random.key(1), jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
+    s = b.update(jax.random.key(1), s, jnp.array([0.12, 0.0]), jnp.array([0.1, 0.0]))
     lz = np.asarray(b.log_evidence(s))
     assert np.isneginf(lz[1]) and np.isfinite(lz[0])
     np.testing.assert_array_equal(b.dead(s), [False, True])
     np.testing.assert_allclose(b.posterior(s), [1.0, 0.0])
-    s = b.update(s, jax.random.key(2), jnp.array([0.12, 0.12]), jnp.array([0.11, 0.1]))
+    s = b.update(jax.random.key(2), s, jnp.array([0.12, 0.12]), jnp.array([0.11, 0.1]))
     for tp in s.types:
         assert not np.any(np.isnan(np.asarray(tp.log_w)))
     assert np.isneginf(float(b.log_evidence(s)[1]))
     # both dead: the posterior falls back to the prior, still no NaN; that step is one no
     # hypothesis explains, and the bank says so
     with pytest.warns(NoHypothesisExplainsData, match="1 of 3 observations"):
-        s = b.update(s, jax.random.key(3), jnp.array([0.0, 0.0]), jnp.array([1.0, 1.0]))
+        s = b.update(jax.random.key(3), s, jnp.array([0.0, 0.0]), jnp.array([1.0, 1.0]))
     assert int(s.n_unexplained) == 1
     np.testing.assert_allclose(b.posterior(s), [0.5, 0.5])
-    assert np.all(np.isfinite(np.asarray(b.sample_observation(s, jax.random.key(4), jnp.zeros(2)))))
+    assert np.all(np.isfinite(np.asarray(b.sample_observation(jax.random.key(4), s, jnp.zeros(2)))))
 
 
 def test_bad_input():
@@ -300,9 +300,9 @@ def test_bad_input():
     b = ParticleBank(types=(FREE,), n_particles=10)
     s = b.init(jax.random.key(0))
     with pytest.raises(ValueError, match="obs contains NaN"):
-        b.update(s, jax.random.key(1), [0.1, 0.0], [np.nan, 0.0])
+        b.update(jax.random.key(1), s, [0.1, 0.0], [np.nan, 0.0])
     with pytest.raises(ValueError, match="target must have shape"):
-        b.update(s, jax.random.key(1), [0.1, 0.0, 0.0], [0.0, 0.0])
+        b.update(jax.random.key(1), s, [0.1, 0.0, 0.0], [0.0, 0.0])
     with pytest.raises(ValueError, match="3 actions but 2 observations"):
         b.run(jax.random.key(0), TARGETS[:3], np.zeros((2, 2)))
     with pytest.raises(ValueError, match=r"observations\[1\] contains NaN"):
