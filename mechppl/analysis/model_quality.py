@@ -22,14 +22,12 @@ import numpy as np
 from scipy import stats
 from scipy.special import logsumexp
 
-from mechppl.domain import ABSOLUTE_TARGETS
 from mechppl.inference.quadrature import (
     QuadratureFilter,
     log_lik_observations,
     sequence_terms,
     theta_grid,
 )
-from mechppl.inference.run import run_filter
 from mechppl.models import INSTANCES, PRISMATIC, REVOLUTE, Mechanism, Noise, World, get_type
 
 #: the §4.2.1 pair: Table 3.2's revolute and the prismatic tangent to it at the origin
@@ -156,26 +154,35 @@ def bias_sweep(
         def make_filter(ts, nz):
             return QuadratureFilter(ts, nz, nodes=64, grids=coarse)
 
-    filters = {float(si): make_filter(names, Noise(float(si), sigma_obs)) for si in s}
-    shape = (f.size, s.size, len(names), int(n_trials))
-    mis = np.zeros(shape, bool)
-    ratio = np.zeros(shape)
-    ptrue = np.zeros(shape)
-    for it in range(int(n_trials)):
-        for h, name in enumerate(names):
-            key, ka, kw, kf = jax.random.split(key, 4)
-            idx = np.asarray(jax.random.randint(ka, (int(n_actions),), 0, len(ABSOLUTE_TARGETS)))
-            targets = np.asarray(ABSOLUTE_TARGETS)[idx]
-            for i, fi in enumerate(f):
-                run = World(inst[name], world_noise, bias=float(fi)).run(kw, targets)
-                for j, si in enumerate(s):
-                    filt = filters[float(si)]
-                    state, _ = run_filter(filt, kf, targets, run.observations)
-                    le = np.asarray(filt.log_evidence(state), float)
-                    post = np.asarray(filt.posterior(state), float)
-                    mis[i, j, h, it] = int(np.argmax(post)) != h
-                    ratio[i, j, h, it] = le[h] - np.max(np.delete(le, h))
-                    ptrue[i, j, h, it] = post[h]
+    from mechppl.studies.loop import make_closed_loop
+
+    # every run through the one closed loop (random absolute actions): one compile per
+    # filter, vmapped over trials x true types x biases. A (trial, true type) shares its key
+    # — so its actions and world noise — across biases and filters (common random numbers).
+    worlds = [World(inst[name], world_noise) for name in names]
+    R = int(n_trials) * len(names)
+    keys = jax.random.split(key, R)
+    world_index = jnp.tile(jnp.arange(len(names)), int(n_trials))
+    shape = (f.size, s.size, int(n_trials), len(names))
+    le = np.zeros(shape + (len(names),))
+    post = np.zeros(shape + (len(names),))
+    for j, si in enumerate(s):
+        filt = make_filter(names, Noise(float(si), sigma_obs))
+        run = make_closed_loop(
+            filt, worlds, strategy="random", action_set="absolute", steps=int(n_actions)
+        )
+        runs = jax.vmap(lambda kk, w, b, run=run: run(kk, w, bias=b), in_axes=(0, 0, None))
+        sweep = jax.jit(jax.vmap(runs, in_axes=(None, None, 0)))
+        rec = sweep(keys, world_index, jnp.asarray(f, jnp.float32))
+        shp = (f.size, int(n_trials), len(names), len(names))
+        le[:, j] = np.asarray(rec.log_evidence[:, :, -1], float).reshape(shp)
+        post[:, j] = np.asarray(rec.posterior[:, :, -1], float).reshape(shp)
+    h = np.arange(len(names))
+    le_true = np.take_along_axis(le, h[None, None, None, :, None], -1)[..., 0]
+    others = np.where(np.eye(len(names), dtype=bool)[None, None, None], -np.inf, le)
+    ratio = np.moveaxis(le_true - others.max(-1), 3, 2)  # (fraction, sigma, type, trial)
+    ptrue = np.moveaxis(np.take_along_axis(post, h[None, None, None, :, None], -1)[..., 0], 3, 2)
+    mis = np.moveaxis(post.argmax(-1) != h, 3, 2)
     coords = {
         "fraction": f,
         "sigma_trans": s,

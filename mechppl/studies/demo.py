@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from mechppl.actions import candidate_targets, get_action_set, make_selector
+from mechppl.actions import get_action_set
 from mechppl.models.base import Mechanism
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3, get_instance
 from mechppl.models.world import World
+from mechppl.studies.loop import make_loop_step
 
 FILTERS = ("grid", "particle")
 
@@ -74,7 +75,6 @@ def run_demo(
     if steps < 1:
         raise ValueError(f"steps must be a positive integer; got {steps}")
     import jax
-    import jax.numpy as jnp
 
     from mechppl.inference.grid import GridFilter
 
@@ -95,12 +95,11 @@ def run_demo(
             )
         hypotheses = tables[hypotheses]
     filt = GridFilter(hypotheses) if noise is None else GridFilter(hypotheses, noise=noise)
-    select = make_selector(filt, strategy, k=int(k))
     world = World(true)
+    init, step = make_loop_step(filt, [world], strategy=strategy, action_set=aset, k=int(k))
+    step = jax.jit(step)
     key = jax.random.PRNGKey(int(seed))
-    state = filt.init(key)
-    x = world.start()
-    pos = jnp.zeros((2,))
+    carry = jax.jit(init)(key, 0)
     names = [n.split("/")[-1] for n in filt.hypothesis_names]
     say = print if verbose else (lambda *a, **k: None)
     say(f"true mechanism (hidden from the filter): {true.describe()}")
@@ -108,28 +107,27 @@ def run_demo(
         f"grid filter: {filt.n_hypotheses} pairs, {filt.n_cells} cells; {strategy} selection, "
         f"{aset.mode} actions"
     )
+    x0 = np.asarray(world.start())
     targets, observations, handles = [], [], [np.zeros(2)]
-    posts, configs = [np.asarray(filt.posterior(state))], [np.asarray(x)]
-    for t in range(steps):
-        key, ka, kw, kf = jax.random.split(key, 4)
-        cand, valid = candidate_targets(aset, pos)
-        a, _ = select(ka, state, cand, valid)
-        target = cand[int(a)]
-        x, obs = world.step(kw, x, target)
-        state = filt.update(kf, state, target, obs)
-        pos = obs
-        p = np.asarray(filt.posterior(state))
+    posts, configs = [np.asarray(filt.posterior(carry.state))], [x0]
+    # the closed loop's own step, one action at a time so the posterior prints as it goes
+    # (the same keys as mechppl.studies.loop.make_closed_loop: same seed, same run)
+    for t, key_t in enumerate(jax.random.split(key, steps)):
+        carry, rec = step(key_t, carry, 0)
+        target, obs = np.asarray(rec.target, float), np.asarray(rec.observation, float)
+        p = np.asarray(rec.posterior, float)
         order = np.argsort(-p)[:top]
         tops = ", ".join(f"{names[i]} {p[i]:.2f}" for i in order)
         say(
-            f"step {t + 1:2d}: target ({float(target[0]):+.3f}, {float(target[1]):+.3f}) -> "
-            f"observed ({float(obs[0]):+.3f}, {float(obs[1]):+.3f}) | {tops}"
+            f"step {t + 1:2d}: target ({target[0]:+.3f}, {target[1]:+.3f}) -> "
+            f"observed ({obs[0]:+.3f}, {obs[1]:+.3f}) | {tops}"
         )
-        targets.append(np.asarray(target))
-        observations.append(np.asarray(obs))
-        handles.append(np.asarray(true.handle(x)))
-        configs.append(np.asarray(x))
+        targets.append(target)
+        observations.append(obs)
+        handles.append(np.asarray(rec.true_handle, float))
+        configs.append(np.asarray(rec.true_config)[: x0.shape[0]])
         posts.append(p)
+    state = carry.state
     post = posts[-1]
     best = int(np.argmax(post))
     ident = filt.hypotheses[best]

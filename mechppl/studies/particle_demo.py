@@ -16,6 +16,7 @@ from mechppl.models.base import Mechanism
 from mechppl.models.instances import TABLE_3_3, get_instance
 from mechppl.models.noise import get_noise
 from mechppl.models.world import World
+from mechppl.studies.loop import make_loop_step
 
 
 def run_particle_demo(
@@ -48,9 +49,7 @@ def run_particle_demo(
         verbose: print each step.
     """
     import jax
-    import jax.numpy as jnp
 
-    from mechppl.domain import ABSOLUTE_TARGETS, RELATIVE_DISPLACEMENTS, valid_relative_mask
     from mechppl.inference.evidence import evidence_from_replicates, evidence_table
     from mechppl.inference.smc import DEFAULT_TYPES, ParticleBank
     from mechppl.metric import actuation_error
@@ -86,13 +85,15 @@ def run_particle_demo(
         true = get_instance(str(instance))
     world = World(true, noise=noise.world)
 
+    # the closed loop's own step (mechppl.studies.loop), one action at a time so the
+    # posterior prints as it goes; the r banks share the world and the action sequence
+    # (one key) and have their own filter keys, vmapped side by side
+    init, step = make_loop_step(bank, [world], strategy="random", action_set=actions)
     key = jax.random.key(int(seed))
-    k_init, k_world, k_filt = jax.random.split(key, 3)
-    init = jax.jit(jax.vmap(lambda k: bank.init(k)))
-    step = jax.jit(jax.vmap(lambda k, s, t, o: bank.update(k, s, t, o), in_axes=(0, 0, None, None)))
-    states = init(jax.random.split(k_init, r))
-    x = world.start()
-    pos = np.zeros(2)
+    k_loop, k_filt = jax.random.split(key)
+    filter_keys = jax.random.split(k_filt, r)
+    carry = jax.jit(jax.vmap(init, in_axes=(0, None)))(filter_keys, 0)
+    step = jax.jit(jax.vmap(step, in_axes=(None, 0, None, None, None, 0)))
     names = bank.hypothesis_names
     if verbose:
         print(f"true mechanism: {true.describe()}")
@@ -101,23 +102,19 @@ def run_particle_demo(
             f"{r} replicates; {actions} random actions"
         )
     tgs, obs_all, post_rows = [], [], []
+    step_keys = jax.random.split(k_loop, steps)
+    filter_step_keys = jax.vmap(lambda k: jax.random.split(k, steps))(filter_keys)  # (r, T)
     for t in range(steps):
-        if actions == "relative":
-            ok = np.flatnonzero(np.asarray(valid_relative_mask(pos)))
-            target = pos + RELATIVE_DISPLACEMENTS[int(rng.choice(ok))]
-        else:
-            target = ABSOLUTE_TARGETS[int(rng.integers(len(ABSOLUTE_TARGETS)))]
-        x, o = world.step(jax.random.fold_in(k_world, t), x, target)
-        o = np.asarray(o, dtype=float)
-        keys = jax.random.split(jax.random.fold_in(k_filt, t), r)
-        states = step(keys, states, jnp.asarray(target, jnp.float32), jnp.asarray(o, jnp.float32))
-        lz = np.asarray(jnp.stack([tp.log_z for tp in states.types], axis=-1), dtype=float)
+        carry, rec = step(step_keys[t], carry, 0, 0, None, filter_step_keys[:, t])
+        states = carry.state
+        target = np.asarray(rec.target[0], dtype=float)
+        o = np.asarray(rec.observation[0], dtype=float)
+        lz = np.asarray(rec.log_evidence, dtype=float)  # (r, H)
         unexplained = int(np.max(np.asarray(states.n_unexplained)))
         est = evidence_from_replicates(bank, lz, n_unexplained=unexplained)
         post_rows.append((est.posterior, est.posterior_lo, est.posterior_hi))
         tgs.append(target)
         obs_all.append(o)
-        pos = o
         if verbose:
             top = np.argsort(-est.posterior)[:3]
             cells = "  ".join(

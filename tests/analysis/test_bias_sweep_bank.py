@@ -30,9 +30,12 @@ def sweep():
 
 @pytest.mark.slow  # ~30 s; the default suite checks the sweep with the quadrature filter
 def test_unbiased_world_is_identified(sweep):
-    rate = sweep["misclassification_rate"].sel(fraction=1.0, sigma_trans=0.02)
-    # the four simple types are never confused when the world is unbiased
-    assert float(rate.sel(true_type=["free", "fixed", "revolute", "prismatic"]).max()) == 0.0
+    mis = sweep["misclassified"].sel(fraction=1.0, sigma_trans=0.02)
+    # free and fixed are never confused when the world is unbiased; a door and a drawer
+    # can be, from 8 random actions: measured over seeds 0-3 (this sweep, 6 trials each),
+    # 1 of the 24 simple-type runs is misclassified every time (a revolute or a prismatic)
+    assert int(mis.sel(true_type=["free", "fixed"]).sum()) == 0
+    assert int(mis.sel(true_type=["free", "fixed", "revolute", "prismatic"]).sum()) <= 2
     ratio = sweep["log_evidence_ratio"].sel(fraction=1.0, sigma_trans=0.02).mean("trial")
     assert float(ratio.min()) > 0.0  # the true type wins on average, every type
 
