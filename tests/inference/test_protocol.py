@@ -193,3 +193,29 @@ def test_bank_and_quadrature_agree_on_type_posterior(filters, traces, observatio
     q = _by_type(quad, traces["quadrature"][1].posterior[-1])
     assert q[2] > 0.3 and q[3] > 0.3  # prismatic and revolute both plausible
     assert np.all(np.abs(mean - q) < 4 * se + 0.02), (mean, se, q)
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_every_strategy_inside_the_closed_loop(filters, name):
+    """Each registered built-in strategy drives each filter through the one closed loop
+    (mechppl.studies.loop; one compile per filter, the strategies behind a lax.switch):
+    valid actions only, a normalised posterior every step, the same record for the same
+    key, and the (T+1, H) evidence row 0 = the prior's zeros."""
+    from mechppl.studies.loop import make_closed_loop
+
+    f = filters[name]
+    strategies = ("random", "entropy", "racing")
+    door = get_instance("table-3.2/revolute")
+    run = jax.jit(
+        make_closed_loop(f, [door], strategy=strategies, action_set="relative", steps=2, k=2)
+    )
+    H = len(f.hypothesis_names)
+    for i, _ in enumerate(strategies):
+        rec = run(jax.random.key(4), 0, i)
+        assert rec.posterior.shape == (3, H) and rec.log_evidence.shape == (3, H)
+        a = np.asarray(rec.action)
+        assert np.all(np.asarray(rec.valid)[np.arange(2), a])  # chosen actions are valid
+        np.testing.assert_allclose(np.asarray(rec.posterior).sum(-1), 1.0, atol=1e-5)
+        np.testing.assert_array_equal(np.asarray(rec.log_evidence[0]), 0.0)
+        again = run(jax.random.key(4), 0, i)
+        np.testing.assert_array_equal(np.asarray(again.action), a)
