@@ -174,7 +174,7 @@ def test_posterior_maps_titles_and_colourbars():
 
     fig = F.posterior_maps_figure(
         [
-            (A.occam_models(), A.Gaussian(np.eye(2))),
+            (A.occam_models(), A.Gaussian(cov=np.eye(2))),
             (A.occam_models(), A.Disc(0.5)),
             (A.projection_models(), A.Disc(0.5)),
         ],

@@ -179,7 +179,7 @@ def model_panels(models, obs, rho: float = 0.5, *, suptitle=None):
     import matplotlib.pyplot as plt
 
     o = check_observation(obs)
-    rho = observation_model("disc", rho=rho).rho
+    rho = observation_model("disc", rho=rho).radius
     if len(models) != 2 or not all(m.affine for m in models):
         raise ValueError("model_panels draws exactly two affine static models")
     fig, axes = plt.subplots(2, 2, figsize=(9, 8.5), layout="constrained")

@@ -83,7 +83,7 @@ def occam_ratios(obs, rho: float) -> dict:
     (fraction of the prismatic configuration segment).
     """
     o = check_observation(obs)
-    rho = observation_model("disc", rho=rho).rho
+    rho = observation_model("disc", rho=rho).radius
     area = circle_rectangle_area(o, rho, (-1.0, -1.0), (1.0, 1.0))
     d = abs(o[1])
     half = math.sqrt(max(rho**2 - d**2, 0.0))

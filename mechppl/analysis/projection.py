@@ -59,7 +59,7 @@ def projection_ratios(obs, rho: float) -> dict:
     ``"free"`` = area(disc(o, ρ) ∩ [−1, 1]²)/4, ``"scaled_free"`` = area(disc(2o, 2ρ) ∩
     [−1, 1]²)/4. p(o | M) = fraction / (πρ²) for both."""
     o = check_observation(obs)
-    rho = observation_model("disc", rho=rho).rho
+    rho = observation_model("disc", rho=rho).radius
     sq = ((-1.0, -1.0), (1.0, 1.0))
     return {
         "free": circle_rectangle_area(o, rho, *sq) / 4.0,

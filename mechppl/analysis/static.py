@@ -10,8 +10,12 @@ and with model priors P(M) the posterior is P(M | o) ∝ P(M) p(o | M). The thes
 the *evidence terms* P(M) p(o | M) (e.g. ½·¼·∫∫N = 0.058 for the free model at
 o = (0.1, 0.1)); :class:`Comparison` reports both, under distinct names.
 
-Observation models: :class:`Gaussian` (any positive-definite covariance) and :class:`Disc`
-(Eq. 4.7: uniform within radius ρ of o*, density 1/(πρ²)).
+Observation models: :class:`Gaussian` (``Gaussian(cov=Σ)``, any positive-definite
+covariance, or ``Gaussian(sigma)``) and :class:`Disc` (Eq. 4.7: uniform within radius ρ of
+o*, density 1/(πρ²), the closed disc ‖o − o*‖ ≤ ρ). They are the package's one observation
+model, :mod:`mechppl.models.observation` (the world, the programs and the filters use the
+same classes), re-exported here; their float64 ``logpdf`` is what the quadrature below
+integrates. :func:`observation_model` builds one from a name and ``rho``/``cov``.
 
 Three ways to compute p(o | M), each independent of the others:
 
@@ -38,81 +42,39 @@ from typing import NamedTuple
 import numpy as np
 from scipy import integrate, special
 
+from mechppl.models.observation import Disc, Gaussian, ObservationModel
+
 _TINY_LOG = math.log(np.finfo(float).tiny)
 
 
 # --------------------------------------------------------------------------- observation
-@dataclass(frozen=True)
-class Gaussian:
-    """Gaussian observation model o ~ N(o*, cov); ``cov`` is a positive-definite (2, 2) [m²]
-    (a scalar means cov·I)."""
-
-    cov: tuple = ((1.0, 0.0), (0.0, 1.0))
-
-    def __post_init__(self):
-        c = np.asarray(self.cov, dtype=float)
-        if c.ndim == 0:
-            c = float(c) * np.eye(2)
-        if c.shape != (2, 2) or not np.all(np.isfinite(c)):
-            raise ValueError(f"cov must be a finite (2, 2) matrix or a scalar; got shape {c.shape}")
-        if not np.allclose(c, c.T, rtol=0, atol=1e-12 * max(1.0, np.abs(c).max())):
-            raise ValueError("cov must be symmetric")
-        if np.linalg.eigvalsh(c).min() <= 0:
-            raise ValueError(f"cov must be positive definite; eigenvalues {np.linalg.eigvalsh(c)}")
-        object.__setattr__(self, "cov", tuple(map(tuple, c)))
-
-    @property
-    def matrix(self) -> np.ndarray:
-        return np.asarray(self.cov)
-
-    def logpdf(self, o, ostar) -> np.ndarray:
-        """log N(o; o*, cov) with broadcasting over leading axes of (…, 2) inputs."""
-        d = np.asarray(o, float) - np.asarray(ostar, float)
-        c = self.matrix
-        sol = np.linalg.solve(c, d[..., None])[..., 0]
-        return -0.5 * np.sum(d * sol, -1) - 0.5 * math.log(np.linalg.det(2 * np.pi * c))
-
-    @property
-    def name(self) -> str:
-        return "gaussian"
-
-
-@dataclass(frozen=True)
-class Disc:
-    """Disc observation model of Eq. 4.7: p(o | o*) = 1/(πρ²) if ‖o − o*‖ < ρ, else 0."""
-
-    rho: float = 0.5
-
-    def __post_init__(self):
-        r = float(self.rho)
-        if not np.isfinite(r) or r <= 0:
-            raise ValueError(f"rho must be a positive finite radius [m]; got {self.rho!r}")
-        object.__setattr__(self, "rho", r)
-
-    def logpdf(self, o, ostar) -> np.ndarray:
-        d = np.linalg.norm(np.asarray(o, float) - np.asarray(ostar, float), axis=-1)
-        return np.where(d < self.rho, -math.log(math.pi * self.rho**2), -np.inf)
-
-    @property
-    def name(self) -> str:
-        return "disc"
-
-
-ObservationModel = Gaussian | Disc
 
 
 def observation_model(observation: str | ObservationModel = "gaussian", *, rho=None, cov=None):
-    """Build an observation model from a name (``"gaussian"``/``"disc"``) and ``rho``/``cov``."""
+    """Build an observation model from a name (``"gaussian"``/``"disc"``) and ``rho``/``cov``.
+
+    ``"gaussian"``: ``Gaussian(cov=cov)``, default ``cov = I`` [m²]; ``"disc"``:
+    ``Disc(rho)``, radius ρ [m] (the thesis's symbol), default 0.5 m (Figs. 4-3/4-4). A model
+    object is returned as is.
+
+    Raises:
+        ValueError: an unknown name, ``rho`` for the Gaussian or ``cov`` for the disc, or a
+        ``rho`` that is not a positive finite radius.
+    """
     if isinstance(observation, Gaussian | Disc):
         return observation
     if observation == "gaussian":
         if rho is not None:
             raise ValueError("rho applies to the disc observation model, not the gaussian one")
-        return Gaussian(np.eye(2) if cov is None else cov)
+        return Gaussian(cov=np.eye(2) if cov is None else cov)
     if observation == "disc":
         if cov is not None:
             raise ValueError("cov applies to the gaussian observation model, not the disc one")
-        return Disc(0.5 if rho is None else rho)
+        rho = 0.5 if rho is None else rho
+        try:
+            return Disc(rho)
+        except ValueError:
+            raise ValueError(f"rho must be a positive finite radius [m]; got {rho!r}") from None
     raise ValueError(f"unknown observation model {observation!r} (known: gaussian, disc)")
 
 
@@ -313,7 +275,7 @@ def log_marginal_likelihood_batch(
             with np.errstate(divide="ignore"):
                 lp = np.log(np.clip(p, 0, None))
         return lp + log_det - log_v
-    rho = observation.rho
+    rho = observation.radius
     log_norm = -math.log(math.pi * rho**2)
     if model.dim == 1:
         length = chord_length(o, rho, a[:, 0], b, lo[0], hi[0])
@@ -426,7 +388,7 @@ def _quad_log_ml(model: StaticModel, observation, o) -> float:
         y = o - np.asarray(model.offset)
         t0 = float(y @ a / (a @ a))
         d2 = float(y @ y - (a @ a) * t0**2)
-        h = math.sqrt(max(observation.rho**2 - d2, 0) / (a @ a))
+        h = math.sqrt(max(observation.radius**2 - d2, 0) / (a @ a))
         points = [[t0 - h, t0 + h]]
     val = _nquad(f, model, points)
     with np.errstate(divide="ignore"):
@@ -439,7 +401,7 @@ def _quad_disc_affine2(model, observation, o) -> float:
     mass integral; the caller subtracts the prior mass)."""
     a = np.asarray(model.matrix)
     y = o - np.asarray(model.offset)
-    rho = observation.rho
+    rho = observation.radius
     lo, hi = model.lower, model.upper
     c1, c2 = a[:, 0], a[:, 1]
     # ‖θ₁c1 + θ₂c2 − y‖² < ρ²  ⇔  q2 θ₂² + 2 q1(θ₁) θ₂ + q0(θ₁) < 0
@@ -584,8 +546,10 @@ class MCEstimate(NamedTuple):
 def static_program(model: StaticModel, observation: ObservationModel, obs=None):
     """NumPyro program of a static model: θ ~ U(box), o* = f(θ), o ~ p(· | o*) (site "obs").
 
-    The disc observation model enters as a ``numpyro.factor`` (site ``"obs_disc"``) when
-    ``obs`` is given; generation (``obs=None``) samples o* only.
+    The observation site is the model's own NumPyro distribution
+    (``observation.distribution(o*)``: ``Normal(o*, σ).to_event(1)`` for an isotropic
+    Gaussian, ``MultivariateNormal(o*, Σ)`` otherwise, the uniform disc for :class:`Disc`),
+    observed when ``obs`` is given, sampled otherwise.
     """
     import jax.numpy as jnp
     import numpyro
@@ -598,17 +562,9 @@ def static_program(model: StaticModel, observation: ObservationModel, obs=None):
     )
     ostar = jnp.asarray(model.matrix) @ theta + jnp.asarray(model.offset)
     numpyro.deterministic("ostar", ostar)
-    if isinstance(observation, Gaussian):
-        numpyro.sample(
-            "obs",
-            dist.MultivariateNormal(ostar, jnp.asarray(observation.matrix)),
-            obs=None if obs is None else jnp.asarray(obs),
-        )
-    elif obs is not None:
-        inside = jnp.linalg.norm(jnp.asarray(obs) - ostar) < observation.rho
-        numpyro.factor(
-            "obs_disc", jnp.where(inside, -jnp.log(jnp.pi * observation.rho**2), -jnp.inf)
-        )
+    numpyro.sample(
+        "obs", observation.distribution(ostar), obs=None if obs is None else jnp.asarray(obs)
+    )
 
 
 def monte_carlo_evidence(

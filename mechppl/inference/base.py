@@ -24,6 +24,15 @@ from typing import Any, Protocol, runtime_checkable
 import jax
 import jax.numpy as jnp
 
+# the unexplained-data floor belongs to the observation model; re-exported here, where the
+# filters and their tests have always found it
+from mechppl.models.observation import (  # noqa: F401
+    UNEXPLAINED_TAIL,
+    Disc,
+    Gaussian,
+    unexplained_log_lik,
+)
+
 State = Any  # a NamedTuple pytree
 
 
@@ -69,38 +78,28 @@ def entropy(p, axis=-1):
     return -jnp.sum(jnp.where(p > 0, p * jnp.log(jnp.where(p > 0, p, 1.0)), 0.0), axis=axis)
 
 
-#: Tail probability below which a step's observation counts as unexplained.
-UNEXPLAINED_TAIL = 1e-6
-
-
-def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
-    """Log-likelihood floor [nats] for one 2-D observation under N(h, σ_obs² I).
-
-    For o ~ N(h, σ² I), d²/σ² is χ²(2), so P(d²/σ² > q) = exp(−q/2). The log density at the
-    distance whose tail probability is ``tail`` is ``−log(2π σ²) + log(tail)``. A step whose
-    *best* log-likelihood over every hypothesis and every cell or particle falls below this
-    floor is one that no hypothesis explains (issue #8 item 6): the filters count such steps
-    in their state and report them (``n_unexplained``), and the user layers warn.
-    """
-    s2 = jnp.asarray(sigma_obs) ** 2
-    return -jnp.log(2.0 * jnp.pi * s2) + jnp.log(tail)
-
-
 class NoHypothesisExplainsData(UserWarning):
     """Warned when an observation lies far outside what every hypothesis allows."""
 
 
-def diagnose_unexplained(n_unexplained, t, sigma_obs) -> str:
+def diagnose_unexplained(n_unexplained, t, observation: Gaussian | Disc) -> str:
     """The one-line reading of a filter's ``n_unexplained`` (concrete; scalar or batched).
 
     Every filter's ``diagnosis(state)`` is this, so the grid filter and the particle bank
     answer in the same words, e.g. ``"no hypothesis explains the data: 2 of 7 observations
-    lie beyond what the noise model allows (sigma_obs = 0.1 m, tail 1e-06); ..."``.
+    lie beyond what the noise model allows (sigma_obs = 0.1 m, tail 1e-06); ..."`` for a
+    :class:`~mechppl.models.observation.Gaussian` and ``"... allows (disc radius 0.03 m)"``
+    for a :class:`~mechppl.models.observation.Disc`.
+
+    Args:
+        n_unexplained: the state's count, () or batched (R,).
+        t: the state's number of updates, of the same shape.
+        observation: the filter's observation model (its ``floor_note()`` names it).
     """
     import numpy as np
 
     n, t = np.asarray(n_unexplained), np.asarray(t)
-    tail = f"(sigma_obs = {float(sigma_obs):g} m, tail {UNEXPLAINED_TAIL:g})"
+    tail = f"({observation.floor_note()})"
     advice = (
         "; the posterior only ranks wrong models (check units, the noise setting, or add a "
         "mechanism type)"

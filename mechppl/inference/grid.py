@@ -15,13 +15,20 @@ conserved inside each pair. Because types and parameters never change, the trans
 is block-diagonal by pair: the cost is Σ_b n_b², computed per type group as a batched
 ``(G, n, n)`` log-sum-exp (pairs of a type are padded to the group's largest grid).
 
-Update: add ``log N(o; h_j, σ_obs² I)``; the log-sum-exp over a pair's cells is that
-step's log normaliser, accumulated into the pair's log evidence. Everything stays in log
-space. An observation whose likelihood would underflow in linear float arithmetic under
-every cell of every pair is counted in ``GridState.n_underflow`` (the log-space update is
-still exact); one that gives a non-finite log-likelihood under a pair (|o| ~ 1e19 m in
-float32) leaves that pair's belief at its prediction and its evidence unchanged, and is
-counted in ``GridState.n_impossible``, so the posterior always stays a valid distribution.
+Update: add the observation model's ``log p(o | h_j)`` (:mod:`mechppl.models.observation`:
+``log N(o; h_j, σ_obs² I)`` by default, or the disc of thesis Eq. 4.7, ``log 1/(π r²)``
+inside the closed disc ‖o − h_j‖ ≤ r and −inf outside); the log-sum-exp over a pair's
+cells is that step's log normaliser, accumulated into the pair's log evidence. Everything
+stays in log space. Under the disc model an observation outside every cell's disc of a pair
+has zero likelihood under that pair: its log evidence becomes −inf (the pair is ruled out
+and stays so; its cell belief keeps the prediction, no 0/0), as in the particle bank.
+An observation whose likelihood would underflow in linear float arithmetic under every
+cell of every pair is counted in ``GridState.n_underflow`` (the log-space update is still
+exact); one that gives a non-finite log-likelihood under a pair (|o| ~ 1e19 m in float32,
+Gaussian model) leaves that pair's belief at its prediction and its evidence unchanged, and
+is counted in ``GridState.n_impossible``, so the posterior always stays a valid
+distribution (if every pair is ruled out, :meth:`GridFilter.log_posterior` returns the
+prior).
 
 Normalisation (issue #8): every ``x − logsumexp(x)`` is computed as
 ``(x − max x) − log Σ exp(x − max x)`` (:func:`log_normalise`). The textbook form adds
@@ -34,7 +41,9 @@ to float precision whatever the observation.
 Unexplained observations (issue #8): a step whose best log-likelihood, over every pair and
 every cell the pair's *prediction* gives non-negligible mass (≥ ``UNEXPLAINED_TAIL / n``
 for a group of n cells per pair, so the neglected cells hold at most that tail in total),
-is below :func:`~mechppl.inference.base.unexplained_log_lik` is counted in
+is below the observation model's ``unexplained_floor()`` (Gaussian:
+:func:`~mechppl.inference.base.unexplained_log_lik`; disc: one nat below the in-disc
+density, so "no predicted cell's disc holds o") is counted in
 ``GridState.n_unexplained``. The predicted cells, not all cells, are the right set: the free
 type's grid tiles the whole workspace, so "some cell is near o" holds for almost every
 observation and would only catch data outside the grid; "some *predicted* cell is near o"
@@ -75,13 +84,13 @@ from mechppl.inference.base import (
     UNEXPLAINED_TAIL,
     diagnose_unexplained,
     jitted_methods,
-    unexplained_log_lik,
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
 from mechppl.inference.grid_rules import get_grid_rule
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
 from mechppl.models.noise import Noise
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
 
 #: Default spacing of the configuration grid [m of handle travel].
 DEFAULT_RESOLUTION: float = 0.03
@@ -89,7 +98,7 @@ DEFAULT_RESOLUTION: float = 0.03
 DEFAULT_MARGIN: float = 0.03
 #: Default filter noise (thesis §3.2.4): σ_trans = 0.01 m, σ_obs = 0.10 m.
 DEFAULT_NOISE: Noise = Noise(0.01, 0.10)
-#: Smallest filter noise accepted, σ_trans and σ_obs [m] (0.1 mm). Below it a float32
+#: Smallest filter noise accepted, σ_trans, σ_obs and a disc radius [m] (0.1 mm). Below it a float32
 #: log-likelihood of a workspace-sized distance (d²/2σ² ≳ 4e6 nats for d = 0.3 m) carries a
 #: rounding error of ≳ 0.25 nats, so the posterior would be decided by rounding; no sensor
 #: or controller in the thesis's setting is that precise (the world's noise is 1 cm).
@@ -113,12 +122,14 @@ class GridState(NamedTuple):
         log_evidence: (H,) running log p(o_1:t | pair, a_0:t-1) per pair [nats].
         t: () int32, number of updates so far.
         n_underflow: () int32, updates whose observation would underflow in linear
-            arithmetic under every cell (handled exactly in log space).
+            arithmetic under every cell (handled exactly in log space; an exactly zero
+            likelihood under the disc model is not underflow).
         n_impossible: () int32, updates with a non-finite log-likelihood under some pair
-            (those pairs kept their prediction).
+            (those pairs kept their prediction). Under the disc model a pair with zero
+            likelihood in every cell is ruled out instead (log evidence −inf), not counted.
         n_unexplained: () int32, updates whose observation no hypothesis explains: the
             best log-likelihood over every pair's predicted cells (mass ≥ tail / n) is below
-            ``unexplained_log_lik(σ_obs)`` (see the module docstring).
+            the observation model's ``unexplained_floor()`` (see the module docstring).
     """
 
     log_belief: tuple
@@ -281,6 +292,12 @@ class GridFilter:
         cells: optional ``{index or name: configs (n, n_config)}`` overriding grids; the
             first row must be the start configuration.
         controller: the compliant controller used for nominal transitions.
+        observation: the observation model (:mod:`mechppl.models.observation`); ``None``
+            (default) is ``Gaussian(noise.sigma_obs)``. A ``Gaussian`` must be isotropic
+            with σ equal to ``noise.sigma_obs`` (two different σ are ambiguous:
+            ``ValueError``); a ``Disc(radius)`` (thesis Eq. 4.7) does not use
+            ``noise.sigma_obs`` (which is still validated) and needs a radius of at least
+            :data:`MIN_SIGMA`.
 
     Attributes:
         hypothesis_names / hypothesis_types: per pair, length H.
@@ -297,6 +314,7 @@ class GridFilter:
         prior=None,
         cells: dict | None = None,
         controller: Controller = DEFAULT_CONTROLLER,
+        observation: Gaussian | Disc | None = None,
     ):
         hyps = tuple(hypotheses)
         if not hyps:
@@ -307,7 +325,14 @@ class GridFilter:
         st, so = _check_sigma(noise[0], "sigma_trans"), _check_sigma(noise[1], "sigma_obs")
         self.hypotheses = hyps
         self.noise = Noise(st, so)
-        self._floor = float(unexplained_log_lik(so))  # a Python float: safe inside traces
+        self.observation = resolve_observation(observation, so, "the grid filter")
+        if isinstance(self.observation, Disc) and self.observation.radius < MIN_SIGMA:
+            raise ValueError(
+                f"the disc radius = {self.observation.radius:.3g} m is below the grid filter's "
+                f"floor of {MIN_SIGMA:g} m (MIN_SIGMA, as for sigma_obs): give the radius in "
+                "metres"
+            )
+        self._floor = self.observation.unexplained_floor()  # a Python float: safe in traces
         self.resolution = float(resolution)
         self.margin = float(margin)
         self.controller = controller
@@ -380,7 +405,8 @@ class GridFilter:
 
     # ------------------------------------------------------------------ identity
     def _content_key(self) -> tuple:
-        """What determines every computation: types, θ, cells, prior, noise, controller.
+        """What determines every computation: types, θ, cells, prior, noise, observation
+        model, controller.
 
         Two filters with equal keys compute the same thing, so they compare and hash equal
         and share the module-level jitted functions (:data:`_JITTED`): building a second
@@ -395,7 +421,13 @@ class GridFilter:
             (g.kind, g.pairs, digest(g.theta), digest(g.configs), digest(g.mask))
             for g in self.groups
         )
-        return (groups, digest(np.asarray(self.log_prior)), tuple(self.noise), self.controller)
+        return (
+            groups,
+            digest(np.asarray(self.log_prior)),
+            tuple(self.noise),
+            self.observation,
+            self.controller,
+        )
 
     def __hash__(self) -> int:
         return self._hash
@@ -432,7 +464,13 @@ class GridFilter:
     def __repr__(self):
         return (
             f"GridFilter({self.n_hypotheses} pairs, {self.n_cells} cells, "
-            f"resolution={self.resolution} m, margin={self.margin} m, noise={self.noise})"
+            f"resolution={self.resolution} m, margin={self.margin} m, noise={self.noise}"
+            + (
+                ""
+                if isinstance(self.observation, Gaussian)
+                else f", observation={self.observation}"
+            )
+            + ")"
         )
 
     # ------------------------------------------------------------------ core
@@ -479,9 +517,8 @@ class GridFilter:
         )
 
     def _loglik(self, g: _Group, obs):
-        s = self.noise.sigma_obs
-        d2 = jnp.sum((jnp.asarray(g.handles) - obs) ** 2, axis=-1)
-        ll = -0.5 * d2 / s**2 - jnp.log(2 * jnp.pi * s**2)
+        """log p(obs | cell handle) (G, n) under the observation model; padding −inf."""
+        ll = self.observation.log_prob(obs, jnp.asarray(g.handles))
         return jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)
 
     def update(self, key, state: GridState, target, obs) -> GridState:
@@ -511,7 +548,14 @@ class GridFilter:
             norm = jnp.where(ok[:, None], norm, lp)
             norm = jnp.where(mask, norm, _NEG_INF)
             new_lb.append(norm)
-            incs.append(jnp.where(ok, inc, 0.0))
+            if self.observation.bounded:
+                # zero likelihood under every cell of a pair is an outcome of a bounded
+                # model, not a numerical failure: the pair is ruled out (evidence −inf)
+                zero = inc == _NEG_INF
+                incs.append(jnp.where(ok, inc, jnp.where(zero, _NEG_INF, 0.0)))
+                ok = ok | zero
+            else:
+                incs.append(jnp.where(ok, inc, 0.0))
             max_ll.append(jnp.max(jnp.where(mask, ll, _NEG_INF)))
             # cells the prediction gives non-negligible mass: ≥ tail / n each, so the cells
             # left out hold at most `tail` of each pair's predicted mass
@@ -519,7 +563,10 @@ class GridFilter:
             best_ll.append(jnp.max(jnp.where(live, ll, _NEG_INF)))
             bad.append(jnp.any(~ok))
         inc = jnp.concatenate(incs)[self._inv]
-        underflow = jnp.max(jnp.stack(max_ll)) < _LOG_TINY
+        top = jnp.max(jnp.stack(max_ll))
+        underflow = top < _LOG_TINY
+        if self.observation.bounded:
+            underflow = underflow & jnp.isfinite(top)  # zero likelihood is not underflow
         impossible = jnp.any(jnp.stack(bad))
         unexplained = ~(jnp.max(jnp.stack(best_ll)) >= self.unexplained_floor)
         return GridState(
@@ -533,8 +580,10 @@ class GridFilter:
 
     @property
     def unexplained_floor(self) -> float:
-        """Per-step log-likelihood floor [nats]: ``unexplained_log_lik(σ_obs)``; a step whose
-        best predicted-cell log-likelihood is below it counts as unexplained."""
+        """Per-step log-likelihood floor [nats], the observation model's
+        ``unexplained_floor()`` (Gaussian: ``unexplained_log_lik(σ_obs)``; disc:
+        ``−log(π r²) − 1``); a step whose best predicted-cell log-likelihood is below it
+        counts as unexplained."""
         return self._floor
 
     # --------------------------------------------------------- diagnosis
@@ -546,7 +595,7 @@ class GridFilter:
     def diagnosis(self, state: GridState) -> str:
         """A one-line human reading of ``n_unexplained`` (concrete state or batch; the
         wording of :func:`mechppl.inference.base.diagnose_unexplained`)."""
-        return diagnose_unexplained(state.n_unexplained, state.t, self.noise.sigma_obs)
+        return diagnose_unexplained(state.n_unexplained, state.t, self.observation)
 
     def warn_if_unexplained(self, state: GridState, *, stacklevel: int = 2) -> bool:
         """Warn ``NoHypothesisExplainsData`` with :meth:`diagnosis` if a concrete ``state``
@@ -666,7 +715,7 @@ class GridFilter:
     def sample_observation(self, key, state: GridState, target) -> jax.Array:
         """One draw (2,) from the discretised model's predictive: pair ~ posterior,
         cell ~ predicted belief of that pair (which includes the transition spread),
-        o ~ N(handle(cell), σ_obs² I)."""
+        o ~ the observation model about handle(cell)."""
         return _JITTED["sample_observation"](self, key, state, _check_point(target, "target"))
 
     def _sample_observation(self, key, state: GridState, target) -> jax.Array:
@@ -681,7 +730,7 @@ class GridFilter:
         )
         handles = jnp.concatenate([jnp.asarray(g.handles).reshape(-1, 2) for g in self.groups])
         j = jax.random.categorical(k1, logits)
-        return handles[j] + self.noise.sigma_obs * jax.random.normal(k2, (2,))
+        return self.observation.sample(k2, handles[j])
 
 
 #: One jitted function per read-out, with the filter as a static (hashable) argument: a

@@ -41,6 +41,7 @@ from mechppl.domain import check_targets
 from mechppl.inference.base import jitted_methods
 from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type
 from mechppl.models.noise import check_noise, config_difference
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
 
 _LOG2PI = float(np.log(2 * np.pi))
 
@@ -272,6 +273,12 @@ class QuadratureFilter:
         noise: the filter's noise.
         grids: optional dict name -> :class:`ThetaGrid` (default :func:`theta_grid`).
         nodes: configuration quadrature nodes.
+        controller: the compliant controller.
+        observation: ``None`` (default: ``Gaussian(noise.sigma_obs)``) or an isotropic
+            :class:`~mechppl.models.observation.Gaussian` with σ equal to
+            ``noise.sigma_obs``. The x-integral is a closed-form Gaussian convolution, so a
+            ``Disc`` is refused (``ValueError``; the grid filter and the particle bank
+            take it).
     """
 
     def __init__(
@@ -281,11 +288,21 @@ class QuadratureFilter:
         grids=None,
         nodes: int = 128,
         controller=DEFAULT_CONTROLLER,
+        observation: Gaussian | None = None,
     ):
         self.kinds = tuple(get_type(t) for t in types)
         self.hypothesis_names = tuple(k.name for k in self.kinds)
         self.hypothesis_types = self.hypothesis_names
         self.noise = check_noise(Noise(*noise), positive=True)
+        if isinstance(observation, Disc):
+            raise ValueError(
+                "the quadrature filter integrates the transition noise in closed form, which "
+                "needs a Gaussian observation model; use the grid filter or the particle "
+                "bank for the disc model"
+            )
+        self.observation = resolve_observation(
+            observation, self.noise.sigma_obs, "the quadrature filter"
+        )
         grids = grids or {}
         self.grids = tuple(grids.get(k.name) or theta_grid(k) for k in self.kinds)
         self.nodes = int(nodes)
@@ -294,6 +311,7 @@ class QuadratureFilter:
             self.kinds,
             tuple((_digest(g.theta), _digest(g.log_prior)) for g in self.grids),
             tuple(float(v) for v in self.noise),
+            self.observation,
             self.nodes,
             self.controller,
         )
@@ -325,7 +343,7 @@ class QuadratureFilter:
             jnp.asarray(target, float),
             jnp.asarray(obs, float),
             self.noise.sigma_trans,
-            self.noise.sigma_obs,
+            self.observation.sigma,
             1.0,
         )
 
@@ -362,7 +380,7 @@ class QuadratureFilter:
             if kind.n_config:
                 x = perturb(kind, keys[3 + 2 * i], theta, x, self.noise.sigma_trans)
             outs.append(kind.handle(theta, x))
-        return jnp.stack(outs)[h] + self.noise.sigma_obs * jax.random.normal(keys[1], (2,))
+        return self.observation.sample(keys[1], jnp.stack(outs)[h])
 
     def nominal_observations(self, state, target) -> jnp.ndarray:
         """Noise-free handle (H, 2) of each type's most probable cell moved to ``target``."""

@@ -23,8 +23,9 @@ index (the prior draw they descend from) for the single-run variance estimator i
 observation 100 m from every handle still gives a normalised posterior — one that is
 confident and meaningless. Each update therefore records the best per-particle
 log-likelihood max_{m,i} log p(o_t | x_t,i) over every type and particle
-(``BankTrace.best_log_lik``) and counts the steps where it falls below
-:func:`mechppl.inference.base.unexplained_log_lik` (``BankState.n_unexplained``);
+(``BankTrace.best_log_lik``) and counts the steps where it falls below the observation
+model's ``unexplained_floor()`` (Gaussian: :func:`mechppl.inference.base.unexplained_log_lik`;
+disc: one nat below the in-disc density) (``BankState.n_unexplained``);
 :meth:`ParticleBank.diagnosis` / :meth:`ParticleBank.explains_data` report it (as the
 grid filter's do) and the user-facing ``run``, ``run_replicates`` and ``update`` warn with
 :class:`~mechppl.inference.base.NoHypothesisExplainsData`. The check is on the particle
@@ -38,11 +39,17 @@ mechanism.
 return (with ``jax_enable_x64`` on, e.g. ``jnp.ones`` in a type's ``config_scale`` is
 float64); the bank casts at the model boundary so a float32 bank runs under x64.
 
+**Observation model.** ``observation=`` takes a
+:class:`~mechppl.models.observation.Gaussian` (default ``Gaussian(noise.sigma_obs)``, the
+program's model) or a :class:`~mechppl.models.observation.Disc` (uniform within a radius of
+the handle, thesis Eq. 4.7) from :mod:`mechppl.models.observation`, the objects the world,
+the program and the grid filter use.
+
 **Zero likelihood.** If every particle of a type gets zero likelihood (possible with the
-bounded ``observation="disc"`` model; the Gaussian one is never exactly zero in log
-space), the increment is −∞: its log evidence becomes −∞ and stays so, its weights are
-left unchanged (no 0/0), and the posterior gives it probability zero. If every type is
-dead, :meth:`ParticleBank.posterior` falls back to the prior over types (nothing is NaN).
+bounded ``Disc`` model; the Gaussian one is never exactly zero in log space), the
+increment is −∞: its log evidence becomes −∞ and stays so, its weights are left unchanged
+(no 0/0), and the posterior gives it probability zero. If every type is dead,
+:meth:`ParticleBank.posterior` falls back to the prior over types (nothing is NaN).
 
 Shapes: H types; per type θ (n, n_params), x (n, n_config). Units: metres and radians.
 One update is a pure jitted function, a run is a ``lax.scan``, replicates a ``vmap``.
@@ -63,7 +70,6 @@ from mechppl.domain import check_targets
 from mechppl.inference.base import (
     diagnose_unexplained,
     is_concrete,
-    unexplained_log_lik,
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
@@ -76,13 +82,12 @@ from mechppl.models.base import (
     check_prior_anchored,
 )
 from mechppl.models.noise import Noise, check_noise, get_noise, perturb
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
 from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE, get_type
 from mechppl.models.simulate import step_all
 
 #: The five-type bank of thesis §5.4.2.
 DEFAULT_TYPES: tuple[MechanismType, ...] = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1)
-
-_OBSERVATION_MODELS = ("gaussian", "disc")
 
 #: Smallest noise standard deviation (σ_trans, σ_obs) and disc radius a bank accepts [m].
 #: A float32 handle near the workspace (|h| ≲ 1 m) is resolved to ~6e-8 m and the
@@ -176,9 +181,13 @@ class ParticleBank:
         priors: optional tuple, one NumPyro distribution (event shape (n_params,)) or
             ``None`` per type, replacing the type's default prior.
         type_prior: optional prior probabilities over the types (H,), default uniform.
-        observation: ``"gaussian"`` (N(h, σ_obs² I), the program's model) or ``"disc"``
-            (uniform within radius ``disc_radius`` of the handle, thesis Eq. 4.7).
-        disc_radius: radius of the disc model [m], at least :data:`MIN_SIGMA`.
+        observation: the observation model from :mod:`mechppl.models.observation`:
+            ``None`` (default) is ``Gaussian(noise.sigma_obs)`` (N(h, σ_obs² I), the
+            program's model); a ``Gaussian`` must be isotropic with σ equal to
+            ``noise.sigma_obs`` (two different σ are ambiguous: ``ValueError``); a
+            ``Disc(radius)`` (uniform within ``radius`` of the handle, thesis Eq. 4.7) does
+            not use ``noise.sigma_obs`` and needs a radius of at least :data:`MIN_SIGMA`.
+            Anything else (e.g. a string) is a ``ValueError``.
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
     """
@@ -190,8 +199,7 @@ class ParticleBank:
     ess_threshold: float = 0.5
     priors: tuple | None = None
     type_prior: tuple[float, ...] | None = None
-    observation: str = "gaussian"
-    disc_radius: float = 0.03
+    observation: Gaussian | Disc | None = None
     dtype: str = "float32"
     controller: Controller = DEFAULT_CONTROLLER
 
@@ -248,14 +256,14 @@ class ParticleBank:
                     f"got {self.type_prior!r}"
                 )
             object.__setattr__(self, "type_prior", tuple(float(v) for v in tp / tp.sum()))
-        if self.observation not in _OBSERVATION_MODELS:
+        obs_model = resolve_observation(self.observation, noise.sigma_obs, "the particle bank")
+        if isinstance(obs_model, Disc) and obs_model.radius < MIN_SIGMA:
             raise ValueError(
-                f"unknown observation model {self.observation!r} (known: gaussian, disc)"
+                f"the disc radius = {obs_model.radius!r} m is below the smallest accepted "
+                f"{MIN_SIGMA:g} m: a float32 handle is only resolved to ~1e-7 m (give the "
+                "radius in metres)"
             )
-        if not (math.isfinite(self.disc_radius) and self.disc_radius >= MIN_SIGMA):
-            raise ValueError(
-                f"disc_radius must be finite and at least {MIN_SIGMA:g} m; got {self.disc_radius!r}"
-            )
+        object.__setattr__(self, "observation", obs_model)
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64'; got {self.dtype!r}")
 
@@ -373,12 +381,13 @@ class ParticleBank:
     def unexplained_floor(self) -> float:
         """Per-step log-likelihood floor [nats] below which no hypothesis explains o_t.
 
-        Gaussian model: :func:`~mechppl.inference.base.unexplained_log_lik` at σ_obs,
-        the log density at the distance whose χ²(2) tail is 1e-6 (5.26 σ_obs; −6.44 nats
-        at σ_obs = 0.01 m). Disc model: one nat below the in-disc density, so a
-        step is unexplained exactly when no particle's disc holds the observation.
+        The observation model's ``unexplained_floor()``. Gaussian model:
+        :func:`~mechppl.inference.base.unexplained_log_lik` at σ_obs, the log density at
+        the distance whose χ²(2) tail is 1e-6 (5.26 σ_obs; −6.44 nats at σ_obs = 0.01 m).
+        Disc model: one nat below the in-disc density, so a step is unexplained exactly
+        when no particle's disc holds the observation.
         """
-        return _unexplained_floor(self)
+        return self.observation.unexplained_floor()
 
     def explains_data(self, state: BankState) -> bool:
         """Whether every observation so far is explained by some hypothesis:
@@ -393,7 +402,7 @@ class ParticleBank:
         normalised (the least bad type wins) but ranks models none of which fits. The
         wording is :func:`mechppl.inference.base.diagnose_unexplained`'s, as the grid's.
         """
-        return diagnose_unexplained(state.n_unexplained, state.t, self.noise.sigma_obs)
+        return diagnose_unexplained(state.n_unexplained, state.t, self.observation)
 
     def warn_if_unexplained(self, state: BankState, *, stacklevel: int = 2) -> bool:
         """Warn :class:`~mechppl.inference.base.NoHypothesisExplainsData` with
@@ -576,22 +585,6 @@ def _init_impl(bank: ParticleBank, key) -> BankState:
 _init = jax.jit(_init_impl, static_argnums=0)
 
 
-def _unexplained_floor(bank: ParticleBank) -> float:
-    if bank.observation == "gaussian":
-        with jax.ensure_compile_time_eval():
-            return float(unexplained_log_lik(bank.noise.sigma_obs))
-    return -math.log(math.pi * bank.disc_radius**2) - 1.0
-
-
-def _log_lik(bank: ParticleBank, handles, obs):
-    d2 = jnp.sum((handles - obs) ** 2, axis=-1)
-    if bank.observation == "gaussian":
-        s2 = bank.noise.sigma_obs**2
-        return -0.5 * d2 / s2 - math.log(2 * math.pi * s2)
-    rho = bank.disc_radius
-    return jnp.where(d2 <= rho * rho, -math.log(math.pi * rho * rho), -jnp.inf).astype(d2.dtype)
-
-
 def _move(bank: ParticleBank, kind: MechanismType, key, theta, x, target):
     """Transition proposal for all particles of one type: (n, c) -> (n, c)."""
     n = theta.shape[0]
@@ -637,7 +630,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     dt = tp.log_w.dtype
     x = _move(bank, kind, k_mv, tp.theta, tp.x, target).astype(dt)
     hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
-    ll = _log_lik(bank, hs, obs).astype(dt)
+    ll = bank.observation.log_prob(obs, hs).astype(dt)
     a = tp.log_w + ll
     incr = logsumexp(a)
     ok = jnp.isfinite(incr)
@@ -655,7 +648,7 @@ def _step(bank: ParticleBank, key, state: BankState, target, obs):
     out = [_update_type(bank, h, tp, keys[h], target, obs) for h, tp in enumerate(state.types)]
     best = jnp.max(jnp.stack([b for _, b in out]))
     # NaN counts as unexplained too: only a best at or above the floor explains o_t
-    unexplained = ~(best >= _unexplained_floor(bank))
+    unexplained = ~(best >= bank.observation.unexplained_floor())
     new = BankState(
         tuple(tp for tp, _ in out), state.t + 1, state.n_unexplained + unexplained.astype(jnp.int32)
     )
@@ -710,13 +703,7 @@ def _sample_observation(bank: ParticleBank, key, state: BankState, target):
     cands = jnp.stack(cands)
     post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
     m = jax.random.categorical(keys[-2], jnp.log(post))
-    h = cands[m]
-    if bank.observation == "gaussian":
-        return h + bank.noise.sigma_obs * jax.random.normal(keys[-1], (2,), h.dtype)
-    ku, kr = jax.random.split(keys[-1])
-    ang = jax.random.uniform(ku, (), h.dtype, 0.0, 2 * jnp.pi)
-    rad = bank.disc_radius * jnp.sqrt(jax.random.uniform(kr, (), h.dtype))
-    return h + rad * jnp.stack([jnp.cos(ang), jnp.sin(ang)])
+    return bank.observation.sample(keys[-1], cands[m])
 
 
 _sample_observation = jax.jit(_sample_observation, static_argnums=0)

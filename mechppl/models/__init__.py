@@ -17,6 +17,7 @@ from mechppl.models.instances import (
 )
 from mechppl.models.latch import Latch1, Latch2
 from mechppl.models.noise import NOISE_PRESETS, Noise, NoiseSetting, get_noise, perturb
+from mechppl.models.observation import Disc, Gaussian
 from mechppl.models.program import mechanism_program, simulate_dataset
 from mechppl.models.registry import (
     FIXED,
@@ -53,6 +54,8 @@ __all__ = [
     "NoiseSetting",
     "get_noise",
     "perturb",
+    "Disc",
+    "Gaussian",
     "mechanism_program",
     "simulate_dataset",
     "FIXED",

@@ -7,7 +7,10 @@ around the handle (observed when data are given)::
     θ ~ prior
     x_0 = x₀(θ)
     x_t ~ N(step(θ, x_{t-1}, a_{t-1}), diag(σ_trans / scale(θ, ·))²)   t = 1..T
-    o_t ~ N(h(θ, x_t), σ_obs² I)
+    o_t ~ p(· | h(θ, x_t))      (default N(h, σ_obs² I); or the disc of Eq. 4.7)
+
+The observation density is the observation model's NumPyro distribution
+(:mod:`mechppl.models.observation`), the same object the world and the filters use.
 
 Sites: ``"theta"`` (n_params,), ``"x"`` (T, n_config), ``"obs"`` (T, 2). Fixed has no
 ``"x"`` site, free no ``"theta"``. The filters compute the evidence of exactly this program.
@@ -24,6 +27,7 @@ from numpyro.contrib.control_flow import scan
 from mechppl.domain import check_targets
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
 from mechppl.models.noise import Noise, check_noise, transition_scale
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
 from mechppl.models.registry import get_type
 
 
@@ -35,6 +39,7 @@ def mechanism_program(
     *,
     prior=None,
     controller: Controller = DEFAULT_CONTROLLER,
+    observation: Gaussian | Disc | None = None,
 ):
     """NumPyro model of one mechanism type over absolute targets (T, 2).
 
@@ -45,9 +50,13 @@ def mechanism_program(
         obs: optional (T, 2) observations to condition on.
         prior: optional NumPyro distribution over θ replacing the type's default.
         controller: the compliant controller.
+        observation: the observation model (:mod:`mechppl.models.observation`); ``None``
+            is ``Gaussian(noise.sigma_obs)``. A ``Gaussian`` must have σ = σ_obs
+            (``ValueError`` otherwise); a ``Disc`` does not use σ_obs.
     """
     kind = get_type(kind)
     noise = check_noise(Noise(*noise), positive=True)
+    observation = resolve_observation(observation, noise.sigma_obs, "the program")
     targets = jnp.asarray(targets)
     if obs is not None:
         obs = jnp.asarray(obs)
@@ -67,9 +76,7 @@ def mechanism_program(
             x = numpyro.sample("x", dist.Normal(nominal, scale).to_event(1))
         else:
             x = nominal
-        numpyro.sample(
-            "obs", dist.Normal(kind.handle(theta, x), noise.sigma_obs).to_event(1), obs=o
-        )
+        numpyro.sample("obs", observation.distribution(kind.handle(theta, x)), obs=o)
         return x, None
 
     scan(transition, x0, (targets, obs) if obs is not None else targets)
@@ -84,8 +91,10 @@ def simulate_dataset(
     *,
     prior=None,
     controller: Controller = DEFAULT_CONTROLLER,
+    observation: Gaussian | Disc | None = None,
 ) -> dict[str, np.ndarray]:
-    """Draw ``num_samples`` datasets from the program with ``numpyro.infer.Predictive``.
+    """Draw ``num_samples`` datasets from the program with ``numpyro.infer.Predictive``
+    (``observation`` as in :func:`mechanism_program`).
 
     Returns:
         dict of site name -> array with a leading (num_samples,) axis.
@@ -95,6 +104,12 @@ def simulate_dataset(
     tg = check_targets(targets)
     pred = Predictive(mechanism_program, num_samples=int(num_samples))
     out = pred(
-        key, get_type(kind), jnp.asarray(tg), Noise(*noise), prior=prior, controller=controller
+        key,
+        get_type(kind),
+        jnp.asarray(tg),
+        Noise(*noise),
+        prior=prior,
+        controller=controller,
+        observation=observation,
     )
     return {k: np.asarray(v) for k, v in out.items()}

@@ -6,7 +6,9 @@ The world runs the same mechanism code as the filters (thesis §3.2.5). Each act
 2. optional transition bias — the world moves only a fraction ``bias`` of the way from
    the current configuration to the nominal one (§5.3.1; ``bias=1`` is unbiased);
 3. transition noise (σ_trans in metres of handle travel, angles scaled and wrapped);
-4. observation: the handle position plus isotropic Gaussian noise σ_obs.
+4. observation: a draw of the world's observation model about the handle
+   (:mod:`mechppl.models.observation`): isotropic Gaussian noise σ_obs by default, or the
+   disc of thesis Eq. 4.7.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 from mechppl.domain import check_targets
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
 from mechppl.models.noise import Noise, check_noise, config_difference, perturb
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
 
 
 class WorldRun(NamedTuple):
@@ -48,15 +51,25 @@ class World:
         noise: the world's own noise (default: thesis ch. 3, observation noise 0.01 m).
         bias: fraction of the nominal move actually made, in [0, 1].
         controller: the compliant controller.
+        observation: the world's observation model (:mod:`mechppl.models.observation`);
+            ``None`` (default) is ``Gaussian(noise.sigma_obs)``. A ``Gaussian`` must be
+            isotropic with σ equal to ``noise.sigma_obs`` (two different σ are ambiguous:
+            ``ValueError``); a ``Disc`` does not use ``noise.sigma_obs``.
     """
 
     mechanism: Mechanism
     noise: Noise = Noise(0.0, 0.01)
     bias: float = 1.0
     controller: Controller = DEFAULT_CONTROLLER
+    observation: Gaussian | Disc | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "noise", check_noise(Noise(*self.noise)))
+        object.__setattr__(
+            self,
+            "observation",
+            resolve_observation(self.observation, self.noise.sigma_obs, "the world"),
+        )
         b = float(self.bias)
         if not np.isfinite(b) or not 0.0 <= b <= 1.0:
             raise ValueError(f"bias must be a fraction in [0, 1]; got {self.bias!r}")
@@ -96,7 +109,7 @@ class World:
             x,
             target,
             self.noise.sigma_trans,
-            self.noise.sigma_obs,
+            self.observation,
             self.bias,
         )
 
@@ -110,7 +123,7 @@ class World:
             self.mechanism.theta_array,
             jnp.asarray(tg),
             self.noise.sigma_trans,
-            self.noise.sigma_obs,
+            self.observation,
             self.bias,
         )
         x0 = self.start()
@@ -134,12 +147,28 @@ def _check_array(v, shape: tuple, name: str, what: str, dtype=None) -> jax.Array
     return jnp.asarray(v, dtype=dtype)
 
 
-def world_transition(kind, controller, key, theta, x, target, s_trans, s_obs, bias=1.0):
+def world_transition(kind, controller, key, theta, x, target, s_trans, observation, bias=1.0):
     """One action of the world, pure and traceable: ``(x_next (n_config,), obs (2,))``.
 
     ``World.step``/``World.run`` are this function jitted; studies that pick the true
     mechanism inside ``jit`` call it directly.
+
+    Args:
+        kind, controller: the mechanism type and the controller (static under ``jit``).
+        key: PRNG key (split into the transition's and the observation's).
+        theta: (n_params,) parameters; x: (n_config,) current configuration.
+        target: (2,) absolute target [m].
+        s_trans: σ_trans [m of handle travel] (may be traced).
+        observation: the observation model (:class:`~mechppl.models.observation.Gaussian`
+            or :class:`~mechppl.models.observation.Disc`; static under ``jit``); the
+            observation is ``observation.sample(k_obs, handle)``.
+        bias: fraction of the nominal move made, in [0, 1] (may be traced).
     """
+    if not isinstance(observation, Gaussian | Disc):
+        raise ValueError(
+            "world_transition's observation must be an observation model, Gaussian(sigma) or "
+            f"Disc(radius) from mechppl.models.observation; got {observation!r}"
+        )
     k1, k2 = jax.random.split(key)
     nominal = kind.step(theta, x, target, controller)
     if kind.n_config:
@@ -148,23 +177,23 @@ def world_transition(kind, controller, key, theta, x, target, s_trans, s_obs, bi
         moved = nominal
     x_next = perturb(kind, k1, theta, moved, s_trans)
     h = kind.handle(theta, x_next)
-    obs = h + s_obs * jax.random.normal(k2, (2,), dtype=h.dtype)
+    obs = observation.sample(k2, h)
     return x_next, obs
 
 
-_world_step = jax.jit(world_transition, static_argnums=(0, 1))
+_world_step = jax.jit(world_transition, static_argnums=(0, 1, 7))
 
 
-def _run_impl(kind, controller, key, theta, targets, s_trans, s_obs, bias):
+def _run_impl(kind, controller, key, theta, targets, s_trans, observation, bias):
     keys = jax.random.split(key, targets.shape[0])
 
     def body(x, inp):
         k, t = inp
-        x_next, o = world_transition(kind, controller, k, theta, x, t, s_trans, s_obs, bias)
+        x_next, o = world_transition(kind, controller, k, theta, x, t, s_trans, observation, bias)
         return x_next, (x_next, o)
 
     _, (xs, obs) = jax.lax.scan(body, kind.start(theta), (keys, targets))
     return xs, obs
 
 
-_world_run = jax.jit(_run_impl, static_argnums=(0, 1))
+_world_run = jax.jit(_run_impl, static_argnums=(0, 1, 6))

@@ -118,12 +118,12 @@ def world_step_fn(
     value overrides it. Same draws as ``World.step``."""
     w = as_world(world, noise, controller)
     kind, theta, c = w.mechanism.kind, w.mechanism.theta_array, w.mechanism.kind.n_config
-    s_trans, s_obs = w.noise.sigma_trans, w.noise.sigma_obs
+    s_trans = w.noise.sigma_trans
 
     def f(key, xpad, target, bias=None):
         b = w.bias if bias is None else bias
         x_next, obs = world_transition(
-            kind, w.controller, key, theta, xpad[:c], target, s_trans, s_obs, b
+            kind, w.controller, key, theta, xpad[:c], target, s_trans, w.observation, b
         )
         return jnp.pad(x_next, (0, 2 - c)), obs, kind.handle(theta, x_next)
 

@@ -55,7 +55,7 @@ def mc():
     for i, (obs, *_rest) in enumerate(THESIS):
         for j, m in enumerate(occam_models()):
             out[obs, m.name] = monte_carlo_evidence(
-                m, Gaussian(np.eye(2)), obs, jax.random.key(10 * i + j), num_samples=400_000
+                m, Gaussian(cov=np.eye(2)), obs, jax.random.key(10 * i + j), num_samples=400_000
             )
     return out
 
@@ -198,6 +198,6 @@ def test_weighted_prior_quadrature():
     from scipy.stats import norm
 
     ref = integrate.quad(lambda x: (1 + x) / 2 * norm.pdf(0.3 - x) * norm.pdf(0.2), -1, 1)[0]
-    assert math.exp(log_marginal_likelihood(m, Gaussian(np.eye(2)), (0.3, 0.2))) == pytest.approx(
-        ref, rel=1e-8
-    )
+    assert math.exp(
+        log_marginal_likelihood(m, Gaussian(cov=np.eye(2)), (0.3, 0.2))
+    ) == pytest.approx(ref, rel=1e-8)

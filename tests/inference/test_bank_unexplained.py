@@ -23,6 +23,7 @@ from mechppl.inference.base import NoHypothesisExplainsData, unexplained_log_lik
 from mechppl.inference.evidence import evidence_table, replicate_evidence, single_run_evidence
 from mechppl.inference.smc import MIN_SIGMA, ParticleBank
 from mechppl.models import FIXED, FREE, TABLE_3_2, Noise, World, get_noise
+from mechppl.models.observation import Disc
 
 NOISE = get_noise("thesis-ch5")
 TARGETS = np.array([[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.12]])
@@ -97,8 +98,7 @@ def test_disc_model_unexplained_iff_no_disc_holds_the_observation():
     b = ParticleBank(
         types=(FREE, FIXED),
         n_particles=200,
-        observation="disc",
-        disc_radius=0.03,
+        observation=Disc(0.03),
         noise=Noise(0.05, 0.01),
     )
     with pytest.warns(NoHypothesisExplainsData):
@@ -143,8 +143,10 @@ def test_absurd_noise_is_refused(field):
         with pytest.raises(ValueError, match=rf"{field} must be finite and positive"):
             make(bad)
     assert getattr(make(MIN_SIGMA).noise, field) == MIN_SIGMA == 1e-6
-    with pytest.raises(ValueError, match="disc_radius must be finite and at least 1e-06 m"):
-        ParticleBank(types=(FREE,), n_particles=8, observation="disc", disc_radius=1e-7)
+    with pytest.raises(
+        ValueError, match="disc radius = 1e-07 m is below the smallest accepted 1e-06 m"
+    ):
+        ParticleBank(types=(FREE,), n_particles=8, observation=Disc(1e-7))
 
 
 # ------------------------------------------------------------- posterior property test

@@ -35,6 +35,7 @@ from mechppl.models import (
     get_noise,
     mechanism_program,
 )
+from mechppl.models.observation import Disc
 
 NOISE = get_noise("thesis-ch5")  # filter σ_trans 0.10, σ_obs 0.01; world 0.025 / 0.01
 ST, SO = NOISE.filter
@@ -263,8 +264,7 @@ def test_zero_likelihood_type_is_dead_not_nan():
     b = ParticleBank(
         types=(FREE, FIXED),
         n_particles=500,
-        observation="disc",
-        disc_radius=0.03,
+        observation=Disc(0.03),
         noise=Noise(0.05, 0.01),
     )
     s = b.init(jax.random.key(0))

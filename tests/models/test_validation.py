@@ -65,7 +65,7 @@ def test_world_step_values_and_tracing_unchanged():
         x0,
         t,
         world.noise.sigma_trans,
-        world.noise.sigma_obs,
+        world.observation,
     )
     np.testing.assert_allclose(np.asarray(x1), np.asarray(xr), atol=1e-7)
     np.testing.assert_allclose(np.asarray(o1), np.asarray(orf), atol=1e-7)
