@@ -59,11 +59,11 @@ def bench_space(resolution, repeat):
         s = filt.update(key, s, jnp.array(t), jnp.array(o))
     tg, ob = jnp.array([0.0, -0.02]), jnp.array([0.02, 0.0])
     row = {"cells": filt.n_cells, "cost": filt.transition_cost, "resolution": resolution}
-    row["filter_step"] = timeit(filt.step, s, key, tg, ob, repeat=repeat)
+    row["filter_step"] = timeit(filt.update, key, s, tg, ob, repeat=repeat)
     targets, valid = candidate_targets(RELATIVE, jnp.array([0.09, 0.1]))
     for strat in ("random", "entropy", "racing"):
         sel = make_selector(filt, strat, k=10)
-        row[strat] = timeit(sel, s, key, targets, valid, repeat=max(3, repeat // 4))
+        row[strat] = timeit(sel, key, s, targets, valid, repeat=max(3, repeat // 4))
     # dense NumPy baseline (nominal next handles precomputed, as SIMTRANS is shared)
     n = filt.n_cells
     handles = np.concatenate([filt.cells(i)[1] for i in range(filt.n_hypotheses)])
