@@ -71,6 +71,7 @@ def test_racing_scores_are_nominal_distances(ff):
     assert set(picks) <= corners and len(set(picks)) >= 3  # ties broken at random
 
 
+@pytest.mark.slow  # test_entropy_score_equals_quadrature_expected_entropy: the same scores
 def test_entropy_vectorised_equals_loop_reference(ff):
     """vmap over actions and samples gives what the thesis's double loop gives."""
     s = ff.update(KEY, ff.init(KEY), jnp.array([0.12, 0.0]), jnp.array([0.05, 0.0]))
@@ -146,6 +147,7 @@ def test_closed_loop_racing_free_vs_fixed(ff):
     assert float(rec_fixed.posterior[-1, 1]) > 0.95
 
 
+@pytest.mark.slow  # racing's scores are checked exactly by test_racing_scores_are_nominal_distances
 def test_racing_picks_the_two_most_probable_of_many_pairs():
     """SELECTACTIONRACING (§3.6.2) over the ten pairs of Table 3.3: the score is the distance
     between the nominal observations of the two *most probable* pairs (top-2 found here

@@ -24,7 +24,7 @@ GRIDS = {"revolute": theta_grid("revolute", (40, 80)), "prismatic": theta_grid("
 TARGETS = np.array([[0.12, 0], [0.12, -0.12], [0, -0.12], [-0.12, 0.12], [0.12, 0.12]])
 
 
-@pytest.mark.parametrize("kind", [REVOLUTE, PRISMATIC])
+@pytest.mark.parametrize("kind", [REVOLUTE, pytest.param(PRISMATIC, marks=pytest.mark.slow)])
 def test_reference_matches_numpyro_importance_sampling(kind):
     """SPEC §5: the reference's T = 1 evidence equals simple importance sampling of
     `mechanism_program` from its prior (θ and x drawn by Predictive)."""

@@ -108,6 +108,7 @@ def test_disc_model_unexplained_iff_no_disc_holds_the_observation():
     assert b.unexplained_floor == pytest.approx(-math.log(math.pi * 0.03**2) - 1.0)
 
 
+@pytest.mark.slow  # the single-run flag and warning are checked by default
 def test_replicates_and_evidence_table_carry_the_flag():
     bank = ParticleBank(types=("free", "fixed", "prismatic"), n_particles=200)
     obs = np.array([[0.1, 0.0], [0.1, -0.1], [100.0, 0.0], [-0.1, 0.1]])
@@ -164,7 +165,12 @@ _offset = st.sampled_from([0.0, 1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e7])
 
 
 @pytest.mark.parametrize(
-    "dtype,sigma_obs", [("float32", MIN_SIGMA), ("float32", 0.01), ("float64", MIN_SIGMA)]
+    "dtype,sigma_obs",
+    [
+        pytest.param("float32", MIN_SIGMA, marks=pytest.mark.slow),
+        ("float32", 0.01),
+        pytest.param("float64", MIN_SIGMA, marks=pytest.mark.slow),
+    ],
 )
 @settings(
     max_examples=40,

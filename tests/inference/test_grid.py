@@ -196,6 +196,7 @@ def test_prediction_conserves_mass_per_pair(f33):
         )
 
 
+@pytest.mark.slow  # tests/studies/test_demo.py::test_latch2_single_trial_example covers it
 def test_latch2_slides_out_of_catch_on_grid():
     # SPEC §3: Latch 2 (Table 3.2) toward (0.12, -0.12) ends near (0.12, -0.10)
     filt = GridFilter(TABLE_3_2)

@@ -195,7 +195,10 @@ def test_bank_and_quadrature_agree_on_type_posterior(filters, traces, observatio
     assert np.all(np.abs(mean - q) < 4 * se + 0.02), (mean, se, q)
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize(
+    "name",  # the grid by default; the bank and the quadrature filter in the slow set
+    [n if n == "grid" else pytest.param(n, marks=pytest.mark.slow) for n in FILTERS],
+)
 def test_every_strategy_inside_the_closed_loop(filters, name):
     """Each registered built-in strategy drives each filter through the one closed loop
     (mechppl.studies.loop; one compile per filter, the strategies behind a lax.switch):

@@ -144,6 +144,7 @@ def test_latch_four_steps_matches_numpy_importance_sampling():
     assert abs(pooled[0] - ref) < 4 * math.hypot(se[0], ref_se) + 0.05
 
 
+@pytest.mark.slow  # the NumPy importance-sampling oracle (latch) checks a step by default
 def test_single_step_equals_numpyro_importance_sampling(bank):
     # SPEC §5: for T = 1 the bank's log Ẑ_m is importance sampling from the prior; the
     # observation log density of each particle from NumPyro's own trace of
@@ -199,6 +200,7 @@ def test_protocol_and_shapes(bank, reps):
     assert np.all(np.asarray(tr.resampled[:, 1:, 2]))  # σ_obs ≪ σ_trans: ESS < n/2 each step
 
 
+@pytest.mark.slow  # determinism: test_protocol's run/run_filter same-state test
 def test_same_seed_same_result(bank):
     obs = _data("table-3.2/revolute", 7)
     a = bank.run(jax.random.key(1), TARGETS, obs)[1].log_evidence
