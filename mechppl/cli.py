@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -34,6 +35,10 @@ FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
 #: The studies of ``mechppl.studies.thesis.STUDIES`` (static, so ``--help`` stays cheap;
 #: a test checks they agree).
 STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
+#: mechppl.models.noise.NOISE_PRESETS and "learned" (tests check the two agree; not
+#: imported here so that --help needs no JAX)
+STUDY_NOISE_CHOICES = ("thesis-ch3", "thesis-ch3-effective", "thesis-ch5", "none", "learned")
+SIGMA_RANGE = (1e-4, 10.0)  # [m]: the grid filter's smallest sigma to a 10 m noise
 COMMANDS = ("simulate", "instances", "demo", "study")
 
 _TARGETS_HELP = (
@@ -77,6 +82,23 @@ def _int_in(lo: int, hi: int, hint: str = "") -> Callable[[str], int]:
 
 
 _seed = _int_in(0, SEED_MAX, " (0 <= seed < 2**32)")
+
+
+def _positive_float(bounds: tuple[float, float], zero: bool = False) -> Callable[[str], float]:
+    """An argparse type: a noise level [m] in ``bounds`` (or exactly 0 if ``zero``)."""
+    lo, hi = bounds
+    what = f"{'0 or ' if zero else ''}a number of metres in {lo:g}..{hi:g}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(str(text).strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}; got {_short(text)}") from None
+        if not (math.isfinite(v) and (lo <= v <= hi or (zero and v == 0.0))):
+            raise argparse.ArgumentTypeError(f"must be {what}; got {_short(text)}")
+        return v
+
+    return parse
 
 
 def _add_seed(p) -> None:
@@ -277,7 +299,16 @@ def _prepare_study(args):
         "table.md",
         *(f"posterior_{s}.png" for s in spec.strategies),
         "strategies.png",
+        "reliability.png",
     ]
+    from mechppl.studies.thesis import study_noise
+
+    study_noise(  # a bad combination is a usage error before any work
+        args.noise,
+        sigma_obs=args.sigma_obs,
+        sigma_trans=args.sigma_trans,
+        world_sigma_obs=args.world_sigma_obs,
+    )
     for f in files:  # an old folder in the way of a file would fail only at the end
         _check_file(str(out / f), "--out")
 
@@ -292,6 +323,10 @@ def _prepare_study(args):
             k=args.k,
             out=out,
             progress=not args.no_progress,
+            noise=args.noise,
+            sigma_obs=args.sigma_obs,
+            sigma_trans=args.sigma_trans,
+            world_sigma_obs=args.world_sigma_obs,
         )
         names = summary.get("files") if isinstance(summary, dict) else None
         print(f"wrote {out}/: {', '.join(names or files)}")
@@ -429,6 +464,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", default=None, metavar="DIR", help="output folder (default study-<name>)"
     )
+    p.add_argument(
+        "--noise",
+        default="thesis-ch3",
+        choices=[*STUDY_NOISE_CHOICES],
+        help="noise of the filter and the world: a preset (thesis-ch3, the default: filter "
+        "sigma_obs 0.10 m as the thesis states, world 0.01 m; thesis-ch3-effective: filter "
+        "sigma_obs 0.055 m, which reproduces Table 3.4 within 0.04, not a thesis value) or "
+        "'learned': sigma_obs marginalised over a grid of 9 values (docs/grid.md)",
+    )
+    for flag, what, zero in (
+        ("--sigma-obs", "the filter's observation noise", False),
+        ("--sigma-trans", "the filter's transition noise", False),
+        ("--world-sigma-obs", "the simulated world's observation noise", True),
+    ):
+        p.add_argument(
+            flag,
+            type=_positive_float(SIGMA_RANGE, zero=zero),
+            default=None,
+            metavar="M",
+            help=f"{what} [m], overriding the preset's",
+        )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(prepare=_prepare_study)
     return parser

@@ -288,6 +288,44 @@ def test_study_names_are_the_studies():
     assert sorted(cli.STUDY_NAMES) == sorted(STUDIES)
 
 
+def test_study_noise_choices_are_the_presets_and_learned():
+    from mechppl.models.noise import NOISE_PRESETS
+    from mechppl.studies.thesis import LEARNED
+
+    assert cli.STUDY_NOISE_CHOICES == (*NOISE_PRESETS, LEARNED)
+
+
+def test_study_noise_options_reach_run_study(tmp_path, recorder):
+    argv = ["study", "thesis-3.6", "--out", str(tmp_path / "s"), "--noise", "learned"]
+    assert main([*argv, "--sigma-trans", "0.02", "--world-sigma-obs", "0.05"]) == 0
+    assert main(["study", "thesis-3.6", "--out", str(tmp_path / "t"), "--sigma-obs", "0.055"]) == 0
+    (_, kw), (_, kw2) = recorder
+    assert (kw["noise"], kw["sigma_trans"], kw["world_sigma_obs"], kw["sigma_obs"]) == (
+        "learned",
+        0.02,
+        0.05,
+        None,
+    )
+    assert kw2["noise"] == "thesis-ch3" and kw2["sigma_obs"] == 0.055
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [
+        (["--noise", "learned", "--sigma-obs", "0.05"], "learns sigma_obs"),
+        (["--noise", "thesis-ch9"], "--noise"),
+        (["--sigma-obs", "0"], "--sigma-obs"),
+        (["--sigma-obs", "-0.1"], "--sigma-obs"),
+        (["--sigma-obs", "nan"], "--sigma-obs"),
+        (["--sigma-trans", "11"], "--sigma-trans"),
+        (["--world-sigma-obs", "-1"], "--world-sigma-obs"),
+    ],
+)
+def test_study_noise_bad_input(extra, option, capsys, no_work):
+    rc, _, err = _run(["study", "thesis-3.6", *extra], capsys)
+    _assert_user_error(rc, err, option)
+
+
 # --- errors while working ---------------------------------------------------------------
 
 

@@ -275,6 +275,10 @@ class _Group(NamedTuple):
     mask: np.ndarray  # (G, n) bool
 
 
+#: transition kernels of :class:`GridFilter` (the second is a labelled ablation only)
+TRANSITIONS = ("normalised", "unnormalised-ablation")
+
+
 class GridFilter:
     """The discrete Bayes filter over model-parameter pairs (implements ``BeliefFilter``).
 
@@ -298,6 +302,11 @@ class GridFilter:
             ``ValueError``); a ``Disc(radius)`` (thesis Eq. 4.7) does not use
             ``noise.sigma_obs`` (which is still validated) and needs a radius of at least
             :data:`MIN_SIGMA`.
+        transition: ``"normalised"`` (default; each source cell's outgoing weights sum to
+            one, SPEC §5) or ``"unnormalised-ablation"`` — the thesis's BELIEFUPDATE kernel
+            taken literally (weights ∝ exp(−d²/2σ_trans²), never normalised, thesis §3.4),
+            which multiplies each pair's evidence by a data-independent factor. An
+            ablation for ``docs/grid.md``'s measurement, not a model to use.
 
     Attributes:
         hypothesis_names / hypothesis_types: per pair, length H.
@@ -315,7 +324,13 @@ class GridFilter:
         cells: dict | None = None,
         controller: Controller = DEFAULT_CONTROLLER,
         observation: Gaussian | Disc | None = None,
+        transition: str = "normalised",
     ):
+        if transition not in TRANSITIONS:
+            raise ValueError(
+                f"unknown transition {transition!r}; choose one of {', '.join(TRANSITIONS)}"
+            )
+        self.transition = transition
         hyps = tuple(hypotheses)
         if not hyps:
             raise ValueError("the hypothesis space is empty; give at least one mechanism")
@@ -427,6 +442,7 @@ class GridFilter:
             tuple(self.noise),
             self.observation,
             self.controller,
+            self.transition,
         )
 
     def __hash__(self) -> int:
@@ -502,7 +518,8 @@ class GridFilter:
         d2 = jnp.sum((nh[:, :, None, :] - hc[:, None, :, :]) ** 2, axis=-1)  # (G, src, dst)
         logw = -0.5 * d2 / self.noise.sigma_trans**2
         logw = jnp.where(jnp.asarray(g.mask)[:, None, :], logw, _NEG_INF)
-        logw, _ = log_normalise(logw, axis=-1)  # normalised per source
+        if self.transition == "normalised":
+            logw, _ = log_normalise(logw, axis=-1)  # normalised per source
         return logsumexp(lb[:, :, None] + logw, axis=1)  # (G, dst)
 
     def predict(self, state: GridState, target) -> tuple:

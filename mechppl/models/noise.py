@@ -32,9 +32,15 @@ class NoiseSetting(NamedTuple):
     world: Noise
 
 
-#: The thesis's two settings (SPEC §4 table) and a noiseless world.
+#: The thesis's two settings (SPEC §4 table), a noiseless world, and
+#: ``thesis-ch3-effective``: the ch. 3 world with a filter σ_obs of 0.055 m, which
+#: reproduces Table 3.4 within 0.04 (docs/grid.md, "the observation-noise finding") — a
+#: measured effective value, *not* the thesis's stated σ_obs (0.10 m, §3.2.5).
 NOISE_PRESETS: dict[str, NoiseSetting] = {
     "thesis-ch3": NoiseSetting("thesis-ch3", filter=Noise(0.01, 0.10), world=Noise(0.0, 0.01)),
+    "thesis-ch3-effective": NoiseSetting(
+        "thesis-ch3-effective", filter=Noise(0.01, 0.055), world=Noise(0.0, 0.01)
+    ),
     "thesis-ch5": NoiseSetting("thesis-ch5", filter=Noise(0.10, 0.01), world=Noise(0.025, 0.01)),
     "none": NoiseSetting("none", filter=Noise(0.01, 0.10), world=Noise(0.0, 0.0)),
 }

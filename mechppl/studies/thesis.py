@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +41,8 @@ from mechppl.actions import ABSOLUTE, RELATIVE, ActionSet
 from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
 from mechppl.io import atomic_write, check_output_dir, write_text
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3
-from mechppl.studies.loop import WORLD_NOISE_CH3, make_closed_loop
+from mechppl.models.noise import Noise, get_noise
+from mechppl.studies.loop import make_closed_loop
 
 #: Thesis §3.6.3, Tables 3.4–3.6 (per 100 runs per strategy).
 THESIS_3_6 = {
@@ -85,6 +87,117 @@ STUDIES: dict[str, StudySpec] = {
 }
 
 
+#: the noise option that makes the filter's σ_obs one more unknown (issue #10 item 4)
+LEARNED = "learned"
+
+
+@dataclass(frozen=True)
+class StudyNoise:
+    """The noise of a study: the filter's (``None`` when learned) and the world's.
+
+    Attributes:
+        name: the preset or ``"learned"``, with ``+overrides`` when options changed it.
+        filter: the filter's ``Noise`` [m], or ``None`` for learned noise.
+        world: the simulated world's ``Noise`` [m].
+        learned_sigma_obs: the σ_obs grid [m] of learned noise (empty otherwise).
+        learned_sigma_trans: the components' σ_trans [m] of learned noise.
+    """
+
+    name: str
+    filter: Noise | None
+    world: Noise
+    learned_sigma_obs: tuple = ()
+    learned_sigma_trans: float = 0.0
+
+    def describe(self) -> dict:
+        """JSON-ready description."""
+        if self.filter is None:
+            f = {
+                "learned_sigma_obs_m": list(self.learned_sigma_obs),
+                "sigma_trans_m": self.learned_sigma_trans,
+            }
+        else:
+            f = {"sigma_trans_m": self.filter.sigma_trans, "sigma_obs_m": self.filter.sigma_obs}
+        return {
+            "name": self.name,
+            "filter": f,
+            "world": {
+                "sigma_trans_m": self.world.sigma_trans,
+                "sigma_obs_m": self.world.sigma_obs,
+            },
+        }
+
+
+def study_noise(
+    noise: str = "thesis-ch3",
+    *,
+    sigma_obs: float | None = None,
+    sigma_trans: float | None = None,
+    world_sigma_obs: float | None = None,
+    world_sigma_trans: float | None = None,
+) -> StudyNoise:
+    """Resolve a study's noise from a preset name (or ``"learned"``) and overrides [m]."""
+    from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
+
+    overrides = {
+        "sigma_obs": sigma_obs,
+        "sigma_trans": sigma_trans,
+        "world_sigma_obs": world_sigma_obs,
+        "world_sigma_trans": world_sigma_trans,
+    }
+    for k2, v in overrides.items():
+        if v is not None and not (math.isfinite(float(v)) and float(v) >= 0):
+            raise ValueError(f"{k2} must be a finite non-negative noise [m]; got {v!r}")
+    for k2 in ("sigma_obs", "sigma_trans"):
+        if overrides[k2] is not None and float(overrides[k2]) <= 0:
+            raise ValueError(f"the filter's {k2} must be positive; got {overrides[k2]!r}")
+    learned = noise == LEARNED
+    if learned and sigma_obs is not None:
+        raise ValueError("noise 'learned' learns sigma_obs: do not also fix it with sigma_obs")
+    preset = get_noise("thesis-ch3" if learned else str(noise))
+    world = Noise(
+        preset.world.sigma_trans if world_sigma_trans is None else float(world_sigma_trans),
+        preset.world.sigma_obs if world_sigma_obs is None else float(world_sigma_obs),
+    )
+    st = preset.filter.sigma_trans if sigma_trans is None else float(sigma_trans)
+    changed = [k2 for k2, v in overrides.items() if v is not None]
+    name = (LEARNED if learned else preset.name) + "".join(f"+{k2}" for k2 in changed)
+    if learned:
+        return StudyNoise(name, None, world, tuple(DEFAULT_SIGMA_OBS), st)
+    so = preset.filter.sigma_obs if sigma_obs is None else float(sigma_obs)
+    return StudyNoise(name, Noise(st, so), world)
+
+
+def make_study_filter(
+    spec: StudySpec, noise: StudyNoise, *, resolution, margin, transition="normalised"
+):
+    """The study's grid filter, or for learned noise the exact marginal over σ_obs of one
+    grid filter per noise level (:func:`mechppl.inference.noise_marginal.learned_noise`)."""
+    if noise.filter is not None:
+        return GridFilter(
+            spec.pairs,
+            noise=noise.filter,
+            resolution=resolution,
+            margin=margin,
+            transition=transition,
+        )
+    from mechppl.inference.noise_marginal import learned_noise
+
+    return learned_noise(
+        lambda n: GridFilter(
+            spec.pairs, noise=n, resolution=resolution, margin=margin, transition=transition
+        ),
+        sigma_obs=noise.learned_sigma_obs,
+        sigma_trans=noise.learned_sigma_trans,
+    )
+
+
+def grid_of(filt) -> GridFilter:
+    """The grid filter behind a study filter (the first component of a noise marginal)."""
+    comps = getattr(filt, "components", None)
+    return comps[0] if comps is not None else filt
+
+
 def get_study(name: str) -> StudySpec:
     if name not in STUDIES:
         raise ValueError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
@@ -104,6 +217,12 @@ def run_study(
     margin: float = DEFAULT_MARGIN,
     figures: bool = True,
     verbose: bool = True,
+    noise: str = "thesis-ch3",
+    sigma_obs: float | None = None,
+    sigma_trans: float | None = None,
+    world_sigma_obs: float | None = None,
+    world_sigma_trans: float | None = None,
+    transition: str = "normalised",
 ) -> dict:
     """Run a chapter-3 study and write its outputs.
 
@@ -116,6 +235,17 @@ def run_study(
         out: output folder (``None``: write nothing).
         progress: show a tqdm progress bar.
         resolution, margin: grid settings [m].
+        noise: a noise preset of the filter and the world
+            (:data:`mechppl.models.noise.NOISE_PRESETS`: ``"thesis-ch3"``, the default;
+            ``"thesis-ch3-effective"``, σ_obs = 0.055 m, which reproduces Table 3.4 within
+            0.04 and is *not* the thesis's stated value; …) or ``"learned"``: the filter's
+            σ_obs is one more unknown, marginalised exactly over a grid
+            (:mod:`mechppl.inference.noise_marginal`), in the thesis's ch. 3 world.
+        sigma_obs, sigma_trans: override the filter's noise [m] (``sigma_obs`` not with
+            ``"learned"``; ``sigma_trans`` there sets every component's).
+        world_sigma_obs, world_sigma_trans: override the simulated world's noise [m].
+        transition: the grid's kernel, ``"normalised"`` or the labelled ablation
+            ``"unnormalised-ablation"`` (:class:`~mechppl.inference.grid.GridFilter`).
 
     Returns:
         The summary dict (also written to ``out/summary.json``).
@@ -130,7 +260,16 @@ def run_study(
         out = check_output_dir(out, "study output folder")
     created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
     t_start = time.perf_counter()
-    filt = GridFilter(spec.pairs, resolution=resolution, margin=margin)
+    setting = study_noise(
+        noise,
+        sigma_obs=sigma_obs,
+        sigma_trans=sigma_trans,
+        world_sigma_obs=world_sigma_obs,
+        world_sigma_trans=world_sigma_trans,
+    )
+    filt = make_study_filter(
+        spec, setting, resolution=resolution, margin=margin, transition=transition
+    )
     P = len(spec.pairs)
     runs = P * trials
     world_index = jnp.repeat(jnp.arange(P), trials)
@@ -148,7 +287,7 @@ def run_study(
         action_set=spec.action_set,
         steps=steps,
         k=k,
-        world_noise=WORLD_NOISE_CH3,
+        world_noise=setting.world,
     )
     key_sets = [
         jax.random.split(jax.random.fold_in(base, si), runs) for si in range(len(spec.strategies))
@@ -177,12 +316,31 @@ def run_study(
     bar.close()
     total = time.perf_counter() - t_start
     summary = summarise(
-        spec, filt, records, timing, trials=trials, steps=steps, k=k, seed=seed, total_seconds=total
+        spec,
+        filt,
+        records,
+        timing,
+        trials=trials,
+        steps=steps,
+        k=k,
+        seed=seed,
+        total_seconds=total,
+        noise=setting,
     )
     summary["mechppl_version"] = package_version()
     summary["created"] = created
     if out is not None:
-        ds = to_dataset(spec, filt, records, timing, trials=trials, seed=seed, k=k, created=created)
+        ds = to_dataset(
+            spec,
+            filt,
+            records,
+            timing,
+            trials=trials,
+            seed=seed,
+            k=k,
+            created=created,
+            noise=setting,
+        )
         summary["files"] = write_outputs(out, ds, summary, figures=figures)
     if verbose:
         print(format_table(summary))
@@ -195,9 +353,55 @@ def _p_true(rec, P, trials):
     return post[np.arange(post.shape[0]), :, true], true
 
 
-def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seconds) -> dict:
-    """Per-strategy numbers (JSON-ready)."""
+def calibration(rec, filt, P: int, trials: int, *, n_bins: int = 10) -> dict:
+    """Calibration of one strategy's runs (issue #10 item 3): every posterior entry of
+    steps 1..T as a forecast of "this pair is the true one"
+    (:mod:`mechppl.analysis.calibration`).
+
+    Returns ``ece`` (pooled over steps 1..T), ``ece_after_5``/``ece_after_10`` (one step:
+    independent runs), ``ece_consistency_q99`` (the 99 % quantile of the ECE a calibrated
+    forecaster with the same step-5 forecasts would show), ``log_score`` (mean −log P(true)
+    over steps 1..T [nats]) and ``log_score_by_step`` (steps 0..T), and the pooled
+    reliability table (``reliability``: forecast, frequency, count per bin).
+    """
+    from mechppl.analysis.calibration import consistency_ece, log_score, reliability
+
+    post = np.asarray(rec.posterior, float)  # (R, T+1, H)
+    true = np.repeat(np.arange(P), trials)
+    T = post.shape[1] - 1
+    pooled = post[:, 1:].reshape(-1, post.shape[-1])
+    truth = np.repeat(true, T)
+    rel = reliability(pooled, truth, n_bins=n_bins)
+    s5, s10 = min(5, T), min(10, T)
+    null5 = consistency_ece(post[:, s5], n_bins=n_bins, n_resamples=200, seed=0)
+    return {
+        "ece": rel.ece,
+        "ece_after_5": reliability(post[:, s5], true, n_bins=n_bins).ece,
+        "ece_after_10": reliability(post[:, s10], true, n_bins=n_bins).ece,
+        "ece_consistency_q99_after_5": float(np.quantile(null5, 0.99)),
+        "log_score": log_score(pooled, truth),
+        "log_score_by_step": [log_score(post[:, t], true) for t in range(T + 1)],
+        "reliability": {
+            "edges": [float(v) for v in rel.edges],
+            "forecast": [None if np.isnan(v) else float(v) for v in rel.forecast],
+            "frequency": [None if np.isnan(v) else float(v) for v in rel.frequency],
+            "count": [int(v) for v in rel.count],
+        },
+    }
+
+
+def summarise(
+    spec, filt, records, timing, *, trials, steps, k, seed, total_seconds, noise=None
+) -> dict:
+    """Per-strategy numbers (JSON-ready).
+
+    P(true) is the mean posterior of the true pair; P(MAP) the mean probability of the most
+    probable pair — the thesis's Table 3.4 metric ("the probability of the most likely
+    model-parameter pair", §3.6.3), equal to P(true) only in runs where the true pair is
+    the MAP; P(true type) the mean posterior mass on the true pair's type.
+    """
     P = len(spec.pairs)
+    grid = grid_of(filt)
     out = {
         "study": spec.name,
         "seed": int(seed),
@@ -205,28 +409,39 @@ def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seco
         "steps": steps,
         "k": k,
         "pairs": list(filt.hypothesis_names),
-        "cells": int(filt.n_cells),
-        "cells_per_pair": [int(v) for v in filt.sizes],
-        "resolution_m": filt.resolution,
-        "margin_m": filt.margin,
+        "cells": int(grid.n_cells),
+        "cells_per_pair": [int(v) for v in grid.sizes],
+        "resolution_m": grid.resolution,
+        "margin_m": grid.margin,
         "action_set": spec.action_set.mode,
+        "transition": grid.transition,
+        "noise": (noise or study_noise()).describe(),
         "total_seconds": total_seconds,
         "device": str(jax.devices()[0]),
         "strategies": {},
     }
+    types = np.asarray(filt.hypothesis_types)
+    same_type = types[:, None] == types[None, :]  # (H, H)
     curves = {}
     for strategy, rec in records.items():
         pt, true = _p_true(rec, P, trials)
-        final = rec.posterior[:, -1]
+        post = np.asarray(rec.posterior)
+        ptype = np.einsum("rth,rh->rt", post, same_type[true].astype(post.dtype))
+        final = post[:, -1]
         wrong = final.argmax(-1) != true
         curves[strategy] = pt.mean(0)
-        s5 = min(5, steps)
+        s5, s10 = min(5, steps), min(10, steps)
+        cal = calibration(rec, filt, P, trials)
         s = {
             "runs": int(pt.shape[0]),
             "p_true_after_5": float(pt[:, s5].mean()),
-            "p_true_after_10": float(pt[:, min(10, steps)].mean()),
-            "p_top_after_5": float(rec.posterior[:, s5].max(-1).mean()),
-            "p_top_after_10": float(rec.posterior[:, min(10, steps)].max(-1).mean()),
+            "p_true_after_10": float(pt[:, s10].mean()),
+            "p_map_after_5": float(post[:, s5].max(-1).mean()),
+            "p_map_after_10": float(post[:, s10].max(-1).mean()),
+            "p_true_type_after_5": float(ptype[:, s5].mean()),
+            "p_true_type_after_10": float(ptype[:, s10].mean()),
+            "ece": cal["ece"],
+            "log_score": cal["log_score"],
             "errors": int(wrong.sum()),
             "errors_per_100": float(100.0 * wrong.mean()),
             "misclassified": [
@@ -234,10 +449,11 @@ def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seco
                 for t, c in zip(true[wrong], final.argmax(-1)[wrong], strict=True)
             ],
             "p_true_by_step": [float(v) for v in pt.mean(0)],
+            "p_map_by_step": [float(v) for v in post.max(-1).mean(0)],
             "p_true_after_10_by_pair": {
-                filt.hypothesis_names[i]: float(pt[true == i, min(10, steps)].mean())
-                for i in range(P)
+                filt.hypothesis_names[i]: float(pt[true == i, s10].mean()) for i in range(P)
             },
+            "calibration": cal,
             **timing[strategy],
         }
         out["strategies"][strategy] = s
@@ -255,39 +471,56 @@ def summarise(spec, filt, records, timing, *, trials, steps, k, seed, total_seco
 
 
 def format_table(summary: dict) -> str:
-    """Markdown table of our numbers beside the thesis's."""
+    """Markdown table of our numbers beside the thesis's.
+
+    The thesis's Table 3.4 reports P(MAP) ("the probability of the most likely
+    model-parameter pair"); P(true) and P(true type) stand beside it, and the calibration
+    (ECE over steps 1..T, mean −log P(true)).
+    """
     name = summary["study"]
+    nz = summary.get("noise", {})
     lines = [
         f"{name}: {summary['trials']} trials x {len(summary['pairs'])} true pairs x "
         f"{summary['steps']} actions, {summary['cells']} cells, seed {summary['seed']}, "
-        f"{summary['total_seconds']:.1f} s end to end",
+        f"noise {nz.get('name', 'thesis-ch3')}, {summary['total_seconds']:.1f} s end to end",
         "",
     ]
     if name == "thesis-3.6":
         th = summary["thesis"]
         lines += [
-            "| strategy | P(true) after 5 (thesis) | after 10 (thesis) | "
-            "s/step (thesis) | errors/100 (thesis) |",
-            "|---|---|---|---|---|",
+            "| strategy | P(MAP) after 5 (thesis) | after 10 (thesis) | P(true) after 5 | "
+            "after 10 | P(true type) after 5 | after 10 | ECE | -log P(true) | s/step (thesis) "
+            "| errors/100 (thesis) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for s, v in summary["strategies"].items():
             t = th[s]
             lines.append(
-                f"| {s} | {v['p_true_after_5']:.2f} ({t['p_true_after_5']:.2f}) | "
-                f"{v['p_true_after_10']:.2f} ({t['p_true_after_10']:.2f}) | "
+                f"| {s} | {v['p_map_after_5']:.2f} ({t['p_true_after_5']:.2f}) | "
+                f"{v['p_map_after_10']:.2f} ({t['p_true_after_10']:.2f}) | "
+                f"{v['p_true_after_5']:.2f} | {v['p_true_after_10']:.2f} | "
+                f"{v['p_true_type_after_5']:.2f} | {v['p_true_type_after_10']:.2f} | "
+                f"{v['ece']:.3f} | {v['log_score']:.3f} | "
                 f"{v['seconds_per_step']:.2g} ({t['seconds_per_step']}) | "
                 f"{v['errors_per_100']:.0f} ({t['errors']}) |"
             )
+        lines += [
+            "",
+            "thesis: Table 3.4 (the probability of the most likely pair, i.e. P(MAP)), "
+            "Tables 3.5-3.6; ECE pooled over steps 1..T and all pairs",
+        ]
     else:
         th = summary["thesis"]
         lines += [
-            "| strategy | P(true) after 5 | after 10 | correct | s/step | "
-            "actions to random's final confidence |",
-            "|---|---|---|---|---|---|",
+            "| strategy | P(true) after 5 | after 10 | P(MAP) after 5 | after 10 | ECE | "
+            "-log P(true) | correct | s/step | actions to random's final confidence |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for s, v in summary["strategies"].items():
             lines.append(
                 f"| {s} | {v['p_true_after_5']:.2f} | {v['p_true_after_10']:.2f} | "
+                f"{v['p_map_after_5']:.2f} | {v['p_map_after_10']:.2f} | {v['ece']:.3f} | "
+                f"{v['log_score']:.3f} | "
                 f"{v['runs'] - v['errors']}/{v['runs']} | {v['seconds_per_step']:.2g} | "
                 f"{v.get('steps_to_random_final_confidence')} |"
             )
@@ -353,7 +586,7 @@ VARIABLE_ATTRS = {
 }
 
 
-def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, created=None):
+def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, created=None, noise=None):
     """All runs as a CF-1.10 ``xarray.Dataset``: dims (strategy, true_pair, trial) and
     ``push`` (1..T) or ``step`` (0..T, 0 = prior), plus hypothesis, xy, action_index.
 
@@ -365,7 +598,7 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
     import xarray as xr
 
     strategies = list(records)
-    P, H = len(spec.pairs), filt.n_hypotheses
+    P, H = len(spec.pairs), len(filt.hypothesis_names)
     names = list(filt.hypothesis_names)
 
     def stack(field, shape_tail):
@@ -417,7 +650,9 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
     version = package_version()
     if created is None:
         created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
-    from mechppl.studies.loop import WORLD_NOISE_CH3 as world
+    noise = noise or study_noise()
+    world, grid = noise.world, grid_of(filt)
+    fs = noise.filter
 
     settings = {
         "study": spec.name,
@@ -428,13 +663,16 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
         "strategies": ", ".join(strategies),
         "action_set": spec.action_set.mode,
         "pairs": int(P),
-        "cells": int(filt.n_cells),
-        "resolution_m": filt.resolution,
-        "margin_m": filt.margin,
+        "cells": int(grid.n_cells),
+        "resolution_m": grid.resolution,
+        "margin_m": grid.margin,
+        "noise_setting": noise.name,
         "world_sigma_trans_m": float(world.sigma_trans),
         "world_sigma_obs_m": float(world.sigma_obs),
-        "filter_sigma_trans_m": float(filt.noise.sigma_trans),
-        "filter_sigma_obs_m": float(filt.noise.sigma_obs),
+        "filter_sigma_trans_m": float(noise.learned_sigma_trans if fs is None else fs.sigma_trans),
+        # learned noise: -1 here, the grid in filter_learned_sigma_obs_m
+        "filter_sigma_obs_m": -1.0 if fs is None else float(fs.sigma_obs),
+        "filter_learned_sigma_obs_m": ", ".join(f"{v:g}" for v in noise.learned_sigma_obs),
     }
     ds.attrs.update(
         {
@@ -449,9 +687,14 @@ def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, create
             "date_created": created,
             "mechppl_version": version,
             **settings,
-            "noise": f"world sigma_trans {world.sigma_trans} m, sigma_obs {world.sigma_obs} m; "
-            f"filter sigma_trans {filt.noise.sigma_trans} m, sigma_obs "
-            f"{filt.noise.sigma_obs} m",
+            "noise": f"{noise.name}: world sigma_trans {world.sigma_trans} m, sigma_obs "
+            f"{world.sigma_obs} m; filter "
+            + (
+                f"sigma_trans {fs.sigma_trans} m, sigma_obs {fs.sigma_obs} m"
+                if fs is not None
+                else f"sigma_trans {noise.learned_sigma_trans} m, sigma_obs learned over "
+                f"{len(noise.learned_sigma_obs)} values"
+            ),
             "step_time_note": "amortised: batched run time / (runs * steps) [s]",
             "step_note": "step 0 is the prior; step t is after t actions (pushes 1..t)",
         }
@@ -473,6 +716,7 @@ def write_outputs(out, ds, summary: dict, *, figures: bool = True) -> list[str]:
     if figures:
         written += [p.name for p in plot_posteriors(ds, out)]
         written.append(plot_strategies(ds, out).name)
+        written.append(plot_reliability(summary, out).name)
     return sorted(written)
 
 
@@ -611,3 +855,33 @@ def plot_strategies(ds, out: Path) -> Path:
     from mechppl.plotting import save_figure
 
     return save_figure(strategies_figure(ds), Path(out) / "strategies.png", dpi=110)
+
+
+def reliability_study_figure(summary: dict):
+    """``reliability.png``: the pooled reliability diagram of every strategy (issue #10)."""
+    from mechppl.analysis.calibration import Reliability, reliability_figure
+
+    tables = {}
+    for s, v in summary["strategies"].items():
+        r = v["calibration"]["reliability"]
+        nan = float("nan")
+        tables[s] = Reliability(
+            np.asarray(r["edges"]),
+            np.array([nan if x is None else x for x in r["forecast"]]),
+            np.array([nan if x is None else x for x in r["frequency"]]),
+            np.asarray(r["count"]),
+            v["ece"],
+        )
+    nz = summary.get("noise", {}).get("name", "thesis-ch3")
+    return reliability_figure(
+        tables,
+        title=f"{summary['study']} (noise {nz}): P(pair) as a forecast of the true pair, "
+        f"steps 1..{summary['steps']}",
+    )
+
+
+def plot_reliability(summary: dict, out: Path) -> Path:
+    """``reliability.png`` in ``out`` (:func:`reliability_study_figure`); returns the path."""
+    from mechppl.plotting import save_figure
+
+    return save_figure(reliability_study_figure(summary), Path(out) / "reliability.png", dpi=110)

@@ -22,7 +22,10 @@ def test_presets_match_spec_table():
     ch3, ch5 = get_noise("thesis-ch3"), get_noise("thesis-ch5")
     assert ch3.filter == Noise(0.01, 0.10) and ch3.world == Noise(0.0, 0.01)
     assert ch5.filter == Noise(0.10, 0.01) and ch5.world == Noise(0.025, 0.01)
-    assert set(NOISE_PRESETS) == {"thesis-ch3", "thesis-ch5", "none"}
+    assert set(NOISE_PRESETS) == {"thesis-ch3", "thesis-ch3-effective", "thesis-ch5", "none"}
+    # the measured effective setting (docs/grid.md): the ch. 3 world, filter σ_obs 0.055
+    eff = get_noise("thesis-ch3-effective")
+    assert eff.filter == Noise(0.01, 0.055) and eff.world == ch3.world
     with pytest.raises(ValueError, match="unknown noise"):
         get_noise("thesis-ch4")
 

@@ -22,6 +22,7 @@ def test_small_study_outputs_structure_and_numbers(small36):
         "posterior_entropy.png",
         "posterior_racing.png",
         "posterior_random.png",
+        "reliability.png",
         "results.nc",
         "strategies.png",
         "summary.json",
@@ -59,6 +60,21 @@ def test_small_study_outputs_structure_and_numbers(small36):
         wrong = ds.map_pair.values[si, :, :, -1] != np.arange(10)[:, None]
         assert v["errors"] == int(wrong.sum())
         assert 0 < v["seconds_per_step"] < 1.0
+        # P(MAP), the thesis's Table 3.4 metric, from the stored posteriors
+        pm = ds.p_map.values[si]
+        assert v["p_map_after_5"] == pytest.approx(pm[:, :, 5].mean(), abs=1e-6)
+        assert v["p_map_after_10"] >= v["p_true_after_10"] - 1e-9  # P(MAP) >= P(true)
+        assert v["p_true_type_after_10"] >= v["p_true_after_10"] - 1e-9
+        # calibration recomputed from results.nc: every entry of steps 1..T a forecast
+        from mechppl.analysis.calibration import log_score, reliability
+
+        fc = ds.posterior.values[si][:, :, 1:].reshape(-1, 10)  # (pair*trial*T, H)
+        truth = np.repeat(np.arange(10), 10)  # trial = 1: rows pair-major, then step
+        assert v["ece"] == pytest.approx(reliability(fc, truth).ece, abs=1e-6)
+        assert v["log_score"] == pytest.approx(log_score(fc, truth), rel=1e-5)
+        assert len(v["calibration"]["log_score_by_step"]) == 11
+    assert summary["noise"]["name"] == "thesis-ch3"
+    assert summary["noise"]["filter"] == {"sigma_trans_m": 0.01, "sigma_obs_m": 0.1}
     table = (out / "table.md").read_text()
     assert "| racing |" in table and "(0.99)" in table
 

@@ -1,0 +1,256 @@
+"""Noise learned from the data: a filter whose noise level is one more unknown (issue #10 item 4).
+
+The thesis fixes the filter's noise (σ_obs = 0.10 m, σ_trans = 0.01 m in ch. 3) while the
+world's observation noise is 0.01 m (§3.2.5): the posterior is then exact for the wrong
+model, and under-confident. Here the noise level is put in the hypothesis space: K
+component filters, identical but for their noise (a grid of σ values with prior weights
+π_k), each run on the same data, and the noise *marginalised exactly*:
+
+    p(o_1:t | h)      = Σ_k π_k p(o_1:t | h, σ_k)            (the evidence averages over σ)
+    P(h | o_1:t)      ∝ P(h) p(o_1:t | h)
+    P(σ_k | o_1:t)    ∝ π_k Σ_h P(h) p(o_1:t | h, σ_k)
+
+so the evidence of each hypothesis is its own average over noise levels (a door's data may
+favour another σ than a latch's). Any :class:`~mechppl.inference.base.BeliefFilter`
+serves as the components — grid filters (thesis ch. 3) or particle banks (ch. 5) — as long
+as they share their hypotheses and their prior over them. The result is itself a
+``BeliefFilter`` (hashable, pure methods), so :func:`~mechppl.inference.run_filter`, the
+strategies and the closed loop take it unchanged.
+
+Build one over σ_obs with :func:`learned_noise` (e.g.
+``learned_noise(lambda n: GridFilter(TABLE_3_3, noise=n), sigma_obs=(0.01, ..., 0.15))``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mechppl.models.noise import Noise
+
+#: the σ_obs grid of ``--noise learned`` [m]: log-spaced from 5 mm to 20 cm (9 values),
+#: covering the thesis world's 0.01 m and its filter's 0.10 m with room on both sides
+DEFAULT_SIGMA_OBS = (0.005, 0.0079, 0.0126, 0.02, 0.0317, 0.0502, 0.0796, 0.126, 0.2)
+
+
+class NoiseMarginalState(NamedTuple):
+    """The K component states (a tuple, one per noise level)."""
+
+    components: tuple
+
+    @property
+    def t(self):
+        return self.components[0].t
+
+    @property
+    def n_unexplained(self):
+        """Observations no (hypothesis, noise level) explains: the fewest of any component
+        (a component with a wider noise explains at least as much)."""
+        ns = [getattr(c, "n_unexplained", None) for c in self.components]
+        if any(n is None for n in ns):
+            return None
+        return jnp.min(jnp.stack(ns), axis=0)
+
+
+@dataclass(frozen=True, eq=True)
+class NoiseMarginal:
+    """Exact marginal over K noise levels of K otherwise identical filters.
+
+    Args:
+        components: K filters with the same ``hypothesis_names`` and prior over them.
+        log_weights: (K,) log prior weights of the noise levels (normalised here).
+        labels: K labels, e.g. ``"sigma_obs=0.01"``.
+    """
+
+    components: tuple
+    log_weights: tuple
+    labels: tuple
+    _log_prior_h: tuple = field(default=(), repr=False)
+
+    def __post_init__(self):
+        comps = tuple(self.components)
+        if len(comps) < 1:
+            raise ValueError("a noise marginal needs at least one component filter")
+        names = comps[0].hypothesis_names
+        for c in comps[1:]:
+            if c.hypothesis_names != names:
+                raise ValueError("every component must have the same hypotheses, in order")
+        lw = np.asarray(self.log_weights, dtype=float)
+        if lw.shape != (len(comps),) or not np.all(np.isfinite(lw)):
+            raise ValueError(f"log_weights must be {len(comps)} finite numbers; got {lw}")
+        lw = lw - np.logaddexp.reduce(lw)
+        if len(self.labels) != len(comps):
+            raise ValueError(f"need {len(comps)} labels; got {len(self.labels)}")
+        priors = [np.asarray(c.posterior(c.init(jax.random.key(0))), float) for c in comps]
+        for p in priors[1:]:
+            if not np.allclose(p, priors[0], rtol=1e-5, atol=1e-7):
+                raise ValueError("every component must have the same prior over hypotheses")
+        object.__setattr__(self, "components", comps)
+        object.__setattr__(self, "log_weights", tuple(float(v) for v in lw))
+        object.__setattr__(self, "labels", tuple(str(s) for s in self.labels))
+        with np.errstate(divide="ignore"):
+            object.__setattr__(self, "_log_prior_h", tuple(float(v) for v in np.log(priors[0])))
+
+    # ------------------------------------------------------------------ description
+    @property
+    def hypothesis_names(self) -> tuple[str, ...]:
+        return self.components[0].hypothesis_names
+
+    @property
+    def hypothesis_types(self) -> tuple[str, ...]:
+        return self.components[0].hypothesis_types
+
+    @property
+    def dtype(self):
+        return getattr(self.components[0], "dtype", None)
+
+    @property
+    def n_components(self) -> int:
+        return len(self.components)
+
+    def __repr__(self):
+        return (
+            f"NoiseMarginal({len(self.hypothesis_names)} hypotheses x {self.n_components} "
+            f"noise levels: {', '.join(self.labels)})"
+        )
+
+    # ------------------------------------------------------------------ filter
+    def init(self, key) -> NoiseMarginalState:
+        keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
+        return NoiseMarginalState(
+            tuple(c.init(k) for c, k in zip(self.components, keys, strict=True))
+        )
+
+    def update(self, key, state: NoiseMarginalState, target, obs) -> NoiseMarginalState:
+        """Every component updates on the same (target, obs)."""
+        keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
+        return NoiseMarginalState(
+            tuple(
+                c.update(k, s, target, obs)
+                for c, k, s in zip(self.components, keys, state.components, strict=True)
+            )
+        )
+
+    def component_log_evidence(self, state: NoiseMarginalState) -> jax.Array:
+        """(K, H) log p(o_1:t | h, σ_k)."""
+        return jnp.stack(
+            [c.log_evidence(s) for c, s in zip(self.components, state.components, strict=True)]
+        )
+
+    def log_evidence(self, state: NoiseMarginalState) -> jax.Array:
+        """(H,) log Σ_k π_k p(o_1:t | h, σ_k)."""
+        lw = jnp.asarray(self.log_weights)[:, None]
+        return jax.scipy.special.logsumexp(lw + self.component_log_evidence(state), axis=0)
+
+    def posterior(self, state: NoiseMarginalState) -> jax.Array:
+        """(H,) P(h | o_1:t), the noise marginalised."""
+        return jax.nn.softmax(jnp.asarray(self._log_prior_h) + self.log_evidence(state))
+
+    def noise_posterior(self, state: NoiseMarginalState) -> jax.Array:
+        """(K,) P(σ_k | o_1:t), the hypotheses marginalised."""
+        joint = (
+            jnp.asarray(self.log_weights)[:, None]
+            + jnp.asarray(self._log_prior_h)[None]
+            + self.component_log_evidence(state)
+        )
+        return jax.nn.softmax(jax.scipy.special.logsumexp(joint, axis=1))
+
+    def _map_component(self, state):
+        return jnp.argmax(self.noise_posterior(state))
+
+    def sample_observation(self, key, state: NoiseMarginalState, target) -> jax.Array:
+        """σ_k ~ P(σ | o), then a draw (2,) from that component's predictive.
+
+        Every component draws and the chosen one is indexed — not a ``lax.switch``, whose
+        batched index (under the entropy strategy's ``vmap`` over samples) would batch
+        every operand, the whole state, and multiply the work by the number of samples.
+        """
+        k1, k2 = jax.random.split(key)
+        k = jax.random.categorical(k1, jnp.log(self.noise_posterior(state)))
+        keys = jax.random.split(k2, self.n_components)
+        draws = jnp.stack(
+            [
+                c.sample_observation(kk, s, target)
+                for c, kk, s in zip(self.components, keys, state.components, strict=True)
+            ]
+        )
+        return draws[k]
+
+    def nominal_observations(self, state: NoiseMarginalState, target) -> jax.Array:
+        """(H, 2) nominal handles of the most probable noise level's component."""
+        noms = jnp.stack(
+            [
+                c.nominal_observations(s, target)
+                for c, s in zip(self.components, state.components, strict=True)
+            ]
+        )
+        return noms[self._map_component(state)]
+
+    # ------------------------------------------------------------------ unexplained data
+    def _widest(self) -> int:
+        return int(np.argmax([_sigma_of(c) for c in self.components]))
+
+    def explains_data(self, state: NoiseMarginalState) -> bool:
+        return bool(np.all(np.asarray(state.n_unexplained) == 0))
+
+    def diagnosis(self, state: NoiseMarginalState) -> str:
+        i = self._widest()
+        return self.components[i].diagnosis(state.components[i])
+
+    def warn_if_unexplained(self, state: NoiseMarginalState, *, stacklevel: int = 2) -> bool:
+        i = self._widest()
+        return self.components[i].warn_if_unexplained(
+            state.components[i], stacklevel=stacklevel + 1
+        )
+
+
+def _sigma_of(filt) -> float:
+    obs = getattr(filt, "observation", None)
+    for attr in ("sigma", "radius"):
+        try:
+            return float(getattr(obs, attr))
+        except (AttributeError, TypeError, ValueError):
+            pass
+    return float(filt.noise.sigma_obs)
+
+
+def learned_noise(
+    make_filter: Callable[[Noise], object],
+    sigma_obs: Sequence[float] = DEFAULT_SIGMA_OBS,
+    sigma_trans: Sequence[float] | float = 0.01,
+    *,
+    log_weights: Sequence[float] | None = None,
+) -> NoiseMarginal:
+    """A :class:`NoiseMarginal` over a grid of σ_obs (and optionally σ_trans) values.
+
+    Args:
+        make_filter: ``Noise -> filter``, e.g. ``lambda n: GridFilter(TABLE_3_3, noise=n)``.
+        sigma_obs: observation-noise levels [m] (default: :data:`DEFAULT_SIGMA_OBS`).
+        sigma_trans: one transition-noise level [m] or several (the grid is their product).
+        log_weights: log prior weights, one per (σ_trans, σ_obs) pair in row-major order
+            (default uniform: a log-uniform prior on a log-spaced grid).
+    """
+    so = [float(v) for v in np.atleast_1d(np.asarray(sigma_obs, float))]
+    st = [float(v) for v in np.atleast_1d(np.asarray(sigma_trans, float))]
+    for name, vals in (("sigma_obs", so), ("sigma_trans", st)):
+        if not vals or not all(math.isfinite(v) and v > 0 for v in vals):
+            raise ValueError(f"{name} values must be positive and finite; got {vals}")
+        if len(set(vals)) != len(vals):
+            raise ValueError(f"{name} values must be distinct; got {vals}")
+    pairs = [(a, b) for a in st for b in so]
+    comps = tuple(make_filter(Noise(a, b)) for a, b in pairs)
+    labels = tuple(
+        f"sigma_obs={b:g}" if len(st) == 1 else f"sigma_trans={a:g},sigma_obs={b:g}"
+        for a, b in pairs
+    )
+    lw = np.zeros(len(pairs)) if log_weights is None else np.asarray(log_weights, float)
+    return NoiseMarginal(comps, tuple(lw), labels)
+
+
+__all__ = ["DEFAULT_SIGMA_OBS", "NoiseMarginal", "NoiseMarginalState", "learned_noise"]

@@ -1,0 +1,87 @@
+"""Noise learned from the data (mechppl.inference.noise_marginal; issue #10 item 4): the
+exact marginal over a grid of σ_obs, checked against the component filters run apart."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from mechppl.inference import GridFilter, run_filter
+from mechppl.inference.noise_marginal import NoiseMarginal, learned_noise
+from mechppl.models import TABLE_3_2, Noise, World
+
+PAIRS = [m for m in TABLE_3_2 if m.kind.name in ("fixed", "prismatic", "revolute")]
+SIGMAS = (0.01, 0.05, 0.2)
+TARGETS = np.array([[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.0]] * 3)
+
+
+def _grid(noise):
+    return GridFilter(PAIRS, noise=noise, resolution=0.05)
+
+
+@pytest.fixture(scope="module")
+def marginal():
+    return learned_noise(_grid, sigma_obs=SIGMAS, log_weights=np.log([0.5, 0.3, 0.2]))
+
+
+@pytest.fixture(scope="module")
+def data():
+    """A door (Table 3.2's revolute) observed with 0.05 m noise."""
+    run = World(PAIRS[2], Noise(0.0, 0.05)).run(jax.random.key(3), TARGETS)
+    return np.asarray(run.observations, float)
+
+
+@pytest.mark.filterwarnings("ignore::mechppl.inference.base.NoHypothesisExplainsData")
+def test_marginal_equals_components_run_apart(marginal, data):
+    _, tr = run_filter(marginal, jax.random.key(0), TARGETS, data)
+    le = np.stack(
+        [
+            np.asarray(
+                run_filter(_grid(Noise(0.01, s)), jax.random.key(0), TARGETS, data)[1].log_evidence
+            )
+            for s in SIGMAS
+        ]
+    )  # (K, T+1, H)
+    lw = np.log([0.5, 0.3, 0.2])[:, None, None]
+    want = logsumexp(lw + le, axis=0)
+    np.testing.assert_allclose(np.asarray(tr.log_evidence), want, rtol=1e-5, atol=1e-3)
+    prior = np.full(len(PAIRS), 1 / len(PAIRS))
+    post = np.exp(np.log(prior) + want - logsumexp(np.log(prior) + want, axis=-1, keepdims=True))
+    np.testing.assert_allclose(np.asarray(tr.posterior), post, atol=1e-5)
+
+
+def test_noise_posterior_finds_the_worlds_noise_and_the_door(marginal, data):
+    state, _ = run_filter(marginal, jax.random.key(0), TARGETS, data)
+    pn = np.asarray(marginal.noise_posterior(state))
+    assert pn.argmax() == 1 and pn[1] > 0.9, pn  # σ_obs = 0.05, the world's
+    assert np.asarray(marginal.posterior(state)).argmax() == 2  # the revolute
+
+
+def test_one_component_is_that_filter(data):
+    g = _grid(Noise(0.01, 0.05))
+    one = learned_noise(_grid, sigma_obs=(0.05,))
+    s1, t1 = run_filter(one, jax.random.key(0), TARGETS, data)
+    s0, t0 = run_filter(g, jax.random.key(0), TARGETS, data)
+    np.testing.assert_allclose(np.asarray(t1.posterior), np.asarray(t0.posterior), atol=1e-6)
+    tg = jnp.asarray(TARGETS[0])
+    np.testing.assert_allclose(
+        np.asarray(one.nominal_observations(s1, tg)), np.asarray(g.nominal_observations(s0, tg))
+    )
+    draw = one.sample_observation(jax.random.key(1), s1, tg)
+    assert draw.shape == (2,) and np.all(np.isfinite(np.asarray(draw)))
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="positive"):
+        learned_noise(_grid, sigma_obs=(0.01, -1.0))
+    with pytest.raises(ValueError, match="distinct"):
+        learned_noise(_grid, sigma_obs=(0.05, 0.05))
+    g1, g2 = (
+        _grid(Noise(0.01, 0.05)),
+        GridFilter(PAIRS[:2], noise=Noise(0.01, 0.1), resolution=0.05),
+    )
+    with pytest.raises(ValueError, match="same hypotheses"):
+        NoiseMarginal((g1, g2), (0.0, 0.0), ("a", "b"))
+    with pytest.raises(ValueError, match="log_weights"):
+        NoiseMarginal((g1,), (0.0, 0.0), ("a",))
