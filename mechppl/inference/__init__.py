@@ -4,10 +4,13 @@ The filters — the exact grid filter (:class:`GridFilter`, thesis ch. 3), the p
 bank (:class:`ParticleBank`, thesis ch. 5) and the exact quadrature filter over θ for the
 simple types (:class:`QuadratureFilter`) — implement one interface
 (:class:`BeliefFilter`); :func:`run_filter` runs any of them over a recorded sequence.
+:class:`NoiseMarginal` (built by :func:`learned_noise`) marginalises any of them exactly
+over a grid of noise levels — noise learned from the data — and is a ``BeliefFilter`` too.
 """
 
 from mechppl.inference.base import BeliefFilter, NoHypothesisExplainsData, entropy
 from mechppl.inference.grid import GridFilter
+from mechppl.inference.noise_marginal import NoiseMarginal, learned_noise
 from mechppl.inference.quadrature import QuadratureFilter
 from mechppl.inference.run import FilterTrace, run_filter
 from mechppl.inference.smc import ParticleBank
@@ -17,8 +20,10 @@ __all__ = [
     "FilterTrace",
     "GridFilter",
     "NoHypothesisExplainsData",
+    "NoiseMarginal",
     "ParticleBank",
     "QuadratureFilter",
     "entropy",
+    "learned_noise",
     "run_filter",
 ]

@@ -85,3 +85,23 @@ def test_bad_input():
         NoiseMarginal((g1, g2), (0.0, 0.0), ("a", "b"))
     with pytest.raises(ValueError, match="log_weights"):
         NoiseMarginal((g1,), (0.0, 0.0), ("a",))
+
+
+def test_learned_noise_over_particle_banks():
+    """The same marginal over particle banks (thesis ch. 5's filter): a door observed with
+    0.05 m noise; the bank components' σ_obs posterior favours 0.05 over 0.01 and 0.2, and
+    the marginal log evidence is the weighted log-sum-exp of the components'."""
+    from mechppl.inference import ParticleBank
+
+    m = learned_noise(
+        lambda n: ParticleBank(types=("prismatic", "revolute"), n_particles=400, noise=n),
+        sigma_obs=SIGMAS,
+        sigma_trans=0.02,
+    )
+    run = World(PAIRS[2], Noise(0.0, 0.05)).run(jax.random.key(5), TARGETS)
+    state, tr = run_filter(m, jax.random.key(6), TARGETS, run.observations)
+    pn = np.asarray(m.noise_posterior(state))
+    assert pn.argmax() == 1 and pn[1] > 0.8, pn
+    le = np.asarray(m.component_log_evidence(state))
+    want = logsumexp(np.log(1 / 3) + le, axis=0)
+    np.testing.assert_allclose(np.asarray(tr.log_evidence[-1]), want, rtol=1e-5)
