@@ -13,6 +13,7 @@ NOTEBOOK = Path(__file__).resolve().parents[2] / "examples" / "chapter4.ipynb"
 FIGURES = ("F.occam_figure(", "F.projection_figure(", "F.posterior_maps_figure(", "F.hinge_figure(")
 
 
+@pytest.mark.slow  # the figures it shows are tested one by one in tests/test_figures.py
 def test_chapter4_notebook_runs_and_shows_figures(tmp_path, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")

@@ -64,6 +64,7 @@ def test_resampling_never_revives_a_dead_particle():
     assert abs(np.count_nonzero(eve == top) - n * math.exp(lw[top])) <= 1.0
 
 
+@pytest.mark.slow  # x64 by default: test_smc's float64 bank and test_validation's world
 def test_float32_bank_runs_under_x64():
     # With x64 on, model code such as `config_scale`'s `jnp.ones` (free, prismatic, latch)
     # and fixed's handle are float64; the bank used to carry that into its scan and raise

@@ -58,6 +58,7 @@ def _assert_distribution(filt, s):
     assert np.all(np.isfinite(eh)) and np.all(np.abs(eh) <= 0.15 + 0.03 + 1e-4)
 
 
+@pytest.mark.slow  # the fix itself: test_log_normalise_ties_at_large_magnitude (default)
 def test_reported_case_ties_share_the_mass(filters):
     """The issue's numbers: Table 3.2, target (0.12, 0), observation (1e4, 0). Free and
     Latch 2 have bit-identical float32 evidence there, so each gets exactly 1/2 (old: 1
