@@ -26,6 +26,7 @@ written atomically (:mod:`mechppl.io`: a failure leaves no partial file):
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import math
@@ -223,6 +224,7 @@ def run_study(
     world_sigma_obs: float | None = None,
     world_sigma_trans: float | None = None,
     transition: str = "normalised",
+    strategies=None,
 ) -> dict:
     """Run a chapter-3 study and write its outputs.
 
@@ -246,11 +248,29 @@ def run_study(
         world_sigma_obs, world_sigma_trans: override the simulated world's noise [m].
         transition: the grid's kernel, ``"normalised"`` or the labelled ablation
             ``"unnormalised-ablation"`` (:class:`~mechppl.inference.grid.GridFilter`).
+        strategies: a subset of the study's strategies (default: all). Each strategy keeps
+            its own keys, so a subset gives exactly those strategies' runs of the full study.
 
     Returns:
         The summary dict (also written to ``out/summary.json``).
     """
     spec = get_study(name)
+    if strategies is not None:
+        chosen = tuple(
+            str(x) for x in ([strategies] if isinstance(strategies, str) else strategies)
+        )
+        unknown = [x for x in chosen if x not in spec.strategies]
+        if not chosen or unknown:
+            raise ValueError(
+                f"strategies must be a non-empty subset of {', '.join(spec.strategies)}; "
+                f"got {', '.join(chosen) or 'none'}"
+            )
+        key_index = {x: spec.strategies.index(x) for x in chosen}
+        spec = dataclasses.replace(
+            spec, strategies=tuple(x for x in spec.strategies if x in chosen)
+        )
+    else:
+        key_index = {x: i for i, x in enumerate(spec.strategies)}
     trials, steps, k = int(trials), int(steps), int(k)
     if trials < 1:
         raise ValueError(f"trials must be a positive integer; got {trials}")
@@ -290,7 +310,9 @@ def run_study(
         world_noise=setting.world,
     )
     key_sets = [
-        jax.random.split(jax.random.fold_in(base, si), runs) for si in range(len(spec.strategies))
+        # a strategy's keys follow its index in the full study, whatever subset runs
+        jax.random.split(jax.random.fold_in(base, key_index[st]), runs)
+        for st in spec.strategies
     ]
     t0 = time.perf_counter()
     compiled = (

@@ -56,6 +56,7 @@ def test_bias_flips_the_winner_and_larger_sigma_trans_buys_some_back(sweep):
     assert np.all(r.sel(sigma_trans=0.1).values > r.sel(sigma_trans=0.02).values)
 
 
+@pytest.mark.slow  # the same check with the exact quadrature filter: test_sequential.py
 def test_model_quality_check_through_the_bank_flags_a_biased_revolute():
     """Issue #5 item 4c through the particle bank: on data from a true door, the revolute
     model is calibrated when the world is unbiased and flagged (χ² or PIT p < 0.01) when the

@@ -11,7 +11,18 @@ from mechppl.studies.thesis import THESIS_3_6, run_study
 @pytest.fixture(scope="module")
 def small36(tmp_path_factory):
     out = tmp_path_factory.mktemp("study36")
-    s = run_study("thesis-3.6", seed=3, trials=1, k=4, out=out, progress=False, verbose=False)
+    # random and racing: entropy's selection is most of the compile, and the full study
+    # (all three) runs in the slow set; a subset keeps each strategy's own keys
+    s = run_study(
+        "thesis-3.6",
+        seed=3,
+        trials=1,
+        k=4,
+        out=out,
+        progress=False,
+        verbose=False,
+        strategies=("random", "racing"),
+    )
     return s, out
 
 
@@ -19,7 +30,6 @@ def test_small_study_outputs_structure_and_numbers(small36):
     xr = pytest.importorskip("xarray")
     s, out = small36
     files = [
-        "posterior_entropy.png",
         "posterior_racing.png",
         "posterior_random.png",
         "reliability.png",
@@ -34,7 +44,7 @@ def test_small_study_outputs_structure_and_numbers(small36):
     assert summary["cells"] == 448 and summary["action_set"] == "relative"
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
     assert dict(ds.sizes) == {
-        "strategy": 3,
+        "strategy": 2,
         "true_pair": 10,
         "trial": 1,
         "push": 10,
@@ -101,7 +111,7 @@ def test_results_follow_cf_conventions(small36):
     a = ds.attrs
     assert a["Conventions"] == "CF-1.10"
     assert (a["study"], a["seed"], a["trials"], a["steps"], a["k"]) == ("thesis-3.6", 3, 1, 10, 4)
-    assert a["strategies"] == "random, entropy, racing" and a["action_set"] == "relative"
+    assert a["strategies"] == "random, racing" and a["action_set"] == "relative"
     assert a["world_sigma_obs_m"] == 0.01 and a["filter_sigma_obs_m"] == 0.10
     assert a["world_sigma_trans_m"] == 0.0 and a["filter_sigma_trans_m"] == 0.01
     assert "sigma_obs" in a["noise"]
@@ -161,6 +171,19 @@ def test_bad_study_input():
         run_study("thesis-4.1")
     with pytest.raises(ValueError, match="trials"):
         run_study("thesis-3.6", trials=0)
+
+
+@pytest.mark.slow
+def test_a_strategy_subset_is_those_strategies_of_the_full_study(small36):
+    """strategies=(...) runs exactly the full study's runs of those strategies (same keys)."""
+    s, _ = small36
+    full = run_study("thesis-3.6", seed=3, trials=1, k=4, progress=False, verbose=False)
+    for name in ("random", "racing"):
+        a, b = s["strategies"][name], full["strategies"][name]
+        assert a["p_true_by_step"] == pytest.approx(b["p_true_by_step"], abs=1e-6)
+        assert a["errors"] == b["errors"]
+    with pytest.raises(ValueError, match="subset"):
+        run_study("thesis-3.6", strategies=("greedy",))
 
 
 @pytest.mark.slow
