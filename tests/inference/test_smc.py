@@ -208,6 +208,7 @@ def test_same_seed_same_result(bank):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow  # test_protocol.py: run_filter = step-by-step update, for the bank too
 def test_online_updates_equal_scan(bank):
     obs = _data("table-3.2/revolute", 7)
     state, tr = bank.run(jax.random.key(4), TARGETS, obs)
