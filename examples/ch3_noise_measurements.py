@@ -54,34 +54,36 @@ KEYS = (
 )
 
 
-def kernel_factor(seed: int = 0, trials: int = 10) -> dict:
-    """Mean and SD per type of the per-step log-evidence difference unnormalised minus
-    normalised kernel (random actions, the same actions and observations)."""
+def _random_runs(filt, world_noise, seed: int, trials: int):
+    """``trials`` closed-loop runs per Table 3.3 true pair with random relative actions and
+    10 steps: ``(LoopRecord with a leading runs axis, the runs' keys)``."""
     import jax
     import jax.numpy as jnp
 
-    from mechppl.inference import GridFilter
     from mechppl.models import TABLE_3_3
-    from mechppl.studies.loop import WORLD_NOISE_CH3, make_closed_loop
+    from mechppl.studies.loop import make_closed_loop
 
     P = len(TABLE_3_3)
     wi = jnp.repeat(jnp.arange(P), trials)
     keys = jax.random.split(jax.random.PRNGKey(seed), P * trials)
+    run = make_closed_loop(
+        filt, TABLE_3_3, strategy="random", action_set="relative", steps=10, world_noise=world_noise
+    )
+    return jax.jit(jax.vmap(run))(keys, wi), keys
+
+
+def kernel_factor(seed: int = 0, trials: int = 10) -> dict:
+    """Mean and SD per type of the per-step log-evidence difference unnormalised minus
+    normalised kernel (random actions, the same actions and observations)."""
+    from mechppl.inference import GridFilter
+    from mechppl.models import TABLE_3_3
+    from mechppl.studies.loop import WORLD_NOISE_CH3
+
     le = {}
     for tr in ("normalised", "unnormalised-ablation"):
-        filt = GridFilter(TABLE_3_3, transition=tr)
-        run = make_closed_loop(
-            filt,
-            TABLE_3_3,
-            strategy="random",
-            action_set="relative",
-            steps=10,
-            world_noise=WORLD_NOISE_CH3,
-        )
-        rec = jax.jit(jax.vmap(run))(keys, wi)
+        rec, _ = _random_runs(GridFilter(TABLE_3_3, transition=tr), WORLD_NOISE_CH3, seed, trials)
         le[tr] = np.asarray(rec.log_evidence, float)  # (R, T+1, H)
-        obs = np.asarray(rec.observations)
-        le[tr + "_obs"] = obs
+        le[tr + "_obs"] = np.asarray(rec.observations)
     assert np.allclose(le["normalised_obs"], le["unnormalised-ablation_obs"])
     d = np.diff(le["unnormalised-ablation"] - le["normalised"], axis=1)  # (R, T, H)
     types = [m.kind.name for m in TABLE_3_3]
@@ -98,28 +100,16 @@ def noise_posterior(seed: int = 0, trials: int = 10) -> dict:
     """Mean P(σ_obs | o) after 10 random actions of the learned-noise filter, in the
     thesis's world (0.01 m) and in a 0.05 m world."""
     import jax
-    import jax.numpy as jnp
 
     from mechppl.inference import GridFilter, run_filter
     from mechppl.inference.noise_marginal import learned_noise
     from mechppl.models import TABLE_3_3, Noise
-    from mechppl.studies.loop import make_closed_loop
 
     filt = learned_noise(lambda n: GridFilter(TABLE_3_3, noise=n))
-    P = len(TABLE_3_3)
-    wi = jnp.repeat(jnp.arange(P), trials)
-    keys = jax.random.split(jax.random.PRNGKey(seed), P * trials)
     out = {}
     for w in (0.01, 0.05):
-        run = make_closed_loop(
-            filt,
-            TABLE_3_3,
-            strategy="random",
-            action_set="relative",
-            steps=10,
-            world_noise=Noise(0.0, w),
-        )
-        rec = jax.jit(jax.vmap(run))(keys, wi)
+        rec, keys = _random_runs(filt, Noise(0.0, w), seed, trials)
+        # the loop records the marginal only: refilter the recorded data for the components
         states, _ = jax.jit(jax.vmap(lambda k, t, o: run_filter(filt, k, t, o)))(
             keys, rec.targets, rec.observations
         )

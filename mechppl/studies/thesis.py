@@ -375,7 +375,7 @@ def _p_true(rec, P, trials):
     return post[np.arange(post.shape[0]), :, true], true
 
 
-def calibration(rec, filt, P: int, trials: int, *, n_bins: int = 10) -> dict:
+def calibration(rec, P: int, trials: int, *, n_bins: int = 10) -> dict:
     """Calibration of one strategy's runs (issue #10 item 3): every posterior entry of
     steps 1..T as a forecast of "this pair is the true one"
     (:mod:`mechppl.analysis.calibration`).
@@ -453,7 +453,7 @@ def summarise(
         wrong = final.argmax(-1) != true
         curves[strategy] = pt.mean(0)
         s5, s10 = min(5, steps), min(10, steps)
-        cal = calibration(rec, filt, P, trials)
+        cal = calibration(rec, P, trials)
         s = {
             "runs": int(pt.shape[0]),
             "p_true_after_5": float(pt[:, s5].mean()),
