@@ -1,0 +1,270 @@
+"""``PhysicsWorld``: a true world simulated in MuJoCo, with the kinematic world's interface.
+
+The world a filter is wrong about (issue #13): the mechanism of
+:mod:`mechppl.physics.mjcf` (joints with damping and dry friction, a puck with table
+friction, a catch the pin collides with) pushed by a compliant gripper with the package's
+quasi-static controller (SPEC §2, ``Controller(delta, substeps)``):
+
+1. at the start of a push the gripper's commanded point is the handle (the compliant
+   controller starts from the measured pose; the system is at rest);
+2. in each of the K sub-steps the commanded point moves straight toward the target by
+   Δ (at most the remaining distance) and MuJoCo runs ``substep_time`` seconds;
+3. the gripper then holds still for ``settle_time`` seconds;
+4. the observation is the handle position plus the world's observation noise
+   (``observation.sample``, the package's one observation model).
+
+The world's transition noise σ_trans, if any, perturbs the *commanded target* (an
+isotropic 2-D Gaussian [m], the robot's actuation error); the physics adds no
+configuration noise of its own. ``bias`` is always 1 (the physics is the bias).
+
+**State.** As in :class:`~mechppl.models.world.World`, the state is the kinematic
+configuration x (n_config,) (joint zero = x₀): each push rebuilds the MuJoCo state at rest
+from x (the settling time makes the residual velocity negligible — measured in
+``docs/physics.md``), so ``step(key, x, target) -> (x', obs)`` is a function of its
+arguments, exactly the kinematic world's interface. It runs on the host (NumPy, one
+``MjData`` per thread), not inside ``jit``; :mod:`mechppl.studies.host_loop` drives it in a
+closed loop, and :func:`run_many` batches runs over a thread or process pool.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mechppl.domain import check_targets
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
+from mechppl.models.noise import Noise, check_noise
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.world import WorldRun
+from mechppl.physics.mjcf import PhysicsParams, build_mjcf, get_physics
+
+
+@dataclass(frozen=True)
+class PhysicsWorld:
+    """The true mechanism as an articulated body in MuJoCo.
+
+    Args:
+        mechanism: the true mechanism (its type needs a builder,
+            :data:`mechppl.physics.mjcf.BUILDERS`).
+        noise: the world's noise: ``sigma_obs`` on the observation, ``sigma_trans`` on the
+            commanded target [m] (default: observation noise 0.01 m, as ``World``).
+        physics: :class:`~mechppl.physics.mjcf.PhysicsParams` or a preset name
+            (``"ideal"``, ``"realistic"``).
+        controller: the compliant controller (Δ per sub-step, K sub-steps).
+        observation: the observation model (``None``: ``Gaussian(noise.sigma_obs)``).
+    """
+
+    mechanism: Mechanism
+    noise: Noise = Noise(0.0, 0.01)
+    physics: PhysicsParams | str = "ideal"
+    controller: Controller = DEFAULT_CONTROLLER
+    observation: Gaussian | Disc | None = None
+    bias: float = field(default=1.0, init=False)
+
+    def __post_init__(self):
+        if not isinstance(self.mechanism, Mechanism):
+            raise ValueError(f"mechanism must be a mechppl Mechanism; got {self.mechanism!r}")
+        object.__setattr__(self, "noise", check_noise(Noise(*self.noise)))
+        object.__setattr__(self, "physics", get_physics(self.physics))
+        object.__setattr__(
+            self,
+            "observation",
+            resolve_observation(self.observation, self.noise.sigma_obs, "the physics world"),
+        )
+        c = self.controller
+        if not (c.delta > 0 and int(c.substeps) >= 1):
+            raise ValueError(f"controller needs delta > 0 and substeps >= 1; got {c}")
+        build_mjcf(self.mechanism, self.physics)  # a type without a builder fails here
+
+    # ------------------------------------------------------------------ MuJoCo
+    def _model(self):
+        """(MjModel, PhysicsBody, handle site id), built once per world and process."""
+        cache = _MODELS.get(self)
+        if cache is None:
+            import mujoco
+
+            xml, body = build_mjcf(self.mechanism, self.physics)
+            model = mujoco.MjModel.from_xml_string(xml)
+            cache = (model, body, model.site("handle").id)
+            _MODELS[self] = cache
+        return cache
+
+    def _data(self):
+        import mujoco
+
+        local = _LOCAL.__dict__.setdefault("data", {})
+        d = local.get(self)
+        if d is None:
+            d = local[self] = mujoco.MjData(self._model()[0])
+        return d
+
+    def start(self) -> np.ndarray:
+        """x₀, (n_config,)."""
+        return np.asarray(self.mechanism.start(), dtype=float)
+
+    def push(self, x, target, *, data=None, trace: bool = False):
+        """One noise-free push from configuration ``x`` toward ``target`` (2,) [m].
+
+        Returns:
+            ``(x_next (n_config,), handle (2,) [m])``; with ``trace=True`` also a dict of
+            per-sub-step arrays ``handle`` (K+1, 2), ``gripper`` (K+1, 2) and the handle's
+            speed after settling ``speed`` [m/s].
+        """
+        import mujoco
+
+        model, body, hid = self._model()
+        d = self._data() if data is None else data
+        p, c = self.physics, self.controller
+        mujoco.mj_resetData(model, d)
+        if model.nq:
+            d.qpos[:] = body.to_qpos(np.asarray(x, float))
+        mujoco.mj_forward(model, d)
+        z = body.handle_z
+        g0 = d.site_xpos[hid][:2].copy()
+        tg = np.asarray(target, float)
+        delta = tg - g0
+        dist = float(np.hypot(*delta))
+        hs, gs = [g0.copy()], [g0.copy()]
+        n_sub = p.steps_per_substep
+        for k in range(1, int(c.substeps) + 1):
+            s = min(k * c.delta, dist)
+            g = g0 + (delta * (s / dist) if dist > 0 else 0.0)
+            d.mocap_pos[0] = (g[0], g[1], z)
+            mujoco.mj_step(model, d, nstep=n_sub)
+            if trace:
+                hs.append(d.site_xpos[hid][:2].copy())
+                gs.append(g.copy())
+        if p.settle_steps:
+            mujoco.mj_step(model, d, nstep=p.settle_steps)
+        x_next = body.from_qpos(d.qpos.copy()) if model.nq else np.zeros(0)
+        h = d.site_xpos[hid][:2].copy()
+        if not trace:
+            return x_next, h
+        mujoco.mj_forward(model, d)
+        speed = 0.0
+        if model.nv:
+            jac = np.zeros((3, model.nv))
+            mujoco.mj_jacSite(model, d, jac, None, hid)
+            speed = float(np.linalg.norm((jac @ d.qvel)[:2]))
+        hs.append(h)
+        gs.append(gs[-1])
+        return x_next, h, {"handle": np.array(hs), "gripper": np.array(gs), "speed": speed}
+
+    # ------------------------------------------------------------- world API
+    def step(self, key, x, target):
+        """One action from configuration ``x``: returns ``(x_next, observation)``.
+
+        Args:
+            key: PRNG key (the target's perturbation and the observation noise).
+            x: the current configuration (n_config,) (e.g. ``start()``).
+            target: the absolute target (2,) [m].
+
+        Returns:
+            ``(x_next (n_config,) NumPy, observation (2,) NumPy)`` [m].
+
+        Raises:
+            ValueError: ``x`` or ``target`` of the wrong shape or not finite.
+        """
+        x_next, obs, _ = self._step(key, x, target)
+        return x_next, obs
+
+    def _step(self, key, x, target):
+        """:meth:`step`, also returning the handle (2,) the physics left [m]."""
+        kind = self.mechanism.kind
+        x = _check(x, (kind.n_config,), "x", f"the {kind.name} configuration {kind.config_names}")
+        target = _check(target, (2,), "target", "an absolute target (x, y) [m]")
+        k1, k2 = jax.random.split(key)
+        if self.noise.sigma_trans > 0:
+            target = target + self.noise.sigma_trans * np.asarray(
+                jax.random.normal(k1, (2,)), float
+            )
+        x_next, h = self.push(x, target)
+        obs = np.asarray(self.observation.sample(k2, jnp.asarray(h, jnp.float32)), float)
+        return x_next, obs, h
+
+    def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
+        """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``
+        (keys as :meth:`mechppl.models.world.World.run`: ``split(key, T)``)."""
+        tg = check_targets(targets, workspace=check_workspace)
+        keys = jax.random.split(key, tg.shape[0])
+        x = self.start()
+        xs, obs, hs = [x], [], [np.asarray(self.mechanism.handle(x), float)]
+        for k, t in zip(keys, tg, strict=True):
+            x, o, h = self._step(k, x, t)
+            xs.append(x)
+            obs.append(o)
+            hs.append(h)
+        return WorldRun(tg, np.array(obs).reshape(-1, 2), np.array(xs), np.array(hs))
+
+    def _handle_of(self, x) -> np.ndarray:
+        """The handle (2,) of configuration ``x`` in the physics model (MuJoCo's kinematics)."""
+        import mujoco
+
+        model, body, hid = self._model()
+        d = self._data()
+        mujoco.mj_resetData(model, d)
+        if model.nq:
+            d.qpos[:] = body.to_qpos(np.asarray(x, float))
+        mujoco.mj_kinematics(model, d)
+        return d.site_xpos[hid][:2].copy()
+
+    def describe(self) -> str:
+        p = self.physics
+        return (
+            f"MuJoCo physics world: {self.mechanism.describe()}; gripper "
+            f"{p.gripper_stiffness:g} N/m, joint damping {p.joint_damping:g} N s/m, joint "
+            f"friction {p.joint_friction:g} N, table friction {p.table_friction:g}"
+        )
+
+
+_MODELS: dict = {}
+_LOCAL = threading.local()
+
+
+def _check(v, shape, name, what) -> np.ndarray:
+    arr = np.asarray(v, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape} ({what}); got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values: {arr}")
+    return arr
+
+
+def _run_one(args):
+    world, key, targets = args
+    return world.run(jnp.asarray(key), targets, check_workspace=False)
+
+
+def run_many(worlds, keys, targets, *, workers: int = 1, pool: str = "thread"):
+    """Many runs of physics worlds: ``worlds[i].run(keys[i], targets[i])`` for each i.
+
+    Args:
+        worlds: a sequence of :class:`PhysicsWorld` (or one, used for every key).
+        keys: (R, ...) PRNG keys; targets: (T, 2) or (R, T, 2) absolute targets [m].
+        workers: threads or processes (1: in this thread).
+        pool: ``"thread"`` or ``"process"``.
+
+    Returns:
+        list of R :class:`~mechppl.models.world.WorldRun`.
+    """
+    keys = np.asarray(keys)
+    r = keys.shape[0]
+    if isinstance(worlds, PhysicsWorld):
+        worlds = [worlds] * r
+    tg = np.asarray(targets, float)
+    tgs = [tg] * r if tg.ndim == 2 else list(tg)
+    if not (len(worlds) == len(tgs) == r):
+        raise ValueError("worlds, keys and targets must give the same number of runs")
+    jobs = list(zip(worlds, keys, tgs, strict=True))
+    if int(workers) <= 1:
+        return [_run_one(j) for j in jobs]
+    if pool not in ("thread", "process"):
+        raise ValueError(f"pool must be 'thread' or 'process'; got {pool!r}")
+    ex = ThreadPoolExecutor if pool == "thread" else ProcessPoolExecutor
+    with ex(max_workers=int(workers)) as p:
+        return list(p.map(_run_one, jobs))
