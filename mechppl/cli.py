@@ -1,4 +1,4 @@
-"""The ``mechppl`` command line: ``simulate``, ``instances``, ``demo``, ``study``.
+"""The ``mechppl`` command line: ``simulate``, ``instances``, ``demo``, ``study``, ``identify``.
 
 Every command runs in two phases. *Prepare* parses and checks all of the input — names,
 targets, seeds, counts, option combinations and every output path (:mod:`mechppl.io`) —
@@ -39,7 +39,7 @@ STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
 #: imported here so that --help needs no JAX)
 STUDY_NOISE_CHOICES = ("thesis-ch3", "thesis-ch3-effective", "thesis-ch5", "none", "learned")
 SIGMA_RANGE = (1e-4, 10.0)  # [m]: the grid filter's smallest sigma to a 10 m noise
-COMMANDS = ("simulate", "instances", "demo", "study")
+COMMANDS = ("simulate", "instances", "demo", "study", "identify")
 
 _TARGETS_HELP = (
     f'"x,y;x,y;..." in metres (at most {TARGETS_MAX} targets, each in the '
@@ -185,6 +185,11 @@ def _prepare_simulate(args):
         outs["--json"] = _check_file(args.json, "--json")
     if args.plot is not None:
         outs["--plot"] = _check_figure(args.plot, "--plot")
+    if args.log is not None:  # a recorded-log file (mechppl.logs), for `mechppl identify`
+        from mechppl.logs import log_format_of
+
+        outs["--log"] = _check_file(args.log, "--log")
+        log_format_of(args.log)
     _distinct(outs)
 
     def work() -> int:
@@ -228,6 +233,12 @@ def _prepare_simulate(args):
             draw_mechanism(ax, mech, trajectory=run.handles, observations=rows, targets=targets)
             outside_legend(ax)
             print(f"wrote {save_figure(fig, outs['--plot'])}")
+        if "--log" in outs:
+            from mechppl.logs import RobotLog, write_log
+
+            note = f"mechppl simulate {args.instance} --noise {setting.name} --seed {args.seed}"
+            log = RobotLog(np.asarray(targets, float), np.asarray(rows, float))
+            print(f"wrote {write_log(outs['--log'], log, comments=[note])}")
         return 0
 
     return work
@@ -378,6 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help=f"draw the mechanism and trajectory (.{', .'.join(FIGURE_FORMATS)})",
     )
+    p.add_argument(
+        "--log",
+        metavar="FILE",
+        help="write targets and observations as a recorded log (.csv or .json; the format "
+        "`mechppl identify` reads, docs/logs.md)",
+    )
     p.set_defaults(prepare=_prepare_simulate)
 
     p = sub.add_parser(
@@ -487,6 +504,10 @@ def build_parser() -> argparse.ArgumentParser:
         )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(prepare=_prepare_study)
+
+    from mechppl.identify import add_identify_parser  # `mechppl identify LOG` (issue #12)
+
+    add_identify_parser(sub)
     return parser
 
 

@@ -1,0 +1,1074 @@
+"""Identify a mechanism from a recorded robot log (``mechppl identify LOG.csv``; issue #12).
+
+:func:`identify` runs a filter over a log (:mod:`mechppl.logs`) and returns an
+:class:`Identification`: the posterior over mechanism *types* with error bars, the estimated
+parameters of every leading type, the one-step-ahead model-quality check of the leading
+types (χ² of the standardised residuals and the PIT, as
+:func:`mechppl.analysis.model_quality.filter_predictive_check`), and a plain verdict —
+including "no hypothesis explains the log" when the filter's unexplained-data count
+(``diagnosis``) or the check says so.
+
+Filters (``filter=``):
+
+* ``"particle"`` (default) — the particle bank (:class:`~mechppl.inference.ParticleBank`)
+  over all six types of the thesis, ``replicates`` independent banks side by side (one
+  ``vmap``); error bars from the replicates
+  (:func:`~mechppl.inference.evidence.evidence_from_replicates`: pooled log Ẑ ± se, the
+  90 % interval of the per-replicate posteriors). Estimates per type: the MAP particle
+  (largest pooled weight) and the weighted posterior mean, sd and HDI
+  (:func:`~mechppl.inference.evidence.weighted_summary`).
+* ``"grid"`` — the exact grid filter over model-parameter pairs (Table 3.3 by default);
+  exact, so the error bars are zero; the estimate is each type's MAP pair.
+* ``"quadrature"`` — the exact quadrature filter over θ of the simple types (free, fixed,
+  revolute, prismatic); the estimate is each type's MAP θ cell; its check uses the exact
+  predictive moments (:func:`~mechppl.analysis.model_quality.predictive_check`).
+
+The run is a ``lax.scan`` of ``filt.update`` in chunks of :data:`CHUNK` steps (one jitted
+function per filter; a progress bar with an ETA between chunks on logs longer than one
+chunk). The key convention is :func:`mechppl.inference.run_filter`'s per replicate, with
+replicate r on ``split(key, R)[r]`` — the convention of
+:meth:`~mechppl.inference.ParticleBank.run_replicates`, so the two agree (tested).
+
+The command line part (:func:`add_identify_parser`) is registered by :mod:`mechppl.cli`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from mechppl.logs import RobotLog
+
+FILTERS = ("particle", "grid", "quadrature")
+#: The types the quadrature filter covers (closed-form transitions).
+QUADRATURE_TYPES = ("free", "fixed", "revolute", "prismatic")
+#: Steps per jitted chunk of the run; the progress bar shows on logs longer than this.
+CHUNK = 128
+#: Predictive draws per step of the sampled model-quality check.
+CHECK_SAMPLES = 256
+#: A check's p-value below this flags the type (as ``predictive_check``'s default).
+ALPHA = 0.01
+#: Types with a posterior below this are not "leading" (not checked, not drawn).
+LEADING_MIN = 1e-3
+HYPOTHESIS_SETS = ("table-3.3", "table-3.2")
+
+
+# ------------------------------------------------------------------------ filters
+def make_filter(
+    filter: str = "particle",
+    *,
+    types=None,
+    n_particles: int = 2000,
+    noise=None,
+    hypotheses: str = "table-3.3",
+):
+    """The filter ``identify`` runs, from plain options.
+
+    Args:
+        filter: ``"particle"``, ``"grid"`` or ``"quadrature"``.
+        types: type names (default: particle all six; grid every type of the hypothesis
+            set; quadrature the four simple types).
+        n_particles: particles per type (particle only).
+        noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m] (default: the thesis's
+            ch. 5 filter noise for the bank and the quadrature filter, ch. 3 for the grid).
+        hypotheses: the grid's model-parameter pairs, ``"table-3.3"`` or ``"table-3.2"``.
+
+    Raises:
+        ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
+        represent.
+    """
+    from mechppl.models import TABLE_3_2, TABLE_3_3, Noise, get_noise, get_type
+    from mechppl.models.registry import THESIS_TYPES
+
+    if filter not in FILTERS:
+        raise ValueError(f"unknown filter {filter!r}; choose one of {', '.join(FILTERS)}")
+    kinds = None if types is None else tuple(get_type(t) for t in types)
+    if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
+        raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
+    if filter == "particle":
+        from mechppl.inference import ParticleBank
+
+        nz = Noise(*noise) if noise is not None else get_noise("thesis-ch5").filter
+        return ParticleBank(types=kinds or THESIS_TYPES, n_particles=n_particles, noise=nz)
+    if filter == "grid":
+        from mechppl.inference import GridFilter
+
+        if hypotheses not in HYPOTHESIS_SETS:
+            raise ValueError(
+                f"unknown hypothesis set {hypotheses!r}; choose {', '.join(HYPOTHESIS_SETS)}"
+            )
+        pairs = TABLE_3_3 if hypotheses == "table-3.3" else TABLE_3_2
+        if kinds is not None:
+            names = {k.name for k in kinds}
+            missing = names - {m.kind.name for m in pairs}
+            if missing:
+                raise ValueError(f"{hypotheses} has no pair of type {', '.join(sorted(missing))}")
+            pairs = tuple(m for m in pairs if m.kind.name in names)
+        nz = Noise(*noise) if noise is not None else get_noise("thesis-ch3").filter
+        return GridFilter(pairs, noise=nz)
+    from mechppl.inference import QuadratureFilter
+
+    kinds = kinds or tuple(get_type(t) for t in QUADRATURE_TYPES)
+    bad = [k.name for k in kinds if k.name not in QUADRATURE_TYPES]
+    if bad:
+        raise ValueError(
+            f"the quadrature filter covers {', '.join(QUADRATURE_TYPES)} only; got "
+            f"{', '.join(bad)} (use --filter particle for latches)"
+        )
+    nz = Noise(*noise) if noise is not None else get_noise("thesis-ch5").filter
+    return QuadratureFilter(tuple(k.name for k in kinds), nz)
+
+
+def filter_kind(filt) -> str:
+    """``"particle"``, ``"grid"`` or ``"quadrature"`` for a filter object."""
+    from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
+
+    for cls, name in (
+        (ParticleBank, "particle"),
+        (GridFilter, "grid"),
+        (QuadratureFilter, "quadrature"),
+    ):
+        if isinstance(filt, cls):
+            return name
+    raise ValueError(f"identify runs a ParticleBank, GridFilter or QuadratureFilter; got {filt!r}")
+
+
+def type_names(filt) -> tuple[str, ...]:
+    """The distinct mechanism types of a filter's hypotheses, in first-seen order."""
+    return tuple(dict.fromkeys(filt.hypothesis_types))
+
+
+def type_posterior(filt, posterior) -> np.ndarray:
+    """Sum a posterior over hypotheses (..., H) into one over types (..., K)."""
+    p = np.asarray(posterior, dtype=float)
+    names = type_names(filt)
+    idx = np.array([names.index(t) for t in filt.hypothesis_types])
+    out = np.zeros(p.shape[:-1] + (len(names),))
+    for h, k in enumerate(idx):
+        out[..., k] += p[..., h]
+    return out
+
+
+# ---------------------------------------------------------------------- the run
+def _jitted():
+    """The jitted chunk functions (made once, lazily: importing this module needs no JAX)."""
+    global _CHUNK_RUN, _CHUNK_CHECK
+    if _CHUNK_RUN is not None:
+        return _CHUNK_RUN, _CHUNK_CHECK
+    import jax
+    import jax.numpy as jnp
+
+    def keep(mask, new, old):
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(mask, a, b), new, old)
+
+    def run_chunk(filt, keys, state, targets, observations, mask):
+        """One replicate: ``filt.update`` over a chunk; masked steps keep the state."""
+
+        def body(s, inp):
+            k, tg, ob, m = inp
+            s2 = keep(m, filt.update(k, s, tg, ob), s)
+            return s2, filt.posterior(s2)
+
+        return jax.lax.scan(body, state, (keys, targets, observations, mask))
+
+    def check_chunk(filt, num_samples, carry, targets, observations, mask):
+        """The sampled one-step-ahead predictive check over a chunk (one hypothesis space).
+
+        Per step: ``key, ks, ku = split(key, 3)``; ``num_samples`` draws of
+        ``sample_observation`` on ``split(ks, num_samples)`` give the predictive's mean,
+        covariance and empirical CDF; then ``update`` on ``ku`` — the key use of
+        :func:`~mechppl.analysis.model_quality.filter_predictive_check`, whose numbers this
+        reproduces (tested)."""
+
+        def body(c, inp):
+            key, s = c
+            tg, ob, m = inp
+            key2, ks, ku = jax.random.split(key, 3)
+            draws = jax.vmap(lambda k: filt.sample_observation(k, s, tg))(
+                jax.random.split(ks, num_samples)
+            )
+            draws = draws.astype(ob.dtype)
+            mu = jnp.mean(draws, 0)
+            d = draws - mu
+            cov = d.T @ d / (num_samples - 1)
+            chol = jnp.linalg.cholesky(cov)
+            res = jax.scipy.linalg.solve_triangular(chol, ob - mu, lower=True)
+            pit = jnp.mean(draws < ob, 0)
+            s2 = filt.update(ku, s, tg, ob)
+            step = _log_marginal(filt, s2) - _log_marginal(filt, s)
+            new = keep(m, (key2, s2), (key, s))
+            return new, (res, pit, step)
+
+        return jax.lax.scan(body, carry, (targets, observations, mask))
+
+    def run_chunks(filt, keys, states, targets, observations, mask):
+        """``run_chunk`` vmapped over replicates (keys and states (R, ...))."""
+        one = functools.partial(run_chunk, filt)
+        return jax.vmap(one, in_axes=(0, 0, None, None, None))(
+            keys, states, targets, observations, mask
+        )
+
+    _CHUNK_RUN = jax.jit(run_chunks, static_argnums=0)
+    _CHUNK_CHECK = jax.jit(check_chunk, static_argnums=(0, 1))
+    return _CHUNK_RUN, _CHUNK_CHECK
+
+
+_CHUNK_RUN = None
+_CHUNK_CHECK = None
+
+
+def _log_marginal(filt, state):
+    """log p(o_1:t) of the filter's whole hypothesis space (its prior over hypotheses)."""
+    import jax.numpy as jnp
+    from jax.scipy.special import logsumexp
+
+    if hasattr(filt, "log_marginal_likelihood"):
+        return filt.log_marginal_likelihood(state)
+    le = filt.log_evidence(state)
+    lp = filt.log_type_prior() if hasattr(filt, "log_type_prior") else -jnp.log(le.shape[0])
+    return logsumexp(lp + le)
+
+
+def _chunks(n: int, chunk: int):
+    """(start, stop) of each chunk; the last is padded to ``chunk`` by the caller."""
+    return [(a, min(a + chunk, n)) for a in range(0, n, chunk)]
+
+
+def _pad(a: np.ndarray, size: int) -> np.ndarray:
+    if a.shape[0] == size:
+        return a
+    pad = np.zeros((size - a.shape[0],) + a.shape[1:], dtype=a.dtype)
+    return np.concatenate([a, pad])
+
+
+class ReplicatedRun(NamedTuple):
+    """What :func:`run_log` returns.
+
+    Attributes:
+        states: the final states, batched (R, ...).
+        posterior: (R, T+1, H) posterior over hypotheses, row 0 the prior.
+    """
+
+    states: object
+    posterior: np.ndarray
+
+
+def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUNK, bar=None):
+    """Run ``filt`` over a recorded sequence, ``replicates`` times (vmapped), in chunks.
+
+    Replicate r uses ``split(key, replicates)[r]`` as :func:`mechppl.inference.run_filter`'s
+    key (``k_init, k_steps = split(key_r)``; step t on ``split(k_steps, T)[t]``), so it
+    reaches the states of ``run_filter`` (and of ``ParticleBank.run_replicates``).
+
+    Args:
+        filt: any filter (a hashable ``BeliefFilter``).
+        key: PRNG key.
+        targets, observations: (T, 2) [m].
+        replicates: R ≥ 1.
+        chunk: steps per jitted call (static: one compile serves every chunk).
+        bar: optional ``tqdm`` bar advanced by the steps done.
+
+    Returns:
+        :class:`ReplicatedRun`.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    run_chunk, _ = _jitted()
+    dt = jnp.dtype(getattr(filt, "dtype", None) or jnp.result_type(float))
+    tg = np.asarray(targets, dtype=dt)
+    ob = np.asarray(observations, dtype=dt)
+    T = tg.shape[0]
+    c = int(min(chunk, T))
+    keys = jax.random.split(key, int(replicates))
+    k0, ks = jax.vmap(jax.random.split, out_axes=1)(keys)
+    states = jax.vmap(filt.init)(k0)
+    step_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, T))(ks))  # (R, T, 2)
+    first = np.asarray(jax.vmap(filt.posterior)(states))[:, None]
+    posts = [first]
+    for a, b in _chunks(T, c):
+        mask = _pad(np.ones(b - a, bool), c)
+        states, p = run_chunk(
+            filt,
+            jnp.asarray(np.stack([_pad(k[a:b], c) for k in step_keys])),
+            states,
+            jnp.asarray(_pad(tg[a:b], c)),
+            jnp.asarray(_pad(ob[a:b], c)),
+            jnp.asarray(mask),
+        )
+        posts.append(np.asarray(p)[:, : b - a])
+        if bar is not None:
+            bar.update(b - a)
+    return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float))
+
+
+# ------------------------------------------------------------- model-quality check
+def sampled_check(
+    filt,
+    key,
+    targets,
+    observations,
+    *,
+    num_samples=CHECK_SAMPLES,
+    alpha=ALPHA,
+    chunk=CHUNK,
+    bar=None,
+):
+    """The one-step-ahead predictive check of one hypothesis space (e.g. one type).
+
+    The numbers of :func:`~mechppl.analysis.model_quality.filter_predictive_check` (same key
+    use), as one jitted scan in chunks instead of a Python loop over steps.
+
+    Returns:
+        :class:`~mechppl.analysis.model_quality.ModelCheck`.
+    """
+    import jax
+    import jax.numpy as jnp
+    from scipy import stats
+
+    from mechppl.analysis.model_quality import ModelCheck
+
+    _, check_chunk = _jitted()
+    dt = jnp.dtype(getattr(filt, "dtype", None) or jnp.result_type(float))
+    tg = np.asarray(targets, dtype=dt)
+    ob = np.asarray(observations, dtype=dt)
+    T = tg.shape[0]
+    c = int(min(chunk, T))
+    key, k0 = jax.random.split(key)
+    carry = (key, filt.init(k0))
+    res, pit, steps = [], [], []
+    for a, b in _chunks(T, c):
+        carry, (r, p, s) = check_chunk(
+            filt,
+            int(num_samples),
+            carry,
+            jnp.asarray(_pad(tg[a:b], c)),
+            jnp.asarray(_pad(ob[a:b], c)),
+            jnp.asarray(_pad(np.ones(b - a, bool), c)),
+        )
+        res.append(np.asarray(r, float)[: b - a])
+        pit.append(np.asarray(p, float)[: b - a])
+        steps.append(np.asarray(s, float)[: b - a])
+        if bar is not None:
+            bar.update(b - a)
+    res, pit, steps = np.concatenate(res), np.concatenate(pit), np.concatenate(steps)
+    chi2 = float(np.sum(res**2))
+    p = float(stats.chi2.sf(chi2, res.size)) if np.isfinite(chi2) else 0.0
+    pk = float(stats.kstest(pit.reshape(-1), "uniform").pvalue)
+    return ModelCheck(
+        res, pit, chi2, res.size, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
+    )
+
+
+def _single_type_filter(filt, type_name: str):
+    """The filter restricted to one type's hypotheses (what the check runs)."""
+    from mechppl.inference import GridFilter, ParticleBank
+
+    if isinstance(filt, ParticleBank):
+        h = filt.hypothesis_names.index(type_name)
+        pri = None if filt.priors is None else (filt.priors[h],)
+        return dataclasses.replace(filt, types=(filt.types[h],), priors=pri, type_prior=None)
+    if isinstance(filt, GridFilter):
+        pairs = [m for m in filt.hypotheses if m.kind.name == type_name]
+        return GridFilter(
+            pairs,
+            noise=filt.noise,
+            resolution=filt.resolution,
+            margin=filt.margin,
+            controller=filt.controller,
+            observation=filt.observation,
+            transition=filt.transition,
+        )
+    raise ValueError(f"no single-type form of {filt!r}")
+
+
+def model_check(filt, type_name: str, key, targets, observations, *, bar=None):
+    """The model-quality check of one type of ``filt`` on a log (a ``ModelCheck``)."""
+    from mechppl.inference import QuadratureFilter
+
+    if isinstance(filt, QuadratureFilter):
+        from mechppl.analysis.model_quality import predictive_check
+
+        i = filt.hypothesis_names.index(type_name)
+        out = predictive_check(
+            [type_name],
+            targets,
+            observations,
+            filt.noise,
+            grids={type_name: filt.grids[i]},
+            nodes=filt.nodes,
+            alpha=ALPHA,
+        )[type_name]
+        if bar is not None:
+            bar.update(len(targets))
+        return out
+    return sampled_check(_single_type_filter(filt, type_name), key, targets, observations, bar=bar)
+
+
+# ------------------------------------------------------------------ estimates
+class TypeEstimate(NamedTuple):
+    """The estimate of one type.
+
+    Attributes:
+        type: the type's name; probability: its posterior p(type | log).
+        map: the most probable single hypothesis of the type (a ``Mechanism``): the MAP
+            particle (bank), the MAP pair (grid), the MAP θ cell (quadrature).
+        summary: per parameter ``{"mean", "sd", "hdi_lo", "hdi_hi"}`` [m, rad] — the
+            weighted posterior summary (bank only; ``{}`` otherwise).
+        predicted: (T, 2) the noise-free motion of ``map`` under the log's targets [m].
+    """
+
+    type: str
+    probability: float
+    map: object
+    summary: dict
+    predicted: np.ndarray
+
+
+def _bank_map(bank, states, h: int):
+    """The particle of type ``h`` with the largest pooled weight over replicates."""
+    from mechppl.models import Mechanism
+
+    lz = np.array([float(v) for v in np.asarray(states.types[h].log_z)])  # (R,)
+    fin = np.isfinite(lz)
+    wr = np.where(fin, np.exp(lz - (np.max(lz[fin]) if fin.any() else 0.0)), 0.0)
+    wr = wr / wr.sum() if wr.sum() > 0 else np.full(lz.shape, 1.0 / lz.size)
+    lw = np.asarray(states.types[h].log_w, dtype=float)  # (R, n)
+    w = np.exp(lw - np.max(lw, axis=1, keepdims=True))
+    w = w / w.sum(axis=1, keepdims=True) * wr[:, None]
+    r, i = np.unravel_index(int(np.argmax(w)), w.shape)
+    theta = np.asarray(states.types[h].theta, dtype=float)[r, i]
+    return Mechanism(bank.types[h], tuple(theta), label=f"MAP particle ({bank.types[h].name})")
+
+
+def _estimates(filt, kind: str, states, tpost, order, leading, targets):
+    from mechppl.metric import noise_free_handles
+    from mechppl.models import Mechanism
+
+    names = type_names(filt)
+    out = []
+    summary_table = None
+    if kind == "particle":
+        from mechppl.inference.evidence import weighted_summary
+
+        summary_table = weighted_summary(filt, states)
+    final = _first(states) if kind != "particle" else None
+    for k in order[:leading]:
+        name = names[k]
+        summary = {}
+        if kind == "particle":
+            h = filt.hypothesis_names.index(name)
+            mech = _bank_map(filt, states, h)
+            rows = summary_table[summary_table["type"] == name]
+            cols = list(summary_table.columns)
+            for idx, row in rows.iterrows():
+                summary[idx.split(".", 1)[1]] = {
+                    "mean": float(row["mean"]),
+                    "sd": float(row["sd"]),
+                    "hdi_lo": float(row[cols[4]]),
+                    "hdi_hi": float(row[cols[5]]),
+                }
+        elif kind == "grid":
+            post = np.asarray(filt.posterior(final), dtype=float)
+            cand = [h for h, t in enumerate(filt.hypothesis_types) if t == name]
+            mech = filt.hypotheses[max(cand, key=lambda h: post[h])]
+        else:
+            i = filt.hypothesis_names.index(name)
+            j = int(np.argmax(np.asarray(final.log_w[i])))
+            theta = np.asarray(filt.grids[i].theta[j], dtype=float)
+            mech = Mechanism(filt.kinds[i], tuple(theta), label=f"MAP cell ({name})")
+        pred = noise_free_handles(mech, targets, filt.controller)
+        out.append(TypeEstimate(name, float(tpost[k]), mech, summary, pred))
+    return out
+
+
+def _first(states):
+    import jax
+
+    return jax.tree_util.tree_map(lambda a: a[0], states)
+
+
+# ------------------------------------------------------------------ the result
+class Identification(NamedTuple):
+    """The result of :func:`identify`.
+
+    Attributes:
+        log: the :class:`~mechppl.logs.RobotLog`.
+        filter: ``"particle"``, ``"grid"`` or ``"quadrature"``; filt: the filter object.
+        types: (K,) type names.
+        posterior, posterior_lo, posterior_hi: (K,) p(type | log) and its interval
+            (``level``; lo = hi = posterior for the exact filters).
+        log_evidence, log_evidence_se: (K,) log p(log | type) [nats] and its standard error.
+        level: the interval's probability; replicates: R.
+        trace: (T+1, K) the type posterior after each step (pooled over replicates: the
+            posterior of the mean evidence is not the mean posterior, so this is the
+            replicates' mean — for the figure).
+        estimates: :class:`TypeEstimate` of each leading type, most probable first.
+        checks: type -> :class:`~mechppl.analysis.model_quality.ModelCheck`.
+        n_unexplained: steps no hypothesis explained (worst replicate); diagnosis: the
+            filter's one-line reading ("" for the quadrature filter, which has none).
+        explained: False when no hypothesis explains the log; verdict: the plain sentence.
+        table: the evidence table (text); seed; seconds: wall time of the work.
+    """
+
+    log: RobotLog
+    filter: str
+    filt: object
+    types: tuple
+    posterior: np.ndarray
+    posterior_lo: np.ndarray
+    posterior_hi: np.ndarray
+    log_evidence: np.ndarray
+    log_evidence_se: np.ndarray
+    level: float
+    replicates: int
+    trace: np.ndarray
+    estimates: list
+    checks: dict
+    n_unexplained: int
+    diagnosis: str
+    explained: bool
+    verdict: str
+    table: str
+    seed: int
+    seconds: float
+
+
+def identify(
+    log: RobotLog,
+    filt=None,
+    *,
+    seed: int = 0,
+    replicates: int = 8,
+    check_top: int = 3,
+    level: float = 0.9,
+    progress: bool = False,
+) -> Identification:
+    """Identify the mechanism behind a recorded log.
+
+    Args:
+        log: a validated :class:`~mechppl.logs.RobotLog` (:func:`mechppl.logs.read_log`).
+        filt: the filter (default :func:`make_filter`'s particle bank over the six types).
+        seed: PRNG seed (the same seed gives the same result).
+        replicates: independent banks for the error bars (particle: ≥ 2; the exact filters
+            run once).
+        check_top: run the model-quality check on this many leading types (0: none).
+        level: the posterior interval's probability.
+        progress: show a progress bar (stderr) on logs longer than :data:`CHUNK` steps.
+
+    Returns:
+        :class:`Identification`.
+    """
+    import jax
+
+    from mechppl.inference.evidence import (
+        EvidenceEstimate,
+        evidence_from_replicates,
+        evidence_table,
+    )
+
+    t0 = time.perf_counter()
+    filt = make_filter() if filt is None else filt
+    kind = filter_kind(filt)
+    R = int(replicates) if kind == "particle" else 1
+    if kind == "particle" and R < 2:
+        raise ValueError(f"replicates must be at least 2 for error bars; got {replicates}")
+    if not 0 < float(level) < 1:
+        raise ValueError(f"level must be in (0, 1); got {level!r}")
+    tg, ob = log.targets, log.observations
+    T = tg.shape[0]
+    names = type_names(filt)
+    n_check = max(0, min(int(check_top), len(names)))
+    bar = None
+    if progress and T > CHUNK:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=T * (1 + n_check), unit="step", desc="identify", leave=False)
+    try:
+        key = jax.random.PRNGKey(int(seed))
+        k_run, k_check = jax.random.split(key)
+        run = run_log(filt, k_run, tg, ob, R, bar=bar)
+        states = run.states
+        n_unexp = getattr(states, "n_unexplained", None)
+        n_unexplained = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
+        if kind == "particle":
+            lz = np.asarray(jax.vmap(filt.log_evidence)(states), dtype=float)  # (R, H)
+            est = evidence_from_replicates(filt, lz, level, n_unexplained=n_unexplained)
+        else:
+            final = _first(states)
+            if kind == "grid":
+                lz_t = np.asarray(filt.type_log_evidence(final), dtype=float)
+                post = np.asarray(filt.type_posterior(final), dtype=float)
+            else:
+                lz_t = np.asarray(filt.log_evidence(final), dtype=float)
+                post = np.asarray(filt.posterior(final), dtype=float)
+            est = EvidenceEstimate(
+                names,
+                lz_t,
+                np.zeros_like(lz_t),
+                post,
+                post,
+                post,
+                float(level),
+                f"exact {kind}",
+                1,
+                n_unexplained,
+            )
+        table = evidence_table(est)
+        tpost = np.asarray(est.posterior, dtype=float)
+        trace = type_posterior(filt, run.posterior).mean(axis=0)  # (T+1, K)
+        order = [int(k) for k in np.argsort(-tpost, kind="stable")]
+        leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
+        estimates = _estimates(filt, kind, states, tpost, order, min(leading, 3), tg)
+        checks = {}
+        ck = jax.random.split(k_check, max(n_check, 1))
+        for j, k in enumerate(order[:n_check]):
+            checks[names[k]] = model_check(filt, names[k], ck[j], tg, ob, bar=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    diagnosis = ""
+    if n_unexp is not None:
+        diagnosis = filt.diagnosis(_first(states) if R == 1 else states)
+    explained, verdict = _verdict(names, tpost, order, checks, n_unexplained, diagnosis)
+    return Identification(
+        log,
+        kind,
+        filt,
+        names,
+        tpost,
+        np.asarray(est.posterior_lo, float),
+        np.asarray(est.posterior_hi, float),
+        np.asarray(est.log_z, float),
+        np.asarray(est.se, float),
+        float(level),
+        R,
+        trace,
+        estimates,
+        checks,
+        n_unexplained,
+        diagnosis,
+        explained,
+        verdict,
+        table,
+        int(seed),
+        time.perf_counter() - t0,
+    )
+
+
+def _fmt_p(p: float) -> str:
+    return f"{p:.2g}" if p >= 1e-3 else f"{p:.1e}"
+
+
+def _check_note(name: str, c) -> str:
+    return (
+        f"{name}: χ² = {c.chi2:.1f} on {c.dof} dof (p = {_fmt_p(c.p_value)}), "
+        f"PIT p = {_fmt_p(c.pit_p_value)}"
+    )
+
+
+def assess(check) -> str:
+    """Read a ``ModelCheck``: ``"fits"``, ``"misfit"`` or ``"overdispersed"``.
+
+    * ``"misfit"`` — the residuals are larger than the model's predictive allows (χ²
+      upper-tail p < :data:`ALPHA`), or the PIT values are not uniform (KS p < ALPHA)
+      while χ² is not small: the type does not explain the log;
+    * ``"overdispersed"`` — χ² lower-tail p < ALPHA: the predictive is *wider* than the
+      data (the filter's noise exceeds the world's, e.g. the ch. 5 filter's σ_trans
+      0.10 m against a world's 0.025 m). The PIT then piles up in the middle and its KS
+      test rejects too, but the type is not contradicted by the log: conservative, not
+      wrong;
+    * ``"fits"`` — neither.
+    """
+    from scipy import stats
+
+    if check.p_value < ALPHA:
+        return "misfit"
+    if float(stats.chi2.cdf(check.chi2, check.dof)) < ALPHA:
+        return "overdispersed"
+    return "misfit" if check.pit_p_value < ALPHA else "fits"
+
+
+def _verdict(names, tpost, order, checks, n_unexplained, diagnosis) -> tuple[bool, str]:
+    best = names[order[0]]
+    pb = f"p = {tpost[order[0]]:.3g}"
+    if n_unexplained > 0:
+        return False, f"no hypothesis explains the log: {diagnosis}"
+    if not checks:
+        return True, f"identified: {best} ({pb}); no model-quality check run"
+    reading = {n: assess(c) for n, c in checks.items()}
+    failed = [n for n in checks if reading[n] == "misfit"]
+    if len(failed) == len(checks):
+        which = "the one checked type" if len(checks) == 1 else f"all {len(checks)} leading types"
+        verb = "fails" if len(checks) == 1 else "fail"
+        return False, (
+            f"no hypothesis explains the log: {which} {verb} the model-quality check "
+            f"({'; '.join(_check_note(n, checks[n]) for n in failed)}; p < {ALPHA}); the "
+            "posterior only ranks wrong models — check the units, the noise setting "
+            "(--sigma-obs, --sigma-trans) or add a mechanism type"
+        )
+    if best in failed:
+        ok = [n for n in checks if n not in failed]
+        return True, (
+            f"the most probable type {best} ({pb}) fails the model-quality check "
+            f"({_check_note(best, checks[best])}) while {', '.join(ok)} pass(es): treat the "
+            "identification with care"
+        )
+    note = _check_note(best, checks[best])
+    if reading[best] == "overdispersed":
+        note += "; the predictive is wider than the data: the filter's noise is conservative"
+    return True, f"identified: {best} ({pb}); it explains the log (model-quality check {note})"
+
+
+# ------------------------------------------------------------------ reporting
+def format_report(ident: Identification) -> str:
+    """The human-readable report: the evidence table, estimates, checks and the verdict."""
+    lines = [
+        f"log: {ident.log.source}, {ident.log.n_steps} pushes",
+        f"filter: {describe_filter(ident.filt)}"
+        + (f"; {ident.replicates} replicates" if ident.replicates > 1 else "")
+        + f"; seed {ident.seed}",
+        "",
+        "posterior over types"
+        + (f" ({100 * ident.level:g}% interval over replicates):" if ident.replicates > 1 else ":"),
+        ident.table,
+        "",
+        "estimated parameters (leading types):",
+    ]
+    for e in ident.estimates:
+        lines.append(f"  {e.type} (p = {e.probability:.3g}): {e.map.describe()}")
+        for pname, s in e.summary.items():
+            lines.append(
+                f"      {pname:<12} posterior mean {s['mean']:+.4f} ± {s['sd']:.4f}  "
+                f"HDI [{s['hdi_lo']:+.4f}, {s['hdi_hi']:+.4f}]"
+            )
+    if ident.checks:
+        lines += ["", f"model-quality check (one-step-ahead predictive; at p < {ALPHA}):"]
+        for n, c in ident.checks.items():
+            lines.append(f"  {_check_note(n, c)}  [{assess(c)}]")
+    if ident.n_unexplained:
+        lines += ["", f"diagnosis: {ident.diagnosis}"]
+    lines += ["", ident.verdict]
+    return "\n".join(lines)
+
+
+def describe_filter(filt) -> str:
+    kind = filter_kind(filt)
+    nz = filt.noise
+    noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
+    if kind == "particle":
+        return (
+            f"particle bank over {', '.join(filt.hypothesis_names)}, "
+            f"{filt.n_particles} particles per type; {noise}"
+        )
+    if kind == "grid":
+        return f"grid filter over {len(filt.hypothesis_names)} pairs; {noise}"
+    return f"quadrature filter over {', '.join(filt.hypothesis_names)}; {noise}"
+
+
+def _finite(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def to_json(ident: Identification) -> dict:
+    """A JSON-ready dict of the result (``mechppl identify --json``); non-finite
+    numbers (a dead type's −∞ log evidence) are ``null``."""
+    from mechppl import __version__
+
+    return {
+        "mechppl_version": __version__,
+        "log": {"source": ident.log.source, "n_steps": ident.log.n_steps},
+        "filter": {
+            "kind": ident.filter,
+            "description": describe_filter(ident.filt),
+            "replicates": ident.replicates,
+            "seed": ident.seed,
+        },
+        "types": list(ident.types),
+        "posterior": {
+            t: {
+                "p": _finite(ident.posterior[k]),
+                "lo": _finite(ident.posterior_lo[k]),
+                "hi": _finite(ident.posterior_hi[k]),
+                "log_evidence": _finite(ident.log_evidence[k]),
+                "log_evidence_se": _finite(ident.log_evidence_se[k]),
+            }
+            for k, t in enumerate(ident.types)
+        },
+        "level": ident.level,
+        "best": ident.estimates[0].type,
+        "estimates": [
+            {
+                "type": e.type,
+                "p": e.probability,
+                "map": {
+                    "label": e.map.name,
+                    "theta": {k: float(v) for k, v in e.map.params.items()},
+                },
+                "summary": e.summary,
+            }
+            for e in ident.estimates
+        ],
+        "checks": {
+            n: {
+                "chi2": _finite(c.chi2),
+                "dof": int(c.dof),
+                "p_value": _finite(c.p_value),
+                "pit_p_value": _finite(c.pit_p_value),
+                "log_score": _finite(c.log_score),
+                "flagged": bool(c.flagged),
+                "reading": assess(c),
+            }
+            for n, c in ident.checks.items()
+        },
+        "n_unexplained": ident.n_unexplained,
+        "diagnosis": ident.diagnosis,
+        "explained": ident.explained,
+        "verdict": ident.verdict,
+        "seconds": ident.seconds,
+    }
+
+
+def identify_figure(ident: Identification):
+    """The observed path over the workspace (left) beside each leading type's predicted
+    motion (its MAP hypothesis, noise-free, under the log's targets) with the observations,
+    and the type posterior over the pushes. Returns a pyplot-free ``Figure``."""
+    from mechppl.plotting import draw_mechanism, draw_workspace, new_figure, outside_legend
+
+    est = ident.estimates
+    n = 2 + len(est)
+    fig = new_figure((4.2 * n, 4.6))
+    axes = fig.subplots(1, n)
+    tg, ob = ident.log.targets, ident.log.observations
+    path = np.concatenate([np.zeros((1, 2)), ob])
+    ax = axes[0]
+    draw_workspace(ax, targets=None)
+    ax.plot(tg[:, 0], tg[:, 1], "s", mfc="none", mec="r", ms=5, ls="none", label="targets")
+    ax.plot(path[:, 0], path[:, 1], "k.-", lw=0.8, ms=4, label="observed path")
+    ax.plot([0], [0], "o", mfc="k", mec="g", ms=8, mew=2, ls="none", label="start")
+    ax.set_title(f"{ident.log.source}\n{ident.log.n_steps} pushes", fontsize=9)
+    outside_legend(ax, where="below", ncol=2)
+    colors = ("tab:blue", "tab:orange", "tab:green")
+    for j, e in enumerate(est):
+        ax = axes[1 + j]
+        pred = np.concatenate([np.zeros((1, 2)), e.predicted])
+        draw_mechanism(
+            ax, e.map, trajectory=pred, observations=ob, color=colors[j % 3], label=e.type
+        )
+        ax.set_title(f"{e.type}: p = {e.probability:.3g}\n{ax.get_title()}", fontsize=8)
+        outside_legend(ax, where="below", ncol=2)
+    ax = axes[-1]
+    steps = np.arange(ident.trace.shape[0])
+    for k, t in enumerate(ident.types):
+        ax.plot(steps, ident.trace[:, k], "-o", ms=2, lw=1, label=t)
+    ax.set_xlabel("pushes")
+    ax.set_ylabel("p(type | log)" + (" (mean over replicates)" if ident.replicates > 1 else ""))
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title("type posterior over the log", fontsize=9)
+    outside_legend(ax, where="below", ncol=3)
+    return fig
+
+
+# ------------------------------------------------------------------ command line
+def add_identify_parser(sub) -> None:
+    """Register ``mechppl identify`` on the CLI's subparsers (:mod:`mechppl.cli`)."""
+    from mechppl.cli import FIGURE_FORMATS, SIGMA_RANGE, _add_seed, _int_in, _positive_float
+    from mechppl.models.noise import NOISE_PRESETS
+
+    p = sub.add_parser(
+        "identify",
+        help="identify the mechanism behind a recorded robot log (.csv or .json)",
+        description="Run a filter over a recorded log (columns target_x, target_y, obs_x, "
+        "obs_y in metres in the robot's start frame, optional t; docs/logs.md) and print the "
+        "posterior over mechanism types with error bars, the estimated parameters, the "
+        "model-quality check (chi^2, PIT) and a verdict, and save a figure. Default: the "
+        "particle bank over all six types of the thesis.",
+    )
+    p.add_argument("log", metavar="LOG", help="the log file, .csv or .json (docs/logs.md)")
+    p.add_argument(
+        "--filter",
+        choices=FILTERS,
+        default="particle",
+        help="particle (default: the particle bank), grid (exact, over a thesis "
+        "table's pairs) or quadrature (exact, simple types only)",
+    )
+    p.add_argument(
+        "--types",
+        default=None,
+        metavar="A,B,...",
+        help="hypothesis types, comma-separated (default: every type the filter "
+        "covers; e.g. free,revolute,latch-2)",
+    )
+    p.add_argument(
+        "--hypotheses",
+        choices=HYPOTHESIS_SETS,
+        default=None,
+        help="the grid filter's model-parameter pairs (default table-3.3)",
+    )
+    p.add_argument(
+        "--particles",
+        type=_int_in(10, 100_000),
+        default=None,
+        metavar="N",
+        help="particles per type, 10..100000 (particle filter; default 2000)",
+    )
+    p.add_argument(
+        "--replicates",
+        type=_int_in(2, 64),
+        default=None,
+        metavar="R",
+        help="independent banks for the error bars, 2..64 (particle; default 8)",
+    )
+    p.add_argument(
+        "--noise",
+        choices=tuple(NOISE_PRESETS),
+        default=None,
+        help="the filter's noise preset (default thesis-ch5 for particle and "
+        "quadrature, thesis-ch3 for grid)",
+    )
+    for flag, what in (("--sigma-obs", "observation"), ("--sigma-trans", "transition")):
+        p.add_argument(
+            flag,
+            type=_positive_float(SIGMA_RANGE),
+            default=None,
+            metavar="M",
+            help=f"the filter's {what} noise [m], overriding the preset's",
+        )
+    p.add_argument(
+        "--check-top",
+        type=_int_in(0, 6),
+        default=3,
+        metavar="N",
+        help="run the model-quality check on the N most probable types, 0..6 (default 3)",
+    )
+    _add_seed(p)
+    p.add_argument(
+        "--plot",
+        default="identify.png",
+        metavar="FILE",
+        help=f"figure file (.{', .'.join(FIGURE_FORMATS)}; default identify.png)",
+    )
+    p.add_argument("--no-plot", action="store_true", help="write no figure")
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="FILE",
+        help="write the result as JSON to FILE, or alone: print only JSON to "
+        "standard output (for machines)",
+    )
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress bar; print only the verdict line"
+    )
+    p.set_defaults(prepare=prepare_identify)
+
+
+def prepare_identify(args):
+    """The prepare phase of ``mechppl identify``: check everything, then return ``work``."""
+    from mechppl.cli import _check_figure, _check_file, _distinct
+    from mechppl.logs import read_log
+    from mechppl.models import Noise, get_noise, get_type
+
+    if args.filter != "particle":
+        for flag, v in (("--particles", args.particles), ("--replicates", args.replicates)):
+            if v is not None:
+                raise ValueError(f"{flag} needs --filter particle (got --filter {args.filter})")
+    if args.hypotheses is not None and args.filter != "grid":
+        raise ValueError(f"--hypotheses needs --filter grid (got --filter {args.filter})")
+    types = None
+    if args.types is not None:
+        items = [s.strip() for s in args.types.split(",")]
+        if not all(items):
+            raise ValueError(f"argument --types: empty name in {args.types!r}")
+        try:
+            types = tuple(get_type(s).name for s in items)
+        except ValueError as err:
+            raise ValueError(f"argument --types: {err}") from None
+        if len(set(types)) != len(types):
+            raise ValueError(f"argument --types: a type is named twice in {args.types!r}")
+    default_noise = "thesis-ch3" if args.filter == "grid" else "thesis-ch5"
+    nz = get_noise(args.noise or default_noise).filter
+    nz = Noise(
+        args.sigma_trans if args.sigma_trans is not None else nz.sigma_trans,
+        args.sigma_obs if args.sigma_obs is not None else nz.sigma_obs,
+    )
+    outs = {}
+    to_stdout = args.json == "-"
+    if args.json is not None and not to_stdout:
+        outs["--json"] = _check_file(args.json, "--json")
+    if not args.no_plot:
+        outs["--plot"] = _check_figure(args.plot, "--plot")
+    _distinct(outs)
+    filt = make_filter(
+        args.filter,
+        types=types,
+        n_particles=args.particles or 2000,
+        noise=nz,
+        hypotheses=args.hypotheses or "table-3.3",
+    )
+    log = read_log(args.log)  # last: the cheap checks first, then the file's content
+    check_top = min(args.check_top, len(type_names(filt)))
+
+    def work() -> int:
+        import warnings
+
+        from mechppl.inference.base import NoHypothesisExplainsData
+        from mechppl.io import write_text
+
+        with warnings.catch_warnings():  # the verdict says it, in one place
+            warnings.simplefilter("ignore", NoHypothesisExplainsData)
+            ident = identify(
+                log,
+                filt,
+                seed=args.seed,
+                replicates=args.replicates or 8,
+                check_top=check_top,
+                progress=not (args.quiet or to_stdout),
+            )
+        payload = json.dumps(to_json(ident), indent=2) + "\n"
+        written = []
+        if "--plot" in outs:
+            from mechppl.plotting import save_figure
+
+            written.append(save_figure(identify_figure(ident), outs["--plot"], dpi=110))
+        if "--json" in outs:
+            written.append(write_text(outs["--json"], payload))
+        if to_stdout:
+            print(payload, end="")
+        elif args.quiet:
+            print(ident.verdict)
+        else:
+            print(format_report(ident))
+            for w in written:
+                print(f"wrote {w}")
+        return 0
+
+    return work
+
+
+__all__ = [
+    "CHUNK",
+    "FILTERS",
+    "Identification",
+    "TypeEstimate",
+    "add_identify_parser",
+    "describe_filter",
+    "filter_kind",
+    "format_report",
+    "identify",
+    "identify_figure",
+    "make_filter",
+    "model_check",
+    "run_log",
+    "sampled_check",
+    "to_json",
+    "type_posterior",
+]

@@ -1,0 +1,399 @@
+"""Recorded robot logs: the file format ``mechppl identify`` reads and ``mechppl simulate
+--log`` writes (``docs/logs.md``).
+
+A log is one row per push: the commanded absolute target and the handle position observed
+after it, both in the **robot's start frame** (the gripper's position when it grasped the
+handle is the origin; SPEC §2), in metres:
+
+=========== ========================================================================
+column      meaning
+=========== ========================================================================
+target_x    commanded target, x [m] (inside the workspace [-0.15, 0.15]²)
+target_y    commanded target, y [m]
+obs_x       observed handle position after the push, x [m]
+obs_y       observed handle position after the push, y [m]
+t           optional: time of the observation [s], non-decreasing (informational)
+=========== ========================================================================
+
+* **CSV** (``.csv``): a header row naming the columns (any order, case-insensitive), then
+  one row per push; lines starting with ``#`` and blank lines are skipped (``simulate``
+  writes its provenance there).
+* **JSON** (``.json``): a list of row objects ``[{"target_x": ..., ...}, ...]``, or an
+  object whose ``"rows"`` member is such a list (other members are metadata and ignored).
+
+Every check names the row (1-based data row; for CSV also the file line) and the column:
+a missing or unknown column, a value that is not a number, NaN or infinite, a target
+outside the workspace, time going backwards, and a first observation farther from the
+first target than the origin is (plus :data:`START_TOLERANCE`) — the mark of a log in the
+robot's base frame rather than its start frame, or in millimetres. Any problem is a
+``ValueError`` with one line; :func:`read_log` never returns a partly read log. Writing
+(:func:`write_log`) is atomic (:func:`mechppl.io.atomic_write`).
+
+This module needs only NumPy (no JAX): reading and checking a log is instant.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from mechppl.domain import WORKSPACE_HALF_WIDTH
+
+#: The required columns, in the order :func:`write_log` writes them.
+COLUMNS: tuple[str, ...] = ("target_x", "target_y", "obs_x", "obs_y")
+#: The optional time column [s].
+TIME_COLUMN = "t"
+#: File extensions by format.
+FORMATS = {".csv": "csv", ".json": "json"}
+#: At most this many rows (a long log still runs in minutes; see docs/logs.md).
+MAX_ROWS = 100_000
+#: Largest log file read [bytes].
+MAX_BYTES = 64 * 2**20
+#: Slack [m] of the start-frame check: the compliant controller never moves the handle away
+#: from the target (docs/decisions.md), so from the origin the first observation lies
+#: within ‖target_1‖ of the first target, up to noise; 0.1 m is 4σ of the thesis's
+#: largest world transition noise (0.025 m, ch. 5) and 10σ of its observation noise.
+START_TOLERANCE = 0.1
+_WS_TOL = 1e-9
+
+
+class RobotLog(NamedTuple):
+    """A validated log.
+
+    Attributes:
+        targets: (T, 2) commanded absolute targets [m], float64.
+        observations: (T, 2) observed handle positions [m], float64.
+        times: (T,) observation times [s], or ``None`` when the log has no ``t`` column.
+        source: where it came from (a file name), for messages.
+    """
+
+    targets: np.ndarray
+    observations: np.ndarray
+    times: np.ndarray | None = None
+    source: str = "log"
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.targets.shape[0])
+
+
+def _where(source: str, row: int, line: int | None) -> str:
+    at = f"line {line} (row {row})" if line is not None else f"row {row}"
+    return f"{source} {at}"
+
+
+def _number(value, source: str, row: int, line: int | None, column: str) -> float:
+    """A finite float from a CSV cell (str) or a JSON value, or ValueError naming it."""
+    where = f"{_where(source, row, line)}, column {column}"
+    if isinstance(value, bool) or value is None:
+        raise ValueError(f"{where}: expected a number [m]; got {json.dumps(value)}")
+    if isinstance(value, str):
+        text = value.strip()
+        if not text:
+            raise ValueError(f"{where}: empty cell; expected a number")
+        try:
+            v = float(text)
+        except ValueError:
+            raise ValueError(f"{where}: {_show(text)} is not a number") from None
+    elif isinstance(value, (int, float)):
+        try:
+            v = float(value)
+        except OverflowError:
+            raise ValueError(f"{where}: the number is too large") from None
+    else:
+        raise ValueError(f"{where}: expected a number; got a JSON {type(value).__name__}")
+    if not math.isfinite(v):
+        raise ValueError(f"{where}: {_show(value)} is not finite (NaN or infinite)")
+    return v
+
+
+def _show(value, n: int = 30) -> str:
+    r = repr(value)
+    return r if len(r) <= n else r[: n - 4] + "...'"
+
+
+def _columns(names, source: str, line: int | None) -> dict[str, int]:
+    """Column name -> index from a header (CSV) or a row's keys (JSON)."""
+    where = f"{source} line {line} (header)" if line is not None else f"{source}"
+    index: dict[str, int] = {}
+    allowed = (*COLUMNS, TIME_COLUMN)
+    for i, raw in enumerate(names):
+        name = str(raw).strip().lower()
+        if name not in allowed:
+            shown = _show(str(raw).strip()) if str(raw).strip() else "an empty name"
+            raise ValueError(
+                f"{where}: unknown column {shown}; the columns are "
+                f"{', '.join(COLUMNS)} and optionally {TIME_COLUMN} (docs/logs.md)"
+            )
+        if name in index:
+            raise ValueError(f"{where}: column {name} appears twice")
+        index[name] = i
+    missing = [c for c in COLUMNS if c not in index]
+    if missing:
+        raise ValueError(
+            f"{where}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"a log needs {', '.join(COLUMNS)} (optional {TIME_COLUMN})"
+        )
+    return index
+
+
+def parse_csv(text: str, source: str = "log.csv") -> RobotLog:
+    """Parse and validate a CSV log (module docstring); ``ValueError`` naming row and column."""
+    if "\x00" in text:
+        raise ValueError(f"{source}: not a text file (it contains NUL bytes)")
+    reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True, strict=True)
+    index = None
+    rows, lines = [], []
+    try:
+        for fields in reader:
+            line = reader.line_num
+            if not fields or all(not f.strip() for f in fields):
+                continue
+            if fields[0].lstrip().startswith("#"):
+                continue
+            if index is None:
+                index = _columns(fields, source, line)
+                width = len(fields)
+                continue
+            row = len(rows) + 1
+            if len(fields) != width:
+                raise ValueError(
+                    f"{_where(source, row, line)}: {len(fields)} field(s) but the header "
+                    f"names {width} columns"
+                )
+            if row > MAX_ROWS:
+                raise ValueError(f"{source}: more than {MAX_ROWS} rows")
+            rows.append(fields)
+            lines.append(line)
+    except csv.Error as err:
+        raise ValueError(f"{source} line {reader.line_num}: malformed CSV ({err})") from None
+    if index is None:
+        raise ValueError(
+            f"{source}: no header row; the first line must name the columns "
+            f"{','.join(COLUMNS)} (optional {TIME_COLUMN})"
+        )
+    table = [
+        {name: (fields[i], row, line) for name, i in index.items()}
+        for row, (fields, line) in enumerate(zip(rows, lines, strict=True), start=1)
+    ]
+    return _finish(table, TIME_COLUMN in index, source)
+
+
+def parse_json(text: str, source: str = "log.json") -> RobotLog:
+    """Parse and validate a JSON log (module docstring); ``ValueError`` naming the row."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(
+            f"{source}: not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})"
+        ) from None
+    except RecursionError:
+        raise ValueError(f"{source}: the JSON is nested too deeply") from None
+    except ValueError as err:  # e.g. an integer literal beyond Python's digit limit
+        raise ValueError(f"{source}: not valid JSON ({' '.join(str(err).split())})") from None
+    if isinstance(data, dict):
+        if "rows" not in data:
+            raise ValueError(
+                f'{source}: a JSON log is a list of rows or an object with a "rows" list; '
+                f'this object has no "rows" (keys: {_show(sorted(map(str, data))[:5], 60)})'
+            )
+        data = data["rows"]
+    if not isinstance(data, list):
+        raise ValueError(
+            f"{source}: a JSON log is a list of row objects; got a JSON {type(data).__name__}"
+        )
+    if len(data) > MAX_ROWS:
+        raise ValueError(f"{source}: more than {MAX_ROWS} rows")
+    table, has_t = [], None
+    for row, item in enumerate(data, start=1):
+        if not isinstance(item, dict):
+            raise ValueError(
+                f"{source} row {row}: expected an object with "
+                f"{', '.join(COLUMNS)}; got a JSON {type(item).__name__}"
+            )
+        index = _columns(list(item), f"{source} row {row}", None)
+        if has_t is None:
+            has_t = TIME_COLUMN in index
+        elif has_t != (TIME_COLUMN in index):
+            raise ValueError(
+                f"{source} row {row}: column {TIME_COLUMN} must be in every row or in none"
+            )
+        table.append({str(k).strip().lower(): (v, row, None) for k, v in item.items()})
+    return _finish(table, bool(has_t), source)
+
+
+def _finish(table, has_t: bool, source: str) -> RobotLog:
+    if not table:
+        raise ValueError(f"{source}: the log has no rows (at least one push is needed)")
+    cols = (*COLUMNS, TIME_COLUMN) if has_t else COLUMNS
+    values = np.empty((len(table), len(cols)))
+    for r, cells in enumerate(table):
+        for j, c in enumerate(cols):
+            v, row, line = cells[c]
+            values[r, j] = _number(v, source, row, line, c)
+    log = RobotLog(values[:, 0:2], values[:, 2:4], values[:, 4] if has_t else None, source)
+    lines = [cells[COLUMNS[0]][2] for cells in table]
+    return check_log(log, lines=lines)
+
+
+def check_log(log: RobotLog, *, lines=None) -> RobotLog:
+    """Validate a log's values (workspace, time order, start frame); return it.
+
+    Args:
+        log: the log (arrays of any float dtype; converted to float64).
+        lines: optional file line of each row, for messages.
+
+    Raises:
+        ValueError: one line naming the first bad row and column.
+    """
+    src = log.source
+    tg = np.asarray(log.targets, dtype=float)
+    ob = np.asarray(log.observations, dtype=float)
+    if tg.ndim != 2 or tg.shape[1:] != (2,) or ob.shape != tg.shape or tg.shape[0] == 0:
+        raise ValueError(
+            f"{src}: targets and observations must be two matching non-empty (T, 2) arrays; "
+            f"got {tg.shape} and {ob.shape}"
+        )
+    if tg.shape[0] > MAX_ROWS:
+        raise ValueError(f"{src}: more than {MAX_ROWS} rows")
+    times = None if log.times is None else np.asarray(log.times, dtype=float)
+    if times is not None and times.shape != (tg.shape[0],):
+        raise ValueError(f"{src}: times must have shape ({tg.shape[0]},); got {times.shape}")
+
+    def at(i):
+        return _where(src, i + 1, None if lines is None else lines[i])
+
+    for arr, cols in ((tg, COLUMNS[:2]), (ob, COLUMNS[2:])):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise ValueError(f"{at(i)}, column {cols[j]}: {arr[i, j]!r} is not finite")
+    if times is not None and not np.all(np.isfinite(times)):
+        i = int(np.argmax(~np.isfinite(times)))
+        raise ValueError(f"{at(i)}, column {TIME_COLUMN}: {times[i]!r} is not finite")
+    w = WORKSPACE_HALF_WIDTH
+    outside = np.abs(tg) > w + _WS_TOL
+    if outside.any():
+        i, j = np.argwhere(outside)[0]
+        raise ValueError(
+            f"{at(i)}, column {COLUMNS[j]}: target ({tg[i, 0]:.4g}, {tg[i, 1]:.4g}) m is outside "
+            f"the workspace [-{w}, {w}]² m (targets are in metres, in the robot's start frame)"
+        )
+    if times is not None and tg.shape[0] > 1:
+        back = np.diff(times) < 0
+        if back.any():
+            i = int(np.argmax(back)) + 1
+            raise ValueError(
+                f"{at(i)}, column {TIME_COLUMN}: time goes backwards ({times[i]:.6g} s after "
+                f"{times[i - 1]:.6g} s); rows must be in the order the pushes were made"
+            )
+    # the handle starts at the origin; the controller never moves it away from the target
+    d_first = float(np.hypot(*(ob[0] - tg[0])))
+    reach = float(np.hypot(*tg[0]))
+    if d_first > reach + START_TOLERANCE:
+        raise ValueError(
+            f"{at(0)}, columns obs_x, obs_y: the first observed position "
+            f"({ob[0, 0]:.4g}, {ob[0, 1]:.4g}) m is {d_first:.3g} m from the first target, but a "
+            f"handle starting at the origin ends within {reach:.3g} m of it (+{START_TOLERANCE} m "
+            "for noise): is the log in the robot's start frame and in metres? (docs/logs.md)"
+        )
+    return RobotLog(tg, ob, times, src)
+
+
+def read_log(path) -> RobotLog:
+    """Read and validate a ``.csv`` or ``.json`` log file (module docstring).
+
+    Raises:
+        ValueError: a path that is not a readable file, an unknown extension, or any
+            problem in the content (one line naming row and column).
+    """
+    p = Path(path)
+    name = str(path)
+    fmt = FORMATS.get(p.suffix.lower())
+    if fmt is None:
+        raise ValueError(
+            f"log {name!r}: unknown format {p.suffix or '(no extension)'!r}; a log is a "
+            ".csv or .json file (docs/logs.md)"
+        )
+    try:
+        if not p.exists():
+            raise ValueError(f"log {name!r}: no such file")
+        if not p.is_file():
+            raise ValueError(f"log {name!r} is {'a folder' if p.is_dir() else 'not a file'}")
+        size = p.stat().st_size
+        if size > MAX_BYTES:
+            raise ValueError(f"log {name!r}: {size} bytes; at most {MAX_BYTES} are read")
+        raw = p.read_bytes()
+    except OSError as err:
+        raise ValueError(f"log {name!r}: {err.strerror or err}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"log {name!r}: not UTF-8 text (byte {err.start})") from None
+    return parse_csv(text, name) if fmt == "csv" else parse_json(text, name)
+
+
+def format_log(log: RobotLog, fmt: str = "csv", comments=()) -> str:
+    """The text of a log in ``fmt`` (``"csv"`` or ``"json"``); floats exactly (``repr``).
+
+    ``comments``: lines written as ``# ...`` before the CSV header, or as the JSON
+    object's ``"meta"`` list.
+    """
+    cols = (*COLUMNS, TIME_COLUMN) if log.times is not None else COLUMNS
+    tg, ob = np.asarray(log.targets, float), np.asarray(log.observations, float)
+    data = [tg[:, 0], tg[:, 1], ob[:, 0], ob[:, 1]]
+    if log.times is not None:
+        data.append(np.asarray(log.times, float))
+    rows = np.stack(data, axis=1)
+    if fmt == "csv":
+        out = [f"# {' '.join(str(c).split())}" for c in comments]
+        out.append(",".join(cols))
+        out += [",".join(repr(float(v)) for v in r) for r in rows]
+        return "\n".join(out) + "\n"
+    if fmt == "json":
+        payload = {
+            "meta": [str(c) for c in comments],
+            "rows": [{c: float(v) for c, v in zip(cols, r, strict=True)} for r in rows],
+        }
+        return json.dumps(payload, indent=1) + "\n"
+    raise ValueError(f"unknown log format {fmt!r}; choose 'csv' or 'json'")
+
+
+def log_format_of(path) -> str:
+    """``"csv"`` or ``"json"`` from ``path``'s extension, or ValueError."""
+    fmt = FORMATS.get(Path(path).suffix.lower())
+    if fmt is None:
+        raise ValueError(
+            f"log {str(path)!r}: a log file ends in .csv or .json; got "
+            f"{Path(path).suffix or 'no extension'!r}"
+        )
+    return fmt
+
+
+def write_log(path, log: RobotLog, comments=()) -> Path:
+    """Write ``log`` to ``path`` (format by extension) atomically; return the path."""
+    from mechppl.io import write_text
+
+    return write_text(path, format_log(log, log_format_of(path), comments))
+
+
+__all__ = [
+    "COLUMNS",
+    "MAX_ROWS",
+    "START_TOLERANCE",
+    "TIME_COLUMN",
+    "RobotLog",
+    "check_log",
+    "format_log",
+    "log_format_of",
+    "parse_csv",
+    "parse_json",
+    "read_log",
+    "write_log",
+]
