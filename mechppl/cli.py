@@ -299,7 +299,80 @@ def _prepare_demo(args):
 # --- study ------------------------------------------------------------------------------
 
 
+#: the thesis study options: their defaults, set here so that a config study can refuse
+#: them (a config file says its own trials, steps, k, noise and seed)
+_THESIS_OPTIONS = {
+    "seed": ("--seed", 0),
+    "trials": ("--trials", 10),
+    "steps": ("--steps", 10),
+    "k": ("--k", 10),
+    "noise": ("--noise", "thesis-ch3"),
+    "sigma_obs": ("--sigma-obs", None),
+    "sigma_trans": ("--sigma-trans", None),
+    "world_sigma_obs": ("--world-sigma-obs", None),
+}
+
+
+def _list_studies() -> int:
+    from mechppl.studies.config import bundled_configs
+
+    print("bundled studies (mechppl study NAME runs the thesis reproduction; NAME.toml the")
+    print("same study from its config file through the generic runner, docs/studies.md):")
+    for name, path in bundled_configs().items():
+        print(f"  {name:<12} {path}")
+    return 0
+
+
+def _prepare_config_study(args):
+    """``mechppl study CONFIG.toml``: everything from the file (docs/studies.md)."""
+    from mechppl.studies.runner import prepare_config_study
+
+    given = [flag for k, (flag, _) in _THESIS_OPTIONS.items() if getattr(args, k) is not None]
+    if given:
+        raise ValueError(
+            f"{given[0]} is an option of the thesis studies (thesis-3.5, thesis-3.6); a "
+            f"config study takes it from its file ({args.name})"
+        )
+    if args.out is not None:
+        _check_dir(args.out, "--out")
+    return prepare_config_study(
+        args.name,
+        args.out,
+        dask=args.dask,
+        workers=args.workers,
+        quiet=args.quiet,
+        progress=not (args.quiet or args.no_progress),
+    )
+
+
 def _prepare_study(args):
+    if args.list:
+        return _list_studies
+    if args.name is None:
+        raise ValueError(
+            "argument NAME: give a study: thesis-3.5, thesis-3.6 or a CONFIG.toml file "
+            "(see mechppl study --list)"
+        )
+    if args.name not in STUDY_NAMES:
+        from mechppl.studies.config import bundled_configs
+
+        is_bundled = args.name.endswith(".toml") and args.name[:-5] in bundled_configs()
+        if not (Path(args.name).is_file() or is_bundled or args.name.endswith(".toml")):
+            raise ValueError(
+                f"argument NAME: invalid choice: {_short(args.name)} (choose "
+                f"{', '.join(STUDY_NAMES)} or a CONFIG.toml file; see mechppl study --list)"
+            )
+        return _prepare_config_study(args)
+    if args.dask is not None:
+        raise ValueError(
+            f"--dask runs studies from a config file; use the bundled {args.name}.toml "
+            f"(mechppl study {args.name}.toml --dask ...)"
+        )
+    for k, (_, default) in _THESIS_OPTIONS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, default)
+    if args.quiet:
+        args.no_progress = True
     from mechppl.studies.thesis import get_study
 
     spec = get_study(args.name)
@@ -338,9 +411,11 @@ def _prepare_study(args):
             sigma_obs=args.sigma_obs,
             sigma_trans=args.sigma_trans,
             world_sigma_obs=args.world_sigma_obs,
+            **({"verbose": False} if args.quiet else {}),
         )
         names = summary.get("files") if isinstance(summary, dict) else None
-        print(f"wrote {out}/: {', '.join(names or files)}")
+        if not args.quiet:
+            print(f"wrote {out}/: {', '.join(names or files)}")
         return 0
 
     return work
@@ -449,17 +524,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "study",
-        help="reproduce a chapter-3 study of the thesis (grid filter)",
+        help="run a study: a chapter-3 study of the thesis, or one from a CONFIG.toml",
         description="Run the thesis's §3.5 (Table 3.2, absolute actions, random vs entropy) "
         "or §3.6.3 (Table 3.3, relative actions, random/entropy/racing) study and "
-        "write results.nc, summary.json, table.md and figures to --out.",
+        "write results.nc, summary.json, table.md and figures to --out; or a study "
+        "described by a TOML file (docs/studies.md): resumable with the same --out, "
+        "on Dask with --dask. --list shows the bundled configs.",
     )
-    p.add_argument("name", choices=STUDY_NAMES, help="which study")
+    p.add_argument(
+        "name",
+        nargs="?",
+        metavar="NAME|CONFIG.toml",
+        help=f"{', '.join(STUDY_NAMES)}, or a study config file (a bundled one by its file "
+        "name, e.g. thesis-3.6.toml)",
+    )
+    p.add_argument("--list", action="store_true", help="list the bundled study configs")
     _add_seed(p)
+    p.set_defaults(seed=None)  # resolved in _prepare_study (a config file has its own)
     p.add_argument(
         "--trials",
         type=_int_in(*TRIALS),
-        default=10,
+        default=None,
         metavar="N",
         help=f"runs per true pair per strategy, {TRIALS[0]}..{TRIALS[1]} "
         "(default 10, as the thesis)",
@@ -467,14 +552,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--steps",
         type=_int_in(*STEPS),
-        default=10,
+        default=None,
         metavar="N",
         help=f"actions per run, {STEPS[0]}..{STEPS[1]} (default 10)",
     )
     p.add_argument(
         "--k",
         type=_int_in(*K),
-        default=10,
+        default=None,
         metavar="N",
         help=f"sampled observations per action for entropy, {K[0]}..{K[1]} (default 10)",
     )
@@ -483,7 +568,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--noise",
-        default="thesis-ch3",
+        default=None,
         choices=[*STUDY_NOISE_CHOICES],
         help="noise of the filter and the world: a preset (thesis-ch3, the default: filter "
         "sigma_obs 0.10 m as the thesis states, world 0.01 m; thesis-ch3-effective: filter "
@@ -503,6 +588,23 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"{what} [m], overriding the preset's",
         )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument(
+        "--quiet", action="store_true", help="print nothing but errors (no progress bar)"
+    )
+    p.add_argument(
+        "--dask",
+        default=None,
+        metavar="local|tcp://HOST:PORT",
+        help="config studies: run the batches on Dask, a LocalCluster ('local') or a running "
+        "scheduler",
+    )
+    p.add_argument(
+        "--workers",
+        type=_int_in(1, 64),
+        default=2,
+        metavar="N",
+        help="workers of --dask local, 1..64 (default 2)",
+    )
     p.set_defaults(prepare=_prepare_study)
 
     from mechppl.identify import add_identify_parser  # `mechppl identify LOG` (issue #12)
