@@ -88,7 +88,7 @@ class PhysicsParams:
     gripper_force_limit: float = 20.0
     substep_time: float = 0.02
     settle_time: float = 1.0
-    timestep: float = 0.002
+    timestep: float = 0.004
     handle_radius: float = 0.004
     catch_gap: float = 0.0005
 
@@ -428,7 +428,8 @@ def build_mjcf(mech: Mechanism, params: PhysicsParams, timestep: float | None = 
         # stiff constraints (time constant 2 steps): the gripper's force must not push the
         # pin through a wall or past a joint stop by more than ~0.1 mm
         f'<default><geom solref="{_f(2 * ts)} 1" solimp="0.95 0.99 0.001"/>'
-        f'<joint solreflimit="{_f(2 * ts)} 1" solimplimit="0.95 0.99 0.001"/></default>'
+        f'<joint solreflimit="{_f(2 * ts)} 1" solimplimit="0.95 0.99 0.001" '
+        f'solreffriction="{_f(2 * ts)} 1" solimpfriction="0.95 0.99 0.001"/></default>'
         f"<asset>{assets}</asset>"
         "<worldbody>"
         '<geom name="table" type="plane" size="1 1 0.01" contype="1" conaffinity="1" '

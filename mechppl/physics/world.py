@@ -28,6 +28,7 @@ closed loop, and :func:`run_many` batches runs over a thread or process pool.
 
 from __future__ import annotations
 
+import functools
 import threading
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -178,13 +179,11 @@ class PhysicsWorld:
         kind = self.mechanism.kind
         x = _check(x, (kind.n_config,), "x", f"the {kind.name} configuration {kind.config_names}")
         target = _check(target, (2,), "target", "an absolute target (x, y) [m]")
-        k1, k2 = jax.random.split(key)
+        k_obs, eps = _split_normal(key)
         if self.noise.sigma_trans > 0:
-            target = target + self.noise.sigma_trans * np.asarray(
-                jax.random.normal(k1, (2,)), float
-            )
+            target = target + self.noise.sigma_trans * np.asarray(eps, float)
         x_next, h = self.push(x, target)
-        obs = np.asarray(self.observation.sample(k2, jnp.asarray(h, jnp.float32)), float)
+        obs = np.asarray(_sample(self.observation, k_obs, jnp.asarray(h, jnp.float32)), float)
         return x_next, obs, h
 
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
@@ -220,6 +219,18 @@ class PhysicsWorld:
             f"{p.gripper_stiffness:g} N/m, joint damping {p.joint_damping:g} N s/m, joint "
             f"friction {p.joint_friction:g} N, table friction {p.table_friction:g}"
         )
+
+
+@jax.jit
+def _split_normal(key):
+    """(observation key, a standard normal (2,) for the target's perturbation)."""
+    k1, k2 = jax.random.split(key)
+    return k2, jax.random.normal(k1, (2,))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _sample(observation, key, handle):
+    return observation.sample(key, handle)
 
 
 _MODELS: dict = {}

@@ -18,6 +18,7 @@ from mechppl.models.world import World
 from mechppl.studies.loop import make_loop_step
 
 FILTERS = ("grid", "particle")
+WORLDS = ("kinematic", "physics")
 
 
 def run_demo(
@@ -33,6 +34,8 @@ def run_demo(
     hypotheses="table-3.3",
     k: int = 10,
     noise=None,
+    world: str = "kinematic",
+    physics="ideal",
     **kwargs,
 ) -> dict:
     """Run the demo.
@@ -53,6 +56,10 @@ def run_demo(
         k: samples per action for entropy selection.
         noise: the grid filter's ``Noise(sigma_trans, sigma_obs)`` [m] (default: thesis
             ch. 3, 0.01 / 0.10).
+        world: ``"kinematic"`` (the filters' own kinematics plus noise, one ``jit``) or
+            ``"physics"`` (the MuJoCo world of :mod:`mechppl.physics`, stepped on the host
+            by :mod:`mechppl.studies.host_loop`).
+        physics: the physics world's settings (a preset name or ``PhysicsParams``).
 
     Returns:
         dict with ``true``, ``identified``, ``correct``, ``posterior`` (H,),
@@ -61,6 +68,10 @@ def run_demo(
     """
     if filter not in FILTERS:
         raise ValueError(f"unknown filter {filter!r}; choose 'grid' or 'particle'")
+    if world not in WORLDS:
+        raise ValueError(f"unknown world {world!r}; choose 'kinematic' or 'physics'")
+    if world == "physics" and filter == "particle":
+        raise ValueError("the physics world runs with the grid filter demo (filter='grid')")
     if filter == "particle":
         from mechppl.studies.particle_demo import run_particle_demo
 
@@ -95,14 +106,26 @@ def run_demo(
             )
         hypotheses = tables[hypotheses]
     filt = GridFilter(hypotheses) if noise is None else GridFilter(hypotheses, noise=noise)
-    world = World(true)
-    init, step = make_loop_step(filt, [world], strategy=strategy, action_set=aset, k=int(k))
-    step = jax.jit(step)
-    key = jax.random.PRNGKey(int(seed))
-    carry = jax.jit(init)(key, 0)
+    if world == "physics":
+        from mechppl.physics import PhysicsWorld
+        from mechppl.studies.host_loop import make_host_step
+
+        world = PhysicsWorld(true, physics=physics)
+        h_init, h_step = make_host_step(filt, world, strategy=strategy, action_set=aset, k=k)
+        step = lambda key_t, carry, _: h_step(key_t, carry)  # noqa: E731
+        key = jax.random.PRNGKey(int(seed))
+        carry = h_init(key)
+    else:
+        world = World(true)
+        init, step = make_loop_step(filt, [world], strategy=strategy, action_set=aset, k=int(k))
+        step = jax.jit(step)
+        key = jax.random.PRNGKey(int(seed))
+        carry = jax.jit(init)(key, 0)
     names = [n.split("/")[-1] for n in filt.hypothesis_names]
     say = print if verbose else (lambda *a, **k: None)
     say(f"true mechanism (hidden from the filter): {true.describe()}")
+    if not isinstance(world, World):
+        say(world.describe())
     say(
         f"grid filter: {filt.n_hypotheses} pairs, {filt.n_cells} cells; {strategy} selection, "
         f"{aset.mode} actions"
