@@ -4,6 +4,7 @@ See ``README.md`` for a tour and ``docs/`` for the design decisions.
 """
 
 from mechppl import domain
+from mechppl.identifier import Identifier
 from mechppl.models import (
     INSTANCES,
     TABLE_3_2,
@@ -27,6 +28,7 @@ except _NotFound:  # pragma: no cover - running from a source tree without insta
 
 __all__ = [
     "domain",
+    "Identifier",
     "INSTANCES",
     "TABLE_3_2",
     "TABLE_3_3",
