@@ -35,6 +35,12 @@ FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
 #: The studies of ``mechppl.studies.thesis.STUDIES`` (static, so ``--help`` stays cheap;
 #: a test checks they agree).
 STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
+#: Studies outside mechppl.studies.thesis: the robot experiments in the physics world
+#: (mechppl.studies.robot, issue #13)
+PHYSICS_STUDY_NAMES = ("thesis-5.4-robot",)
+#: The true world of simulate / demo / the robot study (mechppl.physics: MuJoCo)
+WORLD_CHOICES = ("kinematic", "physics")
+PHYSICS_CHOICES = ("ideal", "realistic")
 #: mechppl.models.noise.NOISE_PRESETS and "learned" (tests check the two agree; not
 #: imported here so that --help needs no JAX)
 STUDY_NOISE_CHOICES = ("thesis-ch3", "thesis-ch3-effective", "thesis-ch5", "none", "learned")
@@ -99,6 +105,25 @@ def _positive_float(bounds: tuple[float, float], zero: bool = False) -> Callable
         return v
 
     return parse
+
+
+def _add_world(p, default="kinematic") -> None:
+    p.add_argument(
+        "--world",
+        choices=WORLD_CHOICES,
+        default=default,
+        help="the true world: kinematic (the filters' own kinematics plus noise; default"
+        + (" except thesis-5.4-robot, which runs in physics" if default is None else "")
+        + ") or physics (MuJoCo: joints, contact, friction, a compliant gripper; "
+        "docs/physics.md)",
+    )
+    p.add_argument(
+        "--physics",
+        choices=PHYSICS_CHOICES,
+        default="ideal" if default is not None else "realistic",
+        help="settings of --world physics: ideal (no friction, a stiff gripper) or realistic "
+        f"(friction, compliance, damping); default {'ideal' if default else 'realistic'}",
+    )
 
 
 def _add_seed(p) -> None:
@@ -198,7 +223,13 @@ def _prepare_simulate(args):
         from mechppl.io import write_text
         from mechppl.models import World
 
-        world = World(mech, noise=setting.world)
+        if args.world == "physics":
+            from mechppl.physics import PhysicsWorld
+
+            world = PhysicsWorld(mech, noise=setting.world, physics=args.physics)
+            print(world.describe())
+        else:
+            world = World(mech, noise=setting.world)
         run = world.run(jax.random.PRNGKey(args.seed), targets)
         rows = run.observations
         print(f"{args.instance}: {describe_instance(args.instance)}")
@@ -276,6 +307,8 @@ def _prepare_demo(args):
         )
     if args.instance is not None:
         get_instance(args.instance)
+    if args.world == "physics" and args.filter == "particle":
+        raise ValueError("--world physics runs with --filter grid (the particle demo is jitted)")
     out = _check_figure(args.out, "--out")
     strategy = args.strategy or "racing"
 
@@ -283,6 +316,8 @@ def _prepare_demo(args):
         from mechppl.studies.demo import run_demo
 
         kw = {} if args.filter == "particle" else {"strategy": strategy}
+        if args.world == "physics":
+            kw.update(world="physics", physics=args.physics)
         run_demo(
             instance=args.instance,
             seed=args.seed,
@@ -345,7 +380,40 @@ def _prepare_config_study(args):
     )
 
 
+def _prepare_robot_study(args):
+    """``mechppl study thesis-5.4-robot`` (mechppl.studies.robot)."""
+    for flag, v in (("--k", args.k), ("--noise", args.noise), ("--dask", args.dask)):
+        if v is not None:
+            raise ValueError(f"{flag} is not an option of thesis-5.4-robot")
+    out = _check_dir(args.out if args.out is not None else f"study-{args.name}", "--out")
+    for f in ("table.md", "summary.json"):
+        _check_file(str(out / f), "--out")
+
+    def work() -> int:
+        from mechppl.studies.robot import run_robot_study
+
+        run_robot_study(
+            seed=0 if args.seed is None else args.seed,
+            experiments=10 if args.trials is None else args.trials,
+            steps=10 if args.steps is None else args.steps,
+            n_particles=args.particles,
+            world="physics" if args.world is None else args.world,
+            physics=args.physics,
+            out=out,
+            verbose=not args.quiet,
+        )
+        if not args.quiet:
+            print(f"wrote {out}/: table.md, summary.json")
+        return 0
+
+    return work
+
+
 def _prepare_study(args):
+    if args.name in PHYSICS_STUDY_NAMES:
+        return _prepare_robot_study(args)
+    if args.world is not None or args.particles != 10_000:
+        raise ValueError("--world and --particles are options of thesis-5.4-robot")
     if args.list:
         return _list_studies
     if args.name is None:
@@ -470,6 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="write targets and observations as a recorded log (.csv or .json; the format "
         "`mechppl identify` reads, docs/logs.md)",
     )
+    _add_world(p)
     p.set_defaults(prepare=_prepare_simulate)
 
     p = sub.add_parser(
@@ -520,6 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", default="demo.png", metavar="FILE", help="figure file (default demo.png)"
     )
+    _add_world(p)
     p.set_defaults(prepare=_prepare_demo)
 
     p = sub.add_parser(
@@ -535,8 +605,8 @@ def build_parser() -> argparse.ArgumentParser:
         "name",
         nargs="?",
         metavar="NAME|CONFIG.toml",
-        help=f"{', '.join(STUDY_NAMES)}, or a study config file (a bundled one by its file "
-        "name, e.g. thesis-3.6.toml)",
+        help=f"{', '.join(STUDY_NAMES + PHYSICS_STUDY_NAMES)}, or a study config file (a "
+        "bundled one by its file name, e.g. thesis-3.6.toml)",
     )
     p.add_argument("--list", action="store_true", help="list the bundled study configs")
     _add_seed(p)
@@ -604,6 +674,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=2,
         metavar="N",
         help="workers of --dask local, 1..64 (default 2)",
+    )
+    _add_world(p, default=None)
+    p.add_argument(
+        "--particles",
+        type=_int_in(1, 100_000),
+        default=10_000,
+        metavar="N",
+        help="thesis-5.4-robot: particles per type, 1..100000 (default 10000, as the thesis)",
     )
     p.set_defaults(prepare=_prepare_study)
 

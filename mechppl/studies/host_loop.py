@@ -161,3 +161,116 @@ def run_host_loop(
         np.array([pad(r.true_config) for r in recs]),
     )
     return carry.state, record
+
+
+def run_host_loops(
+    filt,
+    worlds,
+    keys,
+    *,
+    steps: int,
+    strategy: str = "random",
+    action_set="relative",
+    k: int = 10,
+    workers: int = 1,
+    progress=None,
+):
+    """R closed-loop runs side by side: the filters and the selection ``vmap``-ed over runs
+    (one jitted call per step for all of them), the worlds stepped on the host (in a
+    thread pool when ``workers`` > 1).
+
+    Run i has the keys of :func:`run_host_loop` with ``keys[i]``, so it is that run.
+
+    Args:
+        filt: any ``BeliefFilter``.
+        worlds: R worlds (``start``, ``step(key, x, target)``).
+        keys: (R,) PRNG keys, one per run.
+        steps, strategy, action_set, k: as :func:`run_host_loop`.
+        workers: threads stepping the worlds.
+        progress: optional ``callback(t)`` after each step.
+
+    Returns:
+        ``(final states, batched over R, LoopRecord with a leading R axis, NumPy)``.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mechppl.actions import select_action
+
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be a positive integer; got {steps}")
+    worlds = list(worlds)
+    r = len(worlds)
+    keys = jnp.asarray(keys)
+    if keys.shape[0] != r:
+        raise ValueError(f"give one key per world: {r} worlds, {keys.shape[0]} keys")
+    aset = get_action_set(action_set)
+
+    def one_select(key, st, pos):
+        targets, valid = candidate_targets(aset, pos)
+        a, _ = select_action(filt, key, st, targets, valid, strategy, int(k))
+        return a, targets[a], valid
+
+    def one_update(key, st, target, obs):
+        st2 = filt.update(key, st, target, obs)
+        return st2, filt.posterior(st2), filt.log_evidence(st2)
+
+    init = jax.jit(jax.vmap(filt.init))
+    select = jax.jit(jax.vmap(one_select))
+    update = jax.jit(jax.vmap(one_update))
+    split3 = jax.jit(jax.vmap(lambda kk: jax.random.split(kk, 3)))
+    handles = [_handle_fn(w) for w in worlds]
+    states = init(keys)
+    read0 = jax.jit(jax.vmap(lambda s: (filt.posterior(s), filt.log_evidence(s))))
+    post0, le0 = read0(states)
+    xs = [np.asarray(w.start(), float) for w in worlds]
+    pos = np.zeros((r, 2))
+    step_keys = jax.vmap(lambda kk: jax.random.split(kk, steps))(keys)  # (R, T)
+    cols = {n: [] for n in ("a", "tg", "va", "ob", "h", "x", "p", "le")}
+    pool = ThreadPoolExecutor(int(workers)) if int(workers) > 1 else None
+    try:
+        for t in range(steps):
+            kk = split3(step_keys[:, t])
+            ka, kw, kf = kk[:, 0], kk[:, 1], kk[:, 2]
+            a, tg, valid = select(ka, states, jnp.asarray(pos, jnp.float32))
+            tg_np = np.asarray(tg, float)
+
+            def one_world(i, kw=kw, tg_np=tg_np, xs=xs):
+                res = worlds[i].step(kw[i], xs[i], tg_np[i])
+                return np.asarray(res[0], float), np.asarray(res[1], float)
+
+            out = list(pool.map(one_world, range(r))) if pool else [one_world(i) for i in range(r)]
+            xs = [o[0] for o in out]
+            obs = np.array([o[1] for o in out])
+            states, post, le = update(
+                kf, states, jnp.asarray(tg_np, jnp.float32), jnp.asarray(obs, jnp.float32)
+            )
+            pos = obs
+            cols["a"].append(np.asarray(a))
+            cols["tg"].append(tg_np)
+            cols["va"].append(np.asarray(valid))
+            cols["ob"].append(obs)
+            cols["h"].append(np.array([handles[i](xs[i]) for i in range(r)]))
+            cols["x"].append(np.array([np.pad(x, (0, 2 - x.shape[0])) for x in xs]))
+            cols["p"].append(np.asarray(post, float))
+            cols["le"].append(np.asarray(le, float))
+            if progress is not None:
+                progress(t)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+
+    def stack(name):
+        return np.stack(cols[name], axis=1)  # (R, T, ...)
+
+    record = LoopRecord(
+        stack("a"),
+        stack("tg"),
+        stack("va"),
+        stack("ob"),
+        stack("h"),
+        np.concatenate([np.asarray(post0, float)[:, None], stack("p")], axis=1),
+        np.concatenate([np.asarray(le0, float)[:, None], stack("le")], axis=1),
+        stack("x"),
+    )
+    return states, record
