@@ -50,6 +50,8 @@ FORMAT_VERSION = 1
 #: Largest saved identifier read (uncompressed bytes of all members).
 MAX_SAVED_BYTES = 2 * 2**30
 _FOLD_PREDICT = 0x70726564  # "pred": predict()'s key is fold_in(key, this)
+#: selectors made so far, shared by identifiers of equal filters (and by load())
+_SELECTORS: dict = {}
 
 
 class Estimate(NamedTuple):
@@ -449,8 +451,11 @@ class Identifier:
         from mechppl.actions import candidate_targets, make_selector
 
         pos = self._position if position is None else _point(position, "position")
-        if self._selector is None:
-            self._selector = make_selector(self.filter, self.strategy, self.k, self.over)
+        if self._selector is None:  # one jitted selector per (filter, strategy, k, over)
+            spec = (self.filter, self.strategy, self.k, self.over)
+            if spec not in _SELECTORS:
+                _SELECTORS[spec] = make_selector(*spec)
+            self._selector = _SELECTORS[spec]
         targets, valid = candidate_targets(self.action_set, jnp.asarray(pos))
         a, _ = self._selector(self._next_key(), self._state, targets, valid)
         return np.asarray(targets[int(a)], dtype=float)
@@ -470,10 +475,11 @@ class Identifier:
         import jax.numpy as jnp
 
         from mechppl.domain import WORKSPACE_HALF_WIDTH, in_workspace
+        from mechppl.logs import WORKSPACE_SLACK
 
         tg = _point(target, "target")
         ob = _point(observation, "observation")
-        if not bool(in_workspace(tg)):
+        if not bool(in_workspace(tg, WORKSPACE_HALF_WIDTH + WORKSPACE_SLACK)):
             w = WORKSPACE_HALF_WIDTH
             raise ValueError(
                 f"target ({tg[0]:.4g}, {tg[1]:.4g}) m is outside the workspace [-{w}, {w}]² m"

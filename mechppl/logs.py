@@ -60,7 +60,9 @@ MAX_BYTES = 64 * 2**20
 #: within ‖target_1‖ of the first target, up to noise; 0.1 m is 4σ of the thesis's
 #: largest world transition noise (0.025 m, ch. 5) and 10σ of its observation noise.
 START_TOLERANCE = 0.1
-_WS_TOL = 1e-9
+#: Targets may leave the workspace by this much [m]: float32 rounding of 0.15 m (a
+#: target a float32 controller chose on the boundary) is 6e-9 m.
+WORKSPACE_SLACK = 1e-6
 
 
 class RobotLog(NamedTuple):
@@ -88,9 +90,11 @@ def _where(source: str, row: int, line: int | None) -> str:
     return f"{source} {at}"
 
 
-def _number(value, source: str, row: int, line: int | None, column: str) -> float:
-    """A finite float from a CSV cell (str) or a JSON value, or ValueError naming it."""
+def _number(value, source: str, row: int, line: int | None, column: str, text: bool) -> float:
+    """A finite float from a CSV cell (``text``: a str) or a JSON value, or ValueError."""
     where = f"{_where(source, row, line)}, column {column}"
+    if isinstance(value, str) and not text:
+        raise ValueError(f"{where}: expected a number [m]; got the string {_show(value)}")
     if isinstance(value, bool) or value is None:
         raise ValueError(f"{where}: expected a number [m]; got {json.dumps(value)}")
     if isinstance(value, str):
@@ -182,7 +186,7 @@ def parse_csv(text: str, source: str = "log.csv") -> RobotLog:
         {name: (fields[i], row, line) for name, i in index.items()}
         for row, (fields, line) in enumerate(zip(rows, lines, strict=True), start=1)
     ]
-    return _finish(table, TIME_COLUMN in index, source)
+    return _finish(table, TIME_COLUMN in index, source, text=True)
 
 
 def parse_json(text: str, source: str = "log.json") -> RobotLog:
@@ -225,10 +229,10 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
                 f"{source} row {row}: column {TIME_COLUMN} must be in every row or in none"
             )
         table.append({str(k).strip().lower(): (v, row, None) for k, v in item.items()})
-    return _finish(table, bool(has_t), source)
+    return _finish(table, bool(has_t), source, text=False)
 
 
-def _finish(table, has_t: bool, source: str) -> RobotLog:
+def _finish(table, has_t: bool, source: str, *, text: bool) -> RobotLog:
     if not table:
         raise ValueError(f"{source}: the log has no rows (at least one push is needed)")
     cols = (*COLUMNS, TIME_COLUMN) if has_t else COLUMNS
@@ -236,7 +240,7 @@ def _finish(table, has_t: bool, source: str) -> RobotLog:
     for r, cells in enumerate(table):
         for j, c in enumerate(cols):
             v, row, line = cells[c]
-            values[r, j] = _number(v, source, row, line, c)
+            values[r, j] = _number(v, source, row, line, c, text)
     log = RobotLog(values[:, 0:2], values[:, 2:4], values[:, 4] if has_t else None, source)
     lines = [cells[COLUMNS[0]][2] for cells in table]
     return check_log(log, lines=lines)
@@ -278,7 +282,7 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
         i = int(np.argmax(~np.isfinite(times)))
         raise ValueError(f"{at(i)}, column {TIME_COLUMN}: {times[i]!r} is not finite")
     w = WORKSPACE_HALF_WIDTH
-    outside = np.abs(tg) > w + _WS_TOL
+    outside = np.abs(tg) > w + WORKSPACE_SLACK
     if outside.any():
         i, j = np.argwhere(outside)[0]
         raise ValueError(
