@@ -369,7 +369,9 @@ def format_validation_error(err: ValidationError, source: str = "config") -> str
     if kind == "extra_forbidden":
         model = _model_at(loc)
         allowed = f"; allowed keys here: {', '.join(model.model_fields)}" if model else ""
-        text = f"unknown key {where!r}{allowed}"
+        tag = loc[1] if len(loc) > 2 and loc[0] == "filter" and loc[1] in _TAGS else None
+        kind_note = f" for filter kind {tag!r}" if tag else ""
+        text = f"unknown key {where!r}{kind_note}{allowed}"
     elif kind == "missing":
         text = f"missing key {where!r}"
     elif kind == "union_tag_invalid":

@@ -34,6 +34,7 @@ from __future__ import annotations
 import datetime
 import json
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -231,8 +232,8 @@ def _load_batch(path: Path, cfg: StudyConfig, M: int, batch: Batch) -> dict | No
                 return None
             d = {f: z[f] for f in FIELDS}
             d["seconds"] = z["seconds"]
-    except (OSError, ValueError, KeyError, EOFError):
-        return None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None  # a damaged file: the batch runs again
     n = batch.t1 - batch.t0
     if any(d[f].shape[:2] != (M, n) for f in FIELDS):
         return None
