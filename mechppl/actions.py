@@ -1,4 +1,5 @@
-"""Action selection (thesis §3.3, §3.4, §3.6.2; SPEC §6): random, entropy, racing.
+"""Action selection (thesis §3.3, §3.4, §3.6.2, §6.3; SPEC §6): random, entropy, racing,
+infogain.
 
 Written only against the :class:`mechppl.inference.base.BeliefFilter` protocol, so the grid
 filter and the particle bank share it. Every selector is a pure JAX function
@@ -28,6 +29,13 @@ after ``register_strategy(..., overwrite=True)``.
   model-parameter marginal) or of the full state (``over="state"``, the thesis's H(s); the
   filter must provide ``state_entropy(state)``). The same k keys are used for every action
   (common random numbers), which lowers the variance of the comparison.
+  On a filter with ``selection_uses_predictive`` (the particle bank) the hypothesis
+  entropy is computed from the belief's one-step predictive (``filt.predictive``: each
+  particle moved once per action, reused for all k observations) instead of k full updates
+  per action.
+* **infogain**: the expected information gain about the mechanism type, I(type; o | a),
+  by nested Monte Carlo on ``filt.predictive`` (:func:`infogain_scores`; the thesis's
+  future work, §6.3) — grid filter and particle bank.
 * **racing** (SELECTACTIONRACING): the two most probable hypotheses, each at its most
   probable state; score each action by the distance between their nominal observations
   (``filt.nominal_observations``) and take the farthest.
@@ -299,6 +307,10 @@ def entropy_scores(filt, key, state, targets, k: int = 10, over: str = "hypothes
         def ent(s):
             return entropy(filt.posterior(s))
 
+    if over == "hypothesis" and getattr(filt, "selection_uses_predictive", False):
+        # a filter whose full update is costly (the particle bank): move each particle
+        # once per action and reuse the moved particles for every sampled observation
+        return _predictive_entropy_scores(filt, key, state, targets, k)
     keys = jax.random.split(key, int(k))
 
     def one_sample(target, kk):
@@ -310,6 +322,102 @@ def entropy_scores(filt, key, state, targets, k: int = 10, over: str = "hypothes
         return jnp.mean(jax.vmap(lambda kk: one_sample(target, kk))(keys))
 
     return -jax.vmap(one_action)(targets)
+
+
+def _type_index(filt) -> tuple[np.ndarray, int]:
+    """(H,) type index of every hypothesis and the number of types (static, from names)."""
+    types = tuple(filt.hypothesis_types)
+    names = tuple(dict.fromkeys(types))
+    return np.array([names.index(t) for t in types], dtype=np.int32), len(names)
+
+
+def _group_logsumexp(lj, onehot):
+    """Per-group logsumexp of lj (..., P) with a (P, G) bool membership -> (..., G)."""
+    return jax.scipy.special.logsumexp(jnp.where(onehot, lj[..., :, None], -jnp.inf), axis=-2)
+
+
+def _predictive_entropy_scores(filt, key, state, targets, k):
+    """Entropy strategy on a :class:`~mechppl.inference.base.Predictive`: minus the mean
+    entropy of p(hypothesis | o) over k observations drawn from each action's predictive."""
+    k_pred, k_obs = jax.random.split(key)
+    pred = filt.predictive(k_pred, state, targets)
+    n_h = len(filt.hypothesis_names)
+    onehot = pred.hypothesis[:, None] == jnp.arange(n_h)[None, :]
+    obs_model = filt.observation
+    keys = jax.random.split(k_obs, int(k))
+
+    def one_action(handles, log_w):
+        def one_sample(kk):
+            k1, k2 = jax.random.split(kk)
+            i = jax.random.categorical(k1, log_w)
+            o = obs_model.sample(k2, handles[i])
+            lj = log_w + obs_model.log_prob(o, handles)
+            per = _group_logsumexp(lj, onehot)
+            return entropy(jax.nn.softmax(per))
+
+        return jnp.mean(jax.vmap(one_sample)(keys))
+
+    return -jax.vmap(one_action)(pred.handles, pred.log_w)
+
+
+def infogain_scores(filt, key, state, targets, k: int = 10):
+    """Expected information gain about the mechanism *type*, I(type; o | a) [nats], (A,).
+
+    Nested Monte Carlo (SPEC §6 "beyond the thesis"; thesis §6.3) on the belief's one-step
+    :class:`~mechppl.inference.base.Predictive` (``filt.predictive``): for every type m,
+    k observations o_mj are drawn from that type's predictive p(o | m, a) (stratified by
+    type), and
+
+        I(type; o | a) ≈ Σ_m p(m) (1/k) Σ_j [log p(o_mj | m, a) − log p(o_mj | a)],
+
+    with p(o | m, a) the inner sum over all of m's points (every particle of the type,
+    moved once under a, or every grid cell) — so the prediction is computed once per action
+    and reused for all k·(number of types) sampled observations. The same keys serve every
+    action (common random numbers). Since I = H(type) − E_o H(type | o) and H(type) does
+    not depend on a, this ranks actions as the entropy strategy over the type marginal
+    does; it is the lower-variance estimator (stratified, exact inner sums on the grid).
+
+    Requires ``filt.predictive`` (grid filter, particle bank) and a ``filt.observation``.
+    """
+    if int(k) < 1:
+        raise ValueError(f"k (samples per action and type) must be a positive integer; got {k!r}")
+    if not hasattr(filt, "predictive"):
+        raise ValueError(
+            f"{type(filt).__name__} has no predictive(); the infogain strategy needs one "
+            "(GridFilter and ParticleBank have it)"
+        )
+    k_pred, k_obs = jax.random.split(key)
+    pred = filt.predictive(k_pred, state, targets)
+    type_of, n_t = _type_index(filt)
+    ptype = jnp.asarray(type_of)[pred.hypothesis]  # (P,)
+    onehot = ptype[:, None] == jnp.arange(n_t)[None, :]  # (P, T)
+    obs_model = filt.observation
+    keys = jax.random.split(k_obs, (n_t, int(k)))
+
+    def one_action(handles, log_w):
+        log_pm = _group_logsumexp(log_w, onehot)  # (T,) log p(m)
+
+        def one_type(m, kk_m):
+            lw_m = jnp.where(ptype == m, log_w, -jnp.inf)
+
+            def one_sample(kk):
+                k1, k2 = jax.random.split(kk)
+                i = jax.random.categorical(k1, lw_m)
+                o = obs_model.sample(k2, handles[i])
+                lj = log_w + obs_model.log_prob(o, handles)  # (P,) log p(o, point)
+                log_po = jax.scipy.special.logsumexp(lj)
+                log_pom = _group_logsumexp(lj, onehot)[m] - log_pm[m]
+                return log_pom - log_po
+
+            alive = jnp.isfinite(log_pm[m])
+            terms = jax.vmap(one_sample)(kk_m)
+            return jnp.where(
+                alive, jnp.exp(log_pm[m]) * jnp.mean(jnp.where(alive, terms, 0.0)), 0.0
+            )
+
+        return jnp.sum(jax.vmap(one_type)(jnp.arange(n_t), keys))
+
+    return jax.vmap(one_action)(pred.handles, pred.log_w)
 
 
 def racing_scores(filt, key, state, targets):
@@ -400,3 +508,4 @@ def make_selector(filt, strategy: str = "racing", k: int = 10, over: str = "hypo
 register_strategy("random", random_scores)
 register_strategy("entropy", entropy_scores)
 register_strategy("racing", racing_scores)
+register_strategy("infogain", infogain_scores)

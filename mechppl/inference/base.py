@@ -19,7 +19,7 @@ resampling flags) come from the filter's own trace producer (:meth:`ParticleBank
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -164,6 +164,28 @@ def warn_if_newly_unexplained(filt, old, new, obs, *, stacklevel: int = 2) -> No
         NoHypothesisExplainsData,
         stacklevel=stacklevel + 1,
     )
+
+
+class Predictive(NamedTuple):
+    """A belief's one-step predictive of the next observation, for every candidate action,
+    as a weighted mixture of observation kernels (what action selection on any belief
+    needs; thesis §3.3, SPEC §6).
+
+    The predictive of o after action a is Σ_p exp(log_w[a, p]) · obs(o | handles[a, p]),
+    each point p belonging to hypothesis ``hypothesis[p]``. Grid filter: the points are the
+    cells, exact. Particle bank: each type's particles subsampled and moved once under
+    every action (with transition noise), then reused for every sampled observation.
+
+    Attributes:
+        handles: (A, P, 2) predicted handle positions [m].
+        log_w: (A, P) log joint probability of (hypothesis, point) after the action
+            (logsumexp over P is 0 for every a; −inf marks padding).
+        hypothesis: (P,) int32 hypothesis index (into ``filt.hypothesis_names``).
+    """
+
+    handles: jax.Array
+    log_w: jax.Array
+    hypothesis: jax.Array
 
 
 def jitted_methods(prefix: str, names) -> dict:

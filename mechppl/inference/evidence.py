@@ -69,6 +69,9 @@ class EvidenceEstimate(NamedTuple):
         n_runs: number of runs behind the estimate.
         n_unexplained: steps at which no hypothesis explained the observation (worst
             run; see :meth:`~mechppl.inference.smc.ParticleBank.diagnosis`); 0 when unknown.
+        unreliable: (H,) bool, the types whose estimate is flagged unreliable in any run
+            (:meth:`~mechppl.inference.smc.ParticleBank.unreliable`: the reweighting ESS
+            collapsed, so ``log_z`` and ``se`` are not to be trusted); ``None`` when unknown.
     """
 
     names: tuple[str, ...]
@@ -81,6 +84,7 @@ class EvidenceEstimate(NamedTuple):
     method: str
     n_runs: int
     n_unexplained: int = 0
+    unreliable: np.ndarray | None = None
 
 
 def pooled_log_evidence(log_z_reps) -> tuple[np.ndarray, np.ndarray]:
@@ -125,19 +129,38 @@ def replicate_evidence(
     states, trace = bank.run_replicates(key, targets, observations, n_replicates)
     lz = np.asarray(trace.log_evidence[:, -1, :], dtype=float)  # (R, H)
     return evidence_from_replicates(
-        bank, lz, level, n_unexplained=int(np.max(np.asarray(states.n_unexplained)))
+        bank,
+        lz,
+        level,
+        n_unexplained=int(np.max(np.asarray(states.n_unexplained))),
+        unreliable=np.any(bank.unreliable(states), axis=0),
     )
 
 
 def evidence_from_replicates(
-    bank: ParticleBank, log_z_reps, level: float = 0.9, *, n_unexplained: int = 0
+    bank: ParticleBank,
+    log_z_reps,
+    level: float = 0.9,
+    *,
+    n_unexplained: int = 0,
+    unreliable=None,
 ) -> EvidenceEstimate:
-    """An :class:`EvidenceEstimate` from replicate log evidences (R, H).
+    """An :class:`EvidenceEstimate` from replicate log evidences (R, H), or from a batched
+    replicate :class:`~mechppl.inference.smc.BankState` (as ``run_replicates`` returns;
+    its unexplained count and reliability flags are then taken from it).
 
     ``n_unexplained``: unexplained steps (the worst replicate's ``state.n_unexplained``),
-    shown by :func:`evidence_table`.
+    and ``unreliable`` (H,) bool (:meth:`~mechppl.inference.smc.ParticleBank.unreliable`),
+    both shown by :func:`evidence_table`.
     """
     _check_level(level)
+    if isinstance(log_z_reps, BankState):
+        st = log_z_reps
+        n_unexplained = max(int(n_unexplained), int(np.max(np.asarray(st.n_unexplained))))
+        flags = np.asarray(bank.unreliable(st))
+        unreliable = flags if flags.ndim == 1 else np.any(flags, axis=0)
+        log_z_reps = np.asarray(bank.log_evidence(st), dtype=float)
+        log_z_reps = log_z_reps[None] if log_z_reps.ndim == 1 else log_z_reps.T
     lz = np.asarray(log_z_reps, dtype=float)
     pooled, se = pooled_log_evidence(lz)
     log_prior = bank.log_type_prior().astype(jnp.float32)
@@ -158,6 +181,7 @@ def evidence_from_replicates(
         "replicates",
         lz.shape[0],
         int(n_unexplained),
+        None if unreliable is None else np.asarray(unreliable, dtype=bool),
     )
 
 
@@ -220,6 +244,7 @@ def single_run_evidence(
         "single-run",
         1,
         int(state.n_unexplained),
+        np.asarray(bank.unreliable(state), dtype=bool),
     )
 
 
@@ -235,6 +260,8 @@ def evidence_table(est: EvidenceEstimate) -> str:
     interval. (ArviZ's ``compare`` ranks by LOO predictive accuracy, not evidence.) When
     some observation was explained by no hypothesis (``est.n_unexplained > 0``), the
     header is flagged and a closing note says so: the ranking then compares wrong models.
+    A type whose estimate is flagged unreliable (``est.unreliable``) is marked ``[unreliable]``
+    and a note says why.
     """
     order = np.argsort(-np.where(np.isfinite(est.log_z), est.log_z, -np.inf), kind="stable")
     best = est.log_z[order[0]]
@@ -250,6 +277,15 @@ def evidence_table(est: EvidenceEstimate) -> str:
             f"{est.names[h]:<12} {lz:>10.3f} {se:>7.3f} {bf:>9.3f} "
             f"{est.posterior[h]:>8.4f} [{est.posterior_lo[h]:.4f}, "
             f"{est.posterior_hi[h]:.4f}]"
+            + ("  [unreliable]" if est.unreliable is not None and est.unreliable[h] else "")
+        )
+    if est.unreliable is not None and np.any(est.unreliable):
+        bad = ", ".join(est.names[h] for h in np.flatnonzero(est.unreliable))
+        lines.append(
+            f"note: unreliable — {bad}: at some step the weights collapsed onto a few "
+            "particles (reweighting ESS below the bank's reliable_ess), so log Z can lie far "
+            "below the truth with a small ± se; use proposal='adapted', rejuvenation or more "
+            "particles"
         )
     k = int(est.n_unexplained)
     if k:

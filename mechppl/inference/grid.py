@@ -82,6 +82,7 @@ from jax.scipy.special import logsumexp
 from mechppl.domain import WORKSPACE_HALF_WIDTH
 from mechppl.inference.base import (
     UNEXPLAINED_TAIL,
+    Predictive,
     diagnose_unexplained,
     jitted_methods,
     warn_if_newly_unexplained,
@@ -533,6 +534,31 @@ class GridFilter:
             for g, lb in zip(self.groups, state.log_belief, strict=True)
         )
 
+    def predictive(self, key, state: GridState, targets):
+        """The exact one-step predictive for each of ``targets`` (A, 2) [m], a
+        :class:`~mechppl.inference.base.Predictive` over every cell (P = Σ_g G_g n_g;
+        ``key`` unused)."""
+        return _JITTED["predictive"](self, key, state, jnp.asarray(targets, float))
+
+    def _predictive(self, key, state: GridState, targets) -> Predictive:
+        lp = self.log_posterior(state)
+        hs, lws, hyp = [], [], []
+        for g, lb in zip(self.groups, state.log_belief, strict=True):
+            pred = jax.vmap(lambda tg, g=g, lb=lb: self._predict_group(g, lb, tg))(targets)
+            pairs = np.asarray(g.pairs)
+            joint = pred + lp[pairs][None, :, None]  # (A, G, n)
+            joint = jnp.where(jnp.asarray(g.mask)[None], joint, _NEG_INF)
+            a = targets.shape[0]
+            lws.append(joint.reshape(a, -1))
+            hc = jnp.asarray(g.handles).reshape(-1, 2)
+            hs.append(jnp.broadcast_to(hc, (a,) + hc.shape))
+            hyp.append(np.repeat(pairs, g.handles.shape[1]))
+        return Predictive(
+            jnp.concatenate(hs, axis=1),
+            jnp.concatenate(lws, axis=1),
+            jnp.asarray(np.concatenate(hyp), jnp.int32),
+        )
+
     def _loglik(self, g: _Group, obs):
         """log p(obs | cell handle) (G, n) under the observation model; padding −inf."""
         ll = self.observation.log_prob(obs, jnp.asarray(g.handles))
@@ -758,6 +784,7 @@ _JITTED = jitted_methods(
     (
         "update",
         "predict",
+        "predictive",
         "nominal_observations",
         "sample_observation",
         "map_cells",

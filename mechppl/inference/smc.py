@@ -68,11 +68,13 @@ from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
 from mechppl.inference.base import (
+    Predictive,
     diagnose_unexplained,
     is_concrete,
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
+from mechppl.inference.marginal import adapted_move, has_marginal, step_log_lik
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import (
     DEFAULT_CONTROLLER,
@@ -88,6 +90,11 @@ from mechppl.models.simulate import step_all
 
 #: The five-type bank of thesis §5.4.2.
 DEFAULT_TYPES: tuple[MechanismType, ...] = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1)
+
+#: Proposals of the bank (``ParticleBank(proposal=...)``).
+PROPOSALS: tuple[str, ...] = ("bootstrap", "adapted")
+#: Rejuvenation moves (``ParticleBank(rejuvenation=...)``).
+REJUVENATIONS: tuple = (None, "mh", "jitter")
 
 #: Smallest noise standard deviation (σ_trans, σ_obs) and disc radius a bank accepts [m].
 #: A float32 handle near the workspace (|h| ≲ 1 m) is resolved to ~6e-8 m and the
@@ -108,6 +115,10 @@ class TypeParticles(NamedTuple):
         n_resampled: () int32 number of resampling events so far.
         ess: () effective sample size 1 / Σ W² of the current weights.
         resampled: () bool, whether the latest update began by resampling.
+        min_ess: () the smallest ESS after any update's reweighting so far (n before the
+            first update) — the reliability diagnostic (:meth:`ParticleBank.unreliable`).
+        n_accepted / n_proposed: () int32 rejuvenation moves accepted / proposed (MH;
+            jitter counts every move as accepted).
     """
 
     theta: jax.Array
@@ -118,6 +129,9 @@ class TypeParticles(NamedTuple):
     n_resampled: jax.Array
     ess: jax.Array
     resampled: jax.Array
+    min_ess: jax.Array
+    n_accepted: jax.Array
+    n_proposed: jax.Array
 
 
 class BankState(NamedTuple):
@@ -129,11 +143,16 @@ class BankState(NamedTuple):
         n_unexplained: () int32 number of updates whose best per-particle log-likelihood
             over every type and particle fell below :meth:`ParticleBank.unexplained_floor`
             (no hypothesis explains that observation).
+        targets_hist, obs_hist: (L, 2) the first L = ``bank.history`` targets and
+            observations [m] (zeros beyond ``t``), what the MH rejuvenation move's
+            full-history likelihood needs.
     """
 
     types: tuple[TypeParticles, ...]
     t: jax.Array
     n_unexplained: jax.Array
+    targets_hist: jax.Array
+    obs_hist: jax.Array
 
 
 class BankTrace(NamedTuple):
@@ -190,6 +209,32 @@ class ParticleBank:
             Anything else (e.g. a string) is a ``ValueError``.
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
+        proposal: ``"bootstrap"`` (default; the transition, thesis §5.2) or
+            ``"adapted"``: the locally optimal proposal p(x_t | θ, x_{t−1}, a_t, o_t) for
+            free, prismatic and revolute (:mod:`mechppl.inference.marginal`; Gaussian
+            observation model only), the transition for the other types. Same target,
+            same evidence in expectation, far less variance when σ_obs ≪ σ_trans or when
+            a type fits badly.
+        rejuvenation: ``None`` (default), ``"mh"`` or ``"jitter"`` — a move on θ after
+            every resampling of a type (resample-move; ``docs/smc.md``). ``"mh"``: for
+            prismatic and revolute, ``mh_moves`` random-walk Metropolis–Hastings moves
+            on (θ, x_t) whose target is the filter's own (past configurations integrated
+            out exactly, :func:`~mechppl.inference.marginal.step_log_lik`), so it leaves
+            the posterior invariant; for types without that factorisation (the latches)
+            it falls back to ``"jitter"``. ``"jitter"``: Liu–West kernel shrinkage
+            θ' = θ̄ + a(θ − θ̄) + √(1 − a²) s ε (a = ``jitter_shrink``, s the cloud's SD),
+            which keeps the cloud's mean and variance but targets a model whose θ
+            diffuses: biased, measured in ``docs/smc.md``.
+        mh_moves: MH moves per rejuvenation (default 2).
+        jitter_shrink: Liu–West shrinkage a in (0, 1) (default 0.98).
+        history: the most steps the MH move's likelihood covers (default 16); a run with
+            more steps moves θ against the first ``history`` only (a warning says so).
+        n_predictive: particles per type in the one-step predictive that action selection
+            uses (:meth:`predictive`; default 1000, at most ``n_particles``).
+        reliable_ess: a type's evidence is flagged *unreliable* when the ESS after some
+            update's reweighting fell below ``reliable_ess · n`` (default 0.01): its
+            error bar is then not to be trusted (:meth:`unreliable`, shown by
+            :func:`~mechppl.inference.evidence.evidence_table`).
     """
 
     types: tuple[MechanismType, ...] = DEFAULT_TYPES
@@ -202,6 +247,17 @@ class ParticleBank:
     observation: Gaussian | Disc | None = None
     dtype: str = "float32"
     controller: Controller = DEFAULT_CONTROLLER
+    proposal: str = "bootstrap"
+    rejuvenation: str | None = None
+    mh_moves: int = 2
+    jitter_shrink: float = 0.98
+    history: int = 16
+    reliable_ess: float = 0.01
+    n_predictive: int = 1000
+
+    #: action selection uses :meth:`predictive` (particles moved once per action) rather
+    #: than a full bank update per sampled observation (:mod:`mechppl.actions`)
+    selection_uses_predictive = True
 
     def __post_init__(self):
         types = self.types
@@ -266,6 +322,33 @@ class ParticleBank:
         object.__setattr__(self, "observation", obs_model)
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64'; got {self.dtype!r}")
+        if self.proposal not in PROPOSALS:
+            raise ValueError(
+                f"unknown proposal {self.proposal!r}; choose one of {', '.join(PROPOSALS)}"
+            )
+        if self.proposal == "adapted" and not isinstance(obs_model, Gaussian):
+            raise ValueError(
+                "proposal='adapted' needs the Gaussian observation model (the disc model's "
+                "optimal proposal is not implemented); use proposal='bootstrap'"
+            )
+        if self.rejuvenation not in REJUVENATIONS:
+            raise ValueError(
+                f"unknown rejuvenation {self.rejuvenation!r}; choose one of "
+                f"{', '.join(map(repr, REJUVENATIONS))}"
+            )
+        for name in ("mh_moves", "history", "n_predictive"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be a positive integer; got {v!r}")
+            object.__setattr__(self, name, int(v))
+        a = float(self.jitter_shrink)
+        if not 0.0 < a < 1.0:
+            raise ValueError(f"jitter_shrink must be in (0, 1); got {self.jitter_shrink!r}")
+        object.__setattr__(self, "jitter_shrink", a)
+        r = float(self.reliable_ess)
+        if not math.isfinite(r) or not 0.0 <= r <= 1.0:
+            raise ValueError(f"reliable_ess must be in [0, 1]; got {self.reliable_ess!r}")
+        object.__setattr__(self, "reliable_ess", r)
 
     # ----------------------------------------------------------- protocol attrs
     @property
@@ -326,6 +409,13 @@ class ParticleBank:
         """One draw (2,): m ~ posterior, particle ~ W_m, x' ~ transition, o ~ observation."""
         return _sample_observation(self, key, state, jnp.asarray(target, self.dtype))
 
+    def predictive(self, key, state: BankState, targets) -> Predictive:
+        """One-step predictive for each of ``targets`` (A, 2) [m]: each type's particles
+        subsampled by weight (systematic, M = min(n_predictive, n) per type) and moved once
+        under every action with transition noise; point weights p(m | o) / M. A
+        :class:`~mechppl.inference.base.Predictive` with P = H · M points."""
+        return _predictive(self, key, state, jnp.asarray(targets, self.dtype))
+
     def nominal_observations(self, state: BankState, target) -> jax.Array:
         """Noise-free handle (H, 2) of each type's highest-weight particle moved to ``target``."""
         return _nominal_observations(self, state, jnp.asarray(target, self.dtype))
@@ -334,6 +424,30 @@ class ParticleBank:
     def ess(self, state: BankState) -> jax.Array:
         """ESS of each type's current weights, (H,)."""
         return jnp.stack([tp.ess for tp in state.types])
+
+    def unreliable(self, state: BankState) -> np.ndarray:
+        """Which types' evidence estimates are *unreliable*, (H,) bool (batched: (R, H)).
+
+        A type is flagged when the ESS after some update's reweighting fell below
+        ``reliable_ess · n``: the weights were then carried by a handful of particles, so
+        log Ẑ can sit far below the truth while its error bar (replicate spread or
+        single-run estimate) stays small — the degenerate-weights regime of a type that
+        fits badly (``docs/smc.md``, "Error bars that don't lie"). Dead types are not
+        flagged (their −∞ is exact for the particle system). Concrete states only.
+        """
+        m = np.stack([np.asarray(tp.min_ess, dtype=float) for tp in state.types], axis=-1)
+        dead = np.isneginf(np.asarray(self.log_evidence(state), dtype=float))
+        if dead.shape != m.shape:
+            dead = np.moveaxis(dead, 0, -1)
+        return (m < self.reliable_ess * self.n_particles) & ~dead
+
+    def acceptance(self, state: BankState) -> np.ndarray:
+        """Rejuvenation moves accepted / proposed per type, (H,) (NaN where none were
+        proposed). Concrete states only."""
+        acc = np.stack([np.asarray(tp.n_accepted, dtype=float) for tp in state.types], -1)
+        pro = np.stack([np.asarray(tp.n_proposed, dtype=float) for tp in state.types], -1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(pro > 0, acc / np.maximum(pro, 1), np.nan)
 
     def dead(self, state: BankState) -> np.ndarray:
         """Which types have had every particle at zero likelihood (log Ẑ = −∞), (H,) bool."""
@@ -357,6 +471,7 @@ class ParticleBank:
         """
         _check_x64(self.dtype)
         tg, ob = check_sequence(targets, observations)
+        self._warn_history(tg.shape[0])
         out = _run(self, key, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
         self.warn_if_unexplained(out[0], stacklevel=3)
         return out
@@ -371,10 +486,23 @@ class ParticleBank:
         _check_x64(self.dtype)
         r = _check_count(n_replicates, "n_replicates")
         tg, ob = check_sequence(targets, observations)
+        self._warn_history(tg.shape[0])
         keys = jax.random.split(key, r)
         out = _run_many(self, keys, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
         self.warn_if_unexplained(out[0], stacklevel=3)
         return out
+
+    def _warn_history(self, steps: int) -> None:
+        if self.rejuvenation == "mh" and steps > self.history:
+            import warnings
+
+            warnings.warn(
+                f"rejuvenation='mh' covers the first history={self.history} steps; this run "
+                f"has {steps}, so later resamplings are not followed by a move (raise "
+                "ParticleBank(history=...))",
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
     # ------------------------------------------------------------ diagnosis
     @property
@@ -561,24 +689,31 @@ def _init_type(bank: ParticleBank, h: int, key) -> TypeParticles:
         theta = jnp.zeros((n, 0), dt)
     x = jax.vmap(kind.start)(theta).astype(dt).reshape(n, kind.n_config)
     log_w = jnp.full((n,), -math.log(n), dt)
+    zero = jnp.zeros((), jnp.int32)
     return TypeParticles(
         theta,
         x,
         log_w,
         jnp.zeros((), dt),
         jnp.arange(n, dtype=jnp.int32),
-        jnp.zeros((), jnp.int32),
+        zero,
         jnp.asarray(float(n), dt),
         jnp.zeros((), bool),
+        jnp.asarray(float(n), dt),
+        zero,
+        zero,
     )
 
 
 def _init_impl(bank: ParticleBank, key) -> BankState:
     keys = jax.random.split(key, bank.n_types)
+    hist = jnp.zeros((bank.history, 2), jnp.dtype(bank.dtype))
     return BankState(
         tuple(_init_type(bank, h, keys[h]) for h in range(bank.n_types)),
         jnp.zeros((), jnp.int32),
         jnp.zeros((), jnp.int32),
+        hist,
+        hist,
     )
 
 
@@ -597,22 +732,184 @@ def _move(bank: ParticleBank, kind: MechanismType, key, theta, x, target):
     )
 
 
-def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs):
+def _adapted(bank: ParticleBank, kind: MechanismType, key, theta, x, target, obs):
+    """Locally optimal proposal: (x' (n, c), log incremental weight (n,))."""
+    n = theta.shape[0]
+    nominal = step_all(kind, bank.controller, theta, x, target)
+    keys = jax.random.split(key, n)
+    s_t, s_o = bank.noise.sigma_trans, bank.noise.sigma_obs
+    return jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, s_o))(
+        keys, theta, nominal
+    )
+
+
+# ------------------------------------------------------------------ rejuvenation
+def _circular_periods(bank: ParticleBank, h: int) -> tuple:
+    """Per parameter: the period of a circular (wrapped, full-support) angle, else None."""
+    kind = bank.types[h]
+    prior = bank.prior_of(h)
+    out = []
+    for j, unit in enumerate(kind.param_units):
+        lo, hi = _support_low(prior, j), _support_high(prior, j)
+        if unit == "rad" and lo is not None and hi is not None:
+            width = hi - lo
+            if abs(width - np.pi) < 1e-6 or abs(width - 2 * np.pi) < 1e-6:
+                out.append((lo, width))
+                continue
+        out.append(None)
+    return tuple(out)
+
+
+def _cloud_moments(theta, w, periods):
+    """Weighted mean and SD of θ (n, p), circular parameters on their circle."""
+    cols_m, cols_s = [], []
+    for j, per in enumerate(periods):
+        v = theta[:, j]
+        if per is None:
+            m = jnp.sum(w * v)
+            d = v - m
+        else:
+            lo, p = per
+            ang = 2 * jnp.pi * (v - lo) / p
+            m_ang = jnp.arctan2(jnp.sum(w * jnp.sin(ang)), jnp.sum(w * jnp.cos(ang)))
+            m = lo + (m_ang % (2 * jnp.pi)) * p / (2 * jnp.pi)
+            d = _wrap_diff(v - m, p)
+        cols_m.append(m)
+        cols_s.append(jnp.sqrt(jnp.sum(w * d * d)))
+    return jnp.stack(cols_m), jnp.stack(cols_s)
+
+
+def _wrap_diff(d, p):
+    return (d + p / 2) % p - p / 2
+
+
+def _wrap_into(theta, periods):
+    cols = []
+    for j, per in enumerate(periods):
+        v = theta[..., j]
+        if per is not None:
+            lo, p = per
+            v = lo + (v - lo) % p
+        cols.append(v)
+    return jnp.stack(cols, axis=-1)
+
+
+def _jitter(bank: ParticleBank, h: int, key, theta, w):
+    """Liu–West shrinkage kernel on θ (n, p); moves leaving the prior's support are undone."""
+    periods = _circular_periods(bank, h)
+    mean, sd = _cloud_moments(theta, w, periods)
+    a = bank.jitter_shrink
+    d = jnp.stack(
+        [
+            (theta[:, j] - mean[j]) if per is None else _wrap_diff(theta[:, j] - mean[j], per[1])
+            for j, per in enumerate(periods)
+        ],
+        axis=1,
+    )
+    eps = jax.random.normal(key, theta.shape, theta.dtype)
+    prop = _wrap_into(mean + a * d + math.sqrt(1 - a * a) * sd * eps, periods)
+    ok = jnp.isfinite(bank.prior_of(h).log_prob(prop))
+    return jnp.where(ok[:, None], prop, theta).astype(theta.dtype)
+
+
+def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState):
+    """``mh_moves`` random-walk MH moves on (θ, x) of freshly resampled particles.
+
+    Target (past configurations integrated out; ``docs/smc.md``):
+    log p(θ) + Σ_{s < t−1} ℓ_s(θ) + log p(o_{t−1} | θ, x), with x ~ p(x | θ, a_{t−1}) in
+    the proposal (so its density cancels). θ' = θ + (2.38/√p) s ε, s the cloud's SD.
+    """
+    kind = bank.types[h]
+    prior = bank.prior_of(h)
+    periods = _circular_periods(bank, h)
+    n, p = tp.theta.shape
+    dt = tp.theta.dtype
+    s_t, s_o = bank.noise.sigma_trans, bank.noise.sigma_obs
+    hist_len = bank.history
+    t = state.t  # observations so far; the latest is index t − 1
+    last = jnp.clip(t - 1, 0, hist_len - 1)
+    a_last, o_last = state.targets_hist[last], state.obs_hist[last]
+    mask = (jnp.arange(hist_len) < jnp.minimum(t - 1, hist_len)).astype(dt)
+
+    def hist_ll(th):
+        ll = jax.vmap(lambda a, o: step_log_lik(kind, th, a, o, s_t, s_o, bank.controller))(
+            state.targets_hist, state.obs_hist
+        )
+        return jnp.sum(jnp.where(mask > 0, ll, 0.0))
+
+    def log_target(th, x):
+        lp = prior.log_prob(th)
+        last_ll = bank.observation.log_prob(o_last, kind.handle(th, x))
+        return lp + hist_ll(th) + last_ll
+
+    cur = jax.vmap(log_target)(tp.theta, tp.x).astype(dt)
+    _, sd = _cloud_moments(tp.theta, jnp.full((n,), 1.0 / n, dt), periods)
+    scale = (2.38 / math.sqrt(p)) * sd
+
+    def one_move(carry, k):
+        th, x, lt, acc = carry
+        k1, k2, k3 = jax.random.split(k, 3)
+        th_p = _wrap_into(th + scale * jax.random.normal(k1, th.shape, dt), periods)
+        nom = jax.vmap(lambda a: kind.step(a, kind.start(a), a_last, bank.controller))(th_p)
+        kx = jax.random.split(k2, n)
+        x_p = jax.vmap(lambda kk, a, xx: perturb(kind, kk, a, xx, s_t))(kx, th_p, nom)
+        x_p = x_p.astype(dt).reshape(x.shape)
+        lt_p = jax.vmap(log_target)(th_p, x_p).astype(dt)
+        log_u = jnp.log(jax.random.uniform(k3, (n,), dt))
+        ok = jnp.isfinite(lt_p) & (log_u < lt_p - lt)
+        th = jnp.where(ok[:, None], th_p, th)
+        x = jnp.where(ok[:, None], x_p, x)
+        lt = jnp.where(ok, lt_p, lt)
+        return (th, x, lt, acc + jnp.sum(ok).astype(jnp.int32)), None
+
+    keys = jax.random.split(key, bank.mh_moves)
+    (th, x, _, acc), _ = jax.lax.scan(
+        one_move, (tp.theta, tp.x, cur, jnp.zeros((), jnp.int32)), keys
+    )
+    within = t <= hist_len
+    th = jnp.where(within, th, tp.theta)
+    x = jnp.where(within, x, tp.x)
+    acc = jnp.where(within, acc, 0)
+    return tp._replace(
+        theta=th,
+        x=x,
+        n_accepted=tp.n_accepted + acc,
+        n_proposed=tp.n_proposed + jnp.where(within, jnp.int32(n * bank.mh_moves), 0),
+    )
+
+
+def _rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState, w_before):
+    kind = bank.types[h]
+    if bank.rejuvenation == "mh" and has_marginal(kind):
+        return _mh_rejuvenate(bank, h, key, tp, state)
+    th = _jitter(bank, h, key, tp.theta, w_before)
+    n = bank.n_particles
+    return tp._replace(
+        theta=th, n_accepted=tp.n_accepted + jnp.int32(n), n_proposed=tp.n_proposed + jnp.int32(n)
+    )
+
+
+def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs, state: BankState):
     kind = bank.types[h]
     n = bank.n_particles
-    k_res, k_mv = jax.random.split(key)
+    k_res, k_mv, k_rj = jax.random.split(key, 3)
     resampler = get_resampler(bank.resampling)
     do_res = tp.ess < bank.ess_threshold * n
+    rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
 
     def res(tp):
-        anc = resampler(k_res, jnp.exp(tp.log_w), n)
-        return tp._replace(
+        w = jnp.exp(tp.log_w)
+        anc = resampler(k_res, w, n)
+        out = tp._replace(
             theta=tp.theta[anc],
             x=tp.x[anc],
             eve=tp.eve[anc],
             log_w=jnp.full_like(tp.log_w, -math.log(n)),
             n_resampled=tp.n_resampled + 1,
         )
+        if rejuvenate:
+            out = _rejuvenate(bank, h, k_rj, out, state, w)
+        return out
 
     if kind.n_params == 0 and kind.n_config == 0:
         # identical particles: resampling is the identity on them, so lineages (eve) are
@@ -628,16 +925,30 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     else:
         tp = jax.lax.cond(do_res, res, lambda t: t, tp)
     dt = tp.log_w.dtype
-    x = _move(bank, kind, k_mv, tp.theta, tp.x, target).astype(dt)
-    hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
-    ll = bank.observation.log_prob(obs, hs).astype(dt)
-    a = tp.log_w + ll
+    if bank.proposal == "adapted" and has_marginal(kind) and kind.n_config > 0:
+        x, incr_w = _adapted(bank, kind, k_mv, tp.theta, tp.x, target, obs)
+        x = x.astype(dt)
+        hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
+        ll = bank.observation.log_prob(obs, hs).astype(dt)  # for the unexplained check
+        lw_incr = incr_w.astype(dt)
+    else:
+        x = _move(bank, kind, k_mv, tp.theta, tp.x, target).astype(dt)
+        hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
+        ll = bank.observation.log_prob(obs, hs).astype(dt)
+        lw_incr = ll
+    a = tp.log_w + lw_incr
     incr = logsumexp(a)
     ok = jnp.isfinite(incr)
     log_w = jnp.where(ok, a - jnp.where(ok, incr, 0.0), tp.log_w)
     log_z = jnp.where(ok, tp.log_z + incr, -jnp.inf).astype(tp.log_z.dtype)
+    ess = _ess(log_w).astype(tp.ess.dtype)
     tp = tp._replace(
-        x=x, log_w=log_w, log_z=log_z, ess=_ess(log_w).astype(tp.ess.dtype), resampled=do_res
+        x=x,
+        log_w=log_w,
+        log_z=log_z,
+        ess=ess,
+        resampled=do_res,
+        min_ess=jnp.minimum(tp.min_ess, jnp.where(ok, ess, 0.0)).astype(tp.min_ess.dtype),
     )
     return tp, jnp.max(ll)
 
@@ -645,12 +956,22 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
 def _step(bank: ParticleBank, key, state: BankState, target, obs):
     """One update; also the step's best per-particle log-likelihood () over all types."""
     keys = jax.random.split(key, bank.n_types)
-    out = [_update_type(bank, h, tp, keys[h], target, obs) for h, tp in enumerate(state.types)]
+    out = [
+        _update_type(bank, h, tp, keys[h], target, obs, state) for h, tp in enumerate(state.types)
+    ]
     best = jnp.max(jnp.stack([b for _, b in out]))
     # NaN counts as unexplained too: only a best at or above the floor explains o_t
     unexplained = ~(best >= bank.observation.unexplained_floor())
+    i = jnp.minimum(state.t, bank.history - 1)
+    keep = state.t < bank.history
+    tg_h = jnp.where(keep, state.targets_hist.at[i].set(target), state.targets_hist)
+    ob_h = jnp.where(keep, state.obs_hist.at[i].set(obs), state.obs_hist)
     new = BankState(
-        tuple(tp for tp, _ in out), state.t + 1, state.n_unexplained + unexplained.astype(jnp.int32)
+        tuple(tp for tp, _ in out),
+        state.t + 1,
+        state.n_unexplained + unexplained.astype(jnp.int32),
+        tg_h.astype(state.targets_hist.dtype),
+        ob_h.astype(state.obs_hist.dtype),
     )
     return new, best, unexplained
 
@@ -707,6 +1028,38 @@ def _sample_observation(bank: ParticleBank, key, state: BankState, target):
 
 
 _sample_observation = jax.jit(_sample_observation, static_argnums=0)
+
+
+def _predictive_impl(bank: ParticleBank, key, state: BankState, targets) -> Predictive:
+    a = targets.shape[0]
+    m = min(bank.n_predictive, bank.n_particles)
+    post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
+    keys = jax.random.split(key, 2 * bank.n_types)
+    resampler = get_resampler("systematic")
+    hs, lws, hyp = [], [], []
+    for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
+        dt = tp.log_w.dtype
+        anc = resampler(keys[2 * h], jnp.exp(tp.log_w), m)
+        th = jnp.tile(tp.theta[anc], (a, 1))
+        x = jnp.tile(tp.x[anc], (a, 1))
+        tg = jnp.repeat(targets, m, axis=0)
+        if kind.n_config:
+            nom = step_all(kind, bank.controller, th, x, tg)
+            ks = jax.random.split(keys[2 * h + 1], a * m)
+            x = jax.vmap(lambda k, t_, xx, kd=kind: perturb(kd, k, t_, xx, bank.noise.sigma_trans))(
+                ks, th, nom
+            )
+        hnd = jax.vmap(kind.handle)(th, x.astype(dt)).reshape(a, m, 2).astype(dt)
+        hs.append(hnd)
+        lw = jnp.log(post[h]).astype(dt) - math.log(m)
+        lws.append(jnp.full((a, m), lw, dt))
+        hyp.append(jnp.full((m,), h, jnp.int32))
+    return Predictive(
+        jnp.concatenate(hs, axis=1), jnp.concatenate(lws, axis=1), jnp.concatenate(hyp)
+    )
+
+
+_predictive = jax.jit(_predictive_impl, static_argnums=0)
 
 
 def _nominal_observations(bank: ParticleBank, state: BankState, target):
