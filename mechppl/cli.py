@@ -214,7 +214,7 @@ def _prepare_simulate(args):
         from mechppl.logs import log_format_of
 
         outs["--log"] = _check_file(args.log, "--log")
-        log_format_of(args.log)
+        log_format_of(args.log, "--log")
     _distinct(outs)
 
     def work() -> int:

@@ -637,6 +637,12 @@ def identify(
     if n_unexp is not None:
         diagnosis = filt.diagnosis(_first(states) if R == 1 else states)
     explained, verdict = _verdict(names, tpost, order, checks, n_unexplained, diagnosis)
+    if n_unexplained:
+        import warnings
+
+        from mechppl.inference.base import NoHypothesisExplainsData
+
+        warnings.warn(verdict, NoHypothesisExplainsData, stacklevel=2)
     return Identification(
         log,
         kind,

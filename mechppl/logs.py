@@ -369,12 +369,12 @@ def format_log(log: RobotLog, fmt: str = "csv", comments=()) -> str:
     raise ValueError(f"unknown log format {fmt!r}; choose 'csv' or 'json'")
 
 
-def log_format_of(path) -> str:
-    """``"csv"`` or ``"json"`` from ``path``'s extension, or ValueError."""
+def log_format_of(path, what: str = "log") -> str:
+    """``"csv"`` or ``"json"`` from ``path``'s extension, or ValueError naming ``what``."""
     fmt = FORMATS.get(Path(path).suffix.lower())
     if fmt is None:
         raise ValueError(
-            f"log {str(path)!r}: a log file ends in .csv or .json; got "
+            f"{what} {str(path)!r}: a log file ends in .csv or .json; got "
             f"{Path(path).suffix or 'no extension'!r}"
         )
     return fmt
