@@ -1,0 +1,322 @@
+"""``mechppl.Identifier`` (issue #12 item 5): the online loop, explicit keys, save/load that
+continues bit-identically, Hypothesis-fuzzed saved files (one ``ValueError``, never another
+exception), and ``examples/robot_loop.py``. One small bank (free, revolute; 100 particles)
+serves every test, so its update, selector and predictive compile once."""
+
+import dataclasses
+import io
+import json
+import runpy
+import warnings
+import zipfile
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import mechppl as mp
+from mechppl.identifier import FORMAT, filter_config, filter_from_config
+from mechppl.models import World, get_instance, get_noise
+
+OPTS = {"types": ("free", "revolute"), "n_particles": 100}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _leaves(ident):
+    return [np.asarray(a) for a in jax.tree_util.tree_leaves(ident.state)]
+
+
+def _push_fn(seed):
+    world = World(get_instance("table-3.3/revolute-1"), noise=get_noise("thesis-ch5").world)
+    st_ = {"x": world.start(), "key": jax.random.PRNGKey(seed)}
+
+    def push(target):
+        st_["key"], k = jax.random.split(st_["key"])
+        st_["x"], obs = world.step(k, st_["x"], target)
+        return np.asarray(obs, dtype=float)
+
+    return push
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """Three pushes, a save, then two more pushes on the original and on the loaded copy."""
+    d = tmp_path_factory.mktemp("identifier")
+    ident = mp.Identifier("particle", "racing", seed=5, **OPTS)
+    push = _push_fn(1)
+    for _ in range(3):
+        tg = ident.propose_action()
+        ident.update(tg, push(tg))
+    path = ident.save(d / "ident.npz")
+    pred = ident.predict([[0.12, 0.0], [0.0, 0.12], [-0.06, 0.06]])
+    copy = mp.Identifier.load(path)
+    proposals = []
+    for _ in range(2):
+        a, b = ident.propose_action(), copy.propose_action()
+        proposals.append((a, b))
+        o = push(a)
+        ident.update(a, o)
+        copy.update(b, o)
+    return {"ident": ident, "copy": copy, "path": path, "pred": pred, "proposals": proposals}
+
+
+def test_loaded_identifier_continues_bit_identically(run):
+    ident, copy = run["ident"], run["copy"]
+    for a, b in run["proposals"]:
+        assert np.array_equal(a, b)
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(ident), _leaves(copy), strict=True))
+    assert np.array_equal(ident.key, copy.key) and ident.posterior() == copy.posterior()
+    assert ident.n_steps == copy.n_steps == 5
+    assert np.array_equal(ident.log().observations, copy.log().observations)
+
+
+def test_posterior_estimate_and_state(run):
+    ident = run["ident"]
+    post = ident.posterior()
+    assert list(post) == ["free", "revolute"] and sum(post.values()) == pytest.approx(1, abs=1e-6)
+    assert ident.hypothesis_posterior() == post  # the bank's hypotheses are its types
+    est = ident.estimate()
+    assert est.type == max(post, key=post.get) and est.probability == post[est.type]
+    assert est.mechanism.kind.name == est.type
+    assert int(ident.state.t) == 5 and np.array_equal(ident.position, ident.log().observations[-1])
+    assert ident.explains_data() and ident.diagnosis().startswith("every observation")
+
+
+def test_predict_is_a_pure_read_out(run, tmp_path):
+    pred = run["pred"]
+    assert pred.mean.shape == (3, 2) and pred.cov.shape == (3, 2, 2)
+    assert pred.nominal.shape == (3, 2, 2) and pred.hypotheses == ("free", "revolute")
+    assert np.all(np.linalg.eigvalsh(pred.cov) > 0)
+    # predicting does not advance the key: the copy saved before predict() proposed alike
+    assert np.array_equal(*run["proposals"][0])
+    # the nominal predictions are the filter's own
+    ident = mp.Identifier.load(run["path"])
+    again = ident.predict([[0.12, 0.0], [0.0, 0.12], [-0.06, 0.06]])
+    assert np.array_equal(again.mean, pred.mean)  # same key, same draws
+    nom = ident.filter.nominal_observations(ident.state, np.array([0.12, 0.0], np.float32))
+    np.testing.assert_array_equal(pred.nominal[0], np.asarray(nom, float))
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda i: i.update([0.2, 0.0], [0.1, 0.0]), "outside the workspace"),
+        (lambda i: i.update([0.1, 0.0], [np.nan, 0.0]), "NaN"),
+        (lambda i: i.update([0.1, 0.0, 0.0], [0.1, 0.0]), "shape"),
+        (lambda i: i.update("a", [0.1, 0.0]), "two numbers"),
+        (lambda i: i.propose_action([np.inf, 0]), "NaN or infinite"),
+        (lambda i: i.predict(np.zeros((0, 2))), "shape"),
+        (lambda i: i.predict([[0.1, np.nan]]), "NaN"),
+        (lambda i: i.predict([0.1, 0.0], num_samples=1), "at least 2"),
+        (lambda i: i.save("/proc/x.npz"), "cannot write"),
+    ],
+)
+def test_bad_calls_are_value_errors(run, call, match):
+    with pytest.raises(ValueError, match=match):
+        call(run["copy"])
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"seed": -1}, "seed"),
+        ({"seed": 2**32}, "seed"),
+        ({"seed": 1.5}, "seed"),
+        ({"strategy": "nope"}, "unknown strategy"),
+        ({"filter": "nope"}, "unknown filter"),
+        ({"action_set": "diagonal"}, "unknown action set"),
+        ({"k": 0}, "k must be"),
+        ({"key": np.zeros(3, np.uint32)}, "key must be"),
+    ],
+)
+def test_bad_construction_is_a_value_error(kwargs, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        mp.Identifier(**{"filter": "particle", **kwargs})
+
+
+def test_filter_configs_round_trip_and_refuse_what_they_cannot_record():
+    from mechppl.identify import make_filter
+    from mechppl.inference import QuadratureFilter
+    from mechppl.models import Controller
+
+    bank = make_filter("particle", **OPTS)
+    assert filter_from_config(json.loads(json.dumps(filter_config(bank)))) == bank
+    quad = QuadratureFilter(("free", "prismatic"), nodes=16)
+    assert filter_from_config(json.loads(json.dumps(filter_config(quad)))) == quad
+    with pytest.raises(ValueError, match="cannot record"):
+        filter_config(dataclasses.replace(bank, controller=Controller(0.01, 50)))
+    with pytest.raises(ValueError, match="can save a ParticleBank"):
+        filter_config(object())
+
+
+def test_key_argument_is_the_seed(run):
+    a = mp.Identifier("particle", seed=9, **OPTS)
+    b = mp.Identifier("particle", key=jax.random.PRNGKey(9), **OPTS)
+    c = mp.Identifier("particle", key=jax.random.key(9), **OPTS)
+    assert np.array_equal(a.key, b.key) and np.array_equal(a.key, c.key)
+    assert all(np.array_equal(x, y) for x, y in zip(_leaves(a), _leaves(c), strict=True))
+
+
+def test_robot_loop_example_runs():
+    mod = runpy.run_path(str(ROOT / "examples" / "robot_loop.py"), run_name="robot_loop")
+    out = mod["main"](["--types", "free,revolute", "--particles", "100", "--steps", "4"])
+    assert out["identical"] is True
+    assert sum(out["posterior"].values()) == pytest.approx(1, abs=1e-6)
+
+
+# --- fuzzing the saved file ------------------------------------------------------------
+
+SETTINGS = settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+
+
+def _members(path):
+    with zipfile.ZipFile(path) as z:
+        return {n: z.read(n) for n in z.namelist()}
+
+
+def _write(path, members):
+    with zipfile.ZipFile(path, "w") as z:
+        for n, b in members.items():
+            z.writestr(n, b)
+
+
+def _load_or_value_error(path):
+    try:
+        return mp.Identifier.load(path)
+    except ValueError as err:
+        msg = str(err)
+        assert msg.startswith("identifier file ") and "\n" not in msg, msg
+        return None
+
+
+@SETTINGS
+@given(data=st.data())
+def test_fuzz_corrupt_bytes(run, tmp_path_factory, data):
+    raw = bytearray(Path(run["path"]).read_bytes())
+    how = data.draw(st.sampled_from(["flip", "truncate", "garbage"]))
+    if how == "flip":
+        for _ in range(data.draw(st.integers(1, 8))):
+            i = data.draw(st.integers(0, len(raw) - 1))
+            raw[i] ^= data.draw(st.integers(1, 255))
+    elif how == "truncate":
+        raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
+    else:
+        raw = bytearray(data.draw(st.binary(max_size=300)))
+    path = tmp_path_factory.mktemp("fz") / "x.npz"
+    path.write_bytes(bytes(raw))
+    _load_or_value_error(path)
+
+
+JSON_VALUES = st.recursive(
+    st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-(10**12), 10**12),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=8),
+    ),
+    lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
+    max_leaves=6,
+)
+META_PATHS = [
+    ("format",),
+    ("format_version",),
+    ("mechppl_version",),
+    ("strategy",),
+    ("action_set",),
+    ("k",),
+    ("over",),
+    ("n_steps",),
+    ("filter",),
+    ("filter", "kind"),
+    ("filter", "types"),
+    ("filter", "n_particles"),
+    ("filter", "noise"),
+    ("filter", "resampling"),
+    ("filter", "ess_threshold"),
+    ("filter", "type_prior"),
+    ("filter", "observation"),
+    ("filter", "dtype"),
+]
+
+
+@SETTINGS
+@given(where=st.sampled_from(META_PATHS), value=JSON_VALUES, delete=st.booleans())
+def test_fuzz_meta_json(run, tmp_path_factory, where, value, delete):
+    members = _members(run["path"])
+    meta = json.loads(members["meta.json"])
+    node = meta
+    for k in where[:-1]:
+        node = node[k]
+    if delete:
+        node.pop(where[-1], None)
+    else:
+        node[where[-1]] = value
+    members["meta.json"] = json.dumps(meta).encode()
+    path = tmp_path_factory.mktemp("fz") / "x.npz"
+    _write(path, members)
+    with warnings.catch_warnings():  # another mechppl_version string only warns
+        warnings.simplefilter("ignore", UserWarning)
+        got = _load_or_value_error(path)
+    if got is not None:  # a harmless change: the saved state, exactly
+        assert got.n_steps == 3 and np.array_equal(got.key, _saved_key(run))
+
+
+def _saved_key(run):
+    return np.lib.format.read_array(io.BytesIO(_members(run["path"])["key.npy"]))
+
+
+ARRAYS = st.one_of(
+    st.sampled_from(
+        [
+            np.zeros(3),
+            np.full((2,), np.nan),
+            np.zeros((2, 2), np.int64),
+            np.array([-1, 5], np.int32),
+            np.zeros((), np.float32),
+            np.array(["a", "b"]),
+            np.full((100, 2), np.inf, np.float32),
+        ]
+    ),
+    st.integers(0, 3).flatmap(
+        lambda nd: st.lists(st.integers(0, 4), min_size=nd, max_size=nd).map(
+            lambda shape: np.zeros(tuple(shape), np.float32)
+        )
+    ),
+)
+
+
+@SETTINGS
+@given(data=st.data(), value=ARRAYS)
+def test_fuzz_array_members(run, tmp_path_factory, data, value):
+    members = _members(run["path"])
+    names = sorted(n for n in members if n.endswith(".npy"))
+    name = data.draw(st.sampled_from(names + ["extra.npy", "drop"]))
+    if name == "drop":
+        del members[data.draw(st.sampled_from(names))]
+    else:
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, value, allow_pickle=False)
+        members[name] = buf.getvalue()
+    path = tmp_path_factory.mktemp("fz") / "x.npz"
+    _write(path, members)
+    got = _load_or_value_error(path)
+    assert got is None or name != "drop"
+
+
+def test_a_pickled_member_is_refused(run, tmp_path):
+    members = _members(run["path"])
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    members["position.npy"] = buf.getvalue()
+    _write(tmp_path / "p.npz", members)
+    with pytest.raises(ValueError, match="identifier file"):
+        mp.Identifier.load(tmp_path / "p.npz")
+    meta = json.loads(_members(run["path"])["meta.json"])
+    assert meta["format"] == FORMAT and meta["mechppl_version"] == mp.__version__
+    assert meta["filter"]["types"] == ["free", "revolute"]
