@@ -1,10 +1,10 @@
 """``mechppl identify LOG`` and ``mechppl simulate --log`` (issue #12 item 4).
 
-The default suite runs one small real identification (a simulated door, a three-type bank
-of 200 particles, 2 replicates), checks the chunked runner against
-``ParticleBank.run_replicates`` and the scanned model check against
-``filter_predictive_check`` on a one-type bank, and refuses bad input (Hypothesis-fuzzed
-logs) with exit code 2 and one line before any work. The six-type round trips are slow.
+The default suite runs one small real identification (a simulated door, a two-type bank
+of 100 particles, 2 replicates, the model check of the leading type) and refuses bad input
+(Hypothesis-fuzzed logs) with exit code 2 and one line before any work. Slow: the chunked
+runner against ``ParticleBank.run_replicates`` and the scanned model check against
+``filter_predictive_check`` (one-type bank), and the six-type and exact-filter round trips.
 """
 
 import contextlib
@@ -135,6 +135,7 @@ def tiny():
     return bank, tg, ob
 
 
+@pytest.mark.slow  # a one-type bank's compiles (the door test covers both paths)
 def test_run_log_is_run_replicates_in_any_chunking(tiny):
     bank, tg, ob = tiny
     key = jax.random.PRNGKey(7)
@@ -148,6 +149,7 @@ def test_run_log_is_run_replicates_in_any_chunking(tiny):
         assert run.posterior.shape == (3, 6, 1)
 
 
+@pytest.mark.slow  # a one-type bank's compiles (the door test covers both paths)
 def test_sampled_check_is_filter_predictive_check(tiny):
     from mechppl.analysis.model_quality import filter_predictive_check
 
