@@ -402,3 +402,19 @@ def test_a_different_config_on_an_existing_out_is_refused(small, tmp_path, capsy
     _user_error(capsys, ["study", str(small["path"]), "--dask", "udp://x"], "--dask")
     _user_error(capsys, ["study", str(tmp_path / "none.toml")], "does not exist")
     _user_error(capsys, ["study"], "NAME")
+
+
+def test_the_docs_example_config_is_valid():
+    """docs/studies.md's example builds: names, draws, the overridden noise and bias."""
+    import re
+    from pathlib import Path
+
+    from mechppl.studies.config import build_study
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "studies.md").read_text()
+    text = re.search(r"```toml\n(.*?)```", doc, re.S).group(1)
+    built = build_study(parse_config(text))
+    assert built.hypothesis_names[-1] == "wide door" and len(built.hypothesis_names) == 4
+    assert built.truth_names[1:] == tuple(f"revolute~{i}" for i in range(4))
+    assert built.true_hypothesis[0] == 0 and built.filter_noise.sigma_obs == 0.05
+    assert built.worlds[0].bias == 0.9
