@@ -1,0 +1,64 @@
+"""Execute examples/evidence_ratios.ipynb and examples/chapter3.ipynb (issue #12 item 6)
+with the running interpreter's kernel: they run, print their numbers, and show their
+figures as inline PNGs. Slow: a kernel start, the JAX import and one compile of the closed
+loop each (about 20-40 s on 2 cores). Their default-suite cover: the functions they call
+(runner.log_bayes_factors in tests/studies/test_config_study.py, run_study in
+tests/studies/test_thesis_study.py)."""
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+pytestmark = pytest.mark.slow
+
+
+def _execute(name, tmp_path, monkeypatch):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    spec = tmp_path / "kernels" / "mechppl-test"
+    spec.mkdir(parents=True)
+    (spec / "kernel.json").write_text(
+        json.dumps(
+            {
+                "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+                "display_name": "mechppl test",
+                "language": "python",
+            }
+        )
+    )
+    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
+    monkeypatch.delenv("MPLBACKEND", raising=False)
+    nb = nbformat.read(EXAMPLES / name, as_version=4)
+    client = nbclient.NotebookClient(
+        nb,
+        kernel_name="mechppl-test",
+        timeout=300,
+        resources={"metadata": {"path": str(EXAMPLES)}},
+    )
+    client.execute()
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    text = "".join(o.get("text", "") for c in code for o in c.get("outputs", []))
+    images = sum("image/png" in o.get("data", {}) for c in code for o in c.get("outputs", []))
+    return text, images
+
+
+def test_evidence_ratios_notebook(tmp_path, monkeypatch):
+    text, images = _execute("evidence_ratios.ipynb", tmp_path, monkeypatch)
+    assert images == 2
+    m = re.search(r"mean final log K: random (-?[\d.]+), racing (-?[\d.]+)", text)
+    assert m is not None, text
+    assert float(m.group(1)) > 0 and float(m.group(2)) > 0
+    assert "true revolute" in text and "± " in text
+
+
+def test_chapter3_notebook(tmp_path, monkeypatch):
+    text, images = _execute("chapter3.ipynb", tmp_path, monkeypatch)
+    assert images == 2
+    assert "thesis-3.6: 1 trials x 10 true pairs x 10 actions" in text
+    assert "| racing |" in text and "| random |" in text
