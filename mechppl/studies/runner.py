@@ -32,6 +32,7 @@ Outputs in ``OUT``: ``results.nc`` (:func:`to_dataset`; ArviZ reads its posterio
 from __future__ import annotations
 
 import datetime
+import functools
 import json
 import time
 import zipfile
@@ -39,6 +40,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mechppl.io import atomic_write, check_output_dir, write_text
@@ -89,17 +92,18 @@ def plan_batches(cfg: StudyConfig) -> list[Batch]:
 def run_keys(cfg: StudyConfig, n_truths: int, strategy_index: int, t0: int, t1: int):
     """Keys (M, t1 - t0, 2) of the runs of trials ``t0..t1-1`` of one strategy, from the
     seed and the indices alone (the module docstring gives the two schemes)."""
-    import jax
-    import jax.numpy as jnp
+    t = jnp.arange(t0, t1, dtype=jnp.uint32)
+    return _keys(cfg.run.keys, int(n_truths), int(cfg.run.trials), cfg.run.seed, strategy_index, t)
 
-    base = jax.random.fold_in(jax.random.PRNGKey(cfg.run.seed), strategy_index)
-    m = jnp.arange(n_truths)
-    t = jnp.arange(t0, t1)
-    if cfg.run.keys == "thesis":
-        allk = jax.random.split(base, n_truths * cfg.run.trials)
-        return allk[(m[:, None] * cfg.run.trials + t[None, :]).reshape(-1)].reshape(
-            n_truths, t1 - t0, -1
-        )
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _keys(scheme: str, n_truths: int, trials: int, seed, strategy_index, t):
+    """The jitted body of :func:`run_keys` (one compile per scheme and sizes)."""
+    base = jax.random.fold_in(jax.random.PRNGKey(seed), strategy_index)
+    m = jnp.arange(n_truths, dtype=jnp.uint32)
+    if scheme == "thesis":
+        allk = jax.random.split(base, n_truths * trials)
+        return allk[(m[:, None] * trials + t[None, :]).reshape(-1)].reshape(n_truths, t.size, -1)
     per_m = jax.vmap(lambda i: jax.random.fold_in(base, i))(m)
     return jax.vmap(lambda km: jax.vmap(lambda i: jax.random.fold_in(km, i))(t))(per_m)
 
@@ -114,8 +118,6 @@ def engine(cfg: StudyConfig, built: BuiltStudy | None = None) -> tuple[BuiltStud
     by the config's digest (a Dask worker compiles once for all its batches)."""
     d = cfg.digest()
     if d not in _ENGINES:
-        import jax
-
         from mechppl.studies.loop import make_closed_loop
 
         built = built or build_study(cfg)
@@ -135,9 +137,6 @@ def engine(cfg: StudyConfig, built: BuiltStudy | None = None) -> tuple[BuiltStud
 def run_batch(cfg: StudyConfig, batch: Batch, built: BuiltStudy | None = None) -> dict:
     """The arrays of one batch: each (M, t1 - t0, ...) (:data:`FIELDS`), plus ``seconds``
     (its wall time, the compile included on a process's first batch)."""
-    import jax
-    import jax.numpy as jnp
-
     t_start = time.perf_counter()
     built, fn = engine(cfg, built)
     M, B, n = len(built.worlds), cfg.run.batch_trials, batch.t1 - batch.t0
@@ -644,7 +643,6 @@ def summarise(ds, cfg: StudyConfig, built: BuiltStudy, results: dict) -> dict:
     step and by step; P(MAP); type errors at the
     end; the calibration of the type forecasts (ECE over steps 1..T, mean -log P(true
     type)); the batches' wall times."""
-    import jax
 
     from mechppl.analysis.calibration import log_score, reliability
     from mechppl.studies.thesis import package_version

@@ -198,23 +198,24 @@ def test_config_errors_name_the_key_and_the_allowed_values(text, words):
         assert w in msg, (w, msg)
 
 
-def test_a_study_from_explicit_parameters_and_prior_draws():
-    from mechppl.studies.config import build_study
+def test_a_study_from_explicit_parameters():
+    from mechppl.studies.config import _mechanisms
 
     text = _with(
         "[run]",
         '[[truth.mechanisms]]\ntype = "revolute"\nname = "door"\n'
         "explicit = {pivot = [0.3, 0.0], radius = 0.3}\n"
-        '[truth.draw]\ntypes = ["prismatic", "revolute"]\ncount = 3\nseed = 5\n[run]',
+        '[[truth.mechanisms]]\ntype = "prismatic"\ntheta = [0.5]\n[run]',
     )
-    built = build_study(parse_config(text))
-    names = built.truth_names
-    assert names[:3] == ("table-3.2/fixed", "table-3.2/prismatic", "door")
-    assert names[3:] == tuple(f"{t}~{i}" for t in ("prismatic", "revolute") for i in range(3))
-    assert built.truths[2].params["r"] == pytest.approx(0.3)
-    assert built.true_hypothesis == (0, 1, -1, -1, -1, -1, -1, -1, -1)  # draws are no pairs
-    again = build_study(parse_config(text))  # reproducible draws
-    assert [m.theta for m in again.truths] == [m.theta for m in built.truths]
+    truths = _mechanisms(parse_config(text).truth, "truth")
+    assert [m.name for m in truths] == [
+        "table-3.2/fixed",
+        "table-3.2/prismatic",
+        "door",
+        "prismatic",
+    ]
+    assert truths[2].params == pytest.approx({"r": 0.3, "alpha0": -np.pi})
+    assert truths[3].params == {"phi": 0.5}
 
 
 # --- the runner -----------------------------------------------------------------------------------
@@ -405,7 +406,8 @@ def test_a_different_config_on_an_existing_out_is_refused(small, tmp_path, capsy
 
 
 def test_the_docs_example_config_is_valid():
-    """docs/studies.md's example builds: names, draws, the overridden noise and bias."""
+    """docs/studies.md's example builds: names, reproducible prior draws, the overridden
+    noise and bias."""
     import re
     from pathlib import Path
 
@@ -416,5 +418,8 @@ def test_the_docs_example_config_is_valid():
     built = build_study(parse_config(text))
     assert built.hypothesis_names[-1] == "wide door" and len(built.hypothesis_names) == 4
     assert built.truth_names[1:] == tuple(f"revolute~{i}" for i in range(4))
-    assert built.true_hypothesis[0] == 0 and built.filter_noise.sigma_obs == 0.05
-    assert built.worlds[0].bias == 0.9
+    assert built.true_hypothesis == (0, -1, -1, -1, -1)  # draws are no hypothesis
+    assert built.filter_noise.sigma_obs == 0.05 and built.worlds[0].bias == 0.9
+    again = build_study(parse_config(text))
+    assert [m.theta for m in again.truths] == [m.theta for m in built.truths]
+    assert len({m.theta for m in built.truths[1:]}) == 4
