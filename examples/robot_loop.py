@@ -90,7 +90,14 @@ def main(argv=None) -> dict:
     print(f"estimate: {est.type} (p = {est.probability:.3f}): {est.mechanism.describe()}")
     print(f"predicted next handle for a push to (0.12, 0): {np.round(pred.mean[0], 3)} m")
     print(f"the identifier loaded at push {half + 1} continued identically: {same}")
-    return {"estimate": est, "posterior": ident.posterior(), "identical": same, "ident": ident}
+    return {
+        "estimate": est,
+        "posterior": ident.posterior(),
+        "identical": same,
+        "ident": ident,
+        "copy": copy,
+        "half": half,
+    }
 
 
 if __name__ == "__main__":

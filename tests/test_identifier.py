@@ -1,7 +1,8 @@
-"""``mechppl.Identifier`` (issue #12 item 5): the online loop, explicit keys, save/load that
-continues bit-identically, Hypothesis-fuzzed saved files (one ``ValueError``, never another
-exception), and ``examples/robot_loop.py``. One small bank (free, revolute; 100 particles)
-serves every test, so its update, selector and predictive compile once."""
+"""``mechppl.Identifier`` (issue #12 item 5): the online loop (``examples/robot_loop.py``,
+run small, is the fixture), explicit keys, save/load that continues bit-identically,
+Hypothesis-fuzzed saved files (one ``ValueError``, never another exception). One small bank
+(free, revolute; 100 particles) serves every test, so its update, selector and predictive
+compile once."""
 
 import dataclasses
 import io
@@ -19,7 +20,6 @@ from hypothesis import strategies as st
 
 import mechppl as mp
 from mechppl.identifier import FORMAT, filter_config, filter_from_config
-from mechppl.models import World, get_instance, get_noise
 
 OPTS = {"types": ("free", "revolute"), "n_particles": 100}
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,48 +29,30 @@ def _leaves(ident):
     return [np.asarray(a) for a in jax.tree_util.tree_leaves(ident.state)]
 
 
-def _push_fn(seed):
-    world = World(get_instance("table-3.3/revolute-1"), noise=get_noise("thesis-ch5").world)
-    st_ = {"x": world.start(), "key": jax.random.PRNGKey(seed)}
-
-    def push(target):
-        st_["key"], k = jax.random.split(st_["key"])
-        st_["x"], obs = world.step(k, st_["x"], target)
-        return np.asarray(obs, dtype=float)
-
-    return push
-
-
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    """Three pushes, a save, then two more pushes on the original and on the loaded copy."""
+    """examples/robot_loop.py, small: 5 pushes on a simulated door, the identifier saved
+    after 2 and loaded; the copy sees the last 3 pushes too (the example asserts that its
+    proposals equal the original's). Then the original is saved again for the fuzz tests."""
     d = tmp_path_factory.mktemp("identifier")
-    ident = mp.Identifier("particle", "racing", seed=5, **OPTS)
-    push = _push_fn(1)
-    for _ in range(3):
-        tg = ident.propose_action()
-        ident.update(tg, push(tg))
+    mod = runpy.run_path(str(ROOT / "examples" / "robot_loop.py"), run_name="robot_loop")
+    out = mod["main"](
+        ["--types", "free,revolute", "--particles", "100", "--steps", "5", "--seed", "5"]
+    )
+    ident = out["ident"]
     path = ident.save(d / "ident.npz")
     pred = ident.predict([[0.12, 0.0], [0.0, 0.12], [-0.06, 0.06]])
-    copy = mp.Identifier.load(path)
-    proposals = []
-    for _ in range(2):
-        a, b = ident.propose_action(), copy.propose_action()
-        proposals.append((a, b))
-        o = push(a)
-        ident.update(a, o)
-        copy.update(b, o)
-    return {"ident": ident, "copy": copy, "path": path, "pred": pred, "proposals": proposals}
+    return {**out, "path": path, "pred": pred}
 
 
 def test_loaded_identifier_continues_bit_identically(run):
     ident, copy = run["ident"], run["copy"]
-    for a, b in run["proposals"]:
-        assert np.array_equal(a, b)
+    assert run["identical"] is True and run["half"] == 2
     assert all(np.array_equal(a, b) for a, b in zip(_leaves(ident), _leaves(copy), strict=True))
     assert np.array_equal(ident.key, copy.key) and ident.posterior() == copy.posterior()
     assert ident.n_steps == copy.n_steps == 5
     assert np.array_equal(ident.log().observations, copy.log().observations)
+    assert sum(run["posterior"].values()) == pytest.approx(1, abs=1e-6)
 
 
 def test_posterior_estimate_and_state(run):
@@ -85,17 +67,17 @@ def test_posterior_estimate_and_state(run):
     assert ident.explains_data() and ident.diagnosis().startswith("every observation")
 
 
-def test_predict_is_a_pure_read_out(run, tmp_path):
+def test_predict_is_a_pure_read_out(run):
     pred = run["pred"]
     assert pred.mean.shape == (3, 2) and pred.cov.shape == (3, 2, 2)
     assert pred.nominal.shape == (3, 2, 2) and pred.hypotheses == ("free", "revolute")
     assert np.all(np.linalg.eigvalsh(pred.cov) > 0)
-    # predicting does not advance the key: the copy saved before predict() proposed alike
-    assert np.array_equal(*run["proposals"][0])
-    # the nominal predictions are the filter's own
+    # predicting does not advance the key, and the same key gives the same draws
     ident = mp.Identifier.load(run["path"])
     again = ident.predict([[0.12, 0.0], [0.0, 0.12], [-0.06, 0.06]])
-    assert np.array_equal(again.mean, pred.mean)  # same key, same draws
+    assert np.array_equal(ident.key, run["ident"].key)
+    assert np.array_equal(again.mean, pred.mean) and np.array_equal(again.cov, pred.cov)
+    # the nominal predictions are the filter's own
     nom = ident.filter.nominal_observations(ident.state, np.array([0.12, 0.0], np.float32))
     np.testing.assert_array_equal(pred.nominal[0], np.asarray(nom, float))
 
@@ -158,13 +140,6 @@ def test_key_argument_is_the_seed(run):
     c = mp.Identifier("particle", key=jax.random.key(9), **OPTS)
     assert np.array_equal(a.key, b.key) and np.array_equal(a.key, c.key)
     assert all(np.array_equal(x, y) for x, y in zip(_leaves(a), _leaves(c), strict=True))
-
-
-def test_robot_loop_example_runs():
-    mod = runpy.run_path(str(ROOT / "examples" / "robot_loop.py"), run_name="robot_loop")
-    out = mod["main"](["--types", "free,revolute", "--particles", "100", "--steps", "4"])
-    assert out["identical"] is True
-    assert sum(out["posterior"].values()) == pytest.approx(1, abs=1e-6)
 
 
 # --- fuzzing the saved file ------------------------------------------------------------
@@ -264,7 +239,7 @@ def test_fuzz_meta_json(run, tmp_path_factory, where, value, delete):
         warnings.simplefilter("ignore", UserWarning)
         got = _load_or_value_error(path)
     if got is not None:  # a harmless change: the saved state, exactly
-        assert got.n_steps == 3 and np.array_equal(got.key, _saved_key(run))
+        assert got.n_steps == 5 and np.array_equal(got.key, _saved_key(run))
 
 
 def _saved_key(run):
