@@ -114,6 +114,9 @@ def convergence(
     for name, v in draws.items():
         v = np.asarray(v, dtype=float)
         v = _centred(v, periods.get(name))
+        if v.shape[0] == 1:  # one chain: its two halves as chains (ArviZ needs two)
+            h = v.shape[1] // 2
+            v = np.stack([v[0, :h], v[0, h : 2 * h]])
         flat = v.reshape(v.shape[0], v.shape[1], -1)
         if flat.shape[-1] == 0:
             continue
@@ -193,6 +196,8 @@ def _nuts(kind, key, tg, ob, noise, model, model_kwargs, init, cfg):
         chain_method="vectorized",
         progress_bar=cfg["progress_bar"],
     )
+    if cfg["num_chains"] == 1:  # NumPyro takes one chain's start without a chain axis
+        init = jax.tree.map(lambda v: v[0], init)
     mcmc.run(
         key,
         kind,
