@@ -107,6 +107,7 @@ def test_collapsed_likelihood_is_the_closed_form(data):
         assert got == pytest.approx(float(exact[0]), abs=0.02)
 
 
+@pytest.mark.slow  # ~2 s of compile; PMMH's slow test uses the same filter
 def test_fixed_theta_filter_is_unbiased_for_the_collapsed_likelihood(data):
     # PMMH's likelihood: on a door (where the exact value is known), log-mean-exp of 32
     # independent 512-particle estimates is within 4 standard errors of the exact value
