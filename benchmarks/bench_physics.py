@@ -15,9 +15,11 @@ pool="process")``) and two threads; beside it, in the same run, the kinematic wo
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 import jax
 import numpy as np
@@ -57,12 +59,16 @@ def main(argv=None):
         f"{'type':<10} {'physics 1 core':>15} {'2 processes':>12} {'2 threads':>10} "
         f"{'kinematic step':>15} {'kinematic run':>14}  [pushes/s]"
     )
+    # two spawned worker processes (JAX does not survive a fork), started once
+    procs = ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn"))
+    run_many([PhysicsWorld(TABLE_3_2[0])] * 2, keys, half[:1], executor=procs)
     for m in TABLE_3_2:
         pw = PhysicsWorld(m, noise=Noise(0.0, 0.01))
         kw = World(m, noise=Noise(0.0, 0.01))
         pw.run(key, targets[:2])
         one = _best(lambda pw=pw: pw.run(key, targets, check_workspace=False), args.repeat)
-        proc = _best(lambda pw=pw: run_many(pw, keys, half, workers=2, pool="process"))
+        run_many(pw, keys, half[:2], executor=procs)  # the workers build this model
+        proc = _best(lambda pw=pw: run_many(pw, keys, half, executor=procs))
         thr = _best(lambda pw=pw: run_many(pw, keys, half, workers=2, pool="thread"))
 
         def kin_steps(kw=kw):
@@ -79,6 +85,7 @@ def main(argv=None):
             f"{m.kind.name:<10} {n / one:>15.0f} {n / proc:>12.0f} {n / thr:>10.0f} "
             f"{n / ks:>15.0f} {n / kr:>14.0f}"
         )
+    procs.shutdown()
     if args.robot:
         from mechppl.studies.robot import run_robot_study
 

@@ -29,6 +29,7 @@ closed loop, and :func:`run_many` batches runs over a thread or process pool.
 from __future__ import annotations
 
 import functools
+import multiprocessing
 import threading
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -251,14 +252,17 @@ def _run_one(args):
     return world.run(jnp.asarray(key), targets, check_workspace=False)
 
 
-def run_many(worlds, keys, targets, *, workers: int = 1, pool: str = "thread"):
+def run_many(worlds, keys, targets, *, workers: int = 1, pool: str = "thread", executor=None):
     """Many runs of physics worlds: ``worlds[i].run(keys[i], targets[i])`` for each i.
 
     Args:
         worlds: a sequence of :class:`PhysicsWorld` (or one, used for every key).
         keys: (R, ...) PRNG keys; targets: (T, 2) or (R, T, 2) absolute targets [m].
         workers: threads or processes (1: in this thread).
-        pool: ``"thread"`` or ``"process"``.
+        pool: ``"thread"`` or ``"process"`` (spawned processes: JAX does not survive a
+            fork).
+        executor: an open ``concurrent.futures`` executor to use instead (its start-up
+            then is not paid per call).
 
     Returns:
         list of R :class:`~mechppl.models.world.WorldRun`.
@@ -272,10 +276,15 @@ def run_many(worlds, keys, targets, *, workers: int = 1, pool: str = "thread"):
     if not (len(worlds) == len(tgs) == r):
         raise ValueError("worlds, keys and targets must give the same number of runs")
     jobs = list(zip(worlds, keys, tgs, strict=True))
+    if executor is not None:
+        return list(executor.map(_run_one, jobs))
     if int(workers) <= 1:
         return [_run_one(j) for j in jobs]
     if pool not in ("thread", "process"):
         raise ValueError(f"pool must be 'thread' or 'process'; got {pool!r}")
-    ex = ThreadPoolExecutor if pool == "thread" else ProcessPoolExecutor
-    with ex(max_workers=int(workers)) as p:
+    if pool == "thread":
+        ex = ThreadPoolExecutor(max_workers=int(workers))
+    else:
+        ex = ProcessPoolExecutor(int(workers), mp_context=multiprocessing.get_context("spawn"))
+    with ex as p:
         return list(p.map(_run_one, jobs))
