@@ -38,6 +38,12 @@ STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
 #: Studies outside mechppl.studies.thesis: the robot experiments in the physics world
 #: (mechppl.studies.robot, issue #13)
 PHYSICS_STUDY_NAMES = ("thesis-5.4-robot",)
+#: The particle-filter study of thesis §5.4.2 (mechppl.studies.chapter5, issue #11)
+CH5_STUDY_NAMES = ("thesis-5.4",)
+#: its strategies (mechppl.studies.chapter5.CH5_STRATEGIES; a test checks they agree)
+CH5_STRATEGY_CHOICES = ("random", "entropy", "racing", "infogain")
+CH5_REJUVENATION = ("none", "mh", "jitter")
+CH5_PROPOSALS = ("bootstrap", "adapted")
 #: The true world of simulate / demo / the robot study (mechppl.physics: MuJoCo)
 WORLD_CHOICES = ("kinematic", "physics")
 PHYSICS_CHOICES = ("ideal", "realistic")
@@ -409,11 +415,80 @@ def _prepare_robot_study(args):
     return work
 
 
+def _strategy_list(text: str) -> tuple[str, ...]:
+    names = tuple(x.strip() for x in str(text).split(",") if x.strip())
+    bad = [x for x in names if x not in CH5_STRATEGY_CHOICES]
+    if not names or bad or len(set(names)) != len(names):
+        raise ValueError(
+            f"--strategies must be distinct names from {', '.join(CH5_STRATEGY_CHOICES)}, "
+            f"comma-separated; got {_short(text)}"
+        )
+    return names
+
+
+def _prepare_ch5_study(args):
+    """``mechppl study thesis-5.4`` (mechppl.studies.chapter5)."""
+    for flag, v in (
+        ("--noise", args.noise),
+        ("--sigma-obs", args.sigma_obs),
+        ("--sigma-trans", args.sigma_trans),
+        ("--world-sigma-obs", args.world_sigma_obs),
+        ("--dask", args.dask),
+        ("--world", args.world),
+    ):
+        if v is not None:
+            raise ValueError(f"{flag} is not an option of thesis-5.4 (its noise is SPEC §4's ch-5)")
+    strategies = _strategy_list(args.strategies)
+    out = _check_dir(args.out if args.out is not None else f"study-{args.name}", "--out")
+    files = ["results.nc", "summary.json", "table.md", "posterior.png", "actuation.png"]
+    files += ["overlay_typical.png", "overlay_worst.png", "reliability.png"]
+    for f in files:
+        _check_file(str(out / f), "--out")
+
+    def work() -> int:
+        from mechppl.studies.chapter5 import run_chapter5_study
+
+        run_chapter5_study(
+            seed=0 if args.seed is None else args.seed,
+            runs=50 if args.trials is None else args.trials,
+            steps=10 if args.steps is None else args.steps,
+            n_particles=args.particles,
+            k=10 if args.k is None else args.k,
+            strategies=strategies,
+            rejuvenation=None if args.rejuvenation == "none" else args.rejuvenation,
+            proposal=args.proposal,
+            both_latches=args.both_latches,
+            out=out,
+            progress=not (args.quiet or args.no_progress),
+            verbose=not args.quiet,
+        )
+        if not args.quiet:
+            print(f"wrote {out}/: {', '.join(files)}")
+        return 0
+
+    return work
+
+
 def _prepare_study(args):
     if args.name in PHYSICS_STUDY_NAMES:
         return _prepare_robot_study(args)
+    if args.name in CH5_STUDY_NAMES:
+        return _prepare_ch5_study(args)
+    ch5_only = (
+        args.strategies != ",".join(CH5_STRATEGY_CHOICES)
+        or args.rejuvenation != "none"
+        or args.proposal != "bootstrap"
+        or args.both_latches
+    )
+    if ch5_only:
+        raise ValueError(
+            "--strategies, --rejuvenation, --proposal and --both-latches are options of thesis-5.4"
+        )
     if args.world is not None or args.particles != 10_000:
-        raise ValueError("--world and --particles are options of thesis-5.4-robot")
+        raise ValueError(
+            "--world is an option of thesis-5.4-robot, --particles of thesis-5.4 and "
+            "thesis-5.4-robot"
+        )
     if args.list:
         return _list_studies
     if args.name is None:
@@ -605,7 +680,8 @@ def build_parser() -> argparse.ArgumentParser:
         "name",
         nargs="?",
         metavar="NAME|CONFIG.toml",
-        help=f"{', '.join(STUDY_NAMES + PHYSICS_STUDY_NAMES)}, or a study config file (a "
+        help=f"{', '.join(STUDY_NAMES + CH5_STUDY_NAMES + PHYSICS_STUDY_NAMES)}, or a study "
+        "config file (a "
         "bundled one by its file name, e.g. thesis-3.6.toml)",
     )
     p.add_argument("--list", action="store_true", help="list the bundled study configs")
@@ -617,7 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="N",
         help=f"runs per true pair per strategy, {TRIALS[0]}..{TRIALS[1]} "
-        "(default 10, as the thesis)",
+        "(default 10, as the thesis; thesis-5.4: runs per true type, default 50)",
     )
     p.add_argument(
         "--steps",
@@ -681,7 +757,35 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_in(1, 100_000),
         default=10_000,
         metavar="N",
-        help="thesis-5.4-robot: particles per type, 1..100000 (default 10000, as the thesis)",
+        help="thesis-5.4 and thesis-5.4-robot: particles per type, 1..100000 (default 10000, "
+        "as the thesis)",
+    )
+    p.add_argument(
+        "--strategies",
+        default=",".join(CH5_STRATEGY_CHOICES),
+        metavar="LIST",
+        help="thesis-5.4: comma-separated strategies among "
+        f"{', '.join(CH5_STRATEGY_CHOICES)} (default all)",
+    )
+    p.add_argument(
+        "--rejuvenation",
+        default="none",
+        choices=CH5_REJUVENATION,
+        help="thesis-5.4: the particle bank's move on theta after resampling (default none, "
+        "the thesis's; mh: exact Metropolis-Hastings for prismatic/revolute, jitter for "
+        "latches; docs/smc.md)",
+    )
+    p.add_argument(
+        "--proposal",
+        default="bootstrap",
+        choices=CH5_PROPOSALS,
+        help="thesis-5.4: bootstrap (the thesis's) or adapted (locally optimal for free, "
+        "prismatic, revolute)",
+    )
+    p.add_argument(
+        "--both-latches",
+        action="store_true",
+        help="thesis-5.4: six types (Latch 2 in the bank and among the true mechanisms)",
     )
     p.set_defaults(prepare=_prepare_study)
 
