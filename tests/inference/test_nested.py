@@ -21,7 +21,7 @@ def _gauss(theta, s):
     return -0.5 * jnp.sum(d**2) - jnp.log(2 * jnp.pi * s * s)
 
 
-@pytest.mark.slow  # the default suite's cover: the prismatic exact-integral check below
+@pytest.mark.slow
 def test_nested_sampling_of_a_gaussian_in_the_unit_square():
     # Z = 1 (log Z = 0) for a normalised Gaussian well inside the box; H = log(1/(2 pi e s^2))
     s = 0.02
@@ -35,6 +35,7 @@ def test_nested_sampling_of_a_gaussian_in_the_unit_square():
     np.testing.assert_allclose(w @ res.theta, [0.4, 0.7], atol=0.01)
 
 
+@pytest.mark.slow  # ~7 s of compile under load (the default-suite budget, docs/analysis.md)
 def test_log_evidence_prismatic_matches_the_exact_integral():
     mech, obs = dataset("table-3.3/prismatic-1")
     exact = prismatic_log_z(TARGETS, obs, *NOISE)
@@ -45,6 +46,17 @@ def test_log_evidence_prismatic_matches_the_exact_integral():
     assert abs(res.log_z - exact) < 3 * res.se + 0.02
     free = log_evidence("free", TARGETS, obs, NOISE, key=jax.random.PRNGKey(0))
     assert free.method == "exact" and free.se == 0
+
+
+def test_free_and_fixed_evidence_are_the_closed_form():
+    from smc_oracles import fixed_log_z, free_log_z
+
+    _, obs = dataset("table-3.3/free")
+    free = log_evidence("free", TARGETS, obs, NOISE, key=jax.random.PRNGKey(0))
+    assert free.method == "exact" and free.se == 0
+    assert free.log_z == pytest.approx(free_log_z(TARGETS, obs, *NOISE), abs=1e-3)
+    fixed = log_evidence("fixed", TARGETS, obs, NOISE, key=jax.random.PRNGKey(0))
+    assert fixed.log_z == pytest.approx(fixed_log_z(TARGETS, obs, *NOISE), rel=1e-5)
 
 
 def test_nested_bad_box_is_one_line():
