@@ -2,6 +2,14 @@
 
     python benchmarks/bench_smc.py [--sizes 1000,10000,50000,200000] [--steps 6]
                                    [--append-results] [--no-particles]
+                                   [--selection N] [--study RUNS]
+
+``--selection N`` (issue #11): at N particles per type, the time of one selection step of
+every strategy (random, entropy, racing, infogain; k = 10) and of one filter step with each
+rejuvenation/proposal option, each as a ratio to one plain filter step measured in the same
+run (targets: selection <= 10x; rejuvenation reported). ``--study RUNS``: the thesis-5.4
+study end to end (RUNS runs per true type, 10 actions, N = 10,000) for random and for
+infogain (target for the 250-run random study: <= 10 minutes on the 2-core CPU).
 
 The bank (free, fixed, revolute, prismatic, latch-1; thesis §5.4.2) filters the same data
 (a Table 3.2 revolute pushed with 6 absolute targets, chapter-5 noise) at each N per type:
@@ -79,6 +87,8 @@ def main(argv=None) -> int:
         help="append a ## bench_smc section to benchmarks/RESULTS.md",
     )
     ap.add_argument("--no-particles", action="store_true", help="skip the particles baseline")
+    ap.add_argument("--selection", type=int, default=0, metavar="N", help="time selection")
+    ap.add_argument("--study", type=int, default=0, metavar="RUNS", help="time the study")
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     noise = get_noise("thesis-ch5")
@@ -149,11 +159,84 @@ def main(argv=None) -> int:
                 "   particles per type [ms/step]: "
                 + ", ".join(f"{t} {1e3 * r['particles_types'][t]:.2f}" for t in TYPES)
             )
+    if args.selection:
+        _bench_selection(args.selection, targets, obs)
+    if args.study:
+        _bench_study(args.study)
     load_end = os.getloadavg()[0]
     print(f"load average at end {load_end:.2f}")
     if args.append_results:
         _append(rows, breakdown, sizes, load, load_end, args)
     return 0
+
+
+def _best_of(f, reps=3):
+    jax.block_until_ready(f())  # compile
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f())
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _bench_selection(n: int, targets, obs) -> dict:
+    """Selection and rejuvenation cost at n particles per type, as ratios to one step."""
+    from mechppl.actions import candidate_targets, make_selector
+
+    out = {}
+    base = ParticleBank(types=tuple(get_type(t) for t in TYPES), n_particles=n)
+    st = base.run(jax.random.key(0), targets[:-1], obs[:-1])[0]
+    upd = jax.jit(base.update)
+    t_step = _best_of(lambda: upd(jax.random.key(1), st, targets[-1], obs[-1]))
+    print(f"selection at N={n}/type: one filter step {1e3 * t_step:.2f} ms (the baseline)")
+    tg, va = candidate_targets("absolute", obs[-2])
+    for strategy in ("random", "entropy", "racing", "infogain"):
+        sel = make_selector(base, strategy, k=10)
+        t = _best_of(lambda sel=sel: sel(jax.random.key(2), st, tg, va))
+        out[strategy] = t / t_step
+        print(f"  {strategy:9s} {1e3 * t:9.2f} ms  = {t / t_step:6.2f} x one filter step")
+    for prop, rj in (
+        ("adapted", None),
+        ("bootstrap", "mh"),
+        ("adapted", "mh"),
+        ("bootstrap", "jitter"),
+    ):
+        bank = ParticleBank(
+            types=tuple(get_type(t) for t in TYPES),
+            n_particles=n,
+            proposal=prop,
+            rejuvenation=rj,
+            history=len(targets),
+            ess_threshold=1.0,
+        )
+        st2 = bank.run(jax.random.key(0), targets[:-1], obs[:-1])[0]
+        u2 = jax.jit(bank.update)
+        t = _best_of(lambda u2=u2, st2=st2: u2(jax.random.key(1), st2, targets[-1], obs[-1]))
+        out[f"{prop}+{rj}"] = t / t_step
+        print(
+            f"  step with proposal={prop}, rejuvenation={rj} (resampling every step): "
+            f"{1e3 * t:.2f} ms = {t / t_step:.2f} x"
+        )
+    return out
+
+
+def _bench_study(runs: int) -> dict:
+    from mechppl.studies.chapter5 import run_chapter5_study
+
+    out = {}
+    for strategy in ("random", "infogain"):
+        t0 = time.perf_counter()
+        s = run_chapter5_study(runs=runs, strategies=(strategy,), progress=False, verbose=False)
+        total = time.perf_counter() - t0
+        tm = s["strategies"][strategy]["timing"]
+        out[strategy] = total
+        print(
+            f"thesis-5.4 {strategy}: {5 * runs} runs x 10 actions at 1e4/type end to end "
+            f"{total:.1f} s (compile {tm['compile_seconds']:.1f} s, run {tm['run_seconds']:.1f} s"
+            f", {1e3 * tm['seconds_per_step']:.1f} ms per run-step)"
+        )
+    return out
 
 
 def _append(rows, breakdown, sizes, load, load_end, args):
