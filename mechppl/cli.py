@@ -306,11 +306,6 @@ def _prepare_instances(args):
 def _prepare_demo(args):
     from mechppl.models import get_instance
 
-    if args.filter == "particle" and args.strategy not in (None, "random"):
-        raise ValueError(
-            f"--strategy {args.strategy} needs --filter grid: the particle demo "
-            "(thesis §5.4.2) chooses random actions"
-        )
     if args.instance is not None:
         get_instance(args.instance)
     if args.world == "physics" and args.filter == "particle":
@@ -321,7 +316,11 @@ def _prepare_demo(args):
     def work() -> int:
         from mechppl.studies.demo import run_demo
 
-        kw = {} if args.filter == "particle" else {"strategy": strategy}
+        if args.filter == "particle":
+            # default: the combination that won thesis-5.4 (particle_demo.DEMO_STRATEGY)
+            kw = {} if args.strategy is None else {"strategy": args.strategy}
+        else:
+            kw = {"strategy": strategy}
         if args.world == "physics":
             kw.update(world="physics", physics=args.physics)
         run_demo(
@@ -659,7 +658,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--strategy",
         choices=tuple(STRATEGIES),
         default=None,
-        help="action selection, grid filter only (default racing)",
+        help="action selection (default: racing with the grid filter; with --filter particle "
+        "infogain, the winner of mechppl study thesis-5.4)",
     )
     p.add_argument(
         "--out", default="demo.png", metavar="FILE", help="figure file (default demo.png)"

@@ -1,11 +1,15 @@
-"""``mechppl demo --filter particle``: the particle bank with random actions (thesis §5.4.2).
+"""``mechppl demo --filter particle``: the particle bank choosing its pushes (thesis §5.4.2).
 
 A true mechanism (a random Table 3.3 instance of a type in the bank, or ``instance``) is
-pushed with uniformly random valid actions in the thesis's chapter-5 noise setting (world
-σ_trans 0.025 m, σ_obs 0.01 m; filter 0.10 / 0.01). ``replicates`` independent banks run
-side by side (one ``vmap``); each step prints the pooled type posterior with its interval
-over the replicates. The run ends with the MAP particle, the posterior mean within the MAP
-type, their actuation errors (thesis §5.4.1), the evidence table, and a figure.
+pushed in the thesis's chapter-5 noise setting (world σ_trans 0.025 m, σ_obs 0.01 m;
+filter 0.10 / 0.01). The actions come from the strategy that won the thesis-5.4 study
+(:data:`DEMO_STRATEGY`, :data:`DEMO_ACTIONS`; ``docs/smc.md``), ``strategy="random"`` is
+the thesis's own. Replicate 0 chooses the actions in the closed loop
+(:func:`mechppl.studies.loop.make_loop_step`); ``replicates − 1`` further independent banks
+filter the same pushes and observations (one ``vmap``), so each step prints the pooled type
+posterior with its interval over the replicates. The run ends with the MAP particle, the
+posterior mean within the MAP type, their actuation errors (thesis §5.4.1), the evidence
+table (with its reliability flags), and a figure.
 """
 
 from __future__ import annotations
@@ -18,6 +22,12 @@ from mechppl.models.noise import get_noise
 from mechppl.models.world import World
 from mechppl.studies.loop import make_loop_step
 
+#: the demo's defaults: the combination that won ``mechppl study thesis-5.4`` (docs/smc.md)
+DEMO_STRATEGY = "infogain"
+DEMO_ACTIONS = "absolute"
+DEMO_PROPOSAL = "bootstrap"
+DEMO_REJUVENATION = None
+
 
 def run_particle_demo(
     instance=None,
@@ -27,10 +37,14 @@ def run_particle_demo(
     n_particles: int = 10_000,
     *,
     replicates: int = 4,
-    actions: str = "relative",
+    actions: str = DEMO_ACTIONS,
     types=None,
     resampling: str = "systematic",
     verbose: bool = True,
+    strategy: str = DEMO_STRATEGY,
+    proposal: str = DEMO_PROPOSAL,
+    rejuvenation: str | None = DEMO_REJUVENATION,
+    k: int = 10,
 ) -> int:
     """Run the particle-filter demo; returns the exit code 0.
 
@@ -47,8 +61,13 @@ def run_particle_demo(
             latch-1).
         resampling: resampling scheme.
         verbose: print each step.
+        strategy: action selection (:data:`mechppl.actions.STRATEGIES`; default the study's
+            winner, :data:`DEMO_STRATEGY`).
+        proposal, rejuvenation: the bank's (:class:`~mechppl.inference.smc.ParticleBank`).
+        k: samples per action (and type) for entropy / infogain.
     """
     import jax
+    import jax.numpy as jnp
 
     from mechppl.inference.evidence import evidence_from_replicates, evidence_table
     from mechppl.inference.smc import DEFAULT_TYPES, ParticleBank
@@ -66,12 +85,18 @@ def run_particle_demo(
         from mechppl.plotting import check_figure_path
 
         check_figure_path(out)
+    from mechppl.actions import check_strategy
+
+    check_strategy(strategy)
     noise = get_noise("thesis-ch5")
     bank = ParticleBank(
         types=types if types is not None else DEFAULT_TYPES,
         n_particles=n_particles,
         noise=noise.filter,
         resampling=resampling,
+        proposal=proposal,
+        rejuvenation=rejuvenation,
+        history=max(steps, 1),
     )
     rng = np.random.default_rng(int(seed))
     if instance is None:
@@ -86,32 +111,46 @@ def run_particle_demo(
     world = World(true, noise=noise.world)
 
     # the closed loop's own step (mechppl.studies.loop), one action at a time so the
-    # posterior prints as it goes; the r banks share the world and the action sequence
-    # (one key) and have their own filter keys, vmapped side by side
-    init, step = make_loop_step(bank, [world], strategy="random", action_set=actions)
+    # posterior prints as it goes; replicate 0 chooses the pushes, the other r − 1 banks
+    # (their own filter keys) filter the same pushes and observations, vmapped
+    init, step = make_loop_step(bank, [world], strategy=strategy, action_set=actions, k=k)
     key = jax.random.key(int(seed))
     k_loop, k_filt = jax.random.split(key)
     filter_keys = jax.random.split(k_filt, r)
-    carry = jax.jit(jax.vmap(init, in_axes=(0, None)))(filter_keys, 0)
-    step = jax.jit(jax.vmap(step, in_axes=(None, 0, None, None, None, 0)))
+    carry = jax.jit(init)(filter_keys[0], 0)
+    others = jax.jit(jax.vmap(bank.init))(filter_keys[1:])
+    step = jax.jit(step)
+    follow = jax.jit(
+        jax.vmap(lambda kk, st, tg, ob: bank.update(kk, st, tg, ob), in_axes=(0, 0, None, None))
+    )
     names = bank.hypothesis_names
     if verbose:
         print(f"true mechanism: {true.describe()}")
         print(
             f"particle bank: {', '.join(names)}; {n_particles} particles per type, "
-            f"{r} replicates; {actions} random actions"
+            f"{r} replicates; {actions} actions chosen by {strategy}"
+            + (f"; proposal {proposal}" if proposal != "bootstrap" else "")
+            + (f"; rejuvenation {rejuvenation}" if rejuvenation else "")
         )
     tgs, obs_all, post_rows = [], [], []
     step_keys = jax.random.split(k_loop, steps)
     filter_step_keys = jax.vmap(lambda k: jax.random.split(k, steps))(filter_keys)  # (r, T)
     for t in range(steps):
-        carry, rec = step(step_keys[t], carry, 0, 0, None, filter_step_keys[:, t])
-        states = carry.state
-        target = np.asarray(rec.target[0], dtype=float)
-        o = np.asarray(rec.observation[0], dtype=float)
-        lz = np.asarray(rec.log_evidence, dtype=float)  # (r, H)
+        carry, rec = step(step_keys[t], carry, 0, 0, None, filter_step_keys[0, t])
+        others = follow(filter_step_keys[1:, t], others, rec.target, rec.observation)
+        states = jax.tree_util.tree_map(
+            lambda a, b: jnp.concatenate([a[None], b]), carry.state, others
+        )
+        target = np.asarray(rec.target, dtype=float)
+        o = np.asarray(rec.observation, dtype=float)
+        lz = np.asarray(bank.log_evidence(states), dtype=float).T  # (r, H)
         unexplained = int(np.max(np.asarray(states.n_unexplained)))
-        est = evidence_from_replicates(bank, lz, n_unexplained=unexplained)
+        est = evidence_from_replicates(
+            bank,
+            lz,
+            n_unexplained=unexplained,
+            unreliable=np.any(bank.unreliable(states), axis=0),
+        )
         post_rows.append((est.posterior, est.posterior_lo, est.posterior_hi))
         tgs.append(target)
         obs_all.append(o)
