@@ -62,3 +62,13 @@ def test_chapter3_notebook(tmp_path, monkeypatch):
     assert images == 2
     assert "thesis-3.6: 1 trials x 10 true pairs x 10 actions" in text
     assert "| racing |" in text and "| random |" in text
+
+
+def test_chapter5_notebook(tmp_path, monkeypatch):
+    """examples/chapter5.ipynb (issue #12 item 6; the thesis-5.4 study at small size): the
+    table beside the thesis's, the log Bayes factors of the true type, two figures. Its
+    default-suite cover: tests/studies/test_chapter5.py (the summary and the CLI)."""
+    text, images = _execute("chapter5.ipynb", tmp_path, monkeypatch)
+    assert images == 2
+    assert "## random:" in text and "## infogain:" in text and "(thesis)" in text
+    assert text.count("true revolute") == 2 and "±" in text
