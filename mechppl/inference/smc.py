@@ -214,7 +214,8 @@ class ParticleBank:
             free, prismatic and revolute (:mod:`mechppl.inference.marginal`; Gaussian
             observation model only), the transition for the other types. Same target,
             same evidence in expectation, far less variance when σ_obs ≪ σ_trans or when
-            a type fits badly.
+            a type fits badly. Under it those three types never resample: their weights
+            are importance weights over θ from the prior (``docs/smc.md``, measured).
         rejuvenation: ``None`` (default), ``"mh"`` or ``"jitter"`` — a move on θ after
             every resampling of a type (resample-move; ``docs/smc.md``). ``"mh"``: for
             prismatic and revolute, ``mh_moves`` random-walk Metropolis–Hastings moves
@@ -895,6 +896,13 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     k_res, k_mv, k_rj = jax.random.split(key, 3)
     resampler = get_resampler(bank.resampling)
     do_res = tp.ess < bank.ess_threshold * n
+    if bank.proposal == "adapted" and has_marginal(kind):
+        # the adapted increment depends on θ only (the configuration carries nothing
+        # across steps for these types), so resampling would only duplicate θ values and
+        # never create new ones: importance sampling over θ from the prior is the better
+        # estimator here (measured in docs/smc.md: exact to 0.004 nats where resampling
+        # was 2-4 nats off)
+        do_res = jnp.zeros((), bool)
     rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
 
     def res(tp):
