@@ -180,6 +180,7 @@ def run_chapter5_study(
     progress: bool = True,
     figures: bool = True,
     verbose: bool = True,
+    world_noise=None,
 ) -> dict:
     """Run the chapter-5 study and write its outputs (module docstring).
 
@@ -195,6 +196,8 @@ def run_chapter5_study(
         both_latches: six types (Latch 2 in the bank and among the truths).
         batch: runs vmapped at once (memory: ~2 MB per run at 10⁴ particles per type).
         out: output folder (``None``: write nothing).
+        world_noise: the simulated world's ``Noise(sigma_trans, sigma_obs)`` [m] (default
+            SPEC §4's chapter-5 world, 0.025 / 0.01; for ablations, ``docs/smc.md``).
 
     Returns:
         The summary dict (also ``out/summary.json``).
@@ -226,7 +229,12 @@ def run_chapter5_study(
         steps=steps,
     )
     truths = ch5_truths(bank.types)
-    world_noise = get_noise("thesis-ch5").world
+    if world_noise is None:
+        world_noise = get_noise("thesis-ch5").world
+    else:
+        from mechppl.models.noise import Noise, check_noise
+
+        world_noise = check_noise(Noise(*world_noise))
     run = make_ch5_run(bank, truths, strategies, steps=steps, k=k, world_noise=world_noise)
     n_true = len(truths)
     total = n_true * runs
