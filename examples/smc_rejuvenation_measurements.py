@@ -35,18 +35,7 @@ from mechppl.models import Noise, get_instance, get_noise  # noqa: E402
 from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE  # noqa: E402
 from mechppl.models.world import World  # noqa: E402
 
-TARGETS = np.array(
-    [
-        (0.12, 0),
-        (0.12, 0.12),
-        (0, 0.12),
-        (-0.12, 0.12),
-        (-0.12, 0),
-        (0, -0.12),
-        (0.12, -0.12),
-        (0.06, 0),
-    ]
-)
+TARGETS = oracle.ISSUE_TARGETS
 OPTIONS = [
     ("bootstrap", None),
     ("adapted", None),

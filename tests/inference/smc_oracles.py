@@ -25,6 +25,22 @@ import math
 import numpy as np
 from scipy.special import ive, logsumexp
 
+#: The 8 pushes of issues #11 and #14 (table-3.3/revolute-1 through World, seed 3): the
+#: data set on which the bank's evidence for badly fitting types was measured.
+ISSUE_TARGETS = np.array(
+    [
+        (0.12, 0),
+        (0.12, 0.12),
+        (0, 0.12),
+        (-0.12, 0.12),
+        (-0.12, 0),
+        (0, -0.12),
+        (0.12, -0.12),
+        (0.06, 0),
+    ]
+)
+ISSUE_TARGETS.setflags(write=False)
+
 
 def _log_n2(d2, var):
     return -0.5 * d2 / var - math.log(2 * math.pi * var)

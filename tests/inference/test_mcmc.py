@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from smc_oracles import _revolute_log_integrand, free_log_z
+from smc_oracles import ISSUE_TARGETS, _revolute_log_integrand, free_log_z
 
 from mechppl.inference.mcmc import (
     UnconvergedWarning,
@@ -31,18 +31,7 @@ from mechppl.models.collapsed import (
 )
 
 #: the issue's 8 pushes and noise
-TARGETS = np.array(
-    [
-        (0.12, 0),
-        (0.12, 0.12),
-        (0, 0.12),
-        (-0.12, 0.12),
-        (-0.12, 0),
-        (0, -0.12),
-        (0.12, -0.12),
-        (0.06, 0),
-    ]
-)
+TARGETS = ISSUE_TARGETS
 NOISE = Noise(0.02, 0.01)
 
 

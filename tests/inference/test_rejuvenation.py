@@ -18,18 +18,7 @@ from mechppl.models.registry import FREE, LATCH1, PRISMATIC, REVOLUTE
 from mechppl.models.world import World
 
 #: the data of issue #11/#14: table-3.3/revolute-1 through World, 8 pushes, seed 3
-TARGETS = np.array(
-    [
-        (0.12, 0),
-        (0.12, 0.12),
-        (0, 0.12),
-        (-0.12, 0.12),
-        (-0.12, 0),
-        (0, -0.12),
-        (0.12, -0.12),
-        (0.06, 0),
-    ]
-)
+TARGETS = oracle.ISSUE_TARGETS
 
 
 def _revolute_data(noise: Noise):
