@@ -356,10 +356,19 @@ _THESIS_OPTIONS = {
 def _list_studies() -> int:
     from mechppl.studies.config import bundled_configs
 
-    print("bundled studies (mechppl study NAME runs the thesis reproduction; NAME.toml the")
-    print("same study from its config file through the generic runner, docs/studies.md):")
+    dedicated = {
+        **{n: "mechppl.studies.thesis" for n in STUDY_NAMES},
+        **{n: "mechppl.studies.chapter5" for n in CH5_STUDY_NAMES},
+        **{n: "mechppl.studies.robot, physics world" for n in PHYSICS_STUDY_NAMES},
+    }
+    print("bundled study configs: mechppl study NAME.toml runs one through the generic runner")
+    print("(its dataset, summary and figures; resumable, --dask; docs/studies.md):")
     for name, path in bundled_configs().items():
-        print(f"  {name:<12} {path}")
+        print(f"  {name + '.toml':<17} {path}")
+    print("dedicated thesis studies (mechppl study NAME; their own tables and options):")
+    for name, where in dedicated.items():
+        config = f"; same settings: {name}.toml" if name in bundled_configs() else ""
+        print(f"  {name:<17} {where}{config}")
     return 0
 
 

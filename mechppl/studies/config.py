@@ -39,7 +39,9 @@ K_MAX = 1000
 MECHANISMS_MAX = 1000
 SEED_MAX = 2**32 - 1
 #: The key schemes of :func:`mechppl.studies.runner.run_keys`.
-KEY_SCHEMES = ("fold_in", "thesis")
+KEY_SCHEMES = ("fold_in", "thesis", "chapter5")
+#: The simulated worlds: the kinematic model (jitted) or MuJoCo (host-stepped).
+WORLD_KINDS = ("kinematic", "physics")
 
 #: where the bundled configs live (package data)
 CONFIG_PACKAGE = "mechppl.studies"
@@ -236,9 +238,13 @@ class Actions(_Strict):
 
 
 class WorldSpec(_Strict):
-    """The simulated world: a noise preset's world part, overrides [m], and the bias (the
-    fraction of the nominal move made, thesis §5.3.1)."""
+    """The simulated world: ``kind`` the kinematic model (jitted, the default) or the MuJoCo
+    physics world (``mechppl.physics``, host-stepped) with its ``physics`` preset; a noise
+    preset's world part, overrides [m], and the bias (the fraction of the nominal move made,
+    thesis §5.3.1; kinematic worlds only — in physics the physics is the bias)."""
 
+    kind: Literal["kinematic", "physics"] = "kinematic"
+    physics: Literal["ideal", "realistic"] | None = None
     noise: str = "thesis-ch3"
     sigma_trans: Annotated[float, Field(ge=0, le=10.0, allow_inf_nan=False)] | None = None
     sigma_obs: Annotated[float, Field(ge=0, le=10.0, allow_inf_nan=False)] | None = None
@@ -249,6 +255,23 @@ class WorldSpec(_Strict):
     def _preset(cls, v):
         return _noise_preset(v)
 
+    @model_validator(mode="after")
+    def _physics_only_with_kind_physics(self):
+        if self.kind == "kinematic" and self.physics is not None:
+            raise ValueError(
+                "world.physics is a key of kind = 'physics' only; set world.kind = 'physics' "
+                "or remove world.physics"
+            )
+        if self.kind == "physics":
+            if self.bias != 1.0:
+                raise ValueError(
+                    "world.bias: the physics world has no bias (the physics is the bias); "
+                    "remove it or use world.kind = 'kinematic'"
+                )
+            if self.physics is None:
+                object.__setattr__(self, "physics", "ideal")
+        return self
+
 
 class RunSpec(_Strict):
     """Trials per true mechanism and strategy, actions per run, the seed, trials per batch
@@ -258,7 +281,7 @@ class RunSpec(_Strict):
     steps: int = Field(10, ge=1, le=STEPS_MAX)
     seed: int = Field(0, ge=0, le=SEED_MAX)
     batch_trials: int = Field(10, ge=1, le=TRIALS_MAX)
-    keys: Literal["fold_in", "thesis"] = "fold_in"
+    keys: Literal["fold_in", "thesis", "chapter5"] = "fold_in"
 
 
 class StudyInfo(_Strict):
@@ -300,8 +323,12 @@ class StudyConfig(_Strict):
 
     def canonical(self) -> str:
         """The config as canonical JSON (defaults filled in, keys sorted): what a study
-        folder's identity is made of."""
-        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        folder's identity is made of. A kinematic world leaves out ``world.kind`` and
+        ``world.physics``, so configs from before those keys keep their digest."""
+        data = self.model_dump(mode="json")
+        if data["world"]["kind"] == "kinematic":
+            del data["world"]["kind"], data["world"]["physics"]
+        return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def digest(self) -> str:
         """SHA-256 of :meth:`canonical` (hex, 16 characters)."""
@@ -384,7 +411,10 @@ def format_validation_error(err: ValidationError, source: str = "config") -> str
         shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
         if len(shown) > 60:
             shown = shown[:56] + "...'"
-        text = f"{where}: {msg}; got {shown}"
+        if isinstance(got, dict) and msg.startswith(f"{where}."):
+            text = msg  # a table's own check: its message names the key
+        else:
+            text = f"{where}: {msg}; got {shown}"
     count = len(err.errors())
     more = f" (and {count - 1} more problem{'s' if count > 2 else ''})" if count > 1 else ""
     return f"{source}: {text}{more}"
@@ -472,7 +502,8 @@ class BuiltStudy:
         truth_names: (M,) unique names.
         true_hypothesis: (M,) index of the hypothesis equal to each truth (the same
             type and θ for pairs; the same type for type-level filters), -1 if none.
-        worlds: (M,) ``World`` objects (noise, bias).
+        worlds: (M,) ``World`` objects (noise, bias), or ``PhysicsWorld`` objects for
+            ``world.kind = "physics"``.
         world_noise: the world's ``Noise`` [m].
         filter_noise: the filter's ``Noise`` [m] (``None`` when learned).
     """
@@ -668,8 +699,13 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
         base.sigma_obs if w.sigma_obs is None else w.sigma_obs,
     )
     try:
-        worlds = tuple(World(m, noise=world_noise, bias=w.bias) for m in truths)
-    except ValueError as err:
+        if w.kind == "physics":
+            from mechppl.physics import PhysicsWorld
+
+            worlds = tuple(PhysicsWorld(m, noise=world_noise, physics=w.physics) for m in truths)
+        else:
+            worlds = tuple(World(m, noise=world_noise, bias=w.bias) for m in truths)
+    except (TypeError, ValueError, KeyError) as err:
         raise ConfigError(f"world: {' '.join(str(err).split())}") from None
     names = tuple(filt.hypothesis_names)
     types = tuple(filt.hypothesis_types)

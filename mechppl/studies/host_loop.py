@@ -172,6 +172,7 @@ def run_host_loops(
     strategy: str = "random",
     action_set="relative",
     k: int = 10,
+    over: str = "hypothesis",
     workers: int = 1,
     progress=None,
 ):
@@ -186,6 +187,7 @@ def run_host_loops(
         worlds: R worlds (``start``, ``step(key, x, target)``).
         keys: (R,) PRNG keys, one per run.
         steps, strategy, action_set, k: as :func:`run_host_loop`.
+        over: ``"hypothesis"`` or ``"state"`` (:func:`mechppl.actions.select_action`).
         workers: threads stepping the worlds.
         progress: optional ``callback(t)`` after each step.
 
@@ -193,8 +195,6 @@ def run_host_loops(
         ``(final states, batched over R, LoopRecord with a leading R axis, NumPy)``.
     """
     from concurrent.futures import ThreadPoolExecutor
-
-    from mechppl.actions import select_action
 
     steps = int(steps)
     if steps < 1:
@@ -204,24 +204,9 @@ def run_host_loops(
     keys = jnp.asarray(keys)
     if keys.shape[0] != r:
         raise ValueError(f"give one key per world: {r} worlds, {keys.shape[0]} keys")
-    aset = get_action_set(action_set)
-
-    def one_select(key, st, pos):
-        targets, valid = candidate_targets(aset, pos)
-        a, _ = select_action(filt, key, st, targets, valid, strategy, int(k))
-        return a, targets[a], valid
-
-    def one_update(key, st, target, obs):
-        st2 = filt.update(key, st, target, obs)
-        return st2, filt.posterior(st2), filt.log_evidence(st2)
-
-    init = jax.jit(jax.vmap(filt.init))
-    select = jax.jit(jax.vmap(one_select))
-    update = jax.jit(jax.vmap(one_update))
-    split3 = jax.jit(jax.vmap(lambda kk: jax.random.split(kk, 3)))
+    init, select, update, read0 = _batched_fns(filt, strategy, action_set, int(k), over)
     handles = [_handle_fn(w) for w in worlds]
     states = init(keys)
-    read0 = jax.jit(jax.vmap(lambda s: (filt.posterior(s), filt.log_evidence(s))))
     post0, le0 = read0(states)
     xs = [np.asarray(w.start(), float) for w in worlds]
     pos = np.zeros((r, 2))
@@ -230,7 +215,7 @@ def run_host_loops(
     pool = ThreadPoolExecutor(int(workers)) if int(workers) > 1 else None
     try:
         for t in range(steps):
-            kk = split3(step_keys[:, t])
+            kk = _split3(step_keys[:, t])
             ka, kw, kf = kk[:, 0], kk[:, 1], kk[:, 2]
             a, tg, valid = select(ka, states, jnp.asarray(pos, jnp.float32))
             tg_np = np.asarray(tg, float)
@@ -274,3 +259,47 @@ def run_host_loops(
         stack("x"),
     )
     return states, record
+
+
+@jax.jit
+@jax.vmap
+def _split3(key):
+    return jax.random.split(key, 3)
+
+
+#: the jitted pieces of :func:`run_host_loops`, kept per (filter, strategy, action set
+#: name, k, over) so that a study's batches compile once (a filter that cannot be hashed,
+#: or an ``ActionSet`` object, builds them afresh)
+_BATCHED: dict = {}
+
+
+def _batched_fns(filt, strategy, action_set, k: int, over: str):
+    """(init, select, update, read) of :func:`run_host_loops`, jitted and ``vmap``-ed."""
+    cache_key = (filt, strategy, action_set, k, over) if isinstance(action_set, str) else None
+    try:
+        if cache_key is not None and cache_key in _BATCHED:
+            return _BATCHED[cache_key]
+    except (TypeError, ValueError):  # unhashable, or an equality that is no bool
+        cache_key = None
+    from mechppl.actions import select_action
+
+    aset = get_action_set(action_set)
+
+    def one_select(key, st, pos):
+        targets, valid = candidate_targets(aset, pos)
+        a, _ = select_action(filt, key, st, targets, valid, strategy, k, over)
+        return a, targets[a], valid
+
+    def one_update(key, st, target, obs):
+        st2 = filt.update(key, st, target, obs)
+        return st2, filt.posterior(st2), filt.log_evidence(st2)
+
+    fns = (
+        jax.jit(jax.vmap(filt.init)),
+        jax.jit(jax.vmap(one_select)),
+        jax.jit(jax.vmap(one_update)),
+        jax.jit(jax.vmap(lambda s: (filt.posterior(s), filt.log_evidence(s)))),
+    )
+    if cache_key is not None:
+        _BATCHED[cache_key] = fns
+    return fns

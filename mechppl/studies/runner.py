@@ -12,7 +12,16 @@ range of ``run.batch_trials`` trials, over every true mechanism.
   s), m), t)`` — adding trials or true mechanisms leaves the existing runs as they were.
   Scheme ``"thesis"``: run ``r = m * trials + t`` of strategy ``s`` gets
   ``split(fold_in(PRNGKey(seed), s), M * trials)[r]``, exactly
-  :func:`mechppl.studies.thesis.run_study`'s keys (the bundled thesis configs use it).
+  :func:`mechppl.studies.thesis.run_study`'s keys (the bundled thesis-3.x configs use it).
+  Scheme ``"chapter5"``: run ``r = m * trials + t`` of strategy ``s`` gets
+  ``fold_in(fold_in(PRNGKey(seed), s), r)``, exactly
+  :func:`mechppl.studies.chapter5.run_chapter5_study`'s keys (``thesis-5.4.toml``).
+* **Worlds.** ``world.kind = "kinematic"`` runs a batch as one jitted ``vmap`` of
+  :func:`mechppl.studies.loop.make_closed_loop`; ``"physics"`` (MuJoCo,
+  :class:`~mechppl.physics.PhysicsWorld`) through
+  :func:`mechppl.studies.host_loop.run_host_loops` (selection and filter jitted and
+  ``vmap``-ed over the batch's runs, the worlds stepped on the host) with the same keys and
+  the same record fields, so resuming, Dask, the dataset and the figures are the same.
 * **Nothing lost.** Each finished batch is written atomically to
   ``OUT/batches/sSS_tAAAAAA-BBBBBB.npz`` (temporary name, then rename; :mod:`mechppl.io`).
   ``OUT/manifest.json`` records the config's digest and the mechppl version; a run on an
@@ -104,6 +113,9 @@ def _keys(scheme: str, n_truths: int, trials: int, seed, strategy_index, t):
     if scheme == "thesis":
         allk = jax.random.split(base, n_truths * trials)
         return allk[(m[:, None] * trials + t[None, :]).reshape(-1)].reshape(n_truths, t.size, -1)
+    if scheme == "chapter5":
+        r = m[:, None] * jnp.uint32(trials) + t[None, :]
+        return jax.vmap(jax.vmap(lambda i: jax.random.fold_in(base, i)))(r)
     per_m = jax.vmap(lambda i: jax.random.fold_in(base, i))(m)
     return jax.vmap(lambda km: jax.vmap(lambda i: jax.random.fold_in(km, i))(t))(per_m)
 
@@ -137,6 +149,9 @@ def engine(cfg: StudyConfig, built: BuiltStudy | None = None) -> tuple[BuiltStud
 def run_batch(cfg: StudyConfig, batch: Batch, built: BuiltStudy | None = None) -> dict:
     """The arrays of one batch: each (M, t1 - t0, ...) (:data:`FIELDS`), plus ``seconds``
     (its wall time, the compile included on a process's first batch)."""
+    if cfg.world.kind == "physics":
+        built = built or _built(cfg)
+        return run_host_batch(cfg, batch, built, built.worlds)
     t_start = time.perf_counter()
     built, fn = engine(cfg, built)
     M, B, n = len(built.worlds), cfg.run.batch_trials, batch.t1 - batch.t0
@@ -150,6 +165,52 @@ def run_batch(cfg: StudyConfig, batch: Batch, built: BuiltStudy | None = None) -
     for f in FIELDS:
         a = np.asarray(getattr(rec, f))
         out[f] = a.reshape((M, B) + a.shape[1:])[:, :n]
+    out["seconds"] = np.float64(time.perf_counter() - t_start)
+    return out
+
+
+#: the built studies of physics configs, per process (a Dask worker builds once)
+_BUILT: dict[str, BuiltStudy] = {}
+
+
+def _built(cfg: StudyConfig) -> BuiltStudy:
+    d = cfg.digest()
+    if d not in _BUILT:
+        _BUILT[d] = build_study(cfg)
+    return _BUILT[d]
+
+
+#: the dtypes of the jitted loop's record fields (the host loop's NumPy arrays are cast
+#: to them, so a physics study's batches and dataset have the kinematic study's dtypes)
+_FIELD_DTYPES = {"action": np.int32, "valid": np.bool_}
+
+
+def run_host_batch(cfg: StudyConfig, batch: Batch, built: BuiltStudy, worlds) -> dict:
+    """One batch through the host loop (:func:`mechppl.studies.host_loop.run_host_loops`):
+    ``worlds`` (M,) — the physics worlds of a physics config; the kinematic ``World``
+    objects give :func:`run_batch`'s numbers (tested). Same keys (:func:`run_keys`), same
+    fields and shapes (M, t1 - t0, ...) as :func:`run_batch`; no padding (a padded run
+    would cost host steps), so a short last batch compiles its own shape."""
+    from mechppl.studies.host_loop import run_host_loops
+
+    t_start = time.perf_counter()
+    M, n = len(worlds), batch.t1 - batch.t0
+    keys = run_keys(cfg, M, batch.strategy_index, batch.t0, batch.t1)
+    _, rec = run_host_loops(
+        built.filt,
+        [w for w in worlds for _ in range(n)],
+        keys.reshape(M * n, -1),
+        steps=cfg.run.steps,
+        strategy=cfg.strategies[batch.strategy_index],
+        action_set=cfg.actions.set,
+        k=cfg.actions.k,
+        over=cfg.actions.over,
+    )
+    out = {}
+    for f in FIELDS:
+        a = np.asarray(getattr(rec, f))
+        a = a.astype(_FIELD_DTYPES.get(f, np.float32))
+        out[f] = a.reshape((M, n) + a.shape[1:])
     out["seconds"] = np.float64(time.perf_counter() - t_start)
     return out
 
@@ -325,7 +386,8 @@ def run_config_study(
 
     try:
         if todo and dask is None:
-            bar.set_postfix_str("compiling" if cfg.digest() not in _ENGINES else "")
+            first = cfg.digest() not in (_BUILT if cfg.world.kind == "physics" else _ENGINES)
+            bar.set_postfix_str("compiling" if first else "")
             for b in todo:
                 finished(b, run_batch(cfg, b, built))
                 bar.set_postfix_str("")
@@ -563,6 +625,8 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
             "world_sigma_trans_m": float(built.world_noise.sigma_trans),
             "world_sigma_obs_m": float(built.world_noise.sigma_obs),
             "world_bias": float(cfg.world.bias),
+            "world_kind": cfg.world.kind,
+            "world_physics": cfg.world.physics or "none",
             "filter_sigma_trans_m": -1.0
             if built.filter_noise is None
             else float(built.filter_noise.sigma_trans),
@@ -663,6 +727,8 @@ def summarise(ds, cfg: StudyConfig, built: BuiltStudy, results: dict) -> dict:
         "steps": T,
         "seed": cfg.run.seed,
         "key_scheme": cfg.run.keys,
+        "world": cfg.world.kind
+        + (f" ({cfg.world.physics} physics, MuJoCo)" if cfg.world.kind == "physics" else ""),
         "device": str(jax.devices()[0]),
         "strategies": {},
     }

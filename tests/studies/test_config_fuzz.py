@@ -29,6 +29,11 @@ VALID = {
     "world": {"noise": "thesis-ch3", "bias": 0.9},
     "run": {"trials": 3, "steps": 2, "batch_trials": 2, "seed": 1},
 }
+#: the same study in the MuJoCo world (a physics world has no bias)
+VALID_PHYSICS = {
+    **VALID,
+    "world": {"kind": "physics", "physics": "realistic", "noise": "thesis-ch5"},
+}
 
 
 def toml_value(v) -> str:
@@ -100,6 +105,7 @@ def _check(text: str, sandbox, capsys) -> bool:
 
 def test_the_valid_config_is_valid(sandbox, capsys):
     assert _check(to_toml(VALID), sandbox, capsys)
+    assert _check(to_toml(VALID_PHYSICS), sandbox, capsys)
 
 
 @settings(
@@ -122,7 +128,10 @@ SCALARS = st.one_of(
     st.integers(min_value=-(2**70), max_value=2**70),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=12),
-    st.sampled_from(["grid", "particle", "quadrature", "random", "revolute", "table-3.2/free"]),
+    st.sampled_from(
+        ["grid", "particle", "quadrature", "random", "revolute", "table-3.2/free"]
+        + ["kinematic", "physics", "ideal", "realistic"]
+    ),
 )
 VALUES = st.recursive(
     SCALARS.filter(lambda v: v is not None),
@@ -141,6 +150,22 @@ def _paths(d, prefix=()):
 
 
 PATHS = list(_paths(VALID))
+PHYSICS_PATHS = [p for p in _paths(VALID_PHYSICS) if p[0] == "world"]
+
+
+def _mutate(base: dict, path, action, value, new_key) -> dict:
+    d = json.loads(json.dumps(base))
+    node = d
+    for k in path[:-1]:
+        node = node[k]
+    if action == "set":
+        node[path[-1]] = value
+    elif action == "delete":
+        del node[path[-1]]
+    else:
+        target = node[path[-1]] if isinstance(node[path[-1]], dict) else node
+        target[new_key] = value
+    return d
 
 
 @settings(
@@ -155,15 +180,21 @@ PATHS = list(_paths(VALID))
     new_key=st.text(min_size=1, max_size=8),
 )
 def test_a_valid_config_with_one_key_changed(path, action, value, new_key, sandbox, capsys):
-    d = json.loads(json.dumps(VALID))
-    node = d
-    for k in path[:-1]:
-        node = node[k]
-    if action == "set":
-        node[path[-1]] = value
-    elif action == "delete":
-        del node[path[-1]]
-    else:
-        target = node[path[-1]] if isinstance(node[path[-1]], dict) else node
-        target[new_key] = value
-    _check(to_toml(d), sandbox, capsys)
+    _check(to_toml(_mutate(VALID, path, action, value, new_key)), sandbox, capsys)
+
+
+@settings(
+    max_examples=30,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(
+    path=st.sampled_from(PHYSICS_PATHS),
+    action=st.sampled_from(["set", "delete", "add"]),
+    value=st.one_of(VALUES, st.sampled_from(["kinematic", "physics", "ideal", "realistic"])),
+    new_key=st.one_of(st.text(min_size=1, max_size=8), st.just("bias")),
+)
+def test_a_valid_physics_world_with_one_key_changed(path, action, value, new_key, sandbox, capsys):
+    """The world table of a physics config: bad kinds, presets, a bias, a physics key
+    on a kinematic world — each a usable config or one clear line."""
+    _check(to_toml(_mutate(VALID_PHYSICS, path, action, value, new_key)), sandbox, capsys)

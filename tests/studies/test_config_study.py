@@ -66,7 +66,7 @@ def test_bundled_configs_are_the_thesis_studies():
     from mechppl.studies.config import _filter_noise, _mechanisms
     from mechppl.studies.thesis import STUDIES, study_noise
 
-    assert set(bundled_configs()) == set(STUDIES)
+    assert set(bundled_configs()) == {*STUDIES, "thesis-5.4"}
     for name, spec in STUDIES.items():
         cfg, _ = load_config(f"{name}.toml")
         assert cfg.study.name == name
@@ -107,6 +107,46 @@ def test_thesis_key_scheme_is_run_studys_keys():
     np.testing.assert_array_equal(a[1, 4], np.asarray(ref))
     every = np.concatenate([np.asarray(runner.run_keys(cfg, 2, s, 0, 5)) for s in (0, 1)])
     assert len({tuple(k) for k in every.reshape(-1, 2)}) == 20  # all distinct
+
+
+def test_the_bundled_thesis_5_4_config_is_the_chapter_5_study():
+    """thesis-5.4.toml has the settings of mechppl.studies.chapter5 (no run): the bank's
+    types, particles and noise, the Table 3.2 truths, the strategies, absolute actions,
+    the world noise 0.025 / 0.01 m, 50 trials x 10 steps, and run_chapter5_study's keys:
+    run r = m * trials + t of strategy s gets fold_in(fold_in(PRNGKey(seed), s), r)."""
+    from mechppl.models.noise import Noise
+    from mechppl.studies.chapter5 import CH5_STRATEGIES, CH5_TYPES, ch5_truths, make_ch5_bank
+    from mechppl.studies.config import build_study
+
+    cfg, _ = load_config("thesis-5.4.toml")
+    built = build_study(cfg)
+    bank, ref = built.filt, make_ch5_bank(steps=cfg.run.steps)
+    assert bank.types == ref.types == CH5_TYPES
+    assert (bank.n_particles, bank.noise, bank.proposal, bank.rejuvenation) == (
+        ref.n_particles,
+        ref.noise,
+        ref.proposal,
+        ref.rejuvenation,
+    )
+    assert (bank.resampling, bank.ess_threshold, bank.type_prior) == (
+        ref.resampling,
+        ref.ess_threshold,
+        ref.type_prior,
+    )
+    assert bank.n_particles == 10_000 and bank.noise == Noise(0.10, 0.01)
+    assert built.truths == ch5_truths(CH5_TYPES)
+    assert tuple(cfg.strategies) == CH5_STRATEGIES
+    assert built.world_noise == Noise(0.025, 0.01) and cfg.world.kind == "kinematic"
+    assert all(w.bias == 1.0 and w.noise == built.world_noise for w in built.worlds)
+    assert (cfg.actions.set, cfg.actions.k) == ("absolute", 10)
+    assert (cfg.run.trials, cfg.run.steps, cfg.run.seed, cfg.run.keys) == (50, 10, 0, "chapter5")
+    assert built.true_hypothesis == (0, 1, 2, 3, 4)
+    got = np.asarray(runner.run_keys(cfg, 5, 2, 3, 6))  # strategy 2, trials 3..5
+    base = jax.random.fold_in(jax.random.PRNGKey(0), 2)
+    for m in range(5):
+        for j, t in enumerate(range(3, 6)):
+            ref_key = jax.random.fold_in(base, m * 50 + t)
+            np.testing.assert_array_equal(got[m, j], np.asarray(ref_key))
 
 
 def test_batches_cover_every_trial_once():
@@ -181,6 +221,19 @@ def _with(old, new):
             ["truth.mechanisms[0]", "origin"],
         ),
         (_with("[run]", '[actions]\nset = "polar"\n[run]'), ["actions.set", "absolute"]),
+        (_with("[run]", '[world]\nkind = "mujoco"\n[run]'), ["world.kind", "kinematic", "physics"]),
+        (
+            _with("[run]", '[world]\nkind = "physics"\nphysics = "real"\n[run]'),
+            ["world.physics", "ideal", "realistic"],
+        ),
+        (
+            _with("[run]", '[world]\nphysics = "ideal"\n[run]'),
+            ["world.physics", "kind = 'physics'"],
+        ),
+        (
+            _with("[run]", '[world]\nkind = "physics"\nbias = 0.9\n[run]'),
+            ["world.bias", "physics", "kinematic"],
+        ),
         (
             _with("[run]", '[hypotheses.draw]\ntypes = ["door"]\n[run]'),
             ["hypotheses.draw.types", "door", "latch-2"],
@@ -342,6 +395,63 @@ def test_resume_from_a_partial_folder_gives_the_same_dataset(small, tmp_path):
     xr.testing.assert_identical(xr.load_dataset(out / "results.nc"), small["ds"])
 
 
+@pytest.mark.slow
+def test_the_host_loop_batch_on_kinematic_worlds_is_the_jitted_batch(small):
+    """The physics path of the runner (run_host_batch: the host loop, worlds stepped
+    outside jit) given the study's kinematic worlds reproduces the jitted batch file:
+    same keys, same actions, observations and posteriors."""
+    from mechppl.studies.config import build_study
+
+    cfg = small["cfg"]
+    built = build_study(cfg)
+    b = runner.plan_batches(cfg)[0]  # trials 0, 1
+    got = runner.run_host_batch(cfg, b, built, built.worlds)
+    with np.load(small["out"] / "batches" / b.name) as z:
+        for f in runner.FIELDS:
+            assert got[f].shape == z[f].shape and got[f].dtype == z[f].dtype, f
+        np.testing.assert_array_equal(got["action"], z["action"])
+        np.testing.assert_array_equal(got["valid"], z["valid"])
+        for f in ("targets", "observations", "true_handles", "posterior"):
+            np.testing.assert_allclose(got[f], z[f], atol=1e-5, err_msg=f)
+        np.testing.assert_allclose(got["log_evidence"], z["log_evidence"], rtol=1e-5, atol=1e-3)
+
+
+PHYSICS = _with("[run]", '[world]\nkind = "physics"\nphysics = "ideal"\n[run]').replace(
+    "trials = 5\nsteps = 4", "trials = 4\nsteps = 2"
+)  # batches of 2 trials x 2 true mechanisms: the shape the (slow) test above compiled
+
+
+def test_a_physics_world_study_runs_and_resumes(tmp_path):
+    """world.kind = "physics": the MuJoCo world, host-stepped; the dataset records it, the
+    fixed handle stays put and the drawer's handle on its axis (the physics, not the
+    kinematic model), and a resumed study gives the identical dataset (keys by index)."""
+    cfg = parse_config(PHYSICS)
+    assert cfg.world.kind == "physics" and cfg.digest() != parse_config(SMALL).digest()
+    out = tmp_path / "phys"
+    s = runner.run_config_study(cfg, out, config_text=PHYSICS, progress=False, figures=False)
+    ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
+    assert (ds.attrs["world_kind"], ds.attrs["world_physics"]) == ("physics", "ideal")
+    assert s["world"] == "physics (ideal physics, MuJoCo)" and s["batches_run"] == 2
+    assert dict(ds.sizes)["trial"] == 4 and dict(ds.sizes)["push"] == 2
+    post = ds.posterior.values
+    np.testing.assert_allclose(post.sum(-1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(post[..., 0, :], 0.5, atol=1e-6)
+    h = ds.true_handle.values  # (S, M, N, T, 2)
+    assert np.abs(h[:, 0]).max() < 1e-6  # fixed: the handle never moves
+    np.testing.assert_allclose(h[:, 1, ..., 0], h[:, 1, ..., 1], atol=2e-3)  # phi = pi/4
+    assert np.abs(h[:, 1]).max() > 0.01  # the drawer moved
+    assert np.abs(ds.observation.values - h).max() < 0.06  # sigma_obs 0.01 m
+    # resume: drop a batch and the results, run again
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    (again / "batches" / runner.plan_batches(cfg)[1].name).unlink()
+    for f in ("results.nc", "summary.json"):
+        (again / f).unlink()
+    s2 = runner.run_config_study(cfg, again, config_text=PHYSICS, progress=False, figures=False)
+    assert (s2["batches_run"], s2["batches_resumed"]) == (1, 1)
+    xr.testing.assert_identical(xr.load_dataset(again / "results.nc", engine="h5netcdf"), ds)
+
+
 def test_an_interrupted_run_leaves_no_result_a_later_run_takes_as_finished(small, tmp_path, capsys):
     """Interrupted after two batches: no results.nc or summary.json; the CLI resumes it
     (quiet: nothing printed) with the figures, and the dataset is the uninterrupted one's."""
@@ -372,6 +482,10 @@ def test_cli_study_list(capsys):
     assert main(["study", "--list"]) == 0
     o, _ = capsys.readouterr()
     assert "thesis-3.5" in o and "thesis-3.6.toml" in o
+    # the bundled config and the dedicated study of the same name, told apart
+    assert "thesis-5.4.toml" in o
+    line = next(x for x in o.splitlines() if x.split()[:1] == ["thesis-5.4"])
+    assert "mechppl.studies.chapter5" in line and "thesis-5.4.toml" in line
 
 
 def _user_error(capsys, argv, *words):
