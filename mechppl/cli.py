@@ -317,7 +317,7 @@ def _prepare_demo(args):
         from mechppl.studies.demo import run_demo
 
         if args.filter == "particle":
-            # default: the combination that won thesis-5.4 (particle_demo.DEMO_STRATEGY)
+            # default: the combination that won thesis-5.4 (particle_demo.DEMO_*)
             kw = {} if args.strategy is None else {"strategy": args.strategy}
         else:
             kw = {"strategy": strategy}
@@ -667,8 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--strategy",
         choices=tuple(STRATEGIES),
         default=None,
-        help="action selection (default: racing with the grid filter; with --filter particle "
-        "infogain, the winner of mechppl study thesis-5.4)",
+        help="action selection (default racing: with the grid filter, and with --filter "
+        "particle, where racing on the adapted, rejuvenated bank won mechppl study thesis-5.4)",
     )
     p.add_argument(
         "--out", default="demo.png", metavar="FILE", help="figure file (default demo.png)"

@@ -236,10 +236,9 @@ def test_count_bounds(argv, option, capsys, no_work):
     _assert_user_error(rc, err, option)
 
 
-@pytest.mark.parametrize("strategy", ["entropy", "racing"])
-def test_particle_demo_refuses_a_strategy_it_ignores(strategy, capsys, no_work):
-    rc, _, err = _run(["demo", "--filter", "particle", "--strategy", strategy], capsys)
-    _assert_user_error(rc, err, "--strategy", "--filter grid")
+def test_particle_demo_refuses_the_physics_world(capsys, no_work):
+    rc, _, err = _run(["demo", "--filter", "particle", "--world", "physics"], capsys)
+    _assert_user_error(rc, err, "--world physics", "--filter grid")
 
 
 def test_demo_and_study_get_their_options(tmp_path, recorder):
@@ -266,7 +265,14 @@ def test_demo_and_study_get_their_options(tmp_path, recorder):
         == 0
     )
     (_, particle), (_, grid), (study, kw) = recorder
-    assert particle == {"instance": None, "seed": 0, "steps": 10, "filter": "particle", "out": out}
+    assert particle == {
+        "instance": None,
+        "seed": 0,
+        "steps": 10,
+        "filter": "particle",
+        "out": out,
+        "strategy": "random",  # given; without --strategy the demo's own default
+    }
     assert grid["strategy"] == "racing" and grid["steps"] == 3 and grid["seed"] == 7
     assert study == "thesis-3.5" and kw["trials"] == 2 and kw["k"] == 3
     assert kw["progress"] is False and str(kw["out"]) == str(tmp_path / "s")

@@ -268,9 +268,9 @@ def _with_extras(bad, extras):
 @SETTINGS
 @given(
     argv=st.one_of(
-        # the particle demo chooses random actions: another --strategy would be ignored
-        st.sampled_from(["entropy", "racing"])
-        .flatmap(lambda s: _with_extras(["--filter", "particle", "--strategy", s], DEMO_EXTRAS))
+        # the particle demo is jitted: the host-stepped physics world is refused
+        st.just(["--filter", "particle", "--world", "physics"])
+        .flatmap(lambda s: _with_extras(s, DEMO_EXTRAS))
         .map(lambda a: ["demo", *a]),
         # --json and --plot naming one file
         st.sampled_from(["o.png", "./o.png", "adir/../o.png"])

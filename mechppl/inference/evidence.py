@@ -284,8 +284,8 @@ def evidence_table(est: EvidenceEstimate) -> str:
         lines.append(
             f"note: unreliable — {bad}: at some step the weights collapsed onto a few "
             "particles (reweighting ESS below the bank's reliable_ess), so log Z can lie far "
-            "below the truth with a small ± se; use proposal='adapted', rejuvenation or more "
-            "particles"
+            "below the truth with a small ± se (more particles help; so do proposal='adapted' "
+            "and rejuvenation where not in use)"
         )
     k = int(est.n_unexplained)
     if k:

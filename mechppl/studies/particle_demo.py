@@ -22,11 +22,13 @@ from mechppl.models.noise import get_noise
 from mechppl.models.world import World
 from mechppl.studies.loop import make_loop_step
 
-#: the demo's defaults: the combination that won ``mechppl study thesis-5.4`` (docs/smc.md)
-DEMO_STRATEGY = "infogain"
+#: the demo's defaults: the combination that won ``mechppl study thesis-5.4`` (docs/smc.md:
+#: racing with the adapted proposal and MH rejuvenation — 0 of 250 misclassified, the
+#: smallest actuation errors for revolute and prismatic, and the cheapest active selection)
+DEMO_STRATEGY = "racing"
 DEMO_ACTIONS = "absolute"
-DEMO_PROPOSAL = "bootstrap"
-DEMO_REJUVENATION = None
+DEMO_PROPOSAL = "adapted"
+DEMO_REJUVENATION = "mh"
 
 
 def run_particle_demo(
