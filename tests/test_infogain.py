@@ -70,6 +70,7 @@ def test_infogain_matches_exact_enumeration_on_a_tiny_grid(tiny):
     assert np.argmax(scores) == np.argmax(exact)
 
 
+@pytest.mark.slow  # default cover: the exact-enumeration test
 def test_infogain_and_entropy_agree_where_they_must(tiny):
     """One pair per type (so the hypothesis entropy is the type entropy): I = H(type) −
     E H(type | o), so both rank the actions alike; with many samples both choose the
@@ -90,6 +91,7 @@ def test_infogain_and_entropy_agree_where_they_must(tiny):
     assert ig.max() - ig.min() > 0.1
 
 
+@pytest.mark.slow  # default cover: the exact-enumeration test
 def test_bank_infogain_is_log2_for_perfectly_distinguishable_types():
     """Fixed vs free at the prior: any push away from the origin tells them apart (the free
     handle lands ~0.12 m away, σ ≤ 0.03 m), so I(type; o | a) = log 2; the push to the

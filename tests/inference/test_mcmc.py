@@ -127,6 +127,7 @@ def test_collapsed_program_prior_is_uniform():
     assert kstest(th[:, 0], "uniform", args=(0.05, 0.75)).pvalue > 0.01
 
 
+@pytest.mark.slow  # default cover: the collapsed likelihood and refusal tests
 def test_sample_posterior_prismatic_matches_the_quadrature_filter(data):
     """Cheap twin of the slow 4-chain checks: one short chain on the prismatic drawer
     (split r_hat over its halves), mean and SD of φ against the quadrature filter."""

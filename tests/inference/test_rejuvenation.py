@@ -91,6 +91,7 @@ def prismatic_runs():
     return noise, ob, runs
 
 
+@pytest.mark.slow  # default cover: the jitter and poorly-fitting tests, test_marginal
 def test_mh_rejuvenation_keeps_the_evidence_and_the_posterior(prismatic_runs):
     """MH leaves the target invariant: log Ẑ within 4 se (+0.05) of the exact value and the
     posterior mean of φ within 3 posterior SD / √(distinct values) of the exact one — while
