@@ -89,6 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-particles", action="store_true", help="skip the particles baseline")
     ap.add_argument("--selection", type=int, default=0, metavar="N", help="time selection")
     ap.add_argument("--study", type=int, default=0, metavar="RUNS", help="time the study")
+    ap.add_argument("--study-strategies", default="random,infogain", metavar="LIST")
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     noise = get_noise("thesis-ch5")
@@ -162,7 +163,7 @@ def main(argv=None) -> int:
     if args.selection:
         _bench_selection(args.selection, targets, obs)
     if args.study:
-        _bench_study(args.study)
+        _bench_study(args.study, tuple(args.study_strategies.split(",")))
     load_end = os.getloadavg()[0]
     print(f"load average at end {load_end:.2f}")
     if args.append_results:
@@ -221,11 +222,11 @@ def _bench_selection(n: int, targets, obs) -> dict:
     return out
 
 
-def _bench_study(runs: int) -> dict:
+def _bench_study(runs: int, strategies=("random", "infogain")) -> dict:
     from mechppl.studies.chapter5 import run_chapter5_study
 
     out = {}
-    for strategy in ("random", "infogain"):
+    for strategy in strategies:
         t0 = time.perf_counter()
         s = run_chapter5_study(runs=runs, strategies=(strategy,), progress=False, verbose=False)
         total = time.perf_counter() - t0
