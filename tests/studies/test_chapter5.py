@@ -148,3 +148,13 @@ def test_small_study_end_to_end(tmp_path):
         assert a["actuation_error_cm_all"]["mean"] == pytest.approx(
             b["actuation_error_cm_all"]["mean"], rel=1e-5
         )
+
+
+def test_both_latches_gives_six_types_and_truths():
+    """--both-latches: Latch 2 in the bank and among the Table 3.2 truths."""
+    bank = make_ch5_bank(100, both_latches=True, rejuvenation="mh", proposal="adapted")
+    names = bank.hypothesis_names
+    assert names == ("free", "fixed", "revolute", "prismatic", "latch-1", "latch-2")
+    truths = ch5_truths(bank.types)
+    assert [m.label for m in truths][-1] == "table-3.2/latch-2"
+    assert bank.rejuvenation == "mh" and bank.proposal == "adapted" and bank.history == 10
