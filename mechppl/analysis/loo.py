@@ -228,7 +228,8 @@ def loo_beside_evidence(
     names = list(fits)
     if len(names) < 2 or set(names) != set(log_evidence):
         raise ValueError("fits and log_evidence must name the same models (at least two)")
-    cmp = az.compare({n: fits[n] for n in names}, ic="loo", method="stacking")
+    fits = {n: _with_posterior(fits[n]) for n in names}
+    cmp = az.compare(fits, ic="loo", method="stacking")
     rows = {}
     for n in names:
         lo = az.loo(fits[n], pointwise=True)
@@ -258,6 +259,22 @@ def loo_beside_evidence(
     )
     df.attrs["compare"] = cmp
     return df
+
+
+def _with_posterior(idata):
+    """ArviZ's loo needs a posterior group; a parameter-free fit (fixed: ``method="exact"``)
+    has none — give it a constant placeholder with the log likelihood's (chain, draw)."""
+    if "posterior" in idata.groups() and len(idata.posterior.data_vars):
+        return idata
+    import arviz as az
+
+    var = next(iter(idata.log_likelihood.data_vars))
+    c, d = idata.log_likelihood[var].shape[:2]
+    out = idata.copy()
+    if "posterior" in out.groups():
+        del out.posterior
+    out.add_groups(posterior={"_none": np.zeros((c, d))})
+    return out if isinstance(out, az.InferenceData) else idata
 
 
 def markdown(df, title: str = "") -> str:

@@ -4,7 +4,7 @@ Default suite: the static chapter-4 situations (closed forms, exact posterior dr
 JAX compile): the closed-form evidence against static.py's, PSIS-LOO against the exact
 leave-one-out, and the two disagreements (projection near the origin: evidence log 4 for
 the scaled model, LOO a tie; Occam 0.08 m off the line: evidence prismatic, LOO free).
-Slow: the tangent revolute with sample_posterior (NUTS) and the exact grid LOO.
+Slow: the tangent revolute with sample_posterior (NUTS) beside the exact grid LOO.
 """
 
 import math
@@ -100,24 +100,30 @@ def test_bad_input_is_one_line():
 # ------------------------------------------------------------------ slow: the tangent door
 @pytest.mark.slow
 def test_tangent_revolute_nuts_loo_beside_the_grid():
-    """Near the origin along the tangent a door and a drawer fit alike: the evidence prefers
-    the prismatic (one parameter, less prior volume), LOO does not separate them; far along
-    the tangent both pick the revolute. PSIS-LOO of the NUTS fits within 0.3 nats of the
-    exact grid LOO."""
+    """The tangent door with NUTS fits (examples/loo_vs_evidence.py, measured 2026-12-17):
+    the parameter-free types' LOO is their evidence exactly; PSIS-LOO of the NUTS fits is
+    within 0.3 nats of the exact grid LOO wherever Pareto k̂ < 0.7 (it is flagged where it is
+    not); both criteria pick the same winner near (free) and far (revolute), and LOO widens
+    the revolute's far margin (the Occam factor it does not charge)."""
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "examples"))
     from loo_vs_evidence import tangent_rows
 
-    (near_t, near), (far_t, far) = tangent_rows()
+    (_, near), (_, far) = tangent_rows()
     for df in (near, far):
+        for n in ("free", "fixed"):
+            assert df.loc[n, "elpd_loo"] == pytest.approx(df.loc[n, "log_evidence"], abs=1e-6)
+            assert df.loc[n, "exact_loo"] == pytest.approx(df.loc[n, "log_evidence"], abs=1e-6)
         for n in ("revolute", "prismatic"):
-            assert df.loc[n, "elpd_loo"] == pytest.approx(df.loc[n, "exact_loo"], abs=0.3)
-    assert near.loc["prismatic", "log_evidence"] > near.loc["revolute", "log_evidence"]
-    d = near.loc["prismatic", "elpd_loo"] - near.loc["revolute", "elpd_loo"]
-    assert abs(d) < 2 * max(near.loc["revolute", "dse"], near.loc["prismatic", "dse"], 0.25)
-    assert far.index[0] == "revolute" and far.attrs["same_winner"]
+            if abs(df.loc[n, "elpd_loo"] - df.loc[n, "exact_loo"]) > 0.3:
+                assert df.loc[n, "pareto_k_max"] > 0.7, df
+        assert df.attrs["same_winner"]
+    assert near.index[0] == "free" and far.index[0] == "revolute"
+    d_ev = far.loc["revolute", "log_evidence"] - far.loc["free", "log_evidence"]
+    d_loo = far.loc["revolute", "exact_loo"] - far.loc["free", "exact_loo"]
+    assert d_loo > d_ev + 1.0
 
 
 def test_grid_loo_of_the_fixed_body_is_its_per_step_likelihood():
