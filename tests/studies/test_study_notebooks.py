@@ -70,5 +70,5 @@ def test_chapter5_notebook(tmp_path, monkeypatch):
     default-suite cover: tests/studies/test_chapter5.py (the summary and the CLI)."""
     text, images = _execute("chapter5.ipynb", tmp_path, monkeypatch)
     assert images == 2
-    assert "## random:" in text and "## infogain:" in text and "(thesis)" in text
+    assert "## random:" in text and "## racing:" in text and "(thesis)" in text
     assert text.count("true revolute") == 2 and "±" in text
