@@ -370,8 +370,10 @@ def infogain_scores(filt, key, state, targets, k: int = 10):
 
         I(type; o | a) ≈ Σ_m p(m) (1/k) Σ_j [log p(o_mj | m, a) − log p(o_mj | a)],
 
-    with p(o | m, a) the inner sum over all of m's points (every particle of the type,
-    moved once under a, or every grid cell) — so the prediction is computed once per action
+    with p(o | m, a) the inner sum over all of m's points (the bank's ``n_predictive``
+    particles of the type, moved once under a, or every grid cell; the inner sum includes
+    the point that drew o, a bias of order 1/points on the bank, none on the grid) — so the
+    prediction is computed once per action
     and reused for all k·(number of types) sampled observations. The same keys serve every
     action (common random numbers). Since I = H(type) − E_o H(type | o) and H(type) does
     not depend on a, this ranks actions as the entropy strategy over the type marginal
