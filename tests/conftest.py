@@ -16,3 +16,36 @@ import pytest  # noqa: E402
 @pytest.fixture(scope="session")
 def key():
     return jax.random.PRNGKey(0)
+
+
+@pytest.fixture
+def execute_notebook(tmp_path, monkeypatch):
+    """``run(path) -> nb``: execute a notebook with *this* interpreter's kernel (a kernelspec
+    written for it, so a fresh CI venv works without registration) and the kernel's own
+    matplotlib backend (no Agg inherited from the tests), as a user's would; returns the
+    executed ``nbformat`` notebook. Skips if nbformat, nbclient or ipykernel is missing."""
+    import json
+
+    def run(path, timeout: int = 300):
+        nbformat = pytest.importorskip("nbformat")
+        nbclient = pytest.importorskip("nbclient")
+        pytest.importorskip("ipykernel")
+        spec = tmp_path / "kernels" / "mechppl-test"
+        spec.mkdir(parents=True, exist_ok=True)
+        argv = [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"]
+        (spec / "kernel.json").write_text(
+            json.dumps({"argv": argv, "display_name": "mechppl test", "language": "python"})
+        )
+        monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
+        monkeypatch.delenv("MPLBACKEND", raising=False)
+        path = Path(path)
+        nb = nbformat.read(path, as_version=4)
+        nbclient.NotebookClient(
+            nb,
+            kernel_name="mechppl-test",
+            timeout=timeout,
+            resources={"metadata": {"path": str(path.parent)}},
+        ).execute()
+        return nb
+
+    return run

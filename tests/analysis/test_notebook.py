@@ -1,8 +1,6 @@
 """Execute examples/chapter4.ipynb with the running interpreter's kernel (SPEC §8): it runs,
 prints the thesis's numbers, and shows its figures (inline PNGs, not a silent backend)."""
 
-import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,34 +12,10 @@ FIGURES = ("F.occam_figure(", "F.projection_figure(", "F.posterior_maps_figure("
 
 
 @pytest.mark.slow  # the figures it shows are tested one by one in tests/test_figures.py
-def test_chapter4_notebook_runs_and_shows_figures(tmp_path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    pytest.importorskip("ipykernel")
-    # a kernelspec for *this* interpreter, so a fresh CI venv works without registration
-    spec = tmp_path / "kernels" / "mechppl-test"
-    spec.mkdir(parents=True)
-    (spec / "kernel.json").write_text(
-        json.dumps(
-            {
-                "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
-                "display_name": "mechppl test",
-                "language": "python",
-            }
-        )
-    )
-    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
-    # the kernel's own backend, as a user's: no Agg inherited from the test environment
-    monkeypatch.delenv("MPLBACKEND", raising=False)
-    nb = nbformat.read(NOTEBOOK, as_version=4)
+def test_chapter4_notebook_runs_and_shows_figures(execute_notebook):
+    nb = execute_notebook(NOTEBOOK)
+    # the kernel's own backend, as a user's: the notebook must not pick one itself
     assert not any("matplotlib.use" in c.source for c in nb.cells if c.cell_type == "code")
-    client = nbclient.NotebookClient(
-        nb,
-        kernel_name="mechppl-test",
-        timeout=300,
-        resources={"metadata": {"path": str(NOTEBOOK.parent)}},
-    )
-    client.execute()
     code = [c for c in nb.cells if c.cell_type == "code"]
     text = "".join(o.get("text", "") for c in code for o in c.get("outputs", []))
     assert "0.058" in text or "0.0578" in text

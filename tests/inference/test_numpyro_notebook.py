@@ -4,9 +4,7 @@ of the exact quadrature filter, and its two figures present. Slow: a kernel star
 JAX import and the compiles of NUTS, the bank and the nested sampler. Its default-suite
 cover: tests/inference/test_mcmc.py, test_nested.py, test_bank_arviz.py."""
 
-import json
 import re
-import sys
 from pathlib import Path
 
 import pytest
@@ -16,25 +14,8 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 pytestmark = pytest.mark.slow
 
 
-def test_numpyro_inference_notebook(tmp_path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    pytest.importorskip("ipykernel")
-    spec = tmp_path / "kernels" / "mechppl-test"
-    spec.mkdir(parents=True)
-    argv = [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"]
-    (spec / "kernel.json").write_text(
-        json.dumps({"argv": argv, "display_name": "mechppl test", "language": "python"})
-    )
-    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
-    monkeypatch.delenv("MPLBACKEND", raising=False)
-    nb = nbformat.read(EXAMPLES / "numpyro_inference.ipynb", as_version=4)
-    nbclient.NotebookClient(
-        nb,
-        kernel_name="mechppl-test",
-        timeout=300,
-        resources={"metadata": {"path": str(EXAMPLES)}},
-    ).execute()
+def test_numpyro_inference_notebook(execute_notebook):
+    nb = execute_notebook(EXAMPLES / "numpyro_inference.ipynb")
     code = [c for c in nb.cells if c.cell_type == "code"]
     outs = [o for c in code for o in c.get("outputs", [])]
     text = "".join(o.get("text", "") for o in outs)

@@ -5,9 +5,7 @@ loop each (about 20-40 s on 2 cores). Their default-suite cover: the functions t
 (runner.log_bayes_factors in tests/studies/test_config_study.py, run_study in
 tests/studies/test_thesis_study.py)."""
 
-import json
 import re
-import sys
 from pathlib import Path
 
 import pytest
@@ -17,39 +15,16 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 pytestmark = pytest.mark.slow
 
 
-def _execute(name, tmp_path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    pytest.importorskip("ipykernel")
-    spec = tmp_path / "kernels" / "mechppl-test"
-    spec.mkdir(parents=True)
-    (spec / "kernel.json").write_text(
-        json.dumps(
-            {
-                "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
-                "display_name": "mechppl test",
-                "language": "python",
-            }
-        )
-    )
-    monkeypatch.setenv("JUPYTER_PATH", str(tmp_path))
-    monkeypatch.delenv("MPLBACKEND", raising=False)
-    nb = nbformat.read(EXAMPLES / name, as_version=4)
-    client = nbclient.NotebookClient(
-        nb,
-        kernel_name="mechppl-test",
-        timeout=300,
-        resources={"metadata": {"path": str(EXAMPLES)}},
-    )
-    client.execute()
+def _execute(execute_notebook, name):
+    nb = execute_notebook(EXAMPLES / name)
     code = [c for c in nb.cells if c.cell_type == "code"]
     text = "".join(o.get("text", "") for c in code for o in c.get("outputs", []))
     images = sum("image/png" in o.get("data", {}) for c in code for o in c.get("outputs", []))
     return text, images
 
 
-def test_evidence_ratios_notebook(tmp_path, monkeypatch):
-    text, images = _execute("evidence_ratios.ipynb", tmp_path, monkeypatch)
+def test_evidence_ratios_notebook(execute_notebook):
+    text, images = _execute(execute_notebook, "evidence_ratios.ipynb")
     assert images == 2
     m = re.search(r"mean final log K: random (-?[\d.]+), racing (-?[\d.]+)", text)
     assert m is not None, text
@@ -57,18 +32,18 @@ def test_evidence_ratios_notebook(tmp_path, monkeypatch):
     assert "true revolute" in text and "± " in text
 
 
-def test_chapter3_notebook(tmp_path, monkeypatch):
-    text, images = _execute("chapter3.ipynb", tmp_path, monkeypatch)
+def test_chapter3_notebook(execute_notebook):
+    text, images = _execute(execute_notebook, "chapter3.ipynb")
     assert images == 2
     assert "thesis-3.6: 1 trials x 10 true pairs x 10 actions" in text
     assert "| racing |" in text and "| random |" in text
 
 
-def test_chapter5_notebook(tmp_path, monkeypatch):
+def test_chapter5_notebook(execute_notebook):
     """examples/chapter5.ipynb (issue #12 item 6; the thesis-5.4 study at small size): the
     table beside the thesis's, the log Bayes factors of the true type, two figures. Its
     default-suite cover: tests/studies/test_chapter5.py (the summary and the CLI)."""
-    text, images = _execute("chapter5.ipynb", tmp_path, monkeypatch)
+    text, images = _execute(execute_notebook, "chapter5.ipynb")
     assert images == 2
     assert "## random:" in text and "## racing:" in text and "(thesis)" in text
     assert text.count("true revolute") == 2 and "±" in text
