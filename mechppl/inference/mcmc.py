@@ -7,8 +7,8 @@ mode 170 nats below the truth without complaint (issue #14; reproduced in
 ``tests/inference/test_mcmc.py``). :func:`sample_posterior` avoids it by
 
 1. sampling the **collapsed** program (:mod:`mechppl.models.collapsed`: θ only, the
-   configuration integrated out) for revolute and prismatic, with angles as directions
-   of unconstrained 2-vectors and bounded parameters through the logit transform; the full
+   configuration integrated out) for revolute and prismatic, with angles as unwrapped
+   variables over three periods and bounded parameters through the logit transform; the full
    program for free (its path is Gaussian given the data: nothing to collapse onto);
    nothing for fixed (no parameters, no configuration: the draws are exact);
 2. starting every chain from a **robust initialisation**: ``n_init`` prior draws weighted
@@ -23,10 +23,15 @@ mode 170 nats below the truth without complaint (issue #14; reproduced in
 **Latches** (contact flow: not differentiable, history-dependent): particle-marginal
 Metropolis–Hastings (PMMH, Andrieu, Doucet & Holenstein 2010). The likelihood p(o | θ)
 is the unbiased estimate of a fixed-θ bootstrap particle filter on the bank's own model
-(:func:`mechppl.models.collapsed.fixed_theta_log_lik`); the proposal is a Gaussian random
-walk in the prior box (angles wrapped, other parameters reflected at the box: symmetric)
-scaled by the particle bank's posterior covariance; the chains start at θ's resampled
-from the bank's weighted particles. A gradient-free NumPyro kernel (``SA``, ``AIES``) on
+(:func:`mechppl.models.collapsed.fixed_theta_log_lik`, 1024 particles by default: the
+estimate must spread ≲ 2 nats or the chains stick). A pilot weights ``n_init`` prior draws
+by that estimate; the chains start at draws resampled from it, and each iteration is, at
+random, a Gaussian random walk in the prior box (angles wrapped, other parameters
+reflected at the box: symmetric; scaled by the pilot's covariance) or an independence move
+from a kernel density of the pilot's draws mixed with 10 % of the prior (it carries the
+chains across the posterior's ridges and modes, where the random walk alone did not:
+docs/analysis.md). Each kernel leaves p(θ) p̂(o | θ) invariant, so the mixture is exact
+PMMH. A gradient-free NumPyro kernel (``SA``, ``AIES``) on
 the *full* latch program would have to move T × 2 latent configurations through contact
 discontinuities; PMMH moves the 3 parameters alone.
 
@@ -41,11 +46,13 @@ from __future__ import annotations
 
 import warnings
 from functools import partial
+from typing import NamedTuple
 
 import arviz as az
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller
@@ -242,57 +249,174 @@ def _propose(key, theta, chol, lo, hi, periodic):
     return jnp.where(periodic, wrapped, reflected)
 
 
+class _Mixture(NamedTuple):
+    """The independence proposal: (1 − ε) · KDE of pilot draws + ε · the uniform prior.
+
+    centres (C, p); chol (p, p) of the kernel covariance; shifts (S, p): the period images
+    of the wrapped kernel (every combination of −P, 0, +P over the periodic parameters);
+    lo, hi (p,) the prior box; periodic (p,) bool; eps the prior's weight.
+    """
+
+    centres: jax.Array
+    chol: jax.Array
+    shifts: jax.Array
+    lo: jax.Array
+    hi: jax.Array
+    periodic: jax.Array
+    eps: float
+
+
+def _mixture_log_q(q: _Mixture, theta):
+    """log density of the proposal at θ (p,) in the box (kernel wrapped over the periods)."""
+    p = theta.shape[-1]
+    d = theta[None, None, :] - q.centres[:, None, :] - q.shifts[None, :, :]  # (C, S, p)
+    z = jax.scipy.linalg.solve_triangular(q.chol, d.reshape(-1, p).T, lower=True)
+    log_det = jnp.sum(jnp.log(jnp.diag(q.chol)))
+    lk = -0.5 * jnp.sum(z**2, 0) - log_det - 0.5 * p * jnp.log(2 * jnp.pi)
+    kde = logsumexp(lk) - jnp.log(q.centres.shape[0])
+    log_prior = -jnp.sum(jnp.log(q.hi - q.lo))
+    return jnp.logaddexp(jnp.log1p(-q.eps) + kde, jnp.log(q.eps) + log_prior)
+
+
+def _mixture_draw(key, q: _Mixture):
+    """One θ (p,) from the proposal; angles wrapped into the box, others may leave it."""
+    k_c, k_z, k_u, k_p = jax.random.split(key, 4)
+    c = q.centres[jax.random.randint(k_c, (), 0, q.centres.shape[0])]
+    t = c + q.chol @ jax.random.normal(k_z, c.shape, c.dtype)
+    t = jnp.where(q.periodic, q.lo + jnp.mod(t - q.lo, q.hi - q.lo), t)
+    prior = q.lo + (q.hi - q.lo) * jax.random.uniform(k_p, c.shape, c.dtype)
+    return jnp.where(jax.random.uniform(k_u) < q.eps, prior, t)
+
+
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
 def _pmmh_chains(kind, controller, n_particles, observation, n_iter, thin, keys, theta0, args):
-    tg, ob, s_trans, chol, lo, hi, periodic = args
+    """Random-scan mixture of two MH kernels on θ, each exact for p(θ) p̂(o | θ): a random
+    walk (reflected / wrapped, symmetric) and an independence proposal (:class:`_Mixture`)."""
+    tg, ob, s_trans, chol, lo, hi, periodic, q, p_ind = args
 
     def loglik(k, th):
         return _pf_log_lik(kind, controller, n_particles, observation, k, th, tg, ob, s_trans)
+
+    def in_box(th):
+        return jnp.all(periodic | ((th >= lo) & (th <= hi)))
 
     def one_chain(key, th0):
         k0, key = jax.random.split(key)
         inc0 = loglik(k0, th0)
 
         def body(carry, k):
-            th, inc = carry
-            kp, kl, ka = jax.random.split(k, 3)
-            prop = _propose(kp, th, chol, lo, hi, periodic)
+            th, inc, lq = carry
+            kp, ki, kc, kl, ka = jax.random.split(k, 5)
+            use_ind = jax.random.uniform(kc) < p_ind
+            walk = _propose(kp, th, chol, lo, hi, periodic)
+            prop = jnp.where(use_ind, _mixture_draw(ki, q), walk)
+            lq_p = _mixture_log_q(q, prop)
             inc_p = loglik(kl, prop)
-            log_a = inc_p.sum() - inc.sum()
-            acc = jnp.log(jax.random.uniform(ka)) < jnp.where(jnp.isfinite(log_a), log_a, -jnp.inf)
+            log_a = inc_p.sum() - inc.sum() + jnp.where(use_ind, lq - lq_p, 0.0)
+            ok = jnp.isfinite(log_a) & in_box(prop)
+            acc = jnp.log(jax.random.uniform(ka)) < jnp.where(ok, log_a, -jnp.inf)
             th = jnp.where(acc, prop, th)
             inc = jnp.where(acc, inc_p, inc)
-            return (th, inc), (th, inc, acc)
+            lq = jnp.where(acc, lq_p, lq)
+            return (th, inc, lq), (th, inc, acc, use_ind)
 
-        _, (ths, incs, accs) = jax.lax.scan(body, (th0, inc0), jax.random.split(key, n_iter))
-        return ths[::thin], incs[::thin], accs
+        init = (th0, inc0, _mixture_log_q(q, th0))
+        _, (ths, incs, accs, inds) = jax.lax.scan(body, init, jax.random.split(key, n_iter))
+        return ths[::thin], incs[::thin], accs, inds
 
     return jax.vmap(one_chain)(keys, theta0)
 
 
-def _bank_start(kind, key, tg, ob, noise, n_chains, n_bank, controller):
-    """Chain starts and a proposal Cholesky factor from a particle bank of one type."""
-    from mechppl.inference.smc import ParticleBank
+@partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _pf_batch(kind, controller, n_particles, observation, keys, theta, tg, ob, s_trans):
+    """Σ_t log p̂(o_t | o_<t, θ) for many θ (M, p): one fixed-θ filter each, 64 at a time."""
 
-    bank = ParticleBank(types=(kind,), n_particles=int(n_bank), noise=noise, controller=controller)
-    k1, k2 = jax.random.split(key)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        state, _ = bank.run(k1, tg, ob)
-    tp = state.types[0]
-    th = np.asarray(tp.theta, float)
-    w = np.exp(np.asarray(tp.log_w, float))
-    w = w / w.sum()
-    idx = np.asarray(jax.random.choice(k2, th.shape[0], (n_chains,), p=jnp.asarray(w)))
+    def one(kt):
+        k, th = kt
+        return _pf_log_lik(kind, controller, n_particles, observation, k, th, tg, ob, s_trans)
+
+    return jax.lax.map(lambda kt: one(kt).sum(), (keys, theta), batch_size=64)
+
+
+def _pmmh_pilot(kind, key, tg, ob, noise, n_chains, n_init, n_particles, controller):
+    """Chain starts, random-walk Cholesky factor and independence proposal from a pilot.
+
+    ``n_init`` prior draws weighted by the fixed-θ filter's likelihood estimate (the same
+    filter PMMH runs) and resampled: the chains start in the posterior's modes in
+    proportion to their mass; the weighted covariance (angles centred on their circular
+    mean) scales the random walk by 2.38²/p; 256 resampled draws are the centres of a
+    Gaussian-kernel density (Scott's bandwidth at the pilot's ESS), mixed with 10 % of the
+    prior so the independence proposal's tails are never lighter than the target's.
+    """
     specs = param_specs(kind)
+    lo, hi = prior_box(kind)
+    k_th, k_ll, k_start, k_c, k_sd = jax.random.split(key, 5)
+    fdt = jnp.result_type(float)
+    th = np.asarray(kind.default_prior().sample(k_th, (int(n_init),)), float)
+    ll = np.asarray(
+        _pf_batch(
+            kind,
+            controller,
+            n_particles,
+            Gaussian(noise.sigma_obs),
+            jax.random.split(k_ll, th.shape[0]),
+            jnp.asarray(th, fdt),
+            jnp.asarray(tg, fdt),
+            jnp.asarray(ob, fdt),
+            noise.sigma_trans,
+        ),
+        float,
+    )
+    ll = np.where(np.isfinite(ll), ll, -np.inf)
+    if not np.isfinite(ll).any():
+        raise ValueError(
+            f"{kind.name}: every one of the {th.shape[0]} pilot draws has zero likelihood "
+            "estimate (the data are impossible under this type, or pmmh_particles is too small)"
+        )
+    w = np.exp(ll - ll.max())
+    w /= w.sum()
+    ess = float(1.0 / np.sum(w**2))
+    k_s, k_c = jax.random.split(k_c)
+    pw = jnp.asarray(w)
+    starts = th[np.asarray(jax.random.choice(k_s, th.shape[0], (n_chains,), p=pw))]
     cen = np.stack([_centred(th[:, j], s.period) for j, s in enumerate(specs)], 1)
     mean = w @ cen
     cov = (w[:, None] * (cen - mean)).T @ (cen - mean)
-    lo, hi = prior_box(kind)
-    cov = cov + np.diag((0.005 * (hi - lo)) ** 2)  # a collapsed bank has ~zero spread
+    cov = cov + np.diag((0.005 * (hi - lo)) ** 2)  # a pilot with one dominant draw
     d = kind.n_params
-    chol = np.linalg.cholesky((2.38**2 / d) * cov)
-    return th[idx], chol
+    chol_rw = np.linalg.cholesky((2.38**2 / d) * cov)
+    h = max(ess, 1.0) ** (-1.0 / (d + 4))  # Scott's factor
+    periodic = np.array([s.period is not None for s in specs])
+    per = np.where(periodic, hi - lo, 0.0)
+    grids = np.meshgrid(*[(-1.0, 0.0, 1.0) if pj else (0.0,) for pj in periodic], indexing="ij")
+    shifts = np.stack([g.ravel() for g in grids], 1) * per
+    q = _Mixture(
+        centres=jnp.asarray(th[np.asarray(jax.random.choice(k_c, th.shape[0], (256,), p=pw))], fdt),
+        chol=jnp.asarray(np.linalg.cholesky(h**2 * cov), fdt),
+        shifts=jnp.asarray(shifts, fdt),
+        lo=jnp.asarray(lo, fdt),
+        hi=jnp.asarray(hi, fdt),
+        periodic=jnp.asarray(periodic),
+        eps=0.1,
+    )
+    # the likelihood estimate's spread at the pilot's best draw (PMMH mixes when ≲ 2 nats)
+    best = th[np.argmax(w)]
+    rep = np.asarray(
+        _pf_batch(
+            kind,
+            controller,
+            n_particles,
+            Gaussian(noise.sigma_obs),
+            jax.random.split(k_sd, 16),
+            jnp.broadcast_to(jnp.asarray(best, fdt), (16, d)),
+            jnp.asarray(tg, fdt),
+            jnp.asarray(ob, fdt),
+            noise.sigma_trans,
+        ),
+        float,
+    )
+    info = {"pilot_ess": ess, "loglik_sd": float(np.std(rep[np.isfinite(rep)]))}
+    return starts, chol_rw, q, info
 
 
 # ---------------------------------------------------------------- the entry point
@@ -314,9 +438,9 @@ def sample_posterior(
     on_unconverged: str = "warn",
     target_accept: float = 0.9,
     dense_mass: bool = True,
-    pmmh_particles: int = 256,
+    pmmh_particles: int = 1024,
     pmmh_thin: int = 1,
-    bank_particles: int = 4000,
+    pmmh_independence: float = 0.5,
     controller: Controller = DEFAULT_CONTROLLER,
     progress_bar: bool = False,
 ) -> az.InferenceData:
@@ -332,13 +456,17 @@ def sample_posterior(
         method: ``"auto"`` (revolute/prismatic: NUTS on the collapsed program; free: NUTS
             on the full program's Gaussian path; fixed: ``"exact"``; latches: ``"pmmh"``),
             or one of ``"nuts"``, ``"pmmh"``, ``"exact"`` (fixed only).
-        n_init: prior draws behind the sampling-importance-resampling start (NUTS).
+        n_init: prior draws behind the sampling-importance-resampling start (NUTS) and
+            the pilot (PMMH: each weighted by one ``pmmh_particles`` filter run).
         nodes: configuration quadrature nodes of the collapsed likelihood.
         r_hat_max, min_ess: the convergence criteria (split r_hat, bulk ESS).
         on_unconverged: ``"warn"`` (:class:`UnconvergedWarning`) or ``"raise"``.
         target_accept, dense_mass: NUTS settings.
-        pmmh_particles: particles of PMMH's fixed-θ filter; pmmh_thin: keep every k-th.
-        bank_particles: particles of the bank that starts PMMH and scales its proposal.
+        pmmh_particles: particles of PMMH's fixed-θ filter (its log-likelihood estimate
+            should spread ≲ 2 nats at the posterior: ``attrs["pmmh_loglik_sd"]``; on 5
+            latch pushes 128 particles spread 10 nats, 1024 about 1.5); pmmh_thin: keep
+            every k-th; pmmh_independence: the probability of an independence move (the
+            pilot's kernel-density proposal) instead of a random-walk move.
 
     Returns:
         ``arviz.InferenceData`` (module docstring); ``idata.posterior.attrs`` holds
@@ -443,7 +571,12 @@ def sample_posterior(
         extra_attrs = {"num_divergent": int(np.sum(extra["diverging"]))}
         label = "nuts-collapsed"
     else:  # pmmh
-        th0, chol = _bank_start(kind, k_init, tg, ob, noise, num_chains, bank_particles, controller)
+        n_pf = _count(pmmh_particles, "pmmh_particles")
+        if not 0.0 <= float(pmmh_independence) <= 1.0:
+            raise ValueError(f"pmmh_independence must be in [0, 1]; got {pmmh_independence!r}")
+        th0, chol, q, info = _pmmh_pilot(
+            kind, k_init, tg, ob, noise, num_chains, _count(n_init, "n_init", 2), n_pf, controller
+        )
         lo, hi = prior_box(kind)
         periodic = np.array([s.period is not None for s in specs])
         fdt = jnp.result_type(float)
@@ -455,13 +588,15 @@ def sample_posterior(
             jnp.asarray(lo, fdt),
             jnp.asarray(hi, fdt),
             jnp.asarray(periodic),
+            q,
+            float(pmmh_independence),
         )
         thin = _count(pmmh_thin, "pmmh_thin")
         n_iter = num_warmup + num_samples * thin
-        ths, incs, accs = _pmmh_chains(
+        ths, incs, accs, inds = _pmmh_chains(
             kind,
             controller,
-            _count(pmmh_particles, "pmmh_particles"),
+            n_pf,
             Gaussian(noise.sigma_obs),
             n_iter,
             thin,
@@ -473,10 +608,15 @@ def sample_posterior(
         theta = np.asarray(ths, float)[:, keep][:, :num_samples]
         ll = np.asarray(incs, float)[:, keep][:, :num_samples]
         acc = np.asarray(accs)[:, num_warmup:]
+        ind = np.asarray(inds)[:, num_warmup:]
         stats = {"accepted": acc[:, ::thin][:, :num_samples]}
         extra_attrs = {
             "acceptance_rate": float(acc.mean()),
-            "pmmh_particles": int(pmmh_particles),
+            "acceptance_rate_random_walk": float(acc[~ind].mean()) if (~ind).any() else np.nan,
+            "acceptance_rate_independence": float(acc[ind].mean()) if ind.any() else np.nan,
+            "pmmh_particles": n_pf,
+            "pmmh_pilot_ess": info["pilot_ess"],
+            "pmmh_loglik_sd": info["loglik_sd"],
         }
         label = "pmmh"
 

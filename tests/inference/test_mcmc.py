@@ -265,50 +265,79 @@ def test_sample_posterior_prismatic_and_free_four_chains(data):
 
 
 @pytest.mark.slow
-def test_pmmh_latch_posterior_agrees_with_the_bank():
-    """Latches: PMMH on the fixed-θ filter, 4 chains, against a 20,000-particle bank."""
-    from mechppl.inference import ParticleBank
+def test_pmmh_latch_converges_to_the_importance_sampling_reference():
+    """Latches: PMMH (pilot, random walk + independence moves, 1024 particles), 4 chains,
+    converges and agrees with an independent IS² reference (``latch_oracle.py``).
 
-    mech = get_instance("table-3.3/latch-1-2")
-    tg = np.array([(0.12, -0.12), (0.12, 0.12), (-0.12, 0.12), (0.0, 0.12), (0.06, 0.06)])
-    noise = Noise(0.02, 0.01)
-    run = World(mech, noise=noise).run(jax.random.PRNGKey(5), tg)
-    obs = np.asarray(run.observations)
+    Measured before the pilot/independence proposal (random walk only, 128 particles, the
+    likelihood estimate spreading 10 nats): r_hat 1.91, chains stuck apart. Now (2026-12-17)
+    r_hat 1.005, bulk ESS 962 at 500 + 3000; here 300 + 2000 to keep the slow set short.
+    """
+    from latch_oracle import NOISE as LNOISE
+    from latch_oracle import REFERENCE, latch_data
+    from latch_oracle import TARGETS as LTARGETS
+
+    obs = latch_data()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UnconvergedWarning)
         idata = sample_posterior(
             "latch-1",
-            tg,
+            LTARGETS,
             obs,
-            noise,
+            LNOISE,
             key=jax.random.PRNGKey(0),
             num_warmup=300,
-            num_samples=1500,
-            pmmh_particles=128,
-            min_ess=100,
+            num_samples=2000,
         )
     a = idata.posterior.attrs
-    assert a["method"] == "pmmh" and 0.05 < a["acceptance_rate"] < 0.8
-    # measured: r_hat 1.91 at these settings (chains in different modes of the latch
-    # posterior); what must hold is that it is said, not silent
+    assert a["method"] == "pmmh" and 0.1 < a["acceptance_rate"] < 0.6
+    assert a["pmmh_loglik_sd"] < 2.0  # the estimate's spread PMMH needs (measured 1.13)
     warned = any(issubclass(w.category, UnconvergedWarning) for w in caught)
     assert warned == (a["converged"] == 0)
-    assert a["converged"] == 1 or a["r_hat_max"] > 1.01 or a["ess_bulk_min"] < 100
-    if not a["converged"]:
-        pytest.xfail(
-            f"PMMH unconverged here (r_hat {a['r_hat_max']:.2f}; measured: chains in "
-            "different modes, pooled r 0.33 against the bank's 0.40) — warned, not silent"
-        )
-    bank = ParticleBank(types=("latch-1",), n_particles=20_000, noise=noise)
-    st, _ = bank.run(jax.random.PRNGKey(1), tg, obs)
-    w = np.exp(np.asarray(st.types[0].log_w, float))
-    th_b = np.asarray(st.types[0].theta, float)
+    assert a["converged"] == 1 and a["r_hat_max"] <= 1.01 and a["ess_bulk_min"] >= 400
     th = posterior_theta(idata, "latch-1")
     for j, s in enumerate(param_specs("latch-1")):
         m, sd = circular_mean_sd(th[:, j], s.period)
-        if s.period is None:
-            mb = w @ th_b[:, j]
-        else:
-            mb = np.angle(w @ np.exp(1j * th_b[:, j]))
-            m = np.angle(np.exp(1j * m))
-        assert abs(m - mb) < max(0.5 * sd, 0.01), s.name
+        se = math.hypot(sd / math.sqrt(a[f"ess_bulk_{s.name}"]), REFERENCE["se"][j])
+        assert abs(m - REFERENCE["mean"][j]) < 4 * se, s.name
+        assert sd == pytest.approx(REFERENCE["sd"][j], rel=0.15), s.name
+    # the log-likelihood group is the filter's per-step estimate at each draw
+    ll = idata.log_likelihood["obs"].values
+    assert ll.shape == (4, 2000, 5) and np.isfinite(ll).all()
+
+
+def test_pmmh_independence_proposal_density_is_its_draws_density():
+    """The independence move's q (kernel density wrapped over the angle's period, plus
+    10 % prior) is the density of its draws: E_q[1_box(θ) / q(θ)] = the box's volume, and
+    the draws' mass in one half of a wrapped angle matches ∫ q there (a grid integral)."""
+    from mechppl.inference.mcmc import _Mixture, _mixture_draw, _mixture_log_q
+
+    lo, hi = np.array([0.0, -math.pi]), np.array([1.0, math.pi])
+    rng = np.random.default_rng(0)
+    # centres near the angle's edge at ±π, so the wrapped images carry real mass
+    centres = np.c_[rng.uniform(0.1, 0.9, 32), rng.uniform(2.6, math.pi, 32)]
+    q = _Mixture(
+        centres=jnp.asarray(centres),
+        chol=jnp.asarray(np.linalg.cholesky(np.array([[0.02, 0.01], [0.01, 0.3]]))),
+        shifts=jnp.asarray([[0.0, -2 * math.pi], [0.0, 0.0], [0.0, 2 * math.pi]]),
+        lo=jnp.asarray(lo),
+        hi=jnp.asarray(hi),
+        periodic=jnp.asarray([False, True]),
+        eps=0.1,
+    )
+    draws = jax.vmap(lambda k: _mixture_draw(k, q))(jax.random.split(jax.random.PRNGKey(0), 40_000))
+    lq = jax.vmap(lambda t: _mixture_log_q(q, t))(draws)
+    d = np.asarray(draws)
+    inside = (d[:, 0] >= 0) & (d[:, 0] <= 1)
+    assert np.all((d[:, 1] >= -math.pi) & (d[:, 1] <= math.pi))  # the angle is wrapped
+    ratio = np.where(inside, np.exp(-np.asarray(lq, float)), 0.0)
+    vol = 2 * math.pi
+    assert ratio.mean() == pytest.approx(vol, abs=4 * float(ratio.std()) / math.sqrt(ratio.size))
+    # mass with angle < 0 (reached only through the wrap) against the grid integral of q
+    g0, g1 = np.meshgrid(np.linspace(0, 1, 201), np.linspace(-math.pi, 0, 401), indexing="ij")
+    pts = jnp.asarray(np.c_[g0.ravel(), g1.ravel()])
+    dens = np.exp(np.asarray(jax.vmap(lambda t: _mixture_log_q(q, t))(pts))).reshape(g0.shape)
+    mass = np.trapezoid(np.trapezoid(dens, g1[0], axis=1), g0[:, 0])
+    frac = np.mean(inside & (d[:, 1] < 0))
+    assert frac == pytest.approx(mass, abs=4 * math.sqrt(mass * (1 - mass) / d.shape[0]) + 1e-3)
+    assert mass > 0.1  # the wrapped images matter here

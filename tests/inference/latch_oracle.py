@@ -1,0 +1,110 @@
+"""An independent reference for the latch posterior and evidence: importance sampling over θ
+from the prior with an unbiased particle-filter likelihood per draw (IS², Tran et al. 2013).
+
+Each of M prior draws θ_i gets one fresh ``fixed_theta_log_lik`` estimate ℓ̂_i (1024
+particles: the estimate spreads about 1 nat at the posterior); w_i ∝ exp ℓ̂_i are consistent
+posterior weights and mean_i exp ℓ̂_i is an unbiased estimate of p(o | latch-1). It shares
+no code with ``sample_posterior``'s pilot, proposal or chains — only the model's filter.
+
+The data: 5 pushes of ``table-3.3/latch-1-2`` (``World`` seed 5, ``Noise(0.02, 0.01)``),
+the case where the random-walk PMMH of the first try reached r_hat 1.91.
+
+    python tests/inference/latch_oracle.py            # ~4 min on 2 cores: prints REFERENCE
+    python tests/inference/latch_oracle.py --spread   # the estimate's SD per particle count
+
+REFERENCE below is two such runs pooled (prior keys 7 and 11; 16,384 + 32,768 draws);
+the standard errors are from 8 random blocks of the pooled draws (2026-12-17).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mechppl.models import Noise, World, get_instance
+from mechppl.models.collapsed import fixed_theta_log_lik, prior_box
+
+TARGETS = np.array([(0.12, -0.12), (0.12, 0.12), (-0.12, 0.12), (0.0, 0.12), (0.06, 0.06)])
+NOISE = Noise(0.02, 0.01)
+
+#: posterior mean, SD and se of the mean of (r, alpha_L, beta_L); log Z ± se [nats]
+REFERENCE = {
+    "mean": (0.4460, 0.0781, 0.1144),
+    "sd": (0.2168, 0.1052, 0.0212),
+    "se": (0.0063, 0.0035, 0.00044),
+    "log_z": 17.584,
+    "log_z_se": 0.023,
+    "ess": 769,
+}
+
+
+def latch_data():
+    mech = get_instance("table-3.3/latch-1-2")
+    run = World(mech, noise=NOISE).run(jax.random.PRNGKey(5), TARGETS)
+    return np.asarray(run.observations, float)
+
+
+def is2(seed: int, m: int, n_particles: int = 1024):
+    """(θ (m, 3), ℓ̂ (m,)): prior draws and one likelihood estimate each."""
+    obs = latch_data()
+    lo, hi = prior_box("latch-1")
+    th = lo + (hi - lo) * np.asarray(jax.random.uniform(jax.random.PRNGKey(seed), (m, 3)))
+    f = jax.jit(
+        lambda ks, ts: jax.lax.map(
+            lambda kt: fixed_theta_log_lik(
+                "latch-1", kt[0], kt[1], TARGETS, obs, NOISE, n_particles=n_particles
+            ).sum(),
+            (ks, ts),
+            batch_size=128,
+        )
+    )
+    ll = np.asarray(f(jax.random.split(jax.random.PRNGKey(seed + 100), m), jnp.asarray(th)))
+    return th, np.where(np.isfinite(ll), ll, -np.inf)
+
+
+def summary(th, ll):
+    w = np.exp(ll - ll.max())
+    w /= w.sum()
+    m = w @ th
+    log_z = float(np.log(np.mean(np.exp(ll - ll.max()))) + ll.max())
+    return m, np.sqrt(w @ (th - m) ** 2), float(1 / np.sum(w**2)), log_z
+
+
+def spread(theta, n_particles: int, repeats: int = 64) -> float:
+    """SD [nats] of Σ_t log p̂(o_t | o_<t, θ) over ``repeats`` independent filter runs."""
+    obs = latch_data()
+    f = jax.jit(
+        jax.vmap(
+            lambda k: fixed_theta_log_lik(
+                "latch-1", k, jnp.asarray(theta), TARGETS, obs, NOISE, n_particles=n_particles
+            ).sum()
+        )
+    )
+    return float(np.std(np.asarray(f(jax.random.split(jax.random.PRNGKey(2), repeats)))))
+
+
+if __name__ == "__main__":
+    import sys
+
+    if "--spread" in sys.argv:  # at the reference's posterior mean
+        for n in (128, 512, 1024, 2048):
+            print(n, "particles: SD", round(spread(REFERENCE["mean"], n), 2), "nats")
+        raise SystemExit
+    parts = [is2(7, 16_384), is2(11, 32_768)]
+    th = np.concatenate([p[0] for p in parts])
+    ll = np.concatenate([p[1] for p in parts])
+    m, s, ess, lz = summary(th, ll)
+    blocks = np.array_split(np.random.default_rng(0).permutation(len(ll)), 8)
+    bm = np.array([summary(th[b], ll[b])[0] for b in blocks])
+    bz = np.array([summary(th[b], ll[b])[3] for b in blocks])
+    print(
+        {
+            "mean": m.round(4).tolist(),
+            "sd": s.round(4).tolist(),
+            "se": (bm.std(0, ddof=1) / np.sqrt(8)).round(5).tolist(),
+            "log_z": round(lz, 3),
+            "log_z_se": round(float(bz.std(ddof=1) / np.sqrt(8)), 3),
+            "ess": round(ess),
+        }
+    )
