@@ -17,6 +17,12 @@ compile included) and warm (a second call with a new key, same shapes):
   proposal="adapted").run`` — one filter pass, log Ẑ.
 
 The exact log Z of the quadrature filter is printed beside the three for reference.
+
+Latches (``--types ...,latch-1``): ``sample_posterior`` runs PMMH (1024-particle fixed-θ
+filter, pilot + independence moves) and nested sampling uses the same filter (``--latch-live``
+live points, 2 keys); each is run once (cold: compile included — a latch run is long
+enough that compile is a small part), and the bank baseline is the bootstrap bank (the
+adapted proposal has no latch form). No exact log Z: "—".
 """
 
 from __future__ import annotations
@@ -61,6 +67,7 @@ def main(argv=None):
     ap.add_argument("--num-warmup", type=int, default=500)
     ap.add_argument("--n-live", type=int, default=200)
     ap.add_argument("--particles", type=int, default=10_000)
+    ap.add_argument("--latch-live", type=int, default=50)
     args = ap.parse_args(argv)
     types = tuple(args.types.split(","))
     obs = np.asarray(
@@ -73,13 +80,17 @@ def main(argv=None):
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, jax {jax.__version__}"
     )
     print(f"# data table-3.3/{args.data}, {len(TARGETS)} pushes, {NOISE}")
-    qf = QuadratureFilter(tuple(t for t in types), noise=NOISE)
-    st, _ = run_filter(qf, jax.random.PRNGKey(0), TARGETS, obs)
-    lz_q = np.asarray(qf.log_evidence(st), float)
+    closed = tuple(t for t in types if not t.startswith("latch"))
+    lz_q = dict.fromkeys(types, np.nan)
+    if closed:
+        qf = QuadratureFilter(closed, noise=NOISE)
+        st, _ = run_filter(qf, jax.random.PRNGKey(0), TARGETS, obs)
+        lz_q.update(zip(closed, np.asarray(qf.log_evidence(st), float), strict=True))
     rows = []
-    for h, kind in enumerate(types):
+    for kind in types:
+        latch = kind.startswith("latch")
         nuts, ns, bank = [], [], []
-        for rep in range(2):  # cold, warm
+        for rep in range(1 if latch else 2):  # cold, warm
             key = jax.random.PRNGKey(rep)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -95,23 +106,25 @@ def main(argv=None):
                 )
             a = idata.log_likelihood.attrs
             nuts.append((t_n, a["method"], a["r_hat_max"], a["ess_bulk_min"], a["converged"]))
-            res, t_s = _timed(log_evidence, kind, TARGETS, obs, NOISE, key=key, n_live=args.n_live)
+            n_live = args.latch_live if latch else args.n_live
+            res, t_s = _timed(log_evidence, kind, TARGETS, obs, NOISE, key=key, n_live=n_live)
             ns.append((t_s, res.log_z, res.se, res.method))
+            proposal = "bootstrap" if latch else "adapted"
             b = ParticleBank(
-                types=(kind,), n_particles=args.particles, noise=NOISE, proposal="adapted"
+                types=(kind,), n_particles=args.particles, noise=NOISE, proposal=proposal
             )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 (bst, _), t_b = _timed(_bank_run, b, key, obs)
             bank.append((t_b, float(np.asarray(b.log_evidence(bst))[0])))
-        rows.append((kind, lz_q[h], nuts, ns, bank))
-        n, s, b = nuts[1], ns[1], bank[1]
+        rows.append((kind, lz_q[kind], nuts, ns, bank))
+        n, s, b = nuts[-1], ns[-1], bank[-1]
         print(
-            f"{kind}: NUTS ({n[1]}) cold {nuts[0][0]:.2f} s warm {n[0]:.2f} s "
+            f"{kind}: {n[1]} cold {nuts[0][0]:.2f} s warm {n[0] if not latch else np.nan:.2f} s "
             f"r_hat {n[2]:.3f} ESS {n[3]:.0f} converged {bool(n[4])} | nested ({s[3]}) cold "
             f"{ns[0][0]:.2f} s warm {s[0]:.2f} s log Z {s[1]:.2f} ± {s[2]:.2f} | bank "
             f"(baseline) cold {bank[0][0]:.2f} s warm {b[0] * 1e3:.0f} ms log Z {b[1]:.2f} "
-            f"| exact {lz_q[h]:.2f}",
+            f"| exact {lz_q[kind]:.2f}",
             flush=True,
         )
     print(
@@ -120,12 +133,14 @@ def main(argv=None):
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for kind, q, nuts, ns, bank in rows:
-        n, s, b = nuts[1], ns[1], bank[1]
+        n, s, b = nuts[-1], ns[-1], bank[-1]
         conv = "" if n[4] else " (not converged)"
+        warm = (lambda v: "—") if len(nuts) == 1 else (lambda v: f"{v:.1f}")
+        exact = "—" if np.isnan(q) else f"{q:.2f}"
         print(
-            f"| {kind} | {nuts[0][0]:.1f} / {n[0]:.1f} | {n[2]:.3f}, {n[3]:.0f}{conv} | "
-            f"{ns[0][0]:.1f} / {s[0]:.1f} | {s[1]:.2f} ± {s[2]:.2f} | "
-            f"{bank[0][0]:.1f} / {b[0]:.2f} | {b[1]:.2f} | {q:.2f} | {n[0] / b[0]:.0f}× |"
+            f"| {kind} ({n[1]}) | {nuts[0][0]:.1f} / {warm(n[0])} | {n[2]:.3f}, {n[3]:.0f}{conv} "
+            f"| {ns[0][0]:.1f} / {warm(s[0])} | {s[1]:.2f} ± {s[2]:.2f} | "
+            f"{bank[0][0]:.1f} / {b[0]:.2f} | {b[1]:.2f} | {exact} | {n[0] / b[0]:.0f}× |"
         )
 
 

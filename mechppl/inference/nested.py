@@ -364,8 +364,8 @@ def log_evidence(
     n_slice: int = 8,
     dlogz: float = 0.01,
     nodes: int = DEFAULT_NODES,
-    n_particles: int = 256,
-    n_keys: int = 4,
+    n_particles: int = 1024,
+    n_keys: int = 2,
     controller: Controller = DEFAULT_CONTROLLER,
 ) -> NestedResult:
     """log p(o_1:T | m) of one mechanism type by nested sampling, with its error bar.
@@ -378,7 +378,12 @@ def log_evidence(
         nodes: quadrature nodes of the collapsed likelihood (revolute, prismatic).
         n_particles, n_keys: latches — particles of the fixed-θ filter and independent
             runs (one common-random-number key each); the result pools them (log-mean-exp)
-            and its se combines the runs' spread with their volume error.
+            and its se combines the runs' spread with their volume error (one key: the
+            volume error alone — the key-to-key spread is then not in the error bar).
+            The filter's log-likelihood estimate must spread ≲ 1–2 nats at the
+            posterior, or a common-random-number likelihood field's integral is biased
+            low: on 5 latch pushes (n_live 50) 256 particles gave log Z 13.7 and 1024
+            gave 17.1 against the IS² reference 17.58 ± 0.02 (docs/analysis.md).
 
     Returns:
         :class:`NestedResult` (free, fixed: the closed form, ``method="exact"``).
@@ -404,6 +409,9 @@ def log_evidence(
     if kind.name in COLLAPSIBLE:
         f = _CollapsedLogLik(kind, tg, ob, noise, nodes, controller)
         return nested_sampling(f, lo, hi, key, periodic=periodic, **opts)
+    for name, v in (("n_keys", n_keys), ("n_particles", n_particles)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1; got {v!r}")
     runs = []
     for i, k in enumerate(jax.random.split(key, int(n_keys))):
         seed = int(jax.random.randint(jax.random.fold_in(k, i), (), 0, 2**31 - 1))
@@ -411,7 +419,7 @@ def log_evidence(
         runs.append(nested_sampling(f, lo, hi, k, periodic=periodic, **opts))
     lzs = np.array([r.log_z for r in runs])
     pooled = float(logsumexp(jnp.asarray(lzs)) - math.log(len(runs)))
-    spread = float(np.std(lzs, ddof=1) / math.sqrt(len(runs))) if len(runs) > 1 else np.inf
+    spread = float(np.std(lzs, ddof=1) / math.sqrt(len(runs))) if len(runs) > 1 else 0.0
     vol = float(np.sqrt(np.mean([r.se**2 for r in runs]) / len(runs)))
     best = max(runs, key=lambda r: r.log_z)
     return NestedResult(

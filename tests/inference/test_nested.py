@@ -3,6 +3,7 @@ the quadrature filter and the particle bank."""
 
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import jax
@@ -13,7 +14,6 @@ from smc_oracles import prismatic_log_z
 from test_mcmc import NOISE, TARGETS, dataset
 
 from mechppl.inference.nested import log_evidence, nested_sampling
-from mechppl.models import Noise, World, get_instance
 
 
 def _gauss(theta, s):
@@ -82,19 +82,26 @@ def test_three_routes_agree_on_the_issue_revolute():
 
 
 @pytest.mark.slow
-def test_nested_latch_against_the_bank():
-    """Latches: nested sampling on the fixed-θ filter (common random numbers) beside a
-    bank of 20,000 particles (8 replicates)."""
+def test_nested_latch_against_the_importance_sampling_reference_and_the_bank():
+    """Latches: nested sampling on the fixed-θ filter (1024 particles, common random
+    numbers, 2 keys) against the IS² reference (``latch_oracle.py``, 17.58 ± 0.02) and a
+    20,000-particle bank (8 replicates). Measured (2026-12-17, one key, n_live 50): 17.15
+    at 1024 particles, 13.70 at 256 — a rough likelihood field biases log Z low, so the
+    particle count matters more than n_live (docs/analysis.md)."""
+    from latch_oracle import NOISE as LNOISE
+    from latch_oracle import REFERENCE, latch_data
+    from latch_oracle import TARGETS as LTARGETS
+
     from mechppl.inference import ParticleBank
     from mechppl.inference.evidence import replicate_evidence
 
-    mech = get_instance("table-3.3/latch-1-2")
-    tg = np.array([(0.12, -0.12), (0.12, 0.12), (-0.12, 0.12), (0.0, 0.12), (0.06, 0.06)])
-    noise = Noise(0.02, 0.01)
-    obs = np.asarray(World(mech, noise=noise).run(jax.random.PRNGKey(5), tg).observations)
-    ns = log_evidence(
-        "latch-1", tg, obs, noise, key=jax.random.PRNGKey(0), n_live=60, n_particles=64, n_keys=2
+    obs = latch_data()
+    ns = log_evidence("latch-1", LTARGETS, obs, LNOISE, key=jax.random.PRNGKey(0), n_live=50)
+    assert ns.method == "nested-pf" and 0.05 < ns.se < 1.0
+    assert abs(ns.log_z - REFERENCE["log_z"]) < 3 * math.hypot(ns.se, REFERENCE["log_z_se"])
+    bank = ParticleBank(types=("latch-1",), n_particles=20_000, noise=LNOISE)
+    est = replicate_evidence(bank, jax.random.PRNGKey(2), LTARGETS, obs, n_replicates=8)
+    assert abs(float(est.log_z[0]) - REFERENCE["log_z"]) < 4 * math.hypot(
+        float(est.se[0]), REFERENCE["log_z_se"]
     )
-    bank = ParticleBank(types=("latch-1",), n_particles=20_000, noise=noise)
-    est = replicate_evidence(bank, jax.random.PRNGKey(2), tg, obs, n_replicates=8)
-    assert abs(ns.log_z - est.log_z[0]) < 3 * np.hypot(ns.se, est.se[0]) + 0.3
+    assert abs(ns.log_z - float(est.log_z[0])) < 3 * math.hypot(ns.se, float(est.se[0]))
