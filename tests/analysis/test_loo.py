@@ -113,9 +113,10 @@ def test_tangent_revolute_nuts_loo_beside_the_grid():
 
     (_, near), (_, far) = tangent_rows()
     for df in (near, far):
-        for n in ("free", "fixed"):
-            assert df.loc[n, "elpd_loo"] == pytest.approx(df.loc[n, "log_evidence"], abs=1e-6)
-            assert df.loc[n, "exact_loo"] == pytest.approx(df.loc[n, "log_evidence"], abs=1e-6)
+        for n in ("free", "fixed"):  # equal up to float32 rounding of sums of ~500 nats
+            ev = df.loc[n, "log_evidence"]
+            assert df.loc[n, "elpd_loo"] == pytest.approx(ev, rel=1e-6, abs=1e-6)
+            assert df.loc[n, "exact_loo"] == pytest.approx(ev, rel=1e-6, abs=1e-6)
         for n in ("revolute", "prismatic"):
             if abs(df.loc[n, "elpd_loo"] - df.loc[n, "exact_loo"]) > 0.3:
                 assert df.loc[n, "pareto_k_max"] > 0.7, df
