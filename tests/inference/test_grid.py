@@ -300,24 +300,29 @@ def test_grid_nominal_handles_match_model_step(f33):
             for r, i in enumerate(g.pairs):
                 m = f33.hypotheses[i]
                 cfg, _ = f33.cells(i)
-                ref = handles(
-                    m.kind,
-                    np.asarray(m.theta),
-                    nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(tg)),
-                )
+                # padded to 256 rows as in _reference_transitions (rows are independent), so
+                # the model step reuses test_pair_evidence_against_numpy_scipy's compile
+                n = cfg.shape[0]
+                pad = np.concatenate([cfg, np.repeat(cfg[:1], max(0, 256 - n), axis=0)])
+                nxt = nominal_step(m.kind, np.asarray(m.theta), pad, np.asarray(tg))[:n]
+                ref = handles(m.kind, np.asarray(m.theta), nxt)
                 np.testing.assert_allclose(fast[r, : len(cfg)], np.asarray(ref), atol=1e-5)
 
 
-def test_type_evidence_with_a_zero_prior_type_is_finite():
+def test_type_evidence_with_a_zero_prior_type_is_finite(tiny):
     """A type whose pairs all have prior 0 gets its within-type pairs weighted uniformly:
-    its type evidence is the plain pair evidence, never NaN (review finding)."""
-    filt = GridFilter(TABLE_3_2, prior=[1, 0, 1, 1, 1, 1])
-    ref = GridFilter(TABLE_3_2)
+    its type evidence is the plain pair evidence, never NaN (review finding). On the tiny
+    space (free, fixed, prismatic; one pair per type, as in Table 3.2) with fixed's prior 0:
+    the reference is the tiny fixture, whose update the other tests have compiled."""
+    filt = GridFilter(
+        tiny.hypotheses, noise=tiny.noise, resolution=0.15, margin=0.0, prior=[1, 0, 1]
+    )
+    assert filt.sizes.tolist() == tiny.sizes.tolist()  # the same cells as the reference
     o = jnp.array([0.11, 0.01])
     t = jnp.array([0.12, 0.0])
     s = filt.update(KEY, filt.init(KEY), t, o)
-    s_ref = ref.update(KEY, ref.init(KEY), t, o)
+    s_ref = tiny.update(KEY, tiny.init(KEY), t, o)
     got = np.asarray(filt.type_log_evidence(s))
     assert np.all(np.isfinite(got))
-    np.testing.assert_allclose(got, np.asarray(ref.type_log_evidence(s_ref)), rtol=1e-6)
+    np.testing.assert_allclose(got, np.asarray(tiny.type_log_evidence(s_ref)), rtol=1e-6)
     assert float(filt.posterior(s)[1]) == 0.0
