@@ -120,12 +120,12 @@ _obs = st.tuples(_coordinate(), _coordinate())
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    table=st.sampled_from(["3.2", "3.3"]),
-    steps=st.lists(st.tuples(_target, _obs), min_size=1, max_size=3),
-)
-def test_posterior_is_a_distribution_under_any_observation(filters, table, steps):
-    f = filters[table]
+@given(steps=st.lists(st.tuples(_target, _obs), min_size=1, max_size=3))
+def test_posterior_is_a_distribution_under_any_observation(filters, steps):
+    # Table 3.3 only: it holds every type of Table 3.2 (and more ties: the old form summed
+    # to 4 there, 2 on Table 3.2), and each table's filter is a compile of its own; the
+    # Table 3.2 case of the report is test_reported_case_ties_share_the_mass (slow)
+    f = filters["3.3"]
     s = f.init(KEY)
     for target, obs in steps:
         s = _quiet_update(f, s, target, obs)
