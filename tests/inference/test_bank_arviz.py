@@ -28,7 +28,7 @@ from mechppl.models import World, get_instance, get_noise
 NOISE = get_noise("thesis-ch5")
 TARGETS = np.array([[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.12]])
 N = 2000
-R = 4
+R = 8  # test_smc.py's REPS: a worker that runs both files compiles this vmapped scan once
 
 
 def _obs(instance, seed=7):

@@ -54,6 +54,14 @@ def bank():
     return ParticleBank(n_particles=N)  # free, fixed, revolute, prismatic, latch-1
 
 
+def _one_run(bank, key, obs):
+    """One bank run: replicate 0 of ``run_replicates`` (own key, independent of the
+    ``reps`` fixture's runs), the REPS-replicate run the fixture compiled; a second compile
+    of the bank's scan (``bank.run``) would cost as much as this file's tests."""
+    state, _ = bank.run_replicates(key, TARGETS, obs, REPS)
+    return jax.tree.map(lambda a: a[0], state)
+
+
 @pytest.fixture(scope="module")
 def reps(bank):
     """Replicate runs (REPS vmapped banks) on data from two true mechanisms, two seeds."""
@@ -121,12 +129,14 @@ def test_oracle_cache_hits_on_this_files_data():
 
 def test_latch_first_step_matches_numpy_importance_sampling(bank, reps):
     # latch-1 after T = 1: the bank's replicates vs plain importance sampling from the
-    # prior through the independent NumPy model (2e5 iid paths); 4 joint se + 0.03 nats
+    # prior through the independent NumPy model (1e5 iid paths); 4 joint se + 0.03 nats.
+    # The joint se is the bank's (0.066 here) with the reference's (0.028 at 1e5, 0.020 at
+    # 2e5): the bound is 0.32 nats either way, so the cheaper reference loses nothing
     obs, lz, _ = reps["table-3.2/revolute"]
     h = bank.hypothesis_names.index("latch-1")
     pooled, se = pooled_log_evidence(lz[:, 0, :])
     ref, ref_se = npref.importance_log_evidence(
-        np.random.default_rng(0), "latch-1", TARGETS[:1], obs[:1], ST, SO, 200_000
+        np.random.default_rng(0), "latch-1", TARGETS[:1], obs[:1], ST, SO, 100_000
     )
     assert abs(pooled[h] - ref) < 4 * math.hypot(se[h], ref_se) + 0.03
 
@@ -243,7 +253,7 @@ def test_error_bars_single_run_and_replicates(bank, reps):
     table = evidence_table(est)
     assert table.splitlines()[1].startswith("revolute")
     # single-run Lee–Whiteley se is within a factor 4 of the replicate spread of log Ẑ
-    state, _ = bank.run(jax.random.key(9), TARGETS, obs)
+    state = _one_run(bank, jax.random.key(9), obs)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         se1 = single_run_log_evidence_se(bank, state)
@@ -319,7 +329,7 @@ def test_bad_input():
 
 def test_estimates_and_arviz(bank, reps):
     obs = reps["table-3.2/revolute"][0]
-    state, _ = bank.run(jax.random.key(3), TARGETS, obs)
+    state = _one_run(bank, jax.random.key(3), obs)
     mech, x, w = bank.map_particle(state)
     assert mech.kind.name == "revolute" and 0 < w <= 1
     mean = bank.posterior_mean(state)
