@@ -151,7 +151,6 @@ def test_absurd_noise_is_refused(field):
 
 
 # ------------------------------------------------------------- posterior property test
-_T3 = np.array([[0.12, 0.0], [0.0, 0.12], [-0.12, -0.12]])
 _coord = st.one_of(
     st.just(0.0),
     st.builds(
@@ -160,7 +159,7 @@ _coord = st.one_of(
         st.floats(-9.0, 7.0, allow_nan=False),
     ),
 )
-_obs = st.lists(st.tuples(_coord, _coord), min_size=3, max_size=3)
+_obs = st.lists(st.tuples(_coord, _coord), min_size=4, max_size=4)
 _offset = st.sampled_from([0.0, 1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e7])
 
 
@@ -184,12 +183,14 @@ def test_property_posterior_is_a_distribution(dtype, sigma_obs, obs, offset, see
     float32 and float64, at the smallest accepted σ_obs: the type posterior is finite,
     non-negative and sums to one (1e-5 float32, 1e-12 float64), the log evidences and best
     log-likelihoods are never NaN, and a step observed more than 3 m + 6 σ_obs from the
-    origin (beyond every particle's reach) is flagged and warned."""
-    b = ParticleBank(n_particles=64, noise=Noise(0.1, sigma_obs), dtype=dtype)
+    origin (beyond every particle's reach) is flagged and warned. At float32 and σ_obs =
+    0.01 m the bank is the module's (500 particles, the same four targets): its compiled
+    run serves every example."""
+    b = ParticleBank(n_particles=500, noise=Noise(0.1, sigma_obs), dtype=dtype)
     o = np.asarray(obs, dtype=float) + offset
     with jax.enable_x64(dtype == "float64"), warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always", NoHypothesisExplainsData)
-        s, tr = b.run(jax.random.key(seed), _T3, o)
+        s, tr = b.run(jax.random.key(seed), TARGETS, o)
         post = np.asarray(b.posterior(s), dtype=float)
         lz = np.asarray(tr.log_evidence, dtype=float)
         best = np.asarray(tr.best_log_lik, dtype=float)
