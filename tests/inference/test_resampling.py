@@ -129,20 +129,25 @@ def test_cdf_is_monotone_and_flat_at_zeros(sparse_1e6):
 @pytest.mark.parametrize("name", list(RESAMPLERS))
 def test_no_zero_weight_ancestor_at_1e6(sparse_1e6, name):
     # issue #8: before the fix each call returned ~45 dead ancestors (systematic,
-    # stratified, multinomial) and ~0.3 (residual) at this size; now none, over 20 keys
+    # stratified, multinomial) and ~0.3 (residual) at this size; now none, over K keys:
+    # 8 see the first three's ~45 per call many times over; residual keeps 20 (~6 expected
+    # before the fix, P(missed) ~ e^-6; 8 keys would miss it with P ~ e^-2.4). Each key is
+    # a 1e6-particle resampling, so K is most of this test's time
     w = jnp.asarray(sparse_1e6)
     m = w.shape[0]
     f = RESAMPLERS[name]
-    keys = jax.random.split(jax.random.key(11), 20)
+    K = 20 if name == "residual" else 8
+    keys = jax.random.split(jax.random.key(11), K)
     anc = np.asarray(jax.jit(jax.vmap(lambda k, ww: f(k, ww, m), in_axes=(0, None)))(keys, w))
-    assert anc.shape == (20, m) and anc.min() >= 0 and anc.max() < m
+    assert anc.shape == (K, m) and anc.min() >= 0 and anc.max() < m
     assert np.count_nonzero(sparse_1e6[anc] == 0) == 0
     # and the live particles still get their share: copies of the heaviest 100 within
-    # 5 Poisson se of n w (all four schemes are at most as variable as multinomial)
+    # 5 Poisson se of n w (all four schemes are at most as variable as multinomial); the
+    # se of the mean over K keys is sqrt(n w / K)
     top = np.argsort(sparse_1e6)[-100:]
     cnt = np.stack([np.bincount(a, minlength=m)[top] for a in anc])
     expect = m * sparse_1e6[top].astype(float)
-    assert np.all(np.abs(cnt.mean(0) - expect) < 5 * np.sqrt(expect / 20) + 0.5)
+    assert np.all(np.abs(cnt.mean(0) - expect) < 5 * np.sqrt(expect / K) + 0.5)
 
 
 def test_uniform_rounding_up_to_one_takes_a_live_particle():
@@ -191,8 +196,11 @@ def _jit_systematic_u(n):
 _jit_cdf = jax.jit(_cdf)
 
 
+# 20 examples (was 40): every new (scheme, shape) pair is a compile, most of the time here;
+# the extreme cases stay deterministic above (1e6 weights 99 % zero, the float32 cumsum
+# end, u0 rounding up to 1), and derandomize keeps the drawn examples fixed
 @settings(
-    max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=20, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
 @given(
     shape=st.sampled_from(_SHAPES),
