@@ -1,5 +1,7 @@
 """The compliant controller (SPEC §2) and the latch catch behaviours (SPEC §3)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -65,12 +67,21 @@ def test_closed_forms_against_geometry():
     np.testing.assert_allclose(h, expect, atol=1e-5)
 
 
+@functools.cache
+def _jitted(mech):
+    """``mech.step`` and ``mech.handle`` jitted, once per mechanism for this file's tests.
+    Called eagerly, every latch step traces and compiles its sub-step loop anew (~1-3 s a
+    step on the test host); jitted, the same step compiles once and runs in microseconds."""
+    return jax.jit(mech.step), jax.jit(mech.handle)
+
+
 def _path(mech, targets):
+    step, handle = _jitted(mech)
     x = mech.start()
     out = []
     for t in targets:
-        x = mech.step(x, jnp.asarray(t, dtype=jnp.float32))
-        out.append(np.asarray(mech.handle(x)))
+        x = step(x, jnp.asarray(t, dtype=jnp.float32))
+        out.append(np.asarray(handle(x)))
     return np.array(out)
 
 
@@ -126,9 +137,10 @@ def test_latch_relatches_through_the_mouth():
     path = _path(mech, [(0.0, -0.12), (0.0, 0.12)])
     np.testing.assert_allclose(path[0], [0.0, -0.10], atol=1e-4)
     np.testing.assert_allclose(path[1], [0.0, 0.0], atol=1e-4)
+    step, _ = _jitted(mech)
     x = mech.start()
     for t in [(0.0, -0.12), (0.0, 0.12)]:
-        x = mech.step(x, jnp.asarray(t, dtype=jnp.float32))
+        x = step(x, jnp.asarray(t, dtype=jnp.float32))
     assert bool(mech.kind.in_catch(mech.theta_array, x))
 
 
