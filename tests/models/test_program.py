@@ -1,5 +1,6 @@
 """The NumPyro programs (SPEC §5): datasets by Predictive, log density by hand."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -61,8 +62,11 @@ def test_log_density_latch_and_fixed(key):
     )
     ref = np.log(1 / 0.75) + np.log(1 / (2 * np.pi)) + np.log(1 / 0.10)
     x_prev = np.asarray(mech.start())
+    # the model's step, jitted: eager, each latch step traces and compiles its sub-step
+    # loop anew (seconds a call); jitted it compiles once for the three steps
+    step = jax.jit(LATCH1.step)
     for x, o, t in zip(xs, obs, TARGETS, strict=True):
-        nom = np.asarray(LATCH1.step(jnp.asarray(th), jnp.asarray(x_prev), jnp.asarray(t)))
+        nom = np.asarray(step(jnp.asarray(th), jnp.asarray(x_prev), jnp.asarray(t)))
         scale = np.array([NOISE.sigma_trans / (th[0] + nom[1]), NOISE.sigma_trans])
         ref += stats.norm(nom, scale).logpdf(x).sum()
         ref += (
