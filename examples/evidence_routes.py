@@ -74,10 +74,14 @@ def main(argv=None):
     ap.add_argument("--is2-draws", type=int, default=4096)
     ap.add_argument("--latch-live", type=int, default=50)
     ap.add_argument("--latch-keys", type=int, default=1, help="nested sampling's CRN keys")
+    ap.add_argument("--worlds", default=",".join(w.split("/")[1] for w in WORLDS))
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     rows = []
+    chosen = [f"table-3.3/{n}" for n in args.worlds.split(",")]
     for w, world in enumerate(WORLDS):
+        if world not in chosen:
+            continue
         obs = np.asarray(
             World(get_instance(world), noise=NOISE).run(jax.random.PRNGKey(3), TARGETS).observations
         )
@@ -111,7 +115,7 @@ def main(argv=None):
                     opts = {"n_live": args.latch_live, "n_keys": args.latch_keys}
                 ns = log_evidence(kind, TARGETS, obs, NOISE, key=jax.random.PRNGKey(w), **opts)
                 row.update(nested=ns.log_z, nested_se=ns.se, nested_s=time.perf_counter() - t0)
-                row["nested_method"] = ns.method
+                row["nested_method"], row["nested_live"] = ns.method, opts["n_live"]
             rows.append(row)
             print(row, flush=True)
     print(
