@@ -1,6 +1,8 @@
 """The closed loop (mechppl/studies/loop.py): several strategies behind one compile give
 exactly the runs of one loop per strategy."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,16 +11,27 @@ from mechppl.inference.grid import GridFilter
 from mechppl.models import TABLE_3_2
 from mechppl.studies.loop import make_closed_loop
 
+PAIRS = [m for m in TABLE_3_2 if m.kind.name in ("fixed", "prismatic", "revolute")]
+FILT = GridFilter(PAIRS, resolution=0.09)
+#: one loop configuration for the two grid tests below, so the racing loop compiles once
+LOOP = dict(action_set="relative", steps=3, k=2)
+
+
+@functools.cache
+def _loop(strategy):
+    """The jitted closed loop of ``strategy`` (a name or a tuple: a lax.switch)."""
+    return jax.jit(make_closed_loop(FILT, PAIRS, strategy=strategy, **LOOP))
+
 
 def test_strategy_switch_equals_one_loop_per_strategy():
-    pairs = [m for m in TABLE_3_2 if m.kind.name in ("fixed", "prismatic", "revolute")]
-    filt = GridFilter(pairs, resolution=0.09)
-    kw = dict(action_set="absolute", steps=2, k=2)
-    names = ("entropy", "racing")
-    multi = jax.jit(make_closed_loop(filt, pairs, strategy=names, **kw))
+    # random (keyed, as entropy is) and racing (key-free): the switch must thread the keys
+    # and select the branch; entropy's selection would triple the compile (it behind the
+    # switch: test_protocol.py::test_every_strategy_inside_the_closed_loop)
+    names = ("random", "racing")
+    multi = _loop(names)
     key, world = jax.random.PRNGKey(5), jnp.int32(2)
     for i, name in enumerate(names):
-        single = jax.jit(make_closed_loop(filt, pairs, strategy=name, **kw))(key, world)
+        single = _loop(name)(key, world)
         both = multi(key, world, jnp.int32(i))
         np.testing.assert_array_equal(np.asarray(both.action), np.asarray(single.action))
         np.testing.assert_allclose(
@@ -34,14 +47,13 @@ def test_run_is_init_then_step_on_split_keys():
     jax.random.split(key, T) — what the demos call one action at a time."""
     from mechppl.studies.loop import make_loop_step
 
-    pairs = [m for m in TABLE_3_2 if m.kind.name in ("fixed", "prismatic", "revolute")]
-    filt = GridFilter(pairs, resolution=0.09)
-    kw = dict(strategy="racing", action_set="relative")
-    key, world = jax.random.PRNGKey(3), 2
-    rec = jax.jit(make_closed_loop(filt, pairs, steps=3, **kw))(key, world)
-    init, step = make_loop_step(filt, pairs, **kw)
+    key, world = jax.random.PRNGKey(3), jnp.int32(2)
+    rec = _loop("racing")(key, world)  # the loop test_strategy_switch... compiled
+    init, step = make_loop_step(
+        FILT, PAIRS, strategy="racing", action_set=LOOP["action_set"], k=LOOP["k"]
+    )
     carry = init(key, world)
-    for t, kt in enumerate(jax.random.split(key, 3)):
+    for t, kt in enumerate(jax.random.split(key, LOOP["steps"])):
         carry, s = jax.jit(step)(kt, carry, world)
         assert int(s.action) == int(rec.action[t])
         np.testing.assert_allclose(  # scan and step compile apart: float32 round-off only
