@@ -103,20 +103,34 @@ def test_only_predicted_cells_count():
     assert int(s_ok.n_unexplained) == 0
 
 
-def test_draws_from_the_filters_own_predictive_are_explained(f32):
-    """Under the model the flag fires with probability <= 2e-6 per step: 2000 observations
-    drawn from the predictive (after one step) give no flag."""
+def _predictive_draws_flagged(f, first_obs):
+    """Flags raised by 2000 observations drawn from ``f``'s own predictive after one step."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NoHypothesisExplainsData)
-        s = _update(f32, f32.init(KEY), (0.12, -0.12), (0.11, -0.1))
+        s = _update(f, f.init(KEY), (0.12, -0.12), first_obs)
     tg = jnp.array([0.12, 0.12])
     keys = jax.random.split(jax.random.PRNGKey(5), 2000)
 
     def flagged(k):
-        o = f32.sample_observation(k, s, tg)
-        return f32.update(k, s, tg, o).n_unexplained - s.n_unexplained
+        o = f.sample_observation(k, s, tg)
+        return f.update(k, s, tg, o).n_unexplained - s.n_unexplained
 
-    n = np.asarray(jax.jit(jax.vmap(flagged))(keys))
+    return np.asarray(jax.jit(jax.vmap(flagged))(keys))
+
+
+def test_draws_from_a_small_filters_own_predictive_are_explained():
+    """Under the model the flag fires with probability <= 2e-6 per step: 2000 observations
+    drawn from the predictive (after one step) give no flag. Free and fixed: a predictive
+    spread over the free pair's 169 cells plus the fixed one, without the latches'
+    compiles (Table 3.2's six pairs: the slow test below)."""
+    f = GridFilter([Mechanism(FREE, ()), Mechanism(FIXED, ())])
+    n = _predictive_draws_flagged(f, (0.11, -0.1))
+    assert n.shape == (2000,) and int(n.sum()) == 0
+
+
+@pytest.mark.slow  # default cover: the free/fixed twin above (same property, small filter)
+def test_draws_from_the_filters_own_predictive_are_explained(f32):
+    n = _predictive_draws_flagged(f32, (0.11, -0.1))
     assert n.shape == (2000,) and int(n.sum()) == 0
 
 
