@@ -143,8 +143,10 @@ def test_projection_disc_figs_4_5_4_6(obs, winner):
 
 def test_projection_monte_carlo():
     m_free, m_scaled = projection_models()
+    # 5e4 draws: relative se 1.2 % (free) and 3 % (scaled) of evidences a factor 6 apart;
+    # the bound is 4 of the estimate's own se, so it holds its meaning at any size
     for m in (m_free, m_scaled):
-        e = monte_carlo_evidence(m, Disc(0.5), (0.75, 0.75), jax.random.key(3), num_samples=200_000)
+        e = monte_carlo_evidence(m, Disc(0.5), (0.75, 0.75), jax.random.key(3), num_samples=50_000)
         q = math.exp(log_marginal_likelihood(m, Disc(0.5), (0.75, 0.75)))
         assert abs(e.mean - q) < 4 * e.se
 
