@@ -34,7 +34,9 @@ def test_reference_matches_numpyro_importance_sampling(kind):
     noise = Noise(0.05, 0.02)
     tg = jnp.asarray(TARGETS[:1])
     o = jnp.asarray([[0.10, 0.02]])
-    prior = Predictive(mechanism_program, num_samples=200_000)(jax.random.key(2), kind, tg, noise)
+    # 1e5 prior draws: relative se 0.009 (0.006 at 2e5); the bound is 4 of the sample's own
+    # se + 2e-3, so it keeps its meaning at this size
+    prior = Predictive(mechanism_program, num_samples=100_000)(jax.random.key(2), kind, tg, noise)
     ll = log_likelihood(
         mechanism_program, {"theta": prior["theta"], "x": prior["x"]}, kind, tg, noise, obs=o
     )["obs"].sum(-1)
