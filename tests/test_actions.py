@@ -240,8 +240,9 @@ def test_nan_target_rows_are_never_chosen_under_jit(ff):
     def pick(k, t, v):
         return select_action(ff, k, s, t, v, "racing")[0]
 
-    picks = np.asarray(jax.vmap(lambda k: pick(k, bad, valid))(jax.random.split(KEY, 60)))
-    assert set(picks.tolist()) == {2, 6, 8}
+    # 60 calls of the one compiled pick (a vmap of it would be a second, batched compile)
+    picks = [int(pick(k, bad, valid)) for k in jax.random.split(KEY, 60)]
+    assert set(picks) == {2, 6, 8}
     # no valid action under jit: -1, never a plausible-looking index
     assert int(pick(KEY, targets, jnp.zeros(9, bool))) == -1
     # choose: a NaN score loses to any finite one; all-NaN scores: uniform over valid
