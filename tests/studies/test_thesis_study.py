@@ -1,34 +1,47 @@
 """The chapter-3 studies (SPEC §9; thesis §3.5, §3.6.3) and their outputs."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
-from mechppl.studies.thesis import THESIS_3_6, run_study
+from mechppl.models import TABLE_3_3
+from mechppl.studies.thesis import STUDIES, THESIS_3_6, run_study
+
+#: the default suite's study: thesis-3.6 with three of its ten pairs (fixed, revolute-1,
+#: prismatic-1), through the same run_study; the ten pairs (both latches in the filter and
+#: the world: ~3x the compile) are the slow "full" variant of the same tests
+MINI_PAIRS = tuple(TABLE_3_3[i] for i in (1, 2, 4))
+EXPECT = {"mini": {"pairs": 3, "cells": 34}, "full": {"pairs": 10, "cells": 448}}
 
 
-@pytest.fixture(scope="module")
-def small36(tmp_path_factory):
+@pytest.fixture(scope="module", params=["mini", pytest.param("full", marks=pytest.mark.slow)])
+def small36(request, tmp_path_factory):
     out = tmp_path_factory.mktemp("study36")
-    # random and racing: entropy's selection is most of the compile, and the full study
-    # (all three) runs in the slow set; a subset keeps each strategy's own keys
-    s = run_study(
-        "thesis-3.6",
-        seed=3,
-        trials=1,
-        k=4,
-        out=out,
-        progress=False,
-        verbose=False,
-        strategies=("random", "racing"),
-    )
-    return s, out
+    with pytest.MonkeyPatch.context() as mp:
+        if request.param == "mini":
+            spec = dataclasses.replace(STUDIES["thesis-3.6"], pairs=MINI_PAIRS)
+            mp.setitem(STUDIES, "thesis-3.6", spec)
+        # random and racing: entropy's selection is most of the compile, and the full study
+        # (all three) runs in the slow set; a subset keeps each strategy's own keys
+        s = run_study(
+            "thesis-3.6",
+            seed=3,
+            trials=1,
+            k=4,
+            out=out,
+            progress=False,
+            verbose=False,
+            strategies=("random", "racing"),
+        )
+    return s, out, EXPECT[request.param]
 
 
 def test_small_study_outputs_structure_and_numbers(small36):
     xr = pytest.importorskip("xarray")
-    s, out = small36
+    s, out, exp = small36
+    P = exp["pairs"]
     files = [
         "posterior_racing.png",
         "posterior_random.png",
@@ -41,21 +54,21 @@ def test_small_study_outputs_structure_and_numbers(small36):
     assert s["files"] == files
     assert sorted(p.name for p in out.iterdir()) == files  # no temporary files left
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["cells"] == 448 and summary["action_set"] == "relative"
+    assert summary["cells"] == exp["cells"] and summary["action_set"] == "relative"
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
     assert dict(ds.sizes) == {
         "strategy": 2,
-        "true_pair": 10,
+        "true_pair": P,
         "trial": 1,
         "push": 10,
         "step": 11,
-        "hypothesis": 10,
+        "hypothesis": P,
         "xy": 2,
         "action_index": 8,
     }
     post = ds.posterior.values
     np.testing.assert_allclose(post.sum(-1), 1.0, atol=1e-5)
-    np.testing.assert_allclose(post[:, :, :, 0], 0.1, atol=1e-6)  # uniform prior
+    np.testing.assert_allclose(post[:, :, :, 0], 1 / P, atol=1e-6)  # uniform prior
     # every chosen relative action kept its target in the workspace (SPEC §2)
     assert np.all(np.abs(ds.target.values) <= 0.15 + 1e-6)
     chosen_valid = np.take_along_axis(ds.valid.values, ds.action.values[..., None], -1)
@@ -63,11 +76,11 @@ def test_small_study_outputs_structure_and_numbers(small36):
     for si, name in enumerate(ds.strategy.values):
         v = summary["strategies"][name]
         assert set(v) >= {"p_true_after_5", "p_true_after_10", "errors", "runs", "seconds_per_step"}
-        assert v["runs"] == 10
+        assert v["runs"] == P
         pt = ds.p_true.values[si]  # (pair, trial, step)
         assert v["p_true_after_5"] == pytest.approx(pt[:, :, 5].mean(), abs=1e-6)
         assert v["p_true_after_10"] == pytest.approx(pt[:, :, 10].mean(), abs=1e-6)
-        wrong = ds.map_pair.values[si, :, :, -1] != np.arange(10)[:, None]
+        wrong = ds.map_pair.values[si, :, :, -1] != np.arange(P)[:, None]
         assert v["errors"] == int(wrong.sum())
         assert 0 < v["seconds_per_step"] < 1.0
         # P(MAP), the thesis's Table 3.4 metric, from the stored posteriors
@@ -78,8 +91,8 @@ def test_small_study_outputs_structure_and_numbers(small36):
         # calibration recomputed from results.nc: every entry of steps 1..T a forecast
         from mechppl.analysis.calibration import log_score, reliability
 
-        fc = ds.posterior.values[si][:, :, 1:].reshape(-1, 10)  # (pair*trial*T, H)
-        truth = np.repeat(np.arange(10), 10)  # trial = 1: rows pair-major, then step
+        fc = ds.posterior.values[si][:, :, 1:].reshape(-1, P)  # (pair*trial*T, H)
+        truth = np.repeat(np.arange(P), 10)  # trial = 1, T = 10: rows pair-major, then step
         assert v["ece"] == pytest.approx(reliability(fc, truth).ece, abs=1e-6)
         assert v["log_score"] == pytest.approx(log_score(fc, truth), rel=1e-5)
         assert len(v["calibration"]["log_score_by_step"]) == 11
@@ -95,7 +108,7 @@ def test_results_follow_cf_conventions(small36):
     import datetime
 
     xr = pytest.importorskip("xarray")
-    s, out = small36
+    s, out, _ = small36
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
     names = list(ds.data_vars) + list(ds.coords)
     assert {"posterior", "p_true", "step", "push", "strategy"} <= set(names)
@@ -132,7 +145,7 @@ def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
 
     from mechppl.studies.thesis import write_outputs
 
-    s, out = small36
+    s, out, _ = small36
     ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
     summary = json.loads((out / "summary.json").read_text())
 
@@ -174,9 +187,10 @@ def test_bad_study_input():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("small36", ["full"], indirect=True)
 def test_a_strategy_subset_is_those_strategies_of_the_full_study(small36):
     """strategies=(...) runs exactly the full study's runs of those strategies (same keys)."""
-    s, _ = small36
+    s, _, _ = small36
     full = run_study("thesis-3.6", seed=3, trials=1, k=4, progress=False, verbose=False)
     for name in ("random", "racing"):
         a, b = s["strategies"][name], full["strategies"][name]
