@@ -6,12 +6,22 @@ import types
 import numpy as np
 import pytest
 
+from mechppl.models import TABLE_3_3
 from mechppl.studies.demo import run_demo
 
 
-def test_demo_identifies_fixed(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "hypotheses",
+    [
+        # by default three of Table 3.3's pairs (fixed, revolute-1, prismatic-1): the same
+        # demo, loop and figure without the latches' compiles; the demo's own ten pairs slow
+        pytest.param(tuple(TABLE_3_3[i] for i in (1, 2, 4)), id="three-pairs"),
+        pytest.param("table-3.3", id="table-3.3", marks=pytest.mark.slow),
+    ],
+)
+def test_demo_identifies_fixed(tmp_path, capsys, hypotheses):
     out = tmp_path / "demo.png"
-    r = run_demo(instance="table-3.3/fixed", seed=1, steps=4, out=str(out))
+    r = run_demo(instance="table-3.3/fixed", seed=1, steps=4, out=str(out), hypotheses=hypotheses)
     assert out.exists()
     assert r["identified"] == "table-3.3/fixed" and r["correct"]
     assert r["targets"].shape == (4, 2) and np.all(np.abs(r["targets"]) <= 0.15 + 1e-6)
