@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from mechppl.inference.base import NoHypothesisExplainsData, unexplained_log_lik
 from mechppl.inference.evidence import evidence_table, replicate_evidence, single_run_evidence
-from mechppl.inference.smc import MIN_SIGMA, ParticleBank
+from mechppl.inference.smc import DEFAULT_TYPES, MIN_SIGMA, ParticleBank
 from mechppl.models import FIXED, FREE, TABLE_3_2, Noise, World, get_noise
 from mechppl.models.observation import Disc
 
@@ -29,9 +29,21 @@ NOISE = get_noise("thesis-ch5")
 TARGETS = np.array([[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.12]])
 
 
-@pytest.fixture(scope="module")
-def bank():
-    return ParticleBank(n_particles=500)  # free, fixed, revolute, prismatic, latch-1
+#: the bank's closed-form types: the flag is a max over every type's particles, and
+#: latch-1's sub-stepped step would double the bank's compile (its likelihood is checked
+#: in test_smc.py); the default five-type bank is the slow variant of the same tests
+CLOSED_FORM = ("free", "fixed", "revolute", "prismatic")
+
+
+@pytest.fixture(
+    scope="module",
+    params=[
+        pytest.param(CLOSED_FORM, id="closed-form"),
+        pytest.param(DEFAULT_TYPES, id="five-types", marks=pytest.mark.slow),
+    ],
+)
+def bank(request):
+    return ParticleBank(types=request.param, n_particles=500)
 
 
 def test_observation_100_m_away_is_flagged_and_warned(bank):
@@ -184,9 +196,12 @@ def test_property_posterior_is_a_distribution(dtype, sigma_obs, obs, offset, see
     non-negative and sums to one (1e-5 float32, 1e-12 float64), the log evidences and best
     log-likelihoods are never NaN, and a step observed more than 3 m + 6 σ_obs from the
     origin (beyond every particle's reach) is flagged and warned. At float32 and σ_obs =
-    0.01 m the bank is the module's (500 particles, the same four targets): its compiled
-    run serves every example."""
-    b = ParticleBank(n_particles=500, noise=Noise(0.1, sigma_obs), dtype=dtype)
+    0.01 m the bank is the module's default one (closed-form types, 500 particles, the same
+    four targets): its compiled run serves every example; the slow variants run the
+    five-type bank."""
+    default = (dtype, sigma_obs) == ("float32", 0.01)
+    types = CLOSED_FORM if default else DEFAULT_TYPES
+    b = ParticleBank(types=types, n_particles=500, noise=Noise(0.1, sigma_obs), dtype=dtype)
     o = np.asarray(obs, dtype=float) + offset
     with jax.enable_x64(dtype == "float64"), warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always", NoHypothesisExplainsData)
