@@ -24,8 +24,19 @@ from mechppl.models.noise import Noise
 KEY = jax.random.PRNGKey(0)
 
 
-@pytest.fixture(scope="module")
-def f32():
+@pytest.fixture(
+    scope="module",
+    params=[
+        # by default Table 3.2's closed-form pairs (the flag is a max over every pair's
+        # predicted cells; the latches' steps are most of the filter's compile), Table 3.2
+        # itself as the slow variant of the same tests
+        pytest.param("closed-form", id="closed-form"),
+        pytest.param("table-3.2", id="table-3.2", marks=pytest.mark.slow),
+    ],
+)
+def f32(request):
+    if request.param == "closed-form":
+        return GridFilter([m for m in TABLE_3_2 if m.kind.closed_form])
     return GridFilter(TABLE_3_2)
 
 
