@@ -27,7 +27,13 @@ TOL = 2e-6  # float32: a sum of ≤ 10 terms each within a few ulp of its value
 
 @pytest.fixture(scope="module")
 def filters():
-    return {"3.2": GridFilter(TABLE_3_2), "3.3": GridFilter(TABLE_3_3)}
+    return {
+        "3.2": GridFilter(TABLE_3_2),
+        "3.3": GridFilter(TABLE_3_3),
+        # its six closed-form pairs: the old form already summed to 2, 4 and 6 at 1e4, 1e6
+        # and 1e7 m there, without the latches' compiles
+        "3.3-closed-form": GridFilter([m for m in TABLE_3_3 if m.kind.closed_form]),
+    }
 
 
 def _quiet_update(filt, s, target, obs):
@@ -95,11 +101,21 @@ def test_log_normalise_ties_at_large_magnitude():
     )
 
 
-def test_tiny_sigma_trans_transition_rows_stay_normalised():
+@pytest.mark.parametrize(
+    "closed_form",
+    # by default Table 3.2's closed-form pairs (one normalisation code for every group; the
+    # latches' steps are most of the compile), the whole table as the slow variant
+    [
+        pytest.param(True, id="closed-form"),
+        pytest.param(False, id="table-3.2", marks=pytest.mark.slow),
+    ],
+)
+def test_tiny_sigma_trans_transition_rows_stay_normalised(closed_form):
     """The per-source transition normalisation uses the same max-first form: with σ_trans at
     the floor (1e-4 m, |log w| ~ 1e4) each pair's predicted mass still sums to one."""
+    pairs = [m for m in TABLE_3_2 if m.kind.closed_form or not closed_form]
     with pytest.warns(UserWarning, match="sigma_trans"):
-        f = GridFilter(TABLE_3_2, noise=Noise(1e-4, 0.1))
+        f = GridFilter(pairs, noise=Noise(1e-4, 0.1))
     s = f.init(KEY)
     for tg in ((0.015, 0.0), (0.12, -0.12), (0.045, 0.105)):
         for lp in f.predict(s, jnp.array(tg)):
@@ -119,13 +135,15 @@ _target = st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3))
 _obs = st.tuples(_coordinate(), _coordinate())
 
 
+@pytest.mark.parametrize("table", ["3.3-closed-form", pytest.param("3.3", marks=pytest.mark.slow)])
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(steps=st.lists(st.tuples(_target, _obs), min_size=1, max_size=3))
-def test_posterior_is_a_distribution_under_any_observation(filters, steps):
-    # Table 3.3 only: it holds every type of Table 3.2 (and more ties: the old form summed
-    # to 4 there, 2 on Table 3.2), and each table's filter is a compile of its own; the
-    # Table 3.2 case of the report is test_reported_case_ties_share_the_mass (slow)
-    f = filters["3.3"]
+def test_posterior_is_a_distribution_under_any_observation(filters, table, steps):
+    # Table 3.3 (by default its closed-form pairs, the whole table slow): it holds every type
+    # of Table 3.2 (and more ties: the old form summed to 4 there, 2 on Table 3.2), and each
+    # filter is a compile of its own; the Table 3.2 case of the report is
+    # test_reported_case_ties_share_the_mass (slow)
+    f = filters[table]
     s = f.init(KEY)
     for target, obs in steps:
         s = _quiet_update(f, s, target, obs)
