@@ -40,7 +40,13 @@ def test_numpy_latch1_ports_agree(key):
     """The oracle's two latch-1 forms (per-state scalar, vectorised) give the same step, on
     states after a first push (some in the catch) and on perturbed start states."""
     n = 400
-    theta, x, targets = (np.asarray(a, float) for a in _states(LATCH1, key, n))
+    # the states of _states, but the first push by the oracle's vectorised form (which the
+    # JAX step matches, test above): no compile of the JAX step at this size
+    k1, k2, k3 = jax.random.split(key, 3)
+    theta = np.asarray(LATCH1.default_prior().sample(k1, (n,)), float)
+    first = np.asarray(jax.random.uniform(k3, (n, 2), minval=-0.15, maxval=0.15), float)
+    x = nk.l1_step(theta, nk.l1_start(theta), first)
+    targets = np.asarray(jax.random.uniform(k2, (n, 2), minval=-0.15, maxval=0.15), float)
     rng = np.random.default_rng(0)
     x = np.concatenate([x, nk.l1_start(theta) + rng.normal(0.0, [0.05, 0.03], (n, 2))])
     theta, targets = np.concatenate([theta, theta]), np.concatenate([targets, targets[::-1]])
