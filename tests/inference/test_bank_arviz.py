@@ -15,6 +15,7 @@ import warnings
 
 import arviz as az
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -28,7 +29,7 @@ from mechppl.models import World, get_instance, get_noise
 NOISE = get_noise("thesis-ch5")
 TARGETS = np.array([[0.12, 0.0], [0.12, -0.12], [0.0, -0.12], [-0.12, 0.12]])
 N = 2000
-R = 8  # test_smc.py's REPS: a worker that runs both files compiles this vmapped scan once
+R = 4
 
 
 def _obs(instance, seed=7):
@@ -49,7 +50,10 @@ def runs(bank):
     """One run and R replicates on prismatic data, one run on revolute data."""
     pri = _obs("table-3.2/prismatic")
     one, _ = bank.run(jax.random.key(0), TARGETS, pri)
-    reps, _ = bank.run_replicates(jax.random.key(1), TARGETS, pri, R)
+    # run_replicates' R runs (its keys), one bank.run each, stacked (R, ...): the scan
+    # compiles once, unbatched; its vmapped twin would be a second, larger compile
+    runs = [bank.run(k, TARGETS, pri)[0] for k in jax.random.split(jax.random.key(1), R)]
+    reps = jax.tree.map(lambda *a: jnp.stack(a), *runs)
     rev, _ = bank.run(jax.random.key(0), TARGETS, _obs("table-3.2/revolute"))
     return {"one": one, "reps": reps, "revolute": rev}
 

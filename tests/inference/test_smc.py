@@ -54,21 +54,22 @@ def bank():
     return ParticleBank(n_particles=N)  # free, fixed, revolute, prismatic, latch-1
 
 
-def _one_run(bank, key, obs):
-    """One bank run: replicate 0 of ``run_replicates`` (own key, independent of the
-    ``reps`` fixture's runs), the REPS-replicate run the fixture compiled; a second compile
-    of the bank's scan (``bank.run``) would cost as much as this file's tests."""
-    state, _ = bank.run_replicates(key, TARGETS, obs, REPS)
-    return jax.tree.map(lambda a: a[0], state)
+def _replicates(bank, key, obs, r=REPS):
+    """``bank.run_replicates(key, TARGETS, obs, r)``'s runs, one ``bank.run`` per key of
+    ``split(key, r)``, stacked (r, ...): the same runs (the same keys, float32 round-off
+    apart) with the bank's scan compiled once, unbatched — its vmapped twin is about twice
+    that compile. ``run_replicates`` itself: test_no_resampling_increment_... below."""
+    runs = [bank.run(k, TARGETS, obs) for k in jax.random.split(key, r)]
+    return jax.tree.map(lambda *a: jnp.stack(a), *runs)
 
 
 @pytest.fixture(scope="module")
 def reps(bank):
-    """Replicate runs (REPS vmapped banks) on data from two true mechanisms, two seeds."""
+    """Replicate runs (REPS banks) on data from two true mechanisms, two seeds."""
     out = {}
     for inst, seed in [("table-3.2/revolute", 7), ("table-3.2/prismatic", 11)]:
         obs = _data(inst, seed)
-        _, tr = bank.run_replicates(jax.random.key(seed), TARGETS, obs, REPS)
+        _, tr = _replicates(bank, jax.random.key(seed), obs)
         out[inst] = (obs, np.asarray(tr.log_evidence, dtype=float), tr)
     return out
 
@@ -253,7 +254,7 @@ def test_error_bars_single_run_and_replicates(bank, reps):
     table = evidence_table(est)
     assert table.splitlines()[1].startswith("revolute")
     # single-run Lee–Whiteley se is within a factor 4 of the replicate spread of log Ẑ
-    state = _one_run(bank, jax.random.key(9), obs)
+    state, _ = bank.run(jax.random.key(9), TARGETS, obs)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         se1 = single_run_log_evidence_se(bank, state)
@@ -329,7 +330,7 @@ def test_bad_input():
 
 def test_estimates_and_arviz(bank, reps):
     obs = reps["table-3.2/revolute"][0]
-    state = _one_run(bank, jax.random.key(3), obs)
+    state, _ = bank.run(jax.random.key(3), TARGETS, obs)
     mech, x, w = bank.map_particle(state)
     assert mech.kind.name == "revolute" and 0 < w <= 1
     mean = bank.posterior_mean(state)
