@@ -27,6 +27,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mechppl.numerics import distribution_tolerance, is_probability
+
 #: floor of P(true) in the log score, so a zero forecast of the truth scores −log(1e-300)
 _P_FLOOR = 1e-300
 
@@ -49,15 +51,25 @@ class Reliability(NamedTuple):
     ece: float
 
 
-def _check(probs, truth) -> tuple[np.ndarray, np.ndarray]:
-    p = np.asarray(probs, dtype=float)
+def _check(probs, truth, n_terms=None) -> tuple[np.ndarray, np.ndarray]:
+    raw = np.asarray(probs)
+    p = np.asarray(raw, dtype=float)
     y = np.asarray(truth)
     if p.ndim != 2 or p.shape[1] < 1:
         raise ValueError(f"probs must have shape (N, H); got {p.shape}")
     if y.shape != (p.shape[0],):
         raise ValueError(f"truth must have shape ({p.shape[0]},) to match probs; got {y.shape}")
-    if not np.all(np.isfinite(p)) or np.any(p < -1e-9) or np.any(p > 1 + 1e-9):
-        raise ValueError("probs must be finite probabilities in [0, 1]")
+    # an entry may be a float32 sum of normalised terms (a type's pairs): n_terms of them,
+    # by default H (mechppl.numerics)
+    n = p.shape[1] if n_terms is None else int(n_terms)
+    ok = is_probability(p, n, raw.dtype)
+    if not np.all(ok):
+        i, j = np.argwhere(~ok)[0]
+        tol = distribution_tolerance(n, raw.dtype)
+        raise ValueError(
+            f"probs must be finite probabilities in [0, 1] (slack {tol:.2g}); "
+            f"row {i}, column {j} is {p[i, j]!r}"
+        )
     if not np.issubdtype(y.dtype, np.integer) or np.any((y < 0) | (y >= p.shape[1])):
         raise ValueError(f"truth must hold hypothesis indices in 0..{p.shape[1] - 1}")
     return np.clip(p, 0.0, 1.0), y
@@ -81,14 +93,19 @@ def _binned(f, o, n_bins: int):
     return edges, b, count, fs, os_
 
 
-def reliability(probs, truth, *, n_bins: int = 10, top_label: bool = False) -> Reliability:
+def reliability(
+    probs, truth, *, n_bins: int = 10, top_label: bool = False, n_terms: int | None = None
+) -> Reliability:
     """The reliability table and ECE of forecasts ``probs`` (N, H) of truth ``truth`` (N,).
 
     Bins are equal-width on [0, 1] (a forecast of exactly 1 falls in the last bin).
+    ``n_terms``: how many normalised float32 terms an entry sums at most (default H; a
+    type posterior over P pairs: P), for the slack of
+    :func:`mechppl.numerics.distribution_tolerance`.
     """
     if int(n_bins) < 1:
         raise ValueError(f"n_bins must be a positive integer; got {n_bins!r}")
-    p, y = _check(probs, truth)
+    p, y = _check(probs, truth, n_terms)
     f, o = _events(p, y, top_label)
     edges, _, count, fs, os_ = _binned(f, o, int(n_bins))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -103,9 +120,10 @@ def expected_calibration_error(probs, truth, *, n_bins: int = 10, top_label: boo
     return reliability(probs, truth, n_bins=n_bins, top_label=top_label).ece
 
 
-def log_score(probs, truth) -> float:
-    """Mean −log P(true hypothesis) [nats] over the rows (P floored at 1e-300)."""
-    p, y = _check(probs, truth)
+def log_score(probs, truth, *, n_terms: int | None = None) -> float:
+    """Mean −log P(true hypothesis) [nats] over the rows (P floored at 1e-300;
+    ``n_terms`` as :func:`reliability`'s)."""
+    p, y = _check(probs, truth, n_terms)
     return float(-np.mean(np.log(np.maximum(p[np.arange(p.shape[0]), y], _P_FLOOR))))
 
 

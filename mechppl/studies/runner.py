@@ -768,8 +768,9 @@ def summarise(ds, cfg: StudyConfig, built: BuiltStudy, results: dict) -> dict:
         if bool(np.all(tidx >= 0)):
             pooled = tpost[:, 1:].reshape(-1, len(types))
             pooled_truth = np.repeat(truth, T)
-            v["type_ece"] = reliability(pooled, pooled_truth).ece
-            v["type_log_score"] = log_score(pooled, pooled_truth)
+            nt = len(built.hypothesis_names)  # a type's probability sums its pairs'
+            v["type_ece"] = reliability(pooled, pooled_truth, n_terms=nt).ece
+            v["type_log_score"] = log_score(pooled, pooled_truth, n_terms=nt)
         if has_true:
             pt = sel.p_true.values.reshape(M * N, T + 1)
             final = sel.map_hypothesis.values.reshape(M * N, T + 1)[:, -1]
