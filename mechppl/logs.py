@@ -22,7 +22,8 @@ t           optional: time of the observation [s], non-decreasing (informational
   object whose ``"rows"`` member is such a list (other members are metadata and ignored).
 
 Every check names the row (1-based data row; for CSV also the file line) and the column:
-a missing or unknown column, a value that is not a number, NaN or infinite, a target
+a missing or unknown column (or a JSON key given twice), a value that is not a number,
+NaN, infinite or beyond :data:`MAX_ABS_POSITION` (10 m) of the start, a target
 outside the workspace, time going backwards, and a first observation farther from the
 first target than the origin is (plus :data:`START_TOLERANCE`) — the mark of a log in the
 robot's base frame rather than its start frame, or in millimetres. Any problem is a
@@ -60,6 +61,10 @@ MAX_BYTES = 64 * 2**20
 #: within ‖target_1‖ of the first target, up to noise; 0.1 m is 4σ of the thesis's
 #: largest world transition noise (0.025 m, ch. 5) and 10σ of its observation noise.
 START_TOLERANCE = 0.1
+#: The largest |value| of any position in a log [m]: no handle a robot arm pushes is 10 m
+#: from where it was grasped; beyond it a value is a unit or column mistake (1e39 m
+#: overflows the filters' float32 to inf and every log evidence to -inf).
+MAX_ABS_POSITION = 10.0
 #: Targets may leave the workspace by this much [m]: float32 rounding of 0.15 m (a
 #: target a float32 controller chose on the boundary) is 6e-9 m.
 WORKSPACE_SLACK = 1e-6
@@ -189,10 +194,24 @@ def parse_csv(text: str, source: str = "log.csv") -> RobotLog:
     return _finish(table, TIME_COLUMN in index, source, text=True)
 
 
+class _Object(dict):
+    """A JSON object that remembers the keys it was given more than once."""
+
+    duplicates: tuple = ()
+
+
+def _object(pairs) -> _Object:
+    out = _Object(pairs)
+    if len(out) != len(pairs):
+        seen: set = set()
+        out.duplicates = tuple(k for k, _ in pairs if k in seen or seen.add(k))
+    return out
+
+
 def parse_json(text: str, source: str = "log.json") -> RobotLog:
     """Parse and validate a JSON log (module docstring); ``ValueError`` naming the row."""
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_object)
     except json.JSONDecodeError as err:
         raise ValueError(
             f"{source}: not valid JSON (line {err.lineno}, column {err.colno}: {err.msg})"
@@ -201,6 +220,8 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
         raise ValueError(f"{source}: the JSON is nested too deeply") from None
     except ValueError as err:  # e.g. an integer literal beyond Python's digit limit
         raise ValueError(f"{source}: not valid JSON ({' '.join(str(err).split())})") from None
+    if isinstance(data, _Object) and data.duplicates:
+        raise ValueError(f"{source}: key {_show(data.duplicates[0])} appears twice in the object")
     if isinstance(data, dict):
         if "rows" not in data:
             raise ValueError(
@@ -220,6 +241,11 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
             raise ValueError(
                 f"{source} row {row}: expected an object with "
                 f"{', '.join(COLUMNS)}; got a JSON {type(item).__name__}"
+            )
+        if isinstance(item, _Object) and item.duplicates:
+            raise ValueError(
+                f"{source} row {row}: key {_show(item.duplicates[0])} appears twice (JSON "
+                "keeps the last silently; give each column once)"
             )
         index = _columns(list(item), f"{source} row {row}", None)
         if has_t is None:
@@ -278,6 +304,14 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
         if bad.any():
             i, j = np.argwhere(bad)[0]
             raise ValueError(f"{at(i)}, column {cols[j]}: {arr[i, j]!r} is not finite")
+        far = np.abs(arr) > MAX_ABS_POSITION  # (targets: the workspace check below is tighter)
+        if far.any() and cols == COLUMNS[2:]:
+            i, j = np.argwhere(far)[0]
+            raise ValueError(
+                f"{at(i)}, column {cols[j]}: {arr[i, j]:.6g} m is beyond ±{MAX_ABS_POSITION:g} m "
+                "of the start (positions are in metres, in the robot's start frame; "
+                "docs/logs.md)"
+            )
     if times is not None and not np.all(np.isfinite(times)):
         i = int(np.argmax(~np.isfinite(times)))
         raise ValueError(f"{at(i)}, column {TIME_COLUMN}: {times[i]!r} is not finite")
@@ -389,6 +423,7 @@ def write_log(path, log: RobotLog, comments=()) -> Path:
 
 __all__ = [
     "COLUMNS",
+    "MAX_ABS_POSITION",
     "MAX_ROWS",
     "START_TOLERANCE",
     "TIME_COLUMN",

@@ -231,3 +231,50 @@ def test_format_log_is_what_parse_reads():
     assert text.splitlines()[:2] == ["# x", HEADER]
     assert np.array_equal(parse_csv(text).observations, GOOD[:, 2:])
     assert np.array_equal(parse_json(format_log(log, "json")).targets, GOOD[:, :2])
+
+
+# ---- values checked as data: a physical bound, and no silently dropped JSON key ----------
+@pytest.mark.parametrize("value", ["1e300", "1e39", "-12.5", "10.000001"])
+@pytest.mark.parametrize("fmt", ["csv", "json"])
+def test_a_position_beyond_10_m_is_refused_naming_row_and_column(fmt, value):
+    """1e300 / 1e39 in row 2 passed the reader (then float32 overflow: every log Z -inf);
+    docs/logs.md states the bound |x| <= 10 m (MAX_ABS_POSITION)."""
+    from mechppl.logs import MAX_ABS_POSITION
+
+    assert MAX_ABS_POSITION == 10.0
+    rows = GOOD.tolist()
+    if fmt == "csv":
+        text = _csv(rows).replace("0.1,0.02", f"{value},0.02")  # row 2, obs_x
+        assert value in text
+        parse = parse_csv
+    else:
+        items = [dict(zip(COLUMNS, r, strict=True)) for r in rows]
+        items[1]["obs_x"] = float(value)
+        text = json.dumps(items)
+        parse = parse_json
+    with pytest.raises(ValueError, match=r"row 2\)?, column obs_x: .* beyond ±10 m") as e:
+        parse(text)
+    assert "\n" not in str(e.value)
+
+
+def test_positions_inside_the_bound_still_read():
+    rows = GOOD.copy()
+    rows[1, 2:] = [9.999, -9.999]  # far, but a number a robot could report
+    log = parse_csv(_csv(rows))
+    assert log.observations[1].tolist() == [9.999, -9.999]
+
+
+def test_a_json_row_with_a_duplicate_key_is_refused_naming_the_row():
+    """json.loads keeps the last of two equal keys silently; the CSV reader already
+    refuses a repeated column."""
+    good = ", ".join(f'"{c}": {v}' for c, v in zip(COLUMNS, GOOD[0], strict=True))
+    dup = good + ', "obs_x": 0.9'
+    text = f"[{{{good}}}, {{{dup}}}]"
+    assert json.loads(text)[1]["obs_x"] == 0.9  # what the old reader used
+    with pytest.raises(ValueError, match=r"row 2: key 'obs_x' appears twice"):
+        parse_json(text, "d.json")
+    with pytest.raises(ValueError, match=r"key 'rows' appears twice"):
+        parse_json(f'{{"rows": [{{{good}}}], "rows": [{{{good}}}]}}', "d.json")
+    with pytest.raises(ValueError, match=r"row 1: key 'OBS_X' appears twice"):
+        parse_json(f'[{{{good}, "OBS_X": 1, "OBS_X": 2}}]', "d.json")
+    assert parse_json(f"[{{{good}}}]").n_steps == 1

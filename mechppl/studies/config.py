@@ -43,6 +43,12 @@ KEY_SCHEMES = ("fold_in", "thesis", "chapter5")
 #: The simulated worlds: the kinematic model (jitted) or MuJoCo (host-stepped).
 WORLD_KINDS = ("kinematic", "physics")
 
+#: The most memory a batch's grid transition may imply [bytes] (float32, (G, n, n) per type
+#: group and run, every run of a batch at once); a config above it is refused before any work.
+GRID_MEMORY_BUDGET = 4 * 2**30
+#: The filters whose hypotheses are types, and what a type needs for each.
+TYPE_FILTERS = ("particle", "quadrature")
+
 #: where the bundled configs live (package data)
 CONFIG_PACKAGE = "mechppl.studies"
 CONFIG_FOLDER = "configs"
@@ -594,10 +600,87 @@ def _filter_noise(spec, where: str = "filter"):
     )
 
 
-def build_filter(cfg: StudyConfig, pairs: list):
-    """The config's filter (``pairs``: the grid's hypotheses as ``Mechanism`` objects)."""
+def _duplicate_pairs(pairs: list) -> None:
+    """Refuse two hypotheses that are one mechanism (the same type and θ: it would get twice
+    the prior) or share a name (the dataset's ``hypothesis`` coordinate names each once)."""
+    for j, b in enumerate(pairs):
+        for i in range(j):
+            a = pairs[i]
+            if _same(a, b):
+                raise ConfigError(
+                    f"hypotheses: {b.name!r} (hypothesis {j + 1}) is {a.name!r} (hypothesis "
+                    f"{i + 1}) again, the same {a.kind.name} with the same parameters: a "
+                    "duplicate would get twice the prior; give each hypothesis once"
+                )
+            if a.name == b.name:
+                raise ConfigError(
+                    f"hypotheses: two hypotheses are named {a.name!r} (hypotheses {i + 1} and "
+                    f"{j + 1}); give hypotheses.mechanisms distinct names"
+                )
+
+
+def _check_types_for(kind: str, types: list) -> None:
+    """Refuse a type the filter cannot run (the schema refuses a type given twice)."""
+    from mechppl.models import get_type
+
+    if kind == "quadrature":
+        from mechppl.identify import QUADRATURE_TYPES
+
+        bad = [t for t in types if not get_type(t).closed_form or t not in QUADRATURE_TYPES]
+        if bad:
+            raise ConfigError(
+                f"hypotheses.types: the quadrature filter integrates closed-form transitions "
+                f"only ({', '.join(QUADRATURE_TYPES)}); {', '.join(map(repr, bad))} "
+                f"{'is' if len(bad) == 1 else 'are'} not: use filter kind 'particle' (every "
+                "type) or 'grid'"
+            )
+
+
+def _grid_axis_cells(kind, resolution: float, margin: float) -> float:
+    """An estimate of one pair's cells before building them: each configuration axis
+    spans at most the widened workspace, 2 (0.15 + margin) m of handle travel."""
+    from mechppl.domain import WORKSPACE_HALF_WIDTH
+
+    span = 2.0 * (WORKSPACE_HALF_WIDTH + margin)
+    return float((span / resolution + 1.0) ** kind.n_config)
+
+
+def grid_memory_bytes(group_shapes, runs: int, n_noise: int = 1) -> float:
+    """Bytes of the grid prediction's float32 (G, n, n) transition per type group, for
+    ``runs`` runs at once (a batch is vmapped) and ``n_noise`` σ_obs values (``learned``)."""
+    return 4.0 * runs * n_noise * float(sum(g * float(n) ** 2 for g, n in group_shapes))
+
+
+def _check_grid_memory(shapes, runs: int, n_noise: int, res: float, exact: bool) -> None:
+    need = grid_memory_bytes(shapes, runs, n_noise)
+    if need > GRID_MEMORY_BUDGET:
+        cells = sum(g * n for g, n in shapes)
+        raise ConfigError(
+            f"filter.resolution: {res:g} m implies {'' if exact else 'about '}{need:.3g} bytes "
+            f"of grid transition per batch ({cells:.3g} cells, {runs} runs at once); at most "
+            f"{GRID_MEMORY_BUDGET / 2**30:g} GiB (mechppl.studies.config.GRID_MEMORY_BUDGET): "
+            "use a coarser filter.resolution or a smaller run.batch_trials"
+        )
+
+
+def _grid_shapes(pairs: list, res: float, margin: float) -> list:
+    """(G, n) per type group, estimated: n the largest pair's estimated cells."""
+    groups: dict = {}
+    for m in pairs:
+        n = _grid_axis_cells(m.kind, res, margin)
+        g, n0 = groups.get(m.kind.name, (0, 0.0))
+        groups[m.kind.name] = (g + 1, max(n0, n))
+    return list(groups.values())
+
+
+def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
+    """The config's filter (``pairs``: the grid's hypotheses as ``Mechanism`` objects;
+    ``runs``: how many runs a batch vmaps, for the grid's memory check)."""
     f, h = cfg.filter, cfg.hypotheses
+    if f.kind in TYPE_FILTERS:
+        _check_types_for(f.kind, h.types)
     if f.kind == "grid":
+        _duplicate_pairs(pairs)
         from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
 
         if h.types:
@@ -621,6 +704,12 @@ def build_filter(cfg: StudyConfig, pairs: list):
             transition=f.transition,
             prior=h.prior,
         )
+        from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
+
+        n_noise = len(DEFAULT_SIGMA_OBS) if f.noise == "learned" else 1
+        res, margin = kw["resolution"], kw["margin"]
+        # before building the cells (at 1e-6 m a free pair alone has 1e11 candidates) ...
+        _check_grid_memory(_grid_shapes(pairs, res, margin), runs, n_noise, res, exact=False)
         if f.noise == "learned":
             if f.sigma_obs is not None:
                 raise ConfigError(
@@ -629,8 +718,14 @@ def build_filter(cfg: StudyConfig, pairs: list):
             from mechppl.inference.noise_marginal import learned_noise
 
             st = 0.01 if f.sigma_trans is None else f.sigma_trans
-            return learned_noise(lambda n: GridFilter(pairs, noise=n, **kw), sigma_trans=st)
-        return GridFilter(pairs, noise=_filter_noise(f), **kw)
+            filt = learned_noise(lambda n: GridFilter(pairs, noise=n, **kw), sigma_trans=st)
+            grid = filt.components[0]
+        else:
+            filt = grid = GridFilter(pairs, noise=_filter_noise(f), **kw)
+        if isinstance(grid, GridFilter):  # ... and the cells built, exactly
+            shapes = [(g.configs.shape[0], g.configs.shape[1]) for g in grid.groups]
+            _check_grid_memory(shapes, runs, n_noise, res, exact=True)
+        return filt
     if pairs:
         raise ConfigError(
             f"hypotheses: the {f.kind} filter's hypotheses are types; give hypotheses.types "
@@ -687,7 +782,7 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
     if not truths:
         raise ConfigError("truth: empty; give instances, mechanisms or draw")
     try:
-        filt = build_filter(cfg, pairs)
+        filt = build_filter(cfg, pairs, runs=len(truths) * cfg.run.batch_trials)
     except ConfigError:
         raise
     except (TypeError, ValueError) as err:
