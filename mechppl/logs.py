@@ -304,14 +304,6 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
         if bad.any():
             i, j = np.argwhere(bad)[0]
             raise ValueError(f"{at(i)}, column {cols[j]}: {arr[i, j]!r} is not finite")
-        far = np.abs(arr) > MAX_ABS_POSITION  # (targets: the workspace check below is tighter)
-        if far.any() and cols == COLUMNS[2:]:
-            i, j = np.argwhere(far)[0]
-            raise ValueError(
-                f"{at(i)}, column {cols[j]}: {arr[i, j]:.6g} m is beyond ±{MAX_ABS_POSITION:g} m "
-                "of the start (positions are in metres, in the robot's start frame; "
-                "docs/logs.md)"
-            )
     if times is not None and not np.all(np.isfinite(times)):
         i = int(np.argmax(~np.isfinite(times)))
         raise ValueError(f"{at(i)}, column {TIME_COLUMN}: {times[i]!r} is not finite")
@@ -322,6 +314,14 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
         raise ValueError(
             f"{at(i)}, column {COLUMNS[j]}: target ({tg[i, 0]:.4g}, {tg[i, 1]:.4g}) m is outside "
             f"the workspace [-{w}, {w}]² m (targets are in metres, in the robot's start frame)"
+        )
+    far = np.abs(ob) > MAX_ABS_POSITION  # (the targets' workspace is tighter)
+    if far.any():
+        i, j = np.argwhere(far)[0]
+        raise ValueError(
+            f"{at(i)}, column {COLUMNS[2 + j]}: {ob[i, j]:.6g} m is beyond "
+            f"±{MAX_ABS_POSITION:g} m of the start (positions are in metres, in the robot's "
+            "start frame; docs/logs.md)"
         )
     if times is not None and tg.shape[0] > 1:
         back = np.diff(times) < 0
