@@ -624,6 +624,7 @@ class Identifier:
         arrays["position"] = self._position
         arrays["targets"] = np.array(self._targets, dtype=float).reshape(-1, 2)
         arrays["observations"] = np.array(self._observations, dtype=float).reshape(-1, 2)
+        meta["digest"] = _state_digest(cfg, self.n_steps, arrays)
         with atomic_write(path, suffix=".npz") as tmp:
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
                 z.writestr("meta.json", json.dumps(meta, indent=1))
@@ -791,10 +792,18 @@ def _load(cls, path: Path, where: str) -> Identifier:
             raise ValueError(f"{name} must be float {shape}; got {a.dtype} {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} contains NaN or infinite values")
+    _check_state_values(filt, template, leaves)
     state = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in leaves])
     t = getattr(state, "t", None)
     if t is not None and int(t) != n_steps:
         raise ValueError(f"the state has seen {int(t)} pushes but the history {n_steps}")
+    _check_posterior(filt, state)
+    if meta.get("digest") != _state_digest(meta.get("filter"), n_steps, arrays):
+        raise ValueError(
+            "the state does not match meta.json's filter (its digest differs: another "
+            "sigma, prior or hypothesis set than the state was computed with, or an edited "
+            "array); save it again from the identifier that made it"
+        )
     if version != __version__:
         warnings.warn(
             f"{where} was written by mechppl {version}; this is {__version__} (the numbers may "
@@ -812,6 +821,85 @@ def _load(cls, path: Path, where: str) -> Identifier:
     obj._observations = [r for r in ob.astype(float)]
     obj._selector = None
     return obj
+
+
+#: θ, configurations and histories in a saved state are positions [m] or angles [rad]:
+#: at most this in magnitude (docs/logs.md's 10 m bound; an angle is within ±π).
+MAX_ABS_STATE = 10.0
+#: leaves bounded as positions / parameters
+_BOUNDED = ("theta", "x", "targets_hist", "obs_hist")
+
+
+def _state_digest(filter_cfg, n_steps, arrays) -> str:
+    """sha256 of the filter's configuration, the step count and every array (names,
+    dtypes, shapes, bytes): ties a saved state to the filter (σ, prior, hypotheses) that
+    computed it, so a meta.json edited or swapped after saving is refused by ``load``."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(json.dumps([filter_cfg, n_steps], sort_keys=True, allow_nan=True).encode())
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"|{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _leaf_name(path) -> str:
+    last = path[-1]
+    return str(getattr(last, "name", getattr(last, "key", getattr(last, "idx", last))))
+
+
+def _check_state_values(filt, template, leaves) -> None:
+    """Every leaf as data: normalised log weights (bank particles, grid cells) ≤ 0 up to the
+    float slack; no type with every log weight −∞ and no −∞ log evidence of the bank
+    (possible only where the observation model can give zero, the disc); θ,
+    configurations and histories within ±:data:`MAX_ABS_STATE`; an ESS in [0, n]."""
+    import jax
+
+    from mechppl.inference import GridFilter, ParticleBank
+    from mechppl.models.observation import Disc
+    from mechppl.numerics import distribution_tolerance
+
+    can_be_zero = isinstance(getattr(filt, "observation", None), Disc)
+    normalised = {ParticleBank: ("log_w",), GridFilter: ("log_belief",)}.get(type(filt), ())
+    paths = [p for p, _ in jax.tree_util.tree_flatten_with_path(template)[0]]
+    for i, (path, a) in enumerate(zip(paths, leaves, strict=True)):
+        if a.dtype.kind != "f" or a.size == 0:
+            continue
+        name, where = _leaf_name(path), f"state_{i} ({jax.tree_util.keystr(path)})"
+        if name in normalised:
+            tol = math.log1p(distribution_tolerance(a.shape[-1] if a.ndim else 1, a.dtype))
+            if np.any(a > tol):
+                raise ValueError(f"{where}: a normalised log weight above 0 ({float(a.max()):.6g})")
+        if name == "log_w" and not can_be_zero and np.all(np.isneginf(a)):
+            raise ValueError(f"{where}: every log weight is -inf")
+        if isinstance(filt, ParticleBank) and name == "log_z" and not can_be_zero:
+            if np.any(np.isneginf(a)):
+                raise ValueError(
+                    f"{where}: log evidence -inf (a Gaussian observation model never gives "
+                    "zero likelihood)"
+                )
+        if name == "log_evidence" and np.all(np.isneginf(a)):
+            raise ValueError(f"{where}: every log evidence is -inf")
+        if name in _BOUNDED and not np.all(np.abs(a) <= MAX_ABS_STATE):
+            raise ValueError(
+                f"{where}: {float(np.abs(a).max()):.6g} is beyond ±{MAX_ABS_STATE:g} (m or rad)"
+            )
+        if name in ("ess", "min_ess"):
+            n = getattr(filt, "n_particles", None)
+            if np.any(a < 0) or (n is not None and np.any(a > n * (1 + 1e-3))):
+                raise ValueError(f"{where}: an effective sample size outside [0, {n}]")
+
+
+def _check_posterior(filt, state) -> None:
+    """The state's posterior is a distribution (:func:`mechppl.numerics.distribution_tolerance`)."""
+    from mechppl.numerics import distribution_tolerance
+
+    p = np.asarray(filt.posterior(state))
+    tol = distribution_tolerance(p.size, p.dtype)
+    if not np.all(np.isfinite(p)) or np.any(p < -tol) or abs(float(p.sum()) - 1.0) > tol:
+        raise ValueError(f"the state's posterior is not a distribution ({p.tolist()})")
 
 
 __all__ = ["Estimate", "Identifier", "Prediction", "filter_config", "filter_from_config"]
