@@ -259,7 +259,9 @@ class ReplicatedRun(NamedTuple):
     posterior: np.ndarray
 
 
-def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUNK, bar=None):
+def run_log(
+    filt, key, targets, observations, replicates: int = 1, *, chunk=CHUNK, bar=None, skip=()
+):
     """Run ``filt`` over a recorded sequence, ``replicates`` times (vmapped), in chunks.
 
     Replicate r uses ``split(key, replicates)[r]`` as :func:`mechppl.inference.run_filter`'s
@@ -273,6 +275,8 @@ def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUN
         replicates: R ≥ 1.
         chunk: steps per jitted call (static: one compile serves every chunk).
         bar: optional ``tqdm`` bar advanced by the steps done.
+        skip: 0-based rows whose update is skipped (the state kept; the same keys and
+            compiled shapes as the full run: the posterior without those rows).
 
     Returns:
         :class:`ReplicatedRun`.
@@ -292,8 +296,10 @@ def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUN
     step_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, T))(ks))  # (R, T, 2)
     first = np.asarray(jax.vmap(filt.posterior)(states))[:, None]
     posts = [first]
+    use = np.ones(T, bool)
+    use[list(skip)] = False
     for a, b in _chunks(T, c):
-        mask = _pad(np.ones(b - a, bool), c)
+        mask = _pad(use[a:b], c)
         states, p = run_chunk(
             filt,
             jnp.asarray(np.stack([_pad(k[a:b], c) for k in step_keys])),
@@ -515,6 +521,8 @@ class Identification(NamedTuple):
             filter's one-line reading ("" for the quadrature filter, which has none).
         explained: False when no hypothesis explains the log; verdict: the plain sentence.
         table: the evidence table (text); seed; seconds: wall time of the work.
+        outliers: :class:`~mechppl.analysis.outliers.Outliers` (rows no checked type
+            explains, the posterior with and without them) or None.
     """
 
     log: RobotLog
@@ -538,6 +546,7 @@ class Identification(NamedTuple):
     table: str
     seed: int
     seconds: float
+    outliers: object = None
 
 
 def identify(
@@ -634,9 +643,15 @@ def identify(
         if bar is not None:
             bar.close()
     diagnosis = ""
-    if n_unexp is not None:
-        diagnosis = filt.diagnosis(_first(states) if R == 1 else states)
+    if n_unexp is not None:  # the replicates read one log: count its rows (worst replicate)
+        worst = int(np.argmax(np.asarray(n_unexp).reshape(-1)))
+        diagnosis = filt.diagnosis(jax.tree_util.tree_map(lambda a: a[worst], states))
+    outliers = _outliers(filt, kind, k_run, log, R, level, checks, names, tpost)
+    if outliers is not None and diagnosis:
+        diagnosis += "; " + outliers.note(T)
     explained, verdict = _verdict(names, tpost, order, checks, n_unexplained, diagnosis)
+    if outliers is not None and not n_unexplained:
+        verdict += "; " + outliers.note(T)
     if n_unexplained:
         import warnings
 
@@ -665,6 +680,31 @@ def identify(
         table,
         int(seed),
         time.perf_counter() - t0,
+        outliers,
+    )
+
+
+def _outliers(filt, kind, key, log, R, level, checks, names, tpost):
+    """:class:`~mechppl.analysis.outliers.Outliers` of the log, or None."""
+    import jax
+
+    from mechppl.analysis.outliers import Outliers, outlier_rows
+
+    rows, pv = outlier_rows(checks, ALPHA)
+    if not rows or len(rows) >= log.n_steps:
+        return None
+    run = run_log(filt, key, log.targets, log.observations, R, skip=rows)
+    if kind == "particle":
+        from mechppl.inference.evidence import evidence_from_replicates
+
+        lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)
+        without = evidence_from_replicates(filt, lz, level).posterior
+    elif kind == "grid":
+        without = filt.type_posterior(_first(run.states))
+    else:
+        without = filt.posterior(_first(run.states))
+    return Outliers(
+        tuple(r + 1 for r in rows), tuple(pv), tpost, np.asarray(without, float), tuple(names)
     )
 
 
