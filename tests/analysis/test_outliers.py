@@ -53,3 +53,42 @@ def test_a_1_4_m_jump_in_row_2_of_a_door_log_is_reported_with_its_effect():
     assert r.outliers is not None and r.outliers.rows == (2,)
     assert r.outliers.posterior_without[r.types.index("revolute")] > 0.99
     assert "row 2 of 24" in r.verdict and "without: revolute 1.0000" in r.verdict
+
+
+@pytest.mark.slow
+def test_the_particle_bank_reports_the_row_and_the_posterior_without_it():
+    """The same door log (row 2 moved 1.4 m) through the particle bank (free, revolute,
+    prismatic; 500 particles, 2 replicates): the bank flags the row as unexplained, the
+    outlier report names row 2 of 24, and the posterior without it favours the true
+    revolute type, within 0.1 of the exact quadrature filter run on the log with row 2
+    deleted (an independent filter: skipping a row's update is deleting the row)."""
+    import jax
+
+    from mechppl.domain import EVAL24
+    from mechppl.identify import _first, identify, make_filter, run_log
+    from mechppl.logs import RobotLog, check_log
+    from mechppl.models import World, get_instance, get_noise
+
+    w = World(get_instance("table-3.3/revolute-1"), noise=get_noise("thesis-ch5").world)
+    tg = np.asarray(EVAL24)
+    ob = np.asarray(w.run(jax.random.PRNGKey(3), tg).handles[1:], float)
+    ob[1] += [1.4, 0.0]
+    types = ("free", "revolute", "prismatic")
+    bank = make_filter("particle", types=types, n_particles=500)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = identify(check_log(RobotLog(tg, ob, None, "door.csv")), bank, replicates=2)
+    assert r.filter == "particle" and r.types == types
+    assert r.outliers is not None and r.outliers.rows == (2,)
+    assert r.outliers.p_values[0] < 0.01 / 24
+    rev = types.index("revolute")
+    assert r.posterior[rev] < 0.01  # with the row, the true type loses
+    assert r.outliers.posterior_without[rev] > 0.9  # without it, it leads
+    assert "row 2 of 24" in r.verdict
+    # the reference: the exact quadrature filter on the 23 other rows
+    quad = make_filter("quadrature", types=types)
+    keep = [i for i in range(24) if i != 1]
+    run = run_log(quad, jax.random.PRNGKey(0), tg[keep], ob[keep], 1)
+    ref = np.asarray(quad.posterior(_first(run.states)), float)
+    assert ref[rev] > 0.99
+    np.testing.assert_allclose(r.outliers.posterior_without, ref, atol=0.1)
