@@ -270,23 +270,34 @@ def _outputs(argv, before: set, folder: Path, out: str):
         png = folder / opt.get("--out", "demo.png")
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     elif fam.startswith("identify"):
-        if "--json" in argv:  # only JSON, on standard output
+        kind = fam.split()[1]
+        log = argv[1]
+        if "--json" in argv:  # "only JSON, on standard output"
             d = json.loads(out)
-            assert set(d["posterior"]) >= {"free", "revolute", "prismatic"}
-            assert sum(d["posterior"].values()) == pytest.approx(1.0, abs=1e-5)
-        else:
-            assert "identif" in out or "leading" in out or "explains" in out, out
+            assert d["filter"]["kind"] == kind and d["log"]["n_steps"] == 24
+            if kind == "particle":  # "particle bank, six types"
+                assert len(d["types"]) == 6
+            assert sum(v["p"] for v in d["posterior"].values()) == pytest.approx(1.0, abs=1e-5)
+        else:  # the report, its verdict last, and the figure
+            assert out.startswith(f"log: {log}, 24 pushes") and "posterior over types" in out
+            assert "wrote identify.png" in out or "--quiet" in argv
             assert (folder / "identify.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        if "--types" in opt:
+            types = opt["--types"].split(",")
+            assert all(t in out for t in types)
     elif fam.startswith("study"):
         if "--out" in opt:
             study = folder / opt["--out"]
         else:  # the default folder: the one folder the study created
             (study,) = {folder / p.parts[0] for p in new if (folder / p.parts[0]).is_dir()}
-        names = {"summary.json", "table.md"} if fam == "study thesis-5.4-robot" else None
-        names = names or ({"summary.json", "results.nc"} | ({"table.md"} * (fam != "study config")))
-        for f in names:
+        names = {
+            "study thesis-5.4-robot": {"summary.json", "table.md"},
+            "study config": {"summary.json", "results.nc", "strategies.png"},
+        }.get(fam, {"summary.json", "results.nc", "table.md"})
+        summary = json.loads((study / "summary.json").read_text())
+        names |= set(summary.get("files", []) if isinstance(summary, dict) else [])
+        for f in sorted(names):
             assert (study / f).is_file() and (study / f).stat().st_size > 0, (study, f)
-        json.loads((study / "summary.json").read_text())
         if "--quiet" in argv:
             assert out == ""  # "no progress bar, nothing printed"
     else:  # pragma: no cover - a new family: give it a check here
