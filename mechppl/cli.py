@@ -15,6 +15,7 @@ operating-system error (disk full, a folder removed meanwhile), a traceback only
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -189,13 +190,11 @@ def _check_dir(path: str, option: str) -> Path:
         raise ValueError(f"{option} {_short(path)}: {_reason(err)}") from None
 
 
-def _distinct(paths: dict[str, Path]) -> None:
-    seen: dict[Path, str] = {}
-    for option, p in paths.items():
-        key = p.resolve()
-        if key in seen:
-            raise ValueError(f"{seen[key]} and {option} name the same file {str(p)!r}")
-        seen[key] = option
+def _distinct(paths: dict[str, Path], inputs: dict[str, str] | None = None) -> None:
+    """No two outputs are one file, and no output is an input (by device and inode)."""
+    from mechppl.io import check_distinct
+
+    check_distinct(paths, inputs or {})
 
 
 # --- simulate ---------------------------------------------------------------------------
@@ -212,7 +211,8 @@ def _prepare_simulate(args):
     if len(targets) > TARGETS_MAX:
         raise ValueError(f"argument --targets: at most {TARGETS_MAX} targets; got {len(targets)}")
     outs = {}
-    if args.json is not None:
+    to_stdout = args.json == "-"  # JSON alone on standard output
+    if args.json is not None and not to_stdout:
         outs["--json"] = _check_file(args.json, "--json")
     if args.plot is not None:
         outs["--plot"] = _check_figure(args.plot, "--plot")
@@ -229,27 +229,29 @@ def _prepare_simulate(args):
         from mechppl.io import write_text
         from mechppl.models import World
 
+        say = (lambda *a, **k: None) if to_stdout else print  # --json -: JSON alone
+
         if args.world == "physics":
             from mechppl.physics import PhysicsWorld
 
             world = PhysicsWorld(mech, noise=setting.world, physics=args.physics)
-            print(world.describe())
+            say(world.describe())
         else:
             world = World(mech, noise=setting.world)
         run = world.run(jax.random.PRNGKey(args.seed), targets)
         rows = run.observations
-        print(f"{args.instance}: {describe_instance(args.instance)}")
-        print(
+        say(f"{args.instance}: {describe_instance(args.instance)}")
+        say(
             f"noise: {setting.name} (world sigma_trans={setting.world.sigma_trans} m, "
             f"sigma_obs={setting.world.sigma_obs} m), seed {args.seed}"
         )
         noisy = setting.world.sigma_obs > 0 or setting.world.sigma_trans > 0
         head = f"{'step':>4}  {'target x':>9} {'target y':>9}  {'handle x':>9} {'handle y':>9}"
-        print(head + (f"  {'true x':>9} {'true y':>9}" if noisy else ""))
+        say(head + (f"  {'true x':>9} {'true y':>9}" if noisy else ""))
         for t, (tg, h, hh) in enumerate(zip(targets, rows, run.handles[1:], strict=True), start=1):
             line = f"{t:>4}  {tg[0]:>9.4f} {tg[1]:>9.4f}  {h[0]:>9.4f} {h[1]:>9.4f}"
-            print(line + (f"  {hh[0]:>9.4f} {hh[1]:>9.4f}" if noisy else ""))
-        if "--json" in outs:
+            say(line + (f"  {hh[0]:>9.4f} {hh[1]:>9.4f}" if noisy else ""))
+        if args.json is not None:
             payload = {
                 "instance": args.instance,
                 "type": mech.kind.name,
@@ -262,23 +264,38 @@ def _prepare_simulate(args):
                 "configs": np.asarray(run.configs).tolist(),
                 "config_names": list(mech.kind.config_names),
             }
-            print(f"wrote {write_text(outs['--json'], json.dumps(payload, indent=2) + chr(10))}")
+            text = json.dumps(payload, indent=2) + "\n"
+            if to_stdout:
+                print(text, end="")
+            else:
+                say(f"wrote {write_text(outs['--json'], text)}")
         if "--plot" in outs:
             from mechppl.plotting import draw_mechanism, new_axes, outside_legend, save_figure
 
             fig, ax = new_axes((7.0, 5.0))
             draw_mechanism(ax, mech, trajectory=run.handles, observations=rows, targets=targets)
             outside_legend(ax)
-            print(f"wrote {save_figure(fig, outs['--plot'])}")
+            say(f"wrote {save_figure(fig, outs['--plot'])}")
         if "--log" in outs:
             from mechppl.logs import RobotLog, write_log
 
-            note = f"mechppl simulate {args.instance} --noise {setting.name} --seed {args.seed}"
             log = RobotLog(np.asarray(targets, float), np.asarray(rows, float))
-            print(f"wrote {write_log(outs['--log'], log, comments=[note])}")
+            say(f"wrote {write_log(outs['--log'], log, comments=[simulate_command(args)])}")
         return 0
 
     return work
+
+
+def simulate_command(args) -> str:
+    """The ``mechppl simulate`` command line that makes the same log again (shell-quoted)."""
+    import shlex
+
+    parts = ["mechppl", "simulate", args.instance, f"--targets={args.targets}"]
+    parts += ["--noise", args.noise, "--seed", str(args.seed)]
+    if args.world != "kinematic":
+        parts += ["--world", args.world, "--physics", args.physics]
+    parts += ["--log", Path(args.log).name]
+    return " ".join(shlex.quote(str(p)) for p in parts)
 
 
 # --- instances --------------------------------------------------------------------------
@@ -353,6 +370,32 @@ _THESIS_OPTIONS = {
 }
 
 
+def _thesis_folder(args) -> str:
+    """The default --out of a thesis study: its name, its noise and any noise override, so
+    two README lines never share a folder (study-thesis-3.6-learned, ...)."""
+    parts = [f"study-{args.name}", args.noise]
+    for flag, v in (
+        ("obs", args.sigma_obs),
+        ("trans", args.sigma_trans),
+        ("world-obs", args.world_sigma_obs),
+    ):
+        if v is not None:
+            parts.append(f"{flag}{v:g}")
+    return "-".join(parts)
+
+
+def _every_study() -> str:
+    """Every study ``mechppl study`` runs: the dedicated ones and the bundled configs."""
+    from mechppl.studies.config import bundled_configs
+
+    names = [*STUDY_NAMES, *CH5_STUDY_NAMES, *PHYSICS_STUDY_NAMES]
+    configs = ", ".join(f"{n}.toml" for n in bundled_configs())
+    return (
+        f"{', '.join(names)}, a bundled config ({configs}) or a CONFIG.toml file "
+        "(see mechppl study --list)"
+    )
+
+
 def _list_studies() -> int:
     from mechppl.studies.config import bundled_configs
 
@@ -402,20 +445,22 @@ def _prepare_robot_study(args):
     out = _check_dir(args.out if args.out is not None else f"study-{args.name}", "--out")
     for f in ("table.md", "summary.json"):
         _check_file(str(out / f), "--out")
+    kw = dict(
+        seed=0 if args.seed is None else args.seed,
+        experiments=10 if args.trials is None else args.trials,
+        steps=10 if args.steps is None else args.steps,
+        n_particles=args.particles,
+        world="physics" if args.world is None else args.world,
+        physics=args.physics,
+    )
+    from mechppl.studies.robot import check_robot_out
+
+    check_robot_out(out=out, **kw)  # running now, or another run's folder
 
     def work() -> int:
         from mechppl.studies.robot import run_robot_study
 
-        run_robot_study(
-            seed=0 if args.seed is None else args.seed,
-            experiments=10 if args.trials is None else args.trials,
-            steps=10 if args.steps is None else args.steps,
-            n_particles=args.particles,
-            world="physics" if args.world is None else args.world,
-            physics=args.physics,
-            out=out,
-            verbose=not args.quiet,
-        )
+        run_robot_study(out=out, verbose=not args.quiet, **kw)
         if not args.quiet:
             print(f"wrote {out}/: table.md, summary.json")
         return 0
@@ -452,23 +497,29 @@ def _prepare_ch5_study(args):
     files += ["overlay_typical.png", "overlay_worst.png", "reliability.png"]
     for f in files:
         _check_file(str(out / f), "--out")
+    kw = dict(
+        seed=0 if args.seed is None else args.seed,
+        runs=50 if args.trials is None else args.trials,
+        steps=10 if args.steps is None else args.steps,
+        n_particles=args.particles,
+        k=10 if args.k is None else args.k,
+        strategies=strategies,
+        rejuvenation=None if args.rejuvenation == "none" else args.rejuvenation,
+        proposal=args.proposal,
+        both_latches=args.both_latches,
+    )
+    from mechppl.studies.chapter5 import check_ch5_out
+
+    check_ch5_out(out=out, **kw)  # running now, or another run's folder
 
     def work() -> int:
         from mechppl.studies.chapter5 import run_chapter5_study
 
         run_chapter5_study(
-            seed=0 if args.seed is None else args.seed,
-            runs=50 if args.trials is None else args.trials,
-            steps=10 if args.steps is None else args.steps,
-            n_particles=args.particles,
-            k=10 if args.k is None else args.k,
-            strategies=strategies,
-            rejuvenation=None if args.rejuvenation == "none" else args.rejuvenation,
-            proposal=args.proposal,
-            both_latches=args.both_latches,
             out=out,
             progress=not (args.quiet or args.no_progress),
             verbose=not args.quiet,
+            **kw,
         )
         if not args.quiet:
             print(f"wrote {out}/: {', '.join(files)}")
@@ -500,18 +551,14 @@ def _prepare_study(args):
     if args.list:
         return _list_studies
     if args.name is None:
-        raise ValueError(
-            "argument NAME: give a study: thesis-3.5, thesis-3.6 or a CONFIG.toml file "
-            "(see mechppl study --list)"
-        )
+        raise ValueError(f"argument NAME: give a study: {_every_study()}")
     if args.name not in STUDY_NAMES:
         from mechppl.studies.config import bundled_configs
 
         is_bundled = args.name.endswith(".toml") and args.name[:-5] in bundled_configs()
         if not (Path(args.name).is_file() or is_bundled or args.name.endswith(".toml")):
             raise ValueError(
-                f"argument NAME: invalid choice: {_short(args.name)} (choose "
-                f"{', '.join(STUDY_NAMES)} or a CONFIG.toml file; see mechppl study --list)"
+                f"argument NAME: invalid choice: {_short(args.name)} (choose {_every_study()})"
             )
         return _prepare_config_study(args)
     if args.dask is not None:
@@ -527,7 +574,7 @@ def _prepare_study(args):
     from mechppl.studies.thesis import get_study
 
     spec = get_study(args.name)
-    out = _check_dir(args.out if args.out is not None else f"study-{args.name}", "--out")
+    out = _check_dir(args.out if args.out is not None else _thesis_folder(args), "--out")
     files = [
         "results.nc",
         "summary.json",
@@ -546,22 +593,28 @@ def _prepare_study(args):
     )
     for f in files:  # an old folder in the way of a file would fail only at the end
         _check_file(str(out / f), "--out")
+    kw = dict(
+        seed=args.seed,
+        trials=args.trials,
+        steps=args.steps,
+        k=args.k,
+        noise=args.noise,
+        sigma_obs=args.sigma_obs,
+        sigma_trans=args.sigma_trans,
+        world_sigma_obs=args.world_sigma_obs,
+    )
+    from mechppl.studies.thesis import check_run_out
+
+    check_run_out(args.name, out=out, **kw)  # running now, or another run's folder
 
     def work() -> int:
         from mechppl.studies.thesis import run_study
 
         summary = run_study(
             args.name,
-            seed=args.seed,
-            trials=args.trials,
-            steps=args.steps,
-            k=args.k,
             out=out,
             progress=not args.no_progress,
-            noise=args.noise,
-            sigma_obs=args.sigma_obs,
-            sigma_trans=args.sigma_trans,
-            world_sigma_obs=args.world_sigma_obs,
+            **kw,
             **({"verbose": False} if args.quiet else {}),
         )
         names = summary.get("files") if isinstance(summary, dict) else None
@@ -576,9 +629,12 @@ def _prepare_study(args):
 
 
 def _version() -> str:
-    from mechppl import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
-    return __version__
+    try:
+        return version("mechppl")
+    except PackageNotFoundError:  # pragma: no cover - a source tree, not installed
+        return "0+unknown"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -608,7 +664,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--json",
         metavar="FILE",
-        help="write targets, positions and configurations as JSON (atomically)",
+        help="write targets, positions and configurations as JSON to FILE (atomically), or "
+        "to standard output with --json - (then only the JSON is printed)",
     )
     p.add_argument(
         "--plot",
@@ -638,9 +695,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate a true mechanism (a random Table 3.3 instance unless "
         "--instance), identify it step by step, print each step and save a "
         "figure. --filter grid: the exact grid filter over Table 3.3's ten pairs "
-        "(thesis ch. 3) with --strategy action selection; --filter particle: "
-        "the particle bank with random actions (thesis §5.4.2; --strategy "
-        "other than random is refused).",
+        "(thesis ch. 3) with --strategy action selection (default racing); --filter "
+        "particle: the particle bank over free, fixed, revolute, prismatic and latch-1 "
+        "(thesis §5.4.2; adapted proposal, MH rejuvenation, what won mechppl study "
+        "thesis-5.4) with --strategy action selection (default racing; random is the "
+        "thesis's own).",
     )
     p.add_argument(
         "--instance",
@@ -813,8 +872,36 @@ def _exit_code(code) -> int:
     return 1
 
 
+def _quiet_broken_pipe() -> int:
+    """Standard output was closed by its reader (``mechppl study --list | head -1``): stop
+    quietly with the shell's status for SIGPIPE, 141, and keep Python's exit from
+    complaining when it flushes."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    return 141
+
+
 def main(argv=None) -> int:
     """Run the command line on ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv == ["--version"]:  # fast: no parser, no JAX (importlib.metadata only)
+        try:
+            print(f"mechppl {_version()}")
+        except BrokenPipeError:
+            return _quiet_broken_pipe()
+        return 0
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # a closed pipe shows here, not in Python's exit
+        return code
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+
+
+def _main(argv) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -827,13 +914,22 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    from mechppl.io import OutputPathError
+
     try:
         work = args.prepare(args)
+    except BrokenPipeError:
+        raise
     except (ValueError, OSError) as err:  # a mistake in the input (OutputPathError too)
         print(f"mechppl: error: {_one_line(err)}", file=sys.stderr)
         return 2
     try:
         return int(work() or 0)
+    except BrokenPipeError:
+        raise
+    except OutputPathError as err:  # found late: another study took the folder meanwhile
+        print(f"mechppl: error: {_one_line(err)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("mechppl: interrupted", file=sys.stderr)
         return 130

@@ -968,7 +968,7 @@ def add_identify_parser(sub) -> None:
         const="-",
         default=None,
         metavar="FILE",
-        help="write the result as JSON to FILE, or alone: print only JSON to "
+        help="write the result as JSON to FILE, or with - (or alone): print only JSON to "
         "standard output (for machines)",
     )
     p.add_argument(
@@ -1012,7 +1012,7 @@ def prepare_identify(args):
         outs["--json"] = _check_file(args.json, "--json")
     if not args.no_plot:
         outs["--plot"] = _check_figure(args.plot, "--plot")
-    _distinct(outs)
+    _distinct(outs, {"LOG": args.log})  # by device and inode: never overwrite the log
     filt = make_filter(
         args.filter,
         types=types,

@@ -39,7 +39,7 @@ import numpy as np
 
 from mechppl.actions import check_strategy
 from mechppl.inference.smc import ParticleBank
-from mechppl.io import atomic_write, check_output_dir, write_text
+from mechppl.io import check_output_dir, owns_out_folder, write_netcdf, write_text
 from mechppl.metric import actuation_error
 from mechppl.models.base import Mechanism
 from mechppl.models.instances import TABLE_3_2
@@ -164,6 +164,7 @@ def make_ch5_run(bank: ParticleBank, truths, strategies, *, steps: int, k: int, 
     return run
 
 
+@owns_out_folder
 def run_chapter5_study(
     *,
     seed: int = 0,
@@ -348,6 +349,10 @@ def _mean_sd(x) -> dict:
         "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0,
         "n": int(x.size),
     }
+
+
+#: The prepare phase's check of ``out`` (:func:`mechppl.io.check_folder_free`).
+check_ch5_out = run_chapter5_study.check_out
 
 
 def summarise_ch5(bank, truths, world_index, results, timing, *, config) -> dict:
@@ -570,8 +575,7 @@ def write_ch5_outputs(
     """``results.nc``, ``summary.json``, ``table.md`` and the figures, each atomically."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_write(out / "results.nc") as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_netcdf(ds, out / "results.nc")
     written = ["results.nc", "summary.json", "table.md"]
     if figures:
         from mechppl.studies import chapter5_figures as F

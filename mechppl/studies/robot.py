@@ -27,6 +27,7 @@ import time
 import jax
 import numpy as np
 
+from mechppl.io import owns_out_folder
 from mechppl.models.base import Mechanism
 from mechppl.models.noise import get_noise
 from mechppl.models.registry import get_type
@@ -73,6 +74,7 @@ def draw_true_mechanisms(key, types=ROBOT_TYPES, n: int = 10) -> list[Mechanism]
     return out
 
 
+@owns_out_folder
 def run_robot_study(
     *,
     seed: int = 0,
@@ -198,6 +200,10 @@ def run_robot_study(
         write_text(d / "table.md", text)
         write_text(d / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
     return summary
+
+
+#: The prepare phase's check of ``out`` (:func:`mechppl.io.check_folder_free`).
+check_robot_out = run_robot_study.check_out
 
 
 def _summarise(rows, true_types, confusion_matrix) -> dict:

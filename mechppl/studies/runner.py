@@ -53,7 +53,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.io import atomic_write, check_output_dir, write_text
+from mechppl.io import (
+    LOCK_NAME,
+    OutputPathError,
+    atomic_write,
+    check_folder_busy,
+    check_output_dir,
+    own_folder,
+    write_netcdf,
+    write_text,
+)
 from mechppl.studies.config import (
     BuiltStudy,
     ConfigError,
@@ -73,7 +82,7 @@ FIELDS = ("action", "targets", "valid", "observations", "true_handles", "posteri
 POSTERIOR_FIGURE_MAX = 24
 
 
-class StudyFolderError(ValueError):
+class StudyFolderError(OutputPathError):
     """An output folder that holds something else (a user error: exit code 2)."""
 
 
@@ -249,9 +258,10 @@ def check_study_folder(out, cfg: StudyConfig) -> dict | None:
     out = check_output_dir(out, "--out")
     if not out.exists():
         return None
+    check_folder_busy(out, "--out")
     man = out / MANIFEST
     if not man.exists():
-        if any(out.iterdir()):
+        if any(p.name != LOCK_NAME for p in out.iterdir()):
             raise StudyFolderError(
                 f"--out {str(out)!r} exists, is not empty and is not a study folder (no "
                 f"{MANIFEST}); choose a new or empty folder"
@@ -341,6 +351,23 @@ def run_config_study(
         figures: write the figures.
         on_batch: called after each batch is written (tests use it).
     """
+    with own_folder(out, None, "--out"):  # one run at a time in a folder (flock)
+        return _run_config_study(
+            cfg,
+            Path(out),
+            config_text=config_text,
+            dask=dask,
+            workers=workers,
+            progress=progress,
+            figures=figures,
+            built=built,
+            on_batch=on_batch,
+        )
+
+
+def _run_config_study(
+    cfg, out, *, config_text, dask, workers, progress, figures, built, on_batch
+) -> dict:
     from tqdm.auto import tqdm
 
     from mechppl.studies.thesis import package_version
@@ -786,8 +813,7 @@ def write_outputs(out, ds, summary: dict, *, figures: bool = True) -> list[str]:
     """``results.nc``, ``summary.json`` and the
     figures, each atomically; returns the names written."""
     out = Path(out)
-    with atomic_write(out / RESULTS) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_netcdf(ds, out / RESULTS)
     written = [RESULTS]
     if figures:
         from mechppl.plotting import save_figure

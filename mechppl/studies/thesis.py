@@ -40,7 +40,7 @@ import numpy as np
 
 from mechppl.actions import ABSOLUTE, RELATIVE, ActionSet
 from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
-from mechppl.io import atomic_write, check_output_dir, write_text
+from mechppl.io import check_output_dir, owns_out_folder, write_netcdf, write_text
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3
 from mechppl.models.noise import Noise, get_noise
 from mechppl.studies.loop import make_closed_loop
@@ -205,6 +205,7 @@ def get_study(name: str) -> StudySpec:
     return STUDIES[name]
 
 
+@owns_out_folder
 def run_study(
     name: str,
     *,
@@ -367,6 +368,11 @@ def run_study(
     if verbose:
         print(format_table(summary))
     return summary
+
+
+#: The prepare phase's check of ``run_study``'s ``out`` (:func:`mechppl.io.check_folder_free`
+#: with the run's settings): a folder running a study, or holding another run, is refused.
+check_run_out = run_study.check_out
 
 
 def _p_true(rec, P, trials):
@@ -729,8 +735,7 @@ def write_outputs(out, ds, summary: dict, *, figures: bool = True) -> list[str]:
     into ``out``, each atomically; returns the names written."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_write(out / "results.nc") as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_netcdf(ds, out / "results.nc")
     written = ["results.nc"]
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text(out / "table.md", format_table(summary) + "\n")
