@@ -34,6 +34,7 @@ The command line part (:func:`add_identify_parser`) is registered by :mod:`mechp
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -235,6 +236,24 @@ def _log_marginal(filt, state):
     return logsumexp(lp + le)
 
 
+def _advance(bar, n: int, *, compiled: bool) -> None:
+    """Advance the progress ``bar`` by ``n`` steps. The first chunk of a phase includes
+    its compile (seconds to a minute): those steps are counted but not timed, and the bar's
+    rate restarts after them, so its ETA is the steady rate's, not hours."""
+    if bar is None:
+        return
+    if not compiled:
+        bar.update(n)
+        return
+    bar.n += n
+    with contextlib.suppress(AttributeError, ImportError):  # tqdm's rate: its EMAs
+        from tqdm.std import EMA
+
+        bar.last_print_n = bar.n
+        bar.last_print_t = bar._time()
+        bar._ema_dn, bar._ema_dt = EMA(bar.smoothing), EMA(bar.smoothing)
+
+
 def _chunks(n: int, chunk: int):
     """(start, stop) of each chunk; the last is padded to ``chunk`` by the caller."""
     return [(a, min(a + chunk, n)) for a in range(0, n, chunk)]
@@ -303,8 +322,7 @@ def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUN
             jnp.asarray(mask),
         )
         posts.append(np.asarray(p)[:, : b - a])
-        if bar is not None:
-            bar.update(b - a)
+        _advance(bar, b - a, compiled=a == 0)
     return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float))
 
 
@@ -355,8 +373,7 @@ def sampled_check(
         res.append(np.asarray(r, float)[: b - a])
         pit.append(np.asarray(p, float)[: b - a])
         steps.append(np.asarray(s, float)[: b - a])
-        if bar is not None:
-            bar.update(b - a)
+        _advance(bar, b - a, compiled=a == 0)
     res, pit, steps = np.concatenate(res), np.concatenate(pit), np.concatenate(steps)
     chi2 = float(np.sum(res**2))
     p = float(stats.chi2.sf(chi2, res.size)) if np.isfinite(chi2) else 0.0

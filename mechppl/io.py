@@ -188,10 +188,11 @@ def check_output_dir(path, what: str = "output folder") -> Path:
 def file_identity(path) -> tuple:
     """What makes two paths one file: ``os.stat``'s device and inode when it exists (hard
     links, every spelling), else the resolved path."""
+    real = os.path.realpath(path)  # as the file is written: sub/../x is x even without sub/
     try:
-        st = os.stat(path)
+        st = os.stat(real)
     except OSError:
-        return ("path", os.path.realpath(path))
+        return ("path", real)
     return ("inode", st.st_dev, st.st_ino)
 
 

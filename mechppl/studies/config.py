@@ -408,11 +408,13 @@ def format_validation_error(err: ValidationError, source: str = "config") -> str
     else:
         msg = msg.removeprefix("Value error, ")
         got = e.get("input")
-        shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
+        shown = repr(got)
         if len(shown) > 60:
             shown = shown[:56] + "...'"
         if isinstance(got, dict) and msg.startswith(f"{where}."):
             text = msg  # a table's own check: its message names the key
+        elif "; got " in msg:
+            text = f"{where}: {msg}"  # the check's own message shows the value
         else:
             text = f"{where}: {msg}; got {shown}"
     count = len(err.errors())
@@ -426,7 +428,7 @@ def format_validation_error(err: ValidationError, source: str = "config") -> str
 def parse_config(text: str, source: str = "config") -> StudyConfig:
     """Validate TOML text; :class:`ConfigError` (one line) on any problem."""
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text.removeprefix("\ufeff"))  # a byte-order mark is no statement
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{source}: not valid TOML: {' '.join(str(err).split())}") from None
     except (TypeError, ValueError, RecursionError) as err:
@@ -453,7 +455,7 @@ def read_config_text(path) -> str:
     if len(raw) > 1_000_000:
         raise ConfigError(f"config file {str(p)!r} is over 1 MB; a study config is a few lines")
     try:
-        return raw.decode("utf-8")
+        return raw.decode("utf-8-sig")  # a byte-order mark, as editors on Windows write
     except UnicodeDecodeError as err:
         raise ConfigError(f"config file {str(p)!r} is not UTF-8 text ({err.reason})") from None
 

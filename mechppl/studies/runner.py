@@ -924,9 +924,9 @@ def prepare_config_study(
     from mechppl.studies.config import load_config
 
     cfg, text = load_config(name_or_path)
-    built = build_study(cfg)
     out = Path(out if out is not None else f"study-{cfg.study.name}")
-    check_study_folder(out, cfg)
+    check_study_folder(out, cfg)  # the folder first: a refusal costs no filter's build
+    built = build_study(cfg)
     if dask is not None and dask != "local" and not str(dask).startswith(("tcp://", "tls://")):
         raise ConfigError(
             f"--dask {dask!r}: use 'local' (a LocalCluster) or a scheduler address tcp://HOST:PORT"
