@@ -22,8 +22,6 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 #: Seeds: what ``jax.random.PRNGKey`` and ``numpy.random.default_rng`` both take losslessly.
 SEED_MAX = 2**32 - 1
 #: Bounds of the counts: actions per run, runs per true pair, samples per action, targets.
@@ -225,6 +223,7 @@ def _prepare_simulate(args):
 
     def work() -> int:
         import jax
+        import numpy as np
 
         from mechppl.io import write_text
         from mechppl.models import World

@@ -466,7 +466,8 @@ def check_folder_free_locked(folder: Path, identity: dict, what: str) -> None:
 def owns_out_folder(fn):
     """Decorate a study function with an ``out=`` folder: a run holds that folder
     (:func:`own_folder`) from start to finish. ``fn.check_out(*args, **kwargs)`` is the
-    cheap check of the prepare phase (:func:`check_folder_free`)."""
+    cheap check of the prepare phase (:func:`check_folder_free`);
+    ``fn.check_out.identity(*args, **kwargs)`` the run's identity (:func:`run_identity`)."""
     import functools
     import inspect
 
@@ -489,5 +490,6 @@ def owns_out_folder(fn):
         if out is not None:
             check_folder_free(out, run_identity(fn, *args, **kwargs), "--out")
 
+    check_out.identity = functools.partial(run_identity, fn)  # what the lock file holds
     run.check_out = check_out
     return run

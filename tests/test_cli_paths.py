@@ -62,19 +62,34 @@ def tree(tmp_path_factory):
     shutil.copy(mechppl.studies.config.bundled_configs()["thesis-3.5"], root / "cfg.toml")
     os.link(root / "cfg.toml", root / "hardcfg.toml")
 
+    return root
+
+
+@pytest.fixture
+def paths(tree, monkeypatch):
+    """The tree as the current folder, its stand-in device folder a pseudo file system,
+    and every command's work replaced by raising :class:`Started`."""
+    import mechppl.io
+    import mechppl.models.world
+    import mechppl.studies.demo
+    import mechppl.studies.runner
+    import mechppl.studies.thesis
+
+    root = tree
+
     def started(*a, **k):
         raise Started
 
-    mp = pytest.MonkeyPatch()
-    mp.setattr(mechppl.io, "PSEUDO_FS", (*mechppl.io.PSEUDO_FS, str(root / "fakedev")))
+    mp = monkeypatch
+    pseudo = (*getattr(mechppl.io, "PSEUDO_FS", ()), str(root / "fakedev"))
+    mp.setattr(mechppl.io, "PSEUDO_FS", pseudo, raising=False)  # (the old io had none)
     mp.setattr(mechppl.models.world.World, "run", started)
     mp.setattr(mechppl.studies.demo, "run_demo", started)
     mp.setattr(mechppl.studies.thesis, "run_study", started)
     mp.setattr(mechppl.studies.runner, "build_study", started)
     mp.setattr("mechppl.identify.make_filter", started)
     mp.chdir(root)
-    yield root
-    mp.undo()
+    return root
 
 
 def _state(root):
@@ -182,19 +197,19 @@ def _check(root, argv, refuse: bool):
     how=SPELLINGS,
     other=st.sampled_from([None, "same", "new"]),
 )
-def test_simulate_outputs(tree, option, name, how, other):
+def test_simulate_outputs(paths, option, name, how, other):
     ext = {"--json": ".json", "--plot": ".png", "--log": ".csv"}[option]
     rel = _file_path(name, ext)
-    argv = ["simulate", "table-3.3/free", "--targets", "0.1,0", option, _spell(tree, rel, how)]
-    refuse = must_refuse_file(tree, rel)
+    argv = ["simulate", "table-3.3/free", "--targets", "0.1,0", option, _spell(paths, rel, how)]
+    refuse = must_refuse_file(paths, rel)
     if other is not None and option != "--json":  # a second output: the same file or not
-        second = rel.replace(ext, ".json") if other == "new" else _spell(tree, rel, "abs")
+        second = rel.replace(ext, ".json") if other == "new" else _spell(paths, rel, "abs")
         argv += ["--json", second]
-        same = other == "same" or os.path.realpath(tree / second) == os.path.realpath(tree / rel)
-        refuse = refuse or same or must_refuse_file(tree, second)
+        same = other == "same" or os.path.realpath(paths / second) == os.path.realpath(paths / rel)
+        refuse = refuse or same or must_refuse_file(paths, second)
         if other == "same":  # --json FILE.png: the same path twice
             refuse = True
-    _check(tree, argv, refuse)
+    _check(paths, argv, refuse)
 
 
 @SETTINGS
@@ -204,24 +219,24 @@ def test_simulate_outputs(tree, option, name, how, other):
     how=SPELLINGS,
     log=st.sampled_from(["door.json", "./door.json", "hard.json", "abs"]),
 )
-def test_identify_outputs(tree, option, name, how, log):
+def test_identify_outputs(paths, option, name, how, log):
     ext = ".json" if option == "--json" else ".png"
     rel = {"input": "door.json", "hard": "hard.json"}.get(name) or _file_path(name, ext)
-    log_arg = str(tree / "door.json") if log == "abs" else log
-    argv = ["identify", log_arg, option, _spell(tree, rel, how)]
+    log_arg = str(paths / "door.json") if log == "abs" else log
+    argv = ["identify", log_arg, option, _spell(paths, rel, how)]
     if option == "--json":
         argv.append("--no-plot")
-    refuse = must_refuse_file(tree, rel, inputs=["door.json"])
+    refuse = must_refuse_file(paths, rel, inputs=["door.json"])
     if option == "--plot" and not rel.endswith(".png"):
         refuse = True  # the figure's format comes from its extension
-    _check(tree, argv, refuse)
+    _check(paths, argv, refuse)
 
 
 @SETTINGS
 @given(name=FILE_NAMES, how=SPELLINGS)
-def test_demo_outputs(tree, name, how):
+def test_demo_outputs(paths, name, how):
     rel = _file_path(name, ".png")
-    _check(tree, ["demo", "--out", _spell(tree, rel, how)], must_refuse_file(tree, rel))
+    _check(paths, ["demo", "--out", _spell(paths, rel, how)], must_refuse_file(paths, rel))
 
 
 STUDY_FOLDERS = {
@@ -251,8 +266,332 @@ STUDY_FOLDERS = {
     how=st.sampled_from(["rel", "dot", "abs"]),
     study=st.sampled_from(["thesis-3.6", "cfg.toml", "./hardcfg.toml"]),
 )
-def test_study_folders(tree, which, how, study):
+def test_study_folders(paths, which, how, study):
     rel, refuse = STUDY_FOLDERS[which]
-    path = str(tree) if rel == "." and how == "abs" else _spell(tree, rel, how)
+    path = str(paths) if rel == "." and how == "abs" else _spell(paths, rel, how)
     argv = ["study", study, "--out", path, "--quiet"]
-    _check(tree, argv, refuse)
+    _check(paths, argv, refuse)
+
+
+# --- one test per defect of the issue, each failing on the code before it -------------------
+
+
+@pytest.fixture
+def standin(tmp_path, monkeypatch):
+    """tmp/fakedev/stdout, a stand-in device under a stand-in pseudo file system, and
+    tmp/stdout -> fakedev/stdout (as /dev/stdout -> /proc/self/fd/1); cwd tmp."""
+    import mechppl.io
+
+    dev = tmp_path / "fakedev"
+    dev.mkdir()
+    (dev / "stdout").write_bytes(b"the stand-in device\n")
+    (tmp_path / "stdout").symlink_to(dev / "stdout")
+    pseudo = (*getattr(mechppl.io, "PSEUDO_FS", ()), str(dev))
+    monkeypatch.setattr(mechppl.io, "PSEUDO_FS", pseudo, raising=False)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+SIM = ["simulate", "table-3.3/free", "--targets", "0.1,0"]
+
+
+@pytest.mark.parametrize("option", ["--json", "--plot", "--log"])
+def test_item1_a_link_to_a_device_survives_every_output_option(standin, capsys, option):
+    """The defect: the link was followed for the check, then replaced by the rename."""
+    ext = {"--json": ".json", "--plot": ".png", "--log": ".csv"}[option]
+    (standin / f"out{ext}").symlink_to(standin / "fakedev" / "stdout")
+    before = _state(standin)
+    rc = main([*SIM, option, f"out{ext}"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("mechppl: error: ") and err.count("\n") == 1, err
+    assert _state(standin) == before
+
+
+def test_item1_dev_stdout_points_at_dash_and_dash_prints_json(standin, capsys):
+    import json
+
+    rc = main([*SIM, "--json", "/dev/stdout"])
+    assert rc == 2 and "--json -" in capsys.readouterr().err
+    rc = main([*SIM, "--json", "-", "--seed", "3"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    data = json.loads(out)  # the JSON alone: no table, no "wrote"
+    assert data["targets"] == [[0.1, 0.0]] and data["seed"] == 3
+    assert abs(data["positions"][0][0] - 0.1) < 1e-6  # free: the handle follows the target
+
+
+@pytest.mark.parametrize(
+    "spelling", ["door.json", "./door.json", "ABS", "sub/../door.json", "hard.json"]
+)
+def test_item2_identify_never_overwrites_its_log(tmp_path, monkeypatch, capsys, spelling):
+    from mechppl.logs import RobotLog, write_log
+
+    monkeypatch.chdir(tmp_path)
+    write_log("door.json", RobotLog([[0.1, 0.0]], [[0.1, 0.0]]))
+    os.link("door.json", "hard.json")
+    before = _state(tmp_path)
+    path = str(tmp_path / "door.json") if spelling == "ABS" else spelling
+    rc = main(["identify", "door.json", "--json", path, "--no-plot", "--particles", "10"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "the input LOG and --json name the same file" in err, err
+    assert _state(tmp_path) == before
+
+
+@pytest.fixture
+def recorder(monkeypatch):
+    import mechppl.studies.thesis
+
+    calls = []
+    monkeypatch.setattr(
+        mechppl.studies.thesis, "run_study", lambda name, **kw: calls.append((name, kw))
+    )
+    return calls
+
+
+def test_item4_the_readme_noise_lines_get_their_own_folders(tmp_path, monkeypatch, recorder):
+    monkeypatch.chdir(tmp_path)
+    for noise in ("learned", "thesis-ch3-effective", None):
+        assert main(["study", "thesis-3.6", "--quiet", *(["--noise", noise] if noise else [])]) == 0
+    assert main(["study", "thesis-3.6", "--quiet", "--sigma-obs", "0.05"]) == 0
+    names = [Path(kw["out"]).name for _, kw in recorder]
+    assert names == [
+        "study-thesis-3.6-learned",
+        "study-thesis-3.6-thesis-ch3-effective",
+        "study-thesis-3.6-thesis-ch3",
+        "study-thesis-3.6-thesis-ch3-obs0.05",
+    ]
+
+
+def test_item4_a_thesis_study_refuses_a_folder_of_another_run(tmp_path, capsys, recorder):
+    from mechppl.studies import thesis
+
+    out = tmp_path / "s"
+    out.mkdir()  # a folder as an earlier mechppl left it: the outputs, no lock file
+    for name in ("results.nc", "summary.json", "table.md"):
+        (out / name).write_text(f"the learned run's {name}\n")
+    before = _state(tmp_path)
+    rc = main(["study", "thesis-3.6", "--noise", "thesis-ch3-effective", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "is not empty and holds no run of this study" in err, err
+    assert _state(tmp_path) == before and recorder == []
+    for name in ("results.nc", "summary.json", "table.md"):
+        (out / name).unlink()
+    from mechppl.io import own_folder
+
+    ident = thesis.check_run_out.identity("thesis-3.6", out=out, noise="learned")
+    with own_folder(out, ident):  # what run_study does around a run
+        (out / "table.md").write_text("the learned run's table\n")
+    before = _state(tmp_path)
+    rc = main(["study", "thesis-3.6", "--noise", "thesis-ch3-effective", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "holds another run" in err and "noise 'learned' there" in err, err
+    assert _state(tmp_path) == before and recorder == []
+    # the same run again is that folder's own: it may rewrite it (the same numbers)
+    assert main(["study", "thesis-3.6", "--noise", "learned", "--out", str(out), "--quiet"]) == 0
+    assert len(recorder) == 1
+
+
+def test_item4_a_second_study_on_a_locked_folder_refuses_at_once(tmp_path, capsys, recorder):
+    """Two processes: one holds the folder's lock (as a running study does); the second
+    study on that folder is refused at once, exit 2, naming the other's pid."""
+    import subprocess
+    import sys
+    import textwrap
+
+    out = tmp_path / "s"
+    code = textwrap.dedent(
+        f"""
+        import fcntl, json, os, sys
+        os.makedirs({str(out)!r})
+        with open(os.path.join({str(out)!r}, ".mechppl.lock"), "w") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fh.write(json.dumps({{"pid": os.getpid()}}))
+            fh.flush()
+            print("locked", flush=True)
+            sys.stdin.readline()
+        """
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        for name in ("thesis-3.6", "thesis-3.5.toml"):
+            rc = main(["study", name, "--out", str(out), "--quiet"])
+            err = capsys.readouterr().err
+            assert rc == 2 and f"another study is running in this folder (pid {holder.pid})" in err
+        assert recorder == []
+    finally:
+        holder.communicate("done\n", timeout=30)
+    assert main(["study", "thesis-3.6", "--out", str(out), "--quiet"]) == 0  # released
+
+
+def test_item6_disk_full_while_writing_results_nc_is_one_line_exit_1(tmp_path, monkeypatch, capsys):
+    """The defect: an h5py RuntimeError traceback, then a segfault, or an errno without
+    the file. Now: the free space is checked against the file's size first."""
+    import collections
+    import shutil
+
+    import numpy as np
+    import xarray as xr
+
+    import mechppl.studies.thesis as thesis
+
+    ds = xr.Dataset({"posterior": (("run", "step"), np.full((50, 11), 0.1))})
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(40_960, 36_864, 4096))
+
+    def run_study(name, *, out, **kw):  # the real writer of the thesis studies
+        thesis.write_outputs(out, ds, {"study": name}, figures=False)
+
+    monkeypatch.setattr(thesis, "run_study", run_study)
+    monkeypatch.setattr(thesis, "format_table", lambda summary: "")
+    out = tmp_path / "s"
+    rc = main(["study", "thesis-3.6", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith("mechppl: error: [Errno 28] No space left on device")
+    assert err.rstrip().endswith(f"'{out / 'results.nc'}'"), err
+    assert sorted(p.name for p in out.iterdir()) == []  # nothing half-written
+
+
+def test_item9_version_imports_no_jax():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from mechppl.cli import main; rc = main(['--version']); "
+        "print('jax' in sys.modules, rc)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.split("\n")[1] == "False 0", r.stdout + r.stderr
+
+
+def test_item9_a_closed_pipe_is_quiet(monkeypatch, capsys):
+    """``mechppl study --list | head -1``: every write to standard output is EPIPE."""
+    import io
+    import sys
+
+    class ClosedPipe(io.TextIOBase):
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def fileno(self):
+            raise io.UnsupportedOperation("no file descriptor here")
+
+    monkeypatch.setattr(sys, "stdout", ClosedPipe())
+    rc = main(["study", "--list"])
+    monkeypatch.undo()
+    assert rc == 141 and capsys.readouterr().err == ""
+
+
+@pytest.mark.slow
+def test_item9_a_closed_pipe_is_quiet_in_a_process():
+    """``mechppl study --list | head -1``: the reader closed the pipe before the writer."""
+    import subprocess
+    import sys
+
+    rd, wr = os.pipe()
+    os.close(rd)  # the reader is gone: every write is EPIPE
+    try:
+        r = subprocess.run(
+            [sys.executable, "-m", "mechppl", "study", "--list"],
+            stdout=wr,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(wr)
+    assert r.returncode in (0, 141) and r.stderr == "", (r.returncode, r.stderr)
+
+
+@pytest.mark.parametrize("argv", [["study"], ["study", "thesis-9.9"]])
+def test_item9_study_without_a_known_name_lists_every_study(argv, capsys):
+    from mechppl.studies.config import bundled_configs
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    for name in [*bundled_configs(), "thesis-5.4", "thesis-5.4-robot"]:
+        assert name in err, (name, err)
+    assert all(f"{n}.toml" in err for n in bundled_configs())
+
+
+def test_item9_a_toml_with_a_bom_is_a_config():
+    from mechppl.studies.config import bundled_configs, parse_config
+
+    path = bundled_configs()["thesis-3.5"]
+    text = path.read_text()
+    assert parse_config("\ufeff" + text) == parse_config(text)
+
+
+def test_item9_a_toml_file_with_a_bom_is_read(tmp_path):
+    from mechppl.studies.config import bundled_configs, load_config
+
+    path = bundled_configs()["thesis-3.5"]
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert load_config(tmp_path / "bom.toml")[0] == load_config(path)[0]
+
+
+@pytest.mark.parametrize(
+    "old, new, shown",
+    [("k = 10", "k = [10]", "got [10]"), ("trials = 10", "trials = {a = 1}", "got {'a': 1}")],
+)
+def test_item9_messages_show_the_value_not_its_type(old, new, shown):
+    from mechppl.studies.config import ConfigError, bundled_configs, parse_config
+
+    text = bundled_configs()["thesis-3.5"].read_text().replace(old, new, 1)
+    with pytest.raises(ConfigError) as e:
+        parse_config(text)
+    msg = str(e.value)
+    assert msg.endswith(shown) and "got list" not in msg and "got dict" not in msg, msg
+
+
+def test_item9_demo_help_says_what_the_particle_demo_runs(capsys):
+    from mechppl.studies.particle_demo import DEMO_PROPOSAL, DEMO_REJUVENATION, DEMO_STRATEGY
+
+    assert main(["demo", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "random actions" not in text and "is refused" not in text
+    assert f"default {DEMO_STRATEGY}" in text and DEMO_PROPOSAL in text
+    assert DEMO_REJUVENATION.upper() in text
+
+
+def test_item9_the_log_comment_reproduces_the_log(tmp_path, monkeypatch):
+    import shlex
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    monkeypatch.chdir(tmp_path / "a")
+    argv = ["simulate", "table-3.3/revolute-1", "--targets=-0.1,0.05;0.1,0", "--noise"]
+    assert main([*argv, "thesis-ch3", "--seed", "5", "--log", "door.csv"]) == 0
+    first = (tmp_path / "a" / "door.csv").read_text()
+    comment = first.splitlines()[0]
+    assert comment.startswith("# mechppl simulate ")
+    again = shlex.split(comment[2:])
+    monkeypatch.chdir(tmp_path / "b")
+    assert main(again[1:]) == 0
+    assert (tmp_path / "b" / "door.csv").read_text() == first
+
+
+def test_item9_the_eta_leaves_out_the_compile():
+    """A phase's first chunk includes its compile; the bar's rate restarts after it."""
+    import io
+
+    from tqdm import tqdm
+
+    from mechppl.identify import _advance
+
+    clock = [0.0]
+    bar = tqdm(total=10_000, file=io.StringIO(), mininterval=0, miniters=1, smoothing=0.3)
+    bar._time = lambda: clock[0]
+    bar.start_t = bar.last_print_t = 0.0
+    clock[0] = 20.0  # 20 s of compile, then a chunk of 128 steps
+    _advance(bar, 128, compiled=True)
+    for _ in range(5):  # steady: 128 steps in 0.1 s
+        clock[0] += 0.1
+        _advance(bar, 128, compiled=False)
+    rate = bar.format_dict["rate"]
+    assert bar.n == 768 and rate == pytest.approx(1280.0, rel=1e-6)
+    eta = (bar.total - bar.n) / rate
+    assert eta == pytest.approx((10_000 - 768) / 1280.0)  # 7.2 s, not 1.3 h
