@@ -311,6 +311,10 @@ def write_netcdf(ds, path) -> Path:
         raise OSError(
             errno.ENOMEM, "Not enough memory to build the netCDF file", str(path)
         ) from None
+    except OSError as err:
+        raise _named(err, path) from None
+    except RuntimeError as err:  # HDF5's errors come as OSError or RuntimeError
+        raise OSError(f"{path}: {err}") from None
     return write_bytes_checked(path, data)
 
 
@@ -361,10 +365,17 @@ def _read_owner(folder: Path) -> dict | None:
         return None
 
 
+#: The folders whose lock this process holds now (a second open file of the lock would
+#: conflict with our own flock).
+_HELD: set[str] = set()
+
+
 def _lock_is_held(folder: Path) -> int | None:
-    """The pid in the lock file if another process holds its lock now, else None."""
+    """The pid in the lock file if another run holds its lock now, else None."""
     import fcntl
 
+    if os.path.realpath(folder) in _HELD:
+        return None
     try:
         fd = os.open(folder / LOCK_NAME, os.O_RDONLY)
     except OSError:
@@ -441,7 +452,12 @@ def own_folder(out, identity: dict | None, what: str = "--out") -> Iterator[Path
         data = (json.dumps({**(identity or {}), "pid": os.getpid()}, indent=2) + "\n").encode()
         os.ftruncate(fd, 0)
         os.pwrite(fd, data, 0)
-        yield folder
+        key = os.path.realpath(folder)
+        _HELD.add(key)
+        try:
+            yield folder
+        finally:
+            _HELD.discard(key)
     finally:
         os.close(fd)
 

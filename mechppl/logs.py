@@ -51,7 +51,9 @@ COLUMNS: tuple[str, ...] = ("target_x", "target_y", "obs_x", "obs_y")
 TIME_COLUMN = "t"
 #: File extensions by format.
 FORMATS = {".csv": "csv", ".json": "json"}
-#: At most this many rows (a long log still runs in minutes; see docs/logs.md).
+#: At most this many rows. Time is linear in the rows: a 50,000-row log took 1 min 54 s with
+#: ``--particles 100 --replicates 2 --check-top 1`` and would take over an hour with the
+#: default bank (measured, docs/logs.md "Costs").
 MAX_ROWS = 100_000
 #: Largest log file read [bytes].
 MAX_BYTES = 64 * 2**20

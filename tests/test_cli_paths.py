@@ -595,3 +595,67 @@ def test_item9_the_eta_leaves_out_the_compile():
     assert bar.n == 768 and rate == pytest.approx(1280.0, rel=1e-6)
     eta = (bar.total - bar.n) / rate
     assert eta == pytest.approx((10_000 - 768) / 1280.0)  # 7.2 s, not 1.3 h
+
+
+SMALL_STUDY = """\
+strategies = ["random"]
+
+[study]
+name = "small"
+
+[hypotheses]
+instances = ["table-3.2/fixed", "table-3.2/prismatic"]
+
+[filter]
+kind = "grid"
+resolution = 0.05
+
+[truth]
+instances = ["table-3.2/fixed", "table-3.2/prismatic"]
+
+[run]
+trials = 5
+steps = 4
+batch_trials = 2
+seed = 3
+"""
+
+
+@pytest.mark.slow
+def test_item6_a_real_full_tmpfs_then_resume_with_room(tmp_path, capsys):
+    """A 40 kB tmpfs (as in the issue): the batches fit, results.nc (41 kB) does not —
+    one line naming it and the errno, exit 1, nothing half-written; remounted with room,
+    the same command finishes from the batches, to the dataset of a run with room."""
+    import subprocess
+
+    import xarray as xr
+
+    fs = tmp_path / "fs"
+    fs.mkdir()
+    if (
+        os.geteuid() != 0
+        or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=40k", "tmpfs", str(fs)], capture_output=True
+        ).returncode
+    ):
+        pytest.skip("mounting a tmpfs needs root and CAP_SYS_ADMIN")
+    try:
+        (tmp_path / "small.toml").write_text(SMALL_STUDY)
+        argv = ["study", str(tmp_path / "small.toml"), "--quiet", "--out"]
+        assert main([*argv, str(fs / "run")]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err, err
+        assert err.startswith("mechppl: error: [Errno 28] No space left on device")
+        assert err.rstrip().endswith(f"'{fs / 'run' / 'results.nc'}'"), err
+        assert not (fs / "run" / "results.nc").exists()
+        assert not [p for p in (fs / "run").rglob(".*.tmp*")]  # no temporary file left
+        subprocess.run(["mount", "-o", "remount,size=16m", str(fs)], check=True)
+        assert main([*argv, str(fs / "run")]) == 0
+        assert main([*argv, str(tmp_path / "ref")]) == 0
+        with (
+            xr.open_dataset(fs / "run" / "results.nc", engine="h5netcdf") as a,
+            xr.open_dataset(tmp_path / "ref" / "results.nc", engine="h5netcdf") as b,
+        ):
+            xr.testing.assert_identical(a.load(), b.load())
+    finally:
+        subprocess.run(["umount", str(fs)], check=False)

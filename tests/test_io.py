@@ -240,8 +240,7 @@ def test_a_second_lock_on_a_study_folder_is_refused_at_once(tmp_path):
         with pytest.raises(FolderBusyError, match="another study is running"):
             with own_folder(tmp_path / "s", ident):
                 pass
-        with pytest.raises(FolderBusyError):
-            check_folder_free(tmp_path / "s", ident)
+        check_folder_free(tmp_path / "s", ident)  # the holder's own check (the runner's)
     with own_folder(tmp_path / "s", ident):  # released: the same run may go again
         (tmp_path / "s" / "table.md").write_text("t")
     check_folder_free(tmp_path / "s", ident)

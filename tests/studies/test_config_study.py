@@ -345,7 +345,10 @@ def test_small_study_summary_and_files(small):
     s, out, ds = small["summary"], small["out"], small["ds"]
     assert s["files"] == ["results.nc", "summary.json"]  # figures: see the CLI test
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted([*s["files"], "batches", "config.toml", "manifest.json"])
+    # .mechppl.lock: the folder's lock while a study runs (docs/studies.md), left in place
+    assert names == sorted(
+        [*s["files"], ".mechppl.lock", "batches", "config.toml", "manifest.json"]
+    )
     assert json.loads((out / "summary.json").read_text())["strategies"] == json.loads(
         json.dumps(s["strategies"])
     )
@@ -463,7 +466,12 @@ def test_an_interrupted_run_leaves_no_result_a_later_run_takes_as_finished(small
 
     with pytest.raises(KeyboardInterrupt):
         runner.run_config_study(small["cfg"], out, config_text=SMALL, progress=False, on_batch=die)
-    assert sorted(p.name for p in out.iterdir()) == ["batches", "config.toml", "manifest.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".mechppl.lock",
+        "batches",
+        "config.toml",
+        "manifest.json",
+    ]
     assert len(list((out / "batches").iterdir())) == 2  # the batch in hand was written
     capsys.readouterr()
     rc = main(["study", str(small["path"]), "--out", str(out), "--quiet"])

@@ -52,7 +52,8 @@ def test_small_study_outputs_structure_and_numbers(small36):
         "table.md",
     ]
     assert s["files"] == files
-    assert sorted(p.name for p in out.iterdir()) == files  # no temporary files left
+    # no temporary files left; .mechppl.lock: the run that owns the folder (docs/hardening.md)
+    assert sorted(p.name for p in out.iterdir()) == [".mechppl.lock", *files]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cells"] == exp["cells"] and summary["action_set"] == "relative"
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
@@ -149,10 +150,11 @@ def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
     ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
     summary = json.loads((out / "summary.json").read_text())
 
-    def half_netcdf(self, path, *a, **k):
-        with open(path, "wb") as fh:
-            fh.write(b"\x89HDF\r\n partial")
-        raise OSError("disk full")
+    def half_netcdf(self, path=None, *a, **k):
+        if path is not None:  # a writer to the disk: half a file
+            with open(path, "wb") as fh:
+                fh.write(b"\x89HDF\r\n partial")
+        raise OSError("disk full")  # mechppl.io.write_netcdf builds the file in memory
 
     with monkeypatch.context() as m:
         m.setattr(xr.Dataset, "to_netcdf", half_netcdf)
