@@ -7,8 +7,9 @@ Writes a log of a free handle (targets uniform in the workspace, observations th
 plus 0.01 m noise; seed 0) of ``--rows`` rows and one of ``--baseline-rows`` rows (the
 baseline, measured in the same run: time should be linear in the rows beyond the
 compiles), runs ``mechppl identify LOG --no-plot`` with the bank options on each in a
-fresh process, and prints the wall time and the progress bar's ETA as first shown after
-the first chunk beside the time that was actually left then (issue #25 item 9).
+fresh process, and prints the wall time and, for each progress bar (one per phase: the
+filter, then each check), the ETA it first showed after its first chunk beside the time
+the phase then actually took (issue #25 item 9).
 """
 
 from __future__ import annotations
@@ -40,17 +41,22 @@ def _seconds(text: str) -> float:
 
 
 def _run(log, opts) -> dict:
+    """Wall time, and per progress bar (one per phase: the filter, each check) the ETA it
+    first showed after its first chunk and the time that phase actually took from then."""
     cmd = [sys.executable, "-m", "mechppl", "identify", log, "--no-plot", *opts]
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
-    bars = re.findall(r"(\d+)/(\d+) \[(\d[\d:]*)<(\d[\d:]*)", r.stderr.replace("\r", "\n"))
-    first = next(((e, l) for n, _, e, l in bars if int(n) > 0), None)
-    out = {"wall": wall}
-    if first is not None:
-        elapsed, left = _seconds(first[0]), _seconds(first[1])
-        out["first_eta"] = left
-        out["left_then"] = max(0.0, wall - elapsed - 1.0)  # ~1 s of start-up before the bar
+    line = re.compile(r"(identify: [^|]*?):\s+\d+%\|[^|]*\| (\d+)/(\d+) \[([\d:]+)<([\d:?]+)")
+    phases: dict[str, list] = {}
+    for m in line.finditer(r.stderr.replace("\r", "\n")):
+        desc, n, _, elapsed, left = m.groups()
+        if int(n) > 0 and "?" not in left:
+            phases.setdefault(desc, []).append((_seconds(elapsed), _seconds(left)))
+    out = {"wall": wall, "phases": {}}
+    for desc, seen in phases.items():
+        (e0, eta), (e1, _) = seen[0], seen[-1]
+        out["phases"][desc] = (eta, e1 - e0)
     return out
 
 
@@ -69,14 +75,9 @@ def main(argv=None) -> int:
             path = os.path.join(tmp, f"free{rows}.csv")
             _log(path, rows)
             r = _run(path, opts)
-            eta = (
-                f"first ETA shown {r['first_eta']:.0f} s, {r['left_then']:.0f} s actually left"
-                if "first_eta" in r
-                else "no bar"
-            )
-            print(
-                f"{rows:>7} rows: {r['wall']:7.1f} s wall ({rows / r['wall']:7.1f} rows/s); {eta}"
-            )
+            print(f"{rows:>7} rows: {r['wall']:7.1f} s wall ({rows / r['wall']:7.1f} rows/s)")
+            for desc, (eta, took) in r["phases"].items():
+                print(f"    {desc:<32} first ETA shown {eta:6.0f} s; it then took {took:6.0f} s")
     return 0
 
 

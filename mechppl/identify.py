@@ -24,7 +24,8 @@ Filters (``filter=``):
   predictive moments (:func:`~mechppl.analysis.model_quality.predictive_check`).
 
 The run is a ``lax.scan`` of ``filt.update`` in chunks of :data:`CHUNK` steps (one jitted
-function per filter; a progress bar with an ETA between chunks on logs longer than one
+function per filter; a progress bar per phase — the run, then each check — with an ETA
+between chunks that leaves out the phase's compile, on logs longer than one
 chunk). The key convention is :func:`mechppl.inference.run_filter`'s per replicate, with
 replicate r on ``split(key, R)[r]`` — the convention of
 :meth:`~mechppl.inference.ParticleBank.run_replicates`, so the two agree (tested).
@@ -611,11 +612,15 @@ def identify(
     T = tg.shape[0]
     names = type_names(filt)
     n_check = max(0, min(int(check_top), len(names)))
-    bar = None
-    if progress and T > CHUNK:
+
+    def phase_bar(desc):  # one bar per phase: each ETA is its phase's, after its compile
+        if not (progress and T > CHUNK):
+            return None
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=T * (1 + n_check), unit="step", desc="identify", leave=False)
+        return tqdm(total=T, unit="step", desc=desc, leave=False)
+
+    bar = phase_bar("identify: filter")
     try:
         key = jax.random.PRNGKey(int(seed))
         k_run, k_check = jax.random.split(key)
@@ -655,6 +660,9 @@ def identify(
         checks = {}
         ck = jax.random.split(k_check, max(n_check, 1))
         for j, k in enumerate(order[:n_check]):
+            if bar is not None:
+                bar.close()
+            bar = phase_bar(f"identify: check {names[k]} ({j + 1}/{n_check})")
             checks[names[k]] = model_check(filt, names[k], ck[j], tg, ob, bar=bar)
     finally:
         if bar is not None:

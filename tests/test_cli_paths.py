@@ -292,7 +292,7 @@ def standin(tmp_path, monkeypatch):
     return tmp_path
 
 
-SIM = ["simulate", "table-3.3/free", "--targets", "0.1,0"]
+SIM = ["simulate", "table-3.3/free", "--targets=-0.1,0.05;0.1,0"]  # shared: one compile
 
 
 @pytest.mark.parametrize("option", ["--json", "--plot", "--log"])
@@ -316,8 +316,8 @@ def test_item1_dev_stdout_points_at_dash_and_dash_prints_json(standin, capsys):
     out = capsys.readouterr().out
     assert rc == 0
     data = json.loads(out)  # the JSON alone: no table, no "wrote"
-    assert data["targets"] == [[0.1, 0.0]] and data["seed"] == 3
-    assert abs(data["positions"][0][0] - 0.1) < 1e-6  # free: the handle follows the target
+    assert data["targets"] == [[-0.1, 0.05], [0.1, 0.0]] and data["seed"] == 3
+    assert abs(data["positions"][1][0] - 0.1) < 1e-6  # free: the handle follows the target
 
 
 @pytest.mark.parametrize(
@@ -563,8 +563,7 @@ def test_item9_the_log_comment_reproduces_the_log(tmp_path, monkeypatch):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     monkeypatch.chdir(tmp_path / "a")
-    argv = ["simulate", "table-3.3/revolute-1", "--targets=-0.1,0.05;0.1,0", "--noise"]
-    assert main([*argv, "thesis-ch3", "--seed", "5", "--log", "door.csv"]) == 0
+    assert main([*SIM, "--noise", "thesis-ch3", "--seed", "5", "--log", "door.csv"]) == 0
     first = (tmp_path / "a" / "door.csv").read_text()
     comment = first.splitlines()[0]
     assert comment.startswith("# mechppl simulate ")
