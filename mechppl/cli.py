@@ -777,7 +777,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"sampled observations per action for entropy, {K[0]}..{K[1]} (default 10)",
     )
     p.add_argument(
-        "--out", default=None, metavar="DIR", help="output folder (default study-<name>)"
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output folder (default study-<name>; thesis-3.5/3.6: study-<name>-<noise>, e.g. "
+        "study-thesis-3.6-learned); locked while the study runs, and a folder holding "
+        "another run is refused",
     )
     p.add_argument(
         "--noise",

@@ -54,6 +54,7 @@ def tree(tmp_path_factory):
         (root / f"link{ext}").symlink_to(f"reg{ext}")
         (root / "fakedev" / f"null{ext}").write_text("the stand-in device\n")
         (root / f"dev{ext}").symlink_to(root / "fakedev" / f"null{ext}")
+        os.link(root / f"reg{ext}", root / f"hreg{ext}")  # two names of one file
     (root / "linkdir").symlink_to("dir")
     (root / "linkempty").symlink_to("empty")
     (root / "linkdev").symlink_to("fakedev")
@@ -195,20 +196,23 @@ def _check(root, argv, refuse: bool):
     option=st.sampled_from(["--json", "--plot", "--log"]),
     name=FILE_NAMES,
     how=SPELLINGS,
-    other=st.sampled_from([None, "same", "new"]),
+    other=st.sampled_from([None, "same", "new", "hard"]),
 )
 def test_simulate_outputs(paths, option, name, how, other):
     ext = {"--json": ".json", "--plot": ".png", "--log": ".csv"}[option]
     rel = _file_path(name, ext)
     argv = ["simulate", "table-3.3/free", "--targets", "0.1,0", option, _spell(paths, rel, how)]
     refuse = must_refuse_file(paths, rel)
-    if other is not None and option != "--json":  # a second output: the same file or not
+    if other in ("same", "new") and option != "--json":  # a second output: one file or two
         second = rel.replace(ext, ".json") if other == "new" else _spell(paths, rel, "abs")
         argv += ["--json", second]
         same = other == "same" or os.path.realpath(paths / second) == os.path.realpath(paths / rel)
         refuse = refuse or same or must_refuse_file(paths, second)
         if other == "same":  # --json FILE.png: the same path twice
             refuse = True
+    if other == "hard" and option != "--json":  # --json: a hard link to this output
+        argv += ["--json", f"hreg{ext}"]
+        refuse = refuse or name == "reg" or must_refuse_file(paths, f"hreg{ext}")
     _check(paths, argv, refuse)
 
 
