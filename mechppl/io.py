@@ -80,7 +80,7 @@ def resolve_output(path, what: str = "output file", *, folder: bool = False) -> 
     or socket, a loop of symbolic links, and (unless ``folder``) a symbolic link.
     """
     text = str(path)
-    if text.strip() in ("", "." if not folder else ""):
+    if text.strip() == "" or (not folder and text.strip() == "."):  # Path("") is "."
         raise OutputPathError(f"{what}: empty path")
     absolute = os.path.abspath(text)  # ./x and x, a/../x: one spelling; links not followed
     if _STREAM.match(absolute):
