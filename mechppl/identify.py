@@ -24,7 +24,8 @@ Filters (``filter=``):
   predictive moments (:func:`~mechppl.analysis.model_quality.predictive_check`).
 
 The run is a ``lax.scan`` of ``filt.update`` in chunks of :data:`CHUNK` steps (one jitted
-function per filter; a progress bar with an ETA between chunks on logs longer than one
+function per filter; a progress bar per phase — the run, then each check — with an ETA
+between chunks that leaves out the phase's compile, on logs longer than one
 chunk). The key convention is :func:`mechppl.inference.run_filter`'s per replicate, with
 replicate r on ``split(key, R)[r]`` — the convention of
 :meth:`~mechppl.inference.ParticleBank.run_replicates`, so the two agree (tested).
@@ -34,6 +35,7 @@ The command line part (:func:`add_identify_parser`) is registered by :mod:`mechp
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -235,6 +237,24 @@ def _log_marginal(filt, state):
     return logsumexp(lp + le)
 
 
+def _advance(bar, n: int, *, compiled: bool) -> None:
+    """Advance the progress ``bar`` by ``n`` steps. The first chunk of a phase includes
+    its compile (seconds to a minute): those steps are counted but not timed, and the bar's
+    rate restarts after them, so its ETA is the steady rate's, not hours."""
+    if bar is None:
+        return
+    if not compiled:
+        bar.update(n)
+        return
+    bar.n += n
+    with contextlib.suppress(AttributeError, ImportError):  # tqdm's rate: its EMAs
+        from tqdm.std import EMA
+
+        bar.last_print_n = bar.n
+        bar.last_print_t = bar._time()
+        bar._ema_dn, bar._ema_dt = EMA(bar.smoothing), EMA(bar.smoothing)
+
+
 def _chunks(n: int, chunk: int):
     """(start, stop) of each chunk; the last is padded to ``chunk`` by the caller."""
     return [(a, min(a + chunk, n)) for a in range(0, n, chunk)]
@@ -309,8 +329,7 @@ def run_log(
             jnp.asarray(mask),
         )
         posts.append(np.asarray(p)[:, : b - a])
-        if bar is not None:
-            bar.update(b - a)
+        _advance(bar, b - a, compiled=a == 0)
     return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float))
 
 
@@ -361,8 +380,7 @@ def sampled_check(
         res.append(np.asarray(r, float)[: b - a])
         pit.append(np.asarray(p, float)[: b - a])
         steps.append(np.asarray(s, float)[: b - a])
-        if bar is not None:
-            bar.update(b - a)
+        _advance(bar, b - a, compiled=a == 0)
     res, pit, steps = np.concatenate(res), np.concatenate(pit), np.concatenate(steps)
     chi2 = float(np.sum(res**2))
     p = float(stats.chi2.sf(chi2, res.size)) if np.isfinite(chi2) else 0.0
@@ -594,11 +612,15 @@ def identify(
     T = tg.shape[0]
     names = type_names(filt)
     n_check = max(0, min(int(check_top), len(names)))
-    bar = None
-    if progress and T > CHUNK:
+
+    def phase_bar(desc):  # one bar per phase: each ETA is its phase's, after its compile
+        if not (progress and T > CHUNK):
+            return None
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=T * (1 + n_check), unit="step", desc="identify", leave=False)
+        return tqdm(total=T, unit="step", desc=desc, leave=False)
+
+    bar = phase_bar("identify: filter")
     try:
         key = jax.random.PRNGKey(int(seed))
         k_run, k_check = jax.random.split(key)
@@ -638,6 +660,9 @@ def identify(
         checks = {}
         ck = jax.random.split(k_check, max(n_check, 1))
         for j, k in enumerate(order[:n_check]):
+            if bar is not None:
+                bar.close()
+            bar = phase_bar(f"identify: check {names[k]} ({j + 1}/{n_check})")
             checks[names[k]] = model_check(filt, names[k], ck[j], tg, ob, bar=bar)
     finally:
         if bar is not None:
@@ -1008,7 +1033,7 @@ def add_identify_parser(sub) -> None:
         const="-",
         default=None,
         metavar="FILE",
-        help="write the result as JSON to FILE, or alone: print only JSON to "
+        help="write the result as JSON to FILE, or with - (or alone): print only JSON to "
         "standard output (for machines)",
     )
     p.add_argument(
@@ -1052,7 +1077,7 @@ def prepare_identify(args):
         outs["--json"] = _check_file(args.json, "--json")
     if not args.no_plot:
         outs["--plot"] = _check_figure(args.plot, "--plot")
-    _distinct(outs)
+    _distinct(outs, {"LOG": args.log})  # by device and inode: never overwrite the log
     filt = make_filter(
         args.filter,
         types=types,
