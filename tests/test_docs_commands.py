@@ -280,7 +280,7 @@ def _outputs(argv, before: set, folder: Path, out: str):
             assert sum(v["p"] for v in d["posterior"].values()) == pytest.approx(1.0, abs=1e-5)
         else:  # the report, its verdict last, and the figure
             assert out.startswith(f"log: {log}, 24 pushes") and "posterior over types" in out
-            assert "wrote identify.png" in out or "--quiet" in argv
+            assert re.search(r"^wrote \S*identify\.png$", out, re.M) or "--quiet" in argv
             assert (folder / "identify.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         if "--types" in opt:
             types = opt["--types"].split(",")
