@@ -43,12 +43,12 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp as np_logsumexp
 
+from mechppl.inference.circular import summarise, wrap
 from mechppl.inference.smc import (
     BankState,
     ParticleBank,
     _param_periods,
     _posterior_from_log_z,
-    _support_low,
 )
 
 #: fewer distinct Eves than this (with non-zero weight) counts as collapsed lineages
@@ -124,7 +124,8 @@ def replicate_evidence(
 ) -> EvidenceEstimate:
     """Log evidence with error bars from ``n_replicates`` independent vmapped runs.
 
-    The posterior interval is the ``level`` quantile range of the per-replicate posteriors.
+    The posterior interval is :func:`pooled_posterior_interval`'s (the bootstrap over
+    replicates of the pooled estimate, so it holds the reported posterior).
     """
     states, trace = bank.run_replicates(key, targets, observations, n_replicates)
     lz = np.asarray(trace.log_evidence[:, -1, :], dtype=float)  # (R, H)
@@ -163,13 +164,9 @@ def evidence_from_replicates(
         log_z_reps = log_z_reps[None] if log_z_reps.ndim == 1 else log_z_reps.T
     lz = np.asarray(log_z_reps, dtype=float)
     pooled, se = pooled_log_evidence(lz)
-    log_prior = bank.log_type_prior().astype(jnp.float32)
-    per = np.asarray(
-        jax.vmap(lambda z: _posterior_from_log_z(log_prior, z))(jnp.asarray(lz, jnp.float32))
-    )
-    a = (1 - level) / 2
-    lo, hi = np.quantile(per, [a, 1 - a], axis=0)
-    post = np.asarray(_posterior_from_log_z(log_prior, jnp.asarray(pooled, jnp.float32)))
+    log_prior = np.asarray(bank.log_type_prior(), dtype=float)
+    post = _np_posterior(log_prior, pooled)
+    lo, hi = pooled_posterior_interval(log_prior, lz, level)
     return EvidenceEstimate(
         bank.hypothesis_names,
         pooled,
@@ -183,6 +180,52 @@ def evidence_from_replicates(
         int(n_unexplained),
         None if unreliable is None else np.asarray(unreliable, dtype=bool),
     )
+
+
+#: bootstrap resamples behind :func:`pooled_posterior_interval` (a fixed seed: the
+#: interval is a deterministic function of the replicates)
+BOOTSTRAP_DRAWS = 2000
+
+
+def _np_posterior(log_prior, log_z) -> np.ndarray:
+    """p(m | o) ∝ prior · Ẑ in float64 (…, H); the prior where every type is dead."""
+    lp = np.asarray(log_prior, dtype=float) + np.asarray(log_z, dtype=float)
+    m = np.max(lp, axis=-1, keepdims=True)
+    alive = np.isfinite(m)
+    with np.errstate(invalid="ignore"):
+        p = np.exp(lp - np.where(alive, m, 0.0))
+        p = p / np.where(alive, np.sum(p, axis=-1, keepdims=True), 1.0)
+    return np.where(alive, p, np.exp(np.asarray(log_prior, dtype=float)))
+
+
+def pooled_posterior_interval(log_prior, log_z_reps, level: float = 0.9):
+    """The ``level`` interval of the *pooled* model posterior, (lo (H,), hi (H,)).
+
+    The reported posterior is that of the pooled evidence (log-mean-exp of the R
+    replicates' Ẑ, :func:`pooled_log_evidence`), so its interval is the bootstrap over
+    replicates of that same estimate: :data:`BOOTSTRAP_DRAWS` resamples of the R rows with
+    replacement (fixed seed), each pooled and turned into a posterior; the interval is
+    their ``level`` quantile range, widened where needed to hold the estimate itself (a
+    percentile interval need not, e.g. when one replicate holds most of Ẑ). The quantile
+    range of the *per-replicate* posteriors is a different quantity — the spread of one
+    run of this size, wider by about √R — and reported beside a pooled estimate it can
+    exclude it (p = 0.94 with [0.00, 0.85]). With R = 1 the interval is the point.
+    """
+    _check_level(level)
+    lz = np.asarray(log_z_reps, dtype=float)
+    lz = lz[:, None] if lz.ndim == 1 else lz
+    r = lz.shape[0]
+    pooled, _ = pooled_log_evidence(lz)
+    post = _np_posterior(log_prior, pooled)
+    if r < 2:
+        return post.copy(), post.copy()
+    idx = np.random.default_rng(0).integers(0, r, size=(BOOTSTRAP_DRAWS, r))
+    with np.errstate(divide="ignore"):
+        boot = np_logsumexp(lz[idx], axis=1) - math.log(r)  # (B, H)
+    per = _np_posterior(log_prior, boot)
+    a = (1 - level) / 2
+    lo, hi = np.quantile(per, [a, 1 - a], axis=0)
+    return np.minimum(lo, post), np.maximum(hi, post)
 
 
 def single_run_log_evidence_se(
@@ -224,7 +267,8 @@ def single_run_evidence(
 ) -> EvidenceEstimate:
     """An :class:`EvidenceEstimate` from one run (Lee–Whiteley error bars).
 
-    The posterior interval propagates the error bars by drawing log Ẑ_m ~ N(log Ẑ_m, se²).
+    The posterior interval propagates the error bars by drawing log Ẑ_m ~ N(log Ẑ_m, se²)
+    (widened where needed to hold the reported posterior).
     """
     _check_level(level)
     lz = np.asarray(bank.log_evidence(state), dtype=float)
@@ -233,6 +277,7 @@ def single_run_evidence(
     log_prior = bank.log_type_prior().astype(jnp.float32)
     lo, hi = _interval_from_lognormal(log_prior, lz, se, key, level)
     post = np.asarray(bank.posterior(state), dtype=float)
+    lo, hi = np.minimum(lo, post), np.maximum(hi, post)  # the interval holds its estimate
     return EvidenceEstimate(
         bank.hypothesis_names,
         lz,
@@ -381,19 +426,23 @@ def weighted_summary(bank: ParticleBank, state, *, hdi_prob: float = 0.94):
     Returns:
         ``pandas.DataFrame`` indexed by ``"<type>.<param>"`` with columns ``type``,
         ``p_type`` (the type's posterior p(m | o); pooled log evidence for replicates),
-        ``mean``, ``sd``, ``hdi_<a>%``, ``hdi_<b>%`` (the weighted HDI,
-        :func:`weighted_hdi`), ``ess`` = 1 / Σ W² of the (pooled) weights — for one
-        state exactly :meth:`ParticleBank.ess` — and ``ess_theta`` = 1 / Σ_k S_k², S_k
-        the weight of the k-th *distinct* θ. Units are the parameters' (m, rad).
+        ``mean``, ``sd``, ``hdi_<a>%``, ``hdi_<b>%`` (the weighted HDI holding the MAP,
+        :func:`mechppl.inference.circular.summarise`), ``ess`` = 1 / Σ W² of the (pooled)
+        weights — for one state exactly :meth:`ParticleBank.ess` — and ``ess_theta`` =
+        1 / Σ_k S_k², S_k the weight of the k-th *distinct* θ. Units are the parameters' (m, rad).
 
     θ is static and resampling copies it, so after a few resamplings many particles share
     few θ (they differ in x): ``ess`` counts particles, ``ess_theta`` counts parameter
     values, and the latter is what the θ columns rest on. With ``ess_theta`` near 1 one θ
     holds nearly all the weight: the HDI shrinks to that value and the mean, pulled by
     the rest, can lie outside it (an HDI of zero width implies ess_theta ≤ 1/hdi_prob²).
-    Angular parameters use the circular mean (as :meth:`ParticleBank.posterior_mean`), and
-    sd and HDI are taken on the values unwrapped to within half a period of it, so an HDI
-    bound may lie outside the prior's support by less than half a period.
+    Circular parameters (the type's ``param_periods``: π for the prismatic axis, 2π for
+    α₀) are summarised on their circle by :func:`mechppl.inference.circular.summarise`:
+    the circular mean (as :meth:`ParticleBank.posterior_mean`), the SD of the wrapped
+    differences, and the HDI as the shortest arc holding ``hdi_prob`` and the MAP, all in
+    the MAP's branch, so a bound may lie outside the prior's support by less than a
+    period. Every HDI (linear ones too) holds the MAP particle's value: column ``map``
+    (the particle of largest pooled weight); ``period`` is NaN for linear parameters.
     """
     import pandas as pd
 
@@ -423,33 +472,25 @@ def weighted_summary(bank: ParticleBank, state, *, hdi_prob: float = 0.94):
         s_theta = np.bincount(inv.ravel(), weights=w)
         ess_theta = 1.0 / float(np.sum(s_theta * s_theta))
         periods = _param_periods(kind, bank.prior_of(h))
+        i_map = int(np.argmax(w))  # the pooled MAP particle (identify's MAP)
         for j, pname in enumerate(kind.param_names):
-            v = th[:, j]
-            if periods[j] is None:
-                mean = float(np.sum(w * v))
-                vv = v
-            else:
-                per = periods[j]
-                ang = np.angle(np.sum(w * np.exp(2j * np.pi * v / per))) * per / (2 * np.pi)
-                low = _support_low(bank.prior_of(h), j)
-                mean = float(low + (ang - low) % per) if low is not None else float(ang)
-                vv = mean + (v - mean + per / 2) % per - per / 2
-            sd = float(np.sqrt(max(np.sum(w * (vv - mean) ** 2), 0.0)))
-            lo, hi = weighted_hdi(vv, w, hdi_prob)
+            ps = summarise(th[:, j], w, periods[j], mode=th[i_map, j], prob=hdi_prob)
             index.append(f"{kind.name}.{pname}")
             rows.append(
                 {
                     "type": kind.name,
                     "p_type": float(p_type[h]),
-                    "mean": mean,
-                    "sd": sd,
-                    lo_name: lo,
-                    hi_name: hi,
+                    "mean": ps.mean,
+                    "sd": ps.sd,
+                    lo_name: ps.lo,
+                    hi_name: ps.hi,
                     "ess": ess,
                     "ess_theta": ess_theta,
+                    "map": ps.mode,
+                    "period": np.nan if ps.period is None else ps.period,
                 }
             )
-    cols = ["type", "p_type", "mean", "sd", lo_name, hi_name, "ess", "ess_theta"]
+    cols = ["type", "p_type", "mean", "sd", lo_name, hi_name, "ess", "ess_theta", "map", "period"]
     return pd.DataFrame(rows, index=index, columns=cols)
 
 
@@ -486,6 +527,12 @@ def to_inference_data(
             over dims (chain, type), ``log_evidence_se`` over ``type`` (if ``evidence``
             is given); attribute ``n_unexplained`` (worst chain).
 
+    A circular parameter's draws (``posterior`` group) are its values in the branch of
+    the pooled MAP particle, m + wrap(θ − m) over [m − P/2, m + P/2) with the type's period
+    P (variable attributes ``period``, ``branch``), so ``az.summary``'s mean and HDI are
+    those of the circle for a posterior narrower than a period; the ``particles`` group
+    keeps the raw values.
+
     ArviZ's ``ess_bulk`` of resampled draws is not the particle ESS: copies of one
     particle look like independent draws. Read ``log_evidence.ess`` or
     :func:`weighted_summary` for what the bank knows.
@@ -502,6 +549,11 @@ def to_inference_data(
     draws, stats, raw = {}, {}, {}
     for h, kind in enumerate(bank.types):
         th_d, lw_d, th_r, lw_r = [], [], [], []
+        periods = _param_periods(kind, bank.prior_of(h)) if kind.n_params else []
+        if any(p is not None for p in periods):  # the pooled MAP particle's branch
+            pooled_w = _replicate_weights(bank, states, h).ravel()
+            th_all = np.concatenate([np.asarray(s.types[h].theta, dtype=float) for s in states])
+            modes = th_all[int(np.argmax(pooled_w))]
         for c, s in enumerate(states):
             tp = s.types[h]
             th = np.asarray(tp.theta, dtype=float)
@@ -519,7 +571,13 @@ def to_inference_data(
         stats[f"log_weight.{kind.name}"] = (("chain", "draw"), np.stack(lw_d))
         raw[f"log_weight.{kind.name}"] = (("chain", "particle"), np.stack(lw_r))
         for j, p in enumerate(kind.param_names):
-            draws[f"{kind.name}.{p}"] = (("chain", "draw"), np.stack([t[:, j] for t in th_d]))
+            d = np.stack([t[:, j] for t in th_d])
+            if periods[j] is None:
+                draws[f"{kind.name}.{p}"] = (("chain", "draw"), d)
+            else:  # on its circle: read in the MAP's branch, so linear summaries hold
+                per, m0 = periods[j], float(modes[j])
+                attrs = {"period": per, "branch": (m0 - per / 2, m0 + per / 2)}
+                draws[f"{kind.name}.{p}"] = (("chain", "draw"), m0 + wrap(d - m0, per), attrs)
             raw[f"{kind.name}.{p}"] = (("chain", "particle"), np.stack([t[:, j] for t in th_r]))
     coords = {"chain": np.arange(r), "draw": np.arange(n)}
     names = list(bank.hypothesis_names)
@@ -561,6 +619,7 @@ __all__ = [
     "evidence_from_replicates",
     "evidence_table",
     "pooled_log_evidence",
+    "pooled_posterior_interval",
     "replicate_evidence",
     "single_run_evidence",
     "single_run_log_evidence_se",

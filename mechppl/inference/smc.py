@@ -568,9 +568,14 @@ class ParticleBank:
     def posterior_mean(self, state: BankState, type_name: str | None = None) -> Mechanism:
         """Weighted posterior mean of θ within a type (default: the MAP type).
 
-        Angular parameters (unit ``rad``) are averaged on the circle, with the period of
-        their prior's support (π for the prismatic axis, 2π otherwise).
+        Circular parameters are averaged on their own circle — the type's period
+        (``MechanismType.param_periods``: π for the prismatic axis, 2π for the revolute
+        α₀), whatever the prior — and reported in the branch of the type's MAP particle
+        (:func:`mechppl.inference.circular.summarise`), so an axis along x whose MAP is
+        3.13 rad has its mean near 3.13, not near π/2.
         """
+        from mechppl.inference.circular import circular_mean
+
         if type_name is None:
             h = int(np.argmax(np.asarray(self.posterior(state))))
         else:
@@ -585,16 +590,13 @@ class ParticleBank:
         w = w / w.sum() if w.sum() > 0 else np.full_like(w, 1.0 / w.size)
         th = np.asarray(tp.theta, dtype=float)
         periods = _param_periods(kind, self.prior_of(h))
+        i_map = int(np.argmax(w))
         mean = np.empty(kind.n_params)
         for j in range(kind.n_params):
             if periods[j] is None:
                 mean[j] = np.sum(w * th[:, j])
             else:
-                p = periods[j]
-                z = np.sum(w * np.exp(2j * np.pi * th[:, j] / p))
-                ang = np.angle(z) * p / (2 * np.pi)
-                lo = _support_low(self.prior_of(h), j)
-                mean[j] = lo + (ang - lo) % p if lo is not None else ang
+                mean[j] = circular_mean(th[:, j], w, periods[j], th[i_map, j])
         return Mechanism(kind, tuple(mean), label=f"posterior mean ({kind.name})")
 
 
@@ -638,31 +640,27 @@ def check_sequence(targets, observations) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _param_periods(kind: MechanismType, prior):
-    out = []
-    for j, unit in enumerate(kind.param_units):
-        if unit != "rad":
-            out.append(None)
-            continue
-        lo, hi = _support_low(prior, j), _support_high(prior, j)
-        if lo is not None and hi is not None and abs((hi - lo) - np.pi) < 1e-6:
-            out.append(np.pi)
-        else:
-            out.append(2 * np.pi)
-    return out
+    """Per parameter its period (None: linear): the type's own
+    (:func:`mechppl.inference.circular.param_periods`), whatever the prior."""
+    from mechppl.inference.circular import param_periods
+
+    return list(param_periods(kind, prior))
 
 
 def _support_low(prior, j):
-    try:
-        return float(np.asarray(prior.support.lower_bound)[j])
-    except (AttributeError, IndexError, TypeError, NotImplementedError):
-        return None
+    """The prior's lower support bound of parameter ``j`` (read through ``to_event``), or
+    None."""
+    from mechppl.inference.circular import _support_bounds
+
+    return _support_bounds(prior, j)[0]
 
 
 def _support_high(prior, j):
-    try:
-        return float(np.asarray(prior.support.upper_bound)[j])
-    except (AttributeError, IndexError, TypeError, NotImplementedError):
-        return None
+    """The prior's upper support bound of parameter ``j`` (read through ``to_event``), or
+    None."""
+    from mechppl.inference.circular import _support_bounds
+
+    return _support_bounds(prior, j)[1]
 
 
 # ---------------------------------------------------------------- pure core

@@ -71,6 +71,8 @@ class MechanismType:
     Attributes:
         name: registry name, e.g. ``"revolute"``.
         param_names / param_units: names and units of the free parameters θ.
+        param_periods: the period of each circular parameter (None for the others): every
+            reported mean, SD and interval of θ is taken on that circle.
         config_names / config_units: names and units of the configuration x.
         angular: for each configuration variable, whether it is an angle (wrapped, and
             its noise is scaled by a radius: σ_angle = σ_trans / radius, SPEC §4).
@@ -79,6 +81,10 @@ class MechanismType:
     name: str = field(default="", init=False)
     param_names: tuple[str, ...] = field(default=(), init=False)
     param_units: tuple[str, ...] = field(default=(), init=False)
+    #: per parameter, its period when it is an angle on a circle (π for an axis, 2π for a
+    #: direction), else None; empty: derived from the units and the prior
+    #: (:func:`mechppl.inference.circular.param_periods`)
+    param_periods: tuple = field(default=(), init=False)
     config_names: tuple[str, ...] = field(default=(), init=False)
     config_units: tuple[str, ...] = field(default=(), init=False)
     angular: tuple[bool, ...] = field(default=(), init=False)

@@ -23,6 +23,7 @@ when the other is at a stop or held by the catch.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import jax
@@ -147,6 +148,7 @@ class Latch1(_Latch):
     name: str = field(default="latch-1", init=False)
     param_names: tuple[str, ...] = field(default=("r", "alpha_L", "beta_L"), init=False)
     param_units: tuple[str, ...] = field(default=("m", "rad", "m"), init=False)
+    param_periods: tuple = field(default=(None, 2 * math.pi, None), init=False)
     config_names: tuple[str, ...] = field(default=("alpha", "beta"), init=False)
     config_units: tuple[str, ...] = field(default=("rad", "m"), init=False)
     angular: tuple[bool, ...] = field(default=(True, False), init=False)
@@ -347,6 +349,7 @@ class Latch2(_Latch):
     name: str = field(default="latch-2", init=False)
     param_names: tuple[str, ...] = field(default=("alpha_axis", "beta1_L", "beta2_L"), init=False)
     param_units: tuple[str, ...] = field(default=("rad", "m", "m"), init=False)
+    param_periods: tuple = field(default=(2 * math.pi, None, None), init=False)
     config_names: tuple[str, ...] = field(default=("beta1", "beta2"), init=False)
     config_units: tuple[str, ...] = field(default=("m", "m"), init=False)
     angular: tuple[bool, ...] = field(default=(False, False), init=False)

@@ -8,6 +8,7 @@ flow, so ``controller_flow`` reproduces ``step`` (tested to 1 mm).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import jax.numpy as jnp
@@ -101,6 +102,7 @@ class Revolute(MechanismType):
     name: str = field(default="revolute", init=False)
     param_names: tuple[str, ...] = field(default=("r", "alpha0"), init=False)
     param_units: tuple[str, ...] = field(default=("m", "rad"), init=False)
+    param_periods: tuple = field(default=(None, 2 * math.pi), init=False)  # α₀: a direction
     config_names: tuple[str, ...] = field(default=("alpha",), init=False)
     config_units: tuple[str, ...] = field(default=("rad",), init=False)
     angular: tuple[bool, ...] = field(default=(True,), init=False)
@@ -183,6 +185,7 @@ class Prismatic(MechanismType):
     name: str = field(default="prismatic", init=False)
     param_names: tuple[str, ...] = field(default=("phi",), init=False)
     param_units: tuple[str, ...] = field(default=("rad",), init=False)
+    param_periods: tuple = field(default=(math.pi,), init=False)  # φ: an axis, φ ≡ φ + π
     config_names: tuple[str, ...] = field(default=("beta",), init=False)
     config_units: tuple[str, ...] = field(default=("m",), init=False)
     angular: tuple[bool, ...] = field(default=(False,), init=False)

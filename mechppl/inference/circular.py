@@ -1,0 +1,180 @@
+"""Summaries of weighted samples of parameters, circular ones on their own circle.
+
+One helper for every reported mean, SD and interval of θ — the bank
+(:meth:`~mechppl.inference.ParticleBank.posterior_mean`), the weighted summary and the
+ArviZ export (:mod:`mechppl.inference.evidence`), ``mechppl identify`` and the
+:class:`~mechppl.Identifier`.
+
+**The period is the type's** (:func:`param_periods`): ``MechanismType.param_periods``
+(the prismatic axis φ is an axis, period π; the revolute α₀, the latches' α_L and α_axis
+are directions, period 2π), whatever prior the particles were drawn from — a user prior on
+φ over [−0.3, 0.3] is still an axis. A type that declares none (a custom type) falls back
+to its units: a ``rad`` parameter whose prior spans exactly π has period π, any other
+``rad`` parameter 2π, everything else is linear.
+
+**Centred on the mode** (:func:`summarise`): the values are read in the branch of the mode
+m (the MAP particle's value), u = m + wrap(v − m) ∈ [m − P/2, m + P/2). The mean is the
+circular mean arg Σ w e^{2πiv/P}, reported in that branch; the SD is that of the wrapped
+differences about the mean; the interval is the shortest arc on the circle holding at
+least ``prob`` of the weight *and the mode*, reported in the mode's branch (lo ≤ m ≤ hi;
+its bounds may lie outside the prior's support by less than a period). On the line
+(period None) the same: the shortest interval that holds ``prob`` and the mode. So the
+MAP is never outside its own interval; the mean can be, when the weight sits on few
+distinct θ (a zero-width interval is one atom of more than ``prob``).
+
+Before this, the prismatic φ of a drawer along x (MAP 3.131 rad ≡ −0.011) was averaged
+with period 2π (the prior's support was not read through ``to_event``) and reported
+"mean +1.4686 ± 1.5542, HDI [0.005, 3.137]": 84° off its own MAP.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+
+class ParamSummary(NamedTuple):
+    """One parameter's weighted summary (units of the parameter; see the module).
+
+    Attributes:
+        mode: the reference value (the MAP particle's); mean, sd: circular for a period;
+        lo, hi: the shortest interval holding ``prob`` and the mode (mode's branch);
+        period: the period (None: linear).
+    """
+
+    mode: float
+    mean: float
+    sd: float
+    lo: float
+    hi: float
+    period: float | None
+
+
+def _support_bounds(prior, j):
+    """The prior's support bounds of parameter ``j`` (through ``Independent``/``to_event``)."""
+    c = getattr(prior, "support", None)
+    while c is not None and not hasattr(c, "lower_bound") and hasattr(c, "base_constraint"):
+        c = c.base_constraint
+    out = []
+    for name in ("lower_bound", "upper_bound"):
+        try:
+            b = np.asarray(getattr(c, name), dtype=float)
+            out.append(float(b.reshape(-1)[j] if b.ndim else b))
+        except (AttributeError, IndexError, TypeError, ValueError, NotImplementedError):
+            out.append(None)
+    return out[0], out[1]
+
+
+def param_periods(kind, prior=None) -> tuple:
+    """The period of each parameter of ``kind`` (None: not circular).
+
+    The type's own ``param_periods`` when it declares them (the built-in types do), else
+    from the units and ``prior`` (module docstring).
+    """
+    declared = tuple(getattr(kind, "param_periods", ()) or ())
+    if len(declared) == kind.n_params:
+        return tuple(None if p is None else float(p) for p in declared)
+    out = []
+    for j, unit in enumerate(kind.param_units):
+        if unit != "rad":
+            out.append(None)
+            continue
+        lo, hi = _support_bounds(prior, j) if prior is not None else (None, None)
+        if lo is not None and hi is not None and abs((hi - lo) - math.pi) < 1e-6:
+            out.append(math.pi)
+        else:
+            out.append(2 * math.pi)
+    return tuple(out)
+
+
+def wrap(d, period):
+    """d wrapped into [−P/2, P/2)."""
+    return (np.asarray(d, dtype=float) + period / 2) % period - period / 2
+
+
+def weighted_mode(values, weights) -> float:
+    """The value of the largest weight (the MAP particle's; the first on a tie)."""
+    w = np.asarray(weights, dtype=float).ravel()
+    return float(np.asarray(values, dtype=float).ravel()[int(np.argmax(w))])
+
+
+def circular_mean(values, weights, period, mode) -> float:
+    """The weighted circular mean, in the branch of ``mode`` (``mode`` itself when the
+    resultant vanishes)."""
+    v = np.asarray(values, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    z = np.sum(w * np.exp(2j * np.pi * (v - mode) / period))
+    if abs(z) < 1e-12 * max(float(np.sum(w)), 1e-300):
+        return float(mode)
+    return float(mode + wrap(np.angle(z) * period / (2 * np.pi), period))
+
+
+def _shortest_with(x, w, prob, point, period):
+    """Shortest [x_i, x_j] (sorted x, weights w summing to 1) holding ``prob`` and
+    ``point``; on a circle (``period``) x lies in [point − P/2, point + P/2) and the arc
+    may wrap past x's end (then hi > point + P/2)."""
+    m = x.size
+    if period is None:
+        ext, wext = x, w
+        starts = np.nonzero(x <= point)[0]
+    else:
+        ext, wext = np.concatenate([x, x + period]), np.concatenate([w, w])
+        starts = np.arange(m)
+    cum = np.cumsum(wext)
+    before = cum - wext
+    # the first end whose mass from i reaches prob (float slack 1e-12) ...
+    j_mass = np.searchsorted(cum, before[starts] + prob - 1e-12, side="left")
+    # ... and that reaches the point (for an arc starting after it: the point + P)
+    need = point if period is None else np.where(x[starts] <= point, point, point + period)
+    j_pt = np.searchsorted(ext, need - 1e-12 * max(1.0, abs(point)), side="left")
+    j = np.maximum(j_mass, j_pt)
+    lim = ext.size if period is None else starts + m
+    ok = j < lim
+    if not ok.any():
+        return float(x[0]), float(x[-1])
+    i, j = starts[ok], j[ok]
+    width = ext[j] - x[i]
+    k = int(np.argmin(width))
+    lo, hi = float(x[i[k]]), float(ext[j[k]])
+    if period is not None and lo > point:  # the arc holds the point as point + P
+        lo, hi = lo - period, hi - period
+    return lo, hi
+
+
+def summarise(values, weights, period=None, *, mode=None, prob: float = 0.94) -> ParamSummary:
+    """The weighted mean, SD and interval of one parameter (module docstring).
+
+    Args:
+        values: (M,) the samples; weights: (M,) non-negative, positive sum.
+        period: the parameter's period (None: linear).
+        mode: the reference value (default :func:`weighted_mode`).
+        prob: the interval's probability, in (0, 1).
+    """
+    if not 0 < float(prob) < 1:
+        raise ValueError(f"prob must be in (0, 1); got {prob!r}")
+    v = np.asarray(values, dtype=float).ravel()
+    w = np.asarray(weights, dtype=float).ravel()
+    if v.shape != w.shape or v.size == 0:
+        raise ValueError(f"values and weights must be equal, non-empty (M,); got {v.shape}")
+    if not (np.all(w >= 0) and np.sum(w) > 0):
+        raise ValueError("weights must be non-negative with a positive sum")
+    w = w / np.sum(w)
+    m0 = weighted_mode(v, w) if mode is None else float(mode)
+    if period is None:
+        mean = float(np.sum(w * v))
+        sd = float(np.sqrt(max(np.sum(w * (v - mean) ** 2), 0.0)))
+        u = v
+    else:
+        per = float(period)
+        mean = circular_mean(v, w, per, m0)
+        sd = float(np.sqrt(max(np.sum(w * wrap(v - mean, per) ** 2), 0.0)))
+        u = m0 + wrap(v - m0, per)
+    keep = w > 0
+    o = np.argsort(u[keep], kind="stable")
+    lo, hi = _shortest_with(u[keep][o], w[keep][o], float(prob), m0, period)
+    return ParamSummary(m0, mean, sd, lo, hi, None if period is None else float(period))
+
+
+__all__ = ["ParamSummary", "circular_mean", "param_periods", "summarise", "weighted_mode", "wrap"]
