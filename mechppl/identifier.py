@@ -50,6 +50,7 @@ FORMAT_VERSION = 1
 #: Largest saved identifier read (uncompressed bytes of all members).
 MAX_SAVED_BYTES = 2 * 2**30
 _FOLD_PREDICT = 0x70726564  # "pred": predict()'s key is fold_in(key, this)
+_FOLD_CHECK = 0x63686B21  # "chk!": summary(check=True)'s key is fold_in(key, this)
 #: selectors made so far, shared by identifiers of equal filters (and by load())
 _SELECTORS: dict = {}
 
@@ -69,6 +70,39 @@ class Estimate(NamedTuple):
     probability: float
     mechanism: object
     mean: object | None
+
+
+class Summary(NamedTuple):
+    """:meth:`Identifier.summary`'s answer: what a user reads, by the rule of
+    ``mechppl identify`` (:func:`mechppl.identify.verdict_of`).
+
+    Attributes:
+        posterior, lo, hi: ``{type: value}`` the type posterior and its ``level`` interval
+            (the bank: one run's Lee–Whiteley error bars propagated, widened to hold the
+            estimate; the exact filters: lo = hi = posterior).
+        unreliable: ``{type: bool}`` the bank's unreliable-evidence flags (all False for
+            the exact filters).
+        level: the interval's probability.
+        parameters: the leading type's parameters (the bank), each ``{"map", "mean",
+            "sd", "hdi_lo", "hdi_hi", "unit", "period"}`` on its circle in the MAP's branch
+            (:func:`mechppl.inference.circular.summarise`); ``{}`` otherwise.
+        checks: ``{type: ModelCheck}`` (``check=True``: the leading type's; else empty).
+        explained, identified, verdict: as :class:`mechppl.identify.Identification`.
+        text: the lines a user reads (the table with ``[unreliable]`` marks, the
+            parameters, the verdict).
+    """
+
+    posterior: dict
+    lo: dict
+    hi: dict
+    unreliable: dict
+    level: float
+    parameters: dict
+    checks: dict
+    explained: bool
+    identified: bool
+    verdict: str
+    text: str
 
 
 class Prediction(NamedTuple):
@@ -144,6 +178,9 @@ def filter_config(filt) -> dict:
             "type_prior": None if filt.type_prior is None else list(filt.type_prior),
             "observation": _observation_config(filt.observation),
             "dtype": filt.dtype,
+            "proposal": filt.proposal,
+            "rejuvenation": filt.rejuvenation,
+            "history": filt.history,
         }
     elif isinstance(filt, GridFilter):
         cfg = {
@@ -216,6 +253,10 @@ def filter_from_config(cfg: dict):
                 type_prior=tp,
                 observation=_observation_from(cfg.get("observation")),
                 dtype=_str(cfg.get("dtype"), "dtype"),
+                # absent in files written before these options were recorded
+                proposal=_str(cfg.get("proposal", "bootstrap"), "proposal"),
+                rejuvenation=_rejuvenation_from(cfg.get("rejuvenation")),
+                history=_history_from(cfg.get("history", 16)),
             )
         if kind == "grid":
             hyps = cfg.get("hypotheses")
@@ -265,6 +306,18 @@ def filter_from_config(cfg: dict):
     except (TypeError, KeyError, AttributeError) as err:
         raise ValueError(f"bad filter configuration: {err}") from None
     raise ValueError(f"unknown filter kind {kind!r}; choose particle, grid or quadrature")
+
+
+def _rejuvenation_from(v):
+    if v is None:
+        return None
+    return _str(v, "rejuvenation")
+
+
+def _history_from(v) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 100_000:
+        raise ValueError(f"history must be an integer in 1..100000; got {v!r}")
+    return int(v)
 
 
 def _str(v, what: str) -> str:
@@ -555,6 +608,116 @@ class Identifier:
             mech = None
         return Estimate(best, float(post[best]), mech, mean)
 
+    def summary(self, level: float = 0.9, *, check: bool = False) -> Summary:
+        """The posterior over types with its interval and unreliable flags, the leading
+        type's parameters, and the verdict by ``mechppl identify``'s rule: "identified"
+        only when the interval's lower bound clears
+        :data:`~mechppl.identify.IDENTIFIED_LEVEL`, the model-quality check passes and no
+        evidence is flagged unreliable; else "leading: … — not yet identified: …".
+
+        Args:
+            level: the posterior interval's probability.
+            check: run the model-quality check of the leading type on the pushes so far
+                (:func:`mechppl.identify.model_check`; one more jitted scan, on a key folded
+                from the identifier's, so it changes nothing that follows). Without it the
+                verdict is never "identified".
+        """
+        import jax
+        import jax.numpy as jnp
+
+        from mechppl.identify import (
+            LEADING_MIN,
+            _param_line,
+            model_check,
+            type_names,
+            type_posterior,
+            verdict_of,
+        )
+        from mechppl.inference import ParticleBank
+
+        if not 0 < float(level) < 1:
+            raise ValueError(f"level must be in (0, 1); got {level!r}")
+        filt, st = self.filter, self._state
+        names = type_names(filt)
+        params = {}
+        if isinstance(filt, ParticleBank):
+            from mechppl.inference.evidence import (
+                evidence_table,
+                single_run_evidence,
+                weighted_summary,
+            )
+
+            est = single_run_evidence(filt, st, level=float(level), warn=False)
+            post, lo, hi = (
+                np.asarray(a, float) for a in (est.posterior, est.posterior_lo, est.posterior_hi)
+            )
+            flags = np.asarray(est.unreliable, bool)
+            table = evidence_table(est)
+        else:
+            post = type_posterior(filt, np.asarray(filt.posterior(st)))
+            lo, hi, flags = post.copy(), post.copy(), np.zeros(len(names), bool)
+            table = "\n".join(f"{t:<12} p = {post[k]:.4f} (exact)" for k, t in enumerate(names))
+        order = [int(k) for k in np.argsort(-post, kind="stable")]
+        best = names[order[0]]
+        if isinstance(filt, ParticleBank) and post[order[0]] >= LEADING_MIN:
+            df = weighted_summary(filt, st)
+            h = filt.hypothesis_names.index(best)
+            units = dict(zip(filt.types[h].param_names, filt.types[h].param_units, strict=True))
+            for idx, row in df[df["type"] == best].iterrows():
+                pn = idx.split(".", 1)[1]
+                cols = list(df.columns)
+                params[pn] = {
+                    "map": float(row["map"]),
+                    "mean": float(row["mean"]),
+                    "sd": float(row["sd"]),
+                    "hdi_lo": float(row[cols[4]]),
+                    "hdi_hi": float(row[cols[5]]),
+                    "unit": units[pn],
+                    "period": None if not np.isfinite(row["period"]) else float(row["period"]),
+                }
+        checks = {}
+        if check and self.n_steps:
+            key = jax.random.fold_in(jnp.asarray(self._key), _FOLD_CHECK)
+            log = self.log()
+            checks[best] = model_check(filt, best, key, log.targets, log.observations)
+        n_unexp = getattr(st, "n_unexplained", None)
+        n_unexp = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
+        explained, identified, verdict = verdict_of(
+            names,
+            post,
+            lo,
+            hi,
+            order,
+            checks,
+            n_unexp,
+            self.diagnosis(),
+            unreliable=flags,
+            level=float(level),
+            n_steps=self.n_steps,
+        )
+        if not check and not identified and explained:
+            verdict += " (Identifier.summary(check=True) runs it)"
+        lines = [table, ""]
+        if params:
+            lines.append(f"{best} parameters:")
+            lines += ["  " + _param_line(pn, v) for pn, v in params.items()]
+            lines.append("")
+        lines.append(verdict)
+        d = lambda a: dict(zip(names, np.asarray(a).tolist(), strict=True))  # noqa: E731
+        return Summary(
+            d(post),
+            d(lo),
+            d(hi),
+            d(flags),
+            float(level),
+            params,
+            checks,
+            explained,
+            identified,
+            verdict,
+            "\n".join(lines),
+        )
+
     def predict(self, targets, num_samples: int = 256) -> Prediction:
         """Where the handle goes next for each candidate target, from the current belief.
 
@@ -814,4 +977,4 @@ def _load(cls, path: Path, where: str) -> Identifier:
     return obj
 
 
-__all__ = ["Estimate", "Identifier", "Prediction", "filter_config", "filter_from_config"]
+__all__ = ["Estimate", "Identifier", "Prediction", "Summary", "filter_config", "filter_from_config"]

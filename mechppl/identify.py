@@ -57,6 +57,14 @@ ALPHA = 0.01
 #: Types with a posterior below this are not "leading" (not checked, not drawn).
 LEADING_MIN = 1e-3
 HYPOTHESIS_SETS = ("table-3.3", "table-3.2")
+#: "identified" only when the leading type's posterior interval lies above this
+IDENTIFIED_LEVEL = 0.95
+#: identify's bank: the proposal and rejuvenation that gave the tightest error bars whose
+#: seeds agree on the documented logs (docs/logs.md, benchmarks/bench_identify_options.py)
+DEFAULT_PROPOSAL = "adapted"
+DEFAULT_REJUVENATION = None
+#: the most pushes the MH rejuvenation's likelihood covers in identify's bank
+MH_HISTORY_MAX = 256
 
 
 # ------------------------------------------------------------------------ filters
@@ -67,6 +75,9 @@ def make_filter(
     n_particles: int = 2000,
     noise=None,
     hypotheses: str = "table-3.3",
+    proposal: str = "bootstrap",
+    rejuvenation: str | None = None,
+    history: int = 16,
 ):
     """The filter ``identify`` runs, from plain options.
 
@@ -78,6 +89,11 @@ def make_filter(
         noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m] (default: the thesis's
             ch. 5 filter noise for the bank and the quadrature filter, ch. 3 for the grid).
         hypotheses: the grid's model-parameter pairs, ``"table-3.3"`` or ``"table-3.2"``.
+        proposal, rejuvenation, history: the bank's (``ParticleBank``; particle only;
+            default the bank's own, bootstrap without rejuvenation). ``identify``'s default
+            filter and ``mechppl identify`` use :data:`DEFAULT_PROPOSAL` /
+            :data:`DEFAULT_REJUVENATION` (adapted, none: on the documented logs the tightest
+            error bars that two seeds agree on; docs/logs.md).
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
@@ -95,7 +111,14 @@ def make_filter(
         from mechppl.inference import ParticleBank
 
         nz = Noise(*noise) if noise is not None else get_noise("thesis-ch5").filter
-        return ParticleBank(types=kinds or THESIS_TYPES, n_particles=n_particles, noise=nz)
+        return ParticleBank(
+            types=kinds or THESIS_TYPES,
+            n_particles=n_particles,
+            noise=nz,
+            proposal=proposal,
+            rejuvenation=rejuvenation,
+            history=int(history),
+        )
     if filter == "grid":
         from mechppl.inference import GridFilter
 
@@ -168,12 +191,17 @@ def _jitted():
         return jax.tree_util.tree_map(lambda a, b: jnp.where(mask, a, b), new, old)
 
     def run_chunk(filt, keys, state, targets, observations, mask):
-        """One replicate: ``filt.update`` over a chunk; masked steps keep the state."""
+        """One replicate: ``filt.update`` over a chunk; masked steps keep the state. Per
+        step: the posterior over hypotheses and (the bank) each type's log Ẑ."""
+        from mechppl.inference import ParticleBank
+
+        with_evidence = isinstance(filt, ParticleBank)
 
         def body(s, inp):
             k, tg, ob, m = inp
             s2 = keep(m, filt.update(k, s, tg, ob), s)
-            return s2, filt.posterior(s2)
+            le = filt.log_evidence(s2) if with_evidence else jnp.zeros(())
+            return s2, (filt.posterior(s2), le)
 
         return jax.lax.scan(body, state, (keys, targets, observations, mask))
 
@@ -253,10 +281,13 @@ class ReplicatedRun(NamedTuple):
     Attributes:
         states: the final states, batched (R, ...).
         posterior: (R, T+1, H) posterior over hypotheses, row 0 the prior.
+        log_evidence: (R, T+1, H) each type's log Ẑ after each step (the bank; row 0 is
+            0), ``None`` for the exact filters.
     """
 
     states: object
     posterior: np.ndarray
+    log_evidence: np.ndarray | None = None
 
 
 def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUNK, bar=None):
@@ -291,10 +322,10 @@ def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUN
     states = jax.vmap(filt.init)(k0)
     step_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, T))(ks))  # (R, T, 2)
     first = np.asarray(jax.vmap(filt.posterior)(states))[:, None]
-    posts = [first]
+    posts, evs = [first], [np.zeros(first.shape)]
     for a, b in _chunks(T, c):
         mask = _pad(np.ones(b - a, bool), c)
-        states, p = run_chunk(
+        states, (p, le) = run_chunk(
             filt,
             jnp.asarray(np.stack([_pad(k[a:b], c) for k in step_keys])),
             states,
@@ -303,9 +334,13 @@ def run_log(filt, key, targets, observations, replicates: int = 1, *, chunk=CHUN
             jnp.asarray(mask),
         )
         posts.append(np.asarray(p)[:, : b - a])
+        evs.append(np.asarray(le, dtype=float)[:, : b - a])
         if bar is not None:
             bar.update(b - a)
-    return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float))
+    from mechppl.inference import ParticleBank
+
+    ev = np.concatenate(evs, axis=1) if isinstance(filt, ParticleBank) else None
+    return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float), ev)
 
 
 # ------------------------------------------------------------- model-quality check
@@ -419,8 +454,12 @@ class TypeEstimate(NamedTuple):
         type: the type's name; probability: its posterior p(type | log).
         map: the most probable single hypothesis of the type (a ``Mechanism``): the MAP
             particle (bank), the MAP pair (grid), the MAP θ cell (quadrature).
-        summary: per parameter ``{"mean", "sd", "hdi_lo", "hdi_hi"}`` [m, rad] — the
-            weighted posterior summary (bank only; ``{}`` otherwise).
+        summary: per parameter ``{"mean", "sd", "hdi_lo", "hdi_hi", "map", "unit",
+            "period"}`` — the weighted posterior summary in the parameter's unit (bank only;
+            ``{}`` otherwise): circular parameters on their own circle (``period``: π for
+            the prismatic axis, 2π for α₀; ``None`` for linear ones), everything in the
+            MAP's branch, the 94 % HDI the shortest interval holding the MAP
+            (:func:`mechppl.inference.circular.summarise`).
         predicted: (T, 2) the noise-free motion of ``map`` under the log's targets [m].
     """
 
@@ -467,13 +506,21 @@ def _estimates(filt, kind: str, states, tpost, order, leading, targets):
             mech = _bank_map(filt, states, h)
             rows = summary_table[summary_table["type"] == name]
             cols = list(summary_table.columns)
+            units = dict(zip(mech.kind.param_names, mech.kind.param_units, strict=True))
             for idx, row in rows.iterrows():
-                summary[idx.split(".", 1)[1]] = {
+                pname = idx.split(".", 1)[1]
+                summary[pname] = {
                     "mean": float(row["mean"]),
                     "sd": float(row["sd"]),
                     "hdi_lo": float(row[cols[4]]),
                     "hdi_hi": float(row[cols[5]]),
+                    "map": float(row["map"]),
+                    "unit": units[pname],
+                    "period": None if not np.isfinite(row["period"]) else float(row["period"]),
                 }
+            if summary:  # the MAP in the summary's branch (the same particle)
+                theta = [summary[p]["map"] for p in mech.kind.param_names]
+                mech = Mechanism(mech.kind, tuple(theta), label=mech.label)
         elif kind == "grid":
             post = np.asarray(filt.posterior(final), dtype=float)
             cand = [h for h, t in enumerate(filt.hypothesis_types) if t == name]
@@ -506,15 +553,23 @@ class Identification(NamedTuple):
             (``level``; lo = hi = posterior for the exact filters).
         log_evidence, log_evidence_se: (K,) log p(log | type) [nats] and its standard error.
         level: the interval's probability; replicates: R.
-        trace: (T+1, K) the type posterior after each step (pooled over replicates: the
-            posterior of the mean evidence is not the mean posterior, so this is the
-            replicates' mean — for the figure).
+        trace: (T+1, K) the type posterior after each step, pooled as ``posterior`` is
+            (the posterior of the replicates' pooled evidence; row T is ``posterior``).
+        trace_lo, trace_hi: (T+1, K) its ``level`` interval (the same bootstrap as
+            ``posterior_lo/hi``; at most :data:`TRACE_BANDS` steps computed, the others
+            interpolated; equal to ``trace`` for the exact filters).
         estimates: :class:`TypeEstimate` of each leading type, most probable first.
         checks: type -> :class:`~mechppl.analysis.model_quality.ModelCheck`.
         n_unexplained: steps no hypothesis explained (worst replicate); diagnosis: the
             filter's one-line reading ("" for the quadrature filter, which has none).
         explained: False when no hypothesis explains the log; verdict: the plain sentence.
         table: the evidence table (text); seed; seconds: wall time of the work.
+        unreliable: (K,) bool, the types whose evidence the bank flagged unreliable in some
+            replicate (:meth:`~mechppl.inference.ParticleBank.unreliable`; all False for
+            the exact filters).
+        identified: True only when the leading type's interval lies above
+            :data:`IDENTIFIED_LEVEL`, its model-quality check passes and no type's evidence
+            is flagged unreliable (:func:`verdict_of`).
     """
 
     log: RobotLog
@@ -538,6 +593,10 @@ class Identification(NamedTuple):
     table: str
     seed: int
     seconds: float
+    trace_lo: np.ndarray | None = None
+    trace_hi: np.ndarray | None = None
+    unreliable: np.ndarray | None = None
+    identified: bool = False
 
 
 def identify(
@@ -554,7 +613,8 @@ def identify(
 
     Args:
         log: a validated :class:`~mechppl.logs.RobotLog` (:func:`mechppl.logs.read_log`).
-        filt: the filter (default :func:`make_filter`'s particle bank over the six types).
+        filt: the filter (default :func:`make_filter`'s particle bank over the six types,
+            with :data:`DEFAULT_PROPOSAL` and :data:`DEFAULT_REJUVENATION`).
         seed: PRNG seed (the same seed gives the same result).
         replicates: independent banks for the error bars (particle: ≥ 2; the exact filters
             run once).
@@ -574,7 +634,8 @@ def identify(
     )
 
     t0 = time.perf_counter()
-    filt = make_filter() if filt is None else filt
+    if filt is None:
+        filt = make_filter(proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION)
     kind = filter_kind(filt)
     R = int(replicates) if kind == "particle" else 1
     if kind == "particle" and R < 2:
@@ -597,9 +658,8 @@ def identify(
         states = run.states
         n_unexp = getattr(states, "n_unexplained", None)
         n_unexplained = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
-        if kind == "particle":
-            lz = np.asarray(jax.vmap(filt.log_evidence)(states), dtype=float)  # (R, H)
-            est = evidence_from_replicates(filt, lz, level, n_unexplained=n_unexplained)
+        if kind == "particle":  # the batched state: its unreliable flags come along
+            est = evidence_from_replicates(filt, states, level, n_unexplained=n_unexplained)
         else:
             final = _first(states)
             if kind == "grid":
@@ -622,7 +682,10 @@ def identify(
             )
         table = evidence_table(est)
         tpost = np.asarray(est.posterior, dtype=float)
-        trace = type_posterior(filt, run.posterior).mean(axis=0)  # (T+1, K)
+        unreliable = (
+            np.zeros(len(names), bool) if est.unreliable is None else np.asarray(est.unreliable)
+        )
+        trace, trace_lo, trace_hi = _pooled_trace(filt, run, level)
         order = [int(k) for k in np.argsort(-tpost, kind="stable")]
         leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
         estimates = _estimates(filt, kind, states, tpost, order, min(leading, 3), tg)
@@ -636,7 +699,19 @@ def identify(
     diagnosis = ""
     if n_unexp is not None:
         diagnosis = filt.diagnosis(_first(states) if R == 1 else states)
-    explained, verdict = _verdict(names, tpost, order, checks, n_unexplained, diagnosis)
+    explained, identified, verdict = verdict_of(
+        names,
+        tpost,
+        np.asarray(est.posterior_lo, float),
+        np.asarray(est.posterior_hi, float),
+        order,
+        checks,
+        n_unexplained,
+        diagnosis,
+        unreliable=unreliable,
+        level=float(level),
+        n_steps=T,
+    )
     if n_unexplained:
         import warnings
 
@@ -665,6 +740,42 @@ def identify(
         table,
         int(seed),
         time.perf_counter() - t0,
+        trace_lo,
+        trace_hi,
+        unreliable,
+        identified,
+    )
+
+
+#: the figure's interval band is computed at most at this many steps (interpolated between)
+TRACE_BANDS = 200
+
+
+def _pooled_trace(filt, run, level):
+    """(T+1, K) pooled type posterior after each step and its interval (the bank: the
+    pooled evidence of the replicates at each step; the exact filters: the one run)."""
+    if run.log_evidence is None:
+        tr = type_posterior(filt, run.posterior)[0]
+        return tr, tr.copy(), tr.copy()
+    from mechppl.inference.evidence import (
+        _np_posterior,
+        pooled_log_evidence,
+        pooled_posterior_interval,
+    )
+
+    lp = np.asarray(filt.log_type_prior(), dtype=float)
+    ev = run.log_evidence  # (R, T+1, H)
+    steps = ev.shape[1]
+    trace = np.stack([_np_posterior(lp, pooled_log_evidence(ev[:, t])[0]) for t in range(steps)])
+    at = np.unique(np.linspace(0, steps - 1, min(steps, TRACE_BANDS)).round().astype(int))
+    band = np.stack([np.stack(pooled_posterior_interval(lp, ev[:, t], level)) for t in at])
+    lo = np.stack([np.interp(np.arange(steps), at, band[:, 0, k]) for k in range(lp.size)], 1)
+    hi = np.stack([np.interp(np.arange(steps), at, band[:, 1, k]) for k in range(lp.size)], 1)
+    trace = type_posterior(filt, trace)
+    return (
+        trace,
+        np.minimum(type_posterior(filt, lo), trace),
+        np.maximum(type_posterior(filt, hi), trace),
     )
 
 
@@ -701,35 +812,112 @@ def assess(check) -> str:
     return "misfit" if check.pit_p_value < ALPHA else "fits"
 
 
-def _verdict(names, tpost, order, checks, n_unexplained, diagnosis) -> tuple[bool, str]:
+def _logit(p: float) -> float:
+    p = min(max(float(p), 1e-300), 1 - 1e-16)
+    return math.log(p) - math.log1p(-p)
+
+
+def pushes_suggested(p: float, n_steps: int, level: float = IDENTIFIED_LEVEL) -> int | None:
+    """About how many more pushes bring the leading type's posterior ``p`` to ``level``,
+    extrapolating its log-odds linearly in the pushes (log-odds of a right type grow
+    about linearly with the data); ``None`` when the log-odds are not yet in its favour
+    (p ≤ 1/2) or there are no pushes. A rough guide, not a guarantee."""
+    if n_steps < 1 or p <= 0.5:
+        return None
+    if p >= level:
+        return 0
+    return max(1, math.ceil(n_steps * _logit(level) / _logit(p)) - n_steps)
+
+
+def verdict_of(
+    names,
+    tpost,
+    lo,
+    hi,
+    order,
+    checks,
+    n_unexplained,
+    diagnosis,
+    *,
+    unreliable=None,
+    level: float = 0.9,
+    n_steps: int = 0,
+) -> tuple[bool, bool, str]:
+    """The plain verdict: ``(explained, identified, sentence)``.
+
+    * "no hypothesis explains the log: …" — the filter counted observations no hypothesis
+      explains, or every checked type fails the model-quality check;
+    * "identified: X (p, interval) …" — only when the interval's lower bound clears
+      :data:`IDENTIFIED_LEVEL` (0.95), X's model-quality check ran and passes, and no type's
+      evidence is flagged unreliable;
+    * otherwise "leading: X (p, interval) — not yet identified: <why>", with the remedy:
+      N more pushes (:func:`pushes_suggested`) when p is below the level, more particles or
+      replicates when only the error bars are too wide or an evidence is unreliable.
+    """
     best = names[order[0]]
-    pb = f"p = {tpost[order[0]]:.3g}"
+    b = order[0]
+    pct = f"{100 * level:g}%"
+    pb = f"p = {tpost[b]:.3g}, {pct} interval [{lo[b]:.3f}, {hi[b]:.3f}]"
     if n_unexplained > 0:
-        return False, f"no hypothesis explains the log: {diagnosis}"
-    if not checks:
-        return True, f"identified: {best} ({pb}); no model-quality check run"
+        return False, False, f"no hypothesis explains the log: {diagnosis}"
     reading = {n: assess(c) for n, c in checks.items()}
     failed = [n for n in checks if reading[n] == "misfit"]
-    if len(failed) == len(checks):
+    if checks and len(failed) == len(checks):
         which = "the one checked type" if len(checks) == 1 else f"all {len(checks)} leading types"
         verb = "fails" if len(checks) == 1 else "fail"
-        return False, (
-            f"no hypothesis explains the log: {which} {verb} the model-quality check "
-            f"({'; '.join(_check_note(n, checks[n]) for n in failed)}; p < {ALPHA}); the "
-            "posterior only ranks wrong models — check the units, the noise setting "
-            "(--sigma-obs, --sigma-trans) or add a mechanism type"
+        return (
+            False,
+            False,
+            (
+                f"no hypothesis explains the log: {which} {verb} the model-quality check "
+                f"({'; '.join(_check_note(n, checks[n]) for n in failed)}; p < {ALPHA}); the "
+                "posterior only ranks wrong models — check the units, the noise setting "
+                "(--sigma-obs, --sigma-trans) or add a mechanism type"
+            ),
         )
-    if best in failed:
+    flagged = [] if unreliable is None else [names[k] for k in np.flatnonzero(unreliable)]
+    why = []
+    if lo[b] < IDENTIFIED_LEVEL:
+        n_more = pushes_suggested(float(tpost[b]), n_steps)
+        if tpost[b] >= IDENTIFIED_LEVEL:
+            why.append(
+                f"the interval's lower bound {lo[b]:.3f} is below {IDENTIFIED_LEVEL:g}: the "
+                "error bars are too wide — more particles (--particles) or replicates "
+                "(--replicates) suggested"
+            )
+        elif n_more is None:
+            why.append(
+                f"p is below {IDENTIFIED_LEVEL:g} and the log does not yet favour {best}: "
+                "more pushes suggested"
+            )
+        else:
+            why.append(
+                f"the interval's lower bound {lo[b]:.3f} is below {IDENTIFIED_LEVEL:g}: "
+                f"about {n_more} more pushes suggested"
+            )
+    if flagged:
+        why.append(
+            f"the evidence of {', '.join(flagged)} is unreliable (the weights collapsed): "
+            "more particles (--particles) suggested"
+        )
+    if not checks:
+        why.append("no model-quality check run (--check-top)")
+    elif best in failed:
         ok = [n for n in checks if n not in failed]
-        return True, (
-            f"the most probable type {best} ({pb}) fails the model-quality check "
-            f"({_check_note(best, checks[best])}) while {', '.join(ok)} pass(es): treat the "
-            "identification with care"
+        why.append(
+            f"{best} fails the model-quality check ({_check_note(best, checks[best])}) while "
+            f"{', '.join(ok)} pass(es)"
         )
+    if why:
+        return True, False, f"leading: {best} ({pb}) — not yet identified: {'; '.join(why)}"
     note = _check_note(best, checks[best])
     if reading[best] == "overdispersed":
         note += "; the predictive is wider than the data: the filter's noise is conservative"
-    return True, f"identified: {best} ({pb}); it explains the log (model-quality check {note})"
+    return (
+        True,
+        True,
+        (f"identified: {best} ({pb}); it explains the log (model-quality check {note})"),
+    )
 
 
 # ------------------------------------------------------------------ reporting
@@ -750,18 +938,40 @@ def format_report(ident: Identification) -> str:
     for e in ident.estimates:
         lines.append(f"  {e.type} (p = {e.probability:.3g}): {e.map.describe()}")
         for pname, s in e.summary.items():
-            lines.append(
-                f"      {pname:<12} posterior mean {s['mean']:+.4f} ± {s['sd']:.4f}  "
-                f"HDI [{s['hdi_lo']:+.4f}, {s['hdi_hi']:+.4f}]"
-            )
+            lines.append("      " + _param_line(pname, s))
     if ident.checks:
         lines += ["", f"model-quality check (one-step-ahead predictive; at p < {ALPHA}):"]
-        for n, c in ident.checks.items():
-            lines.append(f"  {_check_note(n, c)}  [{assess(c)}]")
+        lines += [f"  {c}" for c in check_lines(ident)]
     if ident.n_unexplained:
         lines += ["", f"diagnosis: {ident.diagnosis}"]
     lines += ["", ident.verdict]
     return "\n".join(lines)
+
+
+def _param_line(pname: str, s: dict) -> str:
+    """One parameter's summary line, with its unit (angles also in degrees) and, for a
+    circular one, its period."""
+    unit = s.get("unit") or ""
+    line = (
+        f"{pname + (f' [{unit}]' if unit else ''):<16} MAP {s['map']:+.4f}  posterior mean "
+        f"{s['mean']:+.4f} ± {s['sd']:.4f}  94% HDI [{s['hdi_lo']:+.4f}, {s['hdi_hi']:+.4f}]"
+    )
+    if unit == "rad":
+        d = np.degrees
+        line += (
+            f"  (= MAP {d(s['map']):+.1f}°, mean {d(s['mean']):+.1f}° ± {d(s['sd']):.1f}°, "
+            f"HDI [{d(s['hdi_lo']):+.1f}°, {d(s['hdi_hi']):+.1f}°]"
+        )
+        per = s.get("period")
+        line += f"; period {'π' if per and abs(per - math.pi) < 1e-9 else '2π'})"
+    if not s["hdi_lo"] - 1e-12 <= s["mean"] <= s["hdi_hi"] + 1e-12:
+        line += "  [mean outside the HDI: the weight sits on few distinct θ]"
+    return line
+
+
+def check_lines(ident: Identification) -> list[str]:
+    """The model-quality check, one line per checked type (the report's and the figure's)."""
+    return [f"{_check_note(n, c)}  [{assess(c)}]" for n, c in ident.checks.items()]
 
 
 def describe_filter(filt) -> str:
@@ -771,7 +981,8 @@ def describe_filter(filt) -> str:
     if kind == "particle":
         return (
             f"particle bank over {', '.join(filt.hypothesis_names)}, "
-            f"{filt.n_particles} particles per type; {noise}"
+            f"{filt.n_particles} particles per type, proposal {filt.proposal}, rejuvenation "
+            f"{filt.rejuvenation or 'none'}; {noise}"
         )
     if kind == "grid":
         return f"grid filter over {len(filt.hypothesis_names)} pairs; {noise}"
@@ -805,10 +1016,18 @@ def to_json(ident: Identification) -> dict:
                 "hi": _finite(ident.posterior_hi[k]),
                 "log_evidence": _finite(ident.log_evidence[k]),
                 "log_evidence_se": _finite(ident.log_evidence_se[k]),
+                "unreliable": bool(ident.unreliable[k]) if ident.unreliable is not None else False,
             }
             for k, t in enumerate(ident.types)
         },
         "level": ident.level,
+        "identified_level": IDENTIFIED_LEVEL,
+        "identified": bool(ident.identified),
+        "unreliable": [
+            t
+            for k, t in enumerate(ident.types)
+            if ident.unreliable is not None and ident.unreliable[k]
+        ],
         "best": ident.estimates[0].type,
         "estimates": [
             {
@@ -842,16 +1061,74 @@ def to_json(ident: Identification) -> dict:
     }
 
 
+#: one colour per type, the same in every panel of the figure
+TYPE_COLORS = {
+    "free": "tab:gray",
+    "fixed": "tab:brown",
+    "revolute": "tab:blue",
+    "prismatic": "tab:orange",
+    "latch-1": "tab:green",
+    "latch-2": "tab:purple",
+}
+_SPARE_COLORS = ("tab:red", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def type_color(ident: Identification, name: str) -> str:
+    """The colour of type ``name`` in every panel of :func:`identify_figure`."""
+    if name in TYPE_COLORS:
+        return TYPE_COLORS[name]
+    others = [t for t in ident.types if t not in TYPE_COLORS]
+    return _SPARE_COLORS[others.index(name) % len(_SPARE_COLORS)] if name in others else "k"
+
+
+def _param_title(e) -> str:
+    """The MAP's parameters with units (angles in rad and degrees)."""
+    parts = []
+    for (k, v), u in zip(e.map.params.items(), e.map.kind.param_units, strict=True):
+        parts.append(
+            f"{k} = {v:.3g} rad ({np.degrees(v):.1f}°)" if u == "rad" else f"{k} = {v:.3g} {u}"
+        )
+    return ", ".join(parts)
+
+
 def identify_figure(ident: Identification):
-    """The observed path over the workspace (left) beside each leading type's predicted
-    motion (its MAP hypothesis, noise-free, under the log's targets) with the observations,
-    and the type posterior over the pushes. Returns a pyplot-free ``Figure``."""
+    """The verdict and the model-quality check (the report's own sentences, on top); the
+    observed path over the workspace; each leading type's predicted motion (its MAP
+    hypothesis, noise-free, under the log's targets) with the observations, its pivot or
+    axis, and its MAP parameters with units; and the pooled type posterior over the
+    pushes with its interval band (``Identification.trace``, ``trace_lo/hi``). One colour
+    per type in every panel (:func:`type_color`). The verdict and check Text artists have
+    ``gid`` ``"verdict"`` and ``"check"``. Returns a pyplot-free ``Figure``."""
     from mechppl.plotting import draw_mechanism, draw_workspace, new_figure, outside_legend
 
     est = ident.estimates
     n = 2 + len(est)
-    fig = new_figure((4.2 * n, 4.6))
-    axes = fig.subplots(1, n)
+    checks = check_lines(ident)
+    head = 0.55 + 0.16 * len(checks)  # inches for the verdict and the check
+    fig = new_figure((4.2 * n, 4.8 + head))
+    top, body = fig.subfigures(2, 1, height_ratios=[head, 4.8])
+    top.text(
+        0.01,
+        0.95,
+        ident.verdict,
+        ha="left",
+        va="top",
+        fontsize=9,
+        wrap=True,
+        gid="verdict",
+        weight="bold" if ident.identified else "normal",
+    )
+    if checks:
+        top.text(
+            0.01,
+            0.95 - 0.4 / head,
+            "model-quality check: " + "\n".join(checks),
+            ha="left",
+            va="top",
+            fontsize=7.5,
+            gid="check",
+        )
+    axes = body.subplots(1, n)
     tg, ob = ident.log.targets, ident.log.observations
     path = np.concatenate([np.zeros((1, 2)), ob])
     ax = axes[0]
@@ -860,26 +1137,85 @@ def identify_figure(ident: Identification):
     ax.plot(path[:, 0], path[:, 1], "k.-", lw=0.8, ms=4, label="observed path")
     ax.plot([0], [0], "o", mfc="k", mec="g", ms=8, mew=2, ls="none", label="start")
     ax.set_title(f"{ident.log.source}\n{ident.log.n_steps} pushes", fontsize=9)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     outside_legend(ax, where="below", ncol=2)
-    colors = ("tab:blue", "tab:orange", "tab:green")
+    k_of = {t: k for k, t in enumerate(ident.types)}
     for j, e in enumerate(est):
         ax = axes[1 + j]
+        col = type_color(ident, e.type)
         pred = np.concatenate([np.zeros((1, 2)), e.predicted])
-        draw_mechanism(
-            ax, e.map, trajectory=pred, observations=ob, color=colors[j % 3], label=e.type
+        draw_mechanism(ax, e.map, trajectory=pred, observations=ob, color=col, label=e.type)
+        ex = e.map.kind.explicit(np.asarray(e.map.theta))
+        if "pivot" in ex:
+            px, py = (float(v) for v in ex["pivot"])
+            ax.plot(
+                [px],
+                [py],
+                "P",
+                color=col,
+                mec="k",
+                ms=11,
+                ls="none",
+                label=f"pivot ({px:.3f}, {py:.3f}) m",
+            )
+        if "angle" in ex and "point" in ex:
+            a = float(ex["angle"])
+            ax.annotate(
+                "",
+                xy=(0.25 * np.cos(a), 0.25 * np.sin(a)),
+                xytext=(0, 0),
+                arrowprops={"arrowstyle": "->", "color": col, "lw": 2},
+            )
+            ax.plot([], [], color=col, lw=2, label=f"axis {np.degrees(a):.1f}° (mod 180°)")
+        k = k_of[e.type]
+        ax.set_title(
+            f"{e.type}: p = {ident.posterior[k]:.3g} [{ident.posterior_lo[k]:.3f}, "
+            f"{ident.posterior_hi[k]:.3f}]"
+            + (" [unreliable]" if _flag(ident, k) else "")
+            + f"\nMAP: {_param_title(e)}",
+            fontsize=8,
         )
-        ax.set_title(f"{e.type}: p = {e.probability:.3g}\n{ax.get_title()}", fontsize=8)
+        ax.set_xlabel("x [m]")
         outside_legend(ax, where="below", ncol=2)
     ax = axes[-1]
     steps = np.arange(ident.trace.shape[0])
+    lo = ident.trace if ident.trace_lo is None else ident.trace_lo
+    hi = ident.trace if ident.trace_hi is None else ident.trace_hi
+    pct = f"{100 * ident.level:g}%"
     for k, t in enumerate(ident.types):
-        ax.plot(steps, ident.trace[:, k], "-o", ms=2, lw=1, label=t)
+        col = type_color(ident, t)
+        ax.plot(
+            steps,
+            ident.trace[:, k],
+            "-o",
+            ms=2,
+            lw=1,
+            color=col,
+            label=t + (" [unreliable]" if _flag(ident, k) else ""),
+        )
+        if ident.replicates > 1:
+            ax.fill_between(steps, lo[:, k], hi[:, k], color=col, alpha=0.15, lw=0)
+    ax.axhline(IDENTIFIED_LEVEL, color="k", ls=":", lw=0.8)
     ax.set_xlabel("pushes")
-    ax.set_ylabel("p(type | log)" + (" (mean over replicates)" if ident.replicates > 1 else ""))
+    ax.set_ylabel("p(type | log)")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title("type posterior over the log", fontsize=9)
+    ax.set_title(
+        "type posterior over the log"
+        + (
+            f"\n(pooled over {ident.replicates} replicates, {pct} band)"
+            if ident.replicates > 1
+            else ""
+        )
+        + f"; dotted: {IDENTIFIED_LEVEL:g}",
+        fontsize=8,
+    )
     outside_legend(ax, where="below", ncol=3)
     return fig
+
+
+def _flag(ident, k) -> bool:
+    return ident.unreliable is not None and bool(ident.unreliable[k])
 
 
 # ------------------------------------------------------------------ command line
@@ -939,6 +1275,20 @@ def add_identify_parser(sub) -> None:
         help="the filter's noise preset (default thesis-ch5 for particle and "
         "quadrature, thesis-ch3 for grid)",
     )
+    p.add_argument(
+        "--proposal",
+        choices=("bootstrap", "adapted"),
+        default=None,
+        help=f"the particle bank's proposal (default {DEFAULT_PROPOSAL}: measured the "
+        "tightest honest error bars on the documented logs, docs/logs.md)",
+    )
+    p.add_argument(
+        "--rejuvenation",
+        choices=("none", "mh", "jitter"),
+        default=None,
+        help=f"the particle bank's move on theta after resampling (default "
+        f"{DEFAULT_REJUVENATION or 'none'}; mh covers the first {MH_HISTORY_MAX} pushes)",
+    )
     for flag, what in (("--sigma-obs", "observation"), ("--sigma-trans", "transition")):
         p.add_argument(
             flag,
@@ -984,7 +1334,12 @@ def prepare_identify(args):
     from mechppl.models import Noise, get_noise, get_type
 
     if args.filter != "particle":
-        for flag, v in (("--particles", args.particles), ("--replicates", args.replicates)):
+        for flag, v in (
+            ("--particles", args.particles),
+            ("--replicates", args.replicates),
+            ("--proposal", args.proposal),
+            ("--rejuvenation", args.rejuvenation),
+        ):
             if v is not None:
                 raise ValueError(f"{flag} needs --filter particle (got --filter {args.filter})")
     if args.hypotheses is not None and args.filter != "grid":
@@ -1013,14 +1368,20 @@ def prepare_identify(args):
     if not args.no_plot:
         outs["--plot"] = _check_figure(args.plot, "--plot")
     _distinct(outs)
+    rejuv = DEFAULT_REJUVENATION if args.rejuvenation is None else args.rejuvenation
+    rejuv = None if rejuv == "none" else rejuv
     filt = make_filter(
         args.filter,
         types=types,
         n_particles=args.particles or 2000,
         noise=nz,
         hypotheses=args.hypotheses or "table-3.3",
+        proposal=args.proposal or DEFAULT_PROPOSAL,
+        rejuvenation=rejuv,
     )
     log = read_log(args.log)  # last: the cheap checks first, then the file's content
+    if args.filter == "particle" and rejuv == "mh":  # its likelihood covers the whole log
+        filt = dataclasses.replace(filt, history=min(max(16, log.n_steps), MH_HISTORY_MAX))
     check_top = min(args.check_top, len(type_names(filt)))
 
     def work() -> int:
@@ -1062,7 +1423,10 @@ def prepare_identify(args):
 
 __all__ = [
     "CHUNK",
+    "DEFAULT_PROPOSAL",
+    "DEFAULT_REJUVENATION",
     "FILTERS",
+    "IDENTIFIED_LEVEL",
     "Identification",
     "TypeEstimate",
     "add_identify_parser",
@@ -1071,6 +1435,9 @@ __all__ = [
     "format_report",
     "identify",
     "identify_figure",
+    "check_lines",
+    "pushes_suggested",
+    "verdict_of",
     "make_filter",
     "model_check",
     "run_log",

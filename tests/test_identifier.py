@@ -67,6 +67,36 @@ def test_posterior_estimate_and_state(run):
     assert ident.explains_data() and ident.diagnosis().startswith("every observation")
 
 
+def test_summary_carries_intervals_flags_and_the_claim_rule(run, monkeypatch):
+    """The summary a user reads: p inside its interval, the leading type's parameters with
+    the MAP inside its HDI, no "identified" without the model-quality check, and the
+    bank's unreliable flag in the table, the flags and the verdict (stubbed to fire)."""
+    from mechppl.inference import ParticleBank
+
+    ident = run["ident"]
+    s = ident.summary()
+    assert list(s.posterior) == ["free", "revolute"] and s.level == 0.9
+    for t, p in s.posterior.items():
+        assert s.lo[t] - 1e-12 <= p <= s.hi[t] + 1e-12, t
+    assert p == pytest.approx(ident.posterior()[t], abs=1e-6)
+    assert not s.identified and s.verdict.startswith("leading: ")
+    assert "no model-quality check run" in s.verdict and s.text.endswith(s.verdict)
+    best = max(s.posterior, key=s.posterior.get)
+    if best == "revolute":
+        a = s.parameters["alpha0"]
+        assert a["unit"] == "rad" and a["period"] == pytest.approx(2 * np.pi)
+        assert a["hdi_lo"] <= a["map"] <= a["hdi_hi"] and "alpha0 [rad]" in s.text
+
+    def flag(self, state):
+        return np.array([False, True])
+
+    monkeypatch.setattr(ParticleBank, "unreliable", flag)
+    s = ident.summary()
+    assert s.unreliable == {"free": False, "revolute": True} and not s.identified
+    assert "revolute" in s.text and "[unreliable]" in s.text
+    assert "the evidence of revolute is unreliable" in s.verdict
+
+
 def test_predict_is_a_pure_read_out(run):
     pred = run["pred"]
     assert pred.mean.shape == (3, 2) and pred.cov.shape == (3, 2, 2)

@@ -24,7 +24,9 @@ from mechppl.identify import identify, make_filter, run_log, sampled_check
 from mechppl.inference import ParticleBank
 from mechppl.logs import COLUMNS, RobotLog, parse_csv, read_log
 
+# the bootstrap bank: make_filter's default, so identify() calls below share its compiles
 SMALL = ["--types", "free,revolute", "--particles", "100", "--replicates", "2"]
+SMALL += ["--proposal", "bootstrap"]
 TARGETS = "0.12,0;0.06,0;0.12,0;0.12,-0.12;0.06,-0.06;0.12,-0.12;0,-0.12;0,-0.06"
 
 
@@ -106,9 +108,16 @@ def test_identify_json_to_stdout_and_quiet(door):
     )
     assert rc == 0 and json.loads(out)["best"] == "revolute" and json.loads(out)["checks"] == {}
     rc, out, _ = _run(
-        ["identify", str(door["log"]), *SMALL, "--check-top", "0", "--quiet", "--no-plot"]
+        ["identify", str(door["log"]), *SMALL, "--check-top", "1", "--seed", "1", "--quiet"]
+        + ["--no-plot"]
     )
     assert rc == 0 and out.count("\n") == 1 and out.startswith("identified: revolute")
+    # without the model-quality check nothing is claimed (the check must pass)
+    rc, out, _ = _run(
+        ["identify", str(door["log"]), *SMALL, "--check-top", "0", "--quiet", "--no-plot"]
+    )
+    assert rc == 0 and out.count("\n") == 1 and out.startswith("leading: revolute (p = ")
+    assert "not yet identified:" in out and "no model-quality check run" in out
 
 
 def test_no_hypothesis_explains_a_log_far_from_every_type(door):
@@ -123,6 +132,143 @@ def test_no_hypothesis_explains_a_log_far_from_every_type(door):
         )
     assert not ident.explained and ident.n_unexplained == 7
     assert ident.verdict.startswith("no hypothesis explains the log: no hypothesis explains")
+
+
+# ----------------------------------------------------- what a user reads (the report)
+def _door_ident(door, **kw):
+    """identify() on the fixture's log with the fixture's filter (its compiles reused)."""
+    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    return identify(read_log(door["log"]), filt, replicates=2, seed=1, **kw)
+
+
+def test_unreliable_flag_reaches_text_and_json(door, monkeypatch):
+    """A type whose replicates collapsed is marked in the table, the JSON and the verdict.
+
+    The flag is the bank's (``ParticleBank.unreliable``; when it fires is its business):
+    stubbed here to fire for ``free`` in one replicate, so the test is of the plumbing
+    only — before, ``identify`` passed a plain array and the mark never appeared."""
+    from mechppl.identify import format_report, identify_figure, to_json
+
+    def flag(self, state):
+        out = np.zeros(np.shape(state.t) + (len(self.types),), bool)
+        out[..., 0] = True  # free, in every replicate
+        return out
+
+    monkeypatch.setattr(ParticleBank, "unreliable", flag)
+    ident = _door_ident(door, check_top=1)
+    text = format_report(ident)
+    free_row = next(ln for ln in ident.table.splitlines() if ln.startswith("free"))
+    assert free_row.endswith("[unreliable]") and "note: unreliable — free" in text
+    js = to_json(ident)
+    assert js["posterior"]["free"]["unreliable"] is True
+    assert js["posterior"]["revolute"]["unreliable"] is False and js["unreliable"] == ["free"]
+    # an unreliable competitor blocks the claim, whatever p says
+    assert not ident.identified and js["identified"] is False
+    assert ident.verdict.startswith("leading: revolute") and "free is unreliable" in ident.verdict
+    labels = [t.get_text() for t in identify_figure(ident).findobj(_Text)]
+    assert any("[unreliable]" in t for t in labels)
+
+
+def _Text(a):  # noqa: N802 - a findobj predicate
+    from matplotlib.text import Text
+
+    return isinstance(a, Text)
+
+
+def test_figure_shows_the_reports_verdict_and_one_colour_per_type(door):
+    from mechppl.identify import check_lines, format_report, identify_figure, type_color
+
+    ident = _door_ident(door, check_top=1)
+    report = format_report(ident).splitlines()
+    fig = identify_figure(ident)
+    texts = {t.get_gid(): t.get_text() for t in fig.findobj(_Text) if t.get_gid()}
+    assert texts["verdict"] == ident.verdict == report[-1]
+    assert ident.verdict.startswith("identified: revolute")
+    for line in check_lines(ident):
+        assert line in texts["check"] and f"  {line}" in report
+    # one colour per type: the locus panel's and the posterior panel's lines agree
+    axes = fig.axes
+    col = type_color(ident, "revolute")
+    locus = [ln for ln in axes[1].get_lines() if ln.get_label() == "revolute: locus"]
+    trace = [ln for ln in axes[-1].get_lines() if ln.get_label() == "revolute"]
+    assert locus and trace and locus[0].get_color() == trace[0].get_color() == col
+    # the posterior panel is the pooled posterior: it ends at the reported value
+    assert trace[0].get_ydata()[-1] == pytest.approx(ident.posterior[1], abs=1e-9)
+    # units on every parameter, α0 in rad and degrees, and the pivot drawn
+    title = axes[1].get_title()
+    assert "r = " in title and " m" in title and "rad (" in title and "°" in title
+    assert any(ln.get_label().startswith("pivot (") for ln in axes[1].get_lines())
+    assert "alpha0 [rad]" in "\n".join(report) and "r [m]" in "\n".join(report)
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_cli_bank_options_and_their_measured_default(door, monkeypatch):
+    """--proposal / --rejuvenation reach the bank; the default is the measured one
+    (docs/logs.md: adapted, no rejuvenation); no run (identify is stubbed)."""
+    import mechppl.identify as mi
+
+    seen = []
+
+    def grab(log, filt, **kw):
+        seen.append(filt)
+        raise _Stop
+
+    monkeypatch.setattr(mi, "identify", grab)
+    log = str(door["log"])
+    for extra, want in [
+        ([], (mi.DEFAULT_PROPOSAL, mi.DEFAULT_REJUVENATION, 16)),
+        (["--proposal", "bootstrap", "--rejuvenation", "mh"], ("bootstrap", "mh", 16)),
+        (["--rejuvenation", "jitter"], ("adapted", "jitter", 16)),
+    ]:
+        with pytest.raises(_Stop):
+            main(["identify", log, "--types", "free,revolute", "--no-plot", *extra])
+        f = seen[-1]
+        assert (f.proposal, f.rejuvenation, f.history) == want
+    assert (mi.DEFAULT_PROPOSAL, mi.DEFAULT_REJUVENATION) == ("adapted", None)
+    rc, _, err = _run(["identify", log, "--filter", "grid", "--proposal", "adapted"])
+    assert rc == 2 and "--proposal needs --filter particle" in err
+
+
+@pytest.fixture(scope="module")
+def drawer_x():
+    """A drawer along x (φ = 0 ≡ π): a one-type prismatic bank identifies it."""
+    from mechppl.models import Mechanism, World, get_noise, get_type
+
+    mech = Mechanism(get_type("prismatic"), (0.0,))
+    tg = np.array([[0.12, 0.0], [0.06, 0.0], [0.12, 0.02], [-0.06, 0.0], [0.12, -0.02]] * 2)
+    ob = np.asarray(
+        World(mech, noise=get_noise("thesis-ch5").world).run(jax.random.key(4), tg).observations
+    )
+    filt = make_filter("particle", types=("prismatic",), n_particles=400)
+    ident = identify(RobotLog(tg, ob, None, "drawer-x"), filt, replicates=2, check_top=0)
+    return filt, ident, tg, ob
+
+
+def test_axis_along_x_is_averaged_on_its_circle(drawer_x):
+    """φ has period π (an axis): particles near 0 and near π are one axis. Before, the
+    bank's and identify's means used 2π and landed near π/2 (84° off on a slide cabinet)."""
+    filt, ident, tg, ob = drawer_x
+    e = ident.estimates[0]
+    s = e.summary["phi"]
+    assert s["period"] == pytest.approx(np.pi) and s["unit"] == "rad"
+    assert e.map.params["phi"] == s["map"]
+    assert abs(np.degrees(s["mean"] - s["map"])) < 1.0, s  # in the MAP's branch
+    assert s["hdi_lo"] <= s["map"] <= s["hdi_hi"] and s["hdi_hi"] - s["hdi_lo"] < 0.2
+    # the axis itself is x: within a degree of 0 modulo π
+    assert abs(np.degrees((s["map"] + np.pi / 2) % np.pi - np.pi / 2)) < 3.0
+    # the bank's own posterior mean, per replicate, agrees with that replicate's MAP axis
+    from mechppl.identify import run_log
+
+    run = run_log(filt, jax.random.split(jax.random.PRNGKey(ident.seed))[0], tg, ob, 2)
+    for r in range(2):
+        st = jax.tree_util.tree_map(lambda a, r=r: a[r], run.states)
+        mean = filt.posterior_mean(st, "prismatic").params["phi"]
+        w = np.asarray(st.types[0].log_w)
+        phi_map = float(np.asarray(st.types[0].theta)[int(np.argmax(w)), 0])
+        assert abs(np.degrees(mean - phi_map)) < 1.0, (r, mean, phi_map)
 
 
 @pytest.fixture(scope="module")
