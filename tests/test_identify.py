@@ -201,6 +201,75 @@ def test_figure_shows_the_reports_verdict_and_one_colour_per_type(door):
     assert "alpha0 [rad]" in "\n".join(report) and "r [m]" in "\n".join(report)
 
 
+@pytest.mark.slow  # a bootstrap bank of its own (one more compile)
+def test_collapsed_replicates_are_marked_unreliable_unstubbed(door):
+    """No stub: a poorly fitting type (prismatic on the door's log) with a bootstrap bank
+    of 500 particles collapses (reweighting ESS below reliable_ess · n = 5) in some
+    replicate; the report marks it and the JSON says so per type."""
+    rc, out, err = _run(
+        ["identify", str(door["log"]), "--types", "free,prismatic", "--particles", "500"]
+        + ["--replicates", "4", "--proposal", "bootstrap", "--check-top", "0", "--no-plot"]
+    )
+    assert rc == 0, err
+    rc, js, err = _run(
+        ["identify", str(door["log"]), "--types", "free,prismatic", "--particles", "500"]
+        + ["--replicates", "4", "--proposal", "bootstrap", "--check-top", "0", "--json"]
+        + ["--no-plot"]
+    )
+    r = json.loads(js)
+    flagged = [t for t, v in r["posterior"].items() if v["unreliable"]]
+    assert flagged and r["unreliable"] == flagged and not r["identified"]
+    for t in flagged:
+        assert any(ln.startswith(t) and ln.endswith("[unreliable]") for ln in out.splitlines())
+    assert "note: unreliable — " in out and "is unreliable" in r["verdict"]
+
+
+@pytest.mark.parametrize(
+    "instance",
+    [
+        "table-3.3/revolute-1",
+        "table-3.3/prismatic-1",
+        # free leads there: its check is one more compile (about 12 s)
+        pytest.param("table-3.3/latch-2-1", marks=pytest.mark.slow),
+    ],
+)
+def test_every_report_keeps_its_points_inside_its_intervals(door, instance):
+    """Logs of the door's length from three instances, through the fixture's filter (its
+    compiles reused): in each report every type's pooled p lies in its interval, every
+    MAP in its HDI, and "identified" appears exactly when the lower bound clears 0.95 and
+    the check passes."""
+    from mechppl.identify import IDENTIFIED_LEVEL, assess, format_report
+    from mechppl.models import World, get_instance, get_noise
+
+    log = read_log(door["log"])
+    world = World(get_instance(instance), noise=get_noise("thesis-ch5").world)
+    ob = np.asarray(world.run(jax.random.PRNGKey(3), log.targets).observations, dtype=float)
+    ident = _door_ident({"log": _write_log(door["dir"], instance, log.targets, ob)}, check_top=1)
+    assert np.all(ident.posterior_lo - 1e-12 <= ident.posterior)
+    assert np.all(ident.posterior <= ident.posterior_hi + 1e-12)
+    for e in ident.estimates:
+        for pname, v in e.summary.items():
+            assert v["hdi_lo"] <= v["map"] == e.map.params[pname] <= v["hdi_hi"], pname
+    b = int(np.argmax(ident.posterior))
+    best = ident.types[b]
+    claim = bool(
+        ident.posterior_lo[b] >= IDENTIFIED_LEVEL
+        and assess(ident.checks[best]) != "misfit"
+        and not ident.unreliable.any()
+        and ident.n_unexplained == 0
+    )
+    assert ident.identified is claim
+    assert format_report(ident).splitlines()[-1].startswith("identified:") is claim
+
+
+def _write_log(d, name, tg, ob) -> Path:
+    from mechppl.logs import write_log
+
+    path = Path(d) / (name.replace("/", "_") + ".csv")
+    write_log(path, RobotLog(tg, ob, None, name))
+    return path
+
+
 class _Stop(Exception):
     pass
 
