@@ -338,6 +338,20 @@ def test_axis_along_x_is_averaged_on_its_circle(drawer_x):
         w = np.asarray(st.types[0].log_w)
         phi_map = float(np.asarray(st.types[0].theta)[int(np.argmax(w)), 0])
         assert abs(np.degrees(mean - phi_map)) < 1.0, (r, mean, phi_map)
+    # the ArviZ export reads the draws in the pooled MAP's branch, so their weighted
+    # linear mean (what ArviZ's summaries take) is the circular one (raw draws: no
+    # resampling compile)
+    from mechppl.inference.evidence import to_inference_data
+
+    idata = to_inference_data(filt, run.states, resample=False)
+    da = idata.posterior["prismatic.phi"]
+    assert da.attrs["period"] == pytest.approx(np.pi)
+    m0 = float(np.mean(da.attrs["branch"]))
+    assert np.all(np.abs(da.values - m0) <= np.pi / 2 + 1e-9)
+    lz = np.asarray(run.states.types[0].log_z, dtype=float)
+    lw = idata.sample_stats["log_weight.prismatic"].values + (lz - lz.max())[:, None]
+    w = np.exp(lw) / np.exp(lw).sum()
+    assert abs(np.degrees(float(np.sum(w * da.values)) - s["map"])) < 1.0
 
 
 @pytest.fixture(scope="module")

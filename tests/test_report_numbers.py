@@ -193,7 +193,7 @@ def test_the_map_is_inside_its_interval_always(seed, n, period, prob):
     if period is None:
         inside = (v >= s.lo - 1e-12) & (v <= s.hi + 1e-12)
     else:
-        d = (v - s.lo) % period
-        inside = d <= (s.hi - s.lo) + 1e-9
+        d = (v - s.lo + 1e-9) % period  # the end points are sample values: float slack
+        inside = d <= (s.hi - s.lo) + 2e-9
         assert s.hi - s.lo < period
     assert keep[inside].sum() >= prob - 1e-9
