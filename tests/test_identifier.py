@@ -97,6 +97,25 @@ def test_summary_carries_intervals_flags_and_the_claim_rule(run, monkeypatch):
     assert "the evidence of revolute is unreliable" in s.verdict
 
 
+@pytest.mark.slow  # the model-quality check's scan: one more compile
+def test_summary_with_the_check_follows_identifys_rule(run):
+    from mechppl.identify import IDENTIFIED_LEVEL, assess
+
+    ident = run["ident"]
+    key = ident.key
+    s = ident.summary(check=True)
+    assert np.array_equal(ident.key, key)  # a folded key: nothing that follows changes
+    best = max(s.posterior, key=s.posterior.get)
+    assert list(s.checks) == [best]
+    claim = (
+        s.lo[best] >= IDENTIFIED_LEVEL
+        and assess(s.checks[best]) != "misfit"
+        and not any(s.unreliable.values())
+    )
+    assert s.identified is claim and s.verdict.startswith("identified:") is claim
+    assert s.checks[best].dof == 2 * ident.n_steps
+
+
 def test_predict_is_a_pure_read_out(run):
     pred = run["pred"]
     assert pred.mean.shape == (3, 2) and pred.cov.shape == (3, 2, 2)
