@@ -6,7 +6,9 @@ parameters of every leading type, the one-step-ahead model-quality check of the 
 types (χ² of the standardised residuals and the PIT, as
 :func:`mechppl.analysis.model_quality.filter_predictive_check`), and a plain verdict —
 including "no hypothesis explains the log" when the filter's unexplained-data count
-(``diagnosis``) or the check says so.
+(``diagnosis``) or the check says so, and "identified" only when the numbers show it
+(:func:`verdict_of`: the interval above :data:`IDENTIFIED_LEVEL`, the check passing, no
+evidence unreliable; else "leading: … — not yet identified: …").
 
 Filters (``filter=``):
 
@@ -14,9 +16,12 @@ Filters (``filter=``):
   over all six types of the thesis, ``replicates`` independent banks side by side (one
   ``vmap``); error bars from the replicates
   (:func:`~mechppl.inference.evidence.evidence_from_replicates`: pooled log Ẑ ± se, the
-  90 % interval of the per-replicate posteriors). Estimates per type: the MAP particle
-  (largest pooled weight) and the weighted posterior mean, sd and HDI
-  (:func:`~mechppl.inference.evidence.weighted_summary`).
+  pooled posterior and its 90 % bootstrap interval, the bank's unreliable flags).
+  Estimates per type: the MAP particle (largest pooled weight) and the weighted posterior
+  mean, sd and HDI (:func:`~mechppl.inference.evidence.weighted_summary`; circular
+  parameters on their own circle, :mod:`mechppl.inference.circular`). ``mechppl
+  identify``'s bank uses :data:`DEFAULT_PROPOSAL` / :data:`DEFAULT_REJUVENATION`
+  (measured, docs/logs.md); ``--proposal`` / ``--rejuvenation`` choose others.
 * ``"grid"`` — the exact grid filter over model-parameter pairs (Table 3.3 by default);
   exact, so the error bars are zero; the estimate is each type's MAP pair.
 * ``"quadrature"`` — the exact quadrature filter over θ of the simple types (free, fixed,
