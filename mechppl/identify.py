@@ -857,6 +857,16 @@ def assess(check) -> str:
     return "misfit" if check.pit_p_value < ALPHA else "fits"
 
 
+def check_passes(check) -> bool:
+    """Whether a ``ModelCheck`` *passes*: neither its χ² upper-tail p nor its PIT's KS p is
+    below :data:`ALPHA` (``ModelCheck.flagged``). An overdispersed check whose PIT is
+    uniform passes (the ch. 5 filter's conservative noise on a door); one whose PIT is not
+    (a sinusoid through the free body: χ² = 0.8 on 64 dof, PIT p = 4.3e-12) does not: the
+    check then cannot say the type explains the log, so nothing is claimed — the type is
+    not a misfit either (it is not "no hypothesis explains")."""
+    return not (check.p_value < ALPHA or check.pit_p_value < ALPHA)
+
+
 def _logit(p: float) -> float:
     p = min(max(float(p), 1e-300), 1 - 1e-16)
     return math.log(p) - math.log1p(-p)
@@ -893,8 +903,9 @@ def verdict_of(
     * "no hypothesis explains the log: …" — the filter counted observations no hypothesis
       explains, or every checked type fails the model-quality check;
     * "identified: X (p, interval) …" — only when the interval's lower bound clears
-      :data:`IDENTIFIED_LEVEL` (0.95), X's model-quality check ran and passes, and no type's
-      evidence is flagged unreliable;
+      :data:`IDENTIFIED_LEVEL` (0.95), X's model-quality check ran and passes
+      (:func:`check_passes`: neither p-value below :data:`ALPHA`), and no type's evidence
+      is flagged unreliable;
     * otherwise "leading: X (p, interval) — not yet identified: <why>", with the remedy:
       N more pushes (:func:`pushes_suggested`) when p is below the level, more particles or
       replicates when only the error bars are too wide or an evidence is unreliable.
@@ -952,6 +963,15 @@ def verdict_of(
         why.append(
             f"{best} fails the model-quality check ({_check_note(best, checks[best])}) while "
             f"{', '.join(ok)} pass(es)"
+        )
+    elif best not in checks:
+        why.append(f"{best}'s model-quality check not run (--check-top)")
+    elif not check_passes(checks[best]):
+        why.append(
+            f"{best}'s model-quality check does not pass ({_check_note(best, checks[best])}; "
+            f"p < {ALPHA}): the predictive is far wider than the data and the PIT is not "
+            "uniform, so the check cannot confirm that it explains the log — check the "
+            "noise setting (--sigma-trans, --sigma-obs)"
         )
     if why:
         return True, False, f"leading: {best} ({pb}) — not yet identified: {'; '.join(why)}"

@@ -99,7 +99,7 @@ def test_summary_carries_intervals_flags_and_the_claim_rule(run, monkeypatch):
 
 @pytest.mark.slow  # the model-quality check's scan: one more compile
 def test_summary_with_the_check_follows_identifys_rule(run):
-    from mechppl.identify import IDENTIFIED_LEVEL, assess
+    from mechppl.identify import IDENTIFIED_LEVEL, check_passes
 
     ident = run["ident"]
     key = ident.key
@@ -109,7 +109,7 @@ def test_summary_with_the_check_follows_identifys_rule(run):
     assert list(s.checks) == [best]
     claim = (
         s.lo[best] >= IDENTIFIED_LEVEL
-        and assess(s.checks[best]) != "misfit"
+        and check_passes(s.checks[best])
         and not any(s.unreliable.values())
     )
     assert s.identified is claim and s.verdict.startswith("identified:") is claim

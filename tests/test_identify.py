@@ -169,6 +169,103 @@ def test_unreliable_flag_reaches_text_and_json(door, monkeypatch):
     assert any("[unreliable]" in t for t in labels)
 
 
+def _collapse_free_in_replicate_0(run, ess):
+    """``run`` with replicate 0's free cloud collapsed: its smallest reweighting ESS set to
+    ``ess`` particles (what ``BankState`` records after a collapse). Nothing else moves."""
+    import jax.numpy as jnp
+
+    st = run.states
+    free = st.types[0]
+    m = np.array(free.min_ess)
+    m[0] = ess
+    types = (free._replace(min_ess=jnp.asarray(m, free.min_ess.dtype)),) + tuple(st.types[1:])
+    return run._replace(states=st._replace(types=types))
+
+
+def test_collapsed_replicate_in_the_batched_state_is_marked(door, monkeypatch):
+    """The flag unstubbed, in the default suite: the real run's batched state with one
+    replicate's free cloud collapsed. ``ParticleBank.unreliable`` reads it and the table,
+    the note, the JSON (per type) and the figure say so, and nothing is claimed. Before,
+    ``identify`` handed ``evidence_from_replicates`` a plain array of log Ẑ: no mark."""
+    import mechppl.identify as mi
+    from mechppl.identify import format_report, identify_figure, to_json
+
+    real = mi.run_log
+    ess = {"v": 1.0}
+    monkeypatch.setattr(
+        mi, "run_log", lambda *a, **kw: _collapse_free_in_replicate_0(real(*a, **kw), ess["v"])
+    )
+    ident = _door_ident(door, check_top=1)
+    # the threshold is reliable_ess · n = 0.01 · 100 = 1 particle, strict: not flagged
+    assert ident.filt.reliable_ess * ident.filt.n_particles == pytest.approx(1.0)
+    assert list(ident.unreliable) == [False, False]
+    ess["v"] = 0.5  # below it: the weights on about one particle
+    ident = _door_ident(door, check_top=1)
+    assert list(ident.unreliable) == [True, False]
+    text = format_report(ident)
+    rows = {ln.split()[0]: ln for ln in ident.table.splitlines() if ln.split()}
+    assert rows["free"].endswith("[unreliable]") and "[unreliable]" not in rows["revolute"]
+    assert "note: unreliable — free" in text
+    js = to_json(ident)
+    assert js["posterior"]["free"]["unreliable"] is True and js["unreliable"] == ["free"]
+    assert js["posterior"]["revolute"]["unreliable"] is False
+    assert not ident.identified and js["identified"] is False
+    assert "the evidence of free is unreliable" in ident.verdict
+    labels = [t.get_text() for t in identify_figure(ident).findobj(_Text)]
+    assert any("[unreliable]" in t for t in labels)
+
+
+def test_a_sinusoid_log_is_not_identified(door, monkeypatch):
+    """A hand moving along a sine (32 pushes, each target twice the step ahead): the free
+    body leads with p = 1, its check is overdispersed (χ² = 0.8 on 64 dof) with a PIT far
+    from uniform (p = 4.3e-12) — not a misfit, but flagged — so the verdict claims nothing.
+    Before (main, the same run):
+    "identified: free (p = 1); it explains the log" (issue #25 item 8). Chunks of 8 steps:
+    the door's compiled shapes."""
+    import functools
+
+    import mechppl.identify as mi
+
+    monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, chunk=8))
+    monkeypatch.setattr(mi, "sampled_check", functools.partial(mi.sampled_check, chunk=8))
+    s = np.arange(1, 33)
+    ob = np.stack([0.01 * s, 0.05 * np.sin(s / 5)], 1)
+    prev = np.vstack([[0.0, 0.0], ob[:-1]])
+    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    ident = identify(
+        RobotLog(prev + 2 * (ob - prev), ob, None, "sinusoid"),
+        filt,
+        replicates=2,
+        seed=1,
+        check_top=1,
+    )
+    c = ident.checks["free"]
+    assert ident.posterior[0] > 0.999 and c.pit_p_value < 1e-6 and c.chi2 < 0.1 * c.dof
+    assert ident.explained and not ident.identified
+    assert ident.verdict.startswith("leading: free (p = 1, 90% interval")
+    assert "not yet identified" in ident.verdict and "does not pass" in ident.verdict
+
+
+@pytest.mark.slow  # a one-row log: chunks of one step, a compile of its own
+def test_one_row_revolute_log_keeps_its_map_inside_its_hdi(door):
+    """A one-row revolute log (issue #25 item 8: MAP α₀ = −2.475 outside the reported
+    HDI [+0.70, +4.03]; p = 0.236 called "identified"): every MAP inside its HDI, and
+    nothing claimed at p < 0.95."""
+    log = read_log(door["log"])
+    one = RobotLog(log.targets[:1], log.observations[:1], None, "one-row")
+    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    ident = identify(one, filt, replicates=2, seed=1, check_top=1)
+    rev = next(e for e in ident.estimates if e.type == "revolute")
+    a = rev.summary["alpha0"]
+    assert a["hdi_lo"] <= a["map"] == rev.map.params["alpha0"] <= a["hdi_hi"]
+    assert a["period"] == pytest.approx(2 * np.pi)
+    for e in ident.estimates:
+        for pname, v in e.summary.items():
+            assert v["hdi_lo"] <= v["map"] <= v["hdi_hi"], (e.type, pname)
+    assert ident.posterior.max() < 0.95 and not ident.identified
+    assert ident.verdict.startswith("leading: ")
+
+
 def _Text(a):  # noqa: N802 - a findobj predicate
     from matplotlib.text import Text
 
@@ -238,7 +335,7 @@ def test_every_report_keeps_its_points_inside_its_intervals(door, instance):
     compiles reused): in each report every type's pooled p lies in its interval, every
     MAP in its HDI, and "identified" appears exactly when the lower bound clears 0.95 and
     the check passes."""
-    from mechppl.identify import IDENTIFIED_LEVEL, assess, format_report
+    from mechppl.identify import IDENTIFIED_LEVEL, check_passes, format_report
     from mechppl.models import World, get_instance, get_noise
 
     log = read_log(door["log"])
@@ -254,7 +351,7 @@ def test_every_report_keeps_its_points_inside_its_intervals(door, instance):
     best = ident.types[b]
     claim = bool(
         ident.posterior_lo[b] >= IDENTIFIED_LEVEL
-        and assess(ident.checks[best]) != "misfit"
+        and check_passes(ident.checks[best])
         and not ident.unreliable.any()
         and ident.n_unexplained == 0
     )
@@ -352,6 +449,52 @@ def test_axis_along_x_is_averaged_on_its_circle(drawer_x):
     lw = idata.sample_stats["log_weight.prismatic"].values + (lz - lz.max())[:, None]
     w = np.exp(lw) / np.exp(lw).sum()
     assert abs(np.degrees(float(np.sum(w * da.values)) - s["map"])) < 1.0
+
+
+def test_axis_under_a_user_prior_uses_its_period(drawer_x):
+    """A user prior on φ over (−π, π) — a full turn, where the default is [0, π): the axis
+    still has period π. The drawer's particles are put in that support by moving every
+    other one by −π (the same axis), so the cloud sits near −π, 0 and +π: averaged with
+    period 2π (the prior's width; before, the helper fell back to 2π whatever the prior)
+    the mean lands about π/2 away. Bank mean and ArviZ export in the MAP's branch, within
+    a degree of the MAP. No run: the states are the fixture's."""
+    import dataclasses
+
+    import jax.numpy as jnp
+    import numpyro.distributions as dist
+
+    from mechppl.inference.evidence import to_inference_data
+
+    filt, ident, tg, ob = drawer_x
+    user = dataclasses.replace(
+        filt, priors=(dist.Uniform(jnp.array([-np.pi]), jnp.array([np.pi])).to_event(1),)
+    )
+    run = run_log(filt, jax.random.split(jax.random.PRNGKey(ident.seed))[0], tg, ob, 2)
+    tp = run.states.types[0]
+    th = np.array(tp.theta)
+    th[:, 1::2, 0] -= np.pi  # (R, n, 1): every other particle to the other end
+    moved = run.states._replace(types=(tp._replace(theta=jnp.asarray(th, tp.theta.dtype)),))
+    spread = np.ptp(th[..., 0])
+    assert spread > 5.0  # the cloud straddles the full turn
+    for r in range(2):
+        st = jax.tree_util.tree_map(lambda a, r=r: a[r], moved)
+        mean = user.posterior_mean(st, "prismatic").params["phi"]
+        w = np.asarray(st.types[0].log_w)
+        phi_map = float(np.asarray(st.types[0].theta)[int(np.argmax(w)), 0])
+        assert abs(np.degrees(mean - phi_map)) < 1.0, (r, mean, phi_map)
+    idata = to_inference_data(user, moved, resample=False)
+    da = idata.posterior["prismatic.phi"]
+    assert da.attrs["period"] == pytest.approx(np.pi)
+    lz = np.asarray(moved.types[0].log_z, dtype=float)
+    lw = idata.sample_stats["log_weight.prismatic"].values + (lz - lz.max())[:, None]
+    w = np.exp(lw) / np.exp(lw).sum()
+    m = float(np.sum(w * da.values))
+    assert (
+        abs(
+            np.degrees(((m - ident.estimates[0].map.params["phi"]) + np.pi / 2) % np.pi - np.pi / 2)
+        )
+        < 1.0
+    )
 
 
 @pytest.fixture(scope="module")

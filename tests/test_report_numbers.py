@@ -77,6 +77,30 @@ def test_no_claim_without_a_passing_check_or_with_unreliable_evidence():
     assert not ok and text.startswith("no hypothesis explains the log")
 
 
+def test_no_claim_when_the_check_is_flagged_though_not_a_misfit():
+    """A sinusoid through the free body (test_identify's 32 pushes: χ² = 0.8 on 64 dof,
+    PIT p = 4.3e-12): "overdispersed", not a misfit, so the log is explained — but the check is
+    flagged (PIT p < 0.01), so nothing is claimed. Before: "identified: free (p = 1); it
+    explains the log". An overdispersed check whose PIT is uniform (the door under the
+    ch. 5 filter: χ² = 3.0 on 16 dof, PIT p = 0.10) still passes."""
+    from mechppl.identify import assess, check_passes
+
+    class Sinusoid(_Check):
+        chi2, dof, p_value, pit_p_value = 0.8, 64, 1.0, 4.3e-12
+
+    class Door(_Check):
+        chi2, dof, p_value, pit_p_value = 3.0, 16, 1.0, 0.10
+
+    assert assess(Sinusoid()) == assess(Door()) == "overdispersed"
+    assert not check_passes(Sinusoid()) and check_passes(Door()) and check_passes(_Check())
+    p, lo, hi = [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]
+    explained, ok, text = _verdict(p, lo, hi, checks={"free": Sinusoid()})
+    assert explained and not ok and text.startswith("leading: free (p = 1, ")
+    assert "free's model-quality check does not pass" in text and "PIT p = 4.3e-12" in text
+    explained, ok, text = _verdict(p, lo, hi, checks={"free": Door()})
+    assert explained and ok and text.startswith("identified: free")
+
+
 def test_pushes_suggested_extrapolates_the_log_odds():
     # log-odds logit(0.75) = log 3 after 4 pushes; logit(0.95) = log 19 needs 4·log19/log3
     assert pushes_suggested(0.75, 4) == math.ceil(4 * math.log(19) / math.log(3)) - 4
