@@ -497,6 +497,49 @@ def test_axis_under_a_user_prior_uses_its_period(drawer_x):
     )
 
 
+def test_figure_of_a_drawer_shows_its_axis_units_and_the_verdict(drawer_x):
+    """The prismatic panel: the axis drawn (its angle mod 180°), φ with its unit in rad
+    and degrees, the title's p and interval the report's, and the verdict on top the
+    report's last line (no check run: no check text, nothing claimed)."""
+    from mechppl.identify import format_report, identify_figure, type_color
+
+    ident = drawer_x[1]
+    fig = identify_figure(ident)
+    texts = {t.get_gid(): t.get_text() for t in fig.findobj(_Text) if t.get_gid()}
+    assert texts["verdict"] == ident.verdict == format_report(ident).splitlines()[-1]
+    assert "check" not in texts and ident.verdict.startswith("leading: prismatic")
+    ax = fig.axes[1]
+    phi = ident.estimates[0].map.params["phi"]
+    axis = [ln for ln in ax.get_lines() if ln.get_label().startswith("axis ")]
+    assert axis and axis[0].get_color() == type_color(ident, "prismatic")
+    assert axis[0].get_label() == f"axis {np.degrees(phi):.1f}° (mod 180°)"
+    title = ax.get_title()
+    assert f"phi = {phi:.3g} rad ({np.degrees(phi):.1f}°)" in title
+    lo, hi = ident.posterior_lo[0], ident.posterior_hi[0]
+    assert f"p = {ident.posterior[0]:.3g} [{lo:.3f}, {hi:.3f}]" in title
+
+
+def test_one_row_posterior_keeps_its_map_inside_its_hdi(door, monkeypatch):
+    """A one-row revolute log's posterior, cheaply: the door's rows 2–8 skipped (the state
+    kept, the compiled shapes of the door's run), no check. Issue #25 item 8: MAP
+    α₀ = −2.475 outside the reported HDI [+0.70, +4.03]. Every MAP inside its HDI, α₀ on
+    its circle (2π), and nothing claimed."""
+    import functools
+
+    import mechppl.identify as mi
+
+    monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, skip=range(1, 8)))
+    ident = _door_ident(door, check_top=0)
+    assert np.all(ident.trace[1:] == ident.trace[1])  # one row's posterior, then kept
+    rev = next(e for e in ident.estimates if e.type == "revolute")
+    a = rev.summary["alpha0"]
+    assert a["period"] == pytest.approx(2 * np.pi) and a["hdi_hi"] - a["hdi_lo"] > 1.0
+    for e in ident.estimates:
+        for pname, v in e.summary.items():
+            assert v["hdi_lo"] <= v["map"] == e.map.params[pname] <= v["hdi_hi"], (e.type, pname)
+    assert not ident.identified and ident.verdict.startswith("leading: ")
+
+
 @pytest.fixture(scope="module")
 def tiny():
     """A one-type bank (free body: random transitions, cheap to compile) and a log."""
