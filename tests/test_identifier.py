@@ -97,6 +97,51 @@ def test_summary_carries_intervals_flags_and_the_claim_rule(run, monkeypatch):
     assert "the evidence of revolute is unreliable" in s.verdict
 
 
+class _Check:
+    """What ``verdict_of`` reads of a ``ModelCheck``."""
+
+    def __init__(self, chi2, dof, p_value, pit_p_value):
+        self.chi2, self.dof, self.p_value, self.pit_p_value = chi2, dof, p_value, pit_p_value
+
+
+def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch):
+    """No compile, nothing stubbed in the bank: the identifier's own state with the
+    revolute cloud's smallest reweighting ESS set to 0.5 of 100 particles (a collapse) —
+    ``ParticleBank.unreliable`` flags it in the table, the flags and the verdict; and with
+    the model-quality check replaced by a passing one and by a flagged one (the sinusoid
+    of test_identify: χ² = 0.8 on 64 dof, PIT p = 4.3e-12) the claim follows identify's
+    rule: "identified" only when the lower bound clears 0.95, the check passes and no
+    evidence is unreliable."""
+    import jax.numpy as jnp
+
+    import mechppl.identify as mi
+
+    ident = run["ident"]
+    st = ident._state
+    good = _Check(10.0, 2 * ident.n_steps, 0.5, 0.5)
+    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
+    s = ident.summary(check=True)
+    best = max(s.posterior, key=s.posterior.get)
+    assert s.checks == {best: good} and not any(s.unreliable.values())
+    assert s.identified is (s.lo[best] >= mi.IDENTIFIED_LEVEL)
+    assert s.verdict.startswith("identified:" if s.identified else "leading:")
+    flagged = _Check(0.8, 64, 1.0, 4.3e-12)
+    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: flagged)
+    s = ident.summary(check=True)
+    assert s.explained and not s.identified and s.verdict.startswith(f"leading: {best}")
+    assert f"{best}'s model-quality check does not pass" in s.verdict
+    k = ident.filter.hypothesis_names.index("revolute")
+    tp = st.types[k]
+    types = list(st.types)
+    types[k] = tp._replace(min_ess=jnp.asarray(0.5, tp.min_ess.dtype))
+    monkeypatch.setattr(ident, "_state", st._replace(types=tuple(types)))
+    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
+    s = ident.summary(check=True)
+    assert s.unreliable == {"free": False, "revolute": True} and not s.identified
+    row = next(ln for ln in s.text.splitlines() if ln.startswith("revolute"))
+    assert row.endswith("[unreliable]") and "the evidence of revolute is unreliable" in s.verdict
+
+
 @pytest.mark.slow  # the model-quality check's scan: one more compile
 def test_summary_with_the_check_follows_identifys_rule(run):
     from mechppl.identify import IDENTIFIED_LEVEL, check_passes

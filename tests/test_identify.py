@@ -135,10 +135,10 @@ def test_no_hypothesis_explains_a_log_far_from_every_type(door):
 
 
 # ----------------------------------------------------- what a user reads (the report)
-def _door_ident(door, **kw):
+def _door_ident(door, seed=1, **kw):
     """identify() on the fixture's log with the fixture's filter (its compiles reused)."""
     filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
-    return identify(read_log(door["log"]), filt, replicates=2, seed=1, **kw)
+    return identify(read_log(door["log"]), filt, replicates=2, seed=seed, **kw)
 
 
 def test_unreliable_flag_reaches_text_and_json(door, monkeypatch):
@@ -522,18 +522,20 @@ def test_figure_of_a_drawer_shows_its_axis_units_and_the_verdict(drawer_x):
 def test_one_row_posterior_keeps_its_map_inside_its_hdi(door, monkeypatch):
     """A one-row revolute log's posterior, cheaply: the door's rows 2–8 skipped (the state
     kept, the compiled shapes of the door's run), no check. Issue #25 item 8: MAP
-    α₀ = −2.475 outside the reported HDI [+0.70, +4.03]. Every MAP inside its HDI, α₀ on
-    its circle (2π), and nothing claimed."""
+    α₀ = −2.475 outside the reported HDI [+0.70, +4.03]; main on this run (seed 2): MAP
+    α₀ = −2.474 outside HDI [+0.904, +3.809] and "identified: revolute (p = 0.519)".
+    Every MAP inside its HDI, α₀ on its circle (2π), and nothing claimed."""
     import functools
 
     import mechppl.identify as mi
 
     monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, skip=range(1, 8)))
-    ident = _door_ident(door, check_top=0)
+    ident = _door_ident(door, seed=2, check_top=0)
     assert np.all(ident.trace[1:] == ident.trace[1])  # one row's posterior, then kept
     rev = next(e for e in ident.estimates if e.type == "revolute")
     a = rev.summary["alpha0"]
     assert a["period"] == pytest.approx(2 * np.pi) and a["hdi_hi"] - a["hdi_lo"] > 1.0
+    assert a["map"] < -2.0  # -2.537 rad here: the branch where main's MAP fell outside
     for e in ident.estimates:
         for pname, v in e.summary.items():
             assert v["hdi_lo"] <= v["map"] == e.map.params[pname] <= v["hdi_hi"], (e.type, pname)
