@@ -67,6 +67,100 @@ def test_posterior_estimate_and_state(run):
     assert ident.explains_data() and ident.diagnosis().startswith("every observation")
 
 
+def test_summary_carries_intervals_flags_and_the_claim_rule(run, monkeypatch):
+    """The summary a user reads: p inside its interval, the leading type's parameters with
+    the MAP inside its HDI, no "identified" without the model-quality check, and the
+    bank's unreliable flag in the table, the flags and the verdict (stubbed to fire)."""
+    from mechppl.inference import ParticleBank
+
+    ident = run["ident"]
+    s = ident.summary()
+    assert list(s.posterior) == ["free", "revolute"] and s.level == 0.9
+    for t, p in s.posterior.items():
+        assert s.lo[t] - 1e-12 <= p <= s.hi[t] + 1e-12, t
+    assert p == pytest.approx(ident.posterior()[t], abs=1e-6)
+    assert not s.identified and s.verdict.startswith("leading: ")
+    assert "no model-quality check run" in s.verdict and s.text.endswith(s.verdict)
+    best = max(s.posterior, key=s.posterior.get)
+    if best == "revolute":
+        a = s.parameters["alpha0"]
+        assert a["unit"] == "rad" and a["period"] == pytest.approx(2 * np.pi)
+        assert a["hdi_lo"] <= a["map"] <= a["hdi_hi"] and "alpha0 [rad]" in s.text
+
+    def flag(self, state):
+        return np.array([False, True])
+
+    monkeypatch.setattr(ParticleBank, "unreliable", flag)
+    s = ident.summary()
+    assert s.unreliable == {"free": False, "revolute": True} and not s.identified
+    assert "revolute" in s.text and "[unreliable]" in s.text
+    assert "the evidence of revolute is unreliable" in s.verdict
+
+
+class _Check:
+    """What ``verdict_of`` reads of a ``ModelCheck``."""
+
+    def __init__(self, chi2, dof, p_value, pit_p_value):
+        self.chi2, self.dof, self.p_value, self.pit_p_value = chi2, dof, p_value, pit_p_value
+
+
+def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch):
+    """No compile, nothing stubbed in the bank: the identifier's own state with the
+    revolute cloud's smallest reweighting ESS set to 0.5 of 100 particles (a collapse) —
+    ``ParticleBank.unreliable`` flags it in the table, the flags and the verdict; and with
+    the model-quality check replaced by a passing one and by a flagged one (the sinusoid
+    of test_identify: χ² = 0.8 on 64 dof, PIT p = 4.3e-12) the claim follows identify's
+    rule: "identified" only when the lower bound clears 0.95, the check passes and no
+    evidence is unreliable."""
+    import jax.numpy as jnp
+
+    import mechppl.identify as mi
+
+    ident = run["ident"]
+    st = ident._state
+    good = _Check(10.0, 2 * ident.n_steps, 0.5, 0.5)
+    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
+    s = ident.summary(check=True)
+    best = max(s.posterior, key=s.posterior.get)
+    assert s.checks == {best: good} and not any(s.unreliable.values())
+    assert s.identified is (s.lo[best] >= mi.IDENTIFIED_LEVEL)
+    assert s.verdict.startswith("identified:" if s.identified else "leading:")
+    flagged = _Check(0.8, 64, 1.0, 4.3e-12)
+    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: flagged)
+    s = ident.summary(check=True)
+    assert s.explained and not s.identified and s.verdict.startswith(f"leading: {best}")
+    assert f"{best}'s model-quality check does not pass" in s.verdict
+    k = ident.filter.hypothesis_names.index("revolute")
+    tp = st.types[k]
+    types = list(st.types)
+    types[k] = tp._replace(min_ess=jnp.asarray(0.5, tp.min_ess.dtype))
+    monkeypatch.setattr(ident, "_state", st._replace(types=tuple(types)))
+    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
+    s = ident.summary(check=True)
+    assert s.unreliable == {"free": False, "revolute": True} and not s.identified
+    row = next(ln for ln in s.text.splitlines() if ln.startswith("revolute"))
+    assert row.endswith("[unreliable]") and "the evidence of revolute is unreliable" in s.verdict
+
+
+@pytest.mark.slow  # the model-quality check's scan: one more compile
+def test_summary_with_the_check_follows_identifys_rule(run):
+    from mechppl.identify import IDENTIFIED_LEVEL, check_passes
+
+    ident = run["ident"]
+    key = ident.key
+    s = ident.summary(check=True)
+    assert np.array_equal(ident.key, key)  # a folded key: nothing that follows changes
+    best = max(s.posterior, key=s.posterior.get)
+    assert list(s.checks) == [best]
+    claim = (
+        s.lo[best] >= IDENTIFIED_LEVEL
+        and check_passes(s.checks[best])
+        and not any(s.unreliable.values())
+    )
+    assert s.identified is claim and s.verdict.startswith("identified:") is claim
+    assert s.checks[best].dof == 2 * ident.n_steps
+
+
 def test_predict_is_a_pure_read_out(run):
     pred = run["pred"]
     assert pred.mean.shape == (3, 2) and pred.cov.shape == (3, 2, 2)
