@@ -11,6 +11,12 @@ run (targets: selection <= 10x; rejuvenation reported). ``--study RUNS``: the th
 study end to end (RUNS runs per true type, 10 actions, N = 10,000) for random and for
 infogain (target for the 250-run random study: <= 10 minutes on the 2-core CPU).
 
+``--scale 1000000,4000000 [--scale-types free,prismatic,...]``: one row per type and size
+(float32, a bank of that type alone, the same data), each in its own subprocess so that
+its peak memory (``ru_maxrss``) is its own: ms per step (best of 2 after compiling) and
+log Ẑ with the fixed-point resampler (``after``) and with the former float32 CDF
+resampler (``before``: the private copy in ``bench_resampling.py``), in the same run.
+
 The bank (free, fixed, revolute, prismatic, latch-1; thesis §5.4.2) filters the same data
 (a Table 3.2 revolute pushed with 6 absolute targets, chapter-5 noise) at each N per type:
 one jitted ``lax.scan`` over the steps, timed after compilation (best of 3), divided by
@@ -90,7 +96,14 @@ def main(argv=None) -> int:
     ap.add_argument("--selection", type=int, default=0, metavar="N", help="time selection")
     ap.add_argument("--study", type=int, default=0, metavar="RUNS", help="time the study")
     ap.add_argument("--study-strategies", default="random,infogain", metavar="LIST")
+    ap.add_argument("--scale", default="", metavar="SIZES", help="per-type rows at scale")
+    ap.add_argument("--scale-types", default=",".join(TYPES), metavar="LIST")
+    ap.add_argument("--scale-child", nargs=3, metavar=("TYPE", "N", "WHICH"), help="internal")
     args = ap.parse_args(argv)
+    if args.scale_child:
+        return _scale_child(*args.scale_child, steps=args.steps)
+    if args.scale:
+        return _scale(args)
     sizes = [int(s) for s in args.sizes.split(",")]
     noise = get_noise("thesis-ch5")
     targets = TARGETS[: args.steps]
@@ -290,6 +303,60 @@ def _append(rows, breakdown, sizes, load, load_end, args):
         text = text.rstrip("\n") + "\n" + "\n".join(lines)
     path.write_text(text)
     print(f"appended to {path}")
+
+
+def _scale_child(kind: str, n: str, which: str, steps: int) -> int:
+    """One --scale row in this process: print JSON (ms/step, log Ẑ, peak RSS in MiB)."""
+    import resource
+
+    if which == "before":
+        sys.path.insert(0, str(HERE))
+        from bench_resampling import BASELINE
+
+        from mechppl.inference import resampling
+
+        resampling.RESAMPLERS.update(BASELINE)
+    noise = get_noise("thesis-ch5")
+    targets = TARGETS[:steps]
+    obs = World(get_instance("table-3.2/revolute"), noise=noise.world).run(
+        jax.random.key(7), targets
+    )
+    sec, lz = _time_bank(int(n), targets, obs.observations, types=(kind,), reps=2)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"ms": 1e3 * sec, "log_z": float(lz[0]), "rss_mib": rss}))
+    return 0
+
+
+def _scale(args) -> int:
+    sizes = [int(float(s)) for s in args.scale.split(",")]
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} CPU(s), jax {jax.__version__}; "
+        f"{dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC; load {os.getloadavg()[0]:.1f}"
+    )
+    print("\n| type | N | before: ms/step | log Ẑ | peak MiB | after: ms/step | log Ẑ | peak MiB |")
+    print("|---|---|---|---|---|---|---|---|")
+    for kind in args.scale_types.split(","):
+        for n in sizes:
+            res = {}
+            for which in ("before", "after"):
+                out = subprocess.run(
+                    [sys.executable, __file__, "--steps", str(args.steps), "--scale-child"]
+                    + [kind, str(n), which],
+                    capture_output=True,
+                    text=True,
+                )
+                if out.returncode:
+                    print(out.stderr[-2000:], file=sys.stderr)
+                    return out.returncode
+                res[which] = json.loads(out.stdout.strip().splitlines()[-1])
+            b, a = res["before"], res["after"]
+            print(
+                f"| {kind} | {n:.0e} | {b['ms']:.1f} | {b['log_z']:.2f} | {b['rss_mib']:.0f} "
+                f"| {a['ms']:.1f} | {a['log_z']:.2f} | {a['rss_mib']:.0f} |",
+                flush=True,
+            )
+    print(f"\nload at end {os.getloadavg()[0]:.1f}")
+    return 0
 
 
 if __name__ == "__main__":
