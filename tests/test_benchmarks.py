@@ -20,6 +20,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_grid.py", ["--repeat", "1"]),
         ("bench_smc.py", ["--sizes", "100", "--steps", "2", "--no-particles", "--selection", "50"]),
         ("bench_simulator.py", ["--sizes", "1e3", "--baseline-states", "5"]),
+        ("bench_smc.py", ["--scale", "1000", "--scale-types", "prismatic", "--steps", "2"]),
+        ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
     ],
 )
 def test_benchmark_script_runs(script, args):

@@ -192,12 +192,14 @@ class ParticleBank:
         types: mechanism types (or names), one filter each; default free, fixed,
             revolute, prismatic, latch-1 (thesis §5.4.2).
         n_particles: particles per type (thesis: 10,000). Any size is accepted. Checked
-            sizes (``docs/smc.md``, "Resampling at scale in float32"): float32 evidence
-            against exact references up to 4·10⁶ per type (``tests/inference/
-            test_bank_scale.py``), the resampler's offspring counts at 10⁶ and its
-            fixed-point bins to 10⁷ (exact up to 1.6·10⁷, beyond that a float CDF whose
-            bins are quantised at ulp(1)); float64 at 300 particles in the tests and at
-            10³–10⁶ against the references in the issues' measurements.
+            sizes (``docs/smc.md``, "Sizes checked per dtype"): float32 evidence against
+            exact references at 3·10⁵, 10⁶ and 4·10⁶ on data that kill most particles
+            (``tests/inference/test_bank_float32.py``, ``test_bank_scale.py``), every type
+            run at 10⁶ and 4·10⁶ (``benchmarks/bench_smc.py --scale``), the resampler's
+            offspring counts at 10⁵–10⁶ and its fixed-point bins to 10⁷ (exact up to
+            1.6·10⁷, beyond that a float CDF whose bins are quantised at ulp(1)); float64
+            at 300–500 particles in the tests and at 10³–10⁶ against the references in
+            issue #26's measurements.
         noise: the filter's noise (default: thesis ch. 5, σ_trans 0.10 m, σ_obs 0.01 m);
             both finite and at least :data:`MIN_SIGMA` (1e-6 m).
         resampling: ``"systematic"`` (default), ``"stratified"``, ``"multinomial"``,
