@@ -18,15 +18,22 @@ weight. Both serve the particle bank (``ParticleBank(proposal="adapted")`` and
 * **prismatic** — x = s along u = (cos φ, sin φ), h = s u: along-axis Gaussian
   convolution times the across-axis residual, closed form; the proposal is the Gaussian
   posterior of s.
-* **revolute** — x = α, h = p + r(cos α, sin α): the x-integral is a von Mises × Gaussian
-  integral, computed by a trapezoid rule on :data:`REVOLUTE_NODES` nodes spanning ±8
-  widths about the integrand's Laplace centre (the Gaussian prior of α combined with the
-  von Mises factor κ = ρ r / σ_o², ρ = |o − p|). Being centred where the integrand lives,
-  it stays accurate when σ_obs ≪ σ_trans (chapter 5: 0.01 vs 0.10 m), where nodes laid over
-  the prior (the quadrature filter's) would need hundreds of points (tested against a
-  10⁵-node NumPy integral to 1e-6 nats). The adapted proposal draws α from the
-  piecewise-constant density on these node cells; its weight f(α)/q(α) is an unbiased
-  estimate of exp ℓ_t(θ).
+* **revolute** — x = α, h = p + r(cos α, sin α): the x-integral is a wrapped normal ×
+  von Mises-like integral on the circle (the transition wraps the angle, SPEC §4),
+  computed by a trapezoid rule on :data:`REVOLUTE_NODES` nodes spanning ±min(8 widths, π)
+  about the integrand's Laplace centre (the Gaussian prior of α combined with the von Mises
+  factor κ = ρ r / σ_o², ρ = |o − p|), with the transition density evaluated as the
+  wrapped normal (its 2π images, or its Fourier series when σ_α = σ_trans / r > 2). Being
+  centred where the integrand lives, it stays accurate when σ_obs ≪ σ_trans (chapter 5:
+  0.01 vs 0.10 m), where nodes laid over the prior (the quadrature filter's) would need
+  hundreds of points; where the integrand is broad (σ_α ≳ 0.4 rad: r near the prior's
+  lower end 0.05 m at the chapter-5 noise, σ_α = 2) the nodes cover the whole circle and
+  the periodic trapezoid rule is spectrally accurate. Tested against brute-force NumPy
+  integrals on the line and on the circle across the prior, σ_trans/r up to 5: 1e-6 nats
+  in float64, 2e-3 in float32 (one branch without the wrap-around was 0.05–0.9 nats low
+  there; ``docs/decisions.md``). The adapted proposal draws α from the piecewise-constant
+  density on these node cells (half cells at the two ends, so a full-circle span is
+  covered once); its weight f(α)/q(α) is an unbiased estimate of exp ℓ_t(θ).
 
 Units: metres and radians; log-likelihoods in nats. All functions are pure JAX on one θ.
 """
@@ -42,7 +49,7 @@ from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType, w
 
 #: Types whose per-step likelihood given θ is available here (closed form / 1-D quadrature).
 MARGINAL_TYPES: tuple[str, ...] = ("free", "fixed", "prismatic", "revolute")
-#: Trapezoid nodes of the revolute integral (±8 Laplace widths).
+#: Trapezoid nodes of the revolute integral (±min(8 Laplace widths, π)).
 REVOLUTE_NODES = 21
 _HALF_SPAN = 8.0
 _LOG2PI = math.log(2 * math.pi)
@@ -58,8 +65,36 @@ def _log_normal2(d2, var):
     return -0.5 * d2 / var - _LOG2PI - jnp.log(var)
 
 
+def _log_wrapped_normal(d, s):
+    """log of the wrapped normal density Σ_k N(d + 2πk; 0, s²) on the circle, at d (any
+    shape; wrapped here) with scale s () [rad].
+
+    Exact to ~1e-8 relative: for s ≤ 2 the five images k = −2..2 of the wrapped difference
+    (the next ones are ≥ 5π/s ≥ 7.9 s away, e^{−31}); for s > 2 the Fourier series
+    (1/2π)(1 + 2 Σ_{n≤3} e^{−n²s²/2} cos nd) (the n = 4 term is e^{−32}).
+    """
+    d = wrap_angle(d)
+    k = jnp.arange(-2, 3, dtype=d.dtype) * (2 * math.pi)
+    s_img = jnp.minimum(s, 2.0)  # the branch not taken must stay finite
+    img = jax.scipy.special.logsumexp(-0.5 * ((d[..., None] + k) / s_img) ** 2, axis=-1)
+    img = img - 0.5 * _LOG2PI - jnp.log(s_img)
+    s_f = jnp.maximum(s, 2.0)
+    n = jnp.arange(1, 4, dtype=d.dtype)
+    series = 1.0 + 2.0 * jnp.sum(jnp.exp(-0.5 * (n * s_f) ** 2) * jnp.cos(n * d[..., None]), -1)
+    four = jnp.log(series) - _LOG2PI
+    return jnp.where(s <= 2.0, img, four)
+
+
 def _revolute_nodes(theta, nominal_alpha, obs, s_trans, s_obs):
-    """Trapezoid nodes α_k (K,), log integrand log f(α_k) (K,) and spacing ()."""
+    """Trapezoid nodes α_k (K,), log integrand log f(α_k) (K,) and spacing ().
+
+    f(α) = WN(α; nominal, σ_α²) N(o; p + r u(α), σ_o² I) on the circle, σ_α = σ_trans / r,
+    WN the wrapped normal of the transition (SPEC §4: angles wrapped). The nodes span
+    ±min(8 Laplace widths, π) about the Laplace centre: where the integrand is narrow they
+    sit where it lives; where it is broad (σ_α or the observation's angular spread ≳ 0.4
+    rad, e.g. r near 0.05 m at the chapter-5 noise) they cover the whole circle, where the
+    trapezoid rule on a periodic integrand is spectrally accurate.
+    """
     r = theta[0]
     pivot = -r * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
     d = obs - pivot
@@ -69,15 +104,14 @@ def _revolute_nodes(theta, nominal_alpha, obs, s_trans, s_obs):
     a_obs = nominal_alpha + wrap_angle(jnp.arctan2(d[1], d[0]) - nominal_alpha)
     prec = 1.0 / s_a**2 + kappa
     centre = (nominal_alpha / s_a**2 + kappa * a_obs) / prec
-    width = 1.0 / jnp.sqrt(prec)
-    z = jnp.linspace(-_HALF_SPAN, _HALF_SPAN, REVOLUTE_NODES)
-    alpha = centre + width * z
-    # log N(α; nominal, s_a²) (unwrapped: the nodes span ≪ π about the nominal's branch)
-    lp = -0.5 * ((alpha - nominal_alpha) / s_a) ** 2 - 0.5 * _LOG2PI - jnp.log(s_a)
+    half = jnp.minimum(_HALF_SPAN / jnp.sqrt(prec), math.pi)
+    z = jnp.linspace(-1.0, 1.0, REVOLUTE_NODES)
+    alpha = centre + half * z
+    lp = _log_wrapped_normal(alpha - nominal_alpha, s_a)
     # |o − p − r u(α)|² = ρ² + r² − 2ρr cos(α − α_o)
     d2 = rho**2 + r**2 - 2.0 * rho * r * jnp.cos(alpha - a_obs)
     ll = _log_normal2(jnp.maximum(d2, 0.0), s_obs**2)
-    h = 2.0 * _HALF_SPAN * width / (REVOLUTE_NODES - 1)
+    h = 2.0 * half / (REVOLUTE_NODES - 1)
     return alpha, lp + ll, h
 
 
@@ -184,16 +218,24 @@ def adapted_move(
     if kind.name == "revolute":
         alpha, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, sigma_obs)
         k1, k2 = jax.random.split(key)
-        # cell k covers [α_k − h/2, α_k + h/2); q = P_k / h there
-        log_p = logf - jax.scipy.special.logsumexp(logf)
+        # the cells partition [α_0, α_{K−1}]: interior cell k is [α_k − h/2, α_k + h/2),
+        # the end cells are half cells (so a full-circle span is covered once); P_k ∝
+        # f(α_k) × cell width, hence q = f(α_k) / T there, T the trapezoid sum
+        k = logf.shape[0]
+        idx = jnp.arange(k)
+        end = (idx == 0) | (idx == k - 1)
+        log_t = _trapezoid_log(logf, h)
+        log_p = logf + jnp.where(end, -math.log(2.0), 0.0)
         i = jax.random.categorical(k1, log_p)
-        a = alpha[i] + h * (jax.random.uniform(k2, (), dt) - 0.5)
+        lo = alpha[i] - jnp.where(i > 0, 0.5 * h, 0.0)
+        hi = alpha[i] + jnp.where(i < k - 1, 0.5 * h, 0.0)
+        a = lo + (hi - lo) * jax.random.uniform(k2, (), dt)
         s_a = sigma_trans / theta[0]
-        lp = -0.5 * ((a - nominal[0]) / s_a) ** 2 - 0.5 * _LOG2PI - jnp.log(s_a)
+        lp = _log_wrapped_normal(a - nominal[0], s_a)
         pivot = -theta[0] * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
         hd = obs - pivot - theta[0] * jnp.stack([jnp.cos(a), jnp.sin(a)])
         ll = _log_normal2(jnp.sum(hd * hd), var_o)
-        log_q = log_p[i] - jnp.log(h)
+        log_q = logf[i] - log_t
         return jnp.reshape(wrap_angle(a), (1,)), lp + ll - log_q
     raise ValueError(f"no adapted proposal for {kind.name!r} (covered: free, prismatic, revolute)")
 

@@ -29,12 +29,14 @@ def rev_ll():
 
 def _brute_revolute(r, a0, tg, ob, st, so, n=40_001):
     """log ∫ N(α; g, (σ_t/r)²) N(o; p + r u(α), σ_o² I) dα by a fine trapezoid over
-    g ± 12 σ_t/r (unwrapped: exact for the wrapped transition), NumPy float64."""
+    g ± (12 σ_t/r + π) (unwrapped on the real line: the observation factor is 2π-periodic,
+    so this is exactly the integral of the wrapped transition on the circle), NumPy
+    float64."""
     piv = -r * np.array([math.cos(a0), math.sin(a0)])
     d = tg - piv
     g = math.atan2(d[1], d[0])
     s = st / r
-    al = np.linspace(g - 12 * s, g + 12 * s, n)
+    al = np.linspace(g - 12 * s - np.pi, g + 12 * s + np.pi, n)
     h = piv[None] + r * np.stack([np.cos(al), np.sin(al)], 1)
     lf = (
         -0.5 * ((al - g) / s) ** 2
@@ -48,29 +50,54 @@ def _brute_revolute(r, a0, tg, ob, st, so, n=40_001):
     return float(np.log(np.sum(w * np.exp(lf - lf.max()))) + lf.max())
 
 
-@pytest.mark.parametrize("st,so", NOISES)
-def test_revolute_step_log_lik_matches_brute_force_and_fourier(rev_ll, st, so):
-    """Random θ across the prior (r from 0.1 m), targets in the workspace, observations
-    near and far from the circle: agreement with a 4e4-node NumPy trapezoid to 2e-3 nats
-    (float32 arithmetic; the centred 21-node trapezoid is itself exact to ~1e-9 relative),
-    and with the exact von Mises × Gaussian Fourier series of ``smc_oracles`` where that
-    series is accurate.
+def _brute_revolute_circle(r, a0, tg, ob, st, so, n=20_000, images=40):
+    """The same integral on the circle: a periodic trapezoid over [−π, π) of the wrapped
+    normal (an explicit sum of 2·images + 1 Gaussian images) times the observation density,
+    NumPy float64 — the wrapped transition written out, independently of the code."""
+    piv = -r * np.array([math.cos(a0), math.sin(a0)])
+    d = tg - piv
+    g = math.atan2(d[1], d[0])
+    s = st / r
+    al = -np.pi + 2 * np.pi * np.arange(n) / n
+    k = 2 * np.pi * np.arange(-images, images + 1)
+    wn = np.exp(-0.5 * ((al[:, None] - g + k[None]) / s) ** 2).sum(1) / (s * math.sqrt(2 * np.pi))
+    h = piv[None] + r * np.stack([np.cos(al), np.sin(al)], 1)
+    lo = -0.5 * np.sum((ob - h) ** 2, 1) / so**2 - math.log(2 * math.pi * so**2)
+    m = lo.max()
+    return float(np.log(np.sum(wn * np.exp(lo - m)) * 2 * np.pi / n) + m)
 
-    Noticed: the series needs ~1/s terms, s = σ_trans / r (with its default 100 terms it is
-    off by up to 680 nats at σ_trans = 0.02 m, r ≈ 0.75 m), and it cancels catastrophically
-    far in the tails; so it is compared only where s ≥ 0.1 and ℓ > −100 nats, with 400
-    terms."""
-    rng = np.random.default_rng(0)
-    m = 120
-    r = rng.uniform(0.1, 0.8, m)
+
+def _revolute_cases(rng, m, st):
+    """θ across the whole prior r ∈ (0.05, 0.8), a quarter at its lower end r = 0.05 m
+    (σ_t/r = 20 σ_t there), targets in the workspace, observations near and far."""
+    r = np.concatenate([np.full(m // 4, 0.05), rng.uniform(0.05, 0.8, m - m // 4)])
     a0 = rng.uniform(-np.pi, np.pi, m)
     tg = rng.uniform(-0.15, 0.15, (m, 2))
     ob = tg + rng.normal(0, 0.06, (m, 2))
+    return r, a0, tg, ob
+
+
+@pytest.mark.parametrize("st,so", NOISES)
+def test_revolute_step_log_lik_matches_brute_force_and_fourier(rev_ll, st, so):
+    """Random θ across the prior (r from 0.05 m: σ_trans/r up to 2 at the chapter-5 noise,
+    where the transition's wrap-around matters), targets in the workspace, observations
+    near and far from the circle: agreement with a 4e4-node NumPy trapezoid to 2e-3 nats
+    (float32 arithmetic: |o − h|² by the cosine form cancels to ~3e-8 m², 3e-4 nats at
+    σ_obs = 0.01 m), and with the exact von Mises × Gaussian Fourier series of
+    ``smc_oracles`` where that series is accurate.
+
+    Noticed: the series needs ~1/s terms, s = σ_trans / r (with its default 100 terms it is
+    off by up to 680 nats at σ_trans = 0.02 m, r ≈ 0.75 m), and it cancels catastrophically
+    far in the tails; so it is compared only where 0.1 ≤ s ≤ 0.5 (it is an unwrapped
+    series) and ℓ > −100 nats, with 400 terms."""
+    rng = np.random.default_rng(0)
+    m = 120
+    r, a0, tg, ob = _revolute_cases(rng, m, st)
     got = np.asarray(rev_ll(jnp.stack([r, a0], 1), jnp.asarray(tg), jnp.asarray(ob), st, so))
     brute = np.array([_brute_revolute(r[i], a0[i], tg[i], ob[i], st, so) for i in range(m)])
     # float32 at |ℓ| ~ 1e3 nats rounds at ~1e-4 relative
     np.testing.assert_allclose(got, brute, atol=2e-3, rtol=1e-5)
-    near = (brute > -100) & (st / r >= 0.1)
+    near = (brute > -100) & (st / r >= 0.1) & (st / r <= 0.5)
     assert near.sum() >= 3
     series = np.array(
         [
@@ -81,6 +108,37 @@ def test_revolute_step_log_lik_matches_brute_force_and_fourier(rev_ll, st, so):
         ]
     )
     np.testing.assert_allclose(got[near], series, atol=1e-2)  # the series's own error
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("st,so", [(0.10, 0.01), (0.25, 0.01), (0.25, 0.05)])
+def test_revolute_wrapped_transition_small_radius(dtype, st, so):
+    """The wrapped transition at the prior's lower end (SPEC §4: angles wrapped): with
+    σ_trans/r from 0.3 up to 5 (r from 0.05 m), ℓ_t(θ) equals both brute-force integrals —
+    on the real line and on the circle with explicit images — to 1e-6 nats in float64 and
+    2e-3 in float32. The single-branch integral it replaces was 0.05–0.9 nats low here
+    (up to 0.69 at the chapter-5 noise, r = 0.05 m)."""
+    rng = np.random.default_rng(7)
+    m = 24
+    r = np.concatenate([np.full(8, 0.05), rng.uniform(0.05, min(0.8, st / 0.3), m - 8)])
+    a0 = rng.uniform(-np.pi, np.pi, m)
+    tg = rng.uniform(-0.15, 0.15, (m, 2))
+    ob = tg + rng.normal(0, 0.04, (m, 2))
+    line = np.array([_brute_revolute(r[i], a0[i], tg[i], ob[i], st, so) for i in range(m)])
+    circ = np.array([_brute_revolute_circle(r[i], a0[i], tg[i], ob[i], st, so) for i in range(m)])
+    np.testing.assert_allclose(line, circ, atol=1e-8)  # the two oracles agree
+    with jax.enable_x64(dtype == "float64"):
+        f = jax.jit(jax.vmap(lambda th, a, o: step_log_lik(REVOLUTE, th, a, o, st, so)))
+        got = np.asarray(
+            f(
+                jnp.asarray(np.stack([r, a0], 1), dtype),
+                jnp.asarray(tg, dtype),
+                jnp.asarray(ob, dtype),
+            ),
+            float,
+        )
+    np.testing.assert_allclose(got, line, atol=1e-6 if dtype == "float64" else 2e-3, rtol=0)
+    assert (st / r).max() >= (5.0 if st == 0.25 else 2.0) - 1e-9
 
 
 def test_free_prismatic_fixed_closed_forms():
