@@ -71,7 +71,12 @@ class EvidenceEstimate(NamedTuple):
             run; see :meth:`~mechppl.inference.smc.ParticleBank.diagnosis`); 0 when unknown.
         unreliable: (H,) bool, the types whose estimate is flagged unreliable in any run
             (:meth:`~mechppl.inference.smc.ParticleBank.unreliable`: the reweighting ESS
-            collapsed, so ``log_z`` and ``se`` are not to be trusted); ``None`` when unknown.
+            collapsed, or a biased jitter move was used, so ``log_z`` and ``se`` are not to
+            be trusted); ``None`` when unknown.
+        moves: (H,) what the bank's rejuvenation did per type (``"none"``, ``"mh"``:
+            exact, ``"jitter"``: Liu–West, biased;
+            :attr:`~mechppl.inference.smc.ParticleBank.rejuvenation_moves`); ``None`` when
+            unknown.
     """
 
     names: tuple[str, ...]
@@ -85,6 +90,7 @@ class EvidenceEstimate(NamedTuple):
     n_runs: int
     n_unexplained: int = 0
     unreliable: np.ndarray | None = None
+    moves: tuple[str, ...] | None = None
 
 
 def pooled_log_evidence(log_z_reps) -> tuple[np.ndarray, np.ndarray]:
@@ -182,6 +188,7 @@ def evidence_from_replicates(
         lz.shape[0],
         int(n_unexplained),
         None if unreliable is None else np.asarray(unreliable, dtype=bool),
+        bank.rejuvenation_moves,
     )
 
 
@@ -245,6 +252,7 @@ def single_run_evidence(
         1,
         int(state.n_unexplained),
         np.asarray(bank.unreliable(state), dtype=bool),
+        bank.rejuvenation_moves,
     )
 
 
@@ -282,11 +290,22 @@ def evidence_table(est: EvidenceEstimate) -> str:
     if est.unreliable is not None and np.any(est.unreliable):
         bad = ", ".join(est.names[h] for h in np.flatnonzero(est.unreliable))
         lines.append(
-            f"note: unreliable — {bad}: at some step the weights collapsed onto a few "
-            "particles (reweighting ESS below the bank's reliable_ess), so log Z can lie far "
-            "below the truth with a small ± se (more particles help; so do proposal='adapted' "
-            "and rejuvenation where not in use)"
+            f"note: unreliable — {bad}: the ± se is not to be trusted, and log Z can be off "
+            "in either direction: far below the truth when the weights collapsed onto a few "
+            "particles (reweighting ESS below the bank's reliable floor; more particles help, "
+            "so do proposal='adapted' and rejuvenation='mh'), above it when float32 "
+            "resampling revived particles of negligible weight (use dtype='float64')"
         )
+    if est.moves is not None and est.unreliable is not None:
+        jit = [
+            est.names[h] for h, mv in enumerate(est.moves) if mv == "jitter" and est.unreliable[h]
+        ]
+        if jit:
+            lines.append(
+                f"note: {', '.join(jit)} rejuvenated by Liu–West jitter (no exact move for "
+                "this type): the jitter targets a model whose parameters diffuse, biased by "
+                "up to ~1 nat (docs/smc.md)"
+            )
     k = int(est.n_unexplained)
     if k:
         lines[0] += "  [!] no hypothesis explains the data"

@@ -33,8 +33,9 @@ programs (1–3 parameters on a prior box):
 (:mod:`mechppl.models.collapsed`) for revolute and prismatic; free and fixed have no θ, so
 their log Z is the closed form Σ_t log p(o_t) (``method="exact"``, se 0); latches use the
 fixed-θ particle filter's estimate with one key for every θ (common random numbers: a
-deterministic, rough likelihood whose prior integral is unbiased for Z over keys), and
-their error bar adds the spread over ``n_keys`` keys.
+deterministic, rough likelihood whose prior integral is unbiased for Z over keys), pooled
+over ``n_keys`` keys (default 4, at least 2), and their error bar adds the key-to-key
+spread (one key's integral can be 2–3 nats from the answer; :func:`log_evidence`).
 """
 
 from __future__ import annotations
@@ -71,7 +72,8 @@ class NestedResult(NamedTuple):
         n_iter: dead points; n_like: likelihood evaluations.
         theta: (N, d) dead and final live points in parameter units; log_w: (N,) their
             normalised log posterior weights.
-        method: ``"nested"`` or ``"exact"``.
+        method: ``"nested"``, ``"nested-pf"`` (latches: keys pooled) or ``"exact"``.
+        key_log_z: latches — each common-random-number key's log Z (empty otherwise).
     """
 
     log_z: float
@@ -82,6 +84,7 @@ class NestedResult(NamedTuple):
     theta: np.ndarray
     log_w: np.ndarray
     method: str = "nested"
+    key_log_z: tuple = ()
 
 
 def _to_theta(u, lo, hi):
@@ -365,7 +368,7 @@ def log_evidence(
     dlogz: float = 0.01,
     nodes: int = DEFAULT_NODES,
     n_particles: int = 1024,
-    n_keys: int = 2,
+    n_keys: int = 4,
     controller: Controller = DEFAULT_CONTROLLER,
 ) -> NestedResult:
     """log p(o_1:T | m) of one mechanism type by nested sampling, with its error bar.
@@ -377,13 +380,18 @@ def log_evidence(
         n_live, n_batch, n_slice, dlogz: :func:`nested_sampling`'s settings.
         nodes: quadrature nodes of the collapsed likelihood (revolute, prismatic).
         n_particles, n_keys: latches — particles of the fixed-θ filter and independent
-            runs (one common-random-number key each); the result pools them (log-mean-exp)
-            and its se combines the runs' spread with their volume error (one key: the
-            volume error alone — the key-to-key spread is then not in the error bar).
-            The filter's log-likelihood estimate must spread ≲ 1–2 nats at the
-            posterior, or a common-random-number likelihood field's integral is biased
-            low: on 5 latch pushes (n_live 50) 256 particles gave log Z 13.7 and 1024
-            gave 17.1 against the IS² reference 17.58 ± 0.02 (docs/analysis.md).
+            runs (one common-random-number key each, at least 2, default 4); the result
+            pools them (log-mean-exp: each key's integral is unbiased for Z over keys) and
+            its se combines the keys' spread (the delta method's SD of exp(log Z_k − log Ẑ)
+            / √K, as for replicate banks) with their volume error. One key integrates one
+            fixed likelihood field: the fixed-θ filter's log-likelihood spreads ~2 nats at
+            the posterior, and six keys' integrals on the revolute-1/latch-2 data were
+            21.36, 16.65, 15.16, 17.72, 15.11, 20.11 (± 0.2 each) — so one key's volume
+            error says nothing about the answer, and ``n_keys=1`` is refused. The filter's
+            estimate must also spread ≲ 1–2 nats at the posterior, or the fields'
+            integrals are biased low: on 5 latch pushes (n_live 50) 256 particles gave
+            log Z 13.7 and 1024 gave 17.1 against the IS² reference 17.58 ± 0.02
+            (docs/analysis.md).
 
     Returns:
         :class:`NestedResult` (free, fixed: the closed form, ``method="exact"``).
@@ -409,18 +417,37 @@ def log_evidence(
     if kind.name in COLLAPSIBLE:
         f = _CollapsedLogLik(kind, tg, ob, noise, nodes, controller)
         return nested_sampling(f, lo, hi, key, periodic=periodic, **opts)
-    for name, v in (("n_keys", n_keys), ("n_particles", n_particles)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name} must be an integer >= 1; got {v!r}")
+    for name, v, least in (("n_keys", n_keys, 2), ("n_particles", n_particles, 1)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+            hint = (
+                " (one key integrates one fixed likelihood field; the key-to-key spread, "
+                "~2 nats on latch data, needs two or more)"
+                if name == "n_keys"
+                else ""
+            )
+            raise ValueError(f"{name} must be an integer >= {least}; got {v!r}{hint}")
     runs = []
     for i, k in enumerate(jax.random.split(key, int(n_keys))):
         seed = int(jax.random.randint(jax.random.fold_in(k, i), (), 0, 2**31 - 1))
         f = _ParticleLogLik(kind, tg, ob, noise, n_particles, controller, seed)
         runs.append(nested_sampling(f, lo, hi, k, periodic=periodic, **opts))
-    lzs = np.array([r.log_z for r in runs])
-    pooled = float(logsumexp(jnp.asarray(lzs)) - math.log(len(runs)))
-    spread = float(np.std(lzs, ddof=1) / math.sqrt(len(runs))) if len(runs) > 1 else 0.0
-    vol = float(np.sqrt(np.mean([r.se**2 for r in runs]) / len(runs)))
+    return pool_keys(runs)
+
+
+def pool_keys(runs) -> NestedResult:
+    """Pool nested-sampling runs over common-random-number keys (≥ 2): log-mean-exp of
+    their log Z, se = √(spread² + volume²) with spread the delta method's
+    SD(exp(log Z_k − log Ẑ)) / √K (the replicate banks' formula,
+    :func:`~mechppl.inference.evidence.pooled_log_evidence`) and volume the runs' mean
+    volume variance / K."""
+    lzs = np.array([r.log_z for r in runs], float)
+    k = len(runs)
+    if k < 2:
+        raise ValueError("pooling needs at least two keys")
+    pooled = float(np.log(np.mean(np.exp(lzs - lzs.max()))) + lzs.max())
+    rel = np.exp(lzs - pooled)
+    spread = float(np.std(rel, ddof=1) / math.sqrt(k))
+    vol = float(np.sqrt(np.mean([r.se**2 for r in runs]) / k))
     best = max(runs, key=lambda r: r.log_z)
     return NestedResult(
         pooled,
@@ -431,4 +458,5 @@ def log_evidence(
         best.theta,
         best.log_w,
         "nested-pf",
+        tuple(float(v) for v in lzs),
     )

@@ -102,6 +102,13 @@ REJUVENATIONS: tuple = (None, "mh", "jitter")
 #: below it the likelihood measures rounding rather than the mechanism (issue #8).
 MIN_SIGMA = 1e-6
 
+#: The θ-weight ESS below which importance sampling over θ (an adapted closed-form type
+#: that never resampled) is flagged unreliable, in particles (``ParticleBank.unreliable``).
+#: Its increments are exact functions of θ, so its error bar holds while a few θ carry the
+#: weight (measured: adapted revolute, ESS 3–13 of 1000, within 1 se); below 5 the estimate
+#: rests on one or two θ (``docs/smc.md``, "Evidence audit").
+RELIABLE_IS_ESS = 5.0
+
 
 class TypeParticles(NamedTuple):
     """The particles of one type.
@@ -429,18 +436,63 @@ class ParticleBank:
     def unreliable(self, state: BankState) -> np.ndarray:
         """Which types' evidence estimates are *unreliable*, (H,) bool (batched: (R, H)).
 
-        A type is flagged when the ESS after some update's reweighting fell below
-        ``reliable_ess · n``: the weights were then carried by a handful of particles, so
-        log Ẑ can sit far below the truth while its error bar (replicate spread or
-        single-run estimate) stays small — the degenerate-weights regime of a type that
-        fits badly (``docs/smc.md``, "Error bars that don't lie"). Dead types are not
-        flagged (their −∞ is exact for the particle system). Concrete states only.
+        A type is flagged when its reported error bar is not to be trusted (calibrated
+        against exact references, ``docs/smc.md``, "Evidence audit"):
+
+        * **degenerate weights** — the ESS after some update's reweighting fell below
+          :meth:`reliable_floor` particles: the estimate then rests on a handful of
+          particles, so log Ẑ can sit far from the truth while its error bar (replicate
+          spread or single-run estimate) stays small — usually *below* the truth (a
+          badly fitting type whose filter missed the mass), but *above* it when float32
+          resampling revived particles of negligible weight. For the adapted
+          closed-form types the increments are exact functions of θ, so this ESS is that
+          of the θ weights (importance weights from the prior, or after the last
+          resample-move);
+        * **a biased move** — the type was rejuvenated by Liu–West jitter
+          (``rejuvenation="jitter"``, or ``"mh"`` on a type without an exact move: the
+          latches; :attr:`rejuvenation_moves`), which targets a model whose θ diffuses.
+
+        Dead types are not flagged (their −∞ is exact for the particle system). Concrete
+        states only.
         """
         m = np.stack([np.asarray(tp.min_ess, dtype=float) for tp in state.types], axis=-1)
+        prop = np.stack([np.asarray(tp.n_proposed) for tp in state.types], axis=-1)
+        res = np.stack([np.asarray(tp.n_resampled) for tp in state.types], axis=-1)
         dead = np.isneginf(np.asarray(self.log_evidence(state), dtype=float))
         if dead.shape != m.shape:
             dead = np.moveaxis(dead, 0, -1)
-        return (m < self.reliable_ess * self.n_particles) & ~dead
+        jittered = np.asarray([mv == "jitter" for mv in self.rejuvenation_moves])
+        is_type = np.asarray(
+            [self.proposal == "adapted" and has_marginal(k) for k in self.types]
+        ) & (res == 0)
+        floor = np.where(is_type, self.reliable_floor(True), self.reliable_floor(False))
+        return ((m < floor) | (jittered & (prop > 0))) & ~dead
+
+    def reliable_floor(self, importance: bool = False) -> float:
+        """The ESS (in particles) below which a type's estimate is flagged unreliable:
+        ``reliable_ess · n`` for a resampling filter; for importance sampling over θ (an
+        adapted closed-form type that never resampled: exact increments, so only the θ
+        weights can degenerate) at most :data:`RELIABLE_IS_ESS` particles."""
+        floor = self.reliable_ess * self.n_particles
+        return min(floor, RELIABLE_IS_ESS) if importance else floor
+
+    @property
+    def rejuvenation_moves(self) -> tuple[str, ...]:
+        """What the rejuvenation does for each type, (H,) strings: ``"none"``,
+        ``"mh"`` (exact: random-walk MH on θ whose target is the filter's own posterior,
+        :func:`~mechppl.inference.marginal.step_log_lik`) or ``"jitter"`` (Liu–West
+        shrinkage, biased; what ``rejuvenation="mh"`` falls back to for types without a
+        closed-form per-step likelihood, the latches; such a type is flagged
+        :meth:`unreliable` once jittered)."""
+        out = []
+        for kind in self.types:
+            if self.rejuvenation is None or kind.n_params == 0:
+                out.append("none")
+            elif self.rejuvenation == "mh" and has_marginal(kind):
+                out.append("mh")
+            else:
+                out.append("jitter")
+        return tuple(out)
 
     def acceptance(self, state: BankState) -> np.ndarray:
         """Rejuvenation moves accepted / proposed per type, (H,) (NaN where none were
@@ -819,6 +871,9 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
     Target (past configurations integrated out; ``docs/smc.md``):
     log p(θ) + Σ_{s < t−1} ℓ_s(θ) + log p(o_{t−1} | θ, x), with x ~ p(x | θ, a_{t−1}) in
     the proposal (so its density cancels). θ' = θ + (2.38/√p) s ε, s the cloud's SD.
+    Under ``proposal="adapted"`` the target is the θ-posterior log p(θ) + Σ_{s ≤ t−1} ℓ_s(θ)
+    (every configuration integrated out: the particles' x enters no later increment) and
+    x is kept.
     """
     kind = bank.types[h]
     prior = bank.prior_of(h)
@@ -830,7 +885,11 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
     t = state.t  # observations so far; the latest is index t − 1
     last = jnp.clip(t - 1, 0, hist_len - 1)
     a_last, o_last = state.targets_hist[last], state.obs_hist[last]
-    mask = (jnp.arange(hist_len) < jnp.minimum(t - 1, hist_len)).astype(dt)
+    # the adapted bank's particles carry θ only (their configuration enters no later
+    # increment), so its target is the θ-posterior with every step integrated out
+    marginal = bank.proposal == "adapted"
+    n_hist = t if marginal else t - 1
+    mask = (jnp.arange(hist_len) < jnp.minimum(n_hist, hist_len)).astype(dt)
 
     def hist_ll(th):
         ll = jax.vmap(lambda a, o: step_log_lik(kind, th, a, o, s_t, s_o, bank.controller))(
@@ -840,6 +899,8 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
 
     def log_target(th, x):
         lp = prior.log_prob(th)
+        if marginal:
+            return lp + hist_ll(th)
         last_ll = bank.observation.log_prob(o_last, kind.handle(th, x))
         return lp + hist_ll(th) + last_ll
 
@@ -851,10 +912,13 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
         th, x, lt, acc = carry
         k1, k2, k3 = jax.random.split(k, 3)
         th_p = _wrap_into(th + scale * jax.random.normal(k1, th.shape, dt), periods)
-        nom = jax.vmap(lambda a: kind.step(a, kind.start(a), a_last, bank.controller))(th_p)
-        kx = jax.random.split(k2, n)
-        x_p = jax.vmap(lambda kk, a, xx: perturb(kind, kk, a, xx, s_t))(kx, th_p, nom)
-        x_p = x_p.astype(dt).reshape(x.shape)
+        if marginal:
+            x_p = x
+        else:
+            nom = jax.vmap(lambda a: kind.step(a, kind.start(a), a_last, bank.controller))(th_p)
+            kx = jax.random.split(k2, n)
+            x_p = jax.vmap(lambda kk, a, xx: perturb(kind, kk, a, xx, s_t))(kx, th_p, nom)
+            x_p = x_p.astype(dt).reshape(x.shape)
         lt_p = jax.vmap(log_target)(th_p, x_p).astype(dt)
         log_u = jnp.log(jax.random.uniform(k3, (n,), dt))
         ok = jnp.isfinite(lt_p) & (log_u < lt_p - lt)
@@ -896,14 +960,19 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     k_res, k_mv, k_rj = jax.random.split(key, 3)
     resampler = get_resampler(bank.resampling)
     do_res = tp.ess < bank.ess_threshold * n
+    rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
     if bank.proposal == "adapted" and has_marginal(kind):
         # the adapted increment depends on θ only (the configuration carries nothing
-        # across steps for these types), so resampling would only duplicate θ values and
-        # never create new ones: importance sampling over θ from the prior is the better
-        # estimator here (measured in docs/smc.md: exact to 0.004 nats where resampling
-        # was 2-4 nats off)
-        do_res = jnp.zeros((), bool)
-    rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
+        # across steps for these types), so resampling alone would only duplicate θ
+        # values and never create new ones: importance sampling over θ from the prior is
+        # the better estimator here (measured in docs/smc.md: exact to 0.004 nats where
+        # resampling was 2-4 nats off). With rejuvenation="mh" the θ weights' ESS
+        # triggers resampling followed by exact MH moves on θ (resample-move), while the
+        # MH target covers every step so far (t ≤ history)
+        if bank.rejuvenation == "mh" and kind.n_params > 0:
+            do_res = do_res & (state.t <= bank.history)
+        else:
+            do_res = jnp.zeros((), bool)
 
     def res(tp):
         w = jnp.exp(tp.log_w)

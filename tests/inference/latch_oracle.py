@@ -63,6 +63,108 @@ def is2(seed: int, m: int, n_particles: int = 1024):
     return th, np.where(np.isfinite(ll), ll, -np.inf)
 
 
+def defensive_kde_is(
+    kind,
+    targets,
+    obs,
+    noise,
+    particles,
+    weights,
+    seed: int,
+    m: int = 2048,
+    n_particles: int = 1024,
+    mix: float = 0.8,
+):
+    """log p(o | kind) by importance sampling with a defensive kernel-density proposal.
+
+    q = ``mix`` · KDE + (1 − ``mix``) · prior: the KDE is a Gaussian mixture on the
+    weighted ``particles`` (P, d) (e.g. a particle bank's θ cloud, at most 2000 centres
+    drawn by weight; Scott's bandwidth from their weighted SD per parameter), wrapped on
+    the full-period angles (its density sums the ±1-period images), the prior uniform on
+    the type's box. Each of the ``m`` draws gets one fresh unbiased fixed-θ filter
+    likelihood p̂(o | θ) (``n_particles``); Ẑ = mean p(θ) p̂ / q is unbiased for *any*
+    proposal with q > 0 where p > 0 (the prior component guarantees it, and bounds the
+    weights by p/q ≤ 1/(1 − mix)).
+
+    Returns:
+        dict: ``log_z``, ``log_z_se`` (delta method), ``ess`` (1/Σ w̄², of m), ``m``.
+    """
+    from mechppl.models.collapsed import param_specs
+
+    lo, hi = prior_box(kind)
+    d = len(lo)
+    per = np.array([s.period if s.period is not None else 0.0 for s in param_specs(kind)])
+    rng = np.random.default_rng(seed)
+    w = np.asarray(weights, float)
+    w = w / w.sum()
+    th = np.asarray(particles, float)
+    if len(w) > 2000:  # the kernel centres: 2000 draws by weight (q is whatever they give)
+        keep = rng.choice(len(w), size=2000, p=w)
+        th, w = th[keep], np.full(2000, 1 / 2000)
+    mean = w @ th
+    sd = np.sqrt(w @ (th - mean) ** 2)
+    n_eff = 1.0 / np.sum(w**2)
+    bw = np.maximum(sd * n_eff ** (-1.0 / (d + 4)), 1e-4 * (hi - lo))
+    # draw
+    from_kde = rng.random(m) < mix
+    idx = rng.choice(len(w), size=m, p=w)
+    draw = np.where(
+        from_kde[:, None],
+        th[idx] + bw * rng.standard_normal((m, d)),
+        lo + (hi - lo) * rng.random((m, d)),
+    )
+    draw = np.where(per > 0, lo + np.mod(draw - lo, np.where(per > 0, per, 1.0)), draw)
+    inside = np.all((draw >= lo) & (draw <= hi), axis=1)
+    log_prior = -np.sum(np.log(hi - lo))
+
+    # q density: KDE (images for the periodic parameters) + prior, chunked over draws
+    def kde_log(x):
+        out = np.empty(len(x))
+        for a in range(0, len(x), 256):
+            dx = x[a : a + 256, None, :] - th[None]  # (b, P, d)
+            lk = np.zeros(dx.shape[:2])
+            for j in range(d):
+                z = dx[..., j]
+                if per[j] > 0:
+                    img = np.stack([z - per[j], z, z + per[j]], -1)
+                    lk += logsumexp_np(-0.5 * (img / bw[j]) ** 2, -1)
+                else:
+                    lk += -0.5 * (z / bw[j]) ** 2
+                lk -= 0.5 * np.log(2 * np.pi) + np.log(bw[j])
+            out[a : a + 256] = logsumexp_np(lk + np.log(w)[None], -1)
+        return out
+
+    log_q = np.logaddexp(np.log(mix) + kde_log(draw), np.log1p(-mix) + log_prior)
+    f = jax.jit(
+        lambda ks, ts: jax.lax.map(
+            lambda kt: fixed_theta_log_lik(
+                kind, kt[0], kt[1], targets, obs, noise, n_particles=n_particles
+            ).sum(),
+            (ks, ts),
+            batch_size=128,
+        )
+    )
+    ll = np.asarray(
+        f(jax.random.split(jax.random.PRNGKey(seed + 1), m), jnp.asarray(np.clip(draw, lo, hi))),
+        float,
+    )
+    lw = np.where(inside & np.isfinite(ll), ll + log_prior - log_q, -np.inf)
+    mx = lw.max()
+    r = np.exp(lw - mx)
+    wn = r / r.sum()
+    return {
+        "log_z": float(np.log(r.mean()) + mx),
+        "log_z_se": float(r.std() / r.mean() / np.sqrt(m)),
+        "ess": float(1.0 / np.sum(wn**2)),
+        "m": int(m),
+    }
+
+
+def logsumexp_np(a, axis):
+    mx = np.max(a, axis=axis, keepdims=True)
+    return np.squeeze(mx, axis) + np.log(np.sum(np.exp(a - mx), axis=axis))
+
+
 def summary(th, ll):
     w = np.exp(ll - ll.max())
     w /= w.sum()

@@ -105,3 +105,45 @@ def test_nested_latch_against_the_importance_sampling_reference_and_the_bank():
         float(est.se[0]), REFERENCE["log_z_se"]
     )
     assert abs(ns.log_z - float(est.log_z[0])) < 3 * math.hypot(ns.se, float(est.se[0]))
+
+
+#: six common-random-number keys' nested-sampling integrals (± 0.2 each) on the
+#: revolute-1/latch-2 data of docs/analysis.md, and the reference there (~18.85)
+SIX_KEYS = (21.36, 16.65, 15.16, 17.72, 15.11, 20.11)
+
+
+def test_latch_keys_are_pooled_by_default_with_the_key_spread(monkeypatch):
+    """A latch's nested sampling pools 4 keys by default, one key is refused, and the error
+    bar is the delta method's spread of exp(log Z_k) (computed here independently) with the
+    volume error: on the six keys' integrals it covers the reference, one key's does not."""
+    from latch_oracle import NOISE as LNOISE
+    from latch_oracle import TARGETS as LTARGETS
+
+    import mechppl.inference.nested as nested
+
+    calls = []
+
+    def fake(f, lo, hi, key, **kw):
+        calls.append(f.seed)
+        v = SIX_KEYS[len(calls) - 1]
+        return nested.NestedResult(v, 0.2, 3.0, 10, 100, np.zeros((1, 3)), np.zeros(1))
+
+    monkeypatch.setattr(nested, "nested_sampling", fake)
+    obs = np.zeros((len(LTARGETS), 2))
+    res = nested.log_evidence("latch-1", LTARGETS, obs, LNOISE, key=jax.random.PRNGKey(0))
+    assert len(calls) == 4 and len(set(calls)) == 4  # four distinct keys
+    v = np.array(SIX_KEYS[:4])
+    ref = math.log(np.mean(np.exp(v)))
+    assert res.log_z == pytest.approx(ref, abs=1e-9)
+    rel = np.exp(v - ref)
+    spread = rel.std(ddof=1) / 2.0
+    assert res.se == pytest.approx(math.hypot(spread, 0.2 / 2.0), rel=1e-9)
+    assert res.key_log_z == pytest.approx(tuple(v))
+    with pytest.raises(ValueError, match="n_keys must be an integer >= 2"):
+        nested.log_evidence("latch-1", LTARGETS, obs, LNOISE, key=jax.random.PRNGKey(0), n_keys=1)
+    runs = [
+        nested.NestedResult(z, 0.2, 3.0, 10, 100, np.zeros((1, 3)), np.zeros(1)) for z in SIX_KEYS
+    ]
+    six = nested.pool_keys(runs)
+    assert abs(six.log_z - 18.85) < 2 * six.se  # 19.85 ± 0.71
+    assert abs(SIX_KEYS[0] - 18.85) > 2 * 0.2  # one key's volume error does not cover it

@@ -176,3 +176,98 @@ def test_rejuvenated_adapted_bank_within_error_bars_on_all_closed_form_types():
                     assert within, (noise, prop, i, est.log_z[i], ref)
                 else:
                     assert within or est.unreliable[i], (noise, prop, i, est.log_z[i], ref)
+
+
+def test_rejuvenation_moves_are_named_and_jitter_is_flagged():
+    """``rejuvenation="mh"`` names its move per type — exact MH for prismatic and revolute,
+    Liu–West jitter for the latches, none for free and fixed — and a type that was
+    jittered is flagged unreliable whatever its ESS (the jitter targets a model whose θ
+    diffuses: latch-1 on latch-2 data −0.78 nats, ~60 se, in the slow test's measure);
+    the table's notes say so, and say the estimate can be off in either direction."""
+    from mechppl.models.registry import FIXED, LATCH2
+
+    types = (FREE, FIXED, PRISMATIC, REVOLUTE, LATCH1, LATCH2)
+    bank = ParticleBank(types=types, n_particles=10, rejuvenation="mh")
+    assert bank.rejuvenation_moves == ("none", "none", "mh", "mh", "jitter", "jitter")
+    assert ParticleBank(types=types, n_particles=10).rejuvenation_moves == ("none",) * 6
+    # the flag on a jittered type, from the same code path as a latch's (cheap: prismatic)
+    noise = Noise(0.10, 0.01)
+    from mechppl.models.base import Mechanism
+
+    w = World(Mechanism(PRISMATIC, (0.4,)), noise=Noise(0.025, 0.01))
+    ob = np.asarray(w.run(jax.random.PRNGKey(1), TARGETS[:4]).observations)
+    bank = ParticleBank(
+        types=(PRISMATIC,), n_particles=400, noise=noise, rejuvenation="jitter", reliable_ess=1e-3
+    )
+    states, _ = bank.run(jax.random.PRNGKey(2), TARGETS[:4], ob)
+    assert int(states.types[0].n_proposed) > 0  # it was jittered
+    # the ESS alone would not flag it (a floor of 0.4 particles)
+    assert float(states.types[0].min_ess) >= bank.reliable_floor()
+    est = evidence_from_replicates(bank, states)
+    assert est.moves == ("jitter",) and est.unreliable[0]
+    table = evidence_table(est)
+    assert "rejuvenated by Liu–West jitter" in table
+    assert "off in either direction" in table and "above it when float32" in table
+
+
+def _adapted_runs(rejuvenations, n, reps):
+    """Prismatic data (a drawer at 0.4 rad, chapter-5 noise): the adapted bank, one
+    ``bank.run`` per key (one unbatched compile per bank)."""
+    from mechppl.models.base import Mechanism
+
+    noise = Noise(0.10, 0.01)
+    w = World(Mechanism(PRISMATIC, (0.4,)), noise=Noise(0.025, 0.01))
+    ob = np.asarray(w.run(jax.random.PRNGKey(1), TARGETS).observations)
+    runs = {}
+    for rj in rejuvenations:
+        bank = ParticleBank(
+            types=(PRISMATIC,),
+            n_particles=n,
+            noise=noise,
+            proposal="adapted",
+            rejuvenation=rj,
+            history=8,
+        )
+        sts = [bank.run(k, TARGETS, ob)[0] for k in jax.random.split(jax.random.PRNGKey(4), reps)]
+        runs[rj] = (bank, jax.tree.map(lambda *a: jnp.stack(a), *sts))
+    return noise, ob, runs
+
+
+@pytest.mark.slow  # one adapted+MH compile, ~35 s under load; default cover: the next test
+def test_adapted_bank_runs_mh_and_keeps_the_exact_evidence_and_posterior():
+    """In the adapted bank the θ weights' ESS triggers resample + exact MH on θ (500
+    particles, 4 runs): MH runs (acceptance finite, in (0.05, 0.9); it was NaN in every
+    row before), the evidence stays within 4 se (+0.02) of the exact quadrature and the
+    posterior mean of φ within 4 se of the exact one (a periodic NumPy grid)."""
+    noise, ob, runs = _adapted_runs(("mh",), 500, 4)
+    exact = oracle.prismatic_log_z(TARGETS, ob, *noise)
+    mean_ref, _, _ = _prismatic_posterior(TARGETS, ob, *noise)
+    bank, st = runs["mh"]
+    assert bank.rejuvenation_moves == ("mh",)
+    assert np.all(np.asarray(st.types[0].n_resampled) > 0)
+    acc = bank.acceptance(st)[:, 0]
+    assert np.all(np.isfinite(acc)) and 0.05 < acc.mean() < 0.9, acc
+    est = evidence_from_replicates(bank, st)
+    assert est.moves == ("mh",)
+    assert abs(est.log_z[0] - exact) < 4 * est.se[0] + 0.02, (est.log_z[0], exact, est.se[0])
+    assert not est.unreliable[0]
+    th = np.asarray(st.types[0].theta[..., 0], float)
+    lw = np.asarray(st.types[0].log_w, float)
+    wt = np.exp(lw - lw.max(1, keepdims=True))
+    wt = wt / wt.sum(1, keepdims=True)
+    means = (np.angle(np.sum(wt * np.exp(2j * th), 1)) / 2) % np.pi  # per run
+    err = (means - mean_ref + np.pi / 2) % np.pi - np.pi / 2
+    assert abs(err.mean()) < 4 * max(err.std(ddof=1), 1e-3) / math.sqrt(len(err)) + 0.005, err
+
+
+@pytest.mark.slow
+def test_adapted_bank_mh_keeps_more_of_the_cloud_than_importance_sampling():
+    """1000 particles, 6 runs: the smallest θ-weight ESS over the run is more than twice
+    the importance sampler's (measured 94 vs 39), both within 4 se of the exact log Z."""
+    noise, ob, runs = _adapted_runs((None, "mh"), 1000, 6)
+    exact = oracle.prismatic_log_z(TARGETS, ob, *noise)
+    min_ess = {rj: float(np.min(np.asarray(s.types[0].min_ess))) for rj, (_, s) in runs.items()}
+    assert min_ess["mh"] > 2 * min_ess[None], min_ess
+    for rj, (bk, st) in runs.items():
+        est = evidence_from_replicates(bk, st)
+        assert abs(est.log_z[0] - exact) < 4 * est.se[0] + 0.02, (rj, est.log_z[0], exact)
