@@ -1,21 +1,26 @@
 """Three routes to log p(o | m) side by side (issue #14): the exact reference (the
-quadrature filter for free, fixed, revolute, prismatic; IS² for the latches), the particle
-bank (10^4 particles, 4 replicates, bootstrap and adapted proposals) and nested sampling
-(mechppl.inference.nested; the collapsed programs, and latches through the fixed-θ
-particle filter).
+quadrature filter for free, fixed, revolute, prismatic; defensive kernel-density
+importance sampling for the latches), the particle bank (10^4 particles, 4 replicates,
+bootstrap and adapted proposals) and nested sampling (mechppl.inference.nested; the
+collapsed programs, and latches through the fixed-θ particle filter).
 
 Data sets: the issue's 8 pushes and noise Noise(0.02, 0.01), simulated through World
 (seed 3) from table-3.3/revolute-1, table-3.3/prismatic-1 and table-3.3/latch-1-2.
 
-IS² for a latch: ``--is2-draws`` prior draws θ_i, one fresh 1024-particle fixed-θ filter
-estimate p̂(o | θ_i) each; log mean p̂ is unbiased for Z in the mean of p̂ and its se is the
-delta method's (sd of the normalised estimates / √M).
+Reference for a latch: importance sampling with a defensive kernel-density proposal
+(``defensive_kde_is`` in ``tests/inference/latch_oracle.py``): 80 % a KDE of the
+bootstrap bank's θ cloud (its first replicate; wrapped on the angles), 20 % the prior;
+``--is-draws`` draws, one fresh 1024-particle fixed-θ filter estimate p̂(o | θ) each;
+unbiased for any proposal, its ESS reported (the prior-draw IS² it replaces had ESS 2–4
+on the revolute-1 world and read low).
 
-    python examples/evidence_routes.py [--no-latch-ns] [--latch-live 50] [--latch-keys 1]
-        [--is2-draws 4096] [--json docs/figures/evidence_routes.json]
+    python examples/evidence_routes.py [--no-latch-ns] [--latch-live 50] [--latch-keys 4]
+        [--is-draws 2048] [--json docs/figures/evidence_routes.json]
 
-Latch nested sampling with one key: its error bar is the prior-volume error alone (the
-key-to-key spread needs ≥ 2 keys, twice the time). About 25 min on 2 idle cores.
+Latch nested sampling pools ``--latch-keys`` common-random-number keys (default 4, at
+least 2: one key integrates one fixed likelihood field, and six keys' integrals on
+revolute-1/latch-2 spread from 15.1 to 21.4); its error bar includes the key-to-key
+spread. About 25 min per key on 2 idle cores for the three worlds.
 
 Prints a markdown table (log Z ± se per route) for docs/analysis.md.
 """
@@ -24,19 +29,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mechppl.inference import ParticleBank, QuadratureFilter, run_filter
-from mechppl.inference.evidence import replicate_evidence
+from mechppl.inference.evidence import evidence_from_replicates
 from mechppl.inference.nested import log_evidence
 from mechppl.models import Noise, World, get_instance
-from mechppl.models.collapsed import fixed_theta_log_lik, prior_box
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "inference"))
+from latch_oracle import defensive_kde_is  # noqa: E402
 
 TARGETS = np.array(
     [(0.12, 0), (0.12, 0.12), (0, 0.12), (-0.12, 0.12), (-0.12, 0), (0, -0.12), (0.12, -0.12)]
@@ -48,32 +55,18 @@ TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1", "latch-2")
 SIMPLE = TYPES[:4]
 
 
-def is2_log_z(kind, key, obs, m, n_particles=1024):
-    """(log Ẑ, se): prior importance sampling with an unbiased filter likelihood per draw."""
-    lo, hi = prior_box(kind)
-    k_th, k_ll = jax.random.split(key)
-    th = lo + (hi - lo) * np.asarray(jax.random.uniform(k_th, (m, len(lo))))
-    f = jax.jit(
-        lambda ks, ts: jax.lax.map(
-            lambda kt: fixed_theta_log_lik(
-                kind, kt[0], kt[1], TARGETS, obs, NOISE, n_particles=n_particles
-            ).sum(),
-            (ks, ts),
-            batch_size=128,
-        )
-    )
-    ll = np.asarray(f(jax.random.split(k_ll, m), jnp.asarray(th)), float)
-    ll = np.where(np.isfinite(ll), ll, -np.inf)
-    r = np.exp(ll - ll.max())
-    return float(np.log(r.mean()) + ll.max()), float(r.std() / r.mean() / math.sqrt(m))
+def latch_reference(kind, theta, weights, obs, m, seed):
+    """(log Ẑ, se, ESS): defensive kernel-density importance sampling (latch_oracle)."""
+    r = defensive_kde_is(kind, TARGETS, obs, NOISE, theta, weights, seed=seed, m=m)
+    return r["log_z"], r["log_z_se"], r["ess"]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-latch-ns", action="store_true", help="skip nested sampling of latches")
-    ap.add_argument("--is2-draws", type=int, default=4096)
+    ap.add_argument("--is-draws", type=int, default=2048)
     ap.add_argument("--latch-live", type=int, default=50)
-    ap.add_argument("--latch-keys", type=int, default=1, help="nested sampling's CRN keys")
+    ap.add_argument("--latch-keys", type=int, default=4, help="nested sampling's CRN keys")
     ap.add_argument("--worlds", default=",".join(w.split("/")[1] for w in WORLDS))
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
@@ -88,14 +81,17 @@ def main(argv=None):
         qf = QuadratureFilter(SIMPLE, noise=NOISE)
         st, _ = run_filter(qf, jax.random.PRNGKey(0), TARGETS, obs)
         lz_q = np.asarray(qf.log_evidence(st), float)
-        ests = {}
+        ests, clouds = {}, {}
         for proposal in ("bootstrap", "adapted"):
             bank = ParticleBank(types=TYPES, n_particles=10_000, noise=NOISE, proposal=proposal)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                ests[proposal] = replicate_evidence(
-                    bank, jax.random.PRNGKey(10 + w), TARGETS, obs, 4
-                )
+                states, _ = bank.run_replicates(jax.random.PRNGKey(10 + w), TARGETS, obs, 4)
+                ests[proposal] = evidence_from_replicates(bank, states)
+            if proposal == "bootstrap":
+                for h, kind in enumerate(TYPES):
+                    tp = states.types[h]
+                    clouds[kind] = (np.asarray(tp.theta[0]), np.exp(np.asarray(tp.log_w[0])))
         for h, kind in enumerate(TYPES):
             row = {"world": world, "type": kind}
             for p, est in ests.items():
@@ -105,8 +101,9 @@ def main(argv=None):
                 row["reference"], row["reference_se"] = float(lz_q[SIMPLE.index(kind)]), 0.0
                 row["reference_method"] = "quadrature"
             else:
-                z, se = is2_log_z(kind, jax.random.PRNGKey(20 + w), obs, args.is2_draws)
-                row["reference"], row["reference_se"], row["reference_method"] = z, se, "IS²"
+                z, se, ess = latch_reference(kind, *clouds[kind], obs, args.is_draws, 20 + w)
+                row["reference"], row["reference_se"], row["reference_method"] = z, se, "KDE-IS"
+                row["reference_ess"] = ess
             row["reference_s"] = time.perf_counter() - t0
             if kind in SIMPLE or not args.no_latch_ns:
                 t0 = time.perf_counter()
@@ -125,7 +122,8 @@ def main(argv=None):
     print("|---|---|---|---|---|---|")
     for r in rows:
         q = f"{r['reference']:.2f}"
-        q += "" if r["reference_method"] == "quadrature" else f" ± {r['reference_se']:.2f} (IS²)"
+        if r["reference_method"] != "quadrature":
+            q += f" ± {r['reference_se']:.2f} (KDE-IS, ESS {r['reference_ess']:.0f})"
         b = f"{r['bank_bootstrap']:.2f} ± {r['bank_bootstrap_se']:.2f}"
         a = f"{r['bank_adapted']:.2f} ± {r['bank_adapted_se']:.2f}"
         if "nested" not in r:

@@ -271,3 +271,26 @@ def test_adapted_bank_mh_keeps_more_of_the_cloud_than_importance_sampling():
     for rj, (bk, st) in runs.items():
         est = evidence_from_replicates(bk, st)
         assert abs(est.log_z[0] - exact) < 4 * est.se[0] + 0.02, (rj, est.log_z[0], exact)
+
+
+@pytest.mark.slow
+def test_latch_jitter_under_mh_is_flagged_and_its_bias_measured():
+    """latch-1 on latch-2 data (table-3.3/latch-2-2 through World, the issue's 8 pushes,
+    world noise (0.025, 0.01), filter noise chapter 5), 4000 particles, 8 runs each:
+    ``rejuvenation="mh"`` jitters the latch (named "jitter" in the result) and the
+    estimate is flagged unreliable, while plain resampling's is not flagged by the jitter;
+    the shift between the two is the jitter's bias (measured in the assertion message)."""
+    noise = Noise(0.10, 0.01)
+    w = World(get_instance("table-3.3/latch-2-2"), noise=Noise(0.025, 0.01))
+    ob = np.asarray(w.run(jax.random.PRNGKey(6), TARGETS).observations)
+    est = {}
+    for rj in (None, "mh"):
+        bank = ParticleBank(types=(LATCH1,), n_particles=4000, noise=noise, rejuvenation=rj)
+        sts = [bank.run(k, TARGETS, ob)[0] for k in jax.random.split(jax.random.PRNGKey(8), 8)]
+        est[rj] = evidence_from_replicates(bank, jax.tree.map(lambda *a: jnp.stack(a), *sts))
+    assert est["mh"].moves == ("jitter",) and est[None].moves == ("none",)
+    shift = float(est["mh"].log_z[0] - est[None].log_z[0])
+    msg = (shift, float(est["mh"].se[0]), float(est[None].se[0]), est[None].unreliable)
+    assert est["mh"].unreliable[0], msg
+    assert "rejuvenated by Liu–West jitter" in evidence_table(est["mh"])
+    print("jitter shift", msg)
