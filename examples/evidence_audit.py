@@ -9,7 +9,7 @@ closed-form types the NumPy/SciPy quadrature oracles of ``tests/inference/smc_or
 (closed forms, a periodic trapezoid in φ, the wrapped-transition Fourier series on a
 two-level (r, α₀) grid — written independently of the package); for the latches an
 importance sampler with a defensive kernel-density proposal (80 % KDE of the float64
-bootstrap bank's θ cloud at the largest size, 20 % prior; one fresh fixed-θ filter
+bootstrap bank's θ cloud at the largest size run, 20 % prior; one fresh fixed-θ filter
 likelihood per draw; ``tests/inference/latch_oracle.py``), unbiased for any proposal, its
 ESS stated.
 
@@ -147,6 +147,10 @@ def main(argv=None):
             for d in args.dtypes.split(",")
             for c in ("bootstrap", "adapted")
         ]
+    # the float64 bootstrap bank first at each size: its θ cloud is the latches' proposal
+    plan.sort(
+        key=lambda p: (p[2], len(p[3]) < len(TYPES), (p[0], p[1]) != ("bootstrap", "float64"))
+    )
     for cfg, dtype, n, types in plan:
         if (cfg, dtype, n, len(types)) in done:
             continue
@@ -164,7 +168,7 @@ def main(argv=None):
         for w, (name, obs) in enumerate(data.items()):
             states = run_bank(bank, jax.random.PRNGKey(1000 + w), obs, args.reps)
             pooled, se, flags, min_ess, acc, jit = summarise(bank, states)
-            if cfg == "bootstrap" and dtype == "float64" and n == max(sizes) and types == TYPES:
+            if cfg == "bootstrap" and dtype == "float64" and types == TYPES:  # largest so far
                 for h, t in enumerate(types):
                     if t.startswith("latch"):
                         tp = states[0].types[h]

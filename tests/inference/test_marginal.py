@@ -217,3 +217,24 @@ def test_adapted_weights_exact_for_gaussian_types_unbiased_for_revolute():
     a = g + (a - g + np.pi) % (2 * np.pi) - np.pi
     mean_is = np.sum(w * a) / np.sum(w)
     assert mean_is == pytest.approx(mean_ref, abs=2e-3)
+
+
+def test_adapted_revolute_weights_unbiased_on_the_full_circle():
+    """r = 0.05 m at the chapter-5 noise (σ_α = 2 rad): the nodes cover the whole circle
+    (half cells at its two ends, so q integrates to one there); the mean of 8000 one-draw
+    weights is the brute-force integral within 4 Monte Carlo se + 1e-3."""
+    st, so = 0.1, 0.01
+    r, a0 = 0.05, 1.0
+    th = jnp.array([r, a0])
+    tg = jnp.array([0.06, -0.02])
+    ob = jnp.array([0.01, 0.03])
+    nom = REVOLUTE.step(th, REVOLUTE.start(th), tg)
+    keys = jax.random.split(jax.random.PRNGKey(3), 8000)
+    _, lw = jax.jit(jax.vmap(lambda k: adapted_move(REVOLUTE, k, th, nom, ob, st, so)))(keys)
+    lw = np.asarray(lw, float)
+    w = np.exp(lw - lw.max())
+    est = float(np.log(w.mean()) + lw.max())
+    se = w.std() / w.mean() / math.sqrt(len(w))
+    ref = _brute_revolute(r, a0, np.asarray(tg), np.asarray(ob), st, so)
+    assert abs(est - ref) < 4 * se + 1e-3, (est, ref, se)
+    assert se < 0.01  # the proposal is close to the conditional (CV ≲ 0.9)
