@@ -219,6 +219,8 @@ def main(argv=None):
         row["error"] = err if np.isfinite(row["log_z"]) else -np.inf
         row["outside"] = bool(not abs(err) <= 4 * tot + TOL)
     print(table(rows))
+    print()
+    print(summary_table(rows))
     print(f"total {time.perf_counter() - t_start:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "argv": sys.argv[1:]}, indent=1))
@@ -253,6 +255,42 @@ def table(rows):
         f"flagged among the {len(inside)} inside: {false} ({false / max(len(inside), 1):.1%}); "
         f"outside and flagged: {sum(r['outside'] and r['flagged'] for r in rows)}"
     )
+    return "\n".join(out)
+
+
+def summary_table(rows):
+    """Per configuration × dtype × size: rows, outside and not flagged, flagged while
+    inside (of the inside rows), outside and flagged; then every row outside 4 se."""
+    rows = [r for r in rows if r.get("ref") is not None]
+    keys = sorted(
+        {(r["config"], r["dtype"], r["n"]) for r in rows}, key=lambda k: (k[2], k[1], k[0])
+    )
+    out = [
+        "| config | dtype | n | rows | outside, not flagged | flagged, inside (ESS / jitter) "
+        "| outside, flagged |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for k in keys:
+        sel = [r for r in rows if (r["config"], r["dtype"], r["n"]) == k]
+        ins = [r for r in sel if not r["outside"]]
+        fj = sum(r["flagged"] and r["jittered"] for r in ins)
+        fe = sum(r["flagged"] and not r["jittered"] for r in ins)
+        bad = sum(r["outside"] and not r["flagged"] for r in sel)
+        of = sum(r["outside"] and r["flagged"] for r in sel)
+        out.append(
+            f"| {k[0]} | {k[1]} | {k[2]:.0e} | {len(sel)} | {bad} | {fe} / {fj} of {len(ins)} "
+            f"| {of} |"
+        )
+    out += ["", "Rows outside 4 se:", ""]
+    out += ["| world | type | config | dtype | n | log Ẑ − ref ± se | min ESS | flagged |"]
+    out += ["|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["outside"]:
+            out.append(
+                f"| {r['world']} | {r['type']} | {r['config']} | {r['dtype']} | {r['n']:.0e} "
+                f"| {r['error']:+.2f} ± {r['se']:.2f} | {min(r['min_ess']):.0f} "
+                f"| {'yes' if r['flagged'] else '**no**'} |"
+            )
     return "\n".join(out)
 
 
