@@ -294,3 +294,24 @@ def test_latch_jitter_under_mh_is_flagged_and_its_bias_measured():
     assert est["mh"].unreliable[0], msg
     assert "rejuvenated by Liu–West jitter" in evidence_table(est["mh"])
     print("jitter shift", msg)
+
+
+def test_adapted_revolute_on_door_data_is_exact_and_not_flagged():
+    """The flag calibrated (issue #26 item 5): the adapted revolute on door data
+    (table-3.3/revolute-1, chapter-5 noise, 2000 particles, 6 runs) is importance sampling
+    over θ with exact increments, its θ-weight ESS 8–18 of 2000 (measured) — below the
+    resampling floor of 1 % but above :data:`~mechppl.inference.smc.RELIABLE_IS_ESS`; the
+    estimate is within 4 se of the quadrature (measured +0.27 ± 0.15) and not flagged. (The
+    old rule, ESS < 1 % of n, flagged every run.)"""
+    noise = Noise(0.10, 0.01)
+    ob = _revolute_data(noise)
+    exact = oracle.cached_revolute_log_z(TARGETS, ob, *noise)
+    bank = ParticleBank(types=(REVOLUTE,), n_particles=2000, noise=noise, proposal="adapted")
+    states, _ = bank.run_replicates(jax.random.PRNGKey(5), TARGETS, ob, 6)
+    est = evidence_from_replicates(bank, states)
+    min_ess = np.asarray(states.types[0].min_ess, float)
+    assert np.all(min_ess < bank.reliable_ess * bank.n_particles)  # the old rule's flag
+    assert np.all(min_ess >= 5.0), min_ess  # RELIABLE_IS_ESS
+    assert abs(est.log_z[0] - exact) < 4 * est.se[0], (est.log_z[0], exact, est.se[0])
+    assert not np.any(bank.unreliable(states)) and not est.unreliable[0]
+    assert "unreliable" not in evidence_table(est)
