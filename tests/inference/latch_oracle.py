@@ -74,67 +74,37 @@ def defensive_kde_is(
     m: int = 2048,
     n_particles: int = 1024,
     mix: float = 0.8,
+    rounds: int = 3,
 ):
     """log p(o | kind) by importance sampling with a defensive kernel-density proposal.
 
-    q = ``mix`` · KDE + (1 − ``mix``) · prior: the KDE is a Gaussian mixture on the
-    weighted ``particles`` (P, d) (e.g. a particle bank's θ cloud, at most 2000 centres
-    drawn by weight; Scott's bandwidth from their weighted SD per parameter), wrapped on
-    the full-period angles (its density sums the ±1-period images), the prior uniform on
-    the type's box. Each of the ``m`` draws gets one fresh unbiased fixed-θ filter
-    likelihood p̂(o | θ) (``n_particles``); Ẑ = mean p(θ) p̂ / q is unbiased for *any*
-    proposal with q > 0 where p > 0 (the prior component guarantees it, and bounds the
-    weights by p/q ≤ 1/(1 − mix)).
+    q = ``mix`` · KDE + (1 − ``mix``) · prior: the KDE is a Gaussian mixture on weighted
+    centres (at most 2000, drawn by weight; Scott's bandwidth from their weighted SD and
+    effective number per parameter), wrapped on the full-period angles (its density sums
+    the ±1-period images), the prior uniform on the type's box. Each of the ``m`` draws
+    gets one fresh unbiased fixed-θ filter likelihood p̂(o | θ) (``n_particles``);
+    Ẑ = mean p(θ) p̂ / q is unbiased for *any* proposal with q > 0 where p > 0 (the prior
+    component guarantees it, and bounds the weights by p/q ≤ 1/(1 − mix)).
+
+    Round 1 centres the KDE on ``particles`` (P, d) with ``weights`` (e.g. a particle bank's
+    θ cloud); each later round refits it on the previous round's weighted draws (adaptive
+    importance sampling: the proposal of a round depends only on earlier rounds, so each
+    round's estimate is unbiased given it). The estimate is the last round's. Measured
+    (latch-1 on latch-1 data, a 4000-particle bootstrap bank collapsed onto 2 distinct θ
+    off the posterior mode), 2048 draws a round: ESS 5.9, 85, 471 in rounds 1–3, log Ẑ
+    17.21 ± 0.41 after one round, 17.575 ± 0.040 after three, against the prior-draw IS²
+    reference 17.584 ± 0.023 (``tests/inference/test_latch_oracle.py``).
 
     Returns:
-        dict: ``log_z``, ``log_z_se`` (delta method), ``ess`` (1/Σ w̄², of m), ``m``.
+        dict: ``log_z``, ``log_z_se`` (delta method), ``ess`` (1/Σ w̄², of m), ``m``, and
+        ``ess_rounds`` (each round's ESS).
     """
     from mechppl.models.collapsed import param_specs
 
     lo, hi = prior_box(kind)
-    d = len(lo)
     per = np.array([s.period if s.period is not None else 0.0 for s in param_specs(kind)])
     rng = np.random.default_rng(seed)
-    w = np.asarray(weights, float)
-    w = w / w.sum()
-    th = np.asarray(particles, float)
-    if len(w) > 2000:  # the kernel centres: 2000 draws by weight (q is whatever they give)
-        keep = rng.choice(len(w), size=2000, p=w)
-        th, w = th[keep], np.full(2000, 1 / 2000)
-    mean = w @ th
-    sd = np.sqrt(w @ (th - mean) ** 2)
-    n_eff = 1.0 / np.sum(w**2)
-    bw = np.maximum(sd * n_eff ** (-1.0 / (d + 4)), 1e-4 * (hi - lo))
-    # draw
-    from_kde = rng.random(m) < mix
-    idx = rng.choice(len(w), size=m, p=w)
-    draw = np.where(
-        from_kde[:, None],
-        th[idx] + bw * rng.standard_normal((m, d)),
-        lo + (hi - lo) * rng.random((m, d)),
-    )
-    draw = np.where(per > 0, lo + np.mod(draw - lo, np.where(per > 0, per, 1.0)), draw)
-    inside = np.all((draw >= lo) & (draw <= hi), axis=1)
     log_prior = -np.sum(np.log(hi - lo))
-
-    # q density: KDE (images for the periodic parameters) + prior, chunked over draws
-    def kde_log(x):
-        out = np.empty(len(x))
-        for a in range(0, len(x), 256):
-            dx = x[a : a + 256, None, :] - th[None]  # (b, P, d)
-            lk = np.zeros(dx.shape[:2])
-            for j in range(d):
-                z = dx[..., j]
-                if per[j] > 0:
-                    img = np.stack([z - per[j], z, z + per[j]], -1)
-                    lk += logsumexp_np(-0.5 * (img / bw[j]) ** 2, -1)
-                else:
-                    lk += -0.5 * (z / bw[j]) ** 2
-                lk -= 0.5 * np.log(2 * np.pi) + np.log(bw[j])
-            out[a : a + 256] = logsumexp_np(lk + np.log(w)[None], -1)
-        return out
-
-    log_q = np.logaddexp(np.log(mix) + kde_log(draw), np.log1p(-mix) + log_prior)
     f = jax.jit(
         lambda ks, ts: jax.lax.map(
             lambda kt: fixed_theta_log_lik(
@@ -144,20 +114,67 @@ def defensive_kde_is(
             batch_size=128,
         )
     )
-    ll = np.asarray(
-        f(jax.random.split(jax.random.PRNGKey(seed + 1), m), jnp.asarray(np.clip(draw, lo, hi))),
-        float,
-    )
-    lw = np.where(inside & np.isfinite(ll), ll + log_prior - log_q, -np.inf)
-    mx = lw.max()
-    r = np.exp(lw - mx)
-    wn = r / r.sum()
+    th, w = np.asarray(particles, float), np.asarray(weights, float)
+    ess_rounds = []
+    for rnd in range(int(rounds)):
+        draw, log_q = _defensive_kde_draws(th, w, m, rng, lo, hi, per, mix, log_prior)
+        inside = np.all((draw >= lo) & (draw <= hi), axis=1)
+        keys = jax.random.split(jax.random.PRNGKey(seed + 1 + 7919 * rnd), m)
+        ll = np.asarray(f(keys, jnp.asarray(np.clip(draw, lo, hi))), float)
+        lw = np.where(inside & np.isfinite(ll), ll + log_prior - log_q, -np.inf)
+        mx = lw.max()
+        r = np.exp(lw - mx)
+        wn = r / r.sum()
+        ess_rounds.append(float(1.0 / np.sum(wn**2)))
+        th, w = draw[wn > 0], wn[wn > 0]
     return {
         "log_z": float(np.log(r.mean()) + mx),
         "log_z_se": float(r.std() / r.mean() / np.sqrt(m)),
-        "ess": float(1.0 / np.sum(wn**2)),
+        "ess": ess_rounds[-1],
         "m": int(m),
+        "ess_rounds": ess_rounds,
     }
+
+
+def _defensive_kde_draws(th, w, m, rng, lo, hi, per, mix, log_prior):
+    """m draws from mix · KDE(th, w) + (1 − mix) · prior and their log q."""
+    d = len(lo)
+    w = w / w.sum()
+    if len(w) > 2000:  # the kernel centres: 2000 draws by weight (q is whatever they give)
+        keep = rng.choice(len(w), size=2000, p=w)
+        th, w = th[keep], np.full(2000, 1 / 2000)
+    # duplicates (a resampled cloud) are one centre each, their weights summed, so the
+    # effective number (hence the bandwidth) counts distinct values
+    th, inv = np.unique(th, axis=0, return_inverse=True)
+    w = np.bincount(inv.ravel(), weights=w, minlength=len(th))
+    mean = w @ th
+    sd = np.sqrt(w @ (th - mean) ** 2)
+    n_eff = 1.0 / np.sum(w**2)
+    bw = np.maximum(sd * n_eff ** (-1.0 / (d + 4)), 1e-4 * (hi - lo))
+    from_kde = rng.random(m) < mix
+    idx = rng.choice(len(w), size=m, p=w)
+    draw = np.where(
+        from_kde[:, None],
+        th[idx] + bw * rng.standard_normal((m, d)),
+        lo + (hi - lo) * rng.random((m, d)),
+    )
+    draw = np.where(per > 0, lo + np.mod(draw - lo, np.where(per > 0, per, 1.0)), draw)
+
+    # q density: KDE (images for the periodic parameters) + prior, chunked over draws
+    out = np.empty(m)
+    for a in range(0, m, 256):
+        dx = draw[a : a + 256, None, :] - th[None]  # (b, P, d)
+        lk = np.zeros(dx.shape[:2])
+        for j in range(d):
+            z = dx[..., j]
+            if per[j] > 0:
+                img = np.stack([z - per[j], z, z + per[j]], -1)
+                lk += logsumexp_np(-0.5 * (img / bw[j]) ** 2, -1)
+            else:
+                lk += -0.5 * (z / bw[j]) ** 2
+            lk -= 0.5 * np.log(2 * np.pi) + np.log(bw[j])
+        out[a : a + 256] = logsumexp_np(lk + np.log(w)[None], -1)
+    return draw, np.logaddexp(np.log(mix) + out, np.log1p(-mix) + log_prior)
 
 
 def logsumexp_np(a, axis):
