@@ -8,10 +8,12 @@ fixed, revolute, prismatic, latch-1, latch-2, all in one bank. References: for t
 closed-form types the NumPy/SciPy quadrature oracles of ``tests/inference/smc_oracles.py``
 (closed forms, a periodic trapezoid in φ, the wrapped-transition Fourier series on a
 two-level (r, α₀) grid — written independently of the package); for the latches an
-importance sampler with a defensive kernel-density proposal (80 % KDE of the float64
-bootstrap bank's θ cloud at the largest size run, 20 % prior; one fresh fixed-θ filter
-likelihood per draw; ``tests/inference/latch_oracle.py``), unbiased for any proposal, its
-ESS stated.
+importance sampler with a defensive kernel-density proposal (80 % KDE, 20 % prior; the
+first round's KDE on the float64 bootstrap bank's θ cloud at the largest size run, two
+more rounds each refitted on the previous round's weighted draws; one fresh fixed-θ
+filter likelihood per draw; ``tests/inference/latch_oracle.py``), unbiased for any
+proposal, its ESS stated. ``--refs-only`` computes them from the saved clouds (cached in
+``<json>.refs.json``).
 
 Held-out data (not the tests'): a small revolute r = 0.07 m (σ_trans/r = 1.4 at the
 chapter-5 noise: the wrapped transition matters), a prismatic φ = 1.1, and
@@ -113,6 +115,11 @@ def main(argv=None):
     ap.add_argument("--is-draws", type=int, default=2048)
     ap.add_argument("--json", default=None)
     ap.add_argument("--resume", action="store_true", help="skip what --json already has")
+    ap.add_argument(
+        "--refs-only",
+        action="store_true",
+        help="run no bank: compute (and cache) the latch references from the saved clouds",
+    )
     args = ap.parse_args(argv)
     sizes = [int(v) for v in args.sizes.split(",")]
     t_start = time.perf_counter()
@@ -152,7 +159,7 @@ def main(argv=None):
         key=lambda p: (p[2], len(p[3]) < len(TYPES), (p[0], p[1]) != ("bootstrap", "float64"))
     )
     for cfg, dtype, n, types in plan:
-        if (cfg, dtype, n, len(types)) in done:
+        if (cfg, dtype, n, len(types)) in done or args.refs_only:
             continue
         prop, rj = CONFIGS[cfg]
         bank = ParticleBank(
@@ -203,9 +210,19 @@ def main(argv=None):
                 arrs[f"{a}|{b}|theta"], arrs[f"{a}|{b}|w"] = th, wt
             if arrs:
                 np.savez(out.with_suffix(".clouds.npz"), **arrs)
+    # the latch references, cached beside --json (they are the slow part of a resumed run)
+    rc = out.with_suffix(".refs.json") if out is not None else None
+    cached = json.loads(rc.read_text()) if rc is not None and rc.exists() else {}
     for (name, t), (th, w) in sorted(clouds.items()):
         t0 = time.perf_counter()
-        r = defensive_kde_is(t, TARGETS, data[name], FILTER, th, w, seed=77, m=args.is_draws)
+        k = f"{name}|{t}"
+        if k in cached and cached[k]["m"] == args.is_draws:
+            r = cached[k]
+        else:
+            r = defensive_kde_is(t, TARGETS, data[name], FILTER, th, w, seed=77, m=args.is_draws)
+            cached[k] = r
+            if rc is not None:
+                rc.write_text(json.dumps(cached, indent=1))
         refs[name, t] = (r["log_z"], r["log_z_se"], "defensive-KDE IS", r["ess"])
         print(f"reference {name} {t}: {r} ({time.perf_counter() - t0:.0f} s)", flush=True)
     for row in rows:
@@ -222,7 +239,7 @@ def main(argv=None):
     print()
     print(summary_table(rows))
     print(f"total {time.perf_counter() - t_start:.0f} s")
-    if args.json:
+    if args.json and not args.refs_only:  # (refs-only may run beside a bank run)
         Path(args.json).write_text(json.dumps({"rows": rows, "argv": sys.argv[1:]}, indent=1))
 
 

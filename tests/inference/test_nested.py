@@ -84,10 +84,11 @@ def test_three_routes_agree_on_the_issue_revolute():
 @pytest.mark.slow
 def test_nested_latch_against_the_importance_sampling_reference_and_the_bank():
     """Latches: nested sampling on the fixed-θ filter (1024 particles, common random
-    numbers, 2 keys) against the IS² reference (``latch_oracle.py``, 17.58 ± 0.02) and a
-    20,000-particle bank (8 replicates). Measured (2026-12-17, one key, n_live 50): 17.15
-    at 1024 particles, 13.70 at 256 — a rough likelihood field biases log Z low, so the
-    particle count matters more than n_live (docs/analysis.md)."""
+    numbers, the default 4 keys) against the IS² reference (``latch_oracle.py``,
+    17.58 ± 0.02; prior draws, ESS 769 here) and a 20,000-particle bank (8 replicates).
+    Measured (2026-12-17, one key, n_live 50): 17.15 at 1024 particles, 13.70 at 256 — a
+    rough likelihood field biases log Z low, so the particle count matters more than
+    n_live (docs/analysis.md)."""
     from latch_oracle import NOISE as LNOISE
     from latch_oracle import REFERENCE, latch_data
     from latch_oracle import TARGETS as LTARGETS
