@@ -26,10 +26,13 @@ script prints the fraction of rows outside and not flagged (``ParticleBank.unrel
 any replicate) and the fraction flagged among rows inside.
 
     python examples/evidence_audit.py --sizes 1000,10000,100000 --reps 4 \\
-        [--big 1000000] [--json docs/figures/evidence_audit.json [--resume]]
+        [--big 1000000 [--big-worlds revolute] [--big-reps 2]] \\
+        [--json docs/figures/evidence_audit.json [--resume] [--refs-only]]
 
 ``--big`` adds the closed-form types alone (bootstrap and adapted, both dtypes) at that
-size. Prints a markdown table for docs/smc.md.
+size, on the worlds ``--big-worlds`` names (prefixes; default all) with ``--big-reps``
+replicates. Prints a markdown table for docs/smc.md and the summary of flags against
+errors.
 """
 
 from __future__ import annotations
@@ -110,6 +113,12 @@ def main(argv=None):
     ap.add_argument("--sizes", default="1000,10000")
     ap.add_argument("--reps", type=int, default=4)
     ap.add_argument("--big", type=int, default=0)
+    ap.add_argument(
+        "--big-worlds",
+        default="",
+        help="comma list of world-name prefixes for --big (default: all)",
+    )
+    ap.add_argument("--big-reps", type=int, default=0, help="replicates at --big (default --reps)")
     ap.add_argument("--dtypes", default="float32,float64")
     ap.add_argument("--configs", default=",".join(CONFIGS))
     ap.add_argument("--is-draws", type=int, default=2048)
@@ -121,7 +130,7 @@ def main(argv=None):
         help="run no bank: compute (and cache) the latch references from the saved clouds",
     )
     args = ap.parse_args(argv)
-    sizes = [int(v) for v in args.sizes.split(",")]
+    sizes = [int(v) for v in args.sizes.split(",") if v]
     t_start = time.perf_counter()
     data = {}
     for w, (name, mech) in enumerate(worlds().items()):
@@ -172,8 +181,13 @@ def main(argv=None):
             history=len(TARGETS),
         )
         t0 = time.perf_counter()
+        big = n == args.big and types == SIMPLE
+        pre = [v for v in args.big_worlds.split(",") if v]
+        reps = (args.big_reps or args.reps) if big else args.reps
         for w, (name, obs) in enumerate(data.items()):
-            states = run_bank(bank, jax.random.PRNGKey(1000 + w), obs, args.reps)
+            if big and pre and not any(name.startswith(v) for v in pre):
+                continue
+            states = run_bank(bank, jax.random.PRNGKey(1000 + w), obs, reps)
             pooled, se, flags, min_ess, acc, jit = summarise(bank, states)
             if cfg == "bootstrap" and dtype == "float64" and types == TYPES:  # largest so far
                 for h, t in enumerate(types):
@@ -192,7 +206,7 @@ def main(argv=None):
                         "dtype": dtype,
                         "n": n,
                         "bank_types": len(types),
-                        "reps": args.reps,
+                        "reps": reps,
                         "log_z": float(pooled[h]),
                         "se": float(se[h]),
                         "flagged": bool(flags[:, h].any()),
@@ -298,6 +312,18 @@ def summary_table(rows):
             f"| {k[0]} | {k[1]} | {k[2]:.0e} | {len(sel)} | {bad} | {fe} / {fj} of {len(ins)} "
             f"| {of} |"
         )
+    ins = [r for r in rows if not r["outside"]]
+    fj = sum(r["flagged"] and r["jittered"] for r in ins)
+    fe = sum(r["flagged"] and not r["jittered"] for r in ins)
+    bad = sum(r["outside"] and not r["flagged"] for r in rows)
+    out += [
+        "",
+        f"All: {len(rows)} rows; outside 4 se and not flagged {bad} "
+        f"({bad / max(len(rows), 1):.1%}); flagged while inside {fe + fj} of {len(ins)} "
+        f"({(fe + fj) / max(len(ins), 1):.1%}: {fe} by the ESS rule, {fj} jittered); "
+        f"flagged while inside, jittered rows aside: {fe} of {len(ins) - fj} "
+        f"({fe / max(len(ins) - fj, 1):.1%})",
+    ]
     out += ["", "Rows outside 4 se:", ""]
     out += ["| world | type | config | dtype | n | log Ẑ − ref ± se | min ESS | flagged |"]
     out += ["|---|---|---|---|---|---|---|---|"]
