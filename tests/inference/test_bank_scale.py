@@ -1,10 +1,11 @@
-"""The float32 bootstrap bank at 10⁶ (default suite) and 4·10⁶ (slow) particles (docs/smc.md "Resampling at
-scale"): on data where the type fits poorly — prismatic on revolute data, thesis-ch5 filter
-noise σ_trans/σ_obs = 0.10/0.01 m, 8 pushes, every step resamples — the pooled log Ẑ of
-8 replicates is within max(4 se, 0.5 nats) of the adapted bank's value (exact for
-prismatic, ``docs/smc.md``; checked here against the quadrature oracle too), and at most 2
-replicates lie more than 3 nats above it. With the float32 CDF resampler every one of the 8
-replicates at 10⁶ was 4.2–8.4 nats above (pooled +7.28 ± 0.37 nats) on this data."""
+"""The float32 bootstrap bank at 10⁶ (default suite) and 4·10⁶ (slow) particles (docs/smc.md
+"Resampling at scale"): on data where the type fits poorly — prismatic on revolute data,
+thesis-ch5 filter noise σ_trans/σ_obs = 0.10/0.01 m, 8 pushes, every step resamples — the
+pooled log Ẑ of 8 replicates is within max(4 se, 0.5 nats) of the adapted bank's value
+(exact for prismatic, ``docs/smc.md``; checked here against the quadrature oracle too),
+and at most 2 replicates lie more than 3 nats above it. With the float32 CDF resampler
+every one of the 8 replicates at 10⁶ was 4.2–8.4 nats above (pooled +7.28 ± 0.37 nats) on
+this data."""
 
 import jax
 import numpy as np
