@@ -110,10 +110,12 @@ def test_pushes_suggested_extrapolates_the_log_odds():
 
 
 class _Bank:
-    """What ``evidence_from_replicates`` reads of a bank: names and the type prior."""
+    """What ``evidence_from_replicates`` reads of a bank: names, the type prior and what
+    ``rejuvenation`` does per type (none here)."""
 
     def __init__(self, h):
         self.hypothesis_names = tuple(f"t{i}" for i in range(h))
+        self.rejuvenation_moves = ("none",) * h
         self._lp = np.full(h, -math.log(h))
 
     def log_type_prior(self):
