@@ -52,6 +52,7 @@ the zero-weight guarantee but not the precision.
 from __future__ import annotations
 
 import difflib
+import functools
 from collections.abc import Callable
 
 import jax
@@ -186,6 +187,13 @@ def _sorted_search(weights, u):
 
 
 # ------------------------------------------------------------------------------ schemes
+#: each scheme compiled once per (n, M, dtype): called eagerly (tests, notebooks), the
+#: fixed-point arithmetic is some 40 small ops, each dispatched on its own; inside a jitted
+#: filter step the jit is inlined
+_jit_n = functools.partial(jax.jit, static_argnames="n")
+
+
+@_jit_n
 def systematic_from_uniform(u0, weights, n: int):
     """Systematic resampling from a given uniform ``u0`` in [0, 1) (exposed for tests);
     ``u0`` is taken to 24 bits (its fixed-point position within the stratum)."""
@@ -196,6 +204,7 @@ def systematic_from_uniform(u0, weights, n: int):
     return _grid_search(weights, n, jnp.clip(u, 0, _MASK))
 
 
+@_jit_n
 def systematic(key, weights, n: int):
     """Systematic resampling: strata share one uniform draw."""
     if not _exact(weights, n):
@@ -204,6 +213,7 @@ def systematic(key, weights, n: int):
     return _grid_search(weights, n, _uniform_units(key, ()))
 
 
+@_jit_n
 def stratified(key, weights, n: int):
     """Stratified resampling: one independent uniform in each stratum [k/n, (k+1)/n)."""
     if not _exact(weights, n):
@@ -212,6 +222,7 @@ def stratified(key, weights, n: int):
     return _grid_search(weights, n, _uniform_units(key, (n,)))
 
 
+@_jit_n
 def multinomial(key, weights, n: int):
     """Multinomial resampling: n iid categorical draws (in draw order, not sorted).
 
@@ -228,6 +239,7 @@ def multinomial(key, weights, n: int):
     return _lex_search(high, low, k, _uniform_units(k_u, (n,)))
 
 
+@_jit_n
 def residual(key, weights, n: int):
     """Residual resampling: ``floor(n w)`` copies, the remainder multinomial on residuals.
 

@@ -296,6 +296,7 @@ def test_latch_jitter_under_mh_is_flagged_and_its_bias_measured():
     print("jitter shift", msg)
 
 
+@pytest.mark.slow  # 26 s on 2 cores: the default suite is at its budget
 def test_adapted_revolute_on_door_data_is_exact_and_not_flagged():
     """The flag calibrated (issue #26 item 5): the adapted revolute on door data
     (table-3.3/revolute-1, chapter-5 noise, 2000 particles, 6 runs) is importance sampling
