@@ -10,7 +10,7 @@ temporary folder, as a user runs them.
 ``tests/snapshot/values.json``; ``tests/test_snapshot.py`` (slow) collects again and
 compares, bit for bit (floats as their hexadecimal form; arrays also by the SHA-256 of
 their bytes). Keys that hold time, dates, versions, paths or host details are left out
-(:data:`SKIP`): they change between runs without the numbers changing.
+(:data:`SKIP_WORDS`): they change between runs without the numbers changing.
 
 Taken on one machine: XLA CPU results are deterministic for one build of jax/jaxlib on
 one host, but another CPU (other vector units) or another jaxlib may round differently,
@@ -37,12 +37,22 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 VALUES = HERE / "values.json"
 
-#: key fragments of values that are not results (time, host, provenance)
-SKIP = re.compile(
-    r"(time|seconds|wall|elapsed|date|version|path|host|machine|platform|created|_s$|eta|"
-    r"argv|command|cwd|load|file|folder|out$|git|python|jax$|jaxlib|numpy$|numpyro$)",
-    re.I,
+#: words of keys whose values are not results (time, host, provenance): a key is left out
+#: when one of its ``_``/``-``/``.``-separated words is one of these, or it ends in ``_s``
+SKIP_WORDS = frozenset(
+    "time times seconds wall elapsed eta date version versions path paths host machine "
+    "platform created argv command cwd load file files folder git python jax jaxlib numpy "
+    "numpyro out".split()
 )
+
+
+def _skip(key: str) -> bool:
+    k = key.lower()
+    return k.endswith("_s") or any(w in SKIP_WORDS for w in re.split(r"[_\-. ]", k))
+
+
+#: data variables of results.nc that are timings, not results
+TIMING = re.compile(r"(time|seconds|wall|elapsed)", re.I)
 #: the small size of every study (argparse keeps the last value of an option)
 SMALL_STUDY = {
     "thesis-3.5": ["--trials", "1", "--steps", "2", "--k", "1"],
@@ -67,7 +77,7 @@ def _flatten(obj, prefix="") -> dict:
     out = {}
     if isinstance(obj, dict):
         for k, v in obj.items():
-            if SKIP.search(str(k)):
+            if _skip(str(k)):
                 continue
             out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
     elif isinstance(obj, list):
@@ -97,7 +107,11 @@ def _netcdf(path: Path) -> dict:
 
     with xr.open_dataset(path) as ds:
         ds = ds.load()
-        out = {f"var.{k}": _array(v.values) for k, v in ds.data_vars.items()}
+        out = {
+            f"var.{k}": _array(v.values)
+            for k, v in ds.data_vars.items()
+            if not TIMING.search(str(k))
+        }
         out.update({f"coord.{k}": _array(v.values) for k, v in ds.coords.items()})
     return out
 
@@ -168,7 +182,8 @@ def _identifier_tour() -> dict:
 
 
 def collect(parts=None, progress=None) -> dict:
-    """The snapshot: {part: {name: value}} (``parts``: a subset of the part names)."""
+    """The snapshot: {part: {name: value}} for the parts of :data:`PARTS` (``parts``: a
+    subset; ``identify`` also collects ``simulate``, whose logs it reads)."""
     snap = {}
     with tempfile.TemporaryDirectory(prefix="mechppl-snapshot-") as tmp:
         cwd = Path(tmp)
@@ -218,16 +233,16 @@ def collect(parts=None, progress=None) -> dict:
             ]:
                 note(f"identify {label}")
                 out = _cli([*argv, "--json", "--quiet"], cwd)
-                snap[f"identify {label}"] = _flatten(json.loads(out))
+                snap.setdefault("identify", {})[label] = _flatten(json.loads(out))
         for name, small in SMALL_STUDY.items():
             if want(name):
                 note(f"study {name}")
-                snap[f"study {name}"] = _study(["study", name, *small], cwd, f"s-{name}")
+                snap[name] = _study(["study", name, *small], cwd, f"s-{name}")
         for name in ("thesis-3.5.toml", "thesis-3.6.toml", "thesis-5.4.toml"):
             if want(name):
                 note(f"study {name}")
                 cfg = _shrunk_config(name, cwd)
-                snap[f"study {name}"] = _study(["study", str(cfg)], cwd, f"c-{name}")
+                snap[name] = _study(["study", str(cfg)], cwd, f"c-{name}")
         if want("identifier"):
             note("identifier tour")
             snap["identifier"] = _identifier_tour()
