@@ -127,7 +127,11 @@ def _poisson_upper(lam, alpha=1e-3):
     return int(poisson.isf(alpha, lam))
 
 
-@pytest.mark.parametrize("name", SCHEMES)
+@pytest.mark.parametrize(
+    "name",
+    # the default scheme by default; the other three (2-4 s each) in the slow set
+    [n if n == "systematic" else pytest.param(n, marks=pytest.mark.slow) for n in SCHEMES],
+)
 def test_tiny_weights_not_revived_at_1e5(name):
     # the float32 CDF picked about 0.5 near-dead particles per systematic call (29 of
     # 64 calls), 13 in 32 here; the right expectation is n Σ w_dead ≈ 5e-7 per call
