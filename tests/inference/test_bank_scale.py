@@ -1,4 +1,4 @@
-"""The float32 bootstrap bank at 10⁶ and 4·10⁶ particles (slow) (docs/smc.md
+"""The float32 bootstrap bank at 10⁶ (default suite) and 4·10⁶ (slow) particles (docs/smc.md
 "Resampling at scale"): on data where the type fits poorly — prismatic on revolute data,
 thesis-ch5 filter noise σ_trans/σ_obs = 0.10/0.01 m, 8 pushes, every step resamples — the
 pooled log Ẑ of 8 replicates is within max(4 se, 0.5 nats) of the adapted bank's value
@@ -63,8 +63,9 @@ def _check(lz, ref):
     assert np.count_nonzero(lz - ref > 3.0) <= 2, lz - ref
 
 
-@pytest.mark.slow  # 16-18 s on 2 cores, with the default suite at its 5-minute budget
 def test_float32_bootstrap_evidence_unbiased_at_1e6(data):
+    # in the default suite: 10⁶ is where a user goes when the error bars are too wide
+    # (16-18 s on 2 cores); 4·10⁶ below is slow
     # measured 2026-12-20: pooled −0.66 ± 0.37 nats, replicates −2.9 … +0.5 (old: +7.28)
     obs, ref = data
     _check(_replicates(obs, 1_000_000, 8, 100 + SEED), ref)
