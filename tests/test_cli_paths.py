@@ -16,12 +16,13 @@ import contextlib
 import io
 import os
 import shutil
-import stat
 from pathlib import Path
 
 import pytest
+from fs_state import tree_state
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from studies.test_config_study import SMALL as SMALL_STUDY
 
 from mechppl.cli import main
 
@@ -91,21 +92,6 @@ def paths(tree, monkeypatch):
     mp.setattr("mechppl.identify.make_filter", started)
     mp.chdir(root)
     return root
-
-
-def _state(root):
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = os.path.join(dirpath, name)
-            s = os.lstat(p)
-            if stat.S_ISLNK(s.st_mode):
-                out[p] = ("link", os.readlink(p), s.st_ino)
-            elif stat.S_ISREG(s.st_mode):
-                out[p] = ("file", Path(p).read_bytes(), s.st_ino, s.st_nlink)
-            else:
-                out[p] = ("dir", s.st_ino)
-    return out
 
 
 # --- the paths and the independent rule ----------------------------------------------------
@@ -178,14 +164,14 @@ def _run(argv):
 
 
 def _check(root, argv, refuse: bool):
-    before = _state(root)
+    before = tree_state(root)
     rc, err = _run(argv)
     if refuse:
         assert rc == 2, (argv, rc, err)
         assert err.startswith("mechppl: error: ") and err.count("\n") == 1, (argv, err)
     else:
         assert rc == "started", (argv, rc, err)
-    assert _state(root) == before, argv
+    assert tree_state(root) == before, argv
 
 
 # --- the tests -----------------------------------------------------------------------------
@@ -304,11 +290,11 @@ def test_item1_a_link_to_a_device_survives_every_output_option(standin, capsys, 
     """The defect: the link was followed for the check, then replaced by the rename."""
     ext = {"--json": ".json", "--plot": ".png", "--log": ".csv"}[option]
     (standin / f"out{ext}").symlink_to(standin / "fakedev" / "stdout")
-    before = _state(standin)
+    before = tree_state(standin)
     rc = main([*SIM, option, f"out{ext}"])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("mechppl: error: ") and err.count("\n") == 1, err
-    assert _state(standin) == before
+    assert tree_state(standin) == before
 
 
 def test_item1_dev_stdout_points_at_dash_and_dash_prints_json(standin, capsys):
@@ -333,12 +319,12 @@ def test_item2_identify_never_overwrites_its_log(tmp_path, monkeypatch, capsys, 
     monkeypatch.chdir(tmp_path)
     write_log("door.json", RobotLog([[0.1, 0.0]], [[0.1, 0.0]]))
     os.link("door.json", "hard.json")
-    before = _state(tmp_path)
+    before = tree_state(tmp_path)
     path = str(tmp_path / "door.json") if spelling == "ABS" else spelling
     rc = main(["identify", "door.json", "--json", path, "--no-plot", "--particles", "10"])
     err = capsys.readouterr().err
     assert rc == 2 and "the input LOG and --json name the same file" in err, err
-    assert _state(tmp_path) == before
+    assert tree_state(tmp_path) == before
 
 
 @pytest.fixture
@@ -373,11 +359,11 @@ def test_item4_a_thesis_study_refuses_a_folder_of_another_run(tmp_path, capsys, 
     out.mkdir()  # a folder as an earlier mechppl left it: the outputs, no lock file
     for name in ("results.nc", "summary.json", "table.md"):
         (out / name).write_text(f"the learned run's {name}\n")
-    before = _state(tmp_path)
+    before = tree_state(tmp_path)
     rc = main(["study", "thesis-3.6", "--noise", "thesis-ch3-effective", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "is not empty and holds no run of this study" in err, err
-    assert _state(tmp_path) == before and recorder == []
+    assert tree_state(tmp_path) == before and recorder == []
     for name in ("results.nc", "summary.json", "table.md"):
         (out / name).unlink()
     from mechppl.io import own_folder
@@ -385,11 +371,11 @@ def test_item4_a_thesis_study_refuses_a_folder_of_another_run(tmp_path, capsys, 
     ident = thesis.check_run_out.identity("thesis-3.6", out=out, noise="learned")
     with own_folder(out, ident):  # what run_study does around a run
         (out / "table.md").write_text("the learned run's table\n")
-    before = _state(tmp_path)
+    before = tree_state(tmp_path)
     rc = main(["study", "thesis-3.6", "--noise", "thesis-ch3-effective", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "holds another run" in err and "noise 'learned' there" in err, err
-    assert _state(tmp_path) == before and recorder == []
+    assert tree_state(tmp_path) == before and recorder == []
     # the same run again is that folder's own: it may rewrite it (the same numbers)
     assert main(["study", "thesis-3.6", "--noise", "learned", "--out", str(out), "--quiet"]) == 0
     assert len(recorder) == 1
@@ -598,30 +584,6 @@ def test_item9_the_eta_leaves_out_the_compile():
     assert bar.n == 768 and rate == pytest.approx(1280.0, rel=1e-6)
     eta = (bar.total - bar.n) / rate
     assert eta == pytest.approx((10_000 - 768) / 1280.0)  # 7.2 s, not 1.3 h
-
-
-SMALL_STUDY = """\
-strategies = ["random"]
-
-[study]
-name = "small"
-
-[hypotheses]
-instances = ["table-3.2/fixed", "table-3.2/prismatic"]
-
-[filter]
-kind = "grid"
-resolution = 0.05
-
-[truth]
-instances = ["table-3.2/fixed", "table-3.2/prismatic"]
-
-[run]
-trials = 5
-steps = 4
-batch_trials = 2
-seed = 3
-"""
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ import os
 import stat
 
 import pytest
+from fs_state import tree_state
 
 from mechppl.io import (
     OutputPathError,
@@ -63,22 +64,6 @@ def test_atomic_write_leaves_nothing_on_failure_and_follows_umask(tmp_path):
 # tmp is made a pseudo file system by monkeypatching mechppl.io.PSEUDO_FS.
 
 
-def _state(root):
-    """Every entry under ``root`` (links not followed): kind, link target or bytes, inode."""
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = os.path.join(dirpath, name)
-            st = os.lstat(p)
-            if stat.S_ISLNK(st.st_mode):
-                out[p] = ("link", os.readlink(p), st.st_ino)
-            elif stat.S_ISREG(st.st_mode):
-                out[p] = ("file", open(p, "rb").read(), st.st_ino)
-            else:
-                out[p] = ("other", stat.S_IFMT(st.st_mode), st.st_ino)
-    return out
-
-
 @pytest.fixture
 def standin(tmp_path, monkeypatch):
     """tmp/fakedev/stdout (a stand-in for a device under a pseudo file system) and
@@ -94,25 +79,25 @@ def standin(tmp_path, monkeypatch):
 
 
 def test_a_link_into_a_pseudo_file_system_is_refused_and_survives(standin):
-    before = _state(standin)
+    before = tree_state(standin)
     for p in (standin / "stdout", standin / "fakedev" / "stdout", standin / "fakedev" / "x"):
         with pytest.raises(OutputPathError, match="pseudo file system"):
             check_output_file(p, "--json")
     with pytest.raises(OutputPathError):  # the writer itself refuses the link, too
         with atomic_write(standin / "stdout") as tmp:
             tmp.write_text("{}")
-    assert _state(standin) == before
+    assert tree_state(standin) == before
 
 
 def test_a_link_to_a_regular_file_is_refused_not_replaced(tmp_path):
     (tmp_path / "data.json").write_text("mine")
     (tmp_path / "out.json").symlink_to("data.json")
-    before = _state(tmp_path)
+    before = tree_state(tmp_path)
     with pytest.raises(OutputPathError, match="symbolic link"):
         check_output_file(tmp_path / "out.json", "--json")
     with pytest.raises(OutputPathError, match="symbolic link"):
         write_text(tmp_path / "out.json", "{}")
-    assert _state(tmp_path) == before
+    assert tree_state(tmp_path) == before
 
 
 def test_the_temporary_file_goes_to_the_resolved_folder(tmp_path):

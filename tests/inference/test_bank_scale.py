@@ -11,25 +11,12 @@ import jax
 import numpy as np
 import pytest
 import smc_oracles as oracle  # noqa: E402  (tests/inference is on sys.path under pytest)
+from test_bank_float32 import NOISE, SO, ST, T8  # noqa: E402  (the same 8 pushes and noise)
 
 from mechppl.inference.evidence import pooled_log_evidence
 from mechppl.inference.smc import ParticleBank
-from mechppl.models import PRISMATIC, World, get_instance, get_noise
+from mechppl.models import PRISMATIC, World, get_instance
 
-NOISE = get_noise("thesis-ch5")  # filter σ_trans 0.10 m, σ_obs 0.01 m; world 0.025 / 0.01
-ST, SO = NOISE.filter
-T8 = np.array(
-    [
-        [0.12, 0.0],
-        [0.12, -0.12],
-        [0.0, -0.12],
-        [-0.12, 0.12],
-        [0.0, 0.12],
-        [0.12, 0.12],
-        [-0.12, 0.0],
-        [0.0, 0.0],
-    ]
-)
 SEED = 11  # held out: not test_bank_float32's seed 7 (where the old resampler was fine)
 
 
