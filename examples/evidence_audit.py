@@ -119,6 +119,22 @@ def main(argv=None):
         help="comma list of world-name prefixes for --big (default: all)",
     )
     ap.add_argument("--big-reps", type=int, default=0, help="replicates at --big (default --reps)")
+    ap.add_argument(
+        "--big-configs", default="bootstrap,adapted", help="configurations at --big (comma list)"
+    )
+    ap.add_argument(
+        "--big-types",
+        default="simple",
+        choices=("simple", "all"),
+        help="types at --big: the closed-form four (default) or all six",
+    )
+    ap.add_argument(
+        "--key-base",
+        type=int,
+        default=1000,
+        help="bank keys key-base + world index (1000: the run in docs/smc.md; "
+        "another base re-runs the audit on fresh bank randomness, the references kept)",
+    )
     ap.add_argument("--dtypes", default="float32,float64")
     ap.add_argument("--configs", default=",".join(CONFIGS))
     ap.add_argument("--is-draws", type=int, default=2048)
@@ -157,11 +173,12 @@ def main(argv=None):
         for d in args.dtypes.split(",")
         for c in args.configs.split(",")
     ]
+    big_types = SIMPLE if args.big_types == "simple" else TYPES
     if args.big:
         plan += [
-            (c, d, args.big, SIMPLE)
+            (c, d, args.big, big_types)
             for d in args.dtypes.split(",")
-            for c in ("bootstrap", "adapted")
+            for c in args.big_configs.split(",")
         ]
     # the float64 bootstrap bank first at each size: its θ cloud is the latches' proposal
     plan.sort(
@@ -181,13 +198,13 @@ def main(argv=None):
             history=len(TARGETS),
         )
         t0 = time.perf_counter()
-        big = n == args.big and types == SIMPLE
+        big = n == args.big and types == big_types
         pre = [v for v in args.big_worlds.split(",") if v]
         reps = (args.big_reps or args.reps) if big else args.reps
         for w, (name, obs) in enumerate(data.items()):
             if big and pre and not any(name.startswith(v) for v in pre):
                 continue
-            states = run_bank(bank, jax.random.PRNGKey(1000 + w), obs, reps)
+            states = run_bank(bank, jax.random.PRNGKey(args.key_base + w), obs, reps)
             pooled, se, flags, min_ess, acc, jit = summarise(bank, states)
             if cfg == "bootstrap" and dtype == "float64" and types == TYPES:  # largest so far
                 for h, t in enumerate(types):

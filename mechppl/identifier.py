@@ -181,6 +181,7 @@ def filter_config(filt) -> dict:
             "proposal": filt.proposal,
             "rejuvenation": filt.rejuvenation,
             "history": filt.history,
+            "reliable_ess": filt.reliable_ess,
         }
     elif isinstance(filt, GridFilter):
         cfg = {
@@ -226,6 +227,7 @@ def filter_from_config(cfg: dict):
     import warnings as _w
 
     from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
+    from mechppl.inference.smc import RELIABLE_ESS
     from mechppl.models import Mechanism, get_type
 
     if not isinstance(cfg, dict):
@@ -257,6 +259,7 @@ def filter_from_config(cfg: dict):
                 proposal=_str(cfg.get("proposal", "bootstrap"), "proposal"),
                 rejuvenation=_rejuvenation_from(cfg.get("rejuvenation")),
                 history=_history_from(cfg.get("history", 16)),
+                reliable_ess=_float(cfg.get("reliable_ess", RELIABLE_ESS), "reliable_ess"),
             )
         if kind == "grid":
             hyps = cfg.get("hypotheses")

@@ -85,6 +85,7 @@ def make_filter(
     proposal: str = "bootstrap",
     rejuvenation: str | None = None,
     history: int = 16,
+    reliable_ess: float | None = None,
 ):
     """The filter ``identify`` runs, from plain options.
 
@@ -101,6 +102,8 @@ def make_filter(
             filter and ``mechppl identify`` use :data:`DEFAULT_PROPOSAL` /
             :data:`DEFAULT_REJUVENATION` (adapted, none: on the documented logs the tightest
             error bars that two seeds agree on; docs/logs.md).
+        reliable_ess: the bank's flag floor, in particles (default the bank's own, 20:
+            ``ParticleBank.reliable_ess``; docs/smc.md, "Evidence audit").
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
@@ -125,6 +128,7 @@ def make_filter(
             proposal=proposal,
             rejuvenation=rejuvenation,
             history=int(history),
+            **({} if reliable_ess is None else {"reliable_ess": reliable_ess}),
         )
     if filter == "grid":
         from mechppl.inference import GridFilter
@@ -1373,6 +1377,14 @@ def add_identify_parser(sub) -> None:
         "tightest honest error bars on the documented logs, docs/logs.md)",
     )
     p.add_argument(
+        "--reliable-ess",
+        type=float,
+        default=None,
+        metavar="N",
+        help="flag a type's evidence unreliable when its reweighting ESS fell below N "
+        "particles (default 20, calibrated in docs/smc.md; 0 turns the ESS rule off)",
+    )
+    p.add_argument(
         "--rejuvenation",
         choices=("none", "mh", "jitter"),
         default=None,
@@ -1429,6 +1441,7 @@ def prepare_identify(args):
             ("--replicates", args.replicates),
             ("--proposal", args.proposal),
             ("--rejuvenation", args.rejuvenation),
+            ("--reliable-ess", args.reliable_ess),
         ):
             if v is not None:
                 raise ValueError(f"{flag} needs --filter particle (got --filter {args.filter})")
@@ -1468,6 +1481,7 @@ def prepare_identify(args):
         hypotheses=args.hypotheses or "table-3.3",
         proposal=args.proposal or DEFAULT_PROPOSAL,
         rejuvenation=rejuv,
+        reliable_ess=args.reliable_ess,
     )
     log = read_log(args.log)  # last: the cheap checks first, then the file's content
     if args.filter == "particle" and rejuv == "mh":  # its likelihood covers the whole log

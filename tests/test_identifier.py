@@ -21,7 +21,9 @@ from hypothesis import strategies as st
 import mechppl as mp
 from mechppl.identifier import FORMAT, filter_config, filter_from_config
 
-OPTS = {"types": ("free", "revolute"), "n_particles": 100}
+#: a floor of 1 particle: at 100 the default (20) flags every bootstrap run at the
+#: chapter-5 noise, and these tests are of the identifier, not of the flag's calibration
+OPTS = {"types": ("free", "revolute"), "n_particles": 100, "reliable_ess": 1}
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -105,8 +107,9 @@ class _Check:
 
 
 def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch):
-    """No compile, nothing stubbed in the bank: the identifier's own state with the
-    revolute cloud's smallest reweighting ESS set to 0.5 of 100 particles (a collapse) —
+    """No compile, nothing stubbed in the bank: the identifier's own state with every
+    cloud's smallest reweighting ESS set to n, then the revolute cloud's to 0.5 of 100
+    particles (a collapse) —
     ``ParticleBank.unreliable`` flags it in the table, the flags and the verdict; and with
     the model-quality check replaced by a passing one and by a flagged one (the sinusoid
     of test_identify: χ² = 0.8 on 64 dof, PIT p = 4.3e-12) the claim follows identify's
@@ -117,7 +120,11 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     import mechppl.identify as mi
 
     ident = run["ident"]
-    st = ident._state
+    # every cloud healthy to begin with (a 100-particle run's ESS sits below the default
+    # floor of 20 at the chapter-5 noise): the smallest reweighting ESS set to n
+    full = [tp._replace(min_ess=jnp.asarray(100.0, tp.min_ess.dtype)) for tp in ident._state.types]
+    st = ident._state._replace(types=tuple(full))
+    monkeypatch.setattr(ident, "_state", st)
     good = _Check(10.0, 2 * ident.n_steps, 0.5, 0.5)
     monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
     s = ident.summary(check=True)

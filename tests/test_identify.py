@@ -26,7 +26,12 @@ from mechppl.logs import COLUMNS, RobotLog, parse_csv, read_log
 
 # the bootstrap bank: make_filter's default, so identify() calls below share its compiles
 SMALL = ["--types", "free,revolute", "--particles", "100", "--replicates", "2"]
-SMALL += ["--proposal", "bootstrap"]
+# at 100 particles the flag's default floor (20 particles, docs/smc.md "Evidence audit")
+# fires on every run — the bootstrap's ESS at the chapter-5 noise is about 1 % of n — so
+# these tests of the verdict's plumbing use a floor of 1 particle (1 % of 100)
+SMALL += ["--proposal", "bootstrap", "--reliable-ess", "1"]
+#: make_filter's options for the same bank (shared compiles)
+SMALL_FILTER = {"types": ("free", "revolute"), "n_particles": 100, "reliable_ess": 1}
 TARGETS = "0.12,0;0.06,0;0.12,0;0.12,-0.12;0.06,-0.06;0.12,-0.12;0,-0.12;0,-0.06"
 
 
@@ -125,7 +130,7 @@ def test_no_hypothesis_explains_a_log_far_from_every_type(door):
     log = read_log(door["log"])
     ob = log.observations.copy()
     ob[1:] = 1.0
-    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    filt = make_filter("particle", **SMALL_FILTER)
     with pytest.warns(UserWarning, match="no hypothesis explains"):
         ident = identify(
             RobotLog(log.targets, ob, None, "far.csv"), filt, replicates=2, check_top=0
@@ -137,7 +142,7 @@ def test_no_hypothesis_explains_a_log_far_from_every_type(door):
 # ----------------------------------------------------- what a user reads (the report)
 def _door_ident(door, seed=1, **kw):
     """identify() on the fixture's log with the fixture's filter (its compiles reused)."""
-    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    filt = make_filter("particle", **SMALL_FILTER)
     return identify(read_log(door["log"]), filt, replicates=2, seed=seed, **kw)
 
 
@@ -196,8 +201,8 @@ def test_collapsed_replicate_in_the_batched_state_is_marked(door, monkeypatch):
         mi, "run_log", lambda *a, **kw: _collapse_free_in_replicate_0(real(*a, **kw), ess["v"])
     )
     ident = _door_ident(door, check_top=1)
-    # the threshold is reliable_ess · n = 0.01 · 100 = 1 particle, strict: not flagged
-    assert ident.filt.reliable_ess * ident.filt.n_particles == pytest.approx(1.0)
+    # the threshold is the filter's reliable_ess = 1 particle (SMALL_FILTER), strict
+    assert ident.filt.type_floors()[0] == pytest.approx(1.0)
     assert list(ident.unreliable) == [False, False]
     ess["v"] = 0.5  # below it: the weights on about one particle
     ident = _door_ident(door, check_top=1)
@@ -231,7 +236,7 @@ def test_a_sinusoid_log_is_not_identified(door, monkeypatch):
     s = np.arange(1, 33)
     ob = np.stack([0.01 * s, 0.05 * np.sin(s / 5)], 1)
     prev = np.vstack([[0.0, 0.0], ob[:-1]])
-    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    filt = make_filter("particle", **SMALL_FILTER)
     ident = identify(
         RobotLog(prev + 2 * (ob - prev), ob, None, "sinusoid"),
         filt,
@@ -253,7 +258,7 @@ def test_one_row_revolute_log_keeps_its_map_inside_its_hdi(door):
     nothing claimed at p < 0.95."""
     log = read_log(door["log"])
     one = RobotLog(log.targets[:1], log.observations[:1], None, "one-row")
-    filt = make_filter("particle", types=("free", "revolute"), n_particles=100)
+    filt = make_filter("particle", **SMALL_FILTER)
     ident = identify(one, filt, replicates=2, seed=1, check_top=1)
     rev = next(e for e in ident.estimates if e.type == "revolute")
     a = rev.summary["alpha0"]
@@ -301,7 +306,7 @@ def test_figure_shows_the_reports_verdict_and_one_colour_per_type(door):
 @pytest.mark.slow  # a bootstrap bank of its own (one more compile)
 def test_collapsed_replicates_are_marked_unreliable_unstubbed(door):
     """No stub: a poorly fitting type (prismatic on the door's log) with a bootstrap bank
-    of 500 particles collapses (reweighting ESS below reliable_ess · n = 5) in some
+    of 500 particles collapses (reweighting ESS below reliable_ess = 20 particles) in some
     replicate; the report marks it and the JSON says so per type."""
     rc, out, err = _run(
         ["identify", str(door["log"]), "--types", "free,prismatic", "--particles", "500"]

@@ -102,12 +102,31 @@ REJUVENATIONS: tuple = (None, "mh", "jitter")
 #: below it the likelihood measures rounding rather than the mechanism (issue #8).
 MIN_SIGMA = 1e-6
 
-#: The θ-weight ESS below which importance sampling over θ (an adapted closed-form type
-#: that never resampled) is flagged unreliable, in particles (``ParticleBank.unreliable``).
-#: Its increments are exact functions of θ, so its error bar holds while a few θ carry the
-#: weight (measured: adapted revolute, ESS 3–13 of 1000, within 1 se); below 5 the estimate
-#: rests on one or two θ (``docs/smc.md``, "Evidence audit").
+#: The θ-weight ESS below which importance sampling over θ (an adapted closed-form type:
+#: weights from the prior, or from the last resample-move) is flagged unreliable, in
+#: particles (``ParticleBank.unreliable``). Its increments are exact functions of θ, so its
+#: error bar holds while a few θ carry the weight (measured: adapted revolute, ESS 3–13 of
+#: 1000, within 1 se); below 5 the estimate rests on one or two θ (``docs/smc.md``,
+#: "Evidence audit").
 RELIABLE_IS_ESS = 5.0
+
+#: The default ``ParticleBank.reliable_ess``: the reweighting ESS, in particles (not a
+#: fraction of n), below which a resampling filter's estimate is flagged unreliable. In the
+#: evidence audit every row outside 4 se had an ESS of at most 19.4 at every size from 10³
+#: to 10⁶ (the count of particles carrying the estimate matters, not its share of n); the
+#: former 1 % of n let an ESS-14 row at 10³ through and flagged ESS-500 rows at 10⁵ that
+#: were within 1 se (``docs/smc.md``, "Evidence audit").
+RELIABLE_ESS = 20.0
+
+#: Under ``proposal="adapted", rejuvenation="mh"`` a closed-form type resamples (then
+#: moves θ by MH) only when its θ weights' ESS falls below this many particles (or below
+#: ``ess_threshold · n`` if that is smaller), not at ``ess_threshold · n``: its weights
+#: are importance weights with exact increments, and resample-move tracks a posterior that
+#: narrows step by step but cannot follow one push that is a surprise of tens of nats,
+#: where the prior's draws can (measured: prismatic on the audit's revolute world,
+#: 10³ particles, −66 ± 0.9 nats when resampling at n/2, −0.03 ± 0.03 at this trigger;
+#: ``docs/smc.md``).
+ADAPTED_MH_ESS = 20.0
 
 
 class TypeParticles(NamedTuple):
@@ -248,9 +267,11 @@ class ParticleBank:
         n_predictive: particles per type in the one-step predictive that action selection
             uses (:meth:`predictive`; default 1000, at most ``n_particles``).
         reliable_ess: a type's evidence is flagged *unreliable* when the ESS after some
-            update's reweighting fell below ``reliable_ess · n`` (default 0.01): its
-            error bar is then not to be trusted (:meth:`unreliable`, shown by
-            :func:`~mechppl.inference.evidence.evidence_table`).
+            update's reweighting fell below ``reliable_ess`` **particles** (default
+            :data:`RELIABLE_ESS` = 20, whatever n; 0 turns the ESS rule off): its error
+            bar is then not to be trusted (:meth:`unreliable`, shown by
+            :func:`~mechppl.inference.evidence.evidence_table`). (It was a fraction of n,
+            0.01, before the evidence audit; a value in (0, 1) is refused.)
     """
 
     types: tuple[MechanismType, ...] = DEFAULT_TYPES
@@ -268,7 +289,7 @@ class ParticleBank:
     mh_moves: int = 2
     jitter_shrink: float = 0.98
     history: int = 16
-    reliable_ess: float = 0.01
+    reliable_ess: float = RELIABLE_ESS
     n_predictive: int = 1000
 
     #: action selection uses :meth:`predictive` (particles moved once per action) rather
@@ -362,8 +383,17 @@ class ParticleBank:
             raise ValueError(f"jitter_shrink must be in (0, 1); got {self.jitter_shrink!r}")
         object.__setattr__(self, "jitter_shrink", a)
         r = float(self.reliable_ess)
-        if not math.isfinite(r) or not 0.0 <= r <= 1.0:
-            raise ValueError(f"reliable_ess must be in [0, 1]; got {self.reliable_ess!r}")
+        if not math.isfinite(r) or r < 0.0:
+            raise ValueError(
+                "reliable_ess must be a non-negative number of particles; got "
+                f"{self.reliable_ess!r}"
+            )
+        if 0.0 < r < 1.0:
+            raise ValueError(
+                f"reliable_ess is a number of particles (default {RELIABLE_ESS:g}), not a "
+                f"fraction of n_particles; got {self.reliable_ess!r} (an ESS is at least 1, "
+                "so this would never flag: give 0 to turn the ESS rule off)"
+            )
         object.__setattr__(self, "reliable_ess", r)
 
     # ----------------------------------------------------------- protocol attrs
@@ -465,23 +495,36 @@ class ParticleBank:
         """
         m = np.stack([np.asarray(tp.min_ess, dtype=float) for tp in state.types], axis=-1)
         prop = np.stack([np.asarray(tp.n_proposed) for tp in state.types], axis=-1)
-        res = np.stack([np.asarray(tp.n_resampled) for tp in state.types], axis=-1)
         dead = np.isneginf(np.asarray(self.log_evidence(state), dtype=float))
         if dead.shape != m.shape:
             dead = np.moveaxis(dead, 0, -1)
+        return self.flags_from(m, prop > 0) & ~dead
+
+    def flags_from(self, min_ess, moved) -> np.ndarray:
+        """The :meth:`unreliable` rule on recorded diagnostics: ``min_ess`` (..., H) the
+        smallest reweighting ESS of each type, ``moved`` (..., H) bool whether its
+        rejuvenation ran; (..., H) bool (dead types not excluded here)."""
         jittered = np.asarray([mv == "jitter" for mv in self.rejuvenation_moves])
-        is_type = np.asarray(
-            [self.proposal == "adapted" and has_marginal(k) for k in self.types]
-        ) & (res == 0)
-        floor = np.where(is_type, self.reliable_floor(True), self.reliable_floor(False))
-        return ((m < floor) | (jittered & (prop > 0))) & ~dead
+        return (np.asarray(min_ess, float) < self.type_floors()) | (
+            jittered & np.asarray(moved, bool)
+        )
+
+    def type_floors(self) -> np.ndarray:
+        """Each type's :meth:`reliable_floor` (H,) [particles]: the importance floor for the
+        adapted closed-form types, the resampling floor for the rest."""
+        return np.asarray(
+            [
+                self.reliable_floor(self.proposal == "adapted" and has_marginal(k))
+                for k in self.types
+            ]
+        )
 
     def reliable_floor(self, importance: bool = False) -> float:
         """The ESS (in particles) below which a type's estimate is flagged unreliable:
-        ``reliable_ess · n`` for a resampling filter; for importance sampling over θ (an
-        adapted closed-form type that never resampled: exact increments, so only the θ
-        weights can degenerate) at most :data:`RELIABLE_IS_ESS` particles."""
-        floor = self.reliable_ess * self.n_particles
+        ``reliable_ess`` for a resampling filter; for importance sampling over θ (an
+        adapted closed-form type: exact increments, so only its θ weights — from the prior,
+        or from the last resample-move — can degenerate) at most :data:`RELIABLE_IS_ESS`."""
+        floor = self.reliable_ess
         return min(floor, RELIABLE_IS_ESS) if importance else floor
 
     @property
@@ -972,11 +1015,14 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
         # across steps for these types), so resampling alone would only duplicate θ
         # values and never create new ones: importance sampling over θ from the prior is
         # the better estimator here (measured in docs/smc.md: exact to 0.004 nats where
-        # resampling was 2-4 nats off). With rejuvenation="mh" the θ weights' ESS
-        # triggers resampling followed by exact MH moves on θ (resample-move), while the
-        # MH target covers every step so far (t ≤ history)
+        # resampling was 2-4 nats off). With rejuvenation="mh" a degenerate θ weight
+        # (ESS below ADAPTED_MH_ESS particles) triggers resampling followed by exact MH
+        # moves on θ (resample-move), while the MH target covers every step so far
+        # (t ≤ history); not at ess_threshold · n, where resample-move lost a surprising
+        # push's mass (docs/smc.md)
         if bank.rejuvenation == "mh" and kind.n_params > 0:
-            do_res = do_res & (state.t <= bank.history)
+            trigger = min(ADAPTED_MH_ESS, bank.ess_threshold * n)
+            do_res = (tp.ess < trigger) & (state.t <= bank.history)
         else:
             do_res = jnp.zeros((), bool)
 

@@ -384,7 +384,10 @@ def summarise_ch5(bank, truths, world_index, results, timing, *, config) -> dict
     for strategy, res in results.items():
         est = res["estimated_type"]
         err = res["actuation_error_cm"]
-        flags = res["min_ess"] < bank.reliable_ess * bank.n_particles  # (R, H)
+        # the bank's own rule (ParticleBank.unreliable) on the recorded ESS; a latch under
+        # rejuvenation counts as jittered (conservative: the run does not record whether
+        # it resampled, and the bootstrap resamples within a push or two)
+        flags = bank.flags_from(res["min_ess"], bank.rejuvenation is not None)  # (R, H)
         dead = ~np.isfinite(res["log_evidence"][:, -1])
         flags = flags & ~dead
         per_type = {}

@@ -197,11 +197,11 @@ def test_rejuvenation_moves_are_named_and_jitter_is_flagged():
     w = World(Mechanism(PRISMATIC, (0.4,)), noise=Noise(0.025, 0.01))
     ob = np.asarray(w.run(jax.random.PRNGKey(1), TARGETS[:4]).observations)
     bank = ParticleBank(
-        types=(PRISMATIC,), n_particles=400, noise=noise, rejuvenation="jitter", reliable_ess=1e-3
+        types=(PRISMATIC,), n_particles=400, noise=noise, rejuvenation="jitter", reliable_ess=0
     )
     states, _ = bank.run(jax.random.PRNGKey(2), TARGETS[:4], ob)
     assert int(states.types[0].n_proposed) > 0  # it was jittered
-    # the ESS alone would not flag it (a floor of 0.4 particles)
+    # the ESS alone would not flag it (the ESS rule off)
     assert float(states.types[0].min_ess) >= bank.reliable_floor()
     est = evidence_from_replicates(bank, states)
     assert est.moves == ("jitter",) and est.unreliable[0]
@@ -233,18 +233,21 @@ def _adapted_runs(rejuvenations, n, reps):
     return noise, ob, runs
 
 
-@pytest.mark.slow  # one adapted+MH compile, ~35 s under load; default cover: the next test
 def test_adapted_bank_runs_mh_and_keeps_the_exact_evidence_and_posterior():
-    """In the adapted bank the θ weights' ESS triggers resample + exact MH on θ (500
-    particles, 4 runs): MH runs (acceptance finite, in (0.05, 0.9); it was NaN in every
-    row before), the evidence stays within 4 se (+0.02) of the exact quadrature and the
-    posterior mean of φ within 4 se of the exact one (a periodic NumPy grid)."""
-    noise, ob, runs = _adapted_runs(("mh",), 500, 4)
+    """In the adapted bank a degenerate θ weight (ESS below ``ADAPTED_MH_ESS`` = 20
+    particles) triggers resample + exact MH on θ (150 particles, 6 runs, where importance
+    sampling alone ends at a θ-weight ESS of 6–8): MH runs in every run (acceptance finite,
+    in (0.05, 0.9); it was NaN in every row before issue #26), the cloud ends with an ESS
+    above 50 of 150 (measured 85–94), the evidence stays within 4 se (+0.02) of the exact
+    quadrature, not flagged, and the posterior mean of φ within 4 se of the exact one (a
+    periodic NumPy grid)."""
+    noise, ob, runs = _adapted_runs(("mh",), 150, 6)
     exact = oracle.prismatic_log_z(TARGETS, ob, *noise)
     mean_ref, _, _ = _prismatic_posterior(TARGETS, ob, *noise)
     bank, st = runs["mh"]
     assert bank.rejuvenation_moves == ("mh",)
     assert np.all(np.asarray(st.types[0].n_resampled) > 0)
+    assert np.all(np.asarray(st.types[0].ess) > 50), st.types[0].ess
     acc = bank.acceptance(st)[:, 0]
     assert np.all(np.isfinite(acc)) and 0.05 < acc.mean() < 0.9, acc
     est = evidence_from_replicates(bank, st)
@@ -262,15 +265,77 @@ def test_adapted_bank_runs_mh_and_keeps_the_exact_evidence_and_posterior():
 
 @pytest.mark.slow
 def test_adapted_bank_mh_keeps_more_of_the_cloud_than_importance_sampling():
-    """1000 particles, 6 runs: the smallest θ-weight ESS over the run is more than twice
-    the importance sampler's (measured 94 vs 39), both within 4 se of the exact log Z."""
-    noise, ob, runs = _adapted_runs((None, "mh"), 1000, 6)
+    """150 particles, 6 runs: the θ-weight ESS at the end of the run is more than five
+    times the importance sampler's (measured 85–94 against 6–8), both within 4 se of the
+    exact log Z."""
+    noise, ob, runs = _adapted_runs((None, "mh"), 150, 6)
     exact = oracle.prismatic_log_z(TARGETS, ob, *noise)
-    min_ess = {rj: float(np.min(np.asarray(s.types[0].min_ess))) for rj, (_, s) in runs.items()}
-    assert min_ess["mh"] > 2 * min_ess[None], min_ess
+    final = {rj: float(np.min(np.asarray(s.types[0].ess))) for rj, (_, s) in runs.items()}
+    assert final["mh"] > 5 * final[None], final
     for rj, (bk, st) in runs.items():
         est = evidence_from_replicates(bk, st)
         assert abs(est.log_z[0] - exact) < 4 * est.se[0] + 0.02, (rj, est.log_z[0], exact)
+
+
+def test_adapted_mh_follows_a_surprising_push():
+    """Prismatic on revolute data (table-3.2/revolute through ``World`` at the chapter-5
+    noise, seed 5, the issue-#11 pushes; 1000 particles, 8 runs): one push is a surprise
+    of tens of nats for every line through the origin. Importance sampling over θ from the
+    prior follows it; resample-move at ESS < n/2 (the trigger before issue #26's audit)
+    had collapsed the θ cloud onto the early pushes' fit and read −13.64 ± 0.61 nats,
+    flagged (on table-3.3/revolute-1: −0.50 ± 0.14, not flagged). With the trigger at a
+    degenerate θ weight (``ADAPTED_MH_ESS``) the estimate is within 4 se (+0.02) of the
+    quadrature (measured −0.09 ± 0.04) and not flagged."""
+    from mechppl.inference.smc import ADAPTED_MH_ESS
+
+    noise = Noise(0.10, 0.01)
+    w = World(get_instance("table-3.2/revolute"), noise=noise)
+    ob = np.asarray(w.run(jax.random.PRNGKey(5), TARGETS).observations)
+    exact = oracle.prismatic_log_z(TARGETS, ob, *noise)
+    bank = ParticleBank(
+        types=(PRISMATIC,),
+        n_particles=1000,
+        noise=noise,
+        proposal="adapted",
+        rejuvenation="mh",
+        history=8,
+    )
+    states, _ = bank.run_replicates(jax.random.PRNGKey(4), TARGETS, ob, 8)
+    est = evidence_from_replicates(bank, states)
+    assert abs(est.log_z[0] - exact) < 4 * est.se[0] + 0.02, (est.log_z[0], exact, est.se[0])
+    assert not est.unreliable[0]
+    # the θ weights are importance weights until they degenerate: no run resampled above
+    # the trigger
+    res = np.asarray(states.types[0].n_resampled)
+    assert np.all((res == 0) | (np.asarray(states.types[0].min_ess) < ADAPTED_MH_ESS))
+
+
+def test_reliable_ess_is_a_particle_count():
+    """The flag's ESS floor is a number of particles, whatever n (the evidence audit of
+    ``docs/smc.md``: every row outside 4 se had an ESS ≤ 19.4 at 10³–10⁶): a resampling
+    type at ESS 15 of 1000 is flagged (1 % of n, the former floor, let that row through),
+    at 500 of 10⁵ it is not (the former floor flagged it); the adapted closed-form types
+    keep the importance floor of 5; a fraction is refused with the units in the message."""
+    from mechppl.inference.smc import RELIABLE_ESS, RELIABLE_IS_ESS
+
+    assert RELIABLE_ESS == 20.0
+    for n, ess, flagged in ((1000, 15.0, True), (100_000, 500.0, False), (10, 19.0, True)):
+        bank = ParticleBank(types=(PRISMATIC, LATCH1), n_particles=n)
+        got = bank.flags_from(np.array([ess, ess]), np.array([False, False]))
+        assert list(got) == [flagged, flagged], (n, ess)
+    bank = ParticleBank(types=(FREE, PRISMATIC, LATCH1), n_particles=1000, proposal="adapted")
+    np.testing.assert_array_equal(bank.type_floors(), [RELIABLE_IS_ESS, RELIABLE_IS_ESS, 20.0])
+    assert list(bank.flags_from(np.array([6.0, 4.0, 19.0]), np.zeros(3, bool))) == [
+        False,
+        True,
+        True,
+    ]
+    off = ParticleBank(types=(FREE, PRISMATIC, LATCH1), n_particles=1000, reliable_ess=0)
+    assert not off.flags_from(np.ones(3), np.zeros(3, bool)).any()
+    with pytest.raises(ValueError, match="number of particles"):
+        ParticleBank(reliable_ess=0.01)
+    with pytest.raises(ValueError, match="non-negative"):
+        ParticleBank(reliable_ess=-1)
 
 
 @pytest.mark.slow
@@ -311,7 +376,7 @@ def test_adapted_revolute_on_door_data_is_exact_and_not_flagged():
     states, _ = bank.run_replicates(jax.random.PRNGKey(5), TARGETS, ob, 6)
     est = evidence_from_replicates(bank, states)
     min_ess = np.asarray(states.types[0].min_ess, float)
-    assert np.all(min_ess < bank.reliable_ess * bank.n_particles)  # the old rule's flag
+    assert np.all(min_ess < 0.01 * bank.n_particles)  # the pre-audit rule (1 % of n) flagged it
     assert np.all(min_ess >= 5.0), min_ess  # RELIABLE_IS_ESS
     assert abs(est.log_z[0] - exact) < 4 * est.se[0], (est.log_z[0], exact, est.se[0])
     assert not np.any(bank.unreliable(states)) and not est.unreliable[0]
