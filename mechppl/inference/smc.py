@@ -255,11 +255,13 @@ class ParticleBank:
             prismatic and revolute, ``mh_moves`` random-walk Metropolis–Hastings moves
             on (θ, x_t) whose target is the filter's own (past configurations integrated
             out exactly, :func:`~mechppl.inference.marginal.step_log_lik`), so it leaves
-            the posterior invariant; for types without that factorisation (the latches)
-            it falls back to ``"jitter"``. ``"jitter"``: Liu–West kernel shrinkage
-            θ' = θ̄ + a(θ − θ̄) + √(1 − a²) s ε (a = ``jitter_shrink``, s the cloud's SD),
-            which keeps the cloud's mean and variance but targets a model whose θ
-            diffuses: biased, measured in ``docs/smc.md``.
+            the posterior invariant; for types without that factorisation (the latches),
+            and for every type under a non-Gaussian observation model (the disc: the
+            closed form is the Gaussian's), it falls back to ``"jitter"``. ``"jitter"``:
+            Liu–West kernel shrinkage θ' = θ̄ + a(θ − θ̄) + √(1 − a²) s ε
+            (a = ``jitter_shrink``, s the cloud's SD), which keeps the cloud's mean and
+            variance but targets a model whose θ diffuses: biased, measured in
+            ``docs/smc.md``.
         mh_moves: MH moves per rejuvenation (default 2).
         jitter_shrink: Liu–West shrinkage a in (0, 1) (default 0.98).
         history: the most steps the MH move's likelihood covers (default 16); a run with
@@ -533,13 +535,13 @@ class ParticleBank:
         ``"mh"`` (exact: random-walk MH on θ whose target is the filter's own posterior,
         :func:`~mechppl.inference.marginal.step_log_lik`) or ``"jitter"`` (Liu–West
         shrinkage, biased; what ``rejuvenation="mh"`` falls back to for types without a
-        closed-form per-step likelihood, the latches; such a type is flagged
-        :meth:`unreliable` once jittered)."""
+        closed-form per-step likelihood — the latches, and every type under the disc
+        observation model; such a type is flagged :meth:`unreliable` once jittered)."""
         out = []
         for kind in self.types:
             if self.rejuvenation is None or kind.n_params == 0:
                 out.append("none")
-            elif self.rejuvenation == "mh" and has_marginal(kind):
+            elif self.rejuvenation == "mh" and _exact_mh(self, kind):
                 out.append("mh")
             else:
                 out.append("jitter")
@@ -992,9 +994,16 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
     )
 
 
+def _exact_mh(bank: ParticleBank, kind: MechanismType) -> bool:
+    """Whether ``rejuvenation="mh"`` has an exact move for ``kind``: its target needs the
+    closed-form per-step likelihood, written for the Gaussian observation model only (with
+    another model, e.g. the disc, the type is jittered and flagged, as the latches are)."""
+    return has_marginal(kind) and isinstance(bank.observation, Gaussian)
+
+
 def _rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState, w_before):
     kind = bank.types[h]
-    if bank.rejuvenation == "mh" and has_marginal(kind):
+    if bank.rejuvenation == "mh" and _exact_mh(bank, kind):
         return _mh_rejuvenate(bank, h, key, tp, state)
     th = _jitter(bank, h, key, tp.theta, w_before)
     n = bank.n_particles

@@ -381,3 +381,35 @@ def test_adapted_revolute_on_door_data_is_exact_and_not_flagged():
     assert abs(est.log_z[0] - exact) < 4 * est.se[0], (est.log_z[0], exact, est.se[0])
     assert not np.any(bank.unreliable(states)) and not est.unreliable[0]
     assert "unreliable" not in evidence_table(est)
+
+
+def test_mh_under_the_disc_observation_model_is_jitter_and_flagged():
+    """The exact MH move's target is the Gaussian closed form (``step_log_lik``): under the
+    disc model its history term was the Gaussian's and its last step the disc's — a mixed
+    target, named "mh" and never flagged (measured: prismatic on drawer data, disc radius
+    0.03 m, 2·10⁴ particles × 8, 37.019 ± 0.006 against 37.080 ± 0.010 without moves, 5 se
+    low). Now ``rejuvenation="mh"`` jitters such a type, names it so and flags it, as for
+    the latches; the Gaussian bank keeps its exact move."""
+    from mechppl.models.base import Mechanism
+    from mechppl.models.observation import Disc
+
+    bank = ParticleBank(
+        types=(FREE, PRISMATIC, REVOLUTE),
+        n_particles=300,
+        noise=Noise(0.05, 0.03),
+        observation=Disc(0.03),
+        rejuvenation="mh",
+        history=8,
+    )
+    assert bank.rejuvenation_moves == ("none", "jitter", "jitter")
+    gauss = ParticleBank(types=(FREE, PRISMATIC, REVOLUTE), n_particles=10, rejuvenation="mh")
+    assert gauss.rejuvenation_moves == ("none", "mh", "mh")
+    w = World(Mechanism(PRISMATIC, (0.4,)), noise=Noise(0.02, 0.005))
+    ob = np.asarray(w.run(jax.random.PRNGKey(1), TARGETS).observations)
+    st, _ = bank.run(jax.random.PRNGKey(2), TARGETS, ob)
+    moved = np.asarray([int(tp.n_proposed) for tp in st.types]) > 0
+    assert moved[1] and moved[2]
+    assert list(bank.unreliable(st)[1:]) == [True, True]
+    est = evidence_from_replicates(bank, st)
+    assert est.moves == ("none", "jitter", "jitter")
+    assert "rejuvenated by Liu–West jitter" in evidence_table(est)
