@@ -366,6 +366,7 @@ _THESIS_OPTIONS = {
     "sigma_obs": ("--sigma-obs", None),
     "sigma_trans": ("--sigma-trans", None),
     "world_sigma_obs": ("--world-sigma-obs", None),
+    "world_sigma_trans": ("--world-sigma-trans", None),
 }
 
 
@@ -377,6 +378,7 @@ def _thesis_folder(args) -> str:
         ("obs", args.sigma_obs),
         ("trans", args.sigma_trans),
         ("world-obs", args.world_sigma_obs),
+        ("world-trans", args.world_sigma_trans),
     ):
         if v is not None:
             parts.append(f"{flag}{v:g}")
@@ -485,6 +487,7 @@ def _prepare_ch5_study(args):
         ("--sigma-obs", args.sigma_obs),
         ("--sigma-trans", args.sigma_trans),
         ("--world-sigma-obs", args.world_sigma_obs),
+        ("--world-sigma-trans", args.world_sigma_trans),
         ("--dask", args.dask),
         ("--world", args.world),
     ):
@@ -589,6 +592,7 @@ def _prepare_study(args):
         sigma_obs=args.sigma_obs,
         sigma_trans=args.sigma_trans,
         world_sigma_obs=args.world_sigma_obs,
+        world_sigma_trans=args.world_sigma_trans,
     )
     for f in files:  # an old folder in the way of a file would fail only at the end
         _check_file(str(out / f), "--out")
@@ -601,6 +605,7 @@ def _prepare_study(args):
         sigma_obs=args.sigma_obs,
         sigma_trans=args.sigma_trans,
         world_sigma_obs=args.world_sigma_obs,
+        world_sigma_trans=args.world_sigma_trans,
     )
     from mechppl.studies.thesis import check_run_out
 
@@ -797,6 +802,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("--sigma-obs", "the filter's observation noise", False),
         ("--sigma-trans", "the filter's transition noise", False),
         ("--world-sigma-obs", "the simulated world's observation noise", True),
+        ("--world-sigma-trans", "the simulated world's transition noise", True),
     ):
         p.add_argument(
             flag,

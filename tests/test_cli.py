@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -313,6 +314,19 @@ def test_study_noise_options_reach_run_study(tmp_path, recorder):
         None,
     )
     assert kw2["noise"] == "thesis-ch3" and kw2["sigma_obs"] == 0.055
+    assert kw["world_sigma_trans"] is None and kw2["world_sigma_trans"] is None
+
+
+def test_study_world_sigma_trans_reaches_run_study_and_names_the_folder(
+    tmp_path, recorder, monkeypatch
+):
+    """``--world-sigma-trans`` (``run_study`` took it, the CLI did not): it reaches the
+    study and the default folder names it, as ``--world-sigma-obs`` does."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["study", "thesis-3.5", "--world-sigma-trans", "0.01"]) == 0
+    ((_, kw),) = recorder
+    assert kw["world_sigma_trans"] == 0.01 and kw["world_sigma_obs"] is None
+    assert Path(kw["out"]).name == "study-thesis-3.5-thesis-ch3-world-trans0.01"
 
 
 @pytest.mark.parametrize(
@@ -325,6 +339,7 @@ def test_study_noise_options_reach_run_study(tmp_path, recorder):
         (["--sigma-obs", "nan"], "--sigma-obs"),
         (["--sigma-trans", "11"], "--sigma-trans"),
         (["--world-sigma-obs", "-1"], "--world-sigma-obs"),
+        (["--world-sigma-trans", "-1"], "--world-sigma-trans"),
     ],
 )
 def test_study_noise_bad_input(extra, option, capsys, no_work):
