@@ -1,4 +1,4 @@
-"""A physics world on MuJoCo (issue #13): the mechanisms as articulated bodies with
+"""A physics world on MuJoCo: the mechanisms as articulated bodies with
 contact, friction and a compliant gripper; ``docs/physics.md``."""
 
 from mechppl.physics.mjcf import (

@@ -1,5 +1,5 @@
 """MJCF models of the mechanism types: articulated bodies with contact, friction and a
-compliant gripper (issue #13; the thesis's Bullet setting, §3.2.4).
+compliant gripper (the thesis's Bullet setting, §3.2.4; ``docs/physics.md``).
 
 Every mechanism is built from the *same* parameters as its kinematic twin
 (:class:`~mechppl.models.base.Mechanism`): the handle is a small sphere (the pin the

@@ -1,4 +1,5 @@
-"""Model quality where the models are wrong (issue #13 item 6; thesis §5.3.1, ch. 4).
+"""Model quality where the models are wrong (thesis §5.3.1, ch. 4; docs/physics.md, "Model
+quality where it matters: the mismatch sweep").
 
 :func:`mismatch_sweep` is the §5.3.1 bias study with a physical cause: the true worlds are
 :class:`~mechppl.physics.PhysicsWorld` s along a ladder of settings from near-ideal to

@@ -1,6 +1,6 @@
 """``PhysicsWorld``: a true world simulated in MuJoCo, with the kinematic world's interface.
 
-The world a filter is wrong about (issue #13): the mechanism of
+The world a filter is wrong about (``docs/physics.md``): the mechanism of
 :mod:`mechppl.physics.mjcf` (joints with damping and dry friction, a puck with table
 friction, a catch the pin collides with) pushed by a compliant gripper with the package's
 quasi-static controller (SPEC §2, ``Controller(delta, substeps)``):
