@@ -35,9 +35,9 @@ FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
 #: a test checks they agree).
 STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
 #: Studies outside mechppl.studies.thesis: the robot experiments in the physics world
-#: (mechppl.studies.robot, issue #13)
+#: (mechppl.studies.robot; docs/physics.md)
 PHYSICS_STUDY_NAMES = ("thesis-5.4-robot",)
-#: The particle-filter study of thesis §5.4.2 (mechppl.studies.chapter5, issue #11)
+#: The particle-filter study of thesis §5.4.2 (mechppl.studies.chapter5; docs/smc.md)
 CH5_STUDY_NAMES = ("thesis-5.4",)
 #: its strategies (mechppl.studies.chapter5.CH5_STRATEGIES; a test checks they agree)
 CH5_STRATEGY_CHOICES = ("random", "entropy", "racing", "infogain")
@@ -861,7 +861,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(prepare=_prepare_study)
 
-    from mechppl.identify import add_identify_parser  # `mechppl identify LOG` (issue #12)
+    from mechppl.identify import add_identify_parser  # `mechppl identify LOG` (docs/logs.md)
 
     add_identify_parser(sub)
     return parser

@@ -1,5 +1,5 @@
 """The online identifier: a thin object over the pure filters, for a robot's control loop
-(issue #12 item 5; ``examples/robot_loop.py``, ``docs/ros2.md``).
+(``examples/robot_loop.py``, ``docs/ros2.md``).
 
 ::
 

@@ -1,4 +1,4 @@
-"""Identify a mechanism from a recorded robot log (``mechppl identify LOG.csv``; issue #12).
+"""Identify a mechanism from a recorded robot log (``mechppl identify LOG.csv``).
 
 :func:`identify` runs a filter over a log (:mod:`mechppl.logs`) and returns an
 :class:`Identification`: the posterior over mechanism *types* with error bars, the estimated
