@@ -1,4 +1,4 @@
-"""The one filter interface shared by the grid filter and the particle bank (STYLE lesson 2).
+"""The one filter interface shared by the grid filter and the particle bank.
 
 Action selection (:mod:`mechppl.actions`), the studies, the demo and the actuation metric
 work with any object satisfying :class:`BeliefFilter`. A filter object is an immutable,
@@ -193,8 +193,8 @@ def jitted_methods(prefix: str, names) -> dict:
 
     ``jitted_methods("grid", ("update",))["update"](filt, *args)`` runs
     ``filt._update(*args)`` under ``jax.jit`` with ``filt`` static, so a filter that
-    compares and hashes equal to one already compiled for reuses its executables: the one
-    jit strategy of every filter (STYLE lesson 14).
+    compares and hashes equal to one already compiled for reuses its executables: the jit
+    strategy the filters share (module-level functions, the filter a static argument).
     """
 
     def method(name: str):

@@ -17,7 +17,7 @@ Two ways to put an error bar on log Ẑ_m:
   derived for multinomial resampling (approximate for the others) and degenerates once
   the lineages have collapsed onto few Eves — then it warns.
 
-Summaries of θ within a type (issue #8 item 9). The bank's sample is *weighted*; ArviZ's
+Summaries of θ within a type (docs/hardening.md). The bank's sample is *weighted*; ArviZ's
 ``summary`` assumes equally weighted MCMC draws. Resampled to equal weights, n copies of
 few particles look like n draws (``ess_bulk`` n while the bank's ESS = 1/Σ W² is far
 smaller; a collapsed sample has sd 0). So:

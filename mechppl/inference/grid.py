@@ -30,7 +30,7 @@ is counted in ``GridState.n_impossible``, so the posterior always stays a valid
 distribution (if every pair is ruled out, :meth:`GridFilter.log_posterior` returns the
 prior).
 
-Normalisation (issue #8): every ``x − logsumexp(x)`` is computed as
+Normalisation (docs/hardening.md, "Numerics"): every ``x − logsumexp(x)`` is computed as
 ``(x − max x) − log Σ exp(x − max x)`` (:func:`log_normalise`). The textbook form adds
 log Σ exp(x − max) ≤ log n back onto ``max x`` first, and at |x| ~ 1e9 (an observation
 1e4 m away) log 2 is below float32 resolution, so tied entries each came out as log 1 and
@@ -38,7 +38,7 @@ the posterior summed to 2, 3, ... . Subtracting the maximum first keeps the ties
 the correction at small magnitude: the posterior and every per-pair cell belief sum to one
 to float precision whatever the observation.
 
-Unexplained observations (issue #8): a step whose best log-likelihood, over every pair and
+Unexplained observations (docs/hardening.md): a step whose best log-likelihood, over every pair and
 every cell the pair's *prediction* gives non-negligible mass (≥ ``UNEXPLAINED_TAIL / n``
 for a group of n cells per pair, so the neglected cells hold at most that tail in total),
 is below the observation model's ``unexplained_floor()`` (Gaussian:
@@ -146,8 +146,8 @@ def log_normalise(x, axis: int = -1):
 
     Computed as ``z − log Σ exp(z)`` with ``z = x − max(x)``: the maximum itself maps to
     exactly ``−log Σ exp(z)`` (a small number), so ties at |x| ~ 1e9 no longer each round to
-    log 1 (issue #8). Entries of −inf stay −inf; a slice with no finite maximum gives NaN
-    (callers guard that case).
+    log 1 (which made a posterior sum to 2, 3, ...). Entries of −inf stay −inf; a slice with
+    no finite maximum gives NaN (callers guard that case).
 
     Args:
         x: array of log weights (any shape).
@@ -426,7 +426,7 @@ class GridFilter:
 
         Two filters with equal keys compute the same thing, so they compare and hash equal
         and share the module-level jitted functions (:data:`_JITTED`): building a second
-        ``GridFilter(TABLE_3_3)`` does not recompile (issue #9 item 1).
+        ``GridFilter(TABLE_3_3)`` does not recompile.
         """
 
         def digest(a):
@@ -655,8 +655,8 @@ class GridFilter:
         """log P(pair | o_1:t), (H,); ``logsumexp`` of it is 0 to float precision.
 
         Normalised by :func:`log_normalise` (max first), so pairs whose float32 evidence ties
-        at |log evidence| ~ 1e9 share the mass instead of each getting probability 1
-        (issue #8). If no pair has a finite joint log probability (evidence overflowed to
+        at |log evidence| ~ 1e9 share the mass instead of each getting probability 1.
+        If no pair has a finite joint log probability (evidence overflowed to
         −inf everywhere) the prior is returned: the data then decide nothing.
         """
         lj = self.log_prior + state.log_evidence

@@ -3,8 +3,9 @@
 ``MCMC(NUTS(mechanism_program))`` — a NumPyro user's first move — fails on these programs:
 the latent path x (T × n_config) with angle wrapping and a prior with hard edges makes a
 multimodal, badly scaled posterior, and from NumPyro's default start the chains sit in a
-mode 170 nats below the truth without complaint (issue #14; reproduced in
-``tests/inference/test_mcmc.py``). :func:`sample_posterior` avoids it by
+mode 170 nats below the truth without complaint (docs/analysis.md, "NumPyro's own inference
+on the programs"; reproduced in ``tests/inference/test_mcmc.py``). :func:`sample_posterior`
+avoids it by
 
 1. sampling the **collapsed** program (:mod:`mechppl.models.collapsed`: θ only, the
    configuration integrated out) for revolute and prismatic, with angles as unwrapped

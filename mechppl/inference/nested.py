@@ -1,4 +1,4 @@
-"""Evidence by nested sampling: a third route to p(o | m) beside the filters (issue #14).
+"""Evidence by nested sampling: a third route to p(o | m) beside the filters.
 
 **Why our own sampler.** ``numpyro.contrib.nested_sampling`` (NumPyro 0.22) needs
 ``jaxns`` 2.x: with jaxns 3.0.0 (the current release) its import fails (``cannot import
@@ -16,7 +16,8 @@ programs (1–3 parameters on a prior box):
   points see n, n−1, …, n−k+1 live points, so the expected log-volume shrinkage of the
   i-th is 1/(n − i) exactly as in one-at-a-time nested sampling. The batch is small
   (default n/25): the replacements start from survivors and stay correlated with them,
-  and a large batch biases log Z upward — on the issue's revolute data (exact 42.770),
+  and a large batch biases log Z upward — on the revolute data of the MCMC tests (8 pushes
+  of ``table-3.3/revolute-1``, ``tests/inference/test_mcmc.py``; exact 42.770),
   four runs at n_live 200 gave a mean of 42.819 (spread 0.10) with a quarter of the live
   points per batch, 42.745 (spread 0.06) with 8 of 200;
 * a constrained draw is ``n_slice`` steps of hit-and-run slice sampling (step-out and

@@ -1,4 +1,6 @@
-"""Noise learned from the data: a filter whose noise level is one more unknown (issue #10 item 4).
+"""Noise learned from the data: a filter whose noise level is one more unknown.
+
+Measured in the studies: ``docs/grid.md``, "Noise learned from the data".
 
 The thesis fixes the filter's noise (σ_obs = 0.10 m, σ_trans = 0.01 m in ch. 3) while the
 world's observation noise is 0.01 m (§3.2.5): the posterior is then exact for the wrong

@@ -265,7 +265,7 @@ class QuadratureFilter:
     types (one hypothesis per type; the posterior is over types).
 
     Hashable and compared by content (types, grids, noise, nodes, controller), so it is a
-    static ``jit`` argument and two equal filters share compiled code (STYLE lesson 14).
+    static ``jit`` argument and two equal filters share compiled code (no recompilation).
     The state has no ``n_unexplained`` count (:class:`FilterTrace`'s is ``None``).
 
     Args:
@@ -360,7 +360,7 @@ class QuadratureFilter:
         return jnp.stack([logsumexp(lw) for lw in state.log_w])
 
     def posterior(self, state) -> jnp.ndarray:
-        # softmax subtracts the maximum first: no float32 ties at |le| ~ 1e9 (issue #8)
+        # softmax subtracts the maximum first: no float32 ties at |le| ~ 1e9, the sum stays 1
         return jax.nn.softmax(self.log_evidence(state))
 
     def sample_observation(self, key, state, target) -> jnp.ndarray:

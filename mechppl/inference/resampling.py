@@ -38,7 +38,7 @@ count the grid points below each D_i as ``F(D) = H + [L > U_H]`` (elementwise) a
 the int32 counts; multinomial and residual's remainder search iid grid points
 (K, U) lexicographically (:func:`_lex_search`).
 
-**A zero-weight particle is never selected** (issue #8), whatever the dtype and size:
+**A zero-weight particle is never selected** (docs/hardening.md), whatever the dtype and size:
 its bin is empty by construction (D_i = D_{i−1} exactly), and every search returns an
 index i with D_{i−1} ≤ g < D_i (binary searches whose invariant holds on any array).
 Indices are in range and the same key gives the same result.

@@ -1,4 +1,4 @@
-"""The one run function for every filter (STYLE lesson 11).
+"""The one run function for every filter.
 
 ``run_filter(filt, key, targets, observations)`` filters a recorded action/observation
 sequence from the prior with one ``lax.scan`` of ``filt.update``, for any

@@ -19,7 +19,7 @@ says whether the latest update began by resampling. Particles also carry their *
 index (the prior draw they descend from) for the single-run variance estimator in
 :mod:`mechppl.inference.evidence`.
 
-**Unexplained observations** (issue #8). A Gaussian likelihood is never zero, so an
+**Unexplained observations** (docs/hardening.md). A Gaussian likelihood is never zero, so an
 observation 100 m from every handle still gives a normalised posterior — one that is
 confident and meaningless. Each update therefore records the best per-particle
 log-likelihood max_{m,i} log p(o_t | x_t,i) over every type and particle
@@ -99,7 +99,7 @@ REJUVENATIONS: tuple = (None, "mh", "jitter")
 #: Smallest noise standard deviation (σ_trans, σ_obs) and disc radius a bank accepts [m].
 #: A float32 handle near the workspace (|h| ≲ 1 m) is resolved to ~6e-8 m and the
 #: kinematics add a few ulps, so at σ = 1e-6 m rounding moves log p(o | x) by ≲ 0.01 nat;
-#: below it the likelihood measures rounding rather than the mechanism (issue #8).
+#: below it the likelihood measures rounding rather than the mechanism.
 MIN_SIGMA = 1e-6
 
 #: The θ-weight ESS below which importance sampling over θ (an adapted closed-form type:
@@ -225,7 +225,7 @@ class ParticleBank:
             offspring counts at 10⁵–10⁶ and its fixed-point bins to 10⁷ (exact up to
             1.6·10⁷, beyond that a float CDF whose bins are quantised at ulp(1)); float64
             at 300–500 particles in the tests and at 10³–10⁶ against the references in
-            issue #26's measurements.
+            the evidence audit (``docs/smc.md``, "Evidence audit").
         noise: the filter's noise (default: thesis ch. 5, σ_trans 0.10 m, σ_obs 0.01 m);
             both finite and at least :data:`MIN_SIGMA` (1e-6 m).
         resampling: ``"systematic"`` (default), ``"stratified"``, ``"multinomial"``,
@@ -332,7 +332,7 @@ class ParticleBank:
                 raise ValueError(f"priors needs one entry per type ({len(types)}); got {len(pri)}")
             object.__setattr__(self, "priors", pri)
             # a user prior must keep θ anchored (SPEC §3): the bank never builds a Mechanism,
-            # so check draws from it here, as custom_type does for its own prior (issue #8)
+            # so check draws from it here, as custom_type does for its own prior
             for kind, prior in zip(types, pri, strict=True):
                 if prior is not None and kind.n_params:
                     check_prior_anchored(kind, prior)
