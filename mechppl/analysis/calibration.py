@@ -1,4 +1,5 @@
-"""Calibration of posterior probabilities over hypotheses (issue #10 item 3).
+"""Calibration of posterior probabilities over hypotheses (docs/grid.md, "Calibration in every
+study").
 
 A filter is *calibrated* when, of all the times it puts probability p on a hypothesis, that
 hypothesis is the true one a fraction p of the time. The filter's Bayes posterior is

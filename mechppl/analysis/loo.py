@@ -1,4 +1,4 @@
-"""Leave-one-out cross-validation beside the evidence (issue #14 item 5; thesis §4.2).
+"""Leave-one-out cross-validation beside the evidence (thesis §4.2; docs/analysis.md).
 
 The evidence and LOO score different predictive questions about the same observations:
 

@@ -1,4 +1,4 @@
-"""Collapsed mechanism programs: θ only, the configuration integrated out (issue #14).
+"""Collapsed mechanism programs: θ only, the configuration integrated out.
 
 The full program (:func:`mechppl.models.program.mechanism_program`) samples θ *and* the
 latent path x (T, n_config). For the closed-form types the controller's reach exceeds
@@ -26,8 +26,8 @@ is a NumPyro model of θ alone with that factor, which NUTS can sample.
   copies in a; the chains start in the middle period and the diagnostics are on the
   wrapped angle. (The direction of a 2-vector u ~ N(0, I₂), the other usual trick, was
   measured worse here: a concentrated angle makes a thin curved ring in u with a funnel
-  at u = 0 — 182 of 4,000 transitions divergent on the issue's revolute data, and 3×
-  slower.)
+  at u = 0 — 182 of 4,000 transitions divergent on the revolute data of
+  ``tests/inference/test_mcmc.py``, and 3× slower.)
 
 Sites: one per parameter as above, the deterministic ``"theta"`` (n_params,) and, when
 data are given, the factor ``"obs"`` (T,) = log p(o_t | θ, a_t). Without data the program

@@ -18,12 +18,13 @@ world holding one stays hashable by content). Each has
 * ``logpdf(obs, handle)`` — the same density in float64 NumPy (for SciPy quadrature);
 * ``distribution(handle)`` — a NumPyro distribution with event shape (2,);
 * ``unexplained_floor()`` — the per-step log-likelihood below which no hypothesis explains
-  an observation (issue #8; see :func:`unexplained_log_lik`);
+  an observation (see :func:`unexplained_log_lik`);
 * ``describe()`` / ``str()`` — e.g. ``"gaussian (sigma_obs = 0.01 m)"``.
 
 The Gaussian's ``sample`` is exactly ``handle + σ · normal(key, handle.shape, handle.dtype)``
 and the disc's is the particle bank's original draw (uniform angle, radius r·√u), so
-seeded results did not change when the models moved here (issue #9 item 4).
+seeded results did not change when the models moved here (docs/decisions.md, "One
+observation model").
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
     For o ~ N(h, σ² I), d²/σ² is χ²(2), so P(d²/σ² > q) = exp(−q/2). The log density at the
     distance whose tail probability is ``tail`` is ``−log(2π σ²) + log(tail)``. A step whose
     *best* log-likelihood over every hypothesis and every cell or particle falls below this
-    floor is one that no hypothesis explains (issue #8 item 6): the filters count such steps
+    floor is one that no hypothesis explains: the filters count such steps
     in their state and report them (``n_unexplained``), and the user layers warn.
     """
     s2 = jnp.asarray(sigma_obs) ** 2

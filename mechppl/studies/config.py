@@ -1,4 +1,4 @@
-"""Studies from a file: the TOML schema of ``mechppl study CONFIG.toml`` (issue #12 item 1).
+"""Studies from a file: the TOML schema of ``mechppl study CONFIG.toml``.
 
 A study config names the hypothesis space, the filter, the strategies and actions, the
 true mechanisms, the simulated world and the run (trials, steps, seed, batches). It is

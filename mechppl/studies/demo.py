@@ -165,7 +165,7 @@ def run_demo(
             f"{int(state.n_impossible)} impossible"
         )
     explained = bool(filt.explains_data(state))
-    if not explained:  # the posterior above only ranks models that all fail (issue #8)
+    if not explained:  # the posterior above only ranks models that all fail
         say(f"warning: {filt.diagnosis(state)}")
     fig_path = None
     if out is not None:

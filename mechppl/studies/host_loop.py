@@ -1,4 +1,4 @@
-"""The closed loop robot ⇄ world ⇄ filter for a world that cannot be traced (issue #13).
+"""The closed loop robot ⇄ world ⇄ filter for a world that cannot be traced.
 
 :mod:`mechppl.studies.loop` runs the loop inside one ``jit`` (the kinematic world is pure
 JAX); a :class:`~mechppl.physics.PhysicsWorld` is stepped on the host (MuJoCo), so here

@@ -1,4 +1,4 @@
-"""The closed loop robot ⇄ world ⇄ filter: the one place where they meet (issue #9 item 3).
+"""The closed loop robot ⇄ world ⇄ filter: the one place where they meet.
 
 Each step: the robot's gripper estimate (last observation; the origin before the first
 action) gives the candidate targets and the workspace mask; the strategy picks an action;

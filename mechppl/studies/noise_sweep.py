@@ -1,4 +1,4 @@
-"""The σ_obs sweep of thesis §3.6.3 (issue #10 item 5): how the filter's observation-noise
+"""The σ_obs sweep of thesis §3.6.3: how the filter's observation-noise
 width sets P(true), P(MAP) and the calibration of the chapter-3 study.
 
 ``sigma_obs_sweep`` runs :func:`mechppl.studies.thesis.run_study` once per filter σ_obs
@@ -7,7 +7,7 @@ P(true type) after 5 and 10 actions, the misclassified runs, the ECE and the log
 an ``xarray.Dataset``; ``sweep_figure`` plots P(true) and P(MAP) against σ_obs with the
 thesis's Table 3.4 values marked at the σ_obs where our P(MAP) curve meets them.
 
-Command (the figure of ``docs/grid.md``)::
+Command (the figure of ``docs/grid.md``, "The observation-noise finding")::
 
     python -m mechppl.studies.noise_sweep --out docs/figures/sigma_obs_sweep.png
 """

@@ -1,5 +1,5 @@
 """``mechppl study thesis-5.4-robot``: the thesis's robot experiments (§5.4.3) in the
-physics world (issue #13).
+physics world (``docs/physics.md``).
 
 For each of the five bank types (free, fixed, revolute, prismatic, latch — Latch 1, the
 bank's latch), ``experiments`` experiments, each with its own true parameters drawn from

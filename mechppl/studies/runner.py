@@ -1,4 +1,4 @@
-"""The generic study runner: a config (:mod:`.config`) in, one dataset out (issue #12).
+"""The generic study runner: a config (:mod:`.config`) in, one dataset out (``docs/studies.md``).
 
 A study is strategies x true mechanisms x trials closed-loop runs (:mod:`.loop`: one
 jitted ``vmap`` of the closed loop; the strategy is a ``lax.switch`` branch, so one

@@ -88,7 +88,7 @@ STUDIES: dict[str, StudySpec] = {
 }
 
 
-#: the noise option that makes the filter's σ_obs one more unknown (issue #10 item 4)
+#: the noise option that makes the filter's σ_obs one more unknown (inference.noise_marginal)
 LEARNED = "learned"
 
 
@@ -382,7 +382,7 @@ def _p_true(rec, P, trials):
 
 
 def calibration(rec, P: int, trials: int, *, n_bins: int = 10) -> dict:
-    """Calibration of one strategy's runs (issue #10 item 3): every posterior entry of
+    """Calibration of one strategy's runs: every posterior entry of
     steps 1..T as a forecast of "this pair is the true one"
     (:mod:`mechppl.analysis.calibration`).
 
@@ -885,7 +885,7 @@ def plot_strategies(ds, out: Path) -> Path:
 
 
 def reliability_study_figure(summary: dict):
-    """``reliability.png``: the pooled reliability diagram of every strategy (issue #10)."""
+    """``reliability.png``: the pooled reliability diagram of every strategy."""
     from mechppl.analysis.calibration import Reliability, reliability_figure
 
     tables = {}
