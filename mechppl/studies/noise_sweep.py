@@ -7,7 +7,7 @@ P(true type) after 5 and 10 actions, the misclassified runs, the ECE and the log
 an ``xarray.Dataset``; ``sweep_figure`` plots P(true) and P(MAP) against σ_obs with the
 thesis's Table 3.4 values marked at the σ_obs where our P(MAP) curve meets them.
 
-Command (the figure of ``docs/grid.md``)::
+Command (the figure of ``docs/grid.md``, "The observation-noise finding")::
 
     python -m mechppl.studies.noise_sweep --out docs/figures/sigma_obs_sweep.png
 """
