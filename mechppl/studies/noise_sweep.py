@@ -1,4 +1,4 @@
-"""The σ_obs sweep of thesis §3.6.3 (issue #10 item 5): how the filter's observation-noise
+"""The σ_obs sweep of thesis §3.6.3: how the filter's observation-noise
 width sets P(true), P(MAP) and the calibration of the chapter-3 study.
 
 ``sigma_obs_sweep`` runs :func:`mechppl.studies.thesis.run_study` once per filter σ_obs
