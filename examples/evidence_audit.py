@@ -145,6 +145,13 @@ def main(argv=None):
         action="store_true",
         help="run no bank: compute (and cache) the latch references from the saved clouds",
     )
+    ap.add_argument(
+        "--rescore",
+        action="store_true",
+        help="run no bank: recompute each saved row's flag with the current "
+        "ParticleBank.flags_from rule (from its per-replicate min ESS and whether it was "
+        "jittered: exact, as the flag depends on nothing else)",
+    )
     args = ap.parse_args(argv)
     sizes = [int(v) for v in args.sizes.split(",") if v]
     t_start = time.perf_counter()
@@ -185,7 +192,7 @@ def main(argv=None):
         key=lambda p: (p[2], len(p[3]) < len(TYPES), (p[0], p[1]) != ("bootstrap", "float64"))
     )
     for cfg, dtype, n, types in plan:
-        if (cfg, dtype, n, len(types)) in done or args.refs_only:
+        if (cfg, dtype, n, len(types)) in done or args.refs_only or args.rescore:
             continue
         prop, rj = CONFIGS[cfg]
         bank = ParticleBank(
@@ -256,6 +263,13 @@ def main(argv=None):
                 rc.write_text(json.dumps(cached, indent=1))
         refs[name, t] = (r["log_z"], r["log_z_se"], "defensive-KDE IS", r["ess"])
         print(f"reference {name} {t}: {r} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    for k, r in cached.items():  # references of clouds this run did not keep (--rescore)
+        name, t = k.split("|")
+        if (name, t) not in refs and r["m"] == args.is_draws:
+            refs[name, t] = (r["log_z"], r["log_z_se"], "defensive-KDE IS", r["ess"])
+    if args.rescore:
+        for row in rows:
+            row["flagged"] = rescored_flag(row)
     for row in rows:
         ref = refs.get((row["world"], row["type"]))
         if ref is None:
@@ -272,6 +286,31 @@ def main(argv=None):
     print(f"total {time.perf_counter() - t_start:.0f} s")
     if args.json and not args.refs_only:  # (refs-only may run beside a bank run)
         Path(args.json).write_text(json.dumps({"rows": rows, "argv": sys.argv[1:]}, indent=1))
+
+
+def rescored_flag(row) -> bool:
+    """``row``'s flag under the current rule: the bank's floor for its type and
+    configuration against each replicate's smallest reweighting ESS, or jittered; a dead
+    type (log Ẑ = −∞) is not flagged, as in ``ParticleBank.unreliable``."""
+    types = TYPES if row["bank_types"] == len(TYPES) else SIMPLE
+    prop, rj = CONFIGS[row["config"]]
+    bank = ParticleBank(
+        types=types,
+        n_particles=row["n"],
+        noise=FILTER,
+        dtype=row["dtype"],
+        proposal=prop,
+        rejuvenation=rj,
+        history=len(TARGETS),
+    )
+    h = types.index(row["type"])
+    if not np.isfinite(row["log_z"]):
+        return False
+    ess = np.full((len(row["min_ess"]), len(types)), np.inf)
+    ess[:, h] = row["min_ess"]
+    moved = np.zeros_like(ess, bool)
+    moved[:, h] = row["jittered"]
+    return bool(bank.flags_from(ess, moved)[:, h].any())
 
 
 def table(rows):

@@ -182,6 +182,7 @@ def filter_config(filt) -> dict:
             "rejuvenation": filt.rejuvenation,
             "history": filt.history,
             "reliable_ess": filt.reliable_ess,
+            "reliable_min_ess": filt.reliable_min_ess,
         }
     elif isinstance(filt, GridFilter):
         cfg = {
@@ -227,7 +228,7 @@ def filter_from_config(cfg: dict):
     import warnings as _w
 
     from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
-    from mechppl.inference.smc import RELIABLE_ESS
+    from mechppl.inference.smc import RELIABLE_MIN_ESS
     from mechppl.models import Mechanism, get_type
 
     if not isinstance(cfg, dict):
@@ -259,7 +260,10 @@ def filter_from_config(cfg: dict):
                 proposal=_str(cfg.get("proposal", "bootstrap"), "proposal"),
                 rejuvenation=_rejuvenation_from(cfg.get("rejuvenation")),
                 history=_history_from(cfg.get("history", 16)),
-                reliable_ess=_float(cfg.get("reliable_ess", RELIABLE_ESS), "reliable_ess"),
+                reliable_ess=_float(cfg.get("reliable_ess", 0.01), "reliable_ess"),
+                reliable_min_ess=_float(
+                    cfg.get("reliable_min_ess", RELIABLE_MIN_ESS), "reliable_min_ess"
+                ),
             )
         if kind == "grid":
             hyps = cfg.get("hypotheses")

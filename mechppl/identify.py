@@ -85,7 +85,7 @@ def make_filter(
     proposal: str = "bootstrap",
     rejuvenation: str | None = None,
     history: int = 16,
-    reliable_ess: float | None = None,
+    reliable_min_ess: float | None = None,
 ):
     """The filter ``identify`` runs, from plain options.
 
@@ -102,8 +102,10 @@ def make_filter(
             filter and ``mechppl identify`` use :data:`DEFAULT_PROPOSAL` /
             :data:`DEFAULT_REJUVENATION` (adapted, none: on the documented logs the tightest
             error bars that two seeds agree on; docs/logs.md).
-        reliable_ess: the bank's flag floor, in particles (default the bank's own, 20:
-            ``ParticleBank.reliable_ess``; docs/smc.md, "Evidence audit").
+        reliable_min_ess: the fewest particles the bank's reweighting ESS may fall to
+            before a type is flagged (default the bank's own, 20: the floor is
+            max(1 % of n, this); ``ParticleBank.reliable_min_ess``; docs/smc.md,
+            "Evidence audit").
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
@@ -128,7 +130,7 @@ def make_filter(
             proposal=proposal,
             rejuvenation=rejuvenation,
             history=int(history),
-            **({} if reliable_ess is None else {"reliable_ess": reliable_ess}),
+            **({} if reliable_min_ess is None else {"reliable_min_ess": reliable_min_ess}),
         )
     if filter == "grid":
         from mechppl.inference import GridFilter
@@ -1377,12 +1379,12 @@ def add_identify_parser(sub) -> None:
         "tightest honest error bars on the documented logs, docs/logs.md)",
     )
     p.add_argument(
-        "--reliable-ess",
+        "--min-ess",
         type=float,
         default=None,
         metavar="N",
-        help="flag a type's evidence unreliable when its reweighting ESS fell below N "
-        "particles (default 20, calibrated in docs/smc.md; 0 turns the ESS rule off)",
+        help="flag a type's evidence unreliable when its reweighting ESS fell below "
+        "max(1%% of --particles, N) particles (default 20, calibrated in docs/smc.md)",
     )
     p.add_argument(
         "--rejuvenation",
@@ -1441,7 +1443,7 @@ def prepare_identify(args):
             ("--replicates", args.replicates),
             ("--proposal", args.proposal),
             ("--rejuvenation", args.rejuvenation),
-            ("--reliable-ess", args.reliable_ess),
+            ("--min-ess", args.min_ess),
         ):
             if v is not None:
                 raise ValueError(f"{flag} needs --filter particle (got --filter {args.filter})")
@@ -1481,7 +1483,7 @@ def prepare_identify(args):
         hypotheses=args.hypotheses or "table-3.3",
         proposal=args.proposal or DEFAULT_PROPOSAL,
         rejuvenation=rejuv,
-        reliable_ess=args.reliable_ess,
+        reliable_min_ess=args.min_ess,
     )
     log = read_log(args.log)  # last: the cheap checks first, then the file's content
     if args.filter == "particle" and rejuv == "mh":  # its likelihood covers the whole log

@@ -21,9 +21,10 @@ from hypothesis import strategies as st
 import mechppl as mp
 from mechppl.identifier import FORMAT, filter_config, filter_from_config
 
-#: a floor of 1 particle: at 100 the default (20) flags every bootstrap run at the
-#: chapter-5 noise, and these tests are of the identifier, not of the flag's calibration
-OPTS = {"types": ("free", "revolute"), "n_particles": 100, "reliable_ess": 1}
+#: the flag's floor at 1 % of 100 = 1 particle: at 100 the default minimum (20 particles)
+#: flags every bootstrap run at the chapter-5 noise, and these tests are of the
+#: identifier, not of the flag's calibration
+OPTS = {"types": ("free", "revolute"), "n_particles": 100, "reliable_min_ess": 0}
 ROOT = Path(__file__).resolve().parents[1]
 
 

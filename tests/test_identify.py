@@ -26,12 +26,12 @@ from mechppl.logs import COLUMNS, RobotLog, parse_csv, read_log
 
 # the bootstrap bank: make_filter's default, so identify() calls below share its compiles
 SMALL = ["--types", "free,revolute", "--particles", "100", "--replicates", "2"]
-# at 100 particles the flag's default floor (20 particles, docs/smc.md "Evidence audit")
+# at 100 particles the flag's default minimum (20 particles, docs/smc.md "Evidence audit")
 # fires on every run — the bootstrap's ESS at the chapter-5 noise is about 1 % of n — so
-# these tests of the verdict's plumbing use a floor of 1 particle (1 % of 100)
-SMALL += ["--proposal", "bootstrap", "--reliable-ess", "1"]
+# these tests of the verdict's plumbing keep the floor at 1 % of 100 = 1 particle
+SMALL += ["--proposal", "bootstrap", "--min-ess", "0"]
 #: make_filter's options for the same bank (shared compiles)
-SMALL_FILTER = {"types": ("free", "revolute"), "n_particles": 100, "reliable_ess": 1}
+SMALL_FILTER = {"types": ("free", "revolute"), "n_particles": 100, "reliable_min_ess": 0}
 TARGETS = "0.12,0;0.06,0;0.12,0;0.12,-0.12;0.06,-0.06;0.12,-0.12;0,-0.12;0,-0.06"
 
 
@@ -201,7 +201,7 @@ def test_collapsed_replicate_in_the_batched_state_is_marked(door, monkeypatch):
         mi, "run_log", lambda *a, **kw: _collapse_free_in_replicate_0(real(*a, **kw), ess["v"])
     )
     ident = _door_ident(door, check_top=1)
-    # the threshold is the filter's reliable_ess = 1 particle (SMALL_FILTER), strict
+    # the threshold is 1 % of 100 = 1 particle (SMALL_FILTER's minimum 0), strict
     assert ident.filt.type_floors()[0] == pytest.approx(1.0)
     assert list(ident.unreliable) == [False, False]
     ess["v"] = 0.5  # below it: the weights on about one particle
@@ -306,7 +306,7 @@ def test_figure_shows_the_reports_verdict_and_one_colour_per_type(door):
 @pytest.mark.slow  # a bootstrap bank of its own (one more compile)
 def test_collapsed_replicates_are_marked_unreliable_unstubbed(door):
     """No stub: a poorly fitting type (prismatic on the door's log) with a bootstrap bank
-    of 500 particles collapses (reweighting ESS below reliable_ess = 20 particles) in some
+    of 500 particles collapses (reweighting ESS below max(1 % of n, 20) = 20 particles) in some
     replicate; the report marks it and the JSON says so per type."""
     rc, out, err = _run(
         ["identify", str(door["log"]), "--types", "free,prismatic", "--particles", "500"]

@@ -110,13 +110,13 @@ MIN_SIGMA = 1e-6
 #: "Evidence audit").
 RELIABLE_IS_ESS = 5.0
 
-#: The default ``ParticleBank.reliable_ess``: the reweighting ESS, in particles (not a
-#: fraction of n), below which a resampling filter's estimate is flagged unreliable. In the
-#: evidence audit every row outside 4 se had an ESS of at most 19.4 at every size from 10³
-#: to 10⁶ (the count of particles carrying the estimate matters, not its share of n); the
-#: former 1 % of n let an ESS-14 row at 10³ through and flagged ESS-500 rows at 10⁵ that
-#: were within 1 se (``docs/smc.md``, "Evidence audit").
-RELIABLE_ESS = 20.0
+#: The default ``ParticleBank.reliable_min_ess``: the fewest particles, whatever n, a
+#: resampling filter's reweighting ESS may fall to before its estimate is flagged; the
+#: floor is max(``reliable_ess`` · n, this). Measured in the evidence audit (two runs of
+#: 10³–10⁶ particles on fresh bank keys, ``docs/smc.md``): every row outside 4 se had an
+#: ESS below 20 particles or below 1 % of n — ESS 14–19 of 10³ (1 % of n alone let it
+#: through), ESS 28–35 of 10⁴ (20 particles alone let that through).
+RELIABLE_MIN_ESS = 20.0
 
 #: Under ``proposal="adapted", rejuvenation="mh"`` a closed-form type resamples (then
 #: moves θ by MH) only when its θ weights' ESS falls below this many particles (or below
@@ -268,12 +268,13 @@ class ParticleBank:
             more steps moves θ against the first ``history`` only (a warning says so).
         n_predictive: particles per type in the one-step predictive that action selection
             uses (:meth:`predictive`; default 1000, at most ``n_particles``).
-        reliable_ess: a type's evidence is flagged *unreliable* when the ESS after some
-            update's reweighting fell below ``reliable_ess`` **particles** (default
-            :data:`RELIABLE_ESS` = 20, whatever n; 0 turns the ESS rule off): its error
-            bar is then not to be trusted (:meth:`unreliable`, shown by
-            :func:`~mechppl.inference.evidence.evidence_table`). (It was a fraction of n,
-            0.01, before the evidence audit; a value in (0, 1) is refused.)
+        reliable_ess, reliable_min_ess: a type's evidence is flagged *unreliable* when
+            the ESS after some update's reweighting fell below
+            max(``reliable_ess`` · n, ``reliable_min_ess``) particles (defaults 0.01 and
+            :data:`RELIABLE_MIN_ESS` = 20; both 0 turn the ESS rule off): its error bar is
+            then not to be trusted (:meth:`unreliable`, shown by
+            :func:`~mechppl.inference.evidence.evidence_table`; calibrated in
+            ``docs/smc.md``, "Evidence audit").
     """
 
     types: tuple[MechanismType, ...] = DEFAULT_TYPES
@@ -291,7 +292,8 @@ class ParticleBank:
     mh_moves: int = 2
     jitter_shrink: float = 0.98
     history: int = 16
-    reliable_ess: float = RELIABLE_ESS
+    reliable_ess: float = 0.01
+    reliable_min_ess: float = RELIABLE_MIN_ESS
     n_predictive: int = 1000
 
     #: action selection uses :meth:`predictive` (particles moved once per action) rather
@@ -385,17 +387,18 @@ class ParticleBank:
             raise ValueError(f"jitter_shrink must be in (0, 1); got {self.jitter_shrink!r}")
         object.__setattr__(self, "jitter_shrink", a)
         r = float(self.reliable_ess)
-        if not math.isfinite(r) or r < 0.0:
+        if not math.isfinite(r) or not 0.0 <= r <= 1.0:
             raise ValueError(
-                "reliable_ess must be a non-negative number of particles; got "
+                f"reliable_ess must be a fraction of n_particles in [0, 1]; got "
                 f"{self.reliable_ess!r}"
             )
-        if 0.0 < r < 1.0:
+        m = float(self.reliable_min_ess)
+        if not math.isfinite(m) or m < 0.0:
             raise ValueError(
-                f"reliable_ess is a number of particles (default {RELIABLE_ESS:g}), not a "
-                f"fraction of n_particles; got {self.reliable_ess!r} (an ESS is at least 1, "
-                "so this would never flag: give 0 to turn the ESS rule off)"
+                f"reliable_min_ess must be a non-negative number of particles; got "
+                f"{self.reliable_min_ess!r}"
             )
+        object.__setattr__(self, "reliable_min_ess", m)
         object.__setattr__(self, "reliable_ess", r)
 
     # ----------------------------------------------------------- protocol attrs
@@ -523,10 +526,11 @@ class ParticleBank:
 
     def reliable_floor(self, importance: bool = False) -> float:
         """The ESS (in particles) below which a type's estimate is flagged unreliable:
-        ``reliable_ess`` for a resampling filter; for importance sampling over θ (an
-        adapted closed-form type: exact increments, so only its θ weights — from the prior,
-        or from the last resample-move — can degenerate) at most :data:`RELIABLE_IS_ESS`."""
-        floor = self.reliable_ess
+        max(``reliable_ess`` · n, ``reliable_min_ess``) for a resampling filter; for
+        importance sampling over θ (an adapted closed-form type: exact increments, so only
+        its θ weights — from the prior, or from the last resample-move — can degenerate)
+        at most :data:`RELIABLE_IS_ESS`."""
+        floor = max(self.reliable_ess * self.n_particles, self.reliable_min_ess)
         return min(floor, RELIABLE_IS_ESS) if importance else floor
 
     @property

@@ -21,8 +21,9 @@ actions per true type, actions from the absolute set (Fig. 3-2a). For each strat
 
 Runs are ``vmap``-ped in batches of ``batch`` over one compiled closed loop
 (:func:`mechppl.studies.loop.make_loop_step`, strategies behind a ``lax.switch``); run r of
-strategy s uses ``fold_in(fold_in(PRNGKey(seed), s), r)`` — independent of batch size and
-order. Outputs (``out``): ``results.nc``, ``summary.json``, ``table.md`` and figures.
+strategy s uses ``fold_in(fold_in(PRNGKey(seed), strategy_key_id(s)), r)`` — independent
+of batch size and order, and of which other strategies run beside it. Outputs (``out``):
+``results.nc``, ``summary.json``, ``table.md`` and figures.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import datetime
 import json
 import math
 import time
+import zlib
 from pathlib import Path
 
 import jax
@@ -49,6 +51,18 @@ from mechppl.studies.loop import make_loop_step
 
 #: The strategies of the study (random is the thesis's setting).
 CH5_STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")
+
+
+def strategy_key_id(strategy: str) -> int:
+    """The integer a strategy's run keys are folded from: its position in
+    :data:`CH5_STRATEGIES` (so a study of any subset, in any order, repeats the full
+    study's runs of that strategy), or for another registered strategy a stable number
+    from its name (CRC-32, above the built-in ids)."""
+    if strategy in CH5_STRATEGIES:
+        return CH5_STRATEGIES.index(strategy)
+    return len(CH5_STRATEGIES) + zlib.crc32(strategy.encode()) % (1 << 20)
+
+
 #: The bank's types: thesis §5.4.2 (five) and with both latches (six).
 CH5_TYPES = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1)
 CH5_TYPES_BOTH_LATCHES = (FREE, FIXED, REVOLUTE, PRISMATIC, LATCH1, LATCH2)
@@ -249,7 +263,7 @@ def run_chapter5_study(
     bar.set_postfix_str("compiling")
     batched = jax.jit(jax.vmap(run, in_axes=(0, 0, None)))
 
-    def keys_for(si):
+    def keys_for(si):  # si: strategy_key_id, not the position in `strategies`
         ks = jax.random.fold_in(base, si)
         return jax.vmap(lambda r: jax.random.fold_in(ks, r))(jnp.arange(total))
 
@@ -260,7 +274,7 @@ def run_chapter5_study(
     results, timing = {}, {}
     for si, strategy in enumerate(strategies):
         bar.set_postfix_str(f"{strategy}")
-        keys = keys_for(si)
+        keys = keys_for(strategy_key_id(strategy))
         t1 = time.perf_counter()
         parts = []
         for b in range(n_batches):

@@ -197,7 +197,12 @@ def test_rejuvenation_moves_are_named_and_jitter_is_flagged():
     w = World(Mechanism(PRISMATIC, (0.4,)), noise=Noise(0.025, 0.01))
     ob = np.asarray(w.run(jax.random.PRNGKey(1), TARGETS[:4]).observations)
     bank = ParticleBank(
-        types=(PRISMATIC,), n_particles=400, noise=noise, rejuvenation="jitter", reliable_ess=0
+        types=(PRISMATIC,),
+        n_particles=400,
+        noise=noise,
+        rejuvenation="jitter",
+        reliable_ess=0,
+        reliable_min_ess=0,
     )
     states, _ = bank.run(jax.random.PRNGKey(2), TARGETS[:4], ob)
     assert int(states.types[0].n_proposed) > 0  # it was jittered
@@ -310,16 +315,22 @@ def test_adapted_mh_follows_a_surprising_push():
     assert np.all((res == 0) | (np.asarray(states.types[0].min_ess) < ADAPTED_MH_ESS))
 
 
-def test_reliable_ess_is_a_particle_count():
-    """The flag's ESS floor is a number of particles, whatever n (the evidence audit of
-    ``docs/smc.md``: every row outside 4 se had an ESS ≤ 19.4 at 10³–10⁶): a resampling
-    type at ESS 15 of 1000 is flagged (1 % of n, the former floor, let that row through),
-    at 500 of 10⁵ it is not (the former floor flagged it); the adapted closed-form types
-    keep the importance floor of 5; a fraction is refused with the units in the message."""
-    from mechppl.inference.smc import RELIABLE_ESS, RELIABLE_IS_ESS
+def test_reliable_floor_is_one_percent_and_at_least_twenty_particles():
+    """The flag's ESS floor is max(1 % of n, 20 particles) (the evidence audit of
+    ``docs/smc.md``, two runs on fresh bank keys: every row outside 4 se had an ESS below
+    one or the other — ESS 14–19 of 10³, which 1 % of n alone let through, and 28–35 of
+    10⁴, which 20 particles alone let through); the adapted closed-form types keep the
+    importance floor of 5; both knobs at 0 turn the ESS rule off; bad values are refused."""
+    from mechppl.inference.smc import RELIABLE_IS_ESS, RELIABLE_MIN_ESS
 
-    assert RELIABLE_ESS == 20.0
-    for n, ess, flagged in ((1000, 15.0, True), (100_000, 500.0, False), (10, 19.0, True)):
+    assert RELIABLE_MIN_ESS == 20.0
+    for n, ess, flagged in (
+        (1000, 15.0, True),  # the 10³ row: 1 % of n = 10 alone missed it
+        (10_000, 30.0, True),  # the 10⁴ row: 20 particles alone missed it
+        (10_000, 101.0, False),
+        (100, 19.0, True),
+        (100, 21.0, False),
+    ):
         bank = ParticleBank(types=(PRISMATIC, LATCH1), n_particles=n)
         got = bank.flags_from(np.array([ess, ess]), np.array([False, False]))
         assert list(got) == [flagged, flagged], (n, ess)
@@ -330,12 +341,14 @@ def test_reliable_ess_is_a_particle_count():
         True,
         True,
     ]
-    off = ParticleBank(types=(FREE, PRISMATIC, LATCH1), n_particles=1000, reliable_ess=0)
+    off = ParticleBank(
+        types=(FREE, PRISMATIC, LATCH1), n_particles=1000, reliable_ess=0, reliable_min_ess=0
+    )
     assert not off.flags_from(np.ones(3), np.zeros(3, bool)).any()
-    with pytest.raises(ValueError, match="number of particles"):
-        ParticleBank(reliable_ess=0.01)
+    with pytest.raises(ValueError, match="fraction"):
+        ParticleBank(reliable_ess=20)
     with pytest.raises(ValueError, match="non-negative"):
-        ParticleBank(reliable_ess=-1)
+        ParticleBank(reliable_min_ess=-1)
 
 
 @pytest.mark.slow

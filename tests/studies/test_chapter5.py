@@ -142,12 +142,26 @@ def test_small_study_end_to_end(tmp_path):
         np.testing.assert_allclose(ds["posterior"].sel(strategy=st).values.sum(-1), 1.0, atol=1e-5)
     # same seed, another batch size: the same runs
     s2 = run_chapter5_study(out=None, batch=3, figures=False, **kw)
+    # one strategy alone repeats its runs of the full study (its keys are folded from its
+    # id in CH5_STRATEGIES, not from its position in `strategies`: before, infogain alone
+    # got random's keys)
+    s3 = run_chapter5_study(out=None, batch=4, figures=False, **{**kw, "strategies": ("infogain",)})
+    drop = lambda d: {k: v for k, v in d.items() if k != "timing"}  # noqa: E731
+    assert drop(s3["strategies"]["infogain"]) == drop(s["strategies"]["infogain"])
     for st in ("random", "infogain"):
         a, b = s["strategies"][st], s2["strategies"][st]
         assert a["misclassified_total"] == b["misclassified_total"]
         assert a["actuation_error_cm_all"]["mean"] == pytest.approx(
             b["actuation_error_cm_all"]["mean"], rel=1e-5
         )
+
+
+def test_strategy_key_ids_are_stable_names_not_positions():
+    from mechppl.studies.chapter5 import CH5_STRATEGIES, strategy_key_id
+
+    assert [strategy_key_id(s) for s in CH5_STRATEGIES] == list(range(len(CH5_STRATEGIES)))
+    other = strategy_key_id("my-strategy")
+    assert other >= len(CH5_STRATEGIES) and other == strategy_key_id("my-strategy")
 
 
 def test_both_latches_gives_six_types_and_truths():
