@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import re
 
-import jax.numpy as jnp
 import numpy as np
+
+# JAX is imported where an array function needs it, not at module top: ``mechppl.logs``
+# (reading and checking a robot's log) imports this module and works without JAX.
 
 #: Half-width of the square workspace [m].
 WORKSPACE_HALF_WIDTH: float = 0.15
@@ -64,7 +66,10 @@ def in_workspace(points, half_width: float = WORKSPACE_HALF_WIDTH):
     Returns:
         Boolean array (...,).
     """
-    xp = jnp if not isinstance(points, np.ndarray) else np
+    if isinstance(points, np.ndarray):
+        xp = np
+    else:
+        import jax.numpy as xp
     return xp.all(xp.abs(points) <= half_width + _WS_TOL, axis=-1)
 
 
@@ -78,6 +83,8 @@ def valid_relative_mask(position, displacements=RELATIVE_DISPLACEMENTS):
     Returns:
         Boolean mask (..., A).
     """
+    import jax.numpy as jnp
+
     position = jnp.asarray(position)
     targets = position[..., None, :] + jnp.asarray(displacements)
     return in_workspace(targets)

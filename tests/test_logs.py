@@ -278,3 +278,33 @@ def test_a_json_row_with_a_duplicate_key_is_refused_naming_the_row():
     with pytest.raises(ValueError, match=r"row 1: key 'OBS_X' appears twice"):
         parse_json(f'[{{{good}, "OBS_X": 1, "OBS_X": 2}}]', "d.json")
     assert parse_json(f"[{{{good}}}]").n_steps == 1
+
+
+def test_logs_read_and_check_without_jax():
+    """``mechppl.logs`` (reading and checking a robot's log) imports no JAX, as
+    ``docs/logs.md`` says (a robot-side script needs NumPy only): run in a subprocess
+    where importing jax, jaxlib or numpyro raises."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import sys
+
+        class Block:
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in ("jax", "jaxlib", "numpyro"):
+                    raise ImportError(name + " is hidden")
+
+        sys.meta_path.insert(0, Block())
+        import mechppl
+        from mechppl.logs import parse_csv
+        log = parse_csv("target_x,target_y,obs_x,obs_y\\n0.1,0,0.09,0.01\\n0,0.1,0.01,0.1\\n")
+        assert log.n_steps == 2, log
+        assert not [m for m in sys.modules if m.split(".")[0] in ("jax", "numpyro")]
+        print("ok", mechppl.__version__)
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.startswith("ok"), out.stderr
