@@ -26,12 +26,17 @@ script prints the fraction of rows outside and not flagged (``ParticleBank.unrel
 any replicate) and the fraction flagged among rows inside.
 
     python examples/evidence_audit.py --sizes 1000,10000,100000 --reps 4 \\
-        [--big 1000000 [--big-worlds revolute] [--big-reps 2]] \\
-        [--json docs/figures/evidence_audit.json [--resume] [--refs-only]]
+        [--big 1000000 [--big-worlds revolute] [--big-reps 2] \\
+         [--big-configs bootstrap,adapted] [--big-types simple|latches|all]] \\
+        [--key-base 1000] [--json docs/figures/evidence_audit.json [--resume] \\
+         [--refs-only | --rescore]]
 
-``--big`` adds the closed-form types alone (bootstrap and adapted, both dtypes) at that
-size, on the worlds ``--big-worlds`` names (prefixes; default all) with ``--big-reps``
-replicates. Prints a markdown table for docs/smc.md and the summary of flags against
+``--big`` adds a bank of ``--big-types`` (default the closed-form four) at that size, for
+``--big-configs`` (default bootstrap and adapted), both dtypes, on the worlds
+``--big-worlds`` names (prefixes; default all) with ``--big-reps`` replicates.
+``--key-base`` moves the bank keys (the references stay: the data are the same), for a
+re-run on fresh bank randomness; ``--rescore`` recomputes every saved row's flag with the
+current rule. Prints a markdown table for docs/smc.md and the summary of flags against
 errors.
 """
 
@@ -66,6 +71,9 @@ FILTER = Noise(0.10, 0.01)
 WORLD = Noise(0.025, 0.01)
 TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1", "latch-2")
 SIMPLE = TYPES[:4]
+LATCHES = TYPES[4:]
+#: a row's bank, by its number of types
+BANKS = {len(TYPES): TYPES, len(SIMPLE): SIMPLE, len(LATCHES): LATCHES}
 #: rounding allowance [nats] beside 4 se (float32 at |log Z| ~ 200 rounds at ~2e-3)
 TOL = 0.005
 CONFIGS = {
@@ -125,8 +133,8 @@ def main(argv=None):
     ap.add_argument(
         "--big-types",
         default="simple",
-        choices=("simple", "all"),
-        help="types at --big: the closed-form four (default) or all six",
+        choices=("simple", "latches", "all"),
+        help="types at --big: the closed-form four (default), the two latches, or all six",
     )
     ap.add_argument(
         "--key-base",
@@ -180,7 +188,7 @@ def main(argv=None):
         for d in args.dtypes.split(",")
         for c in args.configs.split(",")
     ]
-    big_types = SIMPLE if args.big_types == "simple" else TYPES
+    big_types = {"simple": SIMPLE, "latches": LATCHES, "all": TYPES}[args.big_types]
     if args.big:
         plan += [
             (c, d, args.big, big_types)
@@ -292,7 +300,7 @@ def rescored_flag(row) -> bool:
     """``row``'s flag under the current rule: the bank's floor for its type and
     configuration against each replicate's smallest reweighting ESS, or jittered; a dead
     type (log Ẑ = −∞) is not flagged, as in ``ParticleBank.unreliable``."""
-    types = TYPES if row["bank_types"] == len(TYPES) else SIMPLE
+    types = BANKS[row["bank_types"]]
     prop, rj = CONFIGS[row["config"]]
     bank = ParticleBank(
         types=types,
