@@ -1,0 +1,191 @@
+"""``mechppl simulate`` and ``mechppl instances`` (:mod:`mechppl.cli`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from mechppl.cli.common import (
+    FIGURE_FORMATS,
+    _add_seed,
+    _add_world,
+    _check_figure,
+    _check_file,
+    _distinct,
+)
+
+#: Bound of the targets of one run.
+TARGETS_MAX = 1000
+
+_TARGETS_HELP = (
+    f'"x,y;x,y;..." in metres (at most {TARGETS_MAX} targets, each in the '
+    "workspace [-0.15, 0.15]^2; write --targets=-0.1,0 when the first number is "
+    'negative), or "eval24" (the 24 actuation targets of thesis §5.4.1, Fig. 5-3)'
+)
+
+
+def _prepare_simulate(args):
+    from mechppl.domain import parse_targets
+    from mechppl.models import get_instance, get_noise
+    from mechppl.models.instances import describe_instance
+
+    mech = get_instance(args.instance)
+    setting = get_noise(args.noise)
+    targets = parse_targets(args.targets)
+    if len(targets) > TARGETS_MAX:
+        raise ValueError(f"argument --targets: at most {TARGETS_MAX} targets; got {len(targets)}")
+    outs = {}
+    to_stdout = args.json == "-"  # JSON alone on standard output
+    if args.json is not None and not to_stdout:
+        outs["--json"] = _check_file(args.json, "--json")
+    if args.plot is not None:
+        outs["--plot"] = _check_figure(args.plot, "--plot")
+    if args.log is not None:  # a recorded-log file (mechppl.logs), for `mechppl identify`
+        from mechppl.logs import log_format_of
+
+        outs["--log"] = _check_file(args.log, "--log")
+        log_format_of(args.log, "--log")
+    _distinct(outs)
+
+    def work() -> int:
+        import jax
+        import numpy as np
+
+        from mechppl.io import write_text
+        from mechppl.models import World
+
+        say = (lambda *a, **k: None) if to_stdout else print  # --json -: JSON alone
+
+        if args.world == "physics":
+            from mechppl.physics import PhysicsWorld
+
+            world = PhysicsWorld(mech, noise=setting.world, physics=args.physics)
+            say(world.describe())
+        else:
+            world = World(mech, noise=setting.world)
+        run = world.run(jax.random.PRNGKey(args.seed), targets)
+        rows = run.observations
+        say(f"{args.instance}: {describe_instance(args.instance)}")
+        say(
+            f"noise: {setting.name} (world sigma_trans={setting.world.sigma_trans} m, "
+            f"sigma_obs={setting.world.sigma_obs} m), seed {args.seed}"
+        )
+        noisy = setting.world.sigma_obs > 0 or setting.world.sigma_trans > 0
+        head = f"{'step':>4}  {'target x':>9} {'target y':>9}  {'handle x':>9} {'handle y':>9}"
+        say(head + (f"  {'true x':>9} {'true y':>9}" if noisy else ""))
+        for t, (tg, h, hh) in enumerate(zip(targets, rows, run.handles[1:], strict=True), start=1):
+            line = f"{t:>4}  {tg[0]:>9.4f} {tg[1]:>9.4f}  {h[0]:>9.4f} {h[1]:>9.4f}"
+            say(line + (f"  {hh[0]:>9.4f} {hh[1]:>9.4f}" if noisy else ""))
+        if args.json is not None:
+            payload = {
+                "instance": args.instance,
+                "type": mech.kind.name,
+                "theta": dict(mech.params),
+                "noise": setting.name,
+                "seed": args.seed,
+                "targets": np.asarray(targets).tolist(),
+                "positions": np.asarray(rows).tolist(),
+                "true_handles": np.asarray(run.handles[1:]).tolist(),
+                "configs": np.asarray(run.configs).tolist(),
+                "config_names": list(mech.kind.config_names),
+            }
+            text = json.dumps(payload, indent=2) + "\n"
+            if to_stdout:
+                print(text, end="")
+            else:
+                say(f"wrote {write_text(outs['--json'], text)}")
+        if "--plot" in outs:
+            from mechppl.plotting import draw_mechanism, new_axes, outside_legend, save_figure
+
+            fig, ax = new_axes((7.0, 5.0))
+            draw_mechanism(ax, mech, trajectory=run.handles, observations=rows, targets=targets)
+            outside_legend(ax)
+            say(f"wrote {save_figure(fig, outs['--plot'])}")
+        if "--log" in outs:
+            from mechppl.logs import RobotLog, write_log
+
+            log = RobotLog(np.asarray(targets, float), np.asarray(rows, float))
+            say(f"wrote {write_log(outs['--log'], log, comments=[simulate_command(args)])}")
+        return 0
+
+    return work
+
+
+def simulate_command(args) -> str:
+    """The ``mechppl simulate`` command line that makes the same log again (shell-quoted)."""
+    import shlex
+
+    parts = ["mechppl", "simulate", args.instance, f"--targets={args.targets}"]
+    parts += ["--noise", args.noise, "--seed", str(args.seed)]
+    if args.world != "kinematic":
+        parts += ["--world", args.world, "--physics", args.physics]
+    parts += ["--log", Path(args.log).name]
+    return " ".join(shlex.quote(str(p)) for p in parts)
+
+
+# --- instances --------------------------------------------------------------------------
+
+
+def _prepare_instances(args):
+    from mechppl.models import INSTANCES
+    from mechppl.models.instances import describe_instance
+
+    def work() -> int:
+        print(
+            "theta: the anchored parameters the filters use (the handle starts at the "
+            "origin);\nthesis: the explicit parameters as printed in Tables 3.2 and 3.3."
+        )
+        for name in INSTANCES:
+            print(f"{name:<22} {describe_instance(name)}")
+        return 0
+
+    return work
+
+
+# --- the parsers ------------------------------------------------------------------------
+
+
+def add_simulate_parser(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="run targets on a thesis instance and print positions",
+        description="Push a thesis instance toward each target with the compliant controller "
+        "and print the observed (and, with noise, true) handle positions.",
+    )
+    p.add_argument("instance", help="e.g. table-3.2/latch-2 (see `mechppl instances`)")
+    p.add_argument("--targets", required=True, help=_TARGETS_HELP)
+    p.add_argument(
+        "--noise",
+        default="none",
+        help="the world's noise: none (default) | thesis-ch3 | thesis-ch5",
+    )
+    _add_seed(p)
+    p.add_argument(
+        "--json",
+        metavar="FILE",
+        help="write targets, positions and configurations as JSON to FILE (atomically), or "
+        "to standard output with --json - (then only the JSON is printed)",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help=f"draw the mechanism and trajectory (.{', .'.join(FIGURE_FORMATS)})",
+    )
+    p.add_argument(
+        "--log",
+        metavar="FILE",
+        help="write targets and observations as a recorded log (.csv or .json; the format "
+        "`mechppl identify` reads, docs/logs.md)",
+    )
+    _add_world(p)
+    p.set_defaults(prepare=_prepare_simulate)
+
+
+def add_instances_parser(sub) -> None:
+    p = sub.add_parser(
+        "instances",
+        help="list the thesis instances (Tables 3.2, 3.3)",
+        description="List the thesis's instances with their anchored "
+        "parameters and the thesis's explicit ones.",
+    )
+    p.set_defaults(prepare=_prepare_instances)
