@@ -1,0 +1,185 @@
+"""Checks of the particle bank's options and inputs (:class:`~mechppl.inference.smc.ParticleBank`).
+
+:func:`_check_options` validates and normalises every field of a new bank (its
+``__post_init__``); :func:`check_sequence`, :func:`_check_point` and :func:`_check_count`
+validate what its methods are given. Units: metres.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import jax
+import numpy as np
+
+from mechppl.domain import check_targets
+from mechppl.inference.base import is_concrete
+from mechppl.inference.resampling import RESAMPLERS, get_resampler
+from mechppl.models.base import MechanismType, check_prior_anchored
+from mechppl.models.noise import Noise, check_noise
+from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.registry import get_type
+
+if TYPE_CHECKING:
+    from mechppl.inference.smc import ParticleBank
+
+#: Proposals of the bank (``ParticleBank(proposal=...)``).
+PROPOSALS: tuple[str, ...] = ("bootstrap", "adapted")
+#: Rejuvenation moves (``ParticleBank(rejuvenation=...)``).
+REJUVENATIONS: tuple = (None, "mh", "jitter")
+
+#: Smallest noise standard deviation (σ_trans, σ_obs) and disc radius a bank accepts [m].
+#: A float32 handle near the workspace (|h| ≲ 1 m) is resolved to ~6e-8 m and the
+#: kinematics add a few ulps, so at σ = 1e-6 m rounding moves log p(o | x) by ≲ 0.01 nat;
+#: below it the likelihood measures rounding rather than the mechanism.
+MIN_SIGMA = 1e-6
+
+
+def _check_x64(dtype: str) -> None:
+    if dtype == "float64" and not jax.config.jax_enable_x64:
+        raise ValueError(
+            "dtype='float64' needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) "
+            "first (or use jax.enable_x64())"
+        )
+
+
+def _check_options(bank: ParticleBank) -> None:
+    """Validate and normalise the fields of a new ``bank`` in place (frozen dataclass:
+    ``object.__setattr__``); ``ValueError`` with a hint on anything not accepted."""
+    types = bank.types
+    if isinstance(types, (str, MechanismType)):
+        types = (types,)
+    types = tuple(get_type(k) for k in types)
+    if not types:
+        raise ValueError("a particle bank needs at least one mechanism type")
+    names = [k.name for k in types]
+    if len(set(names)) != len(names):
+        raise ValueError(f"mechanism types must be distinct; got {names}")
+    object.__setattr__(bank, "types", types)
+    n = bank.n_particles
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
+        raise ValueError(f"n_particles must be a positive integer; got {n!r}")
+    object.__setattr__(bank, "n_particles", int(n))
+    noise = check_noise(Noise(*bank.noise), positive=True)
+    for field, v in zip(noise._fields, noise, strict=True):
+        if v < MIN_SIGMA:
+            raise ValueError(
+                f"noise.{field} = {v!r} m is below the smallest accepted {MIN_SIGMA:g} m: "
+                "a float32 handle is only resolved to ~1e-7 m, so the likelihood would "
+                "measure rounding (give the noise in metres)"
+            )
+    object.__setattr__(bank, "noise", noise)
+    if bank.resampling not in RESAMPLERS:
+        get_resampler(bank.resampling)  # raises with a hint
+    thr = float(bank.ess_threshold)
+    if not math.isfinite(thr) or not 0.0 <= thr <= 1.0:
+        raise ValueError(f"ess_threshold must be in [0, 1]; got {bank.ess_threshold!r}")
+    object.__setattr__(bank, "ess_threshold", thr)
+    if bank.priors is not None:
+        pri = tuple(bank.priors)
+        if len(pri) != len(types):
+            raise ValueError(f"priors needs one entry per type ({len(types)}); got {len(pri)}")
+        object.__setattr__(bank, "priors", pri)
+        # a user prior must keep θ anchored (SPEC §3): the bank never builds a Mechanism,
+        # so check draws from it here, as custom_type does for its own prior
+        for kind, prior in zip(types, pri, strict=True):
+            if prior is not None and kind.n_params:
+                check_prior_anchored(kind, prior)
+    if bank.type_prior is not None:
+        tp = np.asarray(bank.type_prior, dtype=float)
+        if (
+            tp.shape != (len(types),)
+            or not np.all(np.isfinite(tp))
+            or np.any(tp < 0)
+            or tp.sum() <= 0
+        ):
+            raise ValueError(
+                f"type_prior must be {len(types)} non-negative numbers with a positive sum; "
+                f"got {bank.type_prior!r}"
+            )
+        object.__setattr__(bank, "type_prior", tuple(float(v) for v in tp / tp.sum()))
+    obs_model = resolve_observation(bank.observation, noise.sigma_obs, "the particle bank")
+    if isinstance(obs_model, Disc) and obs_model.radius < MIN_SIGMA:
+        raise ValueError(
+            f"the disc radius = {obs_model.radius!r} m is below the smallest accepted "
+            f"{MIN_SIGMA:g} m: a float32 handle is only resolved to ~1e-7 m (give the "
+            "radius in metres)"
+        )
+    object.__setattr__(bank, "observation", obs_model)
+    if bank.dtype not in ("float32", "float64"):
+        raise ValueError(f"dtype must be 'float32' or 'float64'; got {bank.dtype!r}")
+    if bank.proposal not in PROPOSALS:
+        raise ValueError(
+            f"unknown proposal {bank.proposal!r}; choose one of {', '.join(PROPOSALS)}"
+        )
+    if bank.proposal == "adapted" and not isinstance(obs_model, Gaussian):
+        raise ValueError(
+            "proposal='adapted' needs the Gaussian observation model (the disc model's "
+            "optimal proposal is not implemented); use proposal='bootstrap'"
+        )
+    if bank.rejuvenation not in REJUVENATIONS:
+        raise ValueError(
+            f"unknown rejuvenation {bank.rejuvenation!r}; choose one of "
+            f"{', '.join(map(repr, REJUVENATIONS))}"
+        )
+    for name in ("mh_moves", "history", "n_predictive"):
+        v = getattr(bank, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} must be a positive integer; got {v!r}")
+        object.__setattr__(bank, name, int(v))
+    a = float(bank.jitter_shrink)
+    if not 0.0 < a < 1.0:
+        raise ValueError(f"jitter_shrink must be in (0, 1); got {bank.jitter_shrink!r}")
+    object.__setattr__(bank, "jitter_shrink", a)
+    r = float(bank.reliable_ess)
+    if not math.isfinite(r) or not 0.0 <= r <= 1.0:
+        raise ValueError(
+            f"reliable_ess must be a fraction of n_particles in [0, 1]; got {bank.reliable_ess!r}"
+        )
+    m = float(bank.reliable_min_ess)
+    if not math.isfinite(m) or m < 0.0:
+        raise ValueError(
+            f"reliable_min_ess must be a non-negative number of particles; got "
+            f"{bank.reliable_min_ess!r}"
+        )
+    object.__setattr__(bank, "reliable_min_ess", m)
+    object.__setattr__(bank, "reliable_ess", r)
+
+
+def _check_point(a, name: str) -> None:
+    if not is_concrete(a):
+        return
+    arr = np.asarray(a, dtype=float)
+    if arr.shape != (2,):
+        raise ValueError(f"{name} must have shape (2,); got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values: {arr}")
+
+
+def _check_count(n, name: str) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
+        raise ValueError(f"{name} must be a positive integer; got {n!r}")
+    return int(n)
+
+
+def check_sequence(targets, observations) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a (T, 2) target sequence and matching (T, 2) observations.
+
+    Raises:
+        ValueError: wrong shape, NaN/inf, or lengths that differ.
+    """
+    tg = check_targets(targets, workspace=False)
+    ob = np.asarray(observations, dtype=float)
+    if ob.ndim == 1:
+        ob = ob[None, :]
+    if ob.ndim != 2 or ob.shape[-1] != 2:
+        raise ValueError(f"observations must have shape (T, 2); got {np.shape(observations)}")
+    if ob.shape[0] != tg.shape[0]:
+        raise ValueError(
+            f"got {tg.shape[0]} actions but {ob.shape[0]} observations; they must match"
+        )
+    if not np.all(np.isfinite(ob)):
+        i = int(np.argmax(~np.all(np.isfinite(ob), axis=1)))
+        raise ValueError(f"observations[{i}] contains NaN or infinite values")
+    return tg, ob

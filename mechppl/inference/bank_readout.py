@@ -1,0 +1,158 @@
+"""Read-outs of the particle bank's state (:class:`~mechppl.inference.smc.ParticleBank`).
+
+What action selection and the user read from a :class:`~mechppl.inference.bank_core.BankState`:
+one sampled observation (:func:`_sample_observation`), the one-step predictive
+(:func:`_predictive_impl`), each type's noise-free nominal observation
+(:func:`_nominal_observations`) — jitted with the bank as a static argument — and the
+estimates :func:`map_particle` and :func:`posterior_mean` (NumPy, concrete states).
+
+Shapes: H types, A actions; targets (A, 2), observations and handles (2,) [m].
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mechppl.inference.bank_core import _posterior_from_log_z
+from mechppl.inference.base import Predictive
+from mechppl.inference.resampling import get_resampler
+from mechppl.models.base import Mechanism, MechanismType
+from mechppl.models.noise import perturb
+from mechppl.models.registry import get_type
+from mechppl.models.simulate import step_all
+
+if TYPE_CHECKING:
+    from mechppl.inference.bank_core import BankState
+    from mechppl.inference.smc import ParticleBank
+
+
+def _param_periods(kind: MechanismType, prior):
+    """Per parameter its period (None: linear): the type's own
+    (:func:`mechppl.inference.circular.param_periods`), whatever the prior."""
+    from mechppl.inference.circular import param_periods
+
+    return list(param_periods(kind, prior))
+
+
+def _pick(key, log_w):
+    return jax.random.categorical(key, log_w)
+
+
+def _sample_observation(bank: ParticleBank, key, state: BankState, target):
+    keys = jax.random.split(key, 2 * bank.n_types + 2)
+    cands = []
+    for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
+        i = _pick(keys[2 * h], jnp.where(jnp.isfinite(tp.log_w), tp.log_w, -jnp.inf))
+        th, xx = tp.theta[i], tp.x[i]
+        if kind.n_config:
+            nom = kind.step(th, xx, target, bank.controller)
+            xx = perturb(kind, keys[2 * h + 1], th, nom, bank.noise.sigma_trans)
+        cands.append(kind.handle(th, xx).astype(tp.log_w.dtype))
+    cands = jnp.stack(cands)
+    post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
+    m = jax.random.categorical(keys[-2], jnp.log(post))
+    return bank.observation.sample(keys[-1], cands[m])
+
+
+_sample_observation = jax.jit(_sample_observation, static_argnums=0)
+
+
+def _predictive_impl(bank: ParticleBank, key, state: BankState, targets) -> Predictive:
+    a = targets.shape[0]
+    m = min(bank.n_predictive, bank.n_particles)
+    post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
+    keys = jax.random.split(key, 2 * bank.n_types)
+    resampler = get_resampler("systematic")
+    hs, lws, hyp = [], [], []
+    for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
+        dt = tp.log_w.dtype
+        anc = resampler(keys[2 * h], jnp.exp(tp.log_w), m)
+        th = jnp.tile(tp.theta[anc], (a, 1))
+        x = jnp.tile(tp.x[anc], (a, 1))
+        tg = jnp.repeat(targets, m, axis=0)
+        if kind.n_config:
+            nom = step_all(kind, bank.controller, th, x, tg)
+            ks = jax.random.split(keys[2 * h + 1], a * m)
+            x = jax.vmap(lambda k, t_, xx, kd=kind: perturb(kd, k, t_, xx, bank.noise.sigma_trans))(
+                ks, th, nom
+            )
+        hnd = jax.vmap(kind.handle)(th, x.astype(dt)).reshape(a, m, 2).astype(dt)
+        hs.append(hnd)
+        lw = jnp.log(post[h]).astype(dt) - math.log(m)
+        lws.append(jnp.full((a, m), lw, dt))
+        hyp.append(jnp.full((m,), h, jnp.int32))
+    return Predictive(
+        jnp.concatenate(hs, axis=1), jnp.concatenate(lws, axis=1), jnp.concatenate(hyp)
+    )
+
+
+_predictive = jax.jit(_predictive_impl, static_argnums=0)
+
+
+def _nominal_observations(bank: ParticleBank, state: BankState, target):
+    out = []
+    for kind, tp in zip(bank.types, state.types, strict=True):
+        i = jnp.argmax(tp.log_w)
+        th, xx = tp.theta[i], tp.x[i]
+        out.append(
+            kind.handle(th, kind.step(th, xx, target, bank.controller)).astype(tp.log_w.dtype)
+        )
+    return jnp.stack(out)
+
+
+_nominal_observations = jax.jit(_nominal_observations, static_argnums=0)
+
+
+def map_particle(bank: ParticleBank, state: BankState):
+    """:meth:`ParticleBank.map_particle <mechppl.inference.smc.ParticleBank.map_particle>`:
+    (Mechanism, x (n_config,), bank-wide weight) of the particle with the largest p(m|o) W_i."""
+    post = np.asarray(bank.posterior(state))
+    best = (-1.0, 0, 0)
+    for h, tp in enumerate(state.types):
+        w = np.exp(np.asarray(tp.log_w, dtype=float))
+        i = int(np.argmax(w))
+        if post[h] * w[i] > best[0]:
+            best = (post[h] * w[i], h, i)
+    wmax, h, i = best
+    tp = state.types[h]
+    mech = Mechanism(
+        bank.types[h],
+        tuple(np.asarray(tp.theta[i], dtype=float)),
+        label=f"MAP particle ({bank.types[h].name})",
+    )
+    return mech, np.asarray(tp.x[i]), float(wmax)
+
+
+def posterior_mean(bank: ParticleBank, state: BankState, type_name: str | None = None) -> Mechanism:
+    """:meth:`ParticleBank.posterior_mean <mechppl.inference.smc.ParticleBank.posterior_mean>`:
+    the weighted mean of θ within a type (default: the MAP type), circular parameters on
+    their circle, in the branch of the type's MAP particle."""
+    from mechppl.inference.circular import circular_mean
+
+    if type_name is None:
+        h = int(np.argmax(np.asarray(bank.posterior(state))))
+    else:
+        names = bank.hypothesis_names
+        kname = get_type(type_name).name
+        if kname not in names:
+            raise ValueError(f"type {type_name!r} is not in this bank ({', '.join(names)})")
+        h = names.index(kname)
+    kind = bank.types[h]
+    tp = state.types[h]
+    w = np.exp(np.asarray(tp.log_w, dtype=float))
+    w = w / w.sum() if w.sum() > 0 else np.full_like(w, 1.0 / w.size)
+    th = np.asarray(tp.theta, dtype=float)
+    periods = _param_periods(kind, bank.prior_of(h))
+    i_map = int(np.argmax(w))
+    mean = np.empty(kind.n_params)
+    for j in range(kind.n_params):
+        if periods[j] is None:
+            mean[j] = np.sum(w * th[:, j])
+        else:
+            mean[j] = circular_mean(th[:, j], w, periods[j], th[i_map, j])
+    return Mechanism(kind, tuple(mean), label=f"posterior mean ({kind.name})")
