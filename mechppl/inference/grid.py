@@ -63,221 +63,69 @@ implements :class:`mechppl.inference.base.BeliefFilter` with hypotheses = pairs.
 Default resolution: ``resolution = 0.03`` m of handle travel between neighbouring cells
 and ``margin = 0.03`` m around the workspace, which gives 311 cells for Table 3.2 and 448
 for Table 3.3 (the thesis had 292 and 456); see ``docs/grid.md``.
+
+**Layout.** This module holds the public class; the state :class:`GridState` and the pure
+step (prediction, update, predictive, :func:`log_normalise`, :func:`dense_transition`) are
+in :mod:`mechppl.inference.grid_core`, the configuration cells (:func:`candidate_configs`,
+:func:`build_cells`) in :mod:`mechppl.inference.grid_cells` (the per-type rules in
+:mod:`mechppl.inference.grid_rules`) and the checks of options and inputs in
+:mod:`mechppl.inference.grid_checks` — every one re-exported from here.
 """
 
 from __future__ import annotations
 
-import functools
 import hashlib
-import math
 import warnings
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import logsumexp
 
-from mechppl.domain import WORKSPACE_HALF_WIDTH
 from mechppl.inference.base import (
-    UNEXPLAINED_TAIL,
     Predictive,
     diagnose_unexplained,
     jitted_methods,
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
-from mechppl.inference.grid_rules import get_grid_rule
-from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, MechanismType
+from mechppl.inference.grid_cells import (  # noqa: F401  (re-exported: the cells)
+    DEFAULT_MARGIN,
+    DEFAULT_RESOLUTION,
+    _Group,
+    _group_cells,
+    _handles,
+    _pair_cells,
+    build_cells,
+    candidate_configs,
+)
+from mechppl.inference.grid_checks import (  # noqa: F401  (re-exported: the checks)
+    DEFAULT_NOISE,
+    MIN_SIGMA,
+    SIGMA_TRANS_MIN_FRACTION,
+    TRANSITIONS,
+    _check_point,
+    _check_prior,
+    _check_sigma,
+)
+from mechppl.inference.grid_core import (  # noqa: F401  (re-exported: the state and step)
+    _LOG_TINY,
+    _NEG_INF,
+    GridState,
+    _loglik_impl,
+    _nominal_handles_impl,
+    _nominal_handles_jit,
+    _predict_group_impl,
+    _predict_impl,
+    _predictive_impl,
+    _update_impl,
+    dense_transition,
+    log_normalise,
+)
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
 from mechppl.models.noise import Noise
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
-
-#: Default spacing of the configuration grid [m of handle travel].
-DEFAULT_RESOLUTION: float = 0.03
-#: Default margin around the workspace inside which cells are kept [m].
-DEFAULT_MARGIN: float = 0.03
-#: Default filter noise (thesis §3.2.4): σ_trans = 0.01 m, σ_obs = 0.10 m.
-DEFAULT_NOISE: Noise = Noise(0.01, 0.10)
-#: Smallest filter noise accepted, σ_trans, σ_obs and a disc radius [m] (0.1 mm). Below it a float32
-#: log-likelihood of a workspace-sized distance (d²/2σ² ≳ 4e6 nats for d = 0.3 m) carries a
-#: rounding error of ≳ 0.25 nats, so the posterior would be decided by rounding; no sensor
-#: or controller in the thesis's setting is that precise (the world's noise is 1 cm).
-MIN_SIGMA: float = 1e-4
-#: Warn when σ_trans is below this fraction of the grid resolution: the transition then
-#: puts (nearly) all of a cell's mass on the cell nearest its nominal next handle, and any
-#: motion shorter than half a cell is rounded away.
-SIGMA_TRANS_MIN_FRACTION: float = 0.1
-
-# log of the smallest normal float32: below this a linear-space likelihood underflows
-_LOG_TINY = float(np.log(np.finfo(np.float32).tiny))
-_NEG_INF = -jnp.inf
-
-
-class GridState(NamedTuple):
-    """The grid filter's belief (a pytree; every field is an array).
-
-    Attributes:
-        log_belief: tuple over type groups of ``(G_g, n_g)`` arrays: normalised
-            log p(x = cell | pair, o_1:t); padding cells hold −inf.
-        log_evidence: (H,) running log p(o_1:t | pair, a_0:t-1) per pair [nats].
-        t: () int32, number of updates so far.
-        n_underflow: () int32, updates whose observation would underflow in linear
-            arithmetic under every cell (handled exactly in log space; an exactly zero
-            likelihood under the disc model is not underflow).
-        n_impossible: () int32, updates with a non-finite log-likelihood under some pair
-            (those pairs kept their prediction). Under the disc model a pair with zero
-            likelihood in every cell is ruled out instead (log evidence −inf), not counted.
-        n_unexplained: () int32, updates whose observation no hypothesis explains: the
-            best log-likelihood over every pair's predicted cells (mass ≥ tail / n) is below
-            the observation model's ``unexplained_floor()`` (see the module docstring).
-    """
-
-    log_belief: tuple
-    log_evidence: jax.Array
-    t: jax.Array
-    n_underflow: jax.Array
-    n_impossible: jax.Array
-    n_unexplained: jax.Array
-
-
-def log_normalise(x, axis: int = -1):
-    """``x − logsumexp(x)`` along ``axis`` without float32 ties at large |x|.
-
-    Computed as ``z − log Σ exp(z)`` with ``z = x − max(x)``: the maximum itself maps to
-    exactly ``−log Σ exp(z)`` (a small number), so ties at |x| ~ 1e9 no longer each round to
-    log 1 (which made a posterior sum to 2, 3, ...). Entries of −inf stay −inf; a slice with
-    no finite maximum gives NaN (callers guard that case).
-
-    Args:
-        x: array of log weights (any shape).
-        axis: the axis to normalise over.
-
-    Returns:
-        ``(log_p, log_z)``: ``log_p`` of x's shape with ``logsumexp(log_p, axis) = 0``, and
-        ``log_z = logsumexp(x, axis)`` with ``axis`` removed (the same value as
-        ``jax.scipy.special.logsumexp``).
-    """
-    m = jax.lax.stop_gradient(jnp.max(x, axis=axis, keepdims=True))
-    m = jnp.where(jnp.isfinite(m), m, 0.0)
-    z = x - m
-    ls = jnp.log(jnp.sum(jnp.exp(z), axis=axis, keepdims=True))
-    return z - ls, jnp.squeeze(ls + m, axis=axis)
-
-
-# --------------------------------------------------------------------------- cell grids
-def candidate_configs(mech: Mechanism, resolution: float) -> np.ndarray:
-    """Canonical configurations (N, n_config) of a regular grid through the start x₀.
-
-    Built by the type's grid rule (:func:`mechppl.inference.grid_rules.get_grid_rule`):
-    the registered one — the six thesis types have theirs: spacing ``resolution`` metres
-    of handle travel per axis (angles: resolution/radius, rounded so the circle closes) —
-    else the default :func:`~mechppl.inference.grid_rules.regular_grid_rule`. Cells are not
-    yet restricted to the workspace.
-
-    Raises:
-        ValueError: a rule returning the wrong shape or non-finite values; the default rule
-        refusing a type it cannot grid (register a rule, or pass ``cells=`` instead).
-    """
-    kind = mech.kind
-    rule = get_grid_rule(kind)
-    cand = np.asarray(rule(mech, float(resolution)), dtype=float)
-    if cand.ndim != 2 or cand.shape[1] != kind.n_config:
-        raise ValueError(
-            f"the grid rule of {kind.name!r} must return configurations of shape "
-            f"(n, {kind.n_config}); got {cand.shape}"
-        )
-    if not np.all(np.isfinite(cand)):
-        raise ValueError(f"the grid rule of {kind.name!r} returned NaN or infinite cells")
-    return cand
-
-
-def build_cells(
-    mech: Mechanism, resolution: float = DEFAULT_RESOLUTION, margin: float = DEFAULT_MARGIN
-) -> np.ndarray:
-    """The grid cells (n, n_config) of one pair: candidate configurations whose handle lies
-    in the workspace square widened by ``margin``; the start x₀ is always cell 0.
-
-    Raises:
-        ValueError: a non-positive resolution or negative margin.
-    """
-    if not (np.isfinite(resolution) and resolution > 0):
-        raise ValueError(f"resolution must be a positive number of metres; got {resolution!r}")
-    if not (np.isfinite(margin) and margin >= 0):
-        raise ValueError(f"margin must be a non-negative number of metres; got {margin!r}")
-    cand = candidate_configs(mech, resolution)
-    kind = mech.kind
-    x0 = np.asarray(mech.start(), dtype=float)[None, :]
-    if cand.shape[0] == 0:
-        return x0
-    hs = _handles(kind, np.asarray(mech.theta, dtype=float), cand)
-    keep = np.all(np.abs(hs) <= WORKSPACE_HALF_WIDTH + margin + 1e-9, axis=1)
-    cand = cand[keep]
-    # put x0 first (it is on the grid by construction; drop its duplicate)
-    if cand.shape[1]:
-        d = np.max(np.abs(cand - x0), axis=1)
-        cand = cand[d > 1e-9]
-    else:
-        cand = cand[:0]
-    return np.concatenate([x0, cand], axis=0)
-
-
-# ----------------------------------------------------------------------------- helpers
-def _handles(kind: MechanismType, theta: np.ndarray, configs: np.ndarray) -> np.ndarray:
-    """Handles (N, 2) of configurations (N, c) through the cached jitted ``batch_handle``;
-    rows are padded to a power of two so few shapes are ever compiled."""
-    from mechppl.models.simulate import batch_handle
-
-    n = configs.shape[0]
-    m = 1 << max(int(n - 1).bit_length(), 4)
-    cp = np.zeros((m, configs.shape[1]))
-    cp[:n] = configs
-    if n:
-        cp[n:] = configs[0]
-    th = np.broadcast_to(np.asarray(theta, dtype=float), (m, kind.n_params))
-    return np.asarray(batch_handle(kind)(jnp.asarray(th), jnp.asarray(cp)))[:n]
-
-
-def _check_point(v, name: str) -> jax.Array:
-    """Shape (2,) always; finiteness when the value is concrete."""
-    shape = jnp.shape(v)
-    if tuple(shape) != (2,):
-        raise ValueError(f"{name} must have shape (2,); got {tuple(shape)}")
-    if not isinstance(v, jax.core.Tracer):
-        arr = np.asarray(v, dtype=float)
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} contains NaN or infinite values: {arr}")
-    return jnp.asarray(v, dtype=jnp.result_type(float))
-
-
-def _check_sigma(v, name: str) -> float:
-    """A filter noise level [m]: finite and at least ``MIN_SIGMA``, else ``ValueError``."""
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number of metres; got {v!r}") from None
-    if not (np.isfinite(f) and f > 0):
-        raise ValueError(f"{name} must be finite and positive; got {v!r}")
-    if f < MIN_SIGMA:
-        raise ValueError(
-            f"{name} = {f:.3g} m is below the grid filter's floor of {MIN_SIGMA:g} m: float32 "
-            "log-likelihoods at that noise cannot resolve workspace-sized distances, so the "
-            "posterior would be decided by rounding"
-        )
-    return f
-
-
-class _Group(NamedTuple):
-    kind: MechanismType
-    pairs: tuple[int, ...]  # indices into the hypothesis list
-    theta: np.ndarray  # (G, p)
-    configs: np.ndarray  # (G, n, c); padding = x0
-    handles: np.ndarray  # (G, n, 2)
-    mask: np.ndarray  # (G, n) bool
-
-
-#: transition kernels of :class:`GridFilter` (the second is a labelled ablation only)
-TRANSITIONS = ("normalised", "unnormalised-ablation")
 
 
 class GridFilter:
@@ -358,27 +206,10 @@ class GridFilter:
             # make names unique so results can be indexed by them
             self.hypothesis_names = tuple(f"{n}#{i}" for i, n in enumerate(self.hypothesis_names))
         H = len(hyps)
-        if prior is None:
-            p = np.full(H, 1.0 / H)
-        else:
-            p = np.asarray(prior, dtype=float)
-            if p.shape != (H,) or not np.all(np.isfinite(p)) or np.any(p < 0) or p.sum() <= 0:
-                raise ValueError(f"prior must be {H} non-negative finite numbers; got {prior!r}")
-            p = p / p.sum()
+        p = _check_prior(prior, H)
         with np.errstate(divide="ignore"):
             self.log_prior = jnp.asarray(np.log(p))
-        cells = dict(cells or {})
-        per, built = [], False
-        for i, m in enumerate(hyps):
-            c = cells.get(i, cells.get(m.name))
-            if c is None:
-                c = build_cells(m, self.resolution, self.margin)
-                built = True
-            else:
-                c = np.asarray(c, dtype=float).reshape(-1, m.kind.n_config)
-                if c.shape[0] == 0:
-                    raise ValueError(f"cells for {m.name} are empty")
-            per.append(c)
+        per, built = _pair_cells(hyps, cells, self.resolution, self.margin)
         self.sizes = np.array([c.shape[0] for c in per])
         if built and st < SIGMA_TRANS_MIN_FRACTION * self.resolution:
             warnings.warn(
@@ -389,30 +220,8 @@ class GridFilter:
                 UserWarning,
                 stacklevel=2,
             )
-        # group by type (static python loop over types, never over cells)
-        kinds: list[MechanismType] = []
-        for m in hyps:
-            if m.kind not in kinds:
-                kinds.append(m.kind)
-        groups = []
-        for kind in kinds:
-            idx = tuple(i for i, m in enumerate(hyps) if m.kind == kind)
-            n = max(per[i].shape[0] for i in idx)
-            G, c = len(idx), kind.n_config
-            theta = np.stack(
-                [np.asarray(hyps[i].theta, dtype=float).reshape(kind.n_params) for i in idx]
-            )
-            conf = np.zeros((G, n, c))
-            mask = np.zeros((G, n), dtype=bool)
-            for g, i in enumerate(idx):
-                ci = per[i]
-                conf[g] = ci[0]
-                conf[g, : ci.shape[0]] = ci
-                mask[g, : ci.shape[0]] = True
-            hand = np.stack([_handles(kind, theta[gi], conf[gi]) for gi in range(G)])
-            groups.append(_Group(kind, idx, theta, conf, hand, mask))
-        self.groups = tuple(groups)
-        order = np.concatenate([np.array(g.pairs) for g in groups])
+        self.groups = _group_cells(hyps, per)
+        order = np.concatenate([np.array(g.pairs) for g in self.groups])
         self._inv = np.argsort(order)  # concat(group values)[_inv] -> hypothesis order
         self.type_names = tuple(dict.fromkeys(self.hypothesis_types))
         self._type_index = np.array([self.type_names.index(t) for t in self.hypothesis_types])
@@ -504,24 +313,13 @@ class GridFilter:
         return GridState(lb, jnp.zeros((self.n_hypotheses,)), z, z, z, z)
 
     def _nominal_handles(self, g: _Group, target):
-        """Handles (G, n, 2) of every cell's nominal next configuration toward ``target``."""
-        kind, ctrl = g.kind, self.controller
-        theta, x = jnp.asarray(g.theta), jnp.asarray(g.configs)
-        x = jax.vmap(jax.vmap(lambda th, xc: kind.step(th, xc, target, ctrl), in_axes=(None, 0)))(
-            theta, x
-        )
-        return jax.vmap(jax.vmap(kind.handle, in_axes=(None, 0)))(theta, x)
+        """Handles (G, n, 2) of every cell's nominal next configuration toward ``target``
+        (:func:`~mechppl.inference.grid_core._nominal_handles_impl`)."""
+        return _nominal_handles_impl(self, g, target)
 
     def _predict_group(self, g: _Group, lb, target):
         """Block-diagonal prediction of one type group: (G, n) -> (G, n), Σ_b n_b² work."""
-        nh = self._nominal_handles(g, target)  # (G, n, 2)
-        hc = jnp.asarray(g.handles)  # (G, n, 2)
-        d2 = jnp.sum((nh[:, :, None, :] - hc[:, None, :, :]) ** 2, axis=-1)  # (G, src, dst)
-        logw = -0.5 * d2 / self.noise.sigma_trans**2
-        logw = jnp.where(jnp.asarray(g.mask)[:, None, :], logw, _NEG_INF)
-        if self.transition == "normalised":
-            logw, _ = log_normalise(logw, axis=-1)  # normalised per source
-        return logsumexp(lb[:, :, None] + logw, axis=1)  # (G, dst)
+        return _predict_group_impl(self, g, lb, target)
 
     def predict(self, state: GridState, target) -> tuple:
         """Predicted per-pair log beliefs after commanding ``target`` (2,) (no observation):
@@ -529,10 +327,7 @@ class GridFilter:
         return _JITTED["predict"](self, state, _check_point(target, "target"))
 
     def _predict(self, state: GridState, target) -> tuple:
-        return tuple(
-            self._predict_group(g, lb, target)
-            for g, lb in zip(self.groups, state.log_belief, strict=True)
-        )
+        return _predict_impl(self, state, target)
 
     def predictive(self, key, state: GridState, targets):
         """The exact one-step predictive for each of ``targets`` (A, 2) [m], a
@@ -541,28 +336,11 @@ class GridFilter:
         return _JITTED["predictive"](self, key, state, jnp.asarray(targets, float))
 
     def _predictive(self, key, state: GridState, targets) -> Predictive:
-        lp = self.log_posterior(state)
-        hs, lws, hyp = [], [], []
-        for g, lb in zip(self.groups, state.log_belief, strict=True):
-            pred = jax.vmap(lambda tg, g=g, lb=lb: self._predict_group(g, lb, tg))(targets)
-            pairs = np.asarray(g.pairs)
-            joint = pred + lp[pairs][None, :, None]  # (A, G, n)
-            joint = jnp.where(jnp.asarray(g.mask)[None], joint, _NEG_INF)
-            a = targets.shape[0]
-            lws.append(joint.reshape(a, -1))
-            hc = jnp.asarray(g.handles).reshape(-1, 2)
-            hs.append(jnp.broadcast_to(hc, (a,) + hc.shape))
-            hyp.append(np.repeat(pairs, g.handles.shape[1]))
-        return Predictive(
-            jnp.concatenate(hs, axis=1),
-            jnp.concatenate(lws, axis=1),
-            jnp.asarray(np.concatenate(hyp), jnp.int32),
-        )
+        return _predictive_impl(self, key, state, targets)
 
     def _loglik(self, g: _Group, obs):
         """log p(obs | cell handle) (G, n) under the observation model; padding −inf."""
-        ll = self.observation.log_prob(obs, jnp.asarray(g.handles))
-        return jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)
+        return _loglik_impl(self, g, obs)
 
     def update(self, key, state: GridState, target, obs) -> GridState:
         """One filter step: predict with ``target`` (2,) [m], update with ``obs`` (2,) [m].
@@ -580,46 +358,7 @@ class GridFilter:
         return new
 
     def _update(self, key, state: GridState, target, obs) -> GridState:
-        pred = self._predict(state, target)
-        new_lb, incs, max_ll, best_ll, bad = [], [], [], [], []
-        for g, lp in zip(self.groups, pred, strict=True):
-            mask = jnp.asarray(g.mask)
-            ll = self._loglik(g, obs)
-            post = lp + ll
-            norm, inc = log_normalise(post, axis=-1)  # (G, n), (G,)
-            ok = jnp.isfinite(inc)
-            norm = jnp.where(ok[:, None], norm, lp)
-            norm = jnp.where(mask, norm, _NEG_INF)
-            new_lb.append(norm)
-            if self.observation.bounded:
-                # zero likelihood under every cell of a pair is an outcome of a bounded
-                # model, not a numerical failure: the pair is ruled out (evidence −inf)
-                zero = inc == _NEG_INF
-                incs.append(jnp.where(ok, inc, jnp.where(zero, _NEG_INF, 0.0)))
-                ok = ok | zero
-            else:
-                incs.append(jnp.where(ok, inc, 0.0))
-            max_ll.append(jnp.max(jnp.where(mask, ll, _NEG_INF)))
-            # cells the prediction gives non-negligible mass: ≥ tail / n each, so the cells
-            # left out hold at most `tail` of each pair's predicted mass
-            live = mask & (lp >= math.log(UNEXPLAINED_TAIL / mask.shape[1]))
-            best_ll.append(jnp.max(jnp.where(live, ll, _NEG_INF)))
-            bad.append(jnp.any(~ok))
-        inc = jnp.concatenate(incs)[self._inv]
-        top = jnp.max(jnp.stack(max_ll))
-        underflow = top < _LOG_TINY
-        if self.observation.bounded:
-            underflow = underflow & jnp.isfinite(top)  # zero likelihood is not underflow
-        impossible = jnp.any(jnp.stack(bad))
-        unexplained = ~(jnp.max(jnp.stack(best_ll)) >= self.unexplained_floor)
-        return GridState(
-            tuple(new_lb),
-            state.log_evidence + inc,
-            state.t + 1,
-            state.n_underflow + underflow.astype(jnp.int32),
-            state.n_impossible + impossible.astype(jnp.int32),
-            state.n_unexplained + unexplained.astype(jnp.int32),
-        )
+        return _update_impl(self, key, state, target, obs)
 
     @property
     def unexplained_floor(self) -> float:
@@ -792,26 +531,3 @@ _JITTED = jitted_methods(
         "state_entropy",
     ),
 )
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _nominal_handles_jit(filt: GridFilter, gi: int, target):
-    return filt._nominal_handles(filt.groups[gi], target)
-
-
-def dense_transition(filt: GridFilter, target) -> np.ndarray:
-    """The block-diagonal transition as a dense (n, n) row-stochastic NumPy matrix over all
-    cells in hypothesis order (for tests/benchmarks only: O(n²) memory)."""
-    n = filt.n_cells
-    offs = np.concatenate([[0], np.cumsum(filt.sizes)])
-    T = np.zeros((n, n))
-    for gi, g in enumerate(filt.groups):
-        nh = np.asarray(_nominal_handles_jit(filt, gi, jnp.asarray(target, dtype=float)))
-        for r, i in enumerate(g.pairs):
-            m = int(filt.sizes[i])
-            d2 = np.sum((nh[r, :m, None, :] - g.handles[r, None, :m, :]) ** 2, axis=-1)
-            lw = -0.5 * d2 / filt.noise.sigma_trans**2
-            lw -= lw.max(axis=1, keepdims=True)
-            w = np.exp(lw)
-            T[offs[i] : offs[i] + m, offs[i] : offs[i] + m] = w / w.sum(axis=1, keepdims=True)
-    return T
