@@ -75,7 +75,7 @@ def main(argv=None):
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--logs", default="door,drawer,latch,l")
     a = ap.parse_args(argv)
-    from mechppl.identify import make_filter, run_log
+    from mechppl.app.identify import make_filter, run_log
     from mechppl.inference.evidence import evidence_from_replicates
 
     seeds = [int(s) for s in a.seeds.split(",")]

@@ -61,7 +61,7 @@ def _random_runs(filt, world_noise, seed: int, trials: int):
     import jax.numpy as jnp
 
     from mechppl.models import TABLE_3_3
-    from mechppl.studies.loop import make_closed_loop
+    from mechppl.simulation.loop import make_closed_loop
 
     P = len(TABLE_3_3)
     wi = jnp.repeat(jnp.arange(P), trials)
@@ -77,7 +77,7 @@ def kernel_factor(seed: int = 0, trials: int = 10) -> dict:
     normalised kernel (random actions, the same actions and observations)."""
     from mechppl.inference import GridFilter
     from mechppl.models import TABLE_3_3
-    from mechppl.studies.loop import WORLD_NOISE_CH3
+    from mechppl.simulation.loop import WORLD_NOISE_CH3
 
     le = {}
     for tr in ("normalised", "unnormalised-ablation"):

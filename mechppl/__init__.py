@@ -22,7 +22,7 @@ except _NotFound:  # pragma: no cover - running from a source tree without insta
 #: public name -> the module it lives in
 _LAZY = {
     "domain": None,  # a submodule
-    "Identifier": "mechppl.identifier",
+    "Identifier": "mechppl.app.identifier",
     **{
         n: "mechppl.models"
         for n in (

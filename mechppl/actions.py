@@ -17,7 +17,7 @@ where ``options`` are the selector's static ``k`` (samples per action) and ``ove
 names them (or takes ``**kwargs``). The selector turns scores into a choice with
 :func:`choose` (valid actions only, ties broken at random), so a score function never sees
 ``valid``. Add one with :func:`register_strategy`; :func:`select_action`,
-:func:`make_selector`, the closed loop of :mod:`mechppl.studies.loop` and the CLI's
+:func:`make_selector`, the closed loop of :mod:`mechppl.simulation.loop` and the CLI's
 ``--strategy`` then accept its name. The name is a static argument, so a function already
 jitted with it (or a selector already made) keeps the score function it was traced with
 after ``register_strategy(..., overwrite=True)``.

@@ -342,12 +342,18 @@ def _jsonable(v):
     return repr(v)
 
 
+def package_version() -> str:
+    """The installed mechppl version (``mechppl.__version__``, ``"0+unknown"`` in a source
+    tree that is not installed) -- the one version every output records."""
+    from mechppl import __version__
+
+    return __version__
+
+
 def run_identity(fn, *args, **kwargs) -> dict:
     """What makes a run of the study function ``fn`` its own: ``fn``'s name and every
     argument that changes a number (defaults filled in; :data:`NOT_SETTINGS` left out)."""
     import inspect
-
-    from mechppl.studies.thesis import package_version
 
     fn = inspect.unwrap(fn)
     bound = inspect.signature(fn).bind(*args, **kwargs)

@@ -21,7 +21,7 @@ from mechppl.domain import ABSOLUTE_TARGETS, valid_relative_mask
 from mechppl.inference.base import entropy
 from mechppl.inference.grid import GridFilter
 from mechppl.models import FIXED, FREE, TABLE_3_3, Mechanism, World
-from mechppl.studies.loop import make_closed_loop, world_step_fn
+from mechppl.simulation.loop import make_closed_loop, world_step_fn
 
 KEY = jax.random.PRNGKey(1)
 

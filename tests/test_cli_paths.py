@@ -89,7 +89,7 @@ def paths(tree, monkeypatch):
     mp.setattr(mechppl.studies.demo, "run_demo", started)
     mp.setattr(mechppl.studies.thesis, "run_study", started)
     mp.setattr(mechppl.studies.runner, "build_study", started)
-    mp.setattr("mechppl.identify.make_filter", started)
+    mp.setattr("mechppl.cli.identify.make_filter", started)
     mp.chdir(root)
     return root
 
@@ -569,7 +569,7 @@ def test_item9_the_eta_leaves_out_the_compile():
 
     from tqdm import tqdm
 
-    from mechppl.identify import _advance
+    from mechppl.app.identify import _advance
 
     clock = [0.0]
     bar = tqdm(total=10_000, file=io.StringIO(), mininterval=0, miniters=1, smoothing=0.3)

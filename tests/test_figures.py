@@ -214,7 +214,7 @@ def test_model_panels_and_hinge_figure():
 def synthetic_dataset(name="thesis-3.6", trials=2, steps=3, seed=0):
     """A results dataset of the study's schema from random records (no filter run)."""
     from mechppl.inference.grid import DEFAULT_NOISE
-    from mechppl.studies.loop import LoopRecord
+    from mechppl.simulation.loop import LoopRecord
     from mechppl.studies.thesis import STUDIES, to_dataset
 
     spec = STUDIES[name]

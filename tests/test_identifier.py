@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import mechppl as mp
-from mechppl.identifier import FORMAT, filter_config, filter_from_config
+from mechppl.app.identifier import FORMAT, filter_config, filter_from_config
 
 #: the flag's floor at 1 % of 100 = 1 particle: at 100 the default minimum (20 particles)
 #: flags every bootstrap run at the chapter-5 noise, and these tests are of the
@@ -118,7 +118,7 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     evidence is unreliable."""
     import jax.numpy as jnp
 
-    import mechppl.identify as mi
+    import mechppl.app.identify as mi
 
     ident = run["ident"]
     # every cloud healthy to begin with (a 100-particle run's ESS sits below the default
@@ -152,7 +152,7 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
 
 @pytest.mark.slow  # the model-quality check's scan: one more compile
 def test_summary_with_the_check_follows_identifys_rule(run):
-    from mechppl.identify import IDENTIFIED_LEVEL, check_passes
+    from mechppl.app.identify import IDENTIFIED_LEVEL, check_passes
 
     ident = run["ident"]
     key = ident.key
@@ -222,7 +222,7 @@ def test_bad_construction_is_a_value_error(kwargs, match):
 
 
 def test_filter_configs_round_trip_and_refuse_what_they_cannot_record():
-    from mechppl.identify import make_filter
+    from mechppl.app.identify import make_filter
     from mechppl.inference import QuadratureFilter
     from mechppl.models import Controller
 

@@ -19,8 +19,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from mechppl.app.identify import identify, make_filter, run_log, sampled_check
 from mechppl.cli import main
-from mechppl.identify import identify, make_filter, run_log, sampled_check
 from mechppl.inference import ParticleBank
 from mechppl.logs import COLUMNS, RobotLog, parse_csv, read_log
 
@@ -152,7 +152,7 @@ def test_unreliable_flag_reaches_text_and_json(door, monkeypatch):
     The flag is the bank's (``ParticleBank.unreliable``; when it fires is its business):
     stubbed here to fire for ``free`` in one replicate, so the test is of the plumbing
     only — before, ``identify`` passed a plain array and the mark never appeared."""
-    from mechppl.identify import format_report, identify_figure, to_json
+    from mechppl.app.identify import format_report, identify_figure, to_json
 
     def flag(self, state):
         out = np.zeros(np.shape(state.t) + (len(self.types),), bool)
@@ -192,8 +192,8 @@ def test_collapsed_replicate_in_the_batched_state_is_marked(door, monkeypatch):
     replicate's free cloud collapsed. ``ParticleBank.unreliable`` reads it and the table,
     the note, the JSON (per type) and the figure say so, and nothing is claimed. Before,
     ``identify`` handed ``evidence_from_replicates`` a plain array of log Ẑ: no mark."""
-    import mechppl.identify as mi
-    from mechppl.identify import format_report, identify_figure, to_json
+    import mechppl.app.identify as mi
+    from mechppl.app.identify import format_report, identify_figure, to_json
 
     real = mi.run_log
     ess = {"v": 1.0}
@@ -229,7 +229,7 @@ def test_a_sinusoid_log_is_not_identified(door, monkeypatch):
     the door's compiled shapes."""
     import functools
 
-    import mechppl.identify as mi
+    import mechppl.app.identify as mi
 
     monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, chunk=8))
     monkeypatch.setattr(mi, "sampled_check", functools.partial(mi.sampled_check, chunk=8))
@@ -278,7 +278,7 @@ def _Text(a):  # noqa: N802 - a findobj predicate
 
 
 def test_figure_shows_the_reports_verdict_and_one_colour_per_type(door):
-    from mechppl.identify import check_lines, format_report, identify_figure, type_color
+    from mechppl.app.identify import check_lines, format_report, identify_figure, type_color
 
     ident = _door_ident(door, check_top=1)
     report = format_report(ident).splitlines()
@@ -340,7 +340,7 @@ def test_every_report_keeps_its_points_inside_its_intervals(door, instance):
     compiles reused): in each report every type's pooled p lies in its interval, every
     MAP in its HDI, and "identified" appears exactly when the lower bound clears 0.95 and
     the check passes."""
-    from mechppl.identify import IDENTIFIED_LEVEL, check_passes, format_report
+    from mechppl.app.identify import IDENTIFIED_LEVEL, check_passes, format_report
     from mechppl.models import World, get_instance, get_noise
 
     log = read_log(door["log"])
@@ -379,7 +379,7 @@ class _Stop(Exception):
 def test_cli_bank_options_and_their_measured_default(door, monkeypatch):
     """--proposal / --rejuvenation reach the bank; the default is the measured one
     (docs/logs.md: adapted, no rejuvenation); no run (identify is stubbed)."""
-    import mechppl.identify as mi
+    import mechppl.app.identify as mi
 
     seen = []
 
@@ -431,7 +431,7 @@ def test_axis_along_x_is_averaged_on_its_circle(drawer_x):
     # the axis itself is x: within a degree of 0 modulo π
     assert abs(np.degrees((s["map"] + np.pi / 2) % np.pi - np.pi / 2)) < 3.0
     # the bank's own posterior mean, per replicate, agrees with that replicate's MAP axis
-    from mechppl.identify import run_log
+    from mechppl.app.identify import run_log
 
     run = run_log(filt, jax.random.split(jax.random.PRNGKey(ident.seed))[0], tg, ob, 2)
     for r in range(2):
@@ -506,7 +506,7 @@ def test_figure_of_a_drawer_shows_its_axis_units_and_the_verdict(drawer_x):
     """The prismatic panel: the axis drawn (its angle mod 180°), φ with its unit in rad
     and degrees, the title's p and interval the report's, and the verdict on top the
     report's last line (no check run: no check text, nothing claimed)."""
-    from mechppl.identify import format_report, identify_figure, type_color
+    from mechppl.app.identify import format_report, identify_figure, type_color
 
     ident = drawer_x[1]
     fig = identify_figure(ident)
@@ -532,7 +532,7 @@ def test_one_row_posterior_keeps_its_map_inside_its_hdi(door, monkeypatch):
     Every MAP inside its HDI, α₀ on its circle (2π), and nothing claimed."""
     import functools
 
-    import mechppl.identify as mi
+    import mechppl.app.identify as mi
 
     monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, skip=range(1, 8)))
     ident = _door_ident(door, seed=2, check_top=0)
@@ -607,10 +607,10 @@ def sandbox(tmp_path_factory):
     def boom(*a, **k):
         raise AssertionError("work started before the input was checked")
 
-    import mechppl.identify
+    import mechppl.app.identify
     import mechppl.models.world
 
-    mp.setattr(mechppl.identify, "identify", boom)
+    mp.setattr(mechppl.app.identify, "identify", boom)
     mp.setattr(mechppl.models.world.World, "run", boom)
     yield root
     mp.undo()

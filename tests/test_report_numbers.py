@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
 
-from mechppl.identify import pushes_suggested, verdict_of
+from mechppl.app.identify import pushes_suggested, verdict_of
 from mechppl.inference.circular import param_periods, summarise
 from mechppl.inference.evidence import evidence_from_replicates, pooled_posterior_interval
 from mechppl.models import get_type
@@ -83,7 +83,7 @@ def test_no_claim_when_the_check_is_flagged_though_not_a_misfit():
     flagged (PIT p < 0.01), so nothing is claimed. Before: "identified: free (p = 1); it
     explains the log". An overdispersed check whose PIT is uniform (the door under the
     ch. 5 filter: χ² = 3.0 on 16 dof, PIT p = 0.10) still passes."""
-    from mechppl.identify import assess, check_passes
+    from mechppl.app.identify import assess, check_passes
 
     class Sinusoid(_Check):
         chi2, dof, p_value, pit_p_value = 0.8, 64, 1.0, 4.3e-12

@@ -154,7 +154,7 @@ def bias_sweep(
         def make_filter(ts, nz):
             return QuadratureFilter(ts, nz, nodes=64, grids=coarse)
 
-    from mechppl.studies.loop import make_closed_loop
+    from mechppl.simulation.loop import make_closed_loop
 
     # every run through the one closed loop (random absolute actions): one compile per
     # filter, vmapped over trials x true types x biases. A (trial, true type) shares its key

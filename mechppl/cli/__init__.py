@@ -38,6 +38,7 @@ from mechppl.cli.common import (
     _short,
 )
 from mechppl.cli.demo import add_demo_parser
+from mechppl.cli.identify import add_identify_parser
 from mechppl.cli.simulate import (
     TARGETS_MAX,
     add_instances_parser,
@@ -93,12 +94,9 @@ COMMANDS = ("simulate", "instances", "demo", "study", "identify")
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+    from mechppl import __version__
 
-    try:
-        return version("mechppl")
-    except PackageNotFoundError:  # pragma: no cover - a source tree, not installed
-        return "0+unknown"
+    return __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,9 +113,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_instances_parser(sub)
     add_demo_parser(sub)
     add_study_parser(sub)
-
-    from mechppl.identify import add_identify_parser  # `mechppl identify LOG` (docs/logs.md)
-
     add_identify_parser(sub)
     return parser
 

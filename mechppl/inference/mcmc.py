@@ -7,7 +7,7 @@ mode 170 nats below the truth without complaint (docs/analysis.md, "NumPyro's ow
 on the programs"; reproduced in ``tests/inference/test_mcmc.py``). :func:`sample_posterior`
 avoids it by
 
-1. sampling the **collapsed** program (:mod:`mechppl.models.collapsed`: θ only, the
+1. sampling the **collapsed** program (:mod:`mechppl.inference.collapsed`: θ only, the
    configuration integrated out) for revolute and prismatic, with angles as unwrapped
    variables over three periods and bounded parameters through the logit transform; the full
    program for free (its path is Gaussian given the data: nothing to collapse onto);
@@ -24,7 +24,7 @@ avoids it by
 **Latches** (contact flow: not differentiable, history-dependent): particle-marginal
 Metropolis–Hastings (PMMH, Andrieu, Doucet & Holenstein 2010). The likelihood p(o | θ)
 is the unbiased estimate of a fixed-θ bootstrap particle filter on the bank's own model
-(:func:`mechppl.models.collapsed.fixed_theta_log_lik`, 1024 particles by default: the
+(:func:`mechppl.inference.collapsed.fixed_theta_log_lik`, 1024 particles by default: the
 estimate must spread ≲ 2 nats or the chains stick). A pilot weights ``n_init`` prior draws
 by that estimate; the chains start at draws resampled from it, and each iteration is, at
 random, a Gaussian random walk in the prior box (angles wrapped, other parameters
@@ -56,8 +56,7 @@ import numpy as np
 from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
-from mechppl.models.base import DEFAULT_CONTROLLER, Controller
-from mechppl.models.collapsed import (
+from mechppl.inference.collapsed import (
     COLLAPSIBLE,
     DEFAULT_NODES,
     _log_lik_steps,
@@ -67,6 +66,7 @@ from mechppl.models.collapsed import (
     prior_box,
     unconstrained_init,
 )
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller
 from mechppl.models.noise import Noise, check_noise
 from mechppl.models.observation import Gaussian
 from mechppl.models.program import mechanism_program

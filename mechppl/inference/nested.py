@@ -31,7 +31,7 @@ programs (1–3 parameters on a prior box):
   constrained sampler's correlation; the tests check it against repeated runs.
 
 :func:`log_evidence` applies it to a mechanism type: the collapsed likelihood
-(:mod:`mechppl.models.collapsed`) for revolute and prismatic; free and fixed have no θ, so
+(:mod:`mechppl.inference.collapsed`) for revolute and prismatic; free and fixed have no θ, so
 their log Z is the closed form Σ_t log p(o_t) (``method="exact"``, se 0); latches use the
 fixed-θ particle filter's estimate with one key for every θ (common random numbers: a
 deterministic, rough likelihood whose prior integral is unbiased for Z over keys), pooled
@@ -51,8 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import logsumexp
 
-from mechppl.models.base import DEFAULT_CONTROLLER, Controller
-from mechppl.models.collapsed import (
+from mechppl.inference.collapsed import (
     COLLAPSIBLE,
     DEFAULT_NODES,
     _log_lik_steps,
@@ -60,6 +59,7 @@ from mechppl.models.collapsed import (
     param_specs,
     prior_box,
 )
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller
 from mechppl.models.observation import Gaussian
 
 

@@ -22,7 +22,7 @@ configuration x (n_config,) (joint zero = x₀): each push rebuilds the MuJoCo s
 from x (the settling time makes the residual velocity negligible — measured in
 ``docs/physics.md``), so ``step(key, x, target) -> (x', obs)`` is a function of its
 arguments, exactly the kinematic world's interface. It runs on the host (NumPy, one
-``MjData`` per thread), not inside ``jit``; :mod:`mechppl.studies.host_loop` drives it in a
+``MjData`` per thread), not inside ``jit``; :mod:`mechppl.simulation.host_loop` drives it in a
 closed loop, and :func:`run_many` batches runs over a thread or process pool.
 """
 

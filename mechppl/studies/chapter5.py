@@ -20,7 +20,7 @@ actions per true type, actions from the absolute set (Fig. 3-2a). For each strat
   runs ended with the true type's (or any type's) evidence flagged.
 
 Runs are ``vmap``-ped in batches of ``batch`` over one compiled closed loop
-(:func:`mechppl.studies.loop.make_loop_step`, strategies behind a ``lax.switch``); run r of
+(:func:`mechppl.simulation.loop.make_loop_step`, strategies behind a ``lax.switch``); run r of
 strategy s uses ``fold_in(fold_in(PRNGKey(seed), strategy_key_id(s)), r)`` — independent
 of batch size and order, and of which other strategies run beside it. Outputs (``out``):
 ``results.nc``, ``summary.json``, ``table.md`` and figures.
@@ -47,7 +47,8 @@ from mechppl.models.base import Mechanism
 from mechppl.models.instances import TABLE_3_2
 from mechppl.models.noise import get_noise
 from mechppl.models.registry import FIXED, FREE, LATCH1, LATCH2, PRISMATIC, REVOLUTE
-from mechppl.studies.loop import make_loop_step
+from mechppl.simulation.loop import make_loop_step
+from mechppl.studies.chapter5_figures import estimate_of
 
 #: The strategies of the study (random is the thesis's setting).
 CH5_STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")
@@ -320,7 +321,7 @@ def run_chapter5_study(
         },
     )
     summary["total_seconds"] = time.perf_counter() - t_start
-    from mechppl.studies.thesis import package_version
+    from mechppl.io import package_version
 
     summary["mechppl_version"] = package_version()
     summary["created"] = created
@@ -334,13 +335,6 @@ def run_chapter5_study(
     return summary
 
 
-def _estimate_of(bank: ParticleBank, h: int, theta) -> Mechanism:
-    kind = bank.types[h]
-    return Mechanism(
-        kind, tuple(float(v) for v in theta[: kind.n_params]), label=f"estimate ({kind.name})"
-    )
-
-
 def _actuation(bank, truths, world_index, res) -> dict:
     """Identified type (argmax posterior after the last action) and the actuation error [cm]
     of its highest-weight particle, per run."""
@@ -349,7 +343,7 @@ def _actuation(bank, truths, world_index, res) -> dict:
     err = np.empty(len(est))
     for r, (h, w) in enumerate(zip(est, world_index, strict=True)):
         err[r] = 100.0 * actuation_error(
-            _estimate_of(bank, int(h), res["map_theta"][r, h]), truths[int(w)]
+            estimate_of(bank, int(h), res["map_theta"][r, h]), truths[int(w)]
         )
     return {"estimated_type": est.astype(np.int32), "actuation_error_cm": err}
 

@@ -16,7 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
+from mechppl.models.base import Mechanism
 from mechppl.plotting import new_figure, outside_legend, save_figure
+
+
+def estimate_of(bank, h: int, theta) -> Mechanism:
+    """Type ``h``'s estimate as a ``Mechanism``: its first ``n_params`` entries of ``theta``."""
+    kind = bank.types[h]
+    return Mechanism(
+        kind, tuple(float(v) for v in theta[: kind.n_params]), label=f"estimate ({kind.name})"
+    )
 
 
 def posterior_figure(bank, truths, results, world_index):
@@ -91,7 +100,6 @@ def write_figures(out, bank, truths, results, world_index, summary) -> list[str]
     """Write every figure into ``out``; returns their names."""
     from mechppl.analysis.calibration import Reliability, reliability_figure
     from mechppl.metric import plot_actuation
-    from mechppl.studies.chapter5 import _estimate_of
 
     out = Path(out)
     written = []
@@ -108,7 +116,7 @@ def write_figures(out, bank, truths, results, world_index, summary) -> list[str]
     res = results[best]
     for name, r in (("overlay_typical.png", typical), ("overlay_worst.png", worst)):
         h = int(res["estimated_type"][r])
-        est = _estimate_of(bank, h, res["map_theta"][r, h])
+        est = estimate_of(bank, h, res["map_theta"][r, h])
         fig = plot_actuation(est, truths[int(world_index[r])])
         fig.suptitle(
             f"{best}, run {r}: actuation error {res['actuation_error_cm'][r]:.1f} cm", fontsize=10

@@ -626,7 +626,7 @@ def _check_types_for(kind: str, types: list) -> None:
     from mechppl.models import get_type
 
     if kind == "quadrature":
-        from mechppl.identify import QUADRATURE_TYPES
+        from mechppl.app.identify import QUADRATURE_TYPES
 
         bad = [t for t in types if not get_type(t).closed_form or t not in QUADRATURE_TYPES]
         if bad:

@@ -15,7 +15,7 @@ from mechppl.actions import get_action_set
 from mechppl.models.base import Mechanism
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3, get_instance
 from mechppl.models.world import World
-from mechppl.studies.loop import make_loop_step
+from mechppl.simulation.loop import make_loop_step
 
 FILTERS = ("grid", "particle")
 WORLDS = ("kinematic", "physics")
@@ -58,7 +58,7 @@ def run_demo(
             ch. 3, 0.01 / 0.10).
         world: ``"kinematic"`` (the filters' own kinematics plus noise, one ``jit``) or
             ``"physics"`` (the MuJoCo world of :mod:`mechppl.physics`, stepped on the host
-            by :mod:`mechppl.studies.host_loop`).
+            by :mod:`mechppl.simulation.host_loop`).
         physics: the physics world's settings (a preset name or ``PhysicsParams``).
 
     Returns:
@@ -108,7 +108,7 @@ def run_demo(
     filt = GridFilter(hypotheses) if noise is None else GridFilter(hypotheses, noise=noise)
     if world == "physics":
         from mechppl.physics import PhysicsWorld
-        from mechppl.studies.host_loop import make_host_step
+        from mechppl.simulation.host_loop import make_host_step
 
         world = PhysicsWorld(true, physics=physics)
         h_init, h_step = make_host_step(filt, world, strategy=strategy, action_set=aset, k=k)
@@ -134,7 +134,7 @@ def run_demo(
     targets, observations, handles = [], [], [np.zeros(2)]
     posts, configs = [np.asarray(filt.posterior(carry.state))], [x0]
     # the closed loop's own step, one action at a time so the posterior prints as it goes
-    # (the same keys as mechppl.studies.loop.make_closed_loop: same seed, same run)
+    # (the same keys as mechppl.simulation.loop.make_closed_loop: same seed, same run)
     for t, key_t in enumerate(jax.random.split(key, steps)):
         carry, rec = step(key_t, carry, 0)
         target, obs = np.asarray(rec.target, float), np.asarray(rec.observation, float)

@@ -5,7 +5,7 @@ pushed in the thesis's chapter-5 noise setting (world σ_trans 0.025 m, σ_obs 0
 filter 0.10 / 0.01). The actions come from the strategy that won the thesis-5.4 study
 (:data:`DEMO_STRATEGY`, :data:`DEMO_ACTIONS`; ``docs/smc.md``), ``strategy="random"`` is
 the thesis's own. Replicate 0 chooses the actions in the closed loop
-(:func:`mechppl.studies.loop.make_loop_step`); ``replicates − 1`` further independent banks
+(:func:`mechppl.simulation.loop.make_loop_step`); ``replicates − 1`` further independent banks
 filter the same pushes and observations (one ``vmap``), so each step prints the pooled type
 posterior with its interval over the replicates. The run ends with the MAP particle, the
 posterior mean within the MAP type, their actuation errors (thesis §5.4.1), the evidence
@@ -20,7 +20,7 @@ from mechppl.models.base import Mechanism
 from mechppl.models.instances import TABLE_3_3, get_instance
 from mechppl.models.noise import get_noise
 from mechppl.models.world import World
-from mechppl.studies.loop import make_loop_step
+from mechppl.simulation.loop import make_loop_step
 
 #: the demo's defaults: the combination that won ``mechppl study thesis-5.4`` (docs/smc.md:
 #: racing with the adapted proposal and MH rejuvenation — 0 of 250 misclassified, the
@@ -112,7 +112,7 @@ def run_particle_demo(
         true = get_instance(str(instance))
     world = World(true, noise=noise.world)
 
-    # the closed loop's own step (mechppl.studies.loop), one action at a time so the
+    # the closed loop's own step (mechppl.simulation.loop), one action at a time so the
     # posterior prints as it goes; replicate 0 chooses the pushes, the other r − 1 banks
     # (their own filter keys) filter the same pushes and observations, vmapped
     init, step = make_loop_step(bank, [world], strategy=strategy, action_set=actions, k=k)

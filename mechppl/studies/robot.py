@@ -15,7 +15,7 @@ thesis's) and the posterior mean in the MAP type; each scored by the actuation e
 thesis §5.4.1) and, beside it, against the *physical* truth (EVAL24 run in the physics
 world, noise-free). Tables 5.5–5.8 are printed beside the thesis's robot numbers.
 
-All experiments of a strategy run side by side (:func:`mechppl.studies.host_loop.run_host_loops`:
+All experiments of a strategy run side by side (:func:`mechppl.simulation.host_loop.run_host_loops`:
 one vmapped bank update per step for all of them; the worlds stepped on the host).
 """
 
@@ -111,7 +111,7 @@ def run_robot_study(
     from mechppl.metric import actuation_error, confusion_matrix, noise_free_handles
     from mechppl.models.world import World
     from mechppl.physics import PhysicsWorld
-    from mechppl.studies.host_loop import run_host_loops
+    from mechppl.simulation.host_loop import run_host_loops
 
     if world not in WORLDS:
         raise ValueError(f"unknown world {world!r}; choose 'physics' or 'kinematic'")

@@ -17,9 +17,9 @@ range of ``run.batch_trials`` trials, over every true mechanism.
   ``fold_in(fold_in(PRNGKey(seed), s), r)``, exactly
   :func:`mechppl.studies.chapter5.run_chapter5_study`'s keys (``thesis-5.4.toml``).
 * **Worlds.** ``world.kind = "kinematic"`` runs a batch as one jitted ``vmap`` of
-  :func:`mechppl.studies.loop.make_closed_loop`; ``"physics"`` (MuJoCo,
+  :func:`mechppl.simulation.loop.make_closed_loop`; ``"physics"`` (MuJoCo,
   :class:`~mechppl.physics.PhysicsWorld`) through
-  :func:`mechppl.studies.host_loop.run_host_loops` (selection and filter jitted and
+  :func:`mechppl.simulation.host_loop.run_host_loops` (selection and filter jitted and
   ``vmap``-ed over the batch's runs, the worlds stepped on the host) with the same keys and
   the same record fields, so resuming, Dask, the dataset and the figures are the same.
 * **Nothing lost.** Each finished batch is written atomically to
@@ -139,7 +139,7 @@ def engine(cfg: StudyConfig, built: BuiltStudy | None = None) -> tuple[BuiltStud
     by the config's digest (a Dask worker compiles once for all its batches)."""
     d = cfg.digest()
     if d not in _ENGINES:
-        from mechppl.studies.loop import make_closed_loop
+        from mechppl.simulation.loop import make_closed_loop
 
         built = built or build_study(cfg)
         loop = make_closed_loop(
@@ -195,12 +195,12 @@ _FIELD_DTYPES = {"action": np.int32, "valid": np.bool_}
 
 
 def run_host_batch(cfg: StudyConfig, batch: Batch, built: BuiltStudy, worlds) -> dict:
-    """One batch through the host loop (:func:`mechppl.studies.host_loop.run_host_loops`):
+    """One batch through the host loop (:func:`mechppl.simulation.host_loop.run_host_loops`):
     ``worlds`` (M,) — the physics worlds of a physics config; the kinematic ``World``
     objects give :func:`run_batch`'s numbers (tested). Same keys (:func:`run_keys`), same
     fields and shapes (M, t1 - t0, ...) as :func:`run_batch`; no padding (a padded run
     would cost host steps), so a short last batch compiles its own shape."""
-    from mechppl.studies.host_loop import run_host_loops
+    from mechppl.simulation.host_loop import run_host_loops
 
     t_start = time.perf_counter()
     M, n = len(worlds), batch.t1 - batch.t0
@@ -253,7 +253,7 @@ def check_study_folder(out, cfg: StudyConfig) -> dict | None:
     or a non-empty folder that is no study folder; ``OutputPathError`` for a path that
     cannot be a folder.
     """
-    from mechppl.studies.thesis import package_version
+    from mechppl.io import package_version
 
     out = check_output_dir(out, "--out")
     if not out.exists():
@@ -370,7 +370,7 @@ def _run_config_study(
 ) -> dict:
     from tqdm.auto import tqdm
 
-    from mechppl.studies.thesis import package_version
+    from mechppl.io import package_version
 
     out = Path(out)
     manifest = check_study_folder(out, cfg)
@@ -736,7 +736,7 @@ def summarise(ds, cfg: StudyConfig, built: BuiltStudy, results: dict) -> dict:
     type)); the batches' wall times."""
 
     from mechppl.analysis.calibration import log_score, reliability
-    from mechppl.studies.thesis import package_version
+    from mechppl.io import package_version
 
     T = cfg.run.steps
     types = list(ds["type"].values)

@@ -40,10 +40,10 @@ import numpy as np
 
 from mechppl.actions import ABSOLUTE, RELATIVE, ActionSet
 from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
-from mechppl.io import check_output_dir, owns_out_folder, write_netcdf, write_text
+from mechppl.io import check_output_dir, owns_out_folder, package_version, write_netcdf, write_text
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3
 from mechppl.models.noise import Noise, get_noise
-from mechppl.studies.loop import make_closed_loop
+from mechppl.simulation.loop import make_closed_loop
 
 #: Thesis §3.6.3, Tables 3.4–3.6 (per 100 runs per strategy).
 THESIS_3_6 = {
@@ -559,18 +559,6 @@ def format_table(summary: dict) -> str:
             f"entropy needs {lo:.2g}-{hi:.2g} of random's actions",
         ]
     return "\n".join(lines)
-
-
-def package_version() -> str:
-    """The installed mechppl version (``mechppl.__version__`` when not installed)."""
-    import importlib.metadata
-
-    try:
-        return importlib.metadata.version("mechppl")
-    except importlib.metadata.PackageNotFoundError:
-        import mechppl
-
-        return str(getattr(mechppl, "__version__", "unknown"))
 
 
 _RUN = ("strategy", "true_pair", "trial")

@@ -37,8 +37,8 @@ def test_a_1_4_m_jump_in_row_2_of_a_door_log_is_reported_with_its_effect():
     report names row 2 of 24 and the posterior without it (revolute). ~35 s on 2 cores."""
     import jax
 
+    from mechppl.app.identify import identify, make_filter
     from mechppl.domain import EVAL24
-    from mechppl.identify import identify, make_filter
     from mechppl.logs import RobotLog, check_log
     from mechppl.models import World, get_instance, get_noise
 
@@ -64,8 +64,8 @@ def test_the_particle_bank_reports_the_row_and_the_posterior_without_it():
     deleted (an independent filter: skipping a row's update is deleting the row)."""
     import jax
 
+    from mechppl.app.identify import _first, identify, make_filter, run_log
     from mechppl.domain import EVAL24
-    from mechppl.identify import _first, identify, make_filter, run_log
     from mechppl.logs import RobotLog, check_log
     from mechppl.models import World, get_instance, get_noise
 

@@ -22,8 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mechppl.inference.collapsed import fixed_theta_log_lik, prior_box
 from mechppl.models import Noise, World, get_instance
-from mechppl.models.collapsed import fixed_theta_log_lik, prior_box
 
 TARGETS = np.array([(0.12, -0.12), (0.12, 0.12), (-0.12, 0.12), (0.0, 0.12), (0.06, 0.06)])
 NOISE = Noise(0.02, 0.01)
@@ -99,7 +99,7 @@ def defensive_kde_is(
         dict: ``log_z``, ``log_z_se`` (delta method), ``ess`` (1/Σ w̄², of m), ``m``, and
         ``ess_rounds`` (each round's ESS).
     """
-    from mechppl.models.collapsed import param_specs
+    from mechppl.inference.collapsed import param_specs
 
     lo, hi = prior_box(kind)
     per = np.array([s.period if s.period is not None else 0.0 for s in param_specs(kind)])

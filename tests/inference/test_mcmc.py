@@ -13,6 +13,12 @@ import numpy as np
 import pytest
 from smc_oracles import ISSUE_TARGETS, _revolute_log_integrand, free_log_z
 
+from mechppl.inference.collapsed import (
+    collapsed_log_lik,
+    collapsed_program,
+    fixed_theta_log_lik,
+    param_specs,
+)
 from mechppl.inference.mcmc import (
     UnconvergedWarning,
     _report,
@@ -23,12 +29,6 @@ from mechppl.inference.mcmc import (
 )
 from mechppl.inference.quadrature import sequence_terms, theta_grid
 from mechppl.models import Noise, World, get_instance
-from mechppl.models.collapsed import (
-    collapsed_log_lik,
-    collapsed_program,
-    fixed_theta_log_lik,
-    param_specs,
-)
 
 #: the issue's 8 pushes and noise
 TARGETS = ISSUE_TARGETS

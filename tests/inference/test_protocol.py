@@ -201,10 +201,10 @@ def test_bank_and_quadrature_agree_on_type_posterior(filters, traces, observatio
 )
 def test_every_strategy_inside_the_closed_loop(filters, name):
     """Each registered built-in strategy drives each filter through the one closed loop
-    (mechppl.studies.loop; one compile per filter, the strategies behind a lax.switch):
+    (mechppl.simulation.loop; one compile per filter, the strategies behind a lax.switch):
     valid actions only, a normalised posterior every step, the same record for the same
     key, and the (T+1, H) evidence row 0 = the prior's zeros."""
-    from mechppl.studies.loop import make_closed_loop
+    from mechppl.simulation.loop import make_closed_loop
 
     f = filters[name]
     strategies = ("random", "entropy", "racing")

@@ -10,8 +10,8 @@ from mechppl import cli
 from mechppl.inference.smc import ParticleBank
 from mechppl.models import INSTANCES, Noise, World
 from mechppl.physics import PhysicsWorld
-from mechppl.studies.host_loop import run_host_loop, run_host_loops
-from mechppl.studies.loop import make_closed_loop
+from mechppl.simulation.host_loop import run_host_loop, run_host_loops
+from mechppl.simulation.loop import make_closed_loop
 
 
 @pytest.fixture(scope="module")

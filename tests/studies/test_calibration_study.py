@@ -19,7 +19,7 @@ import pytest
 from mechppl.analysis.calibration import consistency_ece, reliability
 from mechppl.inference import GridFilter
 from mechppl.models import TABLE_3_3, Noise
-from mechppl.studies.loop import make_closed_loop
+from mechppl.simulation.loop import make_closed_loop
 
 R_PER_PAIR = 120  # 1200 runs: q(99.9 %) ~ 0.008 for these forecasts
 STEPS = 5

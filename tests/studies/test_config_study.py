@@ -291,7 +291,7 @@ def test_small_study_dataset(small):
     # the config and the version in the attributes; CF attributes on every variable
     assert ds.attrs["config"] == SMALL and ds.attrs["config_digest"] == cfg.digest()
     assert parse_config(ds.attrs["config"]) == cfg
-    from mechppl.studies.thesis import package_version
+    from mechppl.io import package_version
 
     assert ds.attrs["mechppl_version"] == package_version()
     assert ds.attrs["Conventions"] == "CF-1.10"

@@ -1,4 +1,4 @@
-"""The closed loop (mechppl/studies/loop.py): several strategies behind one compile give
+"""The closed loop (mechppl/simulation/loop.py): several strategies behind one compile give
 exactly the runs of one loop per strategy."""
 
 import functools
@@ -9,7 +9,7 @@ import numpy as np
 
 from mechppl.inference.grid import GridFilter
 from mechppl.models import TABLE_3_2
-from mechppl.studies.loop import make_closed_loop
+from mechppl.simulation.loop import make_closed_loop
 
 PAIRS = [m for m in TABLE_3_2 if m.kind.name in ("fixed", "prismatic", "revolute")]
 FILT = GridFilter(PAIRS, resolution=0.09)
@@ -45,7 +45,7 @@ def test_strategy_switch_equals_one_loop_per_strategy():
 def test_run_is_init_then_step_on_split_keys():
     """make_closed_loop's run is exactly make_loop_step's init then step on
     jax.random.split(key, T) — what the demos call one action at a time."""
-    from mechppl.studies.loop import make_loop_step
+    from mechppl.simulation.loop import make_loop_step
 
     key, world = jax.random.PRNGKey(3), jnp.int32(2)
     rec = _loop("racing")(key, world)  # the loop test_strategy_switch... compiled

@@ -129,7 +129,7 @@ def test_results_follow_cf_conventions(small36):
     assert a["world_sigma_obs_m"] == 0.01 and a["filter_sigma_obs_m"] == 0.10
     assert a["world_sigma_trans_m"] == 0.0 and a["filter_sigma_trans_m"] == 0.01
     assert "sigma_obs" in a["noise"]
-    from mechppl.studies.thesis import package_version
+    from mechppl.io import package_version
 
     assert a["mechppl_version"] == package_version() == s["mechppl_version"]
     assert a["mechppl_version"] in a["source"]

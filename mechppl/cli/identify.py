@@ -1,0 +1,239 @@
+"""``mechppl identify LOG`` (:mod:`mechppl.cli`): the argparse layer over
+:func:`mechppl.app.identify.identify` (docs/logs.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import warnings
+
+from mechppl.app.identify import (
+    DEFAULT_PROPOSAL,
+    DEFAULT_REJUVENATION,
+    FILTERS,
+    HYPOTHESIS_SETS,
+    MH_HISTORY_MAX,
+    format_report,
+    identify,
+    identify_figure,
+    make_filter,
+    to_json,
+    type_names,
+)
+from mechppl.cli.common import (
+    FIGURE_FORMATS,
+    SIGMA_RANGE,
+    _add_seed,
+    _check_figure,
+    _check_file,
+    _distinct,
+    _int_in,
+    _positive_float,
+)
+from mechppl.io import write_text
+from mechppl.logs import read_log
+
+
+def add_identify_parser(sub) -> None:
+    """Register ``mechppl identify`` on the CLI's subparsers (:mod:`mechppl.cli`)."""
+    from mechppl.models.noise import NOISE_PRESETS  # lazy, as every JAX import of the CLI
+
+    p = sub.add_parser(
+        "identify",
+        help="identify the mechanism behind a recorded robot log (.csv or .json)",
+        description="Run a filter over a recorded log (columns target_x, target_y, obs_x, "
+        "obs_y in metres in the robot's start frame, optional t; docs/logs.md) and print the "
+        "posterior over mechanism types with error bars, the estimated parameters, the "
+        "model-quality check (chi^2, PIT) and a verdict, and save a figure. Default: the "
+        "particle bank over all six types of the thesis.",
+    )
+    p.add_argument("log", metavar="LOG", help="the log file, .csv or .json (docs/logs.md)")
+    p.add_argument(
+        "--filter",
+        choices=FILTERS,
+        default="particle",
+        help="particle (default: the particle bank), grid (exact, over a thesis "
+        "table's pairs) or quadrature (exact, simple types only)",
+    )
+    p.add_argument(
+        "--types",
+        default=None,
+        metavar="A,B,...",
+        help="hypothesis types, comma-separated (default: every type the filter "
+        "covers; e.g. free,revolute,latch-2)",
+    )
+    p.add_argument(
+        "--hypotheses",
+        choices=HYPOTHESIS_SETS,
+        default=None,
+        help="the grid filter's model-parameter pairs (default table-3.3)",
+    )
+    p.add_argument(
+        "--particles",
+        type=_int_in(10, 100_000),
+        default=None,
+        metavar="N",
+        help="particles per type, 10..100000 (particle filter; default 2000)",
+    )
+    p.add_argument(
+        "--replicates",
+        type=_int_in(2, 64),
+        default=None,
+        metavar="R",
+        help="independent banks for the error bars, 2..64 (particle; default 8)",
+    )
+    p.add_argument(
+        "--noise",
+        choices=tuple(NOISE_PRESETS),
+        default=None,
+        help="the filter's noise preset (default thesis-ch5 for particle and "
+        "quadrature, thesis-ch3 for grid)",
+    )
+    p.add_argument(
+        "--proposal",
+        choices=("bootstrap", "adapted"),
+        default=None,
+        help=f"the particle bank's proposal (default {DEFAULT_PROPOSAL}: measured the "
+        "tightest honest error bars on the documented logs, docs/logs.md)",
+    )
+    p.add_argument(
+        "--min-ess",
+        type=float,
+        default=None,
+        metavar="N",
+        help="flag a type's evidence unreliable when its reweighting ESS fell below "
+        "max(1%% of --particles, N) particles (default 20, calibrated in docs/smc.md)",
+    )
+    p.add_argument(
+        "--rejuvenation",
+        choices=("none", "mh", "jitter"),
+        default=None,
+        help=f"the particle bank's move on theta after resampling (default "
+        f"{DEFAULT_REJUVENATION or 'none'}; mh covers the first {MH_HISTORY_MAX} pushes)",
+    )
+    for flag, what in (("--sigma-obs", "observation"), ("--sigma-trans", "transition")):
+        p.add_argument(
+            flag,
+            type=_positive_float(SIGMA_RANGE),
+            default=None,
+            metavar="M",
+            help=f"the filter's {what} noise [m], overriding the preset's",
+        )
+    p.add_argument(
+        "--check-top",
+        type=_int_in(0, 6),
+        default=3,
+        metavar="N",
+        help="run the model-quality check on the N most probable types, 0..6 (default 3)",
+    )
+    _add_seed(p)
+    p.add_argument(
+        "--plot",
+        default="identify.png",
+        metavar="FILE",
+        help=f"figure file (.{', .'.join(FIGURE_FORMATS)}; default identify.png)",
+    )
+    p.add_argument("--no-plot", action="store_true", help="write no figure")
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        metavar="FILE",
+        help="write the result as JSON to FILE, or with - (or alone): print only JSON to "
+        "standard output (for machines)",
+    )
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress bar; print only the verdict line"
+    )
+    p.set_defaults(prepare=prepare_identify)
+
+
+def prepare_identify(args):
+    """The prepare phase of ``mechppl identify``: check everything, then return ``work``."""
+    from mechppl.models import Noise, get_noise, get_type
+
+    if args.filter != "particle":
+        for flag, v in (
+            ("--particles", args.particles),
+            ("--replicates", args.replicates),
+            ("--proposal", args.proposal),
+            ("--rejuvenation", args.rejuvenation),
+            ("--min-ess", args.min_ess),
+        ):
+            if v is not None:
+                raise ValueError(f"{flag} needs --filter particle (got --filter {args.filter})")
+    if args.hypotheses is not None and args.filter != "grid":
+        raise ValueError(f"--hypotheses needs --filter grid (got --filter {args.filter})")
+    types = None
+    if args.types is not None:
+        items = [s.strip() for s in args.types.split(",")]
+        if not all(items):
+            raise ValueError(f"argument --types: empty name in {args.types!r}")
+        try:
+            types = tuple(get_type(s).name for s in items)
+        except ValueError as err:
+            raise ValueError(f"argument --types: {err}") from None
+        if len(set(types)) != len(types):
+            raise ValueError(f"argument --types: a type is named twice in {args.types!r}")
+    default_noise = "thesis-ch3" if args.filter == "grid" else "thesis-ch5"
+    nz = get_noise(args.noise or default_noise).filter
+    nz = Noise(
+        args.sigma_trans if args.sigma_trans is not None else nz.sigma_trans,
+        args.sigma_obs if args.sigma_obs is not None else nz.sigma_obs,
+    )
+    outs = {}
+    to_stdout = args.json == "-"
+    if args.json is not None and not to_stdout:
+        outs["--json"] = _check_file(args.json, "--json")
+    if not args.no_plot:
+        outs["--plot"] = _check_figure(args.plot, "--plot")
+    _distinct(outs, {"LOG": args.log})  # by device and inode: never overwrite the log
+    rejuv = DEFAULT_REJUVENATION if args.rejuvenation is None else args.rejuvenation
+    rejuv = None if rejuv == "none" else rejuv
+    filt = make_filter(
+        args.filter,
+        types=types,
+        n_particles=args.particles or 2000,
+        noise=nz,
+        hypotheses=args.hypotheses or "table-3.3",
+        proposal=args.proposal or DEFAULT_PROPOSAL,
+        rejuvenation=rejuv,
+        reliable_min_ess=args.min_ess,
+    )
+    log = read_log(args.log)  # last: the cheap checks first, then the file's content
+    if args.filter == "particle" and rejuv == "mh":  # its likelihood covers the whole log
+        filt = dataclasses.replace(filt, history=min(max(16, log.n_steps), MH_HISTORY_MAX))
+    check_top = min(args.check_top, len(type_names(filt)))
+
+    def work() -> int:
+        from mechppl.inference.base import NoHypothesisExplainsData
+        from mechppl.plotting import save_figure
+
+        with warnings.catch_warnings():  # the verdict says it, in one place
+            warnings.simplefilter("ignore", NoHypothesisExplainsData)
+            ident = identify(
+                log,
+                filt,
+                seed=args.seed,
+                replicates=args.replicates or 8,
+                check_top=check_top,
+                progress=not (args.quiet or to_stdout),
+            )
+        payload = json.dumps(to_json(ident), indent=2) + "\n"
+        written = []
+        if "--plot" in outs:
+            written.append(save_figure(identify_figure(ident), outs["--plot"], dpi=110))
+        if "--json" in outs:
+            written.append(write_text(outs["--json"], payload))
+        if to_stdout:
+            print(payload, end="")
+        elif args.quiet:
+            print(ident.verdict)
+        else:
+            print(format_report(ident))
+            for w in written:
+                print(f"wrote {w}")
+        return 0
+
+    return work
