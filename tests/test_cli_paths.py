@@ -569,7 +569,7 @@ def test_item9_the_eta_leaves_out_the_compile():
 
     from tqdm import tqdm
 
-    from mechppl.app.identify import _advance
+    from mechppl.inference.run import advance as _advance
 
     clock = [0.0]
     bar = tqdm(total=10_000, file=io.StringIO(), mininterval=0, miniters=1, smoothing=0.3)

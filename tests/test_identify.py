@@ -192,13 +192,13 @@ def test_collapsed_replicate_in_the_batched_state_is_marked(door, monkeypatch):
     replicate's free cloud collapsed. ``ParticleBank.unreliable`` reads it and the table,
     the note, the JSON (per type) and the figure say so, and nothing is claimed. Before,
     ``identify`` handed ``evidence_from_replicates`` a plain array of log Ẑ: no mark."""
-    import mechppl.app.identify as mi
+    import mechppl.inference.run as mr
     from mechppl.app.identify import format_report, identify_figure, to_json
 
-    real = mi.run_log
+    real = mr.run_log
     ess = {"v": 1.0}
     monkeypatch.setattr(
-        mi, "run_log", lambda *a, **kw: _collapse_free_in_replicate_0(real(*a, **kw), ess["v"])
+        mr, "run_log", lambda *a, **kw: _collapse_free_in_replicate_0(real(*a, **kw), ess["v"])
     )
     ident = _door_ident(door, check_top=1)
     # the threshold is 1 % of 100 = 1 particle (SMALL_FILTER's minimum 0), strict
@@ -229,10 +229,11 @@ def test_a_sinusoid_log_is_not_identified(door, monkeypatch):
     the door's compiled shapes."""
     import functools
 
-    import mechppl.app.identify as mi
+    import mechppl.analysis.model_quality as mq
+    import mechppl.inference.run as mr
 
-    monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, chunk=8))
-    monkeypatch.setattr(mi, "sampled_check", functools.partial(mi.sampled_check, chunk=8))
+    monkeypatch.setattr(mr, "run_log", functools.partial(mr.run_log, chunk=8))
+    monkeypatch.setattr(mq, "sampled_check", functools.partial(mq.sampled_check, chunk=8))
     s = np.arange(1, 33)
     ob = np.stack([0.01 * s, 0.05 * np.sin(s / 5)], 1)
     prev = np.vstack([[0.0, 0.0], ob[:-1]])
@@ -380,6 +381,7 @@ def test_cli_bank_options_and_their_measured_default(door, monkeypatch):
     """--proposal / --rejuvenation reach the bank; the default is the measured one
     (docs/logs.md: adapted, no rejuvenation); no run (identify is stubbed)."""
     import mechppl.app.identify as mi
+    import mechppl.cli.identify as ci
 
     seen = []
 
@@ -387,7 +389,7 @@ def test_cli_bank_options_and_their_measured_default(door, monkeypatch):
         seen.append(filt)
         raise _Stop
 
-    monkeypatch.setattr(mi, "identify", grab)
+    monkeypatch.setattr(ci, "identify", grab)
     log = str(door["log"])
     for extra, want in [
         ([], (mi.DEFAULT_PROPOSAL, mi.DEFAULT_REJUVENATION, 16)),
@@ -532,9 +534,9 @@ def test_one_row_posterior_keeps_its_map_inside_its_hdi(door, monkeypatch):
     Every MAP inside its HDI, α₀ on its circle (2π), and nothing claimed."""
     import functools
 
-    import mechppl.app.identify as mi
+    import mechppl.inference.run as mr
 
-    monkeypatch.setattr(mi, "run_log", functools.partial(mi.run_log, skip=range(1, 8)))
+    monkeypatch.setattr(mr, "run_log", functools.partial(mr.run_log, skip=range(1, 8)))
     ident = _door_ident(door, seed=2, check_top=0)
     assert np.all(ident.trace[1:] == ident.trace[1])  # one row's posterior, then kept
     rev = next(e for e in ident.estimates if e.type == "revolute")
@@ -571,19 +573,45 @@ def test_run_log_is_run_replicates_in_any_chunking(tiny):
         assert run.posterior.shape == (3, 6, 1)
 
 
+def _stepwise_check(filt, key, tg, ob, num_samples):
+    """The sampled check's oracle: a Python loop over steps in float64 NumPy, with the same
+    key use (``key, k0 = split(key)``; per step ``key, ks, ku = split(key, 3)``)."""
+    key, k0 = jax.random.split(key)
+    state = filt.init(k0)
+    res, pit, steps = [], [], []
+    prev = float(np.asarray(filt.log_evidence(state))[0])
+    for i in range(tg.shape[0]):
+        key, ks, ku = jax.random.split(key, 3)
+        ks = jax.random.split(ks, num_samples)
+        one = lambda k, s=state, a=tg[i]: filt.sample_observation(k, s, a)  # noqa: E731
+        draws = np.asarray(jax.vmap(one)(ks), dtype=float)
+        mu, cov = draws.mean(0), np.cov(draws.T)
+        res.append(np.linalg.solve(np.linalg.cholesky(cov), ob[i] - mu))
+        pit.append((draws < ob[i]).mean(0))
+        state = filt.update(ku, state, tg[i], ob[i])
+        now = float(np.asarray(filt.log_evidence(state))[0])
+        steps.append(now - prev)
+        prev = now
+    return np.array(res), np.array(pit), np.array(steps)
+
+
 @pytest.mark.slow  # a one-type bank's compiles (the door test covers both paths)
-def test_sampled_check_is_filter_predictive_check(tiny):
+def test_sampled_check_is_the_stepwise_check(tiny):
     from mechppl.analysis.model_quality import filter_predictive_check
 
     bank, tg, ob = tiny
     key = jax.random.PRNGKey(11)
-    ref = filter_predictive_check(lambda t: bank, ["free"], key, tg, ob, num_samples=32)["free"]
+    res, pit, steps = _stepwise_check(bank, key, tg, ob, 32)
     got = sampled_check(bank, key, tg, ob, num_samples=32, chunk=2)  # the same key use
-    np.testing.assert_allclose(got.residuals, ref.residuals, rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(got.pit, ref.pit, atol=1e-9)
-    assert got.dof == ref.dof == 10
-    assert got.chi2 == pytest.approx(ref.chi2, rel=1e-4)
-    assert got.log_score == pytest.approx(ref.log_score, rel=1e-5, abs=1e-4)
+    np.testing.assert_allclose(got.residuals, res, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(got.pit, pit, atol=1e-9)
+    assert got.dof == 10
+    assert got.chi2 == pytest.approx(float(np.sum(res**2)), rel=1e-4)
+    assert got.log_score == pytest.approx(float(steps.sum()), rel=1e-5, abs=1e-4)
+    ref = filter_predictive_check(lambda t: bank, ["free"], key, tg, ob, num_samples=32)["free"]
+    np.testing.assert_array_equal(
+        ref.residuals, sampled_check(bank, key, tg, ob, num_samples=32).residuals
+    )
 
 
 # --- refused input -----------------------------------------------------------------------

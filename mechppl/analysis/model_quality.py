@@ -9,25 +9,33 @@
     true type, misclassification rate and evidence ratio versus f, for several filter σ_trans
     (larger σ_trans buys robustness back).
 (c) :func:`predictive_check` — one-step-ahead predictive residuals per model on recorded data:
-    PIT values, standardised-residual χ² against χ²(2T) with a p-value, predictive log score.
+    PIT values, standardised-residual χ² against χ²(2T) with a p-value, predictive log score;
+    exact for the quadrature filter, sampled through any filter by :func:`sampled_check`
+    (:func:`filter_predictive_check` per type, :func:`model_check` per type of a filter).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import logsumexp as jax_logsumexp
 from scipy import stats
 from scipy.special import logsumexp
 
+from mechppl.inference.grid import GridFilter
 from mechppl.inference.quadrature import (
     QuadratureFilter,
     log_lik_observations,
     sequence_terms,
     theta_grid,
 )
+from mechppl.inference.run import CHUNK, advance, chunks, keep, pad
+from mechppl.inference.smc import ParticleBank
 from mechppl.models import INSTANCES, PRISMATIC, REVOLUTE, Mechanism, Noise, World, get_type
 
 #: the §4.2.1 pair: Table 3.2's revolute and the prismatic tangent to it at the origin
@@ -272,53 +280,159 @@ def predictive_check(
     return out
 
 
+def _log_marginal(filt, state):
+    """log p(o_1:t) of the filter's whole hypothesis space (its prior over hypotheses)."""
+    if hasattr(filt, "log_marginal_likelihood"):
+        return filt.log_marginal_likelihood(state)
+    le = filt.log_evidence(state)
+    lp = filt.log_type_prior() if hasattr(filt, "log_type_prior") else -jnp.log(le.shape[0])
+    return jax_logsumexp(lp + le)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _check_chunk(filt, num_samples, carry, targets, observations, mask):
+    """The sampled one-step-ahead predictive check over a chunk (masked steps keep the
+    carry). Per step: ``key, ks, ku = split(key, 3)``; ``num_samples`` draws of
+    ``sample_observation`` on ``split(ks, num_samples)`` give the predictive's mean,
+    covariance and empirical CDF; then ``update`` on ``ku``."""
+
+    def body(c, inp):
+        key, s = c
+        tg, ob, m = inp
+        key2, ks, ku = jax.random.split(key, 3)
+        draws = jax.vmap(lambda k: filt.sample_observation(k, s, tg))(
+            jax.random.split(ks, num_samples)
+        )
+        draws = draws.astype(ob.dtype)
+        mu = jnp.mean(draws, 0)
+        d = draws - mu
+        cov = d.T @ d / (num_samples - 1)
+        chol = jnp.linalg.cholesky(cov)
+        res = jax.scipy.linalg.solve_triangular(chol, ob - mu, lower=True)
+        pit = jnp.mean(draws < ob, 0)
+        s2 = filt.update(ku, s, tg, ob)
+        step = _log_marginal(filt, s2) - _log_marginal(filt, s)
+        return keep(m, (key2, s2), (key, s)), (res, pit, step)
+
+    return jax.lax.scan(body, carry, (targets, observations, mask))
+
+
+def _sampled_check(filt, key, targets, observations, num_samples, alpha, chunk, bar):
+    """:func:`sampled_check` and the key after the log's last step."""
+    dt = jnp.dtype(getattr(filt, "dtype", None) or jnp.result_type(float))
+    tg = np.asarray(targets, dtype=dt)
+    ob = np.asarray(observations, dtype=dt)
+    T = tg.shape[0]
+    c = int(min(chunk, T))
+    key, k0 = jax.random.split(key)
+    carry = (key, filt.init(k0))
+    res, pit, steps = [], [], []
+    for a, b in chunks(T, c):
+        carry, (r, p, s) = _check_chunk(
+            filt,
+            int(num_samples),
+            carry,
+            jnp.asarray(pad(tg[a:b], c)),
+            jnp.asarray(pad(ob[a:b], c)),
+            jnp.asarray(pad(np.ones(b - a, bool), c)),
+        )
+        res.append(np.asarray(r, float)[: b - a])
+        pit.append(np.asarray(p, float)[: b - a])
+        steps.append(np.asarray(s, float)[: b - a])
+        advance(bar, b - a, compiled=a == 0)
+    res, pit, steps = np.concatenate(res), np.concatenate(pit), np.concatenate(steps)
+    chi2 = float(np.sum(res**2))
+    p = float(stats.chi2.sf(chi2, res.size)) if np.isfinite(chi2) else 0.0
+    pk = float(stats.kstest(pit.reshape(-1), "uniform").pvalue)
+    check = ModelCheck(
+        res, pit, chi2, res.size, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
+    )
+    return check, carry[0]
+
+
+def sampled_check(
+    filt,
+    key,
+    targets,
+    observations,
+    *,
+    num_samples: int = 256,
+    alpha: float = 0.01,
+    chunk: int = CHUNK,
+    bar=None,
+) -> ModelCheck:
+    """The one-step-ahead predictive check of one hypothesis space (e.g. one type) through
+    any :class:`~mechppl.inference.base.BeliefFilter`, as one jitted ``lax.scan`` in chunks
+    of ``chunk`` steps.
+
+    ``key, k0 = split(key)``; the prior is ``filt.init(k0)``; then per step
+    ``key, ks, ku = split(key, 3)``: ``num_samples`` draws of ``sample_observation`` on
+    ``split(ks, num_samples)`` give the predictive's mean and covariance (the standardised
+    residual, by its Cholesky factor) and its empirical CDF (the PIT), and ``update`` runs
+    on ``ku``. The log score is the sum of the increments of log p(o_1:t) of the whole
+    hypothesis space. ``bar``: an optional ``tqdm`` bar advanced by the steps done.
+
+    Returns:
+        :class:`ModelCheck` (dof 2T).
+    """
+    return _sampled_check(filt, key, targets, observations, num_samples, alpha, chunk, bar)[0]
+
+
 def filter_predictive_check(
     make_filter, types, key, targets, observations, *, num_samples: int = 256, alpha: float = 0.01
 ) -> dict:
-    """The same check through any :class:`~mechppl.inference.base.BeliefFilter`.
-
-    ``make_filter(type_name)`` builds a single-hypothesis filter; at each step the
-    predictive is estimated from ``num_samples`` draws of ``sample_observation`` (moments
-    and empirical-CDF PIT) and the log score from the filter's log-evidence increments.
+    """The same check as :func:`predictive_check` through any
+    :class:`~mechppl.inference.base.BeliefFilter`: :func:`sampled_check` of
+    ``make_filter(type_name)`` (a single-hypothesis filter) for each type in turn, the key
+    running on from one type to the next.
     """
-    tg = np.asarray(targets, float)
-    ob = np.asarray(observations, float)
     out = {}
     for t in types:
-        filt = make_filter(t)
-        key, k0 = jax.random.split(key)
-        state = filt.init(k0)
-        res, pit, steps = [], [], []
-        prev = float(np.asarray(filt.log_evidence(state))[0])
-        for i in range(tg.shape[0]):
-            key, ks, ku = jax.random.split(key, 3)
-            ks = jax.random.split(ks, int(num_samples))
-            draws = np.asarray(
-                jax.vmap(
-                    lambda k, f=filt, s=state, a=tg[i]: f.sample_observation(k, s, jnp.asarray(a))
-                )(ks),
-                float,
-            )
-            mu, cov = draws.mean(0), np.cov(draws.T)
-            res.append(np.linalg.solve(np.linalg.cholesky(cov), ob[i] - mu))
-            pit.append((draws < ob[i]).mean(0))
-            state = filt.update(ku, state, jnp.asarray(tg[i]), jnp.asarray(ob[i]))
-            now = float(np.asarray(filt.log_evidence(state))[0])
-            steps.append(now - prev)
-            prev = now
-        res, pit, steps = np.array(res), np.array(pit), np.array(steps)
-        chi2 = float(np.sum(res**2))
-        p = float(stats.chi2.sf(chi2, res.size))
-        pk = float(stats.kstest(pit.reshape(-1), "uniform").pvalue)
-        out[get_type(t).name] = ModelCheck(
-            res,
-            pit,
-            chi2,
-            res.size,
-            p,
-            pk,
-            float(steps.sum()),
-            steps,
-            bool(p < alpha or pk < alpha),
+        out[get_type(t).name], key = _sampled_check(
+            make_filter(t), key, targets, observations, num_samples, alpha, CHUNK, None
         )
     return out
+
+
+def _single_type_filter(filt, type_name: str):
+    """The filter restricted to one type's hypotheses (what the check runs)."""
+    if isinstance(filt, ParticleBank):
+        h = filt.hypothesis_names.index(type_name)
+        pri = None if filt.priors is None else (filt.priors[h],)
+        return dataclasses.replace(filt, types=(filt.types[h],), priors=pri, type_prior=None)
+    if isinstance(filt, GridFilter):
+        pairs = [m for m in filt.hypotheses if m.kind.name == type_name]
+        return GridFilter(
+            pairs,
+            noise=filt.noise,
+            resolution=filt.resolution,
+            margin=filt.margin,
+            controller=filt.controller,
+            observation=filt.observation,
+            transition=filt.transition,
+        )
+    raise ValueError(f"no single-type form of {filt!r}")
+
+
+def model_check(
+    filt, type_name: str, key, targets, observations, *, alpha: float = 0.01, bar=None
+) -> ModelCheck:
+    """The model-quality check of one type of ``filt`` (a particle bank, grid or quadrature
+    filter) on a log: the quadrature filter's exact predictive (:func:`predictive_check`),
+    else :func:`sampled_check` of the filter restricted to the type."""
+    if isinstance(filt, QuadratureFilter):
+        i = filt.hypothesis_names.index(type_name)
+        out = predictive_check(
+            [type_name],
+            targets,
+            observations,
+            filt.noise,
+            grids={type_name: filt.grids[i]},
+            nodes=filt.nodes,
+            alpha=alpha,
+        )[type_name]
+        if bar is not None:
+            bar.update(len(targets))
+        return out
+    single = _single_type_filter(filt, type_name)
+    return sampled_check(single, key, targets, observations, alpha=alpha, bar=bar)

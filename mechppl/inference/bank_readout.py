@@ -4,7 +4,9 @@ What action selection and the user read from a :class:`~mechppl.inference.bank_c
 one sampled observation (:func:`_sample_observation`), the one-step predictive
 (:func:`_predictive_impl`), each type's noise-free nominal observation
 (:func:`_nominal_observations`) — jitted with the bank as a static argument — and the
-estimates :func:`map_particle` and :func:`posterior_mean` (NumPy, concrete states).
+estimates: each type's highest-weight particle (:func:`map_particles`, traceable), the
+bank-wide MAP particle (:func:`map_particle`), the replicates' pooled particles and MAP
+(:func:`pooled_particles`) and :func:`posterior_mean` (NumPy, concrete states).
 
 Shapes: H types, A actions; targets (A, 2), observations and handles (2,) [m].
 """
@@ -18,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.inference.bank_core import _posterior_from_log_z
+from mechppl.inference.bank_core import BankState, _posterior_from_log_z
 from mechppl.inference.base import Predictive
 from mechppl.inference.resampling import get_resampler
 from mechppl.models.base import Mechanism, MechanismType
@@ -27,7 +29,6 @@ from mechppl.models.registry import get_type
 from mechppl.models.simulate import step_all
 
 if TYPE_CHECKING:
-    from mechppl.inference.bank_core import BankState
     from mechppl.inference.smc import ParticleBank
 
 
@@ -108,24 +109,81 @@ def _nominal_observations(bank: ParticleBank, state: BankState, target):
 _nominal_observations = jax.jit(_nominal_observations, static_argnums=0)
 
 
+def map_particles(bank: ParticleBank, state: BankState):
+    """Per type h its highest-weight particle (jnp; traceable, e.g. inside a closed loop).
+
+    Returns:
+        ``(index (H,), theta (H, P_max), log_w (H,))``: the particle's index, its θ
+        zero-padded to the most parameters of any type, and its normalised log weight.
+    """
+    p_max = max(1, max(k.n_params for k in bank.types))
+    idx = [jnp.argmax(tp.log_w) for tp in state.types]
+    theta = [
+        jnp.pad(tp.theta[i], (0, p_max - tp.theta.shape[-1]))
+        for tp, i in zip(state.types, idx, strict=True)
+    ]
+    log_w = [tp.log_w[i] for tp, i in zip(state.types, idx, strict=True)]
+    return jnp.stack(idx), jnp.stack(theta), jnp.stack(log_w)
+
+
 def map_particle(bank: ParticleBank, state: BankState):
     """:meth:`ParticleBank.map_particle <mechppl.inference.smc.ParticleBank.map_particle>`:
     (Mechanism, x (n_config,), bank-wide weight) of the particle with the largest p(m|o) W_i."""
     post = np.asarray(bank.posterior(state))
-    best = (-1.0, 0, 0)
-    for h, tp in enumerate(state.types):
-        w = np.exp(np.asarray(tp.log_w, dtype=float))
-        i = int(np.argmax(w))
-        if post[h] * w[i] > best[0]:
-            best = (post[h] * w[i], h, i)
-    wmax, h, i = best
-    tp = state.types[h]
+    idx, _, log_w = map_particles(bank, state)
+    w = np.nan_to_num(post * np.exp(np.asarray(log_w, dtype=float)), nan=-1.0)
+    h = int(np.argmax(w))  # the first of equals
+    tp, i = state.types[h], int(idx[h])
     mech = Mechanism(
         bank.types[h],
         tuple(np.asarray(tp.theta[i], dtype=float)),
         label=f"MAP particle ({bank.types[h].name})",
     )
-    return mech, np.asarray(tp.x[i]), float(wmax)
+    return mech, np.asarray(tp.x[i]), float(w[h])
+
+
+def replicate_states(state) -> list[BankState]:
+    """A list of single (unbatched) states from a state, a list of states, or a batched
+    replicate state (leading axis R, as :meth:`ParticleBank.run_replicates` returns)."""
+    if isinstance(state, BankState):
+        if np.ndim(state.t) == 0:
+            return [state]
+        r = int(np.shape(state.t)[0])
+        return [jax.tree_util.tree_map(lambda a, i=i: a[i], state) for i in range(r)]
+    states = list(state)
+    if not states or not all(isinstance(s, BankState) and np.ndim(s.t) == 0 for s in states):
+        raise ValueError(
+            "state must be a BankState, a batched replicate BankState, or a "
+            "non-empty list of single BankStates"
+        )
+    return states
+
+
+def pooled_particles(bank: ParticleBank, state, h: int):
+    """Type ``h``'s particles of every replicate, pooled: ``(theta (R·n, P), weights (R·n,),
+    i_map)``, ``i_map`` the MAP particle's index (the largest pooled weight; the first of
+    equals). ``state``: as :func:`replicate_states` takes.
+
+    Replicate r is weighted by Ẑ_r / Σ Ẑ and within it the particles by their W: the
+    standard combination of independent SMC runs (its evidence is the log-mean-exp of
+    :func:`mechppl.inference.pooling.pooled_log_evidence`). A replicate whose type is dead
+    gets weight 0; if every one is, the replicates count equally.
+    """
+    states = replicate_states(state)
+    lz = np.array([float(s.types[h].log_z) for s in states])
+    if np.any(np.isfinite(lz)):
+        lr = np.where(np.isfinite(lz), lz - np.max(lz[np.isfinite(lz)]), -np.inf)
+        wr = np.exp(lr) / np.sum(np.exp(lr))
+    else:
+        wr = np.full(len(states), 1.0 / len(states))
+    out = []
+    for s, w_r in zip(states, wr, strict=True):
+        lw = np.asarray(s.types[h].log_w, dtype=float)
+        w = np.exp(lw - np.max(lw)) if np.any(np.isfinite(lw)) else np.ones_like(lw)
+        out.append(w_r * w / w.sum())
+    w = np.concatenate(out)
+    th = np.concatenate([np.asarray(s.types[h].theta, dtype=float) for s in states])
+    return th, w, int(np.argmax(w))
 
 
 def posterior_mean(bank: ParticleBank, state: BankState, type_name: str | None = None) -> Mechanism:

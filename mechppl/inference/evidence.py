@@ -43,7 +43,15 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import logsumexp as np_logsumexp
 
+from mechppl.inference.bank_readout import pooled_particles, replicate_states
 from mechppl.inference.circular import summarise, wrap
+from mechppl.inference.pooling import (  # noqa: F401  (BOOTSTRAP_DRAWS: re-exported)
+    BOOTSTRAP_DRAWS,
+    _check_level,
+    _np_posterior,
+    pooled_log_evidence,
+    pooled_posterior_interval,
+)
 from mechppl.inference.smc import (
     BankState,
     ParticleBank,
@@ -91,28 +99,6 @@ class EvidenceEstimate(NamedTuple):
     n_unexplained: int = 0
     unreliable: np.ndarray | None = None
     moves: tuple[str, ...] | None = None
-
-
-def pooled_log_evidence(log_z_reps) -> tuple[np.ndarray, np.ndarray]:
-    """Log-mean-exp pooling of replicate log evidences (R, H) -> (log_z (H,), se (H,)).
-
-    A type that is −∞ in every replicate stays −∞ with se 0.
-    """
-    lz = np.asarray(log_z_reps, dtype=float)
-    if lz.ndim == 1:
-        lz = lz[:, None]
-    r = lz.shape[0]
-    if r < 1:
-        raise ValueError("need at least one replicate")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        pooled = np_logsumexp(lz, axis=0) - math.log(r)
-        rel = np.exp(lz - np.where(np.isfinite(pooled), pooled, 0.0))
-        se = np.where(
-            np.isfinite(pooled),
-            np.std(rel, axis=0, ddof=1) / math.sqrt(r) if r > 1 else np.inf,
-            0.0,
-        )
-    return pooled, se
 
 
 def _interval_from_lognormal(log_prior, log_z, se, key, level, n_draws=4000):
@@ -189,52 +175,6 @@ def evidence_from_replicates(
     )
 
 
-#: bootstrap resamples behind :func:`pooled_posterior_interval` (a fixed seed: the
-#: interval is a deterministic function of the replicates)
-BOOTSTRAP_DRAWS = 2000
-
-
-def _np_posterior(log_prior, log_z) -> np.ndarray:
-    """p(m | o) ∝ prior · Ẑ in float64 (…, H); the prior where every type is dead."""
-    lp = np.asarray(log_prior, dtype=float) + np.asarray(log_z, dtype=float)
-    m = np.max(lp, axis=-1, keepdims=True)
-    alive = np.isfinite(m)
-    with np.errstate(invalid="ignore"):
-        p = np.exp(lp - np.where(alive, m, 0.0))
-        p = p / np.where(alive, np.sum(p, axis=-1, keepdims=True), 1.0)
-    return np.where(alive, p, np.exp(np.asarray(log_prior, dtype=float)))
-
-
-def pooled_posterior_interval(log_prior, log_z_reps, level: float = 0.9):
-    """The ``level`` interval of the *pooled* model posterior, (lo (H,), hi (H,)).
-
-    The reported posterior is that of the pooled evidence (log-mean-exp of the R
-    replicates' Ẑ, :func:`pooled_log_evidence`), so its interval is the bootstrap over
-    replicates of that same estimate: :data:`BOOTSTRAP_DRAWS` resamples of the R rows with
-    replacement (fixed seed), each pooled and turned into a posterior; the interval is
-    their ``level`` quantile range, widened where needed to hold the estimate itself (a
-    percentile interval need not, e.g. when one replicate holds most of Ẑ). The quantile
-    range of the *per-replicate* posteriors is a different quantity — the spread of one
-    run of this size, wider by about √R — and reported beside a pooled estimate it can
-    exclude it (p = 0.94 with [0.00, 0.85]). With R = 1 the interval is the point.
-    """
-    _check_level(level)
-    lz = np.asarray(log_z_reps, dtype=float)
-    lz = lz[:, None] if lz.ndim == 1 else lz
-    r = lz.shape[0]
-    pooled, _ = pooled_log_evidence(lz)
-    post = _np_posterior(log_prior, pooled)
-    if r < 2:
-        return post.copy(), post.copy()
-    idx = np.random.default_rng(0).integers(0, r, size=(BOOTSTRAP_DRAWS, r))
-    with np.errstate(divide="ignore"):
-        boot = np_logsumexp(lz[idx], axis=1) - math.log(r)  # (B, H)
-    per = _np_posterior(log_prior, boot)
-    a = (1 - level) / 2
-    lo, hi = np.quantile(per, [a, 1 - a], axis=0)
-    return np.minimum(lo, post), np.maximum(hi, post)
-
-
 def single_run_log_evidence_se(
     bank: ParticleBank, state: BankState, *, warn: bool = True
 ) -> np.ndarray:
@@ -301,11 +241,6 @@ def single_run_evidence(
     )
 
 
-def _check_level(level):
-    if not (0 < float(level) < 1):
-        raise ValueError(f"level must be in (0, 1); got {level!r}")
-
-
 def evidence_table(est: EvidenceEstimate) -> str:
     """Plain-text evidence / Bayes-factor table, best type first.
 
@@ -361,45 +296,6 @@ def evidence_table(est: EvidenceEstimate) -> str:
             "posterior only ranks wrong models"
         )
     return "\n".join(lines)
-
-
-def _replicate_states(state) -> list[BankState]:
-    """A list of single (unbatched) states from a state, a list of states, or a batched
-    replicate state (leading axis R, as :meth:`ParticleBank.run_replicates` returns)."""
-    if isinstance(state, BankState):
-        if np.ndim(state.t) == 0:
-            return [state]
-        r = int(np.shape(state.t)[0])
-        return [jax.tree_util.tree_map(lambda a, i=i: a[i], state) for i in range(r)]
-    states = list(state)
-    if not states or not all(isinstance(s, BankState) and np.ndim(s.t) == 0 for s in states):
-        raise ValueError(
-            "state must be a BankState, a batched replicate BankState, or a "
-            "non-empty list of single BankStates"
-        )
-    return states
-
-
-def _replicate_weights(bank: ParticleBank, states: list[BankState], h: int):
-    """Pooled normalised weights (R, n) of type ``h``: replicate r weighted by Ẑ_r / Σ Ẑ.
-
-    Within a replicate the weights are the particles' W; pooling by the replicates'
-    evidence estimates is the standard combination of independent SMC runs (its evidence
-    is the log-mean-exp of :func:`pooled_log_evidence`). A replicate whose type is dead
-    gets weight 0; if every one is, the replicates count equally.
-    """
-    lz = np.array([float(s.types[h].log_z) for s in states])
-    if np.any(np.isfinite(lz)):
-        lr = np.where(np.isfinite(lz), lz - np.max(lz[np.isfinite(lz)]), -np.inf)
-        wr = np.exp(lr) / np.sum(np.exp(lr))
-    else:
-        wr = np.full(len(states), 1.0 / len(states))
-    out = []
-    for s, w_r in zip(states, wr, strict=True):
-        lw = np.asarray(s.types[h].log_w, dtype=float)
-        w = np.exp(lw - np.max(lw)) if np.any(np.isfinite(lw)) else np.ones_like(lw)
-        out.append(w_r * w / w.sum())
-    return np.stack(out)
 
 
 def weighted_hdi(values, weights, prob: float = 0.94) -> tuple[float, float]:
@@ -467,7 +363,7 @@ def weighted_summary(bank: ParticleBank, state, *, hdi_prob: float = 0.94):
     import pandas as pd
 
     _check_level(hdi_prob)
-    states = _replicate_states(state)
+    states = replicate_states(state)
     if len(states) == 1:
         p_type = np.asarray(bank.posterior(states[0]), dtype=float)
     else:
@@ -484,15 +380,13 @@ def weighted_summary(bank: ParticleBank, state, *, hdi_prob: float = 0.94):
     for h, kind in enumerate(bank.types):
         if not kind.n_params:
             continue
-        w = _replicate_weights(bank, states, h).ravel()
-        th = np.concatenate([np.asarray(s.types[h].theta, dtype=float) for s in states])
+        th, w, i_map = pooled_particles(bank, states, h)  # i_map: identify's MAP particle
         ess = 1.0 / float(np.sum(w * w))
         # θ is static and inherited, so copies share it: the weight per distinct θ
         _, inv = np.unique(th, axis=0, return_inverse=True)
         s_theta = np.bincount(inv.ravel(), weights=w)
         ess_theta = 1.0 / float(np.sum(s_theta * s_theta))
         periods = _param_periods(kind, bank.prior_of(h))
-        i_map = int(np.argmax(w))  # the pooled MAP particle (identify's MAP)
         for j, pname in enumerate(kind.param_names):
             ps = summarise(th[:, j], w, periods[j], mode=th[i_map, j], prob=hdi_prob)
             index.append(f"{kind.name}.{pname}")
@@ -562,7 +456,7 @@ def to_inference_data(
 
     from mechppl.inference.resampling import systematic
 
-    states = _replicate_states(state)
+    states = replicate_states(state)
     r, n = len(states), bank.n_particles
     key = jax.random.key(0) if key is None else key
     keys = jax.random.split(key, r * bank.n_types).reshape(r, bank.n_types)
@@ -571,9 +465,8 @@ def to_inference_data(
         th_d, lw_d, th_r, lw_r = [], [], [], []
         periods = _param_periods(kind, bank.prior_of(h)) if kind.n_params else []
         if any(p is not None for p in periods):  # the pooled MAP particle's branch
-            pooled_w = _replicate_weights(bank, states, h).ravel()
-            th_all = np.concatenate([np.asarray(s.types[h].theta, dtype=float) for s in states])
-            modes = th_all[int(np.argmax(pooled_w))]
+            th_all, _, i_map = pooled_particles(bank, states, h)
+            modes = th_all[i_map]
         for c, s in enumerate(states):
             tp = s.types[h]
             th = np.asarray(tp.theta, dtype=float)

@@ -28,14 +28,25 @@ single-run evidence error bars of :mod:`mechppl.inference.evidence` need) come f
 filter reports ``n_unexplained`` (grid filter, particle bank), a final state with
 ``n_unexplained > 0`` warns :class:`~mechppl.inference.base.NoHypothesisExplainsData`
 through the filter's ``warn_if_unexplained``.
+
+**Long logs, replicated.** :func:`run_log` runs ``filt`` over a recorded sequence R times
+side by side (one ``vmap``), as a ``lax.scan`` in chunks of :data:`CHUNK` steps (one
+compile serves every chunk; a progress bar between chunks). Replicate r runs on
+``split(key, R)[r]`` with :func:`run_filter`'s key convention, so it reaches the states of
+``run_filter`` and of :meth:`ParticleBank.run_replicates`.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from mechppl.inference.smc import ParticleBank
 
 State = object
 
@@ -131,4 +142,135 @@ def run_filter(filt, key, targets, observations) -> tuple[State, FilterTrace]:
     return out
 
 
-__all__ = ["FilterTrace", "run_filter"]
+# ------------------------------------------------------------- long logs, replicated
+#: Steps per jitted chunk of :func:`run_log` (and of the sampled predictive check).
+CHUNK = 128
+
+
+def keep(mask, new, old):
+    """``new`` where ``mask`` else ``old``, leaf by leaf (a masked step keeps its state)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(mask, a, b), new, old)
+
+
+def _run_chunk(filt, keys, state, targets, observations, mask):
+    """One replicate: ``filt.update`` over a chunk; masked steps keep the state. Per step:
+    the posterior over hypotheses and (the bank) each type's log Ẑ."""
+    with_evidence = isinstance(filt, ParticleBank)
+
+    def body(s, inp):
+        k, tg, ob, m = inp
+        s2 = keep(m, filt.update(k, s, tg, ob), s)
+        le = filt.log_evidence(s2) if with_evidence else jnp.zeros(())
+        return s2, (filt.posterior(s2), le)
+
+    return jax.lax.scan(body, state, (keys, targets, observations, mask))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _run_chunks(filt, keys, states, targets, observations, mask):
+    """:func:`_run_chunk` vmapped over replicates (keys and states (R, ...))."""
+    one = functools.partial(_run_chunk, filt)
+    return jax.vmap(one, in_axes=(0, 0, None, None, None))(
+        keys, states, targets, observations, mask
+    )
+
+
+def chunks(n: int, chunk: int):
+    """(start, stop) of each chunk of ``n`` steps; the last is padded to ``chunk`` by
+    :func:`pad`."""
+    return [(a, min(a + chunk, n)) for a in range(0, n, chunk)]
+
+
+def pad(a: np.ndarray, size: int) -> np.ndarray:
+    """``a`` (n, ...) padded with zeros to (size, ...)."""
+    if a.shape[0] == size:
+        return a
+    fill = np.zeros((size - a.shape[0],) + a.shape[1:], dtype=a.dtype)
+    return np.concatenate([a, fill])
+
+
+def advance(bar, n: int, *, compiled: bool) -> None:
+    """Advance the progress ``bar`` by ``n`` steps. The first chunk of a phase includes
+    its compile (seconds to a minute): those steps are counted but not timed, and the bar's
+    rate restarts after them, so its ETA is the steady rate's, not hours."""
+    if bar is None:
+        return
+    if not compiled:
+        bar.update(n)
+        return
+    bar.n += n
+    with contextlib.suppress(AttributeError, ImportError):  # tqdm's rate: its EMAs
+        from tqdm.std import EMA  # tqdm is optional here: only a caller's bar needs it
+
+        bar.last_print_n = bar.n
+        bar.last_print_t = bar._time()
+        bar._ema_dn, bar._ema_dt = EMA(bar.smoothing), EMA(bar.smoothing)
+
+
+class ReplicatedRun(NamedTuple):
+    """What :func:`run_log` returns.
+
+    Attributes:
+        states: the final states, batched (R, ...).
+        posterior: (R, T+1, H) posterior over hypotheses, row 0 the prior.
+        log_evidence: (R, T+1, H) each type's log Ẑ after each step (the bank; row 0 is
+            0), ``None`` for the exact filters.
+    """
+
+    states: object
+    posterior: np.ndarray
+    log_evidence: np.ndarray | None = None
+
+
+def run_log(
+    filt, key, targets, observations, replicates: int = 1, *, chunk=CHUNK, bar=None, skip=()
+) -> ReplicatedRun:
+    """Run ``filt`` over a recorded sequence, ``replicates`` times (vmapped), in chunks.
+
+    Replicate r uses ``split(key, replicates)[r]`` as :func:`run_filter`'s key
+    (``k_init, k_steps = split(key_r)``; step t on ``split(k_steps, T)[t]``), so it
+    reaches the states of ``run_filter`` (and of ``ParticleBank.run_replicates``).
+
+    Args:
+        filt: any filter (a hashable ``BeliefFilter``).
+        key: PRNG key.
+        targets, observations: (T, 2) [m].
+        replicates: R ≥ 1.
+        chunk: steps per jitted call (static: one compile serves every chunk).
+        bar: optional ``tqdm`` bar advanced by the steps done.
+        skip: 0-based rows whose update is skipped (the state kept; the same keys and
+            compiled shapes as the full run: the posterior without those rows).
+
+    Returns:
+        :class:`ReplicatedRun`.
+    """
+    dt = _dtype(filt)
+    tg = np.asarray(targets, dtype=dt)
+    ob = np.asarray(observations, dtype=dt)
+    T = tg.shape[0]
+    c = int(min(chunk, T))
+    keys = jax.random.split(key, int(replicates))
+    k0, ks = jax.vmap(jax.random.split, out_axes=1)(keys)
+    states = jax.vmap(filt.init)(k0)
+    step_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, T))(ks))  # (R, T, 2)
+    first = np.asarray(jax.vmap(filt.posterior)(states))[:, None]
+    posts, evs = [first], [np.zeros(first.shape)]
+    use = np.ones(T, bool)
+    use[list(skip)] = False
+    for a, b in chunks(T, c):
+        states, (p, le) = _run_chunks(
+            filt,
+            jnp.asarray(np.stack([pad(k[a:b], c) for k in step_keys])),
+            states,
+            jnp.asarray(pad(tg[a:b], c)),
+            jnp.asarray(pad(ob[a:b], c)),
+            jnp.asarray(pad(use[a:b], c)),
+        )
+        posts.append(np.asarray(p)[:, : b - a])
+        evs.append(np.asarray(le, dtype=float)[:, : b - a])
+        advance(bar, b - a, compiled=a == 0)
+    ev = np.concatenate(evs, axis=1) if isinstance(filt, ParticleBank) else None
+    return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float), ev)
+
+
+__all__ = ["CHUNK", "FilterTrace", "ReplicatedRun", "run_filter", "run_log"]

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechppl.actions import check_strategy
+from mechppl.inference.bank_readout import map_particles
 from mechppl.inference.smc import ParticleBank
 from mechppl.io import check_output_dir, owns_out_folder, write_netcdf, write_text
 from mechppl.metric import actuation_error
@@ -126,19 +127,6 @@ def make_ch5_bank(
     )
 
 
-def _estimates(bank: ParticleBank, state):
-    """Per type: the highest-weight particle's θ (H, P_max), its log weight, min ESS."""
-    p_max = max(1, max(k.n_params for k in bank.types))
-    thetas, lws, mins = [], [], []
-    for tp in state.types:
-        i = jnp.argmax(tp.log_w)
-        th = tp.theta[i]
-        thetas.append(jnp.pad(th, (0, p_max - th.shape[0])).astype(jnp.float32))
-        lws.append(tp.log_w[i])
-        mins.append(tp.min_ess)
-    return jnp.stack(thetas), jnp.stack(lws), jnp.stack(mins).astype(jnp.float32)
-
-
 def make_ch5_run(bank: ParticleBank, truths, strategies, *, steps: int, k: int, world_noise):
     """``run(key, world_index, strategy_index) -> dict`` of one closed-loop run (pure)."""
     init, step = make_loop_step(
@@ -159,7 +147,7 @@ def make_ch5_run(bank: ParticleBank, truths, strategies, *, steps: int, k: int, 
 
         carry, recs = jax.lax.scan(body, carry0, keys)
         post0 = bank.posterior(carry0.state)
-        theta, lw, min_ess = _estimates(bank, carry.state)
+        _, theta, lw = map_particles(bank, carry.state)  # each type's highest-weight particle
         return {
             "posterior": jnp.concatenate([post0[None], recs.posterior]),
             "log_evidence": jnp.concatenate(
@@ -169,9 +157,9 @@ def make_ch5_run(bank: ParticleBank, truths, strategies, *, steps: int, k: int, 
             "target": recs.target,
             "observation": recs.observation,
             "true_handle": recs.true_handle,
-            "map_theta": theta,
+            "map_theta": theta.astype(jnp.float32),
             "map_log_weight": lw,
-            "min_ess": min_ess,
+            "min_ess": jnp.stack([tp.min_ess for tp in carry.state.types]).astype(jnp.float32),
             "n_accepted": jnp.stack([tp.n_accepted for tp in carry.state.types]),
             "n_proposed": jnp.stack([tp.n_proposed for tp in carry.state.types]),
         }

@@ -1,0 +1,334 @@
+"""The report of an identification (:class:`~mechppl.app.identify.Identification`): the
+text ``mechppl identify`` prints (:func:`format_report`), its JSON (:func:`to_json`) and
+its figure (:func:`identify_figure`), one colour per type (:func:`type_color`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mechppl import __version__
+from mechppl.app.verdict import ALPHA, IDENTIFIED_LEVEL, assess, check_note
+
+if TYPE_CHECKING:
+    from mechppl.app.identify import Identification
+
+
+def format_report(ident: Identification) -> str:
+    """The human-readable report: the evidence table, estimates, checks and the verdict."""
+    lines = [
+        f"log: {ident.log.source}, {ident.log.n_steps} pushes",
+        f"filter: {describe_filter(ident.filt)}"
+        + (f"; {ident.replicates} replicates" if ident.replicates > 1 else "")
+        + f"; seed {ident.seed}",
+        "",
+        "posterior over types"
+        + (f" ({100 * ident.level:g}% interval over replicates):" if ident.replicates > 1 else ":"),
+        ident.table,
+        "",
+        "estimated parameters (leading types):",
+    ]
+    for e in ident.estimates:
+        lines.append(f"  {e.type} (p = {e.probability:.3g}): {e.map.describe()}")
+        for pname, s in e.summary.items():
+            lines.append("      " + param_line(pname, s))
+    if ident.checks:
+        lines += ["", f"model-quality check (one-step-ahead predictive; at p < {ALPHA}):"]
+        lines += [f"  {c}" for c in check_lines(ident)]
+    if ident.n_unexplained:
+        lines += ["", f"diagnosis: {ident.diagnosis}"]
+    lines += ["", ident.verdict]
+    return "\n".join(lines)
+
+
+def param_line(pname: str, s: dict) -> str:
+    """One parameter's summary line, with its unit (angles also in degrees) and, for a
+    circular one, its period."""
+    unit = s.get("unit") or ""
+    line = (
+        f"{pname + (f' [{unit}]' if unit else ''):<16} MAP {s['map']:+.4f}  posterior mean "
+        f"{s['mean']:+.4f} ± {s['sd']:.4f}  94% HDI [{s['hdi_lo']:+.4f}, {s['hdi_hi']:+.4f}]"
+    )
+    if unit == "rad":
+        d = np.degrees
+        line += (
+            f"  (= MAP {d(s['map']):+.1f}°, mean {d(s['mean']):+.1f}° ± {d(s['sd']):.1f}°, "
+            f"HDI [{d(s['hdi_lo']):+.1f}°, {d(s['hdi_hi']):+.1f}°]"
+        )
+        per = s.get("period")
+        line += f"; period {'π' if per and abs(per - math.pi) < 1e-9 else '2π'})"
+    if not s["hdi_lo"] - 1e-12 <= s["mean"] <= s["hdi_hi"] + 1e-12:
+        line += "  [mean outside the HDI: the weight sits on few distinct θ]"
+    return line
+
+
+def check_lines(ident: Identification) -> list[str]:
+    """The model-quality check, one line per checked type (the report's and the figure's)."""
+    return [f"{check_note(n, c)}  [{assess(c)}]" for n, c in ident.checks.items()]
+
+
+def describe_filter(filt) -> str:
+    """The filter in one line: its kind, hypotheses, sizes and noise.
+
+    Raises:
+        ValueError: not a ``ParticleBank``, ``GridFilter`` or ``QuadratureFilter``.
+    """
+    # lazy: the CLI's parsers import this module, and they import no JAX
+    from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
+
+    nz = filt.noise
+    noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
+    if isinstance(filt, ParticleBank):
+        return (
+            f"particle bank over {', '.join(filt.hypothesis_names)}, "
+            f"{filt.n_particles} particles per type, proposal {filt.proposal}, rejuvenation "
+            f"{filt.rejuvenation or 'none'}; {noise}"
+        )
+    if isinstance(filt, GridFilter):
+        return f"grid filter over {len(filt.hypothesis_names)} pairs; {noise}"
+    if isinstance(filt, QuadratureFilter):
+        return f"quadrature filter over {', '.join(filt.hypothesis_names)}; {noise}"
+    raise ValueError(f"identify runs a ParticleBank, GridFilter or QuadratureFilter; got {filt!r}")
+
+
+def _finite(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def to_json(ident: Identification) -> dict:
+    """A JSON-ready dict of the result (``mechppl identify --json``); non-finite
+    numbers (a dead type's −∞ log evidence) are ``null``."""
+    return {
+        "mechppl_version": __version__,
+        "log": {"source": ident.log.source, "n_steps": ident.log.n_steps},
+        "filter": {
+            "kind": ident.filter,
+            "description": describe_filter(ident.filt),
+            "replicates": ident.replicates,
+            "seed": ident.seed,
+        },
+        "types": list(ident.types),
+        "posterior": {
+            t: {
+                "p": _finite(ident.posterior[k]),
+                "lo": _finite(ident.posterior_lo[k]),
+                "hi": _finite(ident.posterior_hi[k]),
+                "log_evidence": _finite(ident.log_evidence[k]),
+                "log_evidence_se": _finite(ident.log_evidence_se[k]),
+                "unreliable": bool(ident.unreliable[k]) if ident.unreliable is not None else False,
+            }
+            for k, t in enumerate(ident.types)
+        },
+        "level": ident.level,
+        "identified_level": IDENTIFIED_LEVEL,
+        "identified": bool(ident.identified),
+        "unreliable": [
+            t
+            for k, t in enumerate(ident.types)
+            if ident.unreliable is not None and ident.unreliable[k]
+        ],
+        "best": ident.estimates[0].type,
+        "estimates": [
+            {
+                "type": e.type,
+                "p": e.probability,
+                "map": {
+                    "label": e.map.name,
+                    "theta": {k: float(v) for k, v in e.map.params.items()},
+                },
+                "summary": e.summary,
+            }
+            for e in ident.estimates
+        ],
+        "checks": {
+            n: {
+                "chi2": _finite(c.chi2),
+                "dof": int(c.dof),
+                "p_value": _finite(c.p_value),
+                "pit_p_value": _finite(c.pit_p_value),
+                "log_score": _finite(c.log_score),
+                "flagged": bool(c.flagged),
+                "reading": assess(c),
+            }
+            for n, c in ident.checks.items()
+        },
+        "n_unexplained": ident.n_unexplained,
+        "diagnosis": ident.diagnosis,
+        "explained": ident.explained,
+        "verdict": ident.verdict,
+        "seconds": ident.seconds,
+    }
+
+
+#: one colour per type, the same in every panel of the figure
+TYPE_COLORS = {
+    "free": "tab:gray",
+    "fixed": "tab:brown",
+    "revolute": "tab:blue",
+    "prismatic": "tab:orange",
+    "latch-1": "tab:green",
+    "latch-2": "tab:purple",
+}
+_SPARE_COLORS = ("tab:red", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def type_color(ident: Identification, name: str) -> str:
+    """The colour of type ``name`` in every panel of :func:`identify_figure`."""
+    if name in TYPE_COLORS:
+        return TYPE_COLORS[name]
+    others = [t for t in ident.types if t not in TYPE_COLORS]
+    return _SPARE_COLORS[others.index(name) % len(_SPARE_COLORS)] if name in others else "k"
+
+
+def _param_title(e) -> str:
+    """The MAP's parameters with units (angles in rad and degrees)."""
+    parts = []
+    for (k, v), u in zip(e.map.params.items(), e.map.kind.param_units, strict=True):
+        parts.append(
+            f"{k} = {v:.3g} rad ({np.degrees(v):.1f}°)" if u == "rad" else f"{k} = {v:.3g} {u}"
+        )
+    return ", ".join(parts)
+
+
+def identify_figure(ident: Identification):
+    """The verdict and the model-quality check (the report's own sentences, on top); the
+    observed path over the workspace; each leading type's predicted motion (its MAP
+    hypothesis, noise-free, under the log's targets) with the observations, its pivot or
+    axis, and its MAP parameters with units; and the pooled type posterior over the
+    pushes with its interval band (``Identification.trace``, ``trace_lo/hi``). One colour
+    per type in every panel (:func:`type_color`). The verdict and check Text artists have
+    ``gid`` ``"verdict"`` and ``"check"``. Returns a pyplot-free ``Figure``."""
+    # lazy: matplotlib is for the figure only (the CLI's parsers import this module)
+    from mechppl.plotting import draw_mechanism, draw_workspace, new_figure, outside_legend
+
+    est = ident.estimates
+    n = 2 + len(est)
+    checks = check_lines(ident)
+    head = 0.55 + 0.16 * len(checks)  # inches for the verdict and the check
+    fig = new_figure((4.2 * n, 4.8 + head))
+    top, body = fig.subfigures(2, 1, height_ratios=[head, 4.8])
+    top.text(
+        0.01,
+        0.95,
+        ident.verdict,
+        ha="left",
+        va="top",
+        fontsize=9,
+        wrap=True,
+        gid="verdict",
+        weight="bold" if ident.identified else "normal",
+    )
+    if checks:
+        top.text(
+            0.01,
+            0.95 - 0.4 / head,
+            "model-quality check: " + "\n".join(checks),
+            ha="left",
+            va="top",
+            fontsize=7.5,
+            gid="check",
+        )
+    axes = body.subplots(1, n)
+    tg, ob = ident.log.targets, ident.log.observations
+    path = np.concatenate([np.zeros((1, 2)), ob])
+    ax = axes[0]
+    draw_workspace(ax, targets=None)
+    ax.plot(tg[:, 0], tg[:, 1], "s", mfc="none", mec="r", ms=5, ls="none", label="targets")
+    ax.plot(path[:, 0], path[:, 1], "k.-", lw=0.8, ms=4, label="observed path")
+    ax.plot([0], [0], "o", mfc="k", mec="g", ms=8, mew=2, ls="none", label="start")
+    ax.set_title(f"{ident.log.source}\n{ident.log.n_steps} pushes", fontsize=9)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    outside_legend(ax, where="below", ncol=2)
+    k_of = {t: k for k, t in enumerate(ident.types)}
+    for j, e in enumerate(est):
+        ax = axes[1 + j]
+        col = type_color(ident, e.type)
+        pred = np.concatenate([np.zeros((1, 2)), e.predicted])
+        draw_mechanism(ax, e.map, trajectory=pred, observations=ob, color=col, label=e.type)
+        ex = e.map.kind.explicit(np.asarray(e.map.theta))
+        if "pivot" in ex:
+            px, py = (float(v) for v in ex["pivot"])
+            ax.plot(
+                [px],
+                [py],
+                "P",
+                color=col,
+                mec="k",
+                ms=11,
+                ls="none",
+                label=f"pivot ({px:.3f}, {py:.3f}) m",
+            )
+        if "angle" in ex and "point" in ex:
+            a = float(ex["angle"])
+            ax.annotate(
+                "",
+                xy=(0.25 * np.cos(a), 0.25 * np.sin(a)),
+                xytext=(0, 0),
+                arrowprops={"arrowstyle": "->", "color": col, "lw": 2},
+            )
+            ax.plot([], [], color=col, lw=2, label=f"axis {np.degrees(a):.1f}° (mod 180°)")
+        k = k_of[e.type]
+        ax.set_title(
+            f"{e.type}: p = {ident.posterior[k]:.3g} [{ident.posterior_lo[k]:.3f}, "
+            f"{ident.posterior_hi[k]:.3f}]"
+            + (" [unreliable]" if _flag(ident, k) else "")
+            + f"\nMAP: {_param_title(e)}",
+            fontsize=8,
+        )
+        ax.set_xlabel("x [m]")
+        outside_legend(ax, where="below", ncol=2)
+    ax = axes[-1]
+    steps = np.arange(ident.trace.shape[0])
+    lo = ident.trace if ident.trace_lo is None else ident.trace_lo
+    hi = ident.trace if ident.trace_hi is None else ident.trace_hi
+    pct = f"{100 * ident.level:g}%"
+    for k, t in enumerate(ident.types):
+        col = type_color(ident, t)
+        ax.plot(
+            steps,
+            ident.trace[:, k],
+            "-o",
+            ms=2,
+            lw=1,
+            color=col,
+            label=t + (" [unreliable]" if _flag(ident, k) else ""),
+        )
+        if ident.replicates > 1:
+            ax.fill_between(steps, lo[:, k], hi[:, k], color=col, alpha=0.15, lw=0)
+    ax.axhline(IDENTIFIED_LEVEL, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("pushes")
+    ax.set_ylabel("p(type | log)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(
+        "type posterior over the log"
+        + (
+            f"\n(pooled over {ident.replicates} replicates, {pct} band)"
+            if ident.replicates > 1
+            else ""
+        )
+        + f"; dotted: {IDENTIFIED_LEVEL:g}",
+        fontsize=8,
+    )
+    outside_legend(ax, where="below", ncol=3)
+    return fig
+
+
+def _flag(ident, k) -> bool:
+    return ident.unreliable is not None and bool(ident.unreliable[k])
+
+
+__all__ = [
+    "TYPE_COLORS",
+    "check_lines",
+    "describe_filter",
+    "format_report",
+    "identify_figure",
+    "param_line",
+    "to_json",
+    "type_color",
+]
