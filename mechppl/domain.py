@@ -128,6 +128,19 @@ _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PAIR = re.compile(rf"^\s*({_NUM})\s*,\s*({_NUM})\s*$")
 
 
+def check_point(v, what: str) -> np.ndarray:
+    """``v`` as a finite (2,) float array (x, y) [m]; ValueError naming ``what`` if not."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be two numbers (x, y) [m]; got {v!r}") from None
+    if a.shape != (2,):
+        raise ValueError(f"{what} must have shape (2,) (x, y) [m]; got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} contains NaN or infinite values: {a}")
+    return a
+
+
 def parse_targets(text: str) -> np.ndarray:
     """Parse ``"x,y;x,y;..."`` (or ``"eval24"``) into a (T, 2) array of targets [m].
 

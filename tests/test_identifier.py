@@ -118,6 +118,7 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     evidence is unreliable."""
     import jax.numpy as jnp
 
+    import mechppl.app.identifier_readout as mr
     import mechppl.app.identify as mi
 
     ident = run["ident"]
@@ -127,14 +128,14 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     st = ident._state._replace(types=tuple(full))
     monkeypatch.setattr(ident, "_state", st)
     good = _Check(10.0, 2 * ident.n_steps, 0.5, 0.5)
-    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
+    monkeypatch.setattr(mr, "model_check", lambda *a, **kw: good)
     s = ident.summary(check=True)
     best = max(s.posterior, key=s.posterior.get)
     assert s.checks == {best: good} and not any(s.unreliable.values())
     assert s.identified is (s.lo[best] >= mi.IDENTIFIED_LEVEL)
     assert s.verdict.startswith("identified:" if s.identified else "leading:")
     flagged = _Check(0.8, 64, 1.0, 4.3e-12)
-    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: flagged)
+    monkeypatch.setattr(mr, "model_check", lambda *a, **kw: flagged)
     s = ident.summary(check=True)
     assert s.explained and not s.identified and s.verdict.startswith(f"leading: {best}")
     assert f"{best}'s model-quality check does not pass" in s.verdict
@@ -143,7 +144,7 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     types = list(st.types)
     types[k] = tp._replace(min_ess=jnp.asarray(0.5, tp.min_ess.dtype))
     monkeypatch.setattr(ident, "_state", st._replace(types=tuple(types)))
-    monkeypatch.setattr(mi, "model_check", lambda *a, **kw: good)
+    monkeypatch.setattr(mr, "model_check", lambda *a, **kw: good)
     s = ident.summary(check=True)
     assert s.unreliable == {"free": False, "revolute": True} and not s.identified
     row = next(ln for ln in s.text.splitlines() if ln.startswith("revolute"))
