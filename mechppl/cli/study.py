@@ -269,26 +269,13 @@ def _prepare_study(args):
     ]
     from mechppl.studies.thesis import study_noise
 
-    study_noise(  # a bad combination is a usage error before any work
-        args.noise,
-        sigma_obs=args.sigma_obs,
-        sigma_trans=args.sigma_trans,
-        world_sigma_obs=args.world_sigma_obs,
-        world_sigma_trans=args.world_sigma_trans,
-    )
+    sigmas = ("sigma_obs", "sigma_trans", "world_sigma_obs", "world_sigma_trans")
+    noise = {n: getattr(args, n) for n in sigmas}
+    study_noise(args.noise, **noise)  # a bad combination is a usage error before any work
     for f in files:  # an old folder in the way of a file would fail only at the end
         _check_file(str(out / f), "--out")
-    kw = dict(
-        seed=args.seed,
-        trials=args.trials,
-        steps=args.steps,
-        k=args.k,
-        noise=args.noise,
-        sigma_obs=args.sigma_obs,
-        sigma_trans=args.sigma_trans,
-        world_sigma_obs=args.world_sigma_obs,
-        world_sigma_trans=args.world_sigma_trans,
-    )
+    kw = dict(seed=args.seed, trials=args.trials, steps=args.steps, k=args.k, noise=args.noise)
+    kw |= noise
     from mechppl.studies.thesis import check_run_out
 
     check_run_out(args.name, out=out, **kw)  # running now, or another run's folder
