@@ -19,19 +19,19 @@ actions per true type, actions from the absolute set (Fig. 3-2a). For each strat
 * the evidence reliability flags of the bank (:meth:`ParticleBank.unreliable`): how many
   runs ended with the true type's (or any type's) evidence flagged.
 
-Runs are ``vmap``-ped in batches of ``batch`` over one compiled closed loop
-(:func:`mechppl.simulation.loop.make_loop_step`, strategies behind a ``lax.switch``); run r of
-strategy s uses ``fold_in(fold_in(PRNGKey(seed), strategy_key_id(s)), r)`` — independent
-of batch size and order, and of which other strategies run beside it. Outputs (``out``):
-``results.nc``, ``summary.json``, ``table.md`` and figures.
+The study is the bundled ``thesis-5.4.toml`` with the options as overrides
+(:func:`ch5_config`), run by the one study engine (:mod:`mechppl.studies.runner`:
+batches written as they finish, resumed from a folder of the same settings, the one
+``results.nc``) with this module's reporter (``study.reporter = "thesis-5.4"``: the final
+bank read-outs of each run, :func:`summarise_ch5`, ``table.md`` and the figures of
+:mod:`.chapter5_figures`). Run r = m · runs + t of strategy s has key
+``fold_in(fold_in(PRNGKey(seed), strategy_key_id(s)), r)`` — independent of batch size and
+order, and of which other strategies run beside it.
 """
 
 from __future__ import annotations
 
-import datetime
-import json
-import math
-import time
+import tempfile
 import zlib
 from pathlib import Path
 
@@ -40,15 +40,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechppl.actions import check_strategy
+from mechppl.analysis.calibration import log_score, reliability
 from mechppl.inference.smc import ParticleBank
-from mechppl.io import check_output_dir, owns_out_folder, write_netcdf, write_text
+from mechppl.io import package_version, write_text
 from mechppl.metric import actuation_error
 from mechppl.models.base import Mechanism
-from mechppl.models.instances import TABLE_3_2
-from mechppl.models.noise import get_noise
+from mechppl.models.instances import INSTANCES, TABLE_3_2
+from mechppl.models.noise import Noise, check_noise, get_noise
 from mechppl.models.registry import FIXED, FREE, LATCH1, LATCH2, PRISMATIC, REVOLUTE
 from mechppl.simulation.loop import make_loop_step
-from mechppl.studies.chapter5_figures import estimate_of
+from mechppl.studies.chapter5_figures import estimate_of, write_figures
+from mechppl.studies.config import config_with
+from mechppl.studies.runner import Reporter, StudyRun, check_study_folder, run_config_study
 
 #: The strategies of the study (random is the thesis's setting).
 CH5_STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")
@@ -179,8 +182,7 @@ def make_ch5_run(bank: ParticleBank, truths, strategies, *, steps: int, k: int, 
     return run
 
 
-@owns_out_folder
-def run_chapter5_study(
+def ch5_config(
     *,
     seed: int = 0,
     runs: int = 50,
@@ -192,147 +194,206 @@ def run_chapter5_study(
     proposal: str = "bootstrap",
     both_latches: bool = False,
     batch: int = 25,
-    out: str | Path | None = None,
-    progress: bool = True,
-    figures: bool = True,
-    verbose: bool = True,
     world_noise=None,
-) -> dict:
-    """Run the chapter-5 study and write its outputs (module docstring).
-
-    Args:
-        seed: PRNG seed (same seed, same results, whatever ``batch``).
-        runs: runs per true type (thesis: 50); steps: actions per run (thesis: 10).
-        n_particles: particles per type (thesis: 10,000).
-        k: sampled observations per action (entropy) / per action and type (infogain).
-        strategies: a subset of :data:`CH5_STRATEGIES` (or any registered strategy).
-        rejuvenation: ``None`` (the thesis's setting), ``"mh"`` or ``"jitter"``
-            (:class:`~mechppl.inference.smc.ParticleBank`).
-        proposal: ``"bootstrap"`` (the thesis's) or ``"adapted"``.
-        both_latches: six types (Latch 2 in the bank and among the truths).
-        batch: runs vmapped at once (memory: ~2 MB per run at 10⁴ particles per type).
-        out: output folder (``None``: write nothing).
-        world_noise: the simulated world's ``Noise(sigma_trans, sigma_obs)`` [m] (default
-            SPEC §4's chapter-5 world, 0.025 / 0.01; for ablations, ``docs/smc.md``).
-
-    Returns:
-        The summary dict (also ``out/summary.json``).
-    """
+):
+    """(config, TOML text) of the chapter-5 study: the bundled ``thesis-5.4.toml`` with the
+    options of :func:`run_chapter5_study` as overrides, the bank's ``history`` the steps,
+    ``batch // M`` trials per batch, keys ``"chapter5"`` with each strategy's key id
+    :func:`strategy_key_id`, and this module's reporter."""
     strategies = tuple(
         check_strategy(s) for s in ([strategies] if isinstance(strategies, str) else strategies)
     )
     if not strategies:
         raise ValueError("no strategy given")
-    for name, v, lo in (
-        ("runs", runs, 1),
-        ("steps", steps, 1),
-        ("n_particles", n_particles, 1),
-        ("k", k, 1),
-        ("batch", batch, 1),
-    ):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+    for name, v in (("runs", runs), ("steps", steps), ("n_particles", n_particles), ("k", k)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"{name} must be a positive integer; got {v!r}")
-    runs, steps, k, batch = int(runs), int(steps), int(k), int(batch)
-    if out is not None:
-        out = check_output_dir(out, "study output folder")
-    created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
-    t_start = time.perf_counter()
-    bank = make_ch5_bank(
-        n_particles,
-        rejuvenation=rejuvenation,
-        proposal=proposal,
-        both_latches=both_latches,
-        steps=steps,
-    )
-    truths = ch5_truths(bank.types)
-    if world_noise is None:
-        world_noise = get_noise("thesis-ch5").world
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch must be a positive integer; got {batch!r}")
+    types = CH5_TYPES_BOTH_LATCHES if both_latches else CH5_TYPES
+    names = {id(m): n for n, m in INSTANCES.items()}
+    world = {}
+    if world_noise is not None:
+        wn = check_noise(Noise(*world_noise))
+        world = {"sigma_trans": float(wn.sigma_trans), "sigma_obs": float(wn.sigma_obs)}
+    changes = {
+        "strategies": list(strategies),
+        "study": {"reporter": "thesis-5.4"},
+        "hypotheses": {"types": [t.name for t in types]},
+        "filter": {
+            "n_particles": int(n_particles),
+            "proposal": proposal,
+            "rejuvenation": "none" if rejuvenation is None else rejuvenation,
+            "history": max(int(steps), 1),
+        },
+        "actions": {"k": int(k)},
+        "truth": {"instances": [names[id(m)] for m in ch5_truths(types)]},
+        "world": world,
+        "run": {
+            "trials": int(runs),
+            "steps": int(steps),
+            "seed": int(seed),
+            "batch_trials": min(int(runs), max(1, int(batch) // len(types))),
+            "strategy_keys": [strategy_key_id(s) for s in strategies],
+        },
+    }
+    return config_with("thesis-5.4.toml", changes, comment="mechppl study thesis-5.4 (ch5_config)")
+
+
+def run_chapter5_study(
+    *,
+    out: str | Path | None = None,
+    progress: bool = True,
+    figures: bool = True,
+    verbose: bool = True,
+    **options,
+) -> dict:
+    """Run (or resume) the chapter-5 study and write its outputs (module docstring).
+
+    Args:
+        out: output folder (``None``: write nothing); a folder of the same settings resumes
+            from its finished batches.
+        progress / figures / verbose: a progress bar; the figures; print ``table.md``.
+        options: :func:`ch5_config`'s: ``seed`` (same seed, same results, whatever
+            ``batch``), ``runs`` (per true type; thesis 50), ``steps`` (thesis 10),
+            ``n_particles`` (per type; thesis 10,000), ``k`` (sampled observations per
+            action (entropy) / per action and type (infogain)), ``strategies`` (a subset
+            of :data:`CH5_STRATEGIES` or any registered strategy), ``rejuvenation``
+            (``None``, the thesis's; ``"mh"`` or ``"jitter"``), ``proposal``
+            (``"bootstrap"``, the thesis's, or ``"adapted"``), ``both_latches`` (six
+            types), ``batch`` (runs vmapped at once, ~2 MB per run at 10⁴ particles per
+            type), ``world_noise`` (the world's ``Noise(sigma_trans, sigma_obs)`` [m];
+            default SPEC §4's chapter-5 world, 0.025 / 0.01).
+    """
+    cfg, text = ch5_config(**options)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
+            summary = run_config_study(
+                cfg, Path(tmp) / "s", config_text=text, progress=progress, figures=False
+            )
     else:
-        from mechppl.models.noise import Noise, check_noise
+        summary = run_config_study(cfg, out, config_text=text, progress=progress, figures=figures)
+    if verbose:
+        print(format_ch5_table(summary))
+    return summary
 
-        world_noise = check_noise(Noise(*world_noise))
-    run = make_ch5_run(bank, truths, strategies, steps=steps, k=k, world_noise=world_noise)
-    n_true = len(truths)
-    total = n_true * runs
-    world_index = np.repeat(np.arange(n_true), runs).astype(np.int32)
-    batch = min(batch, total)
-    n_batches = math.ceil(total / batch)
-    base = jax.random.PRNGKey(int(seed))
-    from tqdm.auto import tqdm
 
-    bar = tqdm(total=total * len(strategies), unit="run", desc="thesis-5.4", disable=not progress)
-    bar.set_postfix_str("compiling")
-    batched = jax.jit(jax.vmap(run, in_axes=(0, 0, None)))
+def check_ch5_out(*, out=None, **options) -> None:
+    """The prepare phase's check of ``out``: new, empty, or a folder of the same settings."""
+    if out is not None:
+        check_study_folder(out, ch5_config(**options)[0])
 
-    def keys_for(si):  # si: strategy_key_id, not the position in `strategies`
-        ks = jax.random.fold_in(base, si)
-        return jax.vmap(lambda r: jax.random.fold_in(ks, r))(jnp.arange(total))
 
-    t0 = time.perf_counter()
-    k0 = keys_for(0)[:batch]
-    compiled = batched.lower(k0, jnp.asarray(world_index[:batch]), jnp.int32(0)).compile()
-    compile_seconds = time.perf_counter() - t0
-    results, timing = {}, {}
-    for si, strategy in enumerate(strategies):
-        bar.set_postfix_str(f"{strategy}")
-        keys = keys_for(strategy_key_id(strategy))
-        t1 = time.perf_counter()
-        parts = []
-        for b in range(n_batches):
-            lo, hi = b * batch, min((b + 1) * batch, total)
-            idx = np.arange(lo, lo + batch) % total  # pad the last batch by wrapping
-            outb = compiled(keys[idx], jnp.asarray(world_index[idx]), jnp.int32(si))
-            outb = jax.tree_util.tree_map(lambda a, m=hi - lo: np.asarray(a)[:m], outb)
-            parts.append(outb)
-            bar.update(hi - lo)
-        res = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-        t2 = time.perf_counter()
-        results[strategy] = res
-        timing[strategy] = {
-            "compile_seconds": compile_seconds,
-            "run_seconds": t2 - t1,
-            "seconds_per_step": (t2 - t1) / (total * steps),
+def _final(bank: ParticleBank, state) -> dict:
+    """The reporter's read-outs of a run's final bank state: per type the highest-weight
+    particle's θ (H, P_max) and log weight, the smallest ESS, the MH moves' counts."""
+    theta, lw, min_ess = _estimates(bank, state)
+    return {
+        "map_theta": theta,
+        "map_log_weight": lw,
+        "min_ess": min_ess,
+        "n_accepted": jnp.stack([tp.n_accepted for tp in state.types]),
+        "n_proposed": jnp.stack([tp.n_proposed for tp in state.types]),
+    }
+
+
+def _results(run: StudyRun) -> tuple[np.ndarray, dict]:
+    """(world_index (R,), {strategy: per-run arrays (R, ...)}) of the runs, R = M * trials
+    true-mechanism-major, as :func:`summarise_ch5` and the figures read them."""
+    M, N = len(run.built.truths), run.cfg.run.trials
+    world_index = np.repeat(np.arange(M), N).astype(np.int32)
+    fields = {f: run.stacked(f, runs=True) for f in ("posterior", "log_evidence", *REPORTER_FIELDS)}
+    ds = run.ds
+    results = {}
+    for si, s in enumerate(run.cfg.strategies):
+        res = {f: a[si] for f, a in fields.items()}
+        res["estimated_type"] = ds["estimated_type"].values[si].reshape(-1)
+        res["actuation_error_cm"] = ds["actuation_error"].values[si].reshape(-1)
+        results[s] = res
+    return world_index, results
+
+
+def _dataset(ds, run: StudyRun):
+    """The one dataset with the MAP particle per type, the smallest ESS, the identified
+    type and the actuation error of its MAP particle (per run)."""
+    bank, truths = run.built.filt, run.built.truths
+    M, N = len(truths), run.cfg.run.trials
+    world_index = np.repeat(np.arange(M), N)
+    post, theta = run.stacked("posterior", runs=True), run.stacked("map_theta", runs=True)
+    acts = [
+        _actuation(bank, truths, world_index, {"posterior": post[si], "map_theta": theta[si]})
+        for si in range(post.shape[0])
+    ]
+    est = np.stack([a["estimated_type"] for a in acts])
+    err = np.stack([a["actuation_error_cm"] for a in acts])
+    run3 = ("strategy", "true_mechanism", "trial")
+    shape = (post.shape[0], M, N)
+    return ds.assign(
+        map_theta=((*run3, "type", "param"), run.stacked("map_theta"), _ATTRS["map_theta"]),
+        min_ess=((*run3, "type"), run.stacked("min_ess"), _ATTRS["min_ess"]),
+        estimated_type=(run3, est.reshape(shape), _ATTRS["estimated_type"]),
+        actuation_error=(run3, err.reshape(shape), _ATTRS["actuation_error"]),
+    )
+
+
+#: CF attributes of the reporter's variables
+_ATTRS = {
+    "map_theta": {"long_name": "highest-weight particle's theta per type (padded)", "units": "1"},
+    "min_ess": {"long_name": "smallest reweighting ESS", "units": "1"},
+    "estimated_type": {"long_name": "index (into type) of the identified type", "units": "1"},
+    "actuation_error": {"long_name": "actuation error (thesis 5.4.1)", "units": "cm"},
+}
+
+
+def _summary(run: StudyRun) -> dict:
+    cfg, bank = run.cfg, run.built.filt
+    world_index, results = _results(run)
+    total = len(world_index)
+    timing = {}
+    for si, s in enumerate(cfg.strategies):
+        comp, secs = run.seconds(si)
+        timing[s] = {
+            "compile_seconds": comp,
+            "run_seconds": secs,
+            "seconds_per_step": secs / (total * cfg.run.steps),
         }
-    bar.set_postfix_str("actuation errors")
-    for strategy in strategies:
-        results[strategy].update(_actuation(bank, truths, world_index, results[strategy]))
-    bar.set_postfix_str("done")
-    bar.close()
+    f = cfg.filter
     summary = summarise_ch5(
         bank,
-        truths,
+        run.built.truths,
         world_index,
         results,
         timing,
         config={
-            "seed": int(seed),
-            "runs": runs,
-            "steps": steps,
-            "n_particles": int(n_particles),
-            "k": k,
-            "strategies": list(strategies),
-            "rejuvenation": rejuvenation,
-            "proposal": proposal,
-            "both_latches": bool(both_latches),
-            "batch": batch,
-            "action_set": "absolute",
+            "seed": int(cfg.run.seed),
+            "runs": cfg.run.trials,
+            "steps": cfg.run.steps,
+            "n_particles": int(f.n_particles),
+            "k": cfg.actions.k,
+            "strategies": list(cfg.strategies),
+            "rejuvenation": None if f.rejuvenation == "none" else f.rejuvenation,
+            "proposal": f.proposal,
+            "both_latches": "latch-2" in cfg.hypotheses.types,
+            "batch": len(run.built.truths) * cfg.run.batch_trials,
+            "action_set": cfg.actions.set,
             "filter_noise": dict(bank.noise._asdict()),
-            "world_noise": dict(world_noise._asdict()),
+            "world_noise": dict(run.built.world_noise._asdict()),
         },
     )
-    summary["total_seconds"] = time.perf_counter() - t_start
-    from mechppl.io import package_version
-
+    summary["total_seconds"] = run.session["run_seconds_this_session"]
     summary["mechppl_version"] = package_version()
-    summary["created"] = created
-    if out is not None:
-        ds = to_dataset_ch5(bank, truths, world_index, results, summary)
-        summary["files"] = write_ch5_outputs(
-            out, ds, summary, bank, truths, results, world_index, figures=figures
-        )
-    if verbose:
-        print(format_ch5_table(summary))
+    summary["created"] = run.session["created"]
     return summary
+
+
+def _write(out, run: StudyRun, summary: dict, figures: bool) -> list[str]:
+    """``table.md`` and (``figures``) the chapter-5 figures (:mod:`.chapter5_figures`)."""
+    write_text(Path(out) / "table.md", format_ch5_table(summary) + "\n")
+    if not figures:
+        return ["table.md"]
+    world_index, results = _results(run)
+    bank, truths = run.built.filt, run.built.truths
+    return ["table.md", *write_figures(out, bank, truths, results, world_index, summary)]
 
 
 def _actuation(bank, truths, world_index, res) -> dict:
@@ -359,13 +420,8 @@ def _mean_sd(x) -> dict:
     }
 
 
-#: The prepare phase's check of ``out`` (:func:`mechppl.io.check_folder_free`).
-check_ch5_out = run_chapter5_study.check_out
-
-
 def summarise_ch5(bank, truths, world_index, results, timing, *, config) -> dict:
     """The summary dict (module docstring)."""
-    from mechppl.analysis.calibration import log_score, reliability
 
     names = list(bank.hypothesis_names)
     true_names = [m.kind.name for m in truths]
@@ -499,103 +555,17 @@ def format_ch5_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def to_dataset_ch5(bank, truths, world_index, results, summary):
-    """The study as an xarray Dataset, dims (strategy, run, step, type, param, xy)."""
-    import xarray as xr
-
-    strategies = list(results)
-    names = list(bank.hypothesis_names)
-
-    def stack(key):
-        return np.stack([results[s][key] for s in strategies])
-
-    ds = xr.Dataset(
-        {
-            "posterior": (
-                ("strategy", "run", "step", "type"),
-                stack("posterior"),
-                {"long_name": "p(type | o_1:t)", "units": "1"},
-            ),
-            "log_evidence": (
-                ("strategy", "run", "step", "type"),
-                stack("log_evidence"),
-                {"long_name": "log Z-hat per type", "units": "nat"},
-            ),
-            "action": (
-                ("strategy", "run", "action_step"),
-                stack("action"),
-                {"long_name": "chosen action index (absolute set)"},
-            ),
-            "target": (("strategy", "run", "action_step", "xy"), stack("target"), {"units": "m"}),
-            "observation": (
-                ("strategy", "run", "action_step", "xy"),
-                stack("observation"),
-                {"units": "m"},
-            ),
-            "true_handle": (
-                ("strategy", "run", "action_step", "xy"),
-                stack("true_handle"),
-                {"units": "m"},
-            ),
-            "map_theta": (
-                ("strategy", "run", "type", "param"),
-                stack("map_theta"),
-                {"long_name": "highest-weight particle's theta per type (padded)"},
-            ),
-            "min_ess": (
-                ("strategy", "run", "type"),
-                stack("min_ess"),
-                {"long_name": "smallest reweighting ESS"},
-            ),
-            "estimated_type": (
-                ("strategy", "run"),
-                stack("estimated_type"),
-                {"long_name": "argmax posterior type index"},
-            ),
-            "actuation_error": (
-                ("strategy", "run"),
-                stack("actuation_error_cm"),
-                {"units": "cm", "long_name": "actuation error (thesis 5.4.1)"},
-            ),
-            "true_type": (
-                ("run",),
-                np.asarray([names.index(truths[w].kind.name) for w in world_index], np.int32),
-            ),
-        },
-        coords={
-            "strategy": strategies,
-            "type": names,
-            "step": np.arange(results[strategies[0]]["posterior"].shape[1]),
-            "action_step": np.arange(1, results[strategies[0]]["action"].shape[1] + 1),
-            "xy": ["x", "y"],
-        },
-        attrs={
-            "title": "mechppl thesis-5.4 study",
-            "config": json.dumps(summary["config"]),
-            "mechppl_version": summary.get("mechppl_version", ""),
-            "created": summary.get("created", ""),
-            "Conventions": "CF-1.8",
-        },
-    )
-    return ds
-
-
-def write_ch5_outputs(
-    out, ds, summary, bank, truths, results, world_index, *, figures=True
-) -> list[str]:
-    """``results.nc``, ``summary.json``, ``table.md`` and the figures, each atomically."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_netcdf(ds, out / "results.nc")
-    written = ["results.nc", "summary.json", "table.md"]
-    if figures:
-        from mechppl.studies import chapter5_figures as F
-
-        written += F.write_figures(out, bank, truths, results, world_index, summary)
-    summary["files"] = sorted(written)
-    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    write_text(out / "table.md", format_ch5_table(summary) + "\n")
-    return sorted(written)
+#: the fields of :func:`_final` kept in every batch
+REPORTER_FIELDS = ("map_theta", "map_log_weight", "min_ess", "n_accepted", "n_proposed")
+#: the chapter-5 study's reporter (``study.reporter = "thesis-5.4"``)
+REPORTER = Reporter(
+    summary=_summary,
+    write=_write,
+    text=format_ch5_table,
+    dataset=_dataset,
+    final=_final,
+    fields=REPORTER_FIELDS,
+)
 
 
 __all__ = [
@@ -603,6 +573,7 @@ __all__ = [
     "CH5_TYPES",
     "CH5_TYPES_BOTH_LATCHES",
     "THESIS_CH5",
+    "ch5_config",
     "ch5_truths",
     "format_ch5_table",
     "make_ch5_bank",

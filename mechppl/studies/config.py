@@ -38,8 +38,8 @@ STEPS_MAX = 100
 K_MAX = 1000
 MECHANISMS_MAX = 1000
 SEED_MAX = 2**32 - 1
-#: The key schemes of :func:`mechppl.studies.runner.run_keys`.
-KEY_SCHEMES = ("fold_in", "thesis", "chapter5")
+#: The names of the key functions of :data:`mechppl.studies.runner.KEY_FUNCTIONS`.
+KEY_SCHEMES = ("fold_in", "thesis", "chapter5", "robot")
 #: The simulated worlds: the kinematic model (jitted) or MuJoCo (host-stepped).
 WORLD_KINDS = ("kinematic", "physics")
 
@@ -217,6 +217,8 @@ class ParticleSpec(_FilterBase):
     ess_threshold: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.5
     proposal: Literal["bootstrap", "adapted"] | None = None
     rejuvenation: Literal["none", "mh", "jitter"] | None = None
+    #: the most steps the MH move's likelihood covers (default: the bank's, 16)
+    history: int | None = Field(None, ge=1, le=10_000)
 
 
 class QuadratureSpec(_FilterBase):
@@ -287,12 +289,18 @@ class RunSpec(_Strict):
     steps: int = Field(10, ge=1, le=STEPS_MAX)
     seed: int = Field(0, ge=0, le=SEED_MAX)
     batch_trials: int = Field(10, ge=1, le=TRIALS_MAX)
-    keys: Literal["fold_in", "thesis", "chapter5"] = "fold_in"
+    keys: Literal["fold_in", "thesis", "chapter5", "robot"] = "fold_in"
+    #: the integer each strategy's keys are folded from, one per strategy (default: its
+    #: position in ``strategies``), so a study of a subset repeats the full study's runs
+    strategy_keys: list[Annotated[int, Field(ge=0, le=SEED_MAX)]] | None = None
 
 
 class StudyInfo(_Strict):
     name: str = Field("study", min_length=1, max_length=100, pattern=r"^[A-Za-z0-9._-]+$")
     title: str = ""
+    #: the reporter plug-in that writes the study's summary, tables and figures
+    #: (:func:`mechppl.studies.runner.register_reporter`; default: the generic one)
+    reporter: str | None = None
 
 
 class StudyConfig(_Strict):
@@ -319,6 +327,16 @@ class StudyConfig(_Strict):
             raise ValueError(f"strategies must be distinct; got {v}")
         return v
 
+    @model_validator(mode="after")
+    def _one_key_per_strategy(self):
+        ids = self.run.strategy_keys
+        if ids is not None and (len(ids) != len(self.strategies) or len(set(ids)) != len(ids)):
+            raise ValueError(
+                f"run.strategy_keys: needs one distinct integer per strategy "
+                f"({len(self.strategies)}); got {ids}"
+            )
+        return self
+
     @model_validator(mode="before")
     @classmethod
     def _default_filter_kind(cls, data):
@@ -330,10 +348,15 @@ class StudyConfig(_Strict):
     def canonical(self) -> str:
         """The config as canonical JSON (defaults filled in, keys sorted): what a study
         folder's identity is made of. A kinematic world leaves out ``world.kind`` and
-        ``world.physics``, so configs from before those keys keep their digest."""
+        ``world.physics``, and the optional keys left unset (``study.reporter``,
+        ``run.strategy_keys``, ``filter.history``) are left out, so configs from before
+        those keys keep their digest."""
         data = self.model_dump(mode="json")
         if data["world"]["kind"] == "kinematic":
             del data["world"]["kind"], data["world"]["physics"]
+        for table, key in (("study", "reporter"), ("run", "strategy_keys"), ("filter", "history")):
+            if data[table].get(key, 0) is None:
+                del data[table][key]
         return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def digest(self) -> str:
@@ -768,6 +791,12 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
     return QuadratureFilter(types=tuple(h.types), noise=_filter_noise(f), nodes=f.nodes)
 
 
+def _with_history(cfg: StudyConfig, filt):
+    """The particle bank with ``filter.history`` where the config sets it."""
+    h = getattr(cfg.filter, "history", None)
+    return filt if h is None else dataclasses.replace(filt, history=h)
+
+
 def _same(a, b) -> bool:
     import numpy as np
 
@@ -784,7 +813,7 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
     if not truths:
         raise ConfigError("truth: empty; give instances, mechanisms or draw")
     try:
-        filt = build_filter(cfg, pairs, runs=len(truths) * cfg.run.batch_trials)
+        filt = _with_history(cfg, build_filter(cfg, pairs, runs=len(truths) * cfg.run.batch_trials))
     except ConfigError:
         raise
     except (TypeError, ValueError) as err:
@@ -828,3 +857,56 @@ def validate(name_or_path) -> tuple[StudyConfig, str, BuiltStudy]:
     """Load, validate and build a config (the CLI's prepare phase)."""
     cfg, text = load_config(name_or_path)
     return cfg, text, build_study(cfg)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v) if isinstance(v, int) or math.isfinite(v) else str(v).lower()
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a TOML basic string
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def dump_toml(data: dict, prefix: str = "") -> str:
+    """TOML text of config data: scalars and lists first, then each table (``[a.b]``) and
+    array of tables (``[[a.b]]``); ``None`` values are left out (a key left unset)."""
+    lines, tables = [], []
+    for k, v in data.items():
+        name = f"{prefix}{k}"
+        if v is None:
+            continue
+        if isinstance(v, dict) and prefix.count(".") < 1:
+            tables.append(f"\n[{name}]\n" + dump_toml(v, name + "."))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for x in v:
+                body = "\n".join(f"{a} = {_toml_value(b)}" for a, b in x.items() if b is not None)
+                tables.append(f"\n[[{name}]]\n{body}\n")
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    return "".join(line + "\n" for line in lines) + "".join(tables)
+
+
+def config_with(
+    name_or_path, changes: dict, *, comment: str = "", text: str | None = None
+) -> tuple[StudyConfig, str]:
+    """(config, its TOML text): a config (a bundled one by its file name, or ``text``) with
+    ``changes`` merged in, table by table (``{"run": {"trials": 2}}`` changes one key of
+    ``[run]``); the text opens with ``comment`` as TOML comments."""
+    path, text = (name_or_path, text) if text is not None else resolve_config(name_or_path)
+    data = tomllib.loads(text)
+
+    def merge(a: dict, b: dict) -> dict:
+        out = dict(a)
+        for k, v in b.items():
+            out[k] = merge(a.get(k, {}), v) if isinstance(v, dict) and k != "explicit" else v
+        return out
+
+    body = dump_toml(merge(data, changes))
+    text = "".join(f"# {line}".rstrip() + "\n" for line in comment.splitlines()) + body
+    return parse_config(text, source=f"{path} with overrides"), text

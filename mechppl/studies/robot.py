@@ -15,22 +15,29 @@ thesis's) and the posterior mean in the MAP type; each scored by the actuation e
 thesis §5.4.1) and, beside it, against the *physical* truth (EVAL24 run in the physics
 world, noise-free). Tables 5.5–5.8 are printed beside the thesis's robot numbers.
 
-All experiments of a strategy run side by side (:func:`mechppl.simulation.host_loop.run_host_loops`:
-one vmapped bank update per step for all of them; the worlds stepped on the host).
+The study is :data:`ROBOT_CONFIG` with the options as overrides (:func:`robot_config`),
+run by the one study engine (:mod:`mechppl.studies.runner`) with this module's reporter:
+all experiments of a strategy run side by side in the host loop
+(:func:`mechppl.simulation.host_loop.run_host_loops`: one vmapped bank update per step for
+all of them; the worlds stepped on the host), every strategy on the same keys.
 """
 
 from __future__ import annotations
 
-import json
-import time
+import tempfile
+from pathlib import Path
 
 import jax
 import numpy as np
 
-from mechppl.io import owns_out_folder
+from mechppl.domain import EVAL24
+from mechppl.io import write_text
+from mechppl.metric import actuation_error, confusion_matrix, noise_free_handles
 from mechppl.models.base import Mechanism
-from mechppl.models.noise import get_noise
 from mechppl.models.registry import get_type
+from mechppl.physics import PhysicsWorld
+from mechppl.studies.config import config_with
+from mechppl.studies.runner import Reporter, StudyRun, check_study_folder, run_config_study
 
 #: the bank's five types (thesis §5.4.2/§5.4.3; the latch is Latch 1)
 ROBOT_TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1")
@@ -74,8 +81,42 @@ def draw_true_mechanisms(key, types=ROBOT_TYPES, n: int = 10) -> list[Mechanism]
     return out
 
 
-@owns_out_folder
-def run_robot_study(
+#: the robot study's config before its options (:func:`robot_config`): the bank over the
+#: five types with the chapter-5 noise, the chapter-5 world noise, paired keys
+ROBOT_CONFIG = """
+strategies = ["random", "racing"]
+
+[study]
+name = "thesis-5.4-robot"
+title = "Thesis section 5.4.3: the robot experiments in the physics world"
+reporter = "thesis-5.4-robot"
+
+[hypotheses]
+types = ["free", "fixed", "revolute", "prismatic", "latch-1"]
+
+[filter]
+kind = "particle"
+noise = "thesis-ch5"
+n_particles = 10000
+
+[truth]
+instances = []
+
+[world]
+kind = "physics"
+physics = "realistic"
+noise = "thesis-ch5"
+
+[run]
+trials = 1
+steps = 10
+seed = 0
+batch_trials = 1
+keys = "robot"
+"""
+
+
+def robot_config(
     *,
     seed: int = 0,
     experiments: int = 10,
@@ -85,87 +126,113 @@ def run_robot_study(
     world: str = "physics",
     physics="realistic",
     action_set: str = "relative",
-    workers: int = 1,
-    out=None,
-    verbose: bool = True,
-) -> dict:
-    """Run the study; returns the summary (also written to ``out`` if given).
-
-    Args:
-        seed: seed of the true parameters, the worlds' noise, the actions and the banks.
-        experiments: experiments per type (thesis: 10).
-        steps: actions per experiment (thesis: 10).
-        n_particles: particles per type (thesis: 10,000).
-        strategies: action selections, each a full run of the study (thesis: random; then
-            the best active strategy — racing, the cheapest of the active ones).
-        world: ``"physics"`` (MuJoCo, ``physics`` settings) or ``"kinematic"`` (the
-            chapter-5 simulated world, for comparison).
-        physics: the physics world's settings (preset name or ``PhysicsParams``).
-        action_set: ``"relative"`` (the particle demo's) or ``"absolute"``.
-        workers: threads stepping the physics worlds.
-        out: output folder (``table.md``, ``summary.json``), or None.
-        verbose: print the tables.
-    """
-    from mechppl.domain import EVAL24
-    from mechppl.inference.smc import ParticleBank
-    from mechppl.metric import actuation_error, confusion_matrix, noise_free_handles
-    from mechppl.models.world import World
-    from mechppl.physics import PhysicsWorld
-    from mechppl.simulation.host_loop import run_host_loops
-
+):
+    """(config, TOML text) of the robot study (:func:`run_robot_study`'s options): the true
+    mechanisms drawn from ``split(PRNGKey(seed))[0]`` (:func:`draw_true_mechanisms`, written
+    into the config), one trial each, every strategy on the same keys (``"robot"``)."""
     if world not in WORLDS:
         raise ValueError(f"unknown world {world!r}; choose 'physics' or 'kinematic'")
     for name, v in (("experiments", experiments), ("steps", steps), ("n_particles", n_particles)):
         if int(v) < 1:
             raise ValueError(f"{name} must be a positive integer; got {v!r}")
-    noise = get_noise("thesis-ch5")
-    bank = ParticleBank(types=ROBOT_TYPES, n_particles=int(n_particles), noise=noise.filter)
-    key = jax.random.PRNGKey(int(seed))
-    k_true, k_runs = jax.random.split(key)
+    if not isinstance(physics, str):
+        raise ValueError("physics: give a preset name (mechppl.physics.PHYSICS_PRESETS)")
+    k_true = jax.random.split(jax.random.PRNGKey(int(seed)))[0]
     truths = draw_true_mechanisms(k_true, ROBOT_TYPES, int(experiments))
-    if world == "physics":
-        worlds = [PhysicsWorld(m, noise=noise.world, physics=physics) for m in truths]
+    changes = {
+        "strategies": [str(s) for s in strategies],
+        "filter": {"n_particles": int(n_particles)},
+        "actions": {"set": action_set},
+        "truth": {
+            "instances": [],
+            "mechanisms": [
+                {"type": m.kind.name, "name": m.label, "theta": [float(v) for v in m.theta]}
+                for m in truths
+            ],
+        },
+        "world": {"kind": world, "physics": physics if world == "physics" else None},
+        "run": {"steps": int(steps), "seed": int(seed)},
+    }
+    comment = "mechppl study thesis-5.4-robot (robot_config)"
+    return config_with("thesis-5.4-robot", changes, comment=comment, text=ROBOT_CONFIG)
+
+
+def run_robot_study(*, out=None, verbose: bool = True, progress: bool = False, **options) -> dict:
+    """Run (or resume) the study; returns the summary (also written to ``out`` if given).
+
+    Args:
+        out: output folder (``table.md``, ``summary.json``, ``results.nc``), or None.
+        verbose: print the tables; progress: a progress bar over batches.
+        options: :func:`robot_config`'s: ``seed`` (of the true parameters, the worlds'
+            noise, the actions and the banks), ``experiments`` (per type; thesis 10),
+            ``steps`` (per experiment; thesis 10), ``n_particles`` (per type; thesis
+            10,000), ``strategies`` (each a full run of the study on the same keys; thesis:
+            random, then racing, the cheapest active one), ``world`` (``"physics"``,
+            MuJoCo with the ``physics`` preset, or ``"kinematic"``, the chapter-5 world),
+            ``action_set`` (``"relative"``, the particle demo's, or ``"absolute"``).
+    """
+    cfg, text = robot_config(**options)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
+            summary = run_config_study(cfg, Path(tmp) / "s", config_text=text, progress=progress)
     else:
-        worlds = [World(m, noise=noise.world) for m in truths]
-    # the physical truth's EVAL24 path, noise-free (the metric against what the robot meets)
-    if world == "physics":
-        quiet = [PhysicsWorld(m, noise=(0.0, 0.0), physics=physics) for m in truths]
+        summary = run_config_study(cfg, out, config_text=text, progress=progress)
+    if verbose:
+        print(_text(summary))
+    return summary
+
+
+def check_robot_out(*, out=None, **options) -> None:
+    """The prepare phase's check of ``out``: new, empty, or a folder of the same settings."""
+    if out is not None:
+        check_study_folder(out, robot_config(**options)[0])
+
+
+def _final(bank, state) -> dict:
+    """A run's estimates, on the host: the MAP particle (the thesis's) and the posterior
+    mean in the MAP type, each as its type's index and θ (padded)."""
+    p_max = max(k.n_params for k in bank.types)
+    out = {}
+    for label, m in (("map", bank.map_particle(state)[0]), ("mean", bank.posterior_mean(state))):
+        out[f"{label}_type"] = np.int32(bank.hypothesis_names.index(m.kind.name))
+        out[f"{label}_theta"] = np.pad(np.asarray(m.theta, float), (0, p_max - len(m.theta)))
+    return out
+
+
+def _estimate(bank, h, theta) -> Mechanism:
+    kind = bank.types[int(h)]
+    return Mechanism(kind, tuple(float(v) for v in theta[: kind.n_params]))
+
+
+def _summary(run: StudyRun) -> dict:
+    cfg, bank, truths = run.cfg, run.built.filt, run.built.truths
+    physical = cfg.world.kind == "physics"
+    key = jax.random.PRNGKey(int(cfg.run.seed))
+    if physical:  # the physical truth's EVAL24 path, noise-free (what the robot meets)
+        quiet = [PhysicsWorld(m, noise=(0.0, 0.0), physics=cfg.world.physics) for m in truths]
         phys_paths = [q.run(key, EVAL24).handles[1:] for q in quiet]
     else:
         phys_paths = [noise_free_handles(m, EVAL24) for m in truths]
-    true_types = [m.kind.name for m in truths]
-    run_keys = jax.random.split(k_runs, len(truths))
     summary = {
         "study": "thesis-5.4-robot",
-        "seed": int(seed),
-        "experiments": int(experiments),
-        "steps": int(steps),
-        "n_particles": int(n_particles),
-        "world": world,
-        "physics": None if world != "physics" else worlds[0].physics.__dict__,
-        "action_set": action_set,
+        "seed": int(cfg.run.seed),
+        "experiments": len(truths) // len(ROBOT_TYPES),
+        "steps": int(cfg.run.steps),
+        "n_particles": int(cfg.filter.n_particles),
+        "world": cfg.world.kind,
+        "physics": run.built.worlds[0].physics.__dict__ if physical else None,
+        "action_set": cfg.actions.set,
         "strategies": {},
         "thesis": THESIS_ROBOT,
     }
-    tables = []
-    for strategy in strategies:
-        t0 = time.perf_counter()
-        states, rec = run_host_loops(
-            bank,
-            worlds,
-            run_keys,
-            steps=int(steps),
-            strategy=strategy,
-            action_set=action_set,
-            workers=workers,
-        )
-        seconds = time.perf_counter() - t0
+    f = {n: run.stacked(n, runs=True) for n in ("posterior", *REPORTER_FIELDS)}
+    for si, strategy in enumerate(cfg.strategies):
         rows = []
         for i, truth in enumerate(truths):
-            st = jax.tree_util.tree_map(lambda a, i=i: a[i], states)
-            mp, _, _ = bank.map_particle(st)
-            mean = bank.posterior_mean(st)
+            mp = _estimate(bank, f["map_type"][si, i], f["map_theta"][si, i])
+            mean = _estimate(bank, f["mean_type"][si, i], f["mean_theta"][si, i])
             est_path = noise_free_handles(mp, EVAL24)
+            p_true = f["posterior"][si, i, -1][ROBOT_TYPES.index(truth.kind.name)]
             rows.append(
                 {
                     "true_type": truth.kind.name,
@@ -173,7 +240,7 @@ def run_robot_study(
                     "map_type": mp.kind.name,
                     "map_theta": list(mp.theta),
                     "mean_type": mean.kind.name,
-                    "p_true_type": float(rec.posterior[i, -1][ROBOT_TYPES.index(truth.kind.name)]),
+                    "p_true_type": float(p_true),
                     "error_map": actuation_error(mp, truth),
                     "error_mean": actuation_error(mean, truth),
                     "error_map_physical": float(
@@ -181,29 +248,36 @@ def run_robot_study(
                     ),
                 }
             )
-        s = _summarise(rows, true_types, confusion_matrix)
-        s["seconds"] = seconds
+        s = _summarise(rows, [m.kind.name for m in truths], confusion_matrix)
+        s["seconds"] = sum(run.seconds(si))
         s["runs"] = rows
         summary["strategies"][strategy] = s
-        tables.append(_tables_md(strategy, s, summary))
-    text = _header_md(summary) + "\n".join(tables)
-    if verbose:
-        print(text)
-    if out is not None:
-        from pathlib import Path
-
-        from mechppl.io import write_text
-
-        d = Path(out)
-        d.mkdir(parents=True, exist_ok=True)
-        summary["files"] = ["table.md", "summary.json"]
-        write_text(d / "table.md", text)
-        write_text(d / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
     return summary
 
 
-#: The prepare phase's check of ``out`` (:func:`mechppl.io.check_folder_free`).
-check_robot_out = run_robot_study.check_out
+def _text(summary: dict) -> str:
+    return _header_md(summary) + "\n".join(
+        _tables_md(strategy, s, summary) for strategy, s in summary["strategies"].items()
+    )
+
+
+def _write(out, run: StudyRun, summary: dict, figures: bool) -> list[str]:
+    write_text(Path(out) / "table.md", _text(summary))
+    return ["table.md"]
+
+
+#: the fields of :func:`_final` kept in every batch
+REPORTER_FIELDS = ("map_type", "map_theta", "mean_type", "mean_theta")
+#: the robot study's reporter (``study.reporter = "thesis-5.4-robot"``): the runs go
+#: through the host loop on either world, the estimates read from each final bank state
+REPORTER = Reporter(
+    summary=_summary,
+    write=_write,
+    text=_text,
+    final=_final,
+    fields=REPORTER_FIELDS,
+    host_loop=True,
+)
 
 
 def _summarise(rows, true_types, confusion_matrix) -> dict:

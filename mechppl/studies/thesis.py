@@ -1,49 +1,47 @@
-"""The thesis's chapter-3 studies with the grid filter (§3.5 and §3.6.3; SPEC §9).
+"""The thesis's chapter-3 studies with the grid filter (§3.5 and §3.6.3; SPEC §9):
+``mechppl study thesis-3.5|thesis-3.6``.
 
 * ``thesis-3.5``: Table 3.2 (six pairs, one per type), absolute actions, random vs
   entropy, ``trials`` × 6 true pairs × 10 actions.
 * ``thesis-3.6``: Table 3.3 (ten pairs), relative actions, random / entropy / racing,
   ``trials`` × 10 true pairs × 10 actions (300 runs by default).
 
-All strategies share one jitted ``vmap`` of the closed loop (:mod:`.loop`; the strategy is
-a ``lax.switch`` branch), compiled once ahead of time so compile and run times are
-reported apart. Outputs in ``out``, each
-written atomically (:mod:`mechppl.io`: a failure leaves no partial file):
-
-* ``results.nc``: netCDF (CF-1.10; every variable and coordinate has ``long_name``, the
-  numeric ones ``units``; the run's settings in the global attributes). Per run
-  (strategy × true_pair × trial) and push (1..T) the action, target, workspace mask,
-  observation and true handle; per step (0..T, the number of actions taken, 0 = the
-  prior) the posterior over pairs, log evidence, P(true pair), MAP pair and its
-  probability.
-* ``summary.json``, ``table.md`` (our numbers beside the thesis's).
-* ``posterior_<strategy>.png``: per strategy the mean posterior of every pair over steps
-  per true pair (the thesis's Figs. 3-4 to 3-10).
-* ``strategies.png``: the strategies side by side: P(true pair) and P(MAP pair), mean ±
-  standard error over runs per step, in one axes, and per strategy the mean posterior
-  mass on the true pair per true pair and step.
+Each is its bundled config (``configs/thesis-3.5.toml``, ``thesis-3.6.toml``) with the
+options as overrides (:func:`thesis_config`), run by the one study engine
+(:mod:`mechppl.studies.runner`: batches, resuming, the one ``results.nc``), with this
+module's reporter (``study.reporter = "thesis-3"``): ``summary.json`` with the thesis's
+metrics, ``table.md`` (our numbers beside the thesis's), ``posterior_<strategy>.png``
+(the thesis's Figs. 3-4 to 3-10), ``strategies.png`` and ``reliability.png``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import datetime
-import json
 import math
-import time
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from mechppl.actions import ABSOLUTE, RELATIVE, ActionSet
-from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
-from mechppl.io import check_output_dir, owns_out_folder, package_version, write_netcdf, write_text
+from mechppl.analysis.calibration import (
+    Reliability,
+    consistency_ece,
+    log_score,
+    reliability,
+    reliability_figure,
+)
+from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION
+from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
+from mechppl.io import package_version, write_text
 from mechppl.models.instances import TABLE_3_2, TABLE_3_3
 from mechppl.models.noise import Noise, get_noise
-from mechppl.simulation.loop import make_closed_loop
+from mechppl.plotting import new_figure, outside_legend, save_figure
+from mechppl.studies.config import config_with
+from mechppl.studies.figures import _short, write_posterior_figures
+from mechppl.studies.runner import Reporter, StudyRun, check_study_folder, run_config_study
 
 #: Thesis §3.6.3, Tables 3.4–3.6 (per 100 runs per strategy).
 THESIS_3_6 = {
@@ -138,8 +136,6 @@ def study_noise(
     world_sigma_trans: float | None = None,
 ) -> StudyNoise:
     """Resolve a study's noise from a preset name (or ``"learned"``) and overrides [m]."""
-    from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
-
     overrides = {
         "sigma_obs": sigma_obs,
         "sigma_trans": sigma_trans,
@@ -169,56 +165,27 @@ def study_noise(
     return StudyNoise(name, Noise(st, so), world)
 
 
-def make_study_filter(
-    spec: StudySpec, noise: StudyNoise, *, resolution, margin, transition="normalised"
-):
-    """The study's grid filter, or for learned noise the exact marginal over σ_obs of one
-    grid filter per noise level (:func:`mechppl.inference.noise_marginal.learned_noise`)."""
-    if noise.filter is not None:
-        return GridFilter(
-            spec.pairs,
-            noise=noise.filter,
-            resolution=resolution,
-            margin=margin,
-            transition=transition,
-        )
-    from mechppl.inference.noise_marginal import learned_noise
-
-    return learned_noise(
-        lambda n: GridFilter(
-            spec.pairs, noise=n, resolution=resolution, margin=margin, transition=transition
-        ),
-        sigma_obs=noise.learned_sigma_obs,
-        sigma_trans=noise.learned_sigma_trans,
-    )
-
-
-def grid_of(filt) -> GridFilter:
-    """The grid filter behind a study filter (the first component of a noise marginal)."""
-    comps = getattr(filt, "components", None)
-    return comps[0] if comps is not None else filt
-
-
 def get_study(name: str) -> StudySpec:
     if name not in STUDIES:
         raise ValueError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
     return STUDIES[name]
 
 
-@owns_out_folder
-def run_study(
+def grid_of(filt):
+    """The grid filter behind a study filter (the first component of a noise marginal)."""
+    comps = getattr(filt, "components", None)
+    return comps[0] if comps is not None else filt
+
+
+def thesis_config(
     name: str,
     *,
     seed: int = 0,
     trials: int = 10,
     steps: int = 10,
     k: int = 10,
-    out: str | Path | None = None,
-    progress: bool = True,
     resolution: float = DEFAULT_RESOLUTION,
     margin: float = DEFAULT_MARGIN,
-    figures: bool = True,
-    verbose: bool = True,
     noise: str = "thesis-ch3",
     sigma_obs: float | None = None,
     sigma_trans: float | None = None,
@@ -226,162 +193,116 @@ def run_study(
     world_sigma_trans: float | None = None,
     transition: str = "normalised",
     strategies=None,
-) -> dict:
-    """Run a chapter-3 study and write its outputs.
-
-    Args:
-        name: ``"thesis-3.5"`` or ``"thesis-3.6"``.
-        seed: PRNG seed (same seed, same results).
-        trials: runs per true pair per strategy (thesis: 10).
-        steps: actions per run (thesis: 10; at least 10 for the after-10 numbers).
-        k: sampled observations per action for entropy selection.
-        out: output folder (``None``: write nothing).
-        progress: show a tqdm progress bar.
-        resolution, margin: grid settings [m].
-        noise: a noise preset of the filter and the world
-            (:data:`mechppl.models.noise.NOISE_PRESETS`: ``"thesis-ch3"``, the default;
-            ``"thesis-ch3-effective"``, σ_obs = 0.055 m, which reproduces Table 3.4 within
-            0.04 and is *not* the thesis's stated value; …) or ``"learned"``: the filter's
-            σ_obs is one more unknown, marginalised exactly over a grid
-            (:mod:`mechppl.inference.noise_marginal`), in the thesis's ch. 3 world.
-        sigma_obs, sigma_trans: override the filter's noise [m] (``sigma_obs`` not with
-            ``"learned"``; ``sigma_trans`` there sets every component's).
-        world_sigma_obs, world_sigma_trans: override the simulated world's noise [m].
-        transition: the grid's kernel, ``"normalised"`` or the labelled ablation
-            ``"unnormalised-ablation"`` (:class:`~mechppl.inference.grid.GridFilter`).
-        strategies: a subset of the study's strategies (default: all). Each strategy keeps
-            its own keys, so a subset gives exactly those strategies' runs of the full study.
-
-    Returns:
-        The summary dict (also written to ``out/summary.json``).
-    """
+):
+    """(config, TOML text) of a chapter-3 study: the bundled ``NAME.toml`` with the options
+    of :func:`run_study` as overrides, one batch per strategy (every run of a strategy in
+    one ``vmap``), keys ``"thesis"`` and each strategy's key id its position in the full
+    study (so a subset gives exactly those strategies' runs of the full study)."""
     spec = get_study(name)
+    chosen = spec.strategies
     if strategies is not None:
-        chosen = tuple(
-            str(x) for x in ([strategies] if isinstance(strategies, str) else strategies)
-        )
-        unknown = [x for x in chosen if x not in spec.strategies]
-        if not chosen or unknown:
+        given = tuple(str(x) for x in ([strategies] if isinstance(strategies, str) else strategies))
+        if not given or any(x not in spec.strategies for x in given):
             raise ValueError(
                 f"strategies must be a non-empty subset of {', '.join(spec.strategies)}; "
-                f"got {', '.join(chosen) or 'none'}"
+                f"got {', '.join(given) or 'none'}"
             )
-        key_index = {x: spec.strategies.index(x) for x in chosen}
-        spec = dataclasses.replace(
-            spec, strategies=tuple(x for x in spec.strategies if x in chosen)
-        )
-    else:
-        key_index = {x: i for i, x in enumerate(spec.strategies)}
-    trials, steps, k = int(trials), int(steps), int(k)
-    if trials < 1:
-        raise ValueError(f"trials must be a positive integer; got {trials}")
-    if steps < 1:
-        raise ValueError(f"steps must be a positive integer; got {steps}")
-    if out is not None:
-        out = check_output_dir(out, "study output folder")
-    created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
-    t_start = time.perf_counter()
-    setting = study_noise(
+        chosen = tuple(x for x in spec.strategies if x in given)
+    for what, v in (("trials", trials), ("steps", steps), ("k", k)):
+        if int(v) < 1:
+            raise ValueError(f"{what} must be a positive integer; got {v}")
+    setting = study_noise(  # refuses a bad combination before any work
         noise,
         sigma_obs=sigma_obs,
         sigma_trans=sigma_trans,
         world_sigma_obs=world_sigma_obs,
         world_sigma_trans=world_sigma_trans,
     )
-    filt = make_study_filter(
-        spec, setting, resolution=resolution, margin=margin, transition=transition
-    )
-    P = len(spec.pairs)
-    runs = P * trials
-    world_index = jnp.repeat(jnp.arange(P), trials)
-    base = jax.random.PRNGKey(int(seed))
-    records, timing = {}, {}
-    from tqdm.auto import tqdm
+    changes = {
+        "strategies": list(chosen),
+        "study": {"reporter": "thesis-3"},
+        "filter": {
+            "noise": noise,
+            "sigma_obs": sigma_obs,
+            "sigma_trans": sigma_trans,
+            "resolution": float(resolution),
+            "margin": float(margin),
+            "transition": transition,
+        },
+        "actions": {"k": int(k)},
+        "world": {
+            "noise": "thesis-ch3" if setting.filter is None else noise,
+            "sigma_obs": world_sigma_obs,
+            "sigma_trans": world_sigma_trans,
+        },
+        "run": {
+            "trials": int(trials),
+            "steps": int(steps),
+            "seed": int(seed),
+            "batch_trials": int(trials),
+            "strategy_keys": None
+            if chosen == spec.strategies
+            else [spec.strategies.index(x) for x in chosen],
+        },
+    }
+    return config_with(f"{name}.toml", changes, comment=f"mechppl study {name} (thesis_config)")
 
-    bar = tqdm(total=runs * len(spec.strategies), unit="run", desc=name, disable=not progress)
-    # one compile for every strategy: the selection is a lax.switch on an unbatched index
-    bar.set_postfix_str("compiling")
-    loop = make_closed_loop(
-        filt,
-        spec.pairs,
-        strategy=tuple(spec.strategies),
-        action_set=spec.action_set,
-        steps=steps,
-        k=k,
-        world_noise=setting.world,
-    )
-    key_sets = [
-        # a strategy's keys follow its index in the full study, whatever subset runs
-        jax.random.split(jax.random.fold_in(base, key_index[st]), runs)
-        for st in spec.strategies
-    ]
-    t0 = time.perf_counter()
-    compiled = (
-        jax.jit(jax.vmap(loop, in_axes=(0, 0, None)))
-        .lower(key_sets[0], world_index, jnp.int32(0))
-        .compile()
-    )
-    compile_seconds = time.perf_counter() - t0
-    for si, strategy in enumerate(spec.strategies):
-        bar.set_postfix_str(f"{strategy}: running")
-        t1 = time.perf_counter()
-        rec = jax.block_until_ready(compiled(key_sets[si], world_index, jnp.int32(si)))
-        t2 = time.perf_counter()
-        bar.update(runs)
-        records[strategy] = jax.tree_util.tree_map(np.asarray, rec)
-        timing[strategy] = {
-            # the one shared compile, reported beside every strategy
-            "compile_seconds": compile_seconds,
-            "run_seconds": t2 - t1,
-            "seconds_per_step": (t2 - t1) / (runs * steps),
-        }
-    bar.set_postfix_str("done")
-    bar.close()
-    total = time.perf_counter() - t_start
-    summary = summarise(
-        spec,
-        filt,
-        records,
-        timing,
-        trials=trials,
-        steps=steps,
-        k=k,
-        seed=seed,
-        total_seconds=total,
-        noise=setting,
-    )
-    summary["mechppl_version"] = package_version()
-    summary["created"] = created
-    if out is not None:
-        ds = to_dataset(
-            spec,
-            filt,
-            records,
-            timing,
-            trials=trials,
-            seed=seed,
-            k=k,
-            created=created,
-            noise=setting,
-        )
-        summary["files"] = write_outputs(out, ds, summary, figures=figures)
+
+def run_study(
+    name: str,
+    *,
+    out: str | Path | None = None,
+    progress: bool = True,
+    figures: bool = True,
+    verbose: bool = True,
+    **options,
+) -> dict:
+    """Run (or resume) a chapter-3 study and write its outputs; returns the summary.
+
+    Args:
+        name: ``"thesis-3.5"`` or ``"thesis-3.6"``.
+        out: output folder (``None``: write nothing); a folder of the same settings resumes.
+        progress: a progress bar over batches; figures: write the figures; verbose: print
+            ``table.md``.
+        options: :func:`thesis_config`'s: ``seed`` (same seed, same results), ``trials``
+            (runs per true pair per strategy; thesis 10), ``steps`` (actions per run; at
+            least 10 for the after-10 numbers), ``k`` (sampled observations per action,
+            entropy), ``resolution``/``margin`` (grid [m]), ``noise`` (a preset of
+            :data:`mechppl.models.noise.NOISE_PRESETS` — ``"thesis-ch3"``, the default;
+            ``"thesis-ch3-effective"``, σ_obs = 0.055 m, which reproduces Table 3.4 within
+            0.04 and is *not* the thesis's stated value — or ``"learned"``: σ_obs
+            marginalised exactly over a grid, :mod:`mechppl.inference.noise_marginal`),
+            ``sigma_obs``/``sigma_trans`` (the filter's [m]; ``sigma_obs`` not with
+            ``"learned"``), ``world_sigma_obs``/``world_sigma_trans`` (the world's [m]),
+            ``transition`` (``"normalised"`` or the ablation ``"unnormalised-ablation"``),
+            ``strategies`` (a subset; each keeps its keys).
+    """
+    cfg, text = thesis_config(name, **options)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
+            summary = run_config_study(
+                cfg, Path(tmp) / "s", config_text=text, progress=progress, figures=False
+            )
+    else:
+        summary = run_config_study(cfg, out, config_text=text, progress=progress, figures=figures)
     if verbose:
         print(format_table(summary))
     return summary
 
 
-#: The prepare phase's check of ``run_study``'s ``out`` (:func:`mechppl.io.check_folder_free`
-#: with the run's settings): a folder running a study, or holding another run, is refused.
-check_run_out = run_study.check_out
+def check_run_out(name: str, *, out=None, **options) -> None:
+    """The prepare phase's check of ``run_study``'s ``out``: new, empty, or a folder of the
+    same settings (:func:`mechppl.studies.runner.check_study_folder`)."""
+    if out is not None:
+        check_study_folder(out, thesis_config(name, **options)[0])
 
 
-def _p_true(rec, P, trials):
+def _p_true(post, P, trials):
     true = np.repeat(np.arange(P), trials)
-    post = rec.posterior  # (R, T+1, H)
     return post[np.arange(post.shape[0]), :, true], true
 
 
-def calibration(rec, P: int, trials: int, *, n_bins: int = 10) -> dict:
+def calibration(post, P: int, trials: int, *, n_bins: int = 10) -> dict:
     """Calibration of one strategy's runs: every posterior entry of
     steps 1..T as a forecast of "this pair is the true one"
     (:mod:`mechppl.analysis.calibration`).
@@ -392,9 +313,7 @@ def calibration(rec, P: int, trials: int, *, n_bins: int = 10) -> dict:
     over steps 1..T [nats]) and ``log_score_by_step`` (steps 0..T), and the pooled
     reliability table (``reliability``: forecast, frequency, count per bin).
     """
-    from mechppl.analysis.calibration import consistency_ece, log_score, reliability
-
-    post = np.asarray(rec.posterior, float)  # (R, T+1, H)
+    post = np.asarray(post, float)  # (R, T+1, H)
     true = np.repeat(np.arange(P), trials)
     T = post.shape[1] - 1
     pooled = post[:, 1:].reshape(-1, post.shape[-1])
@@ -451,15 +370,14 @@ def summarise(
     types = np.asarray(filt.hypothesis_types)
     same_type = types[:, None] == types[None, :]  # (H, H)
     curves = {}
-    for strategy, rec in records.items():
-        pt, true = _p_true(rec, P, trials)
-        post = np.asarray(rec.posterior)
+    for strategy, post in records.items():
+        pt, true = _p_true(post, P, trials)
         ptype = np.einsum("rth,rh->rt", post, same_type[true].astype(post.dtype))
         final = post[:, -1]
         wrong = final.argmax(-1) != true
         curves[strategy] = pt.mean(0)
         s5, s10 = min(5, steps), min(10, steps)
-        cal = calibration(rec, P, trials)
+        cal = calibration(post, P, trials)
         s = {
             "runs": int(pt.shape[0]),
             "p_true_after_5": float(pt[:, s5].mean()),
@@ -561,244 +479,6 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-_RUN = ("strategy", "true_pair", "trial")
-
-#: CF attributes of every variable and coordinate of ``results.nc``
-VARIABLE_ATTRS = {
-    "strategy": {"long_name": "action-selection strategy"},
-    "true_pair": {"long_name": "true model-parameter pair of the simulated world"},
-    "trial": {"long_name": "trial number per strategy and true pair", "units": "1"},
-    "push": {
-        "long_name": "action number (push t takes the belief from step t-1 to step t)",
-        "units": "1",
-    },
-    "step": {"long_name": "number of actions taken (0 = prior)", "units": "1"},
-    "hypothesis": {"long_name": "model-parameter pair of the filter"},
-    "xy": {"long_name": "workspace axis"},
-    "action_index": {"long_name": "index of a candidate action", "units": "1"},
-    "action": {"long_name": "index of the chosen candidate action", "units": "1"},
-    "target": {"long_name": "commanded target of the gripper", "units": "m"},
-    "valid": {
-        "long_name": "candidate action keeps the target in the workspace (1) or not (0)",
-        "units": "1",
-    },
-    "observation": {"long_name": "observed handle position", "units": "m"},
-    "true_handle": {"long_name": "noise-free handle position of the true mechanism", "units": "m"},
-    "posterior": {"long_name": "posterior probability of the pair", "units": "1"},
-    "log_evidence": {
-        "long_name": "log evidence (natural log) of the pair: log P(pair) p(observations | pair)",
-        "units": "1",
-    },
-    "p_true": {"long_name": "posterior probability of the true pair", "units": "1"},
-    "map_pair": {
-        "long_name": "index (into hypothesis) of the maximum a posteriori pair",
-        "units": "1",
-    },
-    "p_map": {"long_name": "posterior probability of the maximum a posteriori pair", "units": "1"},
-    "step_time": {
-        "long_name": "wall time per action, amortised over the batched runs",
-        "units": "s",
-    },
-}
-
-
-def to_dataset(spec, filt, records, timing, *, trials, seed=None, k=None, created=None, noise=None):
-    """All runs as a CF-1.10 ``xarray.Dataset``: dims (strategy, true_pair, trial) and
-    ``push`` (1..T) or ``step`` (0..T, 0 = prior), plus hypothesis, xy, action_index.
-
-    Every variable and coordinate carries ``long_name`` (numeric ones ``units``); the
-    global attributes hold the run's settings (study, seed, trials, steps, k, noise, grid,
-    strategies), the mechppl version and the creation date (``created``, ISO 8601 UTC;
-    default now).
-    """
-    import xarray as xr
-
-    strategies = list(records)
-    P, H = len(spec.pairs), len(filt.hypothesis_names)
-    names = list(filt.hypothesis_names)
-
-    def stack(field, shape_tail):
-        arr = np.stack([np.asarray(getattr(records[s], field)) for s in strategies])
-        return arr.reshape((len(strategies), P, trials) + shape_tail)
-
-    T = records[strategies[0]].action.shape[1]
-    A = records[strategies[0]].valid.shape[2]
-    post = stack("posterior", (T + 1, H))
-    le = stack("log_evidence", (T + 1, H))
-    idx = np.arange(P)[None, :, None, None]
-    p_true = np.take_along_axis(post, np.broadcast_to(idx, post.shape[:4])[..., None], axis=-1)[
-        ..., 0
-    ]
-    step_time = np.array([timing[s]["seconds_per_step"] for s in strategies])
-    push, step = (*_RUN, "push"), (*_RUN, "step")
-    ds = xr.Dataset(
-        {
-            "action": (push, stack("action", (T,))),
-            "target": ((*push, "xy"), stack("targets", (T, 2))),
-            "valid": ((*push, "action_index"), stack("valid", (T, A))),
-            "observation": ((*push, "xy"), stack("observations", (T, 2))),
-            "true_handle": ((*push, "xy"), stack("true_handles", (T, 2))),
-            "posterior": ((*step, "hypothesis"), post),
-            "log_evidence": ((*step, "hypothesis"), le),
-            "p_true": (step, p_true),
-            "map_pair": (step, post.argmax(-1)),
-            "p_map": (step, post.max(-1)),
-            "step_time": (
-                push,
-                np.broadcast_to(
-                    step_time[:, None, None, None], (len(strategies), P, trials, T)
-                ).copy(),
-            ),
-        },
-        coords={
-            "strategy": strategies,
-            "true_pair": names,
-            "trial": np.arange(trials),
-            "push": np.arange(1, T + 1),
-            "step": np.arange(T + 1),
-            "hypothesis": names,
-            "xy": ["x", "y"],
-            "action_index": np.arange(A),
-        },
-    )
-    for name, attrs in VARIABLE_ATTRS.items():
-        ds[name].attrs.update(attrs)
-    version = package_version()
-    if created is None:
-        created = datetime.datetime.now(datetime.UTC).replace(microsecond=0).isoformat()
-    noise = noise or study_noise()
-    world, grid = noise.world, grid_of(filt)
-    fs = noise.filter
-
-    settings = {
-        "study": spec.name,
-        "seed": -1 if seed is None else int(seed),
-        "trials": int(trials),
-        "steps": int(T),
-        "k": -1 if k is None else int(k),
-        "strategies": ", ".join(strategies),
-        "action_set": spec.action_set.mode,
-        "pairs": int(P),
-        "cells": int(grid.n_cells),
-        "resolution_m": grid.resolution,
-        "margin_m": grid.margin,
-        "noise_setting": noise.name,
-        "world_sigma_trans_m": float(world.sigma_trans),
-        "world_sigma_obs_m": float(world.sigma_obs),
-        "filter_sigma_trans_m": float(noise.learned_sigma_trans if fs is None else fs.sigma_trans),
-        # learned noise: -1 here, the grid in filter_learned_sigma_obs_m
-        "filter_sigma_obs_m": -1.0 if fs is None else float(fs.sigma_obs),
-        "filter_learned_sigma_obs_m": ", ".join(f"{v:g}" for v in noise.learned_sigma_obs),
-    }
-    ds.attrs.update(
-        {
-            "Conventions": "CF-1.10",
-            "title": f"mechppl study {spec.name}: grid-filter identification of the thesis's "
-            "mechanisms",
-            "source": f"mechppl {version} (mechppl.studies.thesis.run_study)",
-            "references": "Interactive Bayesian Identification of Kinematic Mechanisms "
-            "(MIT, 2015), " + ("section 3.6.3" if spec.name == "thesis-3.6" else "section 3.5"),
-            "history": f"{created} mechppl {version}: run_study({spec.name!r}, seed={seed}, "
-            f"trials={trials}, steps={T}, k={k})",
-            "date_created": created,
-            "mechppl_version": version,
-            **settings,
-            "noise": f"{noise.name}: world sigma_trans {world.sigma_trans} m, sigma_obs "
-            f"{world.sigma_obs} m; filter "
-            + (
-                f"sigma_trans {fs.sigma_trans} m, sigma_obs {fs.sigma_obs} m"
-                if fs is not None
-                else f"sigma_trans {noise.learned_sigma_trans} m, sigma_obs learned over "
-                f"{len(noise.learned_sigma_obs)} values"
-            ),
-            "step_time_note": "amortised: batched run time / (runs * steps) [s]",
-            "step_note": "step 0 is the prior; step t is after t actions (pushes 1..t)",
-        }
-    )
-    return ds
-
-
-def write_outputs(out, ds, summary: dict, *, figures: bool = True) -> list[str]:
-    """Write ``results.nc``, ``summary.json``, ``table.md`` and (``figures``) the figures
-    into ``out``, each atomically; returns the names written."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_netcdf(ds, out / "results.nc")
-    written = ["results.nc"]
-    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    write_text(out / "table.md", format_table(summary) + "\n")
-    written += ["summary.json", "table.md"]
-    if figures:
-        written += [p.name for p in plot_posteriors(ds, out)]
-        written.append(plot_strategies(ds, out).name)
-        written.append(plot_reliability(summary, out).name)
-    return sorted(written)
-
-
-def _short(name: str) -> str:
-    return str(name).split("/")[-1]
-
-
-def posterior_figure(ds, strategy: str):
-    """Mean posterior of every pair over steps, one panel per true pair (thesis Figs. 3-4
-    to 3-10), for one strategy; one legend outside the panels. A pyplot-free Figure."""
-    from matplotlib.ticker import MaxNLocator
-
-    from mechppl.plotting import new_figure
-
-    names = list(ds.hypothesis.values)
-    P = ds.sizes["true_pair"]
-    ncol = 5 if P > 6 else 3
-    nrow = int(np.ceil(P / ncol))
-    si = list(ds.strategy.values).index(strategy)
-    mean = ds.posterior.mean("trial").values[si]  # (P, T+1, H)
-    fig = new_figure((3.0 * ncol + 1.6, 2.5 * nrow + 0.6))
-    axes = fig.subplots(nrow, ncol, sharey=True, squeeze=False)
-    steps = ds.step.values
-    for p in range(P):
-        ax = axes.flat[p]
-        for h, n in enumerate(names):
-            ax.plot(
-                steps,
-                mean[p, :, h],
-                marker="o",
-                ms=2.5,
-                color=f"C{h % 10}",
-                lw=2.0 if h == p else 1.0,
-                ls="-" if h < 10 else "--",
-                label=_short(n),
-            )
-        ax.set_title(f"true: {_short(ds.true_pair.values[p])}", fontsize=9)
-        ax.set_ylim(-0.02, 1.02)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        if p // ncol == nrow - 1 or p + ncol >= P:
-            ax.set_xlabel("actions taken")
-        if p % ncol == 0:
-            ax.set_ylabel("mean P(pair)")
-    for ax in axes.flat[P:]:
-        ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(
-        handles, labels, loc="outside right upper", fontsize=7, title="pair", title_fontsize=8
-    )
-    fig.suptitle(
-        f"{ds.attrs['study']}: mean posterior over pairs, {strategy} actions "
-        f"({ds.sizes['trial']} trial(s) per true pair)",
-        fontsize=10,
-    )
-    return fig
-
-
-def plot_posteriors(ds, out: Path) -> list[Path]:
-    """One figure per strategy, ``posterior_<strategy>.png`` in ``out``; returns paths."""
-    from mechppl.plotting import save_figure
-
-    return [
-        save_figure(posterior_figure(ds, str(s)), Path(out) / f"posterior_{s}.png", dpi=110)
-        for s in ds.strategy.values
-    ]
-
-
 def _mean_se(x):
     """Mean and standard error over the leading axis."""
     n = x.shape[0]
@@ -811,12 +491,8 @@ def strategies_figure(ds):
     standard error over all runs, per step in one axes (top), and per strategy the mean
     posterior mass on the true pair per true pair and step (bottom, one shared colour
     scale). A pyplot-free Figure."""
-    from matplotlib.ticker import MaxNLocator
-
-    from mechppl.plotting import new_figure, outside_legend
-
     strategies = [str(s) for s in ds.strategy.values]
-    S, P = len(strategies), ds.sizes["true_pair"]
+    S, P = len(strategies), ds.sizes["true_mechanism"]
     steps = ds.step.values
     fig = new_figure((max(9.0, 3.3 * S + 2.5), 4.0 + 0.3 * P))
     # two subfigures, each laid out on its own: the top legend and the bottom colourbar
@@ -839,11 +515,11 @@ def strategies_figure(ds):
         ax.plot([], [], color="k", ls=ls, marker=marker, ms=3, label=what)
     ax.set(xlabel="actions taken (0 = prior)", ylabel="posterior probability", ylim=(-0.02, 1.02))
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    runs = ds.sizes["true_pair"] * ds.sizes["trial"]
+    runs = ds.sizes["true_mechanism"] * ds.sizes["trial"]
     ax.set_title(f"{ds.attrs['study']}: mean ± s.e. over {runs} runs per strategy", fontsize=10)
     outside_legend(ax, fontsize=8)
     mean_pt = ds.p_true.mean("trial")
-    pairs = [_short(n) for n in ds.true_pair.values]
+    pairs = [_short(n) for n in ds.true_mechanism.values]
     im = None
     for i, s in enumerate(strategies):
         a = axd[s]
@@ -865,17 +541,8 @@ def strategies_figure(ds):
     return fig
 
 
-def plot_strategies(ds, out: Path) -> Path:
-    """``strategies.png`` in ``out`` (:func:`strategies_figure`); returns the path."""
-    from mechppl.plotting import save_figure
-
-    return save_figure(strategies_figure(ds), Path(out) / "strategies.png", dpi=110)
-
-
 def reliability_study_figure(summary: dict):
     """``reliability.png``: the pooled reliability diagram of every strategy."""
-    from mechppl.analysis.calibration import Reliability, reliability_figure
-
     tables = {}
     for s, v in summary["strategies"].items():
         r = v["calibration"]["reliability"]
@@ -895,8 +562,57 @@ def reliability_study_figure(summary: dict):
     )
 
 
-def plot_reliability(summary: dict, out: Path) -> Path:
-    """``reliability.png`` in ``out`` (:func:`reliability_study_figure`); returns the path."""
-    from mechppl.plotting import save_figure
+def _summary(run: StudyRun) -> dict:
+    cfg = run.cfg
+    spec = get_study(cfg.study.name)
+    runs, steps = len(spec.pairs) * cfg.run.trials, cfg.run.steps
+    post = run.stacked("posterior", runs=True)  # (S, R, T+1, H), float32 as recorded
+    records, timing = {}, {}
+    for si, s in enumerate(cfg.strategies):
+        records[s] = post[si]
+        comp, secs = run.seconds(si)
+        timing[s] = {
+            "compile_seconds": comp,
+            "run_seconds": secs,
+            "seconds_per_step": secs / (runs * steps),
+        }
+    f, w = cfg.filter, cfg.world
+    noise = study_noise(
+        f.noise,
+        sigma_obs=f.sigma_obs,
+        sigma_trans=f.sigma_trans,
+        world_sigma_obs=w.sigma_obs,
+        world_sigma_trans=w.sigma_trans,
+    )
+    summary = summarise(
+        spec,
+        run.built.filt,
+        records,
+        timing,
+        trials=cfg.run.trials,
+        steps=steps,
+        k=cfg.actions.k,
+        seed=cfg.run.seed,
+        total_seconds=run.session["run_seconds_this_session"],
+        noise=noise,
+    )
+    summary["mechppl_version"] = package_version()
+    summary["created"] = run.session["created"]
+    return summary
 
-    return save_figure(reliability_study_figure(summary), Path(out) / "reliability.png", dpi=110)
+
+def _write(out, run: StudyRun, summary: dict, figures: bool) -> list[str]:
+    """``table.md`` and (``figures``) the posterior, strategies and reliability figures."""
+    out = Path(out)
+    write_text(out / "table.md", format_table(summary) + "\n")
+    written = ["table.md"]
+    if figures:
+        written += write_posterior_figures(out, run.ds)
+        written.append(save_figure(strategies_figure(run.ds), out / "strategies.png", dpi=110).name)
+        rel = save_figure(reliability_study_figure(summary), out / "reliability.png", dpi=110)
+        written.append(rel.name)
+    return written
+
+
+#: the chapter-3 studies' reporter (``study.reporter = "thesis-3"``)
+REPORTER = Reporter(summary=_summary, write=_write, text=format_table)

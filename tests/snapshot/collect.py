@@ -60,6 +60,25 @@ SMALL_STUDY = {
     "thesis-5.4": ["--trials", "1", "--steps", "2", "--k", "1", "--particles", "100"],
     "thesis-5.4-robot": ["--trials", "1", "--steps", "2", "--particles", "100"],
 }
+#: ``mechppl study thesis-3.5|3.6|5.4|5.4-robot`` run through the one study engine
+#: (mechppl.studies.runner), so their ``results.nc`` has the one schema
+#: (mechppl.studies.dataset). The snapshot holds the variables of their old datasets: each
+#: is read from the new file by its new name (this table; a name not in it is unchanged),
+#: cast to the old dtype (the old files held the posteriors as float32, ``valid`` as bool,
+#: the MAP index as int64; the cast is checked to give back the new values exactly, else
+#: the new array is kept and differs) and reshaped to the old shape (thesis-5.4's
+#: (strategy, run) with run = true mechanism x trials + trial is the one schema's
+#: (strategy, true_mechanism, trial) in the same order). So the values compared are the
+#: new file's, bit for bit; variables only in the one schema are not compared.
+LEGACY_NAMES = {
+    "thesis-3.5": {"var.map_pair": "map_hypothesis", "coord.true_pair": "true_mechanism"},
+    "thesis-3.6": {"var.map_pair": "map_hypothesis", "coord.true_pair": "true_mechanism"},
+    # the true type's index into ``type`` per run (one run per true mechanism at this size)
+    "thesis-5.4": {"var.true_type": "true_hypothesis", "coord.action_step": "push"},
+}
+#: the studies whose results.nc the snapshot reads through :data:`LEGACY_NAMES`; the robot
+#: study had no results.nc, so a new one is not compared
+LEGACY_STUDIES = ("thesis-3.5", "thesis-3.6", "thesis-5.4", "thesis-5.4-robot")
 SMALL_IDENTIFY = ["--particles", "100", "--replicates", "2", "--check-top", "1"]
 
 
@@ -102,11 +121,16 @@ def _array(a: np.ndarray) -> dict:
     return rec
 
 
-def _netcdf(path: Path) -> dict:
+def _netcdf(path: Path, legacy: dict | None = None, study: str = "") -> dict:
+    """Every data variable and coordinate of a netCDF file; ``legacy``: {old key: old
+    record} of a dedicated study's old dataset, read as :data:`LEGACY_NAMES` says."""
     import xarray as xr
 
     with xr.open_dataset(path) as ds:
         ds = ds.load()
+        if legacy is not None:
+            names = LEGACY_NAMES.get(study, {})
+            return {key: _legacy(ds, key, old, names) for key, old in legacy.items()}
         out = {
             f"var.{k}": _array(v.values)
             for k, v in ds.data_vars.items()
@@ -114,6 +138,21 @@ def _netcdf(path: Path) -> dict:
         }
         out.update({f"coord.{k}": _array(v.values) for k, v in ds.coords.items()})
     return out
+
+
+def _legacy(ds, key: str, old: dict, names: dict | None = None) -> dict:
+    """An old variable ``key`` read from the one schema's dataset (:data:`LEGACY_NAMES`)."""
+    name = (names or {}).get(key, key.split(".", 1)[1])
+    if name not in ds.variables:
+        return {"missing": name}
+    a = np.asarray(ds[name].values)
+    if a.dtype.kind in "fciub":
+        b = a.astype(old["dtype"])
+        if np.array_equal(b.astype(a.dtype), a, equal_nan=a.dtype.kind == "f"):
+            a = b
+        if a.size == int(np.prod(old["shape"])):
+            a = a.reshape(old["shape"])
+    return _array(a)
 
 
 def _cli(argv, cwd: Path) -> str:
@@ -133,14 +172,15 @@ def _cli(argv, cwd: Path) -> str:
     return buf.getvalue()
 
 
-def _study(argv, cwd: Path, folder: str) -> dict:
+def _study(argv, cwd: Path, folder: str, legacy: dict | None = None) -> dict:
     _cli([*argv, "--out", folder, "--quiet"], cwd)
     out = {}
     d = cwd / folder
     if (d / "summary.json").is_file():
         out["summary"] = _flatten(json.loads((d / "summary.json").read_text()))
-    if (d / "results.nc").is_file():
-        out["results"] = _netcdf(d / "results.nc")
+    if (d / "results.nc").is_file() and (legacy is None or legacy.get("results")):
+        old = None if legacy is None else legacy["results"]
+        out["results"] = _netcdf(d / "results.nc", old, argv[1])
     return out
 
 
@@ -234,10 +274,12 @@ def collect(parts=None, progress=None) -> dict:
                 note(f"identify {label}")
                 out = _cli([*argv, "--json", "--quiet"], cwd)
                 snap.setdefault("identify", {})[label] = _flatten(json.loads(out))
+        old = json.loads(VALUES.read_text()) if VALUES.is_file() else {}
         for name, small in SMALL_STUDY.items():
             if want(name):
                 note(f"study {name}")
-                snap[name] = _study(["study", name, *small], cwd, f"s-{name}")
+                legacy = old.get(name, {}) if name in LEGACY_STUDIES else None
+                snap[name] = _study(["study", name, *small], cwd, f"s-{name}", legacy)
         for name in ("thesis-3.5.toml", "thesis-3.6.toml", "thesis-5.4.toml"):
             if want(name):
                 note(f"study {name}")
