@@ -362,21 +362,24 @@ def test_item4_a_thesis_study_refuses_a_folder_of_another_run(tmp_path, capsys, 
     before = tree_state(tmp_path)
     rc = main(["study", "thesis-3.6", "--noise", "thesis-ch3-effective", "--out", str(out)])
     err = capsys.readouterr().err
-    assert rc == 2 and "is not empty and holds no run of this study" in err, err
+    assert rc == 2 and "is not empty and is not a study folder" in err, err
     assert tree_state(tmp_path) == before and recorder == []
     for name in ("results.nc", "summary.json", "table.md"):
         (out / name).unlink()
-    from mechppl.io import own_folder
+    import json
 
-    ident = thesis.check_run_out.identity("thesis-3.6", out=out, noise="learned")
-    with own_folder(out, ident):  # what run_study does around a run
-        (out / "table.md").write_text("the learned run's table\n")
+    from mechppl.io import package_version
+    from mechppl.studies import runner
+
+    cfg, _ = thesis.thesis_config("thesis-3.6", noise="learned")
+    manifest = runner._manifest(cfg, package_version(), "2025-01-01T00:00:00+00:00", 3)
+    (out / runner.MANIFEST).write_text(json.dumps(manifest))  # a learned run's folder
     before = tree_state(tmp_path)
     rc = main(["study", "thesis-3.6", "--noise", "thesis-ch3-effective", "--out", str(out)])
     err = capsys.readouterr().err
-    assert rc == 2 and "holds another run" in err and "noise 'learned' there" in err, err
+    assert rc == 2 and "holds a study of a different config" in err, err
     assert tree_state(tmp_path) == before and recorder == []
-    # the same run again is that folder's own: it may rewrite it (the same numbers)
+    # the same run again is that folder's own: it resumes there (the same numbers)
     assert main(["study", "thesis-3.6", "--noise", "learned", "--out", str(out), "--quiet"]) == 0
     assert len(recorder) == 1
 
@@ -426,13 +429,16 @@ def test_item6_disk_full_while_writing_results_nc_is_one_line_exit_1(tmp_path, m
     import xarray as xr
 
     import mechppl.studies.thesis as thesis
+    from mechppl.studies import runner
 
     ds = xr.Dataset({"posterior": (("run", "step"), np.full((50, 11), 0.1))})
     usage = collections.namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(40_960, 36_864, 4096))
 
-    def run_study(name, *, out, **kw):  # the real writer of the thesis studies
-        thesis.write_outputs(out, ds, {"study": name}, figures=False)
+    def run_study(name, *, out, **kw):  # the one engine's writer (results.nc first)
+        out.mkdir(parents=True, exist_ok=True)  # the engine makes the folder first
+        run = runner.StudyRun(None, None, {}, ds, {})
+        runner.write_outputs(out, run, {"study": name}, runner.GENERIC, figures=False)
 
     monkeypatch.setattr(thesis, "run_study", run_study)
     monkeypatch.setattr(thesis, "format_table", lambda summary: "")

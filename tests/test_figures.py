@@ -212,40 +212,38 @@ def test_model_panels_and_hinge_figure():
 
 # ------------------------------------------------------------------------ studies
 def synthetic_dataset(name="thesis-3.6", trials=2, steps=3, seed=0):
-    """A results dataset of the study's schema from random records (no filter run)."""
-    from mechppl.inference.grid import DEFAULT_NOISE
-    from mechppl.simulation.loop import LoopRecord
-    from mechppl.studies.thesis import STUDIES, to_dataset
+    """A results dataset of the one schema from random batches (no filter run)."""
+    from mechppl.studies.config import BuiltStudy, load_config
+    from mechppl.studies.dataset import to_dataset
+    from mechppl.studies.runner import Batch
+    from mechppl.studies.thesis import STUDIES
 
     spec = STUDIES[name]
+    cfg, text = load_config(f"{name}.toml")
+    cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"trials": trials})})
     P = H = len(spec.pairs)
-    A, R, T = 8, len(spec.pairs) * trials, steps
+    A, T = 8, steps
     rng = np.random.default_rng(seed)
-    filt = types.SimpleNamespace(
-        n_hypotheses=H,
-        hypothesis_names=tuple(m.name for m in spec.pairs),
-        n_cells=100,
-        resolution=0.01,
-        margin=0.02,
-        noise=DEFAULT_NOISE,
-    )
-    records, timing = {}, {}
-    for s in spec.strategies:
-        logits = rng.normal(size=(R, T + 1, H))
-        logits[:, 0] = 0.0
+    names = tuple(m.name for m in spec.pairs)
+    built = BuiltStudy(
+        cfg, None, names, tuple(m.kind.name for m in spec.pairs), spec.pairs, names,
+        tuple(range(P)), (), types.SimpleNamespace(sigma_trans=0.0, sigma_obs=0.01), None,
+    )  # fmt: skip
+    results = {}
+    for si, _ in enumerate(spec.strategies):
+        logits = rng.normal(size=(P, trials, T + 1, H))
+        logits[..., 0, :] = 0.0
         post = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
-        records[s] = LoopRecord(
-            rng.integers(0, A, (R, T)),
-            rng.uniform(-0.15, 0.15, (R, T, 2)),
-            rng.random((R, T, A)) > 0.2,
-            rng.normal(size=(R, T, 2)),
-            rng.normal(size=(R, T, 2)),
-            post,
-            np.log(post),
-        )
-        timing[s] = {"seconds_per_step": 1e-3}
-    assert P == H
-    return to_dataset(spec, filt, records, timing, trials=trials, seed=seed, k=4)
+        results[Batch(si, 0, trials)] = {
+            "action": rng.integers(0, A, (P, trials, T)),
+            "targets": rng.uniform(-0.15, 0.15, (P, trials, T, 2)),
+            "valid": rng.random((P, trials, T, A)) > 0.2,
+            "observations": rng.normal(size=(P, trials, T, 2)),
+            "true_handles": rng.normal(size=(P, trials, T, 2)),
+            "posterior": post,
+            "log_evidence": np.log(post),
+        }
+    return to_dataset(cfg, built, results, config_text=text, version="0")
 
 
 @pytest.mark.parametrize("name", ["thesis-3.6", "thesis-3.5"])
@@ -269,12 +267,12 @@ def test_strategies_figure(name):
 
 
 def test_posterior_figure():
-    from mechppl.studies.thesis import posterior_figure
+    from mechppl.studies.figures import posterior_figure
 
     ds = synthetic_dataset()
     fig = posterior_figure(ds, "racing")
     axes = check_layout(fig)
-    assert len(axes) == ds.sizes["true_pair"]
+    assert len(axes) == ds.sizes["true_mechanism"]
     (leg,) = fig.legends
     assert len(leg.get_texts()) == ds.sizes["hypothesis"]
 

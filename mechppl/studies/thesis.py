@@ -36,7 +36,7 @@ from mechppl.analysis.calibration import (
 from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION
 from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
 from mechppl.io import package_version, write_text
-from mechppl.models.instances import TABLE_3_2, TABLE_3_3
+from mechppl.models.instances import INSTANCES, TABLE_3_2, TABLE_3_3
 from mechppl.models.noise import Noise, get_noise
 from mechppl.plotting import new_figure, outside_legend, save_figure
 from mechppl.studies.config import config_with
@@ -218,9 +218,13 @@ def thesis_config(
         world_sigma_obs=world_sigma_obs,
         world_sigma_trans=world_sigma_trans,
     )
+    names = {id(m): n for n, m in INSTANCES.items()}
+    pairs = [names[id(m)] for m in spec.pairs]
     changes = {
         "strategies": list(chosen),
         "study": {"reporter": "thesis-3"},
+        "hypotheses": {"instances": pairs},
+        "truth": {"instances": pairs},
         "filter": {
             "noise": noise,
             "sigma_obs": sigma_obs,

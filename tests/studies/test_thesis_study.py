@@ -52,18 +52,21 @@ def test_small_study_outputs_structure_and_numbers(small36):
         "table.md",
     ]
     assert s["files"] == files
-    # no temporary files left; .mechppl.lock: the run that owns the folder (docs/hardening.md)
-    assert sorted(p.name for p in out.iterdir()) == [".mechppl.lock", *files]
+    # no temporary files left; .mechppl.lock: the run that owns the folder (docs/hardening.md);
+    # the engine's bookkeeping: the config, the manifest and the finished batches
+    book = [".mechppl.lock", "batches", "config.toml", "manifest.json"]
+    assert sorted(p.name for p in out.iterdir()) == sorted([*book, *files])
     summary = json.loads((out / "summary.json").read_text())
     assert summary["cells"] == exp["cells"] and summary["action_set"] == "relative"
     ds = xr.open_dataset(out / "results.nc", engine="h5netcdf")
     assert dict(ds.sizes) == {
         "strategy": 2,
-        "true_pair": P,
+        "true_mechanism": P,
         "trial": 1,
         "push": 10,
         "step": 11,
         "hypothesis": P,
+        "type": 3,
         "xy": 2,
         "action_index": 8,
     }
@@ -81,7 +84,7 @@ def test_small_study_outputs_structure_and_numbers(small36):
         pt = ds.p_true.values[si]  # (pair, trial, step)
         assert v["p_true_after_5"] == pytest.approx(pt[:, :, 5].mean(), abs=1e-6)
         assert v["p_true_after_10"] == pytest.approx(pt[:, :, 10].mean(), abs=1e-6)
-        wrong = ds.map_pair.values[si, :, :, -1] != np.arange(P)[:, None]
+        wrong = ds.map_hypothesis.values[si, :, :, -1] != np.arange(P)[:, None]
         assert v["errors"] == int(wrong.sum())
         assert 0 < v["seconds_per_step"] < 1.0
         # P(MAP), the thesis's Table 3.4 metric, from the stored posteriors
@@ -119,36 +122,39 @@ def test_results_follow_cf_conventions(small36):
         if ds[name].dtype.kind not in "USO":  # CF: no units on string labels
             assert attrs.get("units"), name
     assert ds.target.units == ds.observation.units == ds.true_handle.units == "m"
-    assert ds.step_time.units == "s" and ds.posterior.units == "1"
+    assert ds.posterior.units == "1"
     assert ds.step.long_name.startswith("number of actions taken")
     assert list(ds.step.values) == list(range(11)) and list(ds.push.values) == list(range(1, 11))
-    a = ds.attrs
+    a = ds.attrs  # the one engine's attributes (mechppl.studies.dataset.to_dataset)
     assert a["Conventions"] == "CF-1.10"
-    assert (a["study"], a["seed"], a["trials"], a["steps"], a["k"]) == ("thesis-3.6", 3, 1, 10, 4)
+    assert (a["study"], a["seed"], a["trials"], a["steps"]) == ("thesis-3.6", 3, 1, 10)
     assert a["strategies"] == "random, racing" and a["action_set"] == "relative"
     assert a["world_sigma_obs_m"] == 0.01 and a["filter_sigma_obs_m"] == 0.10
     assert a["world_sigma_trans_m"] == 0.0 and a["filter_sigma_trans_m"] == 0.01
-    assert "sigma_obs" in a["noise"]
+    assert 'reporter = "thesis-3"' in a["config"] and "k = 4" in a["config"]
     from mechppl.io import package_version
 
     assert a["mechppl_version"] == package_version() == s["mechppl_version"]
     assert a["mechppl_version"] in a["source"]
-    created = datetime.datetime.fromisoformat(a["date_created"])
-    assert created.tzinfo is not None and a["date_created"] == s["created"]
-    assert "seed=3" in a["history"]
 
 
 def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
     """A writer that fails half-way leaves neither a partial file nor a temporary one, and
-    an earlier complete file untouched."""
+    an earlier complete file untouched (the one engine's writer, the thesis reporter's
+    table and figures)."""
     xr = pytest.importorskip("xarray")
     from matplotlib.figure import Figure
 
-    from mechppl.studies.thesis import write_outputs
+    from mechppl.studies import runner, thesis
 
     s, out, _ = small36
     ds = xr.load_dataset(out / "results.nc", engine="h5netcdf")
     summary = json.loads((out / "summary.json").read_text())
+    run = runner.StudyRun(None, None, {}, ds, {})
+
+    def write_outputs(folder, figures=True):
+        folder.mkdir(exist_ok=True)
+        return runner.write_outputs(folder, run, dict(summary), thesis.REPORTER, figures=figures)
 
     def half_netcdf(self, path=None, *a, **k):
         if path is not None:  # a writer to the disk: half a file
@@ -159,7 +165,7 @@ def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(xr.Dataset, "to_netcdf", half_netcdf)
         with pytest.raises(OSError, match="disk full"):
-            write_outputs(tmp_path / "a", ds, summary)
+            write_outputs(tmp_path / "a")
     assert list((tmp_path / "a").iterdir()) == []
 
     def half_png(self, fname, **k):
@@ -168,12 +174,12 @@ def test_study_writers_leave_no_partial_file(small36, tmp_path, monkeypatch):
         raise OSError("disk full")
 
     done = tmp_path / "b"
-    write_outputs(done, ds, summary, figures=False)
+    write_outputs(done, figures=False)
     before = {p.name: p.read_bytes() for p in done.iterdir()}
     with monkeypatch.context() as m:
         m.setattr(Figure, "savefig", half_png)
         with pytest.raises(OSError, match="disk full"):
-            write_outputs(done, ds, summary)
+            write_outputs(done)
     # the data files were rewritten completely; no figure, partial or temporary, is left
     after = {p.name: p.read_bytes() for p in done.iterdir()}
     assert sorted(after) == sorted(before) == ["results.nc", "summary.json", "table.md"]
