@@ -50,8 +50,9 @@ from mechppl.models.noise import Noise, check_noise, get_noise
 from mechppl.models.registry import FIXED, FREE, LATCH1, LATCH2, PRISMATIC, REVOLUTE
 from mechppl.simulation.loop import make_loop_step
 from mechppl.studies.chapter5_figures import estimate_of, write_figures
-from mechppl.studies.config import config_with
-from mechppl.studies.runner import Reporter, StudyRun, check_study_folder, run_config_study
+from mechppl.studies.overrides import config_with
+from mechppl.studies.reporters import Reporter, StudyRun
+from mechppl.studies.runner import check_study_folder, run_config_study
 
 #: The strategies of the study (random is the thesis's setting).
 CH5_STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")

@@ -36,8 +36,9 @@ from mechppl.metric import actuation_error, confusion_matrix, noise_free_handles
 from mechppl.models.base import Mechanism
 from mechppl.models.registry import get_type
 from mechppl.physics import PhysicsWorld
-from mechppl.studies.config import config_with
-from mechppl.studies.runner import Reporter, StudyRun, check_study_folder, run_config_study
+from mechppl.studies.overrides import config_with
+from mechppl.studies.reporters import Reporter, StudyRun
+from mechppl.studies.runner import check_study_folder, run_config_study
 
 #: the bank's five types (thesis §5.4.2/§5.4.3; the latch is Latch 1)
 ROBOT_TYPES = ("free", "fixed", "revolute", "prismatic", "latch-1")

@@ -5,17 +5,17 @@ jitted ``vmap`` of the closed loop; the strategy is a ``lax.switch`` branch, so 
 compile serves them all). The runs go in *batches*: one batch is one strategy and a
 range of ``run.batch_trials`` trials, over every true mechanism.
 
-* **Keys.** Every run's key is a function of the seed, the strategy's index, the true
-  mechanism's index and the trial's index alone (:func:`run_keys`), never of the order
+* **Keys.** Every run's key is a function of the seed, the strategy's key id
+  (``run.strategy_keys``, default its position), the true mechanism's index and the
+  trial's index alone (:func:`run_keys`, the functions of :mod:`.keys`), never of the order
   in which batches ran, so a resumed study, a Dask study and an uninterrupted one are the
-  same numbers. Scheme ``"fold_in"`` (default): ``fold_in(fold_in(fold_in(PRNGKey(seed),
-  s), m), t)`` — adding trials or true mechanisms leaves the existing runs as they were.
-  Scheme ``"thesis"``: run ``r = m * trials + t`` of strategy ``s`` gets
-  ``split(fold_in(PRNGKey(seed), s), M * trials)[r]``, exactly
-  :func:`mechppl.studies.thesis.run_study`'s keys (the bundled thesis-3.x configs use it).
-  Scheme ``"chapter5"``: run ``r = m * trials + t`` of strategy ``s`` gets
-  ``fold_in(fold_in(PRNGKey(seed), s), r)``, exactly
-  :func:`mechppl.studies.chapter5.run_chapter5_study`'s keys (``thesis-5.4.toml``).
+  same numbers. ``"fold_in"`` (default) leaves the existing runs as they were when trials
+  or true mechanisms are added; ``"thesis"``, ``"chapter5"`` and ``"robot"`` are the thesis
+  studies' keys, kept as named functions because their numbers depend on them.
+* **Reporters.** What a study writes besides its batches — its own variables of
+  ``results.nc``, ``summary.json``, tables and figures — is the reporter named by
+  ``study.reporter`` (:mod:`.reporters`; default the generic one). ``mechppl study
+  thesis-3.5|thesis-3.6|thesis-5.4|thesis-5.4-robot`` are configs with reporters, run here.
 * **Worlds.** ``world.kind = "kinematic"`` runs a batch as one jitted ``vmap`` of
   :func:`mechppl.simulation.loop.make_closed_loop`; ``"physics"`` (MuJoCo,
   :class:`~mechppl.physics.PhysicsWorld`) through
@@ -32,9 +32,10 @@ range of ``run.batch_trials`` trials, over every true mechanism.
   scheduler): each batch is a task that returns its arrays; the client writes them as
   they arrive, so a study on a cluster resumes the same way.
 
-Outputs in ``OUT``: ``results.nc`` (:func:`to_dataset`; ArviZ reads its posteriors through
-:func:`to_inference_data`), ``summary.json`` (:func:`summarise`),
-``strategies.png``, ``evidence.png`` and ``posterior_<strategy>.png``, and the bookkeeping
+Outputs in ``OUT``: ``results.nc`` (:func:`~mechppl.studies.dataset.to_dataset`; ArviZ
+reads its posteriors through :func:`to_inference_data`), the reporter's ``summary.json``
+(generic: :func:`~mechppl.studies.dataset.summarise`), tables and figures (generic:
+``strategies.png``, ``evidence.png``, ``posterior_<strategy>.png``), and the bookkeeping
 ``config.toml``, ``manifest.json`` and ``batches/``.
 """
 
@@ -42,14 +43,12 @@ from __future__ import annotations
 
 import datetime
 import functools
-import importlib
 import json
 import time
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -85,7 +84,15 @@ from mechppl.studies.dataset import (  # noqa: F401  (re-exported: the dataset's
     to_dataset,
     to_inference_data,
 )
-from mechppl.studies.figures import write_figures
+from mechppl.studies.keys import KEY_FUNCTIONS
+from mechppl.studies.reporters import (  # noqa: F401  (re-exported)
+    GENERIC,
+    REPORTERS,
+    Reporter,
+    StudyRun,
+    get_reporter,
+    register_reporter,
+)
 
 RESULTS = "results.nc"
 SUMMARY = "summary.json"
@@ -131,165 +138,11 @@ def run_keys(cfg: StudyConfig, n_truths: int, strategy_index: int, t0: int, t1: 
     return _keys(cfg.run.keys, int(n_truths), int(cfg.run.trials), cfg.run.seed, sid, t)
 
 
-def _fold_in_keys(seed, s, m, t, trials):
-    """``fold_in(fold_in(fold_in(PRNGKey(seed), s), m), t)``: adding trials or true
-    mechanisms leaves the existing runs as they were (the default)."""
-    base = jax.random.fold_in(jax.random.PRNGKey(seed), s)
-    per_m = jax.vmap(lambda i: jax.random.fold_in(base, i))(m)
-    return jax.vmap(lambda km: jax.vmap(lambda i: jax.random.fold_in(km, i))(t))(per_m)
-
-
-def _thesis_keys(seed, s, m, t, trials):
-    """``split(fold_in(PRNGKey(seed), s), M * trials)[m * trials + t]``: the chapter-3
-    thesis studies' keys (``mechppl study thesis-3.5|thesis-3.6``, the bundled thesis-3.x
-    configs)."""
-    allk = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), s), m.size * trials)
-    return allk[(m[:, None] * trials + t[None, :]).reshape(-1)].reshape(m.size, t.size, -1)
-
-
-def _chapter5_keys(seed, s, m, t, trials):
-    """``fold_in(fold_in(PRNGKey(seed), s), m * trials + t)``: the chapter-5 study's keys
-    (``mechppl study thesis-5.4``, ``thesis-5.4.toml``)."""
-    base = jax.random.fold_in(jax.random.PRNGKey(seed), s)
-    r = m[:, None] * jnp.uint32(trials) + t[None, :]
-    return jax.vmap(jax.vmap(lambda i: jax.random.fold_in(base, i)))(r)
-
-
-def _robot_keys(seed, s, m, t, trials):
-    """``split(split(PRNGKey(seed))[1], M * trials)[m * trials + t]`` for every strategy
-    (paired runs: each strategy meets the same draws): the robot study's keys
-    (``mechppl study thesis-5.4-robot``)."""
-    allk = jax.random.split(jax.random.split(jax.random.PRNGKey(seed))[1], m.size * trials)
-    return allk[(m[:, None] * trials + t[None, :]).reshape(-1)].reshape(m.size, t.size, -1)
-
-
-#: the key functions by ``run.keys`` name: ``(seed, strategy key id, m (M,), t (n,),
-#: trials) -> (M, n, 2)``; the one place a run's key is made
-KEY_FUNCTIONS = {
-    "fold_in": _fold_in_keys,
-    "thesis": _thesis_keys,
-    "chapter5": _chapter5_keys,
-    "robot": _robot_keys,
-}
-
-
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _keys(scheme: str, n_truths: int, trials: int, seed, strategy_id, t):
     """The jitted body of :func:`run_keys` (one compile per scheme and sizes)."""
     m = jnp.arange(n_truths, dtype=jnp.uint32)
     return KEY_FUNCTIONS[scheme](seed, strategy_id, m, t, trials)
-
-
-# --- reporters: what a study writes besides its batches ------------------------------------
-
-
-class StudyRun(NamedTuple):
-    """A finished study as a reporter sees it.
-
-    Attributes:
-        cfg, built: the config and its built study.
-        results: {Batch: arrays}, each ``(M, trials of the batch, ...)`` as the loop
-            recorded them (float32), with the reporter's ``fields``.
-        ds: the dataset (:func:`to_dataset`, plus the reporter's variables).
-        session: the bookkeeping of this session (created, batches run and resumed, ...).
-    """
-
-    cfg: StudyConfig
-    built: BuiltStudy
-    results: dict
-    ds: object
-    session: dict
-
-    def stacked(self, field: str, runs: bool = False) -> np.ndarray:
-        """(S, M, trials, ...) of one recorded field; ``runs``: (S, M * trials, ...)."""
-        a = _stack(self.cfg, self.results, field)
-        return a.reshape((a.shape[0], -1) + a.shape[3:]) if runs else a
-
-    def seconds(self, strategy_index: int) -> tuple[float, float]:
-        """(compile, run) wall seconds of one strategy's batches."""
-        bs = [v for b, v in self.results.items() if b.strategy_index == strategy_index]
-        comp = sum(float(v.get("compile_seconds", 0.0)) for v in bs)
-        return comp, sum(float(v["seconds"]) for v in bs) - comp
-
-
-def _generic_summary(run: StudyRun) -> dict:
-    return {**summarise(run.ds, run.cfg, run.built, run.results), **run.session}
-
-
-def _generic_write(out, run: StudyRun, summary: dict, figures: bool) -> list[str]:
-    return write_figures(out, run.ds) if figures else []
-
-
-def _generic_text(s: dict) -> str:
-    lines = []
-    for name, v in s["strategies"].items():
-        extra = f", P(true) {v['p_true_final']:.2f}" if "p_true_final" in v else ""
-        lines.append(
-            f"{name}: after {s['steps']} actions P(true type) {v['p_true_type_final']:.2f}"
-            f"{extra}, type errors {v['type_errors']}/{v['runs']}"
-        )
-    return "\n".join(lines)
-
-
-@dataclass(frozen=True)
-class Reporter:
-    """What a study writes beside its batches, registered by name
-    (:func:`register_reporter`) and chosen by the config's ``study.reporter``.
-
-    Attributes:
-        summary: ``(StudyRun) -> dict``, the JSON-ready ``summary.json``.
-        write: ``(out, StudyRun, summary, figures: bool) -> [names]``: its tables and
-            figures, written into ``out`` (before ``summary.json``, which is last).
-        text: ``(summary) -> str``, what ``mechppl study`` prints at the end.
-        dataset: ``(ds, StudyRun) -> ds``: its own variables added to ``results.nc``.
-        final: ``(filt, state) -> {field: array}``: read-outs of a run's final filter
-            state kept in every batch (jitted inside the loop on a kinematic world; called
-            per run on the host in the host loop).
-        fields: the names ``final`` returns.
-        host_loop: run through the host loop (:func:`run_host_batch`) on any world.
-    """
-
-    summary: Callable = _generic_summary
-    write: Callable = _generic_write
-    text: Callable = _generic_text
-    dataset: Callable | None = None
-    final: Callable | None = None
-    fields: tuple[str, ...] = ()
-    host_loop: bool = False
-
-
-GENERIC = Reporter()
-#: reporters by name; a string value ``"module:attr"`` is imported at first use (the
-#: thesis reporters live above the runner, in the modules of their studies)
-REPORTERS: dict[str, Reporter | str] = {
-    "thesis-3": "mechppl.studies.thesis:REPORTER",
-    "thesis-5.4": "mechppl.studies.chapter5:REPORTER",
-    "thesis-5.4-robot": "mechppl.studies.robot:REPORTER",
-}
-
-
-def register_reporter(name: str, reporter: Reporter | str) -> None:
-    """Register a reporter (or its ``"module:attr"``) under ``name`` for ``study.reporter``."""
-    REPORTERS[str(name)] = reporter
-
-
-def get_reporter(name: str | None) -> Reporter:
-    """The reporter of ``study.reporter`` (``None``: the generic one); a name with a colon
-    not registered is imported as ``"module:attr"``."""
-    if name is None:
-        return GENERIC
-    r = REPORTERS.get(name, name if ":" in name else None)
-    if r is None:
-        raise ConfigError(
-            f"study.reporter: unknown reporter {name!r}; registered: {', '.join(REPORTERS)}"
-        )
-    if isinstance(r, str):
-        mod, _, attr = r.partition(":")
-        try:
-            r = getattr(importlib.import_module(mod), attr)
-        except (ImportError, AttributeError) as err:
-            raise ConfigError(f"study.reporter: cannot import {r!r}: {err}") from None
-    return r
 
 
 # --- the engine: one compile per config and process ---------------------------------------

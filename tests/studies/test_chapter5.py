@@ -136,8 +136,8 @@ def test_small_study_end_to_end(tmp_path):
         assert (tmp_path / "a" / f).stat().st_size > 100, f
     ds = xr.open_dataset(tmp_path / "a" / "results.nc")
     for st in ("random", "infogain"):
-        est = ds["estimated_type"].sel(strategy=st).values
-        mis = int((est != ds["true_type"].values).sum())
+        est = ds["estimated_type"].sel(strategy=st).values  # (true_mechanism, trial)
+        mis = int((est != ds["true_hypothesis"].values[:, None]).sum())
         assert mis == s["strategies"][st]["misclassified_total"]
         np.testing.assert_allclose(ds["posterior"].sel(strategy=st).values.sum(-1), 1.0, atol=1e-5)
     # same seed, another batch size: the same runs
@@ -154,6 +154,25 @@ def test_small_study_end_to_end(tmp_path):
         assert a["actuation_error_cm_all"]["mean"] == pytest.approx(
             b["actuation_error_cm_all"]["mean"], rel=1e-5
         )
+
+
+def test_racing_alone_has_the_full_studys_racing_keys():
+    """``--strategies racing`` gives racing its key id in CH5_STRATEGIES, so its runs are
+    the full study's racing runs: run r = m * runs + t gets
+    fold_in(fold_in(PRNGKey(seed), 2), r)."""
+    import jax
+
+    from mechppl.studies.chapter5 import ch5_config
+    from mechppl.studies.runner import run_keys
+
+    full, _ = ch5_config(seed=7, runs=3, steps=2, n_particles=10)
+    alone, _ = ch5_config(seed=7, runs=3, steps=2, n_particles=10, strategies=("racing",))
+    si = full.strategies.index("racing")
+    keys = np.asarray(run_keys(alone, 5, 0, 0, 3))
+    np.testing.assert_array_equal(keys, np.asarray(run_keys(full, 5, si, 0, 3)))
+    base = jax.random.fold_in(jax.random.PRNGKey(7), 2)
+    old = [np.asarray(jax.random.fold_in(base, r)) for r in range(15)]
+    np.testing.assert_array_equal(keys.reshape(15, 2), np.stack(old))
 
 
 def test_strategy_key_ids_are_stable_names_not_positions():

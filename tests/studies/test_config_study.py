@@ -545,3 +545,24 @@ def test_the_docs_example_config_is_valid():
     again = build_study(parse_config(text))
     assert [m.theta for m in again.truths] == [m.theta for m in built.truths]
     assert len({m.theta for m in built.truths[1:]}) == 4
+
+
+def test_key_scheme_names_are_the_key_functions():
+    from mechppl.studies.config import KEY_SCHEMES
+    from mechppl.studies.keys import KEY_FUNCTIONS
+
+    assert tuple(KEY_FUNCTIONS) == KEY_SCHEMES
+
+
+def test_a_config_with_no_overrides_is_the_config():
+    """The dedicated studies' configs are written back as TOML (mechppl.studies.overrides):
+    the round trip keeps every value (the digest), and overrides change only their keys."""
+    from mechppl.studies.overrides import config_with
+
+    for name in bundled_configs():
+        cfg, _ = load_config(f"{name}.toml")
+        again, text = config_with(f"{name}.toml", {}, comment="a\nb")
+        assert again.digest() == cfg.digest() and text.startswith("# a\n# b\n")
+    more, _ = config_with("thesis-3.6.toml", {"run": {"trials": 3}, "filter": {"margin": None}})
+    assert more.run.trials == 3 and more.filter.margin is None
+    assert more.run.steps == cfg.run.steps if name == "thesis-3.6" else True
