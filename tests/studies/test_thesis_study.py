@@ -109,7 +109,6 @@ def test_small_study_outputs_structure_and_numbers(small36):
 def test_results_follow_cf_conventions(small36):
     """Every variable and coordinate of results.nc has a long_name and (numeric ones) CF
     units; the global attributes hold the run's settings."""
-    import datetime
 
     xr = pytest.importorskip("xarray")
     s, out, _ = small36
