@@ -36,7 +36,7 @@ from mechppl.io import package_version, write_text
 from mechppl.models.instances import INSTANCES, TABLE_3_2, TABLE_3_3
 from mechppl.models.noise import Noise, get_noise
 from mechppl.plotting import save_figure
-from mechppl.studies.figures import write_posterior_figures
+from mechppl.studies.figures import posterior_figure, write_posterior_figures  # noqa: F401
 from mechppl.studies.overrides import config_with
 from mechppl.studies.reporters import Reporter, StudyRun
 from mechppl.studies.runner import check_study_folder, run_config_study
