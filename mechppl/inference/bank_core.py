@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import logsumexp
 
-from mechppl.inference.marginal import adapted_move, has_marginal
+from mechppl.inference.marginal import adapted_move, has_adapted
 from mechppl.inference.rejuvenation import _rejuvenate
 from mechppl.inference.resampling import get_resampler
 from mechppl.models.base import MechanismType
@@ -197,7 +197,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     resampler = get_resampler(bank.resampling)
     do_res = tp.ess < bank.ess_threshold * n
     rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
-    if bank.proposal == "adapted" and has_marginal(kind):
+    if bank.proposal == "adapted" and has_adapted(kind):
         # the adapted increment depends on θ only (the configuration carries nothing
         # across steps for these types), so resampling alone would only duplicate θ
         # values and never create new ones: importance sampling over θ from the prior is
@@ -241,7 +241,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     else:
         tp = jax.lax.cond(do_res, res, lambda t: t, tp)
     dt = tp.log_w.dtype
-    if bank.proposal == "adapted" and has_marginal(kind) and kind.n_config > 0:
+    if bank.proposal == "adapted" and has_adapted(kind) and kind.n_config > 0:
         x, incr_w = _adapted(bank, kind, k_mv, tp.theta, tp.x, target, obs)
         x = x.astype(dt)
         hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)

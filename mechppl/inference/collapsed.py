@@ -8,7 +8,9 @@ previous one and, given θ, the steps are independent (``docs/smc.md``,
 
     p(o_1:T | θ, m) = Π_t ∫ N(x; step(θ, x₀, a_t), σ_trans² / scale²) p(o_t | h(θ, x)) dx.
 
-The per-step factor is :func:`mechppl.inference.quadrature._one_cell`'s ``log_lik`` —
+The per-step factor is the quadrature filter's cell log-likelihood
+(:func:`mechppl.inference.quadrature._one_cell`; the types it covers,
+:func:`~mechppl.inference.quadrature.has_quadrature`, are the collapsible ones) —
 exact for free (Gaussian convolution), fixed and prismatic (the handle is linear in β, so
 the K-node rule on the standardised noise is exact up to its ±7σ truncation and node
 spacing), and the quadrature filter's own K-node rule for revolute. The collapsed program
@@ -34,15 +36,17 @@ data are given, the factor ``"obs"`` (T,) = log p(o_t | θ, a_t). Without data t
 draws the collapsed generative model: ``"x"`` (T, n_config) independently around
 step(θ, x₀, a_t) and ``"obs"`` (T, 2).
 
-Latches are out of scope here: their contact flow depends on the previous configuration
-and is not differentiable; :mod:`mechppl.inference.mcmc` samples them by particle-marginal
-Metropolis–Hastings on a fixed-θ particle filter instead (:func:`fixed_theta_log_lik`).
+Latches are out of scope here (they carry no ``Marginal``): their contact flow depends on
+the previous configuration and is not differentiable; :mod:`mechppl.inference.mcmc` samples
+them by particle-marginal Metropolis–Hastings on a fixed-θ particle filter instead
+(:func:`fixed_theta_log_lik`).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import warnings
 from functools import partial
 from typing import NamedTuple
 
@@ -53,6 +57,8 @@ import numpyro
 import numpyro.distributions as dist
 from jax.scipy.special import logsumexp
 
+from mechppl.inference.quadrature import _one_cell, has_quadrature
+from mechppl.inference.resampling import get_resampler
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
 from mechppl.models.noise import Noise, check_noise, perturb
 from mechppl.models.observation import Gaussian
@@ -63,9 +69,6 @@ DEFAULT_NODES = 128
 
 #: an angle's unwrapped site spans its period and this many periods on either side
 ANGLE_PERIODS = 1
-
-#: the types whose per-step likelihood the collapsed program integrates
-COLLAPSIBLE = ("free", "fixed", "revolute", "prismatic")
 
 
 class ParamSpec(NamedTuple):
@@ -118,7 +121,7 @@ def param_specs(kind) -> tuple[ParamSpec, ...]:
 
 
 def _check_collapsible(kind: MechanismType) -> None:
-    if kind.name not in COLLAPSIBLE:
+    if not has_quadrature(kind):
         raise ValueError(
             f"{kind.name}: no collapsed likelihood (its configuration depends on the previous "
             "one through contacts); sample it with method='pmmh' (particle-marginal "
@@ -128,8 +131,6 @@ def _check_collapsible(kind: MechanismType) -> None:
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _log_lik_steps(kind, controller, nodes, theta, targets, observations, s_trans, s_obs):
-    from mechppl.inference.quadrature import _one_cell
-
     f = jax.vmap(_one_cell, in_axes=(None, None, None, None, 0, 0, None, None, None))
     return f(kind, controller, nodes, theta, targets, observations, s_trans, s_obs, 1.0).log_lik
 
@@ -149,7 +150,8 @@ def collapsed_log_lik(
     Pure JAX and differentiable in θ (traceable: call it under ``jit``/``vmap``/``grad``).
 
     Args:
-        kind: free, fixed, revolute or prismatic (a type or its name).
+        kind: a collapsible type (:func:`~mechppl.inference.quadrature.has_quadrature`;
+            free, fixed, revolute, prismatic) or its name.
         theta: (n_params,) parameters.
         targets, observations: (T, 2) [m].
         noise: the filter's :class:`Noise` (both σ > 0).
@@ -196,7 +198,7 @@ def collapsed_program(
     nodes: int = DEFAULT_NODES,
     controller: Controller = DEFAULT_CONTROLLER,
 ):
-    """NumPyro model of θ alone for free, fixed, revolute and prismatic (module docstring).
+    """NumPyro model of θ alone for a collapsible type (module docstring).
 
     Args:
         kind: the type or its name.
@@ -260,8 +262,6 @@ def unconstrained_init(kind, theta) -> dict:
 
 # ----------------------------------------------------------- fixed-θ particle filter
 def _systematic(key, log_w, n):
-    from mechppl.inference.resampling import get_resampler
-
     w = jnp.exp(log_w - logsumexp(log_w))
     return get_resampler("systematic")(key, w, n)
 
@@ -326,3 +326,14 @@ def fixed_theta_log_lik(
         jnp.asarray(observations, fdt),
         noise.sigma_trans,
     )
+
+
+def __getattr__(name):
+    if name == "COLLAPSIBLE":  # the name list has_quadrature replaces
+        warnings.warn(
+            "COLLAPSIBLE is deprecated: a type is collapsible when has_quadrature(kind)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return ("free", "fixed", "revolute", "prismatic")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

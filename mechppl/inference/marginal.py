@@ -1,125 +1,36 @@
 """Per-step likelihoods with the configuration integrated out, and the locally optimal
-proposal, for the closed-form types (free, fixed, prismatic, revolute; SPEC §5).
+proposal, through each type's :class:`~mechppl.models.base.Marginal` (SPEC §5).
 
-For these types the controller's reach (0.5 m) covers every workspace move, so the nominal
-next configuration does not depend on the previous one wherever the likelihood is not
-negligible (``docs/smc.md``, "Oracles"), and given θ the observations are independent:
+For a type whose steps are independent given θ, ℓ_t(θ) = log p(o_t | θ, a_t) is the
+configuration integral
 
-    ℓ_t(θ) = log ∫ N(x; step(θ, x₀, a_t), σ_x²) N(o_t; h(θ, x), σ_obs² I) dx.
+    ℓ_t(θ) = log ∫ N(x; step(θ, x₀, a_t), σ_x²) N(o_t; h(θ, x), σ_obs² I) dx,
 
-This module computes ℓ_t(θ) for one θ (``vmap`` it) and, from the same integrand, the
-locally optimal ("adapted") proposal x_t ~ p(x | θ, x_{t−1}, a_t, o_t) with its importance
-weight. Both serve the particle bank (``ParticleBank(proposal="adapted")`` and
-``rejuvenation="mh"``, :mod:`mechppl.inference.smc`):
-
-* **free** — x ∈ R², h = x: Gaussian convolution, closed form; the proposal is the
-  Gaussian posterior of x, the weight N(o; nominal, (σ_t² + σ_o²) I) exactly.
-* **fixed** — no configuration: log N(o; 0, σ_o² I).
-* **prismatic** — x = s along u = (cos φ, sin φ), h = s u: along-axis Gaussian
-  convolution times the across-axis residual, closed form; the proposal is the Gaussian
-  posterior of s.
-* **revolute** — x = α, h = p + r(cos α, sin α): the x-integral is a wrapped normal ×
-  von Mises-like integral on the circle (the transition wraps the angle, SPEC §4),
-  computed by a trapezoid rule on :data:`REVOLUTE_NODES` nodes spanning ±min(8 widths, π)
-  about the integrand's Laplace centre (the Gaussian prior of α combined with the von Mises
-  factor κ = ρ r / σ_o², ρ = |o − p|), with the transition density evaluated as the
-  wrapped normal (its 2π images, or its Fourier series when σ_α = σ_trans / r > 2). Being
-  centred where the integrand lives, it stays accurate when σ_obs ≪ σ_trans (chapter 5:
-  0.01 vs 0.10 m), where nodes laid over the prior (the quadrature filter's) would need
-  hundreds of points; where the integrand is broad (σ_α ≳ 0.4 rad: r near the prior's
-  lower end 0.05 m at the chapter-5 noise, σ_α = 2) the nodes cover the whole circle and
-  the periodic trapezoid rule is spectrally accurate. Tested against brute-force NumPy
-  integrals on the line and on the circle across the prior, σ_trans/r up to 5: 1e-6 nats
-  in float64, 2e-3 in float32 (one branch without the wrap-around was 0.05–0.9 nats low
-  there; ``docs/decisions.md``). The adapted proposal draws α from the piecewise-constant
-  density on these node cells (half cells at the two ends, so a full-circle span is
-  covered once); its weight f(α)/q(α) is an unbiased estimate of exp ℓ_t(θ).
-
-Units: metres and radians; log-likelihoods in nats. All functions are pure JAX on one θ.
+and the locally optimal ("adapted") proposal x_t ~ p(x | θ, x_{t−1}, a_t, o_t) comes from
+the same integrand. Both serve the particle bank (``ParticleBank(proposal="adapted")`` and
+``rejuvenation="mh"``, :mod:`mechppl.inference.smc`); the type supplies them
+(``kind.marginal.log_lik``, ``kind.marginal.adapted``; the four simple types' are in
+:mod:`mechppl.models.closed_form`). Units: metres and radians; log-likelihoods in nats.
+All functions are pure JAX on one θ.
 """
 
 from __future__ import annotations
 
-import math
+import warnings
 
-import jax
-import jax.numpy as jnp
-
-from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType, wrap_angle
-
-#: Types whose per-step likelihood given θ is available here (closed form / 1-D quadrature).
-MARGINAL_TYPES: tuple[str, ...] = ("free", "fixed", "prismatic", "revolute")
-#: Trapezoid nodes of the revolute integral (±min(8 Laplace widths, π)).
-REVOLUTE_NODES = 21
-_HALF_SPAN = 8.0
-_LOG2PI = math.log(2 * math.pi)
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
+from mechppl.models.closed_form import REVOLUTE_NODES
 
 
 def has_marginal(kind: MechanismType) -> bool:
-    """Whether :func:`step_log_lik` and :func:`adapted_move` cover ``kind``."""
-    return kind.name in MARGINAL_TYPES and kind.closed_form
+    """Whether ``kind`` supplies its closed-form ℓ_t(θ) (:func:`step_log_lik`)."""
+    return kind.marginal is not None and kind.marginal.log_lik is not None
 
 
-def _log_normal2(d2, var):
-    """log N of a 2-D isotropic residual with squared norm d2 and per-axis variance var."""
-    return -0.5 * d2 / var - _LOG2PI - jnp.log(var)
-
-
-def _log_wrapped_normal(d, s):
-    """log of the wrapped normal density Σ_k N(d + 2πk; 0, s²) on the circle, at d (any
-    shape; wrapped here) with scale s () [rad].
-
-    Exact to ~1e-8 relative: for s ≤ 2 the five images k = −2..2 of the wrapped difference
-    (the next ones are ≥ 5π/s ≥ 7.9 s away, e^{−31}); for s > 2 the Fourier series
-    (1/2π)(1 + 2 Σ_{n≤3} e^{−n²s²/2} cos nd) (the n = 4 term is e^{−32}).
-    """
-    d = wrap_angle(d)
-    k = jnp.arange(-2, 3, dtype=d.dtype) * (2 * math.pi)
-    s_img = jnp.minimum(s, 2.0)  # the branch not taken must stay finite
-    img = jax.scipy.special.logsumexp(-0.5 * ((d[..., None] + k) / s_img) ** 2, axis=-1)
-    img = img - 0.5 * _LOG2PI - jnp.log(s_img)
-    s_f = jnp.maximum(s, 2.0)
-    n = jnp.arange(1, 4, dtype=d.dtype)
-    series = 1.0 + 2.0 * jnp.sum(jnp.exp(-0.5 * (n * s_f) ** 2) * jnp.cos(n * d[..., None]), -1)
-    four = jnp.log(series) - _LOG2PI
-    return jnp.where(s <= 2.0, img, four)
-
-
-def _revolute_nodes(theta, nominal_alpha, obs, s_trans, s_obs):
-    """Trapezoid nodes α_k (K,), log integrand log f(α_k) (K,) and spacing ().
-
-    f(α) = WN(α; nominal, σ_α²) N(o; p + r u(α), σ_o² I) on the circle, σ_α = σ_trans / r,
-    WN the wrapped normal of the transition (SPEC §4: angles wrapped). The nodes span
-    ±min(8 Laplace widths, π) about the Laplace centre: where the integrand is narrow they
-    sit where it lives; where it is broad (σ_α or the observation's angular spread ≳ 0.4
-    rad, e.g. r near 0.05 m at the chapter-5 noise) they cover the whole circle, where the
-    trapezoid rule on a periodic integrand is spectrally accurate.
-    """
-    r = theta[0]
-    pivot = -r * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
-    d = obs - pivot
-    rho = jnp.sqrt(jnp.sum(d * d))
-    s_a = s_trans / r
-    kappa = rho * r / s_obs**2
-    a_obs = nominal_alpha + wrap_angle(jnp.arctan2(d[1], d[0]) - nominal_alpha)
-    prec = 1.0 / s_a**2 + kappa
-    centre = (nominal_alpha / s_a**2 + kappa * a_obs) / prec
-    half = jnp.minimum(_HALF_SPAN / jnp.sqrt(prec), math.pi)
-    z = jnp.linspace(-1.0, 1.0, REVOLUTE_NODES)
-    alpha = centre + half * z
-    lp = _log_wrapped_normal(alpha - nominal_alpha, s_a)
-    # |o − p − r u(α)|² = ρ² + r² − 2ρr cos(α − α_o)
-    d2 = rho**2 + r**2 - 2.0 * rho * r * jnp.cos(alpha - a_obs)
-    ll = _log_normal2(jnp.maximum(d2, 0.0), s_obs**2)
-    h = 2.0 * half / (REVOLUTE_NODES - 1)
-    return alpha, lp + ll, h
-
-
-def _trapezoid_log(logf, h):
-    """log of the trapezoid sum of exp(logf) with spacing h (end weights ½)."""
-    k = logf.shape[0]
-    lw = jnp.where((jnp.arange(k) == 0) | (jnp.arange(k) == k - 1), -math.log(2.0), 0.0)
-    return jax.scipy.special.logsumexp(logf + lw) + jnp.log(h)
+def has_adapted(kind: MechanismType) -> bool:
+    """Whether ``kind`` has the adapted proposal (:func:`adapted_move`), whose increments
+    are then exact or unbiased: its ℓ_t(θ), and a draw of x unless it has none."""
+    return has_marginal(kind) and (kind.n_config == 0 or kind.marginal.adapted is not None)
 
 
 def step_log_lik(
@@ -134,49 +45,21 @@ def step_log_lik(
     """ℓ_t(θ) = log p(o_t | θ, a_t) with the configuration integrated out, () [nats].
 
     Args:
-        kind: free, fixed, prismatic or revolute (:func:`has_marginal`).
+        kind: a type with a closed form (:func:`has_marginal`).
         theta: (n_params,); target, obs: (2,) [m]; sigma_trans, sigma_obs: [m].
 
     Raises:
-        ValueError: a type this module does not cover.
+        ValueError: a type without a closed-form ``marginal.log_lik``.
     """
     if not has_marginal(kind):
         raise ValueError(
-            f"no closed-form per-step likelihood for {kind.name!r} (covered: "
-            f"{', '.join(MARGINAL_TYPES)})"
+            f"no closed-form per-step likelihood for {kind.name!r}: the type gives no "
+            "marginal.log_lik (mechppl.models.base.Marginal)"
         )
-    var_o = sigma_obs**2
-    if kind.name == "fixed":
-        return _log_normal2(jnp.sum(obs**2), var_o)
-    x0 = kind.start(theta)
-    nominal = kind.step(theta, x0, target, controller)
-    if kind.name == "free":
-        d = obs - nominal
-        return _log_normal2(jnp.sum(d * d), sigma_trans**2 + var_o)
-    if kind.name == "prismatic":
-        u = jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
-        along = jnp.dot(u, obs) - nominal[0]
-        across = u[0] * obs[1] - u[1] * obs[0]
-        v = sigma_trans**2 + var_o
-        return (
-            -0.5 * along**2 / v
-            - 0.5 * jnp.log(2 * math.pi * v)
-            - 0.5 * across**2 / var_o
-            - 0.5 * jnp.log(2 * math.pi * var_o)
-        )
-    _, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, sigma_obs)
-    return _trapezoid_log(logf, h)
+    return kind.marginal.log_lik(kind, theta, target, obs, sigma_trans, sigma_obs, controller)
 
 
-def adapted_move(
-    kind: MechanismType,
-    key,
-    theta,
-    nominal,
-    obs,
-    sigma_trans,
-    sigma_obs,
-):
+def adapted_move(kind: MechanismType, key, theta, nominal, obs, sigma_trans, sigma_obs):
     """Draw x_t from the locally optimal proposal and return its log incremental weight.
 
     The weight is p(x_t | nominal) p(o_t | θ, x_t) / q(x_t): exactly
@@ -185,59 +68,29 @@ def adapted_move(
     :func:`step_log_lik` nodes).
 
     Args:
-        kind: free, prismatic or revolute; key: PRNG key; theta: (n_params,);
+        kind: a type with ``marginal.adapted``; key: PRNG key; theta: (n_params,);
         nominal: (n_config,) the nominal next configuration; obs: (2,) [m].
 
     Returns:
         ``(x (n_config,), log_weight ())``.
     """
-    var_t, var_o = sigma_trans**2, sigma_obs**2
-    dt = nominal.dtype
-    if kind.name == "free":
-        v = var_t + var_o
-        d = obs - nominal
-        mean = nominal + (var_t / v) * d
-        sd = jnp.sqrt(var_t * var_o / v)
-        x = mean + sd * jax.random.normal(key, (2,), dt)
-        return x, _log_normal2(jnp.sum(d * d), v)
-    if kind.name == "prismatic":
-        u = jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
-        along = jnp.dot(u, obs) - nominal[0]
-        across = u[0] * obs[1] - u[1] * obs[0]
-        v = var_t + var_o
-        mean = nominal[0] + (var_t / v) * along
-        sd = jnp.sqrt(var_t * var_o / v)
-        x = jnp.reshape(mean + sd * jax.random.normal(key, (), dt), (1,))
-        lw = (
-            -0.5 * along**2 / v
-            - 0.5 * jnp.log(2 * math.pi * v)
-            - 0.5 * across**2 / var_o
-            - 0.5 * jnp.log(2 * math.pi * var_o)
+    if kind.marginal is None or kind.marginal.adapted is None:
+        raise ValueError(
+            f"no adapted proposal for {kind.name!r}: the type gives no marginal.adapted "
+            "(mechppl.models.base.Marginal)"
         )
-        return x, lw
-    if kind.name == "revolute":
-        alpha, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, sigma_obs)
-        k1, k2 = jax.random.split(key)
-        # the cells partition [α_0, α_{K−1}]: interior cell k is [α_k − h/2, α_k + h/2),
-        # the end cells are half cells (so a full-circle span is covered once); P_k ∝
-        # f(α_k) × cell width, hence q = f(α_k) / T there, T the trapezoid sum
-        k = logf.shape[0]
-        idx = jnp.arange(k)
-        end = (idx == 0) | (idx == k - 1)
-        log_t = _trapezoid_log(logf, h)
-        log_p = logf + jnp.where(end, -math.log(2.0), 0.0)
-        i = jax.random.categorical(k1, log_p)
-        lo = alpha[i] - jnp.where(i > 0, 0.5 * h, 0.0)
-        hi = alpha[i] + jnp.where(i < k - 1, 0.5 * h, 0.0)
-        a = lo + (hi - lo) * jax.random.uniform(k2, (), dt)
-        s_a = sigma_trans / theta[0]
-        lp = _log_wrapped_normal(a - nominal[0], s_a)
-        pivot = -theta[0] * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
-        hd = obs - pivot - theta[0] * jnp.stack([jnp.cos(a), jnp.sin(a)])
-        ll = _log_normal2(jnp.sum(hd * hd), var_o)
-        log_q = logf[i] - log_t
-        return jnp.reshape(wrap_angle(a), (1,)), lp + ll - log_q
-    raise ValueError(f"no adapted proposal for {kind.name!r} (covered: free, prismatic, revolute)")
+    return kind.marginal.adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs)
 
 
-__all__ = ["MARGINAL_TYPES", "REVOLUTE_NODES", "adapted_move", "has_marginal", "step_log_lik"]
+def __getattr__(name):
+    if name == "MARGINAL_TYPES":  # the name list the types' Marginal members replace
+        warnings.warn(
+            "MARGINAL_TYPES is deprecated: a type has a closed form when has_marginal(kind)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return ("free", "fixed", "prismatic", "revolute")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["REVOLUTE_NODES", "adapted_move", "has_adapted", "has_marginal", "step_log_lik"]

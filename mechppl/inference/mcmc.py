@@ -57,7 +57,6 @@ from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
 from mechppl.inference.collapsed import (
-    COLLAPSIBLE,
     DEFAULT_NODES,
     _log_lik_steps,
     _pf_log_lik,
@@ -66,6 +65,7 @@ from mechppl.inference.collapsed import (
     prior_box,
     unconstrained_init,
 )
+from mechppl.inference.quadrature import has_quadrature
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller
 from mechppl.models.noise import Noise, check_noise
 from mechppl.models.observation import Gaussian
@@ -454,9 +454,11 @@ def sample_posterior(
         key: PRNG key (initialisation and every chain derive from it).
         num_chains: chains (≥ 2 for r_hat; 4 recommended).
         num_warmup, num_samples: per chain (PMMH: burn-in and kept iterations).
-        method: ``"auto"`` (revolute/prismatic: NUTS on the collapsed program; free: NUTS
-            on the full program's Gaussian path; fixed: ``"exact"``; latches: ``"pmmh"``),
-            or one of ``"nuts"``, ``"pmmh"``, ``"exact"`` (fixed only).
+        method: ``"auto"`` (a collapsible type, :func:`~mechppl.inference.quadrature.
+            has_quadrature`, with parameters — revolute, prismatic — NUTS on the collapsed
+            program; without — free — NUTS on the full program's path; with nothing to
+            draw — fixed — ``"exact"``; the others, latches: ``"pmmh"``), or one of
+            ``"nuts"``, ``"pmmh"``, ``"exact"`` (nothing to draw only).
         n_init: prior draws behind the sampling-importance-resampling start (NUTS) and
             the pilot (PMMH: each weighted by one ``pmmh_particles`` filter run).
         nodes: configuration quadrature nodes of the collapsed likelihood.
@@ -482,21 +484,27 @@ def sample_posterior(
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
     if on_unconverged not in ("warn", "raise"):
         raise ValueError(f"on_unconverged must be 'warn' or 'raise'; got {on_unconverged!r}")
+    collapsible = has_quadrature(kind)
+    nothing_to_draw = collapsible and kind.n_params == 0 and kind.n_config == 0  # fixed
     if method == "auto":
-        method = {"fixed": "exact"}.get(kind.name, "nuts" if kind.name in COLLAPSIBLE else "pmmh")
-    if method == "exact" and kind.name != "fixed":
-        raise ValueError(f"method='exact' is for the fixed body only; {kind.name} has draws")
-    if method == "nuts" and kind.name not in COLLAPSIBLE:
+        method = "exact" if nothing_to_draw else "nuts" if collapsible else "pmmh"
+    if method == "exact" and not nothing_to_draw:
         raise ValueError(
-            f"{kind.name}: NUTS needs a differentiable likelihood and the latch's contact "
-            "flow is not; use method='pmmh'"
+            f"method='exact' is for a type with nothing to draw (no parameters, no "
+            f"configuration: the fixed body); {kind.name} has draws"
         )
-    if method == "nuts" and kind.name == "fixed":
+    if method == "nuts" and not collapsible:
+        raise ValueError(
+            f"{kind.name}: NUTS needs the collapsed likelihood of a type whose steps are "
+            "independent given θ (a Marginal); a latch's contact flow is not; use "
+            "method='pmmh'"
+        )
+    if method == "nuts" and nothing_to_draw:
         method = "exact"
     coords = {"step": np.arange(tg.shape[0]), "axis": ["x", "y"]}
     observed = {"obs": ob}
     ll_const = None
-    if kind.name in COLLAPSIBLE and kind.n_params == 0:
+    if collapsible and kind.n_params == 0:
         ll_const = np.asarray(
             _log_lik_steps(
                 kind,
@@ -534,8 +542,9 @@ def sample_posterior(
     }
     k_init, k_run = jax.random.split(key)
 
-    if method == "nuts" and kind.name == "free":
-        # the full program: x_t | o_t is Gaussian, so NUTS converges from the observations
+    if method == "nuts" and kind.n_params == 0:
+        # no θ (free): NUTS on the full program's path; x_t | o_t is Gaussian for free, so
+        # it converges from the observations
         init = {"x": jnp.broadcast_to(jnp.asarray(ob), (num_chains,) + ob.shape)}
         samples, extra = _nuts(kind, k_run, tg, ob, noise, mechanism_program, {}, init, cfg)
         x = np.asarray(samples["x"])

@@ -52,13 +52,13 @@ import numpy as np
 from jax.scipy.special import logsumexp
 
 from mechppl.inference.collapsed import (
-    COLLAPSIBLE,
     DEFAULT_NODES,
     _log_lik_steps,
     _pf_log_lik,
     param_specs,
     prior_box,
 )
+from mechppl.inference.quadrature import has_quadrature
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller
 from mechppl.models.observation import Gaussian
 
@@ -400,7 +400,7 @@ def log_evidence(
     from mechppl.inference.mcmc import check_data
 
     kind, tg, ob, noise = check_data(kind, targets, observations, noise)
-    if kind.name in COLLAPSIBLE and kind.n_params == 0:
+    if has_quadrature(kind) and kind.n_params == 0:
         ll = _log_lik_steps(
             kind,
             controller,
@@ -415,7 +415,7 @@ def log_evidence(
     lo, hi = prior_box(kind)
     periodic = [s.period is not None for s in param_specs(kind)]
     opts = {"n_live": n_live, "n_batch": n_batch, "n_slice": n_slice, "dlogz": dlogz}
-    if kind.name in COLLAPSIBLE:
+    if has_quadrature(kind):
         f = _CollapsedLogLik(kind, tg, ob, noise, nodes, controller)
         return nested_sampling(f, lo, hi, key, periodic=periodic, **opts)
     for name, v, least in (("n_keys", n_keys, 2), ("n_particles", n_particles, 1)):

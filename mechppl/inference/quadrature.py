@@ -1,4 +1,4 @@
-"""The exact quadrature filter over θ for the simple types (free, fixed, revolute, prismatic).
+"""The exact quadrature filter over θ for the types whose steps are independent given θ.
 
 :class:`QuadratureFilter` is a :class:`~mechppl.inference.base.BeliefFilter` over *types*
 with θ integrated exactly on a midpoint grid; it runs through the one run function
@@ -18,7 +18,10 @@ are then independent across steps:
 and p(o_1:T | M) = Σ_cells p(θ_cell | M) p(o_1:T | θ_cell, M) on a midpoint grid over the
 prior box. The x-integral is closed form for free (Gaussian convolution) and fixed, and a
 K-node quadrature in the standardised configuration noise for one-configuration types.
-Latches (two configuration variables with contacts) are out of scope here.
+A type is in scope when it carries a :class:`~mechppl.models.base.Marginal` (the four
+simple types do; :func:`has_quadrature`), with its own ``marginal.cell`` if it has two or
+more configuration variables (free: the Gaussian convolution). Latches (contacts: the
+next configuration depends on the previous one) are out of scope here.
 
 Everything is pure JAX: ``vmap`` over grid cells, jitted per (type, K).
 
@@ -63,7 +66,13 @@ class ThetaGrid(NamedTuple):
     shape: tuple
 
 
-_DEFAULT_CELLS = {"revolute": (96, 192), "prismatic": (720,)}
+def has_quadrature(kind) -> bool:
+    """Whether the quadrature filter (and the collapsed programs built on its cells) cover
+    ``kind``: a type with a :class:`~mechppl.models.base.Marginal` (steps independent given
+    θ) whose cell is its own ``marginal.cell`` or the generic rule (no configuration, or
+    K nodes over one configuration variable)."""
+    kind = get_type(kind)
+    return kind.marginal is not None and (kind.marginal.cell is not None or kind.n_config <= 1)
 
 
 def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
@@ -71,7 +80,8 @@ def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
 
     Args:
         kind: a type or its name.
-        cells: cells per parameter (default revolute 96 × 192, prismatic 720).
+        cells: cells per parameter (default the type's ``marginal.cells``: revolute
+            96 × 192, prismatic 720; else 64 each).
         bounds: ``(lower, upper)`` box, default the type's uniform default prior.
         log_density: optional vectorised callable θ (G, p) -> (G,), an unnormalised log
             prior density on the box (default uniform).
@@ -93,7 +103,9 @@ def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
             f"{kind.name}: bounds must be two finite ({p},) arrays with a positive "
             f"volume (a prior with no mass); got {lo}..{hi}"
         )
-    cells = tuple(_DEFAULT_CELLS.get(kind.name, (64,) * p) if cells is None else cells)
+    if cells is None:
+        cells = kind.marginal.cells if kind.marginal is not None else None
+    cells = tuple(cells or (64,) * p)
     if len(cells) != p or min(cells) < 1:
         raise ValueError(f"{kind.name}: cells must be {p} positive integers; got {cells}")
     axes = [lo[i] + (np.arange(n) + 0.5) * (hi[i] - lo[i]) / n for i, n in enumerate(cells)]
@@ -137,25 +149,18 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
     nominal = kind.step(theta, x0, target, controller)
     if kind.n_config:
         nominal = kind.project(theta, x0 + bias * config_difference(kind, nominal, x0))
+    if kind.marginal is not None and kind.marginal.cell is not None:
+        return StepTerms(*kind.marginal.cell(kind, theta, nominal, obs, s_trans, s_obs))
     var_o = s_obs**2
     if kind.n_config == 0:
         h = kind.handle(theta, x0)
         d = obs - h
         ll = -0.5 * jnp.sum(d**2) / var_o - _LOG2PI - jnp.log(var_o)
         return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2), ndtr(d / s_obs))
-    if kind.name == "free":
-        var_t = s_trans**2
-        v = var_t + var_o
-        d = obs - nominal
-        ll = -0.5 * jnp.sum(d**2) / v - _LOG2PI - jnp.log(v)
-        vp = var_t * var_o / v  # posterior variance per axis
-        mp = nominal + var_t / v * d
-        kl = jnp.sum(0.5 * jnp.log(var_t / vp) + (vp + (mp - nominal) ** 2) / (2 * var_t) - 0.5)
-        return StepTerms(ll, ll + kl, kl, nominal, v * jnp.eye(2), ndtr(d / jnp.sqrt(v)))
     if kind.n_config != 1:
         raise ValueError(
-            f"the quadrature filter handles free, fixed and one-configuration types; "
-            f"{kind.name} has {kind.n_config} configuration variables"
+            f"the quadrature filter's generic cell takes types with at most one "
+            f"configuration variable; {kind.name} has {kind.n_config} and no marginal.cell"
         )
     z, lw = _nodes(k)
     sd = s_trans / kind.config_scale(theta, nominal)[0]
@@ -269,7 +274,8 @@ class QuadratureFilter:
     The state has no ``n_unexplained`` count (:class:`FilterTrace`'s is ``None``).
 
     Args:
-        types: type names (free, fixed, revolute, prismatic).
+        types: types or their names, each covered (:func:`has_quadrature`; default free,
+            fixed, revolute, prismatic).
         noise: the filter's noise.
         grids: optional dict name -> :class:`ThetaGrid` (default :func:`theta_grid`).
         nodes: configuration quadrature nodes.
@@ -291,6 +297,13 @@ class QuadratureFilter:
         observation: Gaussian | None = None,
     ):
         self.kinds = tuple(get_type(t) for t in types)
+        bad = [k.name for k in self.kinds if not has_quadrature(k)]
+        if bad:
+            raise ValueError(
+                f"the quadrature filter covers types whose steps are independent given θ "
+                f"(a Marginal with at most one configuration variable, or its own cell); not "
+                f"{', '.join(bad)}: use the grid filter or the particle bank"
+            )
         self.hypothesis_names = tuple(k.name for k in self.kinds)
         self.hypothesis_types = self.hypothesis_names
         self.noise = check_noise(Noise(*noise), positive=True)

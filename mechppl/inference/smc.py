@@ -116,7 +116,7 @@ from mechppl.inference.base import (
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
-from mechppl.inference.marginal import has_marginal
+from mechppl.inference.marginal import has_adapted
 from mechppl.inference.rejuvenation import (  # noqa: F401  (re-exported: the θ moves)
     _circular_periods,
     _cloud_moments,
@@ -197,8 +197,9 @@ class ParticleBank:
         controller: the compliant controller.
         proposal: ``"bootstrap"`` (default; the transition, thesis §5.2) or
             ``"adapted"``: the locally optimal proposal p(x_t | θ, x_{t−1}, a_t, o_t) for
-            free, prismatic and revolute (:mod:`mechppl.inference.marginal`; Gaussian
-            observation model only), the transition for the other types. Same target,
+            the types whose :class:`~mechppl.models.base.Marginal` gives it (free,
+            prismatic, revolute; :mod:`mechppl.inference.marginal`; Gaussian observation
+            model only), the transition for the others (:attr:`proposals`). Same target,
             same evidence in expectation, far less variance when σ_obs ≪ σ_trans or when
             a type fits badly. Under it those three types never resample: their weights
             are importance weights over θ from the prior (``docs/smc.md``, measured).
@@ -372,10 +373,7 @@ class ParticleBank:
         """Each type's :meth:`reliable_floor` (H,) [particles]: the importance floor for the
         adapted closed-form types, the resampling floor for the rest."""
         return np.asarray(
-            [
-                self.reliable_floor(self.proposal == "adapted" and has_marginal(k))
-                for k in self.types
-            ]
+            [self.reliable_floor(self.proposal == "adapted" and has_adapted(k)) for k in self.types]
         )
 
     def reliable_floor(self, importance: bool = False) -> float:
@@ -404,6 +402,15 @@ class ParticleBank:
             else:
                 out.append("jitter")
         return tuple(out)
+
+    @property
+    def proposals(self) -> tuple[str, ...]:
+        """The proposal each type moves with, (H,) strings: ``"adapted"`` (its
+        :class:`~mechppl.models.base.Marginal` gives one) or ``"bootstrap"`` (the
+        transition: every type under ``proposal="bootstrap"``, and the types without
+        ``marginal.adapted`` — the latches — under ``proposal="adapted"``)."""
+        adapted = self.proposal == "adapted"
+        return tuple("adapted" if adapted and has_adapted(k) else "bootstrap" for k in self.types)
 
     def acceptance(self, state: BankState) -> np.ndarray:
         """Rejuvenation moves accepted / proposed per type, (H,) (NaN where none were

@@ -3,6 +3,7 @@
 from mechppl.models.base import (
     DEFAULT_CONTROLLER,
     Controller,
+    Marginal,
     Mechanism,
     MechanismType,
     controller_flow,
@@ -38,6 +39,7 @@ from mechppl.models.world import World, WorldRun
 __all__ = [
     "DEFAULT_CONTROLLER",
     "Controller",
+    "Marginal",
     "Mechanism",
     "MechanismType",
     "controller_flow",

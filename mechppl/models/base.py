@@ -10,13 +10,15 @@ a target is ``(2,)``. Units: metres and radians (SPEC §1).
 
 To add a type, subclass :class:`MechanismType` and implement ``start``, ``handle``,
 ``step`` (and optionally ``substep`` to get the generic sub-stepped controller), plus
-``default_prior`` and ``validate`` — see ``docs/custom_mechanisms.md`` and
+``default_prior`` and ``validate``; a type whose steps are independent given θ may also
+carry a :class:`Marginal` (its closed forms) — see ``docs/custom_mechanisms.md`` and
 ``examples/drawer.py``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -44,6 +46,39 @@ class Controller(NamedTuple):
 
 
 DEFAULT_CONTROLLER = Controller()
+
+
+class Marginal(NamedTuple):
+    """What a type knows with its configuration integrated out (``docs/custom_mechanisms.md``).
+
+    A type carries one (:attr:`MechanismType.marginal`) when, given θ, its steps are
+    independent: the nominal next configuration ``step(θ, x, a)`` does not depend on x
+    wherever the likelihood is not negligible (the controller's reach covers every
+    workspace move), so p(o_1:T | θ) = Π_t p(o_t | θ, a_t). That alone admits it to the
+    quadrature filter, the collapsed programs (NUTS, nested sampling) with the generic
+    K-node rule over a single configuration variable; each function given adds a use.
+    All are pure JAX on one θ; σ in metres, log densities in nats.
+
+    Attributes:
+        log_lik: ``(kind, θ, target, obs, σ_trans, σ_obs, controller) -> ()``, the exact
+            ℓ_t(θ) = log p(o_t | θ, a_t) under the Gaussian observation model: the
+            particle bank's exact MH rejuvenation (``rejuvenation="mh"``).
+        adapted: ``(kind, key, θ, nominal (n_config,), obs, σ_trans, σ_obs) -> (x
+            (n_config,), log_w ())``, a draw from p(x | θ, nominal, o_t) and its weight, an
+            unbiased estimate of exp ℓ_t(θ): the bank's ``proposal="adapted"`` (a type
+            without configuration needs only ``log_lik``).
+        cell: ``(kind, θ, nominal, obs, σ_trans, σ_obs) -> (log_lik, fit, kl, mean (2,),
+            cov (2, 2), cdf (2,))``, the quadrature filter's per-cell terms
+            (:class:`mechppl.inference.quadrature.StepTerms`); ``None``: the generic rule
+            (no configuration, or K nodes over one configuration variable).
+        cells: the quadrature filter's default θ grid, cells per parameter (``None``: 64
+            each).
+    """
+
+    log_lik: Callable | None = None
+    adapted: Callable | None = None
+    cell: Callable | None = None
+    cells: tuple[int, ...] | None = None
 
 
 def wrap_angle(a):
@@ -90,6 +125,8 @@ class MechanismType:
     angular: tuple[bool, ...] = field(default=(), init=False)
     #: whether ``step`` is a closed form of the sub-stepped flow (else it *is* the flow)
     closed_form: bool = field(default=False, init=False)
+    #: the type's closed forms when its steps are independent given θ, else None
+    marginal: Marginal | None = field(default=None, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ sizes
     @property

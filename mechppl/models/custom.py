@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from mechppl.models.base import (
     DEFAULT_CONTROLLER,
     Controller,
+    Marginal,
     MechanismType,
     check_anchored,
     check_prior_anchored,
@@ -37,6 +38,7 @@ class CustomType(MechanismType):
     config_names: tuple[str, ...] = field(default=(), init=True)  # type: ignore[assignment]
     config_units: tuple[str, ...] = field(default=(), init=True)  # type: ignore[assignment]
     angular: tuple[bool, ...] = field(default=(), init=True)  # type: ignore[assignment]
+    marginal: Marginal | None = field(default=None, repr=False)  # type: ignore[assignment]
     start_fn: Callable | None = None
     handle_fn: Callable | None = None
     step_fn: Callable | None = None
@@ -100,6 +102,7 @@ def custom_type(
     param_units=None,
     config_units=None,
     angular=None,
+    marginal: Marginal | None = None,
     example_theta=None,
 ) -> CustomType:
     """Build a mechanism type from pure-JAX single-state functions.
@@ -116,6 +119,9 @@ def custom_type(
         prior: zero-argument callable returning a NumPyro distribution over θ.
         validate: ``theta -> None`` raising ``ValueError`` on bad parameters.
         angular: which configuration variables are angles.
+        marginal: the type's closed forms (:class:`~mechppl.models.base.Marginal`) when its
+            steps are independent given θ: the quadrature filter, NUTS, the bank's adapted
+            proposal and exact MH.
         example_theta: a parameter vector checked (validated, then anchored) here.
 
     Anchoring (SPEC §3) is checked at creation whatever is given: a type without
@@ -138,6 +144,7 @@ def custom_type(
         config_names=tuple(config_names),
         config_units=tuple(config_units or ("",) * n_c),
         angular=tuple(angular or (False,) * n_c),
+        marginal=marginal,
         start_fn=start,
         handle_fn=handle,
         step_fn=step,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import importlib
 
 from mechppl.models.base import MechanismType
 from mechppl.models.latch import Latch1, Latch2
@@ -31,13 +32,19 @@ def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismT
 
 
 def get_type(name: str | MechanismType) -> MechanismType:
-    """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted).
+    """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted), or
+    import a user type as ``"module:attr"`` (``"mypkg.types:SLIDER"``), which registers it
+    under its name (so TOML studies and ``identify --types`` can name it that way).
 
     Raises:
-        ValueError: unknown name, with the closest known names.
+        ValueError: unknown name, with the closest known names; for ``"module:attr"``, a
+        module that cannot be imported, a missing attribute, an attribute that is not a
+        :class:`MechanismType`, or another type already registered under its name.
     """
     if isinstance(name, MechanismType):
         return name
+    if ":" in str(name):
+        return _import_type(str(name).strip())
     key = str(name).strip().lower()
     if key not in _TYPES:
         key = _ALIASES.get(key, key)
@@ -46,6 +53,29 @@ def get_type(name: str | MechanismType) -> MechanismType:
         hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
         raise ValueError(f"unknown mechanism type {name!r}{hint} (known: {', '.join(_TYPES)})")
     return _TYPES[key]
+
+
+def _import_type(path: str) -> MechanismType:
+    module, _, attr = path.partition(":")
+    if not module or not attr:
+        raise ValueError(f"a user type is named 'module:attr'; got {path!r}")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as err:
+        raise ValueError(
+            f"mechanism type {path!r}: cannot import module {module!r} ({err})"
+        ) from None
+    if not hasattr(mod, attr):
+        raise ValueError(f"mechanism type {path!r}: module {module!r} has no attribute {attr!r}")
+    kind = getattr(mod, attr)
+    if not isinstance(kind, MechanismType):
+        raise ValueError(f"mechanism type {path!r} is a {type(kind).__name__}, not a MechanismType")
+    if _TYPES.get(kind.name) is not kind:
+        try:
+            register_type(kind)
+        except ValueError as err:
+            raise ValueError(f"mechanism type {path!r}: {err}") from None
+    return kind
 
 
 def type_names() -> tuple[str, ...]:

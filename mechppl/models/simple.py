@@ -3,7 +3,8 @@
 Each ``step`` is the exact closed form of the sub-stepped controller flow (SPEC §2,
 ``docs/decisions.md``): the handle travels toward the point of its locus nearest the
 target, by at most ``controller.reach`` metres. ``substep`` is one sub-step of the same
-flow, so ``controller_flow`` reproduces ``step`` (tested to 1 mm).
+flow, so ``controller_flow`` reproduces ``step`` (tested to 1 mm). Each carries its closed
+forms (:class:`~mechppl.models.base.Marginal`, :mod:`mechppl.models.closed_form`).
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ import numpy as np
 import numpyro.distributions as dist
 
 from mechppl.domain import WORKSPACE_HALF_WIDTH
+from mechppl.models import closed_form as cf
 from mechppl.models.base import (
     DEFAULT_CONTROLLER,
     Controller,
+    Marginal,
     MechanismType,
     check_anchored,
     clip_norm,
@@ -27,6 +30,10 @@ from mechppl.models.base import (
 )
 
 _TOL = 1e-6
+
+
+def _marginal(**pieces):
+    return field(default=Marginal(**pieces), init=False, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -38,6 +45,9 @@ class Free(MechanismType):
     config_units: tuple[str, ...] = field(default=("m", "m"), init=False)
     angular: tuple[bool, ...] = field(default=(False, False), init=False)
     closed_form: bool = field(default=True, init=False)
+    marginal: Marginal = _marginal(
+        log_lik=cf.free_log_lik, adapted=cf.free_adapted, cell=cf.free_cell
+    )
 
     def start(self, theta):
         return jnp.zeros((2,), dtype=jnp.result_type(theta))
@@ -62,6 +72,7 @@ class Fixed(MechanismType):
 
     name: str = field(default="fixed", init=False)
     closed_form: bool = field(default=True, init=False)
+    marginal: Marginal = _marginal(log_lik=cf.fixed_log_lik)
 
     def start(self, theta):
         return jnp.zeros((0,), dtype=jnp.result_type(theta))
@@ -107,6 +118,9 @@ class Revolute(MechanismType):
     config_units: tuple[str, ...] = field(default=("rad",), init=False)
     angular: tuple[bool, ...] = field(default=(True,), init=False)
     closed_form: bool = field(default=True, init=False)
+    marginal: Marginal = _marginal(
+        log_lik=cf.revolute_log_lik, adapted=cf.revolute_adapted, cells=(96, 192)
+    )
     r_min: float = 0.05
     r_max: float = 0.8
 
@@ -190,6 +204,9 @@ class Prismatic(MechanismType):
     config_units: tuple[str, ...] = field(default=("m",), init=False)
     angular: tuple[bool, ...] = field(default=(False,), init=False)
     closed_form: bool = field(default=True, init=False)
+    marginal: Marginal = _marginal(
+        log_lik=cf.prismatic_log_lik, adapted=cf.prismatic_adapted, cells=(720,)
+    )
 
     @staticmethod
     def axis(theta):

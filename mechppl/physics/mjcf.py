@@ -36,7 +36,9 @@ Joint damping and dry friction are given per metre of *handle travel*
 gets ρ² · damping [N m s/rad] and ρ · friction [N m] (Latch 1 at its latched radius).
 
 Other types: register a builder with :func:`register_builder` (see
-:class:`PhysicsBody` for what a builder returns).
+:class:`PhysicsBody` for what a builder returns; ``docs/custom_mechanisms.md``). An MJCF
+body is a physics-layer object, so the builders live here, keyed by the type's name (the
+type's JAX closed forms are on the type itself, :class:`~mechppl.models.base.Marginal`).
 """
 
 from __future__ import annotations
@@ -180,8 +182,10 @@ class PhysicsBody:
 BUILDERS: dict[str, Callable[[Mechanism, PhysicsParams], PhysicsBody]] = {}
 
 
-def register_builder(name: str, builder=None, *, overwrite: bool = False):
-    """Register the MJCF builder of a mechanism type (usable as a decorator)."""
+def register_builder(name, builder=None, *, overwrite: bool = False):
+    """Register the MJCF builder ``(mechanism, params) -> PhysicsBody`` of a mechanism type
+    (its name or the type; usable as a decorator)."""
+    name = getattr(name, "name", name)
 
     def add(fn):
         if name in BUILDERS and not overwrite:

@@ -110,10 +110,10 @@ class PriorDraw(_Strict):
     @field_validator("types")
     @classmethod
     def _known_types(cls, v):
-        from mechppl.models.registry import type_names
+        from mechppl.models.registry import get_type, type_names
 
         for t in v:
-            if t not in type_names():
+            if t not in type_names() and (":" not in t or not get_type(t)):
                 raise ValueError(
                     f"unknown mechanism type {t!r}; allowed: {', '.join(type_names())}"
                 )
