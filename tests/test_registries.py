@@ -35,6 +35,7 @@ from mechppl.inference.grid_rules import (
 from mechppl.models import FIXED, FREE, TABLE_3_2, TABLE_3_3, Mechanism
 from mechppl.models import registry as type_registry
 from mechppl.models.custom import custom_type
+from mechppl.physics import BUILDERS
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "custom_mechanisms.md"
 BUILTIN_STRATEGIES = ("random", "entropy", "racing")
@@ -57,6 +58,7 @@ def page():
     finally:
         STRATEGIES.pop("spread", None)
         GRID_RULES.pop("slider", None)
+        BUILDERS.pop("slider", None)
         type_registry._TYPES.pop("slider", None)
 
 
@@ -68,6 +70,10 @@ def test_page_has_the_blocks_it_describes():
         "ParticleBank(",
         "register_strategy(",
         'select_action(filt, k1, state, targets, valid, "spread")',
+        "Marginal(slider_log_lik, slider_adapted)",
+        "QuadratureFilter(",
+        "sample_posterior(",
+        "register_builder(",
     ):
         assert needle in text
 
@@ -87,6 +93,29 @@ def test_user_type_through_the_particle_bank(page):
     post = page["post_bank"]
     assert page["bank"].hypothesis_names[0] == "slider"
     assert post[0] > 0.9  # the page states 0.99
+
+
+def test_user_type_with_closed_forms_through_the_adapted_bank_quadrature_nuts_physics(page):
+    # the type's Marginal alone admits it everywhere: no edit of the package
+    assert page["bank"].proposals == ("adapted", "adapted")
+    assert page["quad"].hypothesis_names == ("slider", "prismatic")
+    np.testing.assert_allclose(page["le_bank"], page["le_quad"], atol=0.3)
+    assert page["idata"].posterior.attrs["method"] == "nuts-collapsed"
+    assert abs(page["open_mean"] - 0.04) < 0.01
+    np.testing.assert_allclose(page["sim"].handles[:, 1], [0, 0.04, 0, 0.04, 0.04], atol=2e-3)
+    # the closed form is the quadrature rule's integral, at the page's noise
+    from mechppl.inference.marginal import step_log_lik
+    from mechppl.inference.quadrature import log_lik_observations
+
+    kind, th = page["SLIDER_CF"], jnp.array([np.pi / 2, 0.04])
+    obs = np.random.default_rng(0).normal(0.02, 0.03, (6, 2))
+    for target in ((0.0, 0.12), (0.0, -0.12), (0.0, 0.02), (0.1, 0.03)):
+        quad = log_lik_observations(kind, th, target, obs, page["nz"], nodes=2001)
+        closed = [step_log_lik(kind, th, jnp.asarray(target), o, 0.01, 0.02) for o in obs]
+        np.testing.assert_allclose(np.asarray(closed), np.asarray(quad), atol=1e-4)
+    # without the pieces: the bank says so (bootstrap, jitter)
+    bare = page["ParticleBank"]((page["SLIDER"],), proposal="adapted", rejuvenation="mh")
+    assert bare.proposals == ("bootstrap",) and bare.rejuvenation_moves == ("jitter",)
 
 
 def test_user_strategy_identifies_the_slider(page):

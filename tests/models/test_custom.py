@@ -204,3 +204,46 @@ def test_particle_bank_checks_a_user_prior_for_anchoring():
         ParticleBank(types=(kind,), n_particles=8, priors=(bad,))
     good = dist.Uniform(jnp.array([0.0]), jnp.array([1e-12])).to_event(1)
     ParticleBank(types=(kind,), n_particles=8, priors=(good,))
+
+
+def test_get_type_imports_a_user_type_as_module_attr(tmp_path, monkeypatch):
+    from mechppl.models import registry
+    from mechppl.studies.config import PriorDraw
+
+    (tmp_path / "user_types_mod.py").write_text(
+        "import jax.numpy as jnp\n"
+        "from mechppl.models.custom import custom_type\n"
+        "HINGE = custom_type('user-hinge', start=lambda th: jnp.zeros(2),\n"
+        "    handle=lambda th, x: x, step=lambda th, x, tg: tg)\n"
+        "OTHER_FREE = custom_type('free', start=lambda th: jnp.zeros(2),\n"
+        "    handle=lambda th, x: x, step=lambda th, x, tg: tg)\n"
+        "NOT_A_TYPE = 3\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        kind = get_type("user_types_mod:HINGE")
+        assert kind.name == "user-hinge" and get_type("user-hinge") is kind  # registered
+        assert get_type("user_types_mod:HINGE") is kind  # again: the same type, no clash
+        assert PriorDraw(types=["user_types_mod:HINGE"]).types == ["user_types_mod:HINGE"]
+        for name, match in (
+            ("no_such_module_xyz:T", "cannot import module 'no_such_module_xyz'"),
+            ("user_types_mod:MISSING", "has no attribute 'MISSING'"),
+            ("user_types_mod:NOT_A_TYPE", "is a int, not a MechanismType"),
+            ("user_types_mod:OTHER_FREE", "'free' is already registered"),
+            (":HINGE", "'module:attr'"),
+        ):
+            with pytest.raises(ValueError, match=match):
+                get_type(name)
+        with pytest.raises(ValueError, match="cannot import module"):
+            PriorDraw(types=["no_such_module_xyz:T"])
+    finally:
+        registry._TYPES.pop("user-hinge", None)
+
+
+def test_the_name_lists_are_deprecated_aliases():
+    from mechppl.inference import collapsed, marginal
+
+    with pytest.warns(DeprecationWarning, match="has_marginal"):
+        assert marginal.MARGINAL_TYPES == ("free", "fixed", "prismatic", "revolute")
+    with pytest.warns(DeprecationWarning, match="has_quadrature"):
+        assert collapsed.COLLAPSIBLE == ("free", "fixed", "revolute", "prismatic")
