@@ -34,11 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.models.noise import Noise
-
-#: the σ_obs grid of ``--noise learned`` [m]: log-spaced from 5 mm to 20 cm (9 values),
-#: covering the thesis world's 0.01 m and its filter's 0.10 m with room on both sides
-DEFAULT_SIGMA_OBS = (0.005, 0.0079, 0.0126, 0.02, 0.0317, 0.0502, 0.0796, 0.126, 0.2)
+from mechppl.models.noise import DEFAULT_SIGMA_OBS, Noise
 
 
 class NoiseMarginalState(NamedTuple):

@@ -16,7 +16,15 @@ from mechppl.models.instances import (
     instance_names,
 )
 from mechppl.models.latch import Latch1, Latch2
-from mechppl.models.noise import NOISE_PRESETS, Noise, NoiseSetting, get_noise, perturb
+from mechppl.models.noise import (
+    NOISE_PRESETS,
+    Noise,
+    NoiseSetting,
+    ResolvedNoise,
+    get_noise,
+    perturb,
+    resolve_noise,
+)
 from mechppl.models.observation import Disc, Gaussian
 from mechppl.models.program import mechanism_program, simulate_dataset
 from mechppl.models.registry import (
@@ -52,8 +60,10 @@ __all__ = [
     "NOISE_PRESETS",
     "Noise",
     "NoiseSetting",
+    "ResolvedNoise",
     "get_noise",
     "perturb",
+    "resolve_noise",
     "Disc",
     "Gaussian",
     "mechanism_program",
