@@ -67,7 +67,7 @@ from mechppl.domain import (
     WORKSPACE_HALF_WIDTH,
     in_workspace,
 )
-from mechppl.inference.base import entropy
+from mechppl.inference.base import HasPredictive, HasStateEntropy, entropy
 
 #: The strategy registry: name -> score function (module docstring); the built-ins are
 #: ``"random"``, ``"entropy"`` and ``"racing"``. Add entries with :func:`register_strategy`.
@@ -297,7 +297,7 @@ def entropy_scores(filt, key, state, targets, k: int = 10, over: str = "hypothes
     if int(k) < 1:
         raise ValueError(f"k (samples per action) must be a positive integer; got {k!r}")
     if over == "state":
-        if not hasattr(filt, "state_entropy"):
+        if not isinstance(filt, HasStateEntropy):
             raise ValueError(f"{type(filt).__name__} has no state_entropy(); use over='hypothesis'")
 
         def ent(s):
@@ -383,7 +383,7 @@ def infogain_scores(filt, key, state, targets, k: int = 10):
     """
     if int(k) < 1:
         raise ValueError(f"k (samples per action and type) must be a positive integer; got {k!r}")
-    if not hasattr(filt, "predictive"):
+    if not isinstance(filt, HasPredictive):
         raise ValueError(
             f"{type(filt).__name__} has no predictive(); the infogain strategy needs one "
             "(GridFilter and ParticleBank have it)"

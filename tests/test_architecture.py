@@ -39,9 +39,8 @@ SHIMS = {
     "mechppl.studies.host_loop",
 }
 
-#: the upward imports not yet removed (the filter registry takes the study config's filter
-#: factory off the identify app); each one listed here must still exist
-KNOWN_UP = {"mechppl.studies.config -> mechppl.app.identify"}
+#: the upward imports not yet removed; each one listed here must still exist
+KNOWN_UP: set[str] = set()
 
 
 def _module_name(path: pathlib.Path) -> str:

@@ -123,12 +123,12 @@ class Prediction(NamedTuple):
 
 
 # ------------------------------------------------------------ filter configurations
-def _observation_config(obs) -> dict:
+def _observation_config(obs, noise) -> dict:
     from mechppl.models.observation import Disc
 
     if isinstance(obs, Disc):
         return {"model": "disc", "radius": float(obs.radius)}
-    return {"model": "gaussian", "sigma": float(obs.sigma)}
+    return {"model": "gaussian", "sigma": float(noise.sigma_obs if obs is None else obs.sigma)}
 
 
 def _observation_from(cfg):
@@ -158,62 +158,66 @@ def _noise_from(v, what="noise"):
     return Noise(_float(v[0], f"{what}[0]"), _float(v[1], f"{what}[1]"))
 
 
+#: the filter kinds a saved identifier records
+SAVED_KINDS = ("particle", "grid", "quadrature")
+
+
 def filter_config(filt) -> dict:
-    """A JSON-ready description that :func:`filter_from_config` rebuilds ``filt`` from.
+    """A JSON-ready description that :func:`filter_from_config` rebuilds ``filt`` from:
+    the recordable part of its :class:`~mechppl.inference.spec.FilterSpec`.
 
     Raises:
         ValueError: the filter has options the description cannot record (a custom prior,
             controller, grid cells or θ grids, ...): rebuilding would give another filter.
     """
-    from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
+    from mechppl.inference.spec import kind_of, spec_of
 
-    if isinstance(filt, ParticleBank):
-        cfg = {
-            "kind": "particle",
-            "types": [k.name for k in filt.types],
-            "n_particles": filt.n_particles,
-            "noise": [filt.noise.sigma_trans, filt.noise.sigma_obs],
-            "resampling": filt.resampling,
-            "ess_threshold": filt.ess_threshold,
-            "type_prior": None if filt.type_prior is None else list(filt.type_prior),
-            "observation": _observation_config(filt.observation),
-            "dtype": filt.dtype,
-            "proposal": filt.proposal,
-            "rejuvenation": filt.rejuvenation,
-            "history": filt.history,
-            "reliable_ess": filt.reliable_ess,
-            "reliable_min_ess": filt.reliable_min_ess,
+    try:
+        kind = kind_of(filt)
+    except ValueError:
+        kind = None
+    if kind not in SAVED_KINDS:
+        raise ValueError(
+            f"an Identifier can save a ParticleBank, GridFilter or QuadratureFilter; got "
+            f"{type(filt).__name__}"
+        )
+    s = spec_of(filt, verify=False)  # filter_from_config(cfg) == filt is checked below
+    cfg = {"kind": kind}
+    if kind == "particle":
+        cfg |= {
+            "types": [k.name for k in s.hypotheses],
+            "n_particles": s.n_particles,
+            "noise": list(s.noise),
+            "resampling": s.resampling,
+            "ess_threshold": s.ess_threshold,
+            "type_prior": None if s.prior is None else list(s.prior),
+            "observation": _observation_config(s.observation, s.noise),
+            "dtype": s.dtype,
+            "proposal": s.proposal,
+            "rejuvenation": s.rejuvenation,
+            "history": s.history,
+            "reliable_ess": s.reliable_ess,
+            "reliable_min_ess": s.reliable_min_ess,
         }
-    elif isinstance(filt, GridFilter):
-        cfg = {
-            "kind": "grid",
+    elif kind == "grid":
+        cfg |= {
             "hypotheses": [
                 {
                     "type": m.kind.name,
                     "theta": [float(v) for v in np.asarray(m.theta)],
                     "label": m.label,
                 }
-                for m in filt.hypotheses
+                for m in s.hypotheses
             ],
-            "noise": [filt.noise.sigma_trans, filt.noise.sigma_obs],
-            "resolution": filt.resolution,
-            "margin": filt.margin,
-            "prior": [float(v) for v in np.exp(np.asarray(filt.log_prior, dtype=float))],
-            "transition": filt.transition,
-            "observation": _observation_config(filt.observation),
-        }
-    elif isinstance(filt, QuadratureFilter):
-        cfg = {
-            "kind": "quadrature",
-            "types": list(filt.hypothesis_names),
-            "noise": [filt.noise.sigma_trans, filt.noise.sigma_obs],
-            "nodes": filt.nodes,
+            "noise": list(s.noise),
+            "resolution": s.resolution,
+            "margin": s.margin,
+            "prior": list(s.prior),
+            "transition": s.transition,
+            "observation": _observation_config(s.observation, s.noise),
         }
     else:
-        raise ValueError(
-            f"an Identifier can save a ParticleBank, GridFilter or QuadratureFilter; got "
-            f"{type(filt).__name__}"
-        )
+        cfg |= {"types": [k.name for k in s.hypotheses], "noise": list(s.noise), "nodes": s.nodes}
     if filter_from_config(cfg) != filt:
         raise ValueError(
             f"this {type(filt).__name__} has options a saved identifier cannot record (a "
@@ -224,11 +228,10 @@ def filter_config(filt) -> dict:
 
 
 def filter_from_config(cfg: dict):
-    """Rebuild a filter from :func:`filter_config`'s description (ValueError if malformed)."""
-    import warnings as _w
-
-    from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
+    """Rebuild a filter from :func:`filter_config`'s description (ValueError if malformed):
+    ``build_filter`` of the :class:`~mechppl.inference.spec.FilterSpec` it records."""
     from mechppl.inference.smc import RELIABLE_MIN_ESS
+    from mechppl.inference.spec import FilterSpec, build_filter
     from mechppl.models import Mechanism, get_type
 
     if not isinstance(cfg, dict):
@@ -236,9 +239,7 @@ def filter_from_config(cfg: dict):
     kind = cfg.get("kind")
     try:
         if kind == "particle":
-            types = cfg.get("types")
-            if not isinstance(types, list) or not all(isinstance(t, str) for t in types):
-                raise ValueError(f"types must be a list of names; got {types!r}")
+            types = tuple(get_type(t) for t in _names(cfg.get("types")))
             n = cfg.get("n_particles")
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 10**7:
                 raise ValueError(f"n_particles must be an integer in 1..1e7; got {n!r}")
@@ -247,13 +248,14 @@ def filter_from_config(cfg: dict):
                 if not isinstance(tp, list):
                     raise ValueError(f"type_prior must be a list or null; got {tp!r}")
                 tp = tuple(_float(v, "type_prior") for v in tp)
-            return ParticleBank(
-                types=tuple(get_type(t) for t in types),
-                n_particles=n,
+            spec = FilterSpec(
+                "particle",
+                types,
                 noise=_noise_from(cfg.get("noise")),
+                n_particles=n,
                 resampling=_str(cfg.get("resampling"), "resampling"),
                 ess_threshold=_float(cfg.get("ess_threshold"), "ess_threshold"),
-                type_prior=tp,
+                prior=tp,
                 observation=_observation_from(cfg.get("observation")),
                 dtype=_str(cfg.get("dtype"), "dtype"),
                 # absent in files written before these options were recorded
@@ -265,7 +267,7 @@ def filter_from_config(cfg: dict):
                     cfg.get("reliable_min_ess", RELIABLE_MIN_ESS), "reliable_min_ess"
                 ),
             )
-        if kind == "grid":
+        elif kind == "grid":
             hyps = cfg.get("hypotheses")
             if not isinstance(hyps, list) or not hyps or len(hyps) > 1000:
                 raise ValueError("hypotheses must be a non-empty list (at most 1000)")
@@ -291,28 +293,36 @@ def filter_from_config(cfg: dict):
             margin = _float(cfg.get("margin"), "margin")
             if not (1e-3 <= res <= 1.0) or not (0.0 <= margin <= 1.0):
                 raise ValueError(f"resolution {res} or margin {margin} out of range")
-            with _w.catch_warnings():
-                _w.simplefilter("ignore", UserWarning)
-                return GridFilter(
-                    mechs,
-                    noise=_noise_from(cfg.get("noise")),
-                    resolution=res,
-                    margin=margin,
-                    prior=prior,
-                    transition=_str(cfg.get("transition"), "transition"),
-                    observation=_observation_from(cfg.get("observation")),
-                )
-        if kind == "quadrature":
-            types = cfg.get("types")
-            if not isinstance(types, list) or not all(isinstance(t, str) for t in types):
-                raise ValueError(f"types must be a list of names; got {types!r}")
+            spec = FilterSpec(
+                "grid",
+                tuple(mechs),
+                noise=_noise_from(cfg.get("noise")),
+                resolution=res,
+                margin=margin,
+                prior=prior,
+                transition=_str(cfg.get("transition"), "transition"),
+                observation=_observation_from(cfg.get("observation")),
+            )
+        elif kind == "quadrature":
+            types = tuple(_names(cfg.get("types")))
             nodes = cfg.get("nodes")
             if isinstance(nodes, bool) or not isinstance(nodes, int) or not 1 <= nodes <= 4096:
                 raise ValueError(f"nodes must be an integer in 1..4096; got {nodes!r}")
-            return QuadratureFilter(tuple(types), _noise_from(cfg.get("noise")), nodes=nodes)
+            spec = FilterSpec("quadrature", types, noise=_noise_from(cfg.get("noise")), nodes=nodes)
+        else:
+            raise ValueError(f"unknown filter kind {kind!r}; choose particle, grid or quadrature")
+        with warnings.catch_warnings():  # the grid's resolution warning: given when first made
+            if kind == "grid":
+                warnings.simplefilter("ignore", UserWarning)
+            return build_filter(spec)
     except (TypeError, KeyError, AttributeError) as err:
         raise ValueError(f"bad filter configuration: {err}") from None
-    raise ValueError(f"unknown filter kind {kind!r}; choose particle, grid or quadrature")
+
+
+def _names(types) -> list:
+    if not isinstance(types, list) or not all(isinstance(t, str) for t in types):
+        raise ValueError(f"types must be a list of names; got {types!r}")
+    return types
 
 
 def _rejuvenation_from(v):
@@ -399,8 +409,10 @@ class Identifier:
         filter: ``"particle"`` (default: the particle bank over the six types),
             ``"grid"``, ``"quadrature"`` — built by :func:`mechppl.app.identify.make_filter`
             with ``filter_options`` (``types``, ``n_particles``, ``noise``,
-            ``hypotheses``) — or a filter object (``ParticleBank``, ``GridFilter``,
-            ``QuadratureFilter``; any ``BeliefFilter`` works online, but only these save).
+            ``hypotheses``; a kind added with ``register_filter`` works too) — a
+            :class:`~mechppl.inference.spec.FilterSpec` (built), or a filter object
+            (``ParticleBank``, ``GridFilter``, ``QuadratureFilter``; any ``BeliefFilter``
+            works online, but only these save).
         strategy: a registered action-selection strategy (:data:`mechppl.actions.STRATEGIES`:
             ``"random"``, ``"entropy"``, ``"racing"``, or one added with
             ``register_strategy``).
@@ -431,6 +443,7 @@ class Identifier:
 
         from mechppl.actions import check_strategy, get_action_set
         from mechppl.app.identify import make_filter
+        from mechppl.inference.spec import FilterSpec, build_filter
 
         if isinstance(filter, str):
             filt = make_filter(filter, **filter_options)
@@ -439,7 +452,7 @@ class Identifier:
                 raise ValueError(
                     f"options {', '.join(filter_options)} go with a filter name, not an object"
                 )
-            filt = filter
+            filt = build_filter(filter) if isinstance(filter, FilterSpec) else filter
         self.filter = filt
         self.strategy = check_strategy(strategy)
         self.action_set = get_action_set(action_set)
@@ -569,13 +582,17 @@ class Identifier:
     def explains_data(self) -> bool:
         """Whether every observation so far is explained by some hypothesis (True for a
         filter that does not count; see ``diagnosis``)."""
-        f = getattr(self.filter, "explains_data", None)
-        return True if f is None else bool(f(self._state))
+        from mechppl.inference.base import CountsUnexplained
+
+        counts = isinstance(self.filter, CountsUnexplained)
+        return bool(self.filter.explains_data(self._state)) if counts else True
 
     def diagnosis(self) -> str:
         """The filter's one-line reading of the unexplained-data count ("" if none)."""
-        f = getattr(self.filter, "diagnosis", None)
-        return "" if f is None else f(self._state)
+        from mechppl.inference.base import CountsUnexplained
+
+        counts = isinstance(self.filter, CountsUnexplained)
+        return self.filter.diagnosis(self._state) if counts else ""
 
     def estimate(self) -> Estimate:
         """The most probable type and its most probable hypothesis (see :class:`Estimate`)."""

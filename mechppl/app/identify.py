@@ -51,9 +51,8 @@ import numpy as np
 
 from mechppl.logs import RobotLog
 
+#: the filters of ``mechppl identify --filter`` (any registered kind works in Python)
 FILTERS = ("particle", "grid", "quadrature")
-#: The types the quadrature filter covers (closed-form transitions).
-QUADRATURE_TYPES = ("free", "fixed", "revolute", "prismatic")
 #: Steps per jitted chunk of the run; the progress bar shows on logs longer than this.
 CHUNK = 128
 #: Predictive draws per step of the sampled model-quality check.
@@ -86,12 +85,15 @@ def make_filter(
     history: int = 16,
     reliable_min_ess: float | None = None,
 ):
-    """The filter ``identify`` runs, from plain options.
+    """The filter ``identify`` runs, from plain options: the
+    :class:`~mechppl.inference.spec.FilterSpec` they describe, built.
 
     Args:
-        filter: ``"particle"``, ``"grid"`` or ``"quadrature"``.
+        filter: ``"particle"``, ``"grid"``, ``"quadrature"`` or a kind added with
+            :func:`~mechppl.inference.spec.register_filter` (which gets ``types`` and
+            ``noise``).
         types: type names (default: particle all six; grid every type of the hypothesis
-            set; quadrature the four simple types).
+            set; quadrature the types with a closed form, ``MechanismType.closed_form``).
         n_particles: particles per type (particle only).
         noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m] (default: the thesis's
             ch. 5 filter noise for the bank and the quadrature filter, ch. 3 for the grid).
@@ -110,30 +112,29 @@ def make_filter(
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
         represent.
     """
-    from mechppl.models import TABLE_3_2, TABLE_3_3, Noise, get_noise, get_type
+    # lazy: importing this module needs no JAX (the CLI's parsers import it)
+    from mechppl.inference.spec import FilterSpec, build_filter
+    from mechppl.models import TABLE_3_2, TABLE_3_3, Noise, get_type, resolve_noise
     from mechppl.models.registry import THESIS_TYPES
 
-    if filter not in FILTERS:
-        raise ValueError(f"unknown filter {filter!r}; choose one of {', '.join(FILTERS)}")
     kinds = None if types is None else tuple(get_type(t) for t in types)
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
+    nz = None if noise is None else Noise(*noise)
+    if nz is None and filter in FILTERS:  # the thesis's: ch. 3 for the grid, else ch. 5
+        nz = resolve_noise("thesis-ch3" if filter == "grid" else "thesis-ch5").filter
     if filter == "particle":
-        from mechppl.inference import ParticleBank
-
-        nz = Noise(*noise) if noise is not None else get_noise("thesis-ch5").filter
-        return ParticleBank(
-            types=kinds or THESIS_TYPES,
-            n_particles=n_particles,
+        spec = FilterSpec(
+            "particle",
+            kinds or THESIS_TYPES,
             noise=nz,
+            n_particles=n_particles,
             proposal=proposal,
             rejuvenation=rejuvenation,
             history=int(history),
-            **({} if reliable_min_ess is None else {"reliable_min_ess": reliable_min_ess}),
+            reliable_min_ess=reliable_min_ess,
         )
-    if filter == "grid":
-        from mechppl.inference import GridFilter
-
+    elif filter == "grid":
         if hypotheses not in HYPOTHESIS_SETS:
             raise ValueError(
                 f"unknown hypothesis set {hypotheses!r}; choose {', '.join(HYPOTHESIS_SETS)}"
@@ -145,33 +146,50 @@ def make_filter(
             if missing:
                 raise ValueError(f"{hypotheses} has no pair of type {', '.join(sorted(missing))}")
             pairs = tuple(m for m in pairs if m.kind.name in names)
-        nz = Noise(*noise) if noise is not None else get_noise("thesis-ch3").filter
-        return GridFilter(pairs, noise=nz)
-    from mechppl.inference import QuadratureFilter
+        spec = FilterSpec("grid", pairs, noise=nz)
+    elif filter == "quadrature":
+        closed = closed_form_types()
+        kinds = kinds or tuple(get_type(t) for t in closed)
+        bad = [k.name for k in kinds if not k.closed_form]
+        if bad:
+            raise ValueError(
+                f"the quadrature filter covers {', '.join(closed)} only; got "
+                f"{', '.join(bad)} (use --filter particle for latches)"
+            )
+        spec = FilterSpec("quadrature", kinds, noise=nz)
+    else:  # a registered kind (or an unknown one: build_filter names the known)
+        spec = FilterSpec(str(filter), kinds, noise=nz)
+    return build_filter(spec)
 
-    kinds = kinds or tuple(get_type(t) for t in QUADRATURE_TYPES)
-    bad = [k.name for k in kinds if k.name not in QUADRATURE_TYPES]
-    if bad:
-        raise ValueError(
-            f"the quadrature filter covers {', '.join(QUADRATURE_TYPES)} only; got "
-            f"{', '.join(bad)} (use --filter particle for latches)"
-        )
-    nz = Noise(*noise) if noise is not None else get_noise("thesis-ch5").filter
-    return QuadratureFilter(tuple(k.name for k in kinds), nz)
+
+def closed_form_types() -> tuple[str, ...]:
+    """The registered types with a closed-form transition (``MechanismType.closed_form``):
+    what the quadrature filter covers, in registration order."""
+    from mechppl.models import get_type, type_names
+
+    return tuple(t for t in type_names() if get_type(t).closed_form)
 
 
 def filter_kind(filt) -> str:
-    """``"particle"``, ``"grid"`` or ``"quadrature"`` for a filter object."""
-    from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
+    """The registered kind of a filter object (``"particle"``, ``"grid"``,
+    ``"quadrature"``, ...; :func:`mechppl.inference.spec.kind_of`)."""
+    from mechppl.inference.spec import kind_of
 
-    for cls, name in (
-        (ParticleBank, "particle"),
-        (GridFilter, "grid"),
-        (QuadratureFilter, "quadrature"),
-    ):
-        if isinstance(filt, cls):
-            return name
-    raise ValueError(f"identify runs a ParticleBank, GridFilter or QuadratureFilter; got {filt!r}")
+    return kind_of(filt)
+
+
+def __getattr__(name: str):
+    if name == "QUADRATURE_TYPES":  # kept one release: the closed-form types
+        import warnings
+
+        warnings.warn(
+            "mechppl.app.identify.QUADRATURE_TYPES is deprecated; use closed_form_types() "
+            "(MechanismType.closed_form)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return closed_form_types()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def type_names(filt) -> tuple[str, ...]:
@@ -268,10 +286,12 @@ def _log_marginal(filt, state):
     import jax.numpy as jnp
     from jax.scipy.special import logsumexp
 
-    if hasattr(filt, "log_marginal_likelihood"):
+    from mechppl.inference.base import HasLogMarginal, HasTypePrior
+
+    if isinstance(filt, HasLogMarginal):
         return filt.log_marginal_likelihood(state)
     le = filt.log_evidence(state)
-    lp = filt.log_type_prior() if hasattr(filt, "log_type_prior") else -jnp.log(le.shape[0])
+    lp = filt.log_type_prior() if isinstance(filt, HasTypePrior) else -jnp.log(le.shape[0])
     return logsumexp(lp + le)
 
 
@@ -1081,7 +1101,7 @@ def describe_filter(filt) -> str:
         )
     if kind == "grid":
         return f"grid filter over {len(filt.hypothesis_names)} pairs; {noise}"
-    return f"quadrature filter over {', '.join(filt.hypothesis_names)}; {noise}"
+    return f"{kind} filter over {', '.join(filt.hypothesis_names)}; {noise}"
 
 
 def _finite(v):

@@ -151,7 +151,7 @@ def add_identify_parser(sub) -> None:
 
 def prepare_identify(args):
     """The prepare phase of ``mechppl identify``: check everything, then return ``work``."""
-    from mechppl.models import Noise, get_noise, get_type
+    from mechppl.models import get_type, resolve_noise
 
     if args.filter != "particle":
         for flag, v in (
@@ -177,11 +177,9 @@ def prepare_identify(args):
         if len(set(types)) != len(types):
             raise ValueError(f"argument --types: a type is named twice in {args.types!r}")
     default_noise = "thesis-ch3" if args.filter == "grid" else "thesis-ch5"
-    nz = get_noise(args.noise or default_noise).filter
-    nz = Noise(
-        args.sigma_trans if args.sigma_trans is not None else nz.sigma_trans,
-        args.sigma_obs if args.sigma_obs is not None else nz.sigma_obs,
-    )
+    nz = resolve_noise(
+        args.noise or default_noise, sigma_obs=args.sigma_obs, sigma_trans=args.sigma_trans
+    ).filter
     outs = {}
     to_stdout = args.json == "-"
     if args.json is not None and not to_stdout:

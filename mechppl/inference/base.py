@@ -72,6 +72,62 @@ class BeliefFilter(Protocol):
         ...
 
 
+# ------------------------------------------------------------- optional capabilities
+# Typed sub-protocols of BeliefFilter: a caller that needs one checks it once with
+# ``isinstance`` (runtime_checkable: the members are present), not by probing names.
+
+
+@runtime_checkable
+class HasPredictive(BeliefFilter, Protocol):
+    """A filter with a one-step :class:`Predictive` (the infogain strategy; the entropy
+    strategy's predictive route) and the observation model its points are read with."""
+
+    observation: Gaussian | Disc
+
+    def predictive(self, key: jax.Array, state: State, targets: jax.Array) -> Predictive:
+        """The predictive of the next observation for each of ``targets`` (A, 2) [m]."""
+        ...
+
+
+@runtime_checkable
+class HasStateEntropy(BeliefFilter, Protocol):
+    def state_entropy(self, state: State) -> jax.Array:
+        """Entropy [nats] of the joint belief over (hypothesis, state), ()."""
+        ...
+
+
+@runtime_checkable
+class HasLogMarginal(BeliefFilter, Protocol):
+    def log_marginal_likelihood(self, state: State) -> jax.Array:
+        """log p(o_1:t) of the whole hypothesis space under the filter's own prior, ()."""
+        ...
+
+
+@runtime_checkable
+class HasTypePrior(BeliefFilter, Protocol):
+    def log_type_prior(self) -> jax.Array:
+        """log p(hypothesis), (H,)."""
+        ...
+
+
+@runtime_checkable
+class CountsUnexplained(BeliefFilter, Protocol):
+    """A filter whose state counts ``n_unexplained``, the observations no hypothesis
+    explains (:func:`diagnose_unexplained`)."""
+
+    def explains_data(self, state: State) -> bool:
+        """Whether every observation so far is explained (concrete state)."""
+        ...
+
+    def diagnosis(self, state: State) -> str:
+        """The one-line reading of the count (:func:`diagnose_unexplained`)."""
+        ...
+
+    def warn_if_unexplained(self, state: State, *, stacklevel: int = 2) -> bool:
+        """Warn :class:`NoHypothesisExplainsData` when the count is positive."""
+        ...
+
+
 def entropy(p, axis=-1):
     """Shannon entropy in nats of probabilities ``p`` along ``axis`` (0 log 0 = 0)."""
     p = jnp.asarray(p)

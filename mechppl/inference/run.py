@@ -37,6 +37,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mechppl.inference.base import CountsUnexplained
+
 State = object
 
 
@@ -125,9 +127,8 @@ def run_filter(filt, key, targets, observations) -> tuple[State, FilterTrace]:
     """
     targets, observations = _check(targets, observations, _dtype(filt))
     out = _run(filt, key, targets, observations)
-    warn = getattr(filt, "warn_if_unexplained", None)
-    if warn is not None and getattr(out[0], "n_unexplained", None) is not None:
-        warn(out[0], stacklevel=2)
+    if isinstance(filt, CountsUnexplained) and getattr(out[0], "n_unexplained", None) is not None:
+        filt.warn_if_unexplained(out[0], stacklevel=2)
     return out
 
 

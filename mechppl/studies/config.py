@@ -13,7 +13,6 @@ thesis studies live in ``mechppl/studies/configs/`` (:func:`bundled_configs`).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
@@ -26,7 +25,9 @@ from typing import Annotated, Any, Literal
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
+    Tag,
     ValidationError,
     field_validator,
     model_validator,
@@ -48,6 +49,9 @@ WORLD_KINDS = ("kinematic", "physics")
 GRID_MEMORY_BUDGET = 4 * 2**30
 #: The filters whose hypotheses are types, and what a type needs for each.
 TYPE_FILTERS = ("particle", "quadrature")
+#: the built-in filter kinds, each its own table of keys; another registered kind
+#: (mechppl.inference.spec.register_filter) takes the keys of :class:`RegisteredFilter`
+BUILTIN_FILTERS = ("grid", "particle", "quadrature")
 
 #: where the bundled configs live (package data)
 CONFIG_PACKAGE = "mechppl.studies"
@@ -207,8 +211,8 @@ class GridSpec(_FilterBase):
 
 
 class ParticleSpec(_FilterBase):
-    """The particle bank (thesis ch. 5): hypotheses are types. ``proposal`` and
-    ``rejuvenation`` reach the bank where its version has them."""
+    """The particle bank (thesis ch. 5): hypotheses are types; ``None`` is the bank's own
+    ``proposal``/``rejuvenation``."""
 
     kind: Literal["particle"] = "particle"
     noise: str = "thesis-ch5"
@@ -227,7 +231,37 @@ class QuadratureSpec(_FilterBase):
     nodes: int = Field(128, ge=8, le=4096)
 
 
-FilterSpec = Annotated[GridSpec | ParticleSpec | QuadratureSpec, Field(discriminator="kind")]
+class RegisteredFilter(_FilterBase):
+    """A filter kind added with :func:`mechppl.inference.spec.register_filter`: its
+    hypotheses are ``hypotheses.types``, its noise the preset and overrides."""
+
+    kind: str
+
+
+def registered_filters() -> tuple[str, ...]:
+    """Every filter kind a config may name: the built-in ones, then those registered."""
+    # lazy: the CLI's help lists the bundled configs without importing JAX
+    from mechppl.inference.spec import filter_names
+
+    return (*BUILTIN_FILTERS, *(n for n in filter_names() if n not in BUILTIN_FILTERS))
+
+
+def _filter_tag(v):
+    """The union's tag: a built-in kind, ``"registered"`` for another registered kind; an
+    unknown kind is returned as is (no tag: pydantic's ``union_tag_invalid``)."""
+    kind = v.get("kind") if isinstance(v, dict) else getattr(v, "kind", None)
+    if kind in BUILTIN_FILTERS or not isinstance(kind, str):
+        return kind
+    return "registered" if kind in registered_filters() else kind
+
+
+FilterConfig = Annotated[
+    Annotated[GridSpec, Tag("grid")]
+    | Annotated[ParticleSpec, Tag("particle")]
+    | Annotated[QuadratureSpec, Tag("quadrature")]
+    | Annotated[RegisteredFilter, Tag("registered")],
+    Discriminator(_filter_tag),
+]
 
 
 # --- the rest -----------------------------------------------------------------------------
@@ -301,7 +335,7 @@ class StudyConfig(_Strict):
     strategies: list[str] = Field(min_length=1)
     study: StudyInfo = StudyInfo()
     hypotheses: Hypotheses
-    filter: FilterSpec = GridSpec()
+    filter: FilterConfig = GridSpec()
     actions: Actions = Actions()
     truth: MechanismSet
     world: WorldSpec = WorldSpec()
@@ -344,7 +378,12 @@ class StudyConfig(_Strict):
 # --- errors -------------------------------------------------------------------------------
 
 
-_TAGS = {"grid": GridSpec, "particle": ParticleSpec, "quadrature": QuadratureSpec}
+_TAGS = {
+    "grid": GridSpec,
+    "particle": ParticleSpec,
+    "quadrature": QuadratureSpec,
+    "registered": RegisteredFilter,
+}
 
 
 def _model_at(loc: tuple) -> type[BaseModel] | None:
@@ -387,7 +426,7 @@ def _where(loc: tuple) -> str:
     for p in loc:
         if isinstance(p, int):
             parts.append(f"[{p}]")
-        elif p in ("grid", "particle", "quadrature") and parts and parts[-1] == "filter":
+        elif p in _TAGS and parts and parts[-1] == "filter":
             continue  # the discriminator's tag
         else:
             parts.append(("." if parts else "") + str(p))
@@ -403,14 +442,17 @@ def format_validation_error(err: ValidationError, source: str = "config") -> str
         model = _model_at(loc)
         allowed = f"; allowed keys here: {', '.join(model.model_fields)}" if model else ""
         tag = loc[1] if len(loc) > 2 and loc[0] == "filter" and loc[1] in _TAGS else None
-        kind_note = f" for filter kind {tag!r}" if tag else ""
+        kind_note = f" for filter kind {tag!r}" if tag in BUILTIN_FILTERS else ""
         text = f"unknown key {where!r}{kind_note}{allowed}"
     elif kind == "missing":
         text = f"missing key {where!r}"
-    elif kind == "union_tag_invalid":
-        text = f"{where}.kind: must be one of 'grid', 'particle', 'quadrature'"
-    elif kind == "union_tag_not_found":
-        text = f"{where}: needs kind = 'grid', 'particle' or 'quadrature'"
+    elif kind in ("union_tag_invalid", "union_tag_not_found"):
+        names = [repr(n) for n in registered_filters()]
+        text = (
+            f"{where}.kind: must be one of {', '.join(names)}"
+            if kind == "union_tag_invalid"
+            else f"{where}: needs kind = {', '.join(names[:-1])} or {names[-1]}"
+        )
     else:
         msg = msg.removeprefix("Value error, ")
         got = e.get("input")
@@ -591,15 +633,14 @@ def _unique(names) -> tuple[str, ...]:
 
 
 def _filter_noise(spec, where: str = "filter"):
-    from mechppl.models.noise import Noise, get_noise
+    """The filter's ``Noise`` of a filter table (``None`` for learned noise)."""
+    return _resolved(spec).filter
 
-    if spec.noise == "learned":
-        return None
-    base = get_noise(spec.noise).filter
-    return Noise(
-        base.sigma_trans if spec.sigma_trans is None else spec.sigma_trans,
-        base.sigma_obs if spec.sigma_obs is None else spec.sigma_obs,
-    )
+
+def _resolved(spec):
+    from mechppl.models.noise import resolve_noise
+
+    return resolve_noise(spec.noise, sigma_obs=spec.sigma_obs, sigma_trans=spec.sigma_trans)
 
 
 def _duplicate_pairs(pairs: list) -> None:
@@ -623,16 +664,15 @@ def _duplicate_pairs(pairs: list) -> None:
 
 def _check_types_for(kind: str, types: list) -> None:
     """Refuse a type the filter cannot run (the schema refuses a type given twice)."""
-    from mechppl.models import get_type
+    from mechppl.models import get_type, type_names
 
     if kind == "quadrature":
-        from mechppl.app.identify import QUADRATURE_TYPES
-
-        bad = [t for t in types if not get_type(t).closed_form or t not in QUADRATURE_TYPES]
+        closed = [t for t in type_names() if get_type(t).closed_form]
+        bad = [t for t in types if not get_type(t).closed_form]
         if bad:
             raise ConfigError(
                 f"hypotheses.types: the quadrature filter integrates closed-form transitions "
-                f"only ({', '.join(QUADRATURE_TYPES)}); {', '.join(map(repr, bad))} "
+                f"only ({', '.join(closed)}); {', '.join(map(repr, bad))} "
                 f"{'is' if len(bad) == 1 else 'are'} not: use filter kind 'particle' (every "
                 "type) or 'grid'"
             )
@@ -677,13 +717,19 @@ def _grid_shapes(pairs: list, res: float, margin: float) -> list:
 
 def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
     """The config's filter (``pairs``: the grid's hypotheses as ``Mechanism`` objects;
-    ``runs``: how many runs a batch vmaps, for the grid's memory check)."""
+    ``runs``: how many runs a batch vmaps, for the grid's memory check): the keys checked
+    here, the filter made by :func:`mechppl.inference.spec.build_filter`."""
+    # lazy, as this module's other JAX imports: the CLI's help reads the bundled configs
+    from mechppl.inference.spec import FilterSpec, noise_fields
+    from mechppl.inference.spec import build_filter as build
+
     f, h = cfg.filter, cfg.hypotheses
+    prior = None if h.prior is None else tuple(h.prior)
     if f.kind in TYPE_FILTERS:
         _check_types_for(f.kind, h.types)
     if f.kind == "grid":
         _duplicate_pairs(pairs)
-        from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION, GridFilter
+        from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION
 
         if h.types:
             raise ConfigError(
@@ -700,33 +746,22 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
                 f"hypotheses.prior: needs one probability per hypothesis ({len(pairs)}); "
                 f"got {len(h.prior)}"
             )
-        kw = dict(
-            resolution=DEFAULT_RESOLUTION if f.resolution is None else f.resolution,
-            margin=DEFAULT_MARGIN if f.margin is None else f.margin,
-            transition=f.transition,
-            prior=h.prior,
-        )
-        from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
-
-        n_noise = len(DEFAULT_SIGMA_OBS) if f.noise == "learned" else 1
-        res, margin = kw["resolution"], kw["margin"]
+        res = DEFAULT_RESOLUTION if f.resolution is None else f.resolution
+        margin = DEFAULT_MARGIN if f.margin is None else f.margin
+        learned = f.noise == "learned"
+        if learned and f.sigma_obs is not None:
+            raise ConfigError(
+                "filter.sigma_obs: noise 'learned' learns sigma_obs; do not also fix it"
+            )
+        noise = _resolved(f)
+        n_noise = len(noise.learned_sigma_obs) if learned else 1
         # before building the cells (at 1e-6 m a free pair alone has 1e11 candidates) ...
         _check_grid_memory(_grid_shapes(pairs, res, margin), runs, n_noise, res, exact=False)
-        if f.noise == "learned":
-            if f.sigma_obs is not None:
-                raise ConfigError(
-                    "filter.sigma_obs: noise 'learned' learns sigma_obs; do not also fix it"
-                )
-            from mechppl.inference.noise_marginal import learned_noise
-
-            st = 0.01 if f.sigma_trans is None else f.sigma_trans
-            filt = learned_noise(lambda n: GridFilter(pairs, noise=n, **kw), sigma_trans=st)
-            grid = filt.components[0]
-        else:
-            filt = grid = GridFilter(pairs, noise=_filter_noise(f), **kw)
-        if isinstance(grid, GridFilter):  # ... and the cells built, exactly
-            shapes = [(g.configs.shape[0], g.configs.shape[1]) for g in grid.groups]
-            _check_grid_memory(shapes, runs, n_noise, res, exact=True)
+        kw = dict(prior=prior, resolution=res, margin=margin, transition=f.transition)
+        filt = build(FilterSpec("grid", tuple(pairs), **noise_fields(noise), **kw))
+        grid = filt.components[0] if learned else filt  # ... and the cells built, exactly
+        shapes = [(g.configs.shape[0], g.configs.shape[1]) for g in grid.groups]
+        _check_grid_memory(shapes, runs, n_noise, res, exact=True)
         return filt
     if pairs:
         raise ConfigError(
@@ -739,33 +774,20 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
         raise ConfigError(
             f"hypotheses.prior: needs one probability per type ({len(h.types)}); got {len(h.prior)}"
         )
+    if f.kind == "quadrature" and h.prior is not None:
+        raise ConfigError("hypotheses.prior: the quadrature filter takes a uniform type prior")
+    opts = {}
     if f.kind == "particle":
-        from mechppl.inference.smc import ParticleBank
-
-        fields = {x.name for x in dataclasses.fields(ParticleBank)}
-        kw = dict(
-            types=tuple(h.types),
+        opts = dict(
             n_particles=f.n_particles,
-            noise=_filter_noise(f),
             resampling=f.resampling,
             ess_threshold=f.ess_threshold,
-            type_prior=None if h.prior is None else tuple(h.prior),
+            proposal=f.proposal,
+            rejuvenation=None if f.rejuvenation == "none" else f.rejuvenation,
         )
-        for key, value in (
-            ("proposal", f.proposal),
-            ("rejuvenation", None if f.rejuvenation == "none" else f.rejuvenation),
-        ):
-            given = getattr(f, key) is not None
-            if given and key not in fields:
-                raise ConfigError(f"filter.{key}: this mechppl's particle bank has no {key} option")
-            if given:
-                kw[key] = value
-        return ParticleBank(**kw)
-    from mechppl.inference.quadrature import QuadratureFilter
-
-    if h.prior is not None:
-        raise ConfigError("hypotheses.prior: the quadrature filter takes a uniform type prior")
-    return QuadratureFilter(types=tuple(h.types), noise=_filter_noise(f), nodes=f.nodes)
+    elif f.kind == "quadrature":
+        opts = dict(nodes=f.nodes)
+    return build(FilterSpec(f.kind, tuple(h.types), noise=_filter_noise(f), prior=prior, **opts))
 
 
 def _same(a, b) -> bool:
@@ -776,7 +798,7 @@ def _same(a, b) -> bool:
 
 def build_study(cfg: StudyConfig) -> BuiltStudy:
     """Make a validated config concrete; :class:`ConfigError` naming the key on failure."""
-    from mechppl.models.noise import Noise, get_noise
+    from mechppl.models.noise import resolve_noise
     from mechppl.models.world import World
 
     pairs = _mechanisms(cfg.hypotheses, "hypotheses")
@@ -790,11 +812,9 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
     except (TypeError, ValueError) as err:
         raise ConfigError(f"filter: {' '.join(str(err).split())}") from None
     w = cfg.world
-    base = get_noise(w.noise).world
-    world_noise = Noise(
-        base.sigma_trans if w.sigma_trans is None else w.sigma_trans,
-        base.sigma_obs if w.sigma_obs is None else w.sigma_obs,
-    )
+    world_noise = resolve_noise(
+        w.noise, world_sigma_obs=w.sigma_obs, world_sigma_trans=w.sigma_trans
+    ).world
     try:
         if w.kind == "physics":
             from mechppl.physics import PhysicsWorld
