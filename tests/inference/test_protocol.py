@@ -2,8 +2,9 @@
 lessons 11, 13; issue #9 items 1-2).
 
 Each filter — the grid filter (Table 3.2's free/fixed/prismatic/revolute instances), the
-particle bank and the quadrature filter (types free/fixed/prismatic/revolute) — is one
-entry of ``FILTERS``; a new filter is one more entry. Checked: shapes and dtypes of the
+particle bank, the quadrature filter (types free/fixed/prismatic/revolute) and the
+test-only toy filter (``tests/toy_filter.py``: fixed/free) — is one entry of ``FILTERS``;
+a new filter is one more entry. Checked: shapes and dtypes of the
 interface, ``run_filter`` = step-by-step ``update`` with the same keys, ``jax.vmap`` over
 runs, and agreement of the three on the same data:
 
@@ -20,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from toy_filter import ToyFilter
 
 from mechppl.inference import (
     BeliefFilter,
@@ -58,7 +60,7 @@ def _quadrature():
     return QuadratureFilter(TYPES, NOISE, grids=GRIDS, nodes=64)
 
 
-FILTERS = {"grid": _grid, "bank": _bank, "quadrature": _quadrature}
+FILTERS = {"grid": _grid, "bank": _bank, "quadrature": _quadrature, "toy": ToyFilter}
 R = 16  # runs per vmap: the vmap test and the bank/quadrature comparison share one compile
 _runs = jax.jit(jax.vmap(run_filter, in_axes=(None, 0, 0, 0)), static_argnums=0)
 
@@ -89,7 +91,7 @@ def test_interface_shapes_and_dtypes(filters, name):
     assert isinstance(f, BeliefFilter)
     assert hash(f) == hash(FILTERS[name]()) and f == FILTERS[name]()  # static-jit ready
     H = len(f.hypothesis_names)
-    assert len(f.hypothesis_types) == H and set(f.hypothesis_types) == set(TYPES)
+    assert len(f.hypothesis_types) == H and set(f.hypothesis_types) <= set(TYPES)
     s0 = f.init(jax.random.key(0))
     tg, ob = jnp.array([0.12, 0.0]), jnp.array([0.1, 0.01])
     s1 = f.update(jax.random.key(1), s0, tg, ob)
@@ -196,8 +198,8 @@ def test_bank_and_quadrature_agree_on_type_posterior(filters, traces, observatio
 
 
 @pytest.mark.parametrize(
-    "name",  # the grid by default; the bank and the quadrature filter in the slow set
-    [n if n == "grid" else pytest.param(n, marks=pytest.mark.slow) for n in FILTERS],
+    "name",  # the grid and the toy by default; the bank and the quadrature filter: slow
+    [n if n in ("grid", "toy") else pytest.param(n, marks=pytest.mark.slow) for n in FILTERS],
 )
 def test_every_strategy_inside_the_closed_loop(filters, name):
     """Each registered built-in strategy drives each filter through the one closed loop
