@@ -27,6 +27,7 @@ from jax.scipy.special import logsumexp as jax_logsumexp
 from scipy import stats
 from scipy.special import logsumexp
 
+from mechppl.inference.base import HasLogMarginal, HasTypePrior
 from mechppl.inference.grid import GridFilter
 from mechppl.inference.quadrature import (
     QuadratureFilter,
@@ -282,10 +283,10 @@ def predictive_check(
 
 def _log_marginal(filt, state):
     """log p(o_1:t) of the filter's whole hypothesis space (its prior over hypotheses)."""
-    if hasattr(filt, "log_marginal_likelihood"):
+    if isinstance(filt, HasLogMarginal):
         return filt.log_marginal_likelihood(state)
     le = filt.log_evidence(state)
-    lp = filt.log_type_prior() if hasattr(filt, "log_type_prior") else -jnp.log(le.shape[0])
+    lp = filt.log_type_prior() if isinstance(filt, HasTypePrior) else -jnp.log(le.shape[0])
     return jax_logsumexp(lp + le)
 
 

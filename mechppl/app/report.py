@@ -71,27 +71,21 @@ def check_lines(ident: Identification) -> list[str]:
 
 
 def describe_filter(filt) -> str:
-    """The filter in one line: its kind, hypotheses, sizes and noise.
+    """The filter in one line: its registered kind, hypotheses, sizes and noise."""
+    from mechppl.inference.spec import kind_of
 
-    Raises:
-        ValueError: not a ``ParticleBank``, ``GridFilter`` or ``QuadratureFilter``.
-    """
-    # lazy: the CLI's parsers import this module, and they import no JAX
-    from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter
-
+    kind = kind_of(filt)
     nz = filt.noise
     noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
-    if isinstance(filt, ParticleBank):
+    if kind == "particle":
         return (
             f"particle bank over {', '.join(filt.hypothesis_names)}, "
             f"{filt.n_particles} particles per type, proposal {filt.proposal}, rejuvenation "
             f"{filt.rejuvenation or 'none'}; {noise}"
         )
-    if isinstance(filt, GridFilter):
+    if kind == "grid":
         return f"grid filter over {len(filt.hypothesis_names)} pairs; {noise}"
-    if isinstance(filt, QuadratureFilter):
-        return f"quadrature filter over {', '.join(filt.hypothesis_names)}; {noise}"
-    raise ValueError(f"identify runs a ParticleBank, GridFilter or QuadratureFilter; got {filt!r}")
+    return f"{kind} filter over {', '.join(filt.hypothesis_names)}; {noise}"
 
 
 def _finite(v):

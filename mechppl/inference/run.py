@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mechppl.inference.base import CountsUnexplained
 from mechppl.inference.smc import ParticleBank
 
 State = object
@@ -136,9 +137,8 @@ def run_filter(filt, key, targets, observations) -> tuple[State, FilterTrace]:
     """
     targets, observations = _check(targets, observations, _dtype(filt))
     out = _run(filt, key, targets, observations)
-    warn = getattr(filt, "warn_if_unexplained", None)
-    if warn is not None and getattr(out[0], "n_unexplained", None) is not None:
-        warn(out[0], stacklevel=2)
+    if isinstance(filt, CountsUnexplained) and getattr(out[0], "n_unexplained", None) is not None:
+        filt.warn_if_unexplained(out[0], stacklevel=2)
     return out
 
 
