@@ -5,10 +5,9 @@ The toy model has two hypotheses, ``fixed`` (the handle never moves: o ~ N(0, σ
 filter's ``noise.sigma_obs``. Its filter is exact: the log evidence of each hypothesis is
 the sum of its Gaussian log densities, the posterior their softmax under a uniform prior.
 
-Besides :class:`~mechppl.inference.base.BeliefFilter`, it keeps the read-out layout that
-``mechppl.app.identify`` uses for an exact filter over types (``kinds``, one θ cell per
-type in ``grids``, the state's per-type ``log_w``, ``controller``), so ``identify``
-reports its estimates.
+Besides :class:`~mechppl.inference.base.BeliefFilter`, it names its MAP hypothesis of a
+type (:class:`~mechppl.inference.base.HasMapHypothesis`) and has a ``controller``, so
+``identify`` reports its estimates.
 """
 
 from __future__ import annotations
@@ -18,10 +17,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mechppl.inference.spec import FilterSpec, register_filter
-from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type
+from mechppl.models import DEFAULT_CONTROLLER, Mechanism, Noise, get_type
 from mechppl.models.observation import Gaussian
 
 
@@ -29,17 +27,11 @@ class ToyState(NamedTuple):
     log_w: tuple  # per hypothesis, (1,): the log evidence of its one cell
 
 
-class _Cell(NamedTuple):
-    theta: np.ndarray  # (1, 0): the types have no parameters
-
-
 @dataclass(frozen=True)
 class ToyFilter:
     noise: Noise = Noise(0.01, 0.02)
     hypothesis_names = ("fixed", "free")
     hypothesis_types = ("fixed", "free")
-    kinds = (get_type("fixed"), get_type("free"))
-    grids = (_Cell(np.zeros((1, 0))), _Cell(np.zeros((1, 0))))
     controller = DEFAULT_CONTROLLER
 
     @classmethod
@@ -71,6 +63,9 @@ class ToyFilter:
         k1, k2 = jax.random.split(key)
         h = jax.random.categorical(k1, self.log_evidence(state))
         return Gaussian(self.noise.sigma_obs).sample(k2, self._means(target)[h])
+
+    def map_hypothesis(self, state, type_name):
+        return Mechanism(get_type(type_name), (), label=f"toy ({type_name})")
 
     def nominal_observations(self, state, target):
         return self._means(target)

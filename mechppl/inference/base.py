@@ -111,6 +111,16 @@ class HasTypePrior(BeliefFilter, Protocol):
 
 
 @runtime_checkable
+class HasMapHypothesis(BeliefFilter, Protocol):
+    """A filter that names its own most probable single hypothesis of a type (the built-in
+    filters are read by :func:`mechppl.inference.readout.map_hypothesis` instead)."""
+
+    def map_hypothesis(self, state: State, type_name: str) -> Any:
+        """The MAP ``Mechanism`` of type ``type_name`` under ``state``."""
+        ...
+
+
+@runtime_checkable
 class CountsUnexplained(BeliefFilter, Protocol):
     """A filter whose state counts ``n_unexplained``, the observations no hypothesis
     explains (:func:`diagnose_unexplained`)."""

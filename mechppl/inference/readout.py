@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from mechppl.inference.bank_readout import pooled_particles
+from mechppl.inference.base import HasMapHypothesis
 from mechppl.inference.grid import GridFilter
 from mechppl.inference.quadrature import QuadratureFilter
 from mechppl.inference.smc import ParticleBank
@@ -18,7 +19,10 @@ def map_hypothesis(filt, state, type_name: str):
     """The most probable single hypothesis of type ``type_name`` (a ``Mechanism``): the MAP
     particle of the bank (replicates pooled when ``state`` is batched,
     :func:`~mechppl.inference.bank_readout.pooled_particles`), the MAP pair of the grid
-    filter, the MAP θ cell of the quadrature filter; ``None`` for another filter."""
+    filter, the MAP θ cell of the quadrature filter, a registered filter's own
+    (:class:`~mechppl.inference.base.HasMapHypothesis`); ``None`` for another filter."""
+    if isinstance(filt, HasMapHypothesis):
+        return filt.map_hypothesis(state, type_name)
     if isinstance(filt, ParticleBank):
         h = filt.hypothesis_names.index(type_name)
         theta, _, i = pooled_particles(filt, state, h)
