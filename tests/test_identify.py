@@ -387,7 +387,7 @@ def test_cli_bank_options_and_their_measured_default(door, monkeypatch):
         seen.append(filt)
         raise _Stop
 
-    monkeypatch.setattr(mi, "identify", grab)
+    monkeypatch.setattr("mechppl.cli.identify.identify", grab)  # where the command calls it
     log = str(door["log"])
     for extra, want in [
         ([], (mi.DEFAULT_PROPOSAL, mi.DEFAULT_REJUVENATION, 16)),
