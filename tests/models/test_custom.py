@@ -213,10 +213,10 @@ def test_get_type_imports_a_user_type_as_module_attr(tmp_path, monkeypatch):
     (tmp_path / "user_types_mod.py").write_text(
         "import jax.numpy as jnp\n"
         "from mechppl.models.custom import custom_type\n"
-        "HINGE = custom_type('user-hinge', start=lambda th: jnp.zeros(2),\n"
+        "KW = dict(config_names=('x', 'y'), start=lambda th: jnp.zeros(2),\n"
         "    handle=lambda th, x: x, step=lambda th, x, tg: tg)\n"
-        "OTHER_FREE = custom_type('free', start=lambda th: jnp.zeros(2),\n"
-        "    handle=lambda th, x: x, step=lambda th, x, tg: tg)\n"
+        "HINGE = custom_type('user-hinge', **KW)\n"
+        "OTHER_FREE = custom_type('free', **KW)\n"
         "NOT_A_TYPE = 3\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
