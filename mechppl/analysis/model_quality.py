@@ -64,6 +64,10 @@ class TangentStudy(NamedTuple):
     revolute_wins: np.ndarray
 
 
+#: Predictive draws per step of the sampled model-quality check.
+CHECK_SAMPLES = 256
+
+
 def tangent_study(
     key,
     distances=(0.03, 0.06, 0.09, 0.12),
@@ -357,7 +361,7 @@ def sampled_check(
     targets,
     observations,
     *,
-    num_samples: int = 256,
+    num_samples: int = CHECK_SAMPLES,
     alpha: float = 0.01,
     chunk: int = CHUNK,
     bar=None,
@@ -380,7 +384,14 @@ def sampled_check(
 
 
 def filter_predictive_check(
-    make_filter, types, key, targets, observations, *, num_samples: int = 256, alpha: float = 0.01
+    make_filter,
+    types,
+    key,
+    targets,
+    observations,
+    *,
+    num_samples: int = CHECK_SAMPLES,
+    alpha: float = 0.01,
 ) -> dict:
     """The same check as :func:`predictive_check` through any
     :class:`~mechppl.inference.base.BeliefFilter`: :func:`sampled_check` of

@@ -57,6 +57,8 @@ from mechppl.app.report import (  # noqa: F401  (re-exported: the report)
     type_color,
 )
 from mechppl.app.verdict import (  # noqa: F401  (re-exported: the verdict)
+    ALPHA,
+    IDENTIFIED_LEVEL,
     assess,
     check_passes,
     pushes_suggested,
@@ -66,17 +68,9 @@ from mechppl.logs import RobotLog
 
 #: the filters of ``mechppl identify --filter`` (any registered kind works in Python)
 FILTERS = ("particle", "grid", "quadrature")
-#: Steps per jitted chunk of the run; the progress bar shows on logs longer than this.
-CHUNK = 128
-#: Predictive draws per step of the sampled model-quality check.
-CHECK_SAMPLES = 256
-#: A check's p-value below this flags the type (as ``predictive_check``'s default).
-ALPHA = 0.01
 #: Types with a posterior below this are not "leading" (not checked, not drawn).
 LEADING_MIN = 1e-3
 HYPOTHESIS_SETS = ("table-3.3", "table-3.2")
-#: "identified" only when the leading type's posterior interval lies above this
-IDENTIFIED_LEVEL = 0.95
 #: identify's bank: the proposal and rejuvenation that gave the tightest error bars whose
 #: seeds agree on the documented logs (docs/logs.md, benchmarks/bench_identify_options.py)
 DEFAULT_PROPOSAL = "adapted"
@@ -357,7 +351,7 @@ def identify(
         evidence_from_replicates,
         evidence_table,
     )
-    from mechppl.inference.run import run_log
+    from mechppl.inference.run import CHUNK, run_log
 
     t0 = time.perf_counter()
     if filt is None:
@@ -530,6 +524,8 @@ def _outliers(filt, kind, key, log, R, level, checks, names, tpost):
 #: the names this module re-exports from the modules that run the work (they import JAX,
 #: this module's constants serve the CLI's parsers without it): loaded on first use
 _LAZY = {
+    "CHUNK": "mechppl.inference.run",
+    "CHECK_SAMPLES": "mechppl.analysis.model_quality",
     "ReplicatedRun": "mechppl.inference.run",
     "run_log": "mechppl.inference.run",
     "model_check": "mechppl.analysis.model_quality",
@@ -555,7 +551,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "CHUNK",
+    "CHUNK",  # noqa: F822  (in _LAZY)
     "DEFAULT_PROPOSAL",
     "DEFAULT_REJUVENATION",
     "FILTERS",
