@@ -100,7 +100,7 @@ def make_filter(
             :func:`~mechppl.inference.spec.register_filter` (which gets ``types`` and
             ``noise``).
         types: type names (default: particle all six; grid every type of the hypothesis
-            set; quadrature the types with a closed form, ``MechanismType.closed_form``).
+            set; quadrature the types it covers, ``has_quadrature``).
         n_particles: particles per type (particle only).
         noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m] (default: the thesis's
             ch. 5 filter noise for the bank and the quadrature filter, ch. 3 for the grid).
@@ -155,9 +155,11 @@ def make_filter(
             pairs = tuple(m for m in pairs if m.kind.name in names)
         spec = FilterSpec("grid", pairs, noise=nz)
     elif filter == "quadrature":
+        from mechppl.inference.quadrature import has_quadrature
+
         closed = closed_form_types()
         kinds = kinds or tuple(get_type(t) for t in closed)
-        bad = [k.name for k in kinds if not k.closed_form]
+        bad = [k.name for k in kinds if not has_quadrature(k)]
         if bad:
             raise ValueError(
                 f"the quadrature filter covers {', '.join(closed)} only; got "
@@ -170,11 +172,12 @@ def make_filter(
 
 
 def closed_form_types() -> tuple[str, ...]:
-    """The registered types with a closed-form transition (``MechanismType.closed_form``):
-    what the quadrature filter covers, in registration order."""
-    from mechppl.models import get_type, type_names
+    """The registered types the quadrature filter covers (a type's closed forms,
+    :func:`mechppl.inference.quadrature.has_quadrature`), in registration order."""
+    from mechppl.inference.quadrature import has_quadrature
+    from mechppl.models import type_names
 
-    return tuple(t for t in type_names() if get_type(t).closed_form)
+    return tuple(t for t in type_names() if has_quadrature(t))
 
 
 def filter_kind(filt) -> str:
@@ -542,7 +545,7 @@ def __getattr__(name: str):
 
         warnings.warn(
             "mechppl.app.identify.QUADRATURE_TYPES is deprecated; use closed_form_types() "
-            "(MechanismType.closed_form)",
+            "(mechppl.inference.quadrature.has_quadrature)",
             DeprecationWarning,
             stacklevel=2,
         )

@@ -688,11 +688,13 @@ def _duplicate_pairs(pairs: list) -> None:
 
 def _check_types_for(kind: str, types: list) -> None:
     """Refuse a type the filter cannot run (the schema refuses a type given twice)."""
-    from mechppl.models import get_type, type_names
+    from mechppl.models import type_names
 
     if kind == "quadrature":
-        closed = [t for t in type_names() if get_type(t).closed_form]
-        bad = [t for t in types if not get_type(t).closed_form]
+        from mechppl.inference.quadrature import has_quadrature
+
+        closed = [t for t in type_names() if has_quadrature(t)]
+        bad = [t for t in types if not has_quadrature(t)]
         if bad:
             raise ConfigError(
                 f"hypotheses.types: the quadrature filter integrates closed-form transitions "
