@@ -177,4 +177,21 @@ def summarise(values, weights, period=None, *, mode=None, prob: float = 0.94) ->
     return ParamSummary(m0, mean, sd, lo, hi, None if period is None else float(period))
 
 
-__all__ = ["ParamSummary", "circular_mean", "param_periods", "summarise", "weighted_mode", "wrap"]
+def centred(values: np.ndarray, period: float | None) -> np.ndarray:
+    """Angles unwrapped around their circular mean (for r_hat / ESS); others unchanged."""
+    if period is None:
+        return values
+    z = np.exp(2j * np.pi * values / period)
+    c = np.angle(z.mean()) * period / (2 * np.pi)
+    return c + (values - c + period / 2) % period - period / 2
+
+
+__all__ = [
+    "ParamSummary",
+    "centred",
+    "circular_mean",
+    "param_periods",
+    "summarise",
+    "weighted_mode",
+    "wrap",
+]

@@ -16,7 +16,8 @@ from scipy.special import logsumexp
 
 from mechppl.analysis.calibration import log_score, reliability
 from mechppl.io import package_version
-from mechppl.studies.config import BuiltStudy, StudyConfig
+from mechppl.studies.build import BuiltStudy
+from mechppl.studies.config import StudyConfig
 
 VARIABLE_ATTRS = {
     "strategy": {"long_name": "action-selection strategy"},

@@ -14,7 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mechppl.studies.config import BuiltStudy, ConfigError, StudyConfig
+from mechppl.studies.build import BuiltStudy
+from mechppl.studies.config import ConfigError, StudyConfig
 from mechppl.studies.dataset import _stack, summarise
 from mechppl.studies.figures import write_figures
 

@@ -68,14 +68,8 @@ from mechppl.io import (
 )
 from mechppl.simulation.host_loop import run_host_loops
 from mechppl.simulation.loop import LoopRecord, make_closed_loop, make_loop_step
-from mechppl.studies.config import (
-    BuiltStudy,
-    ConfigError,
-    StudyConfig,
-    build_study,
-    load_config,
-    parse_config,
-)
+from mechppl.studies.build import BuiltStudy, build_study
+from mechppl.studies.config import ConfigError, StudyConfig, load_config, parse_config
 from mechppl.studies.dataset import (  # noqa: F401  (re-exported: the dataset's public names)
     VARIABLE_ATTRS,
     _stack,

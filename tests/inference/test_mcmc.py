@@ -310,7 +310,7 @@ def test_pmmh_independence_proposal_density_is_its_draws_density():
     """The independence move's q (kernel density wrapped over the angle's period, plus
     10 % prior) is the density of its draws: E_q[1_box(θ) / q(θ)] = the box's volume, and
     the draws' mass in one half of a wrapped angle matches ∫ q there (a grid integral)."""
-    from mechppl.inference.mcmc import _Mixture, _mixture_draw, _mixture_log_q
+    from mechppl.inference.pmmh import _Mixture, _mixture_draw, _mixture_log_q
 
     lo, hi = np.array([0.0, -math.pi]), np.array([1.0, math.pi])
     rng = np.random.default_rng(0)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from mechppl.cli import main
-from mechppl.studies import config as C
+from mechppl.studies import build as C
 from mechppl.studies.config import ConfigError, build_study, parse_config
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "studies.md").read_text()
