@@ -375,7 +375,6 @@ class Identifier:
         self._observations: list[np.ndarray] = []
         self._selector = None
 
-    # ---------------------------------------------------------------- plumbing
     def _next_key(self):
         import jax
 
@@ -416,7 +415,6 @@ class Identifier:
             raise ValueError("no pushes yet: the log is empty")
         return RobotLog(np.array(self._targets), np.array(self._observations), None, "identifier")
 
-    # ---------------------------------------------------------------- the loop
     def propose_action(self, position=None) -> np.ndarray:
         """The next target (2,) [m] in the start frame, chosen by the strategy.
 
@@ -472,7 +470,6 @@ class Identifier:
         self._targets.append(tg)
         self._observations.append(ob)
 
-    # ---------------------------------------------------------------- read-outs
     def hypothesis_posterior(self) -> dict:
         """Posterior over the filter's hypotheses, ``{name: probability}``."""
         p = np.asarray(self.filter.posterior(self._state), dtype=float)
@@ -540,7 +537,6 @@ class Identifier:
         key = jax.random.fold_in(jnp.asarray(self._key), _FOLD_PREDICT)
         return predict_next(self.filter, num_samples, key, self._state, targets)
 
-    # ---------------------------------------------------------------- save / load
     def save(self, path) -> Path:
         """Write the identifier to ``path`` (an ``.npz``; atomically). See the module
         docstring for the layout; :meth:`load` reads it back.
