@@ -43,6 +43,7 @@ from mechppl.actions import check_strategy
 from mechppl.analysis.calibration import log_score, reliability
 from mechppl.inference.bank_readout import map_particles
 from mechppl.inference.smc import ParticleBank
+from mechppl.inference.spec import FilterSpec, build_filter
 from mechppl.io import package_version, write_text
 from mechppl.metric import actuation_error
 from mechppl.models.base import Mechanism
@@ -119,15 +120,19 @@ def make_ch5_bank(
     steps: int = 10,
     **kwargs,
 ) -> ParticleBank:
-    """The study's bank: chapter-5 filter noise, the five (six) types, ``history=steps``."""
-    return ParticleBank(
-        types=CH5_TYPES_BOTH_LATCHES if both_latches else CH5_TYPES,
-        n_particles=int(n_particles),
-        noise=get_noise("thesis-ch5").filter,
-        rejuvenation=rejuvenation,
-        proposal=proposal,
-        history=max(int(steps), 1),
-        **kwargs,
+    """The study's bank: chapter-5 filter noise, the five (six) types, ``history=steps``
+    (``kwargs``: other :class:`~mechppl.inference.spec.FilterSpec` fields)."""
+    return build_filter(
+        FilterSpec(
+            "particle",
+            CH5_TYPES_BOTH_LATCHES if both_latches else CH5_TYPES,
+            noise=get_noise("thesis-ch5").filter,
+            n_particles=int(n_particles),
+            rejuvenation=rejuvenation,
+            proposal=proposal,
+            history=max(int(steps), 1),
+            **kwargs,
+        )
     )
 
 

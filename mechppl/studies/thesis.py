@@ -16,7 +16,6 @@ metrics, ``table.md`` (our numbers beside the thesis's), ``posterior_<strategy>.
 
 from __future__ import annotations
 
-import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,10 +30,9 @@ from mechppl.analysis.calibration import (
     reliability,
 )
 from mechppl.inference.grid import DEFAULT_MARGIN, DEFAULT_RESOLUTION
-from mechppl.inference.noise_marginal import DEFAULT_SIGMA_OBS
 from mechppl.io import package_version, write_text
 from mechppl.models.instances import INSTANCES, TABLE_3_2, TABLE_3_3
-from mechppl.models.noise import Noise, get_noise
+from mechppl.models.noise import ResolvedNoise, resolve_noise
 from mechppl.plotting import save_figure
 from mechppl.studies.figures import posterior_figure, write_posterior_figures  # noqa: F401
 from mechppl.studies.overrides import config_with
@@ -85,45 +83,8 @@ STUDIES: dict[str, StudySpec] = {
 }
 
 
-#: the noise option that makes the filter's σ_obs one more unknown (inference.noise_marginal)
-LEARNED = "learned"
-
-
-@dataclass(frozen=True)
-class StudyNoise:
-    """The noise of a study: the filter's (``None`` when learned) and the world's.
-
-    Attributes:
-        name: the preset or ``"learned"``, with ``+overrides`` when options changed it.
-        filter: the filter's ``Noise`` [m], or ``None`` for learned noise.
-        world: the simulated world's ``Noise`` [m].
-        learned_sigma_obs: the σ_obs grid [m] of learned noise (empty otherwise).
-        learned_sigma_trans: the components' σ_trans [m] of learned noise.
-    """
-
-    name: str
-    filter: Noise | None
-    world: Noise
-    learned_sigma_obs: tuple = ()
-    learned_sigma_trans: float = 0.0
-
-    def describe(self) -> dict:
-        """JSON-ready description."""
-        if self.filter is None:
-            f = {
-                "learned_sigma_obs_m": list(self.learned_sigma_obs),
-                "sigma_trans_m": self.learned_sigma_trans,
-            }
-        else:
-            f = {"sigma_trans_m": self.filter.sigma_trans, "sigma_obs_m": self.filter.sigma_obs}
-        return {
-            "name": self.name,
-            "filter": f,
-            "world": {
-                "sigma_trans_m": self.world.sigma_trans,
-                "sigma_obs_m": self.world.sigma_obs,
-            },
-        }
+#: a study's noise: the filter's (``None`` when learned) and the world's
+StudyNoise = ResolvedNoise
 
 
 def study_noise(
@@ -134,34 +95,15 @@ def study_noise(
     world_sigma_obs: float | None = None,
     world_sigma_trans: float | None = None,
 ) -> StudyNoise:
-    """Resolve a study's noise from a preset name (or ``"learned"``) and overrides [m]."""
-    overrides = {
-        "sigma_obs": sigma_obs,
-        "sigma_trans": sigma_trans,
-        "world_sigma_obs": world_sigma_obs,
-        "world_sigma_trans": world_sigma_trans,
-    }
-    for k2, v in overrides.items():
-        if v is not None and not (math.isfinite(float(v)) and float(v) >= 0):
-            raise ValueError(f"{k2} must be a finite non-negative noise [m]; got {v!r}")
-    for k2 in ("sigma_obs", "sigma_trans"):
-        if overrides[k2] is not None and float(overrides[k2]) <= 0:
-            raise ValueError(f"the filter's {k2} must be positive; got {overrides[k2]!r}")
-    learned = noise == LEARNED
-    if learned and sigma_obs is not None:
-        raise ValueError("noise 'learned' learns sigma_obs: do not also fix it with sigma_obs")
-    preset = get_noise("thesis-ch3" if learned else str(noise))
-    world = Noise(
-        preset.world.sigma_trans if world_sigma_trans is None else float(world_sigma_trans),
-        preset.world.sigma_obs if world_sigma_obs is None else float(world_sigma_obs),
+    """Resolve a study's noise from a preset name (or ``"learned"``) and overrides [m]
+    (:func:`mechppl.models.noise.resolve_noise`)."""
+    return resolve_noise(
+        noise,
+        sigma_obs=sigma_obs,
+        sigma_trans=sigma_trans,
+        world_sigma_obs=world_sigma_obs,
+        world_sigma_trans=world_sigma_trans,
     )
-    st = preset.filter.sigma_trans if sigma_trans is None else float(sigma_trans)
-    changed = [k2 for k2, v in overrides.items() if v is not None]
-    name = (LEARNED if learned else preset.name) + "".join(f"+{k2}" for k2 in changed)
-    if learned:
-        return StudyNoise(name, None, world, tuple(DEFAULT_SIGMA_OBS), st)
-    so = preset.filter.sigma_obs if sigma_obs is None else float(sigma_obs)
-    return StudyNoise(name, Noise(st, so), world)
 
 
 def get_study(name: str) -> StudySpec:
