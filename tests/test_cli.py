@@ -296,8 +296,7 @@ def test_study_names_are_the_studies():
 
 
 def test_study_noise_choices_are_the_presets_and_learned():
-    from mechppl.models.noise import NOISE_PRESETS
-    from mechppl.studies.thesis import LEARNED
+    from mechppl.models.noise import LEARNED, NOISE_PRESETS
 
     assert cli.STUDY_NOISE_CHOICES == (*NOISE_PRESETS, LEARNED)
 
