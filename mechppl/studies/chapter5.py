@@ -31,7 +31,6 @@ order, and of which other strategies run beside it.
 
 from __future__ import annotations
 
-import tempfile
 import zlib
 from pathlib import Path
 
@@ -255,13 +254,7 @@ def run_chapter5_study(
             default SPEC §4's chapter-5 world, 0.025 / 0.01).
     """
     cfg, text = ch5_config(**options)
-    if out is None:
-        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
-            summary = run_config_study(
-                cfg, Path(tmp) / "s", config_text=text, progress=progress, figures=False
-            )
-    else:
-        summary = run_config_study(cfg, out, config_text=text, progress=progress, figures=figures)
+    summary = run_config_study(cfg, out, config_text=text, progress=progress, figures=figures)
     if verbose:
         print(format_ch5_table(summary))
     return summary

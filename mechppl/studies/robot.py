@@ -24,7 +24,6 @@ all of them; the worlds stepped on the host), every strategy on the same keys.
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import jax
@@ -173,11 +172,7 @@ def run_robot_study(*, out=None, verbose: bool = True, progress: bool = False, *
             ``action_set`` (``"relative"``, the particle demo's, or ``"absolute"``).
     """
     cfg, text = robot_config(**options)
-    if out is None:
-        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
-            summary = run_config_study(cfg, Path(tmp) / "s", config_text=text, progress=progress)
-    else:
-        summary = run_config_study(cfg, out, config_text=text, progress=progress)
+    summary = run_config_study(cfg, out, config_text=text, progress=progress)
     if verbose:
         print(_text(summary))
     return summary

@@ -44,6 +44,7 @@ from __future__ import annotations
 import datetime
 import functools
 import json
+import tempfile
 import time
 import zipfile
 from collections.abc import Callable
@@ -402,7 +403,8 @@ def run_config_study(
 
     Args:
         cfg: the validated config.
-        out: the output folder (new, empty, or a folder of this config: resumed).
+        out: the output folder (new, empty, or a folder of this config: resumed), or
+            ``None``: a temporary folder, removed afterwards (no figures drawn).
         config_text: the TOML text (stored in ``config.toml`` and the dataset's
             attributes; default: the canonical JSON).
         dask: ``None`` (in-process), ``"local"`` (a ``LocalCluster`` of ``workers``
@@ -411,6 +413,19 @@ def run_config_study(
         figures: write the figures.
         on_batch: called after each batch is written (tests use it).
     """
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
+            return run_config_study(
+                cfg,
+                Path(tmp) / "s",
+                config_text=config_text,
+                dask=dask,
+                workers=workers,
+                progress=progress,
+                figures=False,
+                built=built,
+                on_batch=on_batch,
+            )
     with own_folder(out, None, "--out"):  # one run at a time in a folder (flock)
         return _run_config_study(
             cfg,

@@ -16,7 +16,6 @@ metrics, ``table.md`` (our numbers beside the thesis's), ``posterior_<strategy>.
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -223,13 +222,7 @@ def run_study(
             ``strategies`` (a subset; each keeps its keys).
     """
     cfg, text = thesis_config(name, **options)
-    if out is None:
-        with tempfile.TemporaryDirectory(prefix="mechppl-study-") as tmp:
-            summary = run_config_study(
-                cfg, Path(tmp) / "s", config_text=text, progress=progress, figures=False
-            )
-    else:
-        summary = run_config_study(cfg, out, config_text=text, progress=progress, figures=figures)
+    summary = run_config_study(cfg, out, config_text=text, progress=progress, figures=figures)
     if verbose:
         print(format_table(summary))
     return summary
