@@ -176,7 +176,7 @@ def test_hinge_posterior_bimodal():
 def test_reference_bad_input():
     with pytest.raises(ValueError, match="no mass"):
         theta_grid("prismatic", bounds=([1.0], [1.0]))
-    with pytest.raises(ValueError, match="configuration variables"):
+    with pytest.raises(ValueError, match="at most one configuration variable"):
         latch = QuadratureFilter(("latch-1",), grids={"latch-1": theta_grid("latch-1", (2, 2, 2))})
         latch.update(None, latch.init(None), jnp.zeros(2), jnp.zeros(2))
     with pytest.raises(ValueError, match="radius"):
