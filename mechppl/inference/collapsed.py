@@ -135,6 +135,21 @@ def _log_lik_steps(kind, controller, nodes, theta, targets, observations, s_tran
     return f(kind, controller, nodes, theta, targets, observations, s_trans, s_obs, 1.0).log_lik
 
 
+def exact_log_lik(kind, controller, nodes, targets, observations, noise):
+    """Per-step log-likelihood (T,) of a type with no parameters (nothing to draw: the
+    evidence is exact), from the collapsed likelihood at θ = ()."""
+    return _log_lik_steps(
+        kind,
+        controller,
+        int(nodes),
+        jnp.zeros((0,)),
+        jnp.asarray(targets),
+        jnp.asarray(observations),
+        noise.sigma_trans,
+        noise.sigma_obs,
+    )
+
+
 def collapsed_log_lik(
     kind,
     theta,

@@ -58,6 +58,7 @@ from mechppl.inference.collapsed import (
     DEFAULT_NODES,
     _log_lik_steps,
     collapsed_program,
+    exact_log_lik,
     param_specs,
     prior_box,
     unconstrained_init,
@@ -312,18 +313,7 @@ def sample_posterior(
     observed = {"obs": ob}
     ll_const = None
     if collapsible and kind.n_params == 0:
-        ll_const = np.asarray(
-            _log_lik_steps(
-                kind,
-                controller,
-                int(nodes),
-                jnp.zeros((0,)),
-                jnp.asarray(tg),
-                jnp.asarray(ob),
-                noise.sigma_trans,
-                noise.sigma_obs,
-            )
-        )
+        ll_const = np.asarray(exact_log_lik(kind, controller, nodes, tg, ob, noise))
 
     if method == "exact":
         ll = np.broadcast_to(ll_const, (num_chains, num_samples, tg.shape[0])).copy()

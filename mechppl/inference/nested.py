@@ -55,6 +55,7 @@ from mechppl.inference.collapsed import (
     DEFAULT_NODES,
     _log_lik_steps,
     _pf_log_lik,
+    exact_log_lik,
     param_specs,
     prior_box,
 )
@@ -401,16 +402,7 @@ def log_evidence(
 
     kind, tg, ob, noise = check_data(kind, targets, observations, noise)
     if has_quadrature(kind) and kind.n_params == 0:
-        ll = _log_lik_steps(
-            kind,
-            controller,
-            int(nodes),
-            jnp.zeros((0,)),
-            jnp.asarray(tg),
-            jnp.asarray(ob),
-            noise.sigma_trans,
-            noise.sigma_obs,
-        )
+        ll = exact_log_lik(kind, controller, nodes, tg, ob, noise)
         return NestedResult(float(ll.sum()), 0.0, 0.0, 0, 1, np.zeros((1, 0)), np.zeros(1), "exact")
     lo, hi = prior_box(kind)
     periodic = [s.period is not None for s in param_specs(kind)]
