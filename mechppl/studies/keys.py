@@ -1,10 +1,12 @@
 """The key functions of a study's runs, the one place a run's key is made
-(:func:`mechppl.studies.runner.run_keys`): each ``(seed, strategy key id, m (M,), t (n,),
+(:func:`run_keys`): each ``(seed, strategy key id, m (M,), t (n,),
 trials) -> (M, n, 2)``, a function of the seed and the indices alone, never of the order
 in which batches ran. The thesis studies' schemes are kept as named functions: their
 numbers depend on them."""
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -50,3 +52,20 @@ KEY_FUNCTIONS = {
     "chapter5": _chapter5_keys,
     "robot": _robot_keys,
 }
+
+
+def run_keys(cfg, n_truths: int, strategy_index: int, t0: int, t1: int):
+    """Keys (M, t1 - t0, 2) of the runs of trials ``t0..t1-1`` of one strategy, from the
+    seed and the indices alone: :data:`KEY_FUNCTIONS` ``[cfg.run.keys]`` with the strategy's
+    key id (``run.strategy_keys``, default its position)."""
+    ids = cfg.run.strategy_keys
+    sid = int(ids[strategy_index]) if ids is not None else int(strategy_index)
+    t = jnp.arange(t0, t1, dtype=jnp.uint32)
+    return _keys(cfg.run.keys, int(n_truths), int(cfg.run.trials), cfg.run.seed, sid, t)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _keys(scheme: str, n_truths: int, trials: int, seed, strategy_id, t):
+    """The jitted body of :func:`run_keys` (one compile per scheme and sizes)."""
+    m = jnp.arange(n_truths, dtype=jnp.uint32)
+    return KEY_FUNCTIONS[scheme](seed, strategy_id, m, t, trials)

@@ -42,7 +42,6 @@ reads its posteriors through :func:`to_inference_data`), the reporter's ``summar
 from __future__ import annotations
 
 import datetime
-import functools
 import json
 import tempfile
 import time
@@ -79,7 +78,7 @@ from mechppl.studies.dataset import (  # noqa: F401  (re-exported: the dataset's
     to_dataset,
     to_inference_data,
 )
-from mechppl.studies.keys import KEY_FUNCTIONS
+from mechppl.studies.keys import KEY_FUNCTIONS, run_keys  # noqa: F401  (re-exported)
 from mechppl.studies.reporters import (  # noqa: F401  (re-exported)
     GENERIC,
     REPORTERS,
@@ -121,23 +120,6 @@ def plan_batches(cfg: StudyConfig) -> list[Batch]:
     return [
         Batch(si, t0, min(t0 + b, n)) for si in range(len(cfg.strategies)) for t0 in range(0, n, b)
     ]
-
-
-def run_keys(cfg: StudyConfig, n_truths: int, strategy_index: int, t0: int, t1: int):
-    """Keys (M, t1 - t0, 2) of the runs of trials ``t0..t1-1`` of one strategy, from the
-    seed and the indices alone: :data:`KEY_FUNCTIONS` ``[cfg.run.keys]`` with the strategy's
-    key id (``run.strategy_keys``, default its position)."""
-    ids = cfg.run.strategy_keys
-    sid = int(ids[strategy_index]) if ids is not None else int(strategy_index)
-    t = jnp.arange(t0, t1, dtype=jnp.uint32)
-    return _keys(cfg.run.keys, int(n_truths), int(cfg.run.trials), cfg.run.seed, sid, t)
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _keys(scheme: str, n_truths: int, trials: int, seed, strategy_id, t):
-    """The jitted body of :func:`run_keys` (one compile per scheme and sizes)."""
-    m = jnp.arange(n_truths, dtype=jnp.uint32)
-    return KEY_FUNCTIONS[scheme](seed, strategy_id, m, t, trials)
 
 
 # --- the engine: one compile per config and process ---------------------------------------
