@@ -84,10 +84,7 @@ class MechanismSpec(_Strict):
     @field_validator("type")
     @classmethod
     def _known_type(cls, v):
-        from mechppl.models.registry import type_names
-
-        if v not in type_names():
-            raise ValueError(f"unknown mechanism type {v!r}; allowed: {', '.join(type_names())}")
+        PriorDraw._known_types([v])  # a registered name or an importable "module:attr"
         return v
 
     @model_validator(mode="after")
