@@ -42,8 +42,16 @@ BUILTIN_STRATEGIES = ("random", "entropy", "racing")
 BUILTIN_RULES = ("free", "fixed", "revolute", "prismatic", "latch-1", "latch-2")
 
 
-def _blocks() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", PAGE.read_text(encoding="utf-8"), re.S)
+#: the page's last section (a closed form through the adapted bank, the quadrature filter,
+#: NUTS and MuJoCo: ~25 s of compiling) runs in the slow set; the rest in the default one
+CLOSED_FORMS = "## Closed forms"
+
+
+def _blocks(part: str = "all") -> list[str]:
+    text = PAGE.read_text(encoding="utf-8")
+    head, _, tail = text.partition(CLOSED_FORMS)
+    text = {"all": text, "base": head, "closed": tail}[part]
+    return re.findall(r"```python\n(.*?)```", text, re.S)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +60,7 @@ def page():
     removed afterwards so other tests in this process see the built-in registries."""
     ns: dict = {"__name__": "custom_mechanisms_md"}
     try:
-        for block in _blocks():
+        for block in _blocks("base"):
             exec(compile(block, str(PAGE), "exec"), ns)
         yield ns
     finally:
@@ -95,7 +103,20 @@ def test_user_type_through_the_particle_bank(page):
     assert post[0] > 0.9  # the page states 0.99
 
 
-def test_user_type_with_closed_forms_through_the_adapted_bank_quadrature_nuts_physics(page):
+@pytest.fixture(scope="module")
+def closed_page(page):
+    """The page's namespace after its last section too (on a copy of ``page``)."""
+    ns = dict(page)
+    for block in _blocks("closed"):
+        exec(compile(block, str(PAGE), "exec"), ns)
+    return ns
+
+
+@pytest.mark.slow
+def test_user_type_with_closed_forms_through_the_adapted_bank_quadrature_nuts_physics(
+    closed_page,
+):
+    page = closed_page
     # the type's Marginal alone admits it everywhere: no edit of the package
     assert page["bank"].proposals == ("adapted", "adapted")
     assert page["quad"].hypothesis_names == ("slider", "prismatic")
