@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mechppl._moved import deprecated
 from mechppl.app.report import (  # noqa: F401  (re-exported: the report)
     TYPE_COLORS,
     check_lines,
@@ -540,17 +541,20 @@ _LAZY = {
 def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
-    if name == "QUADRATURE_TYPES":  # kept one release: the closed-form types
-        import warnings
+    return _deprecated(name)
 
-        warnings.warn(
+
+_deprecated = deprecated(  # kept one release: the closed-form types
+    __name__,
+    {
+        "QUADRATURE_TYPES": (
+            closed_form_types,
             "mechppl.app.identify.QUADRATURE_TYPES is deprecated; use closed_form_types() "
             "(mechppl.inference.quadrature.has_quadrature)",
-            DeprecationWarning,
-            stacklevel=2,
         )
-        return closed_form_types()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    },
+    stacklevel=3,
+)
 
 
 __all__ = [

@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import functools
 import math
-import warnings
 from functools import partial
 from typing import NamedTuple
 
@@ -57,6 +56,7 @@ import numpyro
 import numpyro.distributions as dist
 from jax.scipy.special import logsumexp
 
+from mechppl._moved import deprecated
 from mechppl.inference.quadrature import _one_cell, has_quadrature
 from mechppl.inference.resampling import get_resampler
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
@@ -343,12 +343,12 @@ def fixed_theta_log_lik(
     )
 
 
-def __getattr__(name):
-    if name == "COLLAPSIBLE":  # the name list has_quadrature replaces
-        warnings.warn(
+__getattr__ = deprecated(  # the name list has_quadrature replaces
+    __name__,
+    {
+        "COLLAPSIBLE": (
+            lambda: ("free", "fixed", "revolute", "prismatic"),
             "COLLAPSIBLE is deprecated: a type is collapsible when has_quadrature(kind)",
-            DeprecationWarning,
-            stacklevel=2,
         )
-        return ("free", "fixed", "revolute", "prismatic")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    },
+)

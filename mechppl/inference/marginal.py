@@ -16,8 +16,7 @@ All functions are pure JAX on one θ.
 
 from __future__ import annotations
 
-import warnings
-
+from mechppl._moved import deprecated
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
 from mechppl.models.closed_form import REVOLUTE_NODES
 
@@ -82,15 +81,15 @@ def adapted_move(kind: MechanismType, key, theta, nominal, obs, sigma_trans, sig
     return kind.marginal.adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs)
 
 
-def __getattr__(name):
-    if name == "MARGINAL_TYPES":  # the name list the types' Marginal members replace
-        warnings.warn(
+__getattr__ = deprecated(  # the name list the types' Marginal members replace
+    __name__,
+    {
+        "MARGINAL_TYPES": (
+            lambda: ("free", "fixed", "prismatic", "revolute"),
             "MARGINAL_TYPES is deprecated: a type has a closed form when has_marginal(kind)",
-            DeprecationWarning,
-            stacklevel=2,
         )
-        return ("free", "fixed", "prismatic", "revolute")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    },
+)
 
 
 __all__ = ["REVOLUTE_NODES", "adapted_move", "has_adapted", "has_marginal", "step_log_lik"]
