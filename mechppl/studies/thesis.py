@@ -86,23 +86,8 @@ STUDIES: dict[str, StudySpec] = {
 StudyNoise = ResolvedNoise
 
 
-def study_noise(
-    noise: str = "thesis-ch3",
-    *,
-    sigma_obs: float | None = None,
-    sigma_trans: float | None = None,
-    world_sigma_obs: float | None = None,
-    world_sigma_trans: float | None = None,
-) -> StudyNoise:
-    """Resolve a study's noise from a preset name (or ``"learned"``) and overrides [m]
-    (:func:`mechppl.models.noise.resolve_noise`)."""
-    return resolve_noise(
-        noise,
-        sigma_obs=sigma_obs,
-        sigma_trans=sigma_trans,
-        world_sigma_obs=world_sigma_obs,
-        world_sigma_trans=world_sigma_trans,
-    )
+#: a study's noise from a preset name (or ``"learned"``) and overrides [m]
+study_noise = resolve_noise
 
 
 def get_study(name: str) -> StudySpec:
