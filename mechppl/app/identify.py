@@ -175,10 +175,9 @@ def make_filter(
 def closed_form_types() -> tuple[str, ...]:
     """The registered types the quadrature filter covers (a type's closed forms,
     :func:`mechppl.inference.quadrature.has_quadrature`), in registration order."""
-    from mechppl.inference.quadrature import has_quadrature
-    from mechppl.models import type_names
+    from mechppl.inference.quadrature import quadrature_types
 
-    return tuple(t for t in type_names() if has_quadrature(t))
+    return quadrature_types()
 
 
 def filter_kind(filt) -> str:

@@ -42,7 +42,7 @@ from jax.scipy.special import logsumexp, ndtr
 
 from mechppl.domain import check_targets
 from mechppl.inference.base import jitted_methods
-from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type
+from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type, type_names
 from mechppl.models.noise import check_noise, config_difference
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
 
@@ -73,6 +73,12 @@ def has_quadrature(kind) -> bool:
     K nodes over one configuration variable)."""
     kind = get_type(kind)
     return kind.marginal is not None and (kind.marginal.cell is not None or kind.n_config <= 1)
+
+
+def quadrature_types() -> tuple[str, ...]:
+    """The registered types the quadrature filter covers (:func:`has_quadrature`), in
+    registration order."""
+    return tuple(t for t in type_names() if has_quadrature(t))
 
 
 def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:

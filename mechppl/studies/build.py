@@ -149,12 +149,10 @@ def _duplicate_pairs(pairs: list) -> None:
 
 def _check_types_for(kind: str, types: list) -> None:
     """Refuse a type the filter cannot run (the schema refuses a type given twice)."""
-    from mechppl.models import type_names
-
     if kind == "quadrature":
-        from mechppl.inference.quadrature import has_quadrature
+        from mechppl.inference.quadrature import has_quadrature, quadrature_types
 
-        closed = [t for t in type_names() if has_quadrature(t)]
+        closed = quadrature_types()
         bad = [t for t in types if not has_quadrature(t)]
         if bad:
             raise ConfigError(
