@@ -20,6 +20,11 @@ import numpy as np
 # JAX is imported where an array function needs it, not at module top: ``mechppl.logs``
 # (reading and checking a robot's log) imports this module and works without JAX.
 
+#: The action-selection strategies of the thesis (SPEC §6; §3.3, §3.6.2, §5.4.2), as
+#: :mod:`mechppl.actions` registers them; a name list here so the command line offers them
+#: without importing JAX.
+STRATEGY_NAMES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")
+
 #: Half-width of the square workspace [m].
 WORKSPACE_HALF_WIDTH: float = 0.15
 

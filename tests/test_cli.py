@@ -444,3 +444,35 @@ def test_number_formatting():
     )
     with pytest.raises(ValueError, match="unknown instance"):
         describe_instance("table-3.3/door")
+
+
+def test_help_of_every_command_imports_no_jax():
+    """``mechppl --help`` and each command's ``--help`` build every parser (the noise
+    presets and strategy names come from :mod:`mechppl.noise_presets` and
+    :mod:`mechppl.domain`), in a subprocess where importing jax, jaxlib or numpyro raises."""
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('jax', 'jaxlib', 'numpyro'):\n"
+        "            raise ImportError(name + ' is hidden')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from mechppl.cli import main\n"
+        "for argv in ([], ['identify'], ['study'], ['demo'], ['simulate']):\n"
+        "    try:\n"
+        "        main([*argv, '--help'])\n"
+        "    except SystemExit as e:\n"
+        "        assert e.code == 0, (argv, e.code)\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.rstrip().endswith("ok"), r.stdout[-500:] + r.stderr
+    assert "--noise {thesis-ch3,thesis-ch3-effective,thesis-ch5,none}" in r.stdout
+    assert "{random,entropy,racing,infogain}" in r.stdout
+
+
+def test_strategy_names_are_the_registered_builtins():
+    from mechppl.actions import STRATEGIES
+    from mechppl.domain import STRATEGY_NAMES
+
+    assert tuple(STRATEGIES)[: len(STRATEGY_NAMES)] == STRATEGY_NAMES

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from mechppl.cli.common import STEPS, _add_seed, _add_world, _check_figure, _int_in
+from mechppl.domain import STRATEGY_NAMES
 
 
 def _prepare_demo(args):
@@ -70,11 +71,9 @@ def add_demo_parser(sub) -> None:
         default="grid",
         help="belief filter (default grid)",
     )
-    from mechppl.actions import STRATEGIES  # the registry: built-ins and registered ones
-
     p.add_argument(
         "--strategy",
-        choices=tuple(STRATEGIES),
+        choices=STRATEGY_NAMES,
         default=None,
         help="action selection (default racing: with the grid filter, and with --filter "
         "particle, where racing on the adapted, rejuvenated bank won mechppl study thesis-5.4)",

@@ -32,11 +32,11 @@ from mechppl.cli.common import (
 )
 from mechppl.io import write_text
 from mechppl.logs import read_log
+from mechppl.noise_presets import NOISE_PRESETS
 
 
 def add_identify_parser(sub) -> None:
     """Register ``mechppl identify`` on the CLI's subparsers (:mod:`mechppl.cli`)."""
-    from mechppl.models.noise import NOISE_PRESETS  # lazy, as every JAX import of the CLI
 
     p = sub.add_parser(
         "identify",

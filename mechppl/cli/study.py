@@ -16,6 +16,8 @@ from mechppl.cli.common import (
     _positive_float,
     _short,
 )
+from mechppl.domain import STRATEGY_NAMES
+from mechppl.noise_presets import LEARNED, NOISE_PRESETS
 
 #: Bounds of the counts: runs per true pair, samples per action (STEPS: mechppl.cli.common).
 TRIALS = (1, 100)  # a study vmaps all runs at once: about 2 MB per run and strategy
@@ -28,13 +30,12 @@ STUDY_NAMES = ("thesis-3.5", "thesis-3.6")
 PHYSICS_STUDY_NAMES = ("thesis-5.4-robot",)
 #: The particle-filter study of thesis §5.4.2 (mechppl.studies.chapter5; docs/smc.md)
 CH5_STUDY_NAMES = ("thesis-5.4",)
-#: its strategies (mechppl.studies.chapter5.CH5_STRATEGIES; a test checks they agree)
-CH5_STRATEGY_CHOICES = ("random", "entropy", "racing", "infogain")
+#: its strategies
+CH5_STRATEGY_CHOICES = STRATEGY_NAMES
 CH5_REJUVENATION = ("none", "mh", "jitter")
 CH5_PROPOSALS = ("bootstrap", "adapted")
-#: mechppl.models.noise.NOISE_PRESETS and "learned" (tests check the two agree; not
-#: imported here so that --help needs no JAX)
-STUDY_NOISE_CHOICES = ("thesis-ch3", "thesis-ch3-effective", "thesis-ch5", "none", "learned")
+#: the noise presets and "learned"
+STUDY_NOISE_CHOICES = (*NOISE_PRESETS, LEARNED)
 
 
 #: the thesis study options: their defaults, set here so that a config study can refuse
@@ -68,7 +69,7 @@ def _thesis_folder(args) -> str:
 
 
 def _every_study() -> str:
-    """Every study ``mechppl study`` runs: the dedicated ones and the bundled configs."""
+    """Every study ``mechppl study`` runs: the thesis studies and the bundled configs."""
     from mechppl.studies.config import bundled_configs
 
     names = [*STUDY_NAMES, *CH5_STUDY_NAMES, *PHYSICS_STUDY_NAMES]
@@ -82,19 +83,20 @@ def _every_study() -> str:
 def _list_studies() -> int:
     from mechppl.studies.config import bundled_configs
 
-    dedicated = {
-        **{n: "mechppl.studies.thesis" for n in STUDY_NAMES},
-        **{n: "mechppl.studies.chapter5" for n in CH5_STUDY_NAMES},
-        **{n: "mechppl.studies.robot, physics world" for n in PHYSICS_STUDY_NAMES},
+    reporters = {
+        **{n: "the table beside the thesis's (mechppl.studies.thesis)" for n in STUDY_NAMES},
+        **{n: "strategies and calibration (mechppl.studies.chapter5)" for n in CH5_STUDY_NAMES},
+        **{n: "the physics world (mechppl.studies.robot)" for n in PHYSICS_STUDY_NAMES},
     }
-    print("bundled study configs: mechppl study NAME.toml runs one through the generic runner")
+    print("bundled study configs: mechppl study NAME.toml runs one through the study runner")
     print("(its dataset, summary and figures; resumable, --dask; docs/studies.md):")
     for name, path in bundled_configs().items():
         print(f"  {name + '.toml':<17} {path}")
-    print("dedicated thesis studies (mechppl study NAME; their own tables and options):")
-    for name, where in dedicated.items():
-        config = f"; same settings: {name}.toml" if name in bundled_configs() else ""
-        print(f"  {name:<17} {where}{config}")
+    print("thesis studies (mechppl study NAME [--trials ...]: the same runner, the config's")
+    print("settings with the command's options, and a report of their own):")
+    for name, what in reporters.items():
+        config = f"; settings: {name}.toml" if name in bundled_configs() else ""
+        print(f"  {name:<17} {what}{config}")
     return 0
 
 

@@ -40,6 +40,7 @@ import numpy as np
 
 from mechppl.actions import check_strategy
 from mechppl.analysis.calibration import log_score, reliability
+from mechppl.domain import STRATEGY_NAMES
 from mechppl.inference.bank_readout import map_particles
 from mechppl.inference.smc import ParticleBank
 from mechppl.inference.spec import FilterSpec, build_filter
@@ -56,7 +57,7 @@ from mechppl.studies.reporters import Reporter, StudyRun
 from mechppl.studies.runner import check_study_folder, run_config_study
 
 #: The strategies of the study (random is the thesis's setting).
-CH5_STRATEGIES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")
+CH5_STRATEGIES: tuple[str, ...] = STRATEGY_NAMES
 
 
 def strategy_key_id(strategy: str) -> int:
