@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 from mechppl.domain import check_targets
+from mechppl.inference.bank_kernels import check_move, check_proposal
 from mechppl.inference.base import is_concrete
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import MechanismType, check_prior_anchored
@@ -24,9 +25,11 @@ from mechppl.models.registry import get_type
 if TYPE_CHECKING:
     from mechppl.inference.smc import ParticleBank
 
-#: Proposals of the bank (``ParticleBank(proposal=...)``).
+#: The built-in proposals of the bank (``ParticleBank(proposal=...)``; more with
+#: :func:`~mechppl.inference.bank_kernels.register_proposal`).
 PROPOSALS: tuple[str, ...] = ("bootstrap", "adapted")
-#: Rejuvenation moves (``ParticleBank(rejuvenation=...)``).
+#: The built-in rejuvenation moves (``ParticleBank(rejuvenation=...)``; more with
+#: :func:`~mechppl.inference.bank_kernels.register_move`).
 REJUVENATIONS: tuple = (None, "mh", "jitter")
 
 #: Smallest noise standard deviation (σ_trans, σ_obs) and disc radius a bank accepts [m].
@@ -109,20 +112,13 @@ def _check_options(bank: ParticleBank) -> None:
     object.__setattr__(bank, "observation", obs_model)
     if bank.dtype not in ("float32", "float64"):
         raise ValueError(f"dtype must be 'float32' or 'float64'; got {bank.dtype!r}")
-    if bank.proposal not in PROPOSALS:
-        raise ValueError(
-            f"unknown proposal {bank.proposal!r}; choose one of {', '.join(PROPOSALS)}"
-        )
+    check_proposal(bank.proposal)
     if bank.proposal == "adapted" and not isinstance(obs_model, Gaussian):
         raise ValueError(
             "proposal='adapted' needs the Gaussian observation model (the disc model's "
             "optimal proposal is not implemented); use proposal='bootstrap'"
         )
-    if bank.rejuvenation not in REJUVENATIONS:
-        raise ValueError(
-            f"unknown rejuvenation {bank.rejuvenation!r}; choose one of "
-            f"{', '.join(map(repr, REJUVENATIONS))}"
-        )
+    check_move(bank.rejuvenation)
     for name in ("mh_moves", "history", "n_predictive"):
         v = getattr(bank, name)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:

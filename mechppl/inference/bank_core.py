@@ -3,10 +3,10 @@
 :class:`~mechppl.inference.smc.ParticleBank` (the public class, a static ``jit`` argument)
 is passed first to every function here; its state is a :class:`BankState` pytree of one
 :class:`TypeParticles` per type, and :func:`_run_impl` records a :class:`BankTrace`. One
-update (:func:`_update_impl`) resamples a type if its ESS is low (then rejuvenates θ,
-:mod:`mechppl.inference.rejuvenation`), moves its particles with the proposal
-(:func:`_move`: the transition; :func:`_adapted`: the locally optimal one) and reweights
-them; a run is a ``lax.scan`` of updates, replicates a ``vmap`` of runs.
+update (:func:`_update_impl`) runs each type's kernel
+(:mod:`mechppl.inference.bank_kernels`): it resamples the type when its proposal's rule
+says so (then rejuvenates θ), moves its particles with the proposal and reweights them; a
+run is a ``lax.scan`` of updates, replicates a ``vmap`` of runs.
 
 Shapes: H types; per type θ (n, n_params), x (n, n_config). Units: metres and radians.
 """
@@ -20,25 +20,11 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import logsumexp
 
-from mechppl.inference.marginal import adapted_move, has_adapted
-from mechppl.inference.rejuvenation import _rejuvenate
+from mechppl.inference.bank_kernels import ADAPTED_MH_ESS, type_kernel  # noqa: F401
 from mechppl.inference.resampling import get_resampler
-from mechppl.models.base import MechanismType
-from mechppl.models.noise import perturb
-from mechppl.models.simulate import step_all
 
 if TYPE_CHECKING:
     from mechppl.inference.smc import ParticleBank
-
-#: Under ``proposal="adapted", rejuvenation="mh"`` a closed-form type resamples (then
-#: moves θ by MH) only when its θ weights' ESS falls below this many particles (or below
-#: ``ess_threshold · n`` if that is smaller), not at ``ess_threshold · n``: its weights
-#: are importance weights with exact increments, and resample-move tracks a posterior that
-#: narrows step by step but cannot follow one push that is a surprise of tens of nats,
-#: where the prior's draws can (measured: prismatic on the audit's revolute world,
-#: 10³ particles, −66 ± 0.9 nats when resampling at n/2, −0.03 ± 0.03 at this trigger;
-#: ``docs/smc.md``).
-ADAPTED_MH_ESS = 20.0
 
 
 class TypeParticles(NamedTuple):
@@ -167,51 +153,16 @@ def _init_impl(bank: ParticleBank, key) -> BankState:
 _init = jax.jit(_init_impl, static_argnums=0)
 
 
-def _move(bank: ParticleBank, kind: MechanismType, key, theta, x, target):
-    """Transition proposal for all particles of one type: (n, c) -> (n, c)."""
-    n = theta.shape[0]
-    if kind.n_config == 0:
-        return x
-    nominal = step_all(kind, bank.controller, theta, x, target)
-    keys = jax.random.split(key, n)
-    return jax.vmap(lambda k, th, xx: perturb(kind, k, th, xx, bank.noise.sigma_trans))(
-        keys, theta, nominal
-    )
-
-
-def _adapted(bank: ParticleBank, kind: MechanismType, key, theta, x, target, obs):
-    """Locally optimal proposal: (x' (n, c), log incremental weight (n,))."""
-    n = theta.shape[0]
-    nominal = step_all(kind, bank.controller, theta, x, target)
-    keys = jax.random.split(key, n)
-    s_t, s_o = bank.noise.sigma_trans, bank.noise.sigma_obs
-    return jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, s_o))(
-        keys, theta, nominal
-    )
-
-
 def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs, state: BankState):
+    """Type ``h``'s update with its kernel (:func:`~mechppl.inference.bank_kernels.type_kernel`):
+    resample (then rejuvenate) if its proposal's rule says so, move, reweight; also the best
+    per-particle log-likelihood () of the observation."""
     kind = bank.types[h]
+    kernel = type_kernel(bank, h)
     n = bank.n_particles
     k_res, k_mv, k_rj = jax.random.split(key, 3)
     resampler = get_resampler(bank.resampling)
-    do_res = tp.ess < bank.ess_threshold * n
-    rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
-    if bank.proposal == "adapted" and has_adapted(kind):
-        # the adapted increment depends on θ only (the configuration carries nothing
-        # across steps for these types), so resampling alone would only duplicate θ
-        # values and never create new ones: importance sampling over θ from the prior is
-        # the better estimator here (measured in docs/smc.md: exact to 0.004 nats where
-        # resampling was 2-4 nats off). With rejuvenation="mh" a degenerate θ weight
-        # (ESS below ADAPTED_MH_ESS particles) triggers resampling followed by exact MH
-        # moves on θ (resample-move), while the MH target covers every step so far
-        # (t ≤ history); not at ess_threshold · n, where resample-move lost a surprising
-        # push's mass (docs/smc.md)
-        if bank.rejuvenation == "mh" and kind.n_params > 0:
-            trigger = min(ADAPTED_MH_ESS, bank.ess_threshold * n)
-            do_res = (tp.ess < trigger) & (state.t <= bank.history)
-        else:
-            do_res = jnp.zeros((), bool)
+    do_res = kernel.proposal.resample_when(tp, state)
 
     def res(tp):
         w = jnp.exp(tp.log_w)
@@ -223,8 +174,8 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
             log_w=jnp.full_like(tp.log_w, -math.log(n)),
             n_resampled=tp.n_resampled + 1,
         )
-        if rejuvenate:
-            out = _rejuvenate(bank, h, k_rj, out, state, w)
+        if kernel.move.rejuvenate is not None:
+            out = kernel.move.rejuvenate(k_rj, out, state, w)
         return out
 
     if kind.n_params == 0 and kind.n_config == 0:
@@ -240,18 +191,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
         )
     else:
         tp = jax.lax.cond(do_res, res, lambda t: t, tp)
-    dt = tp.log_w.dtype
-    if bank.proposal == "adapted" and has_adapted(kind) and kind.n_config > 0:
-        x, incr_w = _adapted(bank, kind, k_mv, tp.theta, tp.x, target, obs)
-        x = x.astype(dt)
-        hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
-        ll = bank.observation.log_prob(obs, hs).astype(dt)  # for the unexplained check
-        lw_incr = incr_w.astype(dt)
-    else:
-        x = _move(bank, kind, k_mv, tp.theta, tp.x, target).astype(dt)
-        hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)
-        ll = bank.observation.log_prob(obs, hs).astype(dt)
-        lw_incr = ll
+    x, lw_incr, ll = kernel.proposal.propagate(k_mv, tp.theta, tp.x, target, obs)
     a = tp.log_w + lw_incr
     incr = logsumexp(a)
     ok = jnp.isfinite(incr)

@@ -116,15 +116,17 @@ def _jitter(bank: ParticleBank, h: int, key, theta, w):
     return jnp.where(ok[:, None], prop, theta).astype(theta.dtype)
 
 
-def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState):
+def _mh_rejuvenate(
+    bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState, *, importance: bool
+):
     """``mh_moves`` random-walk MH moves on (θ, x) of freshly resampled particles.
 
     Target (past configurations integrated out; ``docs/smc.md``):
     log p(θ) + Σ_{s < t−1} ℓ_s(θ) + log p(o_{t−1} | θ, x), with x ~ p(x | θ, a_{t−1}) in
     the proposal (so its density cancels). θ' = θ + (2.38/√p) s ε, s the cloud's SD.
-    Under ``proposal="adapted"`` the target is the θ-posterior log p(θ) + Σ_{s ≤ t−1} ℓ_s(θ)
-    (every configuration integrated out: the particles' x enters no later increment) and
-    x is kept.
+    When the type moves by an importance proposal (``importance``: the adapted one) the
+    target is the θ-posterior log p(θ) + Σ_{s ≤ t−1} ℓ_s(θ) (every configuration integrated
+    out: the particles' x enters no later increment) and x is kept.
     """
     kind = bank.types[h]
     prior = bank.prior_of(h)
@@ -136,9 +138,9 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
     t = state.t  # observations so far; the latest is index t − 1
     last = jnp.clip(t - 1, 0, hist_len - 1)
     a_last, o_last = state.targets_hist[last], state.obs_hist[last]
-    # the adapted bank's particles carry θ only (their configuration enters no later
+    # an adapted type's particles carry θ only (their configuration enters no later
     # increment), so its target is the θ-posterior with every step integrated out
-    marginal = bank.proposal == "adapted"
+    marginal = importance
     n_hist = t if marginal else t - 1
     mask = (jnp.arange(hist_len) < jnp.minimum(n_hist, hist_len)).astype(dt)
 
@@ -199,14 +201,3 @@ def _exact_mh(bank: ParticleBank, kind: MechanismType) -> bool:
     closed-form per-step likelihood, written for the Gaussian observation model only (with
     another model, e.g. the disc, the type is jittered and flagged, as the latches are)."""
     return has_marginal(kind) and isinstance(bank.observation, Gaussian)
-
-
-def _rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState, w_before):
-    kind = bank.types[h]
-    if bank.rejuvenation == "mh" and _exact_mh(bank, kind):
-        return _mh_rejuvenate(bank, h, key, tp, state)
-    th = _jitter(bank, h, key, tp.theta, w_before)
-    n = bank.n_particles
-    return tp._replace(
-        theta=th, n_accepted=tp.n_accepted + jnp.int32(n), n_proposed=tp.n_proposed + jnp.int32(n)
-    )

@@ -81,16 +81,13 @@ from mechppl.inference.bank_checks import (  # noqa: F401  (re-exported: the che
     check_sequence,
 )
 from mechppl.inference.bank_core import (  # noqa: F401  (re-exported: the bank's core)
-    ADAPTED_MH_ESS,
     BankState,
     BankTrace,
     TypeParticles,
-    _adapted,
     _ess,
     _init,
     _init_impl,
     _init_type,
-    _move,
     _posterior_from_log_z,
     _run,
     _run_impl,
@@ -99,6 +96,10 @@ from mechppl.inference.bank_core import (  # noqa: F401  (re-exported: the bank'
     _update,
     _update_impl,
     _update_type,
+)
+from mechppl.inference.bank_kernels import (  # noqa: F401  (re-exported: the kernels)
+    ADAPTED_MH_ESS,
+    type_kernel,
 )
 from mechppl.inference.bank_readout import (  # noqa: F401  (re-exported: the read-outs)
     _nominal_observations,
@@ -116,14 +117,12 @@ from mechppl.inference.base import (
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
-from mechppl.inference.marginal import has_adapted
 from mechppl.inference.rejuvenation import (  # noqa: F401  (re-exported: the θ moves)
     _circular_periods,
     _cloud_moments,
     _exact_mh,
     _jitter,
     _mh_rejuvenate,
-    _rejuvenate,
     _support_high,
     _support_low,
     _wrap_diff,
@@ -373,7 +372,10 @@ class ParticleBank:
         """Each type's :meth:`reliable_floor` (H,) [particles]: the importance floor for the
         adapted closed-form types, the resampling floor for the rest."""
         return np.asarray(
-            [self.reliable_floor(self.proposal == "adapted" and has_adapted(k)) for k in self.types]
+            [
+                self.reliable_floor(type_kernel(self, h).proposal.importance)
+                for h in range(self.n_types)
+            ]
         )
 
     def reliable_floor(self, importance: bool = False) -> float:
@@ -393,15 +395,7 @@ class ParticleBank:
         shrinkage, biased; what ``rejuvenation="mh"`` falls back to for types without a
         closed-form per-step likelihood — the latches, and every type under the disc
         observation model; such a type is flagged :meth:`unreliable` once jittered)."""
-        out = []
-        for kind in self.types:
-            if self.rejuvenation is None or kind.n_params == 0:
-                out.append("none")
-            elif self.rejuvenation == "mh" and _exact_mh(self, kind):
-                out.append("mh")
-            else:
-                out.append("jitter")
-        return tuple(out)
+        return tuple(type_kernel(self, h).move.name for h in range(self.n_types))
 
     @property
     def proposals(self) -> tuple[str, ...]:
@@ -409,8 +403,7 @@ class ParticleBank:
         :class:`~mechppl.models.base.Marginal` gives one) or ``"bootstrap"`` (the
         transition: every type under ``proposal="bootstrap"``, and the types without
         ``marginal.adapted`` — the latches — under ``proposal="adapted"``)."""
-        adapted = self.proposal == "adapted"
-        return tuple("adapted" if adapted and has_adapted(k) else "bootstrap" for k in self.types)
+        return tuple(type_kernel(self, h).proposal.name for h in range(self.n_types))
 
     def acceptance(self, state: BankState) -> np.ndarray:
         """Rejuvenation moves accepted / proposed per type, (H,) (NaN where none were
