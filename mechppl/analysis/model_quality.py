@@ -35,7 +35,7 @@ from mechppl.inference.quadrature import (
     sequence_terms,
     theta_grid,
 )
-from mechppl.inference.run import CHUNK, advance, chunks, keep, pad
+from mechppl.inference.run import CHUNK, advance, chunk_size, chunks, keep, pad
 from mechppl.inference.smc import ParticleBank
 from mechppl.models import INSTANCES, PRISMATIC, REVOLUTE, Mechanism, Noise, World, get_type
 
@@ -328,7 +328,7 @@ def _sampled_check(filt, key, targets, observations, num_samples, alpha, chunk, 
     tg = np.asarray(targets, dtype=dt)
     ob = np.asarray(observations, dtype=dt)
     T = tg.shape[0]
-    c = int(min(chunk, T))
+    c = chunk_size(T, chunk)
     key, k0 = jax.random.split(key)
     carry = (key, filt.init(k0))
     res, pit, steps = [], [], []

@@ -147,6 +147,22 @@ def run_filter(filt, key, targets, observations) -> tuple[State, FilterTrace]:
 CHUNK = 128
 
 
+#: The fewest steps of a compiled chunk (:func:`chunk_size`).
+MIN_CHUNK = 8
+
+
+def chunk_size(n_steps: int, chunk: int = CHUNK) -> int:
+    """Steps per compiled chunk for a log of ``n_steps``: at most ``chunk``, and for a
+    shorter log the smallest power of two ≥ ``n_steps`` (at least :data:`MIN_CHUNK`), the
+    rest masked — so logs of 17 to 32 pushes share one compiled program (in this process
+    and in the on-disk cache) instead of compiling one per length. A masked step keeps its
+    state and key, so the numbers are those of an unpadded run."""
+    n, c = int(n_steps), int(chunk)
+    if n >= c:
+        return c
+    return min(c, max(MIN_CHUNK, 1 << max(n - 1, 0).bit_length()))
+
+
 def keep(mask, new, old):
     """``new`` where ``mask`` else ``old``, leaf by leaf (a masked step keeps its state)."""
     return jax.tree_util.tree_map(lambda a, b: jnp.where(mask, a, b), new, old)
@@ -236,7 +252,8 @@ def run_log(
         key: PRNG key.
         targets, observations: (T, 2) [m].
         replicates: R ≥ 1.
-        chunk: steps per jitted call (static: one compile serves every chunk).
+        chunk: the most steps per jitted call (static: one compile serves every chunk;
+            a shorter log is padded to a power of two, :func:`chunk_size`).
         bar: optional ``tqdm`` bar advanced by the steps done.
         skip: 0-based rows whose update is skipped (the state kept; the same keys and
             compiled shapes as the full run: the posterior without those rows).
@@ -248,7 +265,7 @@ def run_log(
     tg = np.asarray(targets, dtype=dt)
     ob = np.asarray(observations, dtype=dt)
     T = tg.shape[0]
-    c = int(min(chunk, T))
+    c = chunk_size(T, chunk)
     keys = jax.random.split(key, int(replicates))
     k0, ks = jax.vmap(jax.random.split, out_axes=1)(keys)
     states = jax.vmap(filt.init)(k0)
@@ -273,4 +290,4 @@ def run_log(
     return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float), ev)
 
 
-__all__ = ["CHUNK", "FilterTrace", "ReplicatedRun", "run_filter", "run_log"]
+__all__ = ["CHUNK", "FilterTrace", "chunk_size", "ReplicatedRun", "run_filter", "run_log"]
