@@ -18,7 +18,7 @@ from mechppl.inference.base import is_concrete
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import MechanismType, check_prior_anchored
 from mechppl.models.noise import Noise, check_noise
-from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.observation import Disc, has_convolution, resolve_observation
 from mechppl.models.registry import get_type
 
 if TYPE_CHECKING:
@@ -113,10 +113,11 @@ def _check_options(bank: ParticleBank) -> None:
         raise ValueError(
             f"unknown proposal {bank.proposal!r}; choose one of {', '.join(PROPOSALS)}"
         )
-    if bank.proposal == "adapted" and not isinstance(obs_model, Gaussian):
+    if bank.proposal == "adapted" and not has_convolution(obs_model):
         raise ValueError(
-            "proposal='adapted' needs the Gaussian observation model (the disc model's "
-            "optimal proposal is not implemented); use proposal='bootstrap'"
+            "proposal='adapted' needs an observation model with the Gaussian convolution "
+            "(an isotropic Gaussian; the disc model's optimal proposal is not "
+            "implemented); use proposal='bootstrap'"
         )
     if bank.rejuvenation not in REJUVENATIONS:
         raise ValueError(

@@ -184,8 +184,8 @@ def _adapted(bank: ParticleBank, kind: MechanismType, key, theta, x, target, obs
     n = theta.shape[0]
     nominal = step_all(kind, bank.controller, theta, x, target)
     keys = jax.random.split(key, n)
-    s_t, s_o = bank.noise.sigma_trans, bank.noise.sigma_obs
-    return jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, s_o))(
+    s_t, obs_model = bank.noise.sigma_trans, bank.observation
+    return jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, obs_model))(
         keys, theta, nominal
     )
 
@@ -197,7 +197,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     resampler = get_resampler(bank.resampling)
     do_res = tp.ess < bank.ess_threshold * n
     rejuvenate = bank.rejuvenation is not None and kind.n_params > 0
-    if bank.proposal == "adapted" and has_adapted(kind):
+    if bank.proposal == "adapted" and has_adapted(kind, bank.observation):
         # the adapted increment depends on θ only (the configuration carries nothing
         # across steps for these types), so resampling alone would only duplicate θ
         # values and never create new ones: importance sampling over θ from the prior is
@@ -241,7 +241,7 @@ def _update_type(bank: ParticleBank, h: int, tp: TypeParticles, key, target, obs
     else:
         tp = jax.lax.cond(do_res, res, lambda t: t, tp)
     dt = tp.log_w.dtype
-    if bank.proposal == "adapted" and has_adapted(kind) and kind.n_config > 0:
+    if bank.proposal == "adapted" and has_adapted(kind, bank.observation) and kind.n_config > 0:
         x, incr_w = _adapted(bank, kind, k_mv, tp.theta, tp.x, target, obs)
         x = x.astype(dt)
         hs = jax.vmap(kind.handle)(tp.theta, x).reshape(n, 2).astype(dt)

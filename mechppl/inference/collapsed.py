@@ -130,9 +130,11 @@ def _check_collapsible(kind: MechanismType) -> None:
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
-def _log_lik_steps(kind, controller, nodes, theta, targets, observations, s_trans, s_obs):
+def _log_lik_steps(kind, controller, nodes, theta, targets, observations, s_trans, observation):
     f = jax.vmap(_one_cell, in_axes=(None, None, None, None, 0, 0, None, None, None))
-    return f(kind, controller, nodes, theta, targets, observations, s_trans, s_obs, 1.0).log_lik
+    return f(
+        kind, controller, nodes, theta, targets, observations, s_trans, observation, 1.0
+    ).log_lik
 
 
 def exact_log_lik(kind, controller, nodes, targets, observations, noise):
@@ -146,7 +148,7 @@ def exact_log_lik(kind, controller, nodes, targets, observations, noise):
         jnp.asarray(targets),
         jnp.asarray(observations),
         noise.sigma_trans,
-        noise.sigma_obs,
+        Gaussian(noise.sigma_obs),
     )
 
 
@@ -183,7 +185,7 @@ def collapsed_log_lik(
         jnp.asarray(targets, dtype=jnp.result_type(float)),
         jnp.asarray(observations, dtype=jnp.result_type(float)),
         noise.sigma_trans,
-        noise.sigma_obs,
+        Gaussian(noise.sigma_obs),
     )
 
 
@@ -236,8 +238,9 @@ def collapsed_program(
         obs = jnp.asarray(obs)
         if obs.shape != targets.shape:
             raise ValueError(f"obs must have the targets' shape {targets.shape}; got {obs.shape}")
+        observation = Gaussian(noise.sigma_obs)
         ll = _log_lik_steps(
-            kind, controller, int(nodes), theta, targets, obs, noise.sigma_trans, noise.sigma_obs
+            kind, controller, int(nodes), theta, targets, obs, noise.sigma_trans, observation
         )
         numpyro.factor("obs", ll)
         return
@@ -250,7 +253,7 @@ def collapsed_program(
     else:
         x = nominal
     h = jax.vmap(lambda xi: kind.handle(theta, xi))(x)
-    numpyro.sample("obs", dist.Normal(h, noise.sigma_obs).to_event(2))
+    numpyro.sample("obs", Gaussian(noise.sigma_obs).distribution(h).to_event(1))
 
 
 def unconstrained_init(kind, theta) -> dict:

@@ -174,7 +174,7 @@ def sir_init(kind, key, targets, observations, noise, n_chains, *, n_init=4096, 
             jnp.asarray(targets),
             jnp.asarray(observations),
             noise.sigma_trans,
-            noise.sigma_obs,
+            Gaussian(noise.sigma_obs),
         ).sum()
     )(th)
     idx = jax.random.categorical(k2, jnp.where(jnp.isfinite(ll), ll, -jnp.inf), shape=(n_chains,))
@@ -222,7 +222,7 @@ def _ll_draws(kind, theta, tg, ob, noise, nodes, controller):
             jnp.asarray(tg),
             jnp.asarray(ob),
             noise.sigma_trans,
-            noise.sigma_obs,
+            Gaussian(noise.sigma_obs),
         )
     )
     return np.asarray(f(flat)).reshape(c, d, -1)

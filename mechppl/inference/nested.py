@@ -320,7 +320,8 @@ class _CollapsedLogLik:
             theta,
             jnp.asarray(self.targets),
             jnp.asarray(self.obs),
-            *self.noise,
+            self.noise[0],
+            Gaussian(self.noise[1]),
         ).sum()
 
     def _key(self):

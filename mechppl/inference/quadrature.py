@@ -38,15 +38,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import logsumexp, ndtr
+from jax.scipy.special import logsumexp
 
 from mechppl.domain import check_targets
 from mechppl.inference.base import jitted_methods
 from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type, type_names
 from mechppl.models.noise import check_noise, config_difference
-from mechppl.models.observation import Disc, Gaussian, resolve_observation
-
-_LOG2PI = float(np.log(2 * np.pi))
+from mechppl.models.observation import Gaussian, has_convolution, resolve_observation
 
 
 class ThetaGrid(NamedTuple):
@@ -150,19 +148,21 @@ def _nodes(k: int):
     return z, lw - logsumexp(lw)
 
 
-def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
+def _one_cell(kind, controller, k, theta, target, obs, s_trans, observation, bias):
+    """One cell's :class:`StepTerms`; ``observation`` the filter's model (a pytree: σ may
+    be traced), with the Gaussian convolution (``has_convolution``)."""
     x0 = kind.start(theta)
     nominal = kind.step(theta, x0, target, controller)
     if kind.n_config:
         nominal = kind.project(theta, x0 + bias * config_difference(kind, nominal, x0))
     if kind.marginal is not None and kind.marginal.cell is not None:
-        return StepTerms(*kind.marginal.cell(kind, theta, nominal, obs, s_trans, s_obs))
-    var_o = s_obs**2
+        return StepTerms(*kind.marginal.cell(kind, theta, nominal, obs, s_trans, observation))
+    var_o = observation.variance
     if kind.n_config == 0:
         h = kind.handle(theta, x0)
         d = obs - h
-        ll = -0.5 * jnp.sum(d**2) / var_o - _LOG2PI - jnp.log(var_o)
-        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2), ndtr(d / s_obs))
+        ll = observation.log_prob_sq(jnp.sum(d**2))
+        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2), observation.axis_cdf(d))
     if kind.n_config != 1:
         raise ValueError(
             f"the quadrature filter's generic cell takes types with at most one "
@@ -173,7 +173,7 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
     xs = nominal[0] + sd * z
     hs = jax.vmap(lambda xi: kind.handle(theta, kind.project(theta, jnp.reshape(xi, (1,)))))(xs)
     d = obs - hs
-    lk = -0.5 * jnp.sum(d**2, -1) / var_o - _LOG2PI - jnp.log(var_o)
+    lk = observation.log_prob_sq(jnp.sum(d**2, -1))
     ll = logsumexp(lw + lk)
     wpost = jnp.exp(lw + lk - ll)
     fit = jnp.sum(wpost * lk)
@@ -181,22 +181,22 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
     mean = w @ hs
     dh = hs - mean
     cov = (w[:, None] * dh).T @ dh + var_o * jnp.eye(2)
-    cdf = w @ ndtr(d / s_obs)
+    cdf = w @ observation.axis_cdf(d)
     return StepTerms(ll, fit, fit - ll, mean, cov, cdf)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
-def _step_cells(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
+def _step_cells(kind, controller, k, theta, target, obs, s_trans, observation, bias):
     return jax.vmap(_one_cell, in_axes=(None, None, None, 0, None, None, None, None, None))(
-        kind, controller, k, theta, target, obs, s_trans, s_obs, bias
+        kind, controller, k, theta, target, obs, s_trans, observation, bias
     )
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
-def _seq_cells(kind, controller, k, theta, targets, obs, s_trans, s_obs, bias):
+def _seq_cells(kind, controller, k, theta, targets, obs, s_trans, observation, bias):
     f = jax.vmap(_one_cell, in_axes=(None, None, None, 0, None, None, None, None, None))
     return jax.vmap(f, in_axes=(None, None, None, None, 0, 0, None, None, None))(
-        kind, controller, k, theta, targets, obs, s_trans, s_obs, bias
+        kind, controller, k, theta, targets, obs, s_trans, observation, bias
     )
 
 
@@ -222,7 +222,7 @@ def step_terms(
         jnp.asarray(target, float),
         jnp.asarray(obs, float),
         noise.sigma_trans,
-        noise.sigma_obs,
+        Gaussian(noise.sigma_obs),
         float(model_bias),
     )
 
@@ -254,7 +254,7 @@ def sequence_terms(
         jnp.asarray(tg),
         jnp.asarray(ob),
         noise.sigma_trans,
-        noise.sigma_obs,
+        Gaussian(noise.sigma_obs),
         1.0,
     )
 
@@ -288,9 +288,10 @@ class QuadratureFilter:
         controller: the compliant controller.
         observation: ``None`` (default: ``Gaussian(noise.sigma_obs)``) or an isotropic
             :class:`~mechppl.models.observation.Gaussian` with σ equal to
-            ``noise.sigma_obs``. The x-integral is a closed-form Gaussian convolution, so a
-            ``Disc`` is refused (``ValueError``; the grid filter and the particle bank
-            take it).
+            ``noise.sigma_obs`` — the one σ_obs every cell's density uses (``noise``'s is
+            the constructor's input). The x-integral is the observation model's Gaussian
+            convolution, so a model without it (a ``Disc``) is refused (``ValueError``; the
+            grid filter and the particle bank take it).
     """
 
     def __init__(
@@ -313,15 +314,16 @@ class QuadratureFilter:
         self.hypothesis_names = tuple(k.name for k in self.kinds)
         self.hypothesis_types = self.hypothesis_names
         self.noise = check_noise(Noise(*noise), positive=True)
-        if isinstance(observation, Disc):
-            raise ValueError(
-                "the quadrature filter integrates the transition noise in closed form, which "
-                "needs a Gaussian observation model; use the grid filter or the particle "
-                "bank for the disc model"
-            )
-        self.observation = resolve_observation(
+        observation = resolve_observation(
             observation, self.noise.sigma_obs, "the quadrature filter"
         )
+        if not has_convolution(observation):
+            raise ValueError(
+                "the quadrature filter integrates the transition noise in closed form, which "
+                "needs a Gaussian observation model (one with the Gaussian convolution); use "
+                "the grid filter or the particle bank for the disc model"
+            )
+        self.observation = observation
         grids = grids or {}
         self.grids = tuple(grids.get(k.name) or theta_grid(k) for k in self.kinds)
         self.nodes = int(nodes)
@@ -362,7 +364,7 @@ class QuadratureFilter:
             jnp.asarray(target, float),
             jnp.asarray(obs, float),
             self.noise.sigma_trans,
-            self.observation.sigma,
+            self.observation,
             1.0,
         )
 
@@ -423,9 +425,9 @@ _JITTED = jitted_methods("quadrature", ("update", "sample_observation", "nominal
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
-def _obs_batch(kind, controller, k, theta, target, obs, s_trans, s_obs, bias):
+def _obs_batch(kind, controller, k, theta, target, obs, s_trans, observation, bias):
     return jax.vmap(_one_cell, in_axes=(None, None, None, None, None, 0, None, None, None))(
-        kind, controller, k, theta, target, obs, s_trans, s_obs, bias
+        kind, controller, k, theta, target, obs, s_trans, observation, bias
     ).log_lik
 
 
@@ -452,6 +454,6 @@ def log_lik_observations(
         jnp.asarray(target, float),
         jnp.asarray(observations, float),
         noise.sigma_trans,
-        noise.sigma_obs,
+        Gaussian(noise.sigma_obs),
         float(model_bias),
     )

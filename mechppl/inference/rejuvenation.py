@@ -3,7 +3,7 @@
 After a type resamples, ``rejuvenation="mh"`` or ``"jitter"`` moves its θ (resample-move;
 ``docs/smc.md``): random-walk Metropolis–Hastings whose target is the filter's own
 (:func:`_mh_rejuvenate`, exact for the types with a closed-form per-step likelihood under
-the Gaussian observation model, :func:`_exact_mh`) or Liu–West kernel shrinkage
+an observation model with the Gaussian convolution, :func:`_exact_mh`) or Liu–West kernel shrinkage
 (:func:`_jitter`, biased). Circular parameters (angles whose prior covers a full period)
 are averaged and wrapped on their circle (:func:`_circular_periods`,
 :func:`_cloud_moments`, :func:`_wrap_into`).
@@ -25,7 +25,6 @@ import numpy as np
 from mechppl.inference.marginal import has_marginal, step_log_lik
 from mechppl.models.base import MechanismType
 from mechppl.models.noise import perturb
-from mechppl.models.observation import Gaussian
 
 if TYPE_CHECKING:
     from mechppl.inference.bank_core import BankState, TypeParticles
@@ -131,7 +130,7 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
     periods = _circular_periods(bank, h)
     n, p = tp.theta.shape
     dt = tp.theta.dtype
-    s_t, s_o = bank.noise.sigma_trans, bank.noise.sigma_obs
+    s_t, obs_model = bank.noise.sigma_trans, bank.observation
     hist_len = bank.history
     t = state.t  # observations so far; the latest is index t − 1
     last = jnp.clip(t - 1, 0, hist_len - 1)
@@ -143,7 +142,7 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
     mask = (jnp.arange(hist_len) < jnp.minimum(n_hist, hist_len)).astype(dt)
 
     def hist_ll(th):
-        ll = jax.vmap(lambda a, o: step_log_lik(kind, th, a, o, s_t, s_o, bank.controller))(
+        ll = jax.vmap(lambda a, o: step_log_lik(kind, th, a, o, s_t, obs_model, bank.controller))(
             state.targets_hist, state.obs_hist
         )
         return jnp.sum(jnp.where(mask > 0, ll, 0.0))
@@ -152,7 +151,7 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
         lp = prior.log_prob(th)
         if marginal:
             return lp + hist_ll(th)
-        last_ll = bank.observation.log_prob(o_last, kind.handle(th, x))
+        last_ll = obs_model.log_prob(o_last, kind.handle(th, x))
         return lp + hist_ll(th) + last_ll
 
     cur = jax.vmap(log_target)(tp.theta, tp.x).astype(dt)
@@ -196,9 +195,10 @@ def _mh_rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: Ba
 
 def _exact_mh(bank: ParticleBank, kind: MechanismType) -> bool:
     """Whether ``rejuvenation="mh"`` has an exact move for ``kind``: its target needs the
-    closed-form per-step likelihood, written for the Gaussian observation model only (with
-    another model, e.g. the disc, the type is jittered and flagged, as the latches are)."""
-    return has_marginal(kind) and isinstance(bank.observation, Gaussian)
+    closed-form per-step likelihood, which the type gives and the bank's observation model
+    integrates (:func:`~mechppl.inference.marginal.has_marginal` of both; without it, e.g.
+    under the disc, the type is jittered and flagged, as the latches are)."""
+    return has_marginal(kind, bank.observation)
 
 
 def _rejuvenate(bank: ParticleBank, h: int, key, tp: TypeParticles, state: BankState, w_before):

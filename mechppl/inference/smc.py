@@ -373,7 +373,10 @@ class ParticleBank:
         """Each type's :meth:`reliable_floor` (H,) [particles]: the importance floor for the
         adapted closed-form types, the resampling floor for the rest."""
         return np.asarray(
-            [self.reliable_floor(self.proposal == "adapted" and has_adapted(k)) for k in self.types]
+            [
+                self.reliable_floor(self.proposal == "adapted" and has_adapted(k, self.observation))
+                for k in self.types
+            ]
         )
 
     def reliable_floor(self, importance: bool = False) -> float:
@@ -410,7 +413,10 @@ class ParticleBank:
         transition: every type under ``proposal="bootstrap"``, and the types without
         ``marginal.adapted`` — the latches — under ``proposal="adapted"``)."""
         adapted = self.proposal == "adapted"
-        return tuple("adapted" if adapted and has_adapted(k) else "bootstrap" for k in self.types)
+        obs = self.observation
+        return tuple(
+            "adapted" if adapted and has_adapted(k, obs) else "bootstrap" for k in self.types
+        )
 
     def acceptance(self, state: BankState) -> np.ndarray:
         """Rejuvenation moves accepted / proposed per type, (H,) (NaN where none were

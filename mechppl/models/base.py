@@ -59,16 +59,22 @@ class Marginal(NamedTuple):
     K-node rule over a single configuration variable; each function given adds a use.
     All are pure JAX on one θ; σ in metres, log densities in nats.
 
+    The closed forms integrate x against the filter's observation model, given as
+    ``observation``: an isotropic model with the Gaussian convolution
+    (:func:`mechppl.models.observation.has_convolution`: ``log_prob_convolved`` — log
+    N(o; mean, V + σ² I) —, ``log_prob_sq``, ``variance``, ``axis_cdf``); a filter whose
+    observation model has none (the disc) uses none of them.
+
     Attributes:
-        log_lik: ``(kind, θ, target, obs, σ_trans, σ_obs, controller) -> ()``, the exact
-            ℓ_t(θ) = log p(o_t | θ, a_t) under the Gaussian observation model: the
-            particle bank's exact MH rejuvenation (``rejuvenation="mh"``).
-        adapted: ``(kind, key, θ, nominal (n_config,), obs, σ_trans, σ_obs) -> (x
+        log_lik: ``(kind, θ, target, obs, σ_trans, observation, controller) -> ()``, the
+            exact ℓ_t(θ) = log p(o_t | θ, a_t): the particle bank's exact MH rejuvenation
+            (``rejuvenation="mh"``).
+        adapted: ``(kind, key, θ, nominal (n_config,), obs, σ_trans, observation) -> (x
             (n_config,), log_w ())``, a draw from p(x | θ, nominal, o_t) and its weight, an
             unbiased estimate of exp ℓ_t(θ): the bank's ``proposal="adapted"`` (a type
             without configuration needs only ``log_lik``).
-        cell: ``(kind, θ, nominal, obs, σ_trans, σ_obs) -> (log_lik, fit, kl, mean (2,),
-            cov (2, 2), cdf (2,))``, the quadrature filter's per-cell terms
+        cell: ``(kind, θ, nominal, obs, σ_trans, observation) -> (log_lik, fit, kl, mean
+            (2,), cov (2, 2), cdf (2,))``, the quadrature filter's per-cell terms
             (:class:`mechppl.inference.quadrature.StepTerms`); ``None``: the generic rule
             (no configuration, or K nodes over one configuration variable).
         cells: the quadrature filter's default θ grid, cells per parameter (``None``: 64

@@ -47,7 +47,6 @@ import math
 
 import jax
 import jax.numpy as jnp
-from jax.scipy.special import ndtr
 
 from mechppl.models.base import wrap_angle
 
@@ -55,11 +54,6 @@ from mechppl.models.base import wrap_angle
 REVOLUTE_NODES = 21
 _HALF_SPAN = 8.0
 _LOG2PI = math.log(2 * math.pi)
-
-
-def _log_normal2(d2, var):
-    """log N of a 2-D isotropic residual with squared norm d2 and per-axis variance var."""
-    return -0.5 * d2 / var - _LOG2PI - jnp.log(var)
 
 
 def _log_wrapped_normal(d, s):
@@ -82,10 +76,10 @@ def _log_wrapped_normal(d, s):
     return jnp.where(s <= 2.0, img, four)
 
 
-def _revolute_nodes(theta, nominal_alpha, obs, s_trans, s_obs):
+def _revolute_nodes(theta, nominal_alpha, obs, s_trans, observation):
     """Trapezoid nodes α_k (K,), log integrand log f(α_k) (K,) and spacing ().
 
-    f(α) = WN(α; nominal, σ_α²) N(o; p + r u(α), σ_o² I) on the circle, σ_α = σ_trans / r,
+    f(α) = WN(α; nominal, σ_α²) p(o | p + r u(α)) on the circle, σ_α = σ_trans / r,
     WN the wrapped normal of the transition (SPEC §4: angles wrapped). The nodes span
     ±min(8 Laplace widths, π) about the Laplace centre: where the integrand is narrow they
     sit where it lives; where it is broad (σ_α or the observation's angular spread ≳ 0.4
@@ -97,7 +91,7 @@ def _revolute_nodes(theta, nominal_alpha, obs, s_trans, s_obs):
     d = obs - pivot
     rho = jnp.sqrt(jnp.sum(d * d))
     s_a = s_trans / r
-    kappa = rho * r / s_obs**2
+    kappa = rho * r / observation.variance
     a_obs = nominal_alpha + wrap_angle(jnp.arctan2(d[1], d[0]) - nominal_alpha)
     prec = 1.0 / s_a**2 + kappa
     centre = (nominal_alpha / s_a**2 + kappa * a_obs) / prec
@@ -107,7 +101,7 @@ def _revolute_nodes(theta, nominal_alpha, obs, s_trans, s_obs):
     lp = _log_wrapped_normal(alpha - nominal_alpha, s_a)
     # |o − p − r u(α)|² = ρ² + r² − 2ρr cos(α − α_o)
     d2 = rho**2 + r**2 - 2.0 * rho * r * jnp.cos(alpha - a_obs)
-    ll = _log_normal2(jnp.maximum(d2, 0.0), s_obs**2)
+    ll = observation.log_prob_sq(jnp.maximum(d2, 0.0))
     h = 2.0 * half / (REVOLUTE_NODES - 1)
     return alpha, lp + ll, h
 
@@ -120,60 +114,60 @@ def _trapezoid_log(logf, h):
 
 
 # ------------------------------------------------------------------ per-step likelihoods
-# (kind, θ (n_params,), target (2,), obs (2,), σ_trans, σ_obs, controller) -> () [nats]
-def fixed_log_lik(kind, theta, target, obs, sigma_trans, sigma_obs, controller):
-    return _log_normal2(jnp.sum(obs**2), sigma_obs**2)
+# (kind, θ (n_params,), target (2,), obs (2,), σ_trans, observation, controller) -> ()
+# [nats]; ``observation`` an isotropic model with the Gaussian convolution
+# (mechppl.models.observation.has_convolution)
+def fixed_log_lik(kind, theta, target, obs, sigma_trans, observation, controller):
+    return observation.log_prob_sq(jnp.sum(obs**2))
 
 
-def free_log_lik(kind, theta, target, obs, sigma_trans, sigma_obs, controller):
+def free_log_lik(kind, theta, target, obs, sigma_trans, observation, controller):
     nominal = kind.step(theta, kind.start(theta), target, controller)
-    d = obs - nominal
-    return _log_normal2(jnp.sum(d * d), sigma_trans**2 + sigma_obs**2)
+    return observation.log_prob_convolved(obs, nominal, sigma_trans**2)
 
 
-def _prismatic_terms(theta, nominal, obs, var_t, var_o):
-    """(along-axis residual, across-axis residual, log weight) of the prismatic joint."""
+def _prismatic_terms(theta, nominal, obs, var_t, observation):
+    """(along-axis residual, across-axis residual, log weight) of the prismatic joint: the
+    observation in the (axis, normal) frame, whose handle spread is diag(σ_t², 0)."""
     u = jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
-    along = jnp.dot(u, obs) - nominal[0]
+    o_along = jnp.dot(u, obs)
+    along = o_along - nominal[0]
     across = u[0] * obs[1] - u[1] * obs[0]
-    v = var_t + var_o
-    lw = (
-        -0.5 * along**2 / v
-        - 0.5 * jnp.log(2 * math.pi * v)
-        - 0.5 * across**2 / var_o
-        - 0.5 * jnp.log(2 * math.pi * var_o)
+    lw = observation.log_prob_convolved(
+        jnp.stack([o_along, across]), jnp.stack([nominal[0], jnp.zeros_like(across)]), (var_t, None)
     )
     return along, across, lw
 
 
-def prismatic_log_lik(kind, theta, target, obs, sigma_trans, sigma_obs, controller):
+def prismatic_log_lik(kind, theta, target, obs, sigma_trans, observation, controller):
     nominal = kind.step(theta, kind.start(theta), target, controller)
-    return _prismatic_terms(theta, nominal, obs, sigma_trans**2, sigma_obs**2)[2]
+    return _prismatic_terms(theta, nominal, obs, sigma_trans**2, observation)[2]
 
 
-def revolute_log_lik(kind, theta, target, obs, sigma_trans, sigma_obs, controller):
+def revolute_log_lik(kind, theta, target, obs, sigma_trans, observation, controller):
     nominal = kind.step(theta, kind.start(theta), target, controller)
-    _, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, sigma_obs)
+    _, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, observation)
     return _trapezoid_log(logf, h)
 
 
 # ------------------------------------------------------------------ adapted proposals
-# (kind, key, θ, nominal (n_config,), obs (2,), σ_trans, σ_obs) -> (x (n_config,), log_w ())
-def free_adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs):
+# (kind, key, θ, nominal (n_config,), obs (2,), σ_trans, observation) -> (x (n_config,),
+# log_w ())
+def free_adapted(kind, key, theta, nominal, obs, sigma_trans, observation):
     """The Gaussian posterior of x; the weight N(o; nominal, (σ_t² + σ_o²) I) exactly."""
-    var_t, var_o = sigma_trans**2, sigma_obs**2
+    var_t, var_o = sigma_trans**2, observation.variance
     v = var_t + var_o
     d = obs - nominal
     mean = nominal + (var_t / v) * d
     sd = jnp.sqrt(var_t * var_o / v)
     x = mean + sd * jax.random.normal(key, (2,), nominal.dtype)
-    return x, _log_normal2(jnp.sum(d * d), v)
+    return x, observation.log_prob_convolved(obs, nominal, var_t)
 
 
-def prismatic_adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs):
+def prismatic_adapted(kind, key, theta, nominal, obs, sigma_trans, observation):
     """The Gaussian posterior of β; the weight is exactly ℓ_t(θ)."""
-    var_t, var_o = sigma_trans**2, sigma_obs**2
-    along, _, lw = _prismatic_terms(theta, nominal, obs, var_t, var_o)
+    var_t, var_o = sigma_trans**2, observation.variance
+    along, _, lw = _prismatic_terms(theta, nominal, obs, var_t, observation)
     v = var_t + var_o
     mean = nominal[0] + (var_t / v) * along
     sd = jnp.sqrt(var_t * var_o / v)
@@ -181,12 +175,11 @@ def prismatic_adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs):
     return x, lw
 
 
-def revolute_adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs):
+def revolute_adapted(kind, key, theta, nominal, obs, sigma_trans, observation):
     """The piecewise-constant proposal on the :func:`revolute_log_lik` nodes; the weight
     f(α)/q(α) is an unbiased one-draw estimate of exp ℓ_t(θ)."""
-    var_o = sigma_obs**2
     dt = nominal.dtype
-    alpha, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, sigma_obs)
+    alpha, logf, h = _revolute_nodes(theta, nominal[0], obs, sigma_trans, observation)
     k1, k2 = jax.random.split(key)
     # the cells partition [α_0, α_{K−1}]: interior cell k is [α_k − h/2, α_k + h/2),
     # the end cells are half cells (so a full-circle span is covered once); P_k ∝
@@ -204,24 +197,24 @@ def revolute_adapted(kind, key, theta, nominal, obs, sigma_trans, sigma_obs):
     lp = _log_wrapped_normal(a - nominal[0], s_a)
     pivot = -theta[0] * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
     hd = obs - pivot - theta[0] * jnp.stack([jnp.cos(a), jnp.sin(a)])
-    ll = _log_normal2(jnp.sum(hd * hd), var_o)
+    ll = observation.log_prob_sq(jnp.sum(hd * hd))
     log_q = logf[i] - log_t
     return jnp.reshape(wrap_angle(a), (1,)), lp + ll - log_q
 
 
 # ------------------------------------------------------------------ quadrature cells
-def free_cell(kind, theta, nominal, obs, sigma_trans, sigma_obs):
+def free_cell(kind, theta, nominal, obs, sigma_trans, observation):
     """The free body's quadrature cell: the Gaussian convolution in closed form.
 
     Returns ``(log_lik, fit, kl, mean (2,), cov (2, 2), cdf (2,))`` of o_t (the fields of
     :class:`mechppl.inference.quadrature.StepTerms`).
     """
-    var_o = sigma_obs**2
+    var_o = observation.variance
     var_t = sigma_trans**2
     v = var_t + var_o
     d = obs - nominal
-    ll = -0.5 * jnp.sum(d**2) / v - _LOG2PI - jnp.log(v)
+    ll = observation.log_prob_convolved(obs, nominal, var_t)
     vp = var_t * var_o / v  # posterior variance per axis
     mp = nominal + var_t / v * d
     kl = jnp.sum(0.5 * jnp.log(var_t / vp) + (vp + (mp - nominal) ** 2) / (2 * var_t) - 0.5)
-    return ll, ll + kl, kl, nominal, v * jnp.eye(2), ndtr(d / jnp.sqrt(v))
+    return ll, ll + kl, kl, nominal, v * jnp.eye(2), observation.axis_cdf(d, var_t)

@@ -37,10 +37,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
+from jax.scipy.special import ndtr
 from numpyro.distributions import constraints
 
 #: Tail probability below which a step's observation counts as unexplained.
 UNEXPLAINED_TAIL = 1e-6
+_LOG2PI = math.log(2 * math.pi)
 
 
 def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
@@ -222,6 +224,61 @@ class Gaussian:
         m2 = jnp.einsum("...i,ij,...j->...", d, prec, d)
         return -0.5 * m2 - 0.5 * math.log(np.linalg.det(2 * np.pi * c))
 
+    # ---------------------------------------------------------------- closed forms
+    # The Gaussian convolution the per-type closed forms integrate the configuration
+    # with (mechppl.models.closed_form): an isotropic model only (its density depends on
+    # |o − h| alone, so any orthonormal frame serves). Tracer-safe in σ: the quadrature
+    # filter passes the model through jit as a pytree, σ a traced scalar.
+    @property
+    def variance(self):
+        """σ² [m²], the per-axis variance of an isotropic model (a Python float, or a
+        traced scalar when the model crossed a ``jit`` boundary as a pytree)."""
+        if self._sigma is None:
+            self.sigma  # noqa: B018  (raises: no single variance)
+        return self._sigma**2
+
+    def log_prob_sq(self, d2, var=None):
+        """log N of a 2-D residual with squared norm ``d2`` (…,) [m²] under the noise
+        convolved with an isotropic Gaussian spread of per-axis variance ``var`` [m²]
+        (``None``: no spread):
+
+            −d2 / (2v) − log 2π − log v,   v = var + σ²  (v = σ² without a spread),
+
+        for callers that have |o − mean|² in closed form (the revolute's law of cosines)."""
+        v = self.variance if var is None else var + self.variance
+        return -0.5 * d2 / v - _LOG2PI - jnp.log(v)
+
+    def log_prob_convolved(self, obs, mean, var=None):
+        """log ∫ N(h; mean, V) p(obs | h) dh = log N(obs; mean, V + σ² I) [nats]: the
+        density of an observation of a handle spread about ``mean`` (…, 2) [m].
+
+        ``var`` gives V: ``None`` (no spread, the plain density), a scalar c [m²] (V =
+        c·I; :meth:`log_prob_sq` of |obs − mean|²) or a pair ``(c0, c1)`` of per-axis
+        variances, each a scalar or ``None`` (V = diag(c0, c1) in the frame of ``obs``
+        and ``mean``; the model is isotropic, so a caller may rotate both into the
+        frame where its spread is diagonal — the prismatic's axis and normal):
+
+            Σ_i −d_i² / (2 v_i) − ½ log(2π v_i),   v_i = c_i + σ².
+        """
+        d = jnp.asarray(obs) - jnp.asarray(mean)
+        if not isinstance(var, tuple | list):
+            return self.log_prob_sq(jnp.sum(d * d, axis=-1), var)
+        out = None
+        for i, c in enumerate(var):
+            v = self.variance if c is None else c + self.variance
+            di = d[..., i]
+            out = -0.5 * di**2 / v if out is None else out - 0.5 * di**2 / v
+            out = out - 0.5 * jnp.log(2 * math.pi * v)
+        return out
+
+    def axis_cdf(self, d, var=None):
+        """Per-axis CDF Φ(d / √(var + σ²)) of a residual ``d`` (…, 2) [m] under the noise
+        convolved with an isotropic spread of per-axis variance ``var`` (``None``: Φ(d/σ)),
+        for probability-integral transforms."""
+        if var is None:
+            return ndtr(d / self.sigma)
+        return ndtr(d / jnp.sqrt(var + self.variance))
+
     def sample(self, key, handle):
         """One draw of the handle's shape (…, 2): ``handle + σ · normal(key, shape, dtype)``
         (isotropic; exactly that expression), ``handle + ε Lᵀ`` with Σ = L Lᵀ otherwise."""
@@ -259,6 +316,34 @@ class Gaussian:
             self._need_density()
         sol = np.linalg.solve(c, d[..., None])[..., 0]
         return -0.5 * np.sum(d * sol, -1) - 0.5 * math.log(np.linalg.det(2 * np.pi * c))
+
+
+def _gaussian_flatten(g: Gaussian):
+    return ((g._sigma,), None) if g._sigma is not None else ((), g._cov)
+
+
+def _gaussian_unflatten(cov, children) -> Gaussian:
+    g = object.__new__(Gaussian)
+    object.__setattr__(g, "_sigma", children[0] if children else None)
+    object.__setattr__(g, "_cov", cov)
+    return g
+
+
+# A pytree with σ its one leaf, so that a function jitted over σ (the quadrature filter's
+# cells, the collapsed likelihood) takes the model itself and σ stays a traced argument;
+# a filter holding one is still a static argument, hashed by content.
+jax.tree_util.register_pytree_node(Gaussian, _gaussian_flatten, _gaussian_unflatten)
+
+
+def has_convolution(observation) -> bool:
+    """Whether ``observation`` gives the Gaussian convolution the closed forms integrate
+    the configuration with (``log_prob_convolved``, ``log_prob_sq``, ``variance``,
+    ``axis_cdf``) for an isotropic noise — the one rule for a closed form, the exact MH
+    move, the adapted proposal and the quadrature filter: an isotropic :class:`Gaussian`
+    has it, a :class:`Disc` or an anisotropic Gaussian has not."""
+    return callable(getattr(observation, "log_prob_convolved", None)) and bool(
+        getattr(observation, "isotropic", False)
+    )
 
 
 # ---------------------------------------------------------------------------------- Disc
@@ -388,12 +473,24 @@ class DiscDistribution(dist.Distribution):
 ObservationModel = Gaussian | Disc
 
 
+#: what any observation model gives (the module docstring), checked by name
+_MODEL_MEMBERS = ("log_prob", "sample", "unexplained_floor", "describe", "floor_note")
+
+
+def _is_model(observation) -> bool:
+    return not isinstance(observation, str | bytes) and all(
+        callable(getattr(observation, m, None)) for m in _MODEL_MEMBERS
+    )
+
+
 def resolve_observation(observation, sigma_obs: float, who: str) -> ObservationModel:
     """The observation model a filter, world or program uses (the precedence rule).
 
     ``None`` → ``Gaussian(sigma_obs)`` (the ``noise``'s σ_obs); an isotropic
     :class:`Gaussian` must have σ equal to ``sigma_obs`` (two different σ are ambiguous);
-    a :class:`Disc` is used as is and ``sigma_obs`` is not used.
+    a :class:`Disc` — or any other object with the members of an observation model
+    (``log_prob``, ``sample``, ``unexplained_floor``, ``describe``, ``floor_note``) — is
+    used as is and ``sigma_obs`` is not used.
 
     Args:
         observation: ``None``, a :class:`Gaussian` or a :class:`Disc`.
@@ -408,6 +505,8 @@ def resolve_observation(observation, sigma_obs: float, who: str) -> ObservationM
         return Gaussian(sigma_obs)
     if isinstance(observation, Disc):
         return observation
+    if not isinstance(observation, Gaussian) and _is_model(observation):
+        return observation  # another model (duck-typed): used as is, like the disc
     if not isinstance(observation, Gaussian):
         raise ValueError(
             f"observation must be an observation model: pass Gaussian(sigma) or Disc(radius) "
@@ -434,6 +533,7 @@ __all__ = [
     "DiscDistribution",
     "Gaussian",
     "ObservationModel",
+    "has_convolution",
     "resolve_observation",
     "unexplained_log_lik",
 ]
