@@ -127,12 +127,13 @@ def test_user_type_with_closed_forms_through_the_adapted_bank_quadrature_nuts_ph
     # the closed form is the quadrature rule's integral, at the page's noise
     from mechppl.inference.marginal import step_log_lik
     from mechppl.inference.quadrature import log_lik_observations
+    from mechppl.models.observation import Gaussian
 
     kind, th = page["SLIDER_CF"], jnp.array([np.pi / 2, 0.04])
     obs = np.random.default_rng(0).normal(0.02, 0.03, (6, 2))
     for target in ((0.0, 0.12), (0.0, -0.12), (0.0, 0.02), (0.1, 0.03)):
         quad = log_lik_observations(kind, th, target, obs, page["nz"], nodes=2001)
-        closed = [step_log_lik(kind, th, jnp.asarray(target), o, 0.01, 0.02) for o in obs]
+        closed = [step_log_lik(kind, th, jnp.asarray(target), o, 0.01, Gaussian(0.02)) for o in obs]
         np.testing.assert_allclose(np.asarray(closed), np.asarray(quad), atol=1e-4)
     # without the pieces: the bank says so (bootstrap, jitter)
     bare = page["ParticleBank"]((page["SLIDER"],), proposal="adapted", rejuvenation="mh")

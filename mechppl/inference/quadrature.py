@@ -320,8 +320,8 @@ class QuadratureFilter:
         if not has_convolution(observation):
             raise ValueError(
                 "the quadrature filter integrates the transition noise in closed form, which "
-                "needs a Gaussian observation model (one with the Gaussian convolution); use "
-                "the grid filter or the particle bank for the disc model"
+                "needs a Gaussian observation model; use the grid filter or the particle "
+                "bank for the disc model"
             )
         self.observation = observation
         grids = grids or {}

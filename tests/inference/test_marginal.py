@@ -12,6 +12,7 @@ import pytest
 from smc_oracles import _revolute_log_integrand  # tests/inference is on sys.path
 
 from mechppl.inference.marginal import adapted_move, has_marginal, step_log_lik
+from mechppl.models.observation import Gaussian
 from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE
 
 NOISES = [(0.10, 0.01), (0.02, 0.01), (0.05, 0.05)]
@@ -21,7 +22,7 @@ NOISES = [(0.10, 0.01), (0.02, 0.01), (0.05, 0.05)]
 def rev_ll():
     return jax.jit(
         jax.vmap(
-            lambda th, a, o, st, so: step_log_lik(REVOLUTE, th, a, o, st, so),
+            lambda th, a, o, st, om: step_log_lik(REVOLUTE, th, a, o, st, om),
             in_axes=(0, 0, 0, None, None),
         )
     )
@@ -93,7 +94,9 @@ def test_revolute_step_log_lik_matches_brute_force_and_fourier(rev_ll, st, so):
     rng = np.random.default_rng(0)
     m = 120
     r, a0, tg, ob = _revolute_cases(rng, m, st)
-    got = np.asarray(rev_ll(jnp.stack([r, a0], 1), jnp.asarray(tg), jnp.asarray(ob), st, so))
+    got = np.asarray(
+        rev_ll(jnp.stack([r, a0], 1), jnp.asarray(tg), jnp.asarray(ob), st, Gaussian(so))
+    )
     brute = np.array([_brute_revolute(r[i], a0[i], tg[i], ob[i], st, so) for i in range(m)])
     # float32 at |ℓ| ~ 1e3 nats rounds at ~1e-4 relative
     np.testing.assert_allclose(got, brute, atol=2e-3, rtol=1e-5)
@@ -128,7 +131,7 @@ def test_revolute_wrapped_transition_small_radius(dtype, st, so):
     circ = np.array([_brute_revolute_circle(r[i], a0[i], tg[i], ob[i], st, so) for i in range(m)])
     np.testing.assert_allclose(line, circ, atol=1e-8)  # the two oracles agree
     with jax.enable_x64(dtype == "float64"):
-        f = jax.jit(jax.vmap(lambda th, a, o: step_log_lik(REVOLUTE, th, a, o, st, so)))
+        f = jax.jit(jax.vmap(lambda th, a, o: step_log_lik(REVOLUTE, th, a, o, st, Gaussian(so))))
         got = np.asarray(
             f(
                 jnp.asarray(np.stack([r, a0], 1), dtype),
@@ -149,11 +152,11 @@ def test_free_prismatic_fixed_closed_forms():
     v = st**2 + so**2
     d2 = float(jnp.sum((ob - tg) ** 2))
     ref_free = -0.5 * d2 / v - math.log(2 * math.pi * v)
-    assert float(step_log_lik(FREE, jnp.zeros(0), tg, ob, st, so)) == pytest.approx(
+    assert float(step_log_lik(FREE, jnp.zeros(0), tg, ob, st, Gaussian(so))) == pytest.approx(
         ref_free, abs=1e-5
     )
     ref_fixed = -0.5 * float(jnp.sum(ob**2)) / so**2 - math.log(2 * math.pi * so**2)
-    assert float(step_log_lik(FIXED, jnp.zeros(0), tg, ob, st, so)) == pytest.approx(
+    assert float(step_log_lik(FIXED, jnp.zeros(0), tg, ob, st, Gaussian(so))) == pytest.approx(
         ref_fixed, abs=1e-4
     )
     phi = 0.7
@@ -166,14 +169,14 @@ def test_free_prismatic_fixed_closed_forms():
         - 0.5 * (a - g) ** 2 / v
         - 0.5 * math.log(2 * math.pi * v)
     )
-    got = float(step_log_lik(PRISMATIC, jnp.array([phi]), tg, ob, st, so))
+    got = float(step_log_lik(PRISMATIC, jnp.array([phi]), tg, ob, st, Gaussian(so)))
     assert got == pytest.approx(ref_pr, abs=1e-4)
 
 
 def test_types_without_marginal_are_refused():
     assert not has_marginal(LATCH1)
     with pytest.raises(ValueError, match="no closed-form per-step likelihood"):
-        step_log_lik(LATCH1, jnp.zeros(5), jnp.zeros(2), jnp.zeros(2), 0.1, 0.01)
+        step_log_lik(LATCH1, jnp.zeros(5), jnp.zeros(2), jnp.zeros(2), 0.1, Gaussian(0.01))
 
 
 def test_adapted_weights_exact_for_gaussian_types_unbiased_for_revolute():
@@ -186,13 +189,13 @@ def test_adapted_weights_exact_for_gaussian_types_unbiased_for_revolute():
     keys = jax.random.split(jax.random.PRNGKey(0), 8000)
 
     def draws(kind, th, nom, ks):
-        f = jax.jit(jax.vmap(lambda k: adapted_move(kind, k, th, nom, ob, st, so)))
+        f = jax.jit(jax.vmap(lambda k: adapted_move(kind, k, th, nom, ob, st, Gaussian(so))))
         return f(ks)
 
     for kind, th in ((FREE, jnp.zeros(0)), (PRISMATIC, jnp.array([0.9]))):
         nom = kind.step(th, kind.start(th), tg)
         _, lw = draws(kind, th, nom, keys[:50])
-        ref = float(step_log_lik(kind, th, tg, ob, st, so))
+        ref = float(step_log_lik(kind, th, tg, ob, st, Gaussian(so)))
         np.testing.assert_allclose(np.asarray(lw), ref, atol=1e-4)
     th = jnp.array([0.3, -2.0])
     nom = REVOLUTE.step(th, REVOLUTE.start(th), tg)
@@ -200,7 +203,7 @@ def test_adapted_weights_exact_for_gaussian_types_unbiased_for_revolute():
     w = np.exp(np.asarray(lw, float) - float(np.max(lw)))
     est = float(np.log(w.mean()) + float(np.max(lw)))
     se = w.std() / w.mean() / math.sqrt(len(w))
-    ref = float(step_log_lik(REVOLUTE, th, tg, ob, st, so))
+    ref = float(step_log_lik(REVOLUTE, th, tg, ob, st, Gaussian(so)))
     assert abs(est - ref) < 4 * se + 1e-4
     # the proposal is close to the exact conditional: the weights' coefficient of variation
     # is that of a piecewise-constant fit on cells 0.8 Laplace widths wide (~0.25)
@@ -231,7 +234,9 @@ def test_adapted_revolute_weights_unbiased_on_the_full_circle():
     ob = jnp.array([0.01, 0.03])
     nom = REVOLUTE.step(th, REVOLUTE.start(th), tg)
     keys = jax.random.split(jax.random.PRNGKey(3), 8000)
-    _, lw = jax.jit(jax.vmap(lambda k: adapted_move(REVOLUTE, k, th, nom, ob, st, so)))(keys)
+    _, lw = jax.jit(jax.vmap(lambda k: adapted_move(REVOLUTE, k, th, nom, ob, st, Gaussian(so))))(
+        keys
+    )
     lw = np.asarray(lw, float)
     w = np.exp(lw - lw.max())
     est = float(np.log(w.mean()) + lw.max())
