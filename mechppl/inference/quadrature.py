@@ -44,7 +44,12 @@ from mechppl.domain import check_targets
 from mechppl.inference.base import jitted_methods
 from mechppl.models import DEFAULT_CONTROLLER, Noise, get_type, type_names
 from mechppl.models.noise import check_noise, config_difference
-from mechppl.models.observation import Gaussian, has_convolution, resolve_observation
+from mechppl.models.observation import (
+    Gaussian,
+    has_convolution,
+    jit_argument,
+    resolve_observation,
+)
 
 
 class ThetaGrid(NamedTuple):
@@ -364,7 +369,7 @@ class QuadratureFilter:
             jnp.asarray(target, float),
             jnp.asarray(obs, float),
             self.noise.sigma_trans,
-            self.observation,
+            jit_argument(self.observation),
             1.0,
         )
 

@@ -335,6 +335,28 @@ def _gaussian_unflatten(cov, children) -> Gaussian:
 jax.tree_util.register_pytree_node(Gaussian, _gaussian_flatten, _gaussian_unflatten)
 
 
+class _Held:
+    """An observation model that is no pytree, carried through ``jit`` as one without
+    leaves (the model is its static part: hashed, the compiled function's cache key);
+    attributes are the model's."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def __getattr__(self, name):
+        return getattr(self.model, name)
+
+
+jax.tree_util.register_pytree_node(_Held, lambda h: ((), h.model), lambda m, _: _Held(m))
+
+
+def jit_argument(observation):
+    """``observation`` as an argument of a jitted function: itself when it is a pytree (a
+    :class:`Gaussian`: σ traced), else wrapped so that it travels as a static part."""
+    leaves = jax.tree_util.tree_leaves(observation)
+    return _Held(observation) if len(leaves) == 1 and leaves[0] is observation else observation
+
+
 def has_convolution(observation) -> bool:
     """Whether ``observation`` gives the Gaussian convolution the closed forms integrate
     the configuration with (``log_prob_convolved``, ``log_prob_sq``, ``variance``,
@@ -534,6 +556,7 @@ __all__ = [
     "Gaussian",
     "ObservationModel",
     "has_convolution",
+    "jit_argument",
     "resolve_observation",
     "unexplained_log_lik",
 ]
