@@ -191,26 +191,33 @@ class ParticleBank:
             program's model); a ``Gaussian`` must be isotropic with σ equal to
             ``noise.sigma_obs`` (two different σ are ambiguous: ``ValueError``); a
             ``Disc(radius)`` (uniform within ``radius`` of the handle, thesis Eq. 4.7) does
-            not use ``noise.sigma_obs`` and needs a radius of at least :data:`MIN_SIGMA`.
-            Anything else (e.g. a string) is a ``ValueError``.
+            not use ``noise.sigma_obs`` and needs a radius of at least :data:`MIN_SIGMA`;
+            another object with an observation model's members is used as is. Anything
+            else (e.g. a string) is a ``ValueError``. After construction this field holds
+            the resolved model, the one place σ_obs is read from: every density of the
+            bank (reweighting, the closed forms of the adapted proposal and the MH move)
+            goes through it; ``noise.sigma_obs`` is only the constructor's input.
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
         proposal: ``"bootstrap"`` (default; the transition, thesis §5.2) or
             ``"adapted"``: the locally optimal proposal p(x_t | θ, x_{t−1}, a_t, o_t) for
             the types whose :class:`~mechppl.models.base.Marginal` gives it (free,
-            prismatic, revolute; :mod:`mechppl.inference.marginal`; Gaussian observation
-            model only), the transition for the others (:attr:`proposals`). Same target,
-            same evidence in expectation, far less variance when σ_obs ≪ σ_trans or when
-            a type fits badly. Under it those three types never resample: their weights
-            are importance weights over θ from the prior (``docs/smc.md``, measured).
+            prismatic, revolute; :mod:`mechppl.inference.marginal`; an observation model
+            with the Gaussian convolution only,
+            :func:`~mechppl.models.observation.has_convolution`), the transition for the
+            others (:attr:`proposals`). Same target, same evidence in expectation, far
+            less variance when σ_obs ≪ σ_trans or when a type fits badly. Under it those
+            three types never resample: their weights are importance weights over θ from
+            the prior (``docs/smc.md``, measured).
         rejuvenation: ``None`` (default), ``"mh"`` or ``"jitter"`` — a move on θ after
             every resampling of a type (resample-move; ``docs/smc.md``). ``"mh"``: for
             prismatic and revolute, ``mh_moves`` random-walk Metropolis–Hastings moves
             on (θ, x_t) whose target is the filter's own (past configurations integrated
             out exactly, :func:`~mechppl.inference.marginal.step_log_lik`), so it leaves
             the posterior invariant; for types without that factorisation (the latches),
-            and for every type under a non-Gaussian observation model (the disc: the
-            closed form is the Gaussian's), it falls back to ``"jitter"``. ``"jitter"``:
+            and for every type under an observation model without the Gaussian
+            convolution (the disc: no closed form), it falls back to ``"jitter"``.
+            ``"jitter"``:
             Liu–West kernel shrinkage θ' = θ̄ + a(θ − θ̄) + √(1 − a²) s ε
             (a = ``jitter_shrink``, s the cloud's SD), which keeps the cloud's mean and
             variance but targets a model whose θ diffuses: biased, measured in
