@@ -173,7 +173,8 @@ def bootstrap_proposal(bank: ParticleBank, h: int) -> Proposal:
 
 
 def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
-    """The locally optimal proposal of a type with a closed form (``has_adapted``):
+    """The locally optimal proposal of a type with a closed form under the bank's
+    observation model (``has_adapted(kind, bank.observation)``):
     x' ~ p(x' | θ, x, a, o) and the exact increment ℓ_t(θ); the other types move by the
     transition (:func:`bootstrap_proposal`).
 
@@ -187,7 +188,7 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
     ``ess_threshold · n``, where resample-move lost a surprising push's mass (docs/smc.md).
     """
     kind = bank.types[h]
-    if not has_adapted(kind):
+    if not has_adapted(kind, bank.observation):
         return bootstrap_proposal(bank, h)
     n = bank.n_particles
     boot = bootstrap_proposal(bank, h)
@@ -198,10 +199,10 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
         dt = x.dtype
         nominal = step_all(kind, bank.controller, theta, x, target)
         keys = jax.random.split(key, n)
-        s_t, s_o = bank.noise.sigma_trans, bank.noise.sigma_obs
-        x, incr_w = jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, s_o))(
-            keys, theta, nominal
-        )
+        s_t, obs_model = bank.noise.sigma_trans, bank.observation
+        x, incr_w = jax.vmap(
+            lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, obs_model)
+        )(keys, theta, nominal)
         x = x.astype(dt)
         hs = jax.vmap(kind.handle)(theta, x).reshape(n, 2).astype(dt)
         ll = bank.observation.log_prob(obs, hs).astype(dt)  # for the unexplained check
