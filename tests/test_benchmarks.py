@@ -35,3 +35,65 @@ def test_benchmark_script_runs(script, args):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ms" in r.stdout or "/s" in r.stdout
+
+
+def _bench_compile():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_compile", BENCH / "bench_compile.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_compile_arguments(capsys, tmp_path):
+    """``--list`` names every probe; an unknown probe or a baseline tree without a
+    ``mechppl/`` package is an argparse error (exit 2) before any process starts."""
+    bc = _bench_compile()
+    assert bc.main(["--list"]) == 0
+    listed = [ln.split()[0] for ln in capsys.readouterr().out.splitlines()]
+    assert listed == list(bc.PROBES)
+    assert set(bc.CHILD) | {"identify-cli", "study-3.6", "study-5.4"} == set(bc.PROBES)
+    for bad in (["--only", "grid-update,nope"], ["--baseline-tree", str(tmp_path)]):
+        with pytest.raises(SystemExit) as e:
+            bc.main(bad)
+        assert e.value.code == 2
+
+
+def test_bench_compile_log_parsing():
+    """The compile log lines JAX writes under ``jax_log_compiles`` are counted by kind."""
+    log = _bench_compile()._CompileLog()
+    for line in (
+        "Finished tracing + transforming f for pjit in 0.5 sec",
+        "Finished jaxpr to MLIR module conversion jit(f) in 0.25 sec",
+        "Persistent compilation cache hit for 'jit_f' with key 'abc'",
+        "Finished XLA compilation of jit(f) in 1.5 sec",
+        "Finished XLA compilation of jit(f) in 2.0 sec",
+        "Finished XLA compilation of jit(g) in 0.125 sec",
+        "an unrelated line",
+    ):
+        log.feed(line)
+    s = log.summary()
+    assert (s["compiles"], s["hits"], s["xla_s"]) == (3, 1, 3.625)
+    assert s["repeated"] == {"jit(f)": 2}
+
+
+@pytest.mark.slow
+def test_bench_compile_tiny_probe():
+    """One cheap probe (the fixed type's bank, cold and warm) runs end to end: the warm
+    process loads the update from the persistent cache the cold one filled."""
+    r = subprocess.run(
+        [sys.executable, str(BENCH / "bench_compile.py"), "--only", "bank-fixed"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=BENCH.parent,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = [ln for ln in r.stdout.splitlines() if ln.startswith("| bank-fixed |")]
+    assert [row.split("|")[2].strip() for row in rows] == ["cold", "warm"]
+    warm = rows[1].split("|")
+    head = next(ln for ln in r.stdout.splitlines() if ln.startswith("| probe |")).split("|")
+    compiles = warm[[c.strip() for c in head].index("compiles (hits)")].strip()
+    n, hits = compiles.replace("(", " ").replace(")", " ").split()
+    assert int(n) >= 1 and hits == n  # every executable of the warm process came from the cache
