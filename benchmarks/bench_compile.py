@@ -20,8 +20,9 @@ warm), the compiled executable's first call and its steady call (median of a few
 scale). Probes that go through a command or the ``Identifier`` report wall times instead.
 Every process runs with ``jax_log_compiles``: ``compiles`` counts its "Finished XLA
 compilation" events (an executable built or loaded from the cache; ``hits`` the cache
-hits among them), ``XLA s`` sums their seconds and ``setup s`` is the time spent building
-the filter and its state before the timed call (its own small compiles included).
+hits among them), ``XLA s`` sums their seconds, ``setup s`` is the time spent building
+the filter and its state before the timed call (its own small compiles included) and
+``load`` the 1-minute load average when the process started.
 
 Probes (``--list``): the grid filter over thesis Table 3.3's pairs with the thesis-ch3
 noise (one ``update``; ``run_filter`` over 10 steps); the thesis-ch5 particle bank, 10⁴
@@ -121,13 +122,16 @@ class _CompileLog:
         ev = self.events[since:]
         xla = [e for e in ev if e[0] == "xla"]
         names: dict[str, int] = {}
-        for _, name, _ in xla:
+        secs: dict[str, float] = {}
+        for _, name, t in xla:
             names[name] = names.get(name, 0) + 1
+            secs[name] = secs.get(name, 0.0) + t
         return {
             "compiles": len(xla),
             "hits": sum(1 for e in ev if e[0] == "hit"),
             "xla_s": sum(e[2] for e in xla),
             "repeated": {k: v for k, v in sorted(names.items(), key=lambda kv: -kv[1]) if v > 1},
+            "top": {k: round(v, 2) for k, v in sorted(secs.items(), key=lambda kv: -kv[1])[:3]},
         }
 
 
@@ -441,6 +445,7 @@ def _make_log(tree: Path, work: Path, env: dict) -> Path:
 def run_probe(name: str, tree: Path, cache: Path, work: Path, timeout: int) -> dict:
     """One process of probe ``name`` with the library at ``tree`` and the cache at ``cache``."""
     env = _env(tree, cache)
+    load = os.getloadavg()[0]
     if name in CHILD:
         cmd = [sys.executable, str(Path(__file__).resolve()), "--child", name]
         r, wall = _run(cmd + ["--cache", str(cache / "jax")], env, work, timeout)
@@ -465,6 +470,7 @@ def run_probe(name: str, tree: Path, cache: Path, work: Path, timeout: int) -> d
             return _fail(name, r)
         res = _log_summary(r.stderr)
     res["wall_s"] = wall
+    res["load"] = load
     res["cache_entries"] = _cache_entries(cache)
     return res
 
@@ -484,6 +490,7 @@ COLUMNS = [
     ("compiles (hits)", "compiles", "{}"),
     ("XLA s", "xla_s", "{:.2f}"),
     ("process s", "wall_s", "{:.1f}"),
+    ("load", "load", "{:.1f}"),
 ]
 
 
@@ -500,7 +507,7 @@ def _cell(res: dict | None, key: str, fmt: str) -> str:
 
 
 def _ratio(a, b, key) -> str:
-    if not a or not b or "error" in a or "error" in b:
+    if key == "load" or not a or not b or "error" in a or "error" in b:
         return ""
     va, vb = a.get(key), b.get(key)
     if va is None or vb is None or vb == 0:
@@ -541,13 +548,17 @@ def table(results: dict, baseline: bool) -> str:
 
 
 def repeated(results: dict) -> list[str]:
-    """Lines naming the functions a cold process compiled more than once."""
+    """Lines naming the functions a cold process compiled more than once, and the three
+    it spent the most XLA seconds on."""
     out = []
     for name, rr in results.items():
         for (tree, mode), res in rr.items():
             if mode == "cold" and res and res.get("repeated"):
-                top = ", ".join(f"{k} ×{v}" for k, v in list(res["repeated"].items())[:6])
-                out.append(f"- {name} ({tree}): compiled more than once: {top}")
+                rep = ", ".join(f"{k} ×{v}" for k, v in list(res["repeated"].items())[:6])
+                top = ", ".join(f"{k} {v:.1f} s" for k, v in res.get("top", {}).items())
+                out.append(
+                    f"- {name} ({tree}): compiled more than once: {rep}; the costliest: {top}"
+                )
     return out
 
 
@@ -602,7 +613,7 @@ def main(argv=None) -> int:
                     brief = ", ".join(
                         f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
                         for k, v in res.items()
-                        if k != "repeated"
+                        if k not in ("repeated", "top")
                     )
                     print(f"  {name} [{tree} {mode}] {brief}", flush=True)
     load1 = os.getloadavg()
