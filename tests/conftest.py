@@ -1,10 +1,21 @@
 """Shared fixtures. JAX compiles on first call, so compiled functions are shared per session."""
 
+import atexit
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# No test reads or writes the user's on-disk compilation cache (mechppl.cache): the CLI and
+# the Identifier run uncached in the tests and in the processes they start, whatever the
+# developer's environment; a test of the cache itself lifts MECHPPL_NO_CACHE in a child's
+# environment, where MECHPPL_CACHE_DIR points at a temporary folder.
+os.environ["MECHPPL_NO_CACHE"] = "1"
+_CACHE_DIR = tempfile.mkdtemp(prefix="mechppl-test-cache-")
+os.environ["MECHPPL_CACHE_DIR"] = _CACHE_DIR
+atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
 # Test oracles that are not part of the package (``import numpy_kinematics``); a sys.path
 # entry rather than an __init__.py, so pytest's rootdir-less import mode is unchanged.
 sys.path.insert(0, str(Path(__file__).resolve().parent / "oracles"))

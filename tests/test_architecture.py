@@ -17,7 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1] / "mechppl"
 
 #: lowest first; a module may import from its own layer or one below
 LAYERS = (
-    ("domain", "numerics", "io", "logs", "_moved"),
+    ("domain", "numerics", "io", "logs", "cache", "_moved"),
     ("models",),
     ("inference",),
     ("actions", "metric", "plotting"),

@@ -56,6 +56,7 @@ from mechppl.app.identifier_store import (  # noqa: F401  (MAX_SAVED_BYTES: re-e
     warn_if_other_version,
     write_saved,
 )
+from mechppl.cache import enable_compilation_cache
 from mechppl.domain import check_point
 
 _FOLD_PREDICT = 0x70726564  # "pred": predict()'s key is fold_in(key, this)
@@ -329,6 +330,13 @@ class Identifier:
             ``"absolute"`` (the 3×3 grid of targets), or an ``ActionSet``.
         k, over: the entropy strategy's options (:func:`mechppl.actions.select_action`).
         filter_options: passed to ``make_filter`` when ``filter`` is a name.
+        cache: enable JAX's on-disk compilation cache for this process before anything
+            compiles (default True; :func:`mechppl.cache.enable_compilation_cache`: the
+            folder ``$MECHPPL_CACHE_DIR`` or ``~/.cache/mechppl/jax``, off with
+            ``MECHPPL_NO_CACHE=1``), so a new process compiles the same filter and
+            strategy from disk; a folder that cannot be written is a
+            ``CompilationCacheWarning`` and the identifier runs uncached. False leaves JAX's
+            configuration as it is.
 
     Raises:
         ValueError: unknown filter, strategy, action set, or a bad seed/key.
@@ -344,10 +352,13 @@ class Identifier:
         action_set="relative",
         k: int = 10,
         over: str = "hypothesis",
+        cache: bool = True,
         **filter_options,
     ):
         import jax
 
+        if cache:
+            enable_compilation_cache()
         from mechppl.actions import check_strategy, get_action_set
         from mechppl.app.identify import make_filter
         from mechppl.inference.spec import FilterSpec, build_filter
@@ -559,8 +570,9 @@ class Identifier:
         return write_saved(path, config, self._state, self._key, self._position, *history)
 
     @classmethod
-    def load(cls, path) -> Identifier:
+    def load(cls, path, *, cache: bool = True) -> Identifier:
         """Read an identifier written by :meth:`save`; it continues bit-identically.
+        ``cache``: as the constructor's (the on-disk compilation cache, default on).
 
         Warns (``UserWarning``) when the file was written by another mechppl version
         (the numbers may then differ in the last bits).
@@ -570,6 +582,8 @@ class Identifier:
                 or bad member, a filter configuration that does not rebuild, arrays whose
                 shapes or dtypes do not fit the filter, or non-finite values.
         """
+        if cache:
+            enable_compilation_cache()
         where = f"identifier file {str(path)!r}"
         with errors_in_one_line(where):
             return _load(cls, Path(path), where)

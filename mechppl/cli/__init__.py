@@ -36,6 +36,7 @@ from mechppl.cli.common import (
     _Parser,
     _positive_float,
     _short,
+    _use_compilation_cache,
 )
 from mechppl.cli.demo import add_demo_parser
 from mechppl.cli.identify import add_identify_parser
@@ -177,6 +178,8 @@ def _main(argv) -> int:
     except (ValueError, OSError) as err:  # a mistake in the input (OutputPathError too)
         print(f"mechppl: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    if getattr(args, "no_cache", True) is False:  # a command that compiles (--no-cache)
+        _use_compilation_cache()
     try:
         return int(work() or 0)
     except BrokenPipeError:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -102,6 +104,32 @@ def _add_seed(p) -> None:
         help=f"PRNG seed, an integer in 0..{SEED_MAX} (default 0); the same seed "
         "gives the same run",
     )
+
+
+def _add_no_cache(p) -> None:
+    """``--no-cache``: a command that compiles runs without JAX's on-disk compilation cache
+    (:mod:`mechppl.cache`; ``MECHPPL_NO_CACHE=1`` does it for every command)."""
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not read or write the on-disk compilation cache (default: on, in "
+        "$MECHPPL_CACHE_DIR or ~/.cache/mechppl/jax; MECHPPL_NO_CACHE=1 turns it off too)",
+    )
+
+
+def _use_compilation_cache() -> None:
+    """Enable the compilation cache for the work phase; a folder that cannot be used is
+    one ``mechppl: warning: ...`` line on standard error and the command runs uncached."""
+    from mechppl.cache import CompilationCacheWarning, enable_compilation_cache
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CompilationCacheWarning)
+        enable_compilation_cache()
+    for w in caught:
+        if issubclass(w.category, CompilationCacheWarning):
+            print(f"mechppl: warning: {_one_line(w.message)}", file=sys.stderr)
+        else:  # not ours: as it would have been shown
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 # --- checks of the prepare phase (ValueError -> exit 2) -------------------------------

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mechppl.cli.common import STEPS, _add_seed, _add_world, _check_figure, _int_in
+from mechppl.cli.common import STEPS, _add_no_cache, _add_seed, _add_world, _check_figure, _int_in
 
 
 def _prepare_demo(args):
@@ -83,4 +83,5 @@ def add_demo_parser(sub) -> None:
         "--out", default="demo.png", metavar="FILE", help="figure file (default demo.png)"
     )
     _add_world(p)
+    _add_no_cache(p)
     p.set_defaults(prepare=_prepare_demo)

@@ -23,6 +23,7 @@ from mechppl.app.identify import (
 from mechppl.cli.common import (
     FIGURE_FORMATS,
     SIGMA_RANGE,
+    _add_no_cache,
     _add_seed,
     _check_figure,
     _check_file,
@@ -146,6 +147,7 @@ def add_identify_parser(sub) -> None:
     p.add_argument(
         "--quiet", action="store_true", help="no progress bar; print only the verdict line"
     )
+    _add_no_cache(p)
     p.set_defaults(prepare=prepare_identify)
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from mechppl.cli.common import (
     FIGURE_FORMATS,
+    _add_no_cache,
     _add_seed,
     _add_world,
     _check_figure,
@@ -178,6 +179,7 @@ def add_simulate_parser(sub) -> None:
         "`mechppl identify` reads, docs/logs.md)",
     )
     _add_world(p)
+    _add_no_cache(p)
     p.set_defaults(prepare=_prepare_simulate)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from mechppl.cli.common import (
     SIGMA_RANGE,
     STEPS,
+    _add_no_cache,
     _add_seed,
     _add_world,
     _check_dir,
@@ -233,6 +234,7 @@ def _prepare_study(args):
             "thesis-5.4-robot"
         )
     if args.list:
+        args.no_cache = True  # a listing compiles nothing: no cache folder, no JAX
         return _list_studies
     if args.name is None:
         raise ValueError(f"argument NAME: give a study: {_every_study()}")
@@ -428,4 +430,5 @@ def add_study_parser(sub) -> None:
         action="store_true",
         help="thesis-5.4: six types (Latch 2 in the bank and among the true mechanisms)",
     )
+    _add_no_cache(p)
     p.set_defaults(prepare=_prepare_study)
