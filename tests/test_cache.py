@@ -231,9 +231,10 @@ def test_a_second_cli_process_hits_the_cache(tmp_path):
     assert outs[0].splitlines()[:-1] == outs[1].splitlines()[:-1]  # the same run
     _, h1, n1, rc1 = first.split()
     _, h2, n2, rc2 = second.split()
-    assert (h1, rc1, rc2) == ("0", "0", "0") and int(n1) >= 1
-    assert h2 == n2 == n1  # every compile of the second process a hit
-    assert len(_entries(folder)) >= 1
+    assert (h1, rc1, rc2) == ("0", "0", "0") and n1 == n2
+    # every program compiled after the checks was written, and read back by the second
+    # (the models' import-time programs compile before the cache is on: n1 > entries)
+    assert int(h2) == len(_entries(folder)) >= 1
 
 
 # --- the Identifier -------------------------------------------------------------------------
