@@ -21,6 +21,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_smc.py", ["--sizes", "100", "--steps", "2", "--no-particles", "--selection", "50"]),
         ("bench_simulator.py", ["--sizes", "1e3", "--baseline-states", "5"]),
         ("bench_cli_start.py", ["--repeat", "1"]),
+        ("bench_cache.py", ["--quick", "--repeat", "1", "--uncached", "0"]),
         ("bench_smc.py", ["--scale", "1000", "--scale-types", "prismatic", "--steps", "2"]),
         ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
     ],
