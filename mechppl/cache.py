@@ -15,9 +15,10 @@ The folder (:func:`cache_dir`), first match wins:
 4. ``$XDG_CACHE_HOME/mechppl/jax`` when ``XDG_CACHE_HOME`` is an absolute path;
 5. ``~/.cache/mechppl/jax``.
 
-Deleting the folder clears the cache (it grows without a bound: about a megabyte per
-compiled program, a new set of programs per mechppl or JAX version). JAX treats the cache
-as trusted code, so the folders created here are the user's only (mode 0700).
+Deleting the folder clears the cache (it grows without a bound: a few megabytes per set of
+options, 2.4 MB for the default ``identify``, and a new set per mechppl or JAX version).
+JAX treats the cache as trusted code, so the folders created here are the user's only
+(mode 0700).
 
 No JAX import at module top: ``import mechppl.cache`` is cheap (``mechppl --version``).
 """
@@ -37,10 +38,9 @@ ENV_OFF = "MECHPPL_NO_CACHE"
 _OFF_FALSE = ("", "0", "false", "no", "off")
 #: programs that compiled faster than this [s] are not written (JAX's
 #: ``jax_persistent_cache_min_compile_time_secs``, default 1 s): 0, every program, as
-#: measured (docs/decisions.md, "The compilation cache"): reading an entry back takes
-#: 1-6 ms, compiling even the smallest of ``identify``'s 109 programs 10-100 ms, and the
-#: 100 programs under 1 s are 6 % of its compile time, all read back; also no program near
-#: a threshold is written by one run and not by the next
+#: measured (docs/decisions.md, "The compilation cache"): the 100 of ``identify``'s 109
+#: programs that compile in under 1 s took 6.3 s to compile and 0.58 s to read back; and
+#: with no threshold, no program near it is written by one run and not by the next
 MIN_COMPILE_TIME_S = 0.0
 #: executables smaller than this [bytes] are not written
 #: (``jax_persistent_cache_min_entry_size_bytes``; -1 would mean "no bound, and JAX may
