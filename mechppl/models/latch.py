@@ -23,6 +23,7 @@ when the other is at a stop or held by the catch.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -116,7 +117,7 @@ class _Latch(MechanismType):
         controller = controller or DEFAULT_CONTROLLER
         k = self._setup(theta, target)
         s = self._to_local(theta, self.project(theta, x), k)
-        return self._from_local(theta, self._flow(k, s, controller), k)
+        return self._from_local(theta, _traced_flow(self, controller)(k, s), k)
 
     def _flow(self, k, s, controller):
         """All ``controller.substeps`` local sub-steps of one push."""
@@ -496,6 +497,16 @@ class Latch2(_Latch):
         u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
         q = np.asarray(self.axis_point(jnp.asarray(theta)))
         return np.array([q + c1 * u + c2 * v for c1, c2 in pts])
+
+
+@functools.cache
+def _traced_flow(kind: _Latch, controller):
+    """``kind._flow`` for one (type, controller) behind one ``jax.jit``: traced once and then
+    reused from JAX's trace cache by every step of a program (a bank's move, its predictive,
+    the world...), where each call traced its own copy before. XLA inlines the call, so
+    the compiled arithmetic and the results are the same bit for bit
+    (``benchmarks/bench_latch_compile.py``, ``benchmarks/RESULTS.md``)."""
+    return jax.jit(lambda k, s: kind._flow(k, s, controller))
 
 
 def _rotate_toward(ux, uy, gx, gy, phi):
