@@ -1,0 +1,54 @@
+"""The latch flow is traced once per (type, controller) and reused by every step of a
+program (``mechppl.models.latch._traced_flow``), with results bit-identical to the flow
+traced in place."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mechppl.models import get_type
+from mechppl.models.base import Controller
+
+#: a controller no other test uses, so its flows are traced fresh here
+CTRL = Controller(delta=0.005, substeps=30)
+
+
+@pytest.mark.parametrize("name", ["latch-1", "latch-2"])
+def test_flow_traced_once_per_program_and_bit_identical(name, monkeypatch):
+    kind = get_type(name)
+    cls = type(kind)
+    calls = []
+    flow = cls._flow
+
+    def counting(self, k, s, controller):
+        calls.append(controller)
+        return flow(self, k, s, controller)
+
+    monkeypatch.setattr(cls, "_flow", counting)
+    theta = kind.default_prior().sample(jax.random.PRNGKey(0), (64,))
+    targets = jax.random.uniform(jax.random.PRNGKey(1), (3, 64, 2), minval=-0.15, maxval=0.15)
+
+    def three_pushes(th, tg):
+        x = jax.vmap(kind.start)(th)
+        for t in range(3):  # three calls of the step in one program
+            x = jax.vmap(lambda a, b, c: kind.step(a, b, c, CTRL))(th, x, tg[t])
+        return x
+
+    shared = jax.jit(three_pushes)(theta, targets)
+    assert len(calls) == 1  # traced once, not once per call
+
+    def inline_step(th, x, tg):  # the flow traced in place, as before
+        k = kind._setup(th, tg)
+        s = kind._to_local(th, kind.project(th, x), k)
+        return kind._from_local(th, flow(kind, k, s, CTRL), k)
+
+    def three_inline(th, tg):
+        x = jax.vmap(kind.start)(th)
+        for t in range(3):
+            x = jax.vmap(inline_step)(th, x, tg[t])
+        return x
+
+    inline = jax.jit(three_inline)(theta, targets)
+    np.testing.assert_array_equal(np.asarray(shared), np.asarray(inline))
+    assert float(jnp.abs(shared - jax.vmap(kind.start)(theta)).max()) > 0.01  # it moved
