@@ -73,7 +73,10 @@ def _l1_inner(unroll):
         def body(c):
             i, z, _ = c
             z1 = jax.lax.fori_loop(
-                0, block, lambda _, z: self._local_substep(k, z, controller.delta), z,
+                0,
+                block,
+                lambda _, z: self._local_substep(k, z, controller.delta),
+                z,
                 unroll=unroll,
             )
             moved = jnp.maximum(jnp.abs(z1[0] - z[0]), jnp.abs(z1[1] - z[1])) > latch_mod._STILL

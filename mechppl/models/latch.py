@@ -120,7 +120,9 @@ class _Latch(MechanismType):
         return self._from_local(theta, _traced_flow(self, controller)(k, s), k)
 
     def _flow(self, k, s, controller):
-        """All ``controller.substeps`` local sub-steps of one push."""
+        """All ``controller.substeps`` local sub-steps of one push (called through
+        :func:`_traced_flow`). Unroll 10 kept: 5 or 2 give the same bits and a slightly
+        smaller program, not measured apart in a study loop (``benchmarks/RESULTS.md``)."""
         return jax.lax.fori_loop(
             0,
             controller.substeps,
@@ -260,7 +262,10 @@ class Latch1(_Latch):
 
     def _flow(self, k, z, controller):
         """The sub-steps of one push, stopped early once no state of the batch has moved more
-        than ``_STILL`` in a block of 10 (a stopped flow stays stopped: fixed target)."""
+        than ``_STILL`` in a block of 10 (a stopped flow stays stopped: fixed target).
+        The block stays unrolled in Python: 5 sub-steps per iteration (check every 10)
+        give the same bits and 30 % less program but 13–30 % less throughput; an inner
+        ``fori_loop`` changes the last bit (``benchmarks/RESULTS.md``)."""
         block = 10
 
         def body(c):
