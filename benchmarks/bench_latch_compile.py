@@ -17,11 +17,14 @@ warm-up):
   and revolute, random/entropy/racing behind the loop's ``lax.switch``, 3 absolute
   actions, vmapped over 3 runs as the study runner does.
 
-Variants (``--variants``): ``today`` is the flow of 2026-12-20 (latch-1: a
+Variants (``--variants``): ``today`` is the flow before 2026-12-23 (latch-1: a
 ``while_loop`` whose body unrolls 10 sub-steps in Python; latch-2: ``fori_loop(...,
-unroll=10)``), kept here as the baseline; ``current`` is the package's flow; the others
-are the candidates measured when the flow was changed (``benchmarks/RESULTS.md``). Each
-variant's results are checked bit-for-bit against ``today`` on the step's inputs.
+unroll=10)``; both traced in place at every step), kept here as the baseline; ``current``
+is the package as it is (today's flows behind one ``jax.jit`` per type and controller,
+``latch._traced_flow``, = ``shared``); the others are the candidates measured for that
+change (``benchmarks/RESULTS.md``); ``none`` has no sub-steps at all (the flows' share of
+a program). Each variant's step and loop results are compared bit for bit with the first
+variant's in the same run.
 """
 
 from __future__ import annotations
