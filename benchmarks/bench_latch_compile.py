@@ -263,11 +263,14 @@ def _row(label, variant, m, unit_rate=None):
 
 
 def main(argv=None):
+    global N
     ap = argparse.ArgumentParser()
     ap.add_argument("--variants", default="today,current")
     ap.add_argument("--types", default="latch-1,latch-2")
     ap.add_argument("--programs", default="step,bank,loop")
+    ap.add_argument("--n", type=int, default=10_000, help="states / particles of step, bank")
     args = ap.parse_args(argv)
+    N = args.n
     variants = args.variants.split(",")
     programs = args.programs.split(",")
     print(

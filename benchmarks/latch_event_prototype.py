@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 
 import jax
 import numpy as np
@@ -189,7 +190,9 @@ def main(argv=None):
         sub = np.asarray(
             step(theta.astype(np.float32), x.astype(np.float32), tg.astype(np.float32))
         )
+        t0 = time.perf_counter()
         ev, modes = zip(*(event_step(theta[i], x[i], tg[i]) for i in range(args.n)), strict=True)
+        rate = args.n / (time.perf_counter() - t0)
         dist = np.linalg.norm(np.asarray(ev) - sub, axis=1)
         modes = np.asarray(modes)
         label = "latched" if latched else "random"
@@ -203,6 +206,7 @@ def main(argv=None):
                 f"{label:<8} {m:<8} {sel.sum():>10d} {dd.max():>10.2e} {q99:>10.2e} "
                 f"{q50:>10.2e} {(dd > 1e-4).mean():>10.1%}"
             )
+        print(f"{label:<8} event_step (NumPy, one push at a time): {rate:.3g} pushes/s")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_cli_start.py", ["--repeat", "1"]),
         ("bench_smc.py", ["--scale", "1000", "--scale-types", "prismatic", "--steps", "2"]),
         ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
+        ("bench_latch_compile.py", ["--n", "300", "--programs", "step", "--types", "latch-2"]),
+        ("latch_event_prototype.py", ["--n", "50"]),
     ],
 )
 def test_benchmark_script_runs(script, args):
