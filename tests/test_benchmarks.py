@@ -24,6 +24,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_cache.py", ["--quick", "--repeat", "1", "--uncached", "0"]),
         ("bench_smc.py", ["--scale", "1000", "--scale-types", "prismatic", "--steps", "2"]),
         ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
+        ("bench_latch_compile.py", ["--n", "300", "--programs", "step", "--types", "latch-2"]),
+        ("latch_event_prototype.py", ["--n", "50"]),
     ],
 )
 def test_benchmark_script_runs(script, args):

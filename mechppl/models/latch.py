@@ -23,6 +23,7 @@ when the other is at a stop or held by the catch.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -116,10 +117,12 @@ class _Latch(MechanismType):
         controller = controller or DEFAULT_CONTROLLER
         k = self._setup(theta, target)
         s = self._to_local(theta, self.project(theta, x), k)
-        return self._from_local(theta, self._flow(k, s, controller), k)
+        return self._from_local(theta, _traced_flow(self, controller)(k, s), k)
 
     def _flow(self, k, s, controller):
-        """All ``controller.substeps`` local sub-steps of one push."""
+        """All ``controller.substeps`` local sub-steps of one push (called through
+        :func:`_traced_flow`). Unroll 10 kept: 5 or 2 give the same bits and a slightly
+        smaller program, not measured apart in a study loop (``benchmarks/RESULTS.md``)."""
         return jax.lax.fori_loop(
             0,
             controller.substeps,
@@ -259,7 +262,10 @@ class Latch1(_Latch):
 
     def _flow(self, k, z, controller):
         """The sub-steps of one push, stopped early once no state of the batch has moved more
-        than ``_STILL`` in a block of 10 (a stopped flow stays stopped: fixed target)."""
+        than ``_STILL`` in a block of 10 (a stopped flow stays stopped: fixed target).
+        The block stays unrolled in Python: 5 sub-steps per iteration (check every 10)
+        give the same bits and 30 % less program but 13–30 % less throughput; an inner
+        ``fori_loop`` changes the last bit (``benchmarks/RESULTS.md``)."""
         block = 10
 
         def body(c):
@@ -496,6 +502,16 @@ class Latch2(_Latch):
         u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
         q = np.asarray(self.axis_point(jnp.asarray(theta)))
         return np.array([q + c1 * u + c2 * v for c1, c2 in pts])
+
+
+@functools.cache
+def _traced_flow(kind: _Latch, controller):
+    """``kind._flow`` for one (type, controller) behind one ``jax.jit``: traced once and then
+    reused from JAX's trace cache by every step of a program (a bank's move, its predictive,
+    the world...), where each call traced its own copy before. XLA inlines the call, so
+    the compiled arithmetic and the results are the same bit for bit
+    (``benchmarks/bench_latch_compile.py``, ``benchmarks/RESULTS.md``)."""
+    return jax.jit(lambda k, s: kind._flow(k, s, controller))
 
 
 def _rotate_toward(ux, uy, gx, gy, phi):
