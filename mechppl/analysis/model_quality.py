@@ -337,9 +337,9 @@ def _sampled_check(filt, key, targets, observations, num_samples, alpha, chunk, 
             filt,
             int(num_samples),
             carry,
-            jnp.asarray(pad(tg[a:b], c)),
-            jnp.asarray(pad(ob[a:b], c)),
-            jnp.asarray(pad(np.ones(b - a, bool), c)),
+            jax.device_put(pad(tg[a:b], c)),  # device_put: no program (jnp.asarray runs one)
+            jax.device_put(pad(ob[a:b], c)),
+            jax.device_put(pad(np.ones(b - a, bool), c)),
         )
         res.append(np.asarray(r, float)[: b - a])
         pit.append(np.asarray(p, float)[: b - a])

@@ -252,9 +252,9 @@ def _estimates(filt, states, tpost, order, leading, targets):
 
 
 def _first(states):
-    import jax  # lazy, as in identify()
+    from mechppl.inference.bank_readout import take_replicate  # lazy, as in identify()
 
-    return jax.tree_util.tree_map(lambda a: a[0], states)
+    return take_replicate(states, 0)
 
 
 # ------------------------------------------------------------------ the result
@@ -349,6 +349,7 @@ def identify(
     import jax
 
     from mechppl.analysis.model_quality import model_check
+    from mechppl.inference.bank_readout import take_replicate
     from mechppl.inference.evidence import (
         EvidenceEstimate,
         evidence_from_replicates,
@@ -417,7 +418,7 @@ def identify(
         leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
         estimates = _estimates(filt, states, tpost, order, min(leading, 3), tg)
         checks = {}
-        ck = jax.random.split(k_check, max(n_check, 1))
+        ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
         for j, k in enumerate(order[:n_check]):
             if bar is not None:
                 bar.close()
@@ -429,7 +430,7 @@ def identify(
     diagnosis = ""
     if n_unexp is not None:  # the replicates read one log: count its rows (worst replicate)
         worst = int(np.argmax(np.asarray(n_unexp).reshape(-1)))
-        diagnosis = filt.diagnosis(jax.tree_util.tree_map(lambda a: a[worst], states))
+        diagnosis = filt.diagnosis(take_replicate(states, worst))
     outliers = _outliers(filt, kind, k_run, log, R, level, checks, names, tpost)
     if outliers is not None and diagnosis:
         diagnosis += "; " + outliers.note(T)

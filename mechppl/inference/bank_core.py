@@ -98,7 +98,10 @@ class BankTrace(NamedTuple):
     unexplained: jax.Array
 
 
+@jax.jit  # one program per shape, not one per operation when read out on the host
 def _posterior_from_log_z(log_prior, log_z):
+    """p(m | o) ∝ p(m) Ẑ_m (H,) from the log prior and log Ẑ (H,); the prior when every
+    type is dead (all −∞)."""
     lp = log_prior + log_z
     m = jnp.max(lp)
     alive = jnp.isfinite(m)

@@ -142,14 +142,23 @@ def map_particle(bank: ParticleBank, state: BankState):
     return mech, np.asarray(tp.x[i]), float(w[h])
 
 
+def take_replicate(state, i: int):
+    """Replicate ``i`` of a batched state (any pytree of arrays with a leading axis R):
+    each leaf's row ``i``, copied through the host, so reading a replicate out runs no
+    program (indexing a JAX array, or ``jnp.asarray`` of a NumPy scalar, compiles one per
+    leaf shape and dtype); the leaves are JAX arrays of the same dtype and values."""
+    host = jax.device_get(state)
+    return jax.tree_util.tree_map(lambda a: jax.device_put(a[i]), host)
+
+
 def replicate_states(state) -> list[BankState]:
     """A list of single (unbatched) states from a state, a list of states, or a batched
     replicate state (leading axis R, as :meth:`ParticleBank.run_replicates` returns)."""
     if isinstance(state, BankState):
         if np.ndim(state.t) == 0:
             return [state]
-        r = int(np.shape(state.t)[0])
-        return [jax.tree_util.tree_map(lambda a, i=i: a[i], state) for i in range(r)]
+        host = jax.device_get(state)
+        return [take_replicate(host, i) for i in range(int(np.shape(state.t)[0]))]
     states = list(state)
     if not states or not all(isinstance(s, BankState) and np.ndim(s.t) == 0 for s in states):
         raise ValueError(

@@ -191,6 +191,19 @@ def _run_chunks(filt, keys, states, targets, observations, mask):
     )
 
 
+@functools.partial(jax.jit, static_argnums=(0, 2))
+def _start(filt, key, replicates: int):
+    """The start of :func:`run_log` as one program: replicate r's key ``split(key, R)[r]``,
+    its ``k_init, k_steps = split(key_r)``, the prior ``filt.init(k_init)`` and the prior's
+    posterior (R, H); returns ``(states, k_steps (R, 2), posterior)``. One compile per
+    filter and R (not per log length) instead of one eager program per operation and
+    shape."""
+    keys = jax.random.split(key, replicates)
+    k0, ks = jax.vmap(jax.random.split, out_axes=1)(keys)
+    states = jax.vmap(filt.init)(k0)
+    return states, ks, jax.vmap(filt.posterior)(states)
+
+
 def chunks(n: int, chunk: int):
     """(start, stop) of each chunk of ``n`` steps; the last is padded to ``chunk`` by
     :func:`pad`."""
@@ -266,22 +279,20 @@ def run_log(
     ob = np.asarray(observations, dtype=dt)
     T = tg.shape[0]
     c = chunk_size(T, chunk)
-    keys = jax.random.split(key, int(replicates))
-    k0, ks = jax.vmap(jax.random.split, out_axes=1)(keys)
-    states = jax.vmap(filt.init)(k0)
+    states, ks, first = _start(filt, key, int(replicates))
     step_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, T))(ks))  # (R, T, 2)
-    first = np.asarray(jax.vmap(filt.posterior)(states))[:, None]
+    first = np.asarray(first)[:, None]
     posts, evs = [first], [np.zeros(first.shape)]
     use = np.ones(T, bool)
     use[list(skip)] = False
     for a, b in chunks(T, c):
         states, (p, le) = _run_chunks(
             filt,
-            jnp.asarray(np.stack([pad(k[a:b], c) for k in step_keys])),
+            jax.device_put(np.stack([pad(k[a:b], c) for k in step_keys])),
             states,
-            jnp.asarray(pad(tg[a:b], c)),
-            jnp.asarray(pad(ob[a:b], c)),
-            jnp.asarray(pad(use[a:b], c)),
+            jax.device_put(pad(tg[a:b], c)),  # device_put: no program (jnp.asarray runs one)
+            jax.device_put(pad(ob[a:b], c)),
+            jax.device_put(pad(use[a:b], c)),
         )
         posts.append(np.asarray(p)[:, : b - a])
         evs.append(np.asarray(le, dtype=float)[:, : b - a])
