@@ -436,7 +436,11 @@ def _make_log(tree: Path, work: Path, env: dict) -> Path:
     if not path.exists():
         cmd = [sys.executable, "-m", "mechppl", "simulate", "table-3.3/latch-2-1"]
         cmd += ["--targets", "eval24", "--noise", "thesis-ch5", "--seed", "0", "--log", str(path)]
-        r, _ = _run(cmd, {**env, "JAX_LOG_COMPILES": "0"}, work, 600)
+        # no cache: the probe's cold cache must not hold the programs simulate compiled
+        # (they would count as hits of the cold identify, as if compiled twice in it)
+        sim_env = {k: v for k, v in env.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+        sim_env.update(JAX_LOG_COMPILES="0", MECHPPL_NO_CACHE="1")
+        r, _ = _run(cmd, sim_env, work, 600)
         if r.returncode != 0:
             raise RuntimeError(f"mechppl simulate failed: {r.stderr[-1500:]}")
     return path
