@@ -2,8 +2,19 @@
 
 from __future__ import annotations
 
+import sys
+
 from mechppl.cli.common import STEPS, _add_no_cache, _add_seed, _add_world, _check_figure, _int_in
 from mechppl.domain import STRATEGY_NAMES
+
+
+def _strategy_choices() -> tuple[str, ...]:
+    """The strategies ``--strategy`` accepts: the registry when :mod:`mechppl.actions` is
+    loaded (a strategy can only be registered through it, e.g. before calling
+    :func:`mechppl.cli.main` from Python), else the built-in names (so ``--help`` imports
+    no JAX)."""
+    actions = sys.modules.get("mechppl.actions")
+    return tuple(actions.STRATEGIES) if actions is not None else STRATEGY_NAMES
 
 
 def _prepare_demo(args):
@@ -73,7 +84,7 @@ def add_demo_parser(sub) -> None:
     )
     p.add_argument(
         "--strategy",
-        choices=STRATEGY_NAMES,
+        choices=_strategy_choices(),
         default=None,
         help="action selection (default racing: with the grid filter, and with --filter "
         "particle, where racing on the adapted, rejuvenated bank won mechppl study thesis-5.4)",
