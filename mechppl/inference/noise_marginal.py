@@ -21,10 +21,26 @@ strategies and the closed loop take it unchanged.
 
 Build one over σ_obs with :func:`learned_noise` (e.g.
 ``learned_noise(lambda n: GridFilter(TABLE_3_3, noise=n), sigma_obs=(0.01, ..., 0.15))``).
+
+**One traced step, not K.** When the components are grid filters equal but for their
+isotropic Gaussian σ_obs (checked once, at construction: ``NoiseMarginal.batched``), the
+hot methods (``init``, ``update``, ``sample_observation``, ``nominal_observations``) run
+as *one* computation ``jax.vmap``-ped over the K noise levels: component 0's un-jitted
+step (:func:`~mechppl.inference.grid_core._update_impl`, …) on a copy of it whose
+observation model is a :class:`~mechppl.models.observation.TracedGaussian` carrying the
+k-th σ's constants, over the K component states stacked. The state stays the K-tuple
+(stacked on entry, unstacked on return), and each constant is the one the static model
+folds (:func:`~mechppl.models.observation.sigma_constants`); the result agrees with the
+loop's to float32 rounding, not bit for bit: XLA fuses and vectorises the batched step
+otherwise than K separate ones (even the σ-free prediction differs in the last ulp; a
+``lax.map`` over σ differs more), measured in ``tests/inference/test_noise_marginal.py``.
+Other components (particle banks, disc models, differing cells) keep the loop over
+components.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,7 +50,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mechppl.inference.base import warn_if_newly_unexplained
+from mechppl.inference.grid import GridFilter
+from mechppl.inference.grid_checks import _check_point
+from mechppl.inference.grid_core import _update_impl as _grid_update_impl
 from mechppl.models.noise import DEFAULT_SIGMA_OBS, Noise
+from mechppl.models.observation import Gaussian, TracedGaussian, sigma_constants
 
 
 class NoiseMarginalState(NamedTuple):
@@ -70,6 +91,8 @@ class NoiseMarginal:
     log_weights: tuple
     labels: tuple
     _log_prior_h: tuple = field(default=(), repr=False)
+    #: (K, 4) σ constants of the components when they batch (:attr:`batched`), else ()
+    _sigma_consts: tuple = field(default=(), repr=False, compare=False)
 
     def __post_init__(self):
         comps = tuple(self.components)
@@ -94,6 +117,8 @@ class NoiseMarginal:
         object.__setattr__(self, "labels", tuple(str(s) for s in self.labels))
         with np.errstate(divide="ignore"):
             object.__setattr__(self, "_log_prior_h", tuple(float(v) for v in np.log(priors[0])))
+        consts = _batchable_sigmas(comps)
+        object.__setattr__(self, "_sigma_consts", () if consts is None else consts)
 
     # ------------------------------------------------------------------ description
     @property
@@ -119,8 +144,17 @@ class NoiseMarginal:
         )
 
     # ------------------------------------------------------------------ filter
+    @property
+    def batched(self) -> bool:
+        """Whether the hot methods run as one ``vmap`` over the K noise levels: K ≥ 2 grid
+        filters equal but for their isotropic Gaussian σ_obs (else a loop over the
+        components)."""
+        return bool(self._sigma_consts)
+
     def init(self, key) -> NoiseMarginalState:
         keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
+        if self.batched:
+            return NoiseMarginalState(self._unstack(_JITTED["init"](self, keys)))
         return NoiseMarginalState(
             tuple(c.init(k) for c, k in zip(self.components, keys, strict=True))
         )
@@ -128,12 +162,51 @@ class NoiseMarginal:
     def update(self, key, state: NoiseMarginalState, target, obs) -> NoiseMarginalState:
         """Every component updates on the same (target, obs)."""
         keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
+        if self.batched:
+            target, obs = _check_point(target, "target"), _check_point(obs, "observation")
+            new = self._unstack(_JITTED["update"](self, keys, state.components, target, obs))
+            for c, s0, s1 in zip(self.components, state.components, new, strict=True):
+                warn_if_newly_unexplained(c, s0, s1, obs, stacklevel=2)
+            return NoiseMarginalState(new)
         return NoiseMarginalState(
             tuple(
                 c.update(k, s, target, obs)
                 for c, k, s in zip(self.components, keys, state.components, strict=True)
             )
         )
+
+    # ------------------------------------------------------------------ one vmap over σ
+    def _unstack(self, stacked) -> tuple:
+        return tuple(
+            jax.tree_util.tree_map(lambda x, k=k: x[k], stacked) for k in range(self.n_components)
+        )
+
+    def _over_sigma(self, fn, *batched):
+        """``vmap`` of ``fn(component_k, *batched_k)`` over the K noise levels, where
+        component_k is component 0 carrying the k-th σ (a :class:`TracedGaussian`)."""
+        c0 = self.components[0]
+        consts = jnp.asarray(np.asarray(self._sigma_consts), jnp.result_type(float))
+
+        def one(ck, *args):
+            return fn(_with_observation(c0, TracedGaussian(*ck)), *args)
+
+        return jax.vmap(one)(consts, *batched)
+
+    def _init_batched(self, keys):
+        return self._over_sigma(lambda c, k: c.init(k), keys)
+
+    def _update_batched(self, keys, states, target, obs):
+        return self._over_sigma(
+            lambda c, k, s: _grid_update_impl(c, k, s, target, obs), keys, _stack(states)
+        )
+
+    def _sample_batched(self, keys, states, target):
+        return self._over_sigma(
+            lambda c, k, s: c._sample_observation(k, s, target), keys, _stack(states)
+        )
+
+    def _nominal_batched(self, states, target):
+        return self._over_sigma(lambda c, s: c._nominal_observations(s, target), _stack(states))
 
     def component_log_evidence(self, state: NoiseMarginalState) -> jax.Array:
         """(K, H) log p(o_1:t | h, σ_k)."""
@@ -172,6 +245,9 @@ class NoiseMarginal:
         k1, k2 = jax.random.split(key)
         k = jax.random.categorical(k1, jnp.log(self.noise_posterior(state)))
         keys = jax.random.split(k2, self.n_components)
+        if self.batched:
+            target = _check_point(target, "target")
+            return _JITTED["sample"](self, keys, state.components, target)[k]
         draws = jnp.stack(
             [
                 c.sample_observation(kk, s, target)
@@ -182,6 +258,10 @@ class NoiseMarginal:
 
     def nominal_observations(self, state: NoiseMarginalState, target) -> jax.Array:
         """(H, 2) nominal handles of the most probable noise level's component."""
+        if self.batched:
+            target = _check_point(target, "target")
+            noms = _JITTED["nominal"](self, state.components, target)
+            return noms[self._map_component(state)]
         noms = jnp.stack(
             [
                 c.nominal_observations(s, target)
@@ -206,6 +286,52 @@ class NoiseMarginal:
         return self.components[i].warn_if_unexplained(
             state.components[i], stacklevel=stacklevel + 1
         )
+
+
+def _stack(states: tuple):
+    """K states (one pytree structure) as one with a leading K axis."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
+
+
+def _sans_sigma(filt) -> tuple:
+    """A grid filter's content key without its σ_obs: what must be equal for components
+    to run as one ``vmap`` over σ (cells, θ, prior, σ_trans, controller, transition)."""
+    groups, prior, noise, _, controller, transition = filt._key
+    return (groups, prior, noise[0], controller, transition)  # noise: (σ_trans, σ_obs)
+
+
+def _batchable_sigmas(comps: tuple):
+    """``sigma_constants`` (K, 4) of K ≥ 2 grid filters equal but for an isotropic
+    Gaussian σ_obs, else ``None`` (the loop over components)."""
+    if len(comps) < 2 or any(type(c) is not GridFilter for c in comps):
+        return None
+    obs = [c.observation for c in comps]
+    if any(type(o) is not Gaussian or not o.isotropic for o in obs):
+        return None
+    key = _sans_sigma(comps[0])
+    if any(_sans_sigma(c) != key for c in comps[1:]):
+        return None
+    return tuple(sigma_constants(o) for o in obs)
+
+
+def _with_observation(filt, observation):
+    """A shallow copy of grid filter ``filt`` whose observation model (and the
+    unexplained floor precomputed from it) is ``observation`` — for use inside a trace
+    only (its hash and equality are still ``filt``'s)."""
+    out = copy.copy(filt)
+    out.observation = observation
+    out._floor = observation.unexplained_floor()
+    return out
+
+
+#: The batched methods under ``jax.jit`` with the noise marginal static (hashable by its
+#: components): one compile per marginal, shared by equal marginals.
+_JITTED = {
+    "init": jax.jit(lambda m, keys: m._init_batched(keys), static_argnums=0),
+    "update": jax.jit(lambda m, *a: m._update_batched(*a), static_argnums=0),
+    "sample": jax.jit(lambda m, *a: m._sample_batched(*a), static_argnums=0),
+    "nominal": jax.jit(lambda m, *a: m._nominal_batched(*a), static_argnums=0),
+}
 
 
 def _sigma_of(filt) -> float:

@@ -105,3 +105,66 @@ def test_learned_noise_over_particle_banks():
     le = np.asarray(m.component_log_evidence(state))
     want = logsumexp(np.log(1 / 3) + le, axis=0)
     np.testing.assert_allclose(np.asarray(tr.log_evidence[-1]), want, rtol=1e-5)
+
+
+@pytest.mark.filterwarnings("ignore::mechppl.inference.base.NoHypothesisExplainsData")
+def test_grid_components_run_as_one_vmap_over_sigma(marginal, data, monkeypatch):
+    """K grid filters equal but for σ_obs run as one traced step (component 0's update
+    traced once, not K times), agreeing with each component run apart to float32
+    rounding: measured ≤ 8e-6 nats of log evidence after 24 thesis-sized steps (XLA
+    fuses the batched step otherwise than K separate ones, so not bit for bit)."""
+    import mechppl.inference.noise_marginal as nm
+
+    assert marginal.batched
+    calls = []
+    real = nm._grid_update_impl
+    monkeypatch.setattr(nm, "_grid_update_impl", lambda *a: calls.append(1) or real(*a))
+    fresh = learned_noise(_grid, sigma_obs=(0.02, 0.04, 0.08))  # not compiled yet
+    s0 = fresh.init(jax.random.key(0))
+    jax.make_jaxpr(lambda s: fresh.update(jax.random.key(1), s, TARGETS[0], data[0]))(s0)
+    assert len(calls) == 1
+
+    state, _ = run_filter(marginal, jax.random.key(0), TARGETS, data)
+    for c, s in zip(marginal.components, state.components, strict=True):
+        alone, _ = run_filter(c, jax.random.key(0), TARGETS, data)
+        np.testing.assert_allclose(
+            np.asarray(s.log_evidence), np.asarray(alone.log_evidence), rtol=1e-6, atol=2e-5
+        )
+        for a, b in zip(s.log_belief, alone.log_belief, strict=True):
+            a, b = np.asarray(a), np.asarray(b)
+            np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
+            np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=1e-6)
+        for f in ("t", "n_underflow", "n_impossible", "n_unexplained"):
+            assert int(getattr(s, f)) == int(getattr(alone, f))
+    tg = jnp.asarray(TARGETS[1])
+    k = int(np.argmax(np.asarray(marginal.noise_posterior(state))))
+    np.testing.assert_allclose(
+        np.asarray(marginal.nominal_observations(state, tg)),
+        np.asarray(marginal.components[k].nominal_observations(state.components[k], tg)),
+    )
+    draw = marginal.sample_observation(jax.random.key(2), state, tg)
+    k1, k2 = jax.random.split(jax.random.key(2))
+    kk = int(jax.random.categorical(k1, jnp.log(marginal.noise_posterior(state))))
+    want = marginal.components[kk].sample_observation(
+        jax.random.split(k2, marginal.n_components)[kk], state.components[kk], tg
+    )
+    np.testing.assert_allclose(np.asarray(draw), np.asarray(want), atol=1e-6)
+
+
+def test_components_that_differ_otherwise_keep_the_loop():
+    """Components differing in more than σ_obs (here σ_trans), a single component, and a
+    disc observation model are not batched."""
+    from mechppl.models.observation import Disc
+
+    two_st = learned_noise(_grid, sigma_obs=(0.05, 0.1), sigma_trans=(0.01, 0.02))
+    assert not two_st.batched
+    assert not learned_noise(_grid, sigma_obs=(0.05,)).batched
+    discs = NoiseMarginal(
+        tuple(
+            GridFilter(PAIRS, noise=Noise(0.01, 0.05), resolution=0.05, observation=Disc(r))
+            for r in (0.05, 0.1)
+        ),
+        (0.0, 0.0),
+        ("a", "b"),
+    )
+    assert not discs.batched
