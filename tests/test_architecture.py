@@ -160,3 +160,18 @@ def test_an_old_module_name_warns_and_is_the_new_module(old):
     with pytest.warns(DeprecationWarning, match="moved to"):
         mod = importlib.import_module(old)
     assert mod.__name__ != old and mod.__name__.startswith("mechppl.")
+
+
+#: the most lines a module of ``mechppl/`` may have (one concern per module)
+MAX_MODULE_LINES = 600
+
+
+def test_no_module_is_over_the_line_limit():
+    long = sorted(
+        f"{p.relative_to(ROOT)}: {n}"
+        for p in ROOT.rglob("*.py")
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES
+    )
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split by concern):\n" + "\n".join(
+        long
+    )

@@ -27,10 +27,10 @@ isotropic Gaussian σ_obs (checked once, at construction: ``NoiseMarginal.batche
 hot methods (``init``, ``update``, ``sample_observation``, ``nominal_observations``) run
 as *one* computation ``jax.vmap``-ped over the K noise levels: component 0's un-jitted
 step (:func:`~mechppl.inference.grid_core._update_impl`, …) on a copy of it whose
-observation model is a :class:`~mechppl.models.observation.TracedGaussian` carrying the
+observation model is a :class:`~mechppl.models.observation_traced.TracedGaussian` carrying the
 k-th σ's constants, over the K component states stacked. The state stays the K-tuple
 (stacked on entry, unstacked on return), and each constant is the one the static model
-folds (:func:`~mechppl.models.observation.sigma_constants`); the result agrees with the
+folds (:func:`~mechppl.models.observation_traced.sigma_constants`); the result agrees with the
 loop's to float32 rounding, not bit for bit: XLA fuses and vectorises the batched step
 otherwise than K separate ones (even the σ-free prediction differs in the last ulp; a
 ``lax.map`` over σ differs more), measured in ``tests/inference/test_noise_marginal.py``.
@@ -55,7 +55,8 @@ from mechppl.inference.grid import GridFilter
 from mechppl.inference.grid_checks import _check_point
 from mechppl.inference.grid_core import _update_impl as _grid_update_impl
 from mechppl.models.noise import DEFAULT_SIGMA_OBS, Noise
-from mechppl.models.observation import Gaussian, TracedGaussian, sigma_constants
+from mechppl.models.observation import Gaussian
+from mechppl.models.observation_traced import TracedGaussian, sigma_constants
 
 
 class NoiseMarginalState(NamedTuple):
