@@ -155,7 +155,7 @@ class NoiseMarginal:
     def init(self, key) -> NoiseMarginalState:
         keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
         if self.batched:
-            return NoiseMarginalState(self._unstack(_JITTED["init"](self, keys)))
+            return NoiseMarginalState(_JITTED["init"](self, keys))
         return NoiseMarginalState(
             tuple(c.init(k) for c, k in zip(self.components, keys, strict=True))
         )
@@ -165,7 +165,7 @@ class NoiseMarginal:
         keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
         if self.batched:
             target, obs = _check_point(target, "target"), _check_point(obs, "observation")
-            new = self._unstack(_JITTED["update"](self, keys, state.components, target, obs))
+            new = _JITTED["update"](self, keys, state.components, target, obs)
             for c, s0, s1 in zip(self.components, state.components, new, strict=True):
                 warn_if_newly_unexplained(c, s0, s1, obs, stacklevel=2)
             return NoiseMarginalState(new)
@@ -326,10 +326,12 @@ def _with_observation(filt, observation):
 
 
 #: The batched methods under ``jax.jit`` with the noise marginal static (hashable by its
-#: components): one compile per marginal, shared by equal marginals.
+#: components): one compile per marginal, shared by equal marginals; ``init`` and
+#: ``update`` return the K-tuple of component states (unstacked inside the program, not
+#: by K × leaves eager slices per call).
 _JITTED = {
-    "init": jax.jit(lambda m, keys: m._init_batched(keys), static_argnums=0),
-    "update": jax.jit(lambda m, *a: m._update_batched(*a), static_argnums=0),
+    "init": jax.jit(lambda m, keys: m._unstack(m._init_batched(keys)), static_argnums=0),
+    "update": jax.jit(lambda m, *a: m._unstack(m._update_batched(*a)), static_argnums=0),
     "sample": jax.jit(lambda m, *a: m._sample_batched(*a), static_argnums=0),
     "nominal": jax.jit(lambda m, *a: m._nominal_batched(*a), static_argnums=0),
 }
