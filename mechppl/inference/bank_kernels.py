@@ -147,6 +147,14 @@ def type_kernel(bank: ParticleBank, h: int) -> TypeKernel:
 
 
 # ------------------------------------------------------------------ the built-ins
+def _observation_log_lik(bank: ParticleBank, kind, theta, x, obs):
+    """log p(o | h(θ, x)) (n,) of the moved particles under the bank's observation model,
+    in x's dtype."""
+    dt = x.dtype
+    hs = jax.vmap(kind.handle)(theta, x).reshape(theta.shape[0], 2).astype(dt)
+    return bank.observation.log_prob(obs, hs).astype(dt)
+
+
 def bootstrap_proposal(bank: ParticleBank, h: int) -> Proposal:
     """The transition x' ~ p(x' | θ, x, a) (each type's simulator and noise); weights
     log p(o | h(θ, x')); resampling when the ESS falls below ``ess_threshold · n``."""
@@ -162,8 +170,7 @@ def bootstrap_proposal(bank: ParticleBank, h: int) -> Proposal:
                 keys, theta, nominal
             )
         x = x.astype(dt)
-        hs = jax.vmap(kind.handle)(theta, x).reshape(n, 2).astype(dt)
-        ll = bank.observation.log_prob(obs, hs).astype(dt)
+        ll = _observation_log_lik(bank, kind, theta, x, obs)
         return x, ll, ll
 
     def resample_when(tp, state):
@@ -204,8 +211,7 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
             lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, obs_model)
         )(keys, theta, nominal)
         x = x.astype(dt)
-        hs = jax.vmap(kind.handle)(theta, x).reshape(n, 2).astype(dt)
-        ll = bank.observation.log_prob(obs, hs).astype(dt)  # for the unexplained check
+        ll = _observation_log_lik(bank, kind, theta, x, obs)  # for the unexplained check
         return x, incr_w.astype(dt), ll
 
     if bank.rejuvenation == "mh" and kind.n_params > 0:
