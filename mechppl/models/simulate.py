@@ -29,16 +29,31 @@ def step_all(kind: MechanismType, controller: Controller, theta, x, target):
     Closed-form types are one ``vmap``. Sub-stepped types run ``lax.map`` over chunks of
     :data:`CHUNK` vmapped states, so each chunk's 100 sub-steps stay in cache (several
     times faster at 10^4–10^6 states than one loop over all, ``benchmarks/RESULTS.md``).
+    When N is not a multiple of :data:`CHUNK`, the last chunk is filled up with copies of
+    the last state and the copies are dropped: one compiled flow instead of two (``lax.map``
+    would vmap the remainder as a second copy of the loop, half of a latch bank's XLA
+    compile), and the same numbers bit for bit — the last chunk holds the same distinct
+    states, so its early stop (:mod:`mechppl.models.latch`) comes at the same sub-step
+    (``tests/models/test_simulate_chunks.py``).
     """
-    target = jnp.broadcast_to(target, (theta.shape[0], kind.dim))
+    n = theta.shape[0]
+    target = jnp.broadcast_to(target, (n, kind.dim))
 
     def one(args):
         th, xx, tg = args
         return kind.step(th, xx, tg, controller)
 
-    if kind.closed_form or theta.shape[0] <= CHUNK:
+    if kind.closed_form or n <= CHUNK:
         return jax.vmap(lambda *a: one(a))(theta, x, target)
-    return jax.lax.map(one, (theta, x, target), batch_size=CHUNK)
+    pad = -n % CHUNK
+    if pad == 0:
+        return jax.lax.map(one, (theta, x, target), batch_size=CHUNK)
+    padded = tuple(
+        jnp.concatenate([a, jnp.broadcast_to(a[-1:], (pad, *a.shape[1:]))])
+        for a in (theta, x, target)
+    )
+    out = jax.lax.map(one, padded, batch_size=CHUNK)
+    return out[:n]
 
 
 @functools.cache
