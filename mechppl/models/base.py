@@ -159,6 +159,16 @@ class MechanismType:
         """Forward kinematics: handle position (dim,) [m] for configuration ``x``."""
         raise NotImplementedError
 
+    def orientation(self, theta, x):
+        """The orientation (3, 3) of a rigidly grasped handle at configuration ``x``,
+        relative to its start pose: the rotation matrix R with R = I at ``start(θ)``, in
+        the float dtype of the inputs (a planar type's plane is z = 0, its turns are about
+        +z). The default is the identity — a body that only translates (fixed, free,
+        prismatic, latch-2) and every user type that says nothing; a revolute's grasp
+        turns with its leaf (``docs/spatial.md``, "The pose observation model")."""
+        dt = jnp.result_type(theta, x, float)
+        return jnp.eye(3, dtype=dt)
+
     def step(self, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
         """Nominal next configuration after one compliant move toward ``target`` (dim,)."""
         return controller_flow(self, theta, x, target, controller)

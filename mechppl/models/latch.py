@@ -40,6 +40,7 @@ from mechppl.models.base import (
     toward,
     wrap_angle,
 )
+from mechppl.models.rotation import rot_z
 
 _TOL = 1e-6
 #: a latch-1 flow whose handle moved less than this in 10 sub-steps has stopped [m]
@@ -181,6 +182,11 @@ class Latch1(_Latch):
         x = self.project(theta, x)
         rho = theta[0] + x[1]
         return self.pivot(theta) + rho * jnp.stack([jnp.cos(x[0]), jnp.sin(x[0])])
+
+    def orientation(self, theta, x):
+        """The grasp turns with the link: Rz(α − α_L) (3, 3) about +z (the difference
+        wrapped, so exactly I at the start); the prismatic arm does not turn it."""
+        return rot_z(self.d1(theta, x[0]))
 
     def _setup(self, theta, target):
         r, aL, bL = theta[0], theta[1], theta[2]

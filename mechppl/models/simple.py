@@ -28,6 +28,7 @@ from mechppl.models.base import (
     toward,
     wrap_angle,
 )
+from mechppl.models.rotation import rot_z
 
 _TOL = 1e-6
 
@@ -135,6 +136,10 @@ class Revolute(MechanismType):
     def handle(self, theta, x):
         a = x[0]
         return self.pivot(theta) + theta[0] * jnp.stack([jnp.cos(a), jnp.sin(a)])
+
+    def orientation(self, theta, x):
+        """The grasp turns with the leaf: Rz(α − α₀) (3, 3), about +z by the swept angle."""
+        return rot_z(x[0] - theta[1])
 
     def _rotate(self, theta, x, target, travel):
         d = target - self.pivot(theta)

@@ -36,6 +36,7 @@ from mechppl.models.base import (
     wrap_angle,
 )
 from mechppl.models.registry import register_type
+from mechppl.models.rotation import axis_angle
 from mechppl.models.simple import Fixed, Free
 from mechppl.models.sphere import (
     AxisPrior,
@@ -152,6 +153,11 @@ class Revolute3D(MechanismType):
         e1, e2, _ = self.axes(theta)
         a = x[0]
         return self.pivot(theta) + theta[2] * (jnp.cos(a) * e1 + jnp.sin(a) * e2)
+
+    def orientation(self, theta, x):
+        """The grasp turns with the leaf: the rotation (3, 3) by α − α₀ about the axis n
+        (Rodrigues; exactly I at the start)."""
+        return axis_angle(axis_from_angles(theta[0], theta[1]), x[0] - theta[3])
 
     def _rotate(self, theta, x, target, travel):
         e1, e2, _ = self.axes(theta)
