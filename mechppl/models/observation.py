@@ -1,7 +1,9 @@
 """The observation model: one object for the world, the programs, the filters and ch. 4.
 
-An observation o (2,) [m] is a noisy reading of the handle position h (2,) [m]. Two models
-(SPEC §4 "Noise"; thesis §3.2.4, §4.2.2, Eq. 4.7):
+An observation o (2,) [m] is a noisy reading of the handle position h (2,) [m] (the
+isotropic Gaussian also reads a 3-D handle, (3,); the gripper's orientation is composed
+with it in :class:`mechppl.models.pose.Pose`). Two models (SPEC §4 "Noise"; thesis
+§3.2.4, §4.2.2, Eq. 4.7):
 
 * :class:`Gaussian` — o ~ N(h, σ² I) (isotropic, what the world, the NumPyro programs and
   every filter use by default), or o ~ N(h, Σ) with a full (2, 2) covariance for the
@@ -75,21 +77,30 @@ def _number(v, what: str) -> float:
         raise ValueError(f"{what} must be a number of metres; got {v!r}") from None
 
 
-def _diff(obs, handle):
-    """``obs − handle`` as JAX arrays, broadcast over leading axes; checks the last axis."""
+def _points(dims) -> str:
+    return " or ".join(f"(…, {d})" for d in dims)
+
+
+def _diff(obs, handle, dims=(2,)):
+    """``obs − handle`` as JAX arrays, broadcast over leading axes; checks the last axis
+    (one of ``dims``, the same for both: 2 in the plane, 3 for the isotropic Gaussian)."""
     o, h = jnp.asarray(obs), jnp.asarray(handle)
-    if o.shape[-1:] != (2,) or h.shape[-1:] != (2,):
+    if o.shape[-1:] != h.shape[-1:] or o.shape[-1:] not in [(d,) for d in dims]:
         raise ValueError(
-            f"obs and handle must be points (…, 2) [m]; got shapes {o.shape} and {h.shape}"
+            f"obs and handle must be points {_points(dims)} [m] of one dimension; got shapes "
+            f"{o.shape} and {h.shape}"
         )
     return o - h
 
 
-def _np_diff(obs, handle) -> np.ndarray:
-    d = np.asarray(obs, float) - np.asarray(handle, float)
-    if d.shape[-1:] != (2,):
-        raise ValueError(f"obs and handle must be points (…, 2) [m]; got shape {d.shape}")
-    return d
+def _np_diff(obs, handle, dims=(2,)) -> np.ndarray:
+    o, h = np.asarray(obs, float), np.asarray(handle, float)
+    if o.shape[-1:] != h.shape[-1:] or o.shape[-1:] not in [(d,) for d in dims]:
+        raise ValueError(
+            f"obs and handle must be points {_points(dims)} [m] of one dimension; got shapes "
+            f"{o.shape} and {h.shape}"
+        )
+    return o - h
 
 
 # ------------------------------------------------------------------------------ Gaussian
@@ -211,12 +222,15 @@ class Gaussian:
 
     # ---------------------------------------------------------------- JAX
     def log_prob(self, obs, handle):
-        """log N(obs; handle, Σ) [nats], (…,) from (…, 2) inputs (broadcast), inputs' dtype."""
-        d = _diff(obs, handle)
+        """log N(obs; handle, Σ) [nats], (…,) from (…, D) inputs (broadcast), inputs' dtype;
+        D = 2, or 3 for an isotropic model (normaliser (D/2) log 2πσ²)."""
+        d = _diff(obs, handle, (2, 3) if self._sigma is not None else (2,))
         if self._sigma is not None:
             s2 = self._need_density() ** 2
             with jax.ensure_compile_time_eval():
                 log_norm = float(jnp.log(2 * jnp.pi * s2))
+            if d.shape[-1] == 3:
+                log_norm = 1.5 * log_norm
             d2 = jnp.sum(d**2, axis=-1)
             return -0.5 * d2 / s2 - log_norm
         c = self.matrix
@@ -309,11 +323,15 @@ class Gaussian:
 
     # ---------------------------------------------------------------- NumPy
     def logpdf(self, obs, handle) -> np.ndarray:
-        """log N(obs; handle, Σ) in float64 NumPy, broadcasting over leading axes (…, 2)."""
-        d = _np_diff(obs, handle)
+        """log N(obs; handle, Σ) in float64 NumPy, broadcasting over leading axes (…, D)
+        (D = 2, or 3 for an isotropic model)."""
+        d = _np_diff(obs, handle, (2, 3) if self._sigma is not None else (2,))
         c = self.matrix
         if self._sigma == 0:
             self._need_density()
+        if d.shape[-1] == 3:
+            s2 = self._sigma**2
+            return -0.5 * np.sum(d * d, -1) / s2 - 1.5 * math.log(2 * np.pi * s2)
         sol = np.linalg.solve(c, d[..., None])[..., 0]
         return -0.5 * np.sum(d * sol, -1) - 0.5 * math.log(np.linalg.det(2 * np.pi * c))
 

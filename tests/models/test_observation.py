@@ -78,8 +78,16 @@ def test_log_prob_broadcasts_over_leading_axes():
         b = m.log_prob(jnp.asarray(OBS[0, 0]), jnp.asarray(HANDLE))
         assert b.shape == (3,)
         assert m.logpdf(OBS, HANDLE).shape == (5, 3)
-    with pytest.raises(ValueError, match=r"points \(…, 2\)"):
-        g.log_prob(jnp.zeros(3), jnp.zeros(3))
+    # the isotropic Gaussian takes 3-D points too (tests/models/test_pose.py checks its
+    # density against SciPy); a 4-vector, mixed dimensions and a 3-D disc are refused
+    with pytest.raises(ValueError, match=r"points \(…, 2\) or \(…, 3\)"):
+        g.log_prob(jnp.zeros(4), jnp.zeros(4))
+    with pytest.raises(ValueError, match=r"of one dimension"):
+        g.log_prob(jnp.zeros(3), jnp.zeros(2))
+    with pytest.raises(ValueError, match=r"points \(…, 2\) \[m\]"):
+        d.log_prob(jnp.zeros(3), jnp.zeros(3))
+    with pytest.raises(ValueError, match=r"points \(…, 2\) \[m\]"):
+        Gaussian(cov=FULL).log_prob(jnp.zeros(3), jnp.zeros(3))
 
 
 @pytest.mark.parametrize(
