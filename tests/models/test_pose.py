@@ -9,6 +9,8 @@ the angle; the Gaussian's own log_prob and sample (bit for bit) with the orienta
 """
 
 import math
+import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -363,6 +365,10 @@ def test_pose_without_orientation_is_the_gaussian_bit_for_bit(dim, dtype):
         assert jnp.array_equal(p.sample(k, h), g.sample(k, h))
         sm = jax.jit(lambda m, k: m.sample(k, h), static_argnums=0)
         assert jnp.array_equal(sm(p, k), sm(g, k))
+        assert jnp.array_equal(
+            p.log_prob_convolved(obs, h, 1e-4), g.log_prob_convolved(obs, h, 1e-4)
+        )
+        assert p.variance == g.variance and has_convolution(p)
         want = np.array(
             [
                 [
@@ -462,3 +468,13 @@ def test_errors():
         Gaussian(0.01).log_prob(jnp.zeros(3), jnp.zeros(2))
     with pytest.raises(ValueError, match=r"points \(…, 2\) \[m\]"):
         Disc(0.03).log_prob(jnp.zeros(3), jnp.zeros(3))
+
+
+def test_docs_pose_example_runs(capsys):
+    """docs/spatial.md's pose example runs as written: a (7,) observation, and the turned
+    grasp explains it better than an unturned one by more than 10 nats (0.5 rad at 2°)."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "spatial.md").read_text()
+    blocks = re.findall(r"^```python\n(.*?)^```", doc, re.S | re.M)
+    exec(compile(blocks[1], "docs/spatial.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert "(7,) pose: gaussian (sigma_obs = 0.01 m); orientation sigma_rot = 2° True" in out
