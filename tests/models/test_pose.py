@@ -42,6 +42,15 @@ def _dt(name):
 
 
 # --------------------------------------------------------------------- rotation maps
+#: the maps behind one ``jax.jit`` each: the per-angle loops below call each map dozens of
+#: times, and op-by-op dispatch compiled a program per primitive, dtype and shape (the file
+#: took ~60 s; the arithmetic is the same functions')
+J = {
+    name: jax.jit(getattr(rot, name))
+    for name in ("exp_map", "quat_exp", "quat_to_matrix", "matrix_to_quat", "log_map", "quat_log")
+}
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_maps_match_scipy_at_small_and_half_turn_angles(dtype):
     """exp_map, quat_exp, quat_to_matrix, matrix_to_quat, log_map and quat_log against
@@ -55,19 +64,19 @@ def test_maps_match_scipy_at_small_and_half_turn_angles(dtype):
                 R_ref = Rotation.from_rotvec(v)
                 M, q = R_ref.as_matrix(), R_ref.as_quat(scalar_first=True)
                 q = q if q[0] >= 0 else -q
-                got_M = rot.exp_map(jnp.asarray(v, dt))
+                got_M = J["exp_map"](jnp.asarray(v, dt))
                 assert got_M.dtype == dt
                 np.testing.assert_allclose(np.asarray(got_M, float), M, atol=tol, rtol=0)
-                got_q = np.asarray(rot.quat_exp(jnp.asarray(v, dt)), float)
+                got_q = np.asarray(J["quat_exp"](jnp.asarray(v, dt)), float)
                 sign = 1.0 if np.dot(got_q, q) >= 0 else -1.0  # w = 0 at π: ±q
                 np.testing.assert_allclose(sign * got_q, q, atol=tol, rtol=0)
                 np.testing.assert_allclose(
-                    rot.quat_to_matrix(jnp.asarray(q, dt)), M, atol=tol, rtol=0
+                    J["quat_to_matrix"](jnp.asarray(q, dt)), M, atol=tol, rtol=0
                 )
-                got_q = np.asarray(rot.matrix_to_quat(jnp.asarray(M, dt)), float)
+                got_q = np.asarray(J["matrix_to_quat"](jnp.asarray(M, dt)), float)
                 sign = 1.0 if np.dot(got_q, q) >= 0 else -1.0  # w = 0 at π: ±q
                 np.testing.assert_allclose(sign * got_q, q, atol=tol, rtol=0)
-                for got_v in (rot.log_map(jnp.asarray(M, dt)), rot.quat_log(jnp.asarray(q, dt))):
+                for got_v in (J["log_map"](jnp.asarray(M, dt)), J["quat_log"](jnp.asarray(q, dt))):
                     got_v = np.asarray(got_v, float)
                     if ang == math.pi:
                         got_v = got_v if np.dot(got_v, v) >= 0 else -got_v
@@ -118,20 +127,24 @@ def test_gradients_are_exact_at_zero_and_finite_near_pi(dtype):
         model = Pose(0.01, sigma_deg=5)
         R_true = jnp.asarray(Rotation.from_rotvec([0.2, -0.1, 0.4]).as_matrix(), dt)
         q_true = rot.matrix_to_quat(R_true)
+
+        def f(v):
+            q = rot.quat_multiply(q_true, rot.quat_exp(v))
+            return model.log_prob_rotation(q, R_true)
+
+        grad_v = jax.jit(jax.grad(f))
+        grad_q = jax.jit(jax.grad(lambda q: model.log_prob_rotation(q, R_true)))
+        to_q = jax.jit(lambda v: rot.quat_multiply(q_true, rot.quat_exp(v)))
+        jacs = [
+            jax.jit(jax.jacfwd(fn))
+            for fn in (rot.exp_map, rot.log_det_jacobian, lambda v: rot.quat_log(rot.quat_exp(v)))
+        ]
         for ang in (0.0, 1e-8, math.pi - 1e-6, math.pi):
             v = jnp.asarray(AXES[3] * ang, dt)
-
-            def f(v):
-                q = rot.quat_multiply(q_true, rot.quat_exp(v))
-                return model.log_prob_rotation(q, R_true)
-
-            g = jax.grad(f)(v)
-            gq = jax.grad(lambda q: model.log_prob_rotation(q, R_true))(
-                rot.quat_multiply(q_true, rot.quat_exp(v))
-            )
+            g, gq = grad_v(v), grad_q(to_q(v))
             assert np.all(np.isfinite(g)) and np.all(np.isfinite(gq)), (ang, g, gq)
-            for fn in (rot.exp_map, rot.log_det_jacobian, lambda v: rot.quat_log(rot.quat_exp(v))):
-                assert np.all(np.isfinite(jax.jacfwd(fn)(v))), ang
+            for jac in jacs:
+                assert np.all(np.isfinite(jac(v))), ang
 
 
 def test_log_det_jacobian_is_the_determinant_of_the_right_jacobian():
@@ -214,11 +227,11 @@ def test_revolute_3d_turns_about_its_axis_like_rodrigues(dtype):
         ths = np.asarray(REVOLUTE_3D.default_prior().sample(jax.random.key(5), (300,)), float)
         ths = np.concatenate([lid[None], ths])
         alphas = np.asarray(jax.random.uniform(jax.random.key(6), (301,), minval=-3, maxval=3))
-        for th, a in zip(ths, alphas, strict=True):
-            tj = jnp.asarray(th, dt)
-            x = jnp.asarray([a], dt)
-            R = REVOLUTE_3D.orientation(tj, x)
-            assert R.dtype == dt
+        Rs = jax.jit(jax.vmap(REVOLUTE_3D.orientation))(
+            jnp.asarray(ths, dt), jnp.asarray(alphas[:, None], dt)
+        )
+        assert Rs.dtype == dt and Rs.shape == (301, 3, 3)
+        for th, a, R in zip(ths, alphas, np.asarray(Rs), strict=True):
             pivot, n, _ = ref.revolute_geometry(th)
             want = np.stack([ref.rodrigues(u, n, a - th[3]) for u in np.eye(3)], axis=1)
             np.testing.assert_allclose(np.asarray(R, float), want, atol=tol, rtol=0)
