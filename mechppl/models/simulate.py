@@ -45,15 +45,35 @@ def step_all(kind: MechanismType, controller: Controller, theta, x, target):
 
     if kind.closed_form or n <= CHUNK:
         return jax.vmap(lambda *a: one(a))(theta, x, target)
-    pad = -n % CHUNK
-    if pad == 0:
-        return jax.lax.map(one, (theta, x, target), batch_size=CHUNK)
-    padded = tuple(
-        jnp.concatenate([a, jnp.broadcast_to(a[-1:], (pad, *a.shape[1:]))])
-        for a in (theta, x, target)
+    return padded_map(one, (theta, x, target), CHUNK)
+
+
+def padded_map(f, xs, batch_size: int):
+    """``lax.map(f, xs, batch_size=batch_size)`` with one compiled copy of ``f``.
+
+    ``lax.map`` vmaps the remainder (N mod ``batch_size`` elements) as a second copy of
+    ``f``'s program; here the last batch is filled up with copies of the last element and
+    the copies' results are dropped. Bit for bit ``lax.map``'s results whenever ``f``'s
+    batch elements are independent or, as with the latch flows' early stop (a loop that
+    runs until every element of its batch has stopped), depend on the batch only through
+    the set of distinct elements in it — the copies add none.
+
+    Args:
+        f: one element (a pytree of arrays) → a pytree of arrays, traceable.
+        xs: a pytree of arrays with a common leading axis N ≥ 1.
+        batch_size: elements per vmapped batch.
+
+    Returns:
+        f over the N elements, stacked on a leading axis of N.
+    """
+    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    pad = -n % batch_size
+    if pad == 0 or n < batch_size:
+        return jax.lax.map(f, xs, batch_size=batch_size)
+    xs = jax.tree_util.tree_map(
+        lambda a: jnp.concatenate([a, jnp.broadcast_to(a[-1:], (pad, *a.shape[1:]))]), xs
     )
-    out = jax.lax.map(one, padded, batch_size=CHUNK)
-    return out[:n]
+    return jax.tree_util.tree_map(lambda a: a[:n], jax.lax.map(f, xs, batch_size=batch_size))
 
 
 @functools.cache

@@ -69,3 +69,19 @@ def test_a_multiple_of_the_chunk_is_not_padded_and_small_batches_are_one_vmap():
     small = step_all(kind, DEFAULT_CONTROLLER, theta, x, target)
     ref = jnp.stack([kind.step(theta[i], x[i], target[i], DEFAULT_CONTROLLER) for i in range(7)])
     np.testing.assert_allclose(np.asarray(small), np.asarray(ref), atol=1e-6)
+
+
+def test_padded_map_takes_pytrees_and_every_length():
+    """``padded_map`` over a pytree: lax.map's values for N below, at, and above multiples
+    of the batch (an elementwise function: exact), one leading axis of N out."""
+    from mechppl.models.simulate import padded_map
+
+    def f(e):
+        return {"s": jnp.sin(e["a"]) * e["b"][0], "t": e["b"] ** 2}
+
+    for n in (1, 63, 64, 65, 130):
+        xs = {"a": jnp.linspace(0.0, 3.0, n), "b": jnp.arange(2.0 * n).reshape(n, 2)}
+        got, want = padded_map(f, xs, 64), jax.lax.map(f, xs, batch_size=64)
+        assert got["s"].shape == (n,) and got["t"].shape == (n, 2)
+        for k in ("s", "t"):
+            np.testing.assert_array_equal(np.asarray(got[k]), np.asarray(want[k]))
