@@ -3,10 +3,18 @@
 :func:`_check_options` validates and normalises every field of a new bank (its
 ``__post_init__``); :func:`check_sequence`, :func:`_check_point` and :func:`_check_count`
 validate what its methods are given. Units: metres.
+
+**Dimension** (``docs/spatial.md``, slice 3). Every type of one bank has the same
+``MechanismType.dim`` D (2: the planar types; 3: :mod:`mechppl.models.spatial`); targets
+and observations are (D,). A 3-D bank runs the bootstrap proposal under the isotropic
+:class:`~mechppl.models.observation.Gaussian` position model only
+(:func:`_check_spatial`): the adapted proposal and the MH move rest on planar closed
+forms, the disc is planar and the orientation is not wired yet.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING
 
@@ -19,7 +27,13 @@ from mechppl.inference.base import is_concrete
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import MechanismType, check_planar, check_prior_anchored
 from mechppl.models.noise import Noise, check_noise
-from mechppl.models.observation import Disc, has_convolution, resolve_observation
+from mechppl.models.observation import (
+    UNEXPLAINED_TAIL,
+    Disc,
+    Gaussian,
+    has_convolution,
+    resolve_observation,
+)
 from mechppl.models.registry import get_type
 
 if TYPE_CHECKING:
@@ -59,8 +73,7 @@ def _check_options(bank: ParticleBank) -> None:
     names = [k.name for k in types]
     if len(set(names)) != len(names):
         raise ValueError(f"mechanism types must be distinct; got {names}")
-    for k in types:
-        check_planar(k, "the particle bank")
+    _check_dims(types)
     object.__setattr__(bank, "types", types)
     n = bank.n_particles
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
@@ -115,13 +128,15 @@ def _check_options(bank: ParticleBank) -> None:
     if bank.dtype not in ("float32", "float64"):
         raise ValueError(f"dtype must be 'float32' or 'float64'; got {bank.dtype!r}")
     check_proposal(bank.proposal)
+    check_move(bank.rejuvenation)
+    if types[0].dim != 2:
+        _check_spatial(bank, types, obs_model)
     if bank.proposal == "adapted" and not has_convolution(obs_model):
         raise ValueError(
             "proposal='adapted' needs an observation model with the Gaussian convolution "
             "(an isotropic Gaussian; the disc model's optimal proposal is not "
             "implemented); use proposal='bootstrap'"
         )
-    check_move(bank.rejuvenation)
     for name in ("mh_moves", "history", "n_predictive"):
         v = getattr(bank, name)
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -146,14 +161,95 @@ def _check_options(bank: ParticleBank) -> None:
     object.__setattr__(bank, "reliable_ess", r)
 
 
-def _check_point(a, name: str) -> None:
+def _check_dims(types) -> None:
+    """``ValueError`` unless every type has one ``dim``, 2 or 3: a mixed bank would compare
+    handles of different sizes against one observation."""
+    dims = [getattr(k, "dim", 2) for k in types]
+    if len(set(dims)) > 1:
+        listing = ", ".join(f"{k.name!r} ({d}-D)" for k, d in zip(types, dims, strict=True))
+        raise ValueError(
+            f"the particle bank needs types of one dimension (targets and observations of "
+            f"one size); got {listing}: use the planar types or the 3-D ones "
+            "(mechppl.models.spatial), not both"
+        )
+    if dims[0] not in (2, 3):
+        check_planar(types[0], "the particle bank")  # raises, naming the type
+
+
+def _check_spatial(bank: ParticleBank, types, obs_model) -> None:
+    """What a bank of 3-D types runs (module docstring): ``ValueError`` naming the option
+    that works for anything else."""
+    names = ", ".join(repr(k.name) for k in types)
+    if bank.proposal == "adapted":
+        raise ValueError(
+            f"proposal='adapted' needs a type's planar closed forms (its Marginal), which the "
+            f"3-D types ({names}) do not have yet (docs/spatial.md, slice 3); use "
+            "proposal='bootstrap'"
+        )
+    if bank.proposal != "bootstrap":
+        raise ValueError(
+            f"a bank of 3-D types ({names}) runs proposal='bootstrap' only; got "
+            f"proposal={bank.proposal!r}"
+        )
+    if bank.rejuvenation not in (None, "jitter"):
+        raise ValueError(
+            f"rejuvenation={bank.rejuvenation!r} needs a type's planar closed forms (the "
+            f"exact MH move's per-step likelihood), which the 3-D types ({names}) do not "
+            "have yet (docs/spatial.md, slice 3); use rejuvenation='jitter' (Liu–West, "
+            "biased, flagged) or None"
+        )
+    if not (isinstance(obs_model, Gaussian) and obs_model.isotropic):
+        raise ValueError(
+            f"a bank of 3-D types ({names}) observes the handle's 3-D position with an "
+            f"isotropic Gaussian (Gaussian(sigma), or observation=None); got {obs_model!r} "
+            "(the disc is planar; the pose's orientation is not wired into the bank yet)"
+        )
+
+
+def bank_dim(bank: ParticleBank) -> int:
+    """The size D of the bank's targets, observations and handles (its types' ``dim``)."""
+    return int(getattr(bank.types[0], "dim", 2))
+
+
+def unexplained_floor(bank: ParticleBank) -> float:
+    """The bank's unexplained-data floor [nats] (a Python float, safe inside traces).
+
+    Planar: the observation model's ``unexplained_floor()`` (χ²(2), unchanged). 3-D
+    (an isotropic Gaussian, :func:`_check_spatial`): the log density at the distance whose
+    χ²(3) tail is :data:`~mechppl.models.observation.UNEXPLAINED_TAIL`,
+    −q/2 − (3/2) log 2πσ² with P(χ²₃ > q) = tail (q = 30.66 at 1e-6; −10.67 nats at
+    σ = 0.01 m).
+    """
+    if bank_dim(bank) == 2:
+        return bank.observation.unexplained_floor()
+    return _floor_3d(float(bank.observation.sigma))
+
+
+@functools.lru_cache(maxsize=64)
+def _floor_3d(sigma: float) -> float:
+    from scipy.stats import chi2
+
+    q = float(chi2.isf(UNEXPLAINED_TAIL, 3))
+    return -0.5 * q - 1.5 * math.log(2 * math.pi * sigma * sigma)
+
+
+def _check_point(a, name: str, dim: int = 2) -> None:
     if not is_concrete(a):
         return
     arr = np.asarray(a, dtype=float)
-    if arr.shape != (2,):
-        raise ValueError(f"{name} must have shape (2,); got {arr.shape}")
+    if arr.shape != (dim,):
+        raise ValueError(f"{name} must have shape ({dim},); got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or infinite values: {arr}")
+
+
+def _check_rows(a, name: str, dim: int) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[-1] != dim:
+        raise ValueError(f"{name} must have shape (T, {dim}); got {np.shape(a)}")
+    return arr
 
 
 def _check_count(n, name: str) -> int:
@@ -162,18 +258,21 @@ def _check_count(n, name: str) -> int:
     return int(n)
 
 
-def check_sequence(targets, observations) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a (T, 2) target sequence and matching (T, 2) observations.
+def check_sequence(targets, observations, dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a (T, D) target sequence and matching (T, D) observations (D = ``dim``).
 
     Raises:
         ValueError: wrong shape, NaN/inf, or lengths that differ.
     """
-    tg = check_targets(targets, workspace=False)
-    ob = np.asarray(observations, dtype=float)
-    if ob.ndim == 1:
-        ob = ob[None, :]
-    if ob.ndim != 2 or ob.shape[-1] != 2:
-        raise ValueError(f"observations must have shape (T, 2); got {np.shape(observations)}")
+    if dim == 2:
+        tg = check_targets(targets, workspace=False)
+    else:
+        tg = _check_rows(targets, "targets", dim)
+        if tg.shape[0] == 0:
+            raise ValueError("targets is empty")
+        if not np.all(np.isfinite(tg)):
+            raise ValueError("targets contains NaN or infinite values")
+    ob = _check_rows(observations, "observations", dim)
     if ob.shape[0] != tg.shape[0]:
         raise ValueError(
             f"got {tg.shape[0]} actions but {ob.shape[0]} observations; they must match"

@@ -8,7 +8,8 @@ update (:func:`_update_impl`) runs each type's kernel
 says so (then rejuvenates θ), moves its particles with the proposal and reweights them; a
 run is a ``lax.scan`` of updates, replicates a ``vmap`` of runs.
 
-Shapes: H types; per type θ (n, n_params), x (n, n_config). Units: metres and radians.
+Shapes: H types; per type θ (n, n_params), x (n, n_config); targets and observations
+(D,), D the types' ``dim`` (2 planar, 3 spatial). Units: metres and radians.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import logsumexp
 
+from mechppl.inference.bank_checks import bank_dim, unexplained_floor
 from mechppl.inference.bank_kernels import ADAPTED_MH_ESS, type_kernel  # noqa: F401
 from mechppl.inference.resampling import get_resampler
 
@@ -67,7 +69,7 @@ class BankState(NamedTuple):
         n_unexplained: () int32 number of updates whose best per-particle log-likelihood
             over every type and particle fell below :meth:`ParticleBank.unexplained_floor`
             (no hypothesis explains that observation).
-        targets_hist, obs_hist: (L, 2) the first L = ``bank.history`` targets and
+        targets_hist, obs_hist: (L, D) the first L = ``bank.history`` targets and
             observations [m] (zeros beyond ``t``), what the MH rejuvenation move's
             full-history likelihood needs.
     """
@@ -143,7 +145,7 @@ def _init_type(bank: ParticleBank, h: int, key) -> TypeParticles:
 
 def _init_impl(bank: ParticleBank, key) -> BankState:
     keys = jax.random.split(key, bank.n_types)
-    hist = jnp.zeros((bank.history, 2), jnp.dtype(bank.dtype))
+    hist = jnp.zeros((bank.history, bank_dim(bank)), jnp.dtype(bank.dtype))
     return BankState(
         tuple(_init_type(bank, h, keys[h]) for h in range(bank.n_types)),
         jnp.zeros((), jnp.int32),
@@ -220,7 +222,7 @@ def _step(bank: ParticleBank, key, state: BankState, target, obs):
     ]
     best = jnp.max(jnp.stack([b for _, b in out]))
     # NaN counts as unexplained too: only a best at or above the floor explains o_t
-    unexplained = ~(best >= bank.observation.unexplained_floor())
+    unexplained = ~(best >= unexplained_floor(bank))
     i = jnp.minimum(state.t, bank.history - 1)
     keep = state.t < bank.history
     tg_h = jnp.where(keep, state.targets_hist.at[i].set(target), state.targets_hist)

@@ -17,8 +17,8 @@ registered the same way:
   for the types with an exact one; the others are jittered) and ``"jitter"`` (Liu–West
   shrinkage, biased, flagged) — :mod:`mechppl.inference.rejuvenation`.
 
-Shapes: θ (n, n_params), x (n, n_config), target and obs (2,) [m]; n the bank's particles
-per type.
+Shapes: θ (n, n_params), x (n, n_config), target and obs (D,) [m] (D = ``kind.dim``, 2 or
+3); n the bank's particles per type.
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ def _observation_log_lik(bank: ParticleBank, kind, theta, x, obs):
     """log p(o | h(θ, x)) (n,) of the moved particles under the bank's observation model,
     in x's dtype."""
     dt = x.dtype
-    hs = jax.vmap(kind.handle)(theta, x).reshape(theta.shape[0], 2).astype(dt)
+    hs = jax.vmap(kind.handle)(theta, x).reshape(theta.shape[0], kind.dim).astype(dt)
     return bank.observation.log_prob(obs, hs).astype(dt)
 
 

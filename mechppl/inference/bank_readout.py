@@ -8,7 +8,8 @@ estimates: each type's highest-weight particle (:func:`map_particles`, traceable
 bank-wide MAP particle (:func:`map_particle`), the replicates' pooled particles and MAP
 (:func:`pooled_particles`) and :func:`posterior_mean` (NumPy, concrete states).
 
-Shapes: H types, A actions; targets (A, 2), observations and handles (2,) [m].
+Shapes: H types, A actions; targets (A, D), observations and handles (D,) [m], D the
+types' ``dim`` (2 planar, 3 spatial).
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ def _predictive_impl(bank: ParticleBank, key, state: BankState, targets) -> Pred
             x = jax.vmap(lambda k, t_, xx, kd=kind: perturb(kd, k, t_, xx, bank.noise.sigma_trans))(
                 ks, th, nom
             )
-        hnd = jax.vmap(kind.handle)(th, x.astype(dt)).reshape(a, m, 2).astype(dt)
+        hnd = jax.vmap(kind.handle)(th, x.astype(dt)).reshape(a, m, kind.dim).astype(dt)
         hs.append(hnd)
         lw = jnp.log(post[h]).astype(dt) - math.log(m)
         lws.append(jnp.full((a, m), lw, dt))

@@ -78,7 +78,9 @@ from mechppl.inference.bank_checks import (  # noqa: F401  (re-exported: the che
     _check_options,
     _check_point,
     _check_x64,
+    bank_dim,
     check_sequence,
+    unexplained_floor,
 )
 from mechppl.inference.bank_core import (  # noqa: F401  (re-exported: the bank's core)
     BankState,
@@ -294,15 +296,21 @@ class ParticleBank:
         _check_x64(self.dtype)
         return _init(self, key)
 
+    @property
+    def dim(self) -> int:
+        """The size D of targets, observations and handles: the types' ``dim`` (2 planar,
+        3 for :mod:`mechppl.models.spatial`; one per bank)."""
+        return bank_dim(self)
+
     def update(self, key, state: BankState, target, obs) -> BankState:
-        """Belief after commanding ``target`` (2,) [m] and observing ``obs`` (2,) [m].
+        """Belief after commanding ``target`` (D,) [m] and observing ``obs`` (D,) [m].
 
         Called with concrete arrays (not under ``jit``/``vmap``), it warns with
         :class:`~mechppl.inference.base.NoHypothesisExplainsData` when this observation is
         one no hypothesis explains (``n_unexplained`` went up; see :meth:`diagnosis`).
         """
-        _check_point(target, "target")
-        _check_point(obs, "obs")
+        _check_point(target, "target", self.dim)
+        _check_point(obs, "obs", self.dim)
         new = _update(
             self, key, state, jnp.asarray(target, self.dtype), jnp.asarray(obs, self.dtype)
         )
@@ -318,18 +326,18 @@ class ParticleBank:
         return _posterior_from_log_z(self.log_type_prior(), self.log_evidence(state))
 
     def sample_observation(self, key, state: BankState, target) -> jax.Array:
-        """One draw (2,): m ~ posterior, particle ~ W_m, x' ~ transition, o ~ observation."""
+        """One draw (D,): m ~ posterior, particle ~ W_m, x' ~ transition, o ~ observation."""
         return _sample_observation(self, key, state, jnp.asarray(target, self.dtype))
 
     def predictive(self, key, state: BankState, targets) -> Predictive:
-        """One-step predictive for each of ``targets`` (A, 2) [m]: each type's particles
+        """One-step predictive for each of ``targets`` (A, D) [m]: each type's particles
         subsampled by weight (systematic, M = min(n_predictive, n) per type) and moved once
         under every action with transition noise; point weights p(m | o) / M. A
         :class:`~mechppl.inference.base.Predictive` with P = H · M points."""
         return _predictive(self, key, state, jnp.asarray(targets, self.dtype))
 
     def nominal_observations(self, state: BankState, target) -> jax.Array:
-        """Noise-free handle (H, 2) of each type's highest-weight particle moved to ``target``."""
+        """Noise-free handle (H, D) of each type's highest-weight particle moved to ``target``."""
         return _nominal_observations(self, state, jnp.asarray(target, self.dtype))
 
     # ------------------------------------------------------------------ extras
@@ -435,13 +443,13 @@ class ParticleBank:
 
         Args:
             key: PRNG key (the init and every step's key derive from it).
-            targets: (T, 2) absolute targets [m]; observations: (T, 2) [m].
+            targets: (T, D) absolute targets [m]; observations: (T, D) [m] (D = :attr:`dim`).
 
         Returns:
             (final state, :class:`BankTrace` with (T, H) arrays).
         """
         _check_x64(self.dtype)
-        tg, ob = check_sequence(targets, observations)
+        tg, ob = check_sequence(targets, observations, self.dim)
         self._warn_history(tg.shape[0])
         out = _run(self, key, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
         self.warn_if_unexplained(out[0], stacklevel=3)
@@ -456,7 +464,7 @@ class ParticleBank:
         """
         _check_x64(self.dtype)
         r = _check_count(n_replicates, "n_replicates")
-        tg, ob = check_sequence(targets, observations)
+        tg, ob = check_sequence(targets, observations, self.dim)
         self._warn_history(tg.shape[0])
         keys = jax.random.split(key, r)
         out = _run_many(self, keys, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
@@ -484,9 +492,10 @@ class ParticleBank:
         :func:`~mechppl.inference.base.unexplained_log_lik` at σ_obs, the log density at
         the distance whose χ²(2) tail is 1e-6 (5.26 σ_obs; −6.44 nats at σ_obs = 0.01 m).
         Disc model: one nat below the in-disc density, so a step is unexplained exactly
-        when no particle's disc holds the observation.
+        when no particle's disc holds the observation. A 3-D bank: the same tail under
+        χ²(3) (:func:`~mechppl.inference.bank_checks.unexplained_floor`).
         """
-        return self.observation.unexplained_floor()
+        return unexplained_floor(self)
 
     def explains_data(self, state: BankState) -> bool:
         """Whether every observation so far is explained by some hypothesis:

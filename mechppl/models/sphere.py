@@ -167,9 +167,12 @@ class AxisPrior(dist.Distribution):
         if lo.shape != hi.shape or not (np.all(np.isfinite(lo)) and np.all(hi > lo)):
             raise ValueError(f"low and high must be finite with high > low; got {low!r}, {high!r}")
         ft = jnp.result_type(float)
-        self.mean_direction = jnp.asarray(mu / norm, ft)
-        self.concentration = jnp.asarray(kappa, ft)
-        self.box_low, self.box_high = jnp.asarray(lo, ft), jnp.asarray(hi, ft)
+        # concrete leaves even when built inside a trace (a filter's jitted init asks a
+        # type for its default prior there), so that with_box can read them back
+        with jax.ensure_compile_time_eval():
+            self.mean_direction = jnp.asarray(mu / norm, ft)
+            self.concentration = jnp.asarray(kappa, ft)
+            self.box_low, self.box_high = jnp.asarray(lo, ft), jnp.asarray(hi, ft)
         super().__init__(batch_shape=(), event_shape=(2 + lo.size,), validate_args=validate_args)
 
     @constraints.dependent_property(is_discrete=False, event_dim=1)
