@@ -300,13 +300,14 @@ def check_planar(kind: MechanismType, where: str) -> None:
 
     The filters, the kinematic world and the closed loop work on 2-D targets and handles
     (SPEC §1); a 3-D type (:mod:`mechppl.models.spatial`) reaches them in a later slice of
-    ``docs/spatial.md``. ``where`` names the refusing part ("the grid filter", ...).
+    ``docs/spatial.md`` (the particle bank takes one already: slice 3, bootstrap only). ``where`` names the refusing part ("the grid filter", ...).
     """
     dim = getattr(kind, "dim", 2)
     if dim != 2:
         raise ValueError(
             f"{where} works in the plane (2-D targets and handles, SPEC §1); {kind.name!r} "
-            f"is a {dim}-D type, which no filter or world accepts yet (docs/spatial.md)"
+            f"is a {dim}-D type, which it does not accept yet (docs/spatial.md; the particle "
+            "bank does, with proposal='bootstrap')"
         )
 
 

@@ -402,8 +402,10 @@ def test_check_anchored_in_three_dimensions():
 
 
 def test_planar_filters_and_worlds_refuse_a_spatial_type():
-    """Until the 3-D slices land (docs/spatial.md), every filter and the kinematic world
-    refuse a 3-D type by name, before any trace, instead of failing inside on a shape."""
+    """Until the 3-D slices land (docs/spatial.md), the grid and quadrature filters and the
+    kinematic world refuse a 3-D type by name, before any trace, instead of failing inside
+    on a shape; the particle bank takes 3-D types (slice 3) but not mixed with planar ones
+    (tests/inference/test_bank_3d.py)."""
     from mechppl.inference import GridFilter, ParticleBank
     from mechppl.inference.quadrature import QuadratureFilter
     from mechppl.models import Mechanism
@@ -411,7 +413,7 @@ def test_planar_filters_and_worlds_refuse_a_spatial_type():
 
     door = Mechanism(REVOLUTE_3D, REVOLUTE_3D.from_explicit(pivot=(0, 0.4, 0), axis=(1, 0, 0)))
     msg = "works in the plane .* 'revolute-3d' is a 3-D type"
-    with pytest.raises(ValueError, match="the particle bank " + msg):
+    with pytest.raises(ValueError, match=r"one dimension.*'revolute-3d' \(3-D\)"):
         ParticleBank(types=("revolute", REVOLUTE_3D), n_particles=8)
     with pytest.raises(ValueError, match="the grid filter " + msg):
         GridFilter([door])
