@@ -300,7 +300,8 @@ def check_planar(kind: MechanismType, where: str) -> None:
 
     The filters, the kinematic world and the closed loop work on 2-D targets and handles
     (SPEC §1); a 3-D type (:mod:`mechppl.models.spatial`) reaches them in a later slice of
-    ``docs/spatial.md`` (the particle bank takes one already: slice 3, bootstrap only). ``where`` names the refusing part ("the grid filter", ...).
+    ``docs/spatial.md`` (the particle bank takes one already: slice 3, bootstrap only).
+    ``where`` names the refusing part ("the grid filter", ...).
     """
     dim = getattr(kind, "dim", 2)
     if dim != 2:
