@@ -214,7 +214,7 @@ def warn_if_unexplained(filt, state, *, stacklevel: int = 2) -> bool:
 
 
 def warn_if_newly_unexplained(filt, old, new, obs, *, stacklevel: int = 2) -> None:
-    """After one concrete ``update``: warn when this observation ``obs`` (2,) is one no
+    """After one concrete ``update``: warn when this observation ``obs`` (D,) is one no
     hypothesis explains (``n_unexplained`` went up from ``old`` to ``new``)."""
     import warnings
 
@@ -226,7 +226,7 @@ def warn_if_newly_unexplained(filt, old, new, obs, *, stacklevel: int = 2) -> No
     o = np.asarray(obs, dtype=float)
     warnings.warn(
         f"{filt.diagnosis(new)}; the latest is observation {int(new.t)} at "
-        f"({o[0]:.4g}, {o[1]:.4g}) m",
+        f"({', '.join(f'{v:.4g}' for v in o.reshape(-1))}) m",
         NoHypothesisExplainsData,
         stacklevel=stacklevel + 1,
     )

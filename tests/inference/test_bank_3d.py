@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from numpy_kalman import kalman_log_evidence  # tests/oracles is on sys.path (conftest)
 
+from mechppl.inference.base import NoHypothesisExplainsData
 from mechppl.inference.smc import ParticleBank
 from mechppl.models import FREE
 from mechppl.models.noise import Noise, perturb
@@ -197,6 +198,8 @@ def test_update_steps_a_3d_bank(reference_bank, free_obs):
     )
     assert int(s.t) == 1 and s.obs_hist.shape == (reference_bank.history, 3)
     assert float(s.types[0].log_z) == pytest.approx(_fixed_exact(free_obs[:1]), rel=1e-6)
+    with pytest.warns(NoHypothesisExplainsData, match=r"observation 2 at \(5, 5, 5\) m"):
+        reference_bank.update(jax.random.key(4), s, TARGETS[1], np.full(3, 5.0))
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         reference_bank.update(jax.random.key(2), s, TARGETS[0][:2], free_obs[0])
     with pytest.raises(ValueError, match=r"shape \(T, 3\)"):
