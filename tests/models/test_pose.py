@@ -132,19 +132,19 @@ def test_gradients_are_exact_at_zero_and_finite_near_pi(dtype):
             q = rot.quat_multiply(q_true, rot.quat_exp(v))
             return model.log_prob_rotation(q, R_true)
 
-        grad_v = jax.jit(jax.grad(f))
-        grad_q = jax.jit(jax.grad(lambda q: model.log_prob_rotation(q, R_true)))
-        to_q = jax.jit(lambda v: rot.quat_multiply(q_true, rot.quat_exp(v)))
-        jacs = [
-            jax.jit(jax.jacfwd(fn))
-            for fn in (rot.exp_map, rot.log_det_jacobian, lambda v: rot.quat_log(rot.quat_exp(v)))
-        ]
+        fns = (rot.exp_map, rot.log_det_jacobian, lambda v: rot.quat_log(rot.quat_exp(v)))
+
+        @jax.jit
+        def derivatives(v):  # every derivative the claim reads, one program per dtype
+            q = rot.quat_multiply(q_true, rot.quat_exp(v))
+            gq = jax.grad(lambda q: model.log_prob_rotation(q, R_true))(q)
+            return (jax.grad(f)(v), gq, *(jax.jacfwd(fn)(v) for fn in fns))
+
         for ang in (0.0, 1e-8, math.pi - 1e-6, math.pi):
-            v = jnp.asarray(AXES[3] * ang, dt)
-            g, gq = grad_v(v), grad_q(to_q(v))
+            g, gq, *jacs = derivatives(jnp.asarray(AXES[3] * ang, dt))
             assert np.all(np.isfinite(g)) and np.all(np.isfinite(gq)), (ang, g, gq)
             for jac in jacs:
-                assert np.all(np.isfinite(jac(v))), ang
+                assert np.all(np.isfinite(jac)), ang
 
 
 def test_log_det_jacobian_is_the_determinant_of_the_right_jacobian():

@@ -67,8 +67,10 @@ def test_a_multiple_of_the_chunk_is_not_padded_and_small_batches_are_one_vmap():
     np.testing.assert_array_equal(np.asarray(new), np.asarray(_unpadded(kind, theta, x, target)))
     theta, x, target = _states(kind, 7, seed=6)
     small = step_all(kind, DEFAULT_CONTROLLER, theta, x, target)
-    ref = jnp.stack([kind.step(theta[i], x[i], target[i], DEFAULT_CONTROLLER) for i in range(7)])
-    np.testing.assert_allclose(np.asarray(small), np.asarray(ref), atol=1e-6)
+    ref = jax.jit(jax.vmap(lambda a, b, c: kind.step(a, b, c, DEFAULT_CONTROLLER)))(
+        theta, x, target
+    )
+    np.testing.assert_array_equal(np.asarray(small), np.asarray(ref))
 
 
 def test_padded_map_takes_pytrees_and_every_length():
