@@ -14,7 +14,6 @@ forms, the disc is planar and the orientation is not wired yet.
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import TYPE_CHECKING
 
@@ -28,7 +27,6 @@ from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import MechanismType, check_planar, check_prior_anchored
 from mechppl.models.noise import Noise, check_noise
 from mechppl.models.observation import (
-    UNEXPLAINED_TAIL,
     Disc,
     Gaussian,
     has_convolution,
@@ -212,25 +210,13 @@ def bank_dim(bank: ParticleBank) -> int:
 
 
 def unexplained_floor(bank: ParticleBank) -> float:
-    """The bank's unexplained-data floor [nats] (a Python float, safe inside traces).
-
-    Planar: the observation model's ``unexplained_floor()`` (χ²(2), unchanged). 3-D
-    (an isotropic Gaussian, :func:`_check_spatial`): the log density at the distance whose
-    χ²(3) tail is :data:`~mechppl.models.observation.UNEXPLAINED_TAIL`,
-    −q/2 − (3/2) log 2πσ² with P(χ²₃ > q) = tail (q = 30.66 at 1e-6; −10.67 nats at
-    σ = 0.01 m).
-    """
+    """The bank's unexplained-data floor [nats] (a Python float, safe inside traces):
+    the observation model's ``unexplained_floor()`` — planar χ²(2), unchanged; a 3-D bank
+    (an isotropic Gaussian, :func:`_check_spatial`) asks it for ``dim=3`` (χ²(3):
+    :func:`~mechppl.models.observation.unexplained_log_lik_3d`, −10.67 nats at σ = 0.01 m)."""
     if bank_dim(bank) == 2:
         return bank.observation.unexplained_floor()
-    return _floor_3d(float(bank.observation.sigma))
-
-
-@functools.lru_cache(maxsize=64)
-def _floor_3d(sigma: float) -> float:
-    from scipy.stats import chi2
-
-    q = float(chi2.isf(UNEXPLAINED_TAIL, 3))
-    return -0.5 * q - 1.5 * math.log(2 * math.pi * sigma * sigma)
+    return bank.observation.unexplained_floor(dim=bank_dim(bank))
 
 
 def _check_point(a, name: str, dim: int = 2) -> None:

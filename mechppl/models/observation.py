@@ -60,6 +60,15 @@ def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
     return -jnp.log(2.0 * jnp.pi * s2) + jnp.log(tail)
 
 
+def unexplained_log_lik_3d(sigma: float, tail: float = UNEXPLAINED_TAIL) -> float:
+    """The same floor [nats] for one 3-vector under N(m, σ² I₃): −q/2 − (3/2) log 2πσ² with
+    P(χ²₃ > q) = ``tail`` (q = 30.66 at 1e-6; −10.67 nats at σ = 0.01). A Python float: a
+    3-D position, and the tangent vector of an orientation (:mod:`mechppl.models.pose`)."""
+    from scipy.stats import chi2
+
+    return -0.5 * float(chi2.isf(tail, 3)) - 1.5 * math.log(2 * math.pi * float(sigma) ** 2)
+
+
 def _number(v, what: str) -> float:
     """``v`` as a Python float, or ``ValueError`` naming ``what`` (arrays, tracers, bools)."""
     if isinstance(v, jax.core.Tracer):
@@ -309,11 +318,16 @@ class Gaussian:
             return dist.Normal(handle, self._need_density()).to_event(1)
         return dist.MultivariateNormal(handle, covariance_matrix=jnp.asarray(self.matrix))
 
-    def unexplained_floor(self) -> float:
+    def unexplained_floor(self, dim: int = 2) -> float:
         """The unexplained-data floor [nats]: :func:`unexplained_log_lik` at σ (the log
         density at the distance whose χ²(2) tail is :data:`UNEXPLAINED_TAIL`; −6.44 nats at
         σ = 0.01 m). For a full covariance the Mahalanobis distance is χ²(2) too:
-        ``−log(2π √det Σ) + log(tail)``. A Python float (safe inside traces)."""
+        ``−log(2π √det Σ) + log(tail)``. ``dim=3`` (an isotropic model of 3-D points):
+        :func:`unexplained_log_lik_3d`. A Python float (safe inside traces)."""
+        if dim == 3 and self._sigma is not None:
+            return unexplained_log_lik_3d(self._need_density())
+        if dim != 2:
+            raise ValueError(f"{self!r} has a floor for (…, 2) points, or (…, 3) if isotropic")
         if self._sigma is not None:
             s = self._need_density()
             with jax.ensure_compile_time_eval():

@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.models.observation import UNEXPLAINED_TAIL, Disc, Gaussian
+from mechppl.models.observation import Disc, Gaussian, unexplained_log_lik_3d
 from mechppl.models.rotation import (
     log_det_jacobian,
     matrix_to_quat,
@@ -309,11 +309,7 @@ class Pose:
         either part's. A Python float."""
         if not self.orientation:
             return self.position.unexplained_floor()
-        from scipy.stats import chi2
-
-        q = float(chi2.isf(UNEXPLAINED_TAIL, 3))
-        rot = -0.5 * q - 1.5 * math.log(2 * math.pi * self.sigma_rot**2)
-        return self.position.unexplained_floor() + rot
+        return self.position.unexplained_floor() + unexplained_log_lik_3d(self.sigma_rot)
 
     # ------------------------------------------------- the position model's, when alone
     def _alone(self, what: str):
