@@ -213,7 +213,7 @@ def unexplained_floor(bank: ParticleBank) -> float:
     """The bank's unexplained-data floor [nats] (a Python float, safe inside traces):
     the observation model's ``unexplained_floor()`` — planar χ²(2), unchanged; a 3-D bank
     (an isotropic Gaussian, :func:`_check_spatial`) asks it for ``dim=3`` (χ²(3):
-    :func:`~mechppl.models.observation.unexplained_log_lik_3d`, −10.67 nats at σ = 0.01 m)."""
+    :func:`~mechppl.models.observation.unexplained_log_lik_3d`, −4.27 nats at σ = 0.01 m)."""
     if bank_dim(bank) == 2:
         return bank.observation.unexplained_floor()
     return bank.observation.unexplained_floor(dim=bank_dim(bank))

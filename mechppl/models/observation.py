@@ -62,7 +62,7 @@ def unexplained_log_lik(sigma_obs, tail: float = UNEXPLAINED_TAIL):
 
 def unexplained_log_lik_3d(sigma: float, tail: float = UNEXPLAINED_TAIL) -> float:
     """The same floor [nats] for one 3-vector under N(m, σ² I₃): −q/2 − (3/2) log 2πσ² with
-    P(χ²₃ > q) = ``tail`` (q = 30.66 at 1e-6; −10.67 nats at σ = 0.01). A Python float: a
+    P(χ²₃ > q) = ``tail`` (q = 30.66 at 1e-6; −4.27 nats at σ = 0.01). A Python float: a
     3-D position, and the tangent vector of an orientation (:mod:`mechppl.models.pose`)."""
     from scipy.stats import chi2
 
