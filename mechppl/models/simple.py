@@ -103,8 +103,29 @@ class Fixed(MechanismType):
         return {"position": (0.0, 0.0)}
 
 
+class Hinge:
+    """The compliant step of a hinge, planar (:class:`Revolute`) or with its axis anywhere
+    (``spatial.Revolute3D``): the handle turns toward the target's angle in the hinge's
+    plane, at most ``travel / r`` radians. A type gives ``radius(θ)`` [m] and
+    ``goal_angle(θ, target)`` [rad, in its configuration's chart]."""
+
+    def _rotate(self, theta, x, target, travel):
+        err = wrap_angle(self.goal_angle(theta, target) - x[0])
+        r = self.radius(theta)
+        return wrap_angle(x + jnp.clip(err, -travel / r, travel / r))
+
+    def step(self, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
+        return self._rotate(theta, x, target, controller.reach)
+
+    def substep(self, theta, x, target, delta):
+        return self._rotate(theta, x, target, delta)
+
+    def config_scale(self, theta, x):
+        return jnp.reshape(self.radius(theta), (1,))
+
+
 @dataclass(frozen=True)
-class Revolute(MechanismType):
+class Revolute(Hinge, MechanismType):
     """A door: handle on a circle of radius r about a fixed pivot.
 
     θ = (r [m], α₀ [rad]); pivot p = −r(cos α₀, sin α₀); configuration α [rad];
@@ -141,20 +162,12 @@ class Revolute(MechanismType):
         """The grasp turns with the leaf: Rz(α − α₀) (3, 3), about +z by the swept angle."""
         return rot_z(x[0] - theta[1])
 
-    def _rotate(self, theta, x, target, travel):
+    def radius(self, theta):
+        return theta[0]
+
+    def goal_angle(self, theta, target):
         d = target - self.pivot(theta)
-        goal = jnp.arctan2(d[1], d[0])
-        err = wrap_angle(goal - x[0])
-        return wrap_angle(x + jnp.clip(err, -travel / theta[0], travel / theta[0]))
-
-    def step(self, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
-        return self._rotate(theta, x, target, controller.reach)
-
-    def substep(self, theta, x, target, delta):
-        return self._rotate(theta, x, target, delta)
-
-    def config_scale(self, theta, x):
-        return jnp.reshape(theta[0], (1,))
+        return jnp.arctan2(d[1], d[0])
 
     def default_prior(self):
         return dist.Uniform(

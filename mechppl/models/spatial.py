@@ -33,11 +33,10 @@ from mechppl.models.base import (
     MechanismType,
     check_anchored,
     toward,
-    wrap_angle,
 )
 from mechppl.models.registry import register_type
 from mechppl.models.rotation import axis_angle
-from mechppl.models.simple import Fixed, Free
+from mechppl.models.simple import Fixed, Free, Hinge
 from mechppl.models.sphere import (
     AxisPrior,
     angles_from_axis,
@@ -110,7 +109,7 @@ class Fixed3D(Fixed):
 
 
 @dataclass(frozen=True)
-class Revolute3D(MechanismType):
+class Revolute3D(Hinge, MechanismType):
     """A hinge with its axis anywhere on S²: the handle on a circle of radius r in the plane
     ⟂ the axis through the pivot.
 
@@ -159,21 +158,13 @@ class Revolute3D(MechanismType):
         (Rodrigues; exactly I at the start)."""
         return axis_angle(axis_from_angles(theta[0], theta[1]), x[0] - theta[3])
 
-    def _rotate(self, theta, x, target, travel):
+    def radius(self, theta):
+        return theta[2]
+
+    def goal_angle(self, theta, target):
         e1, e2, _ = self.axes(theta)
         d = target - self.pivot(theta)
-        goal = jnp.arctan2(jnp.dot(e2, d), jnp.dot(e1, d))
-        err = wrap_angle(goal - x[0])
-        return wrap_angle(x + jnp.clip(err, -travel / theta[2], travel / theta[2]))
-
-    def step(self, theta, x, target, controller: Controller = DEFAULT_CONTROLLER):
-        return self._rotate(theta, x, target, controller.reach)
-
-    def substep(self, theta, x, target, delta):
-        return self._rotate(theta, x, target, delta)
-
-    def config_scale(self, theta, x):
-        return jnp.reshape(theta[2], (1,))
+        return jnp.arctan2(jnp.dot(e2, d), jnp.dot(e1, d))
 
     def prior(self, axis="uniform", r=None) -> AxisPrior:
         """θ's prior: the axis (``"uniform"``, an :func:`~mechppl.models.sphere.axis_prior`
