@@ -95,16 +95,19 @@ def valid_relative_mask(position, displacements=RELATIVE_DISPLACEMENTS):
     return in_workspace(targets)
 
 
-def check_targets(targets, *, workspace: bool = True, name: str = "targets") -> np.ndarray:
+def check_targets(
+    targets, *, workspace: bool = True, name: str = "targets", dim: int = 2
+) -> np.ndarray:
     """Validate an action sequence of absolute targets and return it as a float array.
 
     Args:
-        targets: array-like (T, 2) or (2,) [m].
-        workspace: also require every target to lie in the workspace.
+        targets: array-like (T, D) or (D,) [m], D = ``dim`` (2 in the plane; 3 for the
+            3-D types, whose workspace is not defined yet: ``workspace=False`` then).
+        workspace: also require every target to lie in the (planar) workspace.
         name: what to call the argument in error messages.
 
     Returns:
-        ``np.ndarray`` of shape (T, 2).
+        ``np.ndarray`` of shape (T, D).
 
     Raises:
         ValueError: wrong shape, non-finite values, or a target outside the workspace.
@@ -112,8 +115,10 @@ def check_targets(targets, *, workspace: bool = True, name: str = "targets") -> 
     arr = np.asarray(targets, dtype=float)
     if arr.ndim == 1:
         arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[-1] != 2:
-        raise ValueError(f"{name} must have shape (T, 2); got {np.shape(targets)}")
+    if arr.ndim != 2 or arr.shape[-1] != dim:
+        raise ValueError(f"{name} must have shape (T, {dim}); got {np.shape(targets)}")
+    if workspace and dim != 2:
+        raise ValueError(f"the workspace is planar; check {dim}-D {name} with workspace=False")
     if arr.shape[0] == 0:
         raise ValueError(f"{name} is empty")
     if not np.all(np.isfinite(arr)):

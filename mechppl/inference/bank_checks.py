@@ -250,14 +250,7 @@ def check_sequence(targets, observations, dim: int = 2) -> tuple[np.ndarray, np.
     Raises:
         ValueError: wrong shape, NaN/inf, or lengths that differ.
     """
-    if dim == 2:
-        tg = check_targets(targets, workspace=False)
-    else:
-        tg = _check_rows(targets, "targets", dim)
-        if tg.shape[0] == 0:
-            raise ValueError("targets is empty")
-        if not np.all(np.isfinite(tg)):
-            raise ValueError("targets contains NaN or infinite values")
+    tg = check_targets(targets, workspace=False, dim=dim)
     ob = _check_rows(observations, "observations", dim)
     if ob.shape[0] != tg.shape[0]:
         raise ValueError(

@@ -245,3 +245,17 @@ def test_float64_bank_is_exact_for_the_fixed_body(free_obs):
     # one run of 1000 free particles, within 2 nats of the Kalman evidence (4.5 times the
     # replicate SD of the float32 bank at this size, 0.44 nats: test above)
     assert abs(lz[1] - _free_exact(free_obs)) < 2.0
+
+
+def test_targets_are_checked_by_the_one_check_in_three_dimensions():
+    """``domain.check_targets`` checks (T, 3) targets for the bank (shape, empty, NaN) and
+    refuses the planar workspace for them."""
+    from mechppl.domain import check_targets
+
+    assert check_targets(np.zeros(3), workspace=False, dim=3).shape == (1, 3)
+    with pytest.raises(ValueError, match=r"shape \(T, 3\)"):
+        check_targets(np.zeros((2, 2)), workspace=False, dim=3)
+    with pytest.raises(ValueError, match="NaN"):
+        check_targets(np.array([[0.0, np.nan, 0.0]]), workspace=False, dim=3)
+    with pytest.raises(ValueError, match="workspace is planar"):
+        check_targets(np.zeros((2, 3)), dim=3)
