@@ -14,7 +14,8 @@ Importing this module registers the four types under their names; nothing else i
 package imports it yet (the filters, actions and loop are planar), so the planar
 registry, its listings and every planar number are what they were. They carry no
 :class:`~mechppl.models.base.Marginal`: the planar closed forms do not apply in 3-D.
-The latches in 3-D are not here.
+The latches in a plane of unknown orientation are
+:mod:`mechppl.models.spatial_latch`'s (importing this module registers them too).
 """
 
 from __future__ import annotations
@@ -309,3 +310,6 @@ PRISMATIC_3D = register_type(Prismatic3D())
 
 #: The four spatial types, in the planar Table 3.1's order.
 SPATIAL_TYPES: tuple[MechanismType, ...] = (FREE_3D, FIXED_3D, REVOLUTE_3D, PRISMATIC_3D)
+
+# the two latches in a plane of unknown orientation register with the four (docs/spatial.md)
+from mechppl.models.spatial_latch import LATCH_1_3D, LATCH_2_3D  # noqa: E402, F401
