@@ -19,6 +19,18 @@ _ALIASES = {
 }
 
 
+#: Opt-in types: not registered (nor listed) until first named, then imported from their
+#: module, which registers them — so the planar registry, its listings and every planar
+#: number stay what they were, while a study or ``identify --types`` can name them plainly.
+_OPT_IN = {
+    **dict.fromkeys(
+        ("free-3d", "fixed-3d", "revolute-3d", "prismatic-3d", "latch-1-3d", "latch-2-3d"),
+        "mechppl.models.spatial",
+    ),
+    **dict.fromkeys(("revolute-stops", "prismatic-stops"), "mechppl.models.stops"),
+}
+
+
 def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismType:
     """Add a (user-defined) mechanism type to the registry under ``kind.name``."""
     if not isinstance(kind, MechanismType):
@@ -32,7 +44,8 @@ def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismT
 
 
 def get_type(name: str | MechanismType) -> MechanismType:
-    """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted), or
+    """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted; an
+    opt-in type — the spatial ones, the ones with stops — imported on first use), or
     import a user type as ``"module:attr"`` (``"mypkg.types:SLIDER"``), which registers it
     under its name (so TOML studies and ``identify --types`` can name it that way).
 
@@ -48,10 +61,16 @@ def get_type(name: str | MechanismType) -> MechanismType:
     key = str(name).strip().lower()
     if key not in _TYPES:
         key = _ALIASES.get(key, key)
+    if key not in _TYPES and key in _OPT_IN:
+        importlib.import_module(_OPT_IN[key])  # registers it
     if key not in _TYPES:
-        close = difflib.get_close_matches(key, list(_TYPES), n=3)
+        close = difflib.get_close_matches(key, [*_TYPES, *_OPT_IN], n=3)
         hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-        raise ValueError(f"unknown mechanism type {name!r}{hint} (known: {', '.join(_TYPES)})")
+        opt = ", ".join(k for k in _OPT_IN if k not in _TYPES)
+        more = f"; opt-in: {opt}" if opt else ""
+        raise ValueError(
+            f"unknown mechanism type {name!r}{hint} (known: {', '.join(_TYPES)}{more})"
+        )
     return _TYPES[key]
 
 

@@ -16,7 +16,9 @@ anchored start configuration x₀ (so qpos = 0 is x₀ and the handle starts at 
 * **latch-1** — hinge at the pivot (unlimited), then a slide along the arm with range
   [0, β_L] (joint coordinate β − β_L ∈ [−β_L, 0]);
 * **latch-2** — slide along u with range β1_L ± 0.3 m, then a slide along v with range
-  [0, β2_L].
+  [0, β2_L];
+* **revolute-stops**, **prismatic-stops** — the revolute's hinge and the prismatic's
+  slide with MuJoCo's joint range at the stops (``mechppl.models.stops``).
 
 **The catch is real geometry** (SPEC §3, ``docs/physics.md``): two convex walls the pin
 collides with. Their outer faces stop the pin's centre exactly at c1 = c1_L ± w (as the
@@ -292,6 +294,37 @@ def _build_prismatic(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
         + "</body>"
     )
     return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
+
+
+@register_builder("revolute-stops")
+def _build_revolute_stops(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """The revolute's hinge with MuJoCo's joint range [δ_min, δ_max] (joint zero = start)."""
+    r, a0, d_lo, d_hi = mech.theta
+    piv = -r * np.array([math.cos(a0), math.sin(a0)])
+    xml = (
+        f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
+        + _joint("hinge", "hinge", "0 0 1", p, scale=r, rng=(d_lo, d_hi))
+        + _link(r, p)
+        + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
+    )
+    return PhysicsBody(
+        xml, lambda x: np.clip(np.asarray(x[:1], float), d_lo, d_hi), lambda q: np.array([q[0]])
+    )
+
+
+@register_builder("prismatic-stops")
+def _build_prismatic_stops(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """The prismatic's slide with MuJoCo's joint range [β_min, β_max]."""
+    phi, lo, hi = mech.theta
+    xml = (
+        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
+        + _joint("slide", "slide", "1 0 0", p, rng=(lo, hi))
+        + _handle_geom(p, False)
+        + "</body>"
+    )
+    return PhysicsBody(
+        xml, lambda x: np.clip(np.asarray(x[:1], float), lo, hi), lambda q: np.array([q[0]])
+    )
 
 
 def _catch_xml(
