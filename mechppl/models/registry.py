@@ -28,6 +28,7 @@ _OPT_IN = {
         "mechppl.models.spatial",
     ),
     **dict.fromkeys(("revolute-stops", "prismatic-stops"), "mechppl.models.stops"),
+    **dict.fromkeys(("revolute-spring", "prismatic-spring"), "mechppl.models.springs"),
 }
 
 
@@ -45,7 +46,7 @@ def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismT
 
 def get_type(name: str | MechanismType) -> MechanismType:
     """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted; an
-    opt-in type — the spatial ones, the ones with stops — imported on first use), or
+    opt-in type — the spatial ones, those with stops or springs — imported on first use), or
     import a user type as ``"module:attr"`` (``"mypkg.types:SLIDER"``), which registers it
     under its name (so TOML studies and ``identify --types`` can name it that way).
 

@@ -18,7 +18,9 @@ anchored start configuration x₀ (so qpos = 0 is x₀ and the handle starts at 
 * **latch-2** — slide along u with range β1_L ± 0.3 m, then a slide along v with range
   [0, β2_L];
 * **revolute-stops**, **prismatic-stops** — the revolute's hinge and the prismatic's
-  slide with MuJoCo's joint range at the stops (``mechppl.models.stops``).
+  slide with MuJoCo's joint range at the stops (``mechppl.models.stops``);
+* **revolute-spring**, **prismatic-spring** — the same joints with a spring toward the
+  start (MuJoCo's joint stiffness, k_s r² for the hinge; ``mechppl.models.springs``).
 
 **The catch is real geometry** (SPEC §3, ``docs/physics.md``): two convex walls the pin
 collides with. Their outer faces stop the pin's centre exactly at c1 = c1_L ± w (as the
@@ -222,15 +224,16 @@ def _link(length: float, p: PhysicsParams, axis="1 0 0") -> str:
     )
 
 
-def _joint(name, kind, axis, p: PhysicsParams, scale=1.0, rng=None) -> str:
+def _joint(name, kind, axis, p: PhysicsParams, scale=1.0, rng=None, stiffness=None) -> str:
     """A joint with damping/friction per metre of handle travel (``scale`` = radius for a
-    hinge)."""
+    hinge); ``stiffness`` [N/m at the handle] adds a spring toward joint zero (the start)."""
     damping = p.joint_damping * scale**2
     friction = p.joint_friction * scale
     lim = f' limited="true" range="{_f(rng)}"' if rng is not None else ' limited="false"'
+    spring = "" if stiffness is None else f' stiffness="{_f(stiffness * scale**2)}" springref="0"'
     return (
         f'<joint name="{name}" type="{kind}" axis="{axis}" damping="{_f(damping)}" '
-        f'frictionloss="{_f(friction)}"{lim}/>'
+        f'frictionloss="{_f(friction)}"{lim}{spring}/>'
     )
 
 
@@ -325,6 +328,33 @@ def _build_prismatic_stops(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
     return PhysicsBody(
         xml, lambda x: np.clip(np.asarray(x[:1], float), lo, hi), lambda q: np.array([q[0]])
     )
+
+
+@register_builder("revolute-spring")
+def _build_revolute_spring(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """The revolute's hinge with a torsional spring k_s r² toward the start."""
+    r, a0, log_k = mech.theta
+    piv = -r * np.array([math.cos(a0), math.sin(a0)])
+    xml = (
+        f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
+        + _joint("hinge", "hinge", "0 0 1", p, scale=r, stiffness=math.exp(log_k))
+        + _link(r, p)
+        + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
+    )
+    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
+
+
+@register_builder("prismatic-spring")
+def _build_prismatic_spring(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """The prismatic's slide with a spring k_s toward the start."""
+    phi, log_k = mech.theta
+    xml = (
+        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
+        + _joint("slide", "slide", "1 0 0", p, stiffness=math.exp(log_k))
+        + _handle_geom(p, False)
+        + "</body>"
+    )
+    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
 
 
 def _catch_xml(

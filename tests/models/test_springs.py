@@ -1,0 +1,143 @@
+"""The door and the drawer with return springs (``mechppl/models/springs.py``; issue #24
+item 1).
+
+References: MuJoCo (the physics world's joint springs and its force-capped compliant
+gripper settle where the kinematic equilibrium says, to 1e-8 m in the ideal preset), the
+plain types (a vanishing spring), bisection's own residual, and evidence at fixed seeds.
+"""
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mechppl.inference.smc import ParticleBank
+from mechppl.models import PRISMATIC, REVOLUTE, Mechanism, Noise
+from mechppl.models.springs import PRISMATIC_SPRING, REVOLUTE_SPRING
+
+N = 64
+
+
+@partial(jax.jit, static_argnums=0)
+def _pushes(kind, theta, targets):
+    """Two pushes per row (targets (N, 2, 2)) from the start: handles (N, 2, 2)."""
+
+    def one(th, tg):
+        def body(x, q):
+            x = kind.step(th, x, q)
+            return x, kind.handle(th, x)
+
+        return jax.lax.scan(body, kind.start(th), tg)[1]
+
+    return jax.vmap(one)(theta, targets)
+
+
+def _targets(seed, n=N):
+    return np.random.default_rng(seed).uniform(-0.15, 0.15, (n, 2, 2)).astype(np.float32)
+
+
+def test_a_vanishing_spring_is_the_plain_type():
+    tg = _targets(1)
+    phi = jnp.asarray(PRISMATIC.default_prior().sample(jax.random.key(2), (N,)), jnp.float32)
+    weak = jnp.concatenate([phi, jnp.full((N, 1), math.log(1e-6))], 1)
+    err = np.abs(np.asarray(_pushes(PRISMATIC_SPRING, weak, tg) - _pushes(PRISMATIC, phi, tg)))
+    assert err.max() < 1e-6, err.max()
+    th = jnp.asarray(REVOLUTE.default_prior().sample(jax.random.key(3), (N,)), jnp.float32)
+    weak = jnp.concatenate([th, jnp.full((N, 1), math.log(1e-6))], 1)
+    err = np.abs(np.asarray(_pushes(REVOLUTE_SPRING, weak, tg) - _pushes(REVOLUTE, th, tg)))
+    assert err.max() < 2e-6, err.max()
+
+
+@pytest.mark.parametrize("kind", [PRISMATIC_SPRING, REVOLUTE_SPRING], ids=lambda k: k.name)
+def test_the_equilibrium_balances_the_gripper_against_the_spring(kind):
+    """At the step's end (within reach) the gripper's capped pull along the joint equals
+    the spring's force k_s s, to float32 rounding; strong springs hold the handle near
+    the start, weak ones let it follow."""
+    th = jnp.asarray(kind.default_prior().sample(jax.random.key(4), (N,)), jnp.float32)
+    tg = jnp.asarray(_targets(5)[:, 0])
+
+    @jax.jit
+    def residual(th, q):
+        def one(t, qq):
+            x = kind.step(t, kind.start(t), qq)
+            h = kind.handle(t, x)
+            if kind is PRISMATIC_SPRING:
+                t_hat, s = kind.axis(t), x[0]
+            else:
+                t_hat, s = kind._at(t, x[0])[1], t[0] * x[0]
+            return kind._pull(qq, h, t_hat) - kind.stiffness(t) * s, kind.stiffness(t) * s
+
+        return jax.vmap(one)(th, q)
+
+    res, spring = (np.asarray(a) for a in residual(th, tg))
+    assert np.all(np.abs(res) <= 1e-4 * np.maximum(np.abs(spring), 1.0)), np.abs(res).max()
+    assert np.max(np.abs(spring)) > 5.0  # real forces [N], not a trivial zero
+
+
+@pytest.mark.parametrize(
+    ("kind", "theta"),
+    [(PRISMATIC_SPRING, (0.3, math.log(300.0))), (REVOLUTE_SPRING, (0.3, -1.0, math.log(300.0)))],
+    ids=["drawer-300N/m", "door-300N/m"],
+)
+def test_the_physics_world_settles_where_the_kinematic_equilibrium_says(kind, theta):
+    """Eight pushes in MuJoCo (ideal preset: gripper 2000 N/m capped at 20 N, the joint's
+    spring): the settled handle against the kinematic step from the same configuration
+    (measured: ≤ 4e-8 m)."""
+    pytest.importorskip("mujoco")
+    from mechppl.physics import PhysicsWorld
+
+    th = np.asarray(theta)
+    world = PhysicsWorld(Mechanism(kind, th), noise=Noise(0.0, 0.0), physics="ideal")
+    x = world.start()
+    rng = np.random.default_rng(0)
+    moved = 0.0
+    step = jax.jit(lambda x, q: kind.handle(th, kind.step(th, x, q)))
+    for i in range(8):
+        q = rng.uniform(-0.15, 0.15, 2)
+        want = np.asarray(step(jnp.asarray(x, jnp.float32), jnp.asarray(q, jnp.float32)))
+        x, obs = world.step(jax.random.key(i), x, q)
+        assert np.linalg.norm(np.asarray(obs) - want) < 1e-4, (obs, want)
+        moved = max(moved, float(np.linalg.norm(obs)))
+    assert moved > 0.04  # the spring let the handle move, and held it short of the target
+
+
+NOISE = Noise(0.02, 0.01)
+#: eight pushes across the workspace (T = 8) [m]
+TARGETS = np.array(
+    [
+        (0.12, 0.0),
+        (0.0, 0.12),
+        (-0.12, 0.0),
+        (0.0, -0.12),
+        (0.12, 0.12),
+        (-0.12, 0.12),
+        (-0.12, -0.12),
+        (0.12, -0.12),
+    ]
+)
+
+
+def test_the_bank_names_a_door_with_a_closing_spring():
+    """A door with a 300 N/m closing spring in the ideal physics world, observed with
+    σ 0.01 m: the bank over {revolute, prismatic, revolute-spring, prismatic-spring}
+    rules out both plain types and leads with revolute-spring (fixed seeds; measured
+    P 1e-35 / 2e-17 / 0.77 / 0.23, log Ẑ −35.8 / 6.2 / 44.5 / 43.3 — a stiff spring holds
+    the handle within a few cm of the start, where a short arc and a short line differ
+    by little)."""
+    pytest.importorskip("mujoco")
+    from mechppl.physics import PhysicsWorld
+
+    th = REVOLUTE_SPRING.from_explicit((0.0, 0.3), 300.0)
+    world = PhysicsWorld(Mechanism(REVOLUTE_SPRING, th), noise=Noise(0.0, 0.01), physics="ideal")
+    obs = world.run(jax.random.key(9), TARGETS).observations
+    bank = ParticleBank(
+        types=(REVOLUTE, PRISMATIC, REVOLUTE_SPRING, PRISMATIC_SPRING),
+        n_particles=2000,
+        noise=NOISE,
+    )
+    state, _ = bank.run(jax.random.key(10), TARGETS, obs)
+    p = np.asarray(bank.posterior(state), float)
+    assert p[2] + p[3] > 1 - 1e-9 and p[2] > 0.6, p
