@@ -182,3 +182,14 @@ def test_the_physics_world_holds_the_drawer_at_its_stop():
         x, obs = world.step(jax.random.key(0), x, q)
         kin = np.asarray(PRISMATIC_STOPS.handle(jnp.asarray(th), jnp.zeros(1) + 0.06))
         assert np.linalg.norm(np.asarray(obs) - kin) < 2e-3, (obs, kin)
+
+
+def test_opt_in_types_resolve_by_plain_name_and_unknown_names_list_them():
+    from mechppl.models.registry import _OPT_IN
+
+    for name in _OPT_IN:
+        assert get_type(name).name == name
+    with pytest.raises(
+        ValueError, match=r"did you mean 'revolute-stops'.*opt-in|known: .*revolute-stops"
+    ):
+        get_type("revolute-stop")
