@@ -29,6 +29,7 @@ _OPT_IN = {
     ),
     **dict.fromkeys(("revolute-stops", "prismatic-stops"), "mechppl.models.stops"),
     **dict.fromkeys(("revolute-spring", "prismatic-spring"), "mechppl.models.springs"),
+    **dict.fromkeys(("revolute-friction", "prismatic-friction"), "mechppl.models.friction"),
 }
 
 
@@ -46,9 +47,10 @@ def register_type(kind: MechanismType, *, overwrite: bool = False) -> MechanismT
 
 def get_type(name: str | MechanismType) -> MechanismType:
     """Look up a mechanism type by name (case-insensitive; ``RevPrisL`` etc. accepted; an
-    opt-in type — the spatial ones, those with stops or springs — imported on first use), or
-    import a user type as ``"module:attr"`` (``"mypkg.types:SLIDER"``), which registers it
-    under its name (so TOML studies and ``identify --types`` can name it that way).
+    opt-in type — the spatial ones, those with stops, springs or friction — imported on
+    first use), or import a user type as ``"module:attr"`` (``"mypkg.types:SLIDER"``),
+    which registers it under its name (so TOML studies and ``identify --types`` can name it
+    that way).
 
     Raises:
         ValueError: unknown name, with the closest known names; for ``"module:attr"``, a

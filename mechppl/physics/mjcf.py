@@ -20,7 +20,9 @@ anchored start configuration x₀ (so qpos = 0 is x₀ and the handle starts at 
 * **revolute-stops**, **prismatic-stops** — the revolute's hinge and the prismatic's
   slide with MuJoCo's joint range at the stops (``mechppl.models.stops``);
 * **revolute-spring**, **prismatic-spring** — the same joints with a spring toward the
-  start (MuJoCo's joint stiffness, k_s r² for the hinge; ``mechppl.models.springs``).
+  start (MuJoCo's joint stiffness, k_s r² for the hinge; ``mechppl.models.springs``);
+* **revolute-friction**, **prismatic-friction** — the same joints with the type's dry
+  friction added to the preset's (``frictionloss``; ``mechppl.models.friction``).
 
 **The catch is real geometry** (SPEC §3, ``docs/physics.md``): two convex walls the pin
 collides with. Their outer faces stop the pin's centre exactly at c1 = c1_L ± w (as the
@@ -355,6 +357,35 @@ def _build_prismatic_spring(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
         + "</body>"
     )
     return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
+
+
+@register_builder("revolute-friction")
+def _build_revolute_friction(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """The revolute's hinge with the type's dry friction F_c (torque F_c r) added."""
+    r, a0, fc = mech.theta
+    piv = -r * np.array([math.cos(a0), math.sin(a0)])
+    q = p.with_(joint_friction=p.joint_friction + float(fc))
+    xml = (
+        f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
+        + _joint("hinge", "hinge", "0 0 1", q, scale=r)
+        + _link(r, p)
+        + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
+    )
+    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda qp: np.array([qp[0]]))
+
+
+@register_builder("prismatic-friction")
+def _build_prismatic_friction(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """The prismatic's slide with the type's dry friction F_c added."""
+    phi, fc = mech.theta
+    q = p.with_(joint_friction=p.joint_friction + float(fc))
+    xml = (
+        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
+        + _joint("slide", "slide", "1 0 0", q)
+        + _handle_geom(p, False)
+        + "</body>"
+    )
+    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda qp: np.array([qp[0]]))
 
 
 def _catch_xml(
