@@ -84,6 +84,8 @@ class PhysicsParams:
         timestep: MuJoCo time step [s].
         handle_radius: radius of the handle's pin [m].
         catch_gap: clearance of the pin in the catch's slot [m].
+        gravity: the acceleration of gravity, along −z [m/s²] (it is ⟂ the planar
+            types' plane; a spatial type's lid or sloped drawer feels it).
     """
 
     handle_mass: float = 0.5
@@ -99,6 +101,7 @@ class PhysicsParams:
     timestep: float = 0.004
     handle_radius: float = 0.004
     catch_gap: float = 0.0005
+    gravity: float = 9.81
 
     def __post_init__(self):
         for f in fields(self):
@@ -176,12 +179,16 @@ class PhysicsBody:
         to_qpos: configuration x (n_config,) -> qpos (nq,) (the joints at rest there).
         from_qpos: qpos (nq,) -> configuration x (n_config,).
         handle_z: height of the handle site [m] (the gripper's plane).
+        origin: a spatial type's origin (3,) [m] in the world — the handle's start, from
+            which positions are read in 3-D; ``None`` for a planar type (positions are the
+            site's (x, y)).
     """
 
     xml: str
     to_qpos: Callable[[np.ndarray], np.ndarray]
     from_qpos: Callable[[np.ndarray], np.ndarray]
     handle_z: float = PLANE_Z
+    origin: tuple | None = None
 
 
 #: type name -> builder ``(mechanism, params) -> PhysicsBody``
@@ -299,93 +306,6 @@ def _build_prismatic(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
         + "</body>"
     )
     return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
-
-
-@register_builder("revolute-stops")
-def _build_revolute_stops(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    """The revolute's hinge with MuJoCo's joint range [δ_min, δ_max] (joint zero = start)."""
-    r, a0, d_lo, d_hi = mech.theta
-    piv = -r * np.array([math.cos(a0), math.sin(a0)])
-    xml = (
-        f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
-        + _joint("hinge", "hinge", "0 0 1", p, scale=r, rng=(d_lo, d_hi))
-        + _link(r, p)
-        + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
-    )
-    return PhysicsBody(
-        xml, lambda x: np.clip(np.asarray(x[:1], float), d_lo, d_hi), lambda q: np.array([q[0]])
-    )
-
-
-@register_builder("prismatic-stops")
-def _build_prismatic_stops(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    """The prismatic's slide with MuJoCo's joint range [β_min, β_max]."""
-    phi, lo, hi = mech.theta
-    xml = (
-        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
-        + _joint("slide", "slide", "1 0 0", p, rng=(lo, hi))
-        + _handle_geom(p, False)
-        + "</body>"
-    )
-    return PhysicsBody(
-        xml, lambda x: np.clip(np.asarray(x[:1], float), lo, hi), lambda q: np.array([q[0]])
-    )
-
-
-@register_builder("revolute-spring")
-def _build_revolute_spring(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    """The revolute's hinge with a torsional spring k_s r² toward the start."""
-    r, a0, log_k = mech.theta
-    piv = -r * np.array([math.cos(a0), math.sin(a0)])
-    xml = (
-        f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
-        + _joint("hinge", "hinge", "0 0 1", p, scale=r, stiffness=math.exp(log_k))
-        + _link(r, p)
-        + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
-    )
-    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
-
-
-@register_builder("prismatic-spring")
-def _build_prismatic_spring(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    """The prismatic's slide with a spring k_s toward the start."""
-    phi, log_k = mech.theta
-    xml = (
-        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
-        + _joint("slide", "slide", "1 0 0", p, stiffness=math.exp(log_k))
-        + _handle_geom(p, False)
-        + "</body>"
-    )
-    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
-
-
-@register_builder("revolute-friction")
-def _build_revolute_friction(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    """The revolute's hinge with the type's dry friction F_c (torque F_c r) added."""
-    r, a0, fc = mech.theta
-    piv = -r * np.array([math.cos(a0), math.sin(a0)])
-    q = p.with_(joint_friction=p.joint_friction + float(fc))
-    xml = (
-        f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
-        + _joint("hinge", "hinge", "0 0 1", q, scale=r)
-        + _link(r, p)
-        + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
-    )
-    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda qp: np.array([qp[0]]))
-
-
-@register_builder("prismatic-friction")
-def _build_prismatic_friction(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    """The prismatic's slide with the type's dry friction F_c added."""
-    phi, fc = mech.theta
-    q = p.with_(joint_friction=p.joint_friction + float(fc))
-    xml = (
-        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
-        + _joint("slide", "slide", "1 0 0", q)
-        + _handle_geom(p, False)
-        + "</body>"
-    )
-    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda qp: np.array([qp[0]]))
 
 
 def _catch_xml(
@@ -521,8 +441,8 @@ def build_mjcf(mech: Mechanism, params: PhysicsParams, timestep: float | None = 
     ts = params.timestep if timestep is None else timestep
     xml = (
         '<mujoco model="mechppl"><compiler angle="radian"/>'
-        f'<option timestep="{_f(ts)}" gravity="0 0 -9.81" integrator="implicitfast" '
-        'impratio="10" cone="elliptic"/>'
+        f'<option timestep="{_f(ts)}" gravity="0 0 {_f(-params.gravity)}" '
+        'integrator="implicitfast" impratio="10" cone="elliptic"/>'
         # stiff constraints (time constant 2 steps): the gripper's force must not push the
         # pin through a wall or past a joint stop by more than ~0.1 mm
         f'<default><geom solref="{_f(2 * ts)} 1" solimp="0.95 0.99 0.001"/>'

@@ -110,11 +110,12 @@ class PhysicsWorld:
         return np.asarray(self.mechanism.start(), dtype=float)
 
     def push(self, x, target, *, data=None, trace: bool = False):
-        """One noise-free push from configuration ``x`` toward ``target`` (2,) [m].
+        """One noise-free push from configuration ``x`` toward ``target`` (D,) [m] (D the
+        type's ``dim``: 2 in the plane, 3 for the spatial types).
 
         Returns:
-            ``(x_next (n_config,), handle (2,) [m])``; with ``trace=True`` also a dict of
-            per-sub-step arrays ``handle`` (K+1, 2), ``gripper`` (K+1, 2) and the handle's
+            ``(x_next (n_config,), handle (D,) [m])``; with ``trace=True`` also a dict of
+            per-sub-step arrays ``handle`` (K+1, D), ``gripper`` (K+1, D) and the handle's
             speed after settling ``speed`` [m/s].
         """
         import mujoco
@@ -126,25 +127,24 @@ class PhysicsWorld:
         if model.nq:
             d.qpos[:] = body.to_qpos(np.asarray(x, float))
         mujoco.mj_forward(model, d)
-        z = body.handle_z
-        g0 = d.site_xpos[hid][:2].copy()
+        g0 = self._read(d, hid, body)
         tg = np.asarray(target, float)
         delta = tg - g0
-        dist = float(np.hypot(*delta))
+        dist = float(np.hypot(*delta) if delta.shape == (2,) else np.linalg.norm(delta))
         hs, gs = [g0.copy()], [g0.copy()]
         n_sub = p.steps_per_substep
         for k in range(1, int(c.substeps) + 1):
             s = min(k * c.delta, dist)
             g = g0 + (delta * (s / dist) if dist > 0 else 0.0)
-            d.mocap_pos[0] = (g[0], g[1], z)
+            d.mocap_pos[0] = self._mocap(g, body)
             mujoco.mj_step(model, d, nstep=n_sub)
             if trace:
-                hs.append(d.site_xpos[hid][:2].copy())
+                hs.append(self._read(d, hid, body))
                 gs.append(g.copy())
         if p.settle_steps:
             mujoco.mj_step(model, d, nstep=p.settle_steps)
         x_next = body.from_qpos(d.qpos.copy()) if model.nq else np.zeros(0)
-        h = d.site_xpos[hid][:2].copy()
+        h = self._read(d, hid, body)
         if not trace:
             return x_next, h
         mujoco.mj_forward(model, d)
@@ -152,7 +152,7 @@ class PhysicsWorld:
         if model.nv:
             jac = np.zeros((3, model.nv))
             mujoco.mj_jacSite(model, d, jac, None, hid)
-            speed = float(np.linalg.norm((jac @ d.qvel)[:2]))
+            speed = float(np.linalg.norm((jac @ d.qvel)[: self._dim]))
         hs.append(h)
         gs.append(gs[-1])
         return x_next, h, {"handle": np.array(hs), "gripper": np.array(gs), "speed": speed}
@@ -179,8 +179,11 @@ class PhysicsWorld:
         """:meth:`step`, also returning the handle (2,) the physics left [m]."""
         kind = self.mechanism.kind
         x = _check(x, (kind.n_config,), "x", f"the {kind.name} configuration {kind.config_names}")
-        target = _check(target, (2,), "target", "an absolute target (x, y) [m]")
-        k_obs, eps = _split_normal(key)
+        D = self._dim
+        target = _check(
+            target, (D,), "target", f"an absolute target ({'x, y, z'[: 3 * D - 2]}) [m]"
+        )
+        k_obs, eps = _split_normal(key, D)
         if self.noise.sigma_trans > 0:
             target = target + self.noise.sigma_trans * np.asarray(eps, float)
         x_next, h = self.push(x, target)
@@ -190,7 +193,8 @@ class PhysicsWorld:
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
         """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``
         (keys as :meth:`mechppl.models.world.World.run`: ``split(key, T)``)."""
-        tg = check_targets(targets, workspace=check_workspace)
+        D = self._dim  # the 3-D box workspace is the action sets' (not checked here yet)
+        tg = check_targets(targets, workspace=check_workspace and D == 2, dim=D)
         keys = jax.random.split(key, tg.shape[0])
         x = self.start()
         xs, obs, hs = [x], [], [np.asarray(self.mechanism.handle(x), float)]
@@ -199,7 +203,7 @@ class PhysicsWorld:
             xs.append(x)
             obs.append(o)
             hs.append(h)
-        return WorldRun(tg, np.array(obs).reshape(-1, 2), np.array(xs), np.array(hs))
+        return WorldRun(tg, np.array(obs).reshape(-1, self._dim), np.array(xs), np.array(hs))
 
     def _handle_of(self, x) -> np.ndarray:
         """The handle (2,) of configuration ``x`` in the physics model (MuJoCo's kinematics)."""
@@ -211,7 +215,24 @@ class PhysicsWorld:
         if model.nq:
             d.qpos[:] = body.to_qpos(np.asarray(x, float))
         mujoco.mj_kinematics(model, d)
-        return d.site_xpos[hid][:2].copy()
+        return self._read(d, hid, body)
+
+    @property
+    def _dim(self) -> int:
+        return int(self.mechanism.kind.dim)
+
+    def _read(self, d, hid, body) -> np.ndarray:
+        """The handle site's position (D,) [m] in the mechanism's frame: (x, y) in the
+        plane, or the 3-D offset from the mechanism's origin (``body.origin``)."""
+        if body.origin is None:
+            return d.site_xpos[hid][:2].copy()
+        return d.site_xpos[hid][:3] - np.asarray(body.origin, float)
+
+    def _mocap(self, g, body):
+        """The gripper's world position for a commanded point ``g`` (D,)."""
+        if body.origin is None:
+            return (g[0], g[1], body.handle_z)
+        return tuple(np.asarray(body.origin, float) + g)
 
     def describe(self) -> str:
         p = self.physics
@@ -222,11 +243,11 @@ class PhysicsWorld:
         )
 
 
-@jax.jit
-def _split_normal(key):
-    """(observation key, a standard normal (2,) for the target's perturbation)."""
+@functools.partial(jax.jit, static_argnums=1)
+def _split_normal(key, dim: int = 2):
+    """(observation key, a standard normal (dim,) for the target's perturbation)."""
     k1, k2 = jax.random.split(key)
-    return k2, jax.random.normal(k1, (2,))
+    return k2, jax.random.normal(k1, (dim,))
 
 
 @functools.partial(jax.jit, static_argnums=0)
