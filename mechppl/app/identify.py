@@ -166,7 +166,7 @@ def make_filter(
         if bad:
             raise ValueError(
                 f"the quadrature filter covers {', '.join(closed)} only; got "
-                f"{', '.join(bad)} (use --filter particle for latches)"
+                f"{', '.join(bad)} (use --filter particle: it takes every type)"
             )
         spec = FilterSpec("quadrature", kinds, noise=nz)
     else:  # a registered kind (or an unknown one: build_filter names the known)
