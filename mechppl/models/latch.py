@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
+from jax.custom_batching import custom_vmap
 
 from mechppl.models.base import (
     DEFAULT_CONTROLLER,
@@ -287,6 +288,34 @@ class Latch1(_Latch):
         )
         return z
 
+    def _batched_flow(self, k, z, controller):
+        """:meth:`_flow` on a batch (every leaf of ``k`` and ``z`` with one leading axis),
+        written as ``vmap`` would batch it — every sub-step computed for every state, a
+        state's carry kept once its own block stops — but traced once, not re-batched by
+        ``while_loop``'s batching rule at every ``vmap`` level (:func:`_traced_flow`)."""
+        block = 10
+        n = z[0].shape[0]
+
+        def live(c):
+            return (c[0] < controller.substeps) & c[2]
+
+        def body(c):
+            i, z, moved = c
+            pred = live(c)
+            z0, zn = z, z
+            for _ in range(block):
+                zn = self._local_substep(k, zn, controller.delta)
+            mv = jnp.maximum(jnp.abs(zn[0] - z0[0]), jnp.abs(zn[1] - z0[1])) > _STILL
+            return (
+                jnp.where(pred, i + block, i),
+                tuple(jnp.where(pred, a, b) for a, b in zip(zn, z, strict=True)),
+                jnp.where(pred, mv, moved),
+            )
+
+        c0 = (jnp.zeros((n,), jnp.int32), tuple(z), jnp.ones((n,), bool))
+        _, z, _ = jax.lax.while_loop(lambda c: jnp.any(live(c)), body, c0)
+        return z
+
     def config_scale(self, theta, x):
         return jnp.stack([theta[0] + jnp.clip(x[1], 0.0, theta[2]), jnp.ones((), x.dtype)])
 
@@ -517,7 +546,42 @@ def _traced_flow(kind: _Latch, controller):
     the world...), where each call traced its own copy before. XLA inlines the call, so
     the compiled arithmetic and the results are the same bit for bit
     (``benchmarks/bench_latch_compile.py``, ``benchmarks/RESULTS.md``)."""
-    return jax.jit(lambda k, s: kind._flow(k, s, controller))
+    if not hasattr(kind, "_batched_flow"):
+        return jax.jit(lambda k, s: kind._flow(k, s, controller))
+
+    def _spread(axis_size, batched, tree):
+        """Every unbatched leaf of ``tree`` broadcast to the batch (``batched``: the
+        flags of ``custom_vmap``, leaf for leaf)."""
+        leaves, treedef = jax.tree.flatten(tree)
+        flags = jax.tree.leaves(batched)
+        out = [
+            a if b else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
+            for a, b in zip(leaves, flags, strict=True)
+        ]
+        return jax.tree.unflatten(treedef, out)
+
+    @custom_vmap
+    def flat(k, s):  # leaves with one leading batch axis
+        return kind._batched_flow(k, s, controller)
+
+    @flat.def_vmap
+    def _flat_rule(axis_size, in_batched, k, s):  # a second batch axis: merge it
+        k, s = _spread(axis_size, in_batched, (k, s))
+        k, s = jax.tree.map(lambda a: a.reshape((-1, *a.shape[2:])), (k, s))
+        out = flat(k, s)
+        out = jax.tree.map(lambda a: a.reshape((axis_size, -1, *a.shape[1:])), out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    @custom_vmap
+    def one(k, s):
+        return kind._flow(k, s, controller)
+
+    @one.def_vmap
+    def _one_rule(axis_size, in_batched, k, s):
+        out = flat(*_spread(axis_size, in_batched, (k, s)))
+        return out, jax.tree.map(lambda _: True, out)
+
+    return jax.jit(one)
 
 
 def _rotate_toward(ux, uy, gx, gy, phi):
