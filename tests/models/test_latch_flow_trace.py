@@ -52,3 +52,38 @@ def test_flow_traced_once_per_program_and_bit_identical(name, monkeypatch):
     inline = jax.jit(three_inline)(theta, targets)
     np.testing.assert_array_equal(np.asarray(shared), np.asarray(inline))
     assert float(jnp.abs(shared - jax.vmap(kind.start)(theta)).max()) > 0.01  # it moved
+
+
+def _whiles(jaxpr):
+    """Every ``while`` equation of a closed jaxpr, sub-jaxprs included."""
+    out = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "while":
+            out.append(eqn)
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, (tuple, list)) else (v,):
+                inner = getattr(sub, "jaxpr", None)
+                if inner is not None and hasattr(inner, "eqns"):
+                    out += _whiles(inner)
+                elif hasattr(sub, "eqns"):
+                    out += _whiles(sub)
+    return out
+
+
+def test_latch1_nested_vmaps_merge_into_one_batched_while():
+    """Under vmap ∘ vmap, latch-1's flow is one ``while`` over the merged batch (4 × 16 =
+    64 states: ``custom_vmap`` in ``latch._traced_flow``), not a ``while`` re-batched by
+    ``while_loop``'s rule at each level; its results are the per-state flow's."""
+    kind = get_type("latch-1")
+    theta = kind.default_prior().sample(jax.random.PRNGKey(2), (4, 16))
+    x0 = jax.vmap(jax.vmap(kind.start))(theta)
+    tg = jax.random.uniform(jax.random.PRNGKey(3), (4, 16, 2), minval=-0.15, maxval=0.15)
+    step = jax.vmap(jax.vmap(lambda a, b, c: kind.step(a, b, c, CTRL)))
+    whiles = _whiles(jax.make_jaxpr(step)(theta, x0, tg).jaxpr)
+    assert len(whiles) == 1
+    shapes = {tuple(v.aval.shape) for v in whiles[0].invars}
+    assert (64,) in shapes and not any(s[:2] == (4, 16) for s in shapes), shapes
+    one = jax.jit(lambda a, b, c: kind.step(a, b, c, CTRL))
+    got = np.asarray(jax.jit(step)(theta, x0, tg))
+    for i, j in ((0, 0), (3, 15), (1, 7)):
+        np.testing.assert_array_equal(got[i, j], np.asarray(one(theta[i, j], x0[i, j], tg[i, j])))
