@@ -3,14 +3,14 @@ infogain.
 
 Written only against the :class:`mechppl.inference.base.BeliefFilter` protocol, so the grid
 filter and the particle bank share it. Every selector is a pure JAX function
-``(filt, key, state, targets (A, 2), valid (A,)) -> (index (), scores (A,))`` with the
+``(filt, key, state, targets (A, D), valid (A,)) -> (index (), scores (A,))`` with the
 filter, the strategy and k static; scores are vectorised over actions (and over the k
 sampled observations) with ``vmap`` — no Python loop over either.
 
 **Strategies are a registry**, :data:`STRATEGIES` (name -> score function). A score
 function is pure JAX::
 
-    score_fn(filt, key, state, targets (A, 2), **options) -> scores (A,)   # higher = better
+    score_fn(filt, key, state, targets (A, D), **options) -> scores (A,)   # higher = better
 
 where ``options`` are the selector's static ``k`` (samples per action) and ``over``
 (``"hypothesis"`` / ``"state"``), passed by keyword only to a function whose signature
@@ -48,6 +48,12 @@ current position (Fig. 3-2b). An action whose target leaves the workspace is nev
 (``valid`` is False for it). For relative actions the robot knows its gripper only through
 its observations: the position used is the **last observation** (the origin before the
 first action), clipped to the workspace square (see ``docs/grid.md``).
+
+In 3-D (issue #23 item 3) the targets are (A, 3): ``"absolute-3d"`` (the 27-point grid)
+and ``"relative-3d"`` (18 pushes of 0.12 m on a Fibonacci set of directions), with the
+workspace the box of :func:`mechppl.domain.in_workspace`. :attr:`ActionSet.dim` says which;
+the strategies are the same code, working through the filter's predictive on (D,) targets.
+:func:`check_action_dim` refuses an action set whose ``dim`` is not the filter's.
 """
 
 from __future__ import annotations
@@ -63,9 +69,12 @@ import numpy as np
 
 from mechppl.domain import (
     ABSOLUTE_TARGETS,
+    ABSOLUTE_TARGETS_3D,
     RELATIVE_DISPLACEMENTS,
+    RELATIVE_DISPLACEMENTS_3D,
     WORKSPACE_HALF_WIDTH,
     in_workspace,
+    workspace_bounds,
 )
 from mechppl.inference.base import HasPredictive, HasStateEntropy, entropy
 
@@ -84,7 +93,7 @@ class ActionSet(NamedTuple):
     Attributes:
         mode: ``"absolute"`` (vectors are targets) or ``"relative"`` (vectors are
             displacements from the gripper's position).
-        vectors: (A, 2) [m].
+        vectors: (A, D) [m], D = :attr:`dim` (2 in the plane, 3 in space).
     """
 
     mode: str
@@ -94,26 +103,73 @@ class ActionSet(NamedTuple):
     def size(self) -> int:
         return int(np.shape(self.vectors)[0])
 
+    @property
+    def dim(self) -> int:
+        """The size D of a target: 2 (planar) or 3."""
+        return int(np.shape(self.vectors)[1])
+
 
 ABSOLUTE = ActionSet("absolute", np.asarray(ABSOLUTE_TARGETS))
 RELATIVE = ActionSet("relative", np.asarray(RELATIVE_DISPLACEMENTS))
-ACTION_SETS: dict[str, ActionSet] = {"absolute": ABSOLUTE, "relative": RELATIVE}
+ABSOLUTE_3D = ActionSet("absolute", np.asarray(ABSOLUTE_TARGETS_3D))
+RELATIVE_3D = ActionSet("relative", np.asarray(RELATIVE_DISPLACEMENTS_3D))
+#: The named action sets; the ``-3d`` ones have (A, 3) targets.
+ACTION_SETS: dict[str, ActionSet] = {
+    "absolute": ABSOLUTE,
+    "relative": RELATIVE,
+    "absolute-3d": ABSOLUTE_3D,
+    "relative-3d": RELATIVE_3D,
+}
+ACTION_MODES: tuple[str, ...] = ("absolute", "relative")
 
 
 def get_action_set(name) -> ActionSet:
-    """``"absolute"`` / ``"relative"`` or an ``ActionSet``; ValueError otherwise."""
+    """A name of :data:`ACTION_SETS` or an ``ActionSet`` (vectors (A, 2) or (A, 3));
+    ValueError otherwise."""
     if isinstance(name, ActionSet):
-        if name.mode not in ACTION_SETS:
+        if name.mode not in ACTION_MODES:
             raise ValueError(f"action-set mode must be 'absolute' or 'relative'; got {name.mode!r}")
         v = np.asarray(name.vectors, dtype=float)
-        if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] == 0 or not np.all(np.isfinite(v)):
-            raise ValueError(f"action vectors must be a finite (A, 2) array; got shape {v.shape}")
+        if v.ndim != 2 or v.shape[1] not in (2, 3) or v.shape[0] == 0 or not np.all(np.isfinite(v)):
+            raise ValueError(
+                f"action vectors must be a finite (A, 2) or (A, 3) array; got shape {v.shape}"
+            )
         if name.mode == "absolute" and not np.all(in_workspace(v)):
             raise ValueError("absolute action targets must lie in the workspace")
         return ActionSet(name.mode, v)
-    if name not in ACTION_SETS:
-        raise ValueError(f"unknown action set {name!r}; choose 'absolute' or 'relative'")
+    if not isinstance(name, str) or name not in ACTION_SETS:
+        raise ValueError(
+            f"unknown action set {name!r}; choose one of {', '.join(map(repr, ACTION_SETS))}"
+        )
     return ACTION_SETS[name]
+
+
+def action_set_name(action_set) -> str:
+    """How an error message names an action set: its name, or ``"an ActionSet (mode, A x D)"``."""
+    if isinstance(action_set, str):
+        return repr(action_set)
+    a = get_action_set(action_set)
+    for name, known in ACTION_SETS.items():
+        if known.mode == a.mode and np.array_equal(np.asarray(known.vectors), a.vectors):
+            return repr(name)
+    return f"an ActionSet ({a.mode}, {a.size} x {a.dim})"
+
+
+def check_action_dim(action_set, dim: int, what: str) -> ActionSet:
+    """The action set, if its targets have the size ``dim`` of ``what`` (the filter, say).
+
+    Raises:
+        ValueError: another size, naming the action set, its dimension, ``what`` and the
+        action set of the right dimension.
+    """
+    a = get_action_set(action_set)
+    if a.dim != int(dim):
+        other = f"{a.mode}-3d" if int(dim) == 3 else a.mode
+        raise ValueError(
+            f"the action set {action_set_name(action_set)} has {a.dim}-D targets but {what} "
+            f"is {int(dim)}-D; use the action set {other!r}"
+        )
+    return a
 
 
 def check_strategy(strategy: str) -> str:
@@ -143,7 +199,7 @@ def register_strategy(name: str, score_fn: Callable | None = None, *, overwrite:
 
     Args:
         name: the strategy's name (what ``select_action(..., strategy=name)`` takes).
-        score_fn: ``score_fn(filt, key, state, targets (A, 2), **options) -> scores (A,)``,
+        score_fn: ``score_fn(filt, key, state, targets (A, D), **options) -> scores (A,)``,
             pure JAX, higher is better (module docstring). Omitted: returns a decorator.
         overwrite: replace an existing entry (the built-ins included).
 
@@ -198,21 +254,25 @@ def candidate_targets(action_set: ActionSet | str, position):
     """Absolute targets of every action and which are allowed.
 
     Args:
-        action_set: the action set, or its name (``"absolute"`` / ``"relative"``).
-        position: the robot's estimate of its gripper position (2,) [m] (relative actions
-            only; clipped to the workspace square).
+        action_set: the action set, or its name (:data:`ACTION_SETS`).
+        position: the robot's estimate of its gripper position (D,) [m] (relative actions
+            only; clipped to the workspace square, or in 3-D to the box).
 
     Returns:
-        ``(targets (A, 2), valid (A,) bool)``; targets outside the workspace are invalid.
+        ``(targets (A, D), valid (A,) bool)``; targets outside the workspace are invalid.
     """
     action_set = get_action_set(action_set)
     vec = jnp.asarray(action_set.vectors, dtype=jnp.result_type(float))
     if action_set.mode == "absolute":
         targets = vec
-    else:
+    elif action_set.dim == 2:
         p = jnp.clip(
             jnp.asarray(position, dtype=vec.dtype), -WORKSPACE_HALF_WIDTH, WORKSPACE_HALF_WIDTH
         )
+        targets = p[None, :] + vec
+    else:
+        lo, hi = workspace_bounds(action_set.dim)
+        p = jnp.clip(jnp.asarray(position, dtype=vec.dtype), lo, hi)
         targets = p[None, :] + vec
     return targets, in_workspace(targets)
 
@@ -249,17 +309,17 @@ def check_action_inputs(targets, valid):
     rows of ``targets`` with NaN/inf are instead masked out of ``valid``.
 
     Args:
-        targets: (A, 2) absolute targets [m]; valid: (A,) bool.
+        targets: (A, D) absolute targets [m], D = 2 or 3; valid: (A,) bool.
 
     Returns:
-        ``(targets (A, 2) float, valid (A,) bool)`` with non-finite rows marked invalid.
+        ``(targets (A, D) float, valid (A,) bool)`` with non-finite rows marked invalid.
 
     Raises:
         ValueError: wrong shapes; on concrete inputs, a NaN/inf target or no valid action.
     """
     t_shape, v_shape = tuple(jnp.shape(targets)), tuple(jnp.shape(valid))
-    if len(t_shape) != 2 or t_shape[1] != 2 or t_shape[0] == 0:
-        raise ValueError(f"targets must have shape (A, 2) with A >= 1; got {t_shape}")
+    if len(t_shape) != 2 or t_shape[1] not in (2, 3) or t_shape[0] == 0:
+        raise ValueError(f"targets must have shape (A, 2) or (A, 3) with A >= 1; got {t_shape}")
     if v_shape != t_shape[:1]:
         raise ValueError(
             f"valid must have shape (A,) = ({t_shape[0]},) like targets; got {v_shape}"
@@ -451,7 +511,8 @@ def select_action(
         filt: any ``BeliefFilter``.
         key: PRNG key.
         state: the filter's state.
-        targets: (A, 2) absolute targets [m]; valid: (A,) bool (workspace rule).
+        targets: (A, D) absolute targets [m] (D the filter's: 2, or 3 in space); valid:
+            (A,) bool (workspace rule).
         strategy: a name in :data:`STRATEGIES`: ``"random"``, ``"entropy"``, ``"racing"``
             or one added with :func:`register_strategy`.
         k: sampled observations per action (entropy; passed to any score function that

@@ -9,6 +9,15 @@ origin.
   handle position (Fig. 3-2b). An action whose target leaves the workspace is never
   chosen (:func:`valid_relative_mask`).
 * The 24-target actuation sequence of §5.4.1 / Fig. 5-3 (:data:`EVAL24`).
+
+In 3-D (issue #23 item 3; ``docs/decisions.md``, "The 3-D workspace and action sets"):
+
+* Workspace: the box ``[-0.15, 0.15]^2 x [-0.15, 0.15]`` (:data:`WORKSPACE_Z_RANGE`): the
+  planar square lifted with a stated z range.
+* Absolute actions: the 27 targets ``{-0.12, 0, 0.12}^3`` (:data:`ABSOLUTE_TARGETS_3D`).
+* Relative actions: 18 displacements of 0.12 m along a Fibonacci set of directions
+  (:func:`fibonacci_directions`, :data:`RELATIVE_DISPLACEMENTS_3D`), whose median
+  nearest-neighbour angle (45.4°) is the planar set's 45°.
 """
 
 from __future__ import annotations
@@ -27,6 +36,10 @@ STRATEGY_NAMES: tuple[str, ...] = ("random", "entropy", "racing", "infogain")
 
 #: Half-width of the square workspace [m].
 WORKSPACE_HALF_WIDTH: float = 0.15
+
+#: The workspace's z range in 3-D [m]: the planar square lifted to the box
+#: [-h, h]^2 x [z_lo, z_hi] (``docs/decisions.md``).
+WORKSPACE_Z_RANGE: tuple[float, float] = (-0.15, 0.15)
 
 #: Absolute action targets, shape (9, 2) [m], row-major over y then x.
 ABSOLUTE_TARGETS: np.ndarray = np.array(
@@ -57,16 +70,54 @@ _B = np.array(
 EVAL24: np.ndarray = np.concatenate([np.stack([b, b / 2, b]) for b in _B], axis=0)
 EVAL24.setflags(write=False)
 
+#: Absolute action targets in 3-D, shape (27, 3) [m]: the planar grid's levels
+#: {-0.12, 0, 0.12} in x, y and z, row-major over z, then y, then x.
+ABSOLUTE_TARGETS_3D: np.ndarray = np.array(
+    [(x, y, z) for z in (0.12, 0.0, -0.12) for y in (0.12, 0.0, -0.12) for x in (-0.12, 0.0, 0.12)],
+    dtype=float,
+)
+ABSOLUTE_TARGETS_3D.setflags(write=False)
+
+#: How many directions the 3-D relative set has: the Fibonacci set whose median
+#: nearest-neighbour angle (45.4°) is closest to the planar set's 45°.
+RELATIVE_DIRECTIONS_3D: int = 18
+
+
+def fibonacci_directions(n: int) -> np.ndarray:
+    """``n`` unit vectors spread evenly over the sphere (the Fibonacci set), (n, 3).
+
+    Direction i has z_i = 1 − (2i + 1)/n (equal-area bands) and azimuth i·π(3 − √5) (the
+    golden angle), so no two share a band and none is a pole.
+
+    Raises:
+        ValueError: ``n`` < 1.
+    """
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"a Fibonacci set needs at least one direction; got n = {n}")
+    i = np.arange(n)
+    z = 1.0 - (2.0 * i + 1.0) / n
+    r = np.sqrt(1.0 - z * z)
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+#: Relative action displacements in 3-D, shape (18, 3) [m]: 0.12 m (the planar set's
+#: radius) along :func:`fibonacci_directions` (18).
+RELATIVE_DISPLACEMENTS_3D: np.ndarray = RELATIVE_STEP * fibonacci_directions(RELATIVE_DIRECTIONS_3D)
+RELATIVE_DISPLACEMENTS_3D.setflags(write=False)
+
 #: Numerical slack when testing workspace membership [m].
 _WS_TOL = 1e-9
 
 
 def in_workspace(points, half_width: float = WORKSPACE_HALF_WIDTH):
-    """Whether points lie in the closed workspace square.
+    """Whether points lie in the closed workspace: the square, or in 3-D the box.
 
     Args:
-        points: array (..., 2) [m], NumPy or JAX.
-        half_width: half-width of the square [m].
+        points: array (..., D) [m], NumPy or JAX; D = 2 (the square ``[-h, h]^2``) or 3
+            (the box ``[-h, h]^2 x`` :data:`WORKSPACE_Z_RANGE`).
+        half_width: half-width h of the square [m].
 
     Returns:
         Boolean array (...,).
@@ -75,7 +126,33 @@ def in_workspace(points, half_width: float = WORKSPACE_HALF_WIDTH):
         xp = np
     else:
         import jax.numpy as xp
-    return xp.all(xp.abs(points) <= half_width + _WS_TOL, axis=-1)
+    if points.shape[-1] != 3:
+        return xp.all(xp.abs(points) <= half_width + _WS_TOL, axis=-1)
+    lo, hi = workspace_bounds(3, half_width)
+    return xp.all((points >= lo - _WS_TOL) & (points <= hi + _WS_TOL), axis=-1)
+
+
+def workspace_bounds(dim: int, half_width: float = WORKSPACE_HALF_WIDTH):
+    """The workspace's corners ``(low (D,), high (D,))`` [m] for D = ``dim`` (2 or 3).
+
+    Raises:
+        ValueError: another ``dim``.
+    """
+    if dim == 2:
+        return np.full(2, -half_width), np.full(2, half_width)
+    if dim == 3:
+        z_lo, z_hi = WORKSPACE_Z_RANGE
+        return np.array([-half_width, -half_width, z_lo]), np.array([half_width, half_width, z_hi])
+    raise ValueError(f"the workspace is 2-D (the square) or 3-D (the box); got dim = {dim}")
+
+
+def describe_workspace(dim: int) -> str:
+    """The workspace in words, for error messages: ``[-0.15, 0.15]^2`` or the box."""
+    h = WORKSPACE_HALF_WIDTH
+    if dim == 2:
+        return f"[-{h}, {h}]^2"
+    z_lo, z_hi = WORKSPACE_Z_RANGE
+    return f"[-{h}, {h}]^2 x [{z_lo}, {z_hi}]"
 
 
 def valid_relative_mask(position, displacements=RELATIVE_DISPLACEMENTS):
@@ -102,8 +179,9 @@ def check_targets(
 
     Args:
         targets: array-like (T, D) or (D,) [m], D = ``dim`` (2 in the plane; 3 for the
-            3-D types, whose workspace is not defined yet: ``workspace=False`` then).
-        workspace: also require every target to lie in the (planar) workspace.
+            3-D types).
+        workspace: also require every target to lie in the workspace (the square, or in
+            3-D the box, :func:`in_workspace`).
         name: what to call the argument in error messages.
 
     Returns:
@@ -117,8 +195,8 @@ def check_targets(
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[-1] != dim:
         raise ValueError(f"{name} must have shape (T, {dim}); got {np.shape(targets)}")
-    if workspace and dim != 2:
-        raise ValueError(f"the workspace is planar; check {dim}-D {name} with workspace=False")
+    if workspace and dim not in (2, 3):
+        raise ValueError(f"the workspace is 2-D or 3-D; check {dim}-D {name} with workspace=False")
     if arr.shape[0] == 0:
         raise ValueError(f"{name} is empty")
     if not np.all(np.isfinite(arr)):
@@ -127,9 +205,9 @@ def check_targets(
         bad = ~in_workspace(arr)
         if np.any(bad):
             i = int(np.argmax(bad))
+            point = ", ".join(f"{v:.4g}" for v in arr[i])
             raise ValueError(
-                f"{name}[{i}] = ({arr[i, 0]:.4g}, {arr[i, 1]:.4g}) is outside the workspace "
-                f"[-{WORKSPACE_HALF_WIDTH}, {WORKSPACE_HALF_WIDTH}]^2"
+                f"{name}[{i}] = ({point}) is outside the workspace {describe_workspace(dim)}"
             )
     return arr
 
