@@ -298,10 +298,10 @@ def _check_anchored_nd(kind: MechanismType, th, h: np.ndarray, tol: float) -> No
 def check_planar(kind: MechanismType, where: str) -> None:
     """Raise ``ValueError`` unless ``kind`` lives in the plane (``dim`` 2).
 
-    The filters, the kinematic world and the closed loop work on 2-D targets and handles
-    (SPEC §1); a 3-D type (:mod:`mechppl.models.spatial`) reaches them in a later slice of
-    ``docs/spatial.md`` (the particle bank takes one already: slice 3, bootstrap only).
-    ``where`` names the refusing part ("the grid filter", ...).
+    The grid and quadrature filters work on 2-D targets and handles (SPEC §1); a 3-D type
+    (:mod:`mechppl.models.spatial`) reaches them in a later slice of ``docs/spatial.md``
+    (the particle bank takes one already, bootstrap only, and the kinematic world and the
+    closed loop run it). ``where`` names the refusing part ("the grid filter", ...).
     """
     dim = getattr(kind, "dim", 2)
     if dim != 2:

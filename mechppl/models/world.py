@@ -9,6 +9,11 @@ The world runs the same mechanism code as the filters (thesis §3.2.5). Each act
 4. observation: a draw of the world's observation model about the handle
    (:mod:`mechppl.models.observation`): isotropic Gaussian noise σ_obs by default, or the
    disc of thesis Eq. 4.7.
+
+A 3-D mechanism (:mod:`mechppl.models.spatial`, ``kind.dim`` 3) runs the same way on (3,)
+targets and handles, observed with isotropic 3-D Gaussian noise (positions only; the
+disc is planar and refused). Targets are checked against the workspace of their dimension
+(the square, or the box of :func:`mechppl.domain.in_workspace`).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechppl.domain import check_targets
-from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, check_planar
+from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
 from mechppl.models.noise import Noise, check_noise, config_difference, perturb
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
 
@@ -30,10 +35,10 @@ class WorldRun(NamedTuple):
     """What one run of the world produced.
 
     Attributes:
-        targets: (T, 2) commanded targets [m].
-        observations: (T, 2) noisy handle positions [m].
+        targets: (T, D) commanded targets [m] (D = ``kind.dim``: 2, or 3 in space).
+        observations: (T, D) noisy handle positions [m].
         configs: (T+1, n_config) hidden configurations, starting at x₀.
-        handles: (T+1, 2) noiseless handle positions [m], starting at the origin.
+        handles: (T+1, D) noiseless handle positions [m], starting at the origin.
     """
 
     targets: np.ndarray
@@ -47,14 +52,15 @@ class World:
     """The true mechanism the robot pushes.
 
     Args:
-        mechanism: the true mechanism.
+        mechanism: the true mechanism, planar or 3-D (:attr:`dim`).
         noise: the world's own noise (default: thesis ch. 3, observation noise 0.01 m).
         bias: fraction of the nominal move actually made, in [0, 1].
         controller: the compliant controller.
         observation: the world's observation model (:mod:`mechppl.models.observation`);
             ``None`` (default) is ``Gaussian(noise.sigma_obs)``. A ``Gaussian`` must be
             isotropic with σ equal to ``noise.sigma_obs`` (two different σ are ambiguous:
-            ``ValueError``); a ``Disc`` does not use ``noise.sigma_obs``.
+            ``ValueError``); a ``Disc`` does not use ``noise.sigma_obs`` and is planar (a
+            3-D mechanism is observed by the isotropic Gaussian only).
     """
 
     mechanism: Mechanism
@@ -64,18 +70,28 @@ class World:
     observation: Gaussian | Disc | None = None
 
     def __post_init__(self):
-        if isinstance(self.mechanism, Mechanism):
-            check_planar(self.mechanism.kind, "the kinematic world")
         object.__setattr__(self, "noise", check_noise(Noise(*self.noise)))
         object.__setattr__(
             self,
             "observation",
             resolve_observation(self.observation, self.noise.sigma_obs, "the world"),
         )
+        if self.dim != 2 and not isinstance(self.observation, Gaussian):
+            raise ValueError(
+                f"the kinematic world observes a {self.dim}-D mechanism "
+                f"({self.mechanism.kind.name!r}) with an isotropic Gaussian only; "
+                f"{self.observation!r} is planar (leave observation=None for "
+                f"Gaussian(noise.sigma_obs))"
+            )
         b = float(self.bias)
         if not np.isfinite(b) or not 0.0 <= b <= 1.0:
             raise ValueError(f"bias must be a fraction in [0, 1]; got {self.bias!r}")
         object.__setattr__(self, "bias", b)
+
+    @property
+    def dim(self) -> int:
+        """The size D of the world's targets, handles and observations (``kind.dim``)."""
+        return int(getattr(getattr(self.mechanism, "kind", None), "dim", 2))
 
     def start(self):
         """x₀, (n_config,)."""
@@ -87,11 +103,11 @@ class World:
         Args:
             key: PRNG key.
             x: the current configuration, shape (n_config,) (e.g. ``start()``).
-            target: the absolute target (2,) [m] (not checked against the workspace:
-                ``run`` does that).
+            target: the absolute target (D,) [m], D = :attr:`dim` (not checked against the
+                workspace: ``run`` does that).
 
         Returns:
-            ``(x_next (n_config,), observation (2,) [m])``.
+            ``(x_next (n_config,), observation (D,) [m])``.
 
         Raises:
             ValueError: ``x`` or ``target`` of the wrong shape (always) or, when concrete
@@ -102,7 +118,8 @@ class World:
         x = _check_array(
             x, (kind.n_config,), "x", f"the {kind.name} configuration {kind.config_names}"
         )
-        target = _check_array(target, (2,), "target", "an absolute target (x, y) [m]", dtype=float)
+        what = f"an absolute target ({'x, y' if self.dim == 2 else 'x, y, z'}) [m]"
+        target = _check_array(target, (self.dim,), "target", what, dtype=float)
         return _world_step(
             kind,
             self.controller,
@@ -116,8 +133,8 @@ class World:
         )
 
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
-        """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``."""
-        tg = check_targets(targets, workspace=check_workspace)
+        """Run an action sequence of absolute targets (T, D) from x₀ with PRNG ``key``."""
+        tg = check_targets(targets, workspace=check_workspace, dim=self.dim)
         xs, obs = _world_run(
             self.mechanism.kind,
             self.controller,
@@ -150,7 +167,7 @@ def _check_array(v, shape: tuple, name: str, what: str, dtype=None) -> jax.Array
 
 
 def world_transition(kind, controller, key, theta, x, target, s_trans, observation, bias=1.0):
-    """One action of the world, pure and traceable: ``(x_next (n_config,), obs (2,))``.
+    """One action of the world, pure and traceable: ``(x_next (n_config,), obs (D,))``.
 
     ``World.step``/``World.run`` are this function jitted; studies that pick the true
     mechanism inside ``jit`` call it directly.
@@ -159,7 +176,7 @@ def world_transition(kind, controller, key, theta, x, target, s_trans, observati
         kind, controller: the mechanism type and the controller (static under ``jit``).
         key: PRNG key (split into the transition's and the observation's).
         theta: (n_params,) parameters; x: (n_config,) current configuration.
-        target: (2,) absolute target [m].
+        target: (D,) absolute target [m], D = ``kind.dim``.
         s_trans: σ_trans [m of handle travel] (may be traced).
         observation: the observation model (:class:`~mechppl.models.observation.Gaussian`
             or :class:`~mechppl.models.observation.Disc`; static under ``jit``); the
