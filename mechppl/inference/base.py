@@ -192,6 +192,16 @@ def diagnose_unexplained(n_unexplained, t, observation: Gaussian | Disc) -> str:
     )
 
 
+def filter_dim(filt) -> int:
+    """The size D of a filter's targets and observations: its ``dim`` (the particle bank:
+    2, or 3 over :mod:`mechppl.models.spatial`'s types), a noise marginal's components',
+    else 2 (the grid and quadrature filters, and a filter that does not say, are planar)."""
+    dim = getattr(filt, "dim", None)
+    if dim is None and getattr(filt, "components", None):
+        return filter_dim(filt.components[0])
+    return 2 if dim is None else int(dim)
+
+
 def is_concrete(a) -> bool:
     """Whether ``a`` holds a value (not a tracer inside ``jit``/``vmap``/``scan``)."""
     return not isinstance(a, jax.core.Tracer)

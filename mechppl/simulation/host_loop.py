@@ -12,6 +12,10 @@ Keys are the jitted loop's (``make_loop_step``): ``init`` uses the run's key for
 filter's prior; step t uses ``split(key, T)[t]``, split into (action, world, filter) keys
 — so with a kinematic world this loop and ``make_closed_loop`` choose the same actions
 and see the same observations (tested).
+
+Targets, observations and the gripper estimate are (D,), D the filter's (2, or 3 over the
+3-D types; :func:`mechppl.simulation.loop.check_dimensions` refuses a world or an action
+set of another D before anything is traced).
 """
 
 from __future__ import annotations
@@ -23,12 +27,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechppl.actions import candidate_targets, get_action_set, make_selector
-from mechppl.simulation.loop import LoopRecord
+from mechppl.simulation.loop import LoopRecord, check_dimensions
 
 
 class HostCarry(NamedTuple):
     """What the host loop carries: the filter's state, the true configuration (n_config,)
-    (NumPy), and the gripper estimate (2,) [m] (the last observation)."""
+    (NumPy), and the gripper estimate (D,) [m] (the last observation)."""
 
     state: object
     x: np.ndarray
@@ -36,8 +40,8 @@ class HostCarry(NamedTuple):
 
 
 class HostStep(NamedTuple):
-    """One step (NumPy): action index, target (2,), valid (A,), observation (2,),
-    true handle (2,), true configuration (n_config,), posterior (H,), log evidence (H,)."""
+    """One step (NumPy): action index, target (D,), valid (A,), observation (D,),
+    true handle (D,), true configuration (n_config,), posterior (H,), log evidence (H,)."""
 
     action: int
     target: np.ndarray
@@ -62,17 +66,22 @@ def make_host_step(filt, world, *, strategy: str = "random", action_set="relativ
             :class:`~mechppl.physics.PhysicsWorld`); its ``mechanism`` (if any) gives the
             true handle of a configuration.
         strategy / k: the action selection (:func:`mechppl.actions.make_selector`).
-        action_set: ``"relative"``, ``"absolute"`` or an ``ActionSet``.
+        action_set: ``"relative"``, ``"absolute"`` (their ``-3d`` sets for a 3-D filter) or
+            an ``ActionSet``.
+
+    Raises:
+        ValueError: a world or an action set of another dimension than the filter.
     """
+    dim = check_dimensions(filt, [world], action_set)
     aset = get_action_set(action_set)
     select = make_selector(filt, strategy, k=int(k))
     update = jax.jit(filt.update)
     read = jax.jit(lambda s: (filt.posterior(s), filt.log_evidence(s)))
     targets_of = jax.jit(lambda pos: candidate_targets(aset, pos))
-    handle_of = _handle_fn(world)
+    handle_of = _handle_fn(world, dim)
 
     def init(key) -> HostCarry:
-        return HostCarry(filt.init(key), np.asarray(world.start(), float), np.zeros(2))
+        return HostCarry(filt.init(key), np.asarray(world.start(), float), np.zeros(dim))
 
     def step(key, carry: HostCarry):
         st, x, pos = carry
@@ -100,12 +109,12 @@ def make_host_step(filt, world, *, strategy: str = "random", action_set="relativ
     return init, step
 
 
-def _handle_fn(world):
+def _handle_fn(world, dim: int = 2):
     if hasattr(world, "_handle_of"):  # the physics world's own kinematics
         return world._handle_of
     mech = getattr(world, "mechanism", None)
     if mech is None:
-        return lambda x: np.full(2, np.nan)
+        return lambda x: np.full(dim, np.nan)
     return lambda x: np.asarray(mech.handle(jnp.asarray(x)), float)
 
 
@@ -130,7 +139,8 @@ def run_host_loop(
 
     Returns:
         ``(final filter state, LoopRecord)`` with NumPy arrays; ``posterior`` and
-        ``log_evidence`` are (T+1, H) (the prior first), ``true_configs`` (T, 2) padded.
+        ``log_evidence`` are (T+1, H) (the prior first), ``true_configs`` (T, C) padded
+        to C = max(2, n_config).
     """
     steps = int(steps)
     if steps < 1:
@@ -146,9 +156,11 @@ def run_host_loop(
         if on_step is not None:
             on_step(t, rec)
 
+    width = max([2] + [np.shape(r.true_config)[0] for r in recs])
+
     def pad(x):
         x = np.asarray(x, float)
-        return np.pad(x, (0, 2 - x.shape[0]))
+        return np.pad(x, (0, width - x.shape[0]))
 
     record = LoopRecord(
         np.array([r.action for r in recs]),
@@ -204,12 +216,13 @@ def run_host_loops(
     keys = jnp.asarray(keys)
     if keys.shape[0] != r:
         raise ValueError(f"give one key per world: {r} worlds, {keys.shape[0]} keys")
+    dim = check_dimensions(filt, worlds, action_set)
     init, select, update, read0 = _batched_fns(filt, strategy, action_set, int(k), over)
-    handles = [_handle_fn(w) for w in worlds]
+    handles = [_handle_fn(w, dim) for w in worlds]
     states = init(keys)
     post0, le0 = read0(states)
     xs = [np.asarray(w.start(), float) for w in worlds]
-    pos = np.zeros((r, 2))
+    pos = np.zeros((r, dim))
     step_keys = jax.vmap(lambda kk: jax.random.split(kk, steps))(keys)  # (R, T)
     cols = {n: [] for n in ("a", "tg", "va", "ob", "h", "x", "p", "le")}
     pool = ThreadPoolExecutor(int(workers)) if int(workers) > 1 else None
@@ -236,7 +249,8 @@ def run_host_loops(
             cols["va"].append(np.asarray(valid))
             cols["ob"].append(obs)
             cols["h"].append(np.array([handles[i](xs[i]) for i in range(r)]))
-            cols["x"].append(np.array([np.pad(x, (0, 2 - x.shape[0])) for x in xs]))
+            width = max([2] + [x.shape[0] for x in xs])
+            cols["x"].append(np.array([np.pad(x, (0, width - x.shape[0])) for x in xs]))
             cols["p"].append(np.asarray(post, float))
             cols["le"].append(np.asarray(le, float))
             if progress is not None:

@@ -35,6 +35,12 @@ The world's *bias* (thesis §5.3.1: the world moves only a fraction of the nomin
 an argument of the step, traced, so a sweep over biases is a ``vmap``, not a recompile; so
 are the world's noise levels, ``world_sigma_trans`` (σ_trans [m of handle travel]) and
 ``world_sigma_obs`` (σ_obs [m] of an isotropic Gaussian world).
+
+**Dimension.** Targets, observations, handles and the gripper estimate are (D,): D = 2 in
+the plane, 3 for a filter over :mod:`mechppl.models.spatial`'s types, a 3-D world and a
+3-D action set (``"relative-3d"``, ``"absolute-3d"``). :func:`check_dimensions` refuses a
+loop whose filter, worlds and action set do not share one D, before anything is traced.
+True configurations are zero-padded to ``max(2, n_config)`` of the worlds (2 in the plane).
 """
 
 from __future__ import annotations
@@ -45,7 +51,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mechppl.actions import ActionSet, candidate_targets, check_strategy, select_action
+from mechppl.actions import (
+    ActionSet,
+    candidate_targets,
+    check_action_dim,
+    check_strategy,
+    select_action,
+)
+from mechppl.inference.base import filter_dim
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
 from mechppl.models.noise import Noise
 from mechppl.models.observation import Gaussian
@@ -60,8 +73,8 @@ class LoopCarry(NamedTuple):
 
     Attributes:
         state: the filter's state.
-        x: (2,) the true configuration, zero-padded to 2 dims.
-        position: (2,) the robot's gripper estimate [m] (the last observation).
+        x: (C,) the true configuration, zero-padded to C = max(2, the worlds' n_config).
+        position: (D,) the robot's gripper estimate [m] (the last observation).
     """
 
     state: object
@@ -73,10 +86,10 @@ class LoopStep(NamedTuple):
     """One step of the loop (a leading axis T when scanned).
 
     Attributes:
-        action: () chosen action index; target: (2,) commanded target [m];
-        valid: (A,) workspace mask; observation: (2,) [m];
-        true_handle: (2,) noiseless true handle after the action [m];
-        true_config: (2,) true configuration after the action (zero-padded);
+        action: () chosen action index; target: (D,) commanded target [m];
+        valid: (A,) workspace mask; observation: (D,) [m];
+        true_handle: (D,) noiseless true handle after the action [m];
+        true_config: (C,) true configuration after the action (zero-padded, C ≥ 2);
         posterior: (H,) after the update; log_evidence: (H,) [nats].
     """
 
@@ -94,12 +107,13 @@ class LoopRecord(NamedTuple):
     """One closed-loop run (leading axis R when vmapped).
 
     Attributes:
-        action: (T,) chosen action index; targets: (T, 2) commanded targets [m];
-        valid: (T, A) workspace mask; observations: (T, 2) [m];
-        true_handles: (T, 2) noiseless true handle after each action [m];
+        action: (T,) chosen action index; targets: (T, D) commanded targets [m] (D = 2
+        in the plane, 3 in space); valid: (T, A) workspace mask; observations: (T, D) [m];
+        true_handles: (T, D) noiseless true handle after each action [m];
         posterior: (T+1, H) posterior over hypotheses, before the first action and after
         each; log_evidence: (T+1, H) [nats];
-        true_configs: (T, 2) true configuration after each action (zero-padded to 2).
+        true_configs: (T, C) true configuration after each action (zero-padded to
+        C = max(2, n_config); 2 in the plane).
     """
 
     action: jax.Array
@@ -122,23 +136,79 @@ def as_world(world, noise: Noise = WORLD_NOISE_CH3, controller: Controller = DEF
     raise TypeError(f"a true world must be a World or a Mechanism; got {type(world).__name__}")
 
 
+def _describe_filter(filt) -> str:
+    """The filter in words for a dimension error: its class and (up to four) types."""
+    types = list(dict.fromkeys(str(t) for t in getattr(filt, "hypothesis_types", ())))
+    listed = ", ".join(map(repr, types[:4])) + (", ..." if len(types) > 4 else "")
+    return f"the filter ({type(filt).__name__}{' over ' + listed if listed else ''})"
+
+
+def _world_dim(world) -> int | None:
+    """A world's D (``world.dim``, else its mechanism's type's), ``None`` if it says none."""
+    dim = getattr(world, "dim", None)
+    if dim is None:
+        dim = getattr(getattr(getattr(world, "mechanism", None), "kind", None), "dim", None)
+    return None if dim is None else int(dim)
+
+
+def check_dimensions(filt, worlds=(), action_set=None) -> int:
+    """The one D (2 or 3) of a loop's filter, true worlds and action set.
+
+    Runs before anything is traced (:func:`make_loop_step`,
+    :func:`mechppl.simulation.host_loop.make_host_step`, the study builder).
+
+    Args:
+        filt: the filter (its D: :func:`mechppl.inference.base.filter_dim`).
+        worlds: the true worlds (``World``, ``Mechanism`` or any world with a
+            ``mechanism``; one that names no dimension is not checked).
+        action_set: an action-set name or ``ActionSet`` (``None``: not checked).
+
+    Returns:
+        D, the size of targets and observations.
+
+    Raises:
+        ValueError: a world or the action set of another dimension than the filter, saying
+        which is which.
+    """
+    d = filter_dim(filt)
+    for i, w in enumerate(worlds):
+        wd = _world_dim(w)
+        if wd is not None and wd != d:
+            kind = getattr(getattr(w, "mechanism", w), "kind", None)
+            name = f" {kind.name!r}" if kind is not None else ""
+            raise ValueError(
+                f"true world {i}{name} is {wd}-D but {_describe_filter(filt)} is {d}-D: "
+                f"targets and observations must have one dimension; give the filter "
+                f"{wd}-D types or the world a {d}-D mechanism"
+            )
+    if action_set is not None:
+        check_action_dim(action_set, d, _describe_filter(filt))
+    return d
+
+
+def _config_width(worlds) -> int:
+    """C = max(2, n_config) over the worlds: the zero-padded width of true configurations."""
+    return max([2] + [w.mechanism.kind.n_config for w in worlds])
+
+
 def world_step_fn(
     world, noise: Noise = WORLD_NOISE_CH3, controller: Controller = DEFAULT_CONTROLLER
 ) -> Callable:
-    """``(key, x_pad (2,), target (2,), bias=None) -> (x_pad', obs (2,), handle (2,))`` of
+    """``(key, x_pad (C,), target (D,), bias=None) -> (x_pad', obs (D,), handle (D,))`` of
     one true world (a ``World``, or a ``Mechanism`` with ``noise``/``controller``);
-    configurations zero-padded to 2 dims. ``bias`` None uses the world's own; a (traced)
-    value overrides it. Same draws as ``World.step``."""
+    configurations zero-padded to C = max(2, n_config) dims. ``bias`` None uses the
+    world's own; a (traced) value overrides it. Same draws as ``World.step``."""
     w = as_world(world, noise, controller)
     kind, theta, c = w.mechanism.kind, w.mechanism.theta_array, w.mechanism.kind.n_config
     s_trans = w.noise.sigma_trans
+    width = _config_width([w])
 
     def f(key, xpad, target, bias=None):
         b = w.bias if bias is None else bias
         x_next, obs = world_transition(
             kind, w.controller, key, theta, xpad[:c], target, s_trans, w.observation, b
         )
-        return jnp.pad(x_next, (0, 2 - c)), obs, kind.handle(theta, x_next)
+        return jnp.pad(x_next, (0, width - c)), obs, kind.handle(theta, x_next)
 
     return f
 
@@ -206,10 +276,13 @@ def _shared(values: list):
     return values[0] if all(v == values[0] for v in values) else None
 
 
-def _group_step_fn(group: _WorldGroup, members: Sequence[World], slot, per_world) -> Callable:
-    """``(key, x_pad (2,), target (2,), world_index, bias, s_trans, s_obs)
-    -> (x_pad', obs (2,), handle (2,))`` of one group (``members`` its worlds in order;
-    ``per_world`` the (M,) arrays of every world's bias, σ_trans and σ_obs).
+def _group_step_fn(
+    group: _WorldGroup, members: Sequence[World], slot, per_world, width: int = 2
+) -> Callable:
+    """``(key, x_pad (C,), target (D,), world_index, bias, s_trans, s_obs)
+    -> (x_pad', obs (D,), handle (D,))`` of one group (``members`` its worlds in order;
+    ``per_world`` the (M,) arrays of every world's bias, σ_trans and σ_obs; ``width`` C
+    the padded configuration's size).
 
     θ is the group's row ``slot[world_index]``, or the one member's θ as a constant; bias,
     σ_trans and σ_obs (used only for an isotropic Gaussian) are the given traced overrides,
@@ -240,7 +313,7 @@ def _group_step_fn(group: _WorldGroup, members: Sequence[World], slot, per_world
         x_next, obs = world_transition(
             kind, group.controller, key, theta, xpad[:c], target, s_trans, observation, bias
         )
-        return jnp.pad(x_next, (0, 2 - c)), obs, kind.handle(theta, x_next)
+        return jnp.pad(x_next, (0, width - c)), obs, kind.handle(theta, x_next)
 
     return f
 
@@ -275,9 +348,13 @@ def make_loop_step(
             (:func:`group_worlds`).
         strategy: a strategy name, or a tuple of names selected by ``strategy_index``
             (a ``lax.switch``; one compile serves all).
-        action_set: absolute or relative actions.
+        action_set: absolute or relative actions (planar, or ``"-3d"`` for a 3-D filter).
         k / over: see :func:`mechppl.actions.select_action`.
         world_noise / controller: for worlds given as a ``Mechanism``.
+
+    Raises:
+        ValueError: no strategy or world, an unknown strategy, or worlds or an action set
+        of another dimension than the filter (:func:`check_dimensions`).
     """
     strategies = (strategy,) if isinstance(strategy, str) else tuple(strategy)
     if not strategies:
@@ -287,6 +364,8 @@ def make_loop_step(
     worlds = tuple(as_world(w, world_noise, controller) for w in worlds)
     if not worlds:
         raise ValueError("no true mechanisms given")
+    dim = check_dimensions(filt, worlds, action_set)
+    width = _config_width(worlds)
     groups, group_of, slot_of = group_worlds(worlds)
     dt = jnp.result_type(float)
     group_index = jnp.asarray(group_of, dtype=jnp.int32)
@@ -300,18 +379,22 @@ def make_loop_step(
     per_world = (biases, s_trans_all, s_obs_all)
     fns = [
         _group_step_fn(
-            g, [w for w, gi in zip(worlds, group_of, strict=True) if gi == n], slot, per_world
+            g,
+            [w for w, gi in zip(worlds, group_of, strict=True) if gi == n],
+            slot,
+            per_world,
+            width,
         )
         for n, g in enumerate(groups)
     ]
-    x0 = jnp.stack([jnp.pad(w.start(), (0, 2 - w.mechanism.kind.n_config)) for w in worlds])
+    x0 = jnp.stack([jnp.pad(w.start(), (0, width - w.mechanism.kind.n_config)) for w in worlds])
     selectors = [
         (lambda ka, st, tg, va, name=name: select_action(filt, ka, st, tg, va, name, k, over))
         for name in strategies
     ]
 
     def init(key, world_index) -> LoopCarry:
-        return LoopCarry(filt.init(key), x0[world_index], jnp.zeros((2,)))
+        return LoopCarry(filt.init(key), x0[world_index], jnp.zeros((dim,)))
 
     def step(
         key,
