@@ -315,6 +315,7 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
             worlds = tuple(World(m, noise=world_noise, bias=w.bias) for m in truths)
     except (TypeError, ValueError, KeyError) as err:
         raise ConfigError(f"world: {' '.join(str(err).split())}") from None
+    _check_dimensions(cfg, filt, worlds)
     names = tuple(filt.hypothesis_names)
     types = tuple(filt.hypothesis_types)
     if cfg.filter.kind == "grid":
@@ -333,6 +334,21 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
         world_noise,
         _filter_noise(cfg.filter),
     )
+
+
+def _check_dimensions(cfg: StudyConfig, filt, worlds) -> None:
+    """Refuse true mechanisms or an action set of another dimension than the filter's
+    (2-D or 3-D targets and observations), naming the keys, before anything is traced."""
+    from mechppl.simulation.loop import check_dimensions
+
+    try:
+        check_dimensions(filt, worlds)
+    except ValueError as err:
+        raise ConfigError(f"truth and hypotheses: {' '.join(str(err).split())}") from None
+    try:
+        check_dimensions(filt, (), cfg.actions.set)
+    except ValueError as err:
+        raise ConfigError(f"actions.set: {' '.join(str(err).split())}") from None
 
 
 def validate(name_or_path) -> tuple[StudyConfig, str, BuiltStudy]:

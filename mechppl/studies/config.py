@@ -264,10 +264,11 @@ FilterConfig = Annotated[
 
 class Actions(_Strict):
     """Candidate actions: ``set`` absolute (fixed targets) or relative (pushes from the
-    gripper); ``k`` sampled observations per action (entropy); ``over``: entropy of the
-    hypothesis or the state."""
+    gripper), planar or their 3-D sets (``-3d``, for 3-D types; the study builder refuses a
+    set of another dimension than the filter's); ``k`` sampled observations per action
+    (entropy); ``over``: entropy of the hypothesis or the state."""
 
-    set: Literal["absolute", "relative"] = "relative"
+    set: Literal["absolute", "relative", "absolute-3d", "relative-3d"] = "relative"
     k: int = Field(10, ge=1, le=K_MAX)
     over: Literal["hypothesis", "state"] = "hypothesis"
 
