@@ -147,7 +147,10 @@ def _world_dim(world) -> int | None:
     """A world's D (``world.dim``, else its mechanism's type's), ``None`` if it says none."""
     dim = getattr(world, "dim", None)
     if dim is None:
-        dim = getattr(getattr(getattr(world, "mechanism", None), "kind", None), "dim", None)
+        kind = getattr(world, "kind", None) or getattr(
+            getattr(world, "mechanism", None), "kind", None
+        )
+        dim = getattr(kind, "dim", None)
     return None if dim is None else int(dim)
 
 

@@ -248,8 +248,8 @@ def test_float64_bank_is_exact_for_the_fixed_body(free_obs):
 
 
 def test_targets_are_checked_by_the_one_check_in_three_dimensions():
-    """``domain.check_targets`` checks (T, 3) targets for the bank (shape, empty, NaN) and
-    refuses the planar workspace for them."""
+    """``domain.check_targets`` checks (T, 3) targets for the bank (shape, empty, NaN) and,
+    asked to, the 3-D workspace (the box)."""
     from mechppl.domain import check_targets
 
     assert check_targets(np.zeros(3), workspace=False, dim=3).shape == (1, 3)
@@ -257,5 +257,8 @@ def test_targets_are_checked_by_the_one_check_in_three_dimensions():
         check_targets(np.zeros((2, 2)), workspace=False, dim=3)
     with pytest.raises(ValueError, match="NaN"):
         check_targets(np.array([[0.0, np.nan, 0.0]]), workspace=False, dim=3)
-    with pytest.raises(ValueError, match="workspace is planar"):
-        check_targets(np.zeros((2, 3)), dim=3)
+    assert check_targets(np.zeros((2, 3)), dim=3).shape == (2, 3)
+    with pytest.raises(ValueError, match=r"outside the workspace \[-0.15, 0.15\]\^2 x \[-0.15"):
+        check_targets(np.array([[0.0, 0.0, 0.2]]), dim=3)
+    with pytest.raises(ValueError, match="the workspace is 2-D or 3-D"):
+        check_targets(np.zeros((2, 4)), dim=4)
