@@ -128,13 +128,14 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
         np.take_along_axis(post, np.maximum(th, 0)[None, :, None, None, None], -1)[..., 0],
         np.nan,
     )
+    targets = _stack(cfg, results, "targets")  # (S, M, N, T, D), D = 2, or 3 in space
     run, push, step = ("strategy", "true_mechanism", "trial"), None, None
     push = (*run, "push")
     step = (*run, "step")
     ds = xr.Dataset(
         {
             "action": (push, _stack(cfg, results, "action").astype(np.int32)),
-            "target": ((*push, "xy"), _stack(cfg, results, "targets")),
+            "target": ((*push, "xy"), targets),
             "valid": ((*push, "action_index"), _stack(cfg, results, "valid").astype(np.int8)),
             "observation": ((*push, "xy"), _stack(cfg, results, "observations")),
             "true_handle": ((*push, "xy"), _stack(cfg, results, "true_handles")),
@@ -159,7 +160,7 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
             "hypothesis": list(built.hypothesis_names),
             "hypothesis_type": ("hypothesis", htypes),
             "type": types,
-            "xy": ["x", "y"],
+            "xy": ["x", "y", "z"][: targets.shape[-1]],
             "action_index": np.arange(ds_actions(results)),
         },
     )

@@ -402,10 +402,11 @@ def test_check_anchored_in_three_dimensions():
 
 
 def test_planar_filters_and_worlds_refuse_a_spatial_type():
-    """Until the 3-D slices land (docs/spatial.md), the grid and quadrature filters and the
-    kinematic world refuse a 3-D type by name, before any trace, instead of failing inside
-    on a shape; the particle bank takes 3-D types (slice 3) but not mixed with planar ones
-    (tests/inference/test_bank_3d.py)."""
+    """Until the 3-D slices land (docs/spatial.md), the grid and quadrature filters refuse
+    a 3-D type by name, before any trace, instead of failing inside on a shape; the
+    particle bank takes 3-D types (slice 3) but not mixed with planar ones
+    (tests/inference/test_bank_3d.py), and the kinematic world runs them (slice 4:
+    tests/studies/test_loop_3d.py)."""
     from mechppl.inference import GridFilter, ParticleBank
     from mechppl.inference.quadrature import QuadratureFilter
     from mechppl.models import Mechanism
@@ -419,5 +420,4 @@ def test_planar_filters_and_worlds_refuse_a_spatial_type():
         GridFilter([door])
     with pytest.raises(ValueError, match="the quadrature filter " + msg):
         QuadratureFilter(types=(REVOLUTE_3D,))
-    with pytest.raises(ValueError, match="the kinematic world " + msg):
-        World(door)
+    assert World(door).dim == 3
