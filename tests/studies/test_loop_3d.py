@@ -186,9 +186,10 @@ def loop_runs(bank):
 
 def test_loop_in_3d_each_strategy_lets_the_true_type_lead(loop_runs, bank):
     # measured (2026-12-24, this 2-core machine): P(true type) after 10 pushes ≥ 0.99 in
-    # every run but the drawer's under random (0.98); over 8 keys per world the lid led in
-    # 13 of 16 strategy-runs (one key's pushes kept the lid on a 0.13 m arc, which the
-    # prismatic explains as well) and the drawer in 16 of 16
+    # every run but the drawer's under random (0.98); over 4 keys per world (0-3 the lid,
+    # 4-7 the drawer) the lid led in 13 of 16 strategy-runs (the misses are key 1, whose
+    # pushes kept the lid on a 0.13 m arc that a line explains as well) and the drawer in
+    # 16 of 16 (docs/spatial.md)
     assert tuple(bank.hypothesis_types) == ("free-3d", "fixed-3d", "prismatic-3d", "revolute-3d")
     truth = np.array([3, 3, 2, 2])
     for name, rec in zip(STRATEGY_NAMES, loop_runs, strict=True):
@@ -323,3 +324,16 @@ steps = 2
         else:
             with pytest.raises(ConfigError, match=message):
                 validate(path)
+
+
+def test_docs_loop_example_runs(capsys):
+    """docs/spatial.md's loop example (its third Python block) runs as written: the drawer
+    is identified after 10 racing pushes of relative-3d (P(prismatic-3d) = 0.977)."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "spatial.md").read_text()
+    blocks = re.findall(r"^```python\n(.*?)^```", doc, re.S | re.M)
+    exec(compile(blocks[2], "docs/spatial.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert out.startswith("(10, 3) {'fixed-3d': 0.0, 'prismatic-3d': 0.9"), out
