@@ -118,7 +118,7 @@ class Identifier:
 
         if cache:
             enable_compilation_cache()
-        from mechppl.actions import check_strategy, get_action_set
+        from mechppl.actions import check_action_dim, check_strategy
         from mechppl.app.identify import make_filter
         from mechppl.inference.spec import FilterSpec, build_filter
 
@@ -132,7 +132,9 @@ class Identifier:
             filt = build_filter(filter) if isinstance(filter, FilterSpec) else filter
         self.filter = filt
         self.strategy = check_strategy(strategy)
-        self.action_set = get_action_set(action_set)
+        from mechppl.inference.base import filter_dim
+
+        self.action_set = check_action_dim(action_set, filter_dim(filt), "the identifier's filter")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise ValueError(f"k must be a positive integer; got {k!r}")
         self.k, self.over = int(k), over

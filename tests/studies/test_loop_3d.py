@@ -272,6 +272,10 @@ def test_mixed_dimensions_are_refused_naming_both():
     with pytest.raises(ValueError, match=r"'relative-3d' has 3-D targets but the filter"):
         make_host_step(bank2, World(planar), action_set="relative-3d")
     assert check_dimensions(bank3, [DRAWER, LID], "absolute-3d") == 3
+    from mechppl.app.identifier import Identifier
+
+    with pytest.raises(ValueError, match=r"'relative-3d' has 3-D targets but the identifier's"):
+        Identifier(bank2, action_set="relative-3d")
     with pytest.raises(ValueError, match=r"'relative' has 2-D targets but the lid is 3-D"):
         check_action_dim("relative", 3, "the lid")
     # the grid filter keeps refusing a 3-D type, by name, before any trace
