@@ -193,8 +193,8 @@ class PhysicsWorld:
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
         """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``
         (keys as :meth:`mechppl.models.world.World.run`: ``split(key, T)``)."""
-        D = self._dim  # the 3-D box workspace is the action sets' (not checked here yet)
-        tg = check_targets(targets, workspace=check_workspace and D == 2, dim=D)
+        D = self._dim  # the square in the plane, the box in 3-D
+        tg = check_targets(targets, workspace=check_workspace, dim=D)
         keys = jax.random.split(key, tg.shape[0])
         x = self.start()
         xs, obs, hs = [x], [], [np.asarray(self.mechanism.handle(x), float)]

@@ -367,10 +367,11 @@ def test_registry_and_dimension():
 
 def test_docs_spatial_example_runs(capsys):
     """docs/spatial.md's first Python block runs as written and prints the lid's axis (the
-    second, the pose model's, runs in tests/models/test_pose.py)."""
+    second, the pose model's, runs in tests/models/test_pose.py; the third, the loop's, in
+    tests/studies/test_loop_3d.py)."""
     doc = (Path(__file__).resolve().parents[2] / "docs" / "spatial.md").read_text()
     blocks = re.findall(r"^```python\n(.*?)^```", doc, re.S | re.M)
-    assert len(blocks) == 2
+    assert len(blocks) == 3
     exec(compile(blocks[0], "docs/spatial.md", "exec"), {})
     out = capsys.readouterr().out
     assert "[1. 0. 0.] vMF about (0, 0, 1), κ = 197.2 (95 % within 10°)" in out
@@ -402,10 +403,11 @@ def test_check_anchored_in_three_dimensions():
 
 
 def test_planar_filters_and_worlds_refuse_a_spatial_type():
-    """Until the 3-D slices land (docs/spatial.md), the grid and quadrature filters and the
-    kinematic world refuse a 3-D type by name, before any trace, instead of failing inside
-    on a shape; the particle bank takes 3-D types (slice 3) but not mixed with planar ones
-    (tests/inference/test_bank_3d.py)."""
+    """Until the 3-D slices land (docs/spatial.md), the grid and quadrature filters refuse
+    a 3-D type by name, before any trace, instead of failing inside on a shape; the
+    particle bank takes 3-D types (slice 3) but not mixed with planar ones
+    (tests/inference/test_bank_3d.py), and the kinematic world runs them (slice 4:
+    tests/studies/test_loop_3d.py)."""
     from mechppl.inference import GridFilter, ParticleBank
     from mechppl.inference.quadrature import QuadratureFilter
     from mechppl.models import Mechanism
@@ -419,5 +421,4 @@ def test_planar_filters_and_worlds_refuse_a_spatial_type():
         GridFilter([door])
     with pytest.raises(ValueError, match="the quadrature filter " + msg):
         QuadratureFilter(types=(REVOLUTE_3D,))
-    with pytest.raises(ValueError, match="the kinematic world " + msg):
-        World(door)
+    assert World(door).dim == 3
