@@ -134,9 +134,17 @@ def check_move(name) -> None:
         raise ValueError(_unknown("rejuvenation", name, [None, *MOVE_BUILDERS]))
 
 
-@functools.lru_cache(maxsize=512)
 def type_kernel(bank: ParticleBank, h: int) -> TypeKernel:
-    """Type ``h``'s proposal and move under ``bank``'s options, built once per (bank, h)."""
+    """Type ``h``'s proposal and move under ``bank``'s options, built once per (bank, h)
+    — or, for a bank whose noise is traced (a copy inside the ``vmap`` over noise levels
+    of :class:`~mechppl.inference.noise_marginal.NoiseMarginal`, unhashable), built afresh
+    inside that trace and not cached (its kernels read the traced σ)."""
+    if getattr(bank, "_noise_traced", False):
+        return _build_kernel(bank, h)
+    return _cached_kernel(bank, h)
+
+
+def _build_kernel(bank: ParticleBank, h: int) -> TypeKernel:
     proposal = PROPOSAL_BUILDERS[bank.proposal](bank, h)
     kind = bank.types[h]
     if bank.rejuvenation is None or kind.n_params == 0:
@@ -144,6 +152,10 @@ def type_kernel(bank: ParticleBank, h: int) -> TypeKernel:
     else:
         move = MOVE_BUILDERS[bank.rejuvenation](bank, h)
     return TypeKernel(proposal, move)
+
+
+_cached_kernel = functools.lru_cache(maxsize=512)(_build_kernel)
+type_kernel.cache_clear = _cached_kernel.cache_clear
 
 
 # ------------------------------------------------------------------ the built-ins

@@ -22,25 +22,36 @@ strategies and the closed loop take it unchanged.
 Build one over σ_obs with :func:`learned_noise` (e.g.
 ``learned_noise(lambda n: GridFilter(TABLE_3_3, noise=n), sigma_obs=(0.01, ..., 0.15))``).
 
-**One traced step, not K.** When the components are grid filters equal but for their
-isotropic Gaussian σ_obs (checked once, at construction: ``NoiseMarginal.batched``), the
-hot methods (``init``, ``update``, ``sample_observation``, ``nominal_observations``) run
-as *one* computation ``jax.vmap``-ped over the K noise levels: component 0's un-jitted
-step (:func:`~mechppl.inference.grid_core._update_impl`, …) on a copy of it whose
-observation model is a :class:`~mechppl.models.observation_traced.TracedGaussian` carrying the
-k-th σ's constants, over the K component states stacked. The state stays the K-tuple
-(stacked on entry, unstacked on return), and each constant is the one the static model
-folds (:func:`~mechppl.models.observation_traced.sigma_constants`); the result agrees with the
-loop's to float32 rounding, not bit for bit: XLA fuses and vectorises the batched step
+**One traced step, not K.** Components equal but for their noise run their hot methods
+(``init``, ``update``, ``sample_observation``, ``nominal_observations``) as *one*
+computation ``jax.vmap``-ped over the noise levels (checked once, at construction; the
+groups in :attr:`NoiseMarginal.groups`): a component's un-jitted step on a copy of it whose
+noise is traced — its observation model a
+:class:`~mechppl.models.observation_traced.TracedGaussian` carrying the k-th σ_obs's
+constants (:func:`~mechppl.models.observation_traced.sigma_constants`, the ones the static
+model folds) and, for particle banks, its σ_trans a traced scalar too (what the transition
+``perturb``, the adapted proposal, the MH move and the read-outs read as
+``bank.noise.sigma_trans``) — over the component states stacked. So
+
+* grid filters (:class:`~mechppl.inference.grid.GridFilter`) equal but for an isotropic
+  Gaussian σ_obs are one group; their σ_trans is baked into the precomputed transition
+  table, so each σ_trans level of a product grid is a group of its own (3 programs for
+  3 × 9 levels, not 27);
+* particle banks (:class:`~mechppl.inference.smc.ParticleBank`, planar) equal but for
+  their (σ_trans, σ_obs) under the Gaussian observation model are one group: one program
+  for any product grid.
+
+The state stays the K-tuple (stacked on entry, unstacked on return). The result agrees with
+the loop's to float32 rounding, not bit for bit: XLA fuses and vectorises the batched step
 otherwise than K separate ones (even the σ-free prediction differs in the last ulp; a
-``lax.map`` over σ differs more), measured in ``tests/inference/test_noise_marginal.py``.
-Other components (particle banks, disc models, differing cells) keep the loop over
-components.
+``lax.map`` over σ differs more), measured in ``tests/inference/test_noise_marginal.py``
+and ``tests/inference/test_noise_marginal_bank.py``. Other components (disc models,
+differing cells or options, 3-D banks) keep the loop over components; a single component
+always runs as itself, so a fixed-noise filter's bits never change.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -51,12 +62,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechppl.inference.base import warn_if_newly_unexplained
-from mechppl.inference.grid import GridFilter
-from mechppl.inference.grid_checks import _check_point
-from mechppl.inference.grid_core import _update_impl as _grid_update_impl
+from mechppl.inference.noise_batch import batcher
 from mechppl.models.noise import DEFAULT_SIGMA_OBS, Noise
-from mechppl.models.observation import Gaussian
-from mechppl.models.observation_traced import TracedGaussian, sigma_constants
 
 
 class NoiseMarginalState(NamedTuple):
@@ -78,6 +85,13 @@ class NoiseMarginalState(NamedTuple):
         return jnp.min(jnp.stack(ns), axis=0)
 
 
+class _Group(NamedTuple):
+    """Components run as one traced step: their indices and noise-constant rows."""
+
+    members: tuple
+    consts: tuple
+
+
 @dataclass(frozen=True, eq=True)
 class NoiseMarginal:
     """Exact marginal over K noise levels of K otherwise identical filters.
@@ -86,14 +100,18 @@ class NoiseMarginal:
         components: K filters with the same ``hypothesis_names`` and prior over them.
         log_weights: (K,) log prior weights of the noise levels (normalised here).
         labels: K labels, e.g. ``"sigma_obs=0.01"``.
+        batch: run components equal but for their noise as one ``vmap`` (default; the
+            :attr:`groups`); ``False`` runs every component as itself (the loop: K
+            programs — the reference the batched step is measured against).
     """
 
     components: tuple
     log_weights: tuple
     labels: tuple
+    batch: bool = True
     _log_prior_h: tuple = field(default=(), repr=False)
-    #: (K, 4) σ constants of the components when they batch (:attr:`batched`), else ()
-    _sigma_consts: tuple = field(default=(), repr=False, compare=False)
+    #: the components run as one ``vmap`` over their noise (:attr:`groups`), else ()
+    _groups: tuple = field(default=(), repr=False, compare=False)
 
     def __post_init__(self):
         comps = tuple(self.components)
@@ -109,7 +127,11 @@ class NoiseMarginal:
         lw = lw - np.logaddexp.reduce(lw)
         if len(self.labels) != len(comps):
             raise ValueError(f"need {len(comps)} labels; got {len(self.labels)}")
-        priors = [np.asarray(c.posterior(c.init(jax.random.key(0))), float) for c in comps]
+        groups = _batch_groups(comps) if self.batch else ()
+        # the prior of one member per group: the others are equal but for their noise
+        # (no init compiled per noise level)
+        leaders = sorted({g.members[0] for g in groups} | set(_loose(groups, len(comps))))
+        priors = [np.asarray(_prior(comps[i]), float) for i in leaders]
         for p in priors[1:]:
             if not np.allclose(p, priors[0], rtol=1e-5, atol=1e-7):
                 raise ValueError("every component must have the same prior over hypotheses")
@@ -118,8 +140,7 @@ class NoiseMarginal:
         object.__setattr__(self, "labels", tuple(str(s) for s in self.labels))
         with np.errstate(divide="ignore"):
             object.__setattr__(self, "_log_prior_h", tuple(float(v) for v in np.log(priors[0])))
-        consts = _batchable_sigmas(comps)
-        object.__setattr__(self, "_sigma_consts", () if consts is None else consts)
+        object.__setattr__(self, "_groups", groups)
 
     # ------------------------------------------------------------------ description
     @property
@@ -135,6 +156,10 @@ class NoiseMarginal:
         return getattr(self.components[0], "dtype", None)
 
     @property
+    def controller(self):
+        return self.components[0].controller
+
+    @property
     def n_components(self) -> int:
         return len(self.components)
 
@@ -147,67 +172,91 @@ class NoiseMarginal:
     # ------------------------------------------------------------------ filter
     @property
     def batched(self) -> bool:
-        """Whether the hot methods run as one ``vmap`` over the K noise levels: K ≥ 2 grid
-        filters equal but for their isotropic Gaussian σ_obs (else a loop over the
-        components)."""
-        return bool(self._sigma_consts)
+        """Whether some of the hot methods run as one ``vmap`` over noise levels
+        (:attr:`groups`; else a loop over the components)."""
+        return bool(self._groups)
+
+    @property
+    def groups(self) -> tuple[tuple[int, ...], ...]:
+        """The components run as one traced step each (indices, each group ≥ 2): grid
+        filters equal but for σ_obs (one group per σ_trans), particle banks equal but for
+        (σ_trans, σ_obs) (one group); the components in none run one by one."""
+        return tuple(g.members for g in self._groups)
+
+    def _loose(self) -> tuple[int, ...]:
+        return _loose(self._groups, self.n_components)
+
+    def _scatter(self, per_group, loose) -> list:
+        """K results in component order from the groups' (stacked) and the loose ones'."""
+        out = [None] * self.n_components
+        for g, res in zip(self._groups, per_group, strict=True):
+            for j, i in enumerate(g.members):
+                out[i] = res[j]
+        for i, res in zip(self._loose(), loose, strict=True):
+            out[i] = res
+        return out
+
+    def _keys(self, key):
+        return jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
+
+    def _point(self, g: int, v, name):
+        c = self.components[self._groups[g].members[0]]
+        return batcher(c).point(c, v, name)
 
     def init(self, key) -> NoiseMarginalState:
-        keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
-        if self.batched:
-            return NoiseMarginalState(_JITTED["init"](self, keys))
-        return NoiseMarginalState(
-            tuple(c.init(k) for c, k in zip(self.components, keys, strict=True))
-        )
+        keys = self._keys(key)
+        per = [
+            _JITTED["init"](self, g, _take(keys, gr.members)) for g, gr in enumerate(self._groups)
+        ]
+        loose = [self.components[i].init(keys[i]) for i in self._loose()]
+        return NoiseMarginalState(tuple(self._scatter(per, loose)))
 
     def update(self, key, state: NoiseMarginalState, target, obs) -> NoiseMarginalState:
         """Every component updates on the same (target, obs)."""
-        keys = jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
-        if self.batched:
-            target, obs = _check_point(target, "target"), _check_point(obs, "observation")
-            new = _JITTED["update"](self, keys, state.components, target, obs)
-            for c, s0, s1 in zip(self.components, state.components, new, strict=True):
-                warn_if_newly_unexplained(c, s0, s1, obs, stacklevel=2)
-            return NoiseMarginalState(new)
-        return NoiseMarginalState(
-            tuple(
-                c.update(k, s, target, obs)
-                for c, k, s in zip(self.components, keys, state.components, strict=True)
-            )
-        )
+        keys = self._keys(key)
+        cs, per = state.components, []
+        for g, gr in enumerate(self._groups):
+            tg, ob = self._point(g, target, "target"), self._point(g, obs, "observation")
+            ss = tuple(cs[i] for i in gr.members)
+            new = _JITTED["update"](self, g, _take(keys, gr.members), ss, tg, ob)
+            for i, s0, s1 in zip(gr.members, ss, new, strict=True):
+                warn_if_newly_unexplained(self.components[i], s0, s1, obs, stacklevel=2)
+            per.append(new)
+        loose = [self.components[i].update(keys[i], cs[i], target, obs) for i in self._loose()]
+        return NoiseMarginalState(tuple(self._scatter(per, loose)))
 
     # ------------------------------------------------------------------ one vmap over σ
-    def _unstack(self, stacked) -> tuple:
-        return tuple(
-            jax.tree_util.tree_map(lambda x, k=k: x[k], stacked) for k in range(self.n_components)
-        )
+    def _over_noise(self, g: int, fn, *batched):
+        """``vmap`` of ``fn(method table, component_k, *batched_k)`` over group ``g``'s
+        noise levels, component_k its first member carrying the k-th noise traced."""
+        gr = self._groups[g]
+        c0 = self.components[gr.members[0]]
+        rule = batcher(c0)
+        consts = jnp.asarray(np.asarray(gr.consts), jnp.result_type(float))
 
-    def _over_sigma(self, fn, *batched):
-        """``vmap`` of ``fn(component_k, *batched_k)`` over the K noise levels, where
-        component_k is component 0 carrying the k-th σ (a :class:`TracedGaussian`)."""
-        c0 = self.components[0]
-        consts = jnp.asarray(np.asarray(self._sigma_consts), jnp.result_type(float))
-
-        def one(ck, *args):
-            return fn(_with_observation(c0, TracedGaussian(*ck)), *args)
+        def one(row, *args):
+            return fn(rule, rule.traced(c0, tuple(row)), *args)
 
         return jax.vmap(one)(consts, *batched)
 
-    def _init_batched(self, keys):
-        return self._over_sigma(lambda c, k: c.init(k), keys)
+    def _unstack(self, stacked, n: int) -> tuple:
+        return tuple(jax.tree_util.tree_map(lambda x, k=k: x[k], stacked) for k in range(n))
 
-    def _update_batched(self, keys, states, target, obs):
-        return self._over_sigma(
-            lambda c, k, s: _grid_update_impl(c, k, s, target, obs), keys, _stack(states)
+    def _init_batched(self, g, keys):
+        return self._over_noise(g, lambda r, c, k: r.init(c, k), keys)
+
+    def _update_batched(self, g, keys, states, target, obs):
+        return self._over_noise(
+            g, lambda r, c, k, s: r.update(c, k, s, target, obs), keys, _stack(states)
         )
 
-    def _sample_batched(self, keys, states, target):
-        return self._over_sigma(
-            lambda c, k, s: c._sample_observation(k, s, target), keys, _stack(states)
+    def _sample_batched(self, g, keys, states, target):
+        return self._over_noise(
+            g, lambda r, c, k, s: r.sample(c, k, s, target), keys, _stack(states)
         )
 
-    def _nominal_batched(self, states, target):
-        return self._over_sigma(lambda c, s: c._nominal_observations(s, target), _stack(states))
+    def _nominal_batched(self, g, states, target):
+        return self._over_noise(g, lambda r, c, s: r.nominal(c, s, target), _stack(states))
 
     def component_log_evidence(self, state: NoiseMarginalState) -> jax.Array:
         """(K, H) log p(o_1:t | h, σ_k)."""
@@ -219,6 +268,10 @@ class NoiseMarginal:
         """(H,) log Σ_k π_k p(o_1:t | h, σ_k)."""
         lw = jnp.asarray(self.log_weights)[:, None]
         return jax.scipy.special.logsumexp(lw + self.component_log_evidence(state), axis=0)
+
+    def log_type_prior(self) -> jax.Array:
+        """(H,) log P(h), the components' prior over hypotheses."""
+        return jnp.asarray(self._log_prior_h)
 
     def posterior(self, state: NoiseMarginalState) -> jax.Array:
         """(H,) P(h | o_1:t), the noise marginalised."""
@@ -233,11 +286,28 @@ class NoiseMarginal:
         )
         return jax.nn.softmax(jax.scipy.special.logsumexp(joint, axis=1))
 
+    @property
+    def levels(self) -> tuple:
+        """The components' ``Noise(sigma_trans, sigma_obs)`` [m], in order."""
+        return tuple(Noise(*c.noise) for c in self.components)
+
+    def level_posteriors(self, noise_posterior) -> dict:
+        """The posterior over each noise parameter from (K,) P(σ_k | o) (e.g.
+        :meth:`noise_posterior`): ``{"sigma_trans": {value: P}, "sigma_obs": {value: P}}``
+        [m], each summed over the other's levels (the product grid's margins)."""
+        p = np.asarray(noise_posterior, dtype=float)
+        out = {"sigma_trans": {}, "sigma_obs": {}}
+        for lv, pk in zip(self.levels, p, strict=True):
+            for name in out:
+                v = float(getattr(lv, name))
+                out[name][v] = out[name].get(v, 0.0) + float(pk)
+        return {k: dict(sorted(v.items())) for k, v in out.items()}
+
     def _map_component(self, state):
         return jnp.argmax(self.noise_posterior(state))
 
     def sample_observation(self, key, state: NoiseMarginalState, target) -> jax.Array:
-        """σ_k ~ P(σ | o), then a draw (2,) from that component's predictive.
+        """σ_k ~ P(σ | o), then a draw (D,) from that component's predictive.
 
         Every component draws and the chosen one is indexed — not a ``lax.switch``, whose
         batched index (under the entropy strategy's ``vmap`` over samples) would batch
@@ -246,30 +316,33 @@ class NoiseMarginal:
         k1, k2 = jax.random.split(key)
         k = jax.random.categorical(k1, jnp.log(self.noise_posterior(state)))
         keys = jax.random.split(k2, self.n_components)
-        if self.batched:
-            target = _check_point(target, "target")
-            return _JITTED["sample"](self, keys, state.components, target)[k]
-        draws = jnp.stack(
-            [
-                c.sample_observation(kk, s, target)
-                for c, kk, s in zip(self.components, keys, state.components, strict=True)
-            ]
-        )
-        return draws[k]
+        cs = state.components
+        per = [
+            _JITTED["sample"](
+                self,
+                g,
+                _take(keys, gr.members),
+                tuple(cs[i] for i in gr.members),
+                self._point(g, target, "target"),
+            )
+            for g, gr in enumerate(self._groups)
+        ]
+        loose = [
+            self.components[i].sample_observation(keys[i], cs[i], target) for i in self._loose()
+        ]
+        return jnp.stack(self._scatter(per, loose))[k]
 
     def nominal_observations(self, state: NoiseMarginalState, target) -> jax.Array:
-        """(H, 2) nominal handles of the most probable noise level's component."""
-        if self.batched:
-            target = _check_point(target, "target")
-            noms = _JITTED["nominal"](self, state.components, target)
-            return noms[self._map_component(state)]
-        noms = jnp.stack(
-            [
-                c.nominal_observations(s, target)
-                for c, s in zip(self.components, state.components, strict=True)
-            ]
-        )
-        return noms[self._map_component(state)]
+        """(H, D) nominal handles of the most probable noise level's component."""
+        cs = state.components
+        per = [
+            _JITTED["nominal"](
+                self, g, tuple(cs[i] for i in gr.members), self._point(g, target, "target")
+            )
+            for g, gr in enumerate(self._groups)
+        ]
+        loose = [self.components[i].nominal_observations(cs[i], target) for i in self._loose()]
+        return jnp.stack(self._scatter(per, loose))[self._map_component(state)]
 
     # ------------------------------------------------------------------ unexplained data
     def _widest(self) -> int:
@@ -289,51 +362,59 @@ class NoiseMarginal:
         )
 
 
+def _take(keys, members: tuple):
+    """The keys of a group's members (all of them: no gather)."""
+    if members == tuple(range(keys.shape[0])):
+        return keys
+    return keys[np.asarray(members)]
+
+
+def _prior(filt):
+    return filt.posterior(filt.init(jax.random.key(0)))
+
+
 def _stack(states: tuple):
     """K states (one pytree structure) as one with a leading K axis."""
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
 
 
-def _sans_sigma(filt) -> tuple:
-    """A grid filter's content key without its σ_obs: what must be equal for components
-    to run as one ``vmap`` over σ (cells, θ, prior, σ_trans, controller, transition)."""
-    groups, prior, noise, _, controller, transition = filt._key
-    return (groups, prior, noise[0], controller, transition)  # noise: (σ_trans, σ_obs)
+def _batch_groups(comps: tuple) -> tuple:
+    """The groups of ≥ 2 components equal but for their noise (:mod:`noise_batch`), each
+    with its (|g|, C) noise-constant rows; ``()`` when none (the loop over components)."""
+    by_key: dict = {}
+    for i, c in enumerate(comps):
+        rule = batcher(c)
+        if rule is not None:
+            by_key.setdefault((id(rule), rule.key(c)), []).append(i)
+    groups = []
+    for members in by_key.values():
+        if len(members) >= 2:
+            rule = batcher(comps[members[0]])
+            groups.append(_Group(tuple(members), tuple(rule.consts(comps[i]) for i in members)))
+    return tuple(sorted(groups, key=lambda g: g.members[0]))
 
 
-def _batchable_sigmas(comps: tuple):
-    """``sigma_constants`` (K, 4) of K ≥ 2 grid filters equal but for an isotropic
-    Gaussian σ_obs, else ``None`` (the loop over components)."""
-    if len(comps) < 2 or any(type(c) is not GridFilter for c in comps):
-        return None
-    obs = [c.observation for c in comps]
-    if any(type(o) is not Gaussian or not o.isotropic for o in obs):
-        return None
-    key = _sans_sigma(comps[0])
-    if any(_sans_sigma(c) != key for c in comps[1:]):
-        return None
-    return tuple(sigma_constants(o) for o in obs)
+def _loose(groups: tuple, k: int) -> tuple[int, ...]:
+    """The components in no group (run one by one), in order."""
+    grouped = {i for g in groups for i in g.members}
+    return tuple(i for i in range(k) if i not in grouped)
 
 
-def _with_observation(filt, observation):
-    """A shallow copy of grid filter ``filt`` whose observation model (and the
-    unexplained floor precomputed from it) is ``observation`` — for use inside a trace
-    only (its hash and equality are still ``filt``'s)."""
-    out = copy.copy(filt)
-    out.observation = observation
-    out._floor = observation.unexplained_floor()
-    return out
-
-
-#: The batched methods under ``jax.jit`` with the noise marginal static (hashable by its
-#: components): one compile per marginal, shared by equal marginals; ``init`` and
-#: ``update`` return the K-tuple of component states (unstacked inside the program, not
-#: by K × leaves eager slices per call).
+#: The batched methods under ``jax.jit`` with the noise marginal and the group static (the
+#: marginal hashable by its components): one compile per group, shared by equal
+#: marginals; ``init`` and ``update`` return the group's component states as a tuple
+#: (unstacked inside the program, not by K × leaves eager slices per call).
 _JITTED = {
-    "init": jax.jit(lambda m, keys: m._unstack(m._init_batched(keys)), static_argnums=0),
-    "update": jax.jit(lambda m, *a: m._unstack(m._update_batched(*a)), static_argnums=0),
-    "sample": jax.jit(lambda m, *a: m._sample_batched(*a), static_argnums=0),
-    "nominal": jax.jit(lambda m, *a: m._nominal_batched(*a), static_argnums=0),
+    "init": jax.jit(
+        lambda m, g, keys: m._unstack(m._init_batched(g, keys), keys.shape[0]),
+        static_argnums=(0, 1),
+    ),
+    "update": jax.jit(
+        lambda m, g, keys, *a: m._unstack(m._update_batched(g, keys, *a), keys.shape[0]),
+        static_argnums=(0, 1),
+    ),
+    "sample": jax.jit(lambda m, g, *a: m._sample_batched(g, *a), static_argnums=(0, 1)),
+    "nominal": jax.jit(lambda m, g, *a: m._nominal_batched(g, *a), static_argnums=(0, 1)),
 }
 
 

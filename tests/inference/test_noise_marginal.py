@@ -116,12 +116,12 @@ def test_grid_components_run_as_one_vmap_over_sigma(marginal, data, monkeypatch)
     traced once, not K times), agreeing with each component run apart to float32
     rounding: measured ≤ 8e-6 nats of log evidence after 24 thesis-sized steps (XLA
     fuses the batched step otherwise than K separate ones, so not bit for bit)."""
-    import mechppl.inference.noise_marginal as nm
+    import mechppl.inference.noise_batch as nb
 
-    assert marginal.batched
+    assert marginal.batched and marginal.groups == ((0, 1, 2),)
     calls = []
-    real = nm._grid_update_impl
-    monkeypatch.setattr(nm, "_grid_update_impl", lambda *a: calls.append(1) or real(*a))
+    real = nb._grid_update_impl
+    monkeypatch.setattr(nb, "_grid_update_impl", lambda *a: calls.append(1) or real(*a))
     fresh = learned_noise(_grid, sigma_obs=(0.02, 0.04, 0.08))  # not compiled yet
     s0 = fresh.init(jax.random.key(0))
     jax.make_jaxpr(lambda s: fresh.update(jax.random.key(1), s, TARGETS[0], data[0]))(s0)
@@ -155,12 +155,13 @@ def test_grid_components_run_as_one_vmap_over_sigma(marginal, data, monkeypatch)
 
 
 def test_components_that_differ_otherwise_keep_the_loop():
-    """Components differing in more than σ_obs (here σ_trans), a single component, and a
-    disc observation model are not batched."""
+    """Grid components differing in more than σ_obs (here σ_trans: baked into the
+    transition table) run as one group per σ_trans; a single component and a disc
+    observation model are not batched."""
     from mechppl.models.observation import Disc
 
     two_st = learned_noise(_grid, sigma_obs=(0.05, 0.1), sigma_trans=(0.01, 0.02))
-    assert not two_st.batched
+    assert two_st.groups == ((0, 1), (2, 3))
     assert not learned_noise(_grid, sigma_obs=(0.05,)).batched
     discs = NoiseMarginal(
         tuple(
