@@ -58,11 +58,17 @@ def get_noise(name: str) -> NoiseSetting:
     raise ValueError(f"unknown noise setting {name!r}{hint} (known: {', '.join(NOISE_PRESETS)})")
 
 
-#: the noise option that makes the filter's σ_obs one more unknown (inference.noise_marginal)
+#: the noise option that makes the filter's σ_trans and σ_obs unknowns
+#: (inference.noise_marginal): their product grid, marginalised exactly
 LEARNED = "learned"
 #: the σ_obs grid of learned noise [m]: log-spaced from 5 mm to 20 cm (9 values), covering
 #: the thesis world's 0.01 m and its filter's 0.10 m with room on both sides
 DEFAULT_SIGMA_OBS = (0.005, 0.0079, 0.0126, 0.02, 0.0317, 0.0502, 0.0796, 0.126, 0.2)
+#: the σ_trans grid of learned noise [m]: 3 log-spaced values (half a decade apart) over
+#: the 0.01–0.10 m the kinematic worlds and the thesis's two filters use (ch. 3 filter
+#: 0.01, ch. 5 world 0.025, ch. 5 filter 0.10); times :data:`DEFAULT_SIGMA_OBS`, 27 levels
+#: (docs/decisions.md, "σ_trans learned too")
+LEARNED_SIGMA_TRANS = (0.01, 0.0316, 0.1)
 
 
 @dataclass(frozen=True)
@@ -74,22 +80,22 @@ class ResolvedNoise:
         filter: the filter's ``Noise`` [m], or ``None`` for learned noise.
         world: the simulated world's ``Noise`` [m].
         learned_sigma_obs: the σ_obs grid [m] of learned noise (empty otherwise).
-        learned_sigma_trans: the components' σ_trans [m] of learned noise.
+        learned_sigma_trans: the σ_trans grid [m] of learned noise (one value when fixed
+            by an override; empty otherwise); the components are the product grid.
     """
 
     name: str
     filter: Noise | None
     world: Noise
     learned_sigma_obs: tuple = ()
-    learned_sigma_trans: float = 0.0
+    learned_sigma_trans: tuple = ()
 
     def describe(self) -> dict:
         """JSON-ready description."""
         if self.filter is None:
-            f = {
-                "learned_sigma_obs_m": list(self.learned_sigma_obs),
-                "sigma_trans_m": self.learned_sigma_trans,
-            }
+            st = list(self.learned_sigma_trans)
+            f = {"learned_sigma_obs_m": list(self.learned_sigma_obs)}
+            f |= {"sigma_trans_m": st[0]} if len(st) == 1 else {"learned_sigma_trans_m": st}
         else:
             f = {"sigma_trans_m": self.filter.sigma_trans, "sigma_obs_m": self.filter.sigma_obs}
         w = {"sigma_trans_m": self.world.sigma_trans, "sigma_obs_m": self.world.sigma_obs}
@@ -104,13 +110,15 @@ def resolve_noise(
     world_sigma_obs: float | None = None,
     world_sigma_trans: float | None = None,
     learned_sigma_obs=DEFAULT_SIGMA_OBS,
+    learned_sigma_trans=LEARNED_SIGMA_TRANS,
 ) -> ResolvedNoise:
     """The filter's and the world's noise from a preset (:data:`NOISE_PRESETS`, or
     :data:`LEARNED`) and overrides [m] (``None`` keeps the preset's value).
 
-    ``"learned"`` takes the ``thesis-ch3`` preset's world and σ_trans and leaves the
-    filter's σ_obs unknown, over the grid ``learned_sigma_obs``
-    (:func:`mechppl.inference.noise_marginal.learned_noise`).
+    ``"learned"`` takes the ``thesis-ch3`` preset's world and leaves the filter's σ_trans
+    and σ_obs unknown, over the product of the grids ``learned_sigma_trans`` and
+    ``learned_sigma_obs`` (:func:`mechppl.inference.noise_marginal.learned_noise`);
+    ``sigma_trans`` fixes σ_trans to that one value (σ_obs learned alone).
 
     Raises:
         ValueError: an unknown preset (with the nearest name), an override that is not a
@@ -142,7 +150,10 @@ def resolve_noise(
         f"+{k}" for k, v in overrides.items() if v is not None
     )
     if learned:
-        return ResolvedNoise(name, None, world, tuple(learned_sigma_obs), st)
+        sts = tuple(learned_sigma_trans) if sigma_trans is None else (st,)
+        return ResolvedNoise(
+            name, None, world, tuple(float(v) for v in learned_sigma_obs), tuple(map(float, sts))
+        )
     so = base.filter.sigma_obs if sigma_obs is None else float(sigma_obs)
     return ResolvedNoise(name, Noise(st, so), world)
 

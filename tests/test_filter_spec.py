@@ -112,7 +112,7 @@ def test_resolve_noise_is_the_presets_with_overrides():
     assert r.filter == Noise(0.10, 0.02) and r.world == Noise(0.0, 0.01)
     assert r.name == "thesis-ch5+sigma_obs+world_sigma_trans"
     learned = resolve_noise("learned", sigma_trans=0.02)
-    assert learned.filter is None and learned.learned_sigma_trans == 0.02
+    assert learned.filter is None and learned.learned_sigma_trans == (0.02,)
     assert learned.world == resolve_noise("thesis-ch3").world
     with pytest.raises(ValueError, match="did you mean 'thesis-ch5'"):
         resolve_noise("thesis-ch6")

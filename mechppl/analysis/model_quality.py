@@ -425,7 +425,14 @@ def filter_predictive_check(
 
 
 def _single_type_filter(filt, type_name: str):
-    """The filter restricted to one type's hypotheses (what the check runs)."""
+    """The filter restricted to one type's hypotheses (what the check runs); learned
+    noise: the marginal over the same noise levels of each component restricted (the
+    predictive of the type with its noise marginalised given that type)."""
+    from mechppl.inference.noise_marginal import NoiseMarginal  # lazy: it imports the filters
+
+    if isinstance(filt, NoiseMarginal):
+        comps = tuple(_single_type_filter(c, type_name) for c in filt.components)
+        return NoiseMarginal(comps, filt.log_weights, filt.labels, batch=filt.batch)
     if isinstance(filt, ParticleBank):
         h = filt.hypothesis_names.index(type_name)
         pri = None if filt.priors is None else (filt.priors[h],)

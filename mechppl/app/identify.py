@@ -92,6 +92,7 @@ def make_filter(
     rejuvenation: str | None = None,
     history: int = 16,
     reliable_min_ess: float | None = None,
+    learned=None,
 ):
     """The filter ``identify`` runs, from plain options: the
     :class:`~mechppl.inference.spec.FilterSpec` they describe, built.
@@ -115,10 +116,16 @@ def make_filter(
             before a type is flagged (default the bank's own, 20: the floor is
             max(1 % of n, this); ``ParticleBank.reliable_min_ess``; docs/smc.md,
             "Evidence audit").
+        learned: noise learned from the log (particle only): ``True`` for the product grid
+            of :data:`~mechppl.noise_presets.LEARNED_SIGMA_TRANS` ×
+            :data:`~mechppl.noise_presets.DEFAULT_SIGMA_OBS`, or a
+            :class:`~mechppl.inference.spec.LearnedNoise`; the filter is then the
+            :class:`~mechppl.inference.noise_marginal.NoiseMarginal` of one bank per
+            (σ_trans, σ_obs), run as one ``vmap`` over them (``noise`` must be ``None``).
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
-        represent.
+        represent; ``learned`` with ``noise`` or with another filter than the bank.
     """
     # lazy: importing this module needs no JAX (the CLI's parsers import it)
     from mechppl.inference.spec import FilterSpec, build_filter
@@ -129,6 +136,32 @@ def make_filter(
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
     nz = None if noise is None else Noise(*noise)
+    if learned is not None and learned is not False:
+        from mechppl.inference.spec import LearnedNoise
+        from mechppl.noise_presets import DEFAULT_SIGMA_OBS, LEARNED_SIGMA_TRANS
+
+        if nz is not None:
+            raise ValueError("learned noise sets the noise levels; give noise=None")
+        if filter != "particle":
+            raise ValueError(
+                f"learned noise in identify runs the particle bank only; got filter {filter!r}"
+            )
+        ln = (
+            LearnedNoise(DEFAULT_SIGMA_OBS, LEARNED_SIGMA_TRANS)
+            if learned is True
+            else LearnedNoise(*learned)
+        )
+        one = FilterSpec(
+            "particle",
+            kinds or THESIS_TYPES,
+            n_particles=n_particles,
+            proposal=proposal,
+            rejuvenation=rejuvenation,
+            history=int(history),
+            reliable_min_ess=reliable_min_ess,
+            learned=ln,
+        )
+        return build_filter(one)
     if nz is None and filter in FILTERS:  # the thesis's: ch. 3 for the grid, else ch. 5
         nz = resolve_noise("thesis-ch3" if filter == "grid" else "thesis-ch5").filter
     if filter == "particle":
@@ -290,6 +323,12 @@ class Identification(NamedTuple):
         unreliable: (K,) bool, the types whose evidence the bank flagged unreliable in some
             replicate (:meth:`~mechppl.inference.ParticleBank.unreliable`; all False for
             the exact filters).
+        noise: learned noise only (else ``None``): the posterior over the noise levels
+            (``levels`` (σ_trans, σ_obs) [m], ``posterior`` (K,)), its margins
+            ``sigma_trans`` and ``sigma_obs`` ({value [m]: P}) and the most probable level
+            (``map``, ``map_component``), at which ``estimates`` are read (a plug-in: the
+            θ posterior at that level, not averaged over σ); the posterior over types, the
+            evidence and the checks marginalise the noise exactly.
         identified: True only when the leading type's interval lies above
             :data:`IDENTIFIED_LEVEL`, its model-quality check passes and no type's evidence
             is flagged unreliable (:func:`verdict_of`).
@@ -321,6 +360,7 @@ class Identification(NamedTuple):
     trace_hi: np.ndarray | None = None
     unreliable: np.ndarray | None = None
     identified: bool = False
+    noise: dict | None = None
 
 
 def identify(
@@ -359,12 +399,16 @@ def identify(
         evidence_from_replicates,
         evidence_table,
     )
+    from mechppl.inference.noise_marginal import NoiseMarginal
     from mechppl.inference.run import CHUNK, run_log
 
     t0 = time.perf_counter()
     if filt is None:
         filt = make_filter(proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION)
-    kind = filter_kind(filt)
+    learned = isinstance(filt, NoiseMarginal)
+    kind = filter_kind(filt.components[0] if learned else filt)
+    if learned and kind != "particle":
+        raise ValueError(f"identify learns the noise of particle banks only; got {kind} filters")
     R = int(replicates) if kind == "particle" else 1
     if kind == "particle" and R < 2:
         raise ValueError(f"replicates must be at least 2 for error bars; got {replicates}")
@@ -390,7 +434,14 @@ def identify(
         states = run.states
         n_unexp = getattr(states, "n_unexplained", None)
         n_unexplained = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
-        if kind == "particle":  # the batched state: its unreliable flags come along
+        noise = None
+        if learned:  # the banks' replicates pooled per noise level
+            noise, unrel = _learned_noise_readout(filt, states)
+            lz = np.asarray(jax.vmap(filt.log_evidence)(states), dtype=float)  # (R, H)
+            est = evidence_from_replicates(  # component 0: the names, prior and moves
+                filt.components[0], lz, level, n_unexplained=n_unexplained, unreliable=unrel
+            )
+        elif kind == "particle":  # the batched state: its unreliable flags come along
             est = evidence_from_replicates(filt, states, level, n_unexplained=n_unexplained)
         else:
             final = _first(states)
@@ -420,7 +471,14 @@ def identify(
         trace, trace_lo, trace_hi = _type_trace(filt, run, level)
         order = [int(k) for k in np.argsort(-tpost, kind="stable")]
         leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
-        estimates = _estimates(filt, states, tpost, order, min(leading, 3), tg)
+        if learned:  # the θ estimates at the most probable noise level (a plug-in)
+            k_map = noise["map_component"]
+            comp_states = states.components[k_map]
+            estimates = _estimates(
+                filt.components[k_map], comp_states, tpost, order, min(leading, 3), tg
+            )
+        else:
+            estimates = _estimates(filt, states, tpost, order, min(leading, 3), tg)
         checks = {}
         ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
         for j, k in enumerate(order[:n_check]):
@@ -484,7 +542,44 @@ def identify(
         trace_hi,
         unreliable,
         identified,
+        noise,
     )
+
+
+def _learned_noise_readout(filt, states):
+    """Learned noise over R replicates of banks: ``(noise, unreliable)``.
+
+    ``noise``: the posterior over the noise levels from the replicates' pooled evidence
+    per level (``P(σ_k | log) ∝ π_k Σ_h P(h) mean_r Ẑ_{r,k,h}``), its margins over σ_trans
+    and σ_obs (:meth:`~mechppl.inference.noise_marginal.NoiseMarginal.level_posteriors`)
+    and the most probable level (``map_component``, ``map`` its ``Noise``).
+    ``unreliable`` (H,): a type flagged by a component bank holding at least 1 % of that
+    posterior (the others carry no weight in the marginal).
+    """
+    import jax  # lazy, as in identify()
+    from scipy.special import logsumexp
+
+    cle = np.asarray(jax.vmap(filt.component_log_evidence)(states), dtype=float)  # (R,K,H)
+    R = cle.shape[0]
+    with np.errstate(invalid="ignore"):
+        pooled = logsumexp(cle, axis=0) - np.log(R)  # (K, H)
+        joint = np.asarray(filt.log_weights)[:, None] + np.asarray(filt.log_type_prior()) + pooled
+        lk = logsumexp(joint, axis=1)
+    post = np.exp(lk - logsumexp(lk))
+    k_map = int(np.argmax(post))
+    flags = np.zeros(len(filt.hypothesis_names), bool)
+    for k, c in enumerate(filt.components):
+        if post[k] >= 0.01:
+            f = np.asarray(c.unreliable(states.components[k]))
+            flags |= f if f.ndim == 1 else np.any(f, axis=0)
+    noise = {
+        "levels": [tuple(lv) for lv in filt.levels],
+        "posterior": post,
+        "map_component": k_map,
+        "map": filt.levels[k_map],
+        **filt.level_posteriors(post),
+    }
+    return noise, flags
 
 
 def _type_trace(filt, run, level):
@@ -511,6 +606,7 @@ def _outliers(filt, kind, key, log, R, level, checks, names, tpost):
 
     from mechppl.analysis.outliers import Outliers, outlier_rows
     from mechppl.inference.evidence import evidence_from_replicates
+    from mechppl.inference.noise_marginal import NoiseMarginal
     from mechppl.inference.run import run_log
 
     rows, pv = outlier_rows(checks, ALPHA)
@@ -519,7 +615,8 @@ def _outliers(filt, kind, key, log, R, level, checks, names, tpost):
     run = run_log(filt, key, log.targets, log.observations, R, skip=rows)
     if kind == "particle":
         lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)
-        without = evidence_from_replicates(filt, lz, level).posterior
+        one = filt.components[0] if isinstance(filt, NoiseMarginal) else filt
+        without = evidence_from_replicates(one, lz, level).posterior
     elif kind == "grid":
         without = filt.type_posterior(_first(run.states))
     else:

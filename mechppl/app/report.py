@@ -35,6 +35,9 @@ def format_report(ident: Identification) -> str:
         lines.append(f"  {e.type} (p = {e.probability:.3g}): {e.map.describe()}")
         for pname, s in e.summary.items():
             lines.append("      " + param_line(pname, s))
+    if ident.noise is not None:
+        lines += ["", "noise learned from the log (marginalised in the posterior and checks):"]
+        lines += noise_lines(ident.noise)
     if ident.checks:
         lines += ["", f"model-quality check (one-step-ahead predictive; at p < {ALPHA}):"]
         lines += [f"  {c}" for c in check_lines(ident)]
@@ -72,8 +75,12 @@ def check_lines(ident: Identification) -> list[str]:
 
 def describe_filter(filt) -> str:
     """The filter in one line: its registered kind, hypotheses, sizes and noise."""
+    from mechppl.inference.noise_marginal import NoiseMarginal
     from mechppl.inference.spec import kind_of
 
+    if isinstance(filt, NoiseMarginal):
+        one = describe_filter(filt.components[0]).rsplit("; ", 1)[0]
+        return f"{one}; {learned_note(filt)}"
     kind = kind_of(filt)
     nz = filt.noise
     noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
@@ -88,6 +95,32 @@ def describe_filter(filt) -> str:
     return f"{kind} filter over {', '.join(filt.hypothesis_names)}; {noise}"
 
 
+def learned_note(filt) -> str:
+    """Learned noise's levels in a few words (a ``NoiseMarginal``)."""
+    st = sorted({lv.sigma_trans for lv in filt.levels})
+    so = sorted({lv.sigma_obs for lv in filt.levels})
+    return (
+        f"noise learned over {filt.n_components} levels: sigma_trans "
+        f"{{{', '.join(f'{v:g}' for v in st)}}} m x sigma_obs "
+        f"{{{', '.join(f'{v:g}' for v in so)}}} m"
+    )
+
+
+def noise_lines(noise: dict) -> list[str]:
+    """The posterior over the learned noise levels: each margin and the most probable."""
+    out = []
+    for name in ("sigma_trans", "sigma_obs"):
+        cells = ", ".join(f"{v:g}: {p:.2f}" for v, p in noise[name].items())
+        out.append(f"  P({name} [m] | log): {cells}")
+    st, so = noise["map"]
+    out.append(
+        f"  most probable level: sigma_trans {st:g} m, sigma_obs {so:g} m "
+        f"(p = {float(noise['posterior'][noise['map_component']]):.2f}; the estimates above "
+        "are read at it)"
+    )
+    return out
+
+
 def _finite(v):
     v = float(v)
     return v if math.isfinite(v) else None
@@ -96,7 +129,7 @@ def _finite(v):
 def to_json(ident: Identification) -> dict:
     """A JSON-ready dict of the result (``mechppl identify --json``); non-finite
     numbers (a dead type's −∞ log evidence) are ``null``."""
-    return {
+    out = {
         "mechppl_version": __version__,
         "log": {"source": ident.log.source, "n_steps": ident.log.n_steps},
         "filter": {
@@ -156,6 +189,16 @@ def to_json(ident: Identification) -> dict:
         "verdict": ident.verdict,
         "seconds": ident.seconds,
     }
+    if ident.noise is not None:  # learned noise only (the fixed-noise JSON is unchanged)
+        nz = ident.noise
+        out["noise"] = {
+            "levels_m": [list(lv) for lv in nz["levels"]],
+            "posterior": [float(p) for p in nz["posterior"]],
+            "sigma_trans_m": {f"{v:g}": p for v, p in nz["sigma_trans"].items()},
+            "sigma_obs_m": {f"{v:g}": p for v, p in nz["sigma_obs"].items()},
+            "map_m": list(nz["map"]),
+        }
+    return out
 
 
 #: one colour per type, the same in every panel of the figure

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import warnings
 
@@ -33,7 +32,7 @@ from mechppl.cli.common import (
 )
 from mechppl.io import write_text
 from mechppl.logs import read_log
-from mechppl.noise_presets import NOISE_PRESETS
+from mechppl.noise_presets import LEARNED, NOISE_PRESETS
 
 
 def add_identify_parser(sub) -> None:
@@ -85,10 +84,12 @@ def add_identify_parser(sub) -> None:
     )
     p.add_argument(
         "--noise",
-        choices=tuple(NOISE_PRESETS),
+        choices=(*NOISE_PRESETS, LEARNED),
         default=None,
         help="the filter's noise preset (default thesis-ch5 for particle and "
-        "quadrature, thesis-ch3 for grid)",
+        "quadrature, thesis-ch3 for grid), or 'learned' (particle only): sigma_trans and "
+        "sigma_obs marginalised over a grid of 3 x 9 values (--sigma-trans fixes "
+        "sigma_trans; docs/grid.md)",
     )
     p.add_argument(
         "--proposal",
@@ -179,9 +180,17 @@ def prepare_identify(args):
         if len(set(types)) != len(types):
             raise ValueError(f"argument --types: a type is named twice in {args.types!r}")
     default_noise = "thesis-ch3" if args.filter == "grid" else "thesis-ch5"
-    nz = resolve_noise(
+    if args.noise == LEARNED and args.filter != "particle":
+        raise ValueError(f"--noise learned needs --filter particle (got --filter {args.filter})")
+    resolved = resolve_noise(
         args.noise or default_noise, sigma_obs=args.sigma_obs, sigma_trans=args.sigma_trans
-    ).filter
+    )
+    nz = resolved.filter
+    learned = None
+    if nz is None:  # learned: the σ grids resolve_noise gives (σ_trans fixed if asked)
+        from mechppl.inference.spec import noise_fields
+
+        learned = noise_fields(resolved)["learned"]
     outs = {}
     to_stdout = args.json == "-"
     if args.json is not None and not to_stdout:
@@ -191,19 +200,25 @@ def prepare_identify(args):
     _distinct(outs, {"LOG": args.log})  # by device and inode: never overwrite the log
     rejuv = DEFAULT_REJUVENATION if args.rejuvenation is None else args.rejuvenation
     rejuv = None if rejuv == "none" else rejuv
-    filt = make_filter(
-        args.filter,
-        types=types,
-        n_particles=args.particles or 2000,
-        noise=nz,
-        hypotheses=args.hypotheses or "table-3.3",
-        proposal=args.proposal or DEFAULT_PROPOSAL,
-        rejuvenation=rejuv,
-        reliable_min_ess=args.min_ess,
-    )
+
+    def build(history: int = 16):
+        return make_filter(
+            args.filter,
+            types=types,
+            n_particles=args.particles or 2000,
+            noise=nz,
+            hypotheses=args.hypotheses or "table-3.3",
+            proposal=args.proposal or DEFAULT_PROPOSAL,
+            rejuvenation=rejuv,
+            history=history,
+            reliable_min_ess=args.min_ess,
+            learned=learned,
+        )
+
+    filt = build()
     log = read_log(args.log)  # last: the cheap checks first, then the file's content
     if args.filter == "particle" and rejuv == "mh":  # its likelihood covers the whole log
-        filt = dataclasses.replace(filt, history=min(max(16, log.n_steps), MH_HISTORY_MAX))
+        filt = build(min(max(16, log.n_steps), MH_HISTORY_MAX))
     check_top = min(args.check_top, len(type_names(filt)))
 
     def work() -> int:

@@ -363,7 +363,8 @@ def add_study_parser(sub) -> None:
         help="noise of the filter and the world: a preset (thesis-ch3, the default: filter "
         "sigma_obs 0.10 m as the thesis states, world 0.01 m; thesis-ch3-effective: filter "
         "sigma_obs 0.055 m, which reproduces Table 3.4 within 0.04, not a thesis value) or "
-        "'learned': sigma_obs marginalised over a grid of 9 values (docs/grid.md)",
+        "'learned': sigma_trans and sigma_obs marginalised over a grid of 3 x 9 values "
+        "(docs/grid.md)",
     )
     for flag, what, zero in (
         ("--sigma-obs", "the filter's observation noise", False),

@@ -171,7 +171,7 @@ def keep(mask, new, old):
 def _run_chunk(filt, keys, state, targets, observations, mask):
     """One replicate: ``filt.update`` over a chunk; masked steps keep the state. Per step:
     the posterior over hypotheses and (the bank) each type's log Ẑ."""
-    with_evidence = isinstance(filt, ParticleBank)
+    with_evidence = _replicated_evidence(filt)
 
     def body(s, inp):
         k, tg, ob, m = inp
@@ -180,6 +180,16 @@ def _run_chunk(filt, keys, state, targets, observations, mask):
         return s2, (filt.posterior(s2), le)
 
     return jax.lax.scan(body, state, (keys, targets, observations, mask))
+
+
+def _replicated_evidence(filt) -> bool:
+    """Whether :func:`run_log` records each step's log evidence: the particle bank, and
+    learned noise over particle banks (whose replicates pool it)."""
+    from mechppl.inference.noise_marginal import NoiseMarginal  # lazy: it imports the bank
+
+    if isinstance(filt, NoiseMarginal):
+        return isinstance(filt.components[0], ParticleBank)
+    return isinstance(filt, ParticleBank)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -242,8 +252,8 @@ class ReplicatedRun(NamedTuple):
     Attributes:
         states: the final states, batched (R, ...).
         posterior: (R, T+1, H) posterior over hypotheses, row 0 the prior.
-        log_evidence: (R, T+1, H) each type's log Ẑ after each step (the bank; row 0 is
-            0), ``None`` for the exact filters.
+        log_evidence: (R, T+1, H) each type's log Ẑ after each step (the bank, and
+            learned noise over banks; row 0 is 0), ``None`` for the exact filters.
     """
 
     states: object
@@ -297,7 +307,7 @@ def run_log(
         posts.append(np.asarray(p)[:, : b - a])
         evs.append(np.asarray(le, dtype=float)[:, : b - a])
         advance(bar, b - a, compiled=a == 0)
-    ev = np.concatenate(evs, axis=1) if isinstance(filt, ParticleBank) else None
+    ev = np.concatenate(evs, axis=1) if _replicated_evidence(filt) else None
     return ReplicatedRun(states, np.concatenate(posts, axis=1).astype(float), ev)
 
 

@@ -116,7 +116,8 @@ def noise_fields(noise) -> dict:
     (:func:`mechppl.models.noise.resolve_noise`): ``FilterSpec(..., **noise_fields(r))``."""
     if noise.filter is not None:
         return {"noise": noise.filter}
-    return {"learned": LearnedNoise(noise.learned_sigma_obs, noise.learned_sigma_trans)}
+    st = tuple(noise.learned_sigma_trans)
+    return {"learned": LearnedNoise(noise.learned_sigma_obs, st[0] if len(st) == 1 else st)}
 
 
 #: the option fields (each kind reads some; ``learned`` is build_filter's own)

@@ -19,6 +19,7 @@ from mechppl.models.base import MechanismType, wrap_angle
 from mechppl.noise_presets import (  # noqa: F401  (re-exported: the settings)
     DEFAULT_SIGMA_OBS,
     LEARNED,
+    LEARNED_SIGMA_TRANS,
     NOISE_PRESETS,
     Noise,
     NoiseSetting,

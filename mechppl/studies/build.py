@@ -239,7 +239,7 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
                 "filter.sigma_obs: noise 'learned' learns sigma_obs; do not also fix it"
             )
         noise = _resolved(f)
-        n_noise = len(noise.learned_sigma_obs) if learned else 1
+        n_noise = len(noise.learned_sigma_obs) * len(noise.learned_sigma_trans) if learned else 1
         # before building the cells (at 1e-6 m a free pair alone has 1e11 candidates) ...
         _check_grid_memory(_grid_shapes(pairs, res, margin), runs, n_noise, res, exact=False)
         kw = dict(prior=prior, resolution=res, margin=margin, transition=f.transition)
