@@ -72,13 +72,13 @@ else:
     if case[0] == "b":
         assert m.groups == (tuple(range(k)),)
         f = _JITTED["update"]
-        t0 = time.perf_counter(); tr = f.trace(m, 0, keys, s.components, tg, ob); t1 = time.perf_counter()
+        t0 = time.perf_counter(); tr = f.trace(m, 0, keys, s.parts[0], tg, ob); t1 = time.perf_counter()
         lo = tr.lower(); t2 = time.perf_counter(); ex = lo.compile(); t3 = time.perf_counter()
         stages = [t1 - t0, t2 - t1, t3 - t2]
-        ms = steady(lambda: ex(keys, s.components, tg, ob))
+        ms = steady(lambda: ex(keys, s.parts[0], tg, ob))
     else:
         stages, exs = [0.0, 0.0, 0.0], []
-        for c, kk, sc in zip(m.components, keys, s.components):
+        for c, kk, sc in zip(m.components, keys, m.component_states(s)):
             t0 = time.perf_counter(); tr = bank_core._update.trace(c, kk, sc, tg, ob); t1 = time.perf_counter()
             lo = tr.lower(); t2 = time.perf_counter(); ex = lo.compile(); t3 = time.perf_counter()
             stages = [a + b for a, b in zip(stages, (t1 - t0, t2 - t1, t3 - t2))]

@@ -109,8 +109,8 @@ def resolve_noise(
     sigma_trans: float | None = None,
     world_sigma_obs: float | None = None,
     world_sigma_trans: float | None = None,
-    learned_sigma_obs=DEFAULT_SIGMA_OBS,
-    learned_sigma_trans=LEARNED_SIGMA_TRANS,
+    learned_sigma_obs=None,
+    learned_sigma_trans=None,
 ) -> ResolvedNoise:
     """The filter's and the world's noise from a preset (:data:`NOISE_PRESETS`, or
     :data:`LEARNED`) and overrides [m] (``None`` keeps the preset's value).
@@ -118,7 +118,9 @@ def resolve_noise(
     ``"learned"`` takes the ``thesis-ch3`` preset's world and leaves the filter's σ_trans
     and σ_obs unknown, over the product of the grids ``learned_sigma_trans`` and
     ``learned_sigma_obs`` (:func:`mechppl.inference.noise_marginal.learned_noise`);
-    ``sigma_trans`` fixes σ_trans to that one value (σ_obs learned alone).
+    ``sigma_trans`` fixes σ_trans to that one value (σ_obs learned alone). The grids
+    default to :data:`LEARNED_SIGMA_TRANS` and :data:`DEFAULT_SIGMA_OBS` (read when
+    called).
 
     Raises:
         ValueError: an unknown preset (with the nearest name), an override that is not a
@@ -150,6 +152,10 @@ def resolve_noise(
         f"+{k}" for k, v in overrides.items() if v is not None
     )
     if learned:
+        if learned_sigma_obs is None:
+            learned_sigma_obs = DEFAULT_SIGMA_OBS
+        if learned_sigma_trans is None:
+            learned_sigma_trans = LEARNED_SIGMA_TRANS
         sts = tuple(learned_sigma_trans) if sigma_trans is None else (st,)
         return ResolvedNoise(
             name, None, world, tuple(float(v) for v in learned_sigma_obs), tuple(map(float, sts))

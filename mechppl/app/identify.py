@@ -473,7 +473,7 @@ def identify(
         leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
         if learned:  # the θ estimates at the most probable noise level (a plug-in)
             k_map = noise["map_component"]
-            comp_states = states.components[k_map]
+            comp_states = jax.vmap(lambda st: filt.component_state(st, k_map))(states)
             estimates = _estimates(
                 filt.components[k_map], comp_states, tpost, order, min(leading, 3), tg
             )
@@ -570,7 +570,9 @@ def _learned_noise_readout(filt, states):
     flags = np.zeros(len(filt.hypothesis_names), bool)
     for k, c in enumerate(filt.components):
         if post[k] >= 0.01:
-            f = np.asarray(c.unreliable(states.components[k]))
+            f = np.asarray(
+                c.unreliable(jax.vmap(lambda st, k=k: filt.component_state(st, k))(states))
+            )
             flags |= f if f.ndim == 1 else np.any(f, axis=0)
     noise = {
         "levels": [tuple(lv) for lv in filt.levels],

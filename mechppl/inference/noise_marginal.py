@@ -61,28 +61,59 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.inference.base import warn_if_newly_unexplained
+from mechppl.inference.base import is_concrete, warn_if_newly_unexplained
 from mechppl.inference.noise_batch import batcher
 from mechppl.models.noise import DEFAULT_SIGMA_OBS, Noise
 
 
-class NoiseMarginalState(NamedTuple):
-    """The K component states (a tuple, one per noise level)."""
+@jax.tree_util.register_pytree_node_class
+class NoiseMarginalState:
+    """The component states: one per group of components run as one step, *stacked* over
+    its members (a leading axis of the group's size), then one per component run alone
+    (:attr:`NoiseMarginal.groups`; a component's own state:
+    :meth:`NoiseMarginal.component_state`). A pytree; ``stacked`` (which parts are
+    stacked) is static.
+    """
 
-    components: tuple
+    def __init__(self, parts: tuple, stacked: tuple):
+        self.parts = tuple(parts)
+        self.stacked = tuple(bool(v) for v in stacked)
+
+    def tree_flatten(self):
+        return (self.parts,), self.stacked
+
+    @classmethod
+    def tree_unflatten(cls, stacked, children):
+        return cls(children[0], stacked)
+
+    def __repr__(self):
+        return f"NoiseMarginalState({len(self.parts)} parts, stacked={self.stacked})"
+
+    def _per_part(self, name):
+        """A per-component scalar field of each part (a stacked part: its first member's
+        for ``t``, all members for the rest), or ``None`` if a part lacks it."""
+        out = []
+        for p, st in zip(self.parts, self.stacked, strict=True):
+            v = getattr(p, name, None)
+            if v is None:
+                return None
+            out.append((v, st))
+        return out
 
     @property
     def t(self):
-        return self.components[0].t
+        p, st = self.parts[0], self.stacked[0]
+        return p.t[..., 0] if st else p.t
 
     @property
     def n_unexplained(self):
         """Observations no (hypothesis, noise level) explains: the fewest of any component
         (a component with a wider noise explains at least as much)."""
-        ns = [getattr(c, "n_unexplained", None) for c in self.components]
-        if any(n is None for n in ns):
+        vs = self._per_part("n_unexplained")
+        if vs is None:
             return None
-        return jnp.min(jnp.stack(ns), axis=0)
+        mins = [jnp.min(v, axis=-1) if st else v for v, st in vs]
+        return jnp.min(jnp.stack(mins), axis=0)
 
 
 class _Group(NamedTuple):
@@ -186,6 +217,11 @@ class NoiseMarginal:
     def _loose(self) -> tuple[int, ...]:
         return _loose(self._groups, self.n_components)
 
+    def _state(self, per_group, loose) -> NoiseMarginalState:
+        return NoiseMarginalState(
+            (*per_group, *loose), (True,) * len(per_group) + (False,) * len(loose)
+        )
+
     def _scatter(self, per_group, loose) -> list:
         """K results in component order from the groups' (stacked) and the loose ones'."""
         out = [None] * self.n_components
@@ -195,6 +231,24 @@ class NoiseMarginal:
         for i, res in zip(self._loose(), loose, strict=True):
             out[i] = res
         return out
+
+    def _where(self, k: int) -> tuple[int, int | None]:
+        """(part, position in it) of component ``k`` (position ``None``: a loose part)."""
+        for g, gr in enumerate(self._groups):
+            if k in gr.members:
+                return g, gr.members.index(k)
+        return len(self._groups) + self._loose().index(k), None
+
+    def component_state(self, state: NoiseMarginalState, k: int):
+        """Component ``k``'s own state (unstacked from its group's part; under a ``vmap``
+        over replicates, ``jax.vmap`` this)."""
+        part, j = self._where(int(k))
+        p = state.parts[part]
+        return p if j is None else jax.tree_util.tree_map(lambda x: x[j], p)
+
+    def component_states(self, state: NoiseMarginalState) -> tuple:
+        """The K component states, in order (:meth:`component_state` of each)."""
+        return tuple(self.component_state(state, k) for k in range(self.n_components))
 
     def _keys(self, key):
         return jax.random.split(key if key is not None else jax.random.key(0), self.n_components)
@@ -209,21 +263,40 @@ class NoiseMarginal:
             _JITTED["init"](self, g, _take(keys, gr.members)) for g, gr in enumerate(self._groups)
         ]
         loose = [self.components[i].init(keys[i]) for i in self._loose()]
-        return NoiseMarginalState(tuple(self._scatter(per, loose)))
+        return self._state(per, loose)
 
     def update(self, key, state: NoiseMarginalState, target, obs) -> NoiseMarginalState:
         """Every component updates on the same (target, obs)."""
         keys = self._keys(key)
-        cs, per = state.components, []
+        parts, per = state.parts, []
         for g, gr in enumerate(self._groups):
             tg, ob = self._point(g, target, "target"), self._point(g, obs, "observation")
-            ss = tuple(cs[i] for i in gr.members)
-            new = _JITTED["update"](self, g, _take(keys, gr.members), ss, tg, ob)
-            for i, s0, s1 in zip(gr.members, ss, new, strict=True):
-                warn_if_newly_unexplained(self.components[i], s0, s1, obs, stacklevel=2)
+            new = _JITTED["update"](self, g, _take(keys, gr.members), parts[g], tg, ob)
+            self._warn_group(g, parts[g], new, obs)
             per.append(new)
-        loose = [self.components[i].update(keys[i], cs[i], target, obs) for i in self._loose()]
-        return NoiseMarginalState(tuple(self._scatter(per, loose)))
+        n = len(self._groups)
+        loose = [
+            self.components[i].update(keys[i], parts[n + j], target, obs)
+            for j, i in enumerate(self._loose())
+        ]
+        return self._state(per, loose)
+
+    def _warn_group(self, g: int, old, new, obs) -> None:
+        """After a concrete update of group ``g``: warn as its first member whose
+        ``n_unexplained`` went up (one warning per group, not per noise level)."""
+        a, b = getattr(old, "n_unexplained", None), getattr(new, "n_unexplained", None)
+        if a is None or not (is_concrete(a) and is_concrete(b)):
+            return
+        up = np.flatnonzero(np.asarray(b) > np.asarray(a))
+        if up.size == 0 or np.ndim(a) != 1:
+            return
+        j = int(up[0])
+        c = self.components[self._groups[g].members[j]]
+        one = (
+            jax.tree_util.tree_map(lambda x: x[j], old),
+            jax.tree_util.tree_map(lambda x: x[j], new),
+        )
+        warn_if_newly_unexplained(c, one[0], one[1], obs, stacklevel=3)
 
     # ------------------------------------------------------------------ one vmap over σ
     def _over_noise(self, g: int, fn, *batched):
@@ -239,30 +312,29 @@ class NoiseMarginal:
 
         return jax.vmap(one)(consts, *batched)
 
-    def _unstack(self, stacked, n: int) -> tuple:
-        return tuple(jax.tree_util.tree_map(lambda x, k=k: x[k], stacked) for k in range(n))
-
     def _init_batched(self, g, keys):
         return self._over_noise(g, lambda r, c, k: r.init(c, k), keys)
 
     def _update_batched(self, g, keys, states, target, obs):
-        return self._over_noise(
-            g, lambda r, c, k, s: r.update(c, k, s, target, obs), keys, _stack(states)
-        )
+        return self._over_noise(g, lambda r, c, k, s: r.update(c, k, s, target, obs), keys, states)
 
     def _sample_batched(self, g, keys, states, target):
-        return self._over_noise(
-            g, lambda r, c, k, s: r.sample(c, k, s, target), keys, _stack(states)
-        )
+        return self._over_noise(g, lambda r, c, k, s: r.sample(c, k, s, target), keys, states)
 
     def _nominal_batched(self, g, states, target):
-        return self._over_noise(g, lambda r, c, s: r.nominal(c, s, target), _stack(states))
+        return self._over_noise(g, lambda r, c, s: r.nominal(c, s, target), states)
 
     def component_log_evidence(self, state: NoiseMarginalState) -> jax.Array:
         """(K, H) log p(o_1:t | h, σ_k)."""
-        return jnp.stack(
-            [c.log_evidence(s) for c, s in zip(self.components, state.components, strict=True)]
-        )
+        n = len(self._groups)
+        per = [
+            jax.vmap(self.components[gr.members[0]].log_evidence)(state.parts[g])
+            for g, gr in enumerate(self._groups)
+        ]
+        loose = [
+            self.components[i].log_evidence(state.parts[n + j]) for j, i in enumerate(self._loose())
+        ]
+        return jnp.stack(self._scatter(per, loose))
 
     def log_evidence(self, state: NoiseMarginalState) -> jax.Array:
         """(H,) log Σ_k π_k p(o_1:t | h, σ_k)."""
@@ -316,32 +388,30 @@ class NoiseMarginal:
         k1, k2 = jax.random.split(key)
         k = jax.random.categorical(k1, jnp.log(self.noise_posterior(state)))
         keys = jax.random.split(k2, self.n_components)
-        cs = state.components
+        parts, n = state.parts, len(self._groups)
         per = [
             _JITTED["sample"](
-                self,
-                g,
-                _take(keys, gr.members),
-                tuple(cs[i] for i in gr.members),
-                self._point(g, target, "target"),
+                self, g, _take(keys, gr.members), parts[g], self._point(g, target, "target")
             )
             for g, gr in enumerate(self._groups)
         ]
         loose = [
-            self.components[i].sample_observation(keys[i], cs[i], target) for i in self._loose()
+            self.components[i].sample_observation(keys[i], parts[n + j], target)
+            for j, i in enumerate(self._loose())
         ]
         return jnp.stack(self._scatter(per, loose))[k]
 
     def nominal_observations(self, state: NoiseMarginalState, target) -> jax.Array:
         """(H, D) nominal handles of the most probable noise level's component."""
-        cs = state.components
+        parts, n = state.parts, len(self._groups)
         per = [
-            _JITTED["nominal"](
-                self, g, tuple(cs[i] for i in gr.members), self._point(g, target, "target")
-            )
+            _JITTED["nominal"](self, g, parts[g], self._point(g, target, "target"))
             for g, gr in enumerate(self._groups)
         ]
-        loose = [self.components[i].nominal_observations(cs[i], target) for i in self._loose()]
+        loose = [
+            self.components[i].nominal_observations(parts[n + j], target)
+            for j, i in enumerate(self._loose())
+        ]
         return jnp.stack(self._scatter(per, loose))[self._map_component(state)]
 
     # ------------------------------------------------------------------ unexplained data
@@ -353,12 +423,12 @@ class NoiseMarginal:
 
     def diagnosis(self, state: NoiseMarginalState) -> str:
         i = self._widest()
-        return self.components[i].diagnosis(state.components[i])
+        return self.components[i].diagnosis(self.component_state(state, i))
 
     def warn_if_unexplained(self, state: NoiseMarginalState, *, stacklevel: int = 2) -> bool:
         i = self._widest()
         return self.components[i].warn_if_unexplained(
-            state.components[i], stacklevel=stacklevel + 1
+            self.component_state(state, i), stacklevel=stacklevel + 1
         )
 
 
@@ -371,11 +441,6 @@ def _take(keys, members: tuple):
 
 def _prior(filt):
     return filt.posterior(filt.init(jax.random.key(0)))
-
-
-def _stack(states: tuple):
-    """K states (one pytree structure) as one with a leading K axis."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
 
 
 def _batch_groups(comps: tuple) -> tuple:
@@ -402,17 +467,10 @@ def _loose(groups: tuple, k: int) -> tuple[int, ...]:
 
 #: The batched methods under ``jax.jit`` with the noise marginal and the group static (the
 #: marginal hashable by its components): one compile per group, shared by equal
-#: marginals; ``init`` and ``update`` return the group's component states as a tuple
-#: (unstacked inside the program, not by K × leaves eager slices per call).
+#: marginals; the group's states go in and come out stacked (no per-member slices).
 _JITTED = {
-    "init": jax.jit(
-        lambda m, g, keys: m._unstack(m._init_batched(g, keys), keys.shape[0]),
-        static_argnums=(0, 1),
-    ),
-    "update": jax.jit(
-        lambda m, g, keys, *a: m._unstack(m._update_batched(g, keys, *a), keys.shape[0]),
-        static_argnums=(0, 1),
-    ),
+    "init": jax.jit(lambda m, g, keys: m._init_batched(g, keys), static_argnums=(0, 1)),
+    "update": jax.jit(lambda m, g, *a: m._update_batched(g, *a), static_argnums=(0, 1)),
     "sample": jax.jit(lambda m, g, *a: m._sample_batched(g, *a), static_argnums=(0, 1)),
     "nominal": jax.jit(lambda m, g, *a: m._nominal_batched(g, *a), static_argnums=(0, 1)),
 }

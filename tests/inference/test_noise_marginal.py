@@ -128,7 +128,7 @@ def test_grid_components_run_as_one_vmap_over_sigma(marginal, data, monkeypatch)
     assert len(calls) == 1
 
     state, _ = run_filter(marginal, jax.random.key(0), TARGETS, data)
-    for c, s in zip(marginal.components, state.components, strict=True):
+    for c, s in zip(marginal.components, marginal.component_states(state), strict=True):
         alone, _ = run_filter(c, jax.random.key(0), TARGETS, data)
         np.testing.assert_allclose(
             np.asarray(s.log_evidence), np.asarray(alone.log_evidence), rtol=1e-6, atol=2e-5
@@ -143,13 +143,15 @@ def test_grid_components_run_as_one_vmap_over_sigma(marginal, data, monkeypatch)
     k = int(np.argmax(np.asarray(marginal.noise_posterior(state))))
     np.testing.assert_allclose(
         np.asarray(marginal.nominal_observations(state, tg)),
-        np.asarray(marginal.components[k].nominal_observations(state.components[k], tg)),
+        np.asarray(
+            marginal.components[k].nominal_observations(marginal.component_state(state, k), tg)
+        ),
     )
     draw = marginal.sample_observation(jax.random.key(2), state, tg)
     k1, k2 = jax.random.split(jax.random.key(2))
     kk = int(jax.random.categorical(k1, jnp.log(marginal.noise_posterior(state))))
     want = marginal.components[kk].sample_observation(
-        jax.random.split(k2, marginal.n_components)[kk], state.components[kk], tg
+        jax.random.split(k2, marginal.n_components)[kk], marginal.component_state(state, kk), tg
     )
     np.testing.assert_allclose(np.asarray(draw), np.asarray(want), atol=1e-6)
 
