@@ -14,7 +14,11 @@ one ``update`` by stage (:mod:`jax.stages`: trace, lower, XLA compile) and its s
   ``vmap`` over the noise levels (K = 9: 3 σ_trans × 3 σ_obs; K = 27: 3 × 9,
   :data:`mechppl.noise_presets.LEARNED_SIGMA_TRANS` × the σ_obs grid);
 * ``lK`` — the same marginal with ``batch=False``: every component's own ``update``, K
-  programs (the figures are the sums over the K).
+  programs (the figures are the sums over the K);
+* ``gfixed``, ``g9``, ``g27`` — the grid filter (Table 3.3, thesis-ch3 noise) alone, and
+  learned over 1 × 9 (σ_obs only, one group) and 3 × 9 levels (one group per σ_trans:
+  the grid's σ_trans is baked into its transition table), one update under an outer
+  ``jit``.
 
 Prints one table; the baseline (``fixed``) is measured in the same run.
 """
@@ -51,7 +55,24 @@ def steady(f):
     return 1e3 * statistics.median(ts)
 
 t_setup = time.perf_counter()
-if case == "fixed":
+if case.startswith("g"):  # the grid filter (thesis-ch3, Table 3.3): one update under jit
+    from mechppl.inference import GridFilter
+    from mechppl.models import TABLE_3_3, Noise
+    if case == "gfixed":
+        m, k = GridFilter(TABLE_3_3, noise=Noise(0.01, 0.10)), 1
+    else:
+        k = int(case[1:])
+        st = (0.01,) if k == 9 else ST
+        m = learned_noise(lambda nz: GridFilter(TABLE_3_3, noise=nz), sigma_obs=SO9, sigma_trans=st)
+    s = m.init(jax.random.key(0))
+    t_setup = time.perf_counter() - t_setup
+    tg64, ob64 = jnp.asarray([0.12, 0.0]), jnp.asarray([0.1, 0.01])
+    f = jax.jit(lambda s, tg, ob: m.update(key, s, tg, ob))
+    t0 = time.perf_counter(); tr = f.trace(s, tg64, ob64); t1 = time.perf_counter()
+    lo = tr.lower(); t2 = time.perf_counter(); ex = lo.compile(); t3 = time.perf_counter()
+    stages = [t1 - t0, t2 - t1, t3 - t2]
+    ms = steady(lambda: ex(s, tg64, ob64))
+elif case == "fixed":
     b = mk(ParticleBank().noise)
     s = b.init(jax.random.key(0))
     t_setup = time.perf_counter() - t_setup
@@ -92,7 +113,7 @@ print(json.dumps({"case": case, "K": k, "setup": t_setup, "trace": stages[0],
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--particles", type=int, default=2000)
-    ap.add_argument("--cases", default="fixed,b9,l9,b27")
+    ap.add_argument("--cases", default="fixed,b9,l9,b27,gfixed,g9,g27")
     a = ap.parse_args(argv)
     env = dict(os.environ, PYTHONPATH=os.getcwd(), MECHPPL_NO_CACHE="1")
     rows = []

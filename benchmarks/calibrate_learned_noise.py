@@ -1,15 +1,15 @@
 """Is learned noise calibrated enough to become ``identify``'s default? (issue #24 item 4)
 
 Run:  python benchmarks/calibrate_learned_noise.py [--budget 900] [--steps 12]
-      [--particles 500] [--replicates 4] [--out docs/figures/calibrate_learned_noise.json]
+      [--particles 200] [--replicates 2] [--check-top 1] [--out FILE.json]
 
 Logs simulated in the kinematic world (:class:`~mechppl.models.World`) from each of the six
 thesis types' priors (θ ~ the type's default prior, 12 absolute targets drawn from the
 thesis's 3 × 3 grid, ±0.12 m), at three world noise levels (σ_trans, σ_obs) [m]:
 (0, 0.01) the ch. 3 world, (0.025, 0.01) the ch. 5 world, (0.01, 0.03) a noisier sensor.
 Each log is identified twice, with the same bank (the six types, ``--particles`` per type,
-``--replicates`` replicates, identify's adapted proposal, the model check of the two
-leading types):
+``--replicates`` replicates, identify's adapted proposal, the model check of the
+``--check-top`` leading types, default 1):
 
 * **fixed** — identify's default filter noise (thesis-ch5: σ_trans 0.10 m, σ_obs 0.01 m);
 * **learned** — ``--noise learned``: σ_trans × σ_obs over 3 × 9 levels, marginalised.
@@ -17,7 +17,7 @@ leading types):
 Per (world noise, filter) it reports: the *right-type rate* (the most probable type is the
 true one), the *false-alarm rate* of the model check (the true type was checked and
 flagged, χ² or PIT p < 0.01 — every log here comes from a correct model, so every flag is
-false) and how often the true type was not checked (not among the two leading), and, for
+false) and how often the true type was not checked (not among the leading), and, for
 learned noise, the mean posterior on the world's σ_obs level nearest the truth. Logs are
 drawn round-robin over (world, type) until ``--budget`` seconds of wall time are spent
 (compiles included; one process, so on the 2-core machine about one core), so every cell
@@ -59,8 +59,9 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget", type=float, default=900.0, help="wall seconds (default 900)")
     ap.add_argument("--steps", type=int, default=12)
-    ap.add_argument("--particles", type=int, default=500)
-    ap.add_argument("--replicates", type=int, default=4)
+    ap.add_argument("--particles", type=int, default=200)
+    ap.add_argument("--replicates", type=int, default=2)
+    ap.add_argument("--check-top", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="write every log's figures as JSON")
     a = ap.parse_args(argv)
@@ -74,7 +75,7 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     rows, i = [], 0
     key = jax.random.key(a.seed)
-    cells = [(w, kind) for w in WORLDS for kind in THESIS_TYPES]
+    cells = [(w, kind) for kind in THESIS_TYPES for w in WORLDS]  # the world cycles fastest
     while time.perf_counter() - t0 < a.budget:
         world, kind = cells[i % len(cells)]
         log = simulate(kind, jax.random.fold_in(key, i), world, a.steps)
@@ -82,7 +83,7 @@ def main(argv=None) -> None:
             t = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", NoHypothesisExplainsData)
-                ident = identify(log, filt, seed=i, replicates=a.replicates, check_top=2)
+                ident = identify(log, filt, seed=i, replicates=a.replicates, check_top=a.check_top)
             best = ident.types[int(np.argmax(ident.posterior))]
             chk = ident.checks.get(kind.name)
             row = {

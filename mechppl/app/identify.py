@@ -48,6 +48,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mechppl._moved import deprecated
+from mechppl.app.identify_reads import type_names, type_posterior  # noqa: F401  (re-exported)
 from mechppl.app.report import (  # noqa: F401  (re-exported: the report)
     TYPE_COLORS,
     check_lines,
@@ -137,31 +138,13 @@ def make_filter(
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
     nz = None if noise is None else Noise(*noise)
     if learned is not None and learned is not False:
-        from mechppl.inference.spec import LearnedNoise
-        from mechppl.noise_presets import DEFAULT_SIGMA_OBS, LEARNED_SIGMA_TRANS
+        from mechppl.app.identify_reads import learned_bank
 
-        if nz is not None:
-            raise ValueError("learned noise sets the noise levels; give noise=None")
-        if filter != "particle":
-            raise ValueError(
-                f"learned noise in identify runs the particle bank only; got filter {filter!r}"
-            )
-        ln = (
-            LearnedNoise(DEFAULT_SIGMA_OBS, LEARNED_SIGMA_TRANS)
-            if learned is True
-            else LearnedNoise(*learned)
-        )
-        one = FilterSpec(
-            "particle",
-            kinds or THESIS_TYPES,
-            n_particles=n_particles,
-            proposal=proposal,
-            rejuvenation=rejuvenation,
-            history=int(history),
-            reliable_min_ess=reliable_min_ess,
-            learned=ln,
-        )
-        return build_filter(one)
+        if nz is not None or filter != "particle":
+            raise ValueError("learned noise takes the particle filter and no noise=")
+        opts = dict(n_particles=n_particles, proposal=proposal, rejuvenation=rejuvenation)
+        opts |= dict(history=int(history), reliable_min_ess=reliable_min_ess)
+        return learned_bank(kinds or THESIS_TYPES, learned, **opts)
     if nz is None and filter in FILTERS:  # the thesis's: ch. 3 for the grid, else ch. 5
         nz = resolve_noise("thesis-ch3" if filter == "grid" else "thesis-ch5").filter
     if filter == "particle":
@@ -221,22 +204,6 @@ def filter_kind(filt) -> str:
     from mechppl.inference.spec import kind_of
 
     return kind_of(filt)
-
-
-def type_names(filt) -> tuple[str, ...]:
-    """The distinct mechanism types of a filter's hypotheses, in first-seen order."""
-    return tuple(dict.fromkeys(filt.hypothesis_types))
-
-
-def type_posterior(filt, posterior) -> np.ndarray:
-    """Sum a posterior over hypotheses (..., H) into one over types (..., K)."""
-    p = np.asarray(posterior, dtype=float)
-    names = type_names(filt)
-    idx = np.array([names.index(t) for t in filt.hypothesis_types])
-    out = np.zeros(p.shape[:-1] + (len(names),))
-    for h, k in enumerate(idx):
-        out[..., k] += p[..., h]
-    return out
 
 
 # ------------------------------------------------------------------ estimates
@@ -393,6 +360,7 @@ def identify(
     import jax
 
     from mechppl.analysis.model_quality import model_check
+    from mechppl.app.identify_reads import outliers_of, type_trace
     from mechppl.inference.bank_readout import take_replicate
     from mechppl.inference.evidence import (
         EvidenceEstimate,
@@ -436,11 +404,9 @@ def identify(
         n_unexplained = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
         noise = None
         if learned:  # the banks' replicates pooled per noise level
-            noise, unrel = _learned_noise_readout(filt, states)
-            lz = np.asarray(jax.vmap(filt.log_evidence)(states), dtype=float)  # (R, H)
-            est = evidence_from_replicates(  # component 0: the names, prior and moves
-                filt.components[0], lz, level, n_unexplained=n_unexplained, unreliable=unrel
-            )
+            from mechppl.app.identify_reads import learned_evidence
+
+            est, noise = learned_evidence(filt, states, level, n_unexplained)
         elif kind == "particle":  # the batched state: its unreliable flags come along
             est = evidence_from_replicates(filt, states, level, n_unexplained=n_unexplained)
         else:
@@ -468,17 +434,15 @@ def identify(
         unreliable = (
             np.zeros(len(names), bool) if est.unreliable is None else np.asarray(est.unreliable)
         )
-        trace, trace_lo, trace_hi = _type_trace(filt, run, level)
+        trace, trace_lo, trace_hi = type_trace(filt, run, level)
         order = [int(k) for k in np.argsort(-tpost, kind="stable")]
         leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
         if learned:  # the θ estimates at the most probable noise level (a plug-in)
-            k_map = noise["map_component"]
-            comp_states = jax.vmap(lambda st: filt.component_state(st, k_map))(states)
-            estimates = _estimates(
-                filt.components[k_map], comp_states, tpost, order, min(leading, 3), tg
-            )
-        else:
-            estimates = _estimates(filt, states, tpost, order, min(leading, 3), tg)
+            k = noise["map_component"]
+            at = (filt.components[k], jax.vmap(lambda st: filt.component_state(st, k))(states))
+        estimates = _estimates(
+            *(at if learned else (filt, states)), tpost, order, min(leading, 3), tg
+        )
         checks = {}
         ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
         for j, k in enumerate(order[:n_check]):
@@ -493,7 +457,7 @@ def identify(
     if n_unexp is not None:  # the replicates read one log: count its rows (worst replicate)
         worst = int(np.argmax(np.asarray(n_unexp).reshape(-1)))
         diagnosis = filt.diagnosis(take_replicate(states, worst))
-    outliers = _outliers(filt, kind, k_run, log, R, level, checks, names, tpost)
+    outliers = outliers_of(filt, kind, k_run, log, R, level, checks, names, tpost)
     if outliers is not None and diagnosis:
         diagnosis += "; " + outliers.note(T)
     explained, identified, verdict = verdict_of(
@@ -543,88 +507,6 @@ def identify(
         unreliable,
         identified,
         noise,
-    )
-
-
-def _learned_noise_readout(filt, states):
-    """Learned noise over R replicates of banks: ``(noise, unreliable)``.
-
-    ``noise``: the posterior over the noise levels from the replicates' pooled evidence
-    per level (``P(σ_k | log) ∝ π_k Σ_h P(h) mean_r Ẑ_{r,k,h}``), its margins over σ_trans
-    and σ_obs (:meth:`~mechppl.inference.noise_marginal.NoiseMarginal.level_posteriors`)
-    and the most probable level (``map_component``, ``map`` its ``Noise``).
-    ``unreliable`` (H,): a type flagged by a component bank holding at least 1 % of that
-    posterior (the others carry no weight in the marginal).
-    """
-    import jax  # lazy, as in identify()
-    from scipy.special import logsumexp
-
-    cle = np.asarray(jax.vmap(filt.component_log_evidence)(states), dtype=float)  # (R,K,H)
-    R = cle.shape[0]
-    with np.errstate(invalid="ignore"):
-        pooled = logsumexp(cle, axis=0) - np.log(R)  # (K, H)
-        joint = np.asarray(filt.log_weights)[:, None] + np.asarray(filt.log_type_prior()) + pooled
-        lk = logsumexp(joint, axis=1)
-    post = np.exp(lk - logsumexp(lk))
-    k_map = int(np.argmax(post))
-    flags = np.zeros(len(filt.hypothesis_names), bool)
-    for k, c in enumerate(filt.components):
-        if post[k] >= 0.01:
-            f = np.asarray(
-                c.unreliable(jax.vmap(lambda st, k=k: filt.component_state(st, k))(states))
-            )
-            flags |= f if f.ndim == 1 else np.any(f, axis=0)
-    noise = {
-        "levels": [tuple(lv) for lv in filt.levels],
-        "posterior": post,
-        "map_component": k_map,
-        "map": filt.levels[k_map],
-        **filt.level_posteriors(post),
-    }
-    return noise, flags
-
-
-def _type_trace(filt, run, level):
-    """(T+1, K) pooled type posterior after each step and its interval (the bank: the
-    pooled evidence of the replicates at each step,
-    :func:`~mechppl.inference.pooling.pooled_trace`; the exact filters: the one run)."""
-    if run.log_evidence is None:
-        tr = type_posterior(filt, run.posterior)[0]
-        return tr, tr.copy(), tr.copy()
-    from mechppl.inference.pooling import pooled_trace  # lazy, as in identify()
-
-    trace, lo, hi = pooled_trace(filt.log_type_prior(), run.log_evidence, level)
-    trace = type_posterior(filt, trace)
-    return (
-        trace,
-        np.minimum(type_posterior(filt, lo), trace),
-        np.maximum(type_posterior(filt, hi), trace),
-    )
-
-
-def _outliers(filt, kind, key, log, R, level, checks, names, tpost):
-    """:class:`~mechppl.analysis.outliers.Outliers` of the log, or None."""
-    import jax  # lazy, as in identify()
-
-    from mechppl.analysis.outliers import Outliers, outlier_rows
-    from mechppl.inference.evidence import evidence_from_replicates
-    from mechppl.inference.noise_marginal import NoiseMarginal
-    from mechppl.inference.run import run_log
-
-    rows, pv = outlier_rows(checks, ALPHA)
-    if not rows or len(rows) >= log.n_steps:
-        return None
-    run = run_log(filt, key, log.targets, log.observations, R, skip=rows)
-    if kind == "particle":
-        lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)
-        one = filt.components[0] if isinstance(filt, NoiseMarginal) else filt
-        without = evidence_from_replicates(one, lz, level).posterior
-    elif kind == "grid":
-        without = filt.type_posterior(_first(run.states))
-    else:
-        without = filt.posterior(_first(run.states))
-    return Outliers(
-        tuple(r + 1 for r in rows), tuple(pv), tpost, np.asarray(without, float), tuple(names)
     )
 
 

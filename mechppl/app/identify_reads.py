@@ -1,0 +1,155 @@
+"""What :func:`~mechppl.app.identify.identify` reads from its replicated runs: the type
+posterior's trace, the outliers' re-run, and noise learned from the log (issue #24 item 4)
+— the bank's learned-noise filter and its pooled evidence.
+
+The filter is the :class:`~mechppl.inference.noise_marginal.NoiseMarginal` of one particle
+bank per (σ_trans, σ_obs) of a product grid (default
+:data:`~mechppl.noise_presets.LEARNED_SIGMA_TRANS` ×
+:data:`~mechppl.noise_presets.DEFAULT_SIGMA_OBS`, 27 levels), run as one ``vmap`` over the
+levels. ``identify`` pools the R replicates' evidence per level (:func:`learned_evidence`):
+the posterior over types and each type's evidence marginalise the noise exactly (for the
+particle estimate), the model check runs the type's own learned-noise marginal, and the
+parameter estimates are read at the most probable level (a plug-in, stated in the report).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mechppl.app.verdict import ALPHA
+
+
+def type_names(filt) -> tuple[str, ...]:
+    """The distinct mechanism types of a filter's hypotheses, in first-seen order."""
+    return tuple(dict.fromkeys(filt.hypothesis_types))
+
+
+def type_posterior(filt, posterior) -> np.ndarray:
+    """Sum a posterior over hypotheses (..., H) into one over types (..., K)."""
+    p = np.asarray(posterior, dtype=float)
+    names = type_names(filt)
+    idx = np.array([names.index(t) for t in filt.hypothesis_types])
+    out = np.zeros(p.shape[:-1] + (len(names),))
+    for h, k in enumerate(idx):
+        out[..., k] += p[..., h]
+    return out
+
+
+def _first(states):
+    from mechppl.inference.bank_readout import take_replicate  # lazy: JAX
+
+    return take_replicate(states, 0)
+
+
+def learned_bank(kinds, learned, **bank_options):
+    """The NoiseMarginal of particle banks over ``kinds`` (types) with ``bank_options``
+    (``ParticleBank``'s), over ``learned``: ``True`` (the default grid) or a
+    :class:`~mechppl.inference.spec.LearnedNoise` (or its fields)."""
+    from mechppl.inference.spec import FilterSpec, LearnedNoise, build_filter
+    from mechppl.noise_presets import DEFAULT_SIGMA_OBS, LEARNED_SIGMA_TRANS
+
+    ln = (
+        LearnedNoise(DEFAULT_SIGMA_OBS, LEARNED_SIGMA_TRANS)
+        if learned is True
+        else LearnedNoise(*learned)
+    )
+    return build_filter(FilterSpec("particle", tuple(kinds), learned=ln, **bank_options))
+
+
+def learned_evidence(filt, states, level: float, n_unexplained: int):
+    """``(EvidenceEstimate, noise)`` of R replicates of learned noise over banks: each
+    type's evidence from the replicates' marginal log evidence (R, H) (component 0 gives
+    the names, the prior and the moves), the unreliable flags and the noise posterior of
+    :func:`learned_noise_readout`."""
+    import jax  # lazy: the CLI's parsers import this module's names without JAX
+
+    from mechppl.inference.evidence import evidence_from_replicates
+
+    noise, unrel = learned_noise_readout(filt, states)
+    lz = np.asarray(jax.vmap(filt.log_evidence)(states), dtype=float)  # (R, H)
+    est = evidence_from_replicates(
+        filt.components[0], lz, level, n_unexplained=n_unexplained, unreliable=unrel
+    )
+    return est, noise
+
+
+def learned_noise_readout(filt, states):
+    """Learned noise over R replicates of banks: ``(noise, unreliable)``.
+
+    ``noise``: the posterior over the noise levels from the replicates' pooled evidence
+    per level (``P(σ_k | log) ∝ π_k Σ_h P(h) mean_r Ẑ_{r,k,h}``), its margins over σ_trans
+    and σ_obs (:meth:`~mechppl.inference.noise_marginal.NoiseMarginal.level_posteriors`)
+    and the most probable level (``map_component``, ``map`` its ``Noise``).
+    ``unreliable`` (H,): a type flagged by a component bank holding at least 1 % of that
+    posterior (the others carry no weight in the marginal).
+    """
+    import jax  # lazy, as above
+    from scipy.special import logsumexp
+
+    cle = np.asarray(jax.vmap(filt.component_log_evidence)(states), dtype=float)  # (R,K,H)
+    R = cle.shape[0]
+    with np.errstate(invalid="ignore"):
+        pooled = logsumexp(cle, axis=0) - np.log(R)  # (K, H)
+        joint = np.asarray(filt.log_weights)[:, None] + np.asarray(filt.log_type_prior()) + pooled
+        lk = logsumexp(joint, axis=1)
+    post = np.exp(lk - logsumexp(lk))
+    k_map = int(np.argmax(post))
+    flags = np.zeros(len(filt.hypothesis_names), bool)
+    for k, c in enumerate(filt.components):
+        if post[k] >= 0.01:
+            f = np.asarray(
+                c.unreliable(jax.vmap(lambda st, k=k: filt.component_state(st, k))(states))
+            )
+            flags |= f if f.ndim == 1 else np.any(f, axis=0)
+    noise = {
+        "levels": [tuple(lv) for lv in filt.levels],
+        "posterior": post,
+        "map_component": k_map,
+        "map": filt.levels[k_map],
+        **filt.level_posteriors(post),
+    }
+    return noise, flags
+
+
+def type_trace(filt, run, level):
+    """(T+1, K) pooled type posterior after each step and its interval (the bank: the
+    pooled evidence of the replicates at each step,
+    :func:`~mechppl.inference.pooling.pooled_trace`; the exact filters: the one run)."""
+    if run.log_evidence is None:
+        tr = type_posterior(filt, run.posterior)[0]
+        return tr, tr.copy(), tr.copy()
+    from mechppl.inference.pooling import pooled_trace
+
+    trace, lo, hi = pooled_trace(filt.log_type_prior(), run.log_evidence, level)
+    trace = type_posterior(filt, trace)
+    return (
+        trace,
+        np.minimum(type_posterior(filt, lo), trace),
+        np.maximum(type_posterior(filt, hi), trace),
+    )
+
+
+def outliers_of(filt, kind, key, log, R, level, checks, names, tpost):
+    """:class:`~mechppl.analysis.outliers.Outliers` of the log, or None."""
+    import jax  # lazy, as above
+
+    from mechppl.analysis.outliers import Outliers, outlier_rows
+    from mechppl.inference.evidence import evidence_from_replicates
+    from mechppl.inference.noise_marginal import NoiseMarginal
+    from mechppl.inference.run import run_log
+
+    rows, pv = outlier_rows(checks, ALPHA)
+    if not rows or len(rows) >= log.n_steps:
+        return None
+    run = run_log(filt, key, log.targets, log.observations, R, skip=rows)
+    if kind == "particle":
+        lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)
+        one = filt.components[0] if isinstance(filt, NoiseMarginal) else filt
+        without = evidence_from_replicates(one, lz, level).posterior
+    elif kind == "grid":
+        without = filt.type_posterior(_first(run.states))
+    else:
+        without = filt.posterior(_first(run.states))
+    return Outliers(
+        tuple(r + 1 for r in rows), tuple(pv), tpost, np.asarray(without, float), tuple(names)
+    )
