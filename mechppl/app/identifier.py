@@ -76,7 +76,8 @@ class Identifier:
         filter: ``"particle"`` (default: the particle bank over the six types),
             ``"grid"``, ``"quadrature"`` — built by :func:`mechppl.app.identify.make_filter`
             with ``filter_options`` (``types``, ``n_particles``, ``noise``,
-            ``hypotheses``; a kind added with ``register_filter`` works too) — a
+            ``hypotheses``, ``learned=True`` for noise learned over the σ_trans × σ_obs
+            grid, :meth:`noise_posterior`; a kind added with ``register_filter`` works too) — a
             :class:`~mechppl.inference.spec.FilterSpec` (built), or a filter object
             (``ParticleBank``, ``GridFilter``, ``QuadratureFilter``; any ``BeliefFilter``
             works online, but only these save).
@@ -252,6 +253,17 @@ class Identifier:
 
         p = type_posterior(self.filter, np.asarray(self.filter.posterior(self._state)))
         return dict(zip(type_names(self.filter), p.tolist(), strict=True))
+
+    def noise_posterior(self) -> dict | None:
+        """Learned noise (``Identifier(..., learned=True)``): the posterior over each noise
+        parameter, ``{"sigma_trans": {value [m]: P}, "sigma_obs": {...}}``
+        (:meth:`~mechppl.inference.noise_marginal.NoiseMarginal.level_posteriors`); ``None``
+        for a filter with fixed noise."""
+        from mechppl.inference.noise_marginal import NoiseMarginal
+
+        if not isinstance(self.filter, NoiseMarginal):
+            return None
+        return self.filter.level_posteriors(self.filter.noise_posterior(self._state))
 
     def explains_data(self) -> bool:
         """Whether every observation so far is explained by some hypothesis (True for a

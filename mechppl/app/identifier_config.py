@@ -63,6 +63,20 @@ def filter_config(filt) -> dict:
             controller, grid cells or θ grids, ...): rebuilding would give another filter.
     """
 
+    from mechppl.inference.noise_marginal import NoiseMarginal
+
+    if isinstance(filt, NoiseMarginal):  # learned noise: one component and the levels
+        cfg = {
+            "kind": "learned",
+            "component": filter_config(filt.components[0]),
+            "levels": [list(lv) for lv in filt.levels],
+            "log_weights": list(filt.log_weights),
+        }
+        if filter_from_config(cfg) != filt:
+            raise ValueError(
+                "this learned-noise filter has options a saved identifier cannot record"
+            )
+        return cfg
     try:
         kind = kind_of(filt)
     except ValueError:
@@ -124,6 +138,8 @@ def filter_from_config(cfg: dict):
     if not isinstance(cfg, dict):
         raise ValueError(f"the filter configuration must be an object; got {type(cfg).__name__}")
     kind = cfg.get("kind")
+    if kind == "learned":
+        return _learned_from_config(cfg)
     try:
         if kind == "particle":
             types = tuple(get_type(t) for t in _names(cfg.get("types")))
@@ -252,3 +268,35 @@ def _action_set_from(v):
 
 
 # ------------------------------------------------------------------ the object
+
+
+def _learned_from_config(cfg: dict):
+    """Learned noise (a ``NoiseMarginal``) from ``{"component", "levels", "log_weights"}``:
+    the component's configuration rebuilt at each (σ_trans, σ_obs) level."""
+    from mechppl.inference.noise_marginal import NoiseMarginal
+
+    comp, levels, lw = cfg.get("component"), cfg.get("levels"), cfg.get("log_weights")
+    if not isinstance(comp, dict) or comp.get("kind") == "learned":
+        raise ValueError("a learned filter's component must be a filter configuration")
+    if not isinstance(levels, list) or not levels or not isinstance(lw, list):
+        raise ValueError(
+            "a learned filter needs levels [[sigma_trans, sigma_obs], ...] and log_weights"
+        )
+    if len(lw) != len(levels):
+        raise ValueError(f"need {len(levels)} log_weights; got {len(lw)}")
+    comps = []
+    for i, lv in enumerate(levels):
+        nz = _noise_from(lv, f"levels[{i}]")
+        c = dict(comp, noise=list(nz))
+        if (
+            isinstance(comp.get("observation"), dict)
+            and comp["observation"].get("model") == "gaussian"
+        ):
+            c["observation"] = {"model": "gaussian", "sigma": nz.sigma_obs}
+        comps.append(filter_from_config(c))
+    st = len({lv[0] for lv in levels}) > 1
+    labels = tuple(
+        f"sigma_trans={a:g},sigma_obs={b:g}" if st else f"sigma_obs={b:g}" for a, b in levels
+    )
+    weights = tuple(_float(v, f"log_weights[{i}]") for i, v in enumerate(lw))
+    return NoiseMarginal(tuple(comps), weights, labels)

@@ -205,3 +205,31 @@ def test_cli_identify_noise_learned(tmp_path, monkeypatch, door_obs):
     assert "revolute" in res["checks"]
     # the world's σ_trans is 0.02 m: its level carries most of the posterior
     assert nz["sigma_trans_m"]["0.02"] > 0.5, nz
+
+
+def test_identifier_learns_the_noise_and_saves_it():
+    """``Identifier(..., learned=...)`` runs the joint marginal online, reports the noise
+    posterior (the prior's margins before any push: uniform over 2 × 2 levels) and its
+    configuration rebuilds the equal filter (no push: only the prior's programs)."""
+    from mechppl.app.identifier import Identifier
+    from mechppl.app.identifier_config import filter_config, filter_from_config
+
+    ident = Identifier(
+        "particle",
+        strategy="random",
+        learned=((0.01, 0.05), (0.02, 0.1)),
+        types=("free", "revolute"),
+        n_particles=50,
+        cache=False,
+    )
+    assert ident.filter.groups == ((0, 1, 2, 3),)
+    nz = ident.noise_posterior()
+    assert nz["sigma_trans"] == pytest.approx({0.02: 0.5, 0.1: 0.5})
+    assert nz["sigma_obs"] == pytest.approx({0.01: 0.5, 0.05: 0.5})
+    cfg = json.loads(json.dumps(filter_config(ident.filter)))
+    assert cfg["kind"] == "learned" and len(cfg["levels"]) == 4
+    assert filter_from_config(cfg) == ident.filter
+    assert (
+        Identifier("particle", types=("free",), n_particles=50, cache=False).noise_posterior()
+        is None
+    )
