@@ -41,7 +41,11 @@ model folds) and, for particle banks, its σ_trans a traced scalar too (what the
   their (σ_trans, σ_obs) under the Gaussian observation model are one group: one program
   for any product grid.
 
-The state stays the K-tuple (stacked on entry, unstacked on return). The result agrees with
+A group's states stay stacked (:class:`NoiseMarginalState`: one part per group, a leading
+axis of its levels, then one per component run alone): into and out of its one program
+without a slice per level (unstacking 27 banks' states inside the program tripled its
+compile, ``benchmarks/RESULTS.md``); :meth:`NoiseMarginal.component_state` reads one
+level's. The result agrees with
 the loop's to float32 rounding, not bit for bit: XLA fuses and vectorises the batched step
 otherwise than K separate ones (even the σ-free prediction differs in the last ulp; a
 ``lax.map`` over σ differs more), measured in ``tests/inference/test_noise_marginal.py``
