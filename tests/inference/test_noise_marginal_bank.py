@@ -65,9 +65,9 @@ def test_batched_banks_equal_the_loop(door_obs, opts):
             np.testing.assert_array_equal(np.asarray(ta.n_proposed), np.asarray(tb_.n_proposed))
     if opts.get("rejuvenation") == "mh":  # the move ran, so its σ_trans was exercised
         assert int(batched.component_state(sb, 0).types[0].n_proposed) > 0
-    if opts["proposal"] != "adapted":
+    if opts["proposal"] == "adapted":
         return
-    tg = TARGETS[1]  # the read-outs: once (their programs are the proposal's alike)
+    tg = TARGETS[1]  # the read-outs, in the slow case only (six more programs)
     np.testing.assert_allclose(
         np.asarray(batched.nominal_observations(sb, tg)),
         np.asarray(loop.nominal_observations(sl, tg)),
