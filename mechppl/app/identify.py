@@ -48,6 +48,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mechppl._moved import deprecated
+from mechppl.app.identify_reads import type_names, type_posterior  # noqa: F401  (re-exported)
 from mechppl.app.report import (  # noqa: F401  (re-exported: the report)
     TYPE_COLORS,
     check_lines,
@@ -92,6 +93,7 @@ def make_filter(
     rejuvenation: str | None = None,
     history: int = 16,
     reliable_min_ess: float | None = None,
+    learned=None,
 ):
     """The filter ``identify`` runs, from plain options: the
     :class:`~mechppl.inference.spec.FilterSpec` they describe, built.
@@ -115,10 +117,16 @@ def make_filter(
             before a type is flagged (default the bank's own, 20: the floor is
             max(1 % of n, this); ``ParticleBank.reliable_min_ess``; docs/smc.md,
             "Evidence audit").
+        learned: noise learned from the log (particle only): ``True`` for the product grid
+            of :data:`~mechppl.noise_presets.LEARNED_SIGMA_TRANS` ×
+            :data:`~mechppl.noise_presets.DEFAULT_SIGMA_OBS`, or a
+            :class:`~mechppl.inference.spec.LearnedNoise`; the filter is then the
+            :class:`~mechppl.inference.noise_marginal.NoiseMarginal` of one bank per
+            (σ_trans, σ_obs), run as one ``vmap`` over them (``noise`` must be ``None``).
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
-        represent.
+        represent; ``learned`` with ``noise`` or with another filter than the bank.
     """
     # lazy: importing this module needs no JAX (the CLI's parsers import it)
     from mechppl.inference.spec import FilterSpec, build_filter
@@ -129,6 +137,14 @@ def make_filter(
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
     nz = None if noise is None else Noise(*noise)
+    if learned is not None and learned is not False:
+        from mechppl.app.identify_reads import learned_bank
+
+        if nz is not None or filter != "particle":
+            raise ValueError("learned noise takes the particle filter and no noise=")
+        opts = dict(n_particles=n_particles, proposal=proposal, rejuvenation=rejuvenation)
+        opts |= dict(history=int(history), reliable_min_ess=reliable_min_ess)
+        return learned_bank(kinds or THESIS_TYPES, learned, **opts)
     if nz is None and filter in FILTERS:  # the thesis's: ch. 3 for the grid, else ch. 5
         nz = resolve_noise("thesis-ch3" if filter == "grid" else "thesis-ch5").filter
     if filter == "particle":
@@ -188,22 +204,6 @@ def filter_kind(filt) -> str:
     from mechppl.inference.spec import kind_of
 
     return kind_of(filt)
-
-
-def type_names(filt) -> tuple[str, ...]:
-    """The distinct mechanism types of a filter's hypotheses, in first-seen order."""
-    return tuple(dict.fromkeys(filt.hypothesis_types))
-
-
-def type_posterior(filt, posterior) -> np.ndarray:
-    """Sum a posterior over hypotheses (..., H) into one over types (..., K)."""
-    p = np.asarray(posterior, dtype=float)
-    names = type_names(filt)
-    idx = np.array([names.index(t) for t in filt.hypothesis_types])
-    out = np.zeros(p.shape[:-1] + (len(names),))
-    for h, k in enumerate(idx):
-        out[..., k] += p[..., h]
-    return out
 
 
 # ------------------------------------------------------------------ estimates
@@ -290,6 +290,12 @@ class Identification(NamedTuple):
         unreliable: (K,) bool, the types whose evidence the bank flagged unreliable in some
             replicate (:meth:`~mechppl.inference.ParticleBank.unreliable`; all False for
             the exact filters).
+        noise: learned noise only (else ``None``): the posterior over the noise levels
+            (``levels`` (σ_trans, σ_obs) [m], ``posterior`` (K,)), its margins
+            ``sigma_trans`` and ``sigma_obs`` ({value [m]: P}) and the most probable level
+            (``map``, ``map_component``), at which ``estimates`` are read (a plug-in: the
+            θ posterior at that level, not averaged over σ); the posterior over types, the
+            evidence and the checks marginalise the noise exactly.
         identified: True only when the leading type's interval lies above
             :data:`IDENTIFIED_LEVEL`, its model-quality check passes and no type's evidence
             is flagged unreliable (:func:`verdict_of`).
@@ -321,6 +327,7 @@ class Identification(NamedTuple):
     trace_hi: np.ndarray | None = None
     unreliable: np.ndarray | None = None
     identified: bool = False
+    noise: dict | None = None
 
 
 def identify(
@@ -353,18 +360,23 @@ def identify(
     import jax
 
     from mechppl.analysis.model_quality import model_check
+    from mechppl.app.identify_reads import outliers_of, type_trace
     from mechppl.inference.bank_readout import take_replicate
     from mechppl.inference.evidence import (
         EvidenceEstimate,
         evidence_from_replicates,
         evidence_table,
     )
+    from mechppl.inference.noise_marginal import NoiseMarginal
     from mechppl.inference.run import CHUNK, run_log
 
     t0 = time.perf_counter()
     if filt is None:
         filt = make_filter(proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION)
-    kind = filter_kind(filt)
+    learned = isinstance(filt, NoiseMarginal)
+    kind = filter_kind(filt.components[0] if learned else filt)
+    if learned and kind != "particle":
+        raise ValueError(f"identify learns the noise of particle banks only; got {kind} filters")
     R = int(replicates) if kind == "particle" else 1
     if kind == "particle" and R < 2:
         raise ValueError(f"replicates must be at least 2 for error bars; got {replicates}")
@@ -390,7 +402,12 @@ def identify(
         states = run.states
         n_unexp = getattr(states, "n_unexplained", None)
         n_unexplained = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
-        if kind == "particle":  # the batched state: its unreliable flags come along
+        noise = None
+        if learned:  # the banks' replicates pooled per noise level
+            from mechppl.app.identify_reads import learned_evidence
+
+            est, noise = learned_evidence(filt, states, level, n_unexplained)
+        elif kind == "particle":  # the batched state: its unreliable flags come along
             est = evidence_from_replicates(filt, states, level, n_unexplained=n_unexplained)
         else:
             final = _first(states)
@@ -417,10 +434,15 @@ def identify(
         unreliable = (
             np.zeros(len(names), bool) if est.unreliable is None else np.asarray(est.unreliable)
         )
-        trace, trace_lo, trace_hi = _type_trace(filt, run, level)
+        trace, trace_lo, trace_hi = type_trace(filt, run, level)
         order = [int(k) for k in np.argsort(-tpost, kind="stable")]
         leading = max(1, sum(1 for k in order if tpost[k] >= LEADING_MIN))
-        estimates = _estimates(filt, states, tpost, order, min(leading, 3), tg)
+        if learned:  # the θ estimates at the most probable noise level (a plug-in)
+            k = noise["map_component"]
+            at = (filt.components[k], jax.vmap(lambda st: filt.component_state(st, k))(states))
+        estimates = _estimates(
+            *(at if learned else (filt, states)), tpost, order, min(leading, 3), tg
+        )
         checks = {}
         ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
         for j, k in enumerate(order[:n_check]):
@@ -435,7 +457,7 @@ def identify(
     if n_unexp is not None:  # the replicates read one log: count its rows (worst replicate)
         worst = int(np.argmax(np.asarray(n_unexp).reshape(-1)))
         diagnosis = filt.diagnosis(take_replicate(states, worst))
-    outliers = _outliers(filt, kind, k_run, log, R, level, checks, names, tpost)
+    outliers = outliers_of(filt, kind, k_run, log, R, level, checks, names, tpost)
     if outliers is not None and diagnosis:
         diagnosis += "; " + outliers.note(T)
     explained, identified, verdict = verdict_of(
@@ -484,48 +506,7 @@ def identify(
         trace_hi,
         unreliable,
         identified,
-    )
-
-
-def _type_trace(filt, run, level):
-    """(T+1, K) pooled type posterior after each step and its interval (the bank: the
-    pooled evidence of the replicates at each step,
-    :func:`~mechppl.inference.pooling.pooled_trace`; the exact filters: the one run)."""
-    if run.log_evidence is None:
-        tr = type_posterior(filt, run.posterior)[0]
-        return tr, tr.copy(), tr.copy()
-    from mechppl.inference.pooling import pooled_trace  # lazy, as in identify()
-
-    trace, lo, hi = pooled_trace(filt.log_type_prior(), run.log_evidence, level)
-    trace = type_posterior(filt, trace)
-    return (
-        trace,
-        np.minimum(type_posterior(filt, lo), trace),
-        np.maximum(type_posterior(filt, hi), trace),
-    )
-
-
-def _outliers(filt, kind, key, log, R, level, checks, names, tpost):
-    """:class:`~mechppl.analysis.outliers.Outliers` of the log, or None."""
-    import jax  # lazy, as in identify()
-
-    from mechppl.analysis.outliers import Outliers, outlier_rows
-    from mechppl.inference.evidence import evidence_from_replicates
-    from mechppl.inference.run import run_log
-
-    rows, pv = outlier_rows(checks, ALPHA)
-    if not rows or len(rows) >= log.n_steps:
-        return None
-    run = run_log(filt, key, log.targets, log.observations, R, skip=rows)
-    if kind == "particle":
-        lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)
-        without = evidence_from_replicates(filt, lz, level).posterior
-    elif kind == "grid":
-        without = filt.type_posterior(_first(run.states))
-    else:
-        without = filt.posterior(_first(run.states))
-    return Outliers(
-        tuple(r + 1 for r in rows), tuple(pv), tpost, np.asarray(without, float), tuple(names)
+        noise,
     )
 
 
