@@ -6,10 +6,11 @@ validate what its methods are given. Units: metres.
 
 **Dimension** (``docs/spatial.md``, slice 3). Every type of one bank has the same
 ``MechanismType.dim`` D (2: the planar types; 3: :mod:`mechppl.models.spatial`); targets
-and observations are (D,). A 3-D bank runs the bootstrap proposal under the isotropic
-:class:`~mechppl.models.observation.Gaussian` position model only
-(:func:`_check_spatial`): the adapted proposal and the MH move rest on planar closed
-forms, the disc is planar and the orientation is not wired yet.
+and observations are (D,). A 3-D bank runs under the isotropic
+:class:`~mechppl.models.observation.Gaussian` position model only (:func:`_check_spatial`):
+the bootstrap or the adapted proposal, MH or jitter rejuvenation (the 3-D types' closed
+forms, :mod:`mechppl.models.closed_form_3d`); the disc is planar and the orientation is
+not wired yet.
 """
 
 from __future__ import annotations
@@ -178,29 +179,22 @@ def _check_spatial(bank: ParticleBank, types, obs_model) -> None:
     """What a bank of 3-D types runs (module docstring): ``ValueError`` naming the option
     that works for anything else."""
     names = ", ".join(repr(k.name) for k in types)
-    if bank.proposal == "adapted":
+    if bank.proposal not in ("bootstrap", "adapted"):
         raise ValueError(
-            f"proposal='adapted' needs a type's planar closed forms (its Marginal), which the "
-            f"3-D types ({names}) do not have yet (docs/spatial.md, slice 3); use "
-            "proposal='bootstrap'"
-        )
-    if bank.proposal != "bootstrap":
-        raise ValueError(
-            f"a bank of 3-D types ({names}) runs proposal='bootstrap' only; got "
+            f"a bank of 3-D types ({names}) runs proposal='bootstrap' or 'adapted'; got "
             f"proposal={bank.proposal!r}"
         )
-    if bank.rejuvenation not in (None, "jitter"):
+    if bank.rejuvenation not in (None, "mh", "jitter"):
         raise ValueError(
-            f"rejuvenation={bank.rejuvenation!r} needs a type's planar closed forms (the "
-            f"exact MH move's per-step likelihood), which the 3-D types ({names}) do not "
-            "have yet (docs/spatial.md, slice 3); use rejuvenation='jitter' (Liu–West, "
-            "biased, flagged) or None"
+            f"a bank of 3-D types ({names}) runs rejuvenation='mh', 'jitter' or None; got "
+            f"rejuvenation={bank.rejuvenation!r}"
         )
     if not (isinstance(obs_model, Gaussian) and obs_model.isotropic):
         raise ValueError(
             f"a bank of 3-D types ({names}) observes the handle's 3-D position with an "
             f"isotropic Gaussian (Gaussian(sigma), or observation=None); got {obs_model!r} "
-            "(the disc is planar; the pose's orientation is not wired into the bank yet)"
+            "(the disc is planar and has no 3-D closed form; the pose's orientation is not "
+            "wired into the bank yet)"
         )
 
 

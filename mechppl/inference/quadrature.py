@@ -74,8 +74,11 @@ def has_quadrature(kind) -> bool:
     """Whether the quadrature filter (and the collapsed programs built on its cells) cover
     ``kind``: a type with a :class:`~mechppl.models.base.Marginal` (steps independent given
     θ) whose cell is its own ``marginal.cell`` or the generic rule (no configuration, or
-    K nodes over one configuration variable)."""
+    K nodes over one configuration variable) — a planar one (the 3-D types' closed forms
+    serve the particle bank; the filter's cells are planar, ``docs/spatial.md``)."""
     kind = get_type(kind)
+    if getattr(kind, "dim", 2) != 2:
+        return False
     return kind.marginal is not None and (kind.marginal.cell is not None or kind.n_config <= 1)
 
 

@@ -140,6 +140,10 @@ class MechanismType:
     #: handle / target dimension (2: the plane; 3: space); not in repr or eq, so a planar
     #: type's printed form and identity are what they were before the spatial types
     dim: int = field(default=2, init=False, repr=False, compare=False)
+    #: the indices (tilt, azimuth) of a direction on S² in θ, in the chart of
+    #: :mod:`mechppl.models.sphere` (moves past a pole fold back with R(−t, a) =
+    #: R(t, a + π); summaries report the axis, n ~ −n), or None
+    axis_params: tuple[int, int] | None = field(default=None, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ sizes
     @property

@@ -106,6 +106,17 @@ def _revolute_nodes(theta, nominal_alpha, obs, s_trans, observation):
     return alpha, lp + ll, h
 
 
+def convolved(observation, obs, mean, var=None):
+    """log N(obs; mean, (var + σ²) I_D) [nats] of a D-point (D = ``obs.shape[-1]``): the
+    observation model's ``log_prob_convolved`` itself in the plane (the planar expression,
+    unchanged), its per-axis form (one ½ log 2π v per axis) in space, where the isotropic
+    density factorises over any orthonormal frame. ``var``: per-axis spread [m²] or None."""
+    d = obs.shape[-1]
+    if d == 2:
+        return observation.log_prob_convolved(obs, mean, var)
+    return observation.log_prob_convolved(obs, mean, (var,) * d)
+
+
 def _trapezoid_log(logf, h):
     """log of the trapezoid sum of exp(logf) with spacing h (end weights ½)."""
     k = logf.shape[0]
@@ -117,13 +128,16 @@ def _trapezoid_log(logf, h):
 # (kind, θ (n_params,), target (2,), obs (2,), σ_trans, observation, controller) -> ()
 # [nats]; ``observation`` an isotropic model with the Gaussian convolution
 # (mechppl.models.observation.has_convolution)
+# (target, obs: (D,), D = 2 in the plane; the free and fixed bodies' in space too)
 def fixed_log_lik(kind, theta, target, obs, sigma_trans, observation, controller):
-    return observation.log_prob_sq(jnp.sum(obs**2))
+    if obs.shape[-1] == 2:
+        return observation.log_prob_sq(jnp.sum(obs**2))
+    return convolved(observation, obs, jnp.zeros_like(obs))
 
 
 def free_log_lik(kind, theta, target, obs, sigma_trans, observation, controller):
     nominal = kind.step(theta, kind.start(theta), target, controller)
-    return observation.log_prob_convolved(obs, nominal, sigma_trans**2)
+    return convolved(observation, obs, nominal, sigma_trans**2)
 
 
 def _prismatic_terms(theta, nominal, obs, var_t, observation):
@@ -154,14 +168,14 @@ def revolute_log_lik(kind, theta, target, obs, sigma_trans, observation, control
 # (kind, key, θ, nominal (n_config,), obs (2,), σ_trans, observation) -> (x (n_config,),
 # log_w ())
 def free_adapted(kind, key, theta, nominal, obs, sigma_trans, observation):
-    """The Gaussian posterior of x; the weight N(o; nominal, (σ_t² + σ_o²) I) exactly."""
+    """The Gaussian posterior of x (D,); the weight N(o; nominal, (σ_t² + σ_o²) I) exactly."""
     var_t, var_o = sigma_trans**2, observation.variance
     v = var_t + var_o
     d = obs - nominal
     mean = nominal + (var_t / v) * d
     sd = jnp.sqrt(var_t * var_o / v)
-    x = mean + sd * jax.random.normal(key, (2,), nominal.dtype)
-    return x, observation.log_prob_convolved(obs, nominal, var_t)
+    x = mean + sd * jax.random.normal(key, nominal.shape, nominal.dtype)
+    return x, convolved(observation, obs, nominal, var_t)
 
 
 def prismatic_adapted(kind, key, theta, nominal, obs, sigma_trans, observation):

@@ -12,9 +12,13 @@ planar ``revolute`` (θ = (r, α₀)) and ``prismatic`` (φ = azimuth) in the pl
 
 Importing this module registers the four types under their names; nothing else in the
 package imports it yet (the filters, actions and loop are planar), so the planar
-registry, its listings and every planar number are what they were. They carry no
-:class:`~mechppl.models.base.Marginal`: the planar closed forms do not apply in 3-D.
-The latches in 3-D are not here.
+registry, its listings and every planar number are what they were. Each carries a
+:class:`~mechppl.models.base.Marginal` for the particle bank's adapted proposal and exact
+MH move: the free and fixed bodies the planar functions (written over the point's
+dimension), the revolute and the prismatic the planar closed forms read in their frame
+(:mod:`mechppl.models.closed_form_3d`). The revolute and the prismatic declare their
+direction's chart (``axis_params`` = (0, 1)) and give :meth:`flip_axis` (the same mechanism
+named with −n). The latches in 3-D are not here.
 """
 
 from __future__ import annotations
@@ -22,10 +26,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from mechppl.domain import WORKSPACE_HALF_WIDTH
+from mechppl.models import closed_form as cf
+from mechppl.models import closed_form_3d as cf3
 from mechppl.models.base import (
     DEFAULT_CONTROLLER,
     Controller,
@@ -48,6 +55,16 @@ from mechppl.models.sphere import (
 _TOL = 1e-6
 
 
+def _marginal(**pieces):
+    return field(default=Marginal(**pieces), init=False, repr=False, compare=False)
+
+
+def _flipped_chart(theta):
+    """(π − t, a + π wrapped into [−π, π)): the chart of −n(t, a), on (..., ≥ 2) arrays."""
+    t, a = theta[..., 0], theta[..., 1]
+    return jnp.pi - t, jnp.where(a >= 0, a - jnp.pi, a + jnp.pi)
+
+
 def _vector3(v, what: str) -> np.ndarray:
     arr = np.asarray(v, dtype=float)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
@@ -66,14 +83,15 @@ def _unit3(v, what: str) -> np.ndarray:
 @dataclass(frozen=True)
 class Free3D(Free):
     """A free body in space: configuration (x, y, z) = handle position; no parameters.
-    The planar free body's kinematics in ``dim`` 3 (its closed forms are planar: none here)."""
+    The planar free body's kinematics and closed forms in ``dim`` 3 (no quadrature cell:
+    the quadrature filter is planar)."""
 
     name: str = field(default="free-3d", init=False)
     config_names: tuple[str, ...] = field(default=("x", "y", "z"), init=False)
     config_units: tuple[str, ...] = field(default=("m", "m", "m"), init=False)
     angular: tuple[bool, ...] = field(default=(False, False, False), init=False)
     dim: int = field(default=3, init=False)
-    marginal: Marginal | None = field(default=None, init=False, repr=False, compare=False)
+    marginal: Marginal = _marginal(log_lik=cf.free_log_lik, adapted=cf.free_adapted)
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
         """The corners (8, 3) of the workspace cube [−w, w]³."""
@@ -84,11 +102,11 @@ class Free3D(Free):
 @dataclass(frozen=True)
 class Fixed3D(Fixed):
     """A rigidly fixed body, anchored at the origin: no parameters, no configuration. The
-    planar fixed body's kinematics in ``dim`` 3 (its closed form is planar: none here)."""
+    planar fixed body's kinematics and closed form in ``dim`` 3."""
 
     name: str = field(default="fixed-3d", init=False)
     dim: int = field(default=3, init=False)
-    marginal: Marginal | None = field(default=None, init=False, repr=False, compare=False)
+    marginal: Marginal = _marginal(log_lik=cf.fixed_log_lik)
 
     def from_explicit(self, position=(0.0, 0.0, 0.0)) -> np.ndarray:
         """Fixed at ``position`` (3,) [m]; must be the origin, the gripper's start."""
@@ -130,6 +148,8 @@ class Revolute3D(Hinge, MechanismType):
     angular: tuple[bool, ...] = field(default=(True,), init=False)
     closed_form: bool = field(default=True, init=False)
     dim: int = field(default=3, init=False)
+    axis_params: tuple[int, int] = field(default=(0, 1), init=False, repr=False, compare=False)
+    marginal: Marginal = _marginal(log_lik=cf3.revolute3d_log_lik, adapted=cf3.revolute3d_adapted)
     r_min: float = 0.05
     r_max: float = 0.8
 
@@ -160,6 +180,22 @@ class Revolute3D(Hinge, MechanismType):
 
     def radius(self, theta):
         return theta[2]
+
+    def flip_axis(self, theta):
+        """The same hinge named with the axis −n, θ (..., 4) -> (..., 4): tilt π − t, azimuth
+        a + π, the same r, and α₀ re-measured in the new frame so that the pivot and the
+        circle are unchanged (JAX; any leading shape)."""
+        th = jnp.asarray(theta)
+        flat = th.reshape(-1, 4)
+        t2, a2 = _flipped_chart(flat)
+
+        def one(old, tt, aa):
+            R, R2 = frame(old[0], old[1]), frame(tt, aa)
+            u = jnp.cos(old[3]) * R[:, 0] + jnp.sin(old[3]) * R[:, 1]
+            return jnp.arctan2(jnp.dot(R2[:, 1], u), jnp.dot(R2[:, 0], u))
+
+        a0 = jax.vmap(one)(flat, t2, a2)
+        return jnp.stack([t2, a2, flat[:, 2], a0], -1).reshape(th.shape)
 
     def goal_angle(self, theta, target):
         e1, e2, _ = self.axes(theta)
@@ -246,6 +282,13 @@ class Prismatic3D(MechanismType):
     angular: tuple[bool, ...] = field(default=(False,), init=False)
     closed_form: bool = field(default=True, init=False)
     dim: int = field(default=3, init=False)
+    axis_params: tuple[int, int] = field(default=(0, 1), init=False, repr=False, compare=False)
+    marginal: Marginal = _marginal(log_lik=cf3.prismatic3d_log_lik, adapted=cf3.prismatic3d_adapted)
+
+    def flip_axis(self, theta):
+        """The same line named with −u, θ (..., 2) -> (..., 2): (π − t, a + π) (JAX)."""
+        th = jnp.asarray(theta)
+        return jnp.stack(_flipped_chart(th), -1)
 
     @staticmethod
     def direction(theta):

@@ -1,5 +1,6 @@
-"""The particle bank over ``dim`` (issue #23 item 4, docs/spatial.md slice 3, reduced):
-3-D types with the bootstrap proposal and the isotropic Gaussian position model.
+"""The particle bank over ``dim`` (issue #23 item 4, docs/spatial.md slice 3): 3-D types
+with the bootstrap proposal and the isotropic Gaussian position model (the adapted
+proposal and exact MH: ``test_bank_3d_exact.py``).
 
 References are independent of the bank: the fixed body's evidence in closed form (NumPy),
 the free body's by a float64 Kalman filter (``tests/oracles/numpy_kalman.py``), and the χ²(3)
@@ -214,12 +215,14 @@ def test_mixed_dimensions_are_refused():
 @pytest.mark.parametrize(
     ("options", "message"),
     [
-        ({"proposal": "adapted"}, r"proposal='adapted'.*use proposal='bootstrap'"),
-        ({"rejuvenation": "mh"}, r"use rejuvenation='jitter' .* or None"),
-        ({"observation": Disc(0.01)}, r"isotropic Gaussian"),
+        ({"observation": Disc(0.01)}, r"isotropic Gaussian.*the disc is planar"),
+        ({"observation": Disc(0.01), "proposal": "adapted"}, r"isotropic Gaussian"),
+        ({"observation": Disc(0.01), "rejuvenation": "mh"}, r"isotropic Gaussian"),
     ],
 )
 def test_planar_only_options_are_refused_for_3d_types(options, message):
+    # the adapted proposal and exact MH have 3-D closed forms (test_bank_3d_exact.py); the
+    # disc has none in 3-D, and the message names the model that works
     with pytest.raises(ValueError, match=message):
         ParticleBank(types=(FREE_3D, REVOLUTE_3D), n_particles=10, noise=NOISE, **options)
 
