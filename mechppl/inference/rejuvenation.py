@@ -48,11 +48,17 @@ def _support_high(prior, j):
 
 
 def _circular_periods(bank: ParticleBank, h: int) -> tuple:
-    """Per parameter: the period of a circular (wrapped, full-support) angle, else None."""
+    """Per parameter: the period of a circular (wrapped, full-support) angle, else None.
+    A direction's tilt (``kind.axis_params``) is not circular: it folds with its azimuth
+    (:func:`_fold_axis`)."""
     kind = bank.types[h]
     prior = bank.prior_of(h)
+    tilt = None if kind.axis_params is None else kind.axis_params[0]
     out = []
     for j, unit in enumerate(kind.param_units):
+        if j == tilt:
+            out.append(None)
+            continue
         lo, hi = _support_low(prior, j), _support_high(prior, j)
         if unit == "rad" and lo is not None and hi is not None:
             width = hi - lo
@@ -97,6 +103,26 @@ def _wrap_into(theta, periods):
     return jnp.stack(cols, axis=-1)
 
 
+def _fold_axis(theta, kind: MechanismType):
+    """Fold a direction's chart (tilt, azimuth) (``kind.axis_params``) of θ (..., p) back into
+    tilt ∈ [0, π] with R(−t, a) = R(t, a + π) and R(t + 2π, a) = R(t, a)
+    (``docs/spatial.md``): the same mechanism, nothing else changed; the azimuth is left
+    for :func:`_wrap_into`. The folds are isometries of the chart plane that keep a
+    diagonal Gaussian step, so a random walk folded this way stays symmetric."""
+    if kind.axis_params is None:
+        return theta
+    i, j = kind.axis_params
+    t, a = theta[..., i], theta[..., j]
+    two_pi = 2 * math.pi
+    t = jnp.where((t < -math.pi) | (t > two_pi), jnp.mod(t, two_pi), t)
+    low = t < 0
+    t = jnp.where(low, -t, t)
+    high = t > math.pi
+    t = jnp.where(high, two_pi - t, t)
+    a = a + jnp.where(low ^ high, math.pi, 0.0).astype(a.dtype)
+    return theta.at[..., i].set(t).at[..., j].set(a)
+
+
 def _jitter(bank: ParticleBank, h: int, key, theta, w):
     """Liu–West shrinkage kernel on θ (n, p); moves leaving the prior's support are undone."""
     periods = _circular_periods(bank, h)
@@ -110,7 +136,8 @@ def _jitter(bank: ParticleBank, h: int, key, theta, w):
         axis=1,
     )
     eps = jax.random.normal(key, theta.shape, theta.dtype)
-    prop = _wrap_into(mean + a * d + math.sqrt(1 - a * a) * sd * eps, periods)
+    prop = mean + a * d + math.sqrt(1 - a * a) * sd * eps
+    prop = _wrap_into(_fold_axis(prop, bank.types[h]), periods)
     ok = jnp.isfinite(bank.prior_of(h).log_prob(prop))
     return jnp.where(ok[:, None], prop, theta).astype(theta.dtype)
 
@@ -163,7 +190,8 @@ def _mh_rejuvenate(
     def one_move(carry, k):
         th, x, lt, acc = carry
         k1, k2, k3 = jax.random.split(k, 3)
-        th_p = _wrap_into(th + scale * jax.random.normal(k1, th.shape, dt), periods)
+        step = th + scale * jax.random.normal(k1, th.shape, dt)
+        th_p = _wrap_into(_fold_axis(step, kind), periods)
         if marginal:
             x_p = x
         else:
