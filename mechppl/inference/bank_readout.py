@@ -196,25 +196,37 @@ def pooled_particles(bank: ParticleBank, state, h: int):
     return th, w, int(np.argmax(w))
 
 
-def posterior_mean(bank: ParticleBank, state: BankState, type_name: str | None = None) -> Mechanism:
-    """:meth:`ParticleBank.posterior_mean <mechppl.inference.smc.ParticleBank.posterior_mean>`:
-    the weighted mean of θ within a type (default: the MAP type), circular parameters on
-    their circle, in the branch of the type's MAP particle."""
-    from mechppl.inference.circular import circular_mean
-
+def _type_index(bank: ParticleBank, state: BankState, type_name: str | None) -> int:
     if type_name is None:
-        h = int(np.argmax(np.asarray(bank.posterior(state))))
-    else:
-        names = bank.hypothesis_names
-        kname = get_type(type_name).name
-        if kname not in names:
-            raise ValueError(f"type {type_name!r} is not in this bank ({', '.join(names)})")
-        h = names.index(kname)
-    kind = bank.types[h]
+        return int(np.argmax(np.asarray(bank.posterior(state))))
+    names = bank.hypothesis_names
+    kname = get_type(type_name).name
+    if kname not in names:
+        raise ValueError(f"type {type_name!r} is not in this bank ({', '.join(names)})")
+    return names.index(kname)
+
+
+def _type_weights(state: BankState, h: int):
     tp = state.types[h]
     w = np.exp(np.asarray(tp.log_w, dtype=float))
     w = w / w.sum() if w.sum() > 0 else np.full_like(w, 1.0 / w.size)
-    th = np.asarray(tp.theta, dtype=float)
+    return np.asarray(tp.theta, dtype=float), w
+
+
+def posterior_mean(bank: ParticleBank, state: BankState, type_name: str | None = None) -> Mechanism:
+    """:meth:`ParticleBank.posterior_mean <mechppl.inference.smc.ParticleBank.posterior_mean>`:
+    the weighted mean of θ within a type (default: the MAP type), circular parameters on
+    their circle, in the branch of the type's MAP particle; a direction on S²
+    (``kind.axis_params``) is the axial mean (:func:`~mechppl.inference.circular.fold_axes`:
+    the chart is not averaged), the other parameters those of the folded particles."""
+    from mechppl.inference.circular import angles_from_unit, circular_mean, fold_axes
+
+    h = _type_index(bank, state, type_name)
+    kind = bank.types[h]
+    th, w = _type_weights(state, h)
+    axis = None
+    if kind.axis_params is not None and kind.n_params:
+        th, axis = fold_axes(kind, th, w)
     periods = _param_periods(kind, bank.prior_of(h))
     i_map = int(np.argmax(w))
     mean = np.empty(kind.n_params)
@@ -223,4 +235,19 @@ def posterior_mean(bank: ParticleBank, state: BankState, type_name: str | None =
             mean[j] = np.sum(w * th[:, j])
         else:
             mean[j] = circular_mean(th[:, j], w, periods[j], th[i_map, j])
+    if axis is not None:
+        mean[list(kind.axis_params)] = angles_from_unit(axis.axis)
     return Mechanism(kind, tuple(mean), label=f"posterior mean ({kind.name})")
+
+
+def axis_summary(bank: ParticleBank, state: BankState, type_name: str | None = None):
+    """:meth:`ParticleBank.axis_summary <mechppl.inference.smc.ParticleBank.axis_summary>`:
+    the :class:`~mechppl.inference.circular.AxisSummary` of a type's direction on S²."""
+    from mechppl.inference.circular import fold_axes
+
+    h = _type_index(bank, state, type_name)
+    kind = bank.types[h]
+    if kind.axis_params is None:
+        raise ValueError(f"{kind.name!r} has no direction on the sphere (axis_params is None)")
+    th, w = _type_weights(state, h)
+    return fold_axes(kind, th, w)[1]

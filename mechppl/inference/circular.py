@@ -22,6 +22,15 @@ its bounds may lie outside the prior's support by less than a period). On the li
 MAP is never outside its own interval; the mean can be, when the weight sits on few
 distinct θ (a zero-width interval is one atom of more than ``prob``).
 
+**Axes on S²** (a type with ``axis_params``, the 3-D revolute and prismatic): the axis is
+n ~ −n, so its chart coordinates (tilt, azimuth) are not averaged. :func:`axial_mean`
+gives the principal eigenvector of the weighted scatter matrix Σ w n nᵀ under the sign
+rule of :func:`axis_sign` (n_z > 0, then n_x > 0, then n_y > 0), its angle from vertical
+in degrees and the spread; :func:`fold_axes` names every particle with the axis on the
+mean's side (the same mechanism), so the remaining parameters (the revolute's α₀ is
+measured in the axis's frame) are summarised consistently; :func:`axis_rows` adds the
+axis as a unit vector, its tilt and its spread in degrees to the summary.
+
 Before this, the prismatic φ of a drawer along x (MAP 3.131 rad ≡ −0.011) was averaged
 with period 2π (the prior's support was not read through ``to_event``) and reported
 "mean +1.4686 ± 1.5542, HDI [0.005, 3.137]": 84° off its own MAP.
@@ -177,6 +186,125 @@ def summarise(values, weights, period=None, *, mode=None, prob: float = 0.94) ->
     return ParamSummary(m0, mean, sd, lo, hi, None if period is None else float(period))
 
 
+# ------------------------------------------------------------------ axes on S²
+#: the units of the rows :func:`axis_rows` adds to a type's summary (beside its θ's)
+AXIS_ROW_UNITS = {"axis_x": "", "axis_y": "", "axis_z": "", "tilt_deg": "deg", "spread_deg": "deg"}
+#: |n_z| at or below this counts as horizontal for the sign rule (:func:`axis_sign`)
+HORIZONTAL_TOL = 1e-9
+
+
+class AxisSummary(NamedTuple):
+    """The weighted mean of an axial sample (n ~ −n; :func:`axial_mean`).
+
+    Attributes:
+        axis: (3,) the mean axis, a unit vector under the sign rule of :func:`axis_sign`.
+        tilt_deg: its angle from vertical (+z) [°], in [0, 90] by the sign rule.
+        spread_deg: the weighted RMS angle [°] of the folded sample to the mean axis.
+        within_deg: the smallest cone about the mean axis holding ``prob`` of the weight [°].
+        resultant: the largest eigenvalue λ₁ ∈ [1/3, 1] of the scatter matrix Σ w n nᵀ
+            (1: every axis the same).
+    """
+
+    axis: tuple
+    tilt_deg: float
+    spread_deg: float
+    within_deg: float
+    resultant: float
+
+
+def axis_sign(m) -> np.ndarray:
+    """The representative of the axis ±m (3,) reported (``docs/decisions.md``): n_z > 0;
+    for a horizontal axis (|n_z| ≤ :data:`HORIZONTAL_TOL`) n_x > 0, then n_y > 0."""
+    m = np.asarray(m, dtype=float)
+    for k, tol in ((2, HORIZONTAL_TOL), (0, 0.0), (1, 0.0)):
+        if abs(m[k]) > tol:
+            return m if m[k] > 0 else -m
+    return m
+
+
+def axes_from_chart(tilt, azimuth) -> np.ndarray:
+    """n(t, a) = (sin t cos a, sin t sin a, cos t) (..., 3) in float64 NumPy."""
+    t, a = np.asarray(tilt, dtype=float), np.asarray(azimuth, dtype=float)
+    return np.stack([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), np.cos(t)], axis=-1)
+
+
+def angles_from_unit(n) -> tuple[float, float]:
+    """(tilt ∈ [0, π], azimuth ∈ [−π, π]) [rad] of a direction (3,) (float64 NumPy)."""
+    n = np.asarray(n, dtype=float)
+    return float(np.arctan2(np.hypot(n[0], n[1]), n[2])), float(np.arctan2(n[1], n[0]))
+
+
+def axial_mean(vectors, weights, prob: float = 0.94) -> AxisSummary:
+    """The mean axis of weighted axes n_i ~ −n_i (M, 3) (any nonzero lengths), weights (M,):
+    the principal eigenvector of the scatter matrix Σ w n nᵀ (which n ↦ −n leaves
+    unchanged), under :func:`axis_sign`, with the spread of the angles ψ_i =
+    atan2(‖n_i × m‖, |n_i · m|) ∈ [0°, 90°] to it."""
+    n = np.asarray(vectors, dtype=float).reshape(-1, 3)
+    w = np.asarray(weights, dtype=float).ravel()
+    if n.shape[0] != w.size or w.size == 0 or not (np.all(w >= 0) and np.sum(w) > 0):
+        raise ValueError("axial_mean needs (M, 3) axes and (M,) non-negative weights, sum > 0")
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    w = w / np.sum(w)
+    scatter = (n * w[:, None]).T @ n
+    evals, evecs = np.linalg.eigh(scatter)
+    m = axis_sign(evecs[:, -1] / np.linalg.norm(evecs[:, -1]))
+    psi = np.degrees(np.arctan2(np.linalg.norm(np.cross(n, m), axis=1), np.abs(n @ m)))
+    order = np.argsort(psi, kind="stable")
+    cum = np.cumsum(w[order])
+    within = float(psi[order][min(int(np.searchsorted(cum, prob - 1e-12)), psi.size - 1)])
+    tilt = float(np.degrees(np.arctan2(np.hypot(m[0], m[1]), m[2])))
+    return AxisSummary(
+        tuple(float(v) for v in m),
+        tilt,
+        float(np.sqrt(np.sum(w * psi**2))),
+        within,
+        float(evals[-1]),
+    )
+
+
+def fold_axes(kind, theta, weights, prob: float = 0.94):
+    """The particles θ (M, p) of a type with a direction on S² (``kind.axis_params``), each
+    named with the axis on the mean axis's side (``kind.flip_axis`` where n·m < 0: the same
+    mechanism), and the :class:`AxisSummary`: ``(theta_folded (M, p), summary)``. The chart
+    coordinates of the folded particles lie near the mean's, so they can be summarised;
+    the mean axis itself is the scatter matrix's (:func:`axial_mean`), not a chart mean."""
+    i, j = kind.axis_params
+    th = np.array(theta, dtype=float)
+    n = axes_from_chart(th[:, i], th[:, j])
+    s = axial_mean(n, weights, prob)
+    flip = (n @ np.asarray(s.axis)) < 0
+    if np.any(flip):
+        th[flip] = np.asarray(kind.flip_axis(th[flip]), dtype=float)
+    return th, s
+
+
+def axis_rows(kind, theta_folded, weights, summary: AxisSummary, i_map: int, prob: float = 0.94):
+    """The rows a type with a direction adds to its summary (:data:`AXIS_ROW_UNITS`), each a
+    :class:`ParamSummary`: ``axis_x``, ``axis_y``, ``axis_z`` (the mean axis's components as
+    the mean; SD and interval of the folded particles' components), ``tilt_deg`` (the mean
+    axis's angle from vertical; SD and interval of the folded particles' tilts) and
+    ``spread_deg`` (the RMS angle to the mean axis as the mean, 0 as the SD, the interval
+    [0, the cone holding ``prob``]; the MAP particle's angle as the mode)."""
+    i, j = kind.axis_params
+    th = np.asarray(theta_folded, dtype=float)
+    n = axes_from_chart(th[:, i], th[:, j])
+    m = np.asarray(summary.axis)
+    rows = {}
+    for k, name in enumerate(("axis_x", "axis_y", "axis_z")):
+        ps = summarise(n[:, k], weights, None, mode=n[i_map, k], prob=prob)
+        rows[name] = ps._replace(mean=float(m[k]))
+    tilts = np.degrees(th[:, i])
+    ps = summarise(tilts, weights, None, mode=tilts[i_map], prob=prob)
+    rows["tilt_deg"] = ps._replace(mean=summary.tilt_deg)
+    psi_map = math.degrees(
+        math.atan2(float(np.linalg.norm(np.cross(n[i_map], m))), abs(float(n[i_map] @ m)))
+    )
+    rows["spread_deg"] = ParamSummary(
+        psi_map, summary.spread_deg, 0.0, 0.0, summary.within_deg, None
+    )
+    return rows
+
+
 def centred(values: np.ndarray, period: float | None) -> np.ndarray:
     """Angles unwrapped around their circular mean (for r_hat / ESS); others unchanged."""
     if period is None:
@@ -187,7 +315,14 @@ def centred(values: np.ndarray, period: float | None) -> np.ndarray:
 
 
 __all__ = [
+    "AXIS_ROW_UNITS",
+    "AxisSummary",
     "ParamSummary",
+    "angles_from_unit",
+    "axial_mean",
+    "axis_rows",
+    "axis_sign",
+    "fold_axes",
     "centred",
     "circular_mean",
     "param_periods",

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.special import logsumexp as np_logsumexp
 
 from mechppl.inference.bank_readout import pooled_particles, replicate_states
-from mechppl.inference.circular import summarise, wrap
+from mechppl.inference.circular import angles_from_unit, axis_rows, fold_axes, summarise, wrap
 from mechppl.inference.pooling import (  # noqa: F401  (BOOTSTRAP_DRAWS: re-exported)
     BOOTSTRAP_DRAWS,
     _check_level,
@@ -359,6 +359,14 @@ def weighted_summary(bank: ParticleBank, state, *, hdi_prob: float = 0.94):
     the MAP's branch, so a bound may lie outside the prior's support by less than a
     period. Every HDI (linear ones too) holds the MAP particle's value: column ``map``
     (the particle of largest pooled weight); ``period`` is NaN for linear parameters.
+
+    A direction on S² (the 3-D types' ``axis_params``) is folded first (n ~ −n,
+    :func:`mechppl.inference.circular.fold_axes`: each particle named with the axis on the
+    mean axis's side): the tilt and azimuth rows' means are the chart of the mean axis (the
+    scatter matrix's principal eigenvector), not chart means, and the rows ``axis_x``,
+    ``axis_y``, ``axis_z`` (the unit vector), ``tilt_deg`` (from vertical) and
+    ``spread_deg`` (RMS angle to the mean axis; interval [0, the cone holding
+    ``hdi_prob``]) follow (:func:`mechppl.inference.circular.axis_rows`).
     """
     import pandas as pd
 
@@ -397,8 +405,19 @@ def summary_rows(bank: ParticleBank, state, *, hdi_prob: float = 0.94, types=Non
         s_theta = np.bincount(inv.ravel(), weights=w)
         ess_theta = 1.0 / float(np.sum(s_theta * s_theta))
         periods = _param_periods(kind, bank.prior_of(h))
+        summaries = {}
+        axis = None
+        if kind.axis_params is not None:  # n ~ −n: fold, then summarise (circular.py)
+            th, axis = fold_axes(kind, th, w, hdi_prob)
         for j, pname in enumerate(kind.param_names):
-            ps = summarise(th[:, j], w, periods[j], mode=th[i_map, j], prob=hdi_prob)
+            summaries[pname] = summarise(th[:, j], w, periods[j], mode=th[i_map, j], prob=hdi_prob)
+        if axis is not None:  # the chart of the mean axis, not a mean of the chart
+            for j, v in zip(kind.axis_params, angles_from_unit(axis.axis), strict=True):
+                ps = summaries[kind.param_names[j]]
+                v = v if ps.period is None else ps.mode + float(wrap(v - ps.mode, ps.period))
+                summaries[kind.param_names[j]] = ps._replace(mean=v)
+            summaries.update(axis_rows(kind, th, w, axis, i_map, hdi_prob))
+        for pname, ps in summaries.items():
             index.append(f"{kind.name}.{pname}")
             rows.append(
                 {

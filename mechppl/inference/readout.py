@@ -9,6 +9,7 @@ import numpy as np
 
 from mechppl.inference.bank_readout import pooled_particles
 from mechppl.inference.base import HasMapHypothesis
+from mechppl.inference.circular import AXIS_ROW_UNITS
 from mechppl.inference.grid import GridFilter
 from mechppl.inference.quadrature import QuadratureFilter
 from mechppl.inference.smc import ParticleBank
@@ -42,7 +43,8 @@ def map_hypothesis(filt, state, type_name: str):
 def param_summary(table, kind, type_name: str) -> dict:
     """One type's rows of :func:`~mechppl.inference.evidence.weighted_summary`'s table (or
     of :func:`~mechppl.inference.evidence.summary_rows`' ``(index, rows, columns)``) as
-    ``{param: {"mean", "sd", "hdi_lo", "hdi_hi", "map", "unit", "period"}}``
+    ``{param: {"mean", "sd", "hdi_lo", "hdi_hi", "map", "unit", "period"}}`` (a direction
+    on S² adds the axis rows of :func:`~mechppl.inference.circular.axis_rows`)
     (``TypeEstimate.summary`` of :mod:`mechppl.app.identify`); ``kind``: the type (its
     parameters' units)."""
     if isinstance(table, tuple):  # summary_rows' (index, rows, columns)
@@ -51,7 +53,7 @@ def param_summary(table, kind, type_name: str) -> dict:
     else:
         cols = list(table.columns)
         pairs = list(table[table["type"] == type_name].iterrows())
-    units = dict(zip(kind.param_names, kind.param_units, strict=True))
+    units = {**AXIS_ROW_UNITS, **dict(zip(kind.param_names, kind.param_units, strict=True))}
     return {
         idx.split(".", 1)[1]: {
             "mean": float(row["mean"]),

@@ -111,6 +111,7 @@ from mechppl.inference.bank_readout import (  # noqa: F401  (re-exported: the re
     _predictive_impl,
     _sample_observation,
 )
+from mechppl.inference.bank_readout import axis_summary as _axis_summary
 from mechppl.inference.bank_readout import map_particle as _map_particle
 from mechppl.inference.bank_readout import posterior_mean as _posterior_mean
 from mechppl.inference.base import (
@@ -537,9 +538,17 @@ class ParticleBank:
         (``MechanismType.param_periods``: π for the prismatic axis, 2π for the revolute
         α₀), whatever the prior — and reported in the branch of the type's MAP particle
         (:func:`mechppl.inference.circular.summarise`), so an axis along x whose MAP is
-        3.13 rad has its mean near 3.13, not near π/2.
+        3.13 rad has its mean near 3.13, not near π/2. A direction on S² (the 3-D types'
+        axis) is the axial mean (:meth:`axis_summary`), not a mean of its chart.
         """
         return _posterior_mean(self, state, type_name)
+
+    def axis_summary(self, state: BankState, type_name: str | None = None):
+        """The mean axis of a type with a direction on S² (the 3-D revolute's axis, the
+        prismatic's line; default: the MAP type) as a unit vector, its tilt from vertical
+        and its spread in degrees, n ~ −n folded
+        (:class:`~mechppl.inference.circular.AxisSummary`)."""
+        return _axis_summary(self, state, type_name)
 
 
 __all__ = [
