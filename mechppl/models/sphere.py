@@ -177,8 +177,12 @@ class AxisPrior(dist.Distribution):
 
     @constraints.dependent_property(is_discrete=False, event_dim=1)
     def support(self):
-        lo = jnp.concatenate([jnp.array([0.0, -jnp.pi], self.box_low.dtype), self.box_low])
-        hi = jnp.concatenate([jnp.array([jnp.pi, jnp.pi], self.box_high.dtype), self.box_high])
+        # concrete bounds even inside a trace: the bank's moves read them back with NumPy
+        # to find the circular parameters (rejuvenation._circular_periods); staged out,
+        # they read as None, the azimuth was not wrapped and a move past ±π was rejected
+        with jax.ensure_compile_time_eval():
+            lo = jnp.concatenate([jnp.array([0.0, -jnp.pi], self.box_low.dtype), self.box_low])
+            hi = jnp.concatenate([jnp.array([jnp.pi, jnp.pi], self.box_high.dtype), self.box_high])
         return constraints.independent(constraints.interval(lo, hi), 1)
 
     def with_box(self, low, high) -> AxisPrior:
