@@ -123,9 +123,26 @@ def _fold_axis(theta, kind: MechanismType):
     return theta.at[..., i].set(t).at[..., j].set(a)
 
 
+def _fold_to_mean_axis(theta, w, kind: MechanismType):
+    """θ (n, p) with every particle's direction (``kind.axis_params``) named on the side of
+    the cloud's mean axis (the principal eigenvector of Σ w n nᵀ; ``kind.flip_axis``: the
+    same mechanism), so that the cloud's moments are those of one mode, not of the two
+    antipodal copies a prior symmetric in n ~ −n leaves (whose SD in the chart is ~π/2)."""
+    if kind.axis_params is None:
+        return theta
+    from mechppl.models.sphere import axis_from_angles
+
+    i, j = kind.axis_params
+    n = axis_from_angles(theta[:, i], theta[:, j])
+    _, vecs = jnp.linalg.eigh((n * w[:, None]).T @ n)
+    flip = (n @ vecs[:, -1]) < 0
+    return jnp.where(flip[:, None], kind.flip_axis(theta).astype(theta.dtype), theta)
+
+
 def _jitter(bank: ParticleBank, h: int, key, theta, w):
     """Liu–West shrinkage kernel on θ (n, p); moves leaving the prior's support are undone."""
     periods = _circular_periods(bank, h)
+    theta = _fold_to_mean_axis(theta, w, bank.types[h])
     mean, sd = _cloud_moments(theta, w, periods)
     a = bank.jitter_shrink
     d = jnp.stack(
@@ -184,7 +201,8 @@ def _mh_rejuvenate(
         return lp + hist_ll(th) + last_ll
 
     cur = jax.vmap(log_target)(tp.theta, tp.x).astype(dt)
-    _, sd = _cloud_moments(tp.theta, jnp.full((n,), 1.0 / n, dt), periods)
+    uniform = jnp.full((n,), 1.0 / n, dt)
+    _, sd = _cloud_moments(_fold_to_mean_axis(tp.theta, uniform, kind), uniform, periods)
     scale = (2.38 / math.sqrt(p)) * sd
 
     def one_move(carry, k):
