@@ -223,3 +223,16 @@ def test_the_map_is_inside_its_interval_always(seed, n, period, prob):
         inside = d <= (s.hi - s.lo) + 2e-9
         assert s.hi - s.lo < period
     assert keep[inside].sum() >= prob - 1e-9
+
+
+@pytest.mark.parametrize("seed", [398, 902, 6491])
+def test_the_map_stays_inside_an_arc_shifted_back_by_a_period(seed):
+    """Draws where the shortest arc holds the MAP as MAP + 2π and is shifted back by 2π:
+    (x + P) − P rounded one ulp below the MAP (3.7174597573840487 < …0495 at seed 398),
+    found by the property test above; the interval now holds it exactly."""
+    rng = np.random.default_rng(seed)
+    n, prob = int(rng.integers(1, 61)), float(rng.uniform(0.5, 0.99))
+    r2 = np.random.default_rng(seed)
+    v, w = r2.uniform(-4, 4, n), r2.exponential(1.0, n) ** 3
+    s = summarise(v, w, 2 * math.pi, prob=prob)
+    assert s.lo <= s.mode <= s.hi

@@ -149,7 +149,8 @@ def _shortest_with(x, w, prob, point, period):
     lo, hi = float(x[i[k]]), float(ext[j[k]])
     if period is not None and lo > point:  # the arc holds the point as point + P
         lo, hi = lo - period, hi - period
-    return lo, hi
+    # (x_j + P) − P can round one ulp off x_j: the interval holds the point by construction
+    return min(lo, point), max(hi, point)
 
 
 def summarise(values, weights, period=None, *, mode=None, prob: float = 0.94) -> ParamSummary:
