@@ -244,7 +244,10 @@ def axial_mean(vectors, weights, prob: float = 0.94) -> AxisSummary:
     w = np.asarray(weights, dtype=float).ravel()
     if n.shape[0] != w.size or w.size == 0 or not (np.all(w >= 0) and np.sum(w) > 0):
         raise ValueError("axial_mean needs (M, 3) axes and (M,) non-negative weights, sum > 0")
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    norms = np.linalg.norm(n, axis=1, keepdims=True)
+    if not (np.all(np.isfinite(norms)) and np.all(norms > 0)):
+        raise ValueError("axial_mean needs finite, nonzero axes (a zero row has no direction)")
+    n = n / norms
     w = w / np.sum(w)
     scatter = (n * w[:, None]).T @ n
     evals, evecs = np.linalg.eigh(scatter)

@@ -42,6 +42,10 @@ F_MAX = 10.0
 
 
 class _Friction:
+    def stiffness(self, theta):
+        """No spring: the last parameter is the friction force (not a log stiffness)."""
+        raise AttributeError(f"{self.name} has no spring; its last parameter is F_c [N]")
+
     def friction(self, theta):
         """F_c [N] of θ."""
         return theta[-1]

@@ -67,7 +67,8 @@ def get_type(name: str | MechanismType) -> MechanismType:
     if key not in _TYPES and key in _OPT_IN:
         importlib.import_module(_OPT_IN[key])  # registers it
     if key not in _TYPES:
-        close = difflib.get_close_matches(key, [*_TYPES, *_OPT_IN], n=3)
+        known = [*_TYPES, *(k for k in _OPT_IN if k not in _TYPES)]
+        close = difflib.get_close_matches(key, known, n=3)
         hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
         opt = ", ".join(k for k in _OPT_IN if k not in _TYPES)
         more = f"; opt-in: {opt}" if opt else ""

@@ -18,9 +18,14 @@ with t̂ the joint's direction at h, s the handle's travel from the spring's res
 start) and k_s [N/m] the spring's stiffness felt at the handle (a door's torsional spring
 is k_s r² [N m/rad]). The left side falls from the plain step's pull to zero at the plain
 type's goal (the target's projection on the line, its angle about the pivot), the right
-side grows from zero, so one root lies between the start and that goal; it is found by
-bisection (``_ROOT_STEPS`` halvings, far below float32's resolution), and the handle
-moves toward it by at most the reach, as the plain step does. With k_s → 0 the root is
+side grows from zero, so a root lies between the start and that goal. The door starts
+from its current angle δ the way the net force there points; along that way the plain
+goal, the spring's rest and ±1.01 F / (k_s r) (where the spring beats any capped pull) are
+breakpoints, and the first at which the net force has flipped sign closes the bracket,
+the one before it opening it. Bisection finds the root (``_ROOT_STEPS`` halvings, far
+below float32's resolution; where the net force flips twice between two breakpoints it
+returns one of the roots), and the handle moves toward it by at most the reach, as the
+plain step does. With k_s → 0 the root is
 the plain goal and the step the plain type's.
 
 * ``prismatic-spring`` — θ = (φ [rad], ln k_s [ln(N/m)]); configuration β [m];
@@ -63,14 +68,16 @@ _ROOT_STEPS = 40
 K_MIN, K_MAX = 1.0, 3000.0
 
 
-def _root(f, lo, hi):
+def _root(f, lo, hi, sign_lo=None):
     """A root of ``f`` between ``lo`` and ``hi`` (f(lo), f(hi) of opposite signs or zero),
-    by :data:`_ROOT_STEPS` bisections; scalars."""
+    by :data:`_ROOT_STEPS` bisections; scalars. ``sign_lo``: f's sign at ``lo`` when it is
+    known exactly (a float evaluation there may be noise: at the plain goal f is ±0)."""
+    s_lo = jnp.sign(f(lo)) if sign_lo is None else sign_lo
 
     def body(_, b):
         a, c = b
         m = 0.5 * (a + c)
-        same = jnp.sign(f(m)) == jnp.sign(f(a))
+        same = jnp.sign(f(m)) == s_lo
         return jnp.where(same, m, a), jnp.where(same, c, m)
 
     a, c = jax.lax.fori_loop(0, _ROOT_STEPS, body, (lo, hi))
@@ -207,9 +214,29 @@ class RevoluteSpring(_Spring):
             h, t_hat = self._at(theta, d)
             return self._pull(target, h, t_hat) - k * r * d
 
-        # the spring's zero is the start: bracket from the nearer of the start and x
-        lo = jnp.where(jnp.sign(g(x[0])) == jnp.sign(g(goal)), jnp.zeros_like(goal), x[0])
-        return _root(g, lo, goal)
+        # from x the door moves the way the net force g(x) points. If the plain goal is that
+        # way, g changes sign on [x, goal] (g(goal) = −k r goal); else the spring wins and
+        # the door swings back: |pull| ≤ F, so g has g(x)'s opposite sign at
+        # sign(g(x)) · 1.01 F / (k r), beyond x that way — the bracket ends there
+        x0 = x[0]
+        gx = g(x0)
+        s = jnp.sign(gx)
+        far = s * 1.01 * self.force_limit / (k * r)
+        # the breakpoints ahead of x (the plain goal, the spring's rest, far), in order: the
+        # first where g's sign flips closes the bracket, the last before it opens it, so the
+        # root found is the first one along the way unless g flips twice between them
+        cands = jnp.stack([goal, jnp.zeros_like(goal), far])
+        t = s * (cands - x0)
+        # g at the goal is −k r goal exactly (the pull vanishes there: its float value's
+        # sign is noise when the spring is weak); at far its sign is −s by construction
+        gc = jnp.stack([-k * r * goal, g(jnp.zeros_like(goal)), -s])
+        ahead = t > 0
+        flips = ahead & (jnp.sign(gc) != s)
+        i_hi = jnp.argmin(jnp.where(flips, t, jnp.inf))
+        before = ahead & ~flips & (t < t[i_hi])
+        i_lo = jnp.argmax(jnp.where(before, t, -jnp.inf))
+        lo = jnp.where(jnp.any(before), cands[i_lo], x0)
+        return jnp.where(s == 0, x0, _root(g, lo, cands[i_hi], sign_lo=s))
 
     def _move(self, theta, x, target, travel):
         d = self.equilibrium(theta, x, target)

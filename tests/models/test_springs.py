@@ -141,3 +141,32 @@ def test_the_bank_names_a_door_with_a_closing_spring():
     state, _ = bank.run(jax.random.key(10), TARGETS, obs)
     p = np.asarray(bank.posterior(state), float)
     assert p[2] + p[3] > 1 - 1e-9 and p[2] > 0.6, p
+
+
+def test_a_spring_that_swings_the_door_back_past_its_start():
+    """A door opened to δ = 1.5 rad (r 0.5 m, k_s 10 N/m), pushed toward a target behind its
+    pivot (0.05 m away, at −3.0 rad): the short way to the target's angle is 3.28 rad, away
+    from the start, but the spring wins at δ and swings the door back; it rests where the
+    net force first vanishes going down from δ (an independent NumPy scan: −0.080 rad).
+    A bracket from the start to the plain goal had missed it (found in review)."""
+    th = np.array([0.5, 0.0, math.log(10.0)])
+    p = -0.5 * np.array([1.0, 0.0])
+    q = p + 0.05 * np.array([math.cos(-3.0), math.sin(-3.0)])
+
+    def g(d):  # float64: the gripper's capped pull along the leaf minus the spring
+        h = p + 0.5 * np.array([math.cos(d), math.sin(d)])
+        t = np.array([-math.sin(d), math.cos(d)])
+        L = np.linalg.norm(q - h)
+        return min(2000.0 * L, 20.0) * ((q - h) @ t) / L - 10.0 * 0.5 * d
+
+    ds = np.linspace(1.5, -math.pi, 200_001)
+    vals = np.array([g(d) for d in ds[::100]])  # coarse, then refine
+    i = int(np.argmax(np.sign(vals) != np.sign(vals[0])))
+    fine = ds[max(0, (i - 1) * 100) : i * 100 + 1]
+    fv = np.array([g(d) for d in fine])
+    want = fine[int(np.argmax(np.sign(fv) != np.sign(fv[0])))]
+    assert -0.09 < want < -0.07
+    got = float(REVOLUTE_SPRING.equilibrium(jnp.asarray(th), jnp.array([1.5]), jnp.asarray(q)))
+    assert abs(got - want) < 1e-4, (got, want)
+    x1 = REVOLUTE_SPRING.step(jnp.asarray(th), jnp.array([1.5]), jnp.asarray(q))
+    assert float(x1[0]) == pytest.approx(0.5, abs=1e-6)  # one push turns at most reach / r
