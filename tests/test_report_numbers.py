@@ -236,3 +236,10 @@ def test_the_map_stays_inside_an_arc_shifted_back_by_a_period(seed):
     v, w = r2.uniform(-4, 4, n), r2.exponential(1.0, n) ** 3
     s = summarise(v, w, 2 * math.pi, prob=prob)
     assert s.lo <= s.mode <= s.hi
+
+
+def test_axial_mean_refuses_an_axis_of_zero_length():
+    from mechppl.inference.circular import axial_mean
+
+    with pytest.raises(ValueError, match="nonzero axes"):
+        axial_mean(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]), np.ones(2))

@@ -189,7 +189,6 @@ def test_opt_in_types_resolve_by_plain_name_and_unknown_names_list_them():
 
     for name in _OPT_IN:
         assert get_type(name).name == name
-    with pytest.raises(
-        ValueError, match=r"did you mean 'revolute-stops'.*opt-in|known: .*revolute-stops"
-    ):
+    with pytest.raises(ValueError, match=r"did you mean 'revolute-stops'") as err:
         get_type("revolute-stop")
+    assert str(err.value).count("'revolute-stops'") == 1  # once, registered or opt-in
