@@ -467,7 +467,7 @@ def test_help_of_every_command_imports_no_jax():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.rstrip().endswith("ok"), r.stdout[-500:] + r.stderr
-    assert "--noise {thesis-ch3,thesis-ch3-effective,thesis-ch5,none}" in r.stdout
+    assert "--noise {thesis-ch3,thesis-ch3-effective,thesis-ch5,none,learned}" in r.stdout
     assert "{random,entropy,racing,infogain}" in r.stdout
 
 

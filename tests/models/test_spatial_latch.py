@@ -198,6 +198,9 @@ def _simulate(kind, theta, key):
     return jax.lax.scan(body, kind.start(theta), (keys, jnp.asarray(TARGETS, theta.dtype)))[1]
 
 
+# slow: an evidence reproduction at fixed seeds (a bank's compile):
+# `pytest -m slow tests/models/test_spatial_latch.py`
+@pytest.mark.slow
 def test_the_bank_names_a_latch_in_a_tilted_plane():
     """A latch-2 in a plane tilted 60°, observed in 3-D: the bootstrap bank over
     {revolute-3d, prismatic-3d, latch-2-3d} names latch-2-3d (fixed seeds; measured

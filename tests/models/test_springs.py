@@ -120,6 +120,9 @@ TARGETS = np.array(
 )
 
 
+# slow: an evidence reproduction at fixed seeds (a bank's compile):
+# `pytest -m slow tests/models/test_springs.py`
+@pytest.mark.slow
 def test_the_bank_names_a_door_with_a_closing_spring():
     """A door with a 300 N/m closing spring in the ideal physics world, observed with
     σ 0.01 m: the bank over {revolute, prismatic, revolute-spring, prismatic-spring}

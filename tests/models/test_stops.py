@@ -148,6 +148,9 @@ def drawer_bank():
     return ParticleBank(types=(PRISMATIC, PRISMATIC_STOPS, REVOLUTE), n_particles=2000, noise=NOISE)
 
 
+# slow: an evidence reproduction at fixed seeds (a bank's compile):
+# `pytest -m slow tests/models/test_stops.py`
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("truth", "theta", "want"),
     [(PRISMATIC_STOPS, (0.0, 0.0, 0.06), 1), (PRISMATIC, (0.0,), None)],

@@ -60,6 +60,9 @@ def test_gravity_sags_the_ball_by_its_weight_over_the_gripper_and_pulls_the_lid(
     assert _gaps(LID, p.gravity).max() > 0.01
 
 
+# slow: an evidence reproduction at fixed seeds (a bank's compile):
+# `pytest -m slow tests/physics/test_physics_3d.py`
+@pytest.mark.slow
 def test_the_bank_names_a_lid_in_the_physics_world_with_gravity():
     """The lid under gravity, 12 pushes observed with σ 0.01 m: the bootstrap bank over the
     four spatial types at 2,000 per type (σ_trans 0.02 m) names revolute-3d (measured

@@ -184,6 +184,9 @@ def loop_runs(bank):
     return recs
 
 
+# slow: an evidence reproduction at fixed seeds (a bank's compile):
+# `pytest -m slow tests/studies/test_loop_3d.py`
+@pytest.mark.slow
 def test_loop_in_3d_each_strategy_lets_the_true_type_lead(loop_runs, bank):
     # measured (2026-12-24, this 2-core machine): P(true type) after 10 pushes ≥ 0.99 in
     # every run but the drawer's under random (0.98); over 4 keys per world (0-3 the lid,
@@ -214,6 +217,9 @@ def _check_relative_targets(targets, observations, action):
     np.testing.assert_allclose(np.asarray(targets), want, atol=1e-6)
 
 
+# slow: an evidence reproduction at fixed seeds (a bank's compile):
+# `pytest -m slow tests/studies/test_loop_3d.py`
+@pytest.mark.slow
 def test_loop_in_3d_pushes_from_the_last_observation(loop_runs):
     for rec in loop_runs:
         for r in range(4):
