@@ -34,7 +34,6 @@ import numpyro.distributions as dist
 
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, toward, wrap_angle
 from mechppl.models.registry import register_type
-from mechppl.models.rotation import rot_z
 from mechppl.models.springs import PrismaticSpring, RevoluteSpring, _root
 
 #: the friction prior's upper bound [N]
@@ -120,13 +119,10 @@ class RevoluteFriction(_Friction, RevoluteSpring):
         goal = x[0] + wrap_angle(jnp.arctan2(v[1], v[0]) - theta[1] - x[0])
 
         def pull(d):
-            h, t_hat = self._at(theta, d)
+            h, t_hat = self.at(theta, d)
             return self._pull(target, h, t_hat)
 
         return self._stop(x[0], pull, goal, theta[2])
-
-    def orientation(self, theta, x):
-        return rot_z(x[0])
 
     def default_prior(self):
         """r ~ U(r_min, r_max), α₀ ~ U(−π, π), F_c ~ U(0, 10) N."""
@@ -136,26 +132,18 @@ class RevoluteFriction(_Friction, RevoluteSpring):
 
     def validate(self, theta):
         arr = super(RevoluteSpring, self).validate(theta)
-        if arr[0] <= 0:
-            raise ValueError(f"{self.name}: radius r must be positive; got r = {arr[0]:.4g} m")
+        self.check_radius(arr)
         self._check_f(arr)
         return arr
 
     def from_explicit(self, pivot, friction) -> np.ndarray:
         """θ from a pivot (2,) [m] (the radius is its distance from the origin) and the
         friction force at the handle F_c [N] (≥ 0)."""
-        p = np.asarray(pivot, dtype=float)
-        if p.shape != (2,) or not np.all(np.isfinite(p)) or np.hypot(*p) <= 0:
-            raise ValueError(f"{self.name}: pivot must be a nonzero (x, y); got {pivot!r}")
-        return self.validate([float(np.hypot(*p)), math.atan2(-p[1], -p[0]), float(friction)])
+        r, a0 = self.pivot_theta(pivot)
+        return self.validate([r, a0, float(friction)])
 
     def explicit(self, theta):
-        p = np.asarray(self.pivot(jnp.asarray(theta)), dtype=float)
-        return {
-            "pivot": tuple(float(v) for v in p),
-            "radius": float(theta[0]),
-            "friction": float(theta[2]),
-        }
+        return {**self.explicit_pivot(theta), "friction": float(theta[2])}
 
 
 PRISMATIC_FRICTION = register_type(PrismaticFriction())

@@ -59,8 +59,8 @@ from mechppl.models.base import (
     toward,
     wrap_angle,
 )
+from mechppl.models.one_joint import Door, Drawer
 from mechppl.models.registry import register_type
-from mechppl.models.rotation import rot_z
 
 #: bisection halvings of the equilibrium's bracket (2⁻⁴⁰ of a ≤ π or ≤ 1 m bracket)
 _ROOT_STEPS = 40
@@ -107,26 +107,13 @@ class _Spring(MechanismType):
 
 
 @dataclass(frozen=True)
-class PrismaticSpring(_Spring):
+class PrismaticSpring(_Spring, Drawer):
     """A drawer with a return spring (module docstring): θ = (φ, ln k_s), configuration β."""
 
     name: str = field(default="prismatic-spring", init=False)
     param_names: tuple[str, ...] = field(default=("phi", "log_k"), init=False)
     param_units: tuple[str, ...] = field(default=("rad", "ln(N/m)"), init=False)
     param_periods: tuple = field(default=(math.pi, None), init=False)
-    config_names: tuple[str, ...] = field(default=("beta",), init=False)
-    config_units: tuple[str, ...] = field(default=("m",), init=False)
-    angular: tuple[bool, ...] = field(default=(False,), init=False)
-
-    @staticmethod
-    def axis(theta):
-        return jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
-
-    def start(self, theta):
-        return jnp.zeros((1,), dtype=jnp.result_type(theta))
-
-    def handle(self, theta, x):
-        return x[0] * self.axis(theta)
 
     def equilibrium(self, theta, target):
         """The handle's rest β* [m] under the gripper held at ``target`` (2,)."""
@@ -166,42 +153,17 @@ class PrismaticSpring(_Spring):
         return {"angle": float(theta[0]), "stiffness": float(math.exp(theta[1]))}
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
-        s = np.linspace(-0.6, 0.6, n)[:, None]
-        return s * np.array([math.cos(theta[0]), math.sin(theta[0])])
+        return self.line(theta, -0.6, 0.6, n)
 
 
 @dataclass(frozen=True)
-class RevoluteSpring(_Spring):
+class RevoluteSpring(_Spring, Door):
     """A door with a closing spring (module docstring): θ = (r, α₀, ln k_s), configuration δ."""
 
     name: str = field(default="revolute-spring", init=False)
     param_names: tuple[str, ...] = field(default=("r", "alpha0", "log_k"), init=False)
     param_units: tuple[str, ...] = field(default=("m", "rad", "ln(N/m)"), init=False)
     param_periods: tuple = field(default=(None, 2 * math.pi, None), init=False)
-    config_names: tuple[str, ...] = field(default=("delta",), init=False)
-    config_units: tuple[str, ...] = field(default=("rad",), init=False)
-    angular: tuple[bool, ...] = field(default=(False,), init=False)
-    r_min: float = 0.05
-    r_max: float = 0.8
-
-    @staticmethod
-    def pivot(theta):
-        return -theta[0] * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
-
-    def start(self, theta):
-        return jnp.zeros((1,), dtype=jnp.result_type(theta))
-
-    def _at(self, theta, d):
-        a = theta[1] + d
-        c, s = jnp.cos(a), jnp.sin(a)
-        return self.pivot(theta) + theta[0] * jnp.stack([c, s]), jnp.stack([-s, c])
-
-    def handle(self, theta, x):
-        return self._at(theta, x[0])[0]
-
-    def orientation(self, theta, x):
-        """The grasp turns with the leaf: Rz(δ) (3, 3), I at the start."""
-        return rot_z(x[0])
 
     def equilibrium(self, theta, x, target):
         """The door's rest δ* [rad] under the gripper held at ``target`` (2,), on the short
@@ -211,7 +173,7 @@ class RevoluteSpring(_Spring):
         goal = x[0] + wrap_angle(jnp.arctan2(v[1], v[0]) - theta[1] - x[0])
 
         def g(d):
-            h, t_hat = self._at(theta, d)
+            h, t_hat = self.at(theta, d)
             return self._pull(target, h, t_hat) - k * r * d
 
         # from x the door moves the way the net force g(x) points. If the plain goal is that
@@ -249,9 +211,6 @@ class RevoluteSpring(_Spring):
     def substep(self, theta, x, target, delta):
         return self._move(theta, x, target, delta)
 
-    def config_scale(self, theta, x):
-        return jnp.reshape(theta[0], (1,))
-
     def default_prior(self):
         """r ~ U(r_min, r_max), α₀ ~ U(−π, π), ln k_s ~ U(ln 1, ln 3000)."""
         return dist.Uniform(
@@ -261,34 +220,24 @@ class RevoluteSpring(_Spring):
 
     def validate(self, theta):
         arr = super().validate(theta)
-        if arr[0] <= 0:
-            raise ValueError(f"{self.name}: radius r must be positive; got r = {arr[0]:.4g} m")
+        self.check_radius(arr)
         self._check_k(arr)
         return arr
 
     def from_explicit(self, pivot, stiffness) -> np.ndarray:
         """θ from a pivot (2,) [m] (the radius is its distance from the origin) and the
         spring's stiffness at the handle k_s [N/m] (> 0)."""
-        p = np.asarray(pivot, dtype=float)
+        r, a0 = self.pivot_theta(pivot)
         k = float(stiffness)
-        if p.shape != (2,) or not np.all(np.isfinite(p)) or np.hypot(*p) <= 0:
-            raise ValueError(f"{self.name}: pivot must be a nonzero (x, y); got {pivot!r}")
         if not (math.isfinite(k) and k > 0):
             raise ValueError(f"{self.name}: stiffness must be a positive force per metre; got {k}")
-        return self.validate([float(np.hypot(*p)), math.atan2(-p[1], -p[0]), math.log(k)])
+        return self.validate([r, a0, math.log(k)])
 
     def explicit(self, theta):
-        p = np.asarray(self.pivot(jnp.asarray(theta)), dtype=float)
-        return {
-            "pivot": tuple(float(v) for v in p),
-            "radius": float(theta[0]),
-            "stiffness": float(math.exp(theta[2])),
-        }
+        return {**self.explicit_pivot(theta), "stiffness": float(math.exp(theta[2]))}
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
-        p = np.asarray(self.pivot(jnp.asarray(theta)), dtype=float)
-        a = np.linspace(-np.pi, np.pi, n)
-        return p + float(theta[0]) * np.stack([np.cos(a), np.sin(a)], 1)
+        return self.circle(theta, np.linspace(-np.pi, np.pi, n))
 
 
 PRISMATIC_SPRING = register_type(PrismaticSpring())

@@ -51,8 +51,8 @@ from mechppl.models.base import (
     toward,
     wrap_angle,
 )
+from mechppl.models.one_joint import Door, Drawer
 from mechppl.models.registry import register_type
-from mechppl.models.rotation import rot_z
 
 _TOL = 1e-6
 
@@ -70,32 +70,19 @@ def _stops(lo: float, hi: float, what: str, unit: str, bound: float | None = Non
 
 
 @dataclass(frozen=True)
-class PrismaticStops(MechanismType):
+class PrismaticStops(Drawer):
     """A drawer with end stops (module docstring): θ = (φ, β_min, β_max), configuration β."""
 
     name: str = field(default="prismatic-stops", init=False)
     param_names: tuple[str, ...] = field(default=("phi", "beta_min", "beta_max"), init=False)
     param_units: tuple[str, ...] = field(default=("rad", "m", "m"), init=False)
     param_periods: tuple = field(default=(None, None, None), init=False)
-    config_names: tuple[str, ...] = field(default=("beta",), init=False)
-    config_units: tuple[str, ...] = field(default=("m",), init=False)
-    angular: tuple[bool, ...] = field(default=(False,), init=False)
     #: the prior's largest travel either way [m]: beyond the reach of two pushes in the
     #: thesis's workspace (0.15 m), a stop is not seen
     travel: float = 0.3
 
-    @staticmethod
-    def axis(theta):
-        return jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
-
-    def start(self, theta):
-        return jnp.zeros((1,), dtype=jnp.result_type(theta))
-
     def project(self, theta, x):
         return jnp.clip(x, theta[1], theta[2])
-
-    def handle(self, theta, x):
-        return self.project(theta, x)[0] * self.axis(theta)
 
     def _move(self, theta, x, target, travel):
         goal = jnp.dot(self.axis(theta), target)
@@ -141,12 +128,11 @@ class PrismaticStops(MechanismType):
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
         """Points (n, 2) of the travel between the stops."""
-        u = np.array([math.cos(theta[0]), math.sin(theta[0])])
-        return np.linspace(theta[1], theta[2], n)[:, None] * u
+        return self.line(theta, theta[1], theta[2], n)
 
 
 @dataclass(frozen=True)
-class RevoluteStops(MechanismType):
+class RevoluteStops(Door):
     """A door with end stops (module docstring): θ = (r, α₀, δ_min, δ_max), configuration δ."""
 
     name: str = field(default="revolute-stops", init=False)
@@ -155,29 +141,9 @@ class RevoluteStops(MechanismType):
     )
     param_units: tuple[str, ...] = field(default=("m", "rad", "rad", "rad"), init=False)
     param_periods: tuple = field(default=(None, 2 * math.pi, None, None), init=False)
-    config_names: tuple[str, ...] = field(default=("delta",), init=False)
-    config_units: tuple[str, ...] = field(default=("rad",), init=False)
-    angular: tuple[bool, ...] = field(default=(False,), init=False)
-    r_min: float = 0.05
-    r_max: float = 0.8
-
-    @staticmethod
-    def pivot(theta):
-        return -theta[0] * jnp.stack([jnp.cos(theta[1]), jnp.sin(theta[1])])
-
-    def start(self, theta):
-        return jnp.zeros((1,), dtype=jnp.result_type(theta))
 
     def project(self, theta, x):
         return jnp.clip(x, theta[2], theta[3])
-
-    def handle(self, theta, x):
-        a = theta[1] + self.project(theta, x)[0]
-        return self.pivot(theta) + theta[0] * jnp.stack([jnp.cos(a), jnp.sin(a)])
-
-    def orientation(self, theta, x):
-        """The grasp turns with the leaf: Rz(δ) (3, 3), I at the start."""
-        return rot_z(self.project(theta, x)[0])
 
     def _move(self, theta, x, target, travel):
         d = self.project(theta, x)
@@ -192,9 +158,6 @@ class RevoluteStops(MechanismType):
     def substep(self, theta, x, target, delta):
         return self._move(theta, x, target, delta)
 
-    def config_scale(self, theta, x):
-        return jnp.reshape(theta[0], (1,))
-
     def default_prior(self):
         """r ~ U(r_min, r_max), α₀ ~ U(−π, π), δ_min ~ U(−π, 0), δ_max ~ U(0, π)."""
         return dist.Uniform(
@@ -204,41 +167,28 @@ class RevoluteStops(MechanismType):
 
     def validate(self, theta):
         arr = super().validate(theta)
-        if arr[0] <= 0:
-            raise ValueError(f"{self.name}: radius r must be positive; got r = {arr[0]:.4g} m")
+        self.check_radius(arr)
         _stops(float(arr[2]), float(arr[3]), self.name, "rad", bound=math.pi)
         return arr
 
     def from_explicit(self, pivot, radius, delta_min, delta_max) -> np.ndarray:
         """θ from a pivot (2,) [m], the radius [m] and the stops [rad] from the start; the
         origin must lie on the circle."""
-        p = np.asarray(pivot, dtype=float)
-        r = float(radius)
-        if p.shape != (2,) or not np.all(np.isfinite(p)) or not math.isfinite(r):
-            raise ValueError(f"{self.name}: pivot must be (x, y) and radius finite; got {pivot!r}")
-        if abs(np.hypot(*p) - r) > _TOL:
-            raise ValueError(
-                f"{self.name}: the origin is not reachable — it is {np.hypot(*p):.4g} m from "
-                f"the pivot, not r = {r:.4g} m"
-            )
-        theta = self.validate([r, math.atan2(-p[1], -p[0]), delta_min, delta_max])
+        r, a0 = self.pivot_theta(pivot, radius)
+        theta = self.validate([r, a0, delta_min, delta_max])
         check_anchored(self, theta)
         return theta
 
     def explicit(self, theta):
-        p = np.asarray(self.pivot(jnp.asarray(theta)), dtype=float)
         return {
-            "pivot": tuple(float(v) for v in p),
-            "radius": float(theta[0]),
+            **self.explicit_pivot(theta),
             "delta_min_deg": math.degrees(float(theta[2])),
             "delta_max_deg": math.degrees(float(theta[3])),
         }
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
         """Points (n, 2) of the arc between the stops."""
-        p = np.asarray(self.pivot(jnp.asarray(theta)), dtype=float)
-        a = float(theta[1]) + np.linspace(float(theta[2]), float(theta[3]), n)
-        return p + float(theta[0]) * np.stack([np.cos(a), np.sin(a)], 1)
+        return self.arc(theta, float(theta[2]), float(theta[3]), n)
 
 
 PRISMATIC_STOPS = register_type(PrismaticStops())

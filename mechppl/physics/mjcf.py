@@ -279,16 +279,33 @@ def _build_fixed(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
     return PhysicsBody(xml, lambda x: np.zeros(0), lambda q: np.zeros(0))
 
 
-@register_builder("revolute")
-def _build_revolute(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
-    r, a0 = mech.theta
+def door_xml(r: float, a0: float, p: PhysicsParams, **joint) -> str:
+    """A planar door: a hinge at the pivot −r(cos α₀, sin α₀) (joint zero = the start),
+    the link and the handle at radius r; ``joint``: :func:`_joint`'s ``rng``/``stiffness``
+    (the joint types of ``mechppl.physics.joints``)."""
     piv = -r * np.array([math.cos(a0), math.sin(a0)])
-    xml = (
+    return (
         f'<body name="door" pos="{_f(piv)} {_f(PLANE_Z)}" euler="0 0 {_f(a0)}">'
-        + _joint("hinge", "hinge", "0 0 1", p, scale=r)
+        + _joint("hinge", "hinge", "0 0 1", p, scale=r, **joint)
         + _link(r, p)
         + f'<body name="handle" pos="{_f(r)} 0 0">{_handle_geom(p, False)}</body></body>'
     )
+
+
+def drawer_xml(phi: float, p: PhysicsParams, **joint) -> str:
+    """A planar drawer: a slide along φ through the origin; ``joint`` as :func:`door_xml`."""
+    return (
+        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
+        + _joint("slide", "slide", "1 0 0", p, **joint)
+        + _handle_geom(p, False)
+        + "</body>"
+    )
+
+
+@register_builder("revolute")
+def _build_revolute(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    r, a0 = mech.theta
+    xml = door_xml(r, a0, p)
     return PhysicsBody(
         xml,
         lambda x: np.array([_wrap(x[0] - a0)]),
@@ -299,13 +316,7 @@ def _build_revolute(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
 @register_builder("prismatic")
 def _build_prismatic(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
     (phi,) = mech.theta
-    xml = (
-        f'<body name="drawer" pos="0 0 {_f(PLANE_Z)}" euler="0 0 {_f(phi)}">'
-        + _joint("slide", "slide", "1 0 0", p)
-        + _handle_geom(p, False)
-        + "</body>"
-    )
-    return PhysicsBody(xml, lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
+    return PhysicsBody(drawer_xml(phi, p), lambda x: np.array([x[0]]), lambda q: np.array([q[0]]))
 
 
 def _catch_xml(

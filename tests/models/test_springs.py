@@ -67,7 +67,7 @@ def test_the_equilibrium_balances_the_gripper_against_the_spring(kind):
             if kind is PRISMATIC_SPRING:
                 t_hat, s = kind.axis(t), x[0]
             else:
-                t_hat, s = kind._at(t, x[0])[1], t[0] * x[0]
+                t_hat, s = kind.at(t, x[0])[1], t[0] * x[0]
             return kind._pull(qq, h, t_hat) - kind.stiffness(t) * s, kind.stiffness(t) * s
 
         return jax.vmap(one)(th, q)
