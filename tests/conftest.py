@@ -60,3 +60,31 @@ def execute_notebook(tmp_path, monkeypatch):
         return nb
 
     return run
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of ``tests/extended.py`` ``extended`` before ``-m`` deselects (so the
+    default run skips them and ``pytest -m extended`` runs them). In a run of the whole
+    suite (no paths, no ``-k``), a listed node id that names no collected test is an error:
+    a renamed test must be renamed in the list too."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parent
+    spec = importlib.util.spec_from_file_location("_extended", root / "extended.py")
+    extended = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(extended)
+    EXTENDED, REASONS = extended.EXTENDED, extended.REASONS
+    seen = set()
+    for item in items:
+        rel = Path(str(item.path)).resolve().relative_to(root).as_posix()
+        nodeid = rel + "::" + item.name
+        reason = EXTENDED.get(nodeid)
+        if reason is not None:
+            item.add_marker(pytest.mark.extended(reason=REASONS[reason]))
+            seen.add(nodeid)
+    whole = config.args_source == pytest.Config.ArgsSource.TESTPATHS
+    if whole and not config.getoption("keyword") and (missing := sorted(set(EXTENDED) - seen)):
+        raise pytest.UsageError(
+            "tests/extended.py lists node ids that name no test: " + ", ".join(missing)
+        )
