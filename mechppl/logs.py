@@ -15,6 +15,14 @@ obs_y       observed handle position after the push, y [m]
 t           optional: time of the observation [s], non-decreasing (informational)
 =========== ========================================================================
 
+A **3-D log** (issue #23 item 7; the 3-D types of :mod:`mechppl.models.spatial`) adds
+``target_z`` and ``obs_z`` [m] (both or neither; targets in the workspace box
+``[-0.15, 0.15]² x [-0.15, 0.15]``, :func:`mechppl.domain.in_workspace`). Either kind may
+carry the gripper's orientation after each push as a unit quaternion, scalar first,
+``obs_qw, obs_qx, obs_qy, obs_qz`` (all four or none; :data:`QUAT_TOL` is the unit-length
+tolerance, that of :data:`mechppl.models.pose.QUAT_TOL`; ROS's ``x, y, z, w`` reordered):
+read, checked and carried in :attr:`RobotLog.orientations`, not yet used by the filters.
+
 * **CSV** (``.csv``): a header row naming the columns (any order, case-insensitive), then
   one row per push; lines starting with ``#`` and blank lines are skipped (``simulate``
   writes its provenance there).
@@ -23,12 +31,14 @@ t           optional: time of the observation [s], non-decreasing (informational
 
 Every check names the row (1-based data row; for CSV also the file line) and the column:
 a missing or unknown column (or a JSON key given twice), a value that is not a number,
-NaN, infinite or beyond :data:`MAX_ABS_POSITION` (10 m) of the start, a target
-outside the workspace, time going backwards, and a first observation farther from the
-first target than the origin is (plus :data:`START_TOLERANCE`) — the mark of a log in the
-robot's base frame rather than its start frame, or in millimetres. Any problem is a
-``ValueError`` with one line; :func:`read_log` never returns a partly read log. Writing
-(:func:`write_log`) is atomic (:func:`mechppl.io.atomic_write`).
+NaN, infinite or beyond :data:`MAX_ABS_POSITION` (10 m) of the start, a target outside
+the workspace, time going backwards, one of target_z/obs_z without the other, a
+quaternion column without the other three, a quaternion of length off 1 by more than
+:data:`QUAT_TOL`, and a first observation farther from the first target than the origin
+is (plus :data:`START_TOLERANCE`) — the mark of a log in the robot's base frame rather
+than its start frame, or in millimetres. Any problem is a ``ValueError`` with one line;
+:func:`read_log` never returns a partly read log. Writing (:func:`write_log`) is atomic
+(:func:`mechppl.io.atomic_write`).
 
 This module needs only NumPy (no JAX): reading and checking a log is instant.
 """
@@ -44,10 +54,19 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mechppl.domain import WORKSPACE_HALF_WIDTH
+from mechppl.domain import WORKSPACE_HALF_WIDTH, describe_workspace, workspace_bounds
 
 #: The required columns, in the order :func:`write_log` writes them.
 COLUMNS: tuple[str, ...] = ("target_x", "target_y", "obs_x", "obs_y")
+#: The required columns of a 3-D log, in the order :func:`write_log` writes them.
+COLUMNS_3D: tuple[str, ...] = ("target_x", "target_y", "target_z", "obs_x", "obs_y", "obs_z")
+#: The columns that make a log 3-D (both or neither).
+Z_COLUMNS: tuple[str, ...] = ("target_z", "obs_z")
+#: The optional orientation: a unit quaternion (w, x, y, z), scalar first (all or none).
+QUATERNION_COLUMNS: tuple[str, ...] = ("obs_qw", "obs_qx", "obs_qy", "obs_qz")
+#: A quaternion's length may be off 1 by this much (a log's 3–4 printed decimals); the
+#: value of :data:`mechppl.models.pose.QUAT_TOL` (tested equal; this module needs no JAX).
+QUAT_TOL = 1e-3
 #: The optional time column [s].
 TIME_COLUMN = "t"
 #: File extensions by format.
@@ -76,20 +95,42 @@ class RobotLog(NamedTuple):
     """A validated log.
 
     Attributes:
-        targets: (T, 2) commanded absolute targets [m], float64.
-        observations: (T, 2) observed handle positions [m], float64.
+        targets: (T, D) commanded absolute targets [m], float64; D = 2 (planar) or 3.
+        observations: (T, D) observed handle positions [m], float64.
         times: (T,) observation times [s], or ``None`` when the log has no ``t`` column.
         source: where it came from (a file name), for messages.
+        orientations: (T, 4) the gripper's observed orientation after each push, unit
+            quaternions (w, x, y, z) within :data:`QUAT_TOL` as read (not renormalised),
+            or ``None`` when the log has no ``obs_q*`` columns. Carried, not yet used by
+            the filters (docs/logs.md).
     """
 
     targets: np.ndarray
     observations: np.ndarray
     times: np.ndarray | None = None
     source: str = "log"
+    orientations: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
         return int(self.targets.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """The size D of a target and an observed position: 2 or 3."""
+        return int(self.targets.shape[1])
+
+
+def log_columns(dim: int = 2, orientation: bool = False, time: bool = False) -> tuple:
+    """The columns of a log, in the order :func:`write_log` writes them: the positions
+    (:data:`COLUMNS` or :data:`COLUMNS_3D`), then :data:`QUATERNION_COLUMNS`, then ``t``."""
+    cols = COLUMNS if dim == 2 else COLUMNS_3D
+    return cols + (QUATERNION_COLUMNS if orientation else ()) + ((TIME_COLUMN,) if time else ())
+
+
+def _layout(index) -> tuple[int, bool, bool]:
+    """``(dim, orientation, time)`` of a checked column index (:func:`_columns`)."""
+    return (3 if "obs_z" in index else 2), "obs_qw" in index, TIME_COLUMN in index
 
 
 def _where(source: str, row: int, line: int | None) -> str:
@@ -133,23 +174,40 @@ def _columns(names, source: str, line: int | None) -> dict[str, int]:
     """Column name -> index from a header (CSV) or a row's keys (JSON)."""
     where = f"{source} line {line} (header)" if line is not None else f"{source}"
     index: dict[str, int] = {}
-    allowed = (*COLUMNS, TIME_COLUMN)
+    allowed = (*COLUMNS_3D, *QUATERNION_COLUMNS, TIME_COLUMN)
     for i, raw in enumerate(names):
         name = str(raw).strip().lower()
         if name not in allowed:
             shown = _show(str(raw).strip()) if str(raw).strip() else "an empty name"
             raise ValueError(
                 f"{where}: unknown column {shown}; the columns are "
-                f"{', '.join(COLUMNS)} and optionally {TIME_COLUMN} (docs/logs.md)"
+                f"{', '.join(COLUMNS)} and optionally {TIME_COLUMN}; a 3-D log adds "
+                f"{', '.join(Z_COLUMNS)}; the orientation is {', '.join(QUATERNION_COLUMNS)} "
+                "(docs/logs.md)"
             )
         if name in index:
             raise ValueError(f"{where}: column {name} appears twice")
         index[name] = i
-    missing = [c for c in COLUMNS if c not in index]
+    z = [c for c in Z_COLUMNS if c in index]
+    if len(z) == 1:
+        other = Z_COLUMNS[1 - Z_COLUMNS.index(z[0])]
+        raise ValueError(
+            f"{where}: column {z[0]} without {other}; a 3-D log needs both "
+            f"{', '.join(Z_COLUMNS)} (a planar log neither)"
+        )
+    q = [c for c in QUATERNION_COLUMNS if c in index]
+    if q and len(q) < len(QUATERNION_COLUMNS):
+        gone = [c for c in QUATERNION_COLUMNS if c not in index]
+        raise ValueError(
+            f"{where}: the orientation needs all four of {', '.join(QUATERNION_COLUMNS)} "
+            f"(a unit quaternion, scalar first); missing {', '.join(gone)}"
+        )
+    need = COLUMNS_3D if z else COLUMNS
+    missing = [c for c in need if c not in index]
     if missing:
         raise ValueError(
             f"{where}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-            f"a log needs {', '.join(COLUMNS)} (optional {TIME_COLUMN})"
+            f"a log needs {', '.join(need)} (optional {TIME_COLUMN})"
         )
     return index
 
@@ -193,7 +251,7 @@ def parse_csv(text: str, source: str = "log.csv") -> RobotLog:
         {name: (fields[i], row, line) for name, i in index.items()}
         for row, (fields, line) in enumerate(zip(rows, lines, strict=True), start=1)
     ]
-    return _finish(table, TIME_COLUMN in index, source, text=True)
+    return _finish(table, _layout(index), source, text=True)
 
 
 class _Object(dict):
@@ -237,7 +295,7 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
         )
     if len(data) > MAX_ROWS:
         raise ValueError(f"{source}: more than {MAX_ROWS} rows")
-    table, has_t = [], None
+    table, layout = [], None
     for row, item in enumerate(data, start=1):
         if not isinstance(item, dict):
             raise ValueError(
@@ -250,35 +308,46 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
                 "keeps the last silently; give each column once)"
             )
         index = _columns(list(item), f"{source} row {row}", None)
-        if has_t is None:
-            has_t = TIME_COLUMN in index
-        elif has_t != (TIME_COLUMN in index):
-            raise ValueError(
-                f"{source} row {row}: column {TIME_COLUMN} must be in every row or in none"
-            )
+        here = _layout(index)
+        if layout is None:
+            layout = here
+        for j, cols in enumerate((Z_COLUMNS, QUATERNION_COLUMNS, (TIME_COLUMN,))):
+            if here[j] != layout[j]:
+                named = f"column {cols[0]}" if len(cols) == 1 else f"columns {', '.join(cols)}"
+                raise ValueError(f"{source} row {row}: {named} must be in every row or in none")
         table.append({str(k).strip().lower(): (v, row, None) for k, v in item.items()})
-    return _finish(table, bool(has_t), source, text=False)
+    return _finish(table, layout, source, text=False)
 
 
-def _finish(table, has_t: bool, source: str, *, text: bool) -> RobotLog:
+def _finish(table, layout, source: str, *, text: bool) -> RobotLog:
     if not table:
         raise ValueError(f"{source}: the log has no rows (at least one push is needed)")
-    cols = (*COLUMNS, TIME_COLUMN) if has_t else COLUMNS
+    dim, has_q, has_t = layout
+    cols = log_columns(dim, has_q, has_t)
     values = np.empty((len(table), len(cols)))
     for r, cells in enumerate(table):
         for j, c in enumerate(cols):
             v, row, line = cells[c]
             values[r, j] = _number(v, source, row, line, c, text)
-    log = RobotLog(values[:, 0:2], values[:, 2:4], values[:, 4] if has_t else None, source)
+    q = values[:, 2 * dim : 2 * dim + 4] if has_q else None
+    log = RobotLog(
+        values[:, 0:dim], values[:, dim : 2 * dim], values[:, -1] if has_t else None, source, q
+    )
     lines = [cells[COLUMNS[0]][2] for cells in table]
     return check_log(log, lines=lines)
 
 
+def _point(v) -> str:
+    """``(x, y)`` or ``(x, y, z)`` [m] to 4 significant digits, for messages."""
+    return "(" + ", ".join(f"{float(c):.4g}" for c in v) + ")"
+
+
 def check_log(log: RobotLog, *, lines=None) -> RobotLog:
-    """Validate a log's values (workspace, time order, start frame); return it.
+    """Validate a log's values (workspace, time order, start frame, orientation); return it.
 
     Args:
-        log: the log (arrays of any float dtype; converted to float64).
+        log: the log (arrays of any float dtype; converted to float64): (T, 2) or (T, 3)
+            targets and observations, optional (T,) times and (T, 4) orientations.
         lines: optional file line of each row, for messages.
 
     Raises:
@@ -287,44 +356,71 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
     src = log.source
     tg = np.asarray(log.targets, dtype=float)
     ob = np.asarray(log.observations, dtype=float)
-    if tg.ndim != 2 or tg.shape[1:] != (2,) or ob.shape != tg.shape or tg.shape[0] == 0:
+    if tg.ndim != 2 or tg.shape[1] not in (2, 3) or ob.shape != tg.shape or tg.shape[0] == 0:
         raise ValueError(
-            f"{src}: targets and observations must be two matching non-empty (T, 2) arrays; "
-            f"got {tg.shape} and {ob.shape}"
+            f"{src}: targets and observations must be two matching non-empty (T, 2) arrays "
+            f"(or (T, 3) in 3-D); got {tg.shape} and {ob.shape}"
         )
     if tg.shape[0] > MAX_ROWS:
         raise ValueError(f"{src}: more than {MAX_ROWS} rows")
+    dim = tg.shape[1]
+    cols = log_columns(dim)
     times = None if log.times is None else np.asarray(log.times, dtype=float)
     if times is not None and times.shape != (tg.shape[0],):
         raise ValueError(f"{src}: times must have shape ({tg.shape[0]},); got {times.shape}")
+    quat = getattr(log, "orientations", None)
+    quat = None if quat is None else np.asarray(quat, dtype=float)
+    if quat is not None and quat.shape != (tg.shape[0], 4):
+        raise ValueError(
+            f"{src}: orientations must have shape ({tg.shape[0]}, 4) (unit quaternions "
+            f"w, x, y, z); got {quat.shape}"
+        )
 
     def at(i):
         return _where(src, i + 1, None if lines is None else lines[i])
 
-    for arr, cols in ((tg, COLUMNS[:2]), (ob, COLUMNS[2:])):
+    checked = [(tg, cols[:dim]), (ob, cols[dim:])]
+    for arr, names in (*checked, *([(quat, QUATERNION_COLUMNS)] if quat is not None else [])):
         bad = ~np.isfinite(arr)
         if bad.any():
             i, j = np.argwhere(bad)[0]
-            raise ValueError(f"{at(i)}, column {cols[j]}: {arr[i, j]!r} is not finite")
+            raise ValueError(f"{at(i)}, column {names[j]}: {arr[i, j]!r} is not finite")
     if times is not None and not np.all(np.isfinite(times)):
         i = int(np.argmax(~np.isfinite(times)))
         raise ValueError(f"{at(i)}, column {TIME_COLUMN}: {times[i]!r} is not finite")
     w = WORKSPACE_HALF_WIDTH
-    outside = np.abs(tg) > w + WORKSPACE_SLACK
+    if dim == 2:
+        outside = np.abs(tg) > w + WORKSPACE_SLACK
+        box = f"[-{w}, {w}]²"
+    else:
+        lo, hi = workspace_bounds(3)
+        outside = (tg < lo - WORKSPACE_SLACK) | (tg > hi + WORKSPACE_SLACK)
+        box = f"box {describe_workspace(3)}"
     if outside.any():
         i, j = np.argwhere(outside)[0]
         raise ValueError(
-            f"{at(i)}, column {COLUMNS[j]}: target ({tg[i, 0]:.4g}, {tg[i, 1]:.4g}) m is outside "
-            f"the workspace [-{w}, {w}]² m (targets are in metres, in the robot's start frame)"
+            f"{at(i)}, column {cols[j]}: target {_point(tg[i])} m is outside "
+            f"the workspace {box} m (targets are in metres, in the robot's start frame)"
         )
     far = np.abs(ob) > MAX_ABS_POSITION  # (the targets' workspace is tighter)
     if far.any():
         i, j = np.argwhere(far)[0]
         raise ValueError(
-            f"{at(i)}, column {COLUMNS[2 + j]}: {ob[i, j]:.6g} m is beyond "
+            f"{at(i)}, column {cols[dim + j]}: {ob[i, j]:.6g} m is beyond "
             f"±{MAX_ABS_POSITION:g} m of the start (positions are in metres, in the robot's "
             "start frame; docs/logs.md)"
         )
+    if quat is not None:
+        length = np.sqrt(np.sum(quat**2, axis=1))
+        off = np.abs(length - 1.0) > QUAT_TOL
+        if off.any():
+            i = int(np.argmax(off))
+            raise ValueError(
+                f"{at(i)}, columns {', '.join(QUATERNION_COLUMNS)}: the orientation "
+                f"({', '.join(f'{v:.6g}' for v in quat[i])}) has length {length[i]:.6g}; a "
+                f"unit quaternion (w, x, y, z), scalar first, within {QUAT_TOL:g} of length "
+                "1 is needed (ROS's x, y, z, w reordered; docs/logs.md)"
+            )
     if times is not None and tg.shape[0] > 1:
         back = np.diff(times) < 0
         if back.any():
@@ -334,16 +430,20 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
                 f"{times[i - 1]:.6g} s); rows must be in the order the pushes were made"
             )
     # the handle starts at the origin; the controller never moves it away from the target
-    d_first = float(np.hypot(*(ob[0] - tg[0])))
-    reach = float(np.hypot(*tg[0]))
+    if dim == 2:  # (hypot: the planar numbers as they always were)
+        d_first = float(np.hypot(*(ob[0] - tg[0])))
+        reach = float(np.hypot(*tg[0]))
+    else:
+        d_first = float(np.linalg.norm(ob[0] - tg[0]))
+        reach = float(np.linalg.norm(tg[0]))
     if d_first > reach + START_TOLERANCE:
         raise ValueError(
-            f"{at(0)}, columns obs_x, obs_y: the first observed position "
-            f"({ob[0, 0]:.4g}, {ob[0, 1]:.4g}) m is {d_first:.3g} m from the first target, but a "
+            f"{at(0)}, columns {', '.join(cols[dim:])}: the first observed position "
+            f"{_point(ob[0])} m is {d_first:.3g} m from the first target, but a "
             f"handle starting at the origin ends within {reach:.3g} m of it (+{START_TOLERANCE} m "
             "for noise): is the log in the robot's start frame and in metres? (docs/logs.md)"
         )
-    return RobotLog(tg, ob, times, src)
+    return RobotLog(tg, ob, times, src, quat)
 
 
 def read_log(path) -> RobotLog:
@@ -385,9 +485,12 @@ def format_log(log: RobotLog, fmt: str = "csv", comments=()) -> str:
     ``comments``: lines written as ``# ...`` before the CSV header, or as the JSON
     object's ``"meta"`` list.
     """
-    cols = (*COLUMNS, TIME_COLUMN) if log.times is not None else COLUMNS
     tg, ob = np.asarray(log.targets, float), np.asarray(log.observations, float)
-    data = [tg[:, 0], tg[:, 1], ob[:, 0], ob[:, 1]]
+    quat = getattr(log, "orientations", None)
+    cols = log_columns(tg.shape[1], quat is not None, log.times is not None)
+    data = [*tg.T, *ob.T]
+    if quat is not None:
+        data += [*np.asarray(quat, float).T]
     if log.times is not None:
         data.append(np.asarray(log.times, float))
     rows = np.stack(data, axis=1)
@@ -425,6 +528,10 @@ def write_log(path, log: RobotLog, comments=()) -> Path:
 
 __all__ = [
     "COLUMNS",
+    "COLUMNS_3D",
+    "QUATERNION_COLUMNS",
+    "QUAT_TOL",
+    "Z_COLUMNS",
     "MAX_ABS_POSITION",
     "MAX_ROWS",
     "START_TOLERANCE",
@@ -432,6 +539,7 @@ __all__ = [
     "RobotLog",
     "check_log",
     "format_log",
+    "log_columns",
     "log_format_of",
     "parse_csv",
     "parse_json",

@@ -54,8 +54,9 @@ def _noise_free_path(kind: MechanismType, controller: Controller, theta, targets
 def noise_free_handles(
     mechanism: Mechanism, targets=EVAL24, controller: Controller = DEFAULT_CONTROLLER
 ) -> np.ndarray:
-    """Handle positions (T, 2) [m] after each target, from the anchored start, no noise."""
-    tg = check_targets(targets, workspace=False)
+    """Handle positions (T, D) [m] after each target (T, D), from the anchored start, no
+    noise; D is the type's ``dim`` (2 in the plane, 3 for the 3-D types)."""
+    tg = check_targets(targets, workspace=False, dim=getattr(mechanism.kind, "dim", 2))
     return np.asarray(
         _noise_free_path(
             mechanism.kind,
