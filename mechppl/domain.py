@@ -214,6 +214,7 @@ def check_targets(
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PAIR = re.compile(rf"^\s*({_NUM})\s*,\s*({_NUM})\s*$")
+_TRIPLE = re.compile(rf"^\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*$")
 
 
 def check_point(v, what: str) -> np.ndarray:
@@ -229,25 +230,28 @@ def check_point(v, what: str) -> np.ndarray:
     return a
 
 
-def parse_targets(text: str) -> np.ndarray:
-    """Parse ``"x,y;x,y;..."`` (or ``"eval24"``) into a (T, 2) array of targets [m].
+def parse_targets(text: str, dim: int = 2) -> np.ndarray:
+    """Parse ``"x,y;x,y;..."`` (or ``"eval24"``) into a (T, 2) array of targets [m]; with
+    ``dim=3``, ``"x,y,z;..."`` into (T, 3) in the box (``"eval24"``: the 24 targets at
+    z = 0).
 
     Raises:
         ValueError: a malformed string, naming the offending item.
     """
     text = text.strip()
     if text.lower() == "eval24":
-        return EVAL24.copy()
+        return EVAL24.copy() if dim == 2 else np.pad(EVAL24, ((0, 0), (0, 1)))
+    shape = "'x,y;x,y;...'" if dim == 2 else "'x,y,z;x,y,z;...'"
     if not text:
-        raise ValueError("targets string is empty; expected 'x,y;x,y;...' or 'eval24'")
+        raise ValueError(f"targets string is empty; expected {shape} or 'eval24'")
+    pattern = _PAIR if dim == 2 else _TRIPLE
     out = []
     for i, item in enumerate(text.split(";")):
         if not item.strip() and i == len(text.split(";")) - 1:
             continue  # allow a trailing ';'
-        m = _PAIR.match(item)
+        m = pattern.match(item)
         if m is None:
-            raise ValueError(
-                f"malformed target #{i + 1} {item.strip()!r}: expected 'x,y' with two numbers"
-            )
-        out.append((float(m.group(1)), float(m.group(2))))
-    return check_targets(np.array(out))
+            what = "'x,y' with two numbers" if dim == 2 else "'x,y,z' with three numbers"
+            raise ValueError(f"malformed target #{i + 1} {item.strip()!r}: expected {what}")
+        out.append(tuple(float(g) for g in m.groups()))
+    return check_targets(np.array(out), dim=dim)

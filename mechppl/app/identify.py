@@ -48,7 +48,14 @@ from typing import NamedTuple
 import numpy as np
 
 from mechppl._moved import deprecated
-from mechppl.app.identify_reads import type_names, type_posterior  # noqa: F401  (re-exported)
+from mechppl.app.identify_reads import (  # noqa: F401  (re-exported)
+    ORIENTATION_NOTE,
+    _first,
+    check_log_dim,
+    filter_observations,
+    type_names,
+    type_posterior,
+)
 from mechppl.app.report import (  # noqa: F401  (re-exported: the report)
     TYPE_COLORS,
     check_lines,
@@ -73,6 +80,15 @@ FILTERS = ("particle", "grid", "quadrature")
 #: Types with a posterior below this are not "leading" (not checked, not drawn).
 LEADING_MIN = 1e-3
 HYPOTHESIS_SETS = ("table-3.3", "table-3.2")
+#: the particle bank's default types on a 3-D log (docs/spatial.md)
+SPATIAL_TYPE_NAMES = (
+    "free-3d",
+    "fixed-3d",
+    "revolute-3d",
+    "prismatic-3d",
+    "latch-1-3d",
+    "latch-2-3d",
+)
 #: identify's bank: the proposal and rejuvenation that gave the tightest error bars whose
 #: seeds agree on the documented logs (docs/logs.md, benchmarks/bench_identify_options.py)
 DEFAULT_PROPOSAL = "adapted"
@@ -94,6 +110,7 @@ def make_filter(
     history: int = 16,
     reliable_min_ess: float | None = None,
     learned=None,
+    dim: int = 2,
 ):
     """The filter ``identify`` runs, from plain options: the
     :class:`~mechppl.inference.spec.FilterSpec` they describe, built.
@@ -123,6 +140,9 @@ def make_filter(
             :class:`~mechppl.inference.spec.LearnedNoise`; the filter is then the
             :class:`~mechppl.inference.noise_marginal.NoiseMarginal` of one bank per
             (σ_trans, σ_obs), run as one ``vmap`` over them (``noise`` must be ``None``).
+        dim: the log's dimension D: 2 (planar), or 3 for a 3-D log, whose default types
+            are the six 3-D ones (:data:`SPATIAL_TYPE_NAMES`); the particle bank only (the
+            grid and quadrature filters are planar).
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
@@ -133,6 +153,15 @@ def make_filter(
     from mechppl.models import Noise, get_type, resolve_noise
     from mechppl.models.registry import THESIS_TYPES
 
+    if int(dim) not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3; got {dim!r}")
+    if int(dim) == 3 and filter in ("grid", "quadrature"):
+        raise ValueError(
+            f"the {filter} filter works in the plane; this is a 3-D log (target_z, obs_z): "
+            "use --filter particle (the particle bank over the 3-D types)"
+        )
+    if types is None and int(dim) == 3:
+        types = SPATIAL_TYPE_NAMES
     kinds = None if types is None else tuple(get_type(t) for t in types)
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
@@ -255,12 +284,6 @@ def _estimates(filt, states, tpost, order, leading, targets):
     return out
 
 
-def _first(states):
-    from mechppl.inference.bank_readout import take_replicate  # lazy, as in identify()
-
-    return take_replicate(states, 0)
-
-
 # ------------------------------------------------------------------ the result
 class Identification(NamedTuple):
     """The result of :func:`identify`.
@@ -372,7 +395,9 @@ def identify(
 
     t0 = time.perf_counter()
     if filt is None:
-        filt = make_filter(proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION)
+        filt = make_filter(
+            proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION, dim=log.dim
+        )
     learned = isinstance(filt, NoiseMarginal)
     kind = filter_kind(filt.components[0] if learned else filt)
     if learned and kind != "particle":
@@ -382,7 +407,9 @@ def identify(
         raise ValueError(f"replicates must be at least 2 for error bars; got {replicates}")
     if not 0 < float(level) < 1:
         raise ValueError(f"level must be in (0, 1); got {level!r}")
-    tg, ob = log.targets, log.observations
+    check_log_dim(filt, log)
+    tg = log.targets
+    ob = filter_observations(filt, log.observations, log.orientations)
     T = tg.shape[0]
     names = type_names(filt)
     n_check = max(0, min(int(check_top), len(names)))

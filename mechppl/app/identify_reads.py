@@ -35,6 +35,44 @@ def type_posterior(filt, posterior) -> np.ndarray:
     return out
 
 
+#: What ``identify`` and the ``Identifier`` say when a log carries orientations.
+ORIENTATION_NOTE = (
+    "orientation: {n} quaternions (obs_qw, obs_qx, obs_qy, obs_qz) read and checked, not "
+    "used: the filters read the positions only until the bank takes the Pose observation "
+    "model (docs/logs.md)"
+)
+
+
+def filter_observations(filt, positions, orientations=None):
+    """The observations (T, d_obs) a filter is handed for a log's positions (T, D) [m] and
+    its optional orientations (T, 4) (unit quaternions w, x, y, z).
+
+    The one place where the orientations will reach the filters: once the bank takes the
+    :class:`~mechppl.models.pose.Pose` observation model (another branch), a filter whose
+    observation model observes the orientation gets ``Pose.pack(positions,
+    orientations)``, (T, D + 4). Until then every filter reads the positions alone, and
+    the orientations are carried (the log, the saved ``Identifier``) but not used
+    (:data:`ORIENTATION_NOTE`). ``filt`` is taken now so that callers need not change then.
+    """
+    del filt, orientations  # not used yet: positions only (docstring)
+    return positions
+
+
+def check_log_dim(filt, log) -> None:
+    """ValueError when the filter's dimension is not the log's (a planar filter on a 3-D
+    log, or 3-D types on a planar one), naming both and the way out."""
+    from mechppl.app.report import describe_filter
+    from mechppl.inference.base import filter_dim
+
+    d, D = filter_dim(filt), log.dim
+    if d != D:
+        fix = "3-D types (--types free-3d,revolute-3d,...)" if D == 3 else "planar types"
+        raise ValueError(
+            f"{log.source} is a {D}-D log but the filter ({describe_filter(filt)}) is {d}-D; "
+            f"use {fix}"
+        )
+
+
 def _first(states):
     from mechppl.inference.bank_readout import take_replicate  # lazy: JAX
 
@@ -141,7 +179,8 @@ def outliers_of(filt, kind, key, log, R, level, checks, names, tpost):
     rows, pv = outlier_rows(checks, ALPHA)
     if not rows or len(rows) >= log.n_steps:
         return None
-    run = run_log(filt, key, log.targets, log.observations, R, skip=rows)
+    ob = filter_observations(filt, log.observations, log.orientations)
+    run = run_log(filt, key, log.targets, ob, R, skip=rows)
     if kind == "particle":
         lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)
         one = filt.components[0] if isinstance(filt, NoiseMarginal) else filt

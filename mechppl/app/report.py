@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mechppl import __version__
+from mechppl.app.identify_reads import ORIENTATION_NOTE
 from mechppl.app.verdict import ALPHA, IDENTIFIED_LEVEL, assess, check_note
 
 if TYPE_CHECKING:
@@ -19,8 +20,9 @@ if TYPE_CHECKING:
 
 def format_report(ident: Identification) -> str:
     """The human-readable report: the evidence table, estimates, checks and the verdict."""
+    log = ident.log
     lines = [
-        f"log: {ident.log.source}, {ident.log.n_steps} pushes",
+        f"log: {log.source}, {log.n_steps} pushes" + (", 3-D" if log.dim == 3 else ""),
         f"filter: {describe_filter(ident.filt)}"
         + (f"; {ident.replicates} replicates" if ident.replicates > 1 else "")
         + f"; seed {ident.seed}",
@@ -31,6 +33,8 @@ def format_report(ident: Identification) -> str:
         "",
         "estimated parameters (leading types):",
     ]
+    if log.orientations is not None:  # read and checked, not used yet (identify_reads)
+        lines[1:1] = [ORIENTATION_NOTE.format(n=log.n_steps)]
     for e in ident.estimates:
         lines.append(f"  {e.type} (p = {e.probability:.3g}): {e.map.describe()}")
         for pname, s in e.summary.items():
@@ -131,7 +135,13 @@ def to_json(ident: Identification) -> dict:
     numbers (a dead type's −∞ log evidence) are ``null``."""
     out = {
         "mechppl_version": __version__,
-        "log": {"source": ident.log.source, "n_steps": ident.log.n_steps},
+        "log": {"source": ident.log.source, "n_steps": ident.log.n_steps}
+        | ({"dim": 3} if ident.log.dim == 3 else {})
+        | (
+            {"orientation": ORIENTATION_NOTE.format(n=ident.log.n_steps)}
+            if ident.log.orientations is not None
+            else {}
+        ),
         "filter": {
             "kind": ident.filter,
             "description": describe_filter(ident.filt),
@@ -271,13 +281,15 @@ def identify_figure(ident: Identification):
         )
     axes = body.subplots(1, n)
     tg, ob = ident.log.targets, ident.log.observations
-    path = np.concatenate([np.zeros((1, 2)), ob])
+    flat = ident.log.dim == 3  # a 3-D log: every panel is the top view (x, y)
+    path = np.concatenate([np.zeros((1, ob.shape[1])), ob])
     ax = axes[0]
     draw_workspace(ax, targets=None)
     ax.plot(tg[:, 0], tg[:, 1], "s", mfc="none", mec="r", ms=5, ls="none", label="targets")
     ax.plot(path[:, 0], path[:, 1], "k.-", lw=0.8, ms=4, label="observed path")
     ax.plot([0], [0], "o", mfc="k", mec="g", ms=8, mew=2, ls="none", label="start")
-    ax.set_title(f"{ident.log.source}\n{ident.log.n_steps} pushes", fontsize=9)
+    view = " (3-D, top view x-y)" if flat else ""
+    ax.set_title(f"{ident.log.source}\n{ident.log.n_steps} pushes{view}", fontsize=9)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     outside_legend(ax, where="below", ncol=2)
@@ -285,11 +297,16 @@ def identify_figure(ident: Identification):
     for j, e in enumerate(est):
         ax = axes[1 + j]
         col = type_color(ident, e.type)
-        pred = np.concatenate([np.zeros((1, 2)), e.predicted])
-        draw_mechanism(ax, e.map, trajectory=pred, observations=ob, color=col, label=e.type)
+        pred = np.concatenate([np.zeros((1, ob.shape[1])), e.predicted])
+        if flat:  # the 3-D types have no planar locus to draw: the paths, seen from above
+            draw_workspace(ax, targets=None)
+            ax.plot(pred[:, 0], pred[:, 1], ".-", color=col, lw=1, ms=4, label=e.type)
+            ax.plot(ob[:, 0], ob[:, 1], "x", color="k", ms=4, ls="none", label="observed")
+        else:
+            draw_mechanism(ax, e.map, trajectory=pred, observations=ob, color=col, label=e.type)
         ex = e.map.kind.explicit(np.asarray(e.map.theta))
         if "pivot" in ex:
-            px, py = (float(v) for v in ex["pivot"])
+            px, py = (float(v) for v in np.asarray(ex["pivot"])[:2])
             ax.plot(
                 [px],
                 [py],
@@ -300,7 +317,7 @@ def identify_figure(ident: Identification):
                 ls="none",
                 label=f"pivot ({px:.3f}, {py:.3f}) m",
             )
-        if "angle" in ex and "point" in ex:
+        if "angle" in ex and "point" in ex and not flat:
             a = float(ex["angle"])
             ax.annotate(
                 "",

@@ -12,6 +12,7 @@ from mechppl.app.identify import (
     FILTERS,
     HYPOTHESIS_SETS,
     MH_HISTORY_MAX,
+    check_log_dim,
     format_report,
     identify,
     identify_figure,
@@ -42,10 +43,11 @@ def add_identify_parser(sub) -> None:
         "identify",
         help="identify the mechanism behind a recorded robot log (.csv or .json)",
         description="Run a filter over a recorded log (columns target_x, target_y, obs_x, "
-        "obs_y in metres in the robot's start frame, optional t; docs/logs.md) and print the "
+        "obs_y in metres in the robot's start frame, optional t; a 3-D log adds target_z, "
+        "obs_z and optionally obs_qw..obs_qz; docs/logs.md) and print the "
         "posterior over mechanism types with error bars, the estimated parameters, the "
         "model-quality check (chi^2, PIT) and a verdict, and save a figure. Default: the "
-        "particle bank over all six types of the thesis.",
+        "particle bank over all six types of the thesis (on a 3-D log: their six 3-D types).",
     )
     p.add_argument("log", metavar="LOG", help="the log file, .csv or .json (docs/logs.md)")
     p.add_argument(
@@ -53,7 +55,7 @@ def add_identify_parser(sub) -> None:
         choices=FILTERS,
         default="particle",
         help="particle (default: the particle bank), grid (exact, over a thesis "
-        "table's pairs) or quadrature (exact, simple types only)",
+        "table's pairs) or quadrature (exact, simple types only); a 3-D log takes particle",
     )
     p.add_argument(
         "--types",
@@ -201,6 +203,13 @@ def prepare_identify(args):
     rejuv = DEFAULT_REJUVENATION if args.rejuvenation is None else args.rejuvenation
     rejuv = None if rejuv == "none" else rejuv
 
+    log = read_log(args.log)  # after the cheap checks: its dimension picks the default types
+    if log.dim == 3 and args.filter != "particle":
+        raise ValueError(
+            f"--filter {args.filter} works in the plane; {args.log} is a 3-D log (target_z, "
+            "obs_z): use --filter particle (the default; the particle bank over the 3-D types)"
+        )
+
     def build(history: int = 16):
         return make_filter(
             args.filter,
@@ -213,10 +222,11 @@ def prepare_identify(args):
             history=history,
             reliable_min_ess=args.min_ess,
             learned=learned,
+            dim=log.dim,
         )
 
     filt = build()
-    log = read_log(args.log)  # last: the cheap checks first, then the file's content
+    check_log_dim(filt, log)  # --types of the other dimension
     if args.filter == "particle" and rejuv == "mh":  # its likelihood covers the whole log
         filt = build(min(max(16, log.n_steps), MH_HISTORY_MAX))
     check_top = min(args.check_top, len(type_names(filt)))

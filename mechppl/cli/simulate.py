@@ -21,7 +21,8 @@ TARGETS_MAX = 1000
 _TARGETS_HELP = (
     f'"x,y;x,y;..." in metres (at most {TARGETS_MAX} targets, each in the '
     "workspace [-0.15, 0.15]^2; write --targets=-0.1,0 when the first number is "
-    'negative), or "eval24" (the 24 actuation targets of thesis §5.4.1, Fig. 5-3)'
+    'negative), or "eval24" (the 24 actuation targets of thesis §5.4.1, Fig. 5-3); in '
+    '3-D "x,y,z;..." in the box [-0.15, 0.15]^2 x [-0.15, 0.15] ("eval24": at z = 0)'
 )
 
 
@@ -29,10 +30,25 @@ def _prepare_simulate(args):
     from mechppl.domain import parse_targets
     from mechppl.models import get_instance, get_noise
     from mechppl.models.instances import describe_instance
+    from mechppl.models.instances_3d import (
+        describe_spatial,
+        get_spatial_instance,
+        is_spatial_instance,
+        lift,
+    )
 
-    mech = get_instance(args.instance)
+    spatial = is_spatial_instance(args.instance)
+    if spatial and args.dim == 2:
+        raise ValueError(f"argument --dim: {args.instance} is a 3-D instance; drop --dim 2")
+    mech = get_spatial_instance(args.instance) if spatial else get_instance(args.instance)
+    if args.dim == 3 and not spatial:  # the planar instance in the horizontal plane
+        mech = lift(mech)
+    dim = mech.kind.dim
+    if dim == 3 and args.plot is not None:
+        raise ValueError("argument --plot: the figure is planar; a 3-D run writes --log, --json")
+    described = describe_spatial(mech) if dim == 3 else describe_instance(args.instance)
     setting = get_noise(args.noise)
-    targets = parse_targets(args.targets)
+    targets = parse_targets(args.targets, dim)
     if len(targets) > TARGETS_MAX:
         raise ValueError(f"argument --targets: at most {TARGETS_MAX} targets; got {len(targets)}")
     outs = {}
@@ -66,17 +82,25 @@ def _prepare_simulate(args):
             world = World(mech, noise=setting.world)
         run = world.run(jax.random.PRNGKey(args.seed), targets)
         rows = run.observations
-        say(f"{args.instance}: {describe_instance(args.instance)}")
+        say(
+            f"{args.instance}: {described}"
+            + (" (lifted to 3-D)" if dim == 3 and not spatial else "")
+        )
         say(
             f"noise: {setting.name} (world sigma_trans={setting.world.sigma_trans} m, "
             f"sigma_obs={setting.world.sigma_obs} m), seed {args.seed}"
         )
         noisy = setting.world.sigma_obs > 0 or setting.world.sigma_trans > 0
-        head = f"{'step':>4}  {'target x':>9} {'target y':>9}  {'handle x':>9} {'handle y':>9}"
-        say(head + (f"  {'true x':>9} {'true y':>9}" if noisy else ""))
+        axes = "xyz"[:dim]
+
+        def cols(*vs):  # "  v_x v_y[ v_z]" per group, 9 wide
+            return "".join("  " + " ".join(f"{c:>9.4f}" for c in v[:dim]) for v in vs)
+
+        names = ["  " + " ".join(f"{f'{w} {a}':>9}" for a in axes) for w in ("target", "handle")]
+        true_names = "  " + " ".join(f"{f'true {a}':>9}" for a in axes)
+        say(f"{'step':>4}" + "".join(names) + (true_names if noisy else ""))
         for t, (tg, h, hh) in enumerate(zip(targets, rows, run.handles[1:], strict=True), start=1):
-            line = f"{t:>4}  {tg[0]:>9.4f} {tg[1]:>9.4f}  {h[0]:>9.4f} {h[1]:>9.4f}"
-            say(line + (f"  {hh[0]:>9.4f} {hh[1]:>9.4f}" if noisy else ""))
+            say(f"{t:>4}" + cols(tg, h) + (cols(hh) if noisy else ""))
         if args.json is not None:
             payload = {
                 "instance": args.instance,
@@ -89,7 +113,7 @@ def _prepare_simulate(args):
                 "true_handles": np.asarray(run.handles[1:]).tolist(),
                 "configs": np.asarray(run.configs).tolist(),
                 "config_names": list(mech.kind.config_names),
-            }
+            } | ({"dim": 3} if dim == 3 else {})
             text = json.dumps(payload, indent=2) + "\n"
             if to_stdout:
                 print(text, end="")
@@ -118,6 +142,8 @@ def simulate_command(args) -> str:
 
     parts = ["mechppl", "simulate", args.instance, f"--targets={args.targets}"]
     parts += ["--noise", args.noise, "--seed", str(args.seed)]
+    if getattr(args, "dim", None) == 3 and not args.instance.startswith("3d/"):
+        parts += ["--dim", "3"]
     if args.world != "kinematic":
         parts += ["--world", args.world, "--physics", args.physics]
     parts += ["--log", Path(args.log).name]
@@ -153,7 +179,19 @@ def add_simulate_parser(sub) -> None:
         description="Push a thesis instance toward each target with the compliant controller "
         "and print the observed (and, with noise, true) handle positions.",
     )
-    p.add_argument("instance", help="e.g. table-3.2/latch-2 (see `mechppl instances`)")
+    p.add_argument(
+        "instance",
+        help="e.g. table-3.2/latch-2 (see `mechppl instances`), or a 3-D instance: "
+        "3d/lid, 3d/oven-door, 3d/drawer, 3d/sloped-drawer",
+    )
+    p.add_argument(
+        "--dim",
+        type=int,
+        choices=(2, 3),
+        default=None,
+        help="3: run a planar instance as its 3-D type in the horizontal plane (targets "
+        '"x,y,z;..."; docs/logs.md); default the instance\'s own (3 for 3d/...)',
+    )
     p.add_argument("--targets", required=True, help=_TARGETS_HELP)
     p.add_argument(
         "--noise",
