@@ -217,14 +217,16 @@ _PAIR = re.compile(rf"^\s*({_NUM})\s*,\s*({_NUM})\s*$")
 _TRIPLE = re.compile(rf"^\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*$")
 
 
-def check_point(v, what: str) -> np.ndarray:
-    """``v`` as a finite (2,) float array (x, y) [m]; ValueError naming ``what`` if not."""
+def check_point(v, what: str, dim: int = 2) -> np.ndarray:
+    """``v`` as a finite (D,) float array (x, y[, z]) [m], D = ``dim`` (2 or 3); ValueError
+    naming ``what`` if not."""
+    xyz, count = ("(x, y)", "two") if dim == 2 else ("(x, y, z)", "three")
     try:
         a = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{what} must be two numbers (x, y) [m]; got {v!r}") from None
-    if a.shape != (2,):
-        raise ValueError(f"{what} must have shape (2,) (x, y) [m]; got shape {a.shape}")
+        raise ValueError(f"{what} must be {count} numbers {xyz} [m]; got {v!r}") from None
+    if a.shape != (dim,):
+        raise ValueError(f"{what} must have shape ({dim},) {xyz} [m]; got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{what} contains NaN or infinite values: {a}")
     return a

@@ -337,6 +337,29 @@ def _finish(table, layout, source: str, *, text: bool) -> RobotLog:
     return check_log(log, lines=lines)
 
 
+def check_quaternion(q, what: str = "orientation") -> np.ndarray:
+    """``q`` as a finite (4,) unit quaternion (w, x, y, z) within :data:`QUAT_TOL`, as given
+    (not renormalised); ValueError naming ``what`` if not."""
+    try:
+        a = np.asarray(q, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a quaternion (w, x, y, z); got {q!r}") from None
+    if a.shape != (4,):
+        raise ValueError(
+            f"{what} must have shape (4,), a quaternion (w, x, y, z), scalar first; got "
+            f"shape {a.shape}"
+        )
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} contains NaN or infinite values: {a}")
+    n = float(np.linalg.norm(a))
+    if abs(n - 1.0) > QUAT_TOL:
+        raise ValueError(
+            f"{what} has length {n:.6g}; a unit quaternion (w, x, y, z) within {QUAT_TOL:g} "
+            "of length 1 is needed (ROS's x, y, z, w reordered)"
+        )
+    return a
+
+
 def _point(v) -> str:
     """``(x, y)`` or ``(x, y, z)`` [m] to 4 significant digits, for messages."""
     return "(" + ", ".join(f"{float(c):.4g}" for c in v) + ")"
@@ -538,6 +561,7 @@ __all__ = [
     "TIME_COLUMN",
     "RobotLog",
     "check_log",
+    "check_quaternion",
     "format_log",
     "log_columns",
     "log_format_of",

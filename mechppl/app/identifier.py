@@ -87,7 +87,11 @@ class Identifier:
         seed: the PRNG seed (0..2³²−1), or ``key``: a ``jax.random.PRNGKey`` /
             ``jax.random.key`` (threefry) — explicit randomness, nothing global.
         action_set: ``"relative"`` (default: 8 pushes of 0.12 m from the gripper) or
-            ``"absolute"`` (the 3×3 grid of targets), or an ``ActionSet``.
+            ``"absolute"`` (the 3×3 grid of targets), or an ``ActionSet``; over the 3-D
+            types ``"relative-3d"`` (the default there: 18 pushes of 0.12 m on a Fibonacci
+            set of directions) or ``"absolute-3d"`` (the 3³ grid in the workspace box).
+            Positions, targets and observations are then (3,), with an optional
+            orientation quaternion per push (:meth:`update`).
         k, over: the entropy strategy's options (:func:`mechppl.actions.select_action`).
         filter_options: passed to ``make_filter`` when ``filter`` is a name.
         cache: enable JAX's on-disk compilation cache for this process before anything
@@ -135,7 +139,10 @@ class Identifier:
         self.strategy = check_strategy(strategy)
         from mechppl.inference.base import filter_dim
 
-        self.action_set = check_action_dim(action_set, filter_dim(filt), "the identifier's filter")
+        self.dim = filter_dim(filt)
+        if action_set == "relative" and self.dim == 3:  # the default, in 3-D
+            action_set = "relative-3d"
+        self.action_set = check_action_dim(action_set, self.dim, "the identifier's filter")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise ValueError(f"k must be a positive integer; got {k!r}")
         self.k, self.over = int(k), over
@@ -143,9 +150,10 @@ class Identifier:
         key, k0 = jax.random.split(key)
         self._key = np.asarray(key)
         self._state = filt.init(k0)
-        self._position = np.zeros(2)
+        self._position = np.zeros(self.dim)
         self._targets: list[np.ndarray] = []
         self._observations: list[np.ndarray] = []
+        self._orientations: list[np.ndarray] | None = None  # set by the first update
         self._selector = None
 
     def _next_key(self):
@@ -179,6 +187,13 @@ class Identifier:
     def n_steps(self) -> int:
         return len(self._targets)
 
+    @property
+    def orientations(self) -> np.ndarray | None:
+        """The orientations (T, 4) given with the pushes (unit quaternions w, x, y, z), or
+        ``None`` when the pushes came without: carried (``log()``, ``save``), not yet used
+        by the filters (:func:`~mechppl.app.identify_reads.filter_observations`)."""
+        return None if not self._orientations else np.array(self._orientations)
+
     def log(self):
         """The pushes so far as a :class:`~mechppl.logs.RobotLog` (``write_log`` it and
         ``mechppl identify`` re-runs them offline)."""
@@ -186,14 +201,16 @@ class Identifier:
 
         if not self._targets:
             raise ValueError("no pushes yet: the log is empty")
-        return RobotLog(np.array(self._targets), np.array(self._observations), None, "identifier")
+        tg, ob = np.array(self._targets), np.array(self._observations)
+        return RobotLog(tg, ob, None, "identifier", self.orientations)
 
     def propose_action(self, position=None) -> np.ndarray:
-        """The next target (2,) [m] in the start frame, chosen by the strategy.
+        """The next target (D,) [m] in the start frame, chosen by the strategy (D =
+        :attr:`dim`: 2, or 3 over the 3-D types).
 
         Args:
-            position: the gripper's position (2,) [m] (relative actions start there;
-                clipped to the workspace); default the last observation.
+            position: the gripper's position (D,) [m] (relative actions start there;
+                clipped to the workspace square or box); default the last observation.
 
         Splits the identifier's key once.
         """
@@ -201,7 +218,7 @@ class Identifier:
 
         from mechppl.actions import candidate_targets, make_selector
 
-        pos = self._position if position is None else check_point(position, "position")
+        pos = self._position if position is None else check_point(position, "position", self.dim)
         if self._selector is None:  # one jitted selector per (filter, strategy, k, over)
             spec = (self.filter, self.strategy, self.k, self.over)
             if spec not in _SELECTORS:
@@ -211,9 +228,15 @@ class Identifier:
         a, _ = self._selector(self._next_key(), self._state, targets, valid)
         return np.asarray(targets[int(a)], dtype=float)
 
-    def update(self, target, observation) -> None:
-        """Take in one push: the commanded ``target`` (2,) [m] (in the workspace) and the
-        handle position ``observation`` (2,) [m] observed after it.
+    def update(self, target, observation, orientation=None) -> None:
+        """Take in one push: the commanded ``target`` (D,) [m] (in the workspace) and the
+        handle position ``observation`` (D,) [m] observed after it; D = :attr:`dim`.
+
+        ``orientation``: the gripper's orientation after the push, a unit quaternion
+        (w, x, y, z), scalar first, within :data:`~mechppl.logs.QUAT_TOL` (ROS's
+        ``geometry_msgs/Quaternion`` x, y, z, w reordered) — with every push or with none.
+        It is checked and carried (:attr:`orientations`, :meth:`log`, :meth:`save`); the
+        filters do not use it yet (positions only, docs/logs.md).
 
         Splits the identifier's key once. Warns
         :class:`~mechppl.inference.NoHypothesisExplainsData` when no hypothesis explains
@@ -225,23 +248,33 @@ class Identifier:
         """
         import jax.numpy as jnp
 
-        from mechppl.domain import WORKSPACE_HALF_WIDTH, in_workspace
-        from mechppl.logs import WORKSPACE_SLACK
+        from mechppl.app.identify_reads import filter_observations
+        from mechppl.domain import WORKSPACE_HALF_WIDTH, describe_workspace, in_workspace
+        from mechppl.logs import WORKSPACE_SLACK, check_quaternion
 
-        tg = check_point(target, "target")
-        ob = check_point(observation, "observation")
+        tg = check_point(target, "target", self.dim)
+        ob = check_point(observation, "observation", self.dim)
         if not bool(in_workspace(tg, WORKSPACE_HALF_WIDTH + WORKSPACE_SLACK)):
             w = WORKSPACE_HALF_WIDTH
+            box = f"[-{w}, {w}]²" if self.dim == 2 else f"box {describe_workspace(3)}"
+            point = ", ".join(f"{v:.4g}" for v in tg)
+            raise ValueError(f"target ({point}) m is outside the workspace {box} m")
+        q = None if orientation is None else check_quaternion(orientation, "orientation")
+        if self.n_steps and (q is None) != (self._orientations is None):
             raise ValueError(
-                f"target ({tg[0]:.4g}, {tg[1]:.4g}) m is outside the workspace [-{w}, {w}]² m"
+                "give the orientation with every push or with none (the first "
+                f"{self.n_steps} push(es) came {'without' if q is not None else 'with'} one)"
             )
         dt = self._dtype()
+        obs = filter_observations(self.filter, ob, q)  # positions only, today
         self._state = self.filter.update(
-            self._next_key(), self._state, jnp.asarray(tg, dt), jnp.asarray(ob, dt)
+            self._next_key(), self._state, jnp.asarray(tg, dt), jnp.asarray(obs, dt)
         )
         self._position = ob
         self._targets.append(tg)
         self._observations.append(ob)
+        if q is not None:
+            self._orientations = [*(self._orientations or []), q]
 
     def hypothesis_posterior(self) -> dict:
         """Posterior over the filter's hypotheses, ``{name: probability}``."""
@@ -339,7 +372,7 @@ class Identifier:
             "k": self.k,
             "over": self.over,
         }
-        history = (self._targets, self._observations)
+        history = (self._targets, self._observations, self._orientations)
         return write_saved(path, config, self._state, self._key, self._position, *history)
 
     @classmethod
@@ -369,7 +402,7 @@ def _load(cls, path: Path, where: str) -> Identifier:
     filt = filter_from_config(meta.get("filter"))
     strategy = check_strategy(meta.get("strategy"))
     action_set = _action_set_from(meta.get("action_set"))
-    state, key, pos, tg, ob = saved_state(filt, meta, arrays)
+    state, key, pos, tg, ob, quat = saved_state(filt, meta, arrays)
     warn_if_other_version(meta, where, stacklevel=4)
     obj = cls.__new__(cls)
     obj.filter, obj.strategy, obj.action_set = filt, strategy, action_set
@@ -378,6 +411,8 @@ def _load(cls, path: Path, where: str) -> Identifier:
     obj._state = state
     obj._position = pos.astype(float)
     obj._targets, obj._observations = list(tg.astype(float)), list(ob.astype(float))
+    obj._orientations = None if quat is None else list(quat.astype(float))
+    obj.dim = int(pos.shape[0])
     obj._selector = None
     return obj
 

@@ -260,11 +260,18 @@ def _action_set_from(v):
         return get_action_set(v)
     if isinstance(v, dict):
         rows = v.get("vectors")
-        if not isinstance(rows, list) or not all(isinstance(r, list) and len(r) == 2 for r in rows):
-            raise ValueError("action_set.vectors must be a list of [x, y] pairs")
+        width = len(rows[0]) if isinstance(rows, list) and rows and isinstance(rows[0], list) else 0
+        if width not in (2, 3) or not all(isinstance(r, list) and len(r) == width for r in rows):
+            raise ValueError(
+                "action_set.vectors must be a list of [x, y] pairs, or in 3-D of [x, y, z] "
+                "triples (the workspace box)"
+            )
         vec = np.asarray([[_float(x, "action_set.vectors") for x in r] for r in rows])
         return get_action_set(ActionSet(_str(v.get("mode"), "action_set.mode"), vec))
-    raise ValueError(f"action_set must be a name or {{mode, vectors}}; got {v!r}")
+    raise ValueError(
+        f"action_set must be a name (e.g. 'relative', 'relative-3d', 'absolute-3d') or "
+        f"{{mode, vectors}}; got {v!r}"
+    )
 
 
 # ------------------------------------------------------------------ the object

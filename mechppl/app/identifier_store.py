@@ -2,7 +2,9 @@
 / :meth:`~mechppl.app.identifier.Identifier.load`): no pickle.
 
 One ``.npz`` file (a zip of ``.npy`` arrays, read with ``allow_pickle=False``): the filter
-state's leaves ``state_<i>``, ``key``, ``position``, ``targets``, ``observations``, and a
+state's leaves ``state_<i>``, ``key``, ``position``, ``targets``, ``observations`` ((D,),
+(T, D), (T, D) with D the filter's dimension, 2 or 3), ``orientations`` (T, 4) only when
+the pushes carried them (unit quaternions w, x, y, z; carried, not used by the filters), and a
 member ``meta.json`` (:data:`FORMAT`, :data:`FORMAT_VERSION`, the package version, the
 filter's configuration, the strategy and action set, ``n_steps``, the leaves' shapes and
 dtypes, and a digest of it all). :func:`write_saved` writes it atomically;
@@ -38,11 +40,13 @@ FORMAT_VERSION = 1
 MAX_SAVED_BYTES = 2 * 2**30
 
 
-def write_saved(path: Path, config: dict, state, key, position, targets, observations) -> Path:
+def write_saved(
+    path: Path, config: dict, state, key, position, targets, observations, orientations=None
+) -> Path:
     """Write a saved identifier to ``path``, atomically: ``config`` (``filter``,
     ``strategy``, ``action_set``, ``k``, ``over``; JSON) and the filter ``state``, the
-    ``key`` data (uint32 (2,)), the gripper ``position`` (2,) and the history (lists of
-    (2,) targets and observations [m])."""
+    ``key`` data (uint32 (2,)), the gripper ``position`` (D,) and the history (lists of
+    (D,) targets and observations [m], and of (4,) orientations or ``None``)."""
     leaves = [np.asarray(a) for a in jax.tree_util.tree_leaves(state)]
     meta = {
         "format": FORMAT,
@@ -55,8 +59,11 @@ def write_saved(path: Path, config: dict, state, key, position, targets, observa
     arrays = {f"state_{i}": a for i, a in enumerate(leaves)}
     arrays["key"] = key
     arrays["position"] = position
-    arrays["targets"] = np.array(targets, dtype=float).reshape(-1, 2)
-    arrays["observations"] = np.array(observations, dtype=float).reshape(-1, 2)
+    D = int(np.shape(position)[0])
+    arrays["targets"] = np.array(targets, dtype=float).reshape(-1, D)
+    arrays["observations"] = np.array(observations, dtype=float).reshape(-1, D)
+    if orientations is not None:  # (absent otherwise: a planar file is as it always was)
+        arrays["orientations"] = np.array(orientations, dtype=float).reshape(-1, 4)
     meta["digest"] = _state_digest(meta["filter"], meta["n_steps"], arrays)
     with atomic_write(path, suffix=".npz") as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -132,7 +139,8 @@ def read_saved(path: Path):
 
 def saved_state(filt, meta: dict, arrays: dict):
     """The saved arrays checked against ``filt`` (the filter ``meta["filter"]`` rebuilds):
-    ``(state, key, position, targets, observations)``. Checks ``k`` and ``over`` (the
+    ``(state, key, position, targets, observations, orientations)`` (``orientations``
+    (T, 4) or ``None``). Checks ``k`` and ``over`` (the
     entropy strategy's options), the names, shapes and dtypes
     against the filter's state, the values (finite, bounded, normalised weights, a
     posterior that is a distribution), the step count, and the digest."""
@@ -153,6 +161,8 @@ def saved_state(filt, meta: dict, arrays: dict):
         "targets",
         "observations",
     }
+    if "orientations" in arrays:
+        expected.add("orientations")
     if set(arrays) != expected:
         missing, extra = sorted(expected - set(arrays)), sorted(set(arrays) - expected)
         raise ValueError(
@@ -175,17 +185,26 @@ def saved_state(filt, meta: dict, arrays: dict):
     key = arrays["key"]
     if key.shape != (2,) or key.dtype != np.uint32:
         raise ValueError(f"key must be uint32 (2,); got {key.dtype} {key.shape}")
+    from mechppl.inference.base import filter_dim
+
+    D = filter_dim(filt)
     pos = arrays["position"]
     tg, ob = arrays["targets"], arrays["observations"]
-    for name, a, shape in (
-        ("position", pos, (2,)),
-        ("targets", tg, (n_steps, 2)),
-        ("observations", ob, (n_steps, 2)),
+    quat = arrays.get("orientations")
+    checked = [("position", pos, (D,)), ("targets", tg, (n_steps, D))]
+    checked += [("observations", ob, (n_steps, D))]
+    for name, a, shape in checked + (
+        [("orientations", quat, (n_steps, 4))] if quat is not None else []
     ):
         if a.shape != shape or a.dtype.kind != "f":
             raise ValueError(f"{name} must be float {shape}; got {a.dtype} {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} contains NaN or infinite values")
+    if quat is not None:
+        from mechppl.logs import QUAT_TOL
+
+        if np.any(np.abs(np.linalg.norm(quat, axis=1) - 1.0) > QUAT_TOL):
+            raise ValueError(f"orientations must be unit quaternions (within {QUAT_TOL:g})")
     _check_state_values(filt, template, leaves)
     state = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in leaves])
     t = getattr(state, "t", None)
@@ -198,7 +217,7 @@ def saved_state(filt, meta: dict, arrays: dict):
             "sigma, prior or hypothesis set than the state was computed with, or an edited "
             "array); save it again from the identifier that made it"
         )
-    return state, key, pos, tg, ob
+    return state, key, pos, tg, ob, quat
 
 
 def _read_members(path: Path):
