@@ -206,16 +206,18 @@ def _example_toml():
     return re.search(r"```toml\n(.*?)```", doc, re.S).group(1)
 
 
-def _simulate_log_line():
-    """The docs' own ``simulate ... --log latch.csv`` line (README and docs/logs.md)."""
-    (argv,) = {a for _, a in FENCED if a[0] == "simulate" and "latch.csv" in a}
+def _simulate_log_line(log: str = "latch.csv"):
+    """The docs' own ``simulate ... --log latch.csv`` line (README and docs/logs.md), or
+    that of another log (``lid.csv``: docs/logs.md's 3-D log)."""
+    (argv,) = {a for _, a in FENCED if a[0] == "simulate" and log in a}
     return list(argv)
 
 
 def _inputs(argv, folder: Path):
     """Make the files ``argv`` reads, in ``folder``."""
-    if "latch.csv" in argv and argv[0] != "simulate":
-        assert main(_simulate_log_line()) == 0
+    for log in ("latch.csv", "lid.csv"):
+        if log in argv and argv[0] != "simulate":
+            assert main(_simulate_log_line(log)) == 0
     if "door.csv" in argv:
         door = ["simulate", "table-3.3/revolute-1", "--targets", "eval24", "--noise"]
         assert main([*door, "thesis-ch5", "--log", "door.csv"]) == 0
