@@ -208,14 +208,14 @@ def _example_toml():
 
 def _simulate_log_line(log: str = "latch.csv"):
     """The docs' own ``simulate ... --log latch.csv`` line (README and docs/logs.md), or
-    that of another log (``lid.csv``: docs/logs.md's 3-D log)."""
+    that of another log (``drawer3d.csv``: docs/logs.md's 3-D log)."""
     (argv,) = {a for _, a in FENCED if a[0] == "simulate" and log in a}
     return list(argv)
 
 
 def _inputs(argv, folder: Path):
     """Make the files ``argv`` reads, in ``folder``."""
-    for log in ("latch.csv", "lid.csv"):
+    for log in ("latch.csv", "drawer3d.csv"):
         if log in argv and argv[0] != "simulate":
             assert main(_simulate_log_line(log)) == 0
     if "door.csv" in argv:

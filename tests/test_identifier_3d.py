@@ -63,6 +63,12 @@ def test_a_3d_identifier_takes_3d_pushes_and_carries_orientations(pushed):
     step = tg - np.clip(pushed.position, -0.15, 0.15)
     assert abs(np.linalg.norm(step) - 0.12) < 1e-6 and np.all(np.abs(tg) <= 0.15 + 1e-9)
     assert abs(sum(pushed.posterior().values()) - 1) < 1e-6
+    pred = pushed.predict(np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]]), num_samples=64)
+    assert pred.mean.shape == (2, 3) and pred.cov.shape == (2, 3, 3)
+    # the nominal prediction of fixed-3d is the origin, wherever the push goes
+    np.testing.assert_allclose(pred.nominal[:, pred.hypotheses.index("fixed-3d")], 0, atol=1e-7)
+    with pytest.raises(ValueError, match=r"targets must have shape \(N, 3\)"):
+        pushed.predict([0.1, 0.0])
 
 
 def test_save_and_load_continue_bit_identically_in_3d(pushed, tmp_path):

@@ -348,7 +348,7 @@ class Identifier:
         predicting does not advance the key, so it changes nothing that follows.
 
         Args:
-            targets: (N, 2) or (2,) absolute targets [m].
+            targets: (N, D) or (D,) absolute targets [m] (D = :attr:`dim`).
             num_samples: predictive draws per target (≥ 2).
         """
         key = jax.random.fold_in(jnp.asarray(self._key), _FOLD_PREDICT)

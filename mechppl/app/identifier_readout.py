@@ -76,9 +76,10 @@ class Prediction(NamedTuple):
     """:meth:`Identifier.predict`'s answer for N targets.
 
     Attributes:
-        mean: (N, 2) mean of the next observation under the belief's predictive [m].
-        cov: (N, 2, 2) its covariance [m²].
-        nominal: (N, H, 2) each hypothesis's noise-free prediction (its most probable
+        mean: (N, D) mean of the next observation under the belief's predictive [m]
+            (D = 2, or 3 over the 3-D types).
+        cov: (N, D, D) its covariance [m²].
+        nominal: (N, H, D) each hypothesis's noise-free prediction (its most probable
             state moved toward the target; what statistical racing compares) [m].
         hypotheses: (H,) the hypotheses' names.
     """
@@ -195,17 +196,20 @@ def _predict(filt, num_samples, key, state, targets):
 
 def predict_next(filt, num_samples: int, key, state, targets) -> Prediction:
     """:meth:`Identifier.predict <mechppl.app.identifier.Identifier.predict>`: per target
-    ((N, 2) or (2,) [m]) the predictive's mean and covariance from ``num_samples`` (≥ 2)
-    draws of ``filt.sample_observation`` (target i on ``split(key, N)[i]``) and each
-    hypothesis's nominal observation.
+    ((N, D) or (D,) [m], D the filter's dimension) the predictive's mean and covariance
+    from ``num_samples`` (≥ 2) draws of ``filt.sample_observation`` (target i on
+    ``split(key, N)[i]``) and each hypothesis's nominal observation.
 
     Raises:
         ValueError: targets of another shape or not finite, or ``num_samples`` below 2.
     """
+    from mechppl.inference.base import filter_dim
+
+    D = filter_dim(filt)  # 2, or 3 over the 3-D types
     tg = np.asarray(targets, dtype=float) if not isinstance(targets, str) else None
-    if tg is None or tg.ndim not in (1, 2) or tg.shape[-1] != 2 or tg.size == 0:
-        raise ValueError(f"targets must have shape (N, 2) or (2,) [m]; got {targets!r}")
-    tg = tg.reshape(-1, 2)
+    if tg is None or tg.ndim not in (1, 2) or tg.shape[-1] != D or tg.size == 0:
+        raise ValueError(f"targets must have shape (N, {D}) or ({D},) [m]; got {targets!r}")
+    tg = tg.reshape(-1, D)
     if not np.all(np.isfinite(tg)):
         raise ValueError("targets contain NaN or infinite values")
     s = int(num_samples)

@@ -49,7 +49,6 @@ import numpy as np
 
 from mechppl._moved import deprecated
 from mechppl.app.identify_reads import (  # noqa: F401  (re-exported)
-    ORIENTATION_NOTE,
     _first,
     check_log_dim,
     filter_observations,
@@ -57,6 +56,7 @@ from mechppl.app.identify_reads import (  # noqa: F401  (re-exported)
     type_posterior,
 )
 from mechppl.app.report import (  # noqa: F401  (re-exported: the report)
+    ORIENTATION_NOTE,
     TYPE_COLORS,
     check_lines,
     describe_filter,

@@ -35,14 +35,6 @@ def type_posterior(filt, posterior) -> np.ndarray:
     return out
 
 
-#: What ``identify`` and the ``Identifier`` say when a log carries orientations.
-ORIENTATION_NOTE = (
-    "orientation: {n} quaternions (obs_qw, obs_qx, obs_qy, obs_qz) read and checked, not "
-    "used: the filters read the positions only until the bank takes the Pose observation "
-    "model (docs/logs.md)"
-)
-
-
 def filter_observations(filt, positions, orientations=None):
     """The observations (T, d_obs) a filter is handed for a log's positions (T, D) [m] and
     its optional orientations (T, 4) (unit quaternions w, x, y, z).
@@ -52,7 +44,8 @@ def filter_observations(filt, positions, orientations=None):
     observation model observes the orientation gets ``Pose.pack(positions,
     orientations)``, (T, D + 4). Until then every filter reads the positions alone, and
     the orientations are carried (the log, the saved ``Identifier``) but not used
-    (:data:`ORIENTATION_NOTE`). ``filt`` is taken now so that callers need not change then.
+    (:data:`mechppl.app.report.ORIENTATION_NOTE`). ``filt`` is taken now so that callers
+    need not change then.
     """
     del filt, orientations  # not used yet: positions only (docstring)
     return positions

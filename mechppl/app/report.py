@@ -11,8 +11,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mechppl import __version__
-from mechppl.app.identify_reads import ORIENTATION_NOTE
 from mechppl.app.verdict import ALPHA, IDENTIFIED_LEVEL, assess, check_note
+
+#: What ``identify``'s report and JSON say when a log carries orientations.
+ORIENTATION_NOTE = (
+    "orientation: {n} quaternions (obs_qw, obs_qx, obs_qy, obs_qz) read and checked, not "
+    "used: the filters read the positions only until the bank takes the Pose observation "
+    "model (docs/logs.md)"
+)
+
 
 if TYPE_CHECKING:
     from mechppl.app.identify import Identification
