@@ -33,6 +33,7 @@ from mechppl.models.observation import (
     has_convolution,
     resolve_observation,
 )
+from mechppl.models.pose import Pose
 from mechppl.models.registry import get_type
 
 if TYPE_CHECKING:
@@ -116,7 +117,8 @@ def _check_options(bank: ParticleBank) -> None:
                 f"got {bank.type_prior!r}"
             )
         object.__setattr__(bank, "type_prior", tuple(float(v) for v in tp / tp.sum()))
-    obs_model = resolve_observation(bank.observation, noise.sigma_obs, "the particle bank")
+    obs_model = _split_pose(bank)
+    obs_model = resolve_observation(obs_model, noise.sigma_obs, "the particle bank")
     if isinstance(obs_model, Disc) and obs_model.radius < MIN_SIGMA:
         raise ValueError(
             f"the disc radius = {obs_model.radius!r} m is below the smallest accepted "
@@ -158,6 +160,28 @@ def _check_options(bank: ParticleBank) -> None:
         )
     object.__setattr__(bank, "reliable_min_ess", m)
     object.__setattr__(bank, "reliable_ess", r)
+
+
+def _split_pose(bank: ParticleBank):
+    """The position model of ``bank.observation``, ``orientation_sigma_deg`` set from a
+    :class:`~mechppl.models.pose.Pose` that observes the orientation (and checked: a
+    positive σ_rot ≤ 30°; ``ValueError`` when the two disagree). A ``Pose`` without it is
+    its position model, so the bank is the position-only bank, bit for bit."""
+    obs, s = bank.observation, bank.orientation_sigma_deg
+    if isinstance(obs, Pose):
+        if obs.orientation:
+            if s is not None and not math.isclose(float(s), obs.sigma_deg, rel_tol=1e-12):
+                raise ValueError(
+                    f"orientation_sigma_deg = {s!r} and observation = {obs!r} disagree: give "
+                    "the orientation noise once (observation=Pose(position, sigma_deg=...) or "
+                    "orientation_sigma_deg=...)"
+                )
+            s = obs.sigma_deg
+        obs = obs.position
+    if s is not None:
+        s = Pose(1.0, sigma_deg=s).sigma_deg  # the range check, with its message
+    object.__setattr__(bank, "orientation_sigma_deg", s)
+    return obs
 
 
 def _check_dims(types) -> None:
@@ -207,10 +231,12 @@ def unexplained_floor(bank: ParticleBank) -> float:
     """The bank's unexplained-data floor [nats] (a Python float, safe inside traces):
     the observation model's ``unexplained_floor()`` — planar χ²(2), unchanged; a 3-D bank
     (an isotropic Gaussian, :func:`_check_spatial`) asks it for ``dim=3`` (χ²(3):
-    :func:`~mechppl.models.observation.unexplained_log_lik_3d`, −4.27 nats at σ = 0.01 m)."""
-    if bank_dim(bank) == 2:
-        return bank.observation.unexplained_floor()
-    return bank.observation.unexplained_floor(dim=bank_dim(bank))
+    :func:`~mechppl.models.observation.unexplained_log_lik_3d`, −4.27 nats at σ = 0.01 m);
+    with the orientation observed, plus its χ²(3) floor at σ_rot
+    (:func:`mechppl.inference.bank_pose.unexplained_floor`)."""
+    from mechppl.inference.bank_pose import unexplained_floor as pose_floor
+
+    return pose_floor(bank)
 
 
 def _check_point(a, name: str, dim: int = 2) -> None:
@@ -238,14 +264,17 @@ def _check_count(n, name: str) -> int:
     return int(n)
 
 
-def check_sequence(targets, observations, dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a (T, D) target sequence and matching (T, D) observations (D = ``dim``).
+def check_sequence(
+    targets, observations, dim: int = 2, obs_dim: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a (T, D) target sequence and matching (T, D') observations (D = ``dim``;
+    D' = ``obs_dim``, default D: D + 4 with the orientation observed).
 
     Raises:
         ValueError: wrong shape, NaN/inf, or lengths that differ.
     """
     tg = check_targets(targets, workspace=False, dim=dim)
-    ob = _check_rows(observations, "observations", dim)
+    ob = _check_rows(observations, "observations", dim if obs_dim is None else obs_dim)
     if ob.shape[0] != tg.shape[0]:
         raise ValueError(
             f"got {tg.shape[0]} actions but {ob.shape[0]} observations; they must match"

@@ -23,6 +23,7 @@ from jax.scipy.special import logsumexp
 
 from mechppl.inference.bank_checks import bank_dim, unexplained_floor
 from mechppl.inference.bank_kernels import ADAPTED_MH_ESS, type_kernel  # noqa: F401
+from mechppl.inference.bank_pose import obs_dim
 from mechppl.inference.resampling import get_resampler
 
 if TYPE_CHECKING:
@@ -69,8 +70,9 @@ class BankState(NamedTuple):
         n_unexplained: () int32 number of updates whose best per-particle log-likelihood
             over every type and particle fell below :meth:`ParticleBank.unexplained_floor`
             (no hypothesis explains that observation).
-        targets_hist, obs_hist: (L, D) the first L = ``bank.history`` targets and
-            observations [m] (zeros beyond ``t``), what the MH rejuvenation move's
+        targets_hist, obs_hist: (L, D) and (L, D') the first L = ``bank.history`` targets
+            and observations [m] (D' = ``bank.obs_dim``: D + 4 with the orientation
+            observed; zeros beyond ``t``), what the MH rejuvenation move's
             full-history likelihood needs.
     """
 
@@ -146,12 +148,13 @@ def _init_type(bank: ParticleBank, h: int, key) -> TypeParticles:
 def _init_impl(bank: ParticleBank, key) -> BankState:
     keys = jax.random.split(key, bank.n_types)
     hist = jnp.zeros((bank.history, bank_dim(bank)), jnp.dtype(bank.dtype))
+    o_hist = jnp.zeros((bank.history, obs_dim(bank)), jnp.dtype(bank.dtype))
     return BankState(
         tuple(_init_type(bank, h, keys[h]) for h in range(bank.n_types)),
         jnp.zeros((), jnp.int32),
         jnp.zeros((), jnp.int32),
         hist,
-        hist,
+        o_hist,
     )
 
 

@@ -31,6 +31,12 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mechppl.inference.bank_pose import (
+    has_orientation,
+    observation_log_lik,
+    rotation_log_lik,
+    split,
+)
 from mechppl.inference.marginal import adapted_move, has_adapted
 from mechppl.inference.rejuvenation import _exact_mh, _jitter, _mh_rejuvenate
 from mechppl.models.noise import perturb
@@ -160,11 +166,10 @@ type_kernel.cache_clear = _cached_kernel.cache_clear
 
 # ------------------------------------------------------------------ the built-ins
 def _observation_log_lik(bank: ParticleBank, kind, theta, x, obs):
-    """log p(o | h(θ, x)) (n,) of the moved particles under the bank's observation model,
-    in x's dtype."""
-    dt = x.dtype
-    hs = jax.vmap(kind.handle)(theta, x).reshape(theta.shape[0], kind.dim).astype(dt)
-    return bank.observation.log_prob(obs, hs).astype(dt)
+    """log p(o | h(θ, x)[, R(θ, x)]) (n,) of the moved particles under the bank's
+    observation model (the orientation's term too when it is observed,
+    :func:`~mechppl.inference.bank_pose.observation_log_lik`), in x's dtype."""
+    return observation_log_lik(bank, kind, theta, x, obs)
 
 
 def bootstrap_proposal(bank: ParticleBank, h: int) -> Proposal:
@@ -219,14 +224,20 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
         nominal = step_all(kind, bank.controller, theta, x, target)
         keys = jax.random.split(key, n)
         s_t, obs_model = bank.noise.sigma_trans, bank.observation
+        pos, q = split(bank, obs)
         x, incr_w = jax.vmap(
-            lambda k, th, nom: adapted_move(kind, k, th, nom, obs, s_t, obs_model)
+            lambda k, th, nom: adapted_move(kind, k, th, nom, pos, s_t, obs_model)
         )(keys, theta, nominal)
         x = x.astype(dt)
+        incr_w = incr_w.astype(dt)
+        if q is not None:
+            # the position-adapted draw, weighted by the orientation of the proposed
+            # configuration: unbiased (exact where the grasp does not turn; bank_pose)
+            incr_w = incr_w + rotation_log_lik(bank, kind, theta, x, q)
         ll = _observation_log_lik(bank, kind, theta, x, obs)  # for the unexplained check
-        return x, incr_w.astype(dt), ll
+        return x, incr_w, ll
 
-    if bank.rejuvenation == "mh" and kind.n_params > 0:
+    if bank.rejuvenation == "mh" and kind.n_params > 0 and _exact_mh(bank, kind):
         trigger = min(ADAPTED_MH_ESS, bank.ess_threshold * n)
 
         def resample_when(tp, state):
@@ -259,9 +270,13 @@ def mh_move(bank: ParticleBank, h: int) -> Move:
     (:func:`~mechppl.inference.rejuvenation._mh_rejuvenate`), for a type with an exact one
     (:func:`~mechppl.inference.rejuvenation._exact_mh`: a closed-form per-step likelihood
     under the Gaussian observation model); the others are jittered (:func:`jitter_move`)."""
-    if not _exact_mh(bank, bank.types[h]):
-        return jitter_move(bank, h)
     importance = PROPOSAL_BUILDERS[bank.proposal](bank, h).importance
+    if not _exact_mh(bank, bank.types[h]):
+        if importance and has_orientation(bank):
+            # a turning grasp under the adapted proposal: never resampled (importance
+            # sampling over θ), so nothing to move (bank_pose)
+            return Move("none", None)
+        return jitter_move(bank, h)
 
     def rejuvenate(key, tp: TypeParticles, state: BankState, w_before):
         return _mh_rejuvenate(bank, h, key, tp, state, importance=importance)

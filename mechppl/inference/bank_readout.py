@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechppl.inference.bank_core import BankState, _posterior_from_log_z
+from mechppl.inference.bank_pose import has_orientation, pose_model
 from mechppl.inference.base import Predictive
 from mechppl.inference.resampling import get_resampler
 from mechppl.models.base import Mechanism, MechanismType
@@ -47,7 +48,7 @@ def _pick(key, log_w):
 
 def _sample_observation(bank: ParticleBank, key, state: BankState, target):
     keys = jax.random.split(key, 2 * bank.n_types + 2)
-    cands = []
+    cands, rots = [], []
     for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
         i = _pick(keys[2 * h], jnp.where(jnp.isfinite(tp.log_w), tp.log_w, -jnp.inf))
         th, xx = tp.theta[i], tp.x[i]
@@ -55,9 +56,13 @@ def _sample_observation(bank: ParticleBank, key, state: BankState, target):
             nom = kind.step(th, xx, target, bank.controller)
             xx = perturb(kind, keys[2 * h + 1], th, nom, bank.noise.sigma_trans)
         cands.append(kind.handle(th, xx).astype(tp.log_w.dtype))
+        if has_orientation(bank):
+            rots.append(kind.orientation(th, xx).astype(tp.log_w.dtype))
     cands = jnp.stack(cands)
     post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
     m = jax.random.categorical(keys[-2], jnp.log(post))
+    if has_orientation(bank):  # (D + 4,): the position, then the grasp's quaternion
+        return pose_model(bank).sample(keys[-1], cands[m], jnp.stack(rots)[m])
     return bank.observation.sample(keys[-1], cands[m])
 
 

@@ -22,6 +22,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mechppl.inference.bank_pose import (
+    constant_rotation_log_lik,
+    has_orientation,
+    one_log_lik,
+    split,
+)
 from mechppl.inference.marginal import has_marginal, step_log_lik
 from mechppl.models.base import MechanismType
 from mechppl.models.noise import perturb
@@ -187,17 +193,25 @@ def _mh_rejuvenate(
     n_hist = t if marginal else t - 1
     mask = (jnp.arange(hist_len) < jnp.minimum(n_hist, hist_len)).astype(dt)
 
+    def one_ll(a, o, th):
+        # ℓ_s(θ): the position's closed form, plus the orientation's factor, a constant
+        # where MH is exact (a grasp that does not turn: bank_pose); 0 with it off
+        pos, _ = split(bank, o)
+        ll = step_log_lik(kind, th, a, pos, s_t, obs_model, bank.controller)
+        return ll if not has_orientation(bank) else ll + constant_rotation_log_lik(bank, o)
+
     def hist_ll(th):
-        ll = jax.vmap(lambda a, o: step_log_lik(kind, th, a, o, s_t, obs_model, bank.controller))(
-            state.targets_hist, state.obs_hist
-        )
+        ll = jax.vmap(lambda a, o: one_ll(a, o, th))(state.targets_hist, state.obs_hist)
         return jnp.sum(jnp.where(mask > 0, ll, 0.0))
 
     def log_target(th, x):
         lp = prior.log_prob(th)
         if marginal:
             return lp + hist_ll(th)
-        last_ll = obs_model.log_prob(o_last, kind.handle(th, x))
+        if has_orientation(bank):
+            last_ll = one_log_lik(bank, kind, th, x, o_last)
+        else:
+            last_ll = obs_model.log_prob(o_last, kind.handle(th, x))
         return lp + hist_ll(th) + last_ll
 
     cur = jax.vmap(log_target)(tp.theta, tp.x).astype(dt)
@@ -246,4 +260,6 @@ def _exact_mh(bank: ParticleBank, kind: MechanismType) -> bool:
     closed-form per-step likelihood, which the type gives and the bank's observation model
     integrates (:func:`~mechppl.inference.marginal.has_marginal` of both; without it, e.g.
     under the disc, the type is jittered and flagged, as the latches are)."""
-    return has_marginal(kind, bank.observation)
+    from mechppl.inference.bank_pose import exact_closed_form
+
+    return has_marginal(kind, bank.observation) and exact_closed_form(bank, kind)

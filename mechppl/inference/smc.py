@@ -103,6 +103,7 @@ from mechppl.inference.bank_kernels import (  # noqa: F401  (re-exported: the ke
     ADAPTED_MH_ESS,
     type_kernel,
 )
+from mechppl.inference.bank_pose import obs_dim, pose_model
 from mechppl.inference.bank_readout import (  # noqa: F401  (re-exported: the read-outs)
     _nominal_observations,
     _param_periods,
@@ -117,6 +118,7 @@ from mechppl.inference.bank_readout import posterior_mean as _posterior_mean
 from mechppl.inference.base import (
     Predictive,
     diagnose_unexplained,
+    is_concrete,
     warn_if_newly_unexplained,
     warn_if_unexplained,
 )
@@ -139,6 +141,7 @@ from mechppl.models.base import (
 )
 from mechppl.models.noise import Noise, get_noise
 from mechppl.models.observation import Disc, Gaussian
+from mechppl.models.pose import Pose
 from mechppl.models.registry import FIXED, FREE, LATCH1, PRISMATIC, REVOLUTE
 
 #: The five-type bank of thesis §5.4.2.
@@ -199,6 +202,11 @@ class ParticleBank:
             the resolved model, the one place σ_obs is read from: every density of the
             bank (reweighting, the closed forms of the adapted proposal and the MH move)
             goes through it; ``noise.sigma_obs`` is only the constructor's input.
+        orientation_sigma_deg: σ_rot [°] of an observed grasp orientation (0 < σ_rot ≤ 30;
+            ``None``, the default: positions only). Observations are then (D + 4,): the
+            position, then the unit quaternion (w, x, y, z) (:mod:`mechppl.inference.bank_pose`;
+            ``observation=Pose(position, sigma_deg)`` sets it too; ``observation`` then
+            holds the position model and :attr:`pose` the whole one).
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
         proposal: ``"bootstrap"`` (default; the transition, thesis §5.2) or
@@ -257,6 +265,7 @@ class ParticleBank:
     reliable_ess: float = 0.01
     reliable_min_ess: float = RELIABLE_MIN_ESS
     n_predictive: int = 1000
+    orientation_sigma_deg: float | None = None
 
     #: action selection uses :meth:`predictive` (particles moved once per action) rather
     #: than a full bank update per sampled observation (:mod:`mechppl.actions`)
@@ -303,15 +312,27 @@ class ParticleBank:
         3 for :mod:`mechppl.models.spatial`; one per bank)."""
         return bank_dim(self)
 
+    @property
+    def obs_dim(self) -> int:
+        """The width of one observation: :attr:`dim`, + 4 with the orientation observed."""
+        return obs_dim(self)
+
+    @property
+    def pose(self) -> Pose:
+        """The whole observation model, ``Pose(observation, orientation_sigma_deg)``."""
+        return pose_model(self)
+
     def update(self, key, state: BankState, target, obs) -> BankState:
-        """Belief after commanding ``target`` (D,) [m] and observing ``obs`` (D,) [m].
+        """Belief after commanding ``target`` (D,) [m] and observing ``obs`` (:attr:`obs_dim`,).
 
         Called with concrete arrays (not under ``jit``/``vmap``), it warns with
         :class:`~mechppl.inference.base.NoHypothesisExplainsData` when this observation is
         one no hypothesis explains (``n_unexplained`` went up; see :meth:`diagnosis`).
         """
         _check_point(target, "target", self.dim)
-        _check_point(obs, "obs", self.dim)
+        _check_point(obs, "obs", self.obs_dim)
+        if is_concrete(obs):
+            self.pose.check(obs, self.dim)
         new = _update(
             self, key, state, jnp.asarray(target, self.dtype), jnp.asarray(obs, self.dtype)
         )
@@ -444,13 +465,15 @@ class ParticleBank:
 
         Args:
             key: PRNG key (the init and every step's key derive from it).
-            targets: (T, D) absolute targets [m]; observations: (T, D) [m] (D = :attr:`dim`).
+            targets: (T, D) absolute targets [m]; observations: (T, :attr:`obs_dim`) [m]
+                (D = :attr:`dim`; the quaternions after the positions).
 
         Returns:
             (final state, :class:`BankTrace` with (T, H) arrays).
         """
         _check_x64(self.dtype)
-        tg, ob = check_sequence(targets, observations, self.dim)
+        tg, ob = check_sequence(targets, observations, self.dim, self.obs_dim)
+        self.pose.check(ob, self.dim)
         self._warn_history(tg.shape[0])
         out = _run(self, key, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))
         self.warn_if_unexplained(out[0], stacklevel=3)
@@ -465,7 +488,8 @@ class ParticleBank:
         """
         _check_x64(self.dtype)
         r = _check_count(n_replicates, "n_replicates")
-        tg, ob = check_sequence(targets, observations, self.dim)
+        tg, ob = check_sequence(targets, observations, self.dim, self.obs_dim)
+        self.pose.check(ob, self.dim)
         self._warn_history(tg.shape[0])
         keys = jax.random.split(key, r)
         out = _run_many(self, keys, jnp.asarray(tg, self.dtype), jnp.asarray(ob, self.dtype))

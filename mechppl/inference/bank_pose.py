@@ -1,0 +1,144 @@
+"""The particle bank under pose observations: a position and, optionally, the orientation.
+
+With ``ParticleBank(orientation_sigma_deg=σ_rot)`` (or ``observation=Pose(position,
+sigma_deg=σ_rot)``, which the bank splits into the two) an observation is (D + 4,): the
+handle's position (D,) [m], then the unit quaternion (w, x, y, z) of the grasp's
+orientation relative to its start (:class:`~mechppl.models.pose.Pose`). Each particle's
+log-likelihood is the position's plus log p(q | R(θ, x)), R = ``kind.orientation(θ, x)``.
+``bank.observation`` stays the *position* model: the strategies' predictive, the closed
+forms and every planar number read it exactly as before; :func:`pose_model` composes the
+two. With the orientation off nothing here runs (every function returns the position
+model's own number), so the bank's programs are the ones of before.
+
+**What the closed forms still give** (``docs/spatial.md``, "Orientation in the bank"). A
+type whose grasp does not turn (:func:`turns` is false: fixed, free, prismatic, latch-2,
+their 3-D versions) predicts R = I whatever θ and x, so its orientation factor is a
+known constant per step: its closed-form ℓ_t(θ) (the position's plus that constant), its
+adapted proposal and its exact MH move stay exact. A type whose grasp turns with its
+configuration (revolute, revolute-3d, latch-1, latch-1-3d) keeps the position-adapted
+proposal, x ~ q(x) ∝ p(x | θ, x_{t−1}, a) p(o_pos | x), and multiplies the weight by the
+orientation likelihood of the proposed x: E_q[Ẑ_pos p(q | R(θ, x))] = ∫ p(x | ·) p(o | x) dx,
+so the increment is an unbiased one-draw estimate (no longer exact); MH has no closed-form
+target for it, so under ``rejuvenation="mh"`` such a type is not resampled (pure
+importance sampling over θ under ``proposal="adapted"``) or is jittered and flagged (under
+the bootstrap proposal), as the latches are.
+
+Shapes: θ (n, n_params), x (n, n_config), obs (D [+ 4],). Units: metres, radians, nats.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import jax
+import jax.numpy as jnp
+
+from mechppl.models.base import MechanismType
+from mechppl.models.observation import unexplained_log_lik_3d
+from mechppl.models.pose import Pose
+
+if TYPE_CHECKING:
+    from mechppl.inference.smc import ParticleBank
+
+
+def has_orientation(bank: ParticleBank) -> bool:
+    """Whether the bank observes the grasp's orientation (``orientation_sigma_deg`` set)."""
+    return getattr(bank, "orientation_sigma_deg", None) is not None
+
+
+def pose_model(bank: ParticleBank) -> Pose:
+    """The bank's whole observation model: ``Pose(bank.observation, orientation_sigma_deg)``
+    (with the orientation off, a ``Pose`` that is the position model, bit for bit)."""
+    return Pose(bank.observation, getattr(bank, "orientation_sigma_deg", None))
+
+
+def obs_dim(bank: ParticleBank) -> int:
+    """The width of one observation: D, or D + 4 with the orientation observed."""
+    return int(getattr(bank.types[0], "dim", 2)) + (4 if has_orientation(bank) else 0)
+
+
+def turns(kind: MechanismType) -> bool:
+    """Whether ``kind``'s grasp orientation can depend on θ or x: its class overrides
+    :meth:`~mechppl.models.base.MechanismType.orientation` (the identity by default), or,
+    for a type lifted into a plane (``spatial_latch.InPlane``), its base does."""
+    base = getattr(kind, "base", None)
+    if isinstance(base, MechanismType) and type(kind).__name__ == "InPlane":
+        return turns(base)
+    return type(kind).orientation is not MechanismType.orientation
+
+
+def split(bank: ParticleBank, obs):
+    """(position (…, D), quaternion (…, 4) or None) of observations (…, D [+ 4])."""
+    d = int(getattr(bank.types[0], "dim", 2))
+    if not has_orientation(bank):
+        return obs, None
+    return obs[..., :d], obs[..., d:]
+
+
+def rotation_log_lik(bank: ParticleBank, kind, theta, x, q):
+    """log p(q | R(θ_i, x_i)) (n,) [nats] of one observed quaternion q (4,) at each
+    particle (θ (n, p), x (n, c)), in x's dtype (:meth:`Pose.log_prob_rotation`)."""
+    dt = x.dtype
+    R = jax.vmap(kind.orientation)(theta, x).reshape(theta.shape[0], 3, 3).astype(dt)
+    return pose_model(bank).log_prob_rotation(q.astype(dt), R).astype(dt)
+
+
+def observation_log_lik(bank: ParticleBank, kind, theta, x, obs):
+    """log p(o | θ_i, x_i) (n,) of the particles under the bank's whole observation model:
+    the position model at the handles, plus the orientation's when it is observed."""
+    dt = x.dtype
+    hs = jax.vmap(kind.handle)(theta, x).reshape(theta.shape[0], kind.dim).astype(dt)
+    pos, q = split(bank, obs)
+    ll = bank.observation.log_prob(pos, hs).astype(dt)
+    if q is None:
+        return ll
+    return ll + rotation_log_lik(bank, kind, theta, x, q)
+
+
+def one_log_lik(bank: ParticleBank, kind, theta, x, obs):
+    """log p(o | θ, x) () of one particle (θ (p,), x (c,)): :func:`observation_log_lik`."""
+    return observation_log_lik(bank, kind, theta[None], x[None], obs)[0]
+
+
+def constant_rotation_log_lik(bank: ParticleBank, obs):
+    """log p(q | I) () of an observation's quaternion: the orientation factor of a type
+    whose grasp does not turn (:func:`turns` false), the same for every θ and x; 0 with
+    the orientation off."""
+    _, q = split(bank, obs)
+    if q is None:
+        return jnp.zeros((), obs.dtype)
+    return pose_model(bank).log_prob_rotation(q, jnp.eye(3, dtype=obs.dtype))
+
+
+def exact_closed_form(bank: ParticleBank, kind) -> bool:
+    """Whether the orientation leaves ``kind``'s closed forms exact: it is not observed, or
+    the grasp does not turn (its factor is :func:`constant_rotation_log_lik`)."""
+    return not has_orientation(bank) or not turns(kind)
+
+
+def unexplained_floor(bank: ParticleBank) -> float:
+    """The bank's unexplained-data floor [nats], a Python float: the position model's
+    (planar χ²(2), or χ²(3) for a 3-D bank) plus, with the orientation observed, the
+    orientation's χ²(3) floor at σ_rot (:meth:`Pose.unexplained_floor`: the Jacobian,
+    ≥ 0 nats, left out) — a step is unexplained when the pair is."""
+    d = int(getattr(bank.types[0], "dim", 2))
+    pos = bank.observation
+    floor = pos.unexplained_floor() if d == 2 else pos.unexplained_floor(dim=d)
+    if not has_orientation(bank):
+        return floor
+    return floor + unexplained_log_lik_3d(pose_model(bank).sigma_rot)
+
+
+__all__ = [
+    "constant_rotation_log_lik",
+    "exact_closed_form",
+    "has_orientation",
+    "obs_dim",
+    "observation_log_lik",
+    "one_log_lik",
+    "pose_model",
+    "rotation_log_lik",
+    "split",
+    "turns",
+    "unexplained_floor",
+]
