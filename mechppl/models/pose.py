@@ -341,6 +341,24 @@ class Pose:
         return self._alone("logpdf").logpdf(obs, handle)
 
 
+def position_only(observation, who: str):
+    """A :class:`Pose` without an observed orientation is its position model (anything
+    else is returned as is); one with it is refused (``ValueError``), naming ``who``: what
+    calls :func:`~mechppl.models.observation.resolve_observation` observes positions (the
+    grid and quadrature filters, the NumPyro program); the particle bank and the worlds
+    take the orientation before they call it."""
+    if not isinstance(observation, Pose):
+        return observation
+    if observation.orientation:
+        raise ValueError(
+            f"{who} observes handle positions only: it does not take an observed "
+            f"orientation ({observation!r}); the particle bank does "
+            "(ParticleBank(orientation_sigma_deg=...) or observation=Pose(...)), or leave "
+            "sigma_deg out to observe the position alone"
+        )
+    return observation.position
+
+
 def _flatten(p: Pose):
     tree = isinstance(p.position, Gaussian)
     kids = ((p.position,) if tree else ()) + ((p._sigma_rot,) if p.orientation else ())
@@ -362,4 +380,4 @@ def _unflatten(aux, kids) -> Pose:
 jax.tree_util.register_pytree_node(Pose, _flatten, _unflatten)
 
 
-__all__ = ["MAX_SIGMA_DEG", "QUAT_TOL", "Pose"]
+__all__ = ["MAX_SIGMA_DEG", "QUAT_TOL", "Pose", "position_only"]

@@ -11,8 +11,10 @@ The world runs the same mechanism code as the filters (thesis §3.2.5). Each act
    disc of thesis Eq. 4.7.
 
 A 3-D mechanism (:mod:`mechppl.models.spatial`, ``kind.dim`` 3) runs the same way on (3,)
-targets and handles, observed with isotropic 3-D Gaussian noise (positions only; the
-disc is planar and refused). Targets are checked against the workspace of their dimension
+targets and handles, observed with isotropic 3-D Gaussian noise (the disc is planar and
+refused). With a :class:`~mechppl.models.pose.Pose` observation model that has
+``sigma_deg``, either world also reports the grasp's orientation, R_obs = R_true Exp(ε).
+Targets are checked against the workspace of their dimension
 (the square, or the box of :func:`mechppl.domain.in_workspace`).
 """
 
@@ -29,6 +31,7 @@ from mechppl.domain import check_targets
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
 from mechppl.models.noise import Noise, check_noise, config_difference, perturb
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.pose import Pose
 
 
 class WorldRun(NamedTuple):
@@ -36,7 +39,8 @@ class WorldRun(NamedTuple):
 
     Attributes:
         targets: (T, D) commanded targets [m] (D = ``kind.dim``: 2, or 3 in space).
-        observations: (T, D) noisy handle positions [m].
+        observations: (T, D) noisy handle positions [m]; (T, D + 4) with the grasp's
+            observed orientation (the unit quaternion (w, x, y, z) after the position).
         configs: (T+1, n_config) hidden configurations, starting at x₀.
         handles: (T+1, D) noiseless handle positions [m], starting at the origin.
     """
@@ -60,7 +64,11 @@ class World:
             ``None`` (default) is ``Gaussian(noise.sigma_obs)``. A ``Gaussian`` must be
             isotropic with σ equal to ``noise.sigma_obs`` (two different σ are ambiguous:
             ``ValueError``); a ``Disc`` does not use ``noise.sigma_obs`` and is planar (a
-            3-D mechanism is observed by the isotropic Gaussian only).
+            3-D mechanism is observed by the isotropic Gaussian only). A
+            :class:`~mechppl.models.pose.Pose` with ``sigma_deg`` also observes the grasp's
+            orientation: R_obs = R_true Exp(ε), R_true = ``kind.orientation(θ, x)``, and an
+            observation is (D + 4,), the position then the unit quaternion (w, x, y, z); a
+            ``Pose`` without it is its position model.
     """
 
     mechanism: Mechanism
@@ -71,12 +79,14 @@ class World:
 
     def __post_init__(self):
         object.__setattr__(self, "noise", check_noise(Noise(*self.noise)))
-        object.__setattr__(
-            self,
-            "observation",
-            resolve_observation(self.observation, self.noise.sigma_obs, "the world"),
-        )
-        if self.dim != 2 and not isinstance(self.observation, Gaussian):
+        pose = self.observation if isinstance(self.observation, Pose) else None
+        pos = pose.position if pose is not None else self.observation
+        pos = resolve_observation(pos, self.noise.sigma_obs, "the world")
+        if pose is not None and pose.orientation:
+            object.__setattr__(self, "observation", Pose(pos, pose.sigma_deg))
+        else:
+            object.__setattr__(self, "observation", pos)
+        if self.dim != 2 and not isinstance(_position(self.observation), Gaussian):
             raise ValueError(
                 f"the kinematic world observes a {self.dim}-D mechanism "
                 f"({self.mechanism.kind.name!r}) with an isotropic Gaussian only; "
@@ -153,6 +163,11 @@ class World:
         return WorldRun(tg, np.asarray(obs), configs, h)
 
 
+def _position(observation):
+    """The position part of an observation model (a :class:`Pose`'s, or the model)."""
+    return observation.position if isinstance(observation, Pose) else observation
+
+
 def _check_array(v, shape: tuple, name: str, what: str, dtype=None) -> jax.Array:
     """``v`` as a JAX array of ``shape`` (``dtype`` if given); finite when concrete (tracers
     pass the value check unchecked, so ``jit``/``vmap`` keep working)."""
@@ -183,10 +198,10 @@ def world_transition(kind, controller, key, theta, x, target, s_trans, observati
             observation is ``observation.sample(k_obs, handle)``.
         bias: fraction of the nominal move made, in [0, 1] (may be traced).
     """
-    if not isinstance(observation, Gaussian | Disc):
+    if not isinstance(observation, Gaussian | Disc | Pose):
         raise ValueError(
             "world_transition's observation must be an observation model, Gaussian(sigma) or "
-            f"Disc(radius) from mechppl.models.observation; got {observation!r}"
+            f"Disc(radius) from mechppl.models.observation, or a Pose; got {observation!r}"
         )
     k1, k2 = jax.random.split(key)
     nominal = kind.step(theta, x, target, controller)
@@ -196,6 +211,9 @@ def world_transition(kind, controller, key, theta, x, target, s_trans, observati
         moved = nominal
     x_next = perturb(kind, k1, theta, moved, s_trans)
     h = kind.handle(theta, x_next)
+    if isinstance(observation, Pose) and observation.orientation:
+        # R_obs = R_true Exp(ε): the grasp's orientation, observed (D + 4,)
+        return x_next, observation.sample(k2, h, kind.orientation(theta, x_next))
     obs = observation.sample(k2, h)
     return x_next, obs
 

@@ -104,7 +104,7 @@ def make_host_step(filt, world, *, strategy: str = "random", action_set="relativ
             np.asarray(post, float),
             np.asarray(le, float),
         )
-        return HostCarry(st2, x2, obs), rec
+        return HostCarry(st2, x2, obs[:dim]), rec  # the position (a pose's first D)
 
     return init, step
 
@@ -243,7 +243,7 @@ def run_host_loops(
             states, post, le = update(
                 kf, states, jnp.asarray(tg_np, jnp.float32), jnp.asarray(obs, jnp.float32)
             )
-            pos = obs
+            pos = obs[:, :dim]  # the gripper estimate: a pose's position
             cols["a"].append(np.asarray(a))
             cols["tg"].append(tg_np)
             cols["va"].append(np.asarray(valid))

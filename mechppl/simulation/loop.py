@@ -38,7 +38,11 @@ are the world's noise levels, ``world_sigma_trans`` (σ_trans [m of handle trave
 
 **Dimension.** Targets, observations, handles and the gripper estimate are (D,): D = 2 in
 the plane, 3 for a filter over :mod:`mechppl.models.spatial`'s types, a 3-D world and a
-3-D action set (``"relative-3d"``, ``"absolute-3d"``). :func:`check_dimensions` refuses a
+3-D action set (``"relative-3d"``, ``"absolute-3d"``). Worlds whose observation model is a
+:class:`~mechppl.models.pose.Pose` with ``sigma_deg`` report (D + 4,) observations (the
+position, then the grasp's unit quaternion) for a filter that observes the orientation
+(``ParticleBank(orientation_sigma_deg=...)``); the gripper estimate is their first D.
+:func:`check_dimensions` refuses a
 loop whose filter, worlds and action set do not share one D, before anything is traced.
 True configurations are zero-padded to ``max(2, n_config)`` of the worlds (2 in the plane).
 """
@@ -183,6 +187,22 @@ def check_dimensions(filt, worlds=(), action_set=None) -> int:
                 f"true world {i}{name} is {wd}-D but {_describe_filter(filt)} is {d}-D: "
                 f"targets and observations must have one dimension; give the filter "
                 f"{wd}-D types or the world a {d}-D mechanism"
+            )
+    want = int(getattr(filt, "obs_dim", d))  # D + 4 when the filter observes orientation
+    for i, w in enumerate(worlds):
+        pose = getattr(w, "observation", None)
+        got = d + 4 if bool(getattr(pose, "orientation", False)) else d
+        if _world_dim(w) is not None and got != want:
+            says = "reports" if got > d else "does not report"
+            fix = (
+                "give the filter orientation_sigma_deg"
+                if got > d
+                else "give the world observation=Pose(..., sigma_deg=...)"
+            )
+            raise ValueError(
+                f"true world {i} {says} the grasp's orientation but {_describe_filter(filt)} "
+                f"{'does not observe' if got > d else 'observes'} it (observations of "
+                f"width {got} against {want}): {fix}, or neither"
             )
     if action_set is not None:
         check_action_dim(action_set, d, _describe_filter(filt))
@@ -433,7 +453,7 @@ def make_loop_step(
             x2, obs, h = jax.lax.switch(group_index[world_index], fns, *ops)
         st2 = filt.update(kf, st, target, obs)
         rec = LoopStep(a, target, valid, obs, h, x2, filt.posterior(st2), filt.log_evidence(st2))
-        return LoopCarry(st2, x2, obs), rec
+        return LoopCarry(st2, x2, obs[:dim]), rec  # the position (a pose's first D)
 
     return init, step
 
