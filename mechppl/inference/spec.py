@@ -65,7 +65,8 @@ class FilterSpec:
             ``Mechanism`` model-parameter pairs (grid).
         noise: the filter's ``Noise(sigma_trans, sigma_obs)`` [m]; ``None`` with ``learned``.
         prior: prior probabilities over the hypotheses (H,).
-        observation: the observation model (``Gaussian``/``Disc``); controller; dtype.
+        observation: the observation model (``Gaussian``/``Disc``; for the particle bank
+            also a ``Pose`` with ``sigma_deg``: the orientation observed); controller; dtype.
         n_particles, resampling, ess_threshold, proposal, rejuvenation, mh_moves,
             jitter_shrink, history, reliable_ess, reliable_min_ess, n_predictive,
             theta_priors: the particle bank's options (:class:`~mechppl.inference.ParticleBank`;
@@ -291,7 +292,10 @@ def _bank(spec: FilterSpec) -> ParticleBank:
 
 def _bank_spec(bank: ParticleBank) -> FilterSpec:
     kw = {f: getattr(bank, a) for f, a in _BANK.items()}
-    return FilterSpec("particle", **{**kw, "observation": _observation(bank)})
+    obs = _observation(bank)
+    if bank.orientation_sigma_deg is not None:  # the orientation travels in the Pose
+        obs = bank.pose
+    return FilterSpec("particle", **{**kw, "observation": obs})
 
 
 def _grid(spec: FilterSpec) -> GridFilter:

@@ -270,6 +270,11 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
             proposal=f.proposal,
             rejuvenation=None if f.rejuvenation == "none" else f.rejuvenation,
         )
+        if f.orientation_sigma_deg is not None:
+            from mechppl.models.pose import Pose
+
+            sigma_obs = _filter_noise(f).sigma_obs
+            opts["observation"] = Pose(sigma_obs, sigma_deg=f.orientation_sigma_deg)
     elif f.kind == "quadrature":
         opts = dict(nodes=f.nodes)
     return build(FilterSpec(f.kind, tuple(h.types), noise=_filter_noise(f), prior=prior, **opts))
@@ -306,13 +311,24 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
     world_noise = resolve_noise(
         w.noise, world_sigma_obs=w.sigma_obs, world_sigma_trans=w.sigma_trans
     ).world
+    _check_orientation(cfg)
+    obs = None
+    if w.orientation_sigma_deg is not None:
+        from mechppl.models.pose import Pose
+
+        obs = Pose(world_noise.sigma_obs, sigma_deg=w.orientation_sigma_deg)
     try:
         if w.kind == "physics":
             from mechppl.physics import PhysicsWorld
 
-            worlds = tuple(PhysicsWorld(m, noise=world_noise, physics=w.physics) for m in truths)
+            worlds = tuple(
+                PhysicsWorld(m, noise=world_noise, physics=w.physics, observation=obs)
+                for m in truths
+            )
         else:
-            worlds = tuple(World(m, noise=world_noise, bias=w.bias) for m in truths)
+            worlds = tuple(
+                World(m, noise=world_noise, bias=w.bias, observation=obs) for m in truths
+            )
     except (TypeError, ValueError, KeyError) as err:
         raise ConfigError(f"world: {' '.join(str(err).split())}") from None
     _check_dimensions(cfg, filt, worlds)
@@ -334,6 +350,19 @@ def build_study(cfg: StudyConfig) -> BuiltStudy:
         world_noise,
         _filter_noise(cfg.filter),
     )
+
+
+def _check_orientation(cfg: StudyConfig) -> None:
+    """Refuse a world that reports the grasp's orientation to a filter that does not
+    observe it, or the reverse, naming both keys."""
+    w = cfg.world.orientation_sigma_deg
+    f = getattr(cfg.filter, "orientation_sigma_deg", None)
+    if (w is None) != (f is None):
+        raise ConfigError(
+            "world.orientation_sigma_deg and filter.orientation_sigma_deg: set both (the "
+            "world reports the grasp's orientation, the particle filter observes it) or "
+            f"neither; got world {w!r}, filter {f!r}"
+        )
 
 
 def _check_dimensions(cfg: StudyConfig, filt, worlds) -> None:

@@ -216,6 +216,9 @@ class ParticleSpec(_FilterBase):
     rejuvenation: Literal["none", "mh", "jitter"] | None = None
     #: the most steps the MH move's likelihood covers (default: the bank's, 16)
     history: int | None = Field(None, ge=1, le=10_000)
+    #: σ_rot [°] of the observed grasp orientation (default: positions only); the world
+    #: must report it (``world.orientation_sigma_deg``)
+    orientation_sigma_deg: Annotated[float, Field(gt=0, le=30, allow_inf_nan=False)] | None = None
 
 
 class QuadratureSpec(_FilterBase):
@@ -285,6 +288,9 @@ class WorldSpec(_Strict):
     sigma_trans: Annotated[float, Field(ge=0, le=10.0, allow_inf_nan=False)] | None = None
     sigma_obs: Annotated[float, Field(ge=0, le=10.0, allow_inf_nan=False)] | None = None
     bias: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 1.0
+    #: σ_rot [°] of the grasp orientation the world reports (R_obs = R_true Exp(ε);
+    #: default: positions only); the filter must observe it (``filter.orientation_sigma_deg``)
+    orientation_sigma_deg: Annotated[float, Field(gt=0, le=30, allow_inf_nan=False)] | None = None
 
     @field_validator("noise")
     @classmethod
