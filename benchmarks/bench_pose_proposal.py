@@ -1,0 +1,66 @@
+"""The adapted proposal under an observed orientation, against the bootstrap (issue #23).
+
+A turning grasp's closed form no longer integrates the orientation factor: the adapted
+revolute-3d draws the leaf angle from the position-adapted proposal and multiplies its
+weight by p(q | R(θ, x)) of the drawn angle (unbiased, not exact; ``docs/spatial.md``,
+"Orientation in the bank"). This measures what that costs: log Ẑ of a lid with a known
+axis (θ = (r, α₀) uniform, the test's data: tests/inference/test_bank_pose.py) by the
+adapted and the bootstrap banks, position only and with σ_rot = 5°, against the NumPy
+quadrature (tests/oracles/numpy_pose_evidence.py; position only: σ_rot → the factor left
+out) — the baseline is the same run's bootstrap.
+
+    PYTHONPATH=. python benchmarks/bench_pose_proposal.py [--particles 1000 10000] [--reps 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import numpy as np
+
+from tests.inference.test_bank_pose import LID_RANGE, fixed_axis_prior, lid_data
+from tests.oracles.numpy_pose_evidence import hinge_log_evidence
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
+    ap.add_argument("--reps", type=int, default=8)
+    args = ap.parse_args(argv)
+    from mechppl.inference.smc import ParticleBank
+    from mechppl.models.spatial import REVOLUTE_3D
+
+    d = lid_data()
+    t0 = time.perf_counter()
+    exact = hinge_log_evidence((1, 0, 0), d.targets, d.obs, *d.sigmas, LID_RANGE)
+    print(f"quadrature log Z (with orientation) = {exact:.4f} ({time.perf_counter() - t0:.1f} s)")
+    print("| particles | orientation | proposal | log Ẑ (mean ± se) | − exact | replicate SD | s |")
+    print("|---|---|---|---|---|---|---|")
+    for n in args.particles:
+        for sd in (None, 5.0):
+            for prop in ("bootstrap", "adapted"):
+                bank = ParticleBank(
+                    (REVOLUTE_3D,),
+                    n,
+                    noise=d.noise,
+                    priors=(fixed_axis_prior(),),
+                    proposal=prop,
+                    orientation_sigma_deg=sd,
+                )
+                obs = d.obs if sd else d.obs[:, :3]
+                t0 = time.perf_counter()
+                st, _ = bank.run_replicates(jax.random.key(0), d.targets, obs, args.reps)
+                lz = np.asarray(bank.log_evidence(st), float)[0]
+                dt = time.perf_counter() - t0
+                se = lz.std(ddof=1) / np.sqrt(len(lz))
+                off = f"{lz.mean() - exact:+.3f}" if sd else "—"
+                print(
+                    f"| {n} | {'5°' if sd else 'off'} | {prop} | {lz.mean():.3f} ± {se:.3f} | "
+                    f"{off} | {lz.std(ddof=1):.3f} | {dt:.1f} |"
+                )
+
+
+if __name__ == "__main__":
+    main()
