@@ -1,13 +1,15 @@
 """The adapted proposal under an observed orientation, against the bootstrap (issue #23).
 
-A turning grasp's closed form no longer integrates the orientation factor: the adapted
-revolute-3d draws the leaf angle from the position-adapted proposal and multiplies its
-weight by p(q | R(θ, x)) of the drawn angle (unbiased, not exact; ``docs/spatial.md``,
-"Orientation in the bank"). This measures what that costs: log Ẑ of a lid with a known
-axis (θ = (r, α₀) uniform, the test's data: tests/inference/test_bank_pose.py) by the
-adapted and the bootstrap banks, position only and with σ_rot = 5°, against the NumPy
-quadrature (tests/oracles/numpy_pose_evidence.py; position only: σ_rot → the factor left
-out) — the baseline is the same run's bootstrap.
+A turning grasp's closed form no longer integrates the orientation factor. The candidate
+kept the position-adapted draw of the leaf angle and multiplied its weight by
+p(q | R(θ, x)) of the drawn angle (unbiased, not exact): registered here as the proposal
+``"adapted-weighted"``. The bank ships the other choice — the transition (bootstrap) for
+a turning type (``docs/spatial.md``, "Orientation in the bank"), so with the orientation on
+``"adapted"`` is the bootstrap for the lid. This measures log Ẑ of a lid with a known axis
+(θ = (r, α₀) uniform; the test's data, tests/inference/test_bank_pose.py) by the three,
+position only and with σ_rot = 5°, against the NumPy quadrature
+(tests/oracles/numpy_pose_evidence.py, with the orientation) — the baseline is the same
+run's bootstrap.
 
     PYTHONPATH=. python benchmarks/bench_pose_proposal.py [--particles 1000 10000] [--reps 8]
 """
@@ -24,6 +26,45 @@ from tests.inference.test_bank_pose import LID_RANGE, fixed_axis_prior, lid_data
 from tests.oracles.numpy_pose_evidence import hinge_log_evidence
 
 
+def _register_weighted() -> None:
+    """``proposal="adapted-weighted"``: the position-adapted draw, its weight times the
+    orientation likelihood of the drawn configuration (the candidate that lost)."""
+    from mechppl.inference import bank_checks, bank_kernels
+    from mechppl.inference.bank_pose import rotation_log_lik, split
+    from mechppl.inference.marginal import adapted_move
+    from mechppl.models.simulate import step_all
+
+    def builder(bank, h):
+        kind, n = bank.types[h], bank.n_particles
+
+        def propagate(key, theta, x, target, obs):
+            nominal = step_all(kind, bank.controller, theta, x, target)
+            keys = jax.random.split(key, n)
+            pos, q = split(bank, obs)
+            x, w = jax.vmap(
+                lambda k, th, nom: adapted_move(
+                    kind, k, th, nom, pos, bank.noise.sigma_trans, bank.observation
+                )
+            )(keys, theta, nominal)
+            x, w = x.astype(theta.dtype), w.astype(theta.dtype)
+            if q is not None:
+                w = w + rotation_log_lik(bank, kind, theta, x, q)
+            ll = bank_kernels._observation_log_lik(bank, kind, theta, x, obs)
+            return x, w, ll
+
+        never = lambda tp, state: jax.numpy.zeros((), bool)  # noqa: E731
+        return bank_kernels.Proposal("adapted-weighted", True, propagate, never)
+
+    bank_kernels.register_proposal("adapted-weighted", builder)
+    check = bank_checks._check_spatial
+
+    def allow(bank, types, obs_model):  # the 3-D check names the built-in two only
+        if bank.proposal != "adapted-weighted":
+            check(bank, types, obs_model)
+
+    bank_checks._check_spatial = allow
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
@@ -32,6 +73,7 @@ def main(argv=None) -> None:
     from mechppl.inference.smc import ParticleBank
     from mechppl.models.spatial import REVOLUTE_3D
 
+    _register_weighted()
     d = lid_data()
     t0 = time.perf_counter()
     exact = hinge_log_evidence((1, 0, 0), d.targets, d.obs, *d.sigmas, LID_RANGE)
@@ -40,7 +82,7 @@ def main(argv=None) -> None:
     print("|---|---|---|---|---|---|---|")
     for n in args.particles:
         for sd in (None, 5.0):
-            for prop in ("bootstrap", "adapted"):
+            for prop in ("bootstrap", "adapted", "adapted-weighted"):
                 bank = ParticleBank(
                     (REVOLUTE_3D,),
                     n,

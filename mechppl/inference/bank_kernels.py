@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from mechppl.inference.bank_pose import (
-    has_orientation,
+    exact_closed_form,
     observation_log_lik,
     rotation_log_lik,
     split,
@@ -212,7 +212,9 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
     ``ess_threshold · n``, where resample-move lost a surprising push's mass (docs/smc.md).
     """
     kind = bank.types[h]
-    if not has_adapted(kind, bank.observation):
+    if not has_adapted(kind, bank.observation) or not exact_closed_form(bank, kind):
+        # a grasp that turns under an observed orientation: the transition (measured
+        # against the position-adapted draw weighted by the orientation; bank_pose)
         return bootstrap_proposal(bank, h)
     n = bank.n_particles
     boot = bootstrap_proposal(bank, h)
@@ -231,13 +233,13 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
         x = x.astype(dt)
         incr_w = incr_w.astype(dt)
         if q is not None:
-            # the position-adapted draw, weighted by the orientation of the proposed
-            # configuration: unbiased (exact where the grasp does not turn; bank_pose)
+            # the orientation of the proposed configuration: the identity here (a grasp
+            # that does not turn), so a constant factor and the increment stays exact
             incr_w = incr_w + rotation_log_lik(bank, kind, theta, x, q)
         ll = _observation_log_lik(bank, kind, theta, x, obs)  # for the unexplained check
         return x, incr_w, ll
 
-    if bank.rejuvenation == "mh" and kind.n_params > 0 and _exact_mh(bank, kind):
+    if bank.rejuvenation == "mh" and kind.n_params > 0:
         trigger = min(ADAPTED_MH_ESS, bank.ess_threshold * n)
 
         def resample_when(tp, state):
@@ -270,13 +272,9 @@ def mh_move(bank: ParticleBank, h: int) -> Move:
     (:func:`~mechppl.inference.rejuvenation._mh_rejuvenate`), for a type with an exact one
     (:func:`~mechppl.inference.rejuvenation._exact_mh`: a closed-form per-step likelihood
     under the Gaussian observation model); the others are jittered (:func:`jitter_move`)."""
-    importance = PROPOSAL_BUILDERS[bank.proposal](bank, h).importance
     if not _exact_mh(bank, bank.types[h]):
-        if importance and has_orientation(bank):
-            # a turning grasp under the adapted proposal: never resampled (importance
-            # sampling over θ), so nothing to move (bank_pose)
-            return Move("none", None)
         return jitter_move(bank, h)
+    importance = PROPOSAL_BUILDERS[bank.proposal](bank, h).importance
 
     def rejuvenate(key, tp: TypeParticles, state: BankState, w_before):
         return _mh_rejuvenate(bank, h, key, tp, state, importance=importance)

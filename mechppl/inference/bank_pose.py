@@ -15,13 +15,15 @@ type whose grasp does not turn (:func:`turns` is false: fixed, free, prismatic, 
 their 3-D versions) predicts R = I whatever θ and x, so its orientation factor is a
 known constant per step: its closed-form ℓ_t(θ) (the position's plus that constant), its
 adapted proposal and its exact MH move stay exact. A type whose grasp turns with its
-configuration (revolute, revolute-3d, latch-1, latch-1-3d) keeps the position-adapted
-proposal, x ~ q(x) ∝ p(x | θ, x_{t−1}, a) p(o_pos | x), and multiplies the weight by the
-orientation likelihood of the proposed x: E_q[Ẑ_pos p(q | R(θ, x))] = ∫ p(x | ·) p(o | x) dx,
-so the increment is an unbiased one-draw estimate (no longer exact); MH has no closed-form
-target for it, so under ``rejuvenation="mh"`` such a type is not resampled (pure
-importance sampling over θ under ``proposal="adapted"``) or is jittered and flagged (under
-the bootstrap proposal), as the latches are.
+configuration (revolute, revolute-3d, latch-1, latch-1-3d) has no closed form that
+integrates the orientation: under ``proposal="adapted"`` it moves by the transition
+(bootstrap), and under ``rejuvenation="mh"`` it is jittered and flagged, as the latches
+are. The alternative — keep the position-adapted draw x ~ q(x) ∝ p(x | θ, ·) p(o_pos | x)
+and multiply its weight by p(q | R(θ, x)) of the drawn x, unbiased since
+E_q[Ẑ_pos p(q | R)] = ∫ p(x | ·) p(o | x) dx — was measured and lost:
+``benchmarks/bench_pose_proposal.py``, replicate SD of log Ẑ 2.06 nats against the
+bootstrap's 0.50 at 1000 particles (a lid, σ_rot = 5°; position only the adapted wins,
+0.14 against 0.25).
 
 Shapes: θ (n, n_params), x (n, n_config), obs (D [+ 4],). Units: metres, radians, nats.
 """

@@ -139,9 +139,8 @@ def test_bank_evidence_with_orientation_against_quadrature(lid):
 
 @pytest.mark.slow
 def test_bank_evidence_with_orientation_float64_and_adapted(lid):
-    """The same in float64 (bootstrap, 4000 particles), and the adapted bank in float32
-    (unbiased but far noisier — importance sampling over θ — so within 4 se plus its
-    Jensen bias var/2; measured at 10⁴: 115.37 ± 0.29).
+    """The same in float64 (bootstrap, 4000 particles), and ``proposal="adapted"`` in
+    float32 (the turning lid then moves by the transition: the same estimator).
 
     ``PYTHONPATH=. python -m pytest -m slow tests/inference/test_bank_pose.py``"""
     _evidence_check(lid, "float64", ("bootstrap",), 4000)
@@ -190,8 +189,8 @@ def test_mh_target_with_orientation_differs_by_a_constant(lid):
     prismatic-3d), its target is the position-only target plus a θ-independent constant,
     so its moves are the position-only moves (float64, same key: identical θ), and those
     leave the posterior invariant (tests/inference/test_bank_3d_exact.py). A turning grasp
-    (revolute-3d) has no exact move: it is jittered and flagged under the bootstrap
-    proposal, and not resampled under the adapted one."""
+    (revolute-3d) has no exact move and no adapted proposal: it moves by the transition
+    and is jittered (flagged), as the latches are."""
     with jax.enable_x64():
         th = {}
         for sd in (None, 5.0):
@@ -212,9 +211,14 @@ def test_mh_target_with_orientation_differs_by_a_constant(lid):
     boot = ParticleBank((REVOLUTE_3D, PRISMATIC_3D), 10, rejuvenation="mh", orientation_sigma_deg=5)
     assert boot.rejuvenation_moves == ("jitter", "mh")
     adapted = ParticleBank(
-        (REVOLUTE_3D,), 10, proposal="adapted", rejuvenation="mh", orientation_sigma_deg=5
+        (REVOLUTE_3D, PRISMATIC_3D),
+        10,
+        proposal="adapted",
+        rejuvenation="mh",
+        orientation_sigma_deg=5,
     )
-    assert adapted.rejuvenation_moves == ("none",)
+    assert adapted.proposals == ("bootstrap", "adapted")
+    assert adapted.rejuvenation_moves == ("jitter", "mh")
 
 
 def test_the_unexplained_floor_adds_the_orientation_part():
