@@ -42,6 +42,7 @@ from mechppl.domain import check_targets
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism
 from mechppl.models.noise import Noise, check_noise
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.pose import Pose
 from mechppl.models.world import WorldRun
 from mechppl.physics.mjcf import PhysicsParams, build_mjcf, get_physics
 
@@ -58,7 +59,10 @@ class PhysicsWorld:
         physics: :class:`~mechppl.physics.mjcf.PhysicsParams` or a preset name
             (``"ideal"``, ``"realistic"``).
         controller: the compliant controller (Δ per sub-step, K sub-steps).
-        observation: the observation model (``None``: ``Gaussian(noise.sigma_obs)``).
+        observation: the observation model (``None``: ``Gaussian(noise.sigma_obs)``); a
+            :class:`~mechppl.models.pose.Pose` with ``sigma_deg`` also reports the grasped
+            handle body's orientation relative to its start (MuJoCo's body quaternion),
+            R_obs = R Exp(ε): observations (D + 4,).
     """
 
     mechanism: Mechanism
@@ -73,11 +77,11 @@ class PhysicsWorld:
             raise ValueError(f"mechanism must be a mechppl Mechanism; got {self.mechanism!r}")
         object.__setattr__(self, "noise", check_noise(Noise(*self.noise)))
         object.__setattr__(self, "physics", get_physics(self.physics))
-        object.__setattr__(
-            self,
-            "observation",
-            resolve_observation(self.observation, self.noise.sigma_obs, "the physics world"),
-        )
+        pose = self.observation if isinstance(self.observation, Pose) else None
+        pos = pose.position if pose is not None else self.observation
+        pos = resolve_observation(pos, self.noise.sigma_obs, "the physics world")
+        keep = pose is not None and pose.orientation  # the handle body's turn, observed
+        object.__setattr__(self, "observation", Pose(pos, pose.sigma_deg) if keep else pos)
         c = self.controller
         if not (c.delta > 0 and int(c.substeps) >= 1):
             raise ValueError(f"controller needs delta > 0 and substeps >= 1; got {c}")
@@ -187,8 +191,29 @@ class PhysicsWorld:
         if self.noise.sigma_trans > 0:
             target = target + self.noise.sigma_trans * np.asarray(eps, float)
         x_next, h = self.push(x, target)
+        if isinstance(self.observation, Pose):
+            R = jnp.asarray(self._turn(self._data()), jnp.float32)
+            o = self.observation.sample(k_obs, jnp.asarray(h, jnp.float32), R)
+            return x_next, np.asarray(o, float), h
         obs = np.asarray(_sample(self.observation, k_obs, jnp.asarray(h, jnp.float32)), float)
         return x_next, obs, h
+
+    def _turn(self, d) -> np.ndarray:
+        """The grasped handle body's rotation (3, 3) relative to its start pose, from
+        MuJoCo's body quaternion: R(now) R(x₀)ᵀ (world frame; I for a body that only
+        translates) — what ``kind.orientation`` predicts."""
+        import mujoco
+
+        model, body, hid = self._model()
+        bid = int(model.site_bodyid[hid])
+        R0 = _START_ROT.get(self)
+        if R0 is None:
+            d0 = mujoco.MjData(model)
+            if model.nq:
+                d0.qpos[:] = body.to_qpos(self.start())
+            mujoco.mj_forward(model, d0)
+            R0 = _START_ROT[self] = _quat_mat(d0.xquat[bid])
+        return _quat_mat(d.xquat[bid]) @ R0.T
 
     def run(self, key, targets, *, check_workspace: bool = True) -> WorldRun:
         """Run an action sequence of absolute targets (T, 2) from x₀ with PRNG ``key``
@@ -203,7 +228,8 @@ class PhysicsWorld:
             xs.append(x)
             obs.append(o)
             hs.append(h)
-        return WorldRun(tg, np.array(obs).reshape(-1, self._dim), np.array(xs), np.array(hs))
+        width = self._dim + (4 if isinstance(self.observation, Pose) else 0)
+        return WorldRun(tg, np.array(obs).reshape(-1, width), np.array(xs), np.array(hs))
 
     def _handle_of(self, x) -> np.ndarray:
         """The handle (2,) of configuration ``x`` in the physics model (MuJoCo's kinematics)."""
@@ -241,6 +267,22 @@ class PhysicsWorld:
             f"{p.gripper_stiffness:g} N/m, joint damping {p.joint_damping:g} N s/m, joint "
             f"friction {p.joint_friction:g} N, table friction {p.table_friction:g}"
         )
+
+
+#: each world's handle body rotation at x₀ (3, 3), for :meth:`PhysicsWorld._turn`
+_START_ROT: dict = {}
+
+
+def _quat_mat(q) -> np.ndarray:
+    """The rotation matrix (3, 3) of MuJoCo's unit quaternion (w, x, y, z)."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 @functools.partial(jax.jit, static_argnums=1)
