@@ -557,9 +557,8 @@ def resolve_observation(observation, sigma_obs: float, who: str) -> ObservationM
     """
     if observation is None:
         return Gaussian(sigma_obs)
-    from mechppl.models.pose import position_only  # a Pose: refused with an orientation
-
-    observation = position_only(observation, who)
+    if type(observation).__name__ == "Pose":  # models.pose: refused with an orientation
+        observation = observation.position_only(who)
     if isinstance(observation, Disc):
         return observation
     if not isinstance(observation, Gaussian) and _is_model(observation):

@@ -311,6 +311,12 @@ class Pose:
             return self.position.unexplained_floor()
         return self.position.unexplained_floor() + unexplained_log_lik_3d(self.sigma_rot)
 
+    def position_only(self, who: str):
+        """The position model, for ``who`` that observes positions only (the grid and
+        quadrature filters, the NumPyro program: :func:`position_only`); ``ValueError``
+        when the orientation is observed."""
+        return position_only(self, who)
+
     # ------------------------------------------------- the position model's, when alone
     def _alone(self, what: str):
         if self.orientation:
