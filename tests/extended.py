@@ -66,6 +66,7 @@ EXTENDED = {
     "models/test_simulate_chunks.py::test_padded_chunks_are_the_unpadded_numbers_and_one_flow[latch-2]": "route",
     "models/test_latch_flow_trace.py::test_flow_traced_once_per_program_and_bit_identical[latch-2]": "route",
     "studies/test_loop_3d.py::test_docs_loop_example_runs": "example",
+    "inference/test_bank_pose.py::test_docs_orientation_loop_example_runs": "example",
     "studies/test_particle_demo.py::test_particle_demo_runs": "example",
     "test_filter_spec.py::test_a_toml_study_runs_the_toy": "example",
     "test_toy_type.py::test_a_toml_study_runs_the_rail": "example",

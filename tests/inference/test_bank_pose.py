@@ -300,3 +300,15 @@ def test_the_world_reports_orientation(lid):
     stat = float(np.sum(th2) / s**2)
     k = 3 * 60
     assert abs(stat - k) < 4 * math.sqrt(2 * k)
+
+
+def test_docs_orientation_loop_example_runs(capsys):
+    """docs/spatial.md's fourth Python block (the closed loop with the orientation observed)
+    runs as written: (6, 7) observations (position and quaternion) and the lid named."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "spatial.md").read_text()
+    blocks = re.findall(r"^```python\n(.*?)^```", doc, re.S | re.M)
+    exec(compile(blocks[3], "docs/spatial.md", "exec"), {})
+    assert capsys.readouterr().out.strip() == "(6, 7) [0. 0. 1.]"

@@ -368,10 +368,11 @@ def test_registry_and_dimension():
 def test_docs_spatial_example_runs(capsys):
     """docs/spatial.md's first Python block runs as written and prints the lid's axis (the
     second, the pose model's, runs in tests/models/test_pose.py; the third, the loop's, in
-    tests/studies/test_loop_3d.py)."""
+    tests/studies/test_loop_3d.py; the fourth, orientation in the loop, in
+    tests/inference/test_bank_pose.py)."""
     doc = (Path(__file__).resolve().parents[2] / "docs" / "spatial.md").read_text()
     blocks = re.findall(r"^```python\n(.*?)^```", doc, re.S | re.M)
-    assert len(blocks) == 3
+    assert len(blocks) == 4
     exec(compile(blocks[0], "docs/spatial.md", "exec"), {})
     out = capsys.readouterr().out
     assert "[1. 0. 0.] vMF about (0, 0, 1), κ = 197.2 (95 % within 10°)" in out
