@@ -131,7 +131,8 @@ def summarise(filt, state, level: float, diagnosis: str, n_steps: int, check, ke
     else:
         post = type_posterior(filt, np.asarray(filt.posterior(state)))
         lo, hi, flags = post.copy(), post.copy(), np.zeros(len(names), bool)
-        table = "\n".join(f"{t:<12} p = {post[k]:.4f} (exact)" for k, t in enumerate(names))
+        how = _posterior_kind(filt)
+        table = "\n".join(f"{t:<12} p = {post[k]:.4f} ({how})" for k, t in enumerate(names))
     order = [int(k) for k in np.argsort(-post, kind="stable")]
     best = names[order[0]]
     if isinstance(filt, ParticleBank) and post[order[0]] >= LEADING_MIN:
@@ -226,3 +227,17 @@ def predict_next(filt, num_samples: int, key, state, targets) -> Prediction:
 
 
 __all__ = ["Estimate", "Prediction", "Summary", "estimate_of", "predict_next", "summarise"]
+
+
+def _posterior_kind(filt) -> str:
+    """How the summary's type posterior was reached, for a filter that is not one bank:
+    ``"exact"`` (the grid and quadrature filters), or, for noise learned over several
+    filters, the marginal over their noise levels — a Monte Carlo estimate when the
+    components are particle banks (a single run's; no interval), exact otherwise."""
+    from mechppl.inference.noise_marginal import NoiseMarginal
+
+    if not isinstance(filt, NoiseMarginal):
+        return "exact"
+    if isinstance(filt.components[0], ParticleBank):
+        return f"marginal over {len(filt.components)} noise levels, particle estimate"
+    return f"exact marginal over {len(filt.components)} noise levels"

@@ -233,3 +233,18 @@ def test_identifier_learns_the_noise_and_saves_it():
         Identifier("particle", types=("free",), n_particles=50, cache=False).noise_posterior()
         is None
     )
+
+
+def test_the_identifier_summary_does_not_call_a_learned_bank_posterior_exact():
+    """The ``Identifier``'s summary over learned noise labels its type posterior as the
+    particle estimate it is (it read "(exact)", the grid's label); any filter that is not a
+    noise marginal keeps "exact"."""
+    from mechppl.app.identifier import Identifier
+    from mechppl.app.identifier_readout import _posterior_kind
+
+    ident = Identifier(
+        "particle", learned=((0.01,), (0.02, 0.1)), types=("free",), n_particles=50, cache=False
+    )
+    text = ident.summary().text
+    assert "(marginal over 2 noise levels, particle estimate)" in text and "(exact)" not in text
+    assert _posterior_kind(ident.filter.components[0]) == "exact"
