@@ -140,6 +140,7 @@ EXTENDED = {
     "inference/test_bank_pose.py::test_mh_target_with_orientation_differs_by_a_constant": "costly",
     "inference/test_bank_pose.py::test_fixed_and_prismatic_add_a_known_constant[float32]": "costly",
     "inference/test_bank_pose.py::test_the_world_reports_orientation": "costly",
+    "inference/test_bank_pose.py::test_run_filter_takes_a_pose_banks_observations": "costly",
     "inference/test_noise_marginal_bank.py::test_identifier_learns_the_noise_and_saves_it": "costly",
     "inference/test_rejuvenation.py::test_adapted_bank_runs_mh_and_keeps_the_exact_evidence_and_posterior": "costly",
     "inference/test_smc.py::test_no_resampling_increment_is_importance_sampling": "costly",

@@ -104,13 +104,20 @@ def _dtype(filt):
     return jnp.dtype(dt) if dt is not None else jnp.result_type(float)
 
 
-def _check(targets, observations, dtype):
+def _check(filt, targets, observations, dtype):
+    """(T, D) targets and (T, D') observations as ``dtype`` arrays: D the filter's
+    :func:`~mechppl.inference.base.filter_dim`, D' its ``obs_dim`` (D + 4 for a bank that
+    observes the grasp's orientation) or D."""
+    from mechppl.inference.base import filter_dim
+
+    D = filter_dim(filt)
+    W = int(getattr(filt, "obs_dim", D))
     targets = jnp.asarray(targets, dtype=dtype)
     observations = jnp.asarray(observations, dtype=dtype)
-    if targets.ndim != 2 or targets.shape[-1] != 2 or observations.shape != targets.shape:
+    if targets.ndim != 2 or targets.shape[-1] != D or observations.shape != (targets.shape[0], W):
         raise ValueError(
-            f"targets and observations must both have shape (T, 2); got {targets.shape} "
-            f"and {observations.shape}"
+            f"targets and observations must have shapes (T, {D}) and (T, {W}) for this "
+            f"filter; got {targets.shape} and {observations.shape}"
         )
     for name, arr in (("targets", targets), ("observations", observations)):
         if not isinstance(arr, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(arr))):
@@ -125,7 +132,9 @@ def run_filter(filt, key, targets, observations) -> tuple[State, FilterTrace]:
         filt: any :class:`~mechppl.inference.base.BeliefFilter` (hashable).
         key: PRNG key; the init and every step's key derive from it (see the module
             docstring).
-        targets: (T, 2) absolute targets [m]; observations: (T, 2) [m].
+        targets: (T, D) absolute targets [m] (D: the filter's dimension, 2 or 3);
+            observations: (T, D) [m], or (T, D + 4) for a bank that observes the grasp's
+            orientation (``obs_dim``: the position, then the unit quaternion w, x, y, z).
 
     Returns:
         ``(final_state, FilterTrace)`` with (T+1, H) ``log_evidence`` and ``posterior``
@@ -133,9 +142,9 @@ def run_filter(filt, key, targets, observations) -> tuple[State, FilterTrace]:
         final ``n_unexplained`` is positive.
 
     Raises:
-        ValueError: shapes other than two matching (T, 2), or NaN/inf (concrete inputs).
+        ValueError: shapes other than those, or NaN/inf (concrete inputs).
     """
-    targets, observations = _check(targets, observations, _dtype(filt))
+    targets, observations = _check(filt, targets, observations, _dtype(filt))
     out = _run(filt, key, targets, observations)
     if isinstance(filt, CountsUnexplained) and getattr(out[0], "n_unexplained", None) is not None:
         filt.warn_if_unexplained(out[0], stacklevel=2)

@@ -312,3 +312,24 @@ def test_docs_orientation_loop_example_runs(capsys):
     blocks = re.findall(r"^```python\n(.*?)^```", doc, re.S | re.M)
     exec(compile(blocks[3], "docs/spatial.md", "exec"), {})
     assert capsys.readouterr().out.strip() == "(6, 7) [0. 0. 1.]"
+
+
+def test_run_filter_takes_a_pose_banks_observations(lid):
+    """``run_filter`` takes (T, 3) targets and (T, 7) observations for a bank that observes
+    the orientation, and reaches the bank's own ``run`` (same key: the same log Ẑ to 1e-5);
+    planar widths, or positions without the quaternion, are refused naming both shapes."""
+    from mechppl.inference.run import run_filter
+
+    bank = ParticleBank(
+        (REVOLUTE_3D,), 200, noise=lid.noise, priors=(fixed_axis_prior(),), orientation_sigma_deg=5
+    )
+    key = jax.random.key(0)
+    final, trace = run_filter(bank, key, lid.targets, lid.obs)
+    own, _ = bank.run(key, lid.targets, lid.obs)
+    lz, ref = (float(np.asarray(bank.log_evidence(s))[0]) for s in (final, own))
+    assert np.isfinite(lz) and abs(lz - ref) < 1e-5 * abs(ref), (lz, ref)
+    assert trace.log_evidence.shape == (11, 1)
+    with pytest.raises(ValueError, match=r"\(T, 3\) and \(T, 7\).*got \(10, 3\) and \(10, 3\)"):
+        run_filter(bank, key, lid.targets, lid.obs[:, :3])
+    with pytest.raises(ValueError, match=r"\(T, 3\) and \(T, 7\)"):
+        run_filter(bank, key, lid.targets[:, :2], lid.obs)
