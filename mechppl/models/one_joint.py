@@ -22,6 +22,7 @@ import numpy as np
 
 from mechppl.models.base import MechanismType
 from mechppl.models.rotation import rot_z
+from mechppl.models.simple import Prismatic
 
 _TOL = 1e-6
 
@@ -34,10 +35,8 @@ class Drawer(MechanismType):
     config_units: tuple[str, ...] = field(default=("m",), init=False)
     angular: tuple[bool, ...] = field(default=(False,), init=False)
 
-    @staticmethod
-    def axis(theta):
-        """u (2,) of θ's angle."""
-        return jnp.stack([jnp.cos(theta[0]), jnp.sin(theta[0])])
+    #: u (2,) of θ's angle: the plain prismatic's own axis, so the two cannot disagree
+    axis = staticmethod(Prismatic.axis)
 
     def start(self, theta):
         return jnp.zeros((1,), dtype=jnp.result_type(theta))
