@@ -81,6 +81,8 @@ EXTENDED = {
     "inference/test_noise_marginal_bank.py::test_joint_sigma_grid_is_its_components_run_one_by_one": "route",
     "inference/test_grid.py::test_scan_and_vmap_match_step_by_step": "route",
     "studies/test_loop_3d.py::test_docs_loop_example_runs": "example",
+    "studies/test_spatial_reporter.py::test_small_study_end_to_end": "example",
+    "studies/test_spatial_reporter.py::test_axis_keys_vertical_prior": "reproduction",
     "inference/test_bank_pose.py::test_docs_orientation_loop_example_runs": "example",
     "studies/test_particle_demo.py::test_particle_demo_runs": "example",
     "test_filter_spec.py::test_a_toml_study_runs_the_toy": "example",

@@ -105,6 +105,11 @@ def type_names() -> tuple[str, ...]:
     return tuple(_TYPES)
 
 
+def opt_in_names() -> tuple[str, ...]:
+    """The opt-in types' names (registered on first use by :func:`get_type`)."""
+    return tuple(_OPT_IN)
+
+
 FREE = register_type(Free())
 FIXED = register_type(Fixed())
 REVOLUTE = register_type(Revolute())

@@ -84,7 +84,8 @@ def _draws(draw: PriorDraw, where: str) -> list:
     out = []
     for ti, tname in enumerate(draw.types):
         kind = get_type(tname)
-        prior = kind.default_prior()
+        prior = draw.axis.prior_of(kind) if draw.axis is not None else None
+        prior = kind.default_prior() if prior is None else prior
         if prior is None or kind.n_params == 0:
             thetas = np.zeros((draw.count, 0))
         else:
@@ -210,6 +211,8 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
 
     f, h = cfg.filter, cfg.hypotheses
     prior = None if h.prior is None else tuple(h.prior)
+    if h.axis is not None and f.kind != "particle":
+        raise ConfigError("hypotheses.axis: a prior on S² is for filter kind 'particle'")
     if f.kind in TYPE_FILTERS:
         _check_types_for(f.kind, h.types)
     if f.kind == "grid":
@@ -275,6 +278,16 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
 
             sigma_obs = _filter_noise(f).sigma_obs
             opts["observation"] = Pose(sigma_obs, sigma_deg=f.orientation_sigma_deg)
+        if h.axis is not None:
+            from mechppl.models.registry import get_type
+
+            kinds = [get_type(t) for t in h.types]
+            if all(getattr(k, "axis_params", None) is None for k in kinds):
+                raise ConfigError(
+                    "hypotheses.axis: none of the types has a direction on S² (3-D types: "
+                    "revolute-3d, prismatic-3d, latch-1-3d, latch-2-3d)"
+                )
+            opts["theta_priors"] = tuple(h.axis.prior_of(k) for k in kinds)
     elif f.kind == "quadrature":
         opts = dict(nodes=f.nodes)
     return build(FilterSpec(f.kind, tuple(h.types), noise=_filter_noise(f), prior=prior, **opts))

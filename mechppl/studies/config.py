@@ -96,24 +96,62 @@ class MechanismSpec(_Strict):
         return self
 
 
+class AxisPriorSpec(_Strict):
+    """A prior on S² for every type with a direction (a 3-D type's ``axis_params``: the
+    revolute's hinge axis, the prismatic's direction, a latch's plane normal): the von
+    Mises–Fisher cone holding ``mass`` of the prior within ``within_deg`` of ``mean``
+    (:func:`mechppl.models.sphere.axis_prior`; ``{mean = [0, 0, 1], within_deg = 10}`` is
+    "vertical ± 10°"). Absent: uniform on S² (the types' default)."""
+
+    mean: list[float] = Field(min_length=3, max_length=3)
+    within_deg: Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)]
+    mass: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = 0.95
+
+    @field_validator("mean")
+    @classmethod
+    def _direction(cls, v):
+        if any(not math.isfinite(x) for x in v) or math.hypot(*v) < 1e-9:
+            raise ValueError(f"mean must be a finite nonzero direction (3,); got {v}")
+        return v
+
+    def prior_of(self, kind):
+        """``kind.prior(axis_prior(...))`` for a type with a direction, else ``None`` (the
+        type's default prior)."""
+        if getattr(kind, "axis_params", None) is None:
+            return None
+        from mechppl.models.sphere import axis_prior
+
+        return kind.prior(axis_prior(tuple(self.mean), self.within_deg, self.mass))
+
+
 class PriorDraw(_Strict):
     """Mechanisms drawn from each type's default prior (SPEC §3): ``count`` per type,
-    reproducibly from ``seed``."""
+    reproducibly from ``seed``; ``axis``: the directions' prior instead of uniform on S²
+    (:class:`AxisPriorSpec`)."""
 
     types: list[str] = Field(min_length=1)
     count: int = Field(1, ge=1, le=MECHANISMS_MAX)
     seed: int = Field(0, ge=0, le=SEED_MAX)
+    axis: AxisPriorSpec | None = None
 
     @field_validator("types")
     @classmethod
     def _known_types(cls, v):
-        from mechppl.models.registry import get_type, type_names
+        from mechppl.models.registry import get_type, opt_in_names, type_names
 
         for t in v:
-            if t not in type_names() and (":" not in t or not get_type(t)):
-                raise ValueError(
-                    f"unknown mechanism type {t!r}; allowed: {', '.join(type_names())}"
-                )
+            if t in type_names():
+                continue
+            if t in opt_in_names() or ":" in t:  # free-3d, revolute-stops, ...; "module:attr"
+                try:
+                    get_type(t)
+                except ValueError as err:
+                    raise ValueError(str(err)) from None
+                continue
+            raise ValueError(
+                f"unknown mechanism type {t!r}; allowed: {', '.join(type_names())}; "
+                f"opt-in: {', '.join(opt_in_names())}"
+            )
         if len(set(v)) != len(v):
             raise ValueError(f"types must be distinct; got {v}")
         return v
@@ -144,10 +182,12 @@ class MechanismSet(_Strict):
 class Hypotheses(MechanismSet):
     """The filter's hypothesis space: model-parameter pairs (grid filter) or ``types``
     (particle bank, quadrature filter); ``prior``: prior probabilities, one per
-    hypothesis (default uniform)."""
+    hypothesis (default uniform); ``axis``: the particle bank's prior on S² for its types
+    with a direction (:class:`AxisPriorSpec`; default uniform)."""
 
     types: list[str] = []
     prior: list[float] | None = None
+    axis: AxisPriorSpec | None = None
 
     @field_validator("types")
     @classmethod

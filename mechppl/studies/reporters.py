@@ -102,6 +102,7 @@ REPORTERS: dict[str, Reporter | str] = {
     "thesis-3": "mechppl.studies.thesis:REPORTER",
     "thesis-5.4": "mechppl.studies.chapter5:REPORTER",
     "thesis-5.4-robot": "mechppl.studies.robot:REPORTER",
+    "spatial-3d": "mechppl.studies.spatial:REPORTER",
 }
 
 

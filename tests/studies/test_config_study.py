@@ -66,7 +66,13 @@ def test_bundled_configs_are_the_thesis_studies():
     from mechppl.studies.config import _filter_noise, _mechanisms
     from mechppl.studies.thesis import STUDIES, study_noise
 
-    assert set(bundled_configs()) == {*STUDIES, "thesis-5.4"}
+    assert set(bundled_configs()) == {
+        *STUDIES,
+        "thesis-5.4",
+        "spatial-3d",
+        "spatial-3d-pose",
+        "spatial-3d-vertical",
+    }
     for name, spec in STUDIES.items():
         cfg, _ = load_config(f"{name}.toml")
         assert cfg.study.name == name
