@@ -396,6 +396,34 @@ def _group_logsumexp(lj, onehot):
     return jax.scipy.special.logsumexp(jnp.where(onehot, lj[..., :, None], -jnp.inf), axis=-2)
 
 
+def predictive_kernel(filt, pred):
+    """``(sample(key, handles, rots, i), log_prob(o, handles, rots))`` of a
+    :class:`~mechppl.inference.base.Predictive`'s points for one action: point i's draw
+    and every point's log density of o (P,). Positions only (``pred.orientations`` is
+    ``None``): ``filt.observation``'s, exactly as before. With the orientation observed:
+    ``filt.pose``'s, the position and the grasp's rotation (``rots`` (P, 3, 3)), so the
+    entropy and infogain strategies value what the orientation tells."""
+    if pred.orientations is None:
+        model = filt.observation
+
+        def sample(key, handles, rots, i):
+            return model.sample(key, handles[i])
+
+        def log_prob(o, handles, rots):
+            return model.log_prob(o, handles)
+
+        return sample, log_prob
+    model = filt.pose
+
+    def sample_pose(key, handles, rots, i):
+        return model.sample(key, handles[i], rots[i])
+
+    def log_prob_pose(o, handles, rots):
+        return model.log_prob(o, handles, rots)
+
+    return sample_pose, log_prob_pose
+
+
 def _predictive_entropy_scores(filt, key, state, targets, k):
     """Entropy strategy on a :class:`~mechppl.inference.base.Predictive`: minus the mean
     entropy of p(hypothesis | o) over k observations drawn from each action's predictive."""
@@ -403,21 +431,21 @@ def _predictive_entropy_scores(filt, key, state, targets, k):
     pred = filt.predictive(k_pred, state, targets)
     n_h = len(filt.hypothesis_names)
     onehot = pred.hypothesis[:, None] == jnp.arange(n_h)[None, :]
-    obs_model = filt.observation
+    sample, log_prob = predictive_kernel(filt, pred)
     keys = jax.random.split(k_obs, int(k))
 
-    def one_action(handles, log_w):
+    def one_action(handles, log_w, rots):
         def one_sample(kk):
             k1, k2 = jax.random.split(kk)
             i = jax.random.categorical(k1, log_w)
-            o = obs_model.sample(k2, handles[i])
-            lj = log_w + obs_model.log_prob(o, handles)
+            o = sample(k2, handles, rots, i)
+            lj = log_w + log_prob(o, handles, rots)
             per = _group_logsumexp(lj, onehot)
             return entropy(jax.nn.softmax(per))
 
         return jnp.mean(jax.vmap(one_sample)(keys))
 
-    return -jax.vmap(one_action)(pred.handles, pred.log_w)
+    return -jax.vmap(one_action)(pred.handles, pred.log_w, pred.orientations)
 
 
 def infogain_scores(filt, key, state, targets, k: int = 10):
@@ -453,10 +481,10 @@ def infogain_scores(filt, key, state, targets, k: int = 10):
     type_of, n_t = _type_index(filt)
     ptype = jnp.asarray(type_of)[pred.hypothesis]  # (P,)
     onehot = ptype[:, None] == jnp.arange(n_t)[None, :]  # (P, T)
-    obs_model = filt.observation
+    sample, log_prob = predictive_kernel(filt, pred)
     keys = jax.random.split(k_obs, (n_t, int(k)))
 
-    def one_action(handles, log_w):
+    def one_action(handles, log_w, rots):
         log_pm = _group_logsumexp(log_w, onehot)  # (T,) log p(m)
 
         def one_type(m, kk_m):
@@ -465,8 +493,8 @@ def infogain_scores(filt, key, state, targets, k: int = 10):
             def one_sample(kk):
                 k1, k2 = jax.random.split(kk)
                 i = jax.random.categorical(k1, lw_m)
-                o = obs_model.sample(k2, handles[i])
-                lj = log_w + obs_model.log_prob(o, handles)  # (P,) log p(o, point)
+                o = sample(k2, handles, rots, i)
+                lj = log_w + log_prob(o, handles, rots)  # (P,) log p(o, point)
                 log_po = jax.scipy.special.logsumexp(lj)
                 log_pom = _group_logsumexp(lj, onehot)[m] - log_pm[m]
                 return log_pom - log_po
@@ -479,7 +507,7 @@ def infogain_scores(filt, key, state, targets, k: int = 10):
 
         return jnp.sum(jax.vmap(one_type)(jnp.arange(n_t), keys))
 
-    return jax.vmap(one_action)(pred.handles, pred.log_w)
+    return jax.vmap(one_action)(pred.handles, pred.log_w, pred.orientations)
 
 
 def racing_scores(filt, key, state, targets):

@@ -126,6 +126,7 @@ EXTENDED = {
     "models/test_springs.py::test_a_vanishing_spring_is_the_plain_type": "costly",
     "models/test_stops.py::test_stops_out_of_reach_are_the_plain_types": "costly",
     "studies/test_loop.py::test_bias_argument_is_the_worlds_bias": "costly",
+    "test_actions_pose.py::test_infogain_values_the_orientation": "costly",
     "studies/test_loop.py::test_filter_key_replicates_share_world_and_actions": "costly",
     "studies/test_loop_3d.py::test_host_loop_in_3d": "costly",
     "studies/test_loop_worlds.py::test_world_noise_vmap_equals_separate_worlds": "costly",

@@ -75,7 +75,7 @@ def _predictive_impl(bank: ParticleBank, key, state: BankState, targets) -> Pred
     post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
     keys = jax.random.split(key, 2 * bank.n_types)
     resampler = get_resampler("systematic")
-    hs, lws, hyp = [], [], []
+    hs, lws, hyp, rots = [], [], [], []
     for h, (kind, tp) in enumerate(zip(bank.types, state.types, strict=True)):
         dt = tp.log_w.dtype
         anc = resampler(keys[2 * h], jnp.exp(tp.log_w), m)
@@ -90,11 +90,16 @@ def _predictive_impl(bank: ParticleBank, key, state: BankState, targets) -> Pred
             )
         hnd = jax.vmap(kind.handle)(th, x.astype(dt)).reshape(a, m, kind.dim).astype(dt)
         hs.append(hnd)
+        if has_orientation(bank):  # the grasp's rotation at each moved point (A, M, 3, 3)
+            rots.append(jax.vmap(kind.orientation)(th, x.astype(dt)).reshape(a, m, 3, 3).astype(dt))
         lw = jnp.log(post[h]).astype(dt) - math.log(m)
         lws.append(jnp.full((a, m), lw, dt))
         hyp.append(jnp.full((m,), h, jnp.int32))
     return Predictive(
-        jnp.concatenate(hs, axis=1), jnp.concatenate(lws, axis=1), jnp.concatenate(hyp)
+        jnp.concatenate(hs, axis=1),
+        jnp.concatenate(lws, axis=1),
+        jnp.concatenate(hyp),
+        jnp.concatenate(rots, axis=1) if rots else None,
     )
 
 

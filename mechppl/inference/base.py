@@ -253,15 +253,20 @@ class Predictive(NamedTuple):
     every action (with transition noise), then reused for every sampled observation.
 
     Attributes:
-        handles: (A, P, 2) predicted handle positions [m].
+        handles: (A, P, D) predicted handle positions [m].
         log_w: (A, P) log joint probability of (hypothesis, point) after the action
             (logsumexp over P is 0 for every a; −inf marks padding).
         hypothesis: (P,) int32 hypothesis index (into ``filt.hypothesis_names``).
+        orientations: ``None`` (positions observed), or (A, P, 3, 3) the predicted grasp
+            rotations of a filter that observes the orientation (a particle bank with
+            ``orientation_sigma_deg``): the kernel is then ``filt.pose``'s, position and
+            orientation (:func:`mechppl.actions.predictive_kernel`).
     """
 
     handles: jax.Array
     log_w: jax.Array
     hypothesis: jax.Array
+    orientations: jax.Array | None = None
 
 
 def jitted_methods(prefix: str, names) -> dict:
