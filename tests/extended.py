@@ -127,6 +127,7 @@ EXTENDED = {
     "models/test_stops.py::test_stops_out_of_reach_are_the_plain_types": "costly",
     "studies/test_loop.py::test_bias_argument_is_the_worlds_bias": "costly",
     "test_actions_pose.py::test_infogain_values_the_orientation": "costly",
+    "physics/test_physics_3d.py::test_a_latch_in_a_tilted_plane_follows_its_kinematics[latch-2]": "param",
     "studies/test_loop.py::test_filter_key_replicates_share_world_and_actions": "costly",
     "studies/test_loop_3d.py::test_host_loop_in_3d": "costly",
     "studies/test_loop_worlds.py::test_world_noise_vmap_equals_separate_worlds": "costly",

@@ -103,3 +103,29 @@ def _build_free_3d(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
         SPACE_ORIGIN[2],
         SPACE_ORIGIN,
     )
+
+
+def _in_plane(mech: Mechanism, p: PhysicsParams) -> PhysicsBody:
+    """A latch in the plane of normal n (``models.spatial_latch.InPlane``): the planar
+    latch's own MJCF (its arm, slider, joint ranges and the catch's walls, built at the
+    planar world's height ``PLANE_Z`` with the handle's start at (0, 0, PLANE_Z)) inside a
+    body whose frame is R = (e₁, e₂, n) placed so that the planar start lands on
+    :data:`SPACE_ORIGIN`: a planar point (x, y, PLANE_Z) sits at SPACE_ORIGIN + R (x, y, 0).
+    The joints and their maps to the configuration are the planar ones; gravity acts in
+    the plane's tilt (a tilted latch sags toward its low side)."""
+    from mechppl.models.rotation import matrix_to_quat
+    from mechppl.physics.mjcf import BUILDERS, PLANE_Z
+
+    kind, th = mech.kind, np.asarray(mech.theta, float)
+    R = np.asarray(kind.plane(th), float)
+    planar = BUILDERS[kind.base.name](Mechanism(kind.base, tuple(th[2:])), p)
+    pos = np.asarray(SPACE_ORIGIN) - PLANE_Z * R[:, 2]
+    quat = np.asarray(matrix_to_quat(R), float)
+    xml = f'<body name="plane" pos="{_f(pos)}" quat="{_f(quat)}">' + planar.xml + "</body>"
+    return PhysicsBody(
+        xml, planar.to_qpos, planar.from_qpos, handle_z=SPACE_ORIGIN[2], origin=SPACE_ORIGIN
+    )
+
+
+register_builder("latch-1-3d", _in_plane)
+register_builder("latch-2-3d", _in_plane)

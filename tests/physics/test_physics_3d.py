@@ -75,3 +75,50 @@ def test_the_bank_names_a_lid_in_the_physics_world_with_gravity():
     p = np.asarray(bank.posterior(state), float)
     assert p[2] > 0.99, p
     assert run.observations.shape == (12, 3)
+
+
+def _latch_in_plane(name):
+    """Table 3.2's latch lifted into the plane of normal (0.3, −0.5, 0.8) (tilt 37°)."""
+    from mechppl.models import INSTANCES, get_type
+    from mechppl.models.sphere import angles_from_axis
+
+    kind, planar = get_type(f"{name}-3d"), INSTANCES[f"table-3.2/{name}"]
+    n = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    tilt, az = (float(v) for v in angles_from_axis(jnp.asarray(n)))
+    return Mechanism(kind, (tilt, az, *planar.theta))
+
+
+@pytest.mark.parametrize("name", ["latch-1", "latch-2"])
+def test_a_latch_in_a_tilted_plane_follows_its_kinematics(name):
+    """The latches' physics in 3-D (``physics/spatial.py``: the planar latch's MJCF — arm,
+    slider, ranges, the catch's walls — in the plane's frame): EVAL24 lifted into the
+    plane with 3 cm off it, no gravity, noise-free, against the 3-D type's kinematics (the
+    target projected into the plane): within the planar world's own agreement (≤ 2 mm,
+    mean ≤ 1 mm; measured 0.6 / 0.1–0.2 mm); the grasp turns as ``kind.orientation`` says
+    (latch-1's arm; latch-2's slides do not turn it), within 0.5°."""
+    from mechppl.domain import EVAL24
+    from mechppl.models.pose import Pose
+    from mechppl.models.rotation import quat_to_matrix
+
+    m = _latch_in_plane(name)
+    kind, th = m.kind, jnp.asarray(m.theta, jnp.float32)
+    R = np.asarray(kind.plane(th), float)
+    tg = EVAL24 @ R[:, :2].T + 0.03 * R[:, 2]
+    world = PhysicsWorld(
+        m,
+        noise=Noise(0.0, 1e-6),
+        physics=PhysicsParams(gravity=0.0),
+        observation=Pose(1e-6, sigma_deg=1e-3),
+    )
+    run = world.run(jax.random.key(0), tg)
+    step = jax.jit(lambda x, q: kind.step(th, x, q))
+    x, kin, turn = kind.start(th), [], []
+    for t in range(len(tg)):
+        x = step(x, jnp.asarray(tg[t], jnp.float32))
+        kin.append(np.asarray(kind.handle(th, x)))
+        Rk = np.asarray(kind.orientation(th, x), float)
+        Ro = np.asarray(quat_to_matrix(jnp.asarray(run.observations[t, -4:])), float)
+        turn.append(np.degrees(np.arccos(np.clip((np.trace(Rk.T @ Ro) - 1) / 2, -1, 1))))
+    d = np.linalg.norm(run.handles[1:] - np.array(kin), axis=1)
+    assert d.max() < 2e-3 and d.mean() < 1e-3, (d.max(), d.mean())
+    assert max(turn) < 0.5, max(turn)
