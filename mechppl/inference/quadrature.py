@@ -82,6 +82,41 @@ def has_quadrature(kind) -> bool:
     return kind.marginal is not None and (kind.marginal.cell is not None or kind.n_config <= 1)
 
 
+def has_spatial_quadrature(kind) -> bool:
+    """Whether the quadrature filter covers ``kind`` as a 3-D type: a spatial type with a
+    :class:`~mechppl.models.base.Marginal` whose θ is nothing (``free-3d``, ``fixed-3d``) or
+    a direction on S² alone (``prismatic-3d``: the cells an equal-area Fibonacci lattice,
+    :func:`theta_grid`). ``revolute-3d``'s θ is four-dimensional (axis, r, α₀): its cells
+    would be the lattice times the planar 96 × 192 — too many; the particle bank serves it
+    (``docs/spatial.md``, "The quadrature filter in 3-D"). Not counted by
+    :func:`has_quadrature` (whose consumers — the collapsed NUTS programs, ``identify``'s
+    default types — are planar)."""
+    kind = get_type(kind)
+    if getattr(kind, "dim", 2) != 3 or kind.marginal is None:
+        return False
+    if not (kind.marginal.cell is not None or kind.n_config <= 1):
+        return False
+    return kind.n_params == 0 or (
+        kind.n_params == 2 and tuple(getattr(kind, "axis_params", None) or ()) == (0, 1)
+    )
+
+
+#: default cells of a direction on S² (:func:`theta_grid`): 2¹⁶ lattice points, a
+#: spacing of √(4π / 2¹⁶) = 0.8°
+SPHERE_CELLS = 2**16
+
+
+def sphere_cells(n: int) -> np.ndarray:
+    """(tilt, azimuth) [rad] (n, 2) of the equal-area Fibonacci lattice on S² (each point
+    the centre of a cell of area 4π/n), float64."""
+    from mechppl.domain import fibonacci_directions
+    from mechppl.models.sphere import angles_from_axis
+
+    u = fibonacci_directions(int(n))
+    t, a = angles_from_axis(u)
+    return np.stack([np.asarray(t, float), np.asarray(a, float)], -1)
+
+
 def quadrature_types() -> tuple[str, ...]:
     """The registered types the quadrature filter covers (:func:`has_quadrature`), in
     registration order."""
@@ -103,6 +138,8 @@ def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
     p = kind.n_params
     if p == 0:
         return ThetaGrid(jnp.zeros((1, 0)), jnp.zeros((1,)), np.zeros(0), np.zeros(0), ())
+    if has_spatial_quadrature(kind):
+        return _sphere_grid(kind, cells, log_density)
     if bounds is None:
         prior = kind.default_prior()
         base = getattr(prior, "base_dist", prior)
@@ -130,6 +167,23 @@ def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
     return ThetaGrid(jnp.asarray(th), jnp.asarray(lw), lo, hi, cells)
 
 
+def _sphere_grid(kind, cells, log_density) -> ThetaGrid:
+    """A direction's cells: :func:`sphere_cells` (``cells = (n,)``, default
+    :data:`SPHERE_CELLS`), each of equal area, so the uniform prior gives every cell mass
+    1/n; ``log_density`` θ (G, 2) -> (G,) is then an unnormalised log density per unit
+    area on S² (e.g. a von Mises–Fisher cone's κ μ·u)."""
+    n = SPHERE_CELLS if cells is None else int(np.prod(tuple(cells)))
+    if n < 1:
+        raise ValueError(f"{kind.name}: cells must be a positive count; got {cells}")
+    th = sphere_cells(n)
+    lw = np.zeros(n) if log_density is None else np.asarray(log_density(th), float)
+    if lw.shape != (n,) or not np.any(np.isfinite(lw)):
+        raise ValueError(f"{kind.name}: the prior has no mass on the sphere's cells")
+    lw = lw - np.logaddexp.reduce(lw)
+    lo, hi = np.array([0.0, -np.pi]), np.array([np.pi, np.pi])
+    return ThetaGrid(jnp.asarray(th), jnp.asarray(lw), lo, hi, (n,))
+
+
 class StepTerms(NamedTuple):
     """Per-cell terms of one step, each with a leading (G,) axis.
 
@@ -138,9 +192,9 @@ class StepTerms(NamedTuple):
         fit: E_{x | θ, o_t}[log p(o_t | θ, x)] (the fit term).
         kl: KL(p(x | θ, o_t) ‖ p(x | θ, a_t)) ≥ 0 (configuration Occam term);
             log_lik = fit − kl exactly.
-        mean: (G, 2) predictive mean of o_t.
-        cov: (G, 2, 2) predictive covariance of o_t.
-        cdf: (G, 2) predictive marginal CDF of each coordinate at o_t (for PIT).
+        mean: (G, D) predictive mean of o_t (D = 2, or 3 for the spatial types).
+        cov: (G, D, D) predictive covariance of o_t.
+        cdf: (G, D) predictive marginal CDF of each coordinate at o_t (for PIT).
     """
 
     log_lik: jnp.ndarray
@@ -157,6 +211,16 @@ def _nodes(k: int):
     return z, lw - logsumexp(lw)
 
 
+def _log_prob_sq(observation, d2, dim: int):
+    """log N of a ``dim``-D residual with squared norm ``d2`` (…,) [m²] under the
+    isotropic noise: the model's own ``log_prob_sq`` in the plane (the planar expression,
+    unchanged), −d2/(2σ²) − (dim/2) log 2πσ² otherwise."""
+    if dim == 2:
+        return observation.log_prob_sq(d2)
+    v = observation.variance
+    return -0.5 * d2 / v - 0.5 * dim * jnp.log(2 * jnp.pi * v)
+
+
 def _one_cell(kind, controller, k, theta, target, obs, s_trans, observation, bias):
     """One cell's :class:`StepTerms`; ``observation`` the filter's model (a pytree: σ may
     be traced), with the Gaussian convolution (``has_convolution``)."""
@@ -167,11 +231,12 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, observation, bia
     if kind.marginal is not None and kind.marginal.cell is not None:
         return StepTerms(*kind.marginal.cell(kind, theta, nominal, obs, s_trans, observation))
     var_o = observation.variance
+    eye = jnp.eye(obs.shape[-1])
     if kind.n_config == 0:
         h = kind.handle(theta, x0)
         d = obs - h
-        ll = observation.log_prob_sq(jnp.sum(d**2))
-        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * jnp.eye(2), observation.axis_cdf(d))
+        ll = _log_prob_sq(observation, jnp.sum(d**2), obs.shape[-1])
+        return StepTerms(ll, ll, jnp.zeros(()), h, var_o * eye, observation.axis_cdf(d))
     if kind.n_config != 1:
         raise ValueError(
             f"the quadrature filter's generic cell takes types with at most one "
@@ -182,14 +247,14 @@ def _one_cell(kind, controller, k, theta, target, obs, s_trans, observation, bia
     xs = nominal[0] + sd * z
     hs = jax.vmap(lambda xi: kind.handle(theta, kind.project(theta, jnp.reshape(xi, (1,)))))(xs)
     d = obs - hs
-    lk = observation.log_prob_sq(jnp.sum(d**2, -1))
+    lk = _log_prob_sq(observation, jnp.sum(d**2, -1), obs.shape[-1])
     ll = logsumexp(lw + lk)
     wpost = jnp.exp(lw + lk - ll)
     fit = jnp.sum(wpost * lk)
     w = jnp.exp(lw)
     mean = w @ hs
     dh = hs - mean
-    cov = (w[:, None] * dh).T @ dh + var_o * jnp.eye(2)
+    cov = (w[:, None] * dh).T @ dh + var_o * eye
     cdf = w @ observation.axis_cdf(d)
     return StepTerms(ll, fit, fit - ll, mean, cov, cdf)
 
@@ -249,7 +314,7 @@ def sequence_terms(
     """:class:`StepTerms` with leading (T, G) axes for a recorded sequence."""
     kind = get_type(kind)
     noise = check_noise(Noise(*noise), positive=True)
-    tg = check_targets(targets, workspace=False)
+    tg = check_targets(targets, workspace=False, dim=int(getattr(kind, "dim", 2)))
     ob = np.asarray(observations, float)
     if ob.shape != tg.shape or not np.all(np.isfinite(ob)):
         raise ValueError(
@@ -313,9 +378,25 @@ class QuadratureFilter:
         observation: Gaussian | None = None,
     ):
         self.kinds = tuple(get_type(t) for t in types)
-        for k in self.kinds:
+        dims = {int(getattr(k, "dim", 2)) for k in self.kinds}
+        if len(dims) > 1:
+            raise ValueError(
+                "the quadrature filter's types must share one dimension; got "
+                + ", ".join(f"{k.name} ({getattr(k, 'dim', 2)}-D)" for k in self.kinds)
+            )
+        self.dim = dims.pop() if dims else 2
+        if self.dim != 2:
+            bad = [k.name for k in self.kinds if not has_spatial_quadrature(k)]
+            if bad:
+                raise ValueError(
+                    f"the quadrature filter covers the 3-D types whose θ is at most a "
+                    f"direction on S² (free-3d, fixed-3d, prismatic-3d); not {', '.join(bad)} "
+                    "(revolute-3d's θ is four-dimensional; the latches have no closed form): "
+                    "use the particle bank"
+                )
+        for k in self.kinds if self.dim == 2 else ():
             check_planar(k, "the quadrature filter")
-        bad = [k.name for k in self.kinds if not has_quadrature(k)]
+        bad = [k.name for k in self.kinds if self.dim == 2 and not has_quadrature(k)]
         if bad:
             raise ValueError(
                 f"the quadrature filter covers types whose steps are independent given θ "
@@ -396,7 +477,7 @@ class QuadratureFilter:
         return jax.nn.softmax(self.log_evidence(state))
 
     def sample_observation(self, key, state, target) -> jnp.ndarray:
-        """One predictive draw (2,); pure JAX (vmappable over keys)."""
+        """One predictive draw (D,); pure JAX (vmappable over keys)."""
         return _JITTED["sample_observation"](self, key, state, target)
 
     def _sample_observation(self, key, state, target) -> jnp.ndarray:
@@ -415,7 +496,7 @@ class QuadratureFilter:
         return self.observation.sample(keys[1], jnp.stack(outs)[h])
 
     def nominal_observations(self, state, target) -> jnp.ndarray:
-        """Noise-free handle (H, 2) of each type's most probable cell moved to ``target``."""
+        """Noise-free handle (H, D) of each type's most probable cell moved to ``target``."""
         return _JITTED["nominal_observations"](self, state, target)
 
     def _nominal_observations(self, state, target) -> jnp.ndarray:

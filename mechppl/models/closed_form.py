@@ -220,15 +220,15 @@ def revolute_adapted(kind, key, theta, nominal, obs, sigma_trans, observation):
 def free_cell(kind, theta, nominal, obs, sigma_trans, observation):
     """The free body's quadrature cell: the Gaussian convolution in closed form.
 
-    Returns ``(log_lik, fit, kl, mean (2,), cov (2, 2), cdf (2,))`` of o_t (the fields of
-    :class:`mechppl.inference.quadrature.StepTerms`).
+    Returns ``(log_lik, fit, kl, mean (D,), cov (D, D), cdf (D,))`` of o_t (D = 2, or 3 for
+    the free body in space; the fields of :class:`mechppl.inference.quadrature.StepTerms`).
     """
     var_o = observation.variance
     var_t = sigma_trans**2
     v = var_t + var_o
     d = obs - nominal
-    ll = observation.log_prob_convolved(obs, nominal, var_t)
+    ll = convolved(observation, obs, nominal, var_t)
     vp = var_t * var_o / v  # posterior variance per axis
     mp = nominal + var_t / v * d
     kl = jnp.sum(0.5 * jnp.log(var_t / vp) + (vp + (mp - nominal) ** 2) / (2 * var_t) - 0.5)
-    return ll, ll + kl, kl, nominal, v * jnp.eye(2), observation.axis_cdf(d, var_t)
+    return ll, ll + kl, kl, nominal, v * jnp.eye(obs.shape[-1]), observation.axis_cdf(d, var_t)

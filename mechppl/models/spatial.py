@@ -84,15 +84,16 @@ def _unit3(v, what: str) -> np.ndarray:
 @dataclass(frozen=True)
 class Free3D(Free):
     """A free body in space: configuration (x, y, z) = handle position; no parameters.
-    The planar free body's kinematics and closed forms in ``dim`` 3 (no quadrature cell:
-    the quadrature filter is planar)."""
+    The planar free body's kinematics, closed forms and quadrature cell in ``dim`` 3."""
 
     name: str = field(default="free-3d", init=False)
     config_names: tuple[str, ...] = field(default=("x", "y", "z"), init=False)
     config_units: tuple[str, ...] = field(default=("m", "m", "m"), init=False)
     angular: tuple[bool, ...] = field(default=(False, False, False), init=False)
     dim: int = field(default=3, init=False)
-    marginal: Marginal = _marginal(log_lik=cf.free_log_lik, adapted=cf.free_adapted)
+    marginal: Marginal = _marginal(
+        log_lik=cf.free_log_lik, adapted=cf.free_adapted, cell=cf.free_cell
+    )
 
     def locus(self, theta, n: int = 200) -> np.ndarray:
         """The corners (8, 3) of the workspace cube [−w, w]³."""

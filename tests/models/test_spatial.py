@@ -404,8 +404,8 @@ def test_check_anchored_in_three_dimensions():
 
 
 def test_planar_filters_and_worlds_refuse_a_spatial_type():
-    """Until the 3-D slices land (docs/spatial.md), the grid and quadrature filters refuse
-    a 3-D type by name, before any trace, instead of failing inside on a shape; the
+    """The grid filter refuses a 3-D type by name, before any trace, instead of failing
+    inside on a shape, and the quadrature filter a 3-D type it does not cover; the
     particle bank takes 3-D types (slice 3) but not mixed with planar ones
     (tests/inference/test_bank_3d.py), and the kinematic world runs them (slice 4:
     tests/studies/test_loop_3d.py)."""
@@ -420,6 +420,8 @@ def test_planar_filters_and_worlds_refuse_a_spatial_type():
         ParticleBank(types=("revolute", REVOLUTE_3D), n_particles=8)
     with pytest.raises(ValueError, match="the grid filter " + msg):
         GridFilter([door])
-    with pytest.raises(ValueError, match="the quadrature filter " + msg):
+    # the quadrature filter takes free-3d, fixed-3d, prismatic-3d (test_quadrature_3d.py)
+    # and refuses revolute-3d, naming the particle bank
+    with pytest.raises(ValueError, match="not revolute-3d .* use the particle bank"):
         QuadratureFilter(types=(REVOLUTE_3D,))
     assert World(door).dim == 3
