@@ -125,6 +125,10 @@ def main(argv=None) -> int:
                 "pivot_error_cm_median": med("pivot_error_cm"),
                 "p_true_type_final": round(v["p_true_type_final"], 3),
                 "by_type": {t: f"{w}/{m}" for t, (w, m) in sp["misclassified"].items()},
+                "axis_error_deg_median_by_type": {
+                    t: round(x["median"], 2)
+                    for t, x in sp.get("axis_error_deg_by_type", {}).items()
+                },
                 "wall_s": round(wall, 1),
             }
             rows.append(row)

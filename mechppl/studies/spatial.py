@@ -3,7 +3,7 @@ a study over the spatial types (:mod:`mechppl.models.spatial`, ``docs/spatial.md
 of each run beside the generic summary — the misclassified runs per true type, and the true
 type's estimates against the truth: the axis direction's error [°] (the angle between the
 lines, in [0°, 90°]: an axis and its opposite are one hinge), the radius's and the pivot's
-errors [cm] (revolute-3d).
+errors [cm] (the hinges: revolute-3d).
 
 Each run's final bank state is reduced inside the loop (:func:`final`, jitted with it) to
 per type h (H types):
@@ -84,8 +84,9 @@ def axis_error_deg(scatter, axis) -> float:
 
 
 def truth_geometry(mech) -> dict:
-    """The true mechanism's axis (3,), radius [m] and pivot (3,) [m] where its type has
-    them (``kind.explicit``'s ``axis``/``direction``/``normal``, ``radius``, ``pivot``)."""
+    """The true mechanism's direction (3,) where its type has one (a hinge's axis, a
+    drawer's line, a latch's plane normal) and, for a hinge (a type with ``pivot`` and a
+    parameter ``r``: revolute-3d), its radius [m] and pivot (3,) [m]."""
     kind, theta = mech.kind, np.asarray(mech.theta, dtype=float)
     out = {}
     if getattr(kind, "axis_params", None) is not None:
@@ -94,10 +95,9 @@ def truth_geometry(mech) -> dict:
         i, j = kind.axis_params
         out["axis"] = axes_from_chart(theta[i], theta[j])
     names = tuple(kind.param_names)
-    if "r" in names:
+    if "r" in names and hasattr(kind, "pivot"):  # a hinge: its radius and pivot
         out["radius"] = float(theta[names.index("r")])
-        if hasattr(kind, "pivot"):
-            out["pivot"] = np.asarray(kind.pivot(jnp.asarray(theta)), dtype=float)
+        out["pivot"] = np.asarray(kind.pivot(jnp.asarray(theta)), dtype=float)
     return out
 
 
@@ -116,7 +116,8 @@ def _stats(v) -> dict | None:
 
 def spatial_errors(run: StudyRun) -> dict:
     """{strategy: {"axis_error_deg", "radius_error_cm", "pivot_error_cm": stats or None,
-    "misclassified": {true type: [wrong, runs]}}} over every run of the study."""
+    "axis_error_deg_by_type": {true type: stats}, "misclassified": {true type: [wrong,
+    runs]}}} over every run of the study (radius and pivot: the hinges)."""
     cfg, built = run.cfg, run.built
     N = cfg.run.trials
     names = list(built.hypothesis_names)
@@ -128,7 +129,7 @@ def spatial_errors(run: StudyRun) -> dict:
     geo = [truth_geometry(m) for m in built.truths]
     out = {}
     for si, s in enumerate(cfg.strategies):
-        ax, rad, piv, mis = [], [], [], {}
+        ax, rad, piv, mis, ax_by = [], [], [], {}, {}
         chosen = est[si].reshape(-1)
         for r in range(len(built.truths) * N):
             m = built.truths[r // N]
@@ -139,6 +140,7 @@ def spatial_errors(run: StudyRun) -> dict:
             mis[tname] = [wrong + int(types[int(chosen[r])] != tname), total + 1]
             if "axis" in g:
                 ax.append(axis_error_deg(fields["axis_scatter"][si, r, h], g["axis"]))
+                ax_by.setdefault(tname, []).append(ax[-1])
             if "radius" in g:
                 rad.append(100 * abs(float(fields["radius_mean"][si, r, h]) - g["radius"]))
             if "pivot" in g:
@@ -147,6 +149,7 @@ def spatial_errors(run: StudyRun) -> dict:
             "axis_error_deg": _stats(ax),
             "radius_error_cm": _stats(rad),
             "pivot_error_cm": _stats(piv),
+            "axis_error_deg_by_type": {t: _stats(v) for t, v in ax_by.items()},
             "misclassified": mis,
         }
     return out

@@ -215,6 +215,7 @@ def test_small_study_end_to_end(tmp_path):
         sum(w for w, _ in sp["misclassified"].values()) == s["strategies"]["random"]["type_errors"]
     )
     assert 0.0 <= sp["axis_error_deg"]["median"] <= sp["axis_error_deg"]["max"] <= 90.0
+    assert set(sp["axis_error_deg_by_type"]) == {"revolute-3d", "prismatic-3d"}
 
 
 def test_bundled_spatial_configs_say_what_issue_23_asks():
