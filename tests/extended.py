@@ -100,6 +100,8 @@ EXTENDED = {
     "models/test_pose.py::test_sampled_angles_follow_sigma_chi3[5.0]": "reproduction",
     "inference/test_grid_diagnosis.py::test_draws_from_a_small_filters_own_predictive_are_explained": "reproduction",
     "inference/test_bank_3d.py::test_a_lid_is_identified_as_revolute": "reproduction",
+    "analysis/test_pose_check.py::test_check_is_the_numpy_reference_in_tangent_coordinates": "costly",
+    "analysis/test_pose_check.py::test_logs_from_the_model_pass_and_a_drawer_fails_them": "reproduction",
     "analysis/test_sequential.py::test_filter_predictive_check_protocol_seam": "costly",
     "analysis/test_sequential.py::test_predictive_check_flags_poor_model": "costly",
     "inference/test_bank_3d.py::test_jitter_runs_on_3d_types_and_is_flagged": "costly",

@@ -240,10 +240,12 @@ class ModelCheck(NamedTuple):
     """One model's one-step-ahead predictive check on a recorded run.
 
     Attributes:
-        residuals: (T, 2) standardised residuals Σ_t^{-1/2}(o_t − μ_t).
-        pit: (T, 2) probability integral transforms F_t(o_t) per coordinate.
+        residuals: (T, C) standardised residuals Σ_t^{-1/2}(o_t − μ_t), C = D the
+            position's coordinates, or D + 3 when the filter observes the orientation (the
+            rotation vector in the tangent space, :func:`tangent_coordinates`).
+        pit: (T, C) probability integral transforms F_t(o_t) per coordinate.
         chi2: Σ_t ‖residual_t‖²; under a calibrated model ≈ χ²(dof).
-        dof: 2T.
+        dof: C·T (2T planar).
         p_value: P(χ²(dof) ≥ chi2).
         pit_p_value: Kolmogorov–Smirnov p-value of the PIT values against U(0, 1).
         log_score: Σ_t log p(o_t | o_<t, M) (= the log evidence).
@@ -312,12 +314,47 @@ def _log_marginal(filt, state):
     return jax_logsumexp(lp + le)
 
 
+def observes_orientation(filt) -> bool:
+    """Whether ``filt`` observes the grasp's orientation (a particle bank with
+    ``orientation_sigma_deg`` set: its observations are (D + 4,), the position and then the
+    unit quaternion)."""
+    return getattr(filt, "orientation_sigma_deg", None) is not None
+
+
+def tangent_coordinates(draws, ob, dim: int):
+    """Pose draws (N, D + 4) and an observation (D + 4,) as (D + 3) Euclidean coordinates:
+    the position [m], then the rotation vector [rad] of each quaternion relative to a
+    reference orientation, the predictive's mean.
+
+    The reference q̄ is the normalised mean of the draws' quaternions, each first given the
+    sign of the observed one (q and −q are the same rotation; the chordal mean); the
+    coordinates are v = Log(q̄* q) (``quat_log``: either sign of q gives the same v).
+    Returns ``(draws' (N, D + 3), observation's (D + 3,))``."""
+    from mechppl.models.rotation import quat_conjugate, quat_log, quat_multiply
+
+    qd, qo = draws[:, dim:], ob[dim:]
+    qo = qo / jnp.sqrt(jnp.sum(qo * qo))
+    qd = qd * jnp.where(qd @ qo < 0, -1.0, 1.0).astype(qd.dtype)[:, None]
+    ref = jnp.mean(qd, 0)
+    ref = quat_conjugate(ref / jnp.sqrt(jnp.sum(ref * ref)))
+    vd = quat_log(quat_multiply(ref[None], qd)).astype(draws.dtype)
+    vo = quat_log(quat_multiply(ref, qo)).astype(ob.dtype)
+    return (
+        jnp.concatenate([draws[:, :dim], vd], -1),
+        jnp.concatenate([ob[:dim], vo], -1),
+    )
+
+
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _check_chunk(filt, num_samples, carry, targets, observations, mask):
     """The sampled one-step-ahead predictive check over a chunk (masked steps keep the
     carry). Per step: ``key, ks, ku = split(key, 3)``; ``num_samples`` draws of
     ``sample_observation`` on ``split(ks, num_samples)`` give the predictive's mean,
-    covariance and empirical CDF; then ``update`` on ``ku``."""
+    covariance and empirical CDF; then ``update`` on ``ku``. A filter that observes the
+    orientation: the draws and the observation in :func:`tangent_coordinates` first
+    (position-only filters trace exactly the program of before)."""
+    pose = observes_orientation(filt)
+    dim = targets.shape[-1]
 
     def body(c, inp):
         key, s = c
@@ -327,13 +364,16 @@ def _check_chunk(filt, num_samples, carry, targets, observations, mask):
             jax.random.split(ks, num_samples)
         )
         draws = draws.astype(ob.dtype)
+        ob_raw = ob
+        if pose:  # the orientation's residual in the tangent space at the predictive mean
+            draws, ob = tangent_coordinates(draws, ob, dim)
         mu = jnp.mean(draws, 0)
         d = draws - mu
         cov = d.T @ d / (num_samples - 1)
         chol = jnp.linalg.cholesky(cov)
         res = jax.scipy.linalg.solve_triangular(chol, ob - mu, lower=True)
         pit = jnp.mean(draws < ob, 0)
-        s2 = filt.update(ku, s, tg, ob)
+        s2 = filt.update(ku, s, tg, ob_raw)
         step = _log_marginal(filt, s2) - _log_marginal(filt, s)
         return keep(m, (key2, s2), (key, s)), (res, pit, step)
 
@@ -395,8 +435,14 @@ def sampled_check(
     on ``ku``. The log score is the sum of the increments of log p(o_1:t) of the whole
     hypothesis space. ``bar``: an optional ``tqdm`` bar advanced by the steps done.
 
+    A filter that observes the orientation (:func:`observes_orientation`; observations
+    (T, D + 4)) is checked in (D + 3) coordinates per step: the position, then the rotation
+    vector of the observed and each drawn quaternion relative to the draws' mean
+    orientation (:func:`tangent_coordinates`; q and −q alike); χ² on (D + 3)·T dof, a PIT
+    per coordinate. Position-only filters run the program of before.
+
     Returns:
-        :class:`ModelCheck` (dof 2T).
+        :class:`ModelCheck` (dof D·T, or (D + 3)·T with the orientation).
     """
     return _sampled_check(filt, key, targets, observations, num_samples, alpha, chunk, bar)[0]
 
