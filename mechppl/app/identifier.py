@@ -77,7 +77,9 @@ class Identifier:
             ``"grid"``, ``"quadrature"`` — built by :func:`mechppl.app.identify.make_filter`
             with ``filter_options`` (``types``, ``n_particles``, ``noise``,
             ``hypotheses``, ``learned=True`` for noise learned over the σ_trans × σ_obs
-            grid, :meth:`noise_posterior`; a kind added with ``register_filter`` works too) — a
+            grid, :meth:`noise_posterior`; ``orientation_sigma_deg=σ_rot`` [°] for a 3-D
+            bank that observes each push's orientation too; a kind added with
+            ``register_filter`` works too) — a
             :class:`~mechppl.inference.spec.FilterSpec` (built), or a filter object
             (``ParticleBank``, ``GridFilter``, ``QuadratureFilter``; any ``BeliefFilter``
             works online, but only these save).
@@ -128,6 +130,11 @@ class Identifier:
         from mechppl.inference.spec import FilterSpec, build_filter
 
         if isinstance(filter, str):
+            types = filter_options.get("types")
+            if types and "dim" not in filter_options:  # 3-D types: a 3-D filter
+                from mechppl.models import get_type
+
+                filter_options["dim"] = getattr(get_type(tuple(types)[0]), "dim", 2)
             filt = make_filter(filter, **filter_options)
         else:
             if filter_options:
@@ -235,20 +242,22 @@ class Identifier:
         ``orientation``: the gripper's orientation after the push, a unit quaternion
         (w, x, y, z), scalar first, within :data:`~mechppl.logs.QUAT_TOL` (ROS's
         ``geometry_msgs/Quaternion`` x, y, z, w reordered) — with every push or with none.
-        It is checked and carried (:attr:`orientations`, :meth:`log`, :meth:`save`); the
-        filters do not use it yet (positions only, docs/logs.md).
+        It is checked and carried (:attr:`orientations`, :meth:`log`, :meth:`save`), and
+        a filter that observes the orientation (``Identifier(...,
+        orientation_sigma_deg=σ_rot)``, a 3-D particle bank) weighs it: such an
+        identifier refuses a push without one.
 
         Splits the identifier's key once. Warns
         :class:`~mechppl.inference.NoHypothesisExplainsData` when no hypothesis explains
         this observation (the bank and the grid filter count them).
 
         Raises:
-            ValueError: a malformed target or observation, or a target outside the
-                workspace.
+            ValueError: a malformed target or observation, a target outside the
+                workspace, or no orientation for an identifier that observes it.
         """
         import jax.numpy as jnp
 
-        from mechppl.app.identify_reads import filter_observations
+        from mechppl.app.identify_reads import filter_observations, observed_orientation
         from mechppl.domain import WORKSPACE_HALF_WIDTH, describe_workspace, in_workspace
         from mechppl.logs import WORKSPACE_SLACK, check_quaternion
 
@@ -260,13 +269,19 @@ class Identifier:
             point = ", ".join(f"{v:.4g}" for v in tg)
             raise ValueError(f"target ({point}) m is outside the workspace {box} m")
         q = None if orientation is None else check_quaternion(orientation, "orientation")
+        s = observed_orientation(self.filter)
+        if s is not None and q is None:
+            raise ValueError(
+                f"this Identifier observes the gripper's orientation (sigma_rot = {s:g}°): "
+                "give orientation= (a unit quaternion w, x, y, z) with every push"
+            )
         if self.n_steps and (q is None) != (self._orientations is None):
             raise ValueError(
                 "give the orientation with every push or with none (the first "
                 f"{self.n_steps} push(es) came {'without' if q is not None else 'with'} one)"
             )
         dt = self._dtype()
-        obs = filter_observations(self.filter, ob, q)  # positions only, today
+        obs = filter_observations(self.filter, ob, q)  # (D + 4,) for a pose bank
         self._state = self.filter.update(
             self._next_key(), self._state, jnp.asarray(tg, dt), jnp.asarray(obs, dt)
         )

@@ -19,6 +19,11 @@ from mechppl.models.observation import Disc, Gaussian
 
 
 def _observation_config(obs, noise) -> dict:
+    from mechppl.models.pose import Pose
+
+    if isinstance(obs, Pose):  # the orientation's σ_rot [°] recorded only when observed
+        cfg = _observation_config(obs.position, noise)
+        return cfg | ({"orientation_sigma_deg": obs.sigma_deg} if obs.orientation else {})
 
     if isinstance(obs, Disc):
         return {"model": "disc", "radius": float(obs.radius)}
@@ -31,7 +36,12 @@ def _observation_from(cfg):
         raise ValueError(f"observation must be {{'model': 'gaussian'|'disc', ...}}; got {cfg!r}")
     if cfg["model"] == "disc":
         return Disc(_float(cfg.get("radius"), "observation.radius"))
-    return Gaussian(_float(cfg.get("sigma"), "observation.sigma"))
+    pos = Gaussian(_float(cfg.get("sigma"), "observation.sigma"))
+    if "orientation_sigma_deg" not in cfg:
+        return pos
+    from mechppl.models.pose import Pose
+
+    return Pose(pos, sigma_deg=_float(cfg["orientation_sigma_deg"], "orientation_sigma_deg"))
 
 
 def _float(v, what: str) -> float:

@@ -141,7 +141,10 @@ def summarise(filt, state, level: float, diagnosis: str, n_steps: int, check, ke
         params = {pn: {"map": v["map"], **v} for pn, v in rows.items()}  # the MAP first
     checks = {}
     if check and log is not None:
-        checks[best] = model_check(filt, best, key, log.targets, log.observations)
+        from mechppl.app.identify_reads import filter_observations
+
+        ob = filter_observations(filt, log.observations, log.orientations)
+        checks[best] = model_check(filt, best, key, log.targets, ob)
     n_unexp = getattr(state, "n_unexplained", None)
     n_unexp = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
     explained, identified, verdict = verdict_of(
@@ -187,6 +190,8 @@ def _predict(filt, num_samples, key, state, targets):
         draws = jax.vmap(lambda kk: filt.sample_observation(kk, state, target))(
             jax.random.split(k, num_samples)
         )
+        if draws.shape[-1] != target.shape[-1]:  # a pose bank's (D + 4): the position's
+            draws = draws[:, : target.shape[-1]]
         mu = jnp.mean(draws, 0)
         d = draws - mu
         return mu, d.T @ d / (num_samples - 1), filt.nominal_observations(state, target)

@@ -82,13 +82,8 @@ LEADING_MIN = 1e-3
 HYPOTHESIS_SETS = ("table-3.3", "table-3.2")
 #: the particle bank's default types on a 3-D log (docs/spatial.md)
 SPATIAL_TYPE_NAMES = (
-    "free-3d",
-    "fixed-3d",
-    "revolute-3d",
-    "prismatic-3d",
-    "latch-1-3d",
-    "latch-2-3d",
-)
+    "free-3d", "fixed-3d", "revolute-3d", "prismatic-3d", "latch-1-3d", "latch-2-3d",
+)  # fmt: skip
 #: identify's bank: the proposal and rejuvenation that gave the tightest error bars whose
 #: seeds agree on the documented logs (docs/logs.md, benchmarks/bench_identify_options.py)
 DEFAULT_PROPOSAL = "adapted"
@@ -111,6 +106,7 @@ def make_filter(
     reliable_min_ess: float | None = None,
     learned=None,
     dim: int = 2,
+    orientation_sigma_deg: float | None = None,
 ):
     """The filter ``identify`` runs, from plain options: the
     :class:`~mechppl.inference.spec.FilterSpec` they describe, built.
@@ -143,10 +139,13 @@ def make_filter(
         dim: the log's dimension D: 2 (planar), or 3 for a 3-D log, whose default types
             are the six 3-D ones (:data:`SPATIAL_TYPE_NAMES`); the particle bank only (the
             grid and quadrature filters are planar).
+        orientation_sigma_deg: σ_rot [°] of the observed grasp orientation: a 3-D bank of
+            poses (:func:`~mechppl.app.identify_reads.orientation_model` refuses the rest).
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
-        represent; ``learned`` with ``noise`` or with another filter than the bank.
+        represent; ``learned`` with ``noise`` or with another filter than the bank; an
+        ``orientation_sigma_deg`` refused.
     """
     # lazy: importing this module needs no JAX (the CLI's parsers import it)
     from mechppl.inference.spec import FilterSpec, build_filter
@@ -166,6 +165,12 @@ def make_filter(
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
     nz = None if noise is None else Noise(*noise)
+    pose = None  # the orientation: refused but for a 3-D bank of fixed noise
+    if orientation_sigma_deg is not None:
+        from mechppl.app.identify_reads import orientation_model as om
+
+        nz, lrn = nz or resolve_noise("thesis-ch5").filter, learned not in (None, False)
+        pose = om(orientation_sigma_deg, nz.sigma_obs, filter=filter, dim=dim, learned=lrn)
     if learned is not None and learned is not False:
         from mechppl.app.identify_reads import learned_bank
 
@@ -186,6 +191,7 @@ def make_filter(
             rejuvenation=rejuvenation,
             history=int(history),
             reliable_min_ess=reliable_min_ess,
+            observation=pose,
         )
     elif filter == "grid":
         if hypotheses not in HYPOTHESIS_SETS:
@@ -362,6 +368,7 @@ def identify(
     check_top: int = 3,
     level: float = 0.9,
     progress: bool = False,
+    orientation_sigma_deg: float | None = None,
 ) -> Identification:
     """Identify the mechanism behind a recorded log.
 
@@ -375,6 +382,8 @@ def identify(
         check_top: run the model-quality check on this many leading types (0: none).
         level: the posterior interval's probability.
         progress: show a progress bar (stderr) on logs longer than :data:`CHUNK` steps.
+        orientation_sigma_deg: σ_rot [°]: the default bank observes the log's orientations
+            too (a 3-D log with ``obs_qw..obs_qz``; :func:`make_filter`); not with ``filt``.
 
     Returns:
         :class:`Identification`.
@@ -396,8 +405,11 @@ def identify(
     t0 = time.perf_counter()
     if filt is None:
         filt = make_filter(
-            proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION, dim=log.dim
-        )
+            proposal=DEFAULT_PROPOSAL, rejuvenation=DEFAULT_REJUVENATION, dim=log.dim,
+            orientation_sigma_deg=orientation_sigma_deg,
+        )  # fmt: skip
+    elif orientation_sigma_deg is not None:
+        raise ValueError("give orientation_sigma_deg or filt, not both (build the filter with it)")
     learned = isinstance(filt, NoiseMarginal)
     kind = filter_kind(filt.components[0] if learned else filt)
     if learned and kind != "particle":
@@ -445,17 +457,9 @@ def identify(
                 lz_t = np.asarray(filt.log_evidence(final), dtype=float)
                 post = np.asarray(filt.posterior(final), dtype=float)
             est = EvidenceEstimate(
-                names,
-                lz_t,
-                np.zeros_like(lz_t),
-                post,
-                post,
-                post,
-                float(level),
-                f"exact {kind}",
-                1,
-                n_unexplained,
-            )
+                names, lz_t, np.zeros_like(lz_t), post, post, post, float(level),
+                f"exact {kind}", 1, n_unexplained,
+            )  # fmt: skip
         table = evidence_table(est)
         tpost = np.asarray(est.posterior, dtype=float)
         unreliable = (

@@ -35,25 +35,76 @@ def type_posterior(filt, posterior) -> np.ndarray:
     return out
 
 
+def observed_orientation(filt) -> float | None:
+    """σ_rot [°] of the grasp orientation ``filt`` observes (a particle bank with
+    ``orientation_sigma_deg``, or learned noise over such banks), or None."""
+    one = getattr(filt, "components", (filt,))[0]
+    return getattr(one, "orientation_sigma_deg", None)
+
+
+def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned=False):
+    """The :class:`~mechppl.models.pose.Pose` of ``identify``'s bank for
+    ``orientation_sigma_deg`` (``None``: ``None``, the position alone), or ``ValueError``
+    naming what refuses it: a filter other than the particle bank (the grid and quadrature
+    filters observe positions only), a planar log (the option is for 3-D logs), learned
+    noise (not built: the learned-noise marginal's banks run over traced position noise
+    levels and it has no pose observation width, ``obs_dim``), a σ_rot that is not a
+    positive finite number of degrees at most :data:`~mechppl.models.pose.MAX_SIGMA_DEG`
+    (the model's own message)."""
+    if sigma_deg is None:
+        return None
+    from mechppl.models.observation import Gaussian
+    from mechppl.models.pose import Pose
+
+    if filter != "particle":
+        raise ValueError(
+            f"the {filter} filter observes handle positions only: an observed orientation "
+            "(orientation_sigma_deg, --orientation-sigma-deg) takes the particle bank "
+            "(--filter particle)"
+        )
+    if int(dim) != 3:
+        raise ValueError(
+            "orientation_sigma_deg (--orientation-sigma-deg) is for 3-D logs with "
+            "orientations (obs_z and obs_qw..obs_qz); this log is planar"
+        )
+    if learned:
+        raise ValueError(
+            "learned noise (--noise learned) with an observed orientation is not built: the "
+            "learned-noise marginal runs its banks over traced position-noise levels and "
+            "takes positions only; give the noise (a preset, --sigma-obs, --sigma-trans) or "
+            "drop --orientation-sigma-deg"
+        )
+    return Pose(Gaussian(float(sigma_obs)), sigma_deg=sigma_deg)
+
+
 def filter_observations(filt, positions, orientations=None):
     """The observations (T, d_obs) a filter is handed for a log's positions (T, D) [m] and
-    its optional orientations (T, 4) (unit quaternions w, x, y, z).
+    its optional orientations (T, 4) (unit quaternions w, x, y, z): the one place where the
+    orientations reach the filters.
 
-    The one place where the orientations will reach the filters: once the bank takes the
-    :class:`~mechppl.models.pose.Pose` observation model (another branch), a filter whose
-    observation model observes the orientation gets ``Pose.pack(positions,
-    orientations)``, (T, D + 4). Until then every filter reads the positions alone, and
-    the orientations are carried (the log, the saved ``Identifier``) but not used
-    (:data:`mechppl.app.report.ORIENTATION_NOTE`). ``filt`` is taken now so that callers
-    need not change then.
+    A filter that observes the orientation (:func:`observed_orientation`: a bank with
+    ``orientation_sigma_deg``) gets ``Pose.pack(positions, orientations)``, (T, D + 4);
+    every other filter reads the positions alone (the orientations are then carried, the
+    log and the saved ``Identifier``, but not used: the report says so). ``ValueError``
+    when the filter observes the orientation and there are none.
     """
-    del filt, orientations  # not used yet: positions only (docstring)
-    return positions
+    if observed_orientation(filt) is None:
+        return positions
+    if orientations is None:
+        raise ValueError(
+            f"the filter observes the grasp's orientation (sigma_rot = "
+            f"{observed_orientation(filt):g}°) but the log has none (columns obs_qw, obs_qx, "
+            "obs_qy, obs_qz); identify it by position (drop orientation_sigma_deg)"
+        )
+    pos = np.asarray(positions, dtype=float)
+    q = np.asarray(orientations, dtype=float).reshape(pos.shape[:-1] + (4,))
+    return np.concatenate([pos, q], axis=-1)
 
 
 def check_log_dim(filt, log) -> None:
     """ValueError when the filter's dimension is not the log's (a planar filter on a 3-D
-    log, or 3-D types on a planar one), naming both and the way out."""
+    log, or 3-D types on a planar one), naming both and the way out; or when the filter
+    observes the orientation and the log has none."""
     from mechppl.app.report import describe_filter
     from mechppl.inference.base import filter_dim
 
@@ -63,6 +114,13 @@ def check_log_dim(filt, log) -> None:
         raise ValueError(
             f"{log.source} is a {D}-D log but the filter ({describe_filter(filt)}) is {d}-D; "
             f"use {fix}"
+        )
+    s = observed_orientation(filt)
+    if s is not None and log.orientations is None:
+        raise ValueError(
+            f"{log.source} has no orientations (columns obs_qw, obs_qx, obs_qy, obs_qz) but "
+            f"the filter observes the orientation (sigma_rot = {s:g}°): identify it by "
+            "position (drop --orientation-sigma-deg)"
         )
 
 

@@ -13,12 +13,30 @@ import numpy as np
 from mechppl import __version__
 from mechppl.app.verdict import ALPHA, IDENTIFIED_LEVEL, assess, check_note
 
-#: What ``identify``'s report and JSON say when a log carries orientations.
+#: What ``identify``'s report and JSON say when a log carries orientations that the
+#: filter does not observe.
 ORIENTATION_NOTE = (
-    "orientation: {n} quaternions (obs_qw, obs_qx, obs_qy, obs_qz) read and checked, not "
-    "used: the filters read the positions only until the bank takes the Pose observation "
-    "model (docs/logs.md)"
+    "orientation: {n} quaternions (obs_qw, obs_qx, obs_qy, obs_qz) in the log, not used "
+    "(pass --orientation-sigma-deg)"
 )
+#: ... and when the filter observes them (the bank's Pose observation model).
+ORIENTATION_USED_NOTE = (
+    "orientation: {n} quaternions (obs_qw, obs_qx, obs_qy, obs_qz) used, sigma_rot = "
+    "{sigma:g}° (the pose observation model; the check's orientation residual is the "
+    "rotation vector about the predictive's mean)"
+)
+
+
+def orientation_note(ident) -> str | None:
+    """The report's line on the log's orientations: used (with σ_rot), not used, or
+    ``None`` when the log has none."""
+    from mechppl.app.identify_reads import observed_orientation
+
+    if ident.log.orientations is None:
+        return None
+    s = observed_orientation(ident.filt)
+    n = ident.log.n_steps
+    return ORIENTATION_NOTE.format(n=n) if s is None else ORIENTATION_USED_NOTE.format(n=n, sigma=s)
 
 
 if TYPE_CHECKING:
@@ -40,8 +58,8 @@ def format_report(ident: Identification) -> str:
         "",
         "estimated parameters (leading types):",
     ]
-    if log.orientations is not None:  # read and checked, not used yet (identify_reads)
-        lines[1:1] = [ORIENTATION_NOTE.format(n=log.n_steps)]
+    if log.orientations is not None:  # used by a pose bank, else carried (identify_reads)
+        lines[1:1] = [orientation_note(ident)]
     for e in ident.estimates:
         lines.append(f"  {e.type} (p = {e.probability:.3g}): {e.map.describe()}")
         for pname, s in e.summary.items():
@@ -96,10 +114,12 @@ def describe_filter(filt) -> str:
     nz = filt.noise
     noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
     if kind == "particle":
+        s = getattr(filt, "orientation_sigma_deg", None)
         return (
             f"particle bank over {', '.join(filt.hypothesis_names)}, "
             f"{filt.n_particles} particles per type, proposal {filt.proposal}, rejuvenation "
             f"{filt.rejuvenation or 'none'}; {noise}"
+            + ("" if s is None else f", orientation sigma_rot {s:g}°")
         )
     if kind == "grid":
         return f"grid filter over {len(filt.hypothesis_names)} pairs; {noise}"
@@ -132,6 +152,15 @@ def noise_lines(noise: dict) -> list[str]:
     return out
 
 
+def _orientation_json(ident) -> dict:
+    """``{"orientation_sigma_deg": σ_rot}`` for a filter that observes the orientation
+    (the σ_rot used [°]), else ``{}`` (the position-only JSON is as before)."""
+    from mechppl.app.identify_reads import observed_orientation
+
+    s = observed_orientation(ident.filt)
+    return {} if s is None else {"orientation_sigma_deg": float(s)}
+
+
 def _finite(v):
     v = float(v)
     return v if math.isfinite(v) else None
@@ -144,17 +173,14 @@ def to_json(ident: Identification) -> dict:
         "mechppl_version": __version__,
         "log": {"source": ident.log.source, "n_steps": ident.log.n_steps}
         | ({"dim": 3} if ident.log.dim == 3 else {})
-        | (
-            {"orientation": ORIENTATION_NOTE.format(n=ident.log.n_steps)}
-            if ident.log.orientations is not None
-            else {}
-        ),
+        | ({"orientation": orientation_note(ident)} if ident.log.orientations is not None else {}),
         "filter": {
             "kind": ident.filter,
             "description": describe_filter(ident.filt),
             "replicates": ident.replicates,
             "seed": ident.seed,
-        },
+        }
+        | _orientation_json(ident),
         "types": list(ident.types),
         "posterior": {
             t: {
@@ -384,6 +410,8 @@ def _flag(ident, k) -> bool:
 
 
 __all__ = [
+    "ORIENTATION_NOTE",
+    "ORIENTATION_USED_NOTE",
     "TYPE_COLORS",
     "check_lines",
     "describe_filter",

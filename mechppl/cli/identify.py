@@ -124,6 +124,15 @@ def add_identify_parser(sub) -> None:
             help=f"the filter's {what} noise [m], overriding the preset's",
         )
     p.add_argument(
+        "--orientation-sigma-deg",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="observe the log's orientations (obs_qw..obs_qz of a 3-D log) with this noise "
+        "sigma_rot [deg], 0 < DEG <= 30 (particle filter, fixed noise; default: identify by "
+        "position, the orientations carried but not used)",
+    )
+    p.add_argument(
         "--check-top",
         type=_int_in(0, 6),
         default=3,
@@ -203,11 +212,26 @@ def prepare_identify(args):
     rejuv = DEFAULT_REJUVENATION if args.rejuvenation is None else args.rejuvenation
     rejuv = None if rejuv == "none" else rejuv
 
+    sigma_rot = args.orientation_sigma_deg
+    if sigma_rot is not None:  # the filter, learned noise and σ_rot itself, before the log
+        from mechppl.app.identify_reads import orientation_model
+
+        try:
+            orientation_model(sigma_rot, 0.01, filter=args.filter, learned=learned is not None)
+        except ValueError as err:
+            raise ValueError(f"argument --orientation-sigma-deg: {err}") from None
+
     log = read_log(args.log)  # after the cheap checks: its dimension picks the default types
     if log.dim == 3 and args.filter != "particle":
         raise ValueError(
             f"--filter {args.filter} works in the plane; {args.log} is a 3-D log (target_z, "
             "obs_z): use --filter particle (the default; the particle bank over the 3-D types)"
+        )
+    if sigma_rot is not None and (log.dim != 3 or log.orientations is None):
+        what = "a planar log" if log.dim != 3 else "a 3-D log without orientations"
+        raise ValueError(
+            f"argument --orientation-sigma-deg: {args.log} is {what}; the option observes "
+            "the orientations of a 3-D log (columns obs_qw, obs_qx, obs_qy, obs_qz)"
         )
 
     def build(history: int = 16):
@@ -223,6 +247,7 @@ def prepare_identify(args):
             reliable_min_ess=args.min_ess,
             learned=learned,
             dim=log.dim,
+            orientation_sigma_deg=sigma_rot,
         )
 
     filt = build()
