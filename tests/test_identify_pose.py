@@ -118,14 +118,23 @@ def test_the_command_line_option_and_its_refusals(lid_log, tmp_path, capsys):
         assert msg in capsys.readouterr().err, argv
 
 
-def test_without_the_option_the_orientation_is_carried_not_used(lid_log):
-    """The default bank identifies by position and the report says how to use them."""
+def test_without_the_option_the_orientation_is_carried_not_used():
+    """A position-only bank's report line says the orientations are not used and how to
+    use them; a pose bank's, that they are, with σ_rot; a log without them has none."""
     from mechppl.app.report import orientation_note
 
-    class _Ident:  # the note reads only the log and the filter
-        log, filt = lid_log, make_filter(**OPTS)
+    tg = np.full((3, 3), 0.05)
+    log = RobotLog(tg, tg, None, "tiny", np.tile([1.0, 0, 0, 0], (3, 1)))
 
-    assert orientation_note(_Ident) == ORIENTATION_NOTE.format(n=6)
+    class _Ident:  # the note reads only the log and the filter
+        filt = make_filter(**OPTS)
+
+    _Ident.log = log
+    assert orientation_note(_Ident) == ORIENTATION_NOTE.format(n=3)
+    _Ident.filt = make_filter(**OPTS, orientation_sigma_deg=5)
+    assert orientation_note(_Ident) == ORIENTATION_USED_NOTE.format(n=3, sigma=5.0)
+    _Ident.log = RobotLog(tg, tg, None, "tiny")
+    assert orientation_note(_Ident) is None
     assert "pass --orientation-sigma-deg" in ORIENTATION_NOTE
 
 
@@ -146,3 +155,27 @@ def test_a_pose_identifier_round_trips_and_refuses_a_push_without_orientation(li
     assert back.filter == pose.filter and back.posterior() == pose.posterior()
     with pytest.raises(ValueError, match="observes the gripper's orientation"):
         pose.update(lid_log.targets[0], lid_log.observations[0])
+
+
+def test_the_saved_configuration_records_sigma_rot():
+    """filter_config of a pose bank records σ_rot (so the state digest covers it) and
+    rebuilds the same bank; a position-only bank's configuration has no such key."""
+    from mechppl.app.identifier_config import filter_config, filter_from_config
+
+    pose, flat = make_filter(**OPTS, orientation_sigma_deg=5), make_filter(**OPTS)
+    cfg = filter_config(pose)
+    assert cfg["observation"] == {"model": "gaussian", "sigma": 0.01, "orientation_sigma_deg": 5.0}
+    assert filter_from_config(cfg) == pose
+    assert "orientation_sigma_deg" not in filter_config(flat)["observation"]
+
+
+def test_filter_observations_packs_poses_for_a_pose_filter_only():
+    from mechppl.app.identify_reads import filter_observations
+
+    pos, q = np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1))
+    pose, flat = make_filter(**OPTS, orientation_sigma_deg=5), make_filter(**OPTS)
+    assert filter_observations(flat, pos, q) is pos
+    np.testing.assert_array_equal(filter_observations(pose, pos, q), np.hstack([pos, q]))
+    np.testing.assert_array_equal(filter_observations(pose, pos[0], q[0]), [0, 0, 0, 1, 0, 0, 0])
+    with pytest.raises(ValueError, match="the log has none"):
+        filter_observations(pose, pos, None)
