@@ -4,7 +4,8 @@
 One ``.npz`` file (a zip of ``.npy`` arrays, read with ``allow_pickle=False``): the filter
 state's leaves ``state_<i>``, ``key``, ``position``, ``targets``, ``observations`` ((D,),
 (T, D), (T, D) with D the filter's dimension, 2 or 3), ``orientations`` (T, 4) only when
-the pushes carried them (unit quaternions w, x, y, z; used by a filter that observes the orientation, carried otherwise), and a
+the pushes carried them (unit quaternions w, x, y, z; used by a filter that observes the
+orientation, carried otherwise), and a
 member ``meta.json`` (:data:`FORMAT`, :data:`FORMAT_VERSION`, the package version, the
 filter's configuration, the strategy and action set, ``n_steps``, the leaves' shapes and
 dtypes, and a digest of it all). :func:`write_saved` writes it atomically;
