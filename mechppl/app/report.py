@@ -27,14 +27,18 @@ ORIENTATION_USED_NOTE = (
 )
 
 
+def _sigma_rot(filt) -> float | None:
+    """σ_rot [°] of the orientation ``filt`` observes, or None (as
+    :func:`mechppl.app.identify_reads.observed_orientation`, which imports this module)."""
+    return getattr(getattr(filt, "components", (filt,))[0], "orientation_sigma_deg", None)
+
+
 def orientation_note(ident) -> str | None:
     """The report's line on the log's orientations: used (with σ_rot), not used, or
     ``None`` when the log has none."""
-    from mechppl.app.identify_reads import observed_orientation
-
     if ident.log.orientations is None:
         return None
-    s = observed_orientation(ident.filt)
+    s = _sigma_rot(ident.filt)
     n = ident.log.n_steps
     return ORIENTATION_NOTE.format(n=n) if s is None else ORIENTATION_USED_NOTE.format(n=n, sigma=s)
 
@@ -155,9 +159,7 @@ def noise_lines(noise: dict) -> list[str]:
 def _orientation_json(ident) -> dict:
     """``{"orientation_sigma_deg": σ_rot}`` for a filter that observes the orientation
     (the σ_rot used [°]), else ``{}`` (the position-only JSON is as before)."""
-    from mechppl.app.identify_reads import observed_orientation
-
-    s = observed_orientation(ident.filt)
+    s = _sigma_rot(ident.filt)
     return {} if s is None else {"orientation_sigma_deg": float(s)}
 
 
