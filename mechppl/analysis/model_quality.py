@@ -297,10 +297,11 @@ def predictive_check(
         pit = np.einsum("tg,tgi->ti", w, np.asarray(st.cdf, float))
         steps = logsumexp(logw + ll, axis=1)
         chi2 = float(np.sum(res**2))
-        p = float(stats.chi2.sf(chi2, 2 * T))
+        dof = int(ob.shape[-1]) * T  # D per step: 2 in the plane, 3 in space
+        p = float(stats.chi2.sf(chi2, dof))
         pk = float(stats.kstest(np.clip(pit.reshape(-1), 0, 1), "uniform").pvalue)
         out[kind.name] = ModelCheck(
-            res, pit, chi2, 2 * T, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
+            res, pit, chi2, dof, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
         )
     return out
 

@@ -101,3 +101,23 @@ def test_refusals_name_the_way_out():
         QuadratureFilter((FIXED_3D, REVOLUTE_3D), noise=NOISE)
     with pytest.raises(ValueError, match="share one dimension"):
         QuadratureFilter(("fixed", FIXED_3D), noise=NOISE)
+
+
+def test_exact_predictive_check_in_3d(run):
+    """``predictive_check`` on the 3-D cells: 3 degrees of freedom per push; the drawer's
+    own log passes (its χ² p and PIT p above 0.01), the fixed body fails it."""
+    from mechppl.analysis.model_quality import predictive_check
+
+    filt, _, obs = run
+    out = predictive_check(
+        ["prismatic-3d", "fixed-3d"],
+        TARGETS,
+        obs,
+        NOISE,
+        grids={"prismatic-3d": filt.grids[2]},
+        nodes=128,
+    )
+    drawer, pin = out["prismatic-3d"], out["fixed-3d"]
+    assert drawer.dof == pin.dof == 3 * len(TARGETS)
+    assert drawer.p_value > 0.01 and drawer.pit_p_value > 0.01, (drawer.p_value, drawer.pit_p_value)
+    assert pin.p_value < 1e-6
