@@ -44,6 +44,8 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpyro.distributions as dist
+from numpyro.distributions import constraints
 
 from mechppl.models.observation import Disc, Gaussian, unexplained_log_lik_3d
 from mechppl.models.rotation import (
@@ -340,11 +342,58 @@ class Pose:
     def axis_cdf(self, d, var=None):
         return self._alone("axis_cdf").axis_cdf(d, var)
 
-    def distribution(self, handle):
-        return self._alone("distribution").distribution(handle)
+    def distribution(self, handle, orientation=None):
+        """NumPyro distribution of one observation: the position model's given ``handle``
+        (…, D) with the orientation off; with it on, :class:`PoseDistribution` of the
+        handle and the predicted grasp rotation ``orientation`` (…, 3, 3) (event shape
+        (D + 4,): the position, then the unit quaternion w, x, y, z)."""
+        if not self.orientation:
+            return self.position.distribution(handle)
+        if orientation is None:
+            raise ValueError(
+                "this Pose observes the orientation: its distribution needs the predicted "
+                "grasp rotation (orientation (…, 3, 3))"
+            )
+        return PoseDistribution(handle, orientation, self)
 
     def logpdf(self, obs, handle):
         return self._alone("logpdf").logpdf(obs, handle)
+
+
+class PoseDistribution(dist.Distribution):
+    """NumPyro form of an orientation-observing :class:`Pose`: o = (position, quaternion),
+    the position from the position model about ``loc``, the rotation R_obs = R Exp(ε),
+    ε ~ N(0, σ_rot² I₃), as :meth:`Pose.sample` draws it; ``log_prob`` is
+    :meth:`Pose.log_prob` (the position's log density plus the rotation's per unit
+    Riemannian volume of SO(3)).
+
+    Args:
+        loc: the handle (…, D) [m]; batch shape ``loc.shape[:-1]``, event shape (D + 4,).
+        rotation: the predicted grasp rotation (…, 3, 3).
+        model: the :class:`Pose` (orientation on).
+    """
+
+    arg_constraints = {"loc": constraints.real_vector}
+    support = constraints.real_vector
+    pytree_data_fields = ("loc", "rotation")
+    pytree_aux_fields = ("model",)
+
+    def __init__(self, loc, rotation, model: Pose, *, validate_args=None):
+        self.loc = jnp.asarray(loc)
+        self.rotation = jnp.asarray(rotation)
+        self.model = model
+        batch = jnp.broadcast_shapes(jnp.shape(self.loc)[:-1], jnp.shape(self.rotation)[:-2])
+        d = jnp.shape(self.loc)[-1]
+        super().__init__(batch_shape=batch, event_shape=(d + 4,), validate_args=validate_args)
+
+    def sample(self, key, sample_shape=()):
+        shape = tuple(sample_shape) + self.batch_shape
+        loc = jnp.broadcast_to(self.loc, shape + self.loc.shape[-1:])
+        rot = jnp.broadcast_to(self.rotation, shape + (3, 3))
+        return self.model.sample(key, loc, rot)
+
+    def log_prob(self, value):
+        return self.model.log_prob(value, self.loc, self.rotation)
 
 
 def position_only(observation, who: str):

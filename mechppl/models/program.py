@@ -28,6 +28,7 @@ from mechppl.domain import check_targets
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, MechanismType
 from mechppl.models.noise import Noise, check_noise, transition_scale
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.pose import Pose
 from mechppl.models.registry import get_type
 
 
@@ -52,16 +53,29 @@ def mechanism_program(
         controller: the compliant controller.
         observation: the observation model (:mod:`mechppl.models.observation`); ``None``
             is ``Gaussian(noise.sigma_obs)``. A ``Gaussian`` must have σ = σ_obs
-            (``ValueError`` otherwise); a ``Disc`` does not use σ_obs.
+            (``ValueError`` otherwise); a ``Disc`` does not use σ_obs. A
+            :class:`~mechppl.models.pose.Pose` observing the orientation (its position
+            model's σ = σ_obs) makes ``"obs"`` (T, D + 4): the position, then the grasp's
+            unit quaternion (:class:`~mechppl.models.pose.PoseDistribution`).
     """
     kind = get_type(kind)
     noise = check_noise(Noise(*noise), positive=True)
-    observation = resolve_observation(observation, noise.sigma_obs, "the program")
+    pose = observation if isinstance(observation, Pose) and observation.orientation else None
+    if pose is not None:  # the grasp's orientation observed: its position part checked
+        resolve_observation(pose.position, noise.sigma_obs, "the program")
+        observation = pose
+    else:
+        observation = resolve_observation(observation, noise.sigma_obs, "the program")
     targets = jnp.asarray(targets)
     if obs is not None:
         obs = jnp.asarray(obs)
-        if obs.shape != targets.shape:
-            raise ValueError(f"obs must have the targets' shape {targets.shape}; got {obs.shape}")
+        want = targets.shape[:-1] + (targets.shape[-1] + (4 if pose is not None else 0),)
+        if obs.shape != want:
+            raise ValueError(
+                f"obs must have shape {want} (the targets' {targets.shape}"
+                + (", then the quaternion w, x, y, z" if pose is not None else "")
+                + f"); got {obs.shape}"
+            )
     if kind.n_params:
         theta = numpyro.sample("theta", prior if prior is not None else kind.default_prior())
     else:
@@ -76,7 +90,12 @@ def mechanism_program(
             x = numpyro.sample("x", dist.Normal(nominal, scale).to_event(1))
         else:
             x = nominal
-        numpyro.sample("obs", observation.distribution(kind.handle(theta, x)), obs=o)
+        h = kind.handle(theta, x)
+        if pose is not None:
+            d = pose.distribution(h, kind.orientation(theta, x))
+        else:
+            d = observation.distribution(h)
+        numpyro.sample("obs", d, obs=o)
         return x, None
 
     scan(transition, x0, (targets, obs) if obs is not None else targets)

@@ -475,8 +475,10 @@ def test_errors():
     assert float(p.log_prob(near, h, R)) == pytest.approx(float(p.log_prob(good, h, R)), abs=1e-6)
     with pytest.raises(ValueError, match="no sigma_rot"):
         Pose(0.01).sigma_rot  # noqa: B018
+    with pytest.raises(ValueError, match="needs the predicted grasp rotation"):
+        p.distribution(h)  # the NumPyro form takes the orientation (test_program_pose.py)
     with pytest.raises(ValueError, match="also observes the orientation"):
-        p.distribution(h)
+        p.logpdf(np.zeros(7), np.zeros(3))
     with pytest.raises(ValueError, match=r"\(…, 2\) or \(…, 3\)"):
         Gaussian(0.01).log_prob(jnp.zeros(3), jnp.zeros(2))
     with pytest.raises(ValueError, match=r"points \(…, 2\) \[m\]"):
