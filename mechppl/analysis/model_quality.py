@@ -498,6 +498,41 @@ def _single_type_filter(filt, type_name: str):
     raise ValueError(f"no single-type form of {filt!r}")
 
 
+def precompile_checks(
+    filt, type_names, targets, observations, *, num_samples=CHECK_SAMPLES, chunk=CHUNK
+) -> int:
+    """Compile the sampled check's program (:func:`_check_chunk`) of each of ``type_names``
+    at once, on a thread per core, before :func:`model_check` runs them one by one: XLA
+    compiles without holding the GIL, so on a machine with idle cores the checks' compiles
+    overlap instead of following each other. The programs are the ones the checks then
+    call (the same filter restricted to the type, the same shapes and dtypes), so the
+    numbers are unchanged; each check finds its program compiled (JAX's in-memory cache,
+    and the persistent one where it is on). Returns how many programs were compiled
+    (0 for the quadrature filter, whose check is exact, or fewer than two types)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    if isinstance(filt, QuadratureFilter) or len(type_names) < 2:
+        return 0
+    singles = [_single_type_filter(filt, t) for t in type_names]
+    dt = jnp.dtype(getattr(filt, "dtype", None) or jnp.result_type(float))
+    tg, ob = np.asarray(targets), np.asarray(observations)
+    c = chunk_size(tg.shape[0], chunk)
+    shapes = (
+        jax.ShapeDtypeStruct((c,) + tg.shape[1:], dt),
+        jax.ShapeDtypeStruct((c,) + ob.shape[1:], dt),
+        jax.ShapeDtypeStruct((c,), jnp.bool_),
+    )
+
+    def one(single):
+        carry = jax.eval_shape(lambda k: (k, single.init(k)), jax.random.PRNGKey(0))
+        _check_chunk.lower(single, int(num_samples), carry, *shapes).compile()
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(singles), os.cpu_count() or 1))) as ex:
+        list(ex.map(one, singles))
+    return len(singles)
+
+
 def model_check(
     filt, type_name: str, key, targets, observations, *, alpha: float = 0.01, bar=None
 ) -> ModelCheck:

@@ -391,7 +391,7 @@ def identify(
     # lazy: the CLI's parsers read this module's constants and import no JAX
     import jax
 
-    from mechppl.analysis.model_quality import model_check
+    from mechppl.analysis.model_quality import model_check, precompile_checks
     from mechppl.app.identify_reads import outliers_of, type_trace
     from mechppl.inference.bank_readout import take_replicate
     from mechppl.inference.evidence import (
@@ -474,8 +474,8 @@ def identify(
         estimates = _estimates(
             *(at if learned else (filt, states)), tpost, order, min(leading, 3), tg
         )
-        checks = {}
-        ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
+        checks, ck = {}, np.asarray(jax.random.split(k_check, max(n_check, 1)))  # no program
+        precompile_checks(filt, [names[k] for k in order[:n_check]], tg, ob)  # overlapped
         for j, k in enumerate(order[:n_check]):
             if bar is not None:
                 bar.close()
