@@ -82,6 +82,7 @@ EXTENDED = {
     "inference/test_grid.py::test_scan_and_vmap_match_step_by_step": "route",
     "studies/test_loop_3d.py::test_docs_loop_example_runs": "example",
     "studies/test_spatial_reporter.py::test_small_study_end_to_end": "example",
+    "studies/test_pose_study.py::test_a_pose_study_writes_the_orientation_to_its_dataset": "example",
     "studies/test_spatial_reporter.py::test_axis_keys_vertical_prior": "reproduction",
     "inference/test_bank_pose.py::test_docs_orientation_loop_example_runs": "example",
     "studies/test_particle_demo.py::test_particle_demo_runs": "example",

@@ -46,6 +46,11 @@ VARIABLE_ATTRS = {
         "units": "1",
     },
     "observation": {"long_name": "observed handle position", "units": "m"},
+    "observed_orientation": {
+        "long_name": "observed grasp orientation, unit quaternion (w, x, y, z), relative to "
+        "the grasp's start",
+        "units": "1",
+    },
     "true_handle": {"long_name": "noise-free handle position of the true mechanism", "units": "m"},
     "posterior": {"long_name": "posterior probability of the hypothesis", "units": "1"},
     "log_evidence": {
@@ -129,6 +134,15 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
         np.nan,
     )
     targets = _stack(cfg, results, "targets")  # (S, M, N, T, D), D = 2, or 3 in space
+    obs = _stack(cfg, results, "observations")  # (S, M, N, T, D [+ 4]): + the grasp's quaternion
+    D = targets.shape[-1]
+    extra = {}
+    if obs.shape[-1] == D + 4:  # the orientation observed: its own variable
+        extra["observed_orientation"] = (
+            (*("strategy", "true_mechanism", "trial"), "push", "wxyz"),
+            obs[..., D:],
+        )
+        obs = obs[..., :D]
     run, push, step = ("strategy", "true_mechanism", "trial"), None, None
     push = (*run, "push")
     step = (*run, "step")
@@ -137,7 +151,8 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
             "action": (push, _stack(cfg, results, "action").astype(np.int32)),
             "target": ((*push, "xy"), targets),
             "valid": ((*push, "action_index"), _stack(cfg, results, "valid").astype(np.int8)),
-            "observation": ((*push, "xy"), _stack(cfg, results, "observations")),
+            "observation": ((*push, "xy"), obs),
+            **extra,
             "true_handle": ((*push, "xy"), _stack(cfg, results, "true_handles")),
             "posterior": ((*step, "hypothesis"), post),
             "log_evidence": ((*step, "hypothesis"), le),
@@ -161,11 +176,13 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
             "hypothesis_type": ("hypothesis", htypes),
             "type": types,
             "xy": ["x", "y", "z"][: targets.shape[-1]],
+            **({"wxyz": ["w", "x", "y", "z"]} if extra else {}),
             "action_index": np.arange(ds_actions(results)),
         },
     )
     for name, attrs in VARIABLE_ATTRS.items():
-        ds[name].attrs.update(attrs)
+        if name in ds:
+            ds[name].attrs.update(attrs)
     f = cfg.filter
     ds.attrs.update(
         {
