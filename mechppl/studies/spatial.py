@@ -9,7 +9,8 @@ Each run's final bank state is reduced inside the loop (:func:`final`, jitted wi
 per type h (H types):
 
 * ``axis_scatter`` (H, 3, 3): the scatter matrix Σᵢ wᵢ nᵢ nᵢᵀ of the particles' directions
-  on S² (``kind.axis_params``; zeros for a type without one) — its leading eigenvector is
+  on S² (:func:`direction_params`: a hinge's axis, a drawer's line, a latch's plane
+  normal; zeros for a type without one) — its leading eigenvector is
   the axial mean of :func:`~mechppl.inference.circular.axial_mean`, the estimate
   ``identify`` reports;
 * ``radius_mean`` (H,): Σᵢ wᵢ rᵢ [m] (types with a parameter ``r``; else 0);
@@ -34,6 +35,18 @@ from mechppl.studies.reporters import Reporter, StudyRun, _generic_summary, _gen
 FIELDS = ("axis_scatter", "radius_mean", "pivot_mean")
 
 
+def direction_params(kind) -> tuple[int, int] | None:
+    """The chart (tilt, azimuth) indices in θ of a type's direction on S²: its
+    ``axis_params`` (a hinge's axis, a drawer's line), or (0, 1) for a latch in a plane
+    (:class:`~mechppl.models.spatial_latch.InPlane`: its plane's normal, which the bank does
+    not fold — the reporter reads it as a line all the same); ``None`` without one."""
+    from mechppl.models.spatial_latch import InPlane
+
+    if getattr(kind, "axis_params", None) is not None:
+        return tuple(kind.axis_params)
+    return (0, 1) if isinstance(kind, InPlane) else None
+
+
 def _weights(tp):
     w = jnp.exp(tp.log_w - jax.scipy.special.logsumexp(tp.log_w))
     return w / jnp.sum(w)
@@ -53,8 +66,9 @@ def final(filt, state) -> dict:
     for kind, tp in zip(filt.types, state.types, strict=True):
         w = _weights(tp)
         th = tp.theta
-        if kind.axis_params is not None:
-            i, j = kind.axis_params
+        ij = direction_params(kind)
+        if ij is not None:
+            i, j = ij
             n = axis_from_angles(th[:, i], th[:, j])
             scat.append(jnp.einsum("m,mi,mj->ij", w, n, n))
         else:
@@ -89,10 +103,11 @@ def truth_geometry(mech) -> dict:
     parameter ``r``: revolute-3d), its radius [m] and pivot (3,) [m]."""
     kind, theta = mech.kind, np.asarray(mech.theta, dtype=float)
     out = {}
-    if getattr(kind, "axis_params", None) is not None:
+    ij = direction_params(kind)
+    if ij is not None:
         from mechppl.inference.circular import axes_from_chart
 
-        i, j = kind.axis_params
+        i, j = ij
         out["axis"] = axes_from_chart(theta[i], theta[j])
     names = tuple(kind.param_names)
     if "r" in names and hasattr(kind, "pivot"):  # a hinge: its radius and pivot
@@ -138,8 +153,9 @@ def spatial_errors(run: StudyRun) -> dict:
             tname = m.kind.name
             wrong, total = mis.get(tname, [0, 0])
             mis[tname] = [wrong + int(types[int(chosen[r])] != tname), total + 1]
-            if "axis" in g:
-                ax.append(axis_error_deg(fields["axis_scatter"][si, r, h], g["axis"]))
+            scatter = fields["axis_scatter"][si, r, h]
+            if "axis" in g and np.trace(scatter) > 0:  # 0: not recorded (an older batch)
+                ax.append(axis_error_deg(scatter, g["axis"]))
                 ax_by.setdefault(tname, []).append(ax[-1])
             if "radius" in g:
                 rad.append(100 * abs(float(fields["radius_mean"][si, r, h]) - g["radius"]))

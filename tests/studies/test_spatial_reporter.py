@@ -83,6 +83,22 @@ def test_final_against_numpy_sums(bank_and_state):
     np.testing.assert_array_equal(out["pivot_mean"][1:], np.zeros((2, 3)))
 
 
+def test_a_latchs_direction_is_its_plane_normal():
+    from mechppl.models.registry import get_type
+    from mechppl.models.sphere import angles_from_axis
+    from mechppl.studies.spatial import direction_params, truth_geometry
+
+    kind = get_type("latch-1-3d")
+    n = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    t, a = (float(v) for v in angles_from_axis(jnp.asarray(n)))
+    from mechppl.models import INSTANCES, Mechanism
+
+    m = Mechanism(kind, (t, a, *INSTANCES["table-3.2/latch-1"].theta))
+    assert direction_params(kind) == (0, 1) and direction_params(get_type("free-3d")) is None
+    np.testing.assert_allclose(truth_geometry(m)["axis"], n, atol=1e-6)
+    assert "radius" not in truth_geometry(m)  # a latch's arm is not a hinge's radius
+
+
 def test_axis_error_is_the_angle_between_lines():
     from mechppl.studies.spatial import axis_error_deg
 
