@@ -391,7 +391,7 @@ def identify(
     # lazy: the CLI's parsers read this module's constants and import no JAX
     import jax
 
-    from mechppl.analysis.model_quality import model_check, precompile_checks
+    from mechppl.analysis.model_quality import CheckCompiles, model_check
     from mechppl.app.identify_reads import outliers_of, type_trace
     from mechppl.inference.bank_readout import take_replicate
     from mechppl.inference.evidence import (
@@ -435,8 +435,8 @@ def identify(
 
     bar = phase_bar("identify: filter")
     try:
-        key = jax.random.PRNGKey(int(seed))
-        k_run, k_check = jax.random.split(key)
+        k_run, k_check = jax.random.split(jax.random.PRNGKey(int(seed)))
+        cc = CheckCompiles(filt, names if n_check > 1 else (), tg, ob)  # while it runs
         run = run_log(filt, k_run, tg, ob, R, bar=bar)
         states = run.states
         n_unexp = getattr(states, "n_unexplained", None)
@@ -475,7 +475,7 @@ def identify(
             *(at if learned else (filt, states)), tpost, order, min(leading, 3), tg
         )
         checks, ck = {}, np.asarray(jax.random.split(k_check, max(n_check, 1)))  # no program
-        precompile_checks(filt, [names[k] for k in order[:n_check]], tg, ob)  # overlapped
+        cc.need([names[k] for k in order[:n_check]])  # the rest compiled at once
         for j, k in enumerate(order[:n_check]):
             if bar is not None:
                 bar.close()
