@@ -101,10 +101,13 @@ def test_summary_carries_intervals_flags_and_the_claim_rule(run, monkeypatch):
 
 
 class _Check:
-    """What ``verdict_of`` reads of a ``ModelCheck``."""
+    """What ``verdict_of`` reads of a ``ModelCheck``: χ², its p-values and the PIT values
+    (T, 2) its rule tests."""
 
-    def __init__(self, chi2, dof, p_value, pit_p_value):
+    def __init__(self, chi2, dof, p_value, pit_p_value, pit):
         self.chi2, self.dof, self.p_value, self.pit_p_value = chi2, dof, p_value, pit_p_value
+        self.pit = np.asarray(pit, float)
+        self.residuals = np.zeros_like(self.pit)
 
 
 def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch):
@@ -112,10 +115,12 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     cloud's smallest reweighting ESS set to n, then the revolute cloud's to 0.5 of 100
     particles (a collapse) —
     ``ParticleBank.unreliable`` flags it in the table, the flags and the verdict; and with
-    the model-quality check replaced by a passing one and by a flagged one (the sinusoid
-    of test_identify: χ² = 0.8 on 64 dof, PIT p = 4.3e-12) the claim follows identify's
-    rule: "identified" only when the lower bound clears 0.95, the check passes and no
-    evidence is unreliable."""
+    the model-quality check replaced by a passing one and by a failing one (the sinusoid
+    of test_identify: χ² = 0.8 on 64 dof, PIT p = 4.3e-12, its PIT on one side: a misfit
+    by the one-sided rule of issue #24 item 3, where the old rule said "does not pass")
+    the claim follows identify's rule: "identified" only when the lower bound clears 0.95,
+    the check passes and no evidence is unreliable; a failing check of the one checked
+    type: "no hypothesis explains the log"."""
     import jax.numpy as jnp
 
     import mechppl.app.identifier_readout as mr
@@ -127,18 +132,21 @@ def test_summary_follows_identifys_rule_on_a_constructed_state(run, monkeypatch)
     full = [tp._replace(min_ess=jnp.asarray(100.0, tp.min_ess.dtype)) for tp in ident._state.types]
     st = ident._state._replace(types=tuple(full))
     monkeypatch.setattr(ident, "_state", st)
-    good = _Check(10.0, 2 * ident.n_steps, 0.5, 0.5)
+    n = ident.n_steps
+    good = _Check(10.0, 2 * n, 0.5, 0.5, np.linspace(0.03, 0.97, 2 * n).reshape(n, 2))
     monkeypatch.setattr(mr, "model_check", lambda *a, **kw: good)
     s = ident.summary(check=True)
     best = max(s.posterior, key=s.posterior.get)
     assert s.checks == {best: good} and not any(s.unreliable.values())
     assert s.identified is (s.lo[best] >= mi.IDENTIFIED_LEVEL)
     assert s.verdict.startswith("identified:" if s.identified else "leading:")
-    flagged = _Check(0.8, 64, 1.0, 4.3e-12)
+    # the sinusoid's PIT on one side (x in [0.2, 0.4]): a misfit by the one-sided rule
+    side = np.stack([np.linspace(0.2, 0.4, 32), np.linspace(0.45, 0.55, 32)], 1)
+    flagged = _Check(0.8, 64, 1.0, 4.3e-12, side)
     monkeypatch.setattr(mr, "model_check", lambda *a, **kw: flagged)
     s = ident.summary(check=True)
-    assert s.explained and not s.identified and s.verdict.startswith(f"leading: {best}")
-    assert f"{best}'s model-quality check does not pass" in s.verdict
+    assert not s.explained and not s.identified
+    assert s.verdict.startswith("no hypothesis explains the log: the one checked type fails")
     k = ident.filter.hypothesis_names.index("revolute")
     tp = st.types[k]
     types = list(st.types)

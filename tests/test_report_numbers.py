@@ -22,10 +22,17 @@ from mechppl.inference.evidence import evidence_from_replicates, pooled_posterio
 from mechppl.models import get_type
 
 
+def _pit(lo, hi, n=8):
+    """(n, 2) PIT values spread evenly over [lo, hi] (x and y interleaved)."""
+    return np.linspace(lo, hi, 2 * n).reshape(n, 2)
+
+
 class _Check:
     """A model check that passes (χ² central, PIT uniform)."""
 
     chi2, dof, p_value, pit_p_value = 16.0, 16, 0.45, 0.5
+    pit = _pit(0.03, 0.97)
+    residuals = np.zeros((8, 2))
 
 
 NAMES = ("free", "revolute", "latch-1")
@@ -70,35 +77,45 @@ def test_no_claim_without_a_passing_check_or_with_unreliable_evidence():
     _, ok, text = _verdict(p, lo, hi, unreliable=np.array([False, False, True]))
     assert not ok and "the evidence of latch-1 is unreliable" in text
 
-    class Bad(_Check):
+    class Bad(_Check):  # every observation beyond the predictive's draws
         chi2, p_value, pit_p_value = 200.0, 1e-12, 1e-12
+        pit = np.tile([0.0, 1.0], (8, 1))
 
     _, ok, text = _verdict(p, lo, hi, checks={"revolute": Bad()})
     assert not ok and text.startswith("no hypothesis explains the log")
 
 
-def test_no_claim_when_the_check_is_flagged_though_not_a_misfit():
-    """A sinusoid through the free body (test_identify's 32 pushes: χ² = 0.8 on 64 dof,
-    PIT p = 4.3e-12): "overdispersed", not a misfit, so the log is explained — but the check is
-    flagged (PIT p < 0.01), so nothing is claimed. Before: "identified: free (p = 1); it
-    explains the log". An overdispersed check whose PIT is uniform (the door under the
-    ch. 5 filter: χ² = 3.0 on 16 dof, PIT p = 0.10) still passes."""
+def test_an_over_wide_predictive_passes_and_a_one_sided_pit_fails():
+    """The rule of issue #24 item 3 (one-sided PIT tests; docs/logs.md, "The model-quality
+    verdict, calibrated"). A door under the ch. 5 filter (χ² = 3.0 on 16 dof) whose PIT
+    piles in the middle — the two-sided KS test's p = 2e-4, which the old rule read as "the
+    check does not pass", so nothing was claimed — now passes ("overdispersed": the filter's
+    noise is conservative). The sinusoid through the free body (test_identify's 32 pushes:
+    χ² = 0.8 on 64 dof, PIT p = 4.3e-12, every x PIT on one side) was "overdispersed but
+    does not pass" ("leading: free … not yet identified"); its PIT is biased, which the new
+    rule reads as a misfit: the one checked type fails, "no hypothesis explains the log"."""
     from mechppl.app.identify import assess, check_passes
+
+    class Door(_Check):
+        chi2, dof, p_value, pit_p_value = 3.0, 16, 1.0, 2e-4
+        pit = _pit(0.3, 0.7)
 
     class Sinusoid(_Check):
         chi2, dof, p_value, pit_p_value = 0.8, 64, 1.0, 4.3e-12
+        pit = np.stack([np.linspace(0.2, 0.4, 32), np.linspace(0.45, 0.55, 32)], 1)
+        residuals = np.zeros((32, 2))
 
-    class Door(_Check):
-        chi2, dof, p_value, pit_p_value = 3.0, 16, 1.0, 0.10
-
-    assert assess(Sinusoid()) == assess(Door()) == "overdispersed"
-    assert not check_passes(Sinusoid()) and check_passes(Door()) and check_passes(_Check())
+    assert assess(Door()) == "overdispersed" and check_passes(Door())
+    assert assess(Sinusoid()) == "misfit" and not check_passes(Sinusoid())
+    assert assess(_Check()) == "fits" and check_passes(_Check())
     p, lo, hi = [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]
     explained, ok, text = _verdict(p, lo, hi, checks={"free": Sinusoid()})
-    assert explained and not ok and text.startswith("leading: free (p = 1, ")
-    assert "free's model-quality check does not pass" in text and "PIT p = 4.3e-12" in text
+    assert not explained and not ok
+    assert text.startswith("no hypothesis explains the log: the one checked type fails")
+    assert "PIT bias p = " in text
     explained, ok, text = _verdict(p, lo, hi, checks={"free": Door()})
     assert explained and ok and text.startswith("identified: free")
+    assert "the filter's noise is conservative" in text
 
 
 def test_pushes_suggested_extrapolates_the_log_odds():

@@ -10,7 +10,11 @@ import math
 
 import numpy as np
 
-#: A check's p-value below this flags the type (as ``predictive_check``'s default).
+#: The model-quality check's level: a check p-value (:func:`check_p`, the Bonferroni of its
+#: two one-sided PIT tests) below it makes the type a misfit (:func:`assess`), so on logs
+#: from the type the verdict's nominal false-alarm rate is at most ALPHA; measured per type
+#: in docs/logs.md, "The model-quality verdict, calibrated". Also the χ² lower-tail level
+#: of "overdispersed".
 ALPHA = 0.01
 #: "identified" only when the leading type's posterior interval lies above this
 IDENTIFIED_LEVEL = 0.95
@@ -21,43 +25,95 @@ def _fmt_p(p: float) -> str:
 
 
 def check_note(name: str, c) -> str:
-    """One checked type's line: χ² on its dof with its p-value, and the PIT's p-value."""
+    """One checked type's line: χ² on its dof with its upper-tail p-value (a description:
+    not a test of the rule), and the p-values of the rule's two PIT tests."""
     return (
         f"{name}: χ² = {c.chi2:.1f} on {c.dof} dof (p = {_fmt_p(c.p_value)}), "
-        f"PIT p = {_fmt_p(c.pit_p_value)}"
+        f"PIT tails p = {_fmt_p(pit_tail_p(c))}, PIT bias p = {_fmt_p(pit_bias_p(c))}"
     )
+
+
+def chi2_lower_p(check) -> float:
+    """P(χ²(dof) ≤ χ²): small when the residuals are smaller than the predictive allows."""
+    from scipy import stats
+
+    return float(stats.chi2.cdf(check.chi2, check.dof))
+
+
+def pit_tail_p(check) -> float:
+    """One-sided test that the PIT values lie in the tails more than uniform ones do.
+
+    v = |2u − 1| is uniform on [0, 1] when u is; observations further out in the
+    predictive's tails than it allows make v stochastically larger. The p-value is the
+    one-sided Kolmogorov–Smirnov test of that alternative (``alternative="less"``: the
+    empirical CDF of v below the uniform's). A predictive wider than the data piles u in
+    the middle — v small — which this test does not count against the type.
+    """
+    from scipy import stats
+
+    v = np.abs(2.0 * np.asarray(check.pit, float).reshape(-1) - 1.0)
+    return float(stats.kstest(v, "uniform", alternative="less").pvalue)
+
+
+def pit_bias_p(check) -> float:
+    """Test of a systematic offset, from the PIT values u (T, D): under the model each
+    coordinate's mean of u − 1/2 over the T steps has variance 1/(12 T), so
+    z_j = (mean_t u_tj − 1/2) √(12 T) is about N(0, 1); the p-value is the smallest
+    coordinate's two-sided p, times D (Bonferroni: the coordinates of one step are not
+    independent). A predictive wider than the data pulls u toward 1/2 and z toward 0
+    (conservative); observations falling on one side of it grow |z|."""
+    from scipy import stats
+
+    u = np.asarray(check.pit, float)
+    u = u.reshape(u.shape[0], -1)
+    z = (u.mean(0) - 0.5) * math.sqrt(12.0 * u.shape[0])
+    return float(min(1.0, u.shape[1] * 2.0 * stats.norm.sf(np.max(np.abs(z)))))
+
+
+def check_p(p_tails: float, p_bias: float) -> float:
+    """The check's p-value from its two PIT tests' (:func:`pit_tail_p`,
+    :func:`pit_bias_p`): Bonferroni, ``min(1, 2 min(p_tails, p_bias))``."""
+    return min(1.0, 2.0 * min(float(p_tails), float(p_bias)))
+
+
+def reading(p_tails: float, p_bias: float, p_lower: float) -> str:
+    """The rule of :func:`assess` on the three p-values: ``"misfit"`` when
+    :func:`check_p` < :data:`ALPHA`, else ``"overdispersed"`` when the χ² lower-tail
+    ``p_lower`` < ALPHA, else ``"fits"``."""
+    if check_p(p_tails, p_bias) < ALPHA:
+        return "misfit"
+    return "overdispersed" if float(p_lower) < ALPHA else "fits"
 
 
 def assess(check) -> str:
     """Read a ``ModelCheck``: ``"fits"``, ``"misfit"`` or ``"overdispersed"``.
 
-    * ``"misfit"`` — the residuals are larger than the model's predictive allows (χ²
-      upper-tail p < :data:`ALPHA`), or the PIT values are not uniform (KS p < ALPHA)
-      while χ² is not small: the type does not explain the log;
-    * ``"overdispersed"`` — χ² lower-tail p < ALPHA: the predictive is *wider* than the
-      data (the filter's noise exceeds the world's, e.g. the ch. 5 filter's σ_trans
-      0.10 m against a world's 0.025 m). The PIT then piles up in the middle and its KS
-      test rejects too, but the type is not contradicted by the log: conservative, not
-      wrong;
+    * ``"misfit"`` — the observations fall further into the predictive's tails than it
+      allows (:func:`pit_tail_p`) or on one side of it (:func:`pit_bias_p`): the check's
+      p-value, the two tests' Bonferroni (:func:`check_p`), below :data:`ALPHA`. The type
+      does not explain the log;
+    * ``"overdispersed"`` — not a misfit, and χ² lower-tail p < ALPHA: the predictive is
+      *wider* than the data (the filter's noise exceeds the world's, e.g. the ch. 5
+      filter's σ_trans 0.10 m against a world's 0–0.025 m): conservative, not wrong;
     * ``"fits"`` — neither.
-    """
-    from scipy import stats  # lazy: scipy.stats costs the CLI's start about a second
 
-    if check.p_value < ALPHA:
-        return "misfit"
-    if float(stats.chi2.cdf(check.chi2, check.dof)) < ALPHA:
-        return "overdispersed"
-    return "misfit" if check.pit_p_value < ALPHA else "fits"
+    Both tests read the PIT values, whose law under the model (uniform) does not depend on
+    the predictive's shape, and both are one-sided against a predictive too narrow or off
+    centre: a predictive wider than the data piles the PIT in the middle, which the old
+    two-sided KS test rejected (false alarms on up to 100 % of the logs of correct models
+    in the worlds where the ch. 5 filter's noise is conservative). The χ² of the
+    Gaussian-standardised residuals is reported, not tested: its upper tail depends on the
+    predictive being Gaussian, which it is not for a door or a latch at σ_trans 0.10 m
+    (docs/logs.md, "The model-quality verdict, calibrated", for both measurements).
+    """
+    return reading(pit_tail_p(check), pit_bias_p(check), chi2_lower_p(check))
 
 
 def check_passes(check) -> bool:
-    """Whether a ``ModelCheck`` *passes*: neither its χ² upper-tail p nor its PIT's KS p is
-    below :data:`ALPHA` (``ModelCheck.flagged``). An overdispersed check whose PIT is
-    uniform passes (the ch. 5 filter's conservative noise on a door); one whose PIT is not
-    (a sinusoid through the free body: χ² = 0.8 on 64 dof, PIT p = 4.3e-12) does not: the
-    check then cannot say the type explains the log, so nothing is claimed — the type is
-    not a misfit either (it is not "no hypothesis explains")."""
-    return not (check.p_value < ALPHA or check.pit_p_value < ALPHA)
+    """Whether a ``ModelCheck`` *passes*: it is not a misfit (:func:`assess`). An
+    overdispersed check passes — a predictive wider than the data is not evidence against
+    the type."""
+    return assess(check) != "misfit"
 
 
 def _logit(p: float) -> float:
@@ -97,8 +153,8 @@ def verdict_of(
       explains, or every checked type fails the model-quality check;
     * "identified: X (p, interval) …" — only when the interval's lower bound clears
       :data:`IDENTIFIED_LEVEL` (0.95), X's model-quality check ran and passes
-      (:func:`check_passes`: neither p-value below :data:`ALPHA`), and no type's evidence
-      is flagged unreliable;
+      (:func:`check_passes`: not a misfit by :func:`assess`), and no type's evidence is
+      flagged unreliable;
     * otherwise "leading: X (p, interval) — not yet identified: <why>", with the remedy:
       N more pushes (:func:`pushes_suggested`) when p is below the level, more particles or
       replicates when only the error bars are too wide or an evidence is unreliable.
@@ -159,13 +215,6 @@ def verdict_of(
         )
     elif best not in checks:
         why.append(f"{best}'s model-quality check not run (--check-top)")
-    elif not check_passes(checks[best]):
-        why.append(
-            f"{best}'s model-quality check does not pass ({check_note(best, checks[best])}; "
-            f"p < {ALPHA}): the predictive is far wider than the data and the PIT is not "
-            "uniform, so the check cannot confirm that it explains the log — check the "
-            "noise setting (--sigma-trans, --sigma-obs)"
-        )
     if why:
         return True, False, f"leading: {best} ({pb}) — not yet identified: {'; '.join(why)}"
     note = check_note(best, checks[best])
@@ -183,7 +232,12 @@ __all__ = [
     "IDENTIFIED_LEVEL",
     "assess",
     "check_note",
+    "check_p",
     "check_passes",
+    "chi2_lower_p",
+    "pit_bias_p",
+    "pit_tail_p",
     "pushes_suggested",
+    "reading",
     "verdict_of",
 ]

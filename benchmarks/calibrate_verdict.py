@@ -1,0 +1,494 @@
+"""The model-quality verdict's false-alarm rate and power (issue #24 item 3).
+
+Run:  python benchmarks/calibrate_verdict.py [--part calibrate,power,particles]
+      [--logs 200] [--power-logs 100] [--steps 12] [--particles 2000] [--batch 50]
+      [--seed 0] [--out docs/figures/calibrate_verdict.json]
+
+**The logs.** Each log is simulated in the kinematic world (the world's own step,
+``models.world._run_impl``, vmapped over logs): ``--steps`` absolute targets drawn uniformly
+from the thesis's 3 × 3 grid (±0.12 m; the targets of ``calibrate_learned_noise.py``),
+σ_obs 0.01 m, the world's σ_trans per row of the table.
+
+**The check.** Every log gets the model-quality check ``identify`` runs on a leading type:
+:func:`mechppl.analysis.model_quality.sampled_check` of identify's default bank
+(``make_filter(proposal=DEFAULT_PROPOSAL)``: ``--particles`` per type, 2,000 by default,
+the filter noise thesis-ch5, σ_trans 0.10 m, σ_obs 0.01 m) restricted to the checked type
+(``_single_type_filter``, what ``model_check`` does), with its 256 predictive draws per
+step. One compiled program per checked type: the check's own jitted scan
+(``_check_chunk``) vmapped over a batch of ``--batch`` logs (the same shapes); the
+six-type filter's posterior is not run (the check of one type does not read it).
+
+**Calibration** (``--part calibrate``): logs from correct models — each of the six planar
+types with θ from its default prior — checked against their TRUE type, in three worlds:
+σ_trans 0.10 m (the filter's own noise: the filter's model describes the logs exactly),
+0.025 m (the thesis's ch. 5 world) and 0 (ideal physics), the last two the "real robot"
+worlds where the filter's default is conservative. Every flag is a false alarm; the table
+gives the rate of the old rule (χ² upper tail, the PIT's two-sided KS; ``ModelCheck.flagged``)
+and the new (:func:`mechppl.app.verdict.assess` not ``"misfit"``) with Clopper–Pearson
+95 % upper bounds. ``--retable FILE`` prints a saved run's tables under the current rule
+(from its stored p-values, no filter run).
+
+**Power** (``--part power``): logs of mechanisms outside the plain types, checked against
+each plain type the filter would pick (revolute and prismatic; the free body too for the
+2-DoF object). "picked" is the candidate with the larger log score (its log evidence);
+the table gives the fraction of logs where the picked candidate fails
+(``assess(check) == "misfit"``) and where every candidate fails (what makes identify say
+"no hypothesis explains the log" when those are the checked leading types).
+
+**Particles** (``--part particles``): the calibration's false alarms at a tenth of the
+particles on the same logs (is the rate a property of the particle count?).
+
+Prints the tables (markdown) and writes every log's row as JSON (``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+GRID = np.array([[x, y] for x in (-0.12, 0.0, 0.12) for y in (-0.12, 0.0, 0.12)])
+SIGMA_OBS = 0.01
+CAL_WORLDS = (0.10, 0.025, 0.0)
+POWER_WORLDS = (0.025, 0.0)
+
+
+# ------------------------------------------------------------------------ the 2-DoF object
+def _tether_type():
+    """A free body on a tether: it follows the gripper inside a disc of radius R about an
+    anchor a (θ = (a_x, a_y, R) [m], configuration = the handle (x, y) [m]) and is held on
+    the circle where the gripper pulls beyond it (the quasi-static end of a taut tether:
+    the closest point of the disc). Two degrees of freedom inside, one on the rim: no
+    thesis type."""
+    from mechppl.models.base import clip_norm
+    from mechppl.models.custom import custom_type
+
+    def project(th, x):
+        a, r = th[:2], th[2]
+        d = x - a
+        n = jnp.linalg.norm(d)
+        return a + d * jnp.minimum(1.0, r / jnp.maximum(n, 1e-12))
+
+    def step(th, x, target):
+        return project(th, x + clip_norm(target - x, 0.5))
+
+    return custom_type(
+        "tethered-free-body",
+        param_names=("anchor_x", "anchor_y", "length"),
+        config_names=("x", "y"),
+        start=lambda th: jnp.zeros(2, th.dtype),
+        handle=lambda th, x: x,
+        step=step,
+        project=project,
+        example_theta=(0.03, 0.0, 0.08),
+    )
+
+
+# ------------------------------------------------------------------------ the cases
+def _prior_theta(kind):
+    def draw(key):
+        return kind.default_prior().sample(key) if kind.n_params else jnp.zeros((0,))
+
+    return draw
+
+
+def power_cases():
+    """name -> (kind, θ sampler key -> (n_params,), world bias, candidate types)."""
+    from mechppl.models import get_type
+
+    rev_spring = get_type("revolute-spring")
+    pri_spring = get_type("prismatic-spring")
+    rev_stops = get_type("revolute-stops")
+    pri_stops = get_type("prismatic-stops")
+    rev_fric = get_type("revolute-friction")
+    rev = get_type("revolute")
+    plain = ("revolute", "prismatic")
+
+    def with_last(kind, value):
+        def draw(key):
+            return kind.default_prior().sample(key).at[-1].set(value)
+
+        return draw
+
+    def door_closed_stop(key):  # a door stopped at its start on one side, 90° open on the other
+        th = rev_stops.default_prior().sample(key)
+        return th.at[2].set(0.0).at[3].set(jnp.pi / 2)
+
+    def drawer_short(key):  # closed at the start, 5 cm of travel
+        th = pri_stops.default_prior().sample(key)
+        return th.at[1].set(0.0).at[2].set(0.05)
+
+    def tether(key):
+        ang = jax.random.uniform(key, (), minval=-jnp.pi, maxval=jnp.pi)
+        return jnp.array([0.03 * jnp.cos(ang), 0.03 * jnp.sin(ang), 0.08])
+
+    return {
+        "door, return spring 300 N/m": (
+            rev_spring,
+            with_last(rev_spring, math.log(300.0)),
+            1.0,
+            plain,
+        ),
+        "drawer, return spring 300 N/m": (
+            pri_spring,
+            with_last(pri_spring, math.log(300.0)),
+            1.0,
+            plain,
+        ),
+        "door against its closed stop (δ ∈ [0, 90°])": (rev_stops, door_closed_stop, 1.0, plain),
+        "drawer against its stops (β ∈ [0, 5 cm])": (pri_stops, drawer_short, 1.0, plain),
+        "stiff hinge, dry friction 10 N": (rev_fric, with_last(rev_fric, 10.0), 1.0, plain),
+        "damped hinge (moves half the way: world bias 0.5)": (rev, _prior_theta(rev), 0.5, plain),
+        "2-DoF: free body on a 8 cm tether": (_tether_type(), tether, 1.0, plain + ("free",)),
+    }
+
+
+# ------------------------------------------------------------------------ simulate and check
+def simulator(kind, draw_theta, steps):
+    """jit(vmap) of one log: key, σ_trans, bias -> (targets (T, 2), observations (T, 2))."""
+    from mechppl.models.base import DEFAULT_CONTROLLER
+    from mechppl.models.observation import Gaussian
+    from mechppl.models.world import _run_impl
+
+    grid = jnp.asarray(GRID, jnp.float32)
+
+    def one(key, s_trans, bias):
+        kt, kg, kr = jax.random.split(key, 3)
+        th = draw_theta(kt)
+        tg = grid[jax.random.randint(kg, (steps,), 0, grid.shape[0])]
+        _, obs = _run_impl(kind, DEFAULT_CONTROLLER, kr, th, tg, s_trans, Gaussian(SIGMA_OBS), bias)
+        return tg, obs
+
+    return jax.jit(jax.vmap(one, in_axes=(0, None, None)))
+
+
+def checker(bank, type_name, steps):
+    """jit(vmap) of identify's model-quality check of one type over logs: key, targets,
+    observations -> (residuals (T, 2), PIT (T, 2), log-score steps (T,)), per log — the
+    key stream of ``sampled_check`` on an unchunked log (``split(key)``, ``init``, the
+    check's scan over every step)."""
+    from mechppl.analysis.model_quality import CHECK_SAMPLES, _check_chunk, _single_type_filter
+
+    filt = _single_type_filter(bank, type_name)
+
+    def one(key, tg, ob):
+        key, k0 = jax.random.split(key)
+        carry = (key, filt.init(k0))
+        _, (r, p, s) = _check_chunk(filt, CHECK_SAMPLES, carry, tg, ob, jnp.ones(steps, bool))
+        return r, p, s
+
+    return jax.jit(jax.vmap(one))
+
+
+def checks_of(res, pit, steps):
+    """``ModelCheck``s of the batch's rows (the fields ``sampled_check`` computes)."""
+    from scipy import stats
+
+    from mechppl.analysis.model_quality import ModelCheck
+
+    out = []
+    arrays = (np.asarray(res, float), np.asarray(pit, float), np.asarray(steps, float))
+    for r, p, s in zip(*arrays, strict=True):
+        chi2 = float(np.sum(r**2))
+        pv = float(stats.chi2.sf(chi2, r.size)) if np.isfinite(chi2) else 0.0
+        pk = float(stats.kstest(p.reshape(-1), "uniform").pvalue)
+        out.append(
+            ModelCheck(r, p, chi2, r.size, pv, pk, float(s.sum()), s, pv < 0.01 or pk < 0.01)
+        )
+    return out
+
+
+def _res_bias_p(check) -> float:
+    """P(χ²(D) ≥ ‖Σ_t r_t‖² / T) of the standardised residuals (a Gaussian bias test)."""
+    from scipy import stats
+
+    r = np.asarray(check.residuals, float)
+    z = r.sum(0) / np.sqrt(r.shape[0])
+    return float(stats.chi2.sf(float(z @ z), r.shape[-1]))
+
+
+def _max_step_p(check) -> float:
+    """P(the largest step's ‖r_t‖² ≥ the observed) for T independent χ²(D) steps."""
+    from scipy import stats
+
+    r = np.asarray(check.residuals, float)
+    m = float(np.max(np.sum(r**2, -1)))
+    return float(-np.expm1(r.shape[0] * stats.chi2.logcdf(m, r.shape[-1])))
+
+
+def _old_assess(check) -> str:
+    """The rule before this benchmark (χ² upper tail, χ² lower tail, two-sided PIT KS)."""
+    if check.p_value < 0.01:
+        return "misfit"
+    if row_p_lower(check) < 0.01:
+        return "overdispersed"
+    return "misfit" if check.pit_p_value < 0.01 else "fits"
+
+
+def row_p_lower(check) -> float:
+    from mechppl.app import verdict
+
+    return verdict.chi2_lower_p(check)
+
+
+def reread(rows) -> None:
+    """Each check's reading by :func:`mechppl.app.verdict.reading` on its stored p-values
+    (``--retable``: the tables of a saved run under the current rule)."""
+    from mechppl.app import verdict
+
+    def one(r):
+        r["reading"] = verdict.reading(r["p_pit_tails"], r["p_pit_bias"], r["p_chi2_lower"])
+
+    for r in rows:
+        if r["part"] == "calibrate":
+            one(r)
+        else:
+            for v in r.values():
+                if isinstance(v, dict):
+                    one(v)
+
+
+def row_of(check) -> dict:
+    from mechppl.app import verdict
+
+    return {
+        "chi2": round(check.chi2, 3),
+        "dof": check.dof,
+        "p_chi2_upper": check.p_value,
+        "p_chi2_lower": verdict.chi2_lower_p(check),
+        "p_pit_ks": check.pit_p_value,
+        "p_pit_tails": verdict.pit_tail_p(check),
+        "p_pit_bias": verdict.pit_bias_p(check),
+        "p_res_bias": _res_bias_p(check),
+        "n_beyond": int(np.sum(np.any((check.pit <= 0) | (check.pit >= 1), -1))),
+        "log_score": round(check.log_score, 3),
+        "old_flagged": bool(check.p_value < 0.01 or check.pit_p_value < 0.01),
+        "old_reading": _old_assess(check),
+        "p_max_step": _max_step_p(check),
+        "reading": verdict.assess(check),
+    }
+
+
+def run_batches(sim, chk, key, n, batch, s_trans, bias=1.0):
+    """``n`` logs in batches of ``batch`` (the last padded: one shape, one program)."""
+    checks = []
+    for b0 in range(0, n, batch):
+        kb = jax.random.fold_in(key, b0)
+        ks, kc = jax.random.split(kb)
+        tg, ob = sim(jax.random.split(ks, batch), jnp.float32(s_trans), jnp.float32(bias))
+        r, p, s = chk(jax.random.split(kc, batch), tg, ob)
+        checks += checks_of(r, p, s)[: n - b0]
+    return checks
+
+
+def clopper_pearson_upper(k: int, n: int, level: float = 0.95) -> float:
+    """Two-sided Clopper–Pearson interval's upper end (level 95 %)."""
+    from scipy import stats
+
+    if k >= n:
+        return 1.0
+    return float(stats.beta.ppf(1 - (1 - level) / 2, k + 1, n - k))
+
+
+# ------------------------------------------------------------------------ the parts
+def calibrate(a, bank, rows, n_particles):
+    from mechppl.models import get_type
+    from mechppl.models.registry import THESIS_TYPES
+
+    for kind in THESIS_TYPES:
+        kind = get_type(kind.name)
+        sim = simulator(kind, _prior_theta(kind), a.steps)
+        chk = checker(bank, kind.name, a.steps)
+        for w in CAL_WORLDS:
+            t = time.perf_counter()
+            key = jax.random.fold_in(jax.random.key(a.seed), hash((kind.name, w)) % 2**31)
+            checks = run_batches(sim, chk, key, a.logs, a.batch, w)
+            dt = time.perf_counter() - t
+            for i, c in enumerate(checks):
+                rows.append(
+                    {
+                        "part": "calibrate",
+                        "particles": n_particles,
+                        "type": kind.name,
+                        "world_sigma_trans": w,
+                        "i": i,
+                    }
+                    | row_of(c)
+                )
+            fa = sum(not r["reading"] != "misfit" for r in rows[-len(checks) :])
+            fo = sum(r["old_flagged"] for r in rows[-len(checks) :])
+            print(
+                f"# {kind.name} σ_trans {w}: old {fo}/{len(checks)}, "
+                f"new {fa}/{len(checks)} ({dt:.0f} s)",
+                flush=True,
+            )
+
+
+def power(a, bank, rows):
+    for name, (kind, draw, bias, cands) in power_cases().items():
+        sim = simulator(kind, draw, a.steps)
+        chks = {c: checker(bank, c, a.steps) for c in cands}
+        for w in POWER_WORLDS:
+            t = time.perf_counter()
+            key = jax.random.fold_in(jax.random.key(a.seed + 1), hash((name, w)) % 2**31)
+            per = {c: [] for c in cands}
+            for b0 in range(0, a.power_logs, a.batch):
+                kb = jax.random.fold_in(key, b0)
+                ks, kc = jax.random.split(kb)
+                tg, ob = sim(jax.random.split(ks, a.batch), jnp.float32(w), jnp.float32(bias))
+                for j, c in enumerate(cands):  # the same logs for every candidate
+                    r, p, s = chks[c](jax.random.split(jax.random.fold_in(kc, j), a.batch), tg, ob)
+                    per[c] += checks_of(r, p, s)[: a.power_logs - b0]
+            for i in range(a.power_logs):
+                cs = {c: per[c][i] for c in cands}
+                pick = max(cands, key=lambda c: cs[c].log_score)
+                rows.append(
+                    {"part": "power", "case": name, "world_sigma_trans": w, "i": i, "picked": pick}
+                    | {f"{c}": row_of(cs[c]) for c in cands}
+                )
+            print(f"# {name} σ_trans {w}: {time.perf_counter() - t:.0f} s", flush=True)
+
+
+def _table_calibration(rows, particles):
+    from mechppl.models.registry import THESIS_TYPES
+
+    print(f"\nFalse alarms on logs from correct models ({particles} particles per type):\n")
+    print(
+        "| true type | world σ_trans [m] | logs | old rule: flagged | old: CP 95 % upper | "
+        "new rule: fails | new: CP 95 % upper | median χ²/dof | old flags from χ² / PIT only |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for kind in THESIS_TYPES:
+        for w in CAL_WORLDS:
+            rs = [
+                r
+                for r in rows
+                if r["part"] == "calibrate"
+                and r["particles"] == particles
+                and r["type"] == kind.name
+                and r["world_sigma_trans"] == w
+            ]
+            if not rs:
+                continue
+            n = len(rs)
+            fo = sum(r["old_flagged"] for r in rs)
+            fn = sum(not r["reading"] != "misfit" for r in rs)
+            by_chi2 = sum(r["p_chi2_upper"] < 0.01 for r in rs)
+            by_pit = sum(r["old_flagged"] and r["p_chi2_upper"] >= 0.01 for r in rs)
+            med = np.median([r["chi2"] / r["dof"] for r in rs])
+            print(
+                f"| {kind.name} | {w:g} | {n} | {fo} ({100 * fo / n:.1f} %) | "
+                f"{100 * clopper_pearson_upper(fo, n):.1f} % | {fn} ({100 * fn / n:.1f} %) | "
+                f"{100 * clopper_pearson_upper(fn, n):.1f} % | {med:.2f} | {by_chi2} / {by_pit} |"
+            )
+
+
+def _table_power(rows):
+    print(
+        "\nPower on mismatches (picked: the plain type of the larger log score; all: "
+        "every candidate fails):\n"
+    )
+    print(
+        "| case | world σ_trans [m] | logs | picked (most often) | old rule: picked flagged | "
+        "new rule: picked fails | new rule: all candidates fail | median χ²/dof (picked) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    names = list(dict.fromkeys(r["case"] for r in rows if r["part"] == "power"))
+    for name in names:
+        for w in POWER_WORLDS:
+            rs = [
+                r
+                for r in rows
+                if r["part"] == "power" and r["case"] == name and r["world_sigma_trans"] == w
+            ]
+            if not rs:
+                continue
+            n = len(rs)
+            cands = [k for k in rs[0] if isinstance(rs[0][k], dict)]
+            picks = [r["picked"] for r in rs]
+            most = max(set(picks), key=picks.count)
+            po = sum(r[r["picked"]]["old_flagged"] for r in rs)
+            pn = sum(r[r["picked"]]["reading"] == "misfit" for r in rs)
+            al = sum(all(r[c]["reading"] == "misfit" for c in cands) for r in rs)
+            med = np.median([r[r["picked"]]["chi2"] / r[r["picked"]]["dof"] for r in rs])
+            print(
+                f"| {name} | {w:g} | {n} | {most} ({picks.count(most)}/{n}) | "
+                f"{100 * po / n:.0f} % | {100 * pn / n:.0f} % | {100 * al / n:.0f} % | {med:.2f} |"
+            )
+
+
+def tables(rows) -> None:
+    for n_p in sorted({r["particles"] for r in rows if r["part"] == "calibrate"}, reverse=True):
+        _table_calibration(rows, n_p)
+    if any(r["part"] == "power" for r in rows):
+        _table_power(rows)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--part", default="calibrate,power,particles")
+    ap.add_argument("--logs", type=int, default=200, help="logs per (type, world)")
+    ap.add_argument("--power-logs", type=int, default=100, help="logs per (case, world)")
+    ap.add_argument(
+        "--particle-logs",
+        type=int,
+        default=100,
+        help="logs per (type, world) of the reduced-particle rerun",
+    )
+    ap.add_argument("--steps", type=int, default=12)
+    ap.add_argument("--particles", type=int, default=2000)
+    ap.add_argument("--batch", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help="every log's row as JSON")
+    ap.add_argument(
+        "--retable", default=None, help="a saved --out JSON: its tables under the current rule"
+    )
+    a = ap.parse_args(argv)
+    parts = set(a.part.split(","))
+    if a.retable:
+        with open(a.retable) as f:
+            saved = json.load(f)
+        rows = saved["rows"]
+        reread(rows)
+        print(f"{a.retable}: {saved['machine']}, {saved['wall_s']:.0f} s, {saved['args']}")
+        tables(rows)
+        return
+
+    from mechppl.app.identify import DEFAULT_PROPOSAL, make_filter
+
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    bank = make_filter(n_particles=a.particles, proposal=DEFAULT_PROPOSAL)
+    if "calibrate" in parts:
+        calibrate(a, bank, rows, a.particles)
+    if "particles" in parts:
+        small = make_filter(n_particles=a.particles // 10, proposal=DEFAULT_PROPOSAL)
+        b = argparse.Namespace(**(vars(a) | {"logs": a.particle_logs}))
+        calibrate(b, small, rows, a.particles // 10)
+    if "power" in parts:
+        power(a, bank, rows)
+    wall = time.perf_counter() - t0
+    print(
+        f"\n{platform.node()} ({os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}), "
+        f"{wall:.0f} s; {a.steps} pushes from the 3 × 3 grid; identify's bank "
+        f"(thesis-ch5 noise, adapted proposal), {a.particles} particles per type; seed {a.seed}"
+    )
+    tables(rows)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(
+                {"args": vars(a), "wall_s": wall, "machine": platform.node(), "rows": rows},
+                f,
+                indent=None,
+            )
+
+
+if __name__ == "__main__":
+    main()
