@@ -49,6 +49,7 @@ import math
 import os
 import platform
 import time
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -244,7 +245,8 @@ def reread(rows) -> None:
     from mechppl.app import verdict
 
     def one(r):
-        r["reading"] = verdict.reading(r["p_pit_tails"], r["p_pit_bias"], r["p_chi2_lower"])
+        ps = (r["p_pit_tails"], r["p_pit_bias"], r["p_pit_sign"], r["p_chi2_lower"])
+        r["reading"] = verdict.reading(*ps)
 
     for r in rows:
         if r["part"] == "calibrate":
@@ -266,6 +268,8 @@ def row_of(check) -> dict:
         "p_pit_ks": check.pit_p_value,
         "p_pit_tails": verdict.pit_tail_p(check),
         "p_pit_bias": verdict.pit_bias_p(check),
+        "p_pit_sign": verdict.pit_sign_p(check),
+        "pit": np.round(check.pit, 4).tolist(),
         "p_res_bias": _res_bias_p(check),
         "n_beyond": int(np.sum(np.any((check.pit <= 0) | (check.pit >= 1), -1))),
         "log_score": round(check.log_score, 3),
@@ -288,6 +292,11 @@ def run_batches(sim, chk, key, n, batch, s_trans, bias=1.0):
     return checks
 
 
+def _tag(name: str, w: float) -> int:
+    """A cell's key tag, the same in every process (``hash`` of a str is not)."""
+    return zlib.crc32(f"{name}|{w:g}".encode()) % 2**31
+
+
 def clopper_pearson_upper(k: int, n: int, level: float = 0.95) -> float:
     """Two-sided Clopper–Pearson interval's upper end (level 95 %)."""
     from scipy import stats
@@ -308,7 +317,7 @@ def calibrate(a, bank, rows, n_particles):
         chk = checker(bank, kind.name, a.steps)
         for w in CAL_WORLDS:
             t = time.perf_counter()
-            key = jax.random.fold_in(jax.random.key(a.seed), hash((kind.name, w)) % 2**31)
+            key = jax.random.fold_in(jax.random.key(a.seed), _tag(kind.name, w))
             checks = run_batches(sim, chk, key, a.logs, a.batch, w)
             dt = time.perf_counter() - t
             for i, c in enumerate(checks):
@@ -337,7 +346,7 @@ def power(a, bank, rows):
         chks = {c: checker(bank, c, a.steps) for c in cands}
         for w in POWER_WORLDS:
             t = time.perf_counter()
-            key = jax.random.fold_in(jax.random.key(a.seed + 1), hash((name, w)) % 2**31)
+            key = jax.random.fold_in(jax.random.key(a.seed + 1), _tag(name, w))
             per = {c: [] for c in cands}
             for b0 in range(0, a.power_logs, a.batch):
                 kb = jax.random.fold_in(key, b0)

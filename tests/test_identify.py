@@ -221,12 +221,13 @@ def test_collapsed_replicate_in_the_batched_state_is_marked(door, monkeypatch):
 
 
 def test_a_sinusoid_log_is_not_identified(door, monkeypatch):
-    """A hand moving along a sine (32 pushes, each target twice the step ahead): the free
-    body leads with p = 1, its check is overdispersed (χ² = 0.8 on 64 dof) with a PIT far
-    from uniform (p = 4.3e-12) — not a misfit, but flagged — so the verdict claims nothing.
-    Before (main, the same run):
-    "identified: free (p = 1); it explains the log" (issue #25 item 8). Chunks of 8 steps:
-    the door's compiled shapes."""
+    """A hand moving along a sine (32 pushes, each target twice the step ahead: the hand
+    stops half way): the free body leads with p = 1, its check is overdispersed (χ² = 0.8
+    on 64 dof) with its x PIT values on one side of 1/2 (29 of 32 below: sign test
+    p = 3.8e-4) — a misfit by the one-sided rule of issue #24 item 3, so "no hypothesis
+    explains the log". Before: "identified: free (p = 1); it explains the log" (issue #25
+    item 8), then (the two-sided KS test, PIT p = 4.3e-12, read as "does not pass")
+    "leading: free … not yet identified". Chunks of 8 steps: the door's compiled shapes."""
     import functools
 
     import mechppl.analysis.model_quality as mq
@@ -247,9 +248,9 @@ def test_a_sinusoid_log_is_not_identified(door, monkeypatch):
     )
     c = ident.checks["free"]
     assert ident.posterior[0] > 0.999 and c.pit_p_value < 1e-6 and c.chi2 < 0.1 * c.dof
-    assert ident.explained and not ident.identified
-    assert ident.verdict.startswith("leading: free (p = 1, 90% interval")
-    assert "not yet identified" in ident.verdict and "does not pass" in ident.verdict
+    assert not ident.explained and not ident.identified
+    assert ident.verdict.startswith("no hypothesis explains the log: the one checked type")
+    assert "sign p = 3.8e-04" in ident.verdict
 
 
 @pytest.mark.slow  # a one-row log: chunks of one step, a compile of its own

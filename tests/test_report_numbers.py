@@ -112,7 +112,7 @@ def test_an_over_wide_predictive_passes_and_a_one_sided_pit_fails():
     explained, ok, text = _verdict(p, lo, hi, checks={"free": Sinusoid()})
     assert not explained and not ok
     assert text.startswith("no hypothesis explains the log: the one checked type fails")
-    assert "PIT bias p = " in text
+    assert "bias p = " in text
     explained, ok, text = _verdict(p, lo, hi, checks={"free": Door()})
     assert explained and ok and text.startswith("identified: free")
     assert "the filter's noise is conservative" in text

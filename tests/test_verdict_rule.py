@@ -27,6 +27,7 @@ from mechppl.app.verdict import (
     check_passes,
     chi2_lower_p,
     pit_bias_p,
+    pit_sign_p,
     pit_tail_p,
     verdict_of,
 )
@@ -67,7 +68,8 @@ def test_residuals_on_one_side_fail_though_the_predictive_is_wide():
     assert chi2_lower_p(c) < 0.05 and pit_tail_p(c) > 0.9  # narrow in χ², no heavy tails
     z = (pit[:, 0].mean() - 0.5) * math.sqrt(12 * T)  # the x coordinate's z, by hand
     assert pit_bias_p(c) == pytest.approx(2 * 2 * stats.norm.sf(z), rel=1e-9)
-    assert check_p(pit_tail_p(c), pit_bias_p(c)) == pytest.approx(2 * pit_bias_p(c))
+    ps = pit_tail_p(c), pit_bias_p(c), pit_sign_p(c)
+    assert check_p(*ps) == pytest.approx(3 * min(ps))
     assert pit_bias_p(c) < 2e-4 and assess(c) == "misfit" and not check_passes(c)
 
 
@@ -92,19 +94,15 @@ def test_the_tests_hold_their_level_on_uniform_pit():
     rule's (misfit) at most ALPHA's (≤ 21 of 1000) — a rule at 5 % would give about 50."""
     rng = np.random.default_rng(3)
     n = 1000
-    tails = bias = misfit = 0
+    count = np.zeros(4, int)  # tails, bias, sign (p < 0.05), misfit
     zeros = np.zeros((T, 2))
     for u in rng.uniform(size=(n, T, 2)):
         c = ModelCheck(zeros, u, 24.0, 24, 0.5, 0.5, 0.0, zeros[:, 0], False)
-        a, b = pit_tail_p(c), pit_bias_p(c)
-        tails, bias, misfit = (
-            tails + (a < 0.05),
-            bias + (b < 0.05),
-            misfit + (check_p(a, b) < ALPHA),
-        )
-    assert tails <= stats.binom.isf(0.001, n, 0.05) and bias <= stats.binom.isf(0.001, n, 0.05)
-    assert misfit <= stats.binom.isf(0.001, n, ALPHA)
-    assert tails > 20 and bias > 20  # the tests do reject at their level
+        ps = pit_tail_p(c), pit_bias_p(c), pit_sign_p(c)
+        count += [*(p < 0.05 for p in ps), check_p(*ps) < ALPHA]
+    assert np.all(count[:3] <= stats.binom.isf(0.001, n, 0.05))
+    assert count[3] <= stats.binom.isf(0.001, n, ALPHA)
+    assert np.all(count[:3] > 5)  # each test does reject (the sign test, discrete: ~1.3 %)
 
 
 def test_the_verdict_names_the_failed_test():
@@ -118,7 +116,7 @@ def test_the_verdict_names_the_failed_test():
     )
     assert not explained and not identified
     assert text.startswith("no hypothesis explains the log: the one checked type fails")
-    assert "PIT bias p = " in text and "PIT tails p = " in text
+    assert "bias p = " in text and "PIT tails p = " in text
 
 
 # ------------------------------------------------------------------ the real check (extended)

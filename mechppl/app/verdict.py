@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 #: The model-quality check's level: a check p-value (:func:`check_p`, the Bonferroni of its
-#: two one-sided PIT tests) below it makes the type a misfit (:func:`assess`), so on logs
+#: three one-sided PIT tests) below it makes the type a misfit (:func:`assess`), so on logs
 #: from the type the verdict's nominal false-alarm rate is at most ALPHA; measured per type
 #: in docs/logs.md, "The model-quality verdict, calibrated". Also the χ² lower-tail level
 #: of "overdispersed".
@@ -26,10 +26,11 @@ def _fmt_p(p: float) -> str:
 
 def check_note(name: str, c) -> str:
     """One checked type's line: χ² on its dof with its upper-tail p-value (a description:
-    not a test of the rule), and the p-values of the rule's two PIT tests."""
+    not a test of the rule), and the p-values of the rule's three PIT tests."""
     return (
-        f"{name}: χ² = {c.chi2:.1f} on {c.dof} dof (p = {_fmt_p(c.p_value)}), "
-        f"PIT tails p = {_fmt_p(pit_tail_p(c))}, PIT bias p = {_fmt_p(pit_bias_p(c))}"
+        f"{name}: χ² = {c.chi2:.1f} on {c.dof} dof (p = {_fmt_p(c.p_value)}), PIT tails "
+        f"p = {_fmt_p(pit_tail_p(c))}, bias p = {_fmt_p(pit_bias_p(c))}, sign p = "
+        f"{_fmt_p(pit_sign_p(c))}"
     )
 
 
@@ -70,17 +71,36 @@ def pit_bias_p(check) -> float:
     return float(min(1.0, u.shape[1] * 2.0 * stats.norm.sf(np.max(np.abs(z)))))
 
 
-def check_p(p_tails: float, p_bias: float) -> float:
-    """The check's p-value from its two PIT tests' (:func:`pit_tail_p`,
-    :func:`pit_bias_p`): Bonferroni, ``min(1, 2 min(p_tails, p_bias))``."""
-    return min(1.0, 2.0 * min(float(p_tails), float(p_bias)))
+def pit_sign_p(check) -> float:
+    """Sign test of an offset: per coordinate, how many of the T PIT values lie below
+    1/2 (values at exactly 1/2 left out) is Binomial(n, 1/2) under the model whatever the
+    predictive's width, as long as its median is the data's; the p-value is the smallest
+    coordinate's two-sided binomial p, times D (Bonferroni). Where observations fall
+    consistently on one side of a wide predictive (a hand that stops short of where the
+    type puts it) the PIT values sit near 1/2 — which :func:`pit_bias_p`'s mean hardly
+    moves — but on one side of it."""
+    from scipy import stats
+
+    u = np.asarray(check.pit, float)
+    u = u.reshape(u.shape[0], -1)
+    ps = []
+    for col in u.T:
+        below, n = int(np.sum(col < 0.5)), int(np.sum(col != 0.5))
+        ps.append(float(stats.binomtest(below, n, 0.5).pvalue) if n else 1.0)
+    return float(min(1.0, u.shape[1] * min(ps)))
 
 
-def reading(p_tails: float, p_bias: float, p_lower: float) -> str:
-    """The rule of :func:`assess` on the three p-values: ``"misfit"`` when
+def check_p(p_tails: float, p_bias: float, p_sign: float) -> float:
+    """The check's p-value from its three PIT tests' (:func:`pit_tail_p`,
+    :func:`pit_bias_p`, :func:`pit_sign_p`): Bonferroni, ``min(1, 3 min(p...))``."""
+    return min(1.0, 3.0 * min(float(p_tails), float(p_bias), float(p_sign)))
+
+
+def reading(p_tails: float, p_bias: float, p_sign: float, p_lower: float) -> str:
+    """The rule of :func:`assess` on the four p-values: ``"misfit"`` when
     :func:`check_p` < :data:`ALPHA`, else ``"overdispersed"`` when the χ² lower-tail
     ``p_lower`` < ALPHA, else ``"fits"``."""
-    if check_p(p_tails, p_bias) < ALPHA:
+    if check_p(p_tails, p_bias, p_sign) < ALPHA:
         return "misfit"
     return "overdispersed" if float(p_lower) < ALPHA else "fits"
 
@@ -89,16 +109,17 @@ def assess(check) -> str:
     """Read a ``ModelCheck``: ``"fits"``, ``"misfit"`` or ``"overdispersed"``.
 
     * ``"misfit"`` — the observations fall further into the predictive's tails than it
-      allows (:func:`pit_tail_p`) or on one side of it (:func:`pit_bias_p`): the check's
-      p-value, the two tests' Bonferroni (:func:`check_p`), below :data:`ALPHA`. The type
-      does not explain the log;
+      allows (:func:`pit_tail_p`) or on one side of it (:func:`pit_bias_p` by the PIT's
+      mean, :func:`pit_sign_p` by its signs): the check's p-value, the three tests'
+      Bonferroni (:func:`check_p`), below :data:`ALPHA`. The type does not explain the
+      log;
     * ``"overdispersed"`` — not a misfit, and χ² lower-tail p < ALPHA: the predictive is
       *wider* than the data (the filter's noise exceeds the world's, e.g. the ch. 5
       filter's σ_trans 0.10 m against a world's 0–0.025 m): conservative, not wrong;
     * ``"fits"`` — neither.
 
-    Both tests read the PIT values, whose law under the model (uniform) does not depend on
-    the predictive's shape, and both are one-sided against a predictive too narrow or off
+    The tests read the PIT values, whose law under the model (uniform) does not depend on
+    the predictive's shape, and all are one-sided against a predictive too narrow or off
     centre: a predictive wider than the data piles the PIT in the middle, which the old
     two-sided KS test rejected (false alarms on up to 100 % of the logs of correct models
     in the worlds where the ch. 5 filter's noise is conservative). The χ² of the
@@ -106,7 +127,7 @@ def assess(check) -> str:
     predictive being Gaussian, which it is not for a door or a latch at σ_trans 0.10 m
     (docs/logs.md, "The model-quality verdict, calibrated", for both measurements).
     """
-    return reading(pit_tail_p(check), pit_bias_p(check), chi2_lower_p(check))
+    return reading(pit_tail_p(check), pit_bias_p(check), pit_sign_p(check), chi2_lower_p(check))
 
 
 def check_passes(check) -> bool:
@@ -236,6 +257,7 @@ __all__ = [
     "check_passes",
     "chi2_lower_p",
     "pit_bias_p",
+    "pit_sign_p",
     "pit_tail_p",
     "pushes_suggested",
     "reading",
