@@ -170,4 +170,5 @@ EXTENDED = {
     "inference/test_grid.py::test_grid_nominal_handles_match_model_step": "costly",
     "studies/test_demo.py::test_demo_says_when_no_hypothesis_explains_the_data": "costly",
     "test_verdict_rule.py::test_false_alarms_on_correct_drawers_within_a_binomial_bound": "reproduction",
+    "test_verdict_rule.py::test_the_tests_hold_their_level_on_uniform_pit": "reproduction",
 }

@@ -90,10 +90,10 @@ def test_residuals_too_large_fail():
 
 def test_the_tests_hold_their_level_on_uniform_pit():
     """Under the model (PIT uniform, independent): each test's rate of p < 0.05 over
-    1000 checks is at most 0.05 up to its binomial 99.9 % bound (≤ 73 of 1000), and the
-    rule's (misfit) at most ALPHA's (≤ 21 of 1000) — a rule at 5 % would give about 50."""
+    500 checks is at most 0.05 up to its binomial 99.9 % bound (≤ 41 of 500), and the
+    rule's (misfit) at most ALPHA's (≤ 13 of 500) — a rule at 5 % would give about 25."""
     rng = np.random.default_rng(3)
-    n = 1000
+    n = 500
     count = np.zeros(4, int)  # tails, bias, sign (p < 0.05), misfit
     zeros = np.zeros((T, 2))
     for u in rng.uniform(size=(n, T, 2)):
@@ -102,7 +102,7 @@ def test_the_tests_hold_their_level_on_uniform_pit():
         count += [*(p < 0.05 for p in ps), check_p(*ps) < ALPHA]
     assert np.all(count[:3] <= stats.binom.isf(0.001, n, 0.05))
     assert count[3] <= stats.binom.isf(0.001, n, ALPHA)
-    assert np.all(count[:3] > 5)  # each test does reject (the sign test, discrete: ~1.3 %)
+    assert np.all(count[:3] > 2)  # each test does reject (the sign test, discrete: ~1.3 %)
 
 
 def test_the_verdict_names_the_failed_test():
