@@ -132,7 +132,7 @@ def test_false_alarms_on_correct_drawers_within_a_binomial_bound():
     """40 drawers from the prismatic prior in ideal physics (world σ_trans 0, σ_obs
     0.01 m; 12 pushes from the 3 × 3 grid; seed 0), each checked against the prismatic
     type as ``identify`` checks it (identify's bank, 2,000 particles, 256 draws): at most
-    7 of 40 fail — a rule with a 5 % false-alarm rate exceeds 7 with probability 1.3e-4 —
+    7 of 40 fail — a rule with a 5 % false-alarm rate exceeds 7 with probability 7e-4 —
     where the old rule (χ² upper tail or the two-sided PIT test) flagged about half
     (28 of 50 in the benchmark; 20 or more here)."""
     import jax
@@ -148,5 +148,5 @@ def test_false_alarms_on_correct_drawers_within_a_binomial_bound():
     checks = b.run_batches(sim, chk, jax.random.key(0), 40, 40, 0.0)
     fails = sum(not check_passes(c) for c in checks)
     old = sum(c.p_value < 0.01 or c.pit_p_value < 0.01 for c in checks)
-    assert fails <= 7 and stats.binom.sf(7, 40, 0.05) < 2e-4
+    assert fails <= 7 and stats.binom.sf(7, 40, 0.05) < 1e-3
     assert old >= 20
