@@ -397,12 +397,10 @@ def _group_logsumexp(lj, onehot):
 
 
 def predictive_kernel(filt, pred):
-    """``(sample(key, handles, rots, i), log_prob(o, handles, rots))`` of a
-    :class:`~mechppl.inference.base.Predictive`'s points for one action: point i's draw
-    and every point's log density of o (P,). Positions only (``pred.orientations`` is
-    ``None``): ``filt.observation``'s, exactly as before. With the orientation observed:
-    ``filt.pose``'s, the position and the grasp's rotation (``rots`` (P, 3, 3)), so the
-    entropy and infogain strategies value what the orientation tells."""
+    """``(sample(key, handles, rots, i), log_prob(o, handles, rots))`` of a Predictive's
+    points for one action: point i's draw, every point's log density of o (P,). Positions
+    only (``pred.orientations`` None): ``filt.observation``'s, as before; the orientation
+    observed: ``filt.pose``'s (``rots`` (P, 3, 3)), so entropy and infogain value it."""
     if pred.orientations is None:
         model = filt.observation
 

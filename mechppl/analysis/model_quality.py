@@ -247,10 +247,13 @@ class ModelCheck(NamedTuple):
         chi2: Σ_t ‖residual_t‖²; under a calibrated model ≈ χ²(dof).
         dof: C·T (2T planar).
         p_value: P(χ²(dof) ≥ chi2).
-        pit_p_value: Kolmogorov–Smirnov p-value of the PIT values against U(0, 1).
+        pit_p_value: two-sided Kolmogorov–Smirnov p-value of the PIT values against
+            U(0, 1) (reported; not the rule's test).
         log_score: Σ_t log p(o_t | o_<t, M) (= the log evidence).
         log_score_steps: (T,) the per-step terms.
-        flagged: whether either p-value is below ``alpha``.
+        flagged: the verdict's rule: the check's p-value (the Bonferroni of its three
+            one-sided PIT tests, :func:`mechppl.analysis.pit_tests.misfit_p`) below
+            ``alpha`` — a misfit (:func:`mechppl.app.verdict.assess`).
     """
 
     residuals: np.ndarray
@@ -300,10 +303,17 @@ def predictive_check(
         dof = int(ob.shape[-1]) * T  # D per step: 2 in the plane, 3 in space
         p = float(stats.chi2.sf(chi2, dof))
         pk = float(stats.kstest(np.clip(pit.reshape(-1), 0, 1), "uniform").pvalue)
-        out[kind.name] = ModelCheck(
-            res, pit, chi2, dof, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
+        out[kind.name] = _flagged(
+            ModelCheck(res, pit, chi2, dof, p, pk, float(steps.sum()), steps, False), alpha
         )
     return out
+
+
+def _flagged(check: ModelCheck, alpha: float) -> ModelCheck:
+    """``check`` with ``flagged`` set by the verdict's rule at ``alpha``."""
+    from mechppl.analysis.pit_tests import misfit_p
+
+    return check._replace(flagged=bool(misfit_p(check) < alpha))
 
 
 def _log_marginal(filt, state):
@@ -408,10 +418,8 @@ def _sampled_check(filt, key, targets, observations, num_samples, alpha, chunk, 
     chi2 = float(np.sum(res**2))
     p = float(stats.chi2.sf(chi2, res.size)) if np.isfinite(chi2) else 0.0
     pk = float(stats.kstest(pit.reshape(-1), "uniform").pvalue)
-    check = ModelCheck(
-        res, pit, chi2, res.size, p, pk, float(steps.sum()), steps, bool(p < alpha or pk < alpha)
-    )
-    return check, carry[0]
+    check = ModelCheck(res, pit, chi2, res.size, p, pk, float(steps.sum()), steps, False)
+    return _flagged(check, alpha), carry[0]
 
 
 def sampled_check(
@@ -496,116 +504,6 @@ def _single_type_filter(filt, type_name: str):
             transition=filt.transition,
         )
     raise ValueError(f"no single-type form of {filt!r}")
-
-
-def _check_compiler(filt, targets, observations, num_samples, chunk):
-    """``one(type_name)``: compile the sampled check's chunk program (:func:`_check_chunk`)
-    of the filter restricted to a type, for these shapes and dtypes — the program
-    :func:`model_check` then calls (JAX's in-memory cache, and the persistent one where it
-    is on, hold it) when called with a raw ``uint32`` key, as ``identify`` calls it (a
-    typed ``jax.random.key`` is another program). A failure is left to the check itself
-    (it compiles as before)."""
-    dt = jnp.dtype(getattr(filt, "dtype", None) or jnp.result_type(float))
-    tg, ob = np.asarray(targets), np.asarray(observations)
-    c = chunk_size(tg.shape[0], chunk)
-    shapes = (
-        jax.ShapeDtypeStruct((c,) + tg.shape[1:], dt),
-        jax.ShapeDtypeStruct((c,) + ob.shape[1:], dt),
-        jax.ShapeDtypeStruct((c,), jnp.bool_),
-    )
-
-    def one(type_name):
-        try:
-            single = _single_type_filter(filt, type_name)
-            carry = jax.eval_shape(lambda k: (k, single.init(k)), jax.random.PRNGKey(0))
-            _check_chunk.lower(single, int(num_samples), carry, *shapes).compile()
-        except Exception:  # noqa: BLE001 — the check compiles it again and reports
-            return
-
-    return one
-
-
-class CheckCompiles:
-    """The model checks' programs compiled ahead, while the filter runs.
-
-    XLA compiles without holding the GIL, and on a 2-core machine the filter's own compile
-    keeps about one core busy: so the checks' programs (one per checked type, each as large
-    as the filter's) compile on a background thread from the start (``start``: every
-    candidate type, in order), and once the leading types are known (``need``) the ones not
-    yet begun compile at once, a thread per core, and the unneeded ones are dropped. The
-    programs are the ones the checks then call, with the same keys: the numbers are
-    unchanged; only when they compile moves. Off (``start`` compiles nothing) for the
-    quadrature filter (its check is exact), a single core, or a machine already loaded
-    (load average ≥ cores − 0.5: there a speculative compile would take a busy core);
-    ``speculate`` overrides that rule.
-    """
-
-    def __init__(
-        self,
-        filt,
-        type_names,
-        targets,
-        observations,
-        *,
-        num_samples=CHECK_SAMPLES,
-        chunk=CHUNK,
-        speculate: bool | None = None,
-    ):
-        import os
-        from concurrent.futures import ThreadPoolExecutor
-
-        cores = os.cpu_count() or 1
-        try:
-            load = os.getloadavg()[0]
-        except OSError:  # pragma: no cover - no load average on this platform
-            load = 0.0
-        idle = cores > 1 and load < cores - 0.5
-        self.active = not isinstance(filt, QuadratureFilter) and (
-            idle if speculate is None else bool(speculate)
-        )
-        self._one = _check_compiler(filt, targets, observations, num_samples, chunk)
-        self._futures = {}
-        self._pool = None
-        if self.active:
-            self._pool = ThreadPoolExecutor(max_workers=1)
-            self._futures = {t: self._pool.submit(self._one, t) for t in type_names}
-
-    def need(self, type_names) -> None:
-        """Wait until the programs of ``type_names`` are compiled (those not yet begun:
-        now, in parallel); drop the rest."""
-        import os
-        from concurrent.futures import ThreadPoolExecutor
-
-        if not self.active:
-            return
-        for t, f in self._futures.items():
-            if t not in type_names:
-                f.cancel()
-        now = [t for t in type_names if t not in self._futures or self._futures[t].cancel()]
-        if now:
-            with ThreadPoolExecutor(max_workers=max(1, min(len(now), os.cpu_count() or 1))) as ex:
-                list(ex.map(self._one, now))
-        for t in type_names:
-            if t in self._futures and not self._futures[t].cancelled():
-                self._futures[t].result()
-        self._pool.shutdown(wait=False, cancel_futures=True)
-
-
-def precompile_checks(
-    filt, type_names, targets, observations, *, num_samples=CHECK_SAMPLES, chunk=CHUNK
-) -> int:
-    """Compile the sampled check's programs of ``type_names`` at once, a thread per core
-    (:class:`CheckCompiles` without the speculative start). Returns how many were
-    compiled (0 for the quadrature filter or fewer than two types)."""
-    import os
-    from concurrent.futures import ThreadPoolExecutor
-
-    if isinstance(filt, QuadratureFilter) or len(type_names) < 2:
-        return 0
-    one = _check_compiler(filt, targets, observations, num_samples, chunk)
-    with ThreadPoolExecutor(max_workers=max(1, min(len(type_names), os.cpu_count() or 1))) as ex:
-        list(ex.map(one, type_names))
-    return len(type_names)
 
 
 def model_check(

@@ -391,14 +391,12 @@ def identify(
     # lazy: the CLI's parsers read this module's constants and import no JAX
     import jax
 
-    from mechppl.analysis.model_quality import CheckCompiles, model_check
+    from mechppl.analysis.check_compiles import CheckCompiles
+    from mechppl.analysis.model_quality import model_check
     from mechppl.app.identify_reads import outliers_of, type_trace
     from mechppl.inference.bank_readout import take_replicate
-    from mechppl.inference.evidence import (
-        EvidenceEstimate,
-        evidence_from_replicates,
-        evidence_table,
-    )
+    from mechppl.inference.evidence import EvidenceEstimate as EvidenceEstimate
+    from mechppl.inference.evidence import evidence_from_replicates, evidence_table
     from mechppl.inference.noise_marginal import NoiseMarginal
     from mechppl.inference.run import CHUNK, run_log
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mechppl import __version__
+from mechppl.analysis.pit_tests import misfit_p, pit_bias_p, pit_sign_p, pit_tail_p
 from mechppl.app.verdict import ALPHA, IDENTIFIED_LEVEL, assess, check_note
 
 #: What ``identify``'s report and JSON say when a log carries orientations that the
@@ -222,6 +223,10 @@ def to_json(ident: Identification) -> dict:
                 "dof": int(c.dof),
                 "p_value": _finite(c.p_value),
                 "pit_p_value": _finite(c.pit_p_value),
+                "check_p": _finite(misfit_p(c)),  # the rule's p: its three PIT tests'
+                "pit_tail_p": _finite(pit_tail_p(c)),
+                "pit_bias_p": _finite(pit_bias_p(c)),
+                "pit_sign_p": _finite(pit_sign_p(c)),
                 "log_score": _finite(c.log_score),
                 "flagged": bool(c.flagged),
                 "reading": assess(c),

@@ -11,7 +11,8 @@ is the particle bank with the kinematic models, and for each filter σ_trans it 
   (:func:`mechppl.metric.actuation_error`, EVAL24, thesis §5.4.1) [m];
 * **the model-quality check** — :func:`mechppl.analysis.model_quality.predictive_check`
   (exact quadrature one-step predictives of the *true* type's model: χ² of the
-  standardised residuals against χ²(2T), PIT, log score); ``flagged`` at α = 0.01.
+  standardised residuals against χ²(2T), PIT, log score); ``flagged`` at α = 0.01 by the
+  verdict's rule (``mechppl.analysis.pit_tests.misfit_p``).
 
 Actions are random absolute targets (the 3×3 grid), shared across settings and filters
 for a (trial, true type) (common random numbers), as in

@@ -1,5 +1,5 @@
 """The model checks' programs compiled ahead (issue #22: ``identify`` waits on XLA;
-``mechppl.analysis.model_quality.CheckCompiles``): the programs compiled on the background
+``mechppl.analysis.check_compiles.CheckCompiles``): the programs compiled on the background
 thread and at ``need`` are the ones ``model_check`` then calls — it compiles nothing more,
 and its numbers are those of a check that compiled its own."""
 
@@ -8,7 +8,8 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from mechppl.analysis.model_quality import CheckCompiles, model_check
+from mechppl.analysis.check_compiles import CheckCompiles
+from mechppl.analysis.model_quality import model_check
 from mechppl.inference.smc import ParticleBank
 from mechppl.models.noise import Noise
 
