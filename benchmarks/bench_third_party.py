@@ -32,6 +32,12 @@ gripper on the handle; gravity on):
    point of its circle or line nearest the target: "blocked" — by a range stop or by
    the object's own geometry), the verdict.
 
+``--twin`` adds the baseline in the same run: each object's kinematic twin — the same
+targets and the same noise draws on the unobstructed joint (the point of the true circle
+or line nearest each target: revolute-3d or prismatic-3d with the ground truth's
+parameters, no stop, friction or contact) — identified with the same settings, so a miss
+is told apart as the object's physics (stops, contact, friction) or the filter's.
+
 Prints one table (markdown) and the seconds of each identify; writes the logs and the
 JSON under ``--out``.
 """
@@ -66,26 +72,35 @@ def drive(scene: ObjectScene, n: int, seed: int, sigma_obs: float = 0.01):
     """Drive ``scene`` with ``n`` relative-3d pushes (module docstring).
 
     Returns:
-        dict of ``targets`` (n, 3), ``obs`` (n, 3), ``handle`` (n, 3) [m] and ``q`` (n,).
+        dict of ``targets`` (n, 3), ``obs`` (n, 3), ``handle`` (n, 3), the observation
+        noise drawn ``noise`` (n, 3) [m] and the joint ``q`` (n,).
     """
     rng = np.random.default_rng(seed)
     lo, hi = workspace_bounds(3)
     scene.reset()
     last = np.zeros(3)
-    tg, ob, hs, qs = [], [], [], []
+    tg, ob, hs, qs, noise = [], [], [], [], []
     for _ in range(n):
         here = np.clip(last, lo, hi)
         cand = here + RELATIVE_DISPLACEMENTS_3D
         ok = np.flatnonzero(in_workspace(cand))
         t = cand[rng.choice(ok)]
         h = scene.push(t)
-        o = h + sigma_obs * rng.standard_normal(3)
+        eps = sigma_obs * rng.standard_normal(3)
+        o = h + eps
+        noise.append(eps)
         tg.append(t)
         hs.append(h)
         ob.append(o)
         qs.append(scene.joint_q())
         last = o
-    return {"targets": np.array(tg), "obs": np.array(ob), "handle": np.array(hs), "q": np.array(qs)}
+    return {
+        "targets": np.array(tg),
+        "obs": np.array(ob),
+        "handle": np.array(hs),
+        "q": np.array(qs),
+        "noise": np.array(noise),
+    }
 
 
 def at_stop(scene: ObjectScene, q) -> int:
@@ -99,21 +114,28 @@ def at_stop(scene: ObjectScene, q) -> int:
     return int(np.sum((q <= t.range[0] + tol) | (q >= t.range[1] - tol)))
 
 
-def blocked(scene: ObjectScene, targets, handles, tol: float = BLOCK_TOL) -> int:
-    """How many pushes ended more than ``tol`` from where the joint alone would take the
-    handle (the point of its unobstructed path nearest the target: on a hinge's circle,
-    on a slide's line): pushes held back by a stop or by the object's geometry."""
+def unobstructed(scene: ObjectScene, targets) -> np.ndarray:
+    """Where the joint alone would take the handle (T, 3) [m]: the point of its circle (a
+    hinge) or its line (a slide) nearest each target — the kinematic revolute-3d or
+    prismatic-3d with the ground truth's parameters, no stop, no friction, no contact."""
     t = scene.truth
-    n = 0
-    for tg, h in zip(targets, handles, strict=True):
+    out = []
+    for tg in np.asarray(targets, float):
         if t.kind == "hinge":
             d = tg - t.pivot
             d = d - np.dot(d, t.axis) * t.axis
-            pred = t.pivot + t.radius * d / np.linalg.norm(d)
+            out.append(t.pivot + t.radius * d / np.linalg.norm(d))
         else:
-            pred = np.dot(tg, t.axis) * t.axis
-        n += int(np.linalg.norm(h - pred) > tol)
-    return n
+            out.append(np.dot(tg, t.axis) * t.axis)
+    return np.array(out)
+
+
+def blocked(scene: ObjectScene, targets, handles, tol: float = BLOCK_TOL) -> int:
+    """How many pushes ended more than ``tol`` from :func:`unobstructed`'s point: pushes
+    held back by a stop, by the object's geometry, or by its dry friction against the
+    gripper's capped force."""
+    err = np.linalg.norm(np.asarray(handles) - unobstructed(scene, targets), axis=1)
+    return int(np.sum(err > tol))
 
 
 def identify(log: Path, args, env) -> tuple[dict, float]:
@@ -205,6 +227,12 @@ def main(argv=None) -> int:
     ap.add_argument("--sigma-trans", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
+    ap.add_argument(
+        "--twin",
+        action="store_true",
+        help="also identify each object's kinematic twin (the baseline: the same targets "
+        "and noise on the unobstructed joint)",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out or tempfile.mkdtemp(prefix="third_party_"))
     out.mkdir(parents=True, exist_ok=True)
@@ -230,6 +258,12 @@ def main(argv=None) -> int:
             secs=secs,
             drive_s=t_drive,
         )
+        if args.twin:
+            twin = out / f"{name}-twin.csv"
+            obs = unobstructed(scene, run["targets"]) + run["noise"]
+            write_log(twin, RobotLog(run["targets"], obs, source=str(twin)), comments=[comment])
+            tid, tsecs = identify(twin, args, env)
+            row["twin"] = dict(compare(scene, tid), secs=tsecs)
         rows.append(row)
         print(f"{name}: {scene.describe()}", flush=True)
         print(f"  drive {t_drive:.1f} s, identify {secs:.1f} s: {row['verdict']}", flush=True)
@@ -256,9 +290,28 @@ def main(argv=None) -> int:
             f"{f(r['axis_deg'], '.1f')} | {f(r['radius_cm'], '.2f')} | {f(r['pivot_cm'], '.2f')} | "
             f"{short_verdict(r['verdict'])} | {r['secs']:.0f} |"
         )
+    if args.twin:
+        print(
+            "\nBaseline, the same run: each object's kinematic twin (the same targets and "
+            "noise on the unobstructed joint)\n"
+        )
+        print(
+            "| object | twin: leading type | P [interval] | P(true type) | axis err [°] | "
+            "radius err [cm] | pivot err [cm] | verdict |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            w = r["twin"]
+            print(
+                f"| {r['name']} | {w['best']} | {w['p']:.3f} [{w['lo']:.3f}, {w['hi']:.3f}] | "
+                f"{w['p_want']:.3f} | {f(w['axis_deg'], '.1f')} | {f(w['radius_cm'], '.2f')} | "
+                f"{f(w['pivot_cm'], '.2f')} | {short_verdict(w['verdict'])} |"
+            )
     print()
     for r in rows:
         print(f"{r['name']}: {r['verdict']}")
+        if args.twin:
+            print(f"{r['name']} (twin): {r['twin']['verdict']}")
     return 0
 
 
