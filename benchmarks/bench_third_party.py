@@ -160,6 +160,8 @@ def identify(log: Path, args, env) -> tuple[dict, float]:
         str(args.replicates),
         "--seed",
         str(args.seed),
+        "--rejuvenation",
+        args.rejuvenation,
     ]
     t0 = time.perf_counter()
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
@@ -226,6 +228,7 @@ def main(argv=None) -> int:
     ap.add_argument("--replicates", type=int, default=8)
     ap.add_argument("--sigma-trans", type=float, default=0.01)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rejuvenation", default="none", choices=("none", "mh", "jitter"))
     ap.add_argument("--out", default=None)
     ap.add_argument(
         "--twin",
@@ -275,7 +278,7 @@ def main(argv=None) -> int:
     print(
         f"\n{args.pushes} pushes (relative-3d), σ_obs = 1 cm, identify --sigma-obs 0.01 "
         f"--sigma-trans {args.sigma_trans:g} --particles {args.particles} --replicates "
-        f"{args.replicates} --seed {args.seed}; logs in {out}\n"
+        f"{args.replicates} --seed {args.seed} --rejuvenation {args.rejuvenation}; logs in {out}\n"
     )
     print(
         "| object | truth | travel [cm] | at a stop | blocked | leading type | P [interval] | "
