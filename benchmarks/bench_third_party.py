@@ -14,9 +14,9 @@ gripper on the handle; gravity on):
 1. **Drive.** ``--pushes`` pushes of the ``relative-3d`` set (18 displacements of 0.12 m
    on a Fibonacci set of directions), each drawn uniformly among those whose target stays
    in the workspace box, from the *last observation* (as the robot knows its gripper),
-   ``numpy.random.default_rng(seed)``; the object starts mid-range (``start="mid"``)
-   unless its spec says otherwise (``kitchen-microwave-closed``: the scene's closed door,
-   at its stop).
+   ``numpy.random.default_rng(1000 + k)``, k the object's index in ``OBJECTS``; the
+   object starts mid-range (``start="mid"``) unless its spec says otherwise
+   (``kitchen-microwave-closed``: the scene's closed door, at its stop).
 2. **Log.** The handle after each push, relative to its start, in the world frame's axes,
    plus isotropic Gaussian noise σ_obs = 1 cm from the same generator (positions only;
    ``target_x..z, obs_x..z``).
@@ -241,7 +241,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     rows = []
-    for k, name in enumerate(args.objects.split(",")):
+    for name in args.objects.split(","):
+        k = list(OBJECTS).index(name)  # the object's own seed, whichever others run
         scene = ObjectScene(name)
         t0 = time.perf_counter()
         run = drive(scene, args.pushes, seed=1000 + k)
