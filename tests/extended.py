@@ -76,7 +76,6 @@ EXTENDED = {
     "models/test_simulate_chunks.py::test_a_multiple_of_the_chunk_is_not_padded_and_small_batches_are_one_vmap": "route",
     "models/test_simulate_chunks.py::test_padded_chunks_are_the_unpadded_numbers_and_one_flow[latch-1]": "route",
     "studies/test_loop.py::test_strategy_switch_equals_one_loop_per_strategy": "route",
-    "analysis/test_check_compiles.py::test_checks_find_their_programs_compiled": "route",
     "models/test_simulate_chunks.py::test_padded_chunks_are_the_unpadded_numbers_and_one_flow[latch-2]": "route",
     "models/test_latch_flow_trace.py::test_flow_traced_once_per_program_and_bit_identical[latch-2]": "route",
     "inference/test_noise_marginal_bank.py::test_joint_sigma_grid_is_its_components_run_one_by_one": "route",

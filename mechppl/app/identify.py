@@ -391,12 +391,14 @@ def identify(
     # lazy: the CLI's parsers read this module's constants and import no JAX
     import jax
 
-    from mechppl.analysis.check_compiles import CheckCompiles
     from mechppl.analysis.model_quality import model_check
     from mechppl.app.identify_reads import outliers_of, type_trace
     from mechppl.inference.bank_readout import take_replicate
-    from mechppl.inference.evidence import EvidenceEstimate as EvidenceEstimate
-    from mechppl.inference.evidence import evidence_from_replicates, evidence_table
+    from mechppl.inference.evidence import (
+        EvidenceEstimate,
+        evidence_from_replicates,
+        evidence_table,
+    )
     from mechppl.inference.noise_marginal import NoiseMarginal
     from mechppl.inference.run import CHUNK, run_log
 
@@ -433,8 +435,8 @@ def identify(
 
     bar = phase_bar("identify: filter")
     try:
-        k_run, k_check = jax.random.split(jax.random.PRNGKey(int(seed)))
-        cc = CheckCompiles(filt, names if n_check > 1 else (), tg, ob)  # while it runs
+        key = jax.random.PRNGKey(int(seed))
+        k_run, k_check = jax.random.split(key)
         run = run_log(filt, k_run, tg, ob, R, bar=bar)
         states = run.states
         n_unexp = getattr(states, "n_unexplained", None)
@@ -472,8 +474,8 @@ def identify(
         estimates = _estimates(
             *(at if learned else (filt, states)), tpost, order, min(leading, 3), tg
         )
-        checks, ck = {}, np.asarray(jax.random.split(k_check, max(n_check, 1)))  # no program
-        cc.need([names[k] for k in order[:n_check]])  # the rest compiled at once
+        checks = {}
+        ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
         for j, k in enumerate(order[:n_check]):
             if bar is not None:
                 bar.close()
