@@ -182,4 +182,17 @@ EXTENDED = {
     "studies/test_demo.py::test_demo_says_when_no_hypothesis_explains_the_data": "costly",
     "test_verdict_rule.py::test_false_alarms_on_correct_drawers_within_a_binomial_bound": "reproduction",
     "test_verdict_rule.py::test_the_tests_hold_their_level_on_uniform_pit": "reproduction",
+    # the session of 2026-12-24 13:10 (the CI at 322–349 s against 284 s for the last tree)
+    "analysis/test_pose_check.py::test_the_sign_of_an_observed_quaternion_does_not_matter": "costly",
+    "inference/test_grid_transition.py::test_the_filter_step_matches_the_one_piece_transition": "route",
+    "inference/test_smc.py::test_protocol_and_shapes": "costly",
+    "inference/test_protocol.py::test_interface_shapes_and_dtypes[bank]": "param",
+    "inference/test_noise_marginal.py::test_marginal_equals_components_run_apart": "route",
+    "test_cache.py::test_a_second_process_hits_the_cache": "costly",
+    "inference/test_quadrature_3d.py::test_exact_predictive_check_in_3d": "costly",
+    "test_actions_pose.py::test_predictive_carries_the_grasp_rotations": "costly",
+    "models/test_pose.py::test_density_mass_by_quadrature_is_one_less_the_wrap[20.0]": "param",
+    "studies/test_spatial_reporter.py::test_axis_keys_refused[axis = { mean = [0.0, 0.0, 1.0], within_deg = 10.0 }-quadrature-[\"revolute-3d\"]-filter kind 'particle']": "param",
+    "physics/test_physics_3d.py::test_a_latch_in_a_tilted_plane_follows_its_kinematics[latch-1]": "costly",
+    "models/test_program_pose.py::test_predictive_draws_and_shape_refusals": "costly",
 }

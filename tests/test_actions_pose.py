@@ -68,3 +68,45 @@ def test_infogain_values_the_orientation(banks):
     }
     assert np.all(np.abs(ig[None]) < 5e-3), ig[None]
     assert np.all(ig[2.0] > 0.1) and np.all(ig[2.0] < math.log(2) + 0.05), ig[2.0]
+
+
+def test_predictive_kernel_is_the_pose_model_on_the_points():
+    """``predictive_kernel`` on a made-up predictive (no filter run): with rotations it
+    scores and draws with ``filt.pose`` at each point's handle and rotation; without, with
+    ``filt.observation`` alone."""
+    from types import SimpleNamespace
+
+    from mechppl.actions import predictive_kernel
+    from mechppl.inference.base import Predictive
+    from mechppl.models.observation import Gaussian
+    from mechppl.models.pose import Pose
+
+    pose = Pose(0.01, sigma_deg=5.0)
+    filt = SimpleNamespace(observation=Gaussian(0.01), pose=pose)
+    h = jnp.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    c, s = np.cos(0.3), np.sin(0.3)
+    R = jnp.array([np.eye(3), [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]])
+    o = jnp.array([0.1, 0.0, 0.0, c, 0.0, 0.0, 0.0])
+    o = o.at[3:].set(jnp.array([np.cos(0.15), 0.0, 0.0, np.sin(0.15)]))
+    sample, log_prob = predictive_kernel(
+        filt, Predictive(h[None], jnp.zeros((1, 2)), jnp.zeros(2, int), R[None])
+    )
+    sample0, log_prob0 = predictive_kernel(
+        filt, Predictive(h[None], jnp.zeros((1, 2)), jnp.zeros(2, int))
+    )
+
+    @jax.jit  # one program, not one per primitive
+    def run(o, h, R):
+        return (
+            log_prob(o, h, R),
+            pose.log_prob(o, h, R),
+            sample(jax.random.key(0), h, R, 1),
+            log_prob0(o[:3], h, None),
+            Gaussian(0.01).log_prob(o[:3], h),
+        )
+
+    lp, ref, draw, lp0, ref0 = run(o, h, R)
+    np.testing.assert_allclose(lp, ref, rtol=1e-6)
+    assert float(lp[1]) > float(lp[0]) + 10  # the turned point explains the turned grasp
+    assert draw.shape == (7,)
+    np.testing.assert_allclose(lp0, ref0, rtol=1e-6)
