@@ -186,3 +186,13 @@ LATCH_2_3D = register_type(InPlane(LATCH2))
 
 #: The two latches in space, in the planar Table 3.1's order.
 SPATIAL_LATCHES: tuple[MechanismType, ...] = (LATCH_1_3D, LATCH_2_3D)
+
+
+def direction_params(kind) -> tuple[int, int] | None:
+    """The chart (tilt, azimuth) indices in θ of a type's direction on S², the one a prior
+    "on the sphere" is about: its ``axis_params`` (a 3-D hinge's axis, a drawer's line), or
+    (0, 1) for a latch in a plane (:class:`InPlane`: the plane's normal, the first argument
+    of its ``prior``; the bank does not fold it as an axis); ``None`` without one."""
+    if getattr(kind, "axis_params", None) is not None:
+        return tuple(kind.axis_params)
+    return (0, 1) if isinstance(kind, InPlane) else None

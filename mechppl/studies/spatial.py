@@ -13,8 +13,8 @@ per type h (H types):
   normal; zeros for a type without one) — its leading eigenvector is
   the axial mean of :func:`~mechppl.inference.circular.axial_mean`, the estimate
   ``identify`` reports;
-* ``radius_mean`` (H,): Σᵢ wᵢ rᵢ [m] (types with a parameter ``r``; else 0);
-* ``pivot_mean`` (H, 3): Σᵢ wᵢ pivot(θᵢ) [m] (types with ``pivot``; else 0) — the pivot
+* ``radius_mean`` (H,): Σᵢ wᵢ rᵢ [m] (the hinges; else 0);
+* ``pivot_mean`` (H, 3): Σᵢ wᵢ pivot(θᵢ) [m] (the hinges; else 0) — the pivot
   does not depend on which of ±n names the axis, so it is averaged as it is.
 
 The weights wᵢ are the type's normalised particle weights. The summary (``summary.json``'s
@@ -29,22 +29,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mechppl.models.spatial_latch import direction_params
 from mechppl.studies.reporters import Reporter, StudyRun, _generic_summary, _generic_text
 
 #: the fields :func:`final` keeps in every batch
 FIELDS = ("axis_scatter", "radius_mean", "pivot_mean")
 
 
-def direction_params(kind) -> tuple[int, int] | None:
-    """The chart (tilt, azimuth) indices in θ of a type's direction on S²: its
-    ``axis_params`` (a hinge's axis, a drawer's line), or (0, 1) for a latch in a plane
-    (:class:`~mechppl.models.spatial_latch.InPlane`: its plane's normal, which the bank does
-    not fold — the reporter reads it as a line all the same); ``None`` without one."""
-    from mechppl.models.spatial_latch import InPlane
-
-    if getattr(kind, "axis_params", None) is not None:
-        return tuple(kind.axis_params)
-    return (0, 1) if isinstance(kind, InPlane) else None
+def _is_hinge(kind) -> bool:
+    """A type whose radius and pivot the reporter reads: a parameter ``r`` and ``pivot``
+    (revolute-3d; latch-1's arm radius is not a hinge's)."""
+    return "r" in tuple(kind.param_names) and hasattr(kind, "pivot")
 
 
 def _weights(tp):
@@ -73,11 +68,11 @@ def final(filt, state) -> dict:
             scat.append(jnp.einsum("m,mi,mj->ij", w, n, n))
         else:
             scat.append(jnp.zeros((3, 3)))
-        names = tuple(kind.param_names)
-        rad.append(jnp.sum(w * th[:, names.index("r")]) if "r" in names else jnp.zeros(()))
-        if hasattr(kind, "pivot") and "r" in names:
+        if _is_hinge(kind):
+            rad.append(jnp.sum(w * th[:, tuple(kind.param_names).index("r")]))
             piv.append(jnp.einsum("m,mi->i", w, jax.vmap(kind.pivot)(th)))
         else:
+            rad.append(jnp.zeros(()))
             piv.append(jnp.zeros((3,)))
     return {
         "axis_scatter": jnp.stack(scat).astype(jnp.float32),
@@ -109,9 +104,8 @@ def truth_geometry(mech) -> dict:
 
         i, j = ij
         out["axis"] = axes_from_chart(theta[i], theta[j])
-    names = tuple(kind.param_names)
-    if "r" in names and hasattr(kind, "pivot"):  # a hinge: its radius and pivot
-        out["radius"] = float(theta[names.index("r")])
+    if _is_hinge(kind):
+        out["radius"] = float(theta[tuple(kind.param_names).index("r")])
         out["pivot"] = np.asarray(kind.pivot(jnp.asarray(theta)), dtype=float)
     return out
 
