@@ -280,9 +280,10 @@ def build_filter(cfg: StudyConfig, pairs: list, runs: int = 1):
             opts["observation"] = Pose(sigma_obs, sigma_deg=f.orientation_sigma_deg)
         if h.axis is not None:
             from mechppl.models.registry import get_type
+            from mechppl.models.spatial_latch import direction_params
 
             kinds = [get_type(t) for t in h.types]
-            if all(getattr(k, "axis_params", None) is None for k in kinds):
+            if all(direction_params(k) is None for k in kinds):
                 raise ConfigError(
                     "hypotheses.axis: none of the types has a direction on S² (3-D types: "
                     "revolute-3d, prismatic-3d, latch-1-3d, latch-2-3d)"

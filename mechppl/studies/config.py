@@ -115,11 +115,14 @@ class AxisPriorSpec(_Strict):
         return v
 
     def prior_of(self, kind):
-        """``kind.prior(axis_prior(...))`` for a type with a direction, else ``None`` (the
+        """``kind.prior(axis_prior(...))`` for a type with a direction (a hinge's axis, a
+        drawer's line, a latch's plane normal: ``direction_params``), else ``None`` (the
         type's default prior)."""
-        if getattr(kind, "axis_params", None) is None:
-            return None
+        from mechppl.models.spatial_latch import direction_params
         from mechppl.models.sphere import axis_prior
+
+        if direction_params(kind) is None:
+            return None
 
         return kind.prior(axis_prior(tuple(self.mean), self.within_deg, self.mass))
 

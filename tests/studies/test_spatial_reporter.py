@@ -163,6 +163,9 @@ def test_axis_keys_vertical_prior(tmp_path):
     tilt = [np.degrees(np.arccos(abs(truth_geometry(m)["axis"][2]))) for m in built.truths]
     outside = np.mean(np.asarray(tilt) > 10.0)
     assert 0.01 <= outside <= 0.10
+    # a latch's prior and draws are about its plane's normal: the same cone
+    latch = _validate(tmp_path, hyp=VERTICAL, draw=", " + VERTICAL, types='["latch-1-3d"]')
+    assert latch.filt.priors is not None and "10" in latch.filt.priors[0].describe()
     plain = _validate(tmp_path)
     assert plain.filt.priors is None
     tilt_u = [np.degrees(np.arccos(abs(truth_geometry(m)["axis"][2]))) for m in plain.truths]
