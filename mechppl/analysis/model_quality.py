@@ -328,8 +328,10 @@ def _log_marginal(filt, state):
 def observes_orientation(filt) -> bool:
     """Whether ``filt`` observes the grasp's orientation (a particle bank with
     ``orientation_sigma_deg`` set: its observations are (D + 4,), the position and then the
-    unit quaternion)."""
-    return getattr(filt, "orientation_sigma_deg", None) is not None
+    unit quaternion; :func:`~mechppl.inference.bank_pose.orientation_sigma`)."""
+    from mechppl.inference.bank_pose import orientation_sigma
+
+    return orientation_sigma(filt) is not None
 
 
 def tangent_coordinates(draws, ob, dim: int):

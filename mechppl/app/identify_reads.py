@@ -38,8 +38,9 @@ def type_posterior(filt, posterior) -> np.ndarray:
 def observed_orientation(filt) -> float | None:
     """σ_rot [°] of the grasp orientation ``filt`` observes (a particle bank with
     ``orientation_sigma_deg``, or learned noise over such banks), or None."""
-    one = getattr(filt, "components", (filt,))[0]
-    return getattr(one, "orientation_sigma_deg", None)
+    from mechppl.inference.bank_pose import orientation_sigma  # lazy: JAX
+
+    return orientation_sigma(filt)
 
 
 def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned=False):

@@ -29,9 +29,11 @@ ORIENTATION_USED_NOTE = (
 
 
 def _sigma_rot(filt) -> float | None:
-    """σ_rot [°] of the orientation ``filt`` observes, or None (as
-    :func:`mechppl.app.identify_reads.observed_orientation`, which imports this module)."""
-    return getattr(getattr(filt, "components", (filt,))[0], "orientation_sigma_deg", None)
+    """σ_rot [°] of the orientation ``filt`` observes, or None
+    (:func:`mechppl.inference.bank_pose.orientation_sigma`)."""
+    from mechppl.inference.bank_pose import orientation_sigma  # lazy: JAX
+
+    return orientation_sigma(filt)
 
 
 def orientation_note(ident) -> str | None:
@@ -119,7 +121,7 @@ def describe_filter(filt) -> str:
     nz = filt.noise
     noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
     if kind == "particle":
-        s = getattr(filt, "orientation_sigma_deg", None)
+        s = _sigma_rot(filt)
         return (
             f"particle bank over {', '.join(filt.hypothesis_names)}, "
             f"{filt.n_particles} particles per type, proposal {filt.proposal}, rejuvenation "

@@ -43,6 +43,13 @@ if TYPE_CHECKING:
     from mechppl.inference.smc import ParticleBank
 
 
+def orientation_sigma(filt) -> float | None:
+    """σ_rot [°] of the grasp orientation a filter observes — a particle bank's
+    ``orientation_sigma_deg``, or that of a noise marginal's components — or ``None``
+    (positions only; every other filter)."""
+    return getattr(getattr(filt, "components", (filt,))[0], "orientation_sigma_deg", None)
+
+
 def has_orientation(bank: ParticleBank) -> bool:
     """Whether the bank observes the grasp's orientation (``orientation_sigma_deg`` set)."""
     return getattr(bank, "orientation_sigma_deg", None) is not None
@@ -135,6 +142,7 @@ __all__ = [
     "constant_rotation_log_lik",
     "exact_closed_form",
     "has_orientation",
+    "orientation_sigma",
     "obs_dim",
     "observation_log_lik",
     "one_log_lik",

@@ -135,16 +135,13 @@ def to_dataset(cfg, built: BuiltStudy, results: dict, *, config_text: str, versi
     )
     targets = _stack(cfg, results, "targets")  # (S, M, N, T, D), D = 2, or 3 in space
     obs = _stack(cfg, results, "observations")  # (S, M, N, T, D [+ 4]): + the grasp's quaternion
+    run, push, step = ("strategy", "true_mechanism", "trial"), None, None
+    push = (*run, "push")
     D = targets.shape[-1]
     extra = {}
     if obs.shape[-1] == D + 4:  # the orientation observed: its own variable
-        extra["observed_orientation"] = (
-            (*("strategy", "true_mechanism", "trial"), "push", "wxyz"),
-            obs[..., D:],
-        )
+        extra["observed_orientation"] = ((*push, "wxyz"), obs[..., D:])
         obs = obs[..., :D]
-    run, push, step = ("strategy", "true_mechanism", "trial"), None, None
-    push = (*run, "push")
     step = (*run, "step")
     ds = xr.Dataset(
         {
