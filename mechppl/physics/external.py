@@ -328,21 +328,24 @@ class ObjectScene:
         """
         import mujoco
 
-        m, d, c = self.model, self.data, self.controller
+        from mechppl.physics.world import walk_gripper
+
+        m, d = self.model, self.data
         d.qvel[:] = 0.0
         g0 = self.handle().copy()  # the compliant controller starts from the handle
-        delta = np.asarray(target, float) - g0
-        dist = float(np.linalg.norm(delta))
-        hs, qs = [g0.copy()], [self.joint_q()]
-        n = self.steps_per_substep
-        for k in range(1, int(c.substeps) + 1):
-            s = min(k * c.delta, dist)
-            g = g0 + (delta * (s / dist) if dist > 0 else 0.0)
-            d.mocap_pos[0] = self.origin + g
-            mujoco.mj_step(m, d, nstep=n)
-            if trace:
-                hs.append(self.handle().copy())
-                qs.append(self.joint_q())
+        q0 = self.joint_q()
+        _, read = walk_gripper(
+            m,
+            d,
+            g0,
+            target,
+            self.controller,
+            self.steps_per_substep,
+            lambda g: d.mocap_pos.__setitem__(0, self.origin + g),
+            (lambda: (self.handle().copy(), self.joint_q())) if trace else None,
+        )
+        hs = [g0.copy(), *(h for h, _ in read)]
+        qs = [q0, *(q for _, q in read)]
         settle = round(self.physics.settle_time / float(m.opt.timestep))
         if settle:
             mujoco.mj_step(m, d, nstep=settle)

@@ -47,6 +47,30 @@ from mechppl.models.world import WorldRun
 from mechppl.physics.mjcf import PhysicsParams, build_mjcf, get_physics
 
 
+def walk_gripper(model, data, g0, target, controller, steps_per_substep, place, read=None):
+    """The compliant gripper walked from ``g0`` toward ``target`` (D,) [m]: ``controller``'s
+    sub-steps of ``delta`` along the line (stopping at the target), each placing the
+    gripper's mocap body by ``place(g)`` and stepping MuJoCo ``steps_per_substep`` times.
+    ``read()`` (optional) is called after each sub-step. Returns ``(gripper points,
+    reads)``, lists of one entry per sub-step when ``read`` is given (else empty) — the
+    walk of :meth:`PhysicsWorld.push` and of the third-party objects
+    (:mod:`mechppl.physics.external`)."""
+    import mujoco
+
+    delta = np.asarray(target, float) - g0
+    dist = float(np.hypot(*delta) if delta.shape == (2,) else np.linalg.norm(delta))
+    gs, hs = [], []
+    for k in range(1, int(controller.substeps) + 1):
+        s = min(k * controller.delta, dist)
+        g = g0 + (delta * (s / dist) if dist > 0 else 0.0)
+        place(g)
+        mujoco.mj_step(model, data, nstep=steps_per_substep)
+        if read is not None:
+            hs.append(read())
+            gs.append(g.copy())
+    return gs, hs
+
+
 @dataclass(frozen=True)
 class PhysicsWorld:
     """The true mechanism as an articulated body in MuJoCo.
@@ -132,19 +156,17 @@ class PhysicsWorld:
             d.qpos[:] = body.to_qpos(np.asarray(x, float))
         mujoco.mj_forward(model, d)
         g0 = self._read(d, hid, body)
-        tg = np.asarray(target, float)
-        delta = tg - g0
-        dist = float(np.hypot(*delta) if delta.shape == (2,) else np.linalg.norm(delta))
-        hs, gs = [g0.copy()], [g0.copy()]
-        n_sub = p.steps_per_substep
-        for k in range(1, int(c.substeps) + 1):
-            s = min(k * c.delta, dist)
-            g = g0 + (delta * (s / dist) if dist > 0 else 0.0)
-            d.mocap_pos[0] = self._mocap(g, body)
-            mujoco.mj_step(model, d, nstep=n_sub)
-            if trace:
-                hs.append(self._read(d, hid, body))
-                gs.append(g.copy())
+        gs, hs = walk_gripper(
+            model,
+            d,
+            g0,
+            target,
+            c,
+            p.steps_per_substep,
+            lambda g: d.mocap_pos.__setitem__(0, self._mocap(g, body)),
+            (lambda: self._read(d, hid, body)) if trace else None,
+        )
+        hs, gs = [g0.copy(), *hs], [g0.copy(), *gs]
         if p.settle_steps:
             mujoco.mj_step(model, d, nstep=p.settle_steps)
         x_next = body.from_qpos(d.qpos.copy()) if model.nq else np.zeros(0)
