@@ -235,6 +235,16 @@ def angles_from_unit(n) -> tuple[float, float]:
     return float(np.arctan2(np.hypot(n[0], n[1]), n[2])), float(np.arctan2(n[1], n[0]))
 
 
+def line_angle_deg(a, b, *, signed: bool = False) -> float:
+    """The angle [°] between two directions (3,): in [0, 90] between their lines (a
+    hinge about −n is the same hinge), or in [0, 180] with ``signed``."""
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    b = np.asarray(b, float) / np.linalg.norm(b)
+    c = float(np.dot(a, b))
+    c = c if signed else abs(c)
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
 def axial_mean(vectors, weights, prob: float = 0.94) -> AxisSummary:
     """The mean axis of weighted axes n_i ~ −n_i (M, 3) (any nonzero lengths), weights (M,):
     the principal eigenvector of the scatter matrix Σ w n nᵀ (which n ↦ −n leaves
@@ -326,6 +336,7 @@ __all__ = [
     "axial_mean",
     "axis_rows",
     "axis_sign",
+    "line_angle_deg",
     "fold_axes",
     "centred",
     "circular_mean",

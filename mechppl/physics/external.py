@@ -39,7 +39,6 @@ a package's files through :mod:`importlib.util` only when a scene is loaded.
 from __future__ import annotations
 
 import importlib.util
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -411,10 +410,8 @@ class ObjectScene:
 
 
 def axis_error_deg(a, b, *, signed: bool = False) -> float:
-    """The angle between two directions (3,) [°]; a line's sign does not count unless
-    ``signed`` (a hinge about −n is the same hinge)."""
-    a = np.asarray(a, float) / np.linalg.norm(a)
-    b = np.asarray(b, float) / np.linalg.norm(b)
-    c = float(np.dot(a, b))
-    c = c if signed else abs(c)
-    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+    """The angle between two directions (3,) [°] (:func:`mechppl.inference.circular.
+    line_angle_deg`): a line's sign does not count unless ``signed``."""
+    from mechppl.inference.circular import line_angle_deg
+
+    return line_angle_deg(a, b, signed=signed)

@@ -84,12 +84,10 @@ def final(filt, state) -> dict:
 def axis_error_deg(scatter, axis) -> float:
     """The angle [°] in [0, 90] between the line of ``axis`` (3,) and the leading
     eigenvector of ``scatter`` (3, 3) (the axial mean)."""
+    from mechppl.inference.circular import line_angle_deg
+
     vals, vecs = np.linalg.eigh(np.asarray(scatter, dtype=float))
-    m = vecs[:, int(np.argmax(vals))]
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    c = min(1.0, abs(float(m @ a)))
-    return float(np.degrees(np.arccos(c)))
+    return line_angle_deg(vecs[:, int(np.argmax(vals))], axis)
 
 
 def truth_geometry(mech) -> dict:
