@@ -23,6 +23,7 @@ from mechppl.models.instances_3d import get_spatial_instance, lift
 
 SIGMA = (0.02, 0.01)  # the filter's (σ_trans, σ_obs) [m]
 TYPES = ("fixed-3d", "prismatic-3d")
+TYPES_Q = ("free-3d", "fixed-3d", "prismatic-3d")  # the quadrature filter's 3-D types
 N_PARTICLES = 200
 DRAWER = np.array([0.8, 0.6, 0.0])  # 3d/drawer's direction
 
@@ -82,8 +83,9 @@ def test_the_report_and_json_say_3d_and_that_orientations_are_not_used(ident, tm
 def test_the_dimensions_are_checked(drawer_log):
     with pytest.raises(ValueError, match="grid filter works in the plane.*--filter particle"):
         make_filter("grid", dim=3)
-    with pytest.raises(ValueError, match="quadrature filter works in the plane"):
-        make_filter("quadrature", dim=3)
+    assert make_filter("quadrature", dim=3).hypothesis_names == TYPES_Q
+    with pytest.raises(ValueError, match="covers free-3d, fixed-3d, prismatic-3d only; got rev"):
+        make_filter("quadrature", dim=3, types=("revolute-3d", "fixed-3d"))
     planar = make_filter(types=("fixed", "prismatic"), n_particles=10)
     with pytest.raises(ValueError, match="drawer3d is a 3-D log but the filter .* is 2-D; use 3-D"):
         identify(drawer_log, planar, replicates=2)
@@ -110,6 +112,35 @@ def test_the_command_line_identifies_a_3d_log_with_orientations(drawer_log, tmp_
     # planar types on a 3-D log
     assert main(["identify", str(path), "--types", "fixed,prismatic", "--no-plot"]) == 2
     assert "is a 3-D log but the filter" in capsys.readouterr().err
+
+
+def test_the_quadrature_filter_identifies_a_3d_log(drawer_log, tmp_path, monkeypatch):
+    """``mechppl identify --filter quadrature`` on a 3-D log: the exact filter over the
+    three 3-D types it covers, on 2¹⁴ sphere cells (the default 2¹⁶ agrees to 1e-5 nats
+    on the drawer, docs/spatial.md), against a SciPy sum (the fixed body) and the NumPy
+    oracle's lattice sum (prismatic-3d)."""
+    from numpy_spatial_evidence import prismatic_log_evidence
+
+    from mechppl.inference import quadrature
+
+    monkeypatch.setattr(quadrature, "SPHERE_CELLS", 2**14)
+    path = write_log(tmp_path / "d.csv", drawer_log)
+    argv = ["identify", str(path), "--filter", "quadrature", "--no-plot", "--check-top", "1"]
+    argv += ["--sigma-trans", str(SIGMA[0]), "--sigma-obs", str(SIGMA[1])]
+    assert main([*argv, "--json", str(tmp_path / "q.json")]) == 0
+    q = json.loads((tmp_path / "q.json").read_text())
+    assert q["log"]["dim"] == 3 and q["best"] == "prismatic-3d", q["best"]
+    lz = q["posterior"]
+    assert q["types"] == list(TYPES_Q) and all(r["log_evidence_se"] == 0 for r in lz.values())
+    exact = sum(
+        multivariate_normal(np.zeros(3), SIGMA[1] ** 2 * np.eye(3)).logpdf(o)
+        for o in drawer_log.observations
+    )
+    assert abs(lz["fixed-3d"]["log_evidence"] - exact) < 1e-4 * abs(exact)
+    # the oracle's own lattice sum over S² (2¹⁷ points); 2¹⁴ cells: measured 4e-8 nats off
+    ref = prismatic_log_evidence(drawer_log.targets, drawer_log.observations, *SIGMA, 2**17)
+    assert lz["prismatic-3d"]["log_evidence"] == pytest.approx(ref, abs=1e-3)
+    assert q["checks"]["prismatic-3d"]["reading"] == "fits", q["checks"]
 
 
 def test_the_lift_is_the_planar_mechanism_in_the_plane_z_0():

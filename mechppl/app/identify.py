@@ -25,8 +25,9 @@ Filters (``filter=``):
 * ``"grid"`` — the exact grid filter over model-parameter pairs (Table 3.3 by default);
   exact, so the error bars are zero; the estimate is each type's MAP pair.
 * ``"quadrature"`` — the exact quadrature filter over θ of the simple types (free, fixed,
-  revolute, prismatic); the estimate is each type's MAP θ cell; its check uses the exact
-  predictive moments (:func:`~mechppl.analysis.model_quality.predictive_check`).
+  revolute, prismatic; on a 3-D log free-3d, fixed-3d, prismatic-3d); the estimate is
+  each type's MAP θ cell; its check uses the exact predictive moments
+  (:func:`~mechppl.analysis.model_quality.predictive_check`).
 
 The run is a ``lax.scan`` of ``filt.update`` in chunks of :data:`CHUNK` steps (one jitted
 function per filter; a progress bar per phase — the run, then each check — with an ETA
@@ -137,8 +138,9 @@ def make_filter(
             :class:`~mechppl.inference.noise_marginal.NoiseMarginal` of one bank per
             (σ_trans, σ_obs), run as one ``vmap`` over them (``noise`` must be ``None``).
         dim: the log's dimension D: 2 (planar), or 3 for a 3-D log, whose default types
-            are the six 3-D ones (:data:`SPATIAL_TYPE_NAMES`); the particle bank only (the
-            grid and quadrature filters are planar).
+            are the six 3-D ones (:data:`SPATIAL_TYPE_NAMES`) for the particle bank and
+            the three the quadrature filter covers (free-3d, fixed-3d, prismatic-3d,
+            ``has_spatial_quadrature``); the grid filter is planar.
         orientation_sigma_deg: σ_rot [°] of the observed grasp orientation: a 3-D bank of
             poses (:func:`~mechppl.app.identify_reads.orientation_model` refuses the rest).
 
@@ -154,13 +156,11 @@ def make_filter(
 
     if int(dim) not in (2, 3):
         raise ValueError(f"dim must be 2 or 3; got {dim!r}")
-    if int(dim) == 3 and filter in ("grid", "quadrature"):
-        raise ValueError(
-            f"the {filter} filter works in the plane; this is a 3-D log (target_z, obs_z): "
-            "use --filter particle (the particle bank over the 3-D types)"
-        )
+    if int(dim) == 3 and filter == "grid":
+        raise ValueError("the grid filter works in the plane; this is a 3-D log (target_z, "
+                         "obs_z): use --filter particle (any 3-D type) or quadrature")  # fmt: skip
     if types is None and int(dim) == 3:
-        types = SPATIAL_TYPE_NAMES
+        types = SPATIAL_TYPE_NAMES if filter != "quadrature" else _spatial_quadrature_types()
     kinds = None if types is None else tuple(get_type(t) for t in types)
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
@@ -209,11 +209,12 @@ def make_filter(
             pairs = tuple(m for m in pairs if m.kind.name in names)
         spec = FilterSpec("grid", pairs, noise=nz)
     elif filter == "quadrature":
-        from mechppl.inference.quadrature import has_quadrature
+        from mechppl.inference.quadrature import has_quadrature, has_spatial_quadrature
 
-        closed = closed_form_types()
+        covers = has_quadrature if int(dim) == 2 else has_spatial_quadrature
+        closed = closed_form_types() if int(dim) == 2 else _spatial_quadrature_types()
         kinds = kinds or tuple(get_type(t) for t in closed)
-        bad = [k.name for k in kinds if not has_quadrature(k)]
+        bad = [k.name for k in kinds if not covers(k)]
         if bad:
             raise ValueError(
                 f"the quadrature filter covers {', '.join(closed)} only; got "
@@ -231,6 +232,12 @@ def closed_form_types() -> tuple[str, ...]:
     from mechppl.inference.quadrature import quadrature_types
 
     return quadrature_types()
+
+
+def _spatial_quadrature_types() -> tuple[str, ...]:
+    from mechppl.inference.quadrature import spatial_quadrature_types
+
+    return spatial_quadrature_types()
 
 
 def filter_kind(filt) -> str:
@@ -492,18 +499,10 @@ def identify(
     if outliers is not None and diagnosis:
         diagnosis += "; " + outliers.note(T)
     explained, identified, verdict = verdict_of(
-        names,
-        tpost,
-        np.asarray(est.posterior_lo, float),
-        np.asarray(est.posterior_hi, float),
-        order,
-        checks,
-        n_unexplained,
-        diagnosis,
-        unreliable=unreliable,
-        level=float(level),
+        names, tpost, np.asarray(est.posterior_lo, float), np.asarray(est.posterior_hi, float),
+        order, checks, n_unexplained, diagnosis, unreliable=unreliable, level=float(level),
         n_steps=T,
-    )
+    )  # fmt: skip
     if outliers is not None and not n_unexplained:
         verdict += "; " + outliers.note(T)
     if n_unexplained:

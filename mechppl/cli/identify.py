@@ -55,7 +55,8 @@ def add_identify_parser(sub) -> None:
         choices=FILTERS,
         default="particle",
         help="particle (default: the particle bank), grid (exact, over a thesis "
-        "table's pairs) or quadrature (exact, simple types only); a 3-D log takes particle",
+        "table's pairs; planar) or quadrature (exact, simple types only: on a 3-D log "
+        "free-3d, fixed-3d, prismatic-3d)",
     )
     p.add_argument(
         "--types",
@@ -222,10 +223,11 @@ def prepare_identify(args):
             raise ValueError(f"argument --orientation-sigma-deg: {err}") from None
 
     log = read_log(args.log)  # after the cheap checks: its dimension picks the default types
-    if log.dim == 3 and args.filter != "particle":
+    if log.dim == 3 and args.filter == "grid":
         raise ValueError(
-            f"--filter {args.filter} works in the plane; {args.log} is a 3-D log (target_z, "
-            "obs_z): use --filter particle (the default; the particle bank over the 3-D types)"
+            f"--filter grid works in the plane; {args.log} is a 3-D log (target_z, obs_z): use "
+            "--filter particle (the default: every 3-D type) or quadrature (free-3d, fixed-3d, "
+            "prismatic-3d)"
         )
     if sigma_rot is not None and (log.dim != 3 or log.orientations is None):
         what = "a planar log" if log.dim != 3 else "a 3-D log without orientations"

@@ -123,6 +123,15 @@ def quadrature_types() -> tuple[str, ...]:
     return tuple(t for t in type_names() if has_quadrature(t))
 
 
+def spatial_quadrature_types() -> tuple[str, ...]:
+    """The 3-D types the quadrature filter covers (:func:`has_spatial_quadrature`):
+    free-3d, fixed-3d, prismatic-3d (registered on first use, as every opt-in type)."""
+    from mechppl.models.registry import opt_in_names
+
+    names = dict.fromkeys((*type_names(), *opt_in_names()))  # an opt-in once registered: both
+    return tuple(t for t in names if has_spatial_quadrature(t))
+
+
 def theta_grid(kind, cells=None, *, bounds=None, log_density=None) -> ThetaGrid:
     """Midpoint grid over ``kind``'s prior box.
 
