@@ -121,3 +121,36 @@ def test_exact_predictive_check_in_3d(run):
     assert drawer.dof == pin.dof == 3 * len(TARGETS)
     assert drawer.p_value > 0.01 and drawer.pit_p_value > 0.01, (drawer.p_value, drawer.pit_p_value)
     assert pin.p_value < 1e-6
+
+
+def test_float64_against_the_oracle_to_1e_8():
+    """Under x64 the filter's cells, weights and evidence are float64 and the drawer's
+    evidence matches the oracle's lattice sum over the same number of points to 1e-8 nats
+    (the two Fibonacci lattices are the same points; float32: 2e-4, above)."""
+    obs = _observations(DRAWER, 1)
+    with jax.enable_x64(True):
+        grids = {"prismatic-3d": theta_grid(PRISMATIC_3D, (CELLS,))}
+        filt = QuadratureFilter((FIXED_3D, PRISMATIC_3D), noise=NOISE, grids=grids)
+        state, _ = run_filter(filt, jax.random.key(0), jnp.asarray(TARGETS), jnp.asarray(obs))
+        lz = filt.log_evidence(state)
+        assert lz.dtype == jnp.float64
+        ref = prismatic_log_evidence(TARGETS, obs, NOISE.sigma_trans, SIGMA_O, CELLS)
+        assert float(lz[1]) == pytest.approx(ref, abs=1e-8)
+
+
+@pytest.mark.parametrize("scale", [10.0, 1e3])
+def test_far_observations_give_finite_evidence(scale):
+    """Observations ``scale`` × farther than the drawer's reach (10 m, 1 km): every cell's
+    log-likelihood is ≈ −‖o‖²/2σ², finite (no NaN, no −inf through logsumexp), and the
+    posterior normalised (the quadrature filter counts no unexplained steps: identify's
+    exact check is what fails such a log)."""
+    obs = _observations(DRAWER, 1) * scale + scale
+    grids = {"prismatic-3d": theta_grid(PRISMATIC_3D, (2**10,))}
+    filt = QuadratureFilter((FIXED_3D, PRISMATIC_3D), noise=NOISE, grids=grids)
+    state, _ = run_filter(filt, jax.random.key(0), TARGETS, obs)
+    lz = np.asarray(filt.log_evidence(state), float)
+    assert np.all(np.isfinite(lz)), lz
+    post = np.asarray(filt.posterior(state), float)
+    assert np.all(np.isfinite(post)) and post.sum() == pytest.approx(1.0, abs=1e-5)
+    fixed = np.sum(-0.5 * np.sum(obs**2, 1) / SIGMA_O**2 - 1.5 * np.log(2 * np.pi * SIGMA_O**2))
+    assert lz[0] == pytest.approx(fixed, rel=1e-5)
