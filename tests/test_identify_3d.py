@@ -194,3 +194,30 @@ def test_simulate_writes_a_3d_log_that_identify_reads(tmp_path, capsys, monkeypa
     ]:
         assert main(["simulate", *bad]) == 2
         assert needle in capsys.readouterr().err
+
+
+def test_identify_refines_revolute_3d_on_a_lid():
+    """On a 3-D log a bank's revolute-3d evidence and estimate come from the importance
+    sampler (``refine=True``, the default): the report says so with the bank's own number,
+    the JSON carries it, the estimate's axis is the lid's (+x, within 3°) and its radius
+    within 2 cm; ``refine=False`` keeps the bank's, flagged. 16 pushes, σ 1 cm."""
+    rng = np.random.default_rng(3)
+    tg = np.round(rng.uniform(-0.15, 0.15, (16, 3)), 3)
+    ob = noise_free_handles(get_spatial_instance("3d/lid"), tg) + rng.normal(0, 0.01, (16, 3))
+    log = RobotLog(tg, ob, None, "lid3d")
+    filt = make_filter(types=("revolute-3d",), n_particles=500, noise=(0.01, 0.01), dim=3)
+    plain = identify(log, filt, seed=0, replicates=2, check_top=0, refine=False)
+    ref = identify(log, filt, seed=0, replicates=2, check_top=0)
+    assert plain.refined == () and ref.refined[0].type == "revolute-3d"
+    r = ref.refined[0]
+    assert r.bank_log_z == pytest.approx(plain.log_evidence[0])
+    assert ref.log_evidence[0] == pytest.approx(r.refined.log_z) and not ref.unreliable[0]
+    assert ref.log_evidence[0] > plain.log_evidence[0]  # the bank's prior draws: low
+    text = format_report(ref)
+    assert "revolute-3d's log Z by importance sampling" in text and "in place of the bank" in text
+    out = to_json(ref)["refined"]["revolute-3d"]
+    assert out["pareto_k"] < 0.7 and out["bank_log_evidence"] == pytest.approx(r.bank_log_z)
+    s = ref.estimates[0].summary
+    axis = np.array([s[f"axis_{c}"]["mean"] for c in "xyz"])
+    assert np.degrees(np.arccos(abs(axis[0]) / np.linalg.norm(axis))) < 3.0, axis
+    assert abs(s["r"]["mean"] - 0.2) < 0.02, s["r"]

@@ -364,6 +364,7 @@ class Identification(NamedTuple):
     unreliable: np.ndarray | None = None
     identified: bool = False
     noise: dict | None = None
+    refined: tuple = ()
 
 
 def identify(
@@ -376,6 +377,7 @@ def identify(
     level: float = 0.9,
     progress: bool = False,
     orientation_sigma_deg: float | None = None,
+    refine: bool = True,
 ) -> Identification:
     """Identify the mechanism behind a recorded log.
 
@@ -391,6 +393,8 @@ def identify(
         progress: show a progress bar (stderr) on logs longer than :data:`CHUNK` steps.
         orientation_sigma_deg: σ_rot [°]: the default bank observes the log's orientations
             too (a 3-D log with ``obs_qw..obs_qz``; :func:`make_filter`); not with ``filt``.
+        refine: a bank's revolute-3d evidence and estimate by importance sampling at its
+            modes (:mod:`mechppl.app.identify_refine`; ``Identification.refined``).
 
     Returns:
         :class:`Identification`.
@@ -400,6 +404,7 @@ def identify(
 
     from mechppl.analysis.model_quality import model_check
     from mechppl.app.identify_reads import outliers_of, type_trace
+    from mechppl.app.identify_refine import refine_bank, with_refined
     from mechppl.inference.bank_readout import take_replicate
     from mechppl.inference.evidence import (
         EvidenceEstimate,
@@ -448,13 +453,17 @@ def identify(
         states = run.states
         n_unexp = getattr(states, "n_unexplained", None)
         n_unexplained = 0 if n_unexp is None else int(np.max(np.asarray(n_unexp)))
-        noise = None
+        noise, refined = None, ()
         if learned:  # the banks' replicates pooled per noise level
             from mechppl.app.identify_reads import learned_evidence
 
             est, noise = learned_evidence(filt, states, level, n_unexplained)
         elif kind == "particle":  # the batched state: its unreliable flags come along
             est = evidence_from_replicates(filt, states, level, n_unexplained=n_unexplained)
+            if refine:  # its own key: the run's and the checks' keys are unchanged
+                est, refined = refine_bank(
+                    filt, states, est, tg, ob, jax.random.fold_in(key, 1), level
+                )
         else:
             final = _first(states)
             if kind == "grid":
@@ -481,6 +490,7 @@ def identify(
         estimates = _estimates(
             *(at if learned else (filt, states)), tpost, order, min(leading, 3), tg
         )
+        estimates = with_refined(filt, estimates, refined, tg)
         checks = {}
         ck = np.asarray(jax.random.split(k_check, max(n_check, 1)))  # a row: no program
         for j, k in enumerate(order[:n_check]):
@@ -537,6 +547,7 @@ def identify(
         unreliable,
         identified,
         noise,
+        refined,
     )
 
 
@@ -572,28 +583,10 @@ _deprecated = deprecated(  # kept one release: the closed-form types
 )
 
 
-__all__ = [
-    "CHUNK",  # noqa: F822  (in _LAZY)
-    "DEFAULT_PROPOSAL",
-    "DEFAULT_REJUVENATION",
-    "FILTERS",
-    "IDENTIFIED_LEVEL",
-    "Identification",
-    "TypeEstimate",
-    "describe_filter",
-    "filter_kind",
-    "format_report",
-    "identify",
-    "identify_figure",
-    "assess",
-    "check_lines",
-    "check_passes",
-    "pushes_suggested",
-    "verdict_of",
-    "make_filter",
-    "model_check",  # noqa: F822  (in _LAZY)
-    "run_log",  # noqa: F822  (in _LAZY)
-    "sampled_check",  # noqa: F822  (in _LAZY)
-    "to_json",
-    "type_posterior",
-]
+__all__ = [  # noqa: F822  (CHUNK, model_check, run_log, sampled_check: in _LAZY)
+    "CHUNK", "DEFAULT_PROPOSAL", "DEFAULT_REJUVENATION", "FILTERS", "IDENTIFIED_LEVEL",
+    "Identification", "TypeEstimate", "describe_filter", "filter_kind", "format_report",
+    "identify", "identify_figure", "assess", "check_lines", "check_passes",
+    "pushes_suggested", "verdict_of", "make_filter", "model_check", "run_log",
+    "sampled_check", "to_json", "type_posterior",
+]  # fmt: skip

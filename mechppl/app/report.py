@@ -62,6 +62,7 @@ def format_report(ident: Identification) -> str:
         "posterior over types"
         + (f" ({100 * ident.level:g}% interval over replicates):" if ident.replicates > 1 else ":"),
         ident.table,
+        *(refined_line(r) for r in getattr(ident, "refined", ())),
         "",
         "estimated parameters (leading types):",
     ]
@@ -81,6 +82,36 @@ def format_report(ident: Identification) -> str:
         lines += ["", f"diagnosis: {ident.diagnosis}"]
     lines += ["", ident.verdict]
     return "\n".join(lines)
+
+
+def refined_line(r) -> str:
+    """The note of one refined type (:mod:`mechppl.app.identify_refine`)."""
+    f = r.refined
+    return (
+        f"note: {r.type}'s log Z by importance sampling at its {len(f.modes)} mode(s) "
+        f"({f.n_draws} draws, ESS {f.ess:.0f}, Pareto k {f.khat:.2f}"
+        + (", above 0.7: unreliable" if f.unreliable else "")
+        + f"), in place of the bank's {r.bank_log_z:.3f} ± {r.bank_se:.3f}; its estimate from "
+        "those draws"
+    )
+
+
+def refined_json(ident) -> dict:
+    """The JSON of the refined types: ``{type: {log_z, se, ess, khat, modes, ...}}``."""
+    return {
+        r.type: {
+            "log_evidence": _finite(r.refined.log_z),
+            "log_evidence_se": _finite(r.refined.se),
+            "ess": float(r.refined.ess),
+            "pareto_k": _finite(r.refined.khat),
+            "unreliable": bool(r.refined.unreliable),
+            "n_draws": int(r.refined.n_draws),
+            "n_modes": len(r.refined.modes),
+            "bank_log_evidence": _finite(r.bank_log_z),
+            "bank_log_evidence_se": _finite(r.bank_se),
+        }
+        for r in getattr(ident, "refined", ())
+    }
 
 
 def param_line(pname: str, s: dict) -> str:
@@ -235,6 +266,7 @@ def to_json(ident: Identification) -> dict:
             }
             for n, c in ident.checks.items()
         },
+        "refined": refined_json(ident),
         "n_unexplained": ident.n_unexplained,
         "diagnosis": ident.diagnosis,
         "explained": ident.explained,

@@ -392,48 +392,64 @@ def summary_rows(bank: ParticleBank, state, *, hdi_prob: float = 0.94, types=Non
                 bank.log_type_prior().astype(jnp.float32), jnp.asarray(pooled, jnp.float32)
             )
         )
-    a = (1 - hdi_prob) / 2
-    lo_name, hi_name = f"hdi_{100 * a:g}%", f"hdi_{100 * (1 - a):g}%"
     rows, index = [], []
     for h, kind in enumerate(bank.types):
         if not kind.n_params or (types is not None and kind.name not in types):
             continue
         th, w, i_map = pooled_particles(bank, states, h)  # i_map: identify's MAP particle
-        ess = 1.0 / float(np.sum(w * w))
-        # θ is static and inherited, so copies share it: the weight per distinct θ
-        _, inv = np.unique(th, axis=0, return_inverse=True)
-        s_theta = np.bincount(inv.ravel(), weights=w)
-        ess_theta = 1.0 / float(np.sum(s_theta * s_theta))
-        periods = _param_periods(kind, bank.prior_of(h))
-        summaries = {}
-        axis = None
-        if kind.axis_params is not None:  # n ~ −n: fold, then summarise (circular.py)
-            th, axis = fold_axes(kind, th, w, hdi_prob)
-        for j, pname in enumerate(kind.param_names):
-            summaries[pname] = summarise(th[:, j], w, periods[j], mode=th[i_map, j], prob=hdi_prob)
-        if axis is not None:  # the chart of the mean axis, not a mean of the chart
-            for j, v in zip(kind.axis_params, angles_from_unit(axis.axis), strict=True):
-                ps = summaries[kind.param_names[j]]
-                v = v if ps.period is None else ps.mode + float(wrap(v - ps.mode, ps.period))
-                summaries[kind.param_names[j]] = ps._replace(mean=v)
-            summaries.update(axis_rows(kind, th, w, axis, i_map, hdi_prob))
-        for pname, ps in summaries.items():
-            index.append(f"{kind.name}.{pname}")
-            rows.append(
-                {
-                    "type": kind.name,
-                    "p_type": float(p_type[h]),
-                    "mean": ps.mean,
-                    "sd": ps.sd,
-                    lo_name: ps.lo,
-                    hi_name: ps.hi,
-                    "ess": ess,
-                    "ess_theta": ess_theta,
-                    "map": ps.mode,
-                    "period": np.nan if ps.period is None else ps.period,
-                }
-            )
+        i, r, cols = weighted_rows(kind, bank.prior_of(h), th, w, i_map, hdi_prob, p_type[h])
+        index += i
+        rows += r
+    if not rows:
+        _, _, cols = weighted_rows(None, None, None, None, None, hdi_prob, 0.0)
+    return index, rows, cols
+
+
+def weighted_rows(kind, prior, th, w, i_map, hdi_prob: float = 0.94, p_type: float = np.nan):
+    """One type's rows of :func:`summary_rows` from weighted draws θ (n, p), w (n,) (sum
+    1), the MAP draw's index ``i_map`` and the type's posterior ``p_type`` — the bank's
+    pooled particles, or an importance sampler's draws (:mod:`mechppl.inference.refine`):
+    ``(index, rows, columns)``; ``kind=None``: no rows, the columns only."""
+    a = (1 - hdi_prob) / 2
+    lo_name, hi_name = f"hdi_{100 * a:g}%", f"hdi_{100 * (1 - a):g}%"
     cols = ["type", "p_type", "mean", "sd", lo_name, hi_name, "ess", "ess_theta", "map", "period"]
+    if kind is None:
+        return [], [], cols
+    ess = 1.0 / float(np.sum(w * w))
+    # θ is static and inherited, so copies share it: the weight per distinct θ
+    _, inv = np.unique(th, axis=0, return_inverse=True)
+    s_theta = np.bincount(inv.ravel(), weights=w)
+    ess_theta = 1.0 / float(np.sum(s_theta * s_theta))
+    periods = _param_periods(kind, prior)
+    summaries = {}
+    axis = None
+    if kind.axis_params is not None:  # n ~ −n: fold, then summarise (circular.py)
+        th, axis = fold_axes(kind, th, w, hdi_prob)
+    for j, pname in enumerate(kind.param_names):
+        summaries[pname] = summarise(th[:, j], w, periods[j], mode=th[i_map, j], prob=hdi_prob)
+    if axis is not None:  # the chart of the mean axis, not a mean of the chart
+        for j, v in zip(kind.axis_params, angles_from_unit(axis.axis), strict=True):
+            ps = summaries[kind.param_names[j]]
+            v = v if ps.period is None else ps.mode + float(wrap(v - ps.mode, ps.period))
+            summaries[kind.param_names[j]] = ps._replace(mean=v)
+        summaries.update(axis_rows(kind, th, w, axis, i_map, hdi_prob))
+    index, rows = [], []
+    for pname, ps in summaries.items():
+        index.append(f"{kind.name}.{pname}")
+        rows.append(
+            {
+                "type": kind.name,
+                "p_type": float(p_type),
+                "mean": ps.mean,
+                "sd": ps.sd,
+                lo_name: ps.lo,
+                hi_name: ps.hi,
+                "ess": ess,
+                "ess_theta": ess_theta,
+                "map": ps.mode,
+                "period": np.nan if ps.period is None else ps.period,
+            }
+        )
     return index, rows, cols
 
 
