@@ -149,6 +149,12 @@ def add_identify_parser(sub) -> None:
     )
     p.add_argument("--no-plot", action="store_true", help="write no figure")
     p.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="keep the particle bank's revolute-3d evidence on a 3-D log (default: refined by "
+        "importance sampling at its modes; docs/spatial.md, 'revolute-3d refined')",
+    )
+    p.add_argument(
         "--json",
         nargs="?",
         const="-",
@@ -271,6 +277,7 @@ def prepare_identify(args):
                 replicates=args.replicates or 8,
                 check_top=check_top,
                 progress=not (args.quiet or to_stdout),
+                refine=not args.no_refine,
             )
         payload = json.dumps(to_json(ident), indent=2) + "\n"
         written = []
