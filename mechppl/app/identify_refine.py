@@ -33,23 +33,81 @@ class Refinement(NamedTuple):
     bank_se: float
 
 
+class Exact(NamedTuple):
+    """The quadrature route's result: log Z, whether the two lattices agreed, the cells'
+    θ (G, p) and posterior weights (G,), and the cell count."""
+
+    log_z: float
+    converged: bool
+    theta: np.ndarray
+    weights: np.ndarray
+    cells: int
+
+
 def refinable(filt, h: int) -> bool:
     """Whether type ``h`` of ``filt`` is refined (module docstring)."""
     from mechppl.inference import ParticleBank
-    from mechppl.models.observation import Gaussian
+    from mechppl.models.observation import Gaussian, has_convolution
     from mechppl.models.spatial import Revolute3D
     from mechppl.models.sphere import AxisPrior
 
     if not isinstance(filt, ParticleBank) or not isinstance(filt.types[h], Revolute3D):
         return False
     obs = filt.observation
-    if not isinstance(obs, Gaussian) or getattr(obs, "covariance", None) is not None:
+    if not isinstance(obs, Gaussian) or not has_convolution(obs):
         return False
     prior = filt.prior_of(h)
     if not isinstance(prior, AxisPrior) or np.asarray(prior.box_low).shape != (2,):
         return False
     a_lo, a_hi = float(prior.box_low[1]), float(prior.box_high[1])
     return abs(a_lo + math.pi) < 1e-6 and abs(a_hi - math.pi) < 1e-6
+
+
+#: the sphere cells of the exact route, and the coarser lattice it is checked against: a
+#: difference above QUADRATURE_TOL [nats] flags the type (a posterior sharper than the cells)
+QUADRATURE_CELLS = (2**16, 2**14)
+QUADRATURE_TOL = 0.05
+
+
+def exact_route(filt, h: int) -> bool:
+    """Whether type ``h`` of a bank has the exact quadrature route: a 3-D type the
+    quadrature filter covers (free-3d, fixed-3d, prismatic-3d) under a position-only
+    Gaussian observation model."""
+    from mechppl.inference import ParticleBank
+    from mechppl.inference.quadrature import has_spatial_quadrature
+    from mechppl.models.observation import Gaussian, has_convolution
+
+    if not isinstance(filt, ParticleBank) or not has_spatial_quadrature(filt.types[h]):
+        return False
+    return isinstance(filt.observation, Gaussian) and has_convolution(filt.observation)
+
+
+def exact_evidence(filt, h: int, targets, observations):
+    """Type ``h``'s log evidence by the quadrature filter over its θ on equal-area sphere
+    cells (the bank's prior as a density per unit area), at each of
+    :data:`QUADRATURE_CELLS`: ``(log_z, converged, theta (G, p), weights (G,))``."""
+    import jax
+
+    from mechppl.inference.quadrature import QuadratureFilter, theta_grid
+    from mechppl.inference.run import run_filter
+
+    kind, prior = filt.types[h], filt.prior_of(h)
+    lz, out = [], None
+    for cells in QUADRATURE_CELLS:
+        grids = None
+        if kind.n_params:
+            dens = lambda th: np.asarray(prior.log_prob(th)) - np.log(np.sin(th[:, 0]))  # noqa: E731
+            grids = {kind.name: theta_grid(kind, (cells,), log_density=dens)}
+        q = QuadratureFilter((kind,), noise=filt.noise, grids=grids, controller=filt.controller)
+        st, _ = run_filter(q, jax.random.key(0), targets, observations)
+        lz.append(float(q.log_evidence(st)[0]))
+        if out is None:
+            lw = np.asarray(st.log_w[0], float)
+            w = np.exp(lw - np.max(lw))
+            out = (np.asarray(q.grids[0].theta, float), w / w.sum())
+        if not kind.n_params:
+            return lz[0], True, *out
+    return lz[0], abs(lz[0] - lz[1]) <= QUADRATURE_TOL, *out
 
 
 def _starts(filt, states, h: int) -> np.ndarray:
@@ -76,7 +134,8 @@ def refine_bank(filt, states, est, targets, observations, key, level: float):
     from mechppl.inference.refine import refine_revolute_3d
 
     hs = [h for h in range(len(filt.types)) if refinable(filt, h)]
-    if not hs:
+    exact = [h for h in range(len(filt.types)) if exact_route(filt, h)]
+    if not hs and not exact:
         return est, ()
     lz_reps = np.asarray(filt.log_evidence(states), dtype=float)
     lz_reps = lz_reps[None] if lz_reps.ndim == 1 else lz_reps.T  # (R, H)
@@ -93,6 +152,12 @@ def refine_bank(filt, states, est, targets, observations, key, level: float):
         out.append(Refinement(kind.name, r, float(log_z[h]), float(se[h])))
         log_z[h], se[h], unrel[h] = r.log_z, r.se, r.unreliable
         lz_reps[:, h] = r.log_z
+    for h in exact:
+        lz, ok, th, w = exact_evidence(filt, h, targets, observations)
+        quad = Exact(lz, ok, th, w, QUADRATURE_CELLS[0])
+        out.append(Refinement(filt.types[h].name, quad, float(log_z[h]), float(se[h])))
+        log_z[h], se[h], unrel[h] = lz, 0.0, not ok
+        lz_reps[:, h] = lz
     log_prior = np.asarray(filt.log_type_prior(), dtype=float)
     post = _np_posterior(log_prior, log_z)
     lo, hi = pooled_posterior_interval(log_prior, lz_reps, level)
@@ -111,6 +176,15 @@ def refined_estimate(filt, refinement: Refinement, probability: float, targets):
 
     h = filt.hypothesis_names.index(refinement.type)
     kind, r = filt.types[h], refinement.refined
+    if isinstance(r, Exact):  # the cells, weighted; the MAP the heaviest cell
+        if not kind.n_params:
+            return None
+        i = int(np.argmax(r.weights))
+        table = weighted_rows(kind, filt.prior_of(h), r.theta, r.weights, i, 0.94, probability)
+        summary = param_summary(table, kind, refinement.type)
+        theta = tuple(summary[p]["map"] for p in kind.param_names)
+        mech = Mechanism(kind, theta, label=f"MAP cell, exact ({refinement.type})")
+        return mech, summary, noise_free_handles(mech, targets, filt.controller)
     lw = np.asarray(r.log_w, float)
     w = np.where(np.isfinite(lw), np.exp(lw - np.max(lw)), 0.0)
     # the MAP is the best mode (an importance weight is p / q, not the posterior density):
@@ -130,8 +204,8 @@ def with_refined(filt, estimates, refinements, targets) -> list:
     done = {r.type: r for r in refinements}
     out = []
     for e in estimates:
-        if e.type in done:
-            mech, summary, pred = refined_estimate(filt, done[e.type], e.probability, targets)
-            e = e._replace(map=mech, summary=summary, predicted=pred)
+        fields = done.get(e.type) and refined_estimate(filt, done[e.type], e.probability, targets)
+        if fields:
+            e = e._replace(map=fields[0], summary=fields[1], predicted=fields[2])
         out.append(e)
     return out

@@ -87,6 +87,12 @@ def format_report(ident: Identification) -> str:
 def refined_line(r) -> str:
     """The note of one refined type (:mod:`mechppl.app.identify_refine`)."""
     f = r.refined
+    if not hasattr(f, "khat"):  # the exact quadrature route
+        return (
+            f"note: {r.type}'s log Z by the exact quadrature filter ({f.cells} sphere cells"
+            + ("" if f.converged else "; it differs from the coarser lattice's: unreliable")
+            + f"), in place of the bank's {r.bank_log_z:.3f} ± {r.bank_se:.3f}"
+        )
     return (
         f"note: {r.type}'s log Z by importance sampling at its {len(f.modes)} mode(s) "
         f"({f.n_draws} draws, ESS {f.ess:.0f}, Pareto k {f.khat:.2f}"
@@ -97,9 +103,22 @@ def refined_line(r) -> str:
 
 
 def refined_json(ident) -> dict:
-    """The JSON of the refined types: ``{type: {log_z, se, ess, khat, modes, ...}}``."""
-    return {
+    """The JSON of the refined types: ``{type: {log_evidence, ...}}`` (the importance
+    sampler's ESS, Pareto k, draws and modes; the quadrature route's cells)."""
+    out = {}
+    for r in getattr(ident, "refined", ()):
+        if not hasattr(r.refined, "khat"):
+            out[r.type] = {
+                "method": "quadrature",
+                "log_evidence": _finite(r.refined.log_z),
+                "cells": int(r.refined.cells),
+                "unreliable": not r.refined.converged,
+                "bank_log_evidence": _finite(r.bank_log_z),
+                "bank_log_evidence_se": _finite(r.bank_se),
+            }
+    return out | {
         r.type: {
+            "method": "importance sampling",
             "log_evidence": _finite(r.refined.log_z),
             "log_evidence_se": _finite(r.refined.se),
             "ess": float(r.refined.ess),
@@ -111,6 +130,7 @@ def refined_json(ident) -> dict:
             "bank_log_evidence_se": _finite(r.bank_se),
         }
         for r in getattr(ident, "refined", ())
+        if hasattr(r.refined, "khat")
     }
 
 
