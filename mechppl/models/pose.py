@@ -34,6 +34,14 @@ inside a trace only the shapes are.
 
 With the orientation off, ``Pose(model)`` is ``model``: every method returns what the
 position model returns, bit for bit.
+
+**Force** (#24 item 2; ``docs/physics_types.md``, "Force observations"). ``Pose(position,
+force=GripperForce(k_g, F_cap, σ_F))`` also observes the force the compliant gripper's
+spring exerts at rest, F(q, h) = min(k_g L, F_cap) (q − h) / L (:mod:`mechppl.models.force`),
+a function of the handle and the push's target q: the force columns (…, D) [N] come last,
+``obs_x, obs_y[, obs_z][, obs_q*], force_x, force_y[, force_z]``, and ``log_prob``,
+``sample`` and ``distribution`` take ``target=`` (required then). The log density is the
+sum of the parts' (independent noises). Without force everything is as before.
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ import numpy as np
 import numpyro.distributions as dist
 from numpyro.distributions import constraints
 
+from mechppl.models.force import GripperForce
 from mechppl.models.observation import Disc, Gaussian, unexplained_log_lik_3d
 from mechppl.models.rotation import (
     log_det_jacobian,
@@ -101,6 +110,8 @@ class Pose:
             a :class:`Disc` (planar), or a number σ [m] meaning ``Gaussian(σ)``.
         sigma_deg: σ_rot [°] of the orientation noise, 0 < σ_rot ≤ :data:`MAX_SIGMA_DEG`;
             ``None`` (default): the orientation is not observed.
+        force: a :class:`~mechppl.models.force.GripperForce`: the gripper's force is
+            observed too (module docstring); ``None`` (default): it is not.
 
     Attributes:
         orientation: whether the orientation is observed.
@@ -113,8 +124,9 @@ class Pose:
 
     position: Gaussian | Disc
     _sigma_rot: float | None
+    force: GripperForce | None
 
-    def __init__(self, position, sigma_deg=None):
+    def __init__(self, position, sigma_deg=None, force=None):
         if isinstance(position, int | float) and not isinstance(position, bool):
             position = Gaussian(position)
         if not isinstance(position, Gaussian | Disc):
@@ -122,8 +134,14 @@ class Pose:
                 "Pose's position must be an observation model, Gaussian(sigma) or "
                 f"Disc(radius) from mechppl.models.observation, or a sigma [m]; got {position!r}"
             )
+        if force is not None and not isinstance(force, GripperForce):
+            raise ValueError(
+                "Pose's force must be a GripperForce(stiffness, force_limit, sigma_force) "
+                f"from mechppl.models.force, or None; got {force!r}"
+            )
         object.__setattr__(self, "position", position)
         object.__setattr__(self, "_sigma_rot", None if sigma_deg is None else _sigma_deg(sigma_deg))
+        object.__setattr__(self, "force", force)
 
     # ---------------------------------------------------------------- description
     @property
@@ -143,14 +161,23 @@ class Pose:
         return math.degrees(self.sigma_rot)
 
     @property
+    def observes_force(self) -> bool:
+        return self.force is not None
+
+    @property
+    def alone(self) -> bool:
+        """Whether the position is all this model observes (no orientation, no force)."""
+        return not self.orientation and self.force is None
+
+    @property
     def name(self) -> str:
-        return "pose" if self.orientation else self.position.name
+        return self.position.name if self.alone else "pose"
 
     @property
     def isotropic(self) -> bool:
         """Whether this is an isotropic Gaussian position model and nothing else (the rule
         of :func:`~mechppl.models.observation.has_convolution`)."""
-        return not self.orientation and bool(getattr(self.position, "isotropic", False))
+        return self.alone and bool(getattr(self.position, "isotropic", False))
 
     @property
     def bounded(self) -> bool:
@@ -160,21 +187,26 @@ class Pose:
     def describe(self) -> str:
         """``"gaussian (sigma_obs = 0.01 m)"`` (orientation off: the position model's), or
         ``"pose: gaussian (sigma_obs = 0.01 m); orientation sigma_rot = 5°"``."""
-        if not self.orientation:
+        if self.alone:
             return self.position.describe()
-        return f"pose: {self.position.describe()}; orientation sigma_rot = {self.sigma_deg:g}°"
+        out = f"pose: {self.position.describe()}"
+        if self.orientation:
+            out += f"; orientation sigma_rot = {self.sigma_deg:g}°"
+        return out + (f"; {self.force.describe()}" if self.force is not None else "")
 
     def floor_note(self, tail: bool = True) -> str:
         note = self.position.floor_note(tail)
-        return note if not self.orientation else f"{note}; sigma_rot = {self.sigma_deg:g}°"
+        if self.orientation:
+            note += f"; sigma_rot = {self.sigma_deg:g}°"
+        return note + (f"; sigma_F = {self.force.sigma_force:g} N" if self.force else "")
 
     def __str__(self) -> str:
         return self.describe()
 
     def __repr__(self) -> str:
-        if not self.orientation:
-            return f"Pose({self.position!r})"
-        return f"Pose({self.position!r}, sigma_deg={self.sigma_deg!r})"
+        rot = f", sigma_deg={self.sigma_deg!r}" if self.orientation else ""
+        force = f", force={self.force!r}" if self.force is not None else ""
+        return f"Pose({self.position!r}{rot}{force})"
 
     # ---------------------------------------------------------------- layout
     @staticmethod
@@ -190,17 +222,35 @@ class Pose:
             [jnp.broadcast_to(p, batch + p.shape[-1:]), jnp.broadcast_to(q, batch + (4,))], -1
         )
 
+    def width(self, dim: int) -> int:
+        """The width of one observation of a ``dim``-D handle: dim [+ 4] [+ dim]."""
+        return dim + (4 if self.orientation else 0) + (dim if self.force is not None else 0)
+
+    def parts(self, obs, dim: int):
+        """(position (…, dim), quaternion (…, 4) or None, force (…, dim) [N] or None)."""
+        obs = jnp.asarray(obs)
+        if obs.shape[-1:] != (self.width(dim),):
+            raise ValueError(self._layout_message(obs.shape, dim))
+        if self.alone:
+            return obs, None, None
+        r = dim + (4 if self.orientation else 0)
+        q = obs[..., dim:r] if self.orientation else None
+        f = obs[..., r:] if self.force is not None else None
+        return obs[..., :dim], q, f
+
     def split(self, obs, dim: int):
         """(position (…, dim), quaternion (…, 4) or None) of an observation."""
-        obs = jnp.asarray(obs)
-        want = dim + (4 if self.orientation else 0)
-        if obs.shape[-1:] != (want,):
-            raise ValueError(self._layout_message(obs.shape, dim))
-        if not self.orientation:
-            return obs, None
-        return obs[..., :dim], obs[..., dim:]
+        pos, q, _ = self.parts(obs, dim)
+        return pos, q
 
     def _layout_message(self, shape, dim: int) -> str:
+        if self.force is not None:
+            rot = "the unit quaternion (w, x, y, z), " if self.orientation else ""
+            return (
+                f"an observation of a {dim}-D handle with the gripper's force is "
+                f"(…, {self.width(dim)}): the position [m], {rot}then the force (…, {dim}) "
+                f"[N]; got shape {tuple(shape)}"
+            )
         if self.orientation:
             return (
                 f"a pose observation of a {dim}-D handle is (…, {dim + 4}): the position, "
@@ -234,8 +284,8 @@ class Pose:
         return R
 
     def check(self, obs, dim: int) -> None:
-        """Refuse a concrete observation (…, D [+ 4]) with NaN or infinite entries, or a
-        quaternion whose length is off 1 by more than :data:`QUAT_TOL`."""
+        """Refuse a concrete observation (…, D [+ 4] [+ D]) with NaN or infinite entries,
+        or a quaternion whose length is off 1 by more than :data:`QUAT_TOL`."""
         _, q = self.split(obs, dim)
         a = np.asarray(obs, dtype=float)
         bad = ~np.isfinite(a)
@@ -266,29 +316,64 @@ class Pose:
         s2 = jnp.asarray(self.sigma_rot, q.dtype) ** 2
         return -0.5 * jnp.sum(v * v, -1) / s2 - 1.5 * jnp.log(2 * jnp.pi * s2) - log_det_jacobian(v)
 
-    def log_prob(self, obs, handle, orientation=None):
-        """log p(obs | handle[, orientation]) [nats], (…,), broadcasting over leading axes.
+    def _target(self, target):
+        if target is None:
+            raise ValueError(
+                "this Pose observes the gripper's force, a function of the handle and the "
+                "push's target: give target= (…, D) [m]"
+            )
+        return jnp.asarray(target)
 
-        ``obs`` (…, D [+ 4]), ``handle`` (…, D) [m], ``orientation`` (…, 3, 3) the
+    def log_prob(self, obs, handle, orientation=None, target=None):
+        """log p(obs | handle[, orientation][, target]) [nats], (…,), broadcasting over
+        leading axes.
+
+        ``obs`` (…, D [+ 4] [+ D]), ``handle`` (…, D) [m], ``orientation`` (…, 3, 3) the
         predicted grasp rotation (required when the orientation is observed, ignored
-        when it is not). Orientation off: exactly ``position.log_prob(obs, handle)``.
-        On: the position's log density plus :meth:`log_prob_rotation` (independent
-        noises)."""
+        when it is not), ``target`` (…, D) [m] the push's target (required when the force
+        is observed). Position alone: exactly ``position.log_prob(obs, handle)``.
+        Otherwise the position's log density plus :meth:`log_prob_rotation` and the
+        force's :meth:`~mechppl.models.force.GripperForce.log_prob` (independent noises)."""
         dim = self._dim(handle)
-        pos, q = self.split(obs, dim)
+        pos, q, f = self.parts(obs, dim)
         if _concrete(obs):
             self.check(obs, dim)
-        if q is None:
+        if self.alone:
             return self.position.log_prob(obs, handle)
-        return self.position.log_prob(pos, handle) + self.log_prob_rotation(q, orientation)
+        out = self.position.log_prob(pos, handle)
+        if q is not None:
+            out = out + self.log_prob_rotation(q, orientation)
+        if f is not None:
+            out = out + self.force.log_prob(f, handle, self._target(target)).astype(out.dtype)
+        return out
 
-    def sample(self, key, handle, orientation=None):
-        """One observation (…, D [+ 4]) of a handle (…, D) [and orientation (…, 3, 3)].
+    def sample(self, key, handle, orientation=None, target=None):
+        """One observation (…, D [+ 4] [+ D]) of a handle (…, D) [and orientation
+        (…, 3, 3)] [and the push's target (…, D), required with the force].
 
-        Orientation off: exactly ``position.sample(key, handle)``. On: the position drawn
-        with ``key`` (the same draw as the position model's with that key, the handle
-        broadcast to the common batch shape) and R_obs = R_true Exp(ε), ε ~ N(0, σ_rot² I₃)
-        drawn with ``fold_in(key, 1)``, as the unit quaternion with w ≥ 0."""
+        Position alone: exactly ``position.sample(key, handle)``. Orientation on: the
+        position drawn with ``key`` (the same draw as the position model's with that key,
+        the handle broadcast to the common batch shape) and R_obs = R_true Exp(ε),
+        ε ~ N(0, σ_rot² I₃) drawn with ``fold_in(key, 1)``, as the unit quaternion with
+        w ≥ 0. Force on: F(q, h) + ε_F drawn with ``fold_in(key, 2)``, appended."""
+        if self.force is None:
+            return self._sample_pose(key, handle, orientation)
+        q = self._target(target)
+        h = jnp.asarray(handle)
+        batch = jnp.broadcast_shapes(h.shape[:-1], q.shape[:-1])
+        hb = jnp.broadcast_to(h, batch + h.shape[-1:])
+        rest = self._sample_pose(key, hb, orientation)
+        f = self.force.sample(jax.random.fold_in(key, 2), hb, q).astype(rest.dtype)
+        batch = jnp.broadcast_shapes(rest.shape[:-1], f.shape[:-1])
+        return jnp.concatenate(
+            [
+                jnp.broadcast_to(rest, batch + rest.shape[-1:]),
+                jnp.broadcast_to(f, batch + f.shape[-1:]),
+            ],
+            -1,
+        )
+
+    def _sample_pose(self, key, handle, orientation=None):
         if not self.orientation:
             return self.position.sample(key, handle)
         h = jnp.asarray(handle)
@@ -309,9 +394,14 @@ class Pose:
         :data:`UNEXPLAINED_TAIL`, −q/2 − (3/2) log 2πσ_rot² (the Jacobian, ≥ 0 nats, left
         out) — so a step is unexplained when the pair is, a floor at most as high as
         either part's. A Python float."""
-        if not self.orientation:
+        if self.alone:
             return self.position.unexplained_floor()
-        return self.position.unexplained_floor() + unexplained_log_lik_3d(self.sigma_rot)
+        out = self.position.unexplained_floor()
+        if self.orientation:
+            out += unexplained_log_lik_3d(self.sigma_rot)
+        if self.force is not None:
+            out += self.force.unexplained_floor(2)
+        return out
 
     def position_only(self, who: str):
         """The position model, for ``who`` that observes positions only (the grid and
@@ -321,6 +411,13 @@ class Pose:
 
     # ------------------------------------------------- the position model's, when alone
     def _alone(self, what: str):
+        if self.force is not None:
+            raise ValueError(
+                f"{what} is the position model's alone; this Pose also observes the "
+                "gripper's force, which no closed form, NumPyro program or NumPy density "
+                "takes (the particle bank with proposal='bootstrap' and the grid filter do: "
+                'docs/physics_types.md, "Force observations")'
+            )
         if self.orientation:
             raise ValueError(
                 f"{what} is the position model's alone; this Pose also observes the "
@@ -347,6 +444,8 @@ class Pose:
         (…, D) with the orientation off; with it on, :class:`PoseDistribution` of the
         handle and the predicted grasp rotation ``orientation`` (…, 3, 3) (event shape
         (D + 4,): the position, then the unit quaternion w, x, y, z)."""
+        if self.force is not None:
+            self._alone("distribution")  # raises: no NumPyro program takes the force
         if not self.orientation:
             return self.position.distribution(handle)
         if orientation is None:
@@ -404,6 +503,13 @@ def position_only(observation, who: str):
     take the orientation before they call it."""
     if not isinstance(observation, Pose):
         return observation
+    if observation.force is not None:
+        raise ValueError(
+            f"{who} observes handle positions only: it does not take the gripper's force "
+            f"({observation!r}); the particle bank (proposal='bootstrap') and the grid "
+            "filter do (observation=Pose(position, force=GripperForce(...))), or leave "
+            "force out to observe the position alone"
+        )
     if observation.orientation:
         raise ValueError(
             f"{who} observes handle positions only: it does not take an observed "
@@ -417,15 +523,16 @@ def position_only(observation, who: str):
 def _flatten(p: Pose):
     tree = isinstance(p.position, Gaussian)
     kids = ((p.position,) if tree else ()) + ((p._sigma_rot,) if p.orientation else ())
-    return kids, (None if tree else p.position, p.orientation)
+    return kids, (None if tree else p.position, p.orientation, p.force)
 
 
 def _unflatten(aux, kids) -> Pose:
-    static, has_rot = aux
+    static, has_rot, force = aux
     p = object.__new__(Pose)
     kids = list(kids)
     object.__setattr__(p, "position", kids.pop(0) if static is None else static)
     object.__setattr__(p, "_sigma_rot", kids.pop(0) if has_rot else None)
+    object.__setattr__(p, "force", force)
     return p
 
 
