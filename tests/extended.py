@@ -23,6 +23,8 @@ REASONS = {
 
 #: node id (relative to tests/) -> reason
 EXTENDED = {
+    "inference/test_force_filters.py::test_bank_force_evidence_matches_the_grid[float32]": "costly",
+    "inference/test_force_filters.py::test_bank_force_evidence_matches_the_grid[float64]": "dtype",
     "inference/test_bank_float32.py::test_evidence_at_3e5_particles_on_killing_data": "scale",
     "inference/test_bank_scale.py::test_float32_bootstrap_evidence_unbiased_at_1e6": "scale",
     "inference/test_resampling.py::test_float32_cumsum_guard": "scale",

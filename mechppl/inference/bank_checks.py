@@ -26,6 +26,7 @@ from mechppl.inference.bank_kernels import check_move, check_proposal
 from mechppl.inference.base import is_concrete
 from mechppl.inference.resampling import RESAMPLERS, get_resampler
 from mechppl.models.base import MechanismType, check_planar, check_prior_anchored
+from mechppl.models.force import GripperForce
 from mechppl.models.noise import Noise, check_noise
 from mechppl.models.observation import (
     Disc,
@@ -132,6 +133,13 @@ def _check_options(bank: ParticleBank) -> None:
     check_move(bank.rejuvenation)
     if types[0].dim != 2:
         _check_spatial(bank, types, obs_model)
+    if bank.force is not None and bank.proposal != "bootstrap":
+        raise ValueError(
+            f"the particle bank observes the gripper's force with proposal='bootstrap' "
+            f"only; got proposal={bank.proposal!r} (the adapted proposal's closed forms "
+            "integrate the position alone: weighting its draws by the force density was "
+            'measured and lost, docs/physics_types.md, "Force observations")'
+        )
     if bank.proposal == "adapted" and not has_convolution(obs_model):
         raise ValueError(
             "proposal='adapted' needs an observation model with the Gaussian convolution "
@@ -168,6 +176,20 @@ def _split_pose(bank: ParticleBank):
     positive σ_rot ≤ 30°; ``ValueError`` when the two disagree). A ``Pose`` without it is
     its position model, so the bank is the position-only bank, bit for bit."""
     obs, s = bank.observation, bank.orientation_sigma_deg
+    force = bank.force
+    if force is not None and not isinstance(force, GripperForce):
+        raise ValueError(
+            "force must be a GripperForce(stiffness, force_limit, sigma_force) from "
+            f"mechppl.models.force, or None; got {force!r}"
+        )
+    if isinstance(obs, Pose) and obs.force is not None:
+        if force is not None and force != obs.force:
+            raise ValueError(
+                f"force = {force!r} and observation = {obs!r} disagree: give the force "
+                "model once (observation=Pose(position, force=...) or force=...)"
+            )
+        force = obs.force
+    object.__setattr__(bank, "force", force)
     if isinstance(obs, Pose):
         if obs.orientation:
             if s is not None and not math.isclose(float(s), obs.sigma_deg, rel_tol=1e-12):

@@ -165,11 +165,11 @@ type_kernel.cache_clear = _cached_kernel.cache_clear
 
 
 # ------------------------------------------------------------------ the built-ins
-def _observation_log_lik(bank: ParticleBank, kind, theta, x, obs):
-    """log p(o | h(θ, x)[, R(θ, x)]) (n,) of the moved particles under the bank's
-    observation model (the orientation's term too when it is observed,
+def _observation_log_lik(bank: ParticleBank, kind, theta, x, obs, target):
+    """log p(o | h(θ, x)[, R(θ, x)][, a]) (n,) of the moved particles under the bank's
+    observation model (the orientation's and the force's terms too when they are observed,
     :func:`~mechppl.inference.bank_pose.observation_log_lik`), in x's dtype."""
-    return observation_log_lik(bank, kind, theta, x, obs)
+    return observation_log_lik(bank, kind, theta, x, obs, target)
 
 
 def bootstrap_proposal(bank: ParticleBank, h: int) -> Proposal:
@@ -187,7 +187,7 @@ def bootstrap_proposal(bank: ParticleBank, h: int) -> Proposal:
                 keys, theta, nominal
             )
         x = x.astype(dt)
-        ll = _observation_log_lik(bank, kind, theta, x, obs)
+        ll = _observation_log_lik(bank, kind, theta, x, obs, target)
         return x, ll, ll
 
     def resample_when(tp, state):
@@ -236,7 +236,7 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
             # the orientation of the proposed configuration: the identity here (a grasp
             # that does not turn), so a constant factor and the increment stays exact
             incr_w = incr_w + rotation_log_lik(bank, kind, theta, x, q)
-        ll = _observation_log_lik(bank, kind, theta, x, obs)  # for the unexplained check
+        ll = _observation_log_lik(bank, kind, theta, x, obs, target)  # the unexplained check
         return x, incr_w, ll
 
     if bank.rejuvenation == "mh" and kind.n_params > 0:

@@ -25,7 +25,14 @@ E_q[Ẑ_pos p(q | R)] = ∫ p(x | ·) p(o | x) dx — was measured and lost:
 bootstrap's 0.50 at 1000 particles (a lid, σ_rot = 5°; position only the adapted wins,
 0.14 against 0.25).
 
-Shapes: θ (n, n_params), x (n, n_config), obs (D [+ 4],). Units: metres, radians, nats.
+**Force** (``ParticleBank(force=GripperForce(...))``, #24 item 2): the gripper's force at
+rest (D,) [N] is appended to each observation (after the quaternion, if any); each
+particle's log-likelihood gains log N(o_F; F(q, h(θ, x)), σ_F² I), q the step's target
+(:mod:`mechppl.models.force`). Bootstrap proposal only (``bank_checks``); no closed form
+takes the force, so :func:`exact_closed_form` is false and an MH move jitters.
+
+Shapes: θ (n, n_params), x (n, n_config), obs (D [+ 4] [+ D],). Units: metres, radians,
+newtons, nats.
 """
 
 from __future__ import annotations
@@ -55,15 +62,23 @@ def has_orientation(bank: ParticleBank) -> bool:
     return getattr(bank, "orientation_sigma_deg", None) is not None
 
 
+def has_force(bank: ParticleBank) -> bool:
+    """Whether the bank observes the gripper's force (``force`` set)."""
+    return getattr(bank, "force", None) is not None
+
+
 def pose_model(bank: ParticleBank) -> Pose:
-    """The bank's whole observation model: ``Pose(bank.observation, orientation_sigma_deg)``
-    (with the orientation off, a ``Pose`` that is the position model, bit for bit)."""
-    return Pose(bank.observation, getattr(bank, "orientation_sigma_deg", None))
+    """The bank's whole observation model: ``Pose(bank.observation, orientation_sigma_deg,
+    force)`` (with both off, a ``Pose`` that is the position model, bit for bit)."""
+    return Pose(
+        bank.observation, getattr(bank, "orientation_sigma_deg", None), getattr(bank, "force", None)
+    )
 
 
 def obs_dim(bank: ParticleBank) -> int:
-    """The width of one observation: D, or D + 4 with the orientation observed."""
-    return int(getattr(bank.types[0], "dim", 2)) + (4 if has_orientation(bank) else 0)
+    """The width of one observation: D, + 4 with the orientation, + D with the force."""
+    d = int(getattr(bank.types[0], "dim", 2))
+    return d + (4 if has_orientation(bank) else 0) + (d if has_force(bank) else 0)
 
 
 def turns(kind: MechanismType) -> bool:
@@ -77,11 +92,18 @@ def turns(kind: MechanismType) -> bool:
 
 
 def split(bank: ParticleBank, obs):
-    """(position (…, D), quaternion (…, 4) or None) of observations (…, D [+ 4])."""
+    """(position (…, D), quaternion (…, 4) or None) of observations (…, D [+ 4] [+ D])."""
     d = int(getattr(bank.types[0], "dim", 2))
-    if not has_orientation(bank):
+    if not has_orientation(bank) and not has_force(bank):
         return obs, None
-    return obs[..., :d], obs[..., d:]
+    return obs[..., :d], (obs[..., d : d + 4] if has_orientation(bank) else None)
+
+
+def force_part(bank: ParticleBank, obs):
+    """The force columns (…, D) [N] of observations, or None (force not observed)."""
+    if not has_force(bank):
+        return None
+    return obs[..., obs.shape[-1] - int(getattr(bank.types[0], "dim", 2)) :]
 
 
 def rotation_log_lik(bank: ParticleBank, kind, theta, x, q):
@@ -92,21 +114,27 @@ def rotation_log_lik(bank: ParticleBank, kind, theta, x, q):
     return pose_model(bank).log_prob_rotation(q.astype(dt), R).astype(dt)
 
 
-def observation_log_lik(bank: ParticleBank, kind, theta, x, obs):
-    """log p(o | θ_i, x_i) (n,) of the particles under the bank's whole observation model:
-    the position model at the handles, plus the orientation's when it is observed."""
+def observation_log_lik(bank: ParticleBank, kind, theta, x, obs, target=None):
+    """log p(o | θ_i, x_i[, a]) (n,) of the particles under the bank's whole observation
+    model: the position model at the handles, plus the orientation's when it is observed,
+    plus the force's at the handles and the step's ``target`` (D,) [m] when it is."""
     dt = x.dtype
     hs = jax.vmap(kind.handle)(theta, x).reshape(theta.shape[0], kind.dim).astype(dt)
     pos, q = split(bank, obs)
     ll = bank.observation.log_prob(pos, hs).astype(dt)
-    if q is None:
-        return ll
-    return ll + rotation_log_lik(bank, kind, theta, x, q)
+    if q is not None:
+        ll = ll + rotation_log_lik(bank, kind, theta, x, q)
+    f = force_part(bank, obs)
+    if f is not None:
+        if target is None:
+            raise ValueError("a bank that observes the force needs the step's target")
+        ll = ll + bank.force.log_prob(f.astype(dt), hs, jnp.asarray(target, dt)).astype(dt)
+    return ll
 
 
-def one_log_lik(bank: ParticleBank, kind, theta, x, obs):
-    """log p(o | θ, x) () of one particle (θ (p,), x (c,)): :func:`observation_log_lik`."""
-    return observation_log_lik(bank, kind, theta[None], x[None], obs)[0]
+def one_log_lik(bank: ParticleBank, kind, theta, x, obs, target=None):
+    """log p(o | θ, x[, a]) () of one particle (θ (p,), x (c,)): :func:`observation_log_lik`."""
+    return observation_log_lik(bank, kind, theta[None], x[None], obs, target)[0]
 
 
 def constant_rotation_log_lik(bank: ParticleBank, obs):
@@ -121,7 +149,10 @@ def constant_rotation_log_lik(bank: ParticleBank, obs):
 
 def exact_closed_form(bank: ParticleBank, kind) -> bool:
     """Whether the orientation leaves ``kind``'s closed forms exact: it is not observed, or
-    the grasp does not turn (its factor is :func:`constant_rotation_log_lik`)."""
+    the grasp does not turn (its factor is :func:`constant_rotation_log_lik`); never with
+    the force observed (no closed form takes it)."""
+    if has_force(bank):
+        return False
     return not has_orientation(bank) or not turns(kind)
 
 
@@ -133,6 +164,8 @@ def unexplained_floor(bank: ParticleBank) -> float:
     d = int(getattr(bank.types[0], "dim", 2))
     pos = bank.observation
     floor = pos.unexplained_floor() if d == 2 else pos.unexplained_floor(dim=d)
+    if has_force(bank):
+        floor += bank.force.unexplained_floor(d)
     if not has_orientation(bank):
         return floor
     return floor + unexplained_log_lik_3d(pose_model(bank).sigma_rot)
@@ -141,6 +174,8 @@ def unexplained_floor(bank: ParticleBank) -> float:
 __all__ = [
     "constant_rotation_log_lik",
     "exact_closed_form",
+    "force_part",
+    "has_force",
     "has_orientation",
     "orientation_sigma",
     "obs_dim",

@@ -61,8 +61,10 @@ def _sample_observation(bank: ParticleBank, key, state: BankState, target):
     cands = jnp.stack(cands)
     post = _posterior_from_log_z(bank.log_type_prior(), jnp.stack([tp.log_z for tp in state.types]))
     m = jax.random.categorical(keys[-2], jnp.log(post))
-    if has_orientation(bank):  # (D + 4,): the position, then the grasp's quaternion
-        return pose_model(bank).sample(keys[-1], cands[m], jnp.stack(rots)[m])
+    if has_orientation(bank) or getattr(bank, "force", None) is not None:
+        # (D [+ 4] [+ D],): the position, the grasp's quaternion, the gripper's force
+        rot = jnp.stack(rots)[m] if rots else None
+        return pose_model(bank).sample(keys[-1], cands[m], rot, target=target)
     return bank.observation.sample(keys[-1], cands[m])
 
 

@@ -126,6 +126,7 @@ from mechppl.inference.grid_core import (  # noqa: F401  (re-exported: the state
 from mechppl.models.base import DEFAULT_CONTROLLER, Controller, Mechanism, check_planar
 from mechppl.models.noise import Noise
 from mechppl.models.observation import Disc, Gaussian, resolve_observation
+from mechppl.models.pose import Pose, position_only
 
 
 class GridFilter:
@@ -150,7 +151,10 @@ class GridFilter:
             with σ equal to ``noise.sigma_obs`` (two different σ are ambiguous:
             ``ValueError``); a ``Disc(radius)`` (thesis Eq. 4.7) does not use
             ``noise.sigma_obs`` (which is still validated) and needs a radius of at least
-            :data:`MIN_SIGMA`.
+            :data:`MIN_SIGMA`. ``Pose(position, force=GripperForce(...))`` also observes the
+            gripper's force at rest (#24 item 2): observations (4,), the position then the
+            force [N], its density at each cell's handle and the step's target added to
+            the cell's log-likelihood (:attr:`force`, :attr:`obs_dim`).
         transition: ``"normalised"`` (default; each source cell's outgoing weights sum to
             one, SPEC §5) or ``"unnormalised-ablation"`` — the thesis's BELIEFUPDATE kernel
             taken literally (weights ∝ exp(−d²/2σ_trans²), never normalised, thesis §3.4),
@@ -190,6 +194,12 @@ class GridFilter:
         st, so = _check_sigma(noise[0], "sigma_trans"), _check_sigma(noise[1], "sigma_obs")
         self.hypotheses = hyps
         self.noise = Noise(st, so)
+        #: the observed gripper force (a GripperForce) or None
+        self.force = getattr(observation, "force", None)
+        if self.force is not None:  # a Pose with force: the position model, then the force
+            if observation.orientation:
+                position_only(Pose(observation.position, observation.sigma_deg), "the grid filter")
+            observation = observation.position
         self.observation = resolve_observation(observation, so, "the grid filter")
         if isinstance(self.observation, Disc) and self.observation.radius < MIN_SIGMA:
             raise ValueError(
@@ -198,6 +208,8 @@ class GridFilter:
                 "metres"
             )
         self._floor = self.observation.unexplained_floor()  # a Python float: safe in traces
+        if self.force is not None:
+            self._floor += self.force.unexplained_floor(2)
         self.resolution = float(resolution)
         self.margin = float(margin)
         self.controller = controller
@@ -252,6 +264,7 @@ class GridFilter:
             digest(np.asarray(self.log_prior)),
             tuple(self.noise),
             self.observation,
+            self.force,
             self.controller,
             self.transition,
         )
@@ -339,9 +352,14 @@ class GridFilter:
     def _predictive(self, key, state: GridState, targets) -> Predictive:
         return _predictive_impl(self, key, state, targets)
 
-    def _loglik(self, g: _Group, obs):
-        """log p(obs | cell handle) (G, n) under the observation model; padding −inf."""
-        return _loglik_impl(self, g, obs)
+    @property
+    def obs_dim(self) -> int:
+        """The width of one observation: 2, or 4 with the force observed."""
+        return 2 if self.force is None else 4
+
+    def _loglik(self, g: _Group, obs, target=None):
+        """log p(obs | cell handle[, target]) (G, n) under the observation model."""
+        return _loglik_impl(self, g, obs, target)
 
     def update(self, key, state: GridState, target, obs) -> GridState:
         """One filter step: predict with ``target`` (2,) [m], update with ``obs`` (2,) [m].
@@ -353,7 +371,11 @@ class GridFilter:
         one no hypothesis explains (``n_unexplained`` went up).
         """
         new = _JITTED["update"](
-            self, key, state, _check_point(target, "target"), _check_point(obs, "observation")
+            self,
+            key,
+            state,
+            _check_point(target, "target"),
+            _check_point(obs, "observation", self.obs_dim),
         )
         warn_if_newly_unexplained(self, state, new, obs, stacklevel=2)
         return new
@@ -513,6 +535,8 @@ class GridFilter:
         )
         handles = jnp.concatenate([jnp.asarray(g.handles).reshape(-1, 2) for g in self.groups])
         j = jax.random.categorical(k1, logits)
+        if self.force is not None:
+            return Pose(self.observation, force=self.force).sample(k2, handles[j], target=target)
         return self.observation.sample(k2, handles[j])
 
 

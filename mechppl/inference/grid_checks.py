@@ -30,11 +30,11 @@ SIGMA_TRANS_MIN_FRACTION: float = 0.1
 TRANSITIONS = ("normalised", "unnormalised-ablation")
 
 
-def _check_point(v, name: str) -> jax.Array:
-    """Shape (2,) always; finiteness when the value is concrete."""
+def _check_point(v, name: str, width: int = 2) -> jax.Array:
+    """Shape (width,) (default (2,)) always; finiteness when the value is concrete."""
     shape = jnp.shape(v)
-    if tuple(shape) != (2,):
-        raise ValueError(f"{name} must have shape (2,); got {tuple(shape)}")
+    if tuple(shape) != (width,):
+        raise ValueError(f"{name} must have shape ({width},); got {tuple(shape)}")
     if not isinstance(v, jax.core.Tracer):
         arr = np.asarray(v, dtype=float)
         if not np.all(np.isfinite(arr)):

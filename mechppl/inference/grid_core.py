@@ -182,9 +182,17 @@ def _predictive_impl(filt: GridFilter, key, state: GridState, targets) -> Predic
     )
 
 
-def _loglik_impl(filt: GridFilter, g: _Group, obs):
-    """log p(obs | cell handle) (G, n) under the observation model; padding −inf."""
-    ll = filt.observation.log_prob(obs, jnp.asarray(g.handles))
+def _loglik_impl(filt: GridFilter, g: _Group, obs, target=None):
+    """log p(obs | cell handle) (G, n) under the observation model; padding −inf. With the
+    gripper's force observed (``filt.force``), obs is (4,), the position then the force
+    [N], and the force's log density at each handle and ``target`` (2,) is added."""
+    hs = jnp.asarray(g.handles)
+    force = getattr(filt, "force", None)
+    if force is None:
+        ll = filt.observation.log_prob(obs, hs)
+    else:
+        ll = filt.observation.log_prob(obs[:2], hs)
+        ll = ll + force.log_prob(obs[2:], hs, jnp.asarray(target, hs.dtype)).astype(ll.dtype)
     return jnp.where(jnp.asarray(g.mask), ll, _NEG_INF)
 
 
@@ -196,7 +204,7 @@ def _update_impl(filt: GridFilter, key, state: GridState, target, obs) -> GridSt
     new_lb, incs, max_ll, best_ll, bad = [], [], [], [], []
     for g, lp in zip(filt.groups, pred, strict=True):
         mask = jnp.asarray(g.mask)
-        ll = _loglik_impl(filt, g, obs)
+        ll = _loglik_impl(filt, g, obs, target)
         post = lp + ll
         norm, inc = log_normalise(post, axis=-1)  # (G, n), (G,)
         ok = jnp.isfinite(inc)

@@ -24,6 +24,7 @@ import numpy as np
 
 from mechppl.inference.bank_pose import (
     constant_rotation_log_lik,
+    has_force,
     has_orientation,
     one_log_lik,
     split,
@@ -208,8 +209,8 @@ def _mh_rejuvenate(
         lp = prior.log_prob(th)
         if marginal:
             return lp + hist_ll(th)
-        if has_orientation(bank):
-            last_ll = one_log_lik(bank, kind, th, x, o_last)
+        if has_orientation(bank) or has_force(bank):
+            last_ll = one_log_lik(bank, kind, th, x, o_last, a_last)
         else:
             last_ll = obs_model.log_prob(o_last, kind.handle(th, x))
         return lp + hist_ll(th) + last_ll

@@ -139,6 +139,7 @@ from mechppl.models.base import (
     Mechanism,
     MechanismType,
 )
+from mechppl.models.force import GripperForce
 from mechppl.models.noise import Noise, get_noise
 from mechppl.models.observation import Disc, Gaussian
 from mechppl.models.pose import Pose
@@ -207,6 +208,12 @@ class ParticleBank:
             position, then the unit quaternion (w, x, y, z) (:mod:`mechppl.inference.bank_pose`;
             ``observation=Pose(position, sigma_deg)`` sets it too; ``observation`` then
             holds the position model and :attr:`pose` the whole one).
+        force: a :class:`~mechppl.models.force.GripperForce` (k_g [N/m], F_cap [N], σ_F
+            [N]): the gripper's force at rest is observed too, the force columns (D,) [N]
+            last in each observation; its density at each particle's handle and the
+            step's target is added to the weight (:mod:`mechppl.inference.bank_pose`).
+            ``proposal="bootstrap"`` only; ``rejuvenation="mh"`` then jitters (no closed
+            form takes the force). ``observation=Pose(position, force=...)`` sets it too.
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
         proposal: ``"bootstrap"`` (default; the transition, thesis §5.2) or
@@ -266,6 +273,7 @@ class ParticleBank:
     reliable_min_ess: float = RELIABLE_MIN_ESS
     n_predictive: int = 1000
     orientation_sigma_deg: float | None = None
+    force: GripperForce | None = None
 
     #: action selection uses :meth:`predictive` (particles moved once per action) rather
     #: than a full bank update per sampled observation (:mod:`mechppl.actions`)

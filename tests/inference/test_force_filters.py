@@ -1,0 +1,173 @@
+"""The gripper's force in the filters' likelihoods (#24 item 2).
+
+The grid filter with force against an independent float64 NumPy forward recursion over the
+same cells (transitions from the model code, the force density written out); the particle
+bank's evidence with force against the grid's on a prismatic of given θ, where the grid
+(0.5 mm cells) is exact to well below the bank's replicate spread; the refusals.
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro.distributions as dist
+import pytest
+from scipy.special import logsumexp as np_lse
+from scipy.stats import multivariate_normal as mvn
+
+from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter, run_filter
+from mechppl.models import PRISMATIC, REVOLUTE, Gaussian, Mechanism, Noise
+from mechppl.models.force import GripperForce
+from mechppl.models.pose import Pose
+from mechppl.models.simulate import handles, nominal_step
+
+KEY = jax.random.key(0)
+GF = GripperForce(300.0, 20.0, 0.5)
+SO = 0.01
+PHI = math.pi / 4
+# targets: 3 near the prismatic's axis (below the cap: L < 6.7 cm), 1 far off it (capped)
+TARGETS = np.array([[0.1, 0.08], [0.12, 0.14], [0.05, 0.02], [0.13, -0.05]])
+
+
+def _data(seed=1):
+    """A prismatic at 45° pushed to TARGETS: observations (T, 4), the position then the
+    force [N] (kinematic model, noise σ_o 1 cm, σ_F 0.5 N)."""
+    rng = np.random.default_rng(seed)
+    u = np.array([math.cos(PHI), math.sin(PHI)])
+    h = (TARGETS @ u)[:, None] * u  # the handle at rest: the target's projection
+    d = TARGETS - h
+    L = np.linalg.norm(d, axis=-1, keepdims=True)
+    f = np.minimum(GF.stiffness * L, GF.force_limit) * d / L
+    return np.concatenate(
+        [h + SO * rng.normal(size=h.shape), f + GF.sigma_force * rng.normal(size=f.shape)], -1
+    )
+
+
+def _transitions(filt, i, target):
+    m = filt.hypotheses[i]
+    cfg, hc = filt.cells(i)
+    nxt = np.asarray(nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(target)), float)
+    nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), float).reshape(-1, 2)
+    d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
+    lw = -0.5 * d2 / filt.noise.sigma_trans**2
+    return np.exp(lw - np_lse(lw, axis=1, keepdims=True))
+
+
+def _numpy_force_filter(filt, targets, obs):
+    """Per-pair log evidence (H,): b ← b T, z = Σ b_j N(o; h_j, σ_o²) N(o_F; F(q, h_j), σ_F²)."""
+    out = []
+    for i in range(filt.n_hypotheses):
+        _, hc = filt.cells(i)
+        b = np.zeros(hc.shape[0])
+        b[0] = 1.0
+        le = 0.0
+        for tg, o in zip(targets, obs, strict=True):
+            pred = b @ _transitions(filt, i, tg)
+            d = tg - hc
+            L = np.linalg.norm(d, axis=-1, keepdims=True)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                F = np.where(L > 0, np.minimum(300.0 * L, 20.0) * d / L, 0.0)
+            ll = np.array(
+                [
+                    mvn.logpdf(o[:2], hj, SO**2) + mvn.logpdf(o[2:], Fj, 0.25)
+                    for hj, Fj in zip(hc, F, strict=True)
+                ]
+            )
+            lz = np_lse(np.log(np.maximum(pred, 1e-300)) + ll)
+            le += lz
+            b = np.exp(np.log(np.maximum(pred, 1e-300)) + ll - lz)
+        out.append(le)
+    return np.array(out)
+
+
+def test_grid_force_matches_an_independent_numpy_filter():
+    """Grid log evidence per pair with force = the NumPy recursion (float64, 1e-8 relative);
+    without force the filter is the position-only one (obs_dim 2)."""
+    hyps = [Mechanism(PRISMATIC, (PHI,)), Mechanism(REVOLUTE, (0.25, 0.0))]
+    obs = _data()
+    with jax.enable_x64(True):
+        filt = GridFilter(
+            hyps,
+            noise=Noise(0.03, SO),
+            resolution=0.02,
+            margin=0.0,
+            observation=Pose(Gaussian(SO), force=GF),
+        )
+        assert filt.obs_dim == 4 and filt.force == GF
+        s, _ = run_filter(filt, KEY, TARGETS, obs)
+        le = np.asarray(s.log_evidence, float)
+    ref = _numpy_force_filter(filt, TARGETS, obs)
+    assert np.all(np.isfinite(ref))
+    np.testing.assert_allclose(le, ref, rtol=1e-8, atol=1e-6)
+    # the force decides: prismatic ≫ revolute by more than the position alone says
+    assert le[0] - le[1] > 20
+    plain = GridFilter(hyps, noise=Noise(0.03, SO), resolution=0.02, margin=0.0)
+    assert plain.obs_dim == 2
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
+        filt.update(KEY, filt.init(), jnp.asarray(TARGETS[0]), jnp.asarray(obs[0, :2]))
+
+
+def test_bank_update_weights_by_the_pose_density():
+    """One bootstrap update with force: each particle's log weight is log p(o, o_F | h(x_i),
+    q) of Pose.log_prob at its moved handle, and log Ẑ their log-mean-exp (float32, 1e-4)."""
+    obs = _data(3)
+    model = Pose(Gaussian(SO), force=GF)
+    bank = ParticleBank(
+        (PRISMATIC, REVOLUTE), 64, noise=Noise(0.03, SO), observation=model, ess_threshold=0.0
+    )
+    s0 = bank.init(KEY)
+    s1 = bank.update(jax.random.key(1), s0, jnp.asarray(TARGETS[0]), jnp.asarray(obs[0]))
+    for kind, tp in zip(bank.types, s1.types, strict=True):
+        hs = jax.vmap(kind.handle)(tp.theta, tp.x)
+        ll = np.asarray(model.log_prob(jnp.asarray(obs[0], jnp.float32), hs, target=TARGETS[0]))
+        want_z = np_lse(ll) - math.log(64)
+        assert float(tp.log_z) == pytest.approx(want_z, abs=1e-4)
+        np.testing.assert_allclose(np.asarray(tp.log_w), ll - np_lse(ll), rtol=2e-6, atol=1e-4)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_bank_force_evidence_matches_the_grid(dtype):
+    """Prismatic of given φ (prior U(φ ± 1e-7)): the bootstrap bank's log Ẑ with force
+    (2000 particles, 8 replicates) agrees with the grid's at 0.5 mm cells within 4 se
+    (+ 0.02 nats of the grid's discretisation; measured 14.900 ± 0.022 float64, 14.845 ±
+    0.030 float32, grid 14.892); the force's term is in the weight (the position-only
+    bank's evidence differs by nats). Extended tier (9 s of compilation)."""
+    obs = _data(2)
+    noise = Noise(0.01, SO)
+    prior = dist.Uniform(jnp.array([PHI - 1e-7]), jnp.array([PHI + 1e-7])).to_event(1)
+    with jax.enable_x64(dtype == "float64"):
+        grid = GridFilter(
+            [Mechanism(PRISMATIC, (PHI,))],
+            noise=noise,
+            resolution=0.0005,
+            margin=0.0,
+            observation=Pose(Gaussian(SO), force=GF),
+        )
+        ref = float(run_filter(grid, KEY, TARGETS, obs)[0].log_evidence[0])
+        bank = ParticleBank((PRISMATIC,), 2000, noise=noise, priors=(prior,), force=GF, dtype=dtype)
+        assert bank.obs_dim == 4 and bank.pose.force == GF
+        st, _ = bank.run_replicates(KEY, TARGETS, obs, 8)
+        lz = np.asarray(st.types[0].log_z, float)
+        plain = ParticleBank((PRISMATIC,), 2000, noise=noise, priors=(prior,), dtype=dtype)
+        lz_plain = float(plain.run(KEY, TARGETS, obs[:, :2])[0].types[0].log_z)
+    se = lz.std(ddof=1) / math.sqrt(len(lz))
+    assert abs(lz.mean() - ref) < 4 * se + 0.02, (lz.mean(), ref, se)
+    assert se < 0.2
+    assert abs(lz_plain - ref) > 5
+
+
+def test_force_refusals_name_what_works():
+    """The adapted proposal, the quadrature filter and an inconsistent force are refused;
+    an MH move under force jitters (no closed form takes the force)."""
+    model = Pose(Gaussian(SO), force=GF)
+    with pytest.raises(ValueError, match="proposal='bootstrap'"):
+        ParticleBank((PRISMATIC,), 10, force=GF, proposal="adapted")
+    with pytest.raises(ValueError, match="grid filter"):
+        QuadratureFilter((PRISMATIC,), noise=Noise(0.1, SO), observation=model)
+    with pytest.raises(ValueError, match="disagree"):
+        ParticleBank((PRISMATIC,), 10, observation=model, force=GripperForce(sigma_force=1.0))
+    with pytest.raises(ValueError, match="GripperForce"):
+        ParticleBank((PRISMATIC,), 10, force=0.5)
+    bank = ParticleBank((PRISMATIC,), 10, observation=model, rejuvenation="mh")
+    assert bank.force == GF and bank.rejuvenation_moves == ("jitter",)
