@@ -133,7 +133,7 @@ def _check_options(bank: ParticleBank) -> None:
     check_move(bank.rejuvenation)
     if types[0].dim != 2:
         _check_spatial(bank, types, obs_model)
-    if bank.force is not None and bank.proposal != "bootstrap":
+    if bank.force is not None and bank.proposal == "adapted":
         raise ValueError(
             f"the particle bank observes the gripper's force with proposal='bootstrap' "
             f"only; got proposal={bank.proposal!r} (the adapted proposal's closed forms "

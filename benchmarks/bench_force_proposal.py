@@ -1,0 +1,107 @@
+"""The adapted proposal under an observed gripper force, against the bootstrap (#24 item 2).
+
+The adapted proposal's closed forms integrate the position alone. The candidate keeps the
+position-adapted draw x ~ q(x) ∝ p(x | θ, ·) p(o | x) and multiplies its weight by the
+force density p(o_F | F(q, h(x))) at the drawn handle — a valid importance weight,
+E_q[Ẑ_pos p(o_F | x)] = ∫ p(x | ·) p(o | x) p(o_F | x) dx — registered here as
+``"adapted-weighted"``. The bank ships the other choice: with force it refuses
+``proposal="adapted"`` and runs the bootstrap. This measures log Ẑ of a prismatic of given
+φ (the test's data, tests/inference/test_force_filters.py: 4 pushes, σ_o 1 cm, σ_F 0.5 N,
+k_g 300 N/m) by the two, float64, against the grid filter at 0.5 mm cells (exact for this
+model to the discretisation) — the baseline is the same run's bootstrap.
+
+    PYTHONPATH=. python benchmarks/bench_force_proposal.py [--particles 1000 10000] [--reps 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _register_weighted() -> None:
+    """``proposal="adapted-weighted"``: the position-adapted draw, its weight times the
+    force density of the drawn configuration."""
+    from mechppl.inference import bank_kernels
+    from mechppl.inference.bank_pose import force_part, split
+    from mechppl.inference.marginal import adapted_move
+    from mechppl.models.simulate import step_all
+
+    def builder(bank, h):
+        kind, n = bank.types[h], bank.n_particles
+
+        def propagate(key, theta, x, target, obs):
+            nominal = step_all(kind, bank.controller, theta, x, target)
+            keys = jax.random.split(key, n)
+            pos, _ = split(bank, obs)
+            x, w = jax.vmap(
+                lambda k, th, nom: adapted_move(
+                    kind, k, th, nom, pos, bank.noise.sigma_trans, bank.observation
+                )
+            )(keys, theta, nominal)
+            x, w = x.astype(theta.dtype), w.astype(theta.dtype)
+            hs = jax.vmap(kind.handle)(theta, x).reshape(n, kind.dim)
+            w = w + bank.force.log_prob(force_part(bank, obs), hs, target).astype(w.dtype)
+            ll = bank_kernels._observation_log_lik(bank, kind, theta, x, obs, target)
+            return x, w, ll
+
+        never = lambda tp, state: jnp.zeros((), bool)  # noqa: E731
+        return bank_kernels.Proposal("adapted-weighted", True, propagate, never)
+
+    bank_kernels.register_proposal("adapted-weighted", builder)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
+    ap.add_argument("--reps", type=int, default=8)
+    args = ap.parse_args(argv)
+    import numpyro.distributions as dist
+
+    from mechppl.inference import GridFilter, ParticleBank, run_filter
+    from mechppl.models import PRISMATIC, Gaussian, Mechanism, Noise
+    from mechppl.models.pose import Pose
+    from tests.inference.test_force_filters import GF, PHI, SO, TARGETS, _data
+
+    _register_weighted()
+    jax.config.update("jax_enable_x64", True)
+    obs, noise = _data(2), Noise(0.01, SO)
+    model = Pose(Gaussian(SO), force=GF)
+    grid = GridFilter(
+        [Mechanism(PRISMATIC, (PHI,))],
+        noise=noise,
+        resolution=0.0005,
+        margin=0.0,
+        observation=model,
+    )
+    exact = float(run_filter(grid, jax.random.key(0), TARGETS, obs)[0].log_evidence[0])
+    print(f"grid (0.5 mm cells) log Z = {exact:.4f}")
+    prior = dist.Uniform(jnp.array([PHI - 1e-7]), jnp.array([PHI + 1e-7])).to_event(1)
+    print(f"{'proposal':>17} {'particles':>9} {'mean log Z':>11} {'bias':>8} {'SD':>7} {'s':>6}")
+    for n in args.particles:
+        for prop in ("bootstrap", "adapted-weighted"):
+            bank = ParticleBank(
+                (PRISMATIC,),
+                n,
+                noise=noise,
+                priors=(prior,),
+                observation=model,
+                proposal=prop,
+                dtype="float64",
+            )
+            t0 = time.perf_counter()
+            st, _ = bank.run_replicates(jax.random.key(1), TARGETS, obs, args.reps)
+            lz = np.asarray(st.types[0].log_z, float)
+            dt = time.perf_counter() - t0
+            print(
+                f"{prop:>17} {n:>9} {lz.mean():>11.4f} {lz.mean() - exact:>8.3f} "
+                f"{lz.std(ddof=1):>7.3f} {dt:>6.1f}"
+            )
+
+
+if __name__ == "__main__":
+    main()
