@@ -22,6 +22,9 @@ carry the gripper's orientation after each push as a unit quaternion, scalar fir
 ``obs_qw, obs_qx, obs_qy, obs_qz`` (all four or none; :data:`QUAT_TOL` is the unit-length
 tolerance, that of :data:`mechppl.models.pose.QUAT_TOL`; ROS's ``x, y, z, w`` reordered):
 read, checked and carried in :attr:`RobotLog.orientations`, not yet used by the filters.
+Either kind may carry the force the gripper exerted at rest after each push [N] (#24 item
+2), ``force_x, force_y`` (and ``force_z`` in a 3-D log; all or none), in
+:attr:`RobotLog.forces`; ``mechppl identify --force-sigma`` uses them.
 
 * **CSV** (``.csv``): a header row naming the columns (any order, case-insensitive), then
   one row per push; lines starting with ``#`` and blank lines are skipped (``simulate``
@@ -55,6 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mechppl.domain import WORKSPACE_HALF_WIDTH, describe_workspace, workspace_bounds
+from mechppl.log_quaternion import QUAT_TOL, check_quaternion
 
 #: The required columns, in the order :func:`write_log` writes them.
 COLUMNS: tuple[str, ...] = ("target_x", "target_y", "obs_x", "obs_y")
@@ -64,9 +68,10 @@ COLUMNS_3D: tuple[str, ...] = ("target_x", "target_y", "target_z", "obs_x", "obs
 Z_COLUMNS: tuple[str, ...] = ("target_z", "obs_z")
 #: The optional orientation: a unit quaternion (w, x, y, z), scalar first (all or none).
 QUATERNION_COLUMNS: tuple[str, ...] = ("obs_qw", "obs_qx", "obs_qy", "obs_qz")
-#: A quaternion's length may be off 1 by this much (a log's 3–4 printed decimals); the
-#: value of :data:`mechppl.models.pose.QUAT_TOL` (tested equal; this module needs no JAX).
-QUAT_TOL = 1e-3
+#: The optional gripper force at rest [N] (all of a log's dimension or none).
+FORCE_COLUMNS: tuple[str, ...] = ("force_x", "force_y", "force_z")
+#: The largest |force| component accepted [N]: beyond it a value is a unit mistake.
+MAX_ABS_FORCE = 1e4
 #: The optional time column [s].
 TIME_COLUMN = "t"
 #: File extensions by format.
@@ -103,6 +108,7 @@ class RobotLog(NamedTuple):
             quaternions (w, x, y, z) within :data:`QUAT_TOL` as read (not renormalised),
             or ``None`` when the log has no ``obs_q*`` columns. Carried, not yet used by
             the filters (docs/logs.md).
+        forces: (T, D) the gripper's force at rest after each push [N], or ``None``.
     """
 
     targets: np.ndarray
@@ -110,6 +116,7 @@ class RobotLog(NamedTuple):
     times: np.ndarray | None = None
     source: str = "log"
     orientations: np.ndarray | None = None
+    forces: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -121,16 +128,20 @@ class RobotLog(NamedTuple):
         return int(self.targets.shape[1])
 
 
-def log_columns(dim: int = 2, orientation: bool = False, time: bool = False) -> tuple:
+def log_columns(
+    dim: int = 2, orientation: bool = False, time: bool = False, force: bool = False
+) -> tuple:
     """The columns of a log, in the order :func:`write_log` writes them: the positions
-    (:data:`COLUMNS` or :data:`COLUMNS_3D`), then :data:`QUATERNION_COLUMNS`, then ``t``."""
-    cols = COLUMNS if dim == 2 else COLUMNS_3D
-    return cols + (QUATERNION_COLUMNS if orientation else ()) + ((TIME_COLUMN,) if time else ())
+    (:data:`COLUMNS` or :data:`COLUMNS_3D`), then :data:`QUATERNION_COLUMNS`, then the
+    force (``force_x, force_y[, force_z]``), then ``t``."""
+    cols = (COLUMNS if dim == 2 else COLUMNS_3D) + (QUATERNION_COLUMNS if orientation else ())
+    return cols + (FORCE_COLUMNS[:dim] if force else ()) + ((TIME_COLUMN,) if time else ())
 
 
-def _layout(index) -> tuple[int, bool, bool]:
-    """``(dim, orientation, time)`` of a checked column index (:func:`_columns`)."""
-    return (3 if "obs_z" in index else 2), "obs_qw" in index, TIME_COLUMN in index
+def _layout(index) -> tuple[int, bool, bool, bool]:
+    """``(dim, orientation, time, force)`` of a checked column index (:func:`_columns`)."""
+    dim = 3 if "obs_z" in index else 2
+    return dim, "obs_qw" in index, TIME_COLUMN in index, "force_x" in index
 
 
 def _where(source: str, row: int, line: int | None) -> str:
@@ -174,7 +185,7 @@ def _columns(names, source: str, line: int | None) -> dict[str, int]:
     """Column name -> index from a header (CSV) or a row's keys (JSON)."""
     where = f"{source} line {line} (header)" if line is not None else f"{source}"
     index: dict[str, int] = {}
-    allowed = (*COLUMNS_3D, *QUATERNION_COLUMNS, TIME_COLUMN)
+    allowed = (*COLUMNS_3D, *QUATERNION_COLUMNS, *FORCE_COLUMNS, TIME_COLUMN)
     for i, raw in enumerate(names):
         name = str(raw).strip().lower()
         if name not in allowed:
@@ -182,8 +193,8 @@ def _columns(names, source: str, line: int | None) -> dict[str, int]:
             raise ValueError(
                 f"{where}: unknown column {shown}; the columns are "
                 f"{', '.join(COLUMNS)} and optionally {TIME_COLUMN}; a 3-D log adds "
-                f"{', '.join(Z_COLUMNS)}; the orientation is {', '.join(QUATERNION_COLUMNS)} "
-                "(docs/logs.md)"
+                f"{', '.join(Z_COLUMNS)}; the orientation is {', '.join(QUATERNION_COLUMNS)}; "
+                f"the force [N] {', '.join(FORCE_COLUMNS)} (docs/logs.md)"
             )
         if name in index:
             raise ValueError(f"{where}: column {name} appears twice")
@@ -201,6 +212,13 @@ def _columns(names, source: str, line: int | None) -> dict[str, int]:
         raise ValueError(
             f"{where}: the orientation needs all four of {', '.join(QUATERNION_COLUMNS)} "
             f"(a unit quaternion, scalar first); missing {', '.join(gone)}"
+        )
+    f = [c for c in FORCE_COLUMNS if c in index]
+    want = FORCE_COLUMNS[: 3 if z else 2]
+    if f and f != list(want):
+        raise ValueError(
+            f"{where}: the force of a {3 if z else 2}-D log is {', '.join(want)} [N], all or "
+            f"none; got {', '.join(f)}"
         )
     need = COLUMNS_3D if z else COLUMNS
     missing = [c for c in need if c not in index]
@@ -311,7 +329,7 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
         here = _layout(index)
         if layout is None:
             layout = here
-        for j, cols in enumerate((Z_COLUMNS, QUATERNION_COLUMNS, (TIME_COLUMN,))):
+        for j, cols in enumerate((Z_COLUMNS, QUATERNION_COLUMNS, (TIME_COLUMN,), FORCE_COLUMNS)):
             if here[j] != layout[j]:
                 named = f"column {cols[0]}" if len(cols) == 1 else f"columns {', '.join(cols)}"
                 raise ValueError(f"{source} row {row}: {named} must be in every row or in none")
@@ -322,42 +340,20 @@ def parse_json(text: str, source: str = "log.json") -> RobotLog:
 def _finish(table, layout, source: str, *, text: bool) -> RobotLog:
     if not table:
         raise ValueError(f"{source}: the log has no rows (at least one push is needed)")
-    dim, has_q, has_t = layout
-    cols = log_columns(dim, has_q, has_t)
+    dim, has_q, has_t, has_f = layout
+    cols = log_columns(dim, has_q, has_t, has_f)
     values = np.empty((len(table), len(cols)))
     for r, cells in enumerate(table):
         for j, c in enumerate(cols):
             v, row, line = cells[c]
             values[r, j] = _number(v, source, row, line, c, text)
     q = values[:, 2 * dim : 2 * dim + 4] if has_q else None
-    log = RobotLog(
-        values[:, 0:dim], values[:, dim : 2 * dim], values[:, -1] if has_t else None, source, q
-    )
+    r = 2 * dim + 4 * has_q
+    f = values[:, r : r + dim] if has_f else None
+    tg, ob, t = values[:, 0:dim], values[:, dim : 2 * dim], values[:, -1] if has_t else None
+    log = RobotLog(tg, ob, t, source, q, f)
     lines = [cells[COLUMNS[0]][2] for cells in table]
     return check_log(log, lines=lines)
-
-
-def check_quaternion(q, what: str = "orientation") -> np.ndarray:
-    """``q`` as a finite (4,) unit quaternion (w, x, y, z) within :data:`QUAT_TOL`, as given
-    (not renormalised); ValueError naming ``what`` if not."""
-    try:
-        a = np.asarray(q, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a quaternion (w, x, y, z); got {q!r}") from None
-    if a.shape != (4,):
-        raise ValueError(
-            f"{what} must have shape (4,), a quaternion (w, x, y, z), scalar first; got "
-            f"shape {a.shape}"
-        )
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} contains NaN or infinite values: {a}")
-    n = float(np.linalg.norm(a))
-    if abs(n - 1.0) > QUAT_TOL:
-        raise ValueError(
-            f"{what} has length {n:.6g}; a unit quaternion (w, x, y, z) within {QUAT_TOL:g} "
-            "of length 1 is needed (ROS's x, y, z, w reordered)"
-        )
-    return a
 
 
 def _point(v) -> str:
@@ -399,11 +395,20 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
             f"w, x, y, z); got {quat.shape}"
         )
 
+    force = getattr(log, "forces", None)
+    force = None if force is None else np.asarray(force, dtype=float)
+    if force is not None and force.shape != tg.shape:
+        raise ValueError(
+            f"{src}: forces must have shape {tg.shape} (the gripper's force [N] per push); "
+            f"got {force.shape}"
+        )
+
     def at(i):
         return _where(src, i + 1, None if lines is None else lines[i])
 
     checked = [(tg, cols[:dim]), (ob, cols[dim:])]
-    for arr, names in (*checked, *([(quat, QUATERNION_COLUMNS)] if quat is not None else [])):
+    checked += [(quat, QUATERNION_COLUMNS)] if quat is not None else []
+    for arr, names in (*checked, *([(force, FORCE_COLUMNS)] if force is not None else [])):
         bad = ~np.isfinite(arr)
         if bad.any():
             i, j = np.argwhere(bad)[0]
@@ -432,6 +437,12 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
             f"{at(i)}, column {cols[dim + j]}: {ob[i, j]:.6g} m is beyond "
             f"±{MAX_ABS_POSITION:g} m of the start (positions are in metres, in the robot's "
             "start frame; docs/logs.md)"
+        )
+    if force is not None and (np.abs(force) > MAX_ABS_FORCE).any():
+        i, j = np.argwhere(np.abs(force) > MAX_ABS_FORCE)[0]
+        raise ValueError(
+            f"{at(i)}, column {FORCE_COLUMNS[j]}: {force[i, j]:.6g} N is beyond "
+            f"±{MAX_ABS_FORCE:g} N (forces are in newtons; docs/logs.md)"
         )
     if quat is not None:
         length = np.sqrt(np.sum(quat**2, axis=1))
@@ -466,7 +477,7 @@ def check_log(log: RobotLog, *, lines=None) -> RobotLog:
             f"handle starting at the origin ends within {reach:.3g} m of it (+{START_TOLERANCE} m "
             "for noise): is the log in the robot's start frame and in metres? (docs/logs.md)"
         )
-    return RobotLog(tg, ob, times, src, quat)
+    return RobotLog(tg, ob, times, src, quat, force)
 
 
 def read_log(path) -> RobotLog:
@@ -509,11 +520,11 @@ def format_log(log: RobotLog, fmt: str = "csv", comments=()) -> str:
     object's ``"meta"`` list.
     """
     tg, ob = np.asarray(log.targets, float), np.asarray(log.observations, float)
-    quat = getattr(log, "orientations", None)
-    cols = log_columns(tg.shape[1], quat is not None, log.times is not None)
+    quat, force = getattr(log, "orientations", None), getattr(log, "forces", None)
+    cols = log_columns(tg.shape[1], quat is not None, log.times is not None, force is not None)
     data = [*tg.T, *ob.T]
-    if quat is not None:
-        data += [*np.asarray(quat, float).T]
+    for extra in (quat, force):
+        data += [] if extra is None else [*np.asarray(extra, float).T]
     if log.times is not None:
         data.append(np.asarray(log.times, float))
     rows = np.stack(data, axis=1)
@@ -552,6 +563,7 @@ def write_log(path, log: RobotLog, comments=()) -> Path:
 __all__ = [
     "COLUMNS",
     "COLUMNS_3D",
+    "FORCE_COLUMNS",
     "QUATERNION_COLUMNS",
     "QUAT_TOL",
     "Z_COLUMNS",

@@ -23,6 +23,7 @@ REASONS = {
 
 #: node id (relative to tests/) -> reason
 EXTENDED = {
+    "test_logs_force.py::test_identify_with_force_end_to_end": "example",
     "inference/test_force_filters.py::test_bank_force_evidence_matches_the_grid[float32]": "costly",
     "inference/test_force_filters.py::test_bank_force_evidence_matches_the_grid[float64]": "dtype",
     "inference/test_bank_float32.py::test_evidence_at_3e5_particles_on_killing_data": "scale",

@@ -107,6 +107,7 @@ def make_filter(
     learned=None,
     dim: int = 2,
     orientation_sigma_deg: float | None = None,
+    force=None,
 ):
     """The filter ``identify`` runs, from plain options: the
     :class:`~mechppl.inference.spec.FilterSpec` they describe, built.
@@ -141,6 +142,7 @@ def make_filter(
             grid and quadrature filters are planar).
         orientation_sigma_deg: σ_rot [°] of the observed grasp orientation: a 3-D bank of
             poses (:func:`~mechppl.app.identify_reads.orientation_model` refuses the rest).
+        force: a ``GripperForce``: the bank or the grid observes the log's forces too.
 
     Raises:
         ValueError: an unknown filter, type or hypothesis set, or a type the filter cannot
@@ -165,12 +167,13 @@ def make_filter(
     if kinds is not None and (not kinds or len({k.name for k in kinds}) != len(kinds)):
         raise ValueError(f"types must be distinct and non-empty; got {list(types)}")
     nz = None if noise is None else Noise(*noise)
-    pose = None  # the orientation: refused but for a 3-D bank of fixed noise
-    if orientation_sigma_deg is not None:
+    pose, lrn = None, learned not in (None, False)  # the orientation, the force: refused
+    if orientation_sigma_deg is not None or force is not None:  # but where they are built
         from mechppl.app.identify_reads import orientation_model as om
 
-        nz, lrn = nz or resolve_noise("thesis-ch5").filter, learned not in (None, False)
-        pose = om(orientation_sigma_deg, nz.sigma_obs, filter=filter, dim=dim, learned=lrn)
+        nz = nz or resolve_noise("thesis-ch3" if filter == "grid" else "thesis-ch5").filter
+        pose = om(orientation_sigma_deg, nz.sigma_obs, filter=filter, dim=dim, learned=lrn,
+                  force=force)  # fmt: skip
     if learned is not None and learned is not False:
         from mechppl.app.identify_reads import learned_bank
 
@@ -207,7 +210,7 @@ def make_filter(
             if missing:
                 raise ValueError(f"{hypotheses} has no pair of type {', '.join(sorted(missing))}")
             pairs = tuple(m for m in pairs if m.kind.name in names)
-        spec = FilterSpec("grid", pairs, noise=nz)
+        spec = FilterSpec("grid", pairs, noise=nz, observation=pose)
     elif filter == "quadrature":
         from mechppl.inference.quadrature import has_quadrature
 
@@ -228,17 +231,13 @@ def make_filter(
 def closed_form_types() -> tuple[str, ...]:
     """The registered types the quadrature filter covers (a type's closed forms,
     :func:`mechppl.inference.quadrature.has_quadrature`), in registration order."""
-    from mechppl.inference.quadrature import quadrature_types
-
-    return quadrature_types()
+    return importlib.import_module("mechppl.inference.quadrature").quadrature_types()
 
 
 def filter_kind(filt) -> str:
     """The registered kind of a filter object (``"particle"``, ``"grid"``,
     ``"quadrature"``, ...; :func:`mechppl.inference.spec.kind_of`)."""
-    from mechppl.inference.spec import kind_of
-
-    return kind_of(filt)
+    return importlib.import_module("mechppl.inference.spec").kind_of(filt)  # lazy: JAX
 
 
 # ------------------------------------------------------------------ estimates
@@ -421,7 +420,7 @@ def identify(
         raise ValueError(f"level must be in (0, 1); got {level!r}")
     check_log_dim(filt, log)
     tg = log.targets
-    ob = filter_observations(filt, log.observations, log.orientations)
+    ob = filter_observations(filt, log.observations, log.orientations, log.forces)
     T = tg.shape[0]
     names = type_names(filt)
     n_check = max(0, min(int(check_top), len(names)))

@@ -43,7 +43,13 @@ def observed_orientation(filt) -> float | None:
     return orientation_sigma(filt)
 
 
-def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned=False):
+def observed_force(filt):
+    """The :class:`~mechppl.models.force.GripperForce` ``filt`` observes (a particle bank's
+    or a grid filter's ``force``), or None."""
+    return getattr(filt, "force", None)
+
+
+def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned=False, force=None):
     """The :class:`~mechppl.models.pose.Pose` of ``identify``'s bank for
     ``orientation_sigma_deg`` (``None``: ``None``, the position alone), or ``ValueError``
     naming what refuses it: a filter other than the particle bank (the grid and quadrature
@@ -51,11 +57,23 @@ def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned
     noise (not built: the learned-noise marginal's banks run over traced position noise
     levels and it has no pose observation width, ``obs_dim``), a σ_rot that is not a
     positive finite number of degrees at most :data:`~mechppl.models.pose.MAX_SIGMA_DEG`
-    (the model's own message)."""
-    if sigma_deg is None:
-        return None
+    (the model's own message). ``force`` (a :class:`~mechppl.models.force.GripperForce`)
+    observes the gripper's force too: the particle bank (bootstrap) or the grid filter, not
+    learned noise (docs/physics_types.md, "Force observations")."""
     from mechppl.models.observation import Gaussian
     from mechppl.models.pose import Pose
+
+    if force is not None:
+        if filter not in ("particle", "grid") or learned:
+            what = "learned noise (--noise learned)" if learned else f"the {filter} filter"
+            raise ValueError(
+                f"{what} does not take the gripper's force (--force-sigma): the particle bank "
+                "(with --proposal bootstrap) and the grid filter do, at a fixed noise"
+            )
+        if sigma_deg is None:
+            return Pose(Gaussian(float(sigma_obs)), force=force)
+    if sigma_deg is None:
+        return None
 
     if filter != "particle":
         raise ValueError(
@@ -75,10 +93,10 @@ def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned
             "takes positions only; give the noise (a preset, --sigma-obs, --sigma-trans) or "
             "drop --orientation-sigma-deg"
         )
-    return Pose(Gaussian(float(sigma_obs)), sigma_deg=sigma_deg)
+    return Pose(Gaussian(float(sigma_obs)), sigma_deg=sigma_deg, force=force)
 
 
-def filter_observations(filt, positions, orientations=None):
+def filter_observations(filt, positions, orientations=None, forces=None):
     """The observations (T, d_obs) a filter is handed for a log's positions (T, D) [m] and
     its optional orientations (T, 4) (unit quaternions w, x, y, z): the one place where the
     orientations reach the filters.
@@ -87,8 +105,21 @@ def filter_observations(filt, positions, orientations=None):
     ``orientation_sigma_deg``) gets ``Pose.pack(positions, orientations)``, (T, D + 4);
     every other filter reads the positions alone (the orientations are then carried, the
     log and the saved ``Identifier``, but not used: the report says so). ``ValueError``
-    when the filter observes the orientation and there are none.
+    when the filter observes the orientation and there are none. A filter that observes
+    the gripper's force (:func:`observed_force`) gets the ``forces`` (T, D) [N] appended.
     """
+    pose = _with_orientation(filt, positions, orientations)
+    if observed_force(filt) is None:
+        return pose
+    if forces is None:
+        raise ValueError(
+            "the filter observes the gripper's force but the log has none (columns "
+            "force_x, force_y[, force_z]); identify it by position (drop --force-sigma)"
+        )
+    return np.concatenate([np.asarray(pose, float), np.asarray(forces, float)], axis=-1)
+
+
+def _with_orientation(filt, positions, orientations):
     if observed_orientation(filt) is None:
         return positions
     if orientations is None:
@@ -122,6 +153,11 @@ def check_log_dim(filt, log) -> None:
             f"{log.source} has no orientations (columns obs_qw, obs_qx, obs_qy, obs_qz) but "
             f"the filter observes the orientation (sigma_rot = {s:g}°): identify it by "
             "position (drop --orientation-sigma-deg)"
+        )
+    if observed_force(filt) is not None and getattr(log, "forces", None) is None:
+        raise ValueError(
+            f"{log.source} has no force columns (force_x, force_y[, force_z] [N]) but the "
+            "filter observes the gripper's force: identify it by position (drop --force-sigma)"
         )
 
 
@@ -231,7 +267,7 @@ def outliers_of(filt, kind, key, log, R, level, checks, names, tpost):
     rows, pv = outlier_rows(checks, ALPHA)
     if not rows or len(rows) >= log.n_steps:
         return None
-    ob = filter_observations(filt, log.observations, log.orientations)
+    ob = filter_observations(filt, log.observations, log.orientations, log.forces)
     run = run_log(filt, key, log.targets, ob, R, skip=rows)
     if kind == "particle":
         lz = np.asarray(jax.vmap(filt.log_evidence)(run.states), dtype=float)

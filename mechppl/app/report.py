@@ -120,6 +120,8 @@ def describe_filter(filt) -> str:
     kind = kind_of(filt)
     nz = filt.noise
     noise = f"sigma_trans {nz.sigma_trans:g} m, sigma_obs {nz.sigma_obs:g} m"
+    if getattr(filt, "force", None) is not None:  # the gripper's force, observed too
+        noise += f", {filt.force.describe()}"
     if kind == "particle":
         s = _sigma_rot(filt)
         return (

@@ -133,6 +133,30 @@ def add_identify_parser(sub) -> None:
         "position, the orientations carried but not used)",
     )
     p.add_argument(
+        "--force-sigma",
+        type=float,
+        default=None,
+        metavar="N",
+        help="observe the log's gripper forces (force_x, force_y[, force_z] [N]) with this "
+        "noise sigma_F [N] per component (particle filter with the bootstrap proposal, or "
+        "grid; fixed noise; default: identify by position)",
+    )
+    p.add_argument(
+        "--gripper-stiffness",
+        type=float,
+        default=None,
+        metavar="K",
+        help="the compliant gripper's spring k_g [N/m] of --force-sigma (default 2000, the "
+        "physics world's)",
+    )
+    p.add_argument(
+        "--force-limit",
+        type=float,
+        default=None,
+        metavar="F",
+        help="the gripper's force cap [N] of --force-sigma (default 20, the physics world's)",
+    )
+    p.add_argument(
         "--check-top",
         type=_int_in(0, 6),
         default=3,
@@ -221,6 +245,7 @@ def prepare_identify(args):
         except ValueError as err:
             raise ValueError(f"argument --orientation-sigma-deg: {err}") from None
 
+    force = _force_model(args, learned is not None)
     log = read_log(args.log)  # after the cheap checks: its dimension picks the default types
     if log.dim == 3 and args.filter != "particle":
         raise ValueError(
@@ -234,6 +259,12 @@ def prepare_identify(args):
             "the orientations of a 3-D log (columns obs_qw, obs_qx, obs_qy, obs_qz)"
         )
 
+    if force is not None and log.forces is None:
+        raise ValueError(
+            f"argument --force-sigma: {args.log} has no force columns (force_x, force_y"
+            "[, force_z] [N]); identify it by position (drop --force-sigma)"
+        )
+
     def build(history: int = 16):
         return make_filter(
             args.filter,
@@ -241,13 +272,14 @@ def prepare_identify(args):
             n_particles=args.particles or 2000,
             noise=nz,
             hypotheses=args.hypotheses or "table-3.3",
-            proposal=args.proposal or DEFAULT_PROPOSAL,
+            proposal=args.proposal or ("bootstrap" if force is not None else DEFAULT_PROPOSAL),
             rejuvenation=rejuv,
             history=history,
             reliable_min_ess=args.min_ess,
             learned=learned,
             dim=log.dim,
             orientation_sigma_deg=sigma_rot,
+            force=force,
         )
 
     filt = build()
@@ -287,3 +319,30 @@ def prepare_identify(args):
         return 0
 
     return work
+
+
+def _force_model(args, learned: bool):
+    """The ``GripperForce`` of ``--force-sigma`` (k_g and the cap from their flags, else the
+    physics world's defaults), or None; ValueError naming the flag that cannot be used."""
+    extra = [f for f, v in (("--gripper-stiffness", args.gripper_stiffness),
+                            ("--force-limit", args.force_limit)) if v is not None]  # fmt: skip
+    if args.force_sigma is None:
+        if extra:
+            raise ValueError(f"{extra[0]} needs --force-sigma (the force's noise [N])")
+        return None
+    from mechppl.app.identify_reads import orientation_model
+    from mechppl.models.force import DEFAULT_FORCE_LIMIT, DEFAULT_STIFFNESS, GripperForce
+
+    try:
+        k = DEFAULT_STIFFNESS if args.gripper_stiffness is None else args.gripper_stiffness
+        cap = DEFAULT_FORCE_LIMIT if args.force_limit is None else args.force_limit
+        force = GripperForce(k, cap, args.force_sigma)
+        orientation_model(None, 0.01, filter=args.filter, learned=learned, force=force)
+    except ValueError as err:
+        raise ValueError(f"argument --force-sigma: {err}") from None
+    if args.filter == "particle" and args.proposal == "adapted":
+        raise ValueError(
+            "argument --force-sigma: the particle bank observes the force with --proposal "
+            "bootstrap (the default with --force-sigma), not adapted (docs/physics_types.md)"
+        )
+    return force

@@ -293,7 +293,7 @@ def _bank(spec: FilterSpec) -> ParticleBank:
 def _bank_spec(bank: ParticleBank) -> FilterSpec:
     kw = {f: getattr(bank, a) for f, a in _BANK.items()}
     obs = _observation(bank)
-    if bank.orientation_sigma_deg is not None:  # the orientation travels in the Pose
+    if bank.orientation_sigma_deg is not None or bank.force is not None:  # in the Pose
         obs = bank.pose
     return FilterSpec("particle", **{**kw, "observation": obs})
 
@@ -307,7 +307,12 @@ def _grid(spec: FilterSpec) -> GridFilter:
 def _grid_spec(grid: GridFilter) -> FilterSpec:
     prior = tuple(float(v) for v in np.exp(np.asarray(grid.log_prior, dtype=float)))
     kw = {f: getattr(grid, f) for f in _GRID if f not in ("prior", "observation")}
-    return FilterSpec("grid", grid.hypotheses, prior=prior, observation=_observation(grid), **kw)
+    obs = _observation(grid)
+    if grid.force is not None:  # the gripper's force travels in the Pose
+        from mechppl.models.pose import Pose
+
+        obs = Pose(grid.observation, force=grid.force)
+    return FilterSpec("grid", grid.hypotheses, prior=prior, observation=obs, **kw)
 
 
 def _quadrature(spec: FilterSpec) -> QuadratureFilter:
