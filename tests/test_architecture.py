@@ -17,7 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1] / "mechppl"
 
 #: lowest first; a module may import from its own layer or one below
 LAYERS = (
-    ("domain", "numerics", "io", "logs", "noise_presets", "cache", "_moved"),
+    ("domain", "numerics", "io", "logs", "log_quaternion", "noise_presets", "cache", "_moved"),
     ("models",),
     ("inference",),
     ("actions", "metric", "plotting"),

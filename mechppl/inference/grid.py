@@ -263,8 +263,7 @@ class GridFilter:
             groups,
             digest(np.asarray(self.log_prior)),
             tuple(self.noise),
-            self.observation,
-            self.force,
+            self.observation if self.force is None else (self.observation, self.force),
             self.controller,
             self.transition,
         )

@@ -13,6 +13,15 @@ quasi-static controller (SPEC §2, ``Controller(delta, substeps)``):
 4. the observation is the handle position plus the world's observation noise
    (``observation.sample``, the package's one observation model).
 
+**The force at rest** (#24 item 2). After settling, the gripper's spring-damper actuator
+exerts on the handle F = −f (g − h) / ‖g − h‖, f ∈ [−F_cap, 0] MuJoCo's actuator force
+(the tendon pulls), g the gripper's point, h the handle: :meth:`PhysicsWorld.push` with
+``with_force=True`` returns it (D,) [N], a trace carries it as ``force``, and an
+``observation=Pose(position, force=GripperForce(...))`` appends it plus N(0, σ_F² I) to
+each observation (drawn with ``fold_in(key, 2)``), (T, D [+ 4] + D): the physics' force,
+not the model's F(q, h) — tested against it (mm/N level) in
+``tests/physics/test_physics_force.py``.
+
 The world's transition noise σ_trans, if any, perturbs the *commanded target* (an
 isotropic 2-D Gaussian [m], the robot's actuation error); the physics adds no
 configuration noise of its own. ``bias`` is always 1 (the physics is the bias).
@@ -104,8 +113,10 @@ class PhysicsWorld:
         pose = self.observation if isinstance(self.observation, Pose) else None
         pos = pose.position if pose is not None else self.observation
         pos = resolve_observation(pos, self.noise.sigma_obs, "the physics world")
-        keep = pose is not None and pose.orientation  # the handle body's turn, observed
-        object.__setattr__(self, "observation", Pose(pos, pose.sigma_deg) if keep else pos)
+        keep = pose is not None and not pose.alone  # the handle body's turn, the force
+        sd = pose.sigma_deg if keep and pose.orientation else None
+        obs = Pose(pos, sd, pose.force) if keep else pos
+        object.__setattr__(self, "observation", obs)
         c = self.controller
         if not (c.delta > 0 and int(c.substeps) >= 1):
             raise ValueError(f"controller needs delta > 0 and substeps >= 1; got {c}")
@@ -137,14 +148,16 @@ class PhysicsWorld:
         """x₀, (n_config,)."""
         return np.asarray(self.mechanism.start(), dtype=float)
 
-    def push(self, x, target, *, data=None, trace: bool = False):
+    def push(self, x, target, *, data=None, trace: bool = False, with_force: bool = False):
         """One noise-free push from configuration ``x`` toward ``target`` (D,) [m] (D the
         type's ``dim``: 2 in the plane, 3 for the spatial types).
 
         Returns:
-            ``(x_next (n_config,), handle (D,) [m])``; with ``trace=True`` also a dict of
-            per-sub-step arrays ``handle`` (K+1, D), ``gripper`` (K+1, D) and the handle's
-            speed after settling ``speed`` [m/s].
+            ``(x_next (n_config,), handle (D,) [m])``; with ``with_force=True`` also the
+            gripper's force on the handle at rest (D,) [N] (module docstring) after the
+            handle; with ``trace=True`` also a dict of per-sub-step arrays ``handle``
+            (K+1, D), ``gripper`` (K+1, D), the handle's speed after settling ``speed``
+            [m/s] and the force at rest ``force`` (D,) [N].
         """
         import mujoco
 
@@ -171,9 +184,11 @@ class PhysicsWorld:
             mujoco.mj_step(model, d, nstep=p.settle_steps)
         x_next = body.from_qpos(d.qpos.copy()) if model.nq else np.zeros(0)
         h = self._read(d, hid, body)
+        if with_force or trace:
+            mujoco.mj_forward(model, d)  # the actuator's force at the settled state
+            force = self._force(model, d, hid, body)
         if not trace:
-            return x_next, h
-        mujoco.mj_forward(model, d)
+            return (x_next, h, force) if with_force else (x_next, h)
         speed = 0.0
         if model.nv:
             jac = np.zeros((3, model.nv))
@@ -181,7 +196,17 @@ class PhysicsWorld:
             speed = float(np.linalg.norm((jac @ d.qvel)[: self._dim]))
         hs.append(h)
         gs.append(gs[-1])
-        return x_next, h, {"handle": np.array(hs), "gripper": np.array(gs), "speed": speed}
+        tr = {"handle": np.array(hs), "gripper": np.array(gs), "speed": speed, "force": force}
+        return (x_next, h, force, tr) if with_force else (x_next, h, tr)
+
+    def _force(self, model, d, hid, body) -> np.ndarray:
+        """The gripper's force on the handle (D,) [N] in the current (forwarded) state:
+        −f (g − h) / L, f the actuator's (tendon) force ≤ 0, g and h the sites."""
+        gid = model.site("gripper").id
+        v = d.site_xpos[gid] - d.site_xpos[hid]
+        L = float(np.linalg.norm(v))
+        f3 = np.zeros(3) if L == 0.0 else -float(d.actuator_force[0]) * v / L
+        return f3[:2].copy() if body.origin is None else f3
 
     # ------------------------------------------------------------- world API
     def step(self, key, x, target):
@@ -212,11 +237,17 @@ class PhysicsWorld:
         k_obs, eps = _split_normal(key, D)
         if self.noise.sigma_trans > 0:
             target = target + self.noise.sigma_trans * np.asarray(eps, float)
-        x_next, h = self.push(x, target)
+        x_next, h, force = self.push(x, target, with_force=True)
         if isinstance(self.observation, Pose):
-            R = jnp.asarray(self._turn(self._data()), jnp.float32)
-            o = self.observation.sample(k_obs, jnp.asarray(h, jnp.float32), R)
-            return x_next, np.asarray(o, float), h
+            pose = self.observation
+            R = jnp.asarray(self._turn(self._data()), jnp.float32) if pose.orientation else None
+            base = Pose(pose.position, pose.sigma_deg) if pose.orientation else pose.position
+            h32 = jnp.asarray(h, jnp.float32)
+            o = np.asarray(base.sample(k_obs, h32) if R is None else base.sample(k_obs, h32, R))
+            if pose.force is not None:  # the physics' force at rest, plus its noise
+                eps = jax.random.normal(jax.random.fold_in(k_obs, 2), (D,), jnp.float32)
+                o = np.concatenate([o, force + pose.force.sigma_force * np.asarray(eps, float)])
+            return x_next, o, h
         obs = np.asarray(_sample(self.observation, k_obs, jnp.asarray(h, jnp.float32)), float)
         return x_next, obs, h
 
@@ -250,7 +281,8 @@ class PhysicsWorld:
             xs.append(x)
             obs.append(o)
             hs.append(h)
-        width = self._dim + (4 if isinstance(self.observation, Pose) else 0)
+        o = self.observation
+        width = o.width(self._dim) if isinstance(o, Pose) else self._dim
         return WorldRun(tg, np.array(obs).reshape(-1, width), np.array(xs), np.array(hs))
 
     def _handle_of(self, x) -> np.ndarray:
