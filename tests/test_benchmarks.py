@@ -27,6 +27,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
         ("bench_latch_compile.py", ["--n", "300", "--programs", "step", "--types", "latch-2"]),
         ("latch_event_prototype.py", ["--n", "50"]),
+        ("bench_force.py", ["--pushes", "3", "--particles", "100", "--reps", "2"]),
+        ("bench_force_proposal.py", ["--particles", "100", "--reps", "2"]),
     ],
 )
 def test_benchmark_script_runs(script, args):
