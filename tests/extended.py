@@ -23,6 +23,7 @@ REASONS = {
 
 #: node id (relative to tests/) -> reason
 EXTENDED = {
+    "models/test_force.py::test_orientation_and_force_compose": "costly",
     "test_logs_force.py::test_identify_with_force_end_to_end": "example",
     "inference/test_force_filters.py::test_bank_force_evidence_matches_the_grid[float32]": "costly",
     "inference/test_force_filters.py::test_bank_force_evidence_matches_the_grid[float64]": "dtype",

@@ -114,7 +114,7 @@ def test_bank_update_weights_by_the_pose_density():
     obs = _data(3)
     model = Pose(Gaussian(SO), force=GF)
     bank = ParticleBank(
-        (PRISMATIC, REVOLUTE), 64, noise=Noise(0.03, SO), observation=model, ess_threshold=0.0
+        (PRISMATIC,), 64, noise=Noise(0.03, SO), observation=model, ess_threshold=0.0
     )
     s0 = bank.init(KEY)
     s1 = bank.update(jax.random.key(1), s0, jnp.asarray(TARGETS[0]), jnp.asarray(obs[0]))

@@ -96,7 +96,15 @@ def test_force_at_the_cap_and_sampling():
     np.testing.assert_array_equal(obs[:, :2], Gaussian(SO).sample(key, h))
     want = gf.force(h, q) + SF * jax.random.normal(jax.random.fold_in(key, 2), (3, 2))
     np.testing.assert_allclose(np.asarray(obs[:, 2:]), np.asarray(want), atol=1e-6)
-    # orientation and force: position, quaternion, force
+
+
+def test_orientation_and_force_compose():
+    """Position, quaternion, force: (…, 8), the log density the sum of the parts' (the
+    orientation's eager quaternion ops cost 5 s: extended tier)."""
+    gf = GripperForce(K, CAP, SF)
+    h = jnp.zeros((3, 2))
+    q = jnp.array([[0.01, 0.0], [0.0, 0.3], [0.0, 0.0]])
+    key = jax.random.key(0)
     both = Pose(Gaussian(SO), sigma_deg=5.0, force=gf)
     ob = both.sample(key, h, jnp.broadcast_to(jnp.eye(3), (3, 3, 3)), target=q)
     assert ob.shape == (3, 8) and both.width(2) == 8
