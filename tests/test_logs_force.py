@@ -99,3 +99,25 @@ def test_identify_with_force_end_to_end(tmp_path, capsys):
     grid = ["identify", str(path), "--filter", "grid", "--gripper-stiffness", "300"]
     assert main([*grid, *common]) == 0
     assert "grid filter over" in capsys.readouterr().out
+
+
+def test_simulate_records_the_physics_force(tmp_path, capsys):
+    """``mechppl simulate --world physics --force-sigma 0.5 --log``: a log with force
+    columns within 2 N of the capped spring at the true handle (σ_F 0.5 N; the world's
+    observations are noise-free here), the command line in its header; refused without
+    --world physics."""
+    path = tmp_path / "s.csv"
+    argv = ["simulate", "table-3.2/prismatic", "--targets=0.1,0.05;0.12,-0.1;0.01,0.005"]
+    assert main([*argv, "--world", "physics", "--force-sigma", "0.5", "--log", str(path)]) == 0
+    log = read_log(path)
+    assert log.forces.shape == (3, 2)
+    u = np.array([math.cos(PHI), math.sin(PHI)])
+    h = (log.targets @ u)[:, None] * u  # the ideal drawer's rest: the projection
+    d = log.targets - h
+    L = np.linalg.norm(d, axis=-1, keepdims=True)
+    want = np.minimum(2000.0 * L, 20.0) * d / L
+    assert np.abs(log.forces - want).max() < 2.0
+    assert "--force-sigma 0.5" in path.read_text().splitlines()[0]
+    capsys.readouterr()
+    assert main([*argv, "--force-sigma", "0.5", "--log", str(tmp_path / "k.csv")]) == 2
+    assert "--world physics" in capsys.readouterr().err

@@ -48,6 +48,7 @@ def _prepare_simulate(args):
         raise ValueError("argument --plot: the figure is planar; a 3-D run writes --log, --json")
     described = describe_spatial(mech) if dim == 3 else describe_instance(args.instance)
     setting = get_noise(args.noise)
+    force = _force_of(args, setting.world.sigma_obs)
     targets = parse_targets(args.targets, dim)
     if len(targets) > TARGETS_MAX:
         raise ValueError(f"argument --targets: at most {TARGETS_MAX} targets; got {len(targets)}")
@@ -76,12 +77,13 @@ def _prepare_simulate(args):
         if args.world == "physics":
             from mechppl.physics import PhysicsWorld
 
-            world = PhysicsWorld(mech, noise=setting.world, physics=args.physics)
+            world = PhysicsWorld(mech, noise=setting.world, physics=args.physics, observation=force)
             say(world.describe())
         else:
             world = World(mech, noise=setting.world)
         run = world.run(jax.random.PRNGKey(args.seed), targets)
-        rows = run.observations
+        rows = run.observations[:, :dim]  # the force columns [N] last (--force-sigma)
+        forces = run.observations[:, dim:] if force is not None else None
         say(
             f"{args.instance}: {described}"
             + (" (lifted to 3-D)" if dim == 3 and not spatial else "")
@@ -114,6 +116,8 @@ def _prepare_simulate(args):
                 "configs": np.asarray(run.configs).tolist(),
                 "config_names": list(mech.kind.config_names),
             } | ({"dim": 3} if dim == 3 else {})
+            if forces is not None:
+                payload["forces"] = np.asarray(forces).tolist()
             text = json.dumps(payload, indent=2) + "\n"
             if to_stdout:
                 print(text, end="")
@@ -129,11 +133,32 @@ def _prepare_simulate(args):
         if "--log" in outs:
             from mechppl.logs import RobotLog, write_log
 
-            log = RobotLog(np.asarray(targets, float), np.asarray(rows, float))
+            log = RobotLog(np.asarray(targets, float), np.asarray(rows, float), forces=forces)
             say(f"wrote {write_log(outs['--log'], log, comments=[simulate_command(args)])}")
         return 0
 
     return work
+
+
+def _force_of(args, sigma_obs: float):
+    """The physics world's observation with the force (``--force-sigma``): a ``Pose`` of
+    the world's position noise and a ``GripperForce`` of the physics preset's gripper, or
+    None; ValueError naming the flag."""
+    if getattr(args, "force_sigma", None) is None:
+        return None
+    if args.world != "physics":
+        raise ValueError("argument --force-sigma: the force is reported by --world physics")
+    from mechppl.models.force import GripperForce
+    from mechppl.models.observation import Gaussian
+    from mechppl.models.pose import Pose
+    from mechppl.physics.mjcf import get_physics
+
+    p = get_physics(args.physics)
+    try:
+        gf = GripperForce(p.gripper_stiffness, p.gripper_force_limit, args.force_sigma)
+    except ValueError as err:
+        raise ValueError(f"argument --force-sigma: {err}") from None
+    return Pose(Gaussian(sigma_obs), force=gf)
 
 
 def simulate_command(args) -> str:
@@ -146,6 +171,8 @@ def simulate_command(args) -> str:
         parts += ["--dim", "3"]
     if args.world != "kinematic":
         parts += ["--world", args.world, "--physics", args.physics]
+    if getattr(args, "force_sigma", None) is not None:
+        parts += ["--force-sigma", repr(args.force_sigma)]
     parts += ["--log", Path(args.log).name]
     return " ".join(shlex.quote(str(p)) for p in parts)
 
@@ -217,6 +244,14 @@ def add_simulate_parser(sub) -> None:
         "`mechppl identify` reads, docs/logs.md)",
     )
     _add_world(p)
+    p.add_argument(
+        "--force-sigma",
+        type=float,
+        default=None,
+        metavar="N",
+        help="also record the gripper's force at rest [N] with this noise sigma_F (--world "
+        "physics; the log's force_x, force_y[, force_z] columns, the JSON's forces)",
+    )
     _add_no_cache(p)
     p.set_defaults(prepare=_prepare_simulate)
 
