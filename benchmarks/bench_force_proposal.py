@@ -83,7 +83,7 @@ def main(argv=None) -> None:
     prior = dist.Uniform(jnp.array([PHI - 1e-7]), jnp.array([PHI + 1e-7])).to_event(1)
     print(f"{'proposal':>17} {'particles':>9} {'mean log Z':>11} {'bias':>8} {'SD':>7} {'s':>6}")
     for n in args.particles:
-        for prop in ("bootstrap", "adapted-weighted"):
+        for prop in ("bootstrap", "adapted", "adapted-weighted"):
             bank = ParticleBank(
                 (PRISMATIC,),
                 n,

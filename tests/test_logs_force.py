@@ -66,8 +66,8 @@ def test_json_force_in_every_row_or_none():
 
 
 def test_the_command_line_refusals(tmp_path, capsys):
-    """--force-sigma on a log without force columns, with the quadrature filter, learned
-    noise or the adapted proposal, a bad σ_F, and --gripper-stiffness alone: exit 2, a
+    """--force-sigma on a log without force columns, with the quadrature filter or learned
+    noise, a bad σ_F, and --gripper-stiffness alone: exit 2, a
     message naming the way out, before any filter runs."""
     path = write_log(tmp_path / "f.csv", _log())
     bare = write_log(tmp_path / "bare.csv", _log()._replace(forces=None))
@@ -76,7 +76,6 @@ def test_the_command_line_refusals(tmp_path, capsys):
         (["identify", str(bare), "--no-plot", "--force-sigma", "0.5"], "no force columns"),
         ([*base, "--force-sigma", "0.5", "--filter", "quadrature"], "grid filter do"),
         ([*base, "--force-sigma", "0.5", "--noise", "learned"], "learned noise"),
-        ([*base, "--force-sigma", "0.5", "--proposal", "adapted"], "bootstrap"),
         ([*base, "--force-sigma", "-1"], "positive"),
         ([*base, "--gripper-stiffness", "300"], "needs --force-sigma"),
     ):

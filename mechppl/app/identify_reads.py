@@ -58,7 +58,7 @@ def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned
     levels and it has no pose observation width, ``obs_dim``), a σ_rot that is not a
     positive finite number of degrees at most :data:`~mechppl.models.pose.MAX_SIGMA_DEG`
     (the model's own message). ``force`` (a :class:`~mechppl.models.force.GripperForce`)
-    observes the gripper's force too: the particle bank (bootstrap) or the grid filter, not
+    observes the gripper's force too: the particle bank or the grid filter, not
     learned noise (docs/physics_types.md, "Force observations")."""
     from mechppl.models.observation import Gaussian
     from mechppl.models.pose import Pose
@@ -68,7 +68,7 @@ def orientation_model(sigma_deg, sigma_obs, *, filter="particle", dim=3, learned
             what = "learned noise (--noise learned)" if learned else f"the {filter} filter"
             raise ValueError(
                 f"{what} does not take the gripper's force (--force-sigma): the particle bank "
-                "(with --proposal bootstrap) and the grid filter do, at a fixed noise"
+                "and the grid filter do, at a fixed noise"
             )
         if sigma_deg is None:
             return Pose(Gaussian(float(sigma_obs)), force=force)

@@ -138,8 +138,8 @@ def add_identify_parser(sub) -> None:
         default=None,
         metavar="N",
         help="observe the log's gripper forces (force_x, force_y[, force_z] [N]) with this "
-        "noise sigma_F [N] per component (particle filter with the bootstrap proposal, or "
-        "grid; fixed noise; default: identify by position)",
+        "noise sigma_F [N] per component (particle filter or grid; fixed noise; default: "
+        "identify by position)",
     )
     p.add_argument(
         "--gripper-stiffness",
@@ -272,7 +272,7 @@ def prepare_identify(args):
             n_particles=args.particles or 2000,
             noise=nz,
             hypotheses=args.hypotheses or "table-3.3",
-            proposal=args.proposal or ("bootstrap" if force is not None else DEFAULT_PROPOSAL),
+            proposal=args.proposal or DEFAULT_PROPOSAL,
             rejuvenation=rejuv,
             history=history,
             reliable_min_ess=args.min_ess,
@@ -340,9 +340,4 @@ def _force_model(args, learned: bool):
         orientation_model(None, 0.01, filter=args.filter, learned=learned, force=force)
     except ValueError as err:
         raise ValueError(f"argument --force-sigma: {err}") from None
-    if args.filter == "particle" and args.proposal == "adapted":
-        raise ValueError(
-            "argument --force-sigma: the particle bank observes the force with --proposal "
-            "bootstrap (the default with --force-sigma), not adapted (docs/physics_types.md)"
-        )
     return force

@@ -133,13 +133,6 @@ def _check_options(bank: ParticleBank) -> None:
     check_move(bank.rejuvenation)
     if types[0].dim != 2:
         _check_spatial(bank, types, obs_model)
-    if bank.force is not None and bank.proposal == "adapted":
-        raise ValueError(
-            f"the particle bank observes the gripper's force with proposal='bootstrap' "
-            f"only; got proposal={bank.proposal!r} (the adapted proposal's closed forms "
-            "integrate the position alone: weighting its draws by the force density was "
-            'measured and lost, docs/physics_types.md, "Force observations")'
-        )
     if bank.proposal == "adapted" and not has_convolution(obs_model):
         raise ValueError(
             "proposal='adapted' needs an observation model with the Gaussian convolution "

@@ -33,9 +33,12 @@ import jax.numpy as jnp
 
 from mechppl.inference.bank_pose import (
     exact_closed_form,
+    fused_position,
+    has_force,
     observation_log_lik,
     rotation_log_lik,
     split,
+    turns,
 )
 from mechppl.inference.marginal import adapted_move, has_adapted
 from mechppl.inference.rejuvenation import _exact_mh, _jitter, _mh_rejuvenate
@@ -212,6 +215,8 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
     ``ess_threshold · n``, where resample-move lost a surprising push's mass (docs/smc.md).
     """
     kind = bank.types[h]
+    if has_force(bank) and has_adapted(kind, bank.observation) and not turns(kind):
+        return fused_proposal(bank, h)
     if not has_adapted(kind, bank.observation) or not exact_closed_form(bank, kind):
         # a grasp that turns under an observed orientation: the transition (measured
         # against the position-adapted draw weighted by the orientation; bank_pose)
@@ -250,6 +255,42 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
             return jnp.zeros((), bool)
 
     return Proposal("adapted", True, propagate, resample_when)
+
+
+def fused_proposal(bank: ParticleBank, h: int) -> Proposal:
+    """The adapted proposal under an observed force (``docs/physics_types.md``, "Force
+    observations"): x' drawn from the closed form's locally optimal proposal for the fused
+    position observation (ĥ, σ) of :func:`~mechppl.inference.bank_pose.fused_position`,
+    weighted by p(o, o_F | x') / N(ĥ; h(x'), σ² I) — a valid importance weight, the exact
+    increment wherever the gripper's force is below its cap (the ratio is then a constant).
+    Importance weights over θ, no resampling (as the adapted proposal's); a type whose
+    grasp turns under an observed orientation moves by the transition."""
+    kind, n = bank.types[h], bank.n_particles
+    boot = bootstrap_proposal(bank, h)
+
+    def propagate(key, theta, x, target, obs):
+        if kind.n_config == 0:
+            return boot.propagate(key, theta, x, target, obs)
+        dt = x.dtype
+        nominal = step_all(kind, bank.controller, theta, x, target)
+        keys = jax.random.split(key, n)
+        hat, fused = fused_position(bank, obs, target)
+        s_t = bank.noise.sigma_trans
+        x, incr = jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, hat, s_t, fused))(
+            keys, theta, nominal
+        )
+        x = x.astype(dt)
+        hs = jax.vmap(kind.handle)(theta, x).reshape(n, kind.dim).astype(dt)
+        ll = _observation_log_lik(bank, kind, theta, x, obs, target)
+        d2 = jnp.sum((hat.astype(dt) - hs) ** 2, axis=-1)
+        s2 = (fused.variance * jnp.ones((), dt)).astype(dt)
+        log_fused = -0.5 * d2 / s2 - 0.5 * kind.dim * jnp.log(2 * jnp.pi * s2)
+        return x, (incr.astype(dt) + ll - log_fused).astype(dt), ll
+
+    def never(tp, state):
+        return jnp.zeros((), bool)
+
+    return Proposal("adapted", True, propagate, never)
 
 
 def jitter_move(bank: ParticleBank, h: int) -> Move:

@@ -28,8 +28,10 @@ bootstrap's 0.50 at 1000 particles (a lid, σ_rot = 5°; position only the adapt
 **Force** (``ParticleBank(force=GripperForce(...))``, #24 item 2): the gripper's force at
 rest (D,) [N] is appended to each observation (after the quaternion, if any); each
 particle's log-likelihood gains log N(o_F; F(q, h(θ, x)), σ_F² I), q the step's target
-(:mod:`mechppl.models.force`). Bootstrap proposal only (``bank_checks``); no closed form
-takes the force, so :func:`exact_closed_form` is false and an MH move jitters.
+(:mod:`mechppl.models.force`). Under ``proposal="adapted"`` a type with a closed form
+draws from the fused position (:func:`fused_position`; ``bank_kernels.fused_proposal``);
+no closed form takes the force itself, so :func:`exact_closed_form` is false and an MH
+move jitters.
 
 Shapes: θ (n, n_params), x (n, n_config), obs (D [+ 4] [+ D],). Units: metres, radians,
 newtons, nats.
@@ -137,6 +139,30 @@ def one_log_lik(bank: ParticleBank, kind, theta, x, obs, target=None):
     return observation_log_lik(bank, kind, theta[None], x[None], obs, target)[0]
 
 
+#: A step's force counts as at the cap when |o_F| > F_cap − this many σ_F (the fused
+#: proposal is then the position's alone: at the cap the force says nothing of L)
+CAP_MARGIN_SIGMAS = 3.0
+
+
+def fused_position(bank: ParticleBank, obs, target):
+    """The proposal's observation under force (the adapted proposal, ``bank_kernels``):
+    ``(ĥ (D,), Gaussian(σ))`` — below the cap the pair (position, force) is the position
+    observation ĥ of σ = (σ_o⁻² + k_g² σ_F⁻²)^(−1/2) times a constant
+    (:meth:`~mechppl.models.force.GripperForce.fused_position`); at it (|o_F| > F_cap −
+    :data:`CAP_MARGIN_SIGMAS` σ_F) the position o of σ_o. The choice reads the data only,
+    so the proposal stays valid; σ is a traced leaf of the Gaussian pytree."""
+    from mechppl.models.observation import Gaussian
+
+    pos, f = split(bank, obs)[0], force_part(bank, obs)
+    gf, s_o = bank.force, bank.observation.sigma
+    capped = jnp.sqrt(jnp.sum(f * f)) > gf.force_limit - CAP_MARGIN_SIGMAS * gf.sigma_force
+    h_f = gf.fused_position(pos, f, jnp.asarray(target, pos.dtype), s_o)
+    hat = jnp.where(capped, pos, h_f)
+    sigma = jnp.where(capped, s_o, gf.fused_sigma(s_o)).astype(pos.dtype)
+    tree = jax.tree_util.tree_structure(Gaussian(1.0))
+    return hat, jax.tree_util.tree_unflatten(tree, [sigma])
+
+
 def constant_rotation_log_lik(bank: ParticleBank, obs):
     """log p(q | I) () of an observation's quaternion: the orientation factor of a type
     whose grasp does not turn (:func:`turns` false), the same for every θ and x; 0 with
@@ -175,6 +201,7 @@ __all__ = [
     "constant_rotation_log_lik",
     "exact_closed_form",
     "force_part",
+    "fused_position",
     "has_force",
     "has_orientation",
     "orientation_sigma",

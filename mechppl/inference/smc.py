@@ -212,8 +212,9 @@ class ParticleBank:
             [N]): the gripper's force at rest is observed too, the force columns (D,) [N]
             last in each observation; its density at each particle's handle and the
             step's target is added to the weight (:mod:`mechppl.inference.bank_pose`).
-            ``proposal="bootstrap"`` only; ``rejuvenation="mh"`` then jitters (no closed
-            form takes the force). ``observation=Pose(position, force=...)`` sets it too.
+            ``proposal="adapted"`` draws from the fused position (``bank_kernels.
+            fused_proposal``); ``rejuvenation="mh"`` jitters (no closed form takes the
+            force). ``observation=Pose(position, force=...)`` sets it too.
         dtype: ``"float32"`` (default) or ``"float64"`` (needs ``jax_enable_x64``).
         controller: the compliant controller.
         proposal: ``"bootstrap"`` (default; the transition, thesis §5.2) or

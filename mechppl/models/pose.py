@@ -415,7 +415,7 @@ class Pose:
             raise ValueError(
                 f"{what} is the position model's alone; this Pose also observes the "
                 "gripper's force, which no closed form, NumPyro program or NumPy density "
-                "takes (the particle bank with proposal='bootstrap' and the grid filter do: "
+                "takes (the particle bank and the grid filter do: "
                 'docs/physics_types.md, "Force observations")'
             )
         if self.orientation:
@@ -506,7 +506,7 @@ def position_only(observation, who: str):
     if observation.force is not None:
         raise ValueError(
             f"{who} observes handle positions only: it does not take the gripper's force "
-            f"({observation!r}); the particle bank (proposal='bootstrap') and the grid "
+            f"({observation!r}); the particle bank and the grid "
             "filter do (observation=Pose(position, force=GripperForce(...))), or leave "
             "force out to observe the position alone"
         )

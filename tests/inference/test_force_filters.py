@@ -68,11 +68,8 @@ def _numpy_force_filter(filt, targets, obs):
             L = np.linalg.norm(d, axis=-1, keepdims=True)
             with np.errstate(invalid="ignore", divide="ignore"):
                 F = np.where(L > 0, np.minimum(300.0 * L, 20.0) * d / L, 0.0)
-            ll = np.array(
-                [
-                    mvn.logpdf(o[:2], hj, SO**2) + mvn.logpdf(o[2:], Fj, 0.25)
-                    for hj, Fj in zip(hc, F, strict=True)
-                ]
+            ll = mvn.logpdf(o[:2] - hc, np.zeros(2), SO**2) + mvn.logpdf(
+                o[2:] - F, np.zeros(2), 0.25
             )
             lz = np_lse(np.log(np.maximum(pred, 1e-300)) + ll)
             le += lz
@@ -157,12 +154,37 @@ def test_bank_force_evidence_matches_the_grid(dtype):
     assert abs(lz_plain - ref) > 5
 
 
+def test_adapted_proposal_is_exact_below_the_cap():
+    """The adapted proposal under force draws from the fused position (ĥ, σ): below the cap
+    its increment is exact, so a prismatic of given φ has log Ẑ after one push equal, for
+    every seed, to ∫ N(β; β̂, σ_t²) N(o; β u, σ_o² I) N(o_F; k(q − β u), σ_F² I) dβ, a
+    float64 NumPy sum over 2·10⁵ nodes (float32 bank, 2e-3 nats)."""
+    obs = _data(4)[:1]
+    q = TARGETS[0]
+    noise = Noise(0.01, SO)
+    prior = dist.Uniform(jnp.array([PHI - 1e-7]), jnp.array([PHI + 1e-7])).to_event(1)
+    bank = ParticleBank((PRISMATIC,), 32, noise=noise, priors=(prior,), force=GF,
+                        proposal="adapted")  # fmt: skip
+    assert bank.proposals == ("adapted",)
+    st, _ = bank.run_replicates(KEY, TARGETS[:1], obs, 3)
+    u = np.array([math.cos(PHI), math.sin(PHI)])
+    beta = np.linspace(-0.1, 0.4, 200_001)
+    hs = beta[:, None] * u
+    nom = float(q @ u)  # the drawer's nominal rest: the target's projection
+    assert GF.stiffness * np.linalg.norm(q - nom * u) < GF.force_limit
+    lp = (
+        -0.5 * (beta - nom) ** 2 / 0.01**2 - 0.5 * math.log(2 * math.pi * 0.01**2)
+        + mvn.logpdf(obs[0, :2] - hs, np.zeros(2), SO**2)
+        + GF.logpdf(obs[0, 2:], hs, q)
+    )  # fmt: skip
+    ref = np_lse(lp) + math.log(beta[1] - beta[0])
+    np.testing.assert_allclose(np.asarray(st.types[0].log_z, float), ref, atol=2e-3)
+
+
 def test_force_refusals_name_what_works():
-    """The adapted proposal, the quadrature filter and an inconsistent force are refused;
-    an MH move under force jitters (no closed form takes the force)."""
+    """The quadrature filter and an inconsistent force are refused; an MH move under force
+    jitters (no closed form takes the force)."""
     model = Pose(Gaussian(SO), force=GF)
-    with pytest.raises(ValueError, match="proposal='bootstrap'"):
-        ParticleBank((PRISMATIC,), 10, force=GF, proposal="adapted")
     with pytest.raises(ValueError, match="grid filter"):
         QuadratureFilter((PRISMATIC,), noise=Noise(0.1, SO), observation=model)
     with pytest.raises(ValueError, match="disagree"):
