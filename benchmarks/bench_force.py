@@ -14,6 +14,7 @@ of the physics type over its particles: k_s, the stop at +x with mirrored axes f
 
     PYTHONPATH=. python benchmarks/bench_force.py [--pushes 10] [--particles 4000]
         [--reps 3] [--sigma-trans 0.005] [--rejuvenation none|jitter]
+        [--proposal bootstrap|adapted]
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ def main(argv=None) -> None:
     ap.add_argument("--sigma-trans", type=float, default=0.005)
     ap.add_argument("--sigma-force", type=float, default=0.5)
     ap.add_argument("--rejuvenation", choices=("none", "jitter"), default="none")
+    ap.add_argument("--proposal", choices=("bootstrap", "adapted"), default="bootstrap")
     args = ap.parse_args(argv)
     from mechppl.inference import ParticleBank
     from mechppl.models import Mechanism, Noise, get_type
@@ -70,7 +72,7 @@ def main(argv=None) -> None:
         f"ideal physics, {args.pushes} pushes, {args.particles} particles per type, "
         f"{args.reps} seeds, sigma_trans {args.sigma_trans:g} m, sigma_obs 0.01 m, "
         f"sigma_F {args.sigma_force:g} N (gripper 2000 N/m, cap 20 N), rejuvenation "
-        f"{args.rejuvenation}"
+        f"{args.rejuvenation}, proposal {args.proposal}"
     )
     for label, mech, plain, pname, read, truth in cases:
         world = PhysicsWorld(mech, noise=Noise(0.0, 0.01), physics="ideal", observation=pose)
@@ -83,6 +85,7 @@ def main(argv=None) -> None:
                 noise=noise,
                 force=gf if force else None,
                 rejuvenation=None if args.rejuvenation == "none" else args.rejuvenation,
+                proposal=args.proposal,
             )
             ob = obs if force else obs[:, :2]
             t0 = time.perf_counter()

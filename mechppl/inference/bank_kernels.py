@@ -35,6 +35,7 @@ from mechppl.inference.bank_pose import (
     exact_closed_form,
     fused_position,
     has_force,
+    has_orientation,
     observation_log_lik,
     rotation_log_lik,
     split,
@@ -215,7 +216,8 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
     ``ess_threshold · n``, where resample-move lost a surprising push's mass (docs/smc.md).
     """
     kind = bank.types[h]
-    if has_force(bank) and has_adapted(kind, bank.observation) and not turns(kind):
+    turning = has_orientation(bank) and turns(kind)  # no closed form integrates its turn
+    if has_force(bank) and has_adapted(kind, bank.observation) and not turning:
         return fused_proposal(bank, h)
     if not has_adapted(kind, bank.observation) or not exact_closed_form(bank, kind):
         # a grasp that turns under an observed orientation: the transition (measured

@@ -136,7 +136,7 @@ def test_without_force_unchanged_and_refusals():
         )
     with pytest.raises(ValueError, match="grid filter"):
         position_only(Pose(Gaussian(SO), force=GripperForce()), "the quadrature filter")
-    with pytest.raises(ValueError, match="bootstrap"):
+    with pytest.raises(ValueError, match="the particle bank and the grid filter do"):
         Pose(Gaussian(SO), force=GripperForce()).log_prob_convolved(jnp.zeros(2), jnp.zeros(2))
     # the floor: position's plus the force's χ²(2) floor at σ_F
     f = Pose(Gaussian(SO), force=GripperForce(sigma_force=SF)).unexplained_floor()
