@@ -184,11 +184,11 @@ class PhysicsWorld:
             mujoco.mj_step(model, d, nstep=p.settle_steps)
         x_next = body.from_qpos(d.qpos.copy()) if model.nq else np.zeros(0)
         h = self._read(d, hid, body)
-        if with_force or trace:
-            mujoco.mj_forward(model, d)  # the actuator's force at the settled state
-            force = self._force(model, d, hid, body)
+        # the actuator's force of the last step's forward pass: the state h was read in
+        force = self._force(model, d, hid, body) if (with_force or trace) else None
         if not trace:
             return (x_next, h, force) if with_force else (x_next, h)
+        mujoco.mj_forward(model, d)
         speed = 0.0
         if model.nv:
             jac = np.zeros((3, model.nv))
@@ -237,13 +237,17 @@ class PhysicsWorld:
         k_obs, eps = _split_normal(key, D)
         if self.noise.sigma_trans > 0:
             target = target + self.noise.sigma_trans * np.asarray(eps, float)
-        x_next, h, force = self.push(x, target, with_force=True)
+        wants = isinstance(self.observation, Pose) and self.observation.force is not None
+        x_next, h, force = (
+            self.push(x, target, with_force=True) if wants else (*self.push(x, target), None)
+        )
         if isinstance(self.observation, Pose):
             pose = self.observation
             R = jnp.asarray(self._turn(self._data()), jnp.float32) if pose.orientation else None
             base = Pose(pose.position, pose.sigma_deg) if pose.orientation else pose.position
             h32 = jnp.asarray(h, jnp.float32)
-            o = np.asarray(base.sample(k_obs, h32) if R is None else base.sample(k_obs, h32, R))
+            o = base.sample(k_obs, h32) if R is None else base.sample(k_obs, h32, R)
+            o = np.asarray(o, float)
             if pose.force is not None:  # the physics' force at rest, plus its noise
                 eps = jax.random.normal(jax.random.fold_in(k_obs, 2), (D,), jnp.float32)
                 o = np.concatenate([o, force + pose.force.sigma_force * np.asarray(eps, float)])
