@@ -27,8 +27,6 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
         ("bench_latch_compile.py", ["--n", "300", "--programs", "step", "--types", "latch-2"]),
         ("latch_event_prototype.py", ["--n", "50"]),
-        ("bench_force.py", ["--pushes", "3", "--particles", "100", "--reps", "2"]),
-        ("bench_force_proposal.py", ["--particles", "100", "--reps", "2"]),
     ],
 )
 def test_benchmark_script_runs(script, args):
@@ -41,6 +39,27 @@ def test_benchmark_script_runs(script, args):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ms" in r.stdout or "/s" in r.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "script, args, printed",
+    [
+        ("bench_force.py", ["--pushes", "3", "--particles", "100", "--reps", "2"], "log BF"),
+        ("bench_force_proposal.py", ["--particles", "100", "--reps", "2"], "log Z"),
+    ],
+)
+def test_accuracy_script_runs(script, args, printed):
+    """The scripts that measure accuracy, not time (issue #24's force benchmarks)."""
+    r = subprocess.run(
+        [sys.executable, str(BENCH / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=BENCH.parent,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert printed in r.stdout
 
 
 def _bench_compile():

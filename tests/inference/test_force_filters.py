@@ -193,3 +193,10 @@ def test_force_refusals_name_what_works():
         ParticleBank((PRISMATIC,), 10, force=0.5)
     bank = ParticleBank((PRISMATIC,), 10, observation=model, rejuvenation="mh")
     assert bank.force == GF and bank.rejuvenation_moves == ("jitter",)
+    # the force travels in the filter's spec (the Pose) and back
+    from mechppl.inference.spec import build_filter, spec_of
+
+    assert build_filter(spec_of(bank)) == bank
+    grid = GridFilter([Mechanism(PRISMATIC, (PHI,))], noise=Noise(0.03, SO), observation=model)
+    back = build_filter(spec_of(grid))
+    assert back == grid and back.force == GF
