@@ -41,6 +41,27 @@ def test_benchmark_script_runs(script, args):
     assert "ms" in r.stdout or "/s" in r.stdout
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "script, args, printed",
+    [
+        ("bench_force.py", ["--pushes", "3", "--particles", "100", "--reps", "2"], "log BF"),
+        ("bench_force_proposal.py", ["--particles", "100", "--reps", "2"], "log Z"),
+    ],
+)
+def test_accuracy_script_runs(script, args, printed):
+    """The scripts that measure accuracy, not time (issue #24's force benchmarks)."""
+    r = subprocess.run(
+        [sys.executable, str(BENCH / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=BENCH.parent,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert printed in r.stdout
+
+
 def _bench_compile():
     import importlib.util
 
