@@ -59,6 +59,13 @@ def test_identify_names_the_drawer_and_its_axis(ident, drawer_log):
     )
     k = ident.types.index("fixed-3d")
     assert abs(ident.log_evidence[k] - exact) < 1e-3 * abs(exact), (ident.log_evidence[k], exact)
+    # both types by the exact quadrature route in place of the bank's (docs/spatial.md,
+    # "revolute-3d refined"); prismatic-3d against the NumPy oracle's own S² lattice sum
+    from numpy_spatial_evidence import prismatic_log_evidence
+
+    assert {r.type for r in ident.refined} == set(TYPES) and ident.log_evidence_se.max() == 0
+    ref = prismatic_log_evidence(drawer_log.targets, drawer_log.observations, *SIGMA, 2**17)
+    assert ident.log_evidence[ident.types.index("prismatic-3d")] == pytest.approx(ref, abs=1e-3)
     est = ident.estimates[0]
     assert est.type == "prismatic-3d" and est.predicted.shape == (10, 3)
     axis = np.array([est.summary[f"axis_{c}"]["mean"] for c in "xyz"])
