@@ -1,6 +1,7 @@
 """Cold process against warm compilation cache: ``mechppl identify`` and ``mechppl demo``.
 
 Run:  python benchmarks/bench_cache.py [--repeat 2] [--uncached 1] [--quick]
+      [--commands identify,demo,identify-learned]
 
 Each run is a fresh process (``python -m mechppl ...``, wall clock). *cold*: an empty
 cache folder (``MECHPPL_CACHE_DIR``, a new one per run), so the process compiles every
@@ -12,8 +13,10 @@ cold / warm, medians, in the same run. ``identify`` runs on a 24-push log made b
 defaults (the particle bank, six types, 2000 particles, 8 replicates) and ``--json -``;
 ``demo`` with its defaults (the grid filter, racing, 10 steps). Every warm run's output
 is checked equal to the cold one's but for identify's wall clock, ``"seconds"`` (the
-cache changes no number). ``--quick``: tiny sizes,
-to check that the script runs.
+cache changes no number). ``--commands`` picks which (default ``identify,demo``);
+``identify-learned`` is the same ``identify`` with ``--noise learned`` (σ_trans × σ_obs
+over 3 × 9 levels, issue #24 item 4): its cost against the default, cold and warm, in the
+same run. ``--quick``: tiny sizes, to check that the script runs.
 """
 
 from __future__ import annotations
@@ -70,12 +73,24 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2, help="cold and warm runs each (default 2)")
     ap.add_argument("--uncached", type=int, default=1, help="--no-cache runs (default 1)")
     ap.add_argument("--quick", action="store_true", help="tiny sizes: check the script runs")
+    ap.add_argument(
+        "--commands",
+        default="identify,demo",
+        help="which of identify, demo, identify-learned (default identify,demo)",
+    )
     args = ap.parse_args(argv)
     small_id = ["--particles", "10", "--replicates", "2", "--check-top", "0"]
-    commands = {
-        "identify": ["identify", "latch.csv", "--json", "-", *(small_id if args.quick else [])],
+    ident = ["identify", "latch.csv", "--json", "-", *(small_id if args.quick else [])]
+    known = {
+        "identify": ident,
         "demo": ["demo", "--out", "demo.png", *(["--steps", "1"] if args.quick else [])],
+        "identify-learned": [*ident, "--noise", "learned"],
     }
+    picked = args.commands.split(",")
+    unknown = [c for c in picked if c not in known]
+    if unknown:
+        raise SystemExit(f"unknown --commands {unknown}; choose from {', '.join(known)}")
+    commands = {c: known[c] for c in picked}
     print(
         f"python {sys.version.split()[0]}; {os.cpu_count()} cores; load average "
         + " ".join(f"{x:.2f}" for x in os.getloadavg())

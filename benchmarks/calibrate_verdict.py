@@ -172,18 +172,40 @@ def simulator(kind, draw_theta, steps):
 
 def checker(bank, type_name, steps):
     """jit(vmap) of identify's model-quality check of one type over logs: key, targets,
-    observations -> (residuals (T, 2), PIT (T, 2), log-score steps (T,)), per log — the
-    key stream of ``sampled_check`` on an unchunked log (``split(key)``, ``init``, the
-    check's scan over every step)."""
+    observations -> (residuals (T, 2), PIT (T, 2), log-score steps (T,), noise posterior
+    (K,)), per log — the key stream of ``sampled_check`` on an unchunked log
+    (``split(key)``, ``init``, the check's scan over every step). The last output is the
+    checked type's posterior over the noise levels after the log under learned noise
+    (``NoiseMarginal.noise_posterior``), (0,) for a fixed-noise bank."""
     from mechppl.analysis.model_quality import CHECK_SAMPLES, _check_chunk, _single_type_filter
 
     filt = _single_type_filter(bank, type_name)
+    learned = hasattr(filt, "noise_posterior")
 
     def one(key, tg, ob):
         key, k0 = jax.random.split(key)
         carry = (key, filt.init(k0))
-        _, (r, p, s) = _check_chunk(filt, CHECK_SAMPLES, carry, tg, ob, jnp.ones(steps, bool))
-        return r, p, s
+        (_, st), (r, p, s) = _check_chunk(filt, CHECK_SAMPLES, carry, tg, ob, jnp.ones(steps, bool))
+        return r, p, s, (filt.noise_posterior(st) if learned else jnp.zeros((0,)))
+
+    return jax.jit(jax.vmap(one))
+
+
+def classifier(bank, steps):
+    """jit(vmap) of the whole six-type bank's filter over logs (no predictive draws): key,
+    targets, observations -> the posterior over its types (H,) after the log (the right
+    type: its arg-max; ``--right-type``)."""
+
+    def one(key, tg, ob):
+        key, k0 = jax.random.split(key)
+
+        def body(c, inp):
+            k, s = c
+            k, ku = jax.random.split(k)
+            return (k, bank.update(ku, s, *inp)), None
+
+        (_, st), _ = jax.lax.scan(body, (key, bank.init(k0)), (tg, ob))
+        return bank.posterior(st)
 
     return jax.jit(jax.vmap(one))
 
@@ -280,16 +302,38 @@ def row_of(check) -> dict:
     }
 
 
-def run_batches(sim, chk, key, n, batch, s_trans, bias=1.0):
-    """``n`` logs in batches of ``batch`` (the last padded: one shape, one program)."""
-    checks = []
+def run_batches(sim, chk, key, n, batch, s_trans, bias=1.0, cls=None, n_cls=0):
+    """``n`` logs in batches of ``batch`` (the last padded: one shape, one program):
+    their checks, the noise posteriors of the checked type (n, K) and, with ``cls``
+    (:func:`classifier`), the six-type posteriors (≥ n_cls, H) of the first ``n_cls``
+    logs rounded up to whole batches (else ``None``)."""
+    checks, noise, post = [], [], []
     for b0 in range(0, n, batch):
         kb = jax.random.fold_in(key, b0)
         ks, kc = jax.random.split(kb)
         tg, ob = sim(jax.random.split(ks, batch), jnp.float32(s_trans), jnp.float32(bias))
-        r, p, s = chk(jax.random.split(kc, batch), tg, ob)
+        r, p, s, nz = chk(jax.random.split(kc, batch), tg, ob)
         checks += checks_of(r, p, s)[: n - b0]
-    return checks
+        noise += np.asarray(nz, float).tolist()[: n - b0]
+        if cls is not None and b0 < n_cls:  # own keys: the checks' keys are those of before
+            kp = jax.random.split(jax.random.fold_in(kb, 7), batch)
+            post += np.asarray(cls(kp, tg, ob), float).tolist()[: n - b0]
+    return checks, noise, (post if cls is not None else None)
+
+
+def noise_fields(bank, p_noise) -> dict:
+    """A row's learned-noise fields from the checked type's (K,) noise posterior: its
+    margins over σ_trans and σ_obs [m] and the most probable level (``{}`` for a
+    fixed-noise bank)."""
+    if not p_noise:
+        return {}
+    marg = bank.level_posteriors(p_noise)
+    lv = bank.levels[int(np.argmax(p_noise))]
+    return {
+        "p_sigma_trans": {f"{k:g}": round(v, 4) for k, v in marg["sigma_trans"].items()},
+        "p_sigma_obs": {f"{k:g}": round(v, 4) for k, v in marg["sigma_obs"].items()},
+        "map_noise": [float(lv.sigma_trans), float(lv.sigma_obs)],
+    }
 
 
 def _tag(name: str, w: float) -> int:
@@ -311,16 +355,28 @@ def calibrate(a, bank, rows, n_particles):
     from mechppl.models import get_type
     from mechppl.models.registry import THESIS_TYPES
 
+    cls = classifier(bank, a.steps) if a.right_type > 0 else None
+    names = bank.hypothesis_names
     for kind in THESIS_TYPES:
         kind = get_type(kind.name)
+        if a.types and kind.name not in a.types.split(","):
+            continue
         sim = simulator(kind, _prior_theta(kind), a.steps)
         chk = checker(bank, kind.name, a.steps)
-        for w in CAL_WORLDS:
+        for w in worlds_of(a, CAL_WORLDS):
             t = time.perf_counter()
             key = jax.random.fold_in(jax.random.key(a.seed), _tag(kind.name, w))
-            checks = run_batches(sim, chk, key, a.logs, a.batch, w)
+            checks, noise, post = run_batches(
+                sim, chk, key, a.logs, a.batch, w, cls=cls, n_cls=a.right_type
+            )
             dt = time.perf_counter() - t
             for i, c in enumerate(checks):
+                extra = noise_fields(bank, noise[i])
+                if post is not None and i < len(post):
+                    extra |= {
+                        "best": names[int(np.argmax(post[i]))],
+                        "p_true": round(post[i][names.index(kind.name)], 4),
+                    }
                 rows.append(
                     {
                         "part": "calibrate",
@@ -330,6 +386,7 @@ def calibrate(a, bank, rows, n_particles):
                         "i": i,
                     }
                     | row_of(c)
+                    | extra
                 )
             fa = sum(not r["reading"] != "misfit" for r in rows[-len(checks) :])
             fo = sum(r["old_flagged"] for r in rows[-len(checks) :])
@@ -340,27 +397,37 @@ def calibrate(a, bank, rows, n_particles):
             )
 
 
+def worlds_of(a, default):
+    """The world σ_trans levels [m] of ``--worlds`` (default: the part's own)."""
+    return tuple(float(v) for v in a.worlds.split(",")) if a.worlds else default
+
+
 def power(a, bank, rows):
     for name, (kind, draw, bias, cands) in power_cases().items():
+        if a.cases and not any(c in name for c in a.cases.split(",")):
+            continue
         sim = simulator(kind, draw, a.steps)
         chks = {c: checker(bank, c, a.steps) for c in cands}
-        for w in POWER_WORLDS:
+        for w in worlds_of(a, POWER_WORLDS):
             t = time.perf_counter()
             key = jax.random.fold_in(jax.random.key(a.seed + 1), _tag(name, w))
             per = {c: [] for c in cands}
+            pnz = {c: [] for c in cands}
             for b0 in range(0, a.power_logs, a.batch):
                 kb = jax.random.fold_in(key, b0)
                 ks, kc = jax.random.split(kb)
                 tg, ob = sim(jax.random.split(ks, a.batch), jnp.float32(w), jnp.float32(bias))
                 for j, c in enumerate(cands):  # the same logs for every candidate
-                    r, p, s = chks[c](jax.random.split(jax.random.fold_in(kc, j), a.batch), tg, ob)
+                    kj = jax.random.split(jax.random.fold_in(kc, j), a.batch)
+                    r, p, s, nz = chks[c](kj, tg, ob)
                     per[c] += checks_of(r, p, s)[: a.power_logs - b0]
+                    pnz[c] += np.asarray(nz, float).tolist()[: a.power_logs - b0]
             for i in range(a.power_logs):
                 cs = {c: per[c][i] for c in cands}
                 pick = max(cands, key=lambda c: cs[c].log_score)
                 rows.append(
                     {"part": "power", "case": name, "world_sigma_trans": w, "i": i, "picked": pick}
-                    | {f"{c}": row_of(cs[c]) for c in cands}
+                    | {f"{c}": row_of(cs[c]) | noise_fields(bank, pnz[c][i]) for c in cands}
                 )
             print(f"# {name} σ_trans {w}: {time.perf_counter() - t:.0f} s", flush=True)
 
@@ -374,8 +441,9 @@ def _table_calibration(rows, particles):
         "new rule: fails | new: CP 95 % upper | median χ²/dof | old flags from χ² / PIT only |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
+    cal = [r for r in rows if r["part"] == "calibrate" and r["particles"] == particles]
     for kind in THESIS_TYPES:
-        for w in CAL_WORLDS:
+        for w in sorted({r["world_sigma_trans"] for r in cal}, reverse=True):
             rs = [
                 r
                 for r in rows
@@ -410,8 +478,9 @@ def _table_power(rows):
     )
     print("|---|---|---|---|---|---|---|---|")
     names = list(dict.fromkeys(r["case"] for r in rows if r["part"] == "power"))
+    pw = sorted({r["world_sigma_trans"] for r in rows if r["part"] == "power"}, reverse=True)
     for name in names:
-        for w in POWER_WORLDS:
+        for w in pw:
             rs = [
                 r
                 for r in rows
@@ -433,11 +502,72 @@ def _table_power(rows):
             )
 
 
+def _table_extra(rows, particles):
+    """The right-type rate (``--right-type``) and the checked type's learned noise (the
+    mean posterior of each σ_trans level), where the rows have them; nothing otherwise."""
+    from mechppl.models.registry import THESIS_TYPES
+
+    cal = [r for r in rows if r["part"] == "calibrate" and r["particles"] == particles]
+    has_best = any("best" in r for r in cal)
+    levels = sorted({k for r in cal for k in r.get("p_sigma_trans", {})}, key=float)
+    if not (has_best or levels):
+        return
+    print(f"\nRight type and learned σ_trans on the same logs ({particles} particles per type):\n")
+    head = ["true type", "world σ_trans [m]", "logs"]
+    head += ["right type (six-type posterior's arg-max)", "mean P(true type)"] if has_best else []
+    head += [f"mean P(σ_trans {v} m | log, true type)" for v in levels]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for kind in THESIS_TYPES:
+        for w in sorted({r["world_sigma_trans"] for r in cal}, reverse=True):
+            rs = [r for r in cal if r["type"] == kind.name and r["world_sigma_trans"] == w]
+            if not rs:
+                continue
+            cells = [kind.name, f"{w:g}", str(len(rs))]
+            if has_best:
+                rb = [r for r in rs if "best" in r]
+                right = sum(r["best"] == kind.name for r in rb)
+                cells += [f"{right}/{len(rb)} ({100 * right / max(len(rb), 1):.0f} %)"]
+                cells += [f"{np.mean([r['p_true'] for r in rb]):.2f}" if rb else "—"]
+            cells += [f"{np.mean([r['p_sigma_trans'][v] for r in rs]):.2f}" for v in levels]
+            print("| " + " | ".join(cells) + " |")
+
+
 def tables(rows) -> None:
     for n_p in sorted({r["particles"] for r in rows if r["part"] == "calibrate"}, reverse=True):
         _table_calibration(rows, n_p)
+        _table_extra(rows, n_p)
     if any(r["part"] == "power" for r in rows):
         _table_power(rows)
+
+
+def build_bank(a, n_particles: int):
+    """Identify's bank (``make_filter``, adapted proposal) with ``n_particles`` per type and
+    the filter noise of ``--noise`` / ``--sigma-trans``."""
+    from mechppl.app.identify import DEFAULT_PROPOSAL, make_filter
+    from mechppl.noise_presets import DEFAULT_SIGMA_OBS
+
+    opts = dict(n_particles=n_particles, proposal=DEFAULT_PROPOSAL)
+    if a.noise == "learned":
+        st = a.sigma_trans
+        return make_filter(**opts, learned=True if st is None else (DEFAULT_SIGMA_OBS, (st,)))
+    if a.sigma_trans is not None:
+        return make_filter(**opts, noise=(a.sigma_trans, SIGMA_OBS))
+    return make_filter(**opts)
+
+
+def noise_label(a) -> str:
+    """The filter noise in words (the default's words unchanged: ``thesis-ch5 noise``)."""
+    if a.noise == "learned":
+        st = (
+            "σ_trans × σ_obs 3 × 9"
+            if a.sigma_trans is None
+            else f"σ_obs 9 at σ_trans {a.sigma_trans:g} m"
+        )
+        return f"learned noise, {st} levels"
+    if a.sigma_trans is not None:
+        return f"σ_trans {a.sigma_trans:g} m, σ_obs {SIGMA_OBS:g} m"
+    return "thesis-ch5 noise"
 
 
 def main(argv=None) -> None:
@@ -455,6 +585,30 @@ def main(argv=None) -> None:
     ap.add_argument("--particles", type=int, default=2000)
     ap.add_argument("--batch", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--noise",
+        choices=("thesis-ch5", "learned"),
+        default="thesis-ch5",
+        help="the filter's noise: identify's default (σ_trans 0.10 m, σ_obs 0.01 m) or "
+        "learned (identify --noise learned: the 3 × 9 σ_trans × σ_obs levels marginalised)",
+    )
+    ap.add_argument(
+        "--sigma-trans",
+        type=float,
+        default=None,
+        help="the filter's σ_trans [m] instead (σ_obs 0.01 m; with --noise learned: σ_obs "
+        "learned at this σ_trans, as identify --noise learned --sigma-trans)",
+    )
+    ap.add_argument("--types", default=None, help="calibrate only these types (a, b, ...)")
+    ap.add_argument("--cases", default=None, help="power: only cases whose name holds one")
+    ap.add_argument("--worlds", default=None, help="only these world σ_trans [m] (a, b, ...)")
+    ap.add_argument(
+        "--right-type",
+        type=int,
+        default=0,
+        help="calibrate: the six-type bank's posterior on the first N logs of each cell "
+        "(whole batches; the right-type rate)",
+    )
     ap.add_argument("--out", default=None, help="every log's row as JSON")
     ap.add_argument(
         "--retable", default=None, help="a saved --out JSON: its tables under the current rule"
@@ -470,15 +624,13 @@ def main(argv=None) -> None:
         tables(rows)
         return
 
-    from mechppl.app.identify import DEFAULT_PROPOSAL, make_filter
-
     t0 = time.perf_counter()
     rows: list[dict] = []
-    bank = make_filter(n_particles=a.particles, proposal=DEFAULT_PROPOSAL)
+    bank = build_bank(a, a.particles)
     if "calibrate" in parts:
         calibrate(a, bank, rows, a.particles)
     if "particles" in parts:
-        small = make_filter(n_particles=a.particles // 10, proposal=DEFAULT_PROPOSAL)
+        small = build_bank(a, a.particles // 10)
         b = argparse.Namespace(**(vars(a) | {"logs": a.particle_logs}))
         calibrate(b, small, rows, a.particles // 10)
     if "power" in parts:
@@ -487,7 +639,7 @@ def main(argv=None) -> None:
     print(
         f"\n{platform.node()} ({os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}), "
         f"{wall:.0f} s; {a.steps} pushes from the 3 × 3 grid; identify's bank "
-        f"(thesis-ch5 noise, adapted proposal), {a.particles} particles per type; seed {a.seed}"
+        f"({noise_label(a)}, adapted proposal), {a.particles} particles per type; seed {a.seed}"
     )
     tables(rows)
     if a.out:

@@ -23,6 +23,11 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
         ("bench_simulator.py", ["--sizes", "1e3", "--baseline-states", "5"]),
         ("bench_cli_start.py", ["--repeat", "1"]),
         ("bench_cache.py", ["--quick", "--repeat", "1", "--uncached", "0"]),
+        (
+            "calibrate_verdict.py",
+            ["--part", "calibrate", "--logs", "2", "--batch", "2", "--types", "fixed"]
+            + ["--worlds", "0", "--noise", "learned", "--particles", "10", "--right-type", "2"],
+        ),
         ("bench_smc.py", ["--scale", "1000", "--scale-types", "prismatic", "--steps", "2"]),
         ("bench_resampling.py", ["--sizes", "100000", "--reps", "1"]),
         ("bench_latch_compile.py", ["--n", "300", "--programs", "step", "--types", "latch-2"]),

@@ -145,7 +145,7 @@ def test_false_alarms_on_correct_drawers_within_a_binomial_bound():
     bank = make_filter(n_particles=2000, proposal=DEFAULT_PROPOSAL)
     sim = b.simulator(kind, b._prior_theta(kind), T)
     chk = b.checker(bank, "prismatic", T)
-    checks = b.run_batches(sim, chk, jax.random.key(0), 40, 40, 0.0)
+    checks, _, _ = b.run_batches(sim, chk, jax.random.key(0), 40, 40, 0.0)
     fails = sum(not check_passes(c) for c in checks)
     old = sum(c.p_value < 0.01 or c.pit_p_value < 0.01 for c in checks)
     assert fails <= 7 and stats.binom.sf(7, 40, 0.05) < 1e-3
