@@ -515,7 +515,7 @@ def _table_extra(rows, particles):
     print(f"\nRight type and learned σ_trans on the same logs ({particles} particles per type):\n")
     head = ["true type", "world σ_trans [m]", "logs"]
     head += ["right type (six-type posterior's arg-max)", "mean P(true type)"] if has_best else []
-    head += [f"mean P(σ_trans {v} m | log, true type)" for v in levels]
+    head += [f"mean P(σ_trans {v} m \\| log, true type)" for v in levels]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for kind in THESIS_TYPES:
