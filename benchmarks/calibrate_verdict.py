@@ -3,6 +3,8 @@
 Run:  python benchmarks/calibrate_verdict.py [--part calibrate,power,particles]
       [--logs 200] [--power-logs 100] [--steps 12] [--particles 2000] [--batch 50]
       [--seed 0] [--out docs/figures/calibrate_verdict.json]
+      [--noise thesis-ch5|learned] [--sigma-trans S] [--types a,b] [--cases a,b]
+      [--worlds 0.1,0.025] [--right-type N]
 
 **The logs.** Each log is simulated in the kinematic world (the world's own step,
 ``models.world._run_impl``, vmapped over logs): ``--steps`` absolute targets drawn uniformly
@@ -37,6 +39,19 @@ the table gives the fraction of logs where the picked candidate fails
 
 **Particles** (``--part particles``): the calibration's false alarms at a tenth of the
 particles on the same logs (is the rate a property of the particle count?).
+
+**The filter's noise** (issue #24 item 4): ``--noise learned`` builds the bank as
+``identify --noise learned`` does (``make_filter(learned=True)``: σ_trans × σ_obs over the
+3 × 9 levels of ``mechppl.noise_presets``, marginalised; ``--particles`` per type and
+level) and checks each type with its own learned-noise marginal (``_single_type_filter``),
+each row then holding the checked type's posterior over σ_trans and σ_obs after the log;
+``--sigma-trans S`` fixes the filter's σ_trans at S m (σ_obs 0.01 m; with ``--noise
+learned``, σ_obs learned at that σ_trans). The logs do not depend on the filter: the same
+seed, cells and ``--batch`` give the same logs under any noise. ``--types``, ``--cases``
+and ``--worlds`` restrict the cells; ``--right-type N`` also runs the whole six-type bank
+(no predictive draws) on the first N logs of each calibration cell and tabulates the
+right-type rate (its arg-max). Measured: ``docs/logs.md``, "Learned noise as identify's
+default?".
 
 Prints the tables (markdown) and writes every log's row as JSON (``--out``).
 """
