@@ -406,3 +406,19 @@ def test_a_pickled_member_is_refused(run, tmp_path):
     meta = json.loads(_members(run["path"])["meta.json"])
     assert meta["format"] == FORMAT and meta["mechppl_version"] == mp.__version__
     assert meta["filter"]["types"] == ["free", "revolute"]
+
+
+def test_a_force_filter_is_refused_by_name():
+    """The Identifier does not take forces yet (issue #24 item 2): refused at construction,
+    naming what does, rather than failing at the first push or saving without the force
+    (filter_config refuses it too)."""
+    from mechppl.app.identify import make_filter
+    from mechppl.models.force import GripperForce
+
+    filt = make_filter(
+        types=("fixed", "prismatic"), n_particles=10, force=GripperForce(2000.0, 20.0, 0.5)
+    )
+    with pytest.raises(ValueError, match="does not take the gripper's force yet.*--force-sigma"):
+        mp.Identifier(filt, cache=False)
+    with pytest.raises(ValueError, match="cannot record"):
+        filter_config(filt)

@@ -142,6 +142,14 @@ class Identifier:
                     f"options {', '.join(filter_options)} go with a filter name, not an object"
                 )
             filt = build_filter(filter) if isinstance(filter, FilterSpec) else filter
+        from mechppl.app.identify_reads import observed_force
+
+        if observed_force(filt) is not None:
+            raise ValueError(
+                "the Identifier does not take the gripper's force yet: identify a log with "
+                "force columns by `mechppl identify LOG --force-sigma S` (or identify(log, "
+                "make_filter(force=...))), or build the filter without force"
+            )
         self.filter = filt
         self.strategy = check_strategy(strategy)
         from mechppl.inference.base import filter_dim
