@@ -20,7 +20,8 @@ is estimated by importance sampling from a proposal built at its modes:
    (no pole: the tilt/azimuth chart's is where the microwave's vertical axis sits) and one
    to one on ρ < π, |β − β̂| < π; draws outside that window get weight 0, which is exact
    (the window covers the whole space once). θ is read off (n, c) for ℓ_t and the prior.
-2. **Modes.** Damped Newton (Levenberg–Marquardt, :data:`NEWTON_STEPS` steps) on
+2. **Modes.** Damped Newton (Levenberg–Marquardt, at most :data:`NEWTON_STEPS` steps, the
+   gradient and Hessian by central differences, :data:`FD_STEP`) on
    log p(o | θ) + log p(θ) + log |∂θ/∂φ| from the bank's K heaviest distinct particles and
    from their axis-flipped twins (n and −n name one hinge: the likelihood is the same, the
    prior need not be), each in its own chart; the converged points re-centred (v = 0) and
@@ -36,8 +37,10 @@ is estimated by importance sampling from a proposal built at its modes:
    flagged: the starts are the bank's heaviest particles, so the bank must have put some
    weight near every mode of note.
 
-Every function is pure JAX but :func:`refine_revolute_3d`, which chains them on concrete
-arrays (float64 by default: ``jax.enable_x64`` inside).
+The density, the charts and the mixture are pure JAX, each compiled once (every batch the
+density sees has :data:`BATCH` rows); :func:`refine_revolute_3d` chains them with NumPy
+bookkeeping (the Newton steps on the finite-difference stencil, the merging of modes) on
+concrete arrays, in float64 by default (``jax.enable_x64`` inside).
 """
 
 from __future__ import annotations
@@ -445,11 +448,11 @@ def _distinct(axes, pivots, vals, covs, *, axis_deg=0.5, pivot_m=2e-3, below=30.
     dropping those whose Laplace mass is ``below`` nats under the best's."""
     ok = np.isfinite(vals)
     order = [int(i) for i in np.argsort(-np.where(ok, vals, -np.inf)) if ok[i]]
-    geo = [(axes[i], pivots[i], None) for i in order]
+    geo = [(axes[i], pivots[i]) for i in order]
     mass = {i: vals[i] + 0.5 * np.linalg.slogdet(covs[i])[1] for i in order}
     best = max(mass.values()) if mass else -np.inf
     kept, kept_geo = [], []
-    for i, (n, c, _) in zip(order, geo, strict=True):
+    for i, (n, c) in zip(order, geo, strict=True):
         if mass[i] < best - below:
             continue
         same = any(
