@@ -246,7 +246,8 @@ def _density_batch(static, arrays, Q, beta0, phi):
 
     def one(q, b, p):
         chart = _Chart(q, b)
-        return _log_target_phi(args, chart, p), _from_chart(chart, p, box)[0]
+        theta, log_j, _ = _from_chart(chart, p, box)
+        return _log_target_phi(args, chart, p), theta, log_j
 
     return jax.vmap(one)(Q, beta0, phi)
 
@@ -259,7 +260,7 @@ class _Density:
 
     def __call__(self, Q, beta0, phi):
         n = phi.shape[0]
-        lp, th = [], []
+        lp, th, lj = [], [], []
         for i in range(0, n, BATCH):
             sl = slice(i, min(n, i + BATCH))
             m = sl.stop - sl.start
@@ -267,12 +268,13 @@ class _Density:
             q = np.concatenate([Q[sl], np.broadcast_to(np.eye(3), (pad, 3, 3))])
             b = np.concatenate([beta0[sl], np.zeros(pad)])
             p = np.concatenate([phi[sl], np.zeros((pad, 4))])
-            a, t = _density_batch(
+            a, t, j = _density_batch(
                 self.static, self.arrays, *(jnp.asarray(x, self.dtype) for x in (q, b, p))
             )
             lp.append(np.asarray(a, float)[:m])
             th.append(np.asarray(t, float)[:m])
-        return np.concatenate(lp), np.concatenate(th)
+            lj.append(np.asarray(j, float)[:m])
+        return np.concatenate(lp), np.concatenate(th), np.concatenate(lj)
 
 
 def _newton(density, Q, beta0, phi, steps=NEWTON_STEPS):
@@ -281,7 +283,7 @@ def _newton(density, Q, beta0, phi, steps=NEWTON_STEPS):
     K, S = phi.shape[0], len(STENCIL)
 
     def at(points):
-        lp, _ = density(
+        lp, _, _ = density(
             np.repeat(Q, S, 0), np.repeat(beta0, S), (points[:, None] + STENCIL).reshape(-1, 4)
         )
         return _derivatives(lp.reshape(K, S))
@@ -385,10 +387,10 @@ def refine_revolute_3d(
         th0 = np.concatenate([starts, np.asarray(_flip_jit(kind, jnp.asarray(starts, ft)), float)])
         Q, b0, phi0 = _charts_at(th0, box)
         phi, _, _ = _newton(density, Q, b0, phi0)
-        _, modes = density(Q, b0, phi)
+        _, modes, _ = density(Q, b0, phi)
         Q, b0, phi, axes, pivots = _charts_at(modes, box, True)  # re-centred on each mode
         S = len(STENCIL)
-        lp, _ = density(
+        lp, _, _ = density(
             np.repeat(Q, S, 0), np.repeat(b0, S), (phi[:, None] + STENCIL).reshape(-1, 4)
         )
         vals, _, H = _derivatives(lp.reshape(-1, S))
@@ -424,11 +426,6 @@ def _charts_at(theta, box, geometry=False):
     ``geometry`` also the axes n (K, 3) and pivots c (K, 3)."""
     out = tuple(np.asarray(a, float) for a in _charts_jit(jnp.asarray(theta), box))
     return out if geometry else out[:3]
-
-
-@jax.jit
-def _from_charts_jit(Q, b0, phi, box):
-    return jax.vmap(lambda q, b, p: _from_chart(_Chart(q, b), p, box))(Q, b0, phi)
 
 
 @partial(jax.jit, static_argnums=(0,))
@@ -471,16 +468,16 @@ def _draw_and_weigh(density, mix, box, key, n, df, ft):
     """n draws of the t mixture, each weighed by target / mixture: (θ (n, 4), log w (n,))."""
     Q, b0, phis, chols, log_pi = mix
     M = phis.shape[0]
-    k_c, k_z, k_g = jax.random.split(key, 3)
-    comp = np.asarray(jax.random.categorical(k_c, jnp.asarray(log_pi), shape=(n,)))
-    z = np.asarray(jax.random.normal(k_z, (n, 4), ft), float)
-    g = np.asarray(jax.random.gamma(k_g, df / 2, (n,), ft), float) / (df / 2)
+    # a NumPy generator seeded by the key's bits: the same key, the same draws (JAX's own
+    # samplers would compile three more programs in float64 for ~1 s)
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).astype(np.uint32).ravel())
+    p = np.exp(log_pi - np.max(log_pi))
+    comp = rng.choice(M, size=n, p=p / p.sum())
+    z = rng.standard_normal((n, 4))
+    g = rng.gamma(df / 2, 1.0, n) / (df / 2)
     x = phis[comp] + np.einsum("nij,nj->ni", chols[comp], z) / np.sqrt(g)[:, None]
-    lt, theta = density(Q[comp], b0[comp], x)  # w.r.t. dφ of each draw's own chart
-    _, log_j, inside = _from_charts_jit(
-        jnp.asarray(Q[comp], ft), jnp.asarray(b0[comp], ft), jnp.asarray(x, ft), box
-    )
-    lt = lt - np.asarray(log_j, float)  # w.r.t. dA dr dβ
+    lt, theta, log_j = density(Q[comp], b0[comp], x)  # w.r.t. dφ of each draw's own chart
+    lt = lt - log_j  # w.r.t. dA dr dβ (−inf outside the chart's window)
     pad = MAX_STARTS - M
     mix_arrays = (
         np.concatenate([Q, np.broadcast_to(np.eye(3), (pad, 3, 3))]),
@@ -489,11 +486,12 @@ def _draw_and_weigh(density, mix, box, key, n, df, ft):
         np.concatenate([chols, np.broadcast_to(np.eye(4), (pad, 4, 4))]),
         np.concatenate([log_pi, np.full(pad, -np.inf)]),
     )
+    padded = np.concatenate([theta, np.zeros((-n % BATCH, 4)) + theta[:1]])  # one shape
     lq = np.concatenate(
         [
             np.asarray(
                 _mixture_log_q(
-                    jnp.asarray(theta[i : i + BATCH], ft),
+                    jnp.asarray(padded[i : i + BATCH], ft),
                     *(jnp.asarray(a, ft) for a in mix_arrays),
                     jnp.asarray(df, ft),
                     box,
@@ -502,8 +500,8 @@ def _draw_and_weigh(density, mix, box, key, n, df, ft):
             )
             for i in range(0, n, BATCH)
         ]
-    )
-    ok = np.asarray(inside) & np.isfinite(lt)
+    )[:n]
+    ok = np.isfinite(lt)
     return theta, np.where(ok, lt - lq, -np.inf)
 
 
