@@ -298,3 +298,18 @@ def check_sequence(
         i = int(np.argmax(~np.all(np.isfinite(ob), axis=1)))
         raise ValueError(f"observations[{i}] contains NaN or infinite values")
     return tg, ob
+
+
+def described_observation(bank: ParticleBank):
+    """The observation model whose words the unexplained-data diagnosis uses: the bank's,
+    with its ``force`` composed in (``ParticleBank(force=...)`` keeps the position model
+    apart), so that σ_F is named beside σ_obs."""
+    from mechppl.models.pose import Pose
+
+    obs = bank.observation
+    if bank.force is None or getattr(obs, "force", None) is not None:
+        return obs
+    if isinstance(obs, Pose):
+        return Pose(obs.position, sigma_deg=obs.sigma_deg if obs.orientation else None,
+                    force=bank.force)  # fmt: skip
+    return Pose(obs, force=bank.force)

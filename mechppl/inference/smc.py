@@ -70,16 +70,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mechppl.inference.bank_checks import (  # noqa: F401  (re-exported: the checks)
+from mechppl.inference.bank_checks import (
     MIN_SIGMA,
-    PROPOSALS,
-    REJUVENATIONS,
     _check_count,
     _check_options,
     _check_point,
     _check_x64,
     bank_dim,
     check_sequence,
+    described_observation,
     unexplained_floor,
 )
 from mechppl.inference.bank_core import (  # noqa: F401  (re-exported: the bank's core)
@@ -544,7 +543,7 @@ class ParticleBank:
         normalised (the least bad type wins) but ranks models none of which fits. The
         wording is :func:`mechppl.inference.base.diagnose_unexplained`'s, as the grid's.
         """
-        return diagnose_unexplained(state.n_unexplained, state.t, self.observation)
+        return diagnose_unexplained(state.n_unexplained, state.t, described_observation(self))
 
     def warn_if_unexplained(self, state: BankState, *, stacklevel: int = 2) -> bool:
         """Warn :class:`~mechppl.inference.base.NoHypothesisExplainsData` with

@@ -200,3 +200,18 @@ def test_force_refusals_name_what_works():
     grid = GridFilter([Mechanism(PRISMATIC, (PHI,))], noise=Noise(0.03, SO), observation=model)
     back = build_filter(spec_of(grid))
     assert back == grid and back.force == GF
+
+
+def test_the_unexplained_diagnosis_names_the_force_noise():
+    """A bank given ``force=`` apart from its position model names σ_F in its diagnosis,
+    as one built with ``observation=Pose(..., force=)`` does (the same words)."""
+    from mechppl.inference.bank_checks import described_observation
+
+    apart = ParticleBank(types=("fixed",), n_particles=10, noise=Noise(0.01, SO), force=GF)
+    obs = described_observation(apart)
+    assert isinstance(obs, Pose) and obs.force == GF
+    assert "sigma_F = 0.5 N" in obs.floor_note() and "sigma_obs = 0.01 m" in obs.floor_note()
+    plain = ParticleBank(types=("fixed",), n_particles=10, noise=Noise(0.01, SO))
+    assert described_observation(plain) is plain.observation
+    state, _ = run_filter(apart, KEY, TARGETS[:2], np.full((2, 4), 5.0))
+    assert "sigma_F = 0.5 N" in apart.diagnosis(state) and "2 of 2" in apart.diagnosis(state)
