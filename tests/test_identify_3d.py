@@ -203,7 +203,7 @@ def test_simulate_writes_a_3d_log_that_identify_reads(tmp_path, capsys, monkeypa
         assert needle in capsys.readouterr().err
 
 
-def test_identify_refines_revolute_3d_on_a_lid():
+def test_identify_refines_revolute_3d_on_a_lid(tmp_path):
     """On a 3-D log a bank's revolute-3d evidence and estimate come from the importance
     sampler (``refine=True``, the default): the report says so with the bank's own number,
     the JSON carries it, the estimate's axis is the lid's (+x, within 3°) and its radius
@@ -212,7 +212,9 @@ def test_identify_refines_revolute_3d_on_a_lid():
     tg = np.round(rng.uniform(-0.15, 0.15, (16, 3)), 3)
     ob = noise_free_handles(get_spatial_instance("3d/lid"), tg) + rng.normal(0, 0.01, (16, 3))
     log = RobotLog(tg, ob, None, "lid3d")
-    filt = make_filter(types=("revolute-3d",), n_particles=500, noise=(0.01, 0.01), dim=3)
+    filt = make_filter(
+        types=("revolute-3d",), n_particles=500, noise=(0.01, 0.01), dim=3, proposal="adapted"
+    )
     plain = identify(log, filt, seed=0, replicates=2, check_top=0, refine=False)
     ref = identify(log, filt, seed=0, replicates=2, check_top=0)
     assert plain.refined == () and ref.refined[0].type == "revolute-3d"
@@ -228,3 +230,12 @@ def test_identify_refines_revolute_3d_on_a_lid():
     axis = np.array([s[f"axis_{c}"]["mean"] for c in "xyz"])
     assert np.degrees(np.arccos(abs(axis[0]) / np.linalg.norm(axis))) < 3.0, axis
     assert abs(s["r"]["mean"] - 0.2) < 0.02, s["r"]
+    # the command line's --no-refine: the bank's number (the same filter and seed), no note
+    argv = ["identify", str(write_log(tmp_path / "lid.csv", log)), "--types", "revolute-3d"]
+    argv += ["--particles", "500", "--replicates", "2", "--check-top", "0", "--no-plot"]
+    argv += ["--sigma-trans", "0.01", "--sigma-obs", "0.01", "--json", str(tmp_path / "o.json")]
+    assert main([*argv, "--no-refine"]) == 0
+    cli = json.loads((tmp_path / "o.json").read_text())
+    assert cli["refined"] == {}
+    lz = cli["posterior"]["revolute-3d"]["log_evidence"]
+    assert lz == pytest.approx(plain.log_evidence[0], rel=1e-6)
