@@ -2,7 +2,10 @@
 
 Two mechanisms in the ideal physics world (MuJoCo; gripper 2000 N/m, cap 20 N): a door with
 a closing spring (``revolute-spring``, pivot (0, 0.3) m, k_s = 100 N/m) and a drawer with an
-end stop (``prismatic-stops``, φ = 0, stops −0.25 / +0.06 m). Each is pushed to the same
+end stop (``prismatic-stops``, φ = 0, stops −0.25 / +0.06 m) — and a drawer with dry
+friction (``prismatic-friction``, φ = 0.3 rad, F_c = 6 N), its log from the type's own
+quasi-static motion (MuJoCo's ``frictionloss`` creeps; docs/physics_types.md), the force
+the gripper's spring law at the resting handle, with the same noises. Each is pushed to the same
 ``--pushes`` random workspace targets; the world observes the handle (σ_o 1 cm) and the
 gripper's force at rest (σ_F 0.5 N, ``Pose(position, force=GripperForce(...))``). The
 particle bank (bootstrap, ``--particles`` per type, σ_trans ``--sigma-trans``) runs over
@@ -40,6 +43,26 @@ def _far_stop(theta, w) -> float:
     return float(np.sum(w * np.where(mirrored, -theta[:, 1], theta[:, 2])))
 
 
+def _friction(theta, w) -> float:
+    """The posterior mean of F_c [N] (θ = (φ, F_c))."""
+    return float(np.sum(w * theta[:, 1]))
+
+
+def _model_log(mech, tg, gf, key: int) -> np.ndarray:
+    """Observations (T, 4) of ``mech``'s own quasi-static motion (the type's closed form,
+    :func:`mechppl.metric.noise_free_handles`; MuJoCo's frictionloss creeps and is not the
+    reference for dry friction, docs/physics_types.md): the handle + N(0, 1 cm²), the
+    gripper's force at rest F(q, h) + N(0, σ_F²)."""
+    from mechppl.metric import noise_free_handles
+
+    rng = np.random.default_rng(key)
+    h = noise_free_handles(mech, tg)
+    f = np.asarray(gf.force(h, tg), float)
+    return np.concatenate(
+        [h + rng.normal(0, 0.01, h.shape), f + rng.normal(0, gf.sigma_force, f.shape)], -1
+    )
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--pushes", type=int, default=10)
@@ -61,11 +84,14 @@ def main(argv=None) -> None:
     pose = Pose(Gaussian(0.01), force=gf)
     tg = np.random.default_rng(5).uniform(-0.15, 0.15, (args.pushes, 2))
     spring, stops = get_type("revolute-spring"), get_type("prismatic-stops")
+    fric = get_type("prismatic-friction")
     cases = [
         ("door + spring", Mechanism(spring, spring.from_explicit((0.0, 0.3), 100.0)),
          get_type("revolute"), "k_s [N/m]", _stiffness, 100.0),
         ("drawer + stop", Mechanism(stops, stops.from_explicit(0.0, -0.25, 0.06)),
          get_type("prismatic"), "far stop [m]", _far_stop, 0.06),
+        ("drawer + dry friction (model log)", Mechanism(fric, fric.from_explicit(0.3, 6.0)),
+         get_type("prismatic"), "F_c [N]", _friction, 6.0),
     ]  # fmt: skip
     noise = Noise(args.sigma_trans, 0.01)
     print(
@@ -75,8 +101,11 @@ def main(argv=None) -> None:
         f"{args.rejuvenation}, proposal {args.proposal}"
     )
     for label, mech, plain, pname, read, truth in cases:
-        world = PhysicsWorld(mech, noise=Noise(0.0, 0.01), physics="ideal", observation=pose)
-        obs = np.asarray(world.run(jax.random.key(1), tg).observations, float)
+        if mech.kind is fric:
+            obs = _model_log(mech, tg, gf, 1)
+        else:
+            world = PhysicsWorld(mech, noise=Noise(0.0, 0.01), physics="ideal", observation=pose)
+            obs = np.asarray(world.run(jax.random.key(1), tg).observations, float)
         for mode in ("position", "position + force"):
             force = mode != "position"
             bank = ParticleBank(
@@ -103,7 +132,11 @@ def main(argv=None) -> None:
             first = int(np.argmax(ok)) + 1 if ok.any() else None
             est = np.array(est)
             err = est - truth
-            rel = f" ({100 * np.abs(err).mean() / truth:.1f} %)" if pname.startswith("k_s") else ""
+            rel = (
+                f" ({100 * np.abs(err).mean() / truth:.1f} %)"
+                if pname[:3] in ("k_s", "F_c")
+                else ""
+            )
             print(f"\n{label}: {mode}  ({dt:.1f} s)")
             print("  log BF per push: " + " ".join(f"{v:.1f}" for v in bfs.mean(0)))
             print(f"  first push with BF >= 10 on every seed: {first}")
