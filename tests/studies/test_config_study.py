@@ -72,6 +72,7 @@ def test_bundled_configs_are_the_thesis_studies():
         "spatial-3d",
         "spatial-3d-pose",
         "spatial-3d-vertical",
+        "physics-types",
     }
     for name, spec in STUDIES.items():
         cfg, _ = load_config(f"{name}.toml")
