@@ -334,6 +334,8 @@ class Identification(NamedTuple):
         identified: True only when the leading type's interval lies above
             :data:`IDENTIFIED_LEVEL`, its model-quality check passes and no type's evidence
             is flagged unreliable (:func:`verdict_of`).
+        refined: the :class:`~mechppl.app.identify_refine.Refinement` of each type whose
+            bank evidence a 3-D identify replaced (``refine``); ``()`` otherwise.
     """
 
     log: RobotLog
@@ -392,8 +394,9 @@ def identify(
         progress: show a progress bar (stderr) on logs longer than :data:`CHUNK` steps.
         orientation_sigma_deg: σ_rot [°]: the default bank observes the log's orientations
             too (a 3-D log with ``obs_qw..obs_qz``; :func:`make_filter`); not with ``filt``.
-        refine: a bank's revolute-3d evidence and estimate by importance sampling at its
-            modes (:mod:`mechppl.app.identify_refine`; ``Identification.refined``).
+        refine: on a 3-D log, a bank's revolute-3d evidence and estimate by importance
+            sampling at its modes and its free-3d, fixed-3d, prismatic-3d by the exact
+            quadrature filter (:mod:`mechppl.app.identify_refine`; ``Identification.refined``).
 
     Returns:
         :class:`Identification`.
