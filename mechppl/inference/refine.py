@@ -52,6 +52,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpyro.distributions as dist
 
 #: Levenberg–Marquardt steps per start
 NEWTON_STEPS = 60
@@ -85,21 +86,12 @@ class Refined(NamedTuple):
 
 
 # ------------------------------------------------------------------ geometry
-def _rodrigues(w):
-    """Exp of the rotation vector w (3,): (3, 3), smooth at 0."""
-    t2 = jnp.dot(w, w)
-    small = t2 < 1e-8
-    t = jnp.sqrt(jnp.where(small, 1.0, t2))
-    a = jnp.where(small, 1 - t2 / 6, jnp.sin(t) / t)
-    b = jnp.where(small, 0.5 - t2 / 24, (1 - jnp.cos(t)) / jnp.where(small, 1.0, t2))
-    K = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]], w.dtype)
-    return jnp.eye(3, dtype=w.dtype) + a * K + b * (K @ K)
-
-
 def _chart_frame(Q, v):
     """(f₁, f₂, n) = Q Exp(w) as columns, w = (−v₂, v₁, 0); and log(sin ρ / ρ)."""
+    from mechppl.models.rotation import exp_map
+
     w = jnp.stack([-v[1], v[0], jnp.zeros_like(v[0])])
-    R = Q @ _rodrigues(w)
+    R = Q @ exp_map(w)
     r2 = jnp.dot(v, v)
     small = r2 < 1e-8
     rho = jnp.sqrt(jnp.where(small, 1.0, r2))
@@ -109,10 +101,9 @@ def _chart_frame(Q, v):
 
 def _theta_of(n, c, r):
     """The type's θ (4,) from the axis n (3,), the pivot c (3,) and r."""
-    from mechppl.models.sphere import frame
+    from mechppl.models.sphere import angles_from_axis, frame
 
-    tilt = jnp.arctan2(jnp.sqrt(n[0] ** 2 + n[1] ** 2), n[2])
-    az = jnp.arctan2(n[1], n[0])
+    tilt, az = angles_from_axis(n)
     R = frame(tilt, az)
     u = -c / r
     return jnp.stack([tilt, az, r, jnp.arctan2(jnp.dot(u, R[:, 1]), jnp.dot(u, R[:, 0]))])
@@ -157,8 +148,8 @@ def _to_chart(chart: _Chart, theta, box):
     lo, hi = box
     n, c, r = _geometry(theta)
     m = chart.Q.T @ n
-    rho = jnp.arctan2(jnp.sqrt(m[0] ** 2 + m[1] ** 2), m[2])
     s_xy = jnp.sqrt(m[0] ** 2 + m[1] ** 2)
+    rho = jnp.arctan2(s_xy, m[2])  # the geodesic distance from the chart's centre
     scale = jnp.where(s_xy > 1e-12, rho / jnp.where(s_xy > 1e-12, s_xy, 1.0), 1.0)
     v = jnp.stack([m[0], m[1]]) * scale
     R, log_area, _ = _chart_frame(chart.Q, v)
@@ -312,19 +303,6 @@ def _newton(density, Q, beta0, phi, steps=NEWTON_STEPS):
 
 
 # ------------------------------------------------------------------ the sampler
-def _t_logpdf(x, loc, chol, df):
-    d = x.shape[-1]
-    z = jax.scipy.linalg.solve_triangular(chol, x - loc, lower=True)
-    q = jnp.dot(z, z)
-    return (
-        jax.scipy.special.gammaln((df + d) / 2)
-        - jax.scipy.special.gammaln(df / 2)
-        - 0.5 * d * jnp.log(df * jnp.pi)
-        - jnp.sum(jnp.log(jnp.diag(chol)))
-        - 0.5 * (df + d) * jnp.log1p(q / df)
-    )
-
-
 @jax.jit
 def _mixture_log_q(theta, Q, beta0, phis, chols, log_pi, df, box):
     """log q(θ) (B,) of the t mixture w.r.t. dA dr dβ: each component through its chart;
@@ -333,7 +311,7 @@ def _mixture_log_q(theta, Q, beta0, phis, chols, log_pi, df, box):
     def at(th):
         def comp(q, b, p, c, lp):
             ph, log_j = _to_chart(_Chart(q, b), th, box)
-            return lp + _t_logpdf(ph, p, c, df) - log_j
+            return lp + dist.MultivariateStudentT(df, p, c).log_prob(ph) - log_j
 
         v = jax.vmap(comp)(Q, beta0, phis, chols, log_pi)
         return jax.scipy.special.logsumexp(jnp.where(jnp.isfinite(log_pi), v, -jnp.inf))

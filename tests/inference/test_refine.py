@@ -6,7 +6,8 @@ References that share no integrator with the sampler:
 * a vertical hinge under a tight "vertical ± 0.5°" axis prior: its evidence is the planar
   revolute's over the same (r, α₀) box — the exact quadrature filter on the xy
   observations — times the z observations' N(0, σ_obs²) (the circle lies in z = 0), up to
-  the prior's 0.25° spread against the data's few degrees (measured 0.003–0.006 nats);
+  the prior's 0.25° spread against the data's few degrees (measured |Δ| ≤ 0.0094 nats at
+  se 0.0064–0.0066; ``benchmarks/audit_refine_reference.py``);
 * the same log under the uniform axis prior and under a broad "vertical ± 60°" cone:
   Z_uniform = 2 Z_cone E[(1/4π) / vMF(n)] over the cone's posterior (the axis's two signs,
   each of prior density 1/4π per unit area; the cone's draws reweighted), which checks the
