@@ -44,17 +44,22 @@ class Exact(NamedTuple):
     cells: int
 
 
-def refinable(filt, h: int) -> bool:
-    """Whether type ``h`` of ``filt`` is refined (module docstring)."""
+def _position_gaussian_bank(filt) -> bool:
+    """A particle bank whose observation model is a position-only isotropic Gaussian (what
+    both routes integrate against)."""
     from mechppl.inference import ParticleBank
     from mechppl.models.observation import Gaussian, has_convolution
+
+    obs = getattr(filt, "observation", None)
+    return isinstance(filt, ParticleBank) and isinstance(obs, Gaussian) and has_convolution(obs)
+
+
+def refinable(filt, h: int) -> bool:
+    """Whether type ``h`` of ``filt`` is refined (module docstring)."""
     from mechppl.models.spatial import Revolute3D
     from mechppl.models.sphere import AxisPrior
 
-    if not isinstance(filt, ParticleBank) or not isinstance(filt.types[h], Revolute3D):
-        return False
-    obs = filt.observation
-    if not isinstance(obs, Gaussian) or not has_convolution(obs):
+    if not _position_gaussian_bank(filt) or not isinstance(filt.types[h], Revolute3D):
         return False
     prior = filt.prior_of(h)
     if not isinstance(prior, AxisPrior) or np.asarray(prior.box_low).shape != (2,):
@@ -73,13 +78,9 @@ def exact_route(filt, h: int) -> bool:
     """Whether type ``h`` of a bank has the exact quadrature route: a 3-D type the
     quadrature filter covers (free-3d, fixed-3d, prismatic-3d) under a position-only
     Gaussian observation model."""
-    from mechppl.inference import ParticleBank
     from mechppl.inference.quadrature import has_spatial_quadrature
-    from mechppl.models.observation import Gaussian, has_convolution
 
-    if not isinstance(filt, ParticleBank) or not has_spatial_quadrature(filt.types[h]):
-        return False
-    return isinstance(filt.observation, Gaussian) and has_convolution(filt.observation)
+    return _position_gaussian_bank(filt) and has_spatial_quadrature(filt.types[h])
 
 
 def exact_evidence(filt, h: int, targets, observations):
@@ -179,22 +180,19 @@ def refined_estimate(filt, refinement: Refinement, probability: float, targets):
     if isinstance(r, Exact):  # the cells, weighted; the MAP the heaviest cell
         if not kind.n_params:
             return None
-        i = int(np.argmax(r.weights))
-        table = weighted_rows(kind, filt.prior_of(h), r.theta, r.weights, i, 0.94, probability)
-        summary = param_summary(table, kind, refinement.type)
-        theta = tuple(summary[p]["map"] for p in kind.param_names)
-        mech = Mechanism(kind, theta, label=f"MAP cell, exact ({refinement.type})")
-        return mech, summary, noise_free_handles(mech, targets, filt.controller)
-    lw = np.asarray(r.log_w, float)
-    w = np.where(np.isfinite(lw), np.exp(lw - np.max(lw)), 0.0)
-    # the MAP is the best mode (an importance weight is p / q, not the posterior density):
-    # appended with weight 0
-    th = np.concatenate([np.asarray(r.theta, float), np.asarray(r.modes[:1], float)])
-    w = np.concatenate([w / w.sum(), [0.0]])
-    table = weighted_rows(kind, filt.prior_of(h), th, w, len(w) - 1, 0.94, probability)
+        th, w, i_map, label = r.theta, r.weights, int(np.argmax(r.weights)), "MAP cell, exact"
+    else:
+        lw = np.asarray(r.log_w, float)
+        w = np.where(np.isfinite(lw), np.exp(lw - np.max(lw)), 0.0)
+        # the MAP is the best mode (an importance weight is p / q, not the posterior
+        # density): appended with weight 0
+        th = np.concatenate([np.asarray(r.theta, float), np.asarray(r.modes[:1], float)])
+        w = np.concatenate([w / w.sum(), [0.0]])
+        i_map, label = len(w) - 1, "MAP, refined"
+    table = weighted_rows(kind, filt.prior_of(h), th, w, i_map, 0.94, probability)
     summary = param_summary(table, kind, refinement.type)
     theta = tuple(summary[p]["map"] for p in kind.param_names)
-    mech = Mechanism(kind, theta, label=f"MAP, refined ({refinement.type})")
+    mech = Mechanism(kind, theta, label=f"{label} ({refinement.type})")
     return mech, summary, noise_free_handles(mech, targets, filt.controller)
 
 

@@ -86,52 +86,48 @@ def format_report(ident: Identification) -> str:
 
 def refined_line(r) -> str:
     """The note of one refined type (:mod:`mechppl.app.identify_refine`)."""
-    f = r.refined
-    if not hasattr(f, "khat"):  # the exact quadrature route
+    from mechppl.app.identify_refine import Exact
+
+    f, bank = r.refined, f"the bank's {r.bank_log_z:.3f} ± {r.bank_se:.3f}"
+    if isinstance(f, Exact):
         return (
             f"note: {r.type}'s log Z by the exact quadrature filter ({f.cells} sphere cells"
             + ("" if f.converged else "; it differs from the coarser lattice's: unreliable")
-            + f"), in place of the bank's {r.bank_log_z:.3f} ± {r.bank_se:.3f}"
+            + f"), in place of {bank}"
         )
     return (
         f"note: {r.type}'s log Z by importance sampling at its {len(f.modes)} mode(s) "
         f"({f.n_draws} draws, ESS {f.ess:.0f}, Pareto k {f.khat:.2f}"
         + (", above 0.7: unreliable" if f.unreliable else "")
-        + f"), in place of the bank's {r.bank_log_z:.3f} ± {r.bank_se:.3f}; its estimate from "
-        "those draws"
+        + f"), in place of {bank}; its estimate from those draws"
     )
 
 
 def refined_json(ident) -> dict:
     """The JSON of the refined types: ``{type: {log_evidence, ...}}`` (the importance
     sampler's ESS, Pareto k, draws and modes; the quadrature route's cells)."""
+    from mechppl.app.identify_refine import Exact
+
     out = {}
     for r in getattr(ident, "refined", ()):
-        if not hasattr(r.refined, "khat"):
-            out[r.type] = {
-                "method": "quadrature",
-                "log_evidence": _finite(r.refined.log_z),
-                "cells": int(r.refined.cells),
-                "unreliable": not r.refined.converged,
-                "bank_log_evidence": _finite(r.bank_log_z),
-                "bank_log_evidence_se": _finite(r.bank_se),
+        f = r.refined
+        if isinstance(f, Exact):
+            row = {"method": "quadrature", "log_evidence": _finite(f.log_z)}
+            row |= {"cells": int(f.cells), "unreliable": not f.converged}
+        else:
+            row = {
+                "method": "importance sampling",
+                "log_evidence": _finite(f.log_z),
+                "log_evidence_se": _finite(f.se),
+                "ess": float(f.ess),
+                "pareto_k": _finite(f.khat),
+                "unreliable": bool(f.unreliable),
+                "n_draws": int(f.n_draws),
+                "n_modes": len(f.modes),
             }
-    return out | {
-        r.type: {
-            "method": "importance sampling",
-            "log_evidence": _finite(r.refined.log_z),
-            "log_evidence_se": _finite(r.refined.se),
-            "ess": float(r.refined.ess),
-            "pareto_k": _finite(r.refined.khat),
-            "unreliable": bool(r.refined.unreliable),
-            "n_draws": int(r.refined.n_draws),
-            "n_modes": len(r.refined.modes),
-            "bank_log_evidence": _finite(r.bank_log_z),
-            "bank_log_evidence_se": _finite(r.bank_se),
-        }
-        for r in getattr(ident, "refined", ())
-        if hasattr(r.refined, "khat")
-    }
+        bank = {"bank_log_evidence": _finite(r.bank_log_z)}
+        out[r.type] = row | bank | {"bank_log_evidence_se": _finite(r.bank_se)}
+    return out
 
 
 def param_line(pname: str, s: dict) -> str:
