@@ -230,13 +230,8 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
         if kind.n_config == 0:
             return boot.propagate(key, theta, x, target, obs)
         dt = x.dtype
-        nominal = step_all(kind, bank.controller, theta, x, target)
-        keys = jax.random.split(key, n)
-        s_t, obs_model = bank.noise.sigma_trans, bank.observation
         pos, q = split(bank, obs)
-        x, incr_w = jax.vmap(
-            lambda k, th, nom: adapted_move(kind, k, th, nom, pos, s_t, obs_model)
-        )(keys, theta, nominal)
+        x, incr_w = _adapted_draws(bank, kind, key, theta, x, target, pos, bank.observation)
         x = x.astype(dt)
         incr_w = incr_w.astype(dt)
         if q is not None:
@@ -252,11 +247,26 @@ def adapted_proposal(bank: ParticleBank, h: int) -> Proposal:
         def resample_when(tp, state):
             return (tp.ess < trigger) & (state.t <= bank.history)
     else:
-
-        def resample_when(tp, state):
-            return jnp.zeros((), bool)
+        resample_when = _never
 
     return Proposal("adapted", True, propagate, resample_when)
+
+
+def _never(tp, state):
+    """The adapted proposals' resampling rule without MH: importance weights over θ."""
+    return jnp.zeros((), bool)
+
+
+def _adapted_draws(bank: ParticleBank, kind, key, theta, x, target, pos, obs_model):
+    """Every particle's draw from the closed form's locally optimal proposal for the
+    position observation ``pos`` under ``obs_model``: ``(x' (n, n_config), log w (n,))``
+    (:func:`~mechppl.inference.marginal.adapted_move` from each particle's nominal step)."""
+    nominal = step_all(kind, bank.controller, theta, x, target)
+    keys = jax.random.split(key, bank.n_particles)
+    s_t = bank.noise.sigma_trans
+    return jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, pos, s_t, obs_model))(
+        keys, theta, nominal
+    )
 
 
 def fused_proposal(bank: ParticleBank, h: int) -> Proposal:
@@ -274,13 +284,8 @@ def fused_proposal(bank: ParticleBank, h: int) -> Proposal:
         if kind.n_config == 0:
             return boot.propagate(key, theta, x, target, obs)
         dt = x.dtype
-        nominal = step_all(kind, bank.controller, theta, x, target)
-        keys = jax.random.split(key, n)
         hat, fused = fused_position(bank, obs, target)
-        s_t = bank.noise.sigma_trans
-        x, incr = jax.vmap(lambda k, th, nom: adapted_move(kind, k, th, nom, hat, s_t, fused))(
-            keys, theta, nominal
-        )
+        x, incr = _adapted_draws(bank, kind, key, theta, x, target, hat, fused)
         x = x.astype(dt)
         hs = jax.vmap(kind.handle)(theta, x).reshape(n, kind.dim).astype(dt)
         ll = _observation_log_lik(bank, kind, theta, x, obs, target)
@@ -289,10 +294,7 @@ def fused_proposal(bank: ParticleBank, h: int) -> Proposal:
         log_fused = -0.5 * d2 / s2 - 0.5 * kind.dim * jnp.log(2 * jnp.pi * s2)
         return x, (incr.astype(dt) + ll - log_fused).astype(dt), ll
 
-    def never(tp, state):
-        return jnp.zeros((), bool)
-
-    return Proposal("adapted", True, propagate, never)
+    return Proposal("adapted", True, propagate, _never)
 
 
 def jitter_move(bank: ParticleBank, h: int) -> Move:
