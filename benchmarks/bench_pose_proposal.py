@@ -31,29 +31,22 @@ def _register_weighted() -> None:
     orientation likelihood of the drawn configuration (the candidate that lost)."""
     from mechppl.inference import bank_checks, bank_kernels
     from mechppl.inference.bank_pose import rotation_log_lik, split
-    from mechppl.inference.marginal import adapted_move
-    from mechppl.models.simulate import step_all
 
     def builder(bank, h):
-        kind, n = bank.types[h], bank.n_particles
+        kind = bank.types[h]
 
         def propagate(key, theta, x, target, obs):
-            nominal = step_all(kind, bank.controller, theta, x, target)
-            keys = jax.random.split(key, n)
             pos, q = split(bank, obs)
-            x, w = jax.vmap(
-                lambda k, th, nom: adapted_move(
-                    kind, k, th, nom, pos, bank.noise.sigma_trans, bank.observation
-                )
-            )(keys, theta, nominal)
+            x, w = bank_kernels._adapted_draws(
+                bank, kind, key, theta, x, target, pos, bank.observation
+            )
             x, w = x.astype(theta.dtype), w.astype(theta.dtype)
             if q is not None:
                 w = w + rotation_log_lik(bank, kind, theta, x, q)
-            ll = bank_kernels._observation_log_lik(bank, kind, theta, x, obs)
+            ll = bank_kernels._observation_log_lik(bank, kind, theta, x, obs, target)
             return x, w, ll
 
-        never = lambda tp, state: jax.numpy.zeros((), bool)  # noqa: E731
-        return bank_kernels.Proposal("adapted-weighted", True, propagate, never)
+        return bank_kernels.Proposal("adapted-weighted", True, propagate, bank_kernels._never)
 
     bank_kernels.register_proposal("adapted-weighted", builder)
     check = bank_checks._check_spatial
