@@ -46,7 +46,10 @@ DEFAULT_STIFFNESS = 2000.0
 DEFAULT_FORCE_LIMIT = 20.0
 
 
-def _positive(v, what: str, unit: str, allow_inf: bool = False) -> float:
+def positive_number(v, what: str, unit: str, allow_inf: bool = False) -> float:
+    """``v`` as a positive Python float (``inf`` too with ``allow_inf``), or ``ValueError``
+    naming ``what`` and its ``unit`` (tracers, arrays, bools, strings, NaN, ≤ 0): the
+    scales of the force model, and the pose model's σ_rot."""
     if isinstance(v, jax.core.Tracer):
         raise ValueError(
             f"{what} must be a concrete number: an observation model is a static description "
@@ -85,11 +88,13 @@ class GripperForce:
     sigma_force: float = 0.5
 
     def __post_init__(self):
-        object.__setattr__(self, "stiffness", _positive(self.stiffness, "stiffness", "N/m"))
+        object.__setattr__(self, "stiffness", positive_number(self.stiffness, "stiffness", "N/m"))
         object.__setattr__(
-            self, "force_limit", _positive(self.force_limit, "force_limit", "N", True)
+            self, "force_limit", positive_number(self.force_limit, "force_limit", "N", True)
         )
-        object.__setattr__(self, "sigma_force", _positive(self.sigma_force, "sigma_force", "N"))
+        object.__setattr__(
+            self, "sigma_force", positive_number(self.sigma_force, "sigma_force", "N")
+        )
 
     # ---------------------------------------------------------------- description
     def describe(self) -> str:

@@ -55,7 +55,7 @@ import numpy as np
 import numpyro.distributions as dist
 from numpyro.distributions import constraints
 
-from mechppl.models.force import GripperForce
+from mechppl.models.force import GripperForce, positive_number
 from mechppl.models.observation import Disc, Gaussian, unexplained_log_lik_3d
 from mechppl.models.rotation import (
     log_det_jacobian,
@@ -76,18 +76,7 @@ QUAT_TOL = 1e-3
 
 
 def _sigma_deg(v) -> float:
-    if isinstance(v, jax.core.Tracer):
-        raise ValueError(
-            "sigma_deg must be a concrete number: an observation model is a static description"
-        )
-    if isinstance(v, bool | str | bytes) or np.ndim(v) != 0:
-        raise ValueError(f"sigma_deg must be a single number of degrees; got {v!r}")
-    try:
-        s = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"sigma_deg must be a number of degrees; got {v!r}") from None
-    if not math.isfinite(s) or s <= 0:
-        raise ValueError(f"sigma_deg must be a positive, finite number of degrees; got {s!r}")
+    s = positive_number(v, "sigma_deg", "degrees")
     if s > MAX_SIGMA_DEG:
         raise ValueError(
             f"sigma_deg = {s:g}° is above {MAX_SIGMA_DEG:g}°: the tangent-space Gaussian then "
