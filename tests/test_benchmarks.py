@@ -35,6 +35,13 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ],
 )
 def test_benchmark_script_runs(script, args):
+    out = _run(script, args)
+    assert "ms" in out or "/s" in out
+
+
+def _run(script, args) -> str:
+    """A benchmark script run in a fresh process from the repository root: its stdout
+    (the test fails with its stderr's tail when it exits non-zero)."""
     r = subprocess.run(
         [sys.executable, str(BENCH / script), *args],
         capture_output=True,
@@ -43,7 +50,7 @@ def test_benchmark_script_runs(script, args):
         cwd=BENCH.parent,
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "ms" in r.stdout or "/s" in r.stdout
+    return r.stdout
 
 
 @pytest.mark.slow
@@ -56,15 +63,7 @@ def test_benchmark_script_runs(script, args):
 )
 def test_accuracy_script_runs(script, args, printed):
     """The scripts that measure accuracy, not time (issue #24's force benchmarks)."""
-    r = subprocess.run(
-        [sys.executable, str(BENCH / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=BENCH.parent,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert printed in r.stdout
+    assert printed in _run(script, args)
 
 
 def _bench_compile():
@@ -112,18 +111,11 @@ def test_bench_compile_log_parsing():
 def test_bench_compile_tiny_probe():
     """One cheap probe (the fixed type's bank, cold and warm) runs end to end: the warm
     process loads the update from the persistent cache the cold one filled."""
-    r = subprocess.run(
-        [sys.executable, str(BENCH / "bench_compile.py"), "--only", "bank-fixed"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=BENCH.parent,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    rows = [ln for ln in r.stdout.splitlines() if ln.startswith("| bank-fixed |")]
+    out = _run("bench_compile.py", ["--only", "bank-fixed"])
+    rows = [ln for ln in out.splitlines() if ln.startswith("| bank-fixed |")]
     assert [row.split("|")[2].strip() for row in rows] == ["cold", "warm"]
     warm = rows[1].split("|")
-    head = next(ln for ln in r.stdout.splitlines() if ln.startswith("| probe |")).split("|")
+    head = next(ln for ln in out.splitlines() if ln.startswith("| probe |")).split("|")
     compiles = warm[[c.strip() for c in head].index("compiles (hits)")].strip()
     n, hits = compiles.replace("(", " ").replace(")", " ").split()
     assert int(n) >= 1 and hits == n  # every executable of the warm process came from the cache

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
 import pytest
+from numpy_grid import log_evidence
 from scipy.special import logsumexp as np_lse
 from scipy.stats import multivariate_normal as mvn
 
@@ -20,7 +21,6 @@ from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter, run_fi
 from mechppl.models import PRISMATIC, REVOLUTE, Gaussian, Mechanism, Noise
 from mechppl.models.force import GripperForce
 from mechppl.models.pose import Pose
-from mechppl.models.simulate import handles, nominal_step
 
 KEY = jax.random.key(0)
 GF = GripperForce(300.0, 20.0, 0.5)
@@ -44,38 +44,20 @@ def _data(seed=1):
     )
 
 
-def _transitions(filt, i, target):
-    m = filt.hypotheses[i]
-    cfg, hc = filt.cells(i)
-    nxt = np.asarray(nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(target)), float)
-    nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), float).reshape(-1, 2)
-    d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
-    lw = -0.5 * d2 / filt.noise.sigma_trans**2
-    return np.exp(lw - np_lse(lw, axis=1, keepdims=True))
-
-
 def _numpy_force_filter(filt, targets, obs):
-    """Per-pair log evidence (H,): b ← b T, z = Σ b_j N(o; h_j, σ_o²) N(o_F; F(q, h_j), σ_F²)."""
-    out = []
-    for i in range(filt.n_hypotheses):
-        _, hc = filt.cells(i)
-        b = np.zeros(hc.shape[0])
-        b[0] = 1.0
-        le = 0.0
-        for tg, o in zip(targets, obs, strict=True):
-            pred = b @ _transitions(filt, i, tg)
-            d = tg - hc
-            L = np.linalg.norm(d, axis=-1, keepdims=True)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                F = np.where(L > 0, np.minimum(300.0 * L, 20.0) * d / L, 0.0)
-            ll = mvn.logpdf(o[:2] - hc, np.zeros(2), SO**2) + mvn.logpdf(
-                o[2:] - F, np.zeros(2), 0.25
-            )
-            lz = np_lse(np.log(np.maximum(pred, 1e-300)) + ll)
-            le += lz
-            b = np.exp(np.log(np.maximum(pred, 1e-300)) + ll - lz)
-        out.append(le)
-    return np.array(out)
+    """Per-pair log evidence (H,) by the NumPy oracle's recursion (``tests/oracles/
+    numpy_grid.py``) under N(o; h, σ_o²) N(o_F; F(q, h), σ_F²), the force written out."""
+
+    def log_lik(hc, tg, o):
+        d = tg - hc
+        L = np.linalg.norm(d, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            F = np.where(L > 0, np.minimum(300.0 * L, 20.0) * d / L, 0.0)
+        return mvn.logpdf(o[:2] - hc, np.zeros(2), SO**2) + mvn.logpdf(o[2:] - F, np.zeros(2), 0.25)
+
+    return np.array(
+        [log_evidence(filt, i, targets, obs, log_lik) for i in range(filt.n_hypotheses)]
+    )
 
 
 def test_grid_force_matches_an_independent_numpy_filter():

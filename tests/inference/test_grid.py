@@ -10,6 +10,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numpy_grid import log_evidence
+from numpy_grid import transitions as _reference_transitions
 from scipy.special import logsumexp as np_lse
 
 from mechppl.inference import run_filter
@@ -34,27 +36,6 @@ def tiny():
     return GridFilter(hyps, noise=Noise(0.08, 0.1), resolution=0.15, margin=0.0)
 
 
-def _reference_transitions(filt, i, targets):
-    """Independent float64 transition matrices (T, n, n) of pair i: nominal steps from the
-    model code, Gaussian between handles, normalised per source row."""
-    m = filt.hypotheses[i]
-    cfg, hc = filt.cells(i)
-    out = []
-    # rows padded (with the start cell, as the filter pads its groups) to a fixed 256, so
-    # the batched model step compiles once per type rather than once per cell count
-    n = cfg.shape[0]
-    pad = np.concatenate([cfg, np.repeat(cfg[:1], max(0, 256 - n), axis=0)])
-    for tg in targets:
-        nxt = np.asarray(
-            nominal_step(m.kind, np.asarray(m.theta), pad, np.asarray(tg)), dtype=float
-        )[:n]
-        nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), dtype=float)
-        d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
-        lw = -0.5 * d2 / filt.noise.sigma_trans**2
-        out.append(np.exp(lw - np_lse(lw, axis=1, keepdims=True)))
-    return np.array(out)
-
-
 def _loglik(filt, i, obs):
     _, hc = filt.cells(i)
     s = filt.noise.sigma_obs
@@ -62,20 +43,9 @@ def _loglik(filt, i, obs):
 
 
 def _numpy_evidence(filt, i, targets, obs):
-    """Forward recursion in float64 log space (SciPy logsumexp)."""
-    Ts = _reference_transitions(filt, i, targets)
-    n = Ts.shape[1]
-    la = np.full(n, -np.inf)
-    la[0] = 0.0
-    total = 0.0
-    for T, o in zip(Ts, obs, strict=True):
-        with np.errstate(divide="ignore"):
-            pred = np_lse(la[:, None] + np.log(T), axis=0)
-        post = pred + _loglik(filt, i, o)
-        z = np_lse(post)
-        total += z
-        la = post - z
-    return total
+    """The NumPy oracle's forward recursion in log space (``tests/oracles/numpy_grid.py``)
+    under the filter's Gaussian N(o; h, σ_obs² I)."""
+    return log_evidence(filt, i, targets, obs, lambda hc, tg, o: _loglik(filt, i, o))
 
 
 def _run(filt, targets, obs):

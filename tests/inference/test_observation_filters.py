@@ -14,13 +14,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numpy_grid import log_evidence
 from scipy.special import logsumexp as np_lse
 
 from mechppl.inference import GridFilter, ParticleBank, QuadratureFilter, run_filter
 from mechppl.inference.base import NoHypothesisExplainsData
 from mechppl.inference.grid import MIN_SIGMA as GRID_MIN
 from mechppl.models import FIXED, FREE, PRISMATIC, Disc, Gaussian, Mechanism, Noise
-from mechppl.models.simulate import handles, nominal_step
 
 KEY = jax.random.key(0)
 R = 0.1
@@ -35,37 +35,18 @@ def tiny_disc():
     )
 
 
-def _transitions(filt, i, target):
-    """Float64 row-stochastic transition (n, n) of pair i, from the model code."""
-    m = filt.hypotheses[i]
-    cfg, hc = filt.cells(i)
-    nxt = np.asarray(nominal_step(m.kind, np.asarray(m.theta), cfg, np.asarray(target)), float)
-    nh = np.asarray(handles(m.kind, np.asarray(m.theta), nxt), float).reshape(-1, 2)
-    d2 = np.sum((nh[:, None, :] - hc[None, :, :]) ** 2, axis=-1)
-    lw = -0.5 * d2 / filt.noise.sigma_trans**2
-    return np.exp(lw - np_lse(lw, axis=1, keepdims=True))
-
-
 def _numpy_disc_filter(filt, targets, obs):
-    """Per-pair log evidence (H,) under the disc density, by direct float64 recursion."""
-    out = []
-    for i in range(filt.n_hypotheses):
-        _, hc = filt.cells(i)
-        b = np.zeros(hc.shape[0])
-        b[0] = 1.0
-        le = 0.0
-        for tg, o in zip(targets, obs, strict=True):
-            pred = b @ _transitions(filt, i, tg)
-            inside = np.sum((hc - o) ** 2, axis=1) <= R * R
-            lik = np.where(inside, 1.0 / (math.pi * R * R), 0.0)
-            z = float(pred @ lik)
-            if z == 0.0:
-                le, b = -np.inf, pred
-            else:
-                le += math.log(z)
-                b = pred * lik / z
-        out.append(le)
-    return np.array(out)
+    """Per-pair log evidence (H,) under the disc density, by the NumPy oracle's float64
+    recursion (``tests/oracles/numpy_grid.py``)."""
+
+    def log_lik(hc, target, o):
+        inside = np.sum((hc - o) ** 2, axis=1) <= R * R
+        with np.errstate(divide="ignore"):
+            return np.log(np.where(inside, 1.0 / (math.pi * R * R), 0.0))
+
+    return np.array(
+        [log_evidence(filt, i, targets, obs, log_lik) for i in range(filt.n_hypotheses)]
+    )
 
 
 def test_grid_disc_matches_an_independent_numpy_filter(tiny_disc):
