@@ -397,24 +397,26 @@ def summary_rows(bank: ParticleBank, state, *, hdi_prob: float = 0.94, types=Non
         if not kind.n_params or (types is not None and kind.name not in types):
             continue
         th, w, i_map = pooled_particles(bank, states, h)  # i_map: identify's MAP particle
-        i, r, cols = weighted_rows(kind, bank.prior_of(h), th, w, i_map, hdi_prob, p_type[h])
+        i, r, _ = weighted_rows(kind, bank.prior_of(h), th, w, i_map, hdi_prob, p_type[h])
         index += i
         rows += r
-    if not rows:
-        _, _, cols = weighted_rows(None, None, None, None, None, hdi_prob, 0.0)
-    return index, rows, cols
+    return index, rows, _row_columns(hdi_prob)
+
+
+def _row_columns(hdi_prob: float) -> list[str]:
+    """The columns of :func:`summary_rows` and :func:`weighted_rows`."""
+    a = (1 - hdi_prob) / 2
+    lo_name, hi_name = f"hdi_{100 * a:g}%", f"hdi_{100 * (1 - a):g}%"
+    return ["type", "p_type", "mean", "sd", lo_name, hi_name, "ess", "ess_theta", "map", "period"]
 
 
 def weighted_rows(kind, prior, th, w, i_map, hdi_prob: float = 0.94, p_type: float = np.nan):
     """One type's rows of :func:`summary_rows` from weighted draws θ (n, p), w (n,) (sum
     1), the MAP draw's index ``i_map`` and the type's posterior ``p_type`` — the bank's
     pooled particles, or an importance sampler's draws (:mod:`mechppl.inference.refine`):
-    ``(index, rows, columns)``; ``kind=None``: no rows, the columns only."""
-    a = (1 - hdi_prob) / 2
-    lo_name, hi_name = f"hdi_{100 * a:g}%", f"hdi_{100 * (1 - a):g}%"
-    cols = ["type", "p_type", "mean", "sd", lo_name, hi_name, "ess", "ess_theta", "map", "period"]
-    if kind is None:
-        return [], [], cols
+    ``(index, rows, columns)``."""
+    cols = _row_columns(hdi_prob)
+    lo_name, hi_name = cols[4], cols[5]
     ess = 1.0 / float(np.sum(w * w))
     # θ is static and inherited, so copies share it: the weight per distinct θ
     _, inv = np.unique(th, axis=0, return_inverse=True)
